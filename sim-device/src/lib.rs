@@ -1,0 +1,1 @@
+//! `sim-device`: see the milestone issue in ROADMAP; this crate is filled in by a later milestone.

@@ -1,0 +1,1 @@
+//! `wbi`: see the milestone issue in ROADMAP; this crate is filled in by a later milestone.

@@ -1,0 +1,408 @@
+//! Bottles: YARP's self-describing data container, with its binary and text codecs.
+//!
+//! A [`Bottle`] is a list of [`Value`]s. It travels on the wire in YARP's binary form
+//! ([`Bottle::encode`] / [`Bottle::decode`]) or, on text carriers, in its text form
+//! ([`Bottle::to_text`] / [`Bottle::from_text`]). Both are byte-identical with YARP 3.5: lists whose
+//! items share one primitive type are written specialised (`256 + tag`, no per-item tags), floats
+//! print with `%.21g` and always keep a `.` or an `e`, strings are quoted only when needed.
+//!
+//! Typed messages do not need a `Bottle` at all: [`crate::serde`] writes and reads any
+//! `Serialize`/`Deserialize` type in the same wire format, without building a value tree.
+
+pub(crate) mod binary;
+mod text;
+
+pub use binary::{DecodeError, Limits};
+pub use text::TextError;
+
+use std::fmt;
+
+/// Binary type tags of YARP's Bottle encoding (`yarp/os/Bottle.h`).
+pub mod tag {
+    /// 8-bit signed integer.
+    pub const INT8: i32 = 32;
+    /// 16-bit signed integer.
+    pub const INT16: i32 = 64;
+    /// 32-bit signed integer.
+    pub const INT32: i32 = 1;
+    /// 64-bit signed integer.
+    pub const INT64: i32 = 1 + 16;
+    /// Four-character code packed in 32 bits.
+    pub const VOCAB32: i32 = 1 + 8;
+    /// IEEE-754 single precision.
+    pub const FLOAT32: i32 = 128;
+    /// IEEE-754 double precision.
+    pub const FLOAT64: i32 = 2 + 8;
+    /// Length-prefixed string, no terminator.
+    pub const STRING: i32 = 4;
+    /// Length-prefixed byte blob.
+    pub const BLOB: i32 = 4 + 8;
+    /// List; `LIST + t` is a list whose items all have primitive tag `t`.
+    pub const LIST: i32 = 256;
+    /// Dictionary bit; a dict is tagged `LIST | DICT`.
+    pub const DICT: i32 = 512;
+    /// Bits that name a primitive type.
+    pub const UNIT_MASK: i32 = INT8 | INT16 | INT32 | INT64 | FLOAT32 | FLOAT64 | VOCAB32 | STRING | BLOB;
+    /// Bits that name a group (list or dict).
+    pub const GROUP_MASK: i32 = LIST | DICT;
+}
+
+/// A vocabulary word: up to four ASCII characters packed first-character-lowest into 32 bits,
+/// as YARP's `createVocab32`. Text form `[abcd]`; `0` prints `false` and `'1'` prints `true`.
+#[derive(Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default)]
+pub struct Vocab(pub u32);
+
+impl Vocab {
+    /// Packs the first four bytes of `s` (longer words are truncated, as YARP does).
+    pub const fn new(s: &str) -> Vocab {
+        let b = s.as_bytes();
+        let mut v = 0u32;
+        let mut i = 0;
+        while i < b.len() && i < 4 {
+            v |= (b[i] as u32) << (8 * i);
+            i += 1;
+        }
+        Vocab(v)
+    }
+
+    /// The vocab `'1'`, how YARP Bottles carry `true`.
+    pub const TRUE: Vocab = Vocab(b'1' as u32);
+    /// The vocab `0`, how YARP Bottles carry `false`.
+    pub const FALSE: Vocab = Vocab(0);
+
+    /// The characters of the word, stopping at the first NUL.
+    pub fn as_string(&self) -> String {
+        let mut s = String::with_capacity(4);
+        for i in 0..4 {
+            let c = ((self.0 >> (8 * i)) & 0xff) as u8;
+            if c == 0 {
+                break;
+            }
+            s.push(c as char);
+        }
+        s
+    }
+}
+
+impl fmt::Debug for Vocab {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "[{}]", self.as_string())
+    }
+}
+
+impl fmt::Display for Vocab {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.as_string())
+    }
+}
+
+/// Shorthand for [`Vocab::new`].
+pub const fn vocab(s: &str) -> Vocab {
+    Vocab::new(s)
+}
+
+/// One item of a Bottle.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Value {
+    /// `int8` (tag 32).
+    Int8(i8),
+    /// `int16` (tag 64).
+    Int16(i16),
+    /// `int32` (tag 1): what text integers that fit 32 bits become.
+    Int32(i32),
+    /// `int64` (tag 17).
+    Int64(i64),
+    /// `float32` (tag 128).
+    Float32(f32),
+    /// `float64` (tag 10): what text numbers with `.` or `e` become.
+    Float64(f64),
+    /// `vocab32` (tag 9).
+    Vocab(Vocab),
+    /// `string` (tag 4).
+    String(String),
+    /// `blob` (tag 12).
+    Blob(Vec<u8>),
+    /// Nested list (tag 256, or 256 + item tag when specialised).
+    List(Bottle),
+    /// Dictionary (YARP `Property`, tag 768): ordered `(key value)` pairs.
+    Dict(Vec<(String, Value)>),
+}
+
+impl Value {
+    /// The binary tag this value is written with (lists include their specialisation).
+    pub fn tag(&self) -> i32 {
+        match self {
+            Value::Int8(_) => tag::INT8,
+            Value::Int16(_) => tag::INT16,
+            Value::Int32(_) => tag::INT32,
+            Value::Int64(_) => tag::INT64,
+            Value::Float32(_) => tag::FLOAT32,
+            Value::Float64(_) => tag::FLOAT64,
+            Value::Vocab(_) => tag::VOCAB32,
+            Value::String(_) => tag::STRING,
+            Value::Blob(_) => tag::BLOB,
+            Value::List(b) => tag::LIST + b.specialization(),
+            Value::Dict(_) => tag::LIST | tag::DICT,
+        }
+    }
+
+    /// The value as an `i64` if it is any integer type.
+    pub fn as_i64(&self) -> Option<i64> {
+        match *self {
+            Value::Int8(x) => Some(x as i64),
+            Value::Int16(x) => Some(x as i64),
+            Value::Int32(x) => Some(x as i64),
+            Value::Int64(x) => Some(x),
+            _ => None,
+        }
+    }
+
+    /// The value as an `i32` if it is an integer that fits.
+    pub fn as_i32(&self) -> Option<i32> {
+        self.as_i64().and_then(|x| i32::try_from(x).ok())
+    }
+
+    /// The value as an `f64` if it is numeric (integers convert).
+    pub fn as_f64(&self) -> Option<f64> {
+        match *self {
+            Value::Float32(x) => Some(x as f64),
+            Value::Float64(x) => Some(x),
+            _ => self.as_i64().map(|x| x as f64),
+        }
+    }
+
+    /// The string, if this is a string.
+    pub fn as_str(&self) -> Option<&str> {
+        match self {
+            Value::String(s) => Some(s),
+            _ => None,
+        }
+    }
+
+    /// The vocab, if this is a vocab.
+    pub fn as_vocab(&self) -> Option<Vocab> {
+        match self {
+            Value::Vocab(v) => Some(*v),
+            _ => None,
+        }
+    }
+
+    /// The nested list, if this is a list.
+    pub fn as_list(&self) -> Option<&Bottle> {
+        match self {
+            Value::List(b) => Some(b),
+            _ => None,
+        }
+    }
+
+    /// The text of a string or of a vocab (how YARP's `asString` treats words in commands).
+    pub fn as_word(&self) -> Option<String> {
+        match self {
+            Value::String(s) => Some(s.clone()),
+            Value::Vocab(v) => Some(v.as_string()),
+            _ => None,
+        }
+    }
+
+    /// YARP's nested text form of this value (`[voc]`, `"quoted"`, `(list)`, `{1 2}`).
+    pub fn to_text(&self) -> String {
+        let mut s = String::new();
+        text::write_value(self, &mut s);
+        s
+    }
+}
+
+macro_rules! value_from {
+    ($($t:ty => $v:ident),*) => {$(
+        impl From<$t> for Value { fn from(x: $t) -> Value { Value::$v(x) } }
+    )*};
+}
+value_from!(i8 => Int8, i16 => Int16, i32 => Int32, i64 => Int64, f32 => Float32, f64 => Float64,
+    Vocab => Vocab, String => String, Vec<u8> => Blob, Bottle => List);
+
+impl From<&str> for Value {
+    fn from(x: &str) -> Value {
+        Value::String(x.to_owned())
+    }
+}
+
+impl From<bool> for Value {
+    fn from(x: bool) -> Value {
+        Value::Vocab(if x { Vocab::TRUE } else { Vocab::FALSE })
+    }
+}
+
+/// A list of values: YARP's `yarp::os::Bottle`.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct Bottle {
+    items: Vec<Value>,
+}
+
+impl Bottle {
+    /// An empty Bottle.
+    pub fn new() -> Bottle {
+        Bottle { items: Vec::new() }
+    }
+
+    /// A Bottle holding `items`.
+    pub fn from_values(items: Vec<Value>) -> Bottle {
+        Bottle { items }
+    }
+
+    /// Appends a value.
+    pub fn push(&mut self, v: impl Into<Value>) -> &mut Self {
+        self.items.push(v.into());
+        self
+    }
+
+    /// Builder form of [`Bottle::push`].
+    pub fn with(mut self, v: impl Into<Value>) -> Self {
+        self.items.push(v.into());
+        self
+    }
+
+    /// Number of items.
+    pub fn len(&self) -> usize {
+        self.items.len()
+    }
+
+    /// True when the Bottle has no items.
+    pub fn is_empty(&self) -> bool {
+        self.items.is_empty()
+    }
+
+    /// The item at `i`.
+    pub fn get(&self, i: usize) -> Option<&Value> {
+        self.items.get(i)
+    }
+
+    /// All items.
+    pub fn items(&self) -> &[Value] {
+        &self.items
+    }
+
+    /// All items, mutably.
+    pub fn items_mut(&mut self) -> &mut Vec<Value> {
+        &mut self.items
+    }
+
+    /// Iterates over the items.
+    pub fn iter(&self) -> std::slice::Iter<'_, Value> {
+        self.items.iter()
+    }
+
+    /// Removes all items, keeping the allocation.
+    pub fn clear(&mut self) {
+        self.items.clear();
+    }
+
+    /// YARP's `find`: the value after the first item equal to `key` (as string or vocab), or in
+    /// a nested `(key value)` list.
+    pub fn find(&self, key: &str) -> Option<&Value> {
+        for (i, v) in self.items.iter().enumerate() {
+            if v.as_word().as_deref() == Some(key) {
+                return self.items.get(i + 1);
+            }
+            if let Value::List(l) = v {
+                if l.get(0).and_then(Value::as_word).as_deref() == Some(key) {
+                    return l.get(1);
+                }
+            }
+        }
+        None
+    }
+
+    /// YARP's `findGroup`: the first nested list whose head is `key`.
+    pub fn find_group(&self, key: &str) -> Option<&Bottle> {
+        self.items.iter().find_map(|v| match v {
+            Value::List(l) if l.get(0).and_then(Value::as_word).as_deref() == Some(key) => Some(l),
+            _ => None,
+        })
+    }
+
+    /// The common primitive tag of all items (YARP's `subCoder`), or 0 when mixed, empty, or
+    /// made of lists.
+    pub fn specialization(&self) -> i32 {
+        let mut it = self.items.iter();
+        let Some(first) = it.next() else { return 0 };
+        let t = first.tag();
+        if t & tag::GROUP_MASK != 0 {
+            return 0;
+        }
+        if it.all(|v| v.tag() == t) {
+            t
+        } else {
+            0
+        }
+    }
+
+    /// Appends the binary encoding to `out` (no allocation beyond `out`'s growth).
+    pub fn encode_into(&self, out: &mut Vec<u8>) {
+        binary::encode_bottle(self, out, true);
+    }
+
+    /// The binary encoding.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut v = Vec::with_capacity(64);
+        self.encode_into(&mut v);
+        v
+    }
+
+    /// Decodes one Bottle from the start of `bytes`; returns it and the bytes consumed.
+    /// [`DecodeError::Incomplete`] means a prefix of a valid Bottle (read more and retry).
+    pub fn decode_prefix(bytes: &[u8], limits: &Limits) -> Result<(Bottle, usize), DecodeError> {
+        binary::decode_bottle(bytes, limits)
+    }
+
+    /// Decodes a Bottle that must fill `bytes` exactly.
+    pub fn decode(bytes: &[u8]) -> Result<Bottle, DecodeError> {
+        let (b, n) = binary::decode_bottle(bytes, &Limits::default())?;
+        if n != bytes.len() {
+            return Err(DecodeError::TrailingBytes { at: n, len: bytes.len() });
+        }
+        Ok(b)
+    }
+
+    /// YARP's text form (`Bottle::toString`): items separated by one space.
+    pub fn to_text(&self) -> String {
+        let mut s = String::new();
+        text::write_items(self, &mut s);
+        s
+    }
+
+    /// Parses YARP's text form (`Bottle::fromString`).
+    pub fn from_text(s: &str) -> Result<Bottle, TextError> {
+        text::parse(s)
+    }
+
+    /// True when `s` is a complete text Bottle (balanced brackets and quotes), YARP's
+    /// `isComplete`: a line reader keeps reading lines until this holds.
+    pub fn text_is_complete(s: &str) -> bool {
+        text::is_complete(s)
+    }
+}
+
+impl fmt::Display for Bottle {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.to_text())
+    }
+}
+
+impl FromIterator<Value> for Bottle {
+    fn from_iter<I: IntoIterator<Item = Value>>(iter: I) -> Self {
+        Bottle { items: iter.into_iter().collect() }
+    }
+}
+
+impl<'a> IntoIterator for &'a Bottle {
+    type Item = &'a Value;
+    type IntoIter = std::slice::Iter<'a, Value>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.items.iter()
+    }
+}
+
+/// Formats a float as YARP does (`%.21g`, then `.0` if the result has neither `.` nor `e`).
+pub fn format_float(x: f64) -> String {
+    text::format_float(x)
+}

@@ -1,0 +1,457 @@
+//! Text form of Bottles, following YARP 3.5's `BottleImpl::fromString/toString` rules.
+
+use super::{Bottle, Value, Vocab};
+
+/// Why a text line is not a Bottle.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TextError {
+    /// Brackets or quotes are not balanced.
+    #[error("unbalanced brackets or quotes in {0:?}")]
+    Unbalanced(String),
+    /// Lists nested too deeply.
+    #[error("text lists nested deeper than {0}")]
+    TooDeep(usize),
+}
+
+const MAX_TEXT_DEPTH: usize = 64;
+
+/// `%.21g` as glibc prints it, plus YARP's `.0` rule.
+pub(crate) fn format_float(x: f64) -> String {
+    if x.is_nan() {
+        return "nan".into();
+    }
+    if x.is_infinite() {
+        return if x > 0.0 { "inf".into() } else { "-inf".into() };
+    }
+    const P: i32 = 21;
+    let sci = format!("{:.*e}", (P - 1) as usize, x);
+    let epos = sci.find('e').expect("exponent");
+    let exp: i32 = sci[epos + 1..].parse().expect("exponent digits");
+    let mut s = if exp < -4 || exp >= P {
+        let mut m = sci[..epos].to_string();
+        strip_zeros(&mut m);
+        let sign = if exp < 0 { '-' } else { '+' };
+        format!("{m}e{sign}{:02}", exp.abs())
+    } else {
+        let mut f = format!("{:.*}", (P - 1 - exp) as usize, x);
+        strip_zeros(&mut f);
+        f
+    };
+    if !s.contains('.') && !s.contains('e') {
+        s.push_str(".0");
+    }
+    s
+}
+
+fn strip_zeros(s: &mut String) {
+    if s.contains('.') {
+        while s.ends_with('0') {
+            s.pop();
+        }
+        if s.ends_with('.') {
+            s.pop();
+        }
+    }
+}
+
+fn quote_if_needed(x: &str, out: &mut String) {
+    let mut need = x.is_empty() || x == "true" || x == "false";
+    if !need {
+        for (i, ch) in x.bytes().enumerate() {
+            if !(ch.is_ascii_alphabetic() || ch == b'_') {
+                if ch.is_ascii_digit() || ch == b'.' || ch == b'-' {
+                    if i == 0 {
+                        need = true;
+                        break;
+                    }
+                } else {
+                    need = true;
+                    break;
+                }
+            }
+        }
+    }
+    if !need {
+        out.push_str(x);
+        return;
+    }
+    out.push('"');
+    for ch in x.chars() {
+        match ch {
+            '\n' => out.push_str("\\n"),
+            '\r' => out.push_str("\\r"),
+            '\0' => out.push_str("\\0"),
+            '\\' => out.push_str("\\\\"),
+            '"' => out.push_str("\\\""),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+}
+
+pub(crate) fn write_value(v: &Value, out: &mut String) {
+    use std::fmt::Write;
+    match v {
+        Value::Int8(x) => {
+            let _ = write!(out, "{x}");
+        }
+        Value::Int16(x) => {
+            let _ = write!(out, "{x}");
+        }
+        Value::Int32(x) => {
+            let _ = write!(out, "{x}");
+        }
+        Value::Int64(x) => {
+            let _ = write!(out, "{x}");
+        }
+        Value::Float32(x) => out.push_str(&format_float(*x as f64)),
+        Value::Float64(x) => out.push_str(&format_float(*x)),
+        Value::Vocab(v) => {
+            if *v == Vocab::FALSE {
+                out.push_str("false");
+            } else if *v == Vocab::TRUE {
+                out.push_str("true");
+            } else {
+                out.push('[');
+                out.push_str(&v.as_string());
+                out.push(']');
+            }
+        }
+        Value::String(s) => quote_if_needed(s, out),
+        Value::Blob(b) => {
+            out.push('{');
+            for (i, x) in b.iter().enumerate() {
+                if i > 0 {
+                    out.push(' ');
+                }
+                let _ = write!(out, "{x}");
+            }
+            out.push('}');
+        }
+        Value::List(b) => {
+            out.push('(');
+            write_items(b, out);
+            out.push(')');
+        }
+        Value::Dict(d) => {
+            out.push('(');
+            for (i, (k, v)) in d.iter().enumerate() {
+                if i > 0 {
+                    out.push(' ');
+                }
+                out.push('(');
+                quote_if_needed(k, out);
+                out.push(' ');
+                write_value(v, out);
+                out.push(')');
+            }
+            out.push(')');
+        }
+    }
+}
+
+pub(crate) fn write_items(b: &Bottle, out: &mut String) {
+    for (i, v) in b.iter().enumerate() {
+        if i > 0 {
+            out.push(' ');
+        }
+        write_value(v, out);
+    }
+}
+
+/// Balanced brackets and quotes (YARP's `isComplete`).
+pub(crate) fn is_complete(txt: &str) -> bool {
+    let (mut quoted, mut back, mut nested, mut alt) = (false, false, 0i32, 0i32);
+    for ch in txt.chars() {
+        if back {
+            back = false;
+            continue;
+        }
+        match ch {
+            '"' => quoted = !quoted,
+            '\\' => back = true,
+            '(' if !quoted => nested += 1,
+            ')' if !quoted => nested -= 1,
+            '{' if !quoted => alt += 1,
+            '}' if !quoted => alt -= 1,
+            _ => {}
+        }
+    }
+    nested == 0 && alt == 0 && !quoted
+}
+
+pub(crate) fn parse(s: &str) -> Result<Bottle, TextError> {
+    if !is_complete(s) {
+        return Err(TextError::Unbalanced(s.chars().take(80).collect()));
+    }
+    parse_depth(s, 0)
+}
+
+fn parse_depth(line: &str, depth: usize) -> Result<Bottle, TextError> {
+    if depth > MAX_TEXT_DEPTH {
+        return Err(TextError::TooDeep(MAX_TEXT_DEPTH));
+    }
+    let mut out = Bottle::new();
+    let mut arg = String::new();
+    let (mut quoted, mut back, mut begun, mut nested, mut alt) = (false, false, false, 0i32, 0i32);
+    for ch in line.chars().chain(std::iter::once(' ')) {
+        if back {
+            arg.push(ch);
+            back = false;
+            continue;
+        }
+        if !begun && !matches!(ch, ' ' | '\t' | '\n' | '\r') {
+            begun = true;
+        }
+        if !begun {
+            continue;
+        }
+        if ch == '"' {
+            quoted = !quoted;
+        }
+        if !quoted {
+            match ch {
+                '(' => nested += 1,
+                ')' => nested -= 1,
+                '{' => alt += 1,
+                '}' => alt -= 1,
+                _ => {}
+            }
+        }
+        if ch == '\\' {
+            back = true;
+            arg.push(ch);
+        } else if !quoted && matches!(ch, ',' | ' ' | '\t' | '\n' | '\r') && nested == 0 && alt == 0 {
+            if !arg.is_empty() {
+                if arg == "null" {
+                    out.push(Value::Vocab(Vocab::new("null")));
+                } else {
+                    out.push(smart_value(&arg, depth)?);
+                }
+            }
+            arg.clear();
+            begun = false;
+        } else {
+            arg.push(ch);
+        }
+    }
+    Ok(out)
+}
+
+/// Classifies one token as YARP's `smartAdd` does.
+fn smart_value(s: &str, depth: usize) -> Result<Value, TextError> {
+    let b = s.as_bytes();
+    let ch = b[0];
+    let mut number_like = true;
+    let mut preamble = true;
+    let mut hex_active = false;
+    let mut hex_start = 0usize;
+    let mut periods = 0;
+    let mut signs = 0;
+    let mut has_period_or_e = false;
+    if s == "inf" || s == "-inf" || s == "nan" {
+        has_period_or_e = true;
+    } else {
+        for (i, &c) in b.iter().enumerate() {
+            if c == b'.' {
+                has_period_or_e = true;
+                periods += 1;
+                if periods > 1 {
+                    number_like = false;
+                }
+            }
+            if !hex_active && (c == b'e' || c == b'E') {
+                has_period_or_e = true;
+            }
+            if preamble && (c == b'x' || c == b'X') {
+                hex_active = true;
+                hex_start = i;
+                continue;
+            }
+            if preamble && (c == b'0' || c == b'+' || c == b'-') {
+                if c == b'+' || c == b'-' {
+                    signs += 1;
+                    if signs > 1 {
+                        number_like = false;
+                    }
+                }
+                continue;
+            }
+            preamble = false;
+            let ok = c.is_ascii_digit()
+                || matches!(c, b'.' | b'e' | b'E' | b'+' | b'-')
+                || (hex_active && c.is_ascii_hexdigit());
+            if !ok {
+                number_like = false;
+                break;
+            }
+        }
+        if hex_active && s.len() as isize - (hex_start as isize + 1) > 8 {
+            number_like = false;
+        }
+    }
+    let starts_numeric = ch.is_ascii_digit() || matches!(ch, b'+' | b'-' | b'.' | b'i' | b'n');
+    if number_like && starts_numeric && (ch != b'.' || s.len() > 1) {
+        if !has_period_or_e {
+            let x = strtoll(s);
+            return Ok(match i32::try_from(x) {
+                Ok(v) => Value::Int32(v),
+                Err(_) => Value::Int64(x),
+            });
+        }
+        return Ok(Value::Float64(strtod(s)));
+    }
+    match ch {
+        b'(' => Ok(Value::List(parse_depth(&s[1..s.len() - 1], depth + 1)?)),
+        b'[' => {
+            let inner = if s.len() >= 2 { &s[1..s.len() - 1] } else { "" };
+            Ok(Value::Vocab(Vocab::new(inner)))
+        }
+        b'{' => {
+            let inner = parse_depth(&s[1..s.len() - 1], depth + 1)?;
+            Ok(Value::Blob(inner.iter().map(|v| v.as_i64().unwrap_or(0) as u8).collect()))
+        }
+        _ => {
+            let quoted = ch == b'"';
+            let text = unquote(s);
+            if !quoted && text == "true" {
+                Ok(Value::Vocab(Vocab::TRUE))
+            } else if !quoted && text == "false" {
+                Ok(Value::Vocab(Vocab::FALSE))
+            } else {
+                Ok(Value::String(text))
+            }
+        }
+    }
+}
+
+/// YARP's `StoreString::fromStringNested`: drops surrounding quotes and resolves escapes.
+fn unquote(src: &str) -> String {
+    let chars: Vec<char> = src.chars().collect();
+    let len = chars.len();
+    let skip = chars.first() == Some(&'"');
+    let mut x = String::with_capacity(len);
+    let mut back = false;
+    for (i, &ch) in chars.iter().enumerate() {
+        if skip && (i == 0 || i == len - 1) {
+            continue;
+        }
+        if ch == '\\' {
+            if !back {
+                back = true;
+            } else {
+                x.push('\\');
+                back = false;
+            }
+        } else {
+            if back {
+                x.push(match ch {
+                    'n' => '\n',
+                    'r' => '\r',
+                    '0' => '\0',
+                    c => c,
+                });
+            } else {
+                x.push(ch);
+            }
+            back = false;
+        }
+    }
+    x
+}
+
+/// C `strtoll(s, nullptr, 0)`: optional sign, `0x` hex, leading-`0` octal, stops at the first
+/// invalid digit, saturates on overflow.
+fn strtoll(s: &str) -> i64 {
+    let b = s.trim_start().as_bytes();
+    let mut i = 0;
+    let neg = match b.first() {
+        Some(b'-') => {
+            i += 1;
+            true
+        }
+        Some(b'+') => {
+            i += 1;
+            false
+        }
+        _ => false,
+    };
+    let mut base = 10u32;
+    if b.len() > i + 1 && b[i] == b'0' && (b[i + 1] == b'x' || b[i + 1] == b'X') {
+        if b.len() > i + 2 && (b[i + 2] as char).is_ascii_hexdigit() {
+            base = 16;
+            i += 2;
+        }
+    } else if b.get(i) == Some(&b'0') {
+        base = 8;
+    }
+    let mut acc: i128 = 0;
+    let mut overflow = false;
+    while let Some(&c) = b.get(i) {
+        let Some(d) = (c as char).to_digit(base) else { break };
+        acc = acc * base as i128 + d as i128;
+        if acc > i64::MAX as i128 + 1 {
+            overflow = true;
+        }
+        i += 1;
+    }
+    if overflow {
+        return if neg { i64::MIN } else { i64::MAX };
+    }
+    let v = if neg { -acc } else { acc };
+    v.clamp(i64::MIN as i128, i64::MAX as i128) as i64
+}
+
+/// C `strtod` on a token: the longest numeric prefix (so `1.5e` reads as 1.5).
+fn strtod(s: &str) -> f64 {
+    match s {
+        "inf" => return f64::INFINITY,
+        "-inf" => return f64::NEG_INFINITY,
+        "nan" => return f64::NAN,
+        _ => {}
+    }
+    let mut end = s.len();
+    while end > 0 {
+        if let Ok(x) = s[..end].parse::<f64>() {
+            return x;
+        }
+        end -= 1;
+    }
+    0.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn floats_print_like_glibc_percent_21g() {
+        // Expected strings from C printf("%.21g") plus YARP's ".0" rule.
+        assert_eq!(format_float(2.5), "2.5");
+        assert_eq!(format_float(0.0), "0.0");
+        assert_eq!(format_float(-0.0), "-0.0");
+        assert_eq!(format_float(1.0), "1.0");
+        assert_eq!(format_float(100000.0), "100000.0");
+        assert_eq!(format_float(1797243886.13257884979), "1797243886.13257884979");
+        assert_eq!(format_float(0.1), "0.100000000000000005551");
+        assert_eq!(format_float(1e21), "1e+21");
+        assert_eq!(format_float(1e-5), "1.0000000000000000818e-05");
+        assert_eq!(format_float(0.0001), "0.000100000000000000004792");
+        assert_eq!(format_float(f32::MAX as f64), "3.40282346638528859812e+38");
+        assert_eq!(format_float(1.2345678901234569e23), "1.23456789012345685803e+23");
+        assert_eq!(format_float(1e20), "100000000000000000000.0");
+        assert_eq!(format_float(-1.5e-300), "-1.50000000000000012048e-300");
+        assert_eq!(format_float(5e-324), "4.94065645841246544177e-324");
+        assert_eq!(format_float(f64::INFINITY), "inf");
+        assert_eq!(format_float(f64::NEG_INFINITY), "-inf");
+        assert_eq!(format_float(f64::NAN), "nan");
+    }
+
+    #[test]
+    fn integers_follow_strtoll_base_zero() {
+        assert_eq!(strtoll("42"), 42);
+        assert_eq!(strtoll("-0x10"), -16);
+        assert_eq!(strtoll("010"), 8);
+        assert_eq!(strtoll("99999999999999999999"), i64::MAX);
+    }
+}

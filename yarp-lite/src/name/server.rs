@@ -1,0 +1,369 @@
+//! `yarp-lite server`: a name server speaking YARP's protocol, so real YARP tools and ports
+//! can use it (and ours can use a real `yarpserver`).
+//!
+//! Unlike `yarpserver`, registering a name that a live port owns is refused, and `gc`
+//! (`yarp-lite name clean`) removes registrations whose port no longer listens.
+
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use super::client::{is_alive, Contact};
+use crate::port::input::{self, BoxFuture, Delivery, Handler, InputInfo, Reply};
+use crate::{Bottle, Value};
+
+#[derive(Clone, Debug)]
+struct Entry {
+    contact: Contact,
+    props: BTreeMap<String, Vec<String>>,
+}
+
+struct State {
+    /// Registrations in the order they were made (what `list` prints).
+    entries: Vec<Entry>,
+    next_mcast: u32,
+    next_tmp: u32,
+}
+
+/// A running name server.
+pub struct NameServer {
+    addr: SocketAddr,
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    state: Mutex<State>,
+    host: String,
+    port: u16,
+    closed: AtomicBool,
+    inputs: Mutex<Vec<u64>>,
+    next_id: AtomicU64,
+    shutdown: tokio::sync::Notify,
+    /// Refuse names owned by live ports (YARP would silently steal them).
+    exclusive: bool,
+}
+
+impl NameServer {
+    /// Starts a name server listening on `addr`; `host` is the address it registers itself
+    /// under (what clients get for `/root`).
+    pub async fn start(addr: SocketAddr, host: Option<String>) -> std::io::Result<NameServer> {
+        let listener = tokio::net::TcpListener::bind(addr).await?;
+        let local = listener.local_addr()?;
+        let host = host.unwrap_or_else(|| if local.ip().is_unspecified() { "127.0.0.1".into() } else { local.ip().to_string() });
+        let inner = Arc::new(Inner {
+            state: Mutex::new(State { entries: Vec::new(), next_mcast: 3, next_tmp: 1 }),
+            host: host.clone(),
+            port: local.port(),
+            closed: AtomicBool::new(false),
+            inputs: Mutex::new(Vec::new()),
+            next_id: AtomicU64::new(1),
+            shutdown: tokio::sync::Notify::new(),
+            exclusive: true,
+        });
+        {
+            let mut st = inner.state.lock().unwrap();
+            st.entries.push(Entry {
+                contact: Contact { name: "/root".into(), host: host.clone(), port: local.port(), carrier: "tcp".into() },
+                props: BTreeMap::new(),
+            });
+            st.entries.push(Entry {
+                contact: Contact { name: "fallback".into(), host: "224.2.1.1".into(), port: local.port(), carrier: "mcast".into() },
+                props: BTreeMap::new(),
+            });
+        }
+        let i2 = inner.clone();
+        tokio::spawn(async move {
+            loop {
+                let accepted = tokio::select! {
+                    a = listener.accept() => a,
+                    _ = i2.shutdown.notified() => return,
+                };
+                match accepted {
+                    Ok((s, _)) => {
+                        tokio::spawn(input::serve(s, i2.clone()));
+                    }
+                    Err(e) => {
+                        tracing::warn!("name server accept: {e}");
+                        tokio::time::sleep(Duration::from_millis(10)).await;
+                    }
+                }
+            }
+        });
+        Ok(NameServer { addr: local, inner })
+    }
+
+    /// Where it listens.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Stops accepting connections.
+    pub fn stop(&self) {
+        self.inner.closed.store(true, Ordering::SeqCst);
+        self.inner.shutdown.notify_waiters();
+    }
+
+    /// Executes one command line (`register /x`, `query /x`, `bot list`, ...) and returns the
+    /// reply text exactly as it goes on the wire.
+    pub fn execute(&self, line: &str) -> String {
+        match self.inner.execute(line, None) {
+            Answer::Text(t) => t,
+            Answer::Bottle(b) => b.to_text() + "\r\n",
+        }
+    }
+}
+
+impl Drop for NameServer {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+enum Answer {
+    Text(String),
+    Bottle(Bottle),
+}
+
+const END: &str = "*** end of message\r\n";
+
+fn reg_line(c: &Contact) -> String {
+    format!("registration name {} ip {} port {} type {}\r\n", c.name, c.host, c.port, c.carrier)
+}
+
+fn reg_bottle(c: &Contact) -> Bottle {
+    let pair = |k: &str, v: Value| Value::List(Bottle::new().with(k).with(v));
+    Bottle::new()
+        .with("port")
+        .with(pair("name", c.name.clone().into()))
+        .with(pair("ip", c.host.clone().into()))
+        .with(pair("port_number", Value::Int32(c.port as i32)))
+        .with(pair("carrier", c.carrier.clone().into()))
+}
+
+impl Inner {
+    fn execute(&self, line: &str, peer: Option<SocketAddr>) -> Answer {
+        let words: Vec<String> = Bottle::from_text(line)
+            .map(|b| b.iter().map(|v| v.as_word().unwrap_or_else(|| v.to_text())).collect())
+            .unwrap_or_else(|_| line.split_whitespace().map(str::to_owned).collect());
+        let mut w: Vec<&str> = words.iter().map(String::as_str).collect();
+        if w.first() == Some(&"NAME_SERVER") {
+            w.remove(0);
+        }
+        let bot = w.first() == Some(&"bot");
+        if bot {
+            w.remove(0);
+        }
+        let cmd = w.first().copied().unwrap_or("help");
+        let arg = |i: usize| w.get(i).copied();
+        let mut st = self.state.lock().unwrap();
+        match cmd {
+            "register" => {
+                let mut name = arg(1).unwrap_or("...").to_string();
+                let carrier = arg(2).filter(|s| *s != "...").unwrap_or("tcp").to_string();
+                let host = arg(3).filter(|s| *s != "...").map(str::to_owned).unwrap_or_else(|| {
+                    if carrier == "mcast" {
+                        String::new()
+                    } else {
+                        peer.map(|p| p.ip().to_string()).unwrap_or_else(|| self.host.clone())
+                    }
+                });
+                let port_req: Option<u16> = arg(4).and_then(|p| p.parse().ok());
+                if name == "..." {
+                    name = format!("/tmp/port/{}", st.next_tmp);
+                    st.next_tmp += 1;
+                }
+                if !name.starts_with('/') {
+                    return Answer::Text(format!("*** error: port names start with '/': {name}\r\n{END}"));
+                }
+                if let Some(i) = st.entries.iter().position(|e| e.contact.name == name) {
+                    let old = st.entries[i].contact.clone();
+                    let same = Some(old.port) == port_req && old.host == host;
+                    if self.exclusive && !same && old.carrier != "mcast" {
+                        drop(st);
+                        let alive = is_alive(&old, Duration::from_millis(300));
+                        st = self.state.lock().unwrap();
+                        if alive {
+                            return Answer::Text(format!(
+                                "*** error: name {name} is in use by a live port at {}\r\n{END}",
+                                old.uri()
+                            ));
+                        }
+                    }
+                    st.entries.retain(|e| e.contact.name != name);
+                }
+                let (host, port) = if carrier == "mcast" {
+                    let n = st.next_mcast;
+                    st.next_mcast += 1;
+                    (format!("224.1.{}.{}", 1 + n / 255, n % 255), self.alloc_port(&st))
+                } else {
+                    (host, port_req.unwrap_or_else(|| self.alloc_port(&st)))
+                };
+                let c = Contact { name, host, port, carrier };
+                st.entries.push(Entry { contact: c.clone(), props: BTreeMap::new() });
+                if bot {
+                    Answer::Bottle(reg_bottle(&c))
+                } else {
+                    Answer::Text(reg_line(&c) + END)
+                }
+            }
+            "unregister" => {
+                let name = arg(1).unwrap_or("");
+                // Unregistering a port also removes what it owns (mcast groups).
+                let owned: Vec<String> = st
+                    .entries
+                    .iter()
+                    .find(|e| e.contact.name == name)
+                    .and_then(|e| e.props.get("owns").cloned())
+                    .unwrap_or_default();
+                st.entries.retain(|e| e.contact.name != name && !owned.contains(&e.contact.name));
+                if bot {
+                    Answer::Bottle(Bottle::new())
+                } else {
+                    Answer::Text(END.into())
+                }
+            }
+            "query" => {
+                let e = st.entries.iter().find(|e| Some(e.contact.name.as_str()) == arg(1));
+                match (e, bot) {
+                    (Some(e), true) => Answer::Bottle(reg_bottle(&e.contact)),
+                    (None, true) => Answer::Bottle(Bottle::new()),
+                    (Some(e), false) => Answer::Text(reg_line(&e.contact) + END),
+                    (None, false) => Answer::Text(END.into()),
+                }
+            }
+            "list" => {
+                let prefix = arg(1).unwrap_or("");
+                let sel: Vec<&Entry> = st.entries.iter().filter(|e| e.contact.name.starts_with(prefix)).collect();
+                if bot {
+                    let mut b = Bottle::new().with("ports");
+                    for e in sel {
+                        b.push(Value::List(reg_bottle(&e.contact)));
+                    }
+                    Answer::Bottle(b)
+                } else {
+                    let mut s: String = sel.iter().map(|e| reg_line(&e.contact)).collect();
+                    s.push_str(END);
+                    Answer::Text(s)
+                }
+            }
+            "set" | "get" | "check" => {
+                let name = arg(1).unwrap_or("").to_string();
+                let key = arg(2).unwrap_or("").to_string();
+                let Some(e) = st.entries.iter_mut().find(|e| e.contact.name == name) else {
+                    return if bot { Answer::Bottle(Bottle::new()) } else { Answer::Text(END.into()) };
+                };
+                if cmd == "set" {
+                    let mut vals: Vec<String> = w.iter().skip(3).map(|s| s.to_string()).collect();
+                    vals.sort();
+                    e.props.insert(key.clone(), vals);
+                }
+                let vals = e.props.get(&key).cloned().unwrap_or_default();
+                if cmd == "check" {
+                    let v = arg(3).unwrap_or("");
+                    let present = vals.iter().any(|x| x == v);
+                    return Answer::Text(format!("port {name} property {key} value {v} present {present}\r\n{END}"));
+                }
+                if bot {
+                    Answer::Bottle(vals.into_iter().map(Value::String).collect())
+                } else {
+                    Answer::Text(format!("port {name} property {key} = {}\r\n{END}", vals.join(" ")))
+                }
+            }
+            "route" => {
+                let from = arg(1).unwrap_or("");
+                let to = arg(2).unwrap_or("");
+                let car = st.entries.iter().find(|e| e.contact.name == to).map(|e| e.contact.carrier.clone()).unwrap_or("tcp".into());
+                Answer::Text(format!("port {from} route {to} = {car}:/{to}\r\n{END}"))
+            }
+            "announce" => Answer::Text("[ok]\r\n".into()),
+            "gc" => {
+                let candidates: Vec<Contact> = st
+                    .entries
+                    .iter()
+                    .map(|e| e.contact.clone())
+                    .filter(|c| c.name != "/root" && c.carrier != "mcast" && c.name != "fallback")
+                    .collect();
+                drop(st);
+                let dead: Vec<String> =
+                    candidates.into_iter().filter(|c| !is_alive(c, Duration::from_millis(300))).map(|c| c.name).collect();
+                let mut st = self.state.lock().unwrap();
+                st.entries.retain(|e| !dead.contains(&e.contact.name));
+                let mut s: String = dead.iter().map(|n| format!("removed {n}\r\n")).collect();
+                s.push_str("garbage collection done.\r\n");
+                s.push_str(END);
+                Answer::Text(s)
+            }
+            _ => Answer::Text(format!(
+                "Here are some ways to use the name server:\r\n\
+                 +   register $portname\r\n+   register $portname $carrier $ipAddress $portNumber\r\n\
+                 +   query $portname\r\n+   unregister $portname\r\n+   list [$prefix]\r\n\
+                 +   set $portname $property $value\r\n+   get $portname $property\r\n\
+                 +   check $portname $property $value\r\n+   route $port1 $port2\r\n+   gc\r\n\
+                 +   bot $command   (Bottle replies)\r\n{END}"
+            )),
+        }
+    }
+
+    fn alloc_port(&self, st: &State) -> u16 {
+        let mut p = self.port.saturating_add(2);
+        while st.entries.iter().any(|e| e.contact.port == p && e.contact.carrier != "mcast") {
+            p = p.saturating_add(1);
+        }
+        p
+    }
+}
+
+impl Handler for Inner {
+    fn local_port(&self) -> u16 {
+        self.port
+    }
+    fn limits(&self) -> usize {
+        1 << 20
+    }
+    fn on_open(&self, _info: &InputInfo) -> u64 {
+        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+        self.inputs.lock().unwrap().push(id);
+        id
+    }
+    fn on_close(&self, id: u64) {
+        self.inputs.lock().unwrap().retain(|i| *i != id);
+    }
+    fn input_alive(&self, _id: u64) -> bool {
+        !self.closed.load(Ordering::Relaxed)
+    }
+    fn on_data(&self, _id: u64, _reply: bool, _env: Option<&str>, data: &[u8]) -> Delivery {
+        let line = match Bottle::decode(data) {
+            Ok(b) => b.iter().map(|v| v.as_word().unwrap_or_else(|| v.to_text())).collect::<Vec<_>>().join(" "),
+            Err(_) => return Delivery::Reply(Reply::Bottle(Bottle::new().with(crate::vocab("fail")))),
+        };
+        // Old-style answers are raw text even on binary connections (as yarpserver does);
+        // `bot` commands get proper Bottles.
+        match self.execute(&line, None) {
+            Answer::Text(t) => Delivery::Reply(Reply::Raw(t.into_bytes())),
+            Answer::Bottle(b) => Delivery::Reply(Reply::Bottle(b)),
+        }
+    }
+    fn on_admin(self: Arc<Self>, _id: u64, cmd: Bottle) -> BoxFuture<Bottle> {
+        Box::pin(async move {
+            match cmd.get(0).and_then(Value::as_word).as_deref() {
+                Some("ver") => Bottle::new().with(crate::vocab("ver")).with(1).with(2).with(3),
+                Some("list") => Bottle::new(),
+                _ => Bottle::new().with(crate::vocab("fail")).with("send [help] for list of valid commands"),
+            }
+        })
+    }
+    fn on_name_ser(self: Arc<Self>, line: String, peer: SocketAddr) -> Option<BoxFuture<String>> {
+        Some(Box::pin(async move {
+            // Commands that probe liveness block briefly: keep them off the async threads.
+            let me = self.clone();
+            tokio::task::spawn_blocking(move || match me.execute(&line, Some(peer)) {
+                Answer::Text(t) => t,
+                Answer::Bottle(b) => b.to_text() + "\r\n",
+            })
+            .await
+            .unwrap_or_default()
+        }))
+    }
+}

@@ -1,0 +1,853 @@
+//! Ports: named endpoints that stream Bottles to each other over TCP, YARP style.
+//!
+//! A [`Port`] listens for input connections (from any number of writers) and owns output
+//! connections (to any number of readers). Writes never block the caller beyond the bound set
+//! by its [`OutputPolicy`]; reads take from a queue with an explicit [`InputPolicy`]; every drop
+//! is counted in [`PortStats`]. Dropping the port unregisters its name and closes its
+//! connections.
+
+mod admin;
+pub(crate) mod input;
+mod output;
+pub mod rpc;
+pub mod typed;
+
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex, Weak};
+use std::time::{Duration, Instant};
+
+use tokio::sync::{oneshot, Notify};
+
+use crate::name::{Contact, NameClient, NameError};
+use crate::wire::{Carrier, Command};
+use crate::Bottle;
+use input::{Delivery, Handler, InputInfo, Reply};
+use output::Output;
+
+pub use input::Reply as RawReply;
+
+/// Errors of port operations.
+#[derive(Debug, thiserror::Error)]
+pub enum PortError {
+    /// Name server trouble.
+    #[error(transparent)]
+    Name(#[from] NameError),
+    /// Socket trouble.
+    #[error("{context}: {source}")]
+    Io {
+        /// What was being done.
+        context: String,
+        /// The socket error.
+        source: std::io::Error,
+    },
+    /// The target of a connection is not registered.
+    #[error("no port named {0} is registered")]
+    NoSuchPort(String),
+    /// The carrier cannot be used for this.
+    #[error("carrier {0} is not supported for this connection (use tcp, fast_tcp, text or text_ack)")]
+    UnsupportedCarrier(String),
+    /// Timed out.
+    #[error("{0} timed out after {1:?}")]
+    Timeout(&'static str, Duration),
+    /// The port has been closed.
+    #[error("the port is closed")]
+    Closed,
+    /// A blocking call from async code.
+    #[error(transparent)]
+    BlockingInAsync(#[from] crate::runtime::BlockingInAsync),
+    /// A message could not be encoded or decoded.
+    #[error(transparent)]
+    Serde(#[from] crate::serde::SerdeError),
+    /// A received message is not a valid Bottle.
+    #[error(transparent)]
+    Decode(#[from] crate::DecodeError),
+    /// The peer answered something unexpected.
+    #[error("protocol error: {0}")]
+    Protocol(String),
+    /// The request got no reply (the target is a plain reader, or closed the connection).
+    #[error("no reply from {0}")]
+    NoReply(String),
+}
+
+/// What a reading port keeps when messages arrive faster than they are read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InputPolicy {
+    /// Keep only the newest message (what a controller wants from a state stream).
+    Latest,
+    /// Keep up to this many, dropping the oldest when full (drops are counted).
+    Fifo(usize),
+    /// Keep up to this many and stop reading the sockets when full, so that writers feel
+    /// back-pressure: nothing is dropped here.
+    Lossless(usize),
+}
+
+/// What a writing port does when a connection cannot keep up.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct OutputPolicy {
+    /// Messages queued per connection before the policy applies.
+    pub capacity: usize,
+    /// How long `write` may wait for room; after that (or at once when zero) the oldest
+    /// queued message of that connection is dropped and counted.
+    pub max_wait: Duration,
+}
+
+impl OutputPolicy {
+    /// Never wait: a full queue drops its oldest message (the default; a control loop's
+    /// write costs a queue push, whatever the readers do).
+    pub const fn non_blocking(capacity: usize) -> Self {
+        OutputPolicy { capacity, max_wait: Duration::ZERO }
+    }
+}
+
+/// Options of a port.
+#[derive(Clone, Debug)]
+pub struct PortOptions {
+    /// Input queue policy.
+    pub input: InputPolicy,
+    /// Output queue policy.
+    pub output: OutputPolicy,
+    /// Largest message accepted from the network, in bytes.
+    pub max_message: usize,
+    /// Local address to listen on (default all interfaces, any free TCP port).
+    pub listen: SocketAddr,
+    /// Answer `d` (reply-wanted) messages through [`Port::read`]'s [`Message::reply`]
+    /// (an RPC server) instead of ignoring the reply request (a plain reader).
+    pub rpc_server: bool,
+}
+
+impl Default for PortOptions {
+    fn default() -> Self {
+        PortOptions {
+            input: InputPolicy::Fifo(100),
+            output: OutputPolicy::non_blocking(64),
+            max_message: 64 << 20,
+            listen: "0.0.0.0:0".parse().unwrap(),
+            rpc_server: false,
+        }
+    }
+}
+
+/// Counters of a port; every dropped message is counted here.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PortStats {
+    /// Messages written (once per `write`, whatever the number of connections).
+    pub written: u64,
+    /// Messages dropped from output queues (slow or dead readers).
+    pub output_dropped: u64,
+    /// Messages received.
+    pub received: u64,
+    /// Messages dropped from the input queue (policy `Latest` or `Fifo` overflow).
+    pub input_dropped: u64,
+    /// Open input connections.
+    pub inputs: usize,
+    /// Output connections.
+    pub outputs: usize,
+}
+
+/// A received message: Bottle bytes, with its envelope and sender read atomically with it.
+#[derive(Debug)]
+pub struct Message {
+    /// The encoded Bottle.
+    pub data: Vec<u8>,
+    /// The envelope text (YARP `Stamp`: `"count time"`), if the sender attached one.
+    pub envelope: Option<String>,
+    /// Sender port name.
+    pub from: Arc<str>,
+    reply: Option<oneshot::Sender<Reply>>,
+}
+
+impl Message {
+    /// Decodes the Bottle.
+    pub fn bottle(&self) -> Result<Bottle, crate::DecodeError> {
+        Bottle::decode(&self.data)
+    }
+
+    /// Decodes a typed message.
+    pub fn decode<'a, T: serde::Deserialize<'a>>(&'a self) -> Result<T, crate::serde::SerdeError> {
+        crate::serde::from_bytes(&self.data)
+    }
+
+    /// The envelope as a YARP `Stamp` (count, time), when it is one.
+    pub fn stamp(&self) -> Option<(i32, f64)> {
+        let e = self.envelope.as_deref()?;
+        let mut it = e.split_whitespace();
+        Some((it.next()?.parse().ok()?, it.next()?.parse().ok()?))
+    }
+
+    /// True when the sender waits for a reply.
+    pub fn wants_reply(&self) -> bool {
+        self.reply.is_some()
+    }
+
+    /// Sends the reply (RPC servers). Without a call, dropping the message replies with an
+    /// empty Bottle so that the client never hangs.
+    pub fn reply(mut self, b: &Bottle) {
+        if let Some(tx) = self.reply.take() {
+            let _ = tx.send(Reply::Bottle(b.clone()));
+        }
+    }
+
+    /// Sends an already-encoded reply.
+    pub fn reply_encoded(mut self, bytes: Vec<u8>) {
+        if let Some(tx) = self.reply.take() {
+            let _ = tx.send(Reply::Encoded(bytes));
+        }
+    }
+}
+
+/// A callback that answers requests inline on the connection task (fastest RPC path).
+pub type RequestHandler = dyn Fn(&[u8], &mut Vec<u8>) + Send + Sync;
+
+struct InputConn {
+    info: InputInfo,
+    alive: Arc<AtomicBool>,
+}
+
+struct Queue {
+    q: Mutex<VecDeque<Message>>,
+    cond: Condvar,
+    data: Notify,
+    space: Arc<Notify>,
+}
+
+pub(crate) struct Core {
+    name: String,
+    contact: Mutex<Contact>,
+    opts: PortOptions,
+    net: Network,
+    closed: AtomicBool,
+    inputs: Mutex<Vec<(u64, InputConn)>>,
+    next_id: AtomicU64,
+    outputs: Mutex<Vec<Arc<Output>>>,
+    queue: Queue,
+    handler: Mutex<Option<Arc<RequestHandler>>>,
+    written: AtomicU64,
+    output_dropped: Arc<AtomicU64>,
+    received: AtomicU64,
+    input_dropped: AtomicU64,
+    frames: Mutex<output::FramePool>,
+    local_port: u16,
+    shutdown: Notify,
+}
+
+impl Handler for Core {
+    fn local_port(&self) -> u16 {
+        self.local_port
+    }
+    fn limits(&self) -> usize {
+        self.opts.max_message
+    }
+    fn on_open(&self, info: &InputInfo) -> u64 {
+        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+        tracing::debug!(port = %self.name, from = %info.from, carrier = info.carrier.name(), "input connected");
+        self.inputs
+            .lock()
+            .unwrap()
+            .push((id, InputConn { info: info.clone(), alive: Arc::new(AtomicBool::new(true)) }));
+        id
+    }
+    fn on_close(&self, id: u64) {
+        self.inputs.lock().unwrap().retain(|(i, _)| *i != id);
+    }
+    fn input_alive(&self, id: u64) -> bool {
+        if self.closed.load(Ordering::Relaxed) {
+            return false;
+        }
+        self.inputs.lock().unwrap().iter().any(|(i, c)| *i == id && c.alive.load(Ordering::Relaxed))
+    }
+    fn on_data(&self, id: u64, reply: bool, envelope: Option<&str>, data: &[u8]) -> Delivery {
+        if let Some(h) = self.handler.lock().unwrap().clone() {
+            self.received.fetch_add(1, Ordering::Relaxed);
+            let mut out = Vec::with_capacity(256);
+            h(data, &mut out);
+            return if reply { Delivery::Reply(Reply::Encoded(out)) } else { Delivery::Done };
+        }
+        let mut q = self.queue.q.lock().unwrap();
+        let cap = match self.opts.input {
+            InputPolicy::Latest => 1,
+            InputPolicy::Fifo(n) | InputPolicy::Lossless(n) => n.max(1),
+        };
+        if q.len() >= cap {
+            if let InputPolicy::Lossless(_) = self.opts.input {
+                return Delivery::Full(self.queue.space.clone());
+            }
+            q.pop_front();
+            self.input_dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        let from: Arc<str> = {
+            let inputs = self.inputs.lock().unwrap();
+            inputs.iter().find(|(i, _)| *i == id).map(|(_, c)| Arc::from(c.info.from.as_str())).unwrap_or_else(|| Arc::from("?"))
+        };
+        let (tx, rx) = if reply && self.opts.rpc_server {
+            let (tx, rx) = oneshot::channel();
+            (Some(tx), Some(rx))
+        } else {
+            (None, None)
+        };
+        q.push_back(Message { data: data.to_vec(), envelope: envelope.map(str::to_owned), from, reply: tx });
+        self.received.fetch_add(1, Ordering::Relaxed);
+        drop(q);
+        self.queue.cond.notify_one();
+        self.queue.data.notify_one();
+        match rx {
+            Some(rx) => Delivery::Later(rx),
+            None => Delivery::Done,
+        }
+    }
+    fn on_admin(self: Arc<Self>, id: u64, cmd: Bottle) -> input::BoxFuture<Bottle> {
+        Box::pin(async move { admin::handle(&self, id, cmd).await })
+    }
+}
+
+impl Core {
+    fn stats(&self) -> PortStats {
+        PortStats {
+            written: self.written.load(Ordering::Relaxed),
+            output_dropped: self.output_dropped.load(Ordering::Relaxed),
+            received: self.received.load(Ordering::Relaxed),
+            input_dropped: self.input_dropped.load(Ordering::Relaxed),
+            inputs: self.inputs.lock().unwrap().len(),
+            outputs: self.outputs.lock().unwrap().len(),
+        }
+    }
+
+    /// Opens an output connection to `target` (a registered port name) with `carrier`.
+    pub(crate) async fn add_output(self: &Arc<Self>, target: &str, carrier: Carrier) -> Result<(), PortError> {
+        if !carrier.can_send() {
+            return Err(PortError::UnsupportedCarrier(carrier.name().into()));
+        }
+        if self.outputs.lock().unwrap().iter().any(|o| o.target == target && !o.is_closed()) {
+            return Ok(());
+        }
+        let contact = self.net.lookup(target).await?.ok_or_else(|| PortError::NoSuchPort(target.to_string()))?;
+        let out = Output::connect(self, contact, carrier).await?;
+        self.outputs.lock().unwrap().push(out);
+        Ok(())
+    }
+
+    pub(crate) fn remove_output(&self, target: &str) -> bool {
+        let mut outs = self.outputs.lock().unwrap();
+        let before = outs.len();
+        outs.retain(|o| {
+            if o.target == target {
+                o.close();
+                false
+            } else {
+                true
+            }
+        });
+        before != outs.len()
+    }
+
+    pub(crate) fn remove_input(&self, from: &str) -> bool {
+        let inputs = self.inputs.lock().unwrap();
+        let mut found = false;
+        for (_, c) in inputs.iter() {
+            if c.info.from == from {
+                c.alive.store(false, Ordering::Relaxed);
+                found = true;
+            }
+        }
+        found
+    }
+
+    fn write_frame(&self, cmd: &Command, payload: &[u8]) {
+        self.written.fetch_add(1, Ordering::Relaxed);
+        let outs = self.outputs.lock().unwrap();
+        if outs.is_empty() {
+            return;
+        }
+        let frame = self.frames.lock().unwrap().encode(cmd, payload);
+        for o in outs.iter() {
+            o.push(frame.clone(), &self.opts.output);
+        }
+    }
+
+    fn close(&self) {
+        if self.closed.swap(true, Ordering::SeqCst) {
+            return;
+        }
+        for o in self.outputs.lock().unwrap().drain(..) {
+            o.close();
+        }
+        for (_, c) in self.inputs.lock().unwrap().iter() {
+            c.alive.store(false, Ordering::Relaxed);
+        }
+        self.shutdown.notify_waiters();
+        self.queue.cond.notify_all();
+        self.queue.data.notify_waiters();
+        self.net.forget(&self.name);
+        if let Some(nc) = self.net.client() {
+            // Only remove the name if it still points at us (a restarted peer may own it).
+            let me = self.contact.lock().unwrap().clone();
+            match nc.query(&self.name) {
+                Ok(Some(c)) if c.port == me.port => {
+                    let _ = nc.unregister(&self.name);
+                }
+                _ => {}
+            }
+        }
+    }
+}
+
+/// The network a port lives on: which name server, with which timeouts.
+#[derive(Clone)]
+pub struct Network {
+    inner: Arc<NetInner>,
+}
+
+struct NetInner {
+    client: Option<NameClient>,
+    ports: Mutex<Vec<Weak<Core>>>,
+    watchdog: AtomicBool,
+    reregister_period: Duration,
+}
+
+impl std::fmt::Debug for Network {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Network").field("name_server", &self.inner.client.as_ref().map(|c| c.addr())).finish()
+    }
+}
+
+static DEFAULT_NET: std::sync::OnceLock<Mutex<Option<Network>>> = std::sync::OnceLock::new();
+
+impl Network {
+    /// A network whose name server is at `addr`.
+    pub fn with_name_server(addr: SocketAddr) -> Network {
+        Network::from_client(Some(NameClient::new(addr, Duration::from_secs(2))))
+    }
+
+    /// A network with the name server of `yarp.conf` (see [`crate::name::NameServerConfig`]).
+    pub fn from_config() -> Result<Network, NameError> {
+        Ok(Network::from_client(Some(NameClient::from_config()?)))
+    }
+
+    /// The process-wide network from `yarp.conf`, created on first use.
+    pub fn default_network() -> Result<Network, NameError> {
+        let cell = DEFAULT_NET.get_or_init(|| Mutex::new(None));
+        let mut g = cell.lock().unwrap();
+        if let Some(n) = g.as_ref() {
+            return Ok(n.clone());
+        }
+        let n = Network::from_config()?;
+        *g = Some(n.clone());
+        Ok(n)
+    }
+
+    fn from_client(client: Option<NameClient>) -> Network {
+        Network {
+            inner: Arc::new(NetInner {
+                client,
+                ports: Mutex::new(Vec::new()),
+                watchdog: AtomicBool::new(false),
+                reregister_period: Duration::from_millis(1000),
+            }),
+        }
+    }
+
+    /// The name server client.
+    pub fn client(&self) -> Option<&NameClient> {
+        self.inner.client.as_ref()
+    }
+
+    fn client_or_err(&self) -> Result<NameClient, PortError> {
+        self.inner
+            .client
+            .clone()
+            .ok_or_else(|| PortError::Name(NameError::BadReply("no name server configured".into())))
+    }
+
+    /// Looks up a port (off the async threads: the name client is blocking and bounded).
+    pub async fn lookup(&self, name: &str) -> Result<Option<Contact>, PortError> {
+        let nc = self.client_or_err()?;
+        let name = name.to_string();
+        let r = crate::runtime::handle().spawn_blocking(move || nc.query(&name)).await;
+        Ok(r.map_err(|e| PortError::Protocol(e.to_string()))??)
+    }
+
+    fn forget(&self, name: &str) {
+        self.inner.ports.lock().unwrap().retain(|w| w.upgrade().map(|c| c.name != name).unwrap_or(false));
+    }
+
+    fn track(&self, core: &Arc<Core>) {
+        self.inner.ports.lock().unwrap().push(Arc::downgrade(core));
+        if !self.inner.watchdog.swap(true, Ordering::SeqCst) {
+            let inner = Arc::downgrade(&self.inner);
+            std::thread::Builder::new()
+                .name("yarp-lite-names".into())
+                .spawn(move || reregister_loop(inner))
+                .expect("spawn name watchdog");
+        }
+    }
+}
+
+/// Re-registers live ports whose registration vanished (e.g. the name server restarted).
+fn reregister_loop(inner: Weak<NetInner>) {
+    loop {
+        let Some(net) = inner.upgrade() else { return };
+        let period = net.reregister_period;
+        let ports: Vec<Arc<Core>> = net.ports.lock().unwrap().iter().filter_map(Weak::upgrade).collect();
+        net.ports.lock().unwrap().retain(|w| w.strong_count() > 0);
+        if let Some(nc) = net.client.clone() {
+            drop(net);
+            for p in ports {
+                if p.closed.load(Ordering::Relaxed) {
+                    continue;
+                }
+                let me = p.contact.lock().unwrap().clone();
+                match nc.query(&p.name) {
+                    Ok(Some(c)) if c.port == me.port => {}
+                    Ok(_) => {
+                        tracing::info!(port = %p.name, "registration missing: registering again");
+                        if let Ok(c) = register(&nc, &p.name, me.port) {
+                            *p.contact.lock().unwrap() = c;
+                        }
+                    }
+                    Err(_) => {} // name server down: try again next period
+                }
+            }
+        } else {
+            drop(net);
+        }
+        std::thread::sleep(period);
+    }
+}
+
+fn register(nc: &NameClient, name: &str, port: u16) -> Result<Contact, NameError> {
+    let c = nc.register_exclusive(name, Some("tcp"), None, Some(port))?;
+    let _ = nc.set(name, "offers", &[Carrier::OFFERS]);
+    let _ = nc.set(name, "accepts", &[Carrier::OFFERS]);
+    let _ = nc.set(name, "process", &[&std::process::id().to_string()]);
+    Ok(c)
+}
+
+/// A YARP port. Cloning gives another handle to the same port; the port closes when the last
+/// handle is dropped (or at [`Port::close`]).
+#[derive(Clone)]
+pub struct Port {
+    core: Arc<PortHandle>,
+}
+
+struct PortHandle(Arc<Core>);
+
+impl Drop for PortHandle {
+    fn drop(&mut self) {
+        self.0.close();
+    }
+}
+
+impl std::fmt::Debug for Port {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Port").field("name", &self.core.0.name).finish()
+    }
+}
+
+impl Port {
+    /// Opens a port on the default network (`yarp.conf`).
+    pub async fn open(name: &str) -> Result<Port, PortError> {
+        Port::open_with(&Network::default_network()?, name, PortOptions::default()).await
+    }
+
+    /// Opens a port: listens, registers the name (refused if a live port owns it).
+    pub async fn open_with(net: &Network, name: &str, opts: PortOptions) -> Result<Port, PortError> {
+        crate::name::check_port_name(name)?;
+        let listener = std::net::TcpListener::bind(opts.listen)
+            .map_err(|e| PortError::Io { context: format!("listen on {}", opts.listen), source: e })?;
+        listener.set_nonblocking(true).map_err(|e| PortError::Io { context: "listener".into(), source: e })?;
+        let local_port = listener.local_addr().map_err(|e| PortError::Io { context: "listener".into(), source: e })?.port();
+        let nc = net.client_or_err()?;
+        let n = name.to_string();
+        let contact = crate::runtime::handle()
+            .spawn_blocking(move || register(&nc, &n, local_port))
+            .await
+            .map_err(|e| PortError::Protocol(e.to_string()))??;
+        let core = Arc::new(Core {
+            name: name.to_string(),
+            contact: Mutex::new(contact),
+            opts,
+            net: net.clone(),
+            closed: AtomicBool::new(false),
+            inputs: Mutex::new(Vec::new()),
+            next_id: AtomicU64::new(1),
+            outputs: Mutex::new(Vec::new()),
+            queue: Queue { q: Mutex::new(VecDeque::new()), cond: Condvar::new(), data: Notify::new(), space: Arc::new(Notify::new()) },
+            handler: Mutex::new(None),
+            written: AtomicU64::new(0),
+            output_dropped: Arc::new(AtomicU64::new(0)),
+            received: AtomicU64::new(0),
+            input_dropped: AtomicU64::new(0),
+            frames: Mutex::new(output::FramePool::default()),
+            local_port,
+            shutdown: Notify::new(),
+        });
+        let weak = Arc::downgrade(&core);
+        let rt = crate::runtime::handle();
+        let listener = {
+            let _guard = rt.enter();
+            tokio::net::TcpListener::from_std(listener).map_err(|e| PortError::Io { context: "listener".into(), source: e })?
+        };
+        rt.spawn(async move {
+            loop {
+                let Some(c) = weak.upgrade() else { return };
+                let accepted = tokio::select! {
+                    a = listener.accept() => a,
+                    _ = c.shutdown.notified() => return,
+                };
+                if c.closed.load(Ordering::Relaxed) {
+                    return;
+                }
+                drop(c);
+                match accepted {
+                    Ok((s, _)) => {
+                        if let Some(c) = weak.upgrade() {
+                            tokio::spawn(input::serve(s, c));
+                        }
+                    }
+                    Err(e) => {
+                        tracing::warn!("accept: {e}");
+                        tokio::time::sleep(Duration::from_millis(10)).await;
+                    }
+                }
+            }
+        });
+        net.track(&core);
+        Ok(Port { core: Arc::new(PortHandle(core)) })
+    }
+
+    /// Blocking [`Port::open`].
+    pub fn open_blocking(name: &str) -> Result<Port, PortError> {
+        crate::runtime::block_on(Port::open(name))?
+    }
+
+    /// Blocking [`Port::open_with`].
+    pub fn open_with_blocking(net: &Network, name: &str, opts: PortOptions) -> Result<Port, PortError> {
+        crate::runtime::block_on(Port::open_with(net, name, opts))?
+    }
+
+    /// The port's name.
+    pub fn name(&self) -> &str {
+        &self.core.0.name
+    }
+
+    /// Where the port is registered.
+    pub fn contact(&self) -> Contact {
+        self.core.0.contact.lock().unwrap().clone()
+    }
+
+    /// Counters (writes, reads, drops, connections).
+    pub fn stats(&self) -> PortStats {
+        self.core.0.stats()
+    }
+
+    /// Names of the ports connected to this one (inputs).
+    pub fn inputs(&self) -> Vec<String> {
+        self.core.0.inputs.lock().unwrap().iter().map(|(_, c)| c.info.from.clone()).collect()
+    }
+
+    /// Names of the ports this one sends to (outputs).
+    pub fn outputs(&self) -> Vec<String> {
+        self.core.0.outputs.lock().unwrap().iter().map(|o| o.target.clone()).collect()
+    }
+
+    /// Sends a Bottle to every output connection. Never blocks beyond the output policy.
+    pub fn write(&self, b: &Bottle) {
+        let mut buf = Vec::new();
+        b.encode_into(&mut buf);
+        self.write_encoded(&buf, None);
+    }
+
+    /// Sends already-encoded Bottle bytes, with an optional envelope (e.g. a Stamp
+    /// `"count time"`, which readers get atomically with the data).
+    pub fn write_encoded(&self, bytes: &[u8], envelope: Option<&str>) {
+        let cmd = Command::Data { reply: false, envelope: envelope.map(str::to_owned) };
+        self.core.0.write_frame(&cmd, bytes);
+    }
+
+    /// Sends with a YARP `Stamp` envelope.
+    pub fn write_stamped(&self, bytes: &[u8], count: i32, time: f64) {
+        let env = format!("{count} {}", format_g15(time));
+        self.write_encoded(bytes, Some(&env));
+    }
+
+    /// Waits for the next message.
+    pub async fn read(&self) -> Result<Message, PortError> {
+        let c = &self.core.0;
+        loop {
+            let notified = c.queue.data.notified();
+            if let Some(m) = c.queue.q.lock().unwrap().pop_front() {
+                c.queue.space.notify_one();
+                return Ok(m);
+            }
+            if c.closed.load(Ordering::Relaxed) {
+                return Err(PortError::Closed);
+            }
+            notified.await;
+        }
+    }
+
+    /// Blocking read: waits up to `timeout` (forever if `None`); `Ok(None)` on timeout.
+    pub fn read_blocking(&self, timeout: Option<Duration>) -> Result<Option<Message>, PortError> {
+        let c = &self.core.0;
+        let deadline = timeout.map(|t| Instant::now() + t);
+        let mut q = c.queue.q.lock().unwrap();
+        loop {
+            if let Some(m) = q.pop_front() {
+                drop(q);
+                c.queue.space.notify_one();
+                return Ok(Some(m));
+            }
+            if c.closed.load(Ordering::Relaxed) {
+                return Err(PortError::Closed);
+            }
+            q = match deadline {
+                None => c.queue.cond.wait(q).unwrap(),
+                Some(d) => {
+                    let now = Instant::now();
+                    if now >= d {
+                        return Ok(None);
+                    }
+                    c.queue.cond.wait_timeout(q, d - now).unwrap().0
+                }
+            };
+        }
+    }
+
+    /// Takes a message if one is queued, without waiting.
+    pub fn try_read(&self) -> Option<Message> {
+        let c = &self.core.0;
+        let m = c.queue.q.lock().unwrap().pop_front();
+        if m.is_some() {
+            c.queue.space.notify_one();
+        }
+        m
+    }
+
+    /// Answers reply-wanted messages inline with `f(request_bytes, reply_bytes)` instead of
+    /// queueing them (the lowest-latency RPC server).
+    pub fn set_request_handler(&self, f: impl Fn(&[u8], &mut Vec<u8>) + Send + Sync + 'static) {
+        *self.core.0.handler.lock().unwrap() = Some(Arc::new(f));
+    }
+
+    /// Connects this port's output to `target` (like `yarp connect <this> <target> <carrier>`).
+    pub async fn connect_to(&self, target: &str, carrier: Carrier) -> Result<(), PortError> {
+        self.core.0.add_output(target, carrier).await
+    }
+
+    /// Blocking [`Port::connect_to`].
+    pub fn connect_to_blocking(&self, target: &str, carrier: Carrier) -> Result<(), PortError> {
+        crate::runtime::block_on(self.connect_to(target, carrier))?
+    }
+
+    /// Removes the output to `target`; true if there was one.
+    pub fn disconnect_from(&self, target: &str) -> bool {
+        self.core.0.remove_output(target)
+    }
+
+    /// Closes the port now: unregisters the name and closes all connections.
+    pub fn close(&self) {
+        self.core.0.close();
+    }
+}
+
+/// `%.15g`, how YARP prints envelope times.
+pub(crate) fn format_g15(x: f64) -> String {
+    if !x.is_finite() {
+        return format!("{x}");
+    }
+    let sci = format!("{:.14e}", x);
+    let epos = sci.find('e').unwrap();
+    let exp: i32 = sci[epos + 1..].parse().unwrap();
+    let strip = |mut s: String| {
+        if s.contains('.') {
+            while s.ends_with('0') {
+                s.pop();
+            }
+            if s.ends_with('.') {
+                s.pop();
+            }
+        }
+        s
+    };
+    if !(-4..15).contains(&exp) {
+        let m = strip(sci[..epos].to_string());
+        format!("{m}e{}{:02}", if exp < 0 { '-' } else { '+' }, exp.abs())
+    } else {
+        strip(format!("{:.*}", (14 - exp) as usize, x))
+    }
+}
+
+/// Connects `from` to `to` through `from`'s admin protocol, as `yarp connect` does: works for
+/// any YARP port (ours or real YARP's).
+pub async fn connect(net: &Network, from: &str, to: &str, carrier: Option<Carrier>) -> Result<String, PortError> {
+    let target = match carrier {
+        Some(c) => format!("{}:/{}", c.name(), to),
+        None => to.to_string(),
+    };
+    let reply = admin_request(net, from, &Bottle::new().with(crate::vocab("add")).with(target.as_str())).await?;
+    admin_result(reply)
+}
+
+/// Disconnects `from` from `to` through `from`'s admin protocol (`yarp disconnect`).
+pub async fn disconnect(net: &Network, from: &str, to: &str) -> Result<String, PortError> {
+    let reply = admin_request(net, from, &Bottle::new().with(crate::vocab("del")).with(to)).await?;
+    admin_result(reply)
+}
+
+fn admin_result(reply: Bottle) -> Result<String, PortError> {
+    let msg = reply.get(1).and_then(|v| v.as_str()).unwrap_or("").trim_end().to_string();
+    match reply.get(0).and_then(|v| v.as_i32()) {
+        Some(0) => Ok(msg),
+        _ => Err(PortError::Protocol(if msg.is_empty() { reply.to_text() } else { msg })),
+    }
+}
+
+/// Sends one admin Bottle to a port (text_ack carrier, sender `admin`, as YARP's tools do)
+/// and returns its answer.
+pub async fn admin_request(net: &Network, port: &str, cmd: &Bottle) -> Result<Bottle, PortError> {
+    let contact = net.lookup(port).await?.ok_or_else(|| PortError::NoSuchPort(port.to_string()))?;
+    let addr = contact.addr()?;
+    let text = cmd.to_text();
+    let fut = async move {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let mut s = tokio::net::TcpStream::connect(addr)
+            .await
+            .map_err(|e| PortError::Io { context: format!("connect to {port}"), source: e })?;
+        s.write_all(format!("CONNACK admin\r\na\r\n{text}\r\n").as_bytes())
+            .await
+            .map_err(|e| PortError::Io { context: "admin write".into(), source: e })?;
+        let mut buf = Vec::new();
+        let mut chunk = [0u8; 4096];
+        loop {
+            let text = String::from_utf8_lossy(&buf);
+            if let Some(i) = text.find("<ACK>") {
+                let body = &text[..i];
+                let mut lines = body.lines();
+                lines.next(); // Welcome admin
+                let reply: String = lines.collect::<Vec<_>>().join("\n");
+                let _ = s.write_all(b"q\r\n").await;
+                return Bottle::from_text(reply.trim()).map_err(|e| PortError::Protocol(e.to_string()));
+            }
+            if buf.len() > 1 << 20 {
+                return Err(PortError::Protocol("admin reply too long".into()));
+            }
+            let n = s.read(&mut chunk).await.map_err(|e| PortError::Io { context: "admin read".into(), source: e })?;
+            if n == 0 {
+                return Err(PortError::NoReply(port.to_string()));
+            }
+            buf.extend_from_slice(&chunk[..n]);
+        }
+    };
+    tokio::time::timeout(Duration::from_secs(5), fut).await.map_err(|_| PortError::Timeout("admin request", Duration::from_secs(5)))?
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn envelope_times_print_with_15_digits() {
+        assert_eq!(super::format_g15(0.0), "0");
+        assert_eq!(super::format_g15(1797243886.13257884979), "1797243886.13258");
+        assert_eq!(super::format_g15(1.5), "1.5");
+    }
+}

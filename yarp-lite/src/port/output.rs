@@ -1,0 +1,352 @@
+//! The sending side of a connection: one task per output, a bounded per-connection queue,
+//! pipelined acks (the sender keeps up to `WINDOW` messages in flight instead of YARP's
+//! stop-and-wait, which is what lets acked `tcp` stream at several times YARP's rate).
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, Weak};
+use std::time::{Duration, Instant};
+
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::TcpStream;
+use tokio::sync::Notify;
+
+use super::{Core, OutputPolicy, PortError};
+use crate::name::Contact;
+use crate::wire::{self, Carrier, Command};
+
+/// Messages in flight (written, not yet acked) per connection.
+const WINDOW: usize = 1024;
+
+/// An encoded message, shared by all outputs of a port.
+pub(crate) struct Frame {
+    /// Binary framing: index + command + payload.
+    pub(crate) binary: Vec<u8>,
+    /// Offset of the Bottle payload inside `binary`.
+    pub(crate) payload_at: usize,
+    /// The command, for text carriers.
+    pub(crate) reply: bool,
+}
+
+/// Recycles frames so that steady-state writes do not allocate.
+#[derive(Default)]
+pub(crate) struct FramePool {
+    frames: VecDeque<Arc<Frame>>,
+}
+
+impl FramePool {
+    pub(crate) fn encode(&mut self, cmd: &Command, payload: &[u8]) -> Arc<Frame> {
+        // Reuse the oldest frame once no connection holds it any more.
+        let mut f = match self.frames.front_mut().map(Arc::get_mut) {
+            Some(Some(_)) => self.frames.pop_front().unwrap(),
+            _ => Arc::new(Frame { binary: Vec::with_capacity(payload.len() + 64), payload_at: 0, reply: false }),
+        };
+        {
+            let fm = Arc::get_mut(&mut f).expect("unique frame");
+            fm.binary.clear();
+            let mut body_cmd = Vec::new();
+            wire::encode_command(cmd, &mut body_cmd);
+            wire::encode_index(body_cmd.len() + payload.len(), &mut fm.binary);
+            fm.binary.extend_from_slice(&body_cmd);
+            fm.payload_at = fm.binary.len();
+            fm.binary.extend_from_slice(payload);
+            fm.reply = matches!(cmd, Command::Data { reply: true, .. });
+        }
+        if self.frames.len() < 64 {
+            self.frames.push_back(f.clone());
+        }
+        f
+    }
+}
+
+pub(crate) struct Output {
+    pub(crate) target: String,
+    pub(crate) carrier: Carrier,
+    queue: Mutex<VecDeque<Arc<Frame>>>,
+    ready: Notify,
+    space: Notify,
+    closed: AtomicBool,
+    dropped: Arc<AtomicU64>,
+    in_flight: AtomicUsize,
+}
+
+impl Output {
+    pub(crate) fn is_closed(&self) -> bool {
+        self.closed.load(Ordering::Relaxed)
+    }
+
+    pub(crate) fn close(&self) {
+        self.closed.store(true, Ordering::SeqCst);
+        self.ready.notify_one();
+        self.space.notify_waiters();
+    }
+
+    /// Queues a frame under the policy; never waits longer than `policy.max_wait`.
+    pub(crate) fn push(&self, f: Arc<Frame>, policy: &OutputPolicy) {
+        if self.is_closed() {
+            return;
+        }
+        let cap = policy.capacity.max(1);
+        let mut q = self.queue.lock().unwrap();
+        if q.len() >= cap && !policy.max_wait.is_zero() {
+            let deadline = Instant::now() + policy.max_wait;
+            while q.len() >= cap && !self.is_closed() {
+                drop(q);
+                // Blocking wait bounded by the policy: spin-yield, then short sleeps.
+                let now = Instant::now();
+                if now >= deadline {
+                    q = self.queue.lock().unwrap();
+                    break;
+                }
+                std::thread::sleep(Duration::from_micros(20).min(deadline - now));
+                q = self.queue.lock().unwrap();
+            }
+        }
+        if q.len() >= cap {
+            q.pop_front();
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+        q.push_back(f);
+        drop(q);
+        self.ready.notify_one();
+    }
+
+    /// Connects to `contact` and starts the connection's task.
+    pub(crate) async fn connect(core: &Arc<Core>, contact: Contact, carrier: Carrier) -> Result<Arc<Output>, PortError> {
+        let stream = handshake(&core.name, &contact, carrier).await?;
+        let out = Arc::new(Output {
+            target: contact.name.clone(),
+            carrier,
+            queue: Mutex::new(VecDeque::new()),
+            ready: Notify::new(),
+            space: Notify::new(),
+            closed: AtomicBool::new(false),
+            dropped: core.output_dropped.clone(),
+            in_flight: AtomicUsize::new(0),
+        });
+        let weak_core = Arc::downgrade(core);
+        let o = out.clone();
+        crate::runtime::handle().spawn(async move {
+            run(o, stream, contact, weak_core).await;
+        });
+        Ok(out)
+    }
+}
+
+async fn handshake(sender: &str, contact: &Contact, carrier: Carrier) -> Result<TcpStream, PortError> {
+    let addr = contact.addr()?;
+    let connect = TcpStream::connect(addr);
+    let mut s = tokio::time::timeout(Duration::from_secs(3), connect)
+        .await
+        .map_err(|_| PortError::Timeout("connect", Duration::from_secs(3)))?
+        .map_err(|e| PortError::Io { context: format!("connect to {} at {addr}", contact.name), source: e })?;
+    let _ = s.set_nodelay(true);
+    let mut hdr = Vec::new();
+    wire::encode_header(carrier, sender, &mut hdr);
+    s.write_all(&hdr).await.map_err(|e| PortError::Io { context: "handshake".into(), source: e })?;
+    let io = |e| PortError::Io { context: "handshake reply".into(), source: e };
+    match carrier {
+        Carrier::Tcp | Carrier::FastTcp => {
+            let mut r = [0u8; 8];
+            tokio::time::timeout(Duration::from_secs(3), s.read_exact(&mut r))
+                .await
+                .map_err(|_| PortError::Timeout("handshake", Duration::from_secs(3)))?
+                .map_err(io)?;
+            if wire::parse_ya_number(&r).is_none() {
+                return Err(PortError::Protocol(format!("bad handshake reply {:02x?}", r)));
+            }
+        }
+        Carrier::TextAck => {
+            // "Welcome <name>\r\n"
+            read_line(&mut s).await.map_err(io)?;
+        }
+        _ => {}
+    }
+    Ok(s)
+}
+
+async fn read_line(s: &mut TcpStream) -> std::io::Result<String> {
+    let mut line = Vec::new();
+    let mut b = [0u8; 1];
+    loop {
+        let n = s.read(&mut b).await?;
+        if n == 0 || b[0] == b'\n' {
+            break;
+        }
+        if line.len() < 4096 {
+            line.push(b[0]);
+        }
+    }
+    Ok(String::from_utf8_lossy(&line).trim().to_string())
+}
+
+async fn run(out: Arc<Output>, mut stream: TcpStream, contact: Contact, core: Weak<Core>) {
+    let mut backoff = Duration::from_millis(50);
+    loop {
+        let r = pump(&out, stream).await;
+        if out.is_closed() {
+            return;
+        }
+        tracing::info!(to = %out.target, "output connection lost ({r:?}); reconnecting while {} stays registered", out.target);
+        // Reconnect while the target stays registered (a restarting peer comes back).
+        loop {
+            tokio::time::sleep(backoff).await;
+            backoff = (backoff * 2).min(Duration::from_secs(1));
+            let Some(c) = core.upgrade() else { return };
+            if out.is_closed() || c.closed.load(Ordering::Relaxed) {
+                return;
+            }
+            let name = c.name.clone();
+            let target = match c.net.lookup(&out.target).await {
+                Ok(Some(t)) => t,
+                Ok(None) => {
+                    tracing::info!(to = %out.target, "target unregistered: dropping the output");
+                    out.close();
+                    c.outputs.lock().unwrap().retain(|o| !Arc::ptr_eq(o, &out));
+                    return;
+                }
+                Err(_) => contact.clone(),
+            };
+            drop(c);
+            if let Ok(s) = handshake(&name, &target, out.carrier).await {
+                stream = s;
+                backoff = Duration::from_millis(50);
+                out.in_flight.store(0, Ordering::SeqCst);
+                break;
+            }
+        }
+    }
+}
+
+/// Moves queued frames to the socket until the connection fails or the output closes.
+async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error> {
+    let (mut rd, mut wr) = stream.into_split();
+    let acks = out.carrier.acks();
+    let acked = Arc::new(Notify::new());
+    let failed = Arc::new(AtomicBool::new(false));
+    // Ack reader: counts acks (tcp: YA-number n + n bytes; text_ack: `<ACK>` lines).
+    let reader = {
+        let out = out.clone();
+        let acked = acked.clone();
+        let failed = failed.clone();
+        let carrier = out.carrier;
+        tokio::spawn(async move {
+            let mut buf = vec![0u8; 64 * 1024];
+            let mut have = 0usize;
+            loop {
+                let n = match rd.read(&mut buf[have..]).await {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => n,
+                };
+                have += n;
+                let mut used = 0;
+                let mut count = 0;
+                match carrier {
+                    Carrier::Tcp => {
+                        while have - used >= 8 {
+                            match wire::parse_ya_number(&buf[used..]) {
+                                Some(extra) if extra >= 0 && have - used >= 8 + extra as usize => {
+                                    used += 8 + extra as usize;
+                                    count += 1;
+                                }
+                                Some(extra) if extra >= 0 && (extra as usize) < buf.len() - 8 => break,
+                                _ => {
+                                    // Not an ack: a reply from an RPC-ish reader we ignore; skip a byte.
+                                    used += 1;
+                                }
+                            }
+                        }
+                    }
+                    _ => {
+                        while let Some(i) = buf[used..have].iter().position(|&c| c == b'\n') {
+                            if buf[used..used + i].starts_with(b"<ACK>") {
+                                count += 1;
+                            }
+                            used += i + 1;
+                        }
+                    }
+                }
+                buf.copy_within(used..have, 0);
+                have -= used;
+                if count > 0 {
+                    let prev = out.in_flight.load(Ordering::SeqCst);
+                    out.in_flight.store(prev.saturating_sub(count), Ordering::SeqCst);
+                    acked.notify_one();
+                }
+                if have == buf.len() {
+                    have = 0;
+                }
+            }
+            failed.store(true, Ordering::SeqCst);
+            acked.notify_one();
+            out.ready.notify_one();
+        })
+    };
+    let mut batch: Vec<u8> = Vec::with_capacity(64 * 1024);
+    let mut taken: Vec<Arc<Frame>> = Vec::with_capacity(256);
+    let result = loop {
+        if out.is_closed() {
+            // Polite close: `q`, then shut the socket.
+            let mut body = Vec::new();
+            wire::encode_command(&Command::Close, &mut body);
+            let mut msg = Vec::new();
+            match out.carrier {
+                Carrier::Text | Carrier::TextAck => msg.extend_from_slice(b"q\r\n"),
+                _ => {
+                    wire::encode_index(body.len(), &mut msg);
+                    msg.extend_from_slice(&body);
+                }
+            }
+            let _ = wr.write_all(&msg).await;
+            let _ = wr.shutdown().await;
+            break Ok(());
+        }
+        if failed.load(Ordering::SeqCst) {
+            break Err(std::io::Error::new(std::io::ErrorKind::ConnectionReset, "peer closed"));
+        }
+        let window = if acks { WINDOW.saturating_sub(out.in_flight.load(Ordering::SeqCst)) } else { usize::MAX };
+        {
+            let mut q = out.queue.lock().unwrap();
+            while taken.len() < window.min(256) {
+                match q.pop_front() {
+                    Some(f) => taken.push(f),
+                    None => break,
+                }
+            }
+        }
+        if taken.is_empty() {
+            let ready = out.ready.notified();
+            let ack = acked.notified();
+            if out.queue.lock().unwrap().is_empty() || window == 0 {
+                tokio::select! {
+                    _ = ready => {}
+                    _ = ack => {}
+                    _ = tokio::time::sleep(Duration::from_millis(200)) => {}
+                }
+            }
+            continue;
+        }
+        for f in taken.iter() {
+            match out.carrier {
+                Carrier::Text | Carrier::TextAck => {
+                    batch.extend_from_slice(if f.reply { b"d\r\n" } else { b"D\r\n" });
+                    let text = crate::Bottle::decode(&f.binary[f.payload_at..]).map(|b| b.to_text()).unwrap_or_default();
+                    batch.extend_from_slice(text.as_bytes());
+                    batch.extend_from_slice(b"\r\n");
+                }
+                _ => batch.extend_from_slice(&f.binary),
+            }
+        }
+        if acks {
+            out.in_flight.fetch_add(taken.len(), Ordering::SeqCst);
+        }
+        taken.clear();
+        out.space.notify_waiters();
+        if let Err(e) = wr.write_all(&batch).await {
+            break Err(e);
+        }
+        batch.clear();
+    };
+    reader.abort();
+    result
+}

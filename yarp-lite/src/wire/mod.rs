@@ -1,0 +1,473 @@
+//! The YARP connection protocol, sans I/O: carrier magic, handshake, message framing
+//! ("index"), port commands, envelopes, acks.
+//!
+//! Everything here works on byte buffers. Decoders take what has arrived so far and answer
+//! `Ok(None)` when they need more; they never allocate more than the configured message
+//! limit, and reject malformed input with a typed [`WireError`]. The async and blocking
+//! connection code both drive these functions.
+
+use crate::bottle::binary::put_i32;
+
+/// YARP's 8-byte "YA-number" frame: `'Y' 'A' i32 'R' 'P'`.
+pub fn ya_number(n: i32) -> [u8; 8] {
+    let b = n.to_le_bytes();
+    [b'Y', b'A', b[0], b[1], b[2], b[3], b'R', b'P']
+}
+
+/// Reads a YA-number, if the 8 bytes are one.
+pub fn parse_ya_number(b: &[u8]) -> Option<i32> {
+    if b.len() >= 8 && b[0] == b'Y' && b[1] == b'A' && b[6] == b'R' && b[7] == b'P' {
+        Some(i32::from_le_bytes([b[2], b[3], b[4], b[5]]))
+    } else {
+        None
+    }
+}
+
+/// The per-message ack of the `tcp` carrier (YA-number 0).
+pub const ACK: [u8; 8] = [b'Y', b'A', 0, 0, 0, 0, b'R', b'P'];
+
+/// A connection's carrier, selected by the first 8 bytes the sender writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Carrier {
+    /// Binary, every message acked (YARP's default).
+    Tcp,
+    /// Binary, no acks.
+    FastTcp,
+    /// Line-based text, no acks.
+    Text,
+    /// Line-based text with an `<ACK>` line after each message.
+    TextAck,
+    /// Datagrams after a TCP handshake (no acks, no replies).
+    Udp,
+    /// Multicast datagrams (recognised, not implemented).
+    Mcast,
+    /// The name server's one-line text protocol (`NAME_SERVER ...`).
+    NameSer,
+    /// A browser (`GET /...`), recognised to refuse politely.
+    Http,
+}
+
+impl Carrier {
+    /// The 8 bytes a sender opens the connection with.
+    pub fn magic(self) -> [u8; 8] {
+        match self {
+            Carrier::Tcp => ya_number(7777 + 3 + 128),
+            Carrier::FastTcp => ya_number(7777 + 3),
+            Carrier::Udp => ya_number(7777),
+            Carrier::Mcast => ya_number(7777 + 1),
+            Carrier::Text => *b"CONNECT ",
+            Carrier::TextAck => *b"CONNACK ",
+            Carrier::NameSer => *b"NAME_SER",
+            Carrier::Http => *b"GET /   ",
+        }
+    }
+
+    /// Identifies the carrier from the first 8 bytes of a connection.
+    pub fn from_magic(b: &[u8; 8]) -> Option<Carrier> {
+        if let Some(n) = parse_ya_number(b) {
+            let code = n - 7777;
+            if code < 0 {
+                return None;
+            }
+            return match (code % 16, code & 128 != 0) {
+                (3, true) => Some(Carrier::Tcp),
+                (3, false) => Some(Carrier::FastTcp),
+                (0, _) => Some(Carrier::Udp),
+                (1, _) => Some(Carrier::Mcast),
+                _ => None,
+            };
+        }
+        match b {
+            b"CONNECT " => Some(Carrier::Text),
+            b"CONNACK " => Some(Carrier::TextAck),
+            b"NAME_SER" => Some(Carrier::NameSer),
+            _ if b.starts_with(b"GET /") || b.starts_with(b"POST /") => Some(Carrier::Http),
+            _ => None,
+        }
+    }
+
+    /// The carrier's YARP name (`tcp`, `fast_tcp`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            Carrier::Tcp => "tcp",
+            Carrier::FastTcp => "fast_tcp",
+            Carrier::Text => "text",
+            Carrier::TextAck => "text_ack",
+            Carrier::Udp => "udp",
+            Carrier::Mcast => "mcast",
+            Carrier::NameSer => "name_ser",
+            Carrier::Http => "http",
+        }
+    }
+
+    /// Parses a carrier name as YARP tools spell it (modifiers after `+` are ignored).
+    pub fn from_name(s: &str) -> Option<Carrier> {
+        let base = s.split('+').next().unwrap_or("");
+        Some(match base {
+            "tcp" => Carrier::Tcp,
+            "fast_tcp" => Carrier::FastTcp,
+            "text" => Carrier::Text,
+            "text_ack" => Carrier::TextAck,
+            "udp" => Carrier::Udp,
+            "mcast" => Carrier::Mcast,
+            "name_ser" => Carrier::NameSer,
+            "http" => Carrier::Http,
+            _ => return None,
+        })
+    }
+
+    /// Binary framing (index + payload) rather than lines.
+    pub fn is_binary(self) -> bool {
+        matches!(self, Carrier::Tcp | Carrier::FastTcp | Carrier::Udp | Carrier::Mcast)
+    }
+
+    /// The receiver acknowledges each message.
+    pub fn acks(self) -> bool {
+        matches!(self, Carrier::Tcp | Carrier::TextAck)
+    }
+
+    /// Carriers this implementation can open as a sender (output).
+    pub fn can_send(self) -> bool {
+        matches!(self, Carrier::Tcp | Carrier::FastTcp | Carrier::Text | Carrier::TextAck)
+    }
+
+    /// The carrier list a YARP port advertises in its `offers`/`accepts` properties.
+    pub const OFFERS: &'static str = "http name_ser local tcp fast_tcp mcast udp text text_ack";
+}
+
+/// Errors in the connection protocol.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WireError {
+    /// The first 8 bytes name no known carrier.
+    #[error("unknown carrier magic {0:02x?}")]
+    UnknownCarrier([u8; 8]),
+    /// An index did not start with YA-number 10.
+    #[error("bad message index header {0:02x?}")]
+    BadIndex([u8; 8]),
+    /// A message larger than the configured limit.
+    #[error("message of {size} bytes exceeds the limit of {limit}")]
+    TooLarge {
+        /// Declared size.
+        size: u64,
+        /// Configured limit.
+        limit: usize,
+    },
+    /// A negative block length.
+    #[error("negative block length {0}")]
+    NegativeLength(i32),
+    /// A port command header that is not `.. ~ x 0 1`.
+    #[error("bad port command header {0:02x?}")]
+    BadCommand([u8; 8]),
+    /// A sender name longer than YARP allows or not UTF-8.
+    #[error("bad sender name: {0}")]
+    BadName(String),
+    /// The peer sent something else than an ack.
+    #[error("expected an ack, got {0:02x?}")]
+    BadAck([u8; 8]),
+    /// A text line longer than the limit.
+    #[error("text line longer than {0} bytes")]
+    LineTooLong(usize),
+}
+
+/// Maximum sender-name length YARP accepts in a handshake.
+pub const MAX_NAME: usize = 1000;
+
+/// Appends the sender's connection header: magic + name (binary: `i32(len+1)`, name, NUL;
+/// text: name and CRLF).
+pub fn encode_header(carrier: Carrier, sender: &str, out: &mut Vec<u8>) {
+    out.extend_from_slice(&carrier.magic());
+    if carrier.is_binary() {
+        put_i32(out, sender.len() as i32 + 1);
+        out.extend_from_slice(sender.as_bytes());
+        out.push(0);
+    } else {
+        out.extend_from_slice(sender.as_bytes());
+        out.extend_from_slice(b"\r\n");
+    }
+}
+
+/// Decodes the sender name of a binary handshake from `buf` (after the magic):
+/// `Ok(Some((name, consumed)))`, or `Ok(None)` if more bytes are needed.
+pub fn decode_binary_name(buf: &[u8]) -> Result<Option<(String, usize)>, WireError> {
+    if buf.len() < 4 {
+        return Ok(None);
+    }
+    let n = i32::from_le_bytes([buf[0], buf[1], buf[2], buf[3]]);
+    if n < 1 || n as usize > MAX_NAME {
+        return Err(WireError::BadName(format!("length {n}")));
+    }
+    let n = n as usize;
+    if buf.len() < 4 + n {
+        return Ok(None);
+    }
+    let raw = &buf[4..4 + n];
+    let raw = raw.split(|&c| c == 0).next().unwrap_or(&[]);
+    let s = std::str::from_utf8(raw).map_err(|_| WireError::BadName("not UTF-8".into()))?;
+    Ok(Some((s.to_owned(), 4 + n)))
+}
+
+/// The port command at the start of each message payload.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Command {
+    /// User data follows; `reply`: the sender waits for a reply (`~d`) or not (`~D`).
+    Data {
+        /// Sender waits for a reply.
+        reply: bool,
+        /// Envelope text (e.g. a Stamp `"count time"`), if any.
+        envelope: Option<String>,
+    },
+    /// An administrative Bottle follows (`~a`); a reply is always produced.
+    Admin,
+    /// Close this connection (`q`).
+    Close,
+    /// Remove the input from this sender (`~/sender`), used by udp disconnects.
+    RemoveInput(String),
+    /// Another legacy text command (`*`, `/port`, `!/port`, `r`).
+    Other(String),
+}
+
+/// The 8-byte port-command header for a one-letter command.
+fn letter_header(c: u8) -> [u8; 8] {
+    [0, 0, 0, 0, b'~', c, 0, 1]
+}
+
+/// Appends the port-command header (and string, if any) to `out`.
+pub fn encode_command(cmd: &Command, out: &mut Vec<u8>) {
+    let string = |s: &str, out: &mut Vec<u8>| {
+        put_i32(out, s.len() as i32 + 1);
+        out.extend_from_slice(&[b'~', 0, 0, 1]);
+        out.extend_from_slice(s.as_bytes());
+        out.push(0);
+    };
+    match cmd {
+        Command::Data { reply, envelope: None } => out.extend_from_slice(&letter_header(if *reply { b'd' } else { b'D' })),
+        Command::Data { reply, envelope: Some(e) } => string(&format!("{} {e}", if *reply { 'd' } else { 'D' }), out),
+        Command::Admin => out.extend_from_slice(&letter_header(b'a')),
+        Command::Close => string("q", out),
+        Command::RemoveInput(s) => string(&format!("~{s}"), out),
+        Command::Other(s) => string(s, out),
+    }
+}
+
+/// Interprets a command string (binary string form or a text carrier's command line).
+pub fn command_from_str(s: &str) -> Command {
+    let s = s.trim_end_matches(['\0', '\r', '\n']);
+    let (head, rest) = match s.split_once(' ') {
+        Some((h, r)) => (h, Some(r)),
+        None => (s, None),
+    };
+    // Envelope text is cut at the first control byte, as YARP does.
+    let envelope = rest.map(|r| r.split(|c: char| (c as u32) < 0x20).next().unwrap_or("").to_string());
+    match head {
+        "d" => Command::Data { reply: true, envelope },
+        "D" => Command::Data { reply: false, envelope },
+        "a" => Command::Admin,
+        "q" => Command::Close,
+        h if h.starts_with('~') && h.len() > 1 => Command::RemoveInput(h[1..].to_string()),
+        _ => Command::Other(s.to_string()),
+    }
+}
+
+/// Decodes the port command at the start of a binary payload; returns it and its length.
+pub fn decode_command(p: &[u8]) -> Result<(Command, usize), WireError> {
+    if p.len() < 8 {
+        let mut h = [0u8; 8];
+        h[..p.len()].copy_from_slice(p);
+        return Err(WireError::BadCommand(h));
+    }
+    let h: [u8; 8] = p[..8].try_into().unwrap();
+    if h[4] != b'~' {
+        return Err(WireError::BadCommand(h));
+    }
+    let n = i32::from_le_bytes([h[0], h[1], h[2], h[3]]);
+    if h[5] != 0 {
+        let cmd = match h[5] {
+            b'd' => Command::Data { reply: true, envelope: None },
+            b'D' => Command::Data { reply: false, envelope: None },
+            b'a' => Command::Admin,
+            b'q' => Command::Close,
+            c => Command::Other((c as char).to_string()),
+        };
+        return Ok((cmd, 8));
+    }
+    if n < 0 || 8 + n as usize > p.len() {
+        return Err(WireError::BadCommand(h));
+    }
+    let raw = &p[8..8 + n as usize];
+    let s = String::from_utf8_lossy(raw.split(|&c| c == 0).next().unwrap_or(&[]));
+    Ok((command_from_str(&s), 8 + n as usize))
+}
+
+/// Appends one complete binary message: index, command block and payload block.
+/// `payload` is the user data (e.g. Bottle bytes); it may be empty.
+pub fn encode_message(cmd: &Command, payload: &[u8], out: &mut Vec<u8>) {
+    let start = out.len();
+    out.extend_from_slice(&ya_number(10));
+    let nblocks: u8 = if payload.is_empty() { 1 } else { 2 };
+    out.extend_from_slice(&[nblocks, 1, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff]);
+    let len_pos = out.len();
+    put_i32(out, 0);
+    if nblocks == 2 {
+        put_i32(out, payload.len() as i32);
+    }
+    put_i32(out, 0); // the one reply-length slot
+    let cmd_start = out.len();
+    encode_command(cmd, out);
+    let cmd_len = (out.len() - cmd_start) as i32;
+    out[len_pos..len_pos + 4].copy_from_slice(&cmd_len.to_le_bytes());
+    out.extend_from_slice(payload);
+    debug_assert!(out.len() > start);
+}
+
+/// Appends the index of a message whose payload (command + data) is `body_len` bytes, in one
+/// block; the caller writes the body itself (used to encode straight into the send buffer).
+pub fn encode_index(body_len: usize, out: &mut Vec<u8>) {
+    out.extend_from_slice(&ya_number(10));
+    out.extend_from_slice(&[1, 1, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff]);
+    put_i32(out, body_len as i32);
+    put_i32(out, 0);
+}
+
+/// Length of the index that [`encode_index`] writes.
+pub const INDEX_LEN: usize = 8 + 10 + 4 + 4;
+
+/// Parses a message index at the start of `buf`: returns `(header_len, payload_len)` or
+/// `None` when more bytes are needed. `payload_len` is the sum of all block and reply lengths.
+pub fn decode_index(buf: &[u8], limit: usize) -> Result<Option<(usize, usize)>, WireError> {
+    if buf.len() < 18 {
+        if buf.len() >= 8 && parse_ya_number(buf) != Some(10) {
+            return Err(WireError::BadIndex(buf[..8].try_into().unwrap()));
+        }
+        return Ok(None);
+    }
+    if parse_ya_number(buf) != Some(10) {
+        return Err(WireError::BadIndex(buf[..8].try_into().unwrap()));
+    }
+    let nblocks = buf[8] as usize;
+    let nreply = buf[9] as usize;
+    let hdr = 18 + 4 * (nblocks + nreply);
+    if buf.len() < hdr {
+        return Ok(None);
+    }
+    let mut total: u64 = 0;
+    for i in 0..nblocks + nreply {
+        let o = 18 + 4 * i;
+        let l = i32::from_le_bytes([buf[o], buf[o + 1], buf[o + 2], buf[o + 3]]);
+        if l < 0 {
+            return Err(WireError::NegativeLength(l));
+        }
+        total += l as u64;
+    }
+    if total > limit as u64 {
+        return Err(WireError::TooLarge { size: total, limit });
+    }
+    Ok(Some((hdr, total as usize)))
+}
+
+/// A decoded binary message: its command and the range of user data within the input.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Frame {
+    /// The port command.
+    pub command: Command,
+    /// Bytes consumed from the input for this whole message.
+    pub consumed: usize,
+    /// Start of user data (after the command) within the input.
+    pub data_start: usize,
+}
+
+/// Decodes one whole binary message from the start of `buf`, or `Ok(None)` if incomplete.
+pub fn decode_frame(buf: &[u8], limit: usize) -> Result<Option<Frame>, WireError> {
+    let Some((hdr, len)) = decode_index(buf, limit)? else { return Ok(None) };
+    if buf.len() < hdr + len {
+        return Ok(None);
+    }
+    let (command, clen) = decode_command(&buf[hdr..hdr + len])?;
+    Ok(Some(Frame { command, consumed: hdr + len, data_start: hdr + clen }))
+}
+
+/// Reads one text line from `buf` (dropping `\r` and `\0`, as YARP does): returns the line and
+/// bytes consumed, or `None` if no complete line is there yet.
+pub fn decode_line(buf: &[u8], limit: usize) -> Result<Option<(String, usize)>, WireError> {
+    match buf.iter().position(|&c| c == b'\n') {
+        Some(i) => {
+            if i > limit {
+                return Err(WireError::LineTooLong(limit));
+            }
+            let raw: Vec<u8> = buf[..i].iter().copied().filter(|&c| c != b'\r' && c != 0).collect();
+            Ok(Some((String::from_utf8_lossy(&raw).into_owned(), i + 1)))
+        }
+        None if buf.len() > limit => Err(WireError::LineTooLong(limit)),
+        None => Ok(None),
+    }
+}
+
+/// Parses a text carrier's Bottle, which may continue over lines (trailing `\`, or unbalanced
+/// brackets): returns the joined text and bytes consumed, or `None` if incomplete.
+pub fn decode_text_bottle(buf: &[u8], limit: usize) -> Result<Option<(String, usize)>, WireError> {
+    let mut text = String::new();
+    let mut used = 0;
+    loop {
+        let Some((line, n)) = decode_line(&buf[used..], limit)? else { return Ok(None) };
+        used += n;
+        if used > limit {
+            return Err(WireError::LineTooLong(limit));
+        }
+        if let Some(stripped) = line.strip_suffix('\\') {
+            text.push_str(stripped);
+            continue;
+        }
+        text.push_str(&line);
+        if crate::Bottle::text_is_complete(&text) {
+            return Ok(Some((text, used)));
+        }
+        text.push('\n');
+    }
+}
+
+/// What `tcp`/`fast_tcp` receivers answer to the handshake: their own port number.
+pub fn header_reply(port: u16) -> [u8; 8] {
+    ya_number(port as i32)
+}
+
+/// The error text a YARP port writes to a connection whose carrier it does not know.
+pub const PROTOCOL_NOT_FOUND: &str = "* Error. Protocol not found.\r\n* Hello. You appear to be trying to communicate with a YARP Port.\r\n* The first 8 bytes sent to a YARP Port are critical for identifying the\r\n* protocol you wish to speak.\r\n* The first 8 bytes you sent were not associated with any particular protocol.\r\n* If you are a human, try typing \"CONNECT foo\" followed by a <RETURN>.\r\n* The 8 bytes \"CONNECT \" (not including the quotes) indicate that\r\n* you wish to talk the \"text\" protocol.\r\n* This message brought to you by the port you are now connected to.\r\n*** end of message\r\n";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn magic_table_matches_yarp() {
+        assert_eq!(Carrier::Tcp.magic(), [0x59, 0x41, 0xe4, 0x1e, 0, 0, 0x52, 0x50]);
+        assert_eq!(Carrier::FastTcp.magic(), [0x59, 0x41, 0x64, 0x1e, 0, 0, 0x52, 0x50]);
+        assert_eq!(Carrier::Udp.magic(), [0x59, 0x41, 0x61, 0x1e, 0, 0, 0x52, 0x50]);
+        assert_eq!(Carrier::from_magic(&[0x59, 0x41, 0xe1, 0x1e, 0, 0, 0x52, 0x50]), Some(Carrier::Udp));
+        assert_eq!(Carrier::from_magic(&[0x59, 0x41, 0xe2, 0x1e, 0, 0, 0x52, 0x50]), Some(Carrier::Mcast));
+        for c in [Carrier::Tcp, Carrier::FastTcp, Carrier::Text, Carrier::TextAck, Carrier::NameSer] {
+            assert_eq!(Carrier::from_magic(&c.magic()), Some(c));
+        }
+    }
+
+    #[test]
+    fn close_message_matches_capture() {
+        let mut out = Vec::new();
+        let mut body = Vec::new();
+        encode_command(&Command::Close, &mut body);
+        encode_index(body.len(), &mut out);
+        out.extend_from_slice(&body);
+        let expect = [
+            0x59, 0x41, 0x0a, 0, 0, 0, 0x52, 0x50, 1, 1, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x0a, 0, 0, 0,
+            0, 0, 0, 0, 2, 0, 0, 0, 0x7e, 0, 0, 1, 0x71, 0,
+        ];
+        assert_eq!(out, expect);
+        let f = decode_frame(&out, 1 << 20).unwrap().unwrap();
+        assert_eq!(f.command, Command::Close);
+    }
+
+    #[test]
+    fn envelope_command_parses() {
+        let (c, n) = decode_command(b"\x09\x00\x00\x00~\x00\x00\x01D 4597 0\x00").unwrap();
+        assert_eq!(c, Command::Data { reply: false, envelope: Some("4597 0".into()) });
+        assert_eq!(n, 17);
+    }
+}
