@@ -86,7 +86,9 @@ fn message(p: &Params) -> Bottle {
     if p.blob {
         Bottle::new().with(Value::Blob((0..p.size).map(|i| i as u8).collect()))
     } else {
-        (0..p.size).map(|i| Value::Float64(i as f64 * 0.5)).collect()
+        (0..p.size)
+            .map(|i| Value::Float64(i as f64 * 0.5))
+            .collect()
     }
 }
 
@@ -101,7 +103,10 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 pub fn run(p: &Params) -> Result<Report, PortError> {
     let ns = crate::runtime::handle()
         .block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None))
-        .map_err(|e| PortError::Io { context: "bench name server".into(), source: e })?;
+        .map_err(|e| PortError::Io {
+            context: "bench name server".into(),
+            source: e,
+        })?;
     let net = Network::with_name_server(ns.addr());
     let msg = message(p).encode();
     let tag = std::process::id();
@@ -135,7 +140,9 @@ fn report(p: &Params, msg: &[u8], mut lat: Vec<f64>, total: Duration, dropped: u
 fn bench_rpc(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, PortError> {
     let name = format!("/bench{tag}/rpc");
     let server = RpcServer::open_blocking(net, &name)?;
-    server.port().set_request_handler(|req, out| out.extend_from_slice(req));
+    server
+        .port()
+        .set_request_handler(|req, out| out.extend_from_slice(req));
     let mut client = RpcClient::connect(net, &name)?;
     let mut rep = Vec::with_capacity(msg.len());
     for _ in 0..p.count.min(2000) {
@@ -156,7 +163,13 @@ fn bench_rpc(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, 
     // Baseline: the same request bytes (index + command + Bottle) bounced over raw TCP.
     let mut framed = Vec::new();
     let mut cmd = Vec::new();
-    crate::wire::encode_command(&crate::wire::Command::Data { reply: true, envelope: None }, &mut cmd);
+    crate::wire::encode_command(
+        &crate::wire::Command::Data {
+            reply: true,
+            envelope: None,
+        },
+        &mut cmd,
+    );
     crate::wire::encode_index(cmd.len() + msg.len(), &mut framed);
     framed.extend_from_slice(&cmd);
     framed.extend_from_slice(msg);
@@ -167,7 +180,10 @@ fn bench_rpc(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, 
 
 /// Median round trip of `req` bytes out and `rep` bytes back over a plain TCP socket.
 fn raw_pingpong(req: usize, rep: usize, count: usize) -> Result<f64, PortError> {
-    let io = |e| PortError::Io { context: "baseline".into(), source: e };
+    let io = |e| PortError::Io {
+        context: "baseline".into(),
+        source: e,
+    };
     let l = TcpListener::bind("127.0.0.1:0").map_err(io)?;
     let addr = l.local_addr().map_err(io)?;
     let h = std::thread::spawn(move || -> std::io::Result<()> {
@@ -202,7 +218,10 @@ fn raw_pingpong(req: usize, rep: usize, count: usize) -> Result<f64, PortError> 
 /// One-way rate of fixed-size frames over a plain TCP socket, with one 8-byte ack back per
 /// message read by a second thread (the same work an acked carrier does).
 fn raw_stream(frame: usize, count: usize, acks: bool) -> Result<f64, PortError> {
-    let io = |e| PortError::Io { context: "baseline".into(), source: e };
+    let io = |e| PortError::Io {
+        context: "baseline".into(),
+        source: e,
+    };
     let l = TcpListener::bind("127.0.0.1:0").map_err(io)?;
     let addr: SocketAddr = l.local_addr().map_err(io)?;
     let h = std::thread::spawn(move || -> std::io::Result<()> {
@@ -259,8 +278,17 @@ fn raw_stream(frame: usize, count: usize, acks: bool) -> Result<f64, PortError> 
 fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, PortError> {
     let wname = format!("/bench{tag}/out");
     let rname = format!("/bench{tag}/in");
-    let wopts = PortOptions { output: OutputPolicy { capacity: 4096, max_wait: Duration::from_secs(5) }, ..Default::default() };
-    let ropts = PortOptions { input: InputPolicy::Lossless(4096), ..Default::default() };
+    let wopts = PortOptions {
+        output: OutputPolicy {
+            capacity: 4096,
+            max_wait: Duration::from_secs(5),
+        },
+        ..Default::default()
+    };
+    let ropts = PortOptions {
+        input: InputPolicy::Lossless(4096),
+        ..Default::default()
+    };
     let w = Port::open_with_blocking(net, &wname, wopts)?;
     let r = Port::open_with_blocking(net, &rname, ropts)?;
     w.connect_to_blocking(&rname, p.carrier)?;
@@ -291,12 +319,15 @@ fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Repor
     for _ in 0..total_msgs {
         w.write_encoded(msg, None);
     }
-    let (t_first, t_last, n) = reader.join().map_err(|_| PortError::Protocol("reader panicked".into()))??;
+    let (t_first, t_last, n) = reader
+        .join()
+        .map_err(|_| PortError::Protocol("reader panicked".into()))??;
     let dropped = w.stats().output_dropped + r.stats().input_dropped + (total_msgs - n) as u64;
     let mut rep = report(p, msg, Vec::new(), t_last - t_first, dropped);
     let frame = crate::wire::INDEX_LEN + 8 + msg.len();
     rep.baseline_msgs_per_s = raw_stream(frame, p.count, p.carrier.acks())?;
-    rep.baseline = "raw loopback TCP stream of the same framed bytes (with 8-byte acks if the carrier acks)";
+    rep.baseline =
+        "raw loopback TCP stream of the same framed bytes (with 8-byte acks if the carrier acks)";
     Ok(rep)
 }
 

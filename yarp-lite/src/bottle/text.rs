@@ -221,7 +221,8 @@ fn parse_depth(line: &str, depth: usize) -> Result<Bottle, TextError> {
         if ch == '\\' {
             back = true;
             arg.push(ch);
-        } else if !quoted && matches!(ch, ',' | ' ' | '\t' | '\n' | '\r') && nested == 0 && alt == 0 {
+        } else if !quoted && matches!(ch, ',' | ' ' | '\t' | '\n' | '\r') && nested == 0 && alt == 0
+        {
             if !arg.is_empty() {
                 if arg == "null" {
                     out.push(Value::Vocab(Vocab::new("null")));
@@ -309,7 +310,12 @@ fn smart_value(s: &str, depth: usize) -> Result<Value, TextError> {
         }
         b'{' => {
             let inner = parse_depth(&s[1..s.len() - 1], depth + 1)?;
-            Ok(Value::Blob(inner.iter().map(|v| v.as_i64().unwrap_or(0) as u8).collect()))
+            Ok(Value::Blob(
+                inner
+                    .iter()
+                    .map(|v| v.as_i64().unwrap_or(0) as u8)
+                    .collect(),
+            ))
         }
         _ => {
             let quoted = ch == b'"';
@@ -388,7 +394,9 @@ fn strtoll(s: &str) -> i64 {
     let mut acc: i128 = 0;
     let mut overflow = false;
     while let Some(&c) = b.get(i) {
-        let Some(d) = (c as char).to_digit(base) else { break };
+        let Some(d) = (c as char).to_digit(base) else {
+            break;
+        };
         acc = acc * base as i128 + d as i128;
         if acc > i64::MAX as i128 + 1 {
             overflow = true;
@@ -432,13 +440,19 @@ mod tests {
         assert_eq!(format_float(-0.0), "-0.0");
         assert_eq!(format_float(1.0), "1.0");
         assert_eq!(format_float(100000.0), "100000.0");
-        assert_eq!(format_float(1797243886.13257884979), "1797243886.13257884979");
+        assert_eq!(
+            format_float(1797243886.13257884979),
+            "1797243886.13257884979"
+        );
         assert_eq!(format_float(0.1), "0.100000000000000005551");
         assert_eq!(format_float(1e21), "1e+21");
         assert_eq!(format_float(1e-5), "1.0000000000000000818e-05");
         assert_eq!(format_float(0.0001), "0.000100000000000000004792");
         assert_eq!(format_float(f32::MAX as f64), "3.40282346638528859812e+38");
-        assert_eq!(format_float(1.2345678901234569e23), "1.23456789012345685803e+23");
+        assert_eq!(
+            format_float(1.2345678901234569e23),
+            "1.23456789012345685803e+23"
+        );
         assert_eq!(format_float(1e20), "100000000000000000000.0");
         assert_eq!(format_float(-1.5e-300), "-1.50000000000000012048e-300");
         assert_eq!(format_float(5e-324), "4.94065645841246544177e-324");

@@ -51,9 +51,19 @@ impl NameServer {
     pub async fn start(addr: SocketAddr, host: Option<String>) -> std::io::Result<NameServer> {
         let listener = tokio::net::TcpListener::bind(addr).await?;
         let local = listener.local_addr()?;
-        let host = host.unwrap_or_else(|| if local.ip().is_unspecified() { "127.0.0.1".into() } else { local.ip().to_string() });
+        let host = host.unwrap_or_else(|| {
+            if local.ip().is_unspecified() {
+                "127.0.0.1".into()
+            } else {
+                local.ip().to_string()
+            }
+        });
         let inner = Arc::new(Inner {
-            state: Mutex::new(State { entries: Vec::new(), next_mcast: 3, next_tmp: 1 }),
+            state: Mutex::new(State {
+                entries: Vec::new(),
+                next_mcast: 3,
+                next_tmp: 1,
+            }),
             host: host.clone(),
             port: local.port(),
             closed: AtomicBool::new(false),
@@ -65,11 +75,21 @@ impl NameServer {
         {
             let mut st = inner.state.lock().unwrap();
             st.entries.push(Entry {
-                contact: Contact { name: "/root".into(), host: host.clone(), port: local.port(), carrier: "tcp".into() },
+                contact: Contact {
+                    name: "/root".into(),
+                    host: host.clone(),
+                    port: local.port(),
+                    carrier: "tcp".into(),
+                },
                 props: BTreeMap::new(),
             });
             st.entries.push(Entry {
-                contact: Contact { name: "fallback".into(), host: "224.2.1.1".into(), port: local.port(), carrier: "mcast".into() },
+                contact: Contact {
+                    name: "fallback".into(),
+                    host: "224.2.1.1".into(),
+                    port: local.port(),
+                    carrier: "mcast".into(),
+                },
                 props: BTreeMap::new(),
             });
         }
@@ -102,7 +122,8 @@ impl NameServer {
     /// Stops accepting connections.
     pub fn stop(&self) {
         self.inner.closed.store(true, Ordering::SeqCst);
-        self.inner.shutdown.notify_waiters();
+        // notify_one stores a permit, so the accept loop sees it even between two accepts.
+        self.inner.shutdown.notify_one();
     }
 
     /// Executes one command line (`register /x`, `query /x`, `bot list`, ...) and returns the
@@ -129,7 +150,10 @@ enum Answer {
 const END: &str = "*** end of message\r\n";
 
 fn reg_line(c: &Contact) -> String {
-    format!("registration name {} ip {} port {} type {}\r\n", c.name, c.host, c.port, c.carrier)
+    format!(
+        "registration name {} ip {} port {} type {}\r\n",
+        c.name, c.host, c.port, c.carrier
+    )
 }
 
 fn reg_bottle(c: &Contact) -> Bottle {
@@ -145,7 +169,11 @@ fn reg_bottle(c: &Contact) -> Bottle {
 impl Inner {
     fn execute(&self, line: &str, peer: Option<SocketAddr>) -> Answer {
         let words: Vec<String> = Bottle::from_text(line)
-            .map(|b| b.iter().map(|v| v.as_word().unwrap_or_else(|| v.to_text())).collect())
+            .map(|b| {
+                b.iter()
+                    .map(|v| v.as_word().unwrap_or_else(|| v.to_text()))
+                    .collect()
+            })
             .unwrap_or_else(|_| line.split_whitespace().map(str::to_owned).collect());
         let mut w: Vec<&str> = words.iter().map(String::as_str).collect();
         if w.first() == Some(&"NAME_SERVER") {
@@ -308,7 +336,11 @@ impl Inner {
 
     fn alloc_port(&self, st: &State) -> u16 {
         let mut p = self.port.saturating_add(2);
-        while st.entries.iter().any(|e| e.contact.port == p && e.contact.carrier != "mcast") {
+        while st
+            .entries
+            .iter()
+            .any(|e| e.contact.port == p && e.contact.carrier != "mcast")
+        {
             p = p.saturating_add(1);
         }
         p
@@ -335,8 +367,14 @@ impl Handler for Inner {
     }
     fn on_data(&self, _id: u64, _reply: bool, _env: Option<&str>, data: &[u8]) -> Delivery {
         let line = match Bottle::decode(data) {
-            Ok(b) => b.iter().map(|v| v.as_word().unwrap_or_else(|| v.to_text())).collect::<Vec<_>>().join(" "),
-            Err(_) => return Delivery::Reply(Reply::Bottle(Bottle::new().with(crate::vocab("fail")))),
+            Ok(b) => b
+                .iter()
+                .map(|v| v.as_word().unwrap_or_else(|| v.to_text()))
+                .collect::<Vec<_>>()
+                .join(" "),
+            Err(_) => {
+                return Delivery::Reply(Reply::Bottle(Bottle::new().with(crate::vocab("fail"))))
+            }
         };
         // Old-style answers are raw text even on binary connections (as yarpserver does);
         // `bot` commands get proper Bottles.
@@ -348,9 +386,15 @@ impl Handler for Inner {
     fn on_admin(self: Arc<Self>, _id: u64, cmd: Bottle) -> BoxFuture<Bottle> {
         Box::pin(async move {
             match cmd.get(0).and_then(Value::as_word).as_deref() {
-                Some("ver") => Bottle::new().with(crate::vocab("ver")).with(1).with(2).with(3),
+                Some("ver") => Bottle::new()
+                    .with(crate::vocab("ver"))
+                    .with(1)
+                    .with(2)
+                    .with(3),
                 Some("list") => Bottle::new(),
-                _ => Bottle::new().with(crate::vocab("fail")).with("send [help] for list of valid commands"),
+                _ => Bottle::new()
+                    .with(crate::vocab("fail"))
+                    .with("send [help] for list of valid commands"),
             }
         })
     }

@@ -63,7 +63,11 @@ pub(crate) trait Handler: Send + Sync + 'static {
     fn on_data(&self, id: u64, reply: bool, envelope: Option<&str>, data: &[u8]) -> Delivery;
     fn on_admin(self: Arc<Self>, id: u64, cmd: Bottle) -> BoxFuture<Bottle>;
     /// A `NAME_SERVER ...` line; `None` when this endpoint is not a name server.
-    fn on_name_ser(self: Arc<Self>, _line: String, _peer: std::net::SocketAddr) -> Option<BoxFuture<String>> {
+    fn on_name_ser(
+        self: Arc<Self>,
+        _line: String,
+        _peer: std::net::SocketAddr,
+    ) -> Option<BoxFuture<String>> {
         None
     }
     /// Whether the connection should end (the port is closing or dropped this input).
@@ -101,7 +105,11 @@ pub(crate) async fn serve<H: Handler>(mut s: TcpStream, h: Arc<H>) {
             Ok(())
         }
         Carrier::Udp | Carrier::Mcast => {
-            tracing::warn!(?peer, "refused a {} connection: not supported yet, connect with carrier tcp", carrier.name());
+            tracing::warn!(
+                ?peer,
+                "refused a {} connection: not supported yet, connect with carrier tcp",
+                carrier.name()
+            );
             Ok(())
         }
     };
@@ -118,7 +126,10 @@ pub(crate) struct Buf {
 
 impl Buf {
     pub(crate) fn new() -> Self {
-        Buf { data: Vec::with_capacity(64 * 1024), start: 0 }
+        Buf {
+            data: Vec::with_capacity(64 * 1024),
+            start: 0,
+        }
     }
     pub(crate) fn filled(&self) -> &[u8] {
         &self.data[self.start..]
@@ -131,8 +142,14 @@ impl Buf {
         }
     }
     /// Reads more bytes; `Ok(false)` at end of stream.
-    pub(crate) async fn fill<R: tokio::io::AsyncRead + Unpin>(&mut self, r: &mut R, want: usize) -> std::io::Result<bool> {
-        if self.start > 0 && (self.start > self.data.len() / 2 || self.data.capacity() - self.data.len() < 4096) {
+    pub(crate) async fn fill<R: tokio::io::AsyncRead + Unpin>(
+        &mut self,
+        r: &mut R,
+        want: usize,
+    ) -> std::io::Result<bool> {
+        if self.start > 0
+            && (self.start > self.data.len() / 2 || self.data.capacity() - self.data.len() < 4096)
+        {
             self.data.drain(..self.start);
             self.start = 0;
         }
@@ -168,12 +185,19 @@ async fn binary<H: Handler>(
             buf.consume(n);
             break name;
         }
-        if !tokio::time::timeout(HANDSHAKE_TIMEOUT, buf.fill(s, 1004)).await.map_err(|_| ConnError::Truncated)?? {
+        if !tokio::time::timeout(HANDSHAKE_TIMEOUT, buf.fill(s, 1004))
+            .await
+            .map_err(|_| ConnError::Truncated)??
+        {
             return Err(ConnError::Truncated);
         }
     };
     s.write_all(&wire::header_reply(h.local_port())).await?;
-    let info = InputInfo { from, carrier, peer };
+    let info = InputInfo {
+        from,
+        carrier,
+        peer,
+    };
     let id = h.on_open(&info);
     let r = binary_loop(s, buf, carrier, h, id, limit).await;
     h.on_close(id);
@@ -196,13 +220,20 @@ async fn binary_loop<H: Handler>(
             if !h.input_alive(id) {
                 return Ok(());
             }
-            let Some(frame) = wire::decode_frame(buf.filled(), limit)? else { break };
+            let Some(frame) = wire::decode_frame(buf.filled(), limit)? else {
+                break;
+            };
             let base = buf.start;
             let data_range = base + frame.data_start..base + frame.consumed;
             match frame.command {
                 Command::Data { reply, envelope } => {
                     let delivery = loop {
-                        let d = h.on_data(id, reply, envelope.as_deref(), &buf.data[data_range.clone()]);
+                        let d = h.on_data(
+                            id,
+                            reply,
+                            envelope.as_deref(),
+                            &buf.data[data_range.clone()],
+                        );
                         match d {
                             Delivery::Full(space) => {
                                 if !out.is_empty() {
@@ -273,7 +304,11 @@ async fn binary_loop<H: Handler>(
             _ = wait_closed(h, id) => return Ok(()),
         };
         if !more {
-            return if buf.filled().is_empty() { Ok(()) } else { Err(ConnError::Truncated) };
+            return if buf.filled().is_empty() {
+                Ok(())
+            } else {
+                Err(ConnError::Truncated)
+            };
         }
     }
 }
@@ -312,7 +347,12 @@ fn write_text_reply(r: Reply, out: &mut Vec<u8>) {
     }
 }
 
-async fn read_line<H: Handler>(s: &mut TcpStream, buf: &mut Buf, h: &Arc<H>, id: Option<u64>) -> Result<Option<String>, ConnError> {
+async fn read_line<H: Handler>(
+    s: &mut TcpStream,
+    buf: &mut Buf,
+    h: &Arc<H>,
+    id: Option<u64>,
+) -> Result<Option<String>, ConnError> {
     let limit = h.limits();
     loop {
         if let Some((line, n)) = wire::decode_line(buf.filled(), limit)? {
@@ -324,7 +364,9 @@ async fn read_line<H: Handler>(s: &mut TcpStream, buf: &mut Buf, h: &Arc<H>, id:
                 r = buf.fill(s, 4096) => r?,
                 _ = wait_closed(h, id) => return Ok(None),
             },
-            None => tokio::time::timeout(HANDSHAKE_TIMEOUT, buf.fill(s, 4096)).await.map_err(|_| ConnError::Truncated)??,
+            None => tokio::time::timeout(HANDSHAKE_TIMEOUT, buf.fill(s, 4096))
+                .await
+                .map_err(|_| ConnError::Truncated)??,
         };
         if !more {
             return Ok(None);
@@ -339,21 +381,36 @@ async fn text<H: Handler>(
     peer: std::net::SocketAddr,
     h: &Arc<H>,
 ) -> Result<(), ConnError> {
-    let Some(from) = read_line(s, buf, h, None).await? else { return Ok(()) };
+    let Some(from) = read_line(s, buf, h, None).await? else {
+        return Ok(());
+    };
     let from = from.trim().to_string();
-    s.write_all(format!("Welcome {from}\r\n").as_bytes()).await?;
-    let id = h.on_open(&InputInfo { from, carrier, peer });
+    s.write_all(format!("Welcome {from}\r\n").as_bytes())
+        .await?;
+    let id = h.on_open(&InputInfo {
+        from,
+        carrier,
+        peer,
+    });
     let r = text_loop(s, buf, carrier, h, id).await;
     h.on_close(id);
     r
 }
 
-async fn text_loop<H: Handler>(s: &mut TcpStream, buf: &mut Buf, carrier: Carrier, h: &Arc<H>, id: u64) -> Result<(), ConnError> {
+async fn text_loop<H: Handler>(
+    s: &mut TcpStream,
+    buf: &mut Buf,
+    carrier: Carrier,
+    h: &Arc<H>,
+    id: u64,
+) -> Result<(), ConnError> {
     let limit = h.limits();
     let acks = carrier.acks();
     let mut out = Vec::with_capacity(1024);
     loop {
-        let Some(line) = read_line(s, buf, h, Some(id)).await? else { return Ok(()) };
+        let Some(line) = read_line(s, buf, h, Some(id)).await? else {
+            return Ok(());
+        };
         let cmd = wire::command_from_str(&line);
         match cmd {
             Command::Data { reply, envelope } => {
@@ -384,7 +441,9 @@ async fn text_loop<H: Handler>(s: &mut TcpStream, buf: &mut Buf, carrier: Carrie
                 };
                 match delivery {
                     Delivery::Reply(r) => write_text_reply(r, &mut out),
-                    Delivery::Later(rx) => write_text_reply(rx.await.unwrap_or(Reply::Nothing), &mut out),
+                    Delivery::Later(rx) => {
+                        write_text_reply(rx.await.unwrap_or(Reply::Nothing), &mut out)
+                    }
                     Delivery::Done | Delivery::Full(_) => {
                         if reply {
                             write_text_reply(Reply::Nothing, &mut out)
@@ -414,7 +473,10 @@ async fn text_loop<H: Handler>(s: &mut TcpStream, buf: &mut Buf, carrier: Carrie
                 return Ok(());
             }
             Command::Other(ref c) if c == "*" => {
-                let r = h.clone().on_admin(id, Bottle::new().with(crate::vocab("desc"))).await;
+                let r = h
+                    .clone()
+                    .on_admin(id, Bottle::new().with(crate::vocab("desc")))
+                    .await;
                 for v in r.iter() {
                     if let Some(t) = v.as_str() {
                         out.extend_from_slice(t.as_bytes());
@@ -437,9 +499,16 @@ async fn text_loop<H: Handler>(s: &mut TcpStream, buf: &mut Buf, carrier: Carrie
     }
 }
 
-async fn name_ser<H: Handler>(s: &mut TcpStream, buf: &mut Buf, h: &Arc<H>, peer: std::net::SocketAddr) -> Result<(), ConnError> {
+async fn name_ser<H: Handler>(
+    s: &mut TcpStream,
+    buf: &mut Buf,
+    h: &Arc<H>,
+    peer: std::net::SocketAddr,
+) -> Result<(), ConnError> {
     // "NAME_SER" was the magic; the rest of the line is "VER <command>".
-    let Some(line) = read_line(s, buf, h, None).await? else { return Ok(()) };
+    let Some(line) = read_line(s, buf, h, None).await? else {
+        return Ok(());
+    };
     let line = line.strip_prefix("VER").unwrap_or(&line).trim().to_string();
     match h.clone().on_name_ser(line, peer) {
         Some(f) => {
@@ -447,7 +516,8 @@ async fn name_ser<H: Handler>(s: &mut TcpStream, buf: &mut Buf, h: &Arc<H>, peer
             s.write_all(reply.as_bytes()).await?;
         }
         None => {
-            s.write_all(b"*** error: this port is not a name server\r\n*** end of message\r\n").await?;
+            s.write_all(b"*** error: this port is not a name server\r\n*** end of message\r\n")
+                .await?;
         }
     }
     let _ = s.shutdown().await;

@@ -46,7 +46,9 @@ pub enum PortError {
     #[error("no port named {0} is registered")]
     NoSuchPort(String),
     /// The carrier cannot be used for this.
-    #[error("carrier {0} is not supported for this connection (use tcp, fast_tcp, text or text_ack)")]
+    #[error(
+        "carrier {0} is not supported for this connection (use tcp, fast_tcp, text or text_ack)"
+    )]
     UnsupportedCarrier(String),
     /// Timed out.
     #[error("{0} timed out after {1:?}")]
@@ -97,7 +99,10 @@ impl OutputPolicy {
     /// Never wait: a full queue drops its oldest message (the default; a control loop's
     /// write costs a queue push, whatever the readers do).
     pub const fn non_blocking(capacity: usize) -> Self {
-        OutputPolicy { capacity, max_wait: Duration::ZERO }
+        OutputPolicy {
+            capacity,
+            max_wait: Duration::ZERO,
+        }
     }
 }
 
@@ -242,10 +247,13 @@ impl Handler for Core {
     fn on_open(&self, info: &InputInfo) -> u64 {
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         tracing::debug!(port = %self.name, from = %info.from, carrier = info.carrier.name(), "input connected");
-        self.inputs
-            .lock()
-            .unwrap()
-            .push((id, InputConn { info: info.clone(), alive: Arc::new(AtomicBool::new(true)) }));
+        self.inputs.lock().unwrap().push((
+            id,
+            InputConn {
+                info: info.clone(),
+                alive: Arc::new(AtomicBool::new(true)),
+            },
+        ));
         id
     }
     fn on_close(&self, id: u64) {
@@ -255,14 +263,22 @@ impl Handler for Core {
         if self.closed.load(Ordering::Relaxed) {
             return false;
         }
-        self.inputs.lock().unwrap().iter().any(|(i, c)| *i == id && c.alive.load(Ordering::Relaxed))
+        self.inputs
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|(i, c)| *i == id && c.alive.load(Ordering::Relaxed))
     }
     fn on_data(&self, id: u64, reply: bool, envelope: Option<&str>, data: &[u8]) -> Delivery {
         if let Some(h) = self.handler.lock().unwrap().clone() {
             self.received.fetch_add(1, Ordering::Relaxed);
             let mut out = Vec::with_capacity(256);
             h(data, &mut out);
-            return if reply { Delivery::Reply(Reply::Encoded(out)) } else { Delivery::Done };
+            return if reply {
+                Delivery::Reply(Reply::Encoded(out))
+            } else {
+                Delivery::Done
+            };
         }
         let mut q = self.queue.q.lock().unwrap();
         let cap = match self.opts.input {
@@ -278,7 +294,11 @@ impl Handler for Core {
         }
         let from: Arc<str> = {
             let inputs = self.inputs.lock().unwrap();
-            inputs.iter().find(|(i, _)| *i == id).map(|(_, c)| Arc::from(c.info.from.as_str())).unwrap_or_else(|| Arc::from("?"))
+            inputs
+                .iter()
+                .find(|(i, _)| *i == id)
+                .map(|(_, c)| Arc::from(c.info.from.as_str()))
+                .unwrap_or_else(|| Arc::from("?"))
         };
         let (tx, rx) = if reply && self.opts.rpc_server {
             let (tx, rx) = oneshot::channel();
@@ -286,7 +306,12 @@ impl Handler for Core {
         } else {
             (None, None)
         };
-        q.push_back(Message { data: data.to_vec(), envelope: envelope.map(str::to_owned), from, reply: tx });
+        q.push_back(Message {
+            data: data.to_vec(),
+            envelope: envelope.map(str::to_owned),
+            from,
+            reply: tx,
+        });
         self.received.fetch_add(1, Ordering::Relaxed);
         drop(q);
         self.queue.cond.notify_one();
@@ -314,14 +339,28 @@ impl Core {
     }
 
     /// Opens an output connection to `target` (a registered port name) with `carrier`.
-    pub(crate) async fn add_output(self: &Arc<Self>, target: &str, carrier: Carrier) -> Result<(), PortError> {
+    pub(crate) async fn add_output(
+        self: &Arc<Self>,
+        target: &str,
+        carrier: Carrier,
+    ) -> Result<(), PortError> {
         if !carrier.can_send() {
             return Err(PortError::UnsupportedCarrier(carrier.name().into()));
         }
-        if self.outputs.lock().unwrap().iter().any(|o| o.target == target && !o.is_closed()) {
+        if self
+            .outputs
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|o| o.target == target && !o.is_closed())
+        {
             return Ok(());
         }
-        let contact = self.net.lookup(target).await?.ok_or_else(|| PortError::NoSuchPort(target.to_string()))?;
+        let contact = self
+            .net
+            .lookup(target)
+            .await?
+            .ok_or_else(|| PortError::NoSuchPort(target.to_string()))?;
         let out = Output::connect(self, contact, carrier).await?;
         self.outputs.lock().unwrap().push(out);
         Ok(())
@@ -375,7 +414,7 @@ impl Core {
         for (_, c) in self.inputs.lock().unwrap().iter() {
             c.alive.store(false, Ordering::Relaxed);
         }
-        self.shutdown.notify_waiters();
+        self.shutdown.notify_one();
         self.queue.cond.notify_all();
         self.queue.data.notify_waiters();
         self.net.forget(&self.name);
@@ -407,7 +446,9 @@ struct NetInner {
 
 impl std::fmt::Debug for Network {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Network").field("name_server", &self.inner.client.as_ref().map(|c| c.addr())).finish()
+        f.debug_struct("Network")
+            .field("name_server", &self.inner.client.as_ref().map(|c| c.addr()))
+            .finish()
     }
 }
 
@@ -463,12 +504,18 @@ impl Network {
     pub async fn lookup(&self, name: &str) -> Result<Option<Contact>, PortError> {
         let nc = self.client_or_err()?;
         let name = name.to_string();
-        let r = crate::runtime::handle().spawn_blocking(move || nc.query(&name)).await;
+        let r = crate::runtime::handle()
+            .spawn_blocking(move || nc.query(&name))
+            .await;
         Ok(r.map_err(|e| PortError::Protocol(e.to_string()))??)
     }
 
     fn forget(&self, name: &str) {
-        self.inner.ports.lock().unwrap().retain(|w| w.upgrade().map(|c| c.name != name).unwrap_or(false));
+        self.inner
+            .ports
+            .lock()
+            .unwrap()
+            .retain(|w| w.upgrade().map(|c| c.name != name).unwrap_or(false));
     }
 
     fn track(&self, core: &Arc<Core>) {
@@ -488,7 +535,13 @@ fn reregister_loop(inner: Weak<NetInner>) {
     loop {
         let Some(net) = inner.upgrade() else { return };
         let period = net.reregister_period;
-        let ports: Vec<Arc<Core>> = net.ports.lock().unwrap().iter().filter_map(Weak::upgrade).collect();
+        let ports: Vec<Arc<Core>> = net
+            .ports
+            .lock()
+            .unwrap()
+            .iter()
+            .filter_map(Weak::upgrade)
+            .collect();
         net.ports.lock().unwrap().retain(|w| w.strong_count() > 0);
         if let Some(nc) = net.client.clone() {
             drop(net);
@@ -540,7 +593,9 @@ impl Drop for PortHandle {
 
 impl std::fmt::Debug for Port {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Port").field("name", &self.core.0.name).finish()
+        f.debug_struct("Port")
+            .field("name", &self.core.0.name)
+            .finish()
     }
 }
 
@@ -551,12 +606,27 @@ impl Port {
     }
 
     /// Opens a port: listens, registers the name (refused if a live port owns it).
-    pub async fn open_with(net: &Network, name: &str, opts: PortOptions) -> Result<Port, PortError> {
+    pub async fn open_with(
+        net: &Network,
+        name: &str,
+        opts: PortOptions,
+    ) -> Result<Port, PortError> {
         crate::name::check_port_name(name)?;
-        let listener = std::net::TcpListener::bind(opts.listen)
-            .map_err(|e| PortError::Io { context: format!("listen on {}", opts.listen), source: e })?;
-        listener.set_nonblocking(true).map_err(|e| PortError::Io { context: "listener".into(), source: e })?;
-        let local_port = listener.local_addr().map_err(|e| PortError::Io { context: "listener".into(), source: e })?.port();
+        let listener = std::net::TcpListener::bind(opts.listen).map_err(|e| PortError::Io {
+            context: format!("listen on {}", opts.listen),
+            source: e,
+        })?;
+        listener.set_nonblocking(true).map_err(|e| PortError::Io {
+            context: "listener".into(),
+            source: e,
+        })?;
+        let local_port = listener
+            .local_addr()
+            .map_err(|e| PortError::Io {
+                context: "listener".into(),
+                source: e,
+            })?
+            .port();
         let nc = net.client_or_err()?;
         let n = name.to_string();
         let contact = crate::runtime::handle()
@@ -572,7 +642,12 @@ impl Port {
             inputs: Mutex::new(Vec::new()),
             next_id: AtomicU64::new(1),
             outputs: Mutex::new(Vec::new()),
-            queue: Queue { q: Mutex::new(VecDeque::new()), cond: Condvar::new(), data: Notify::new(), space: Arc::new(Notify::new()) },
+            queue: Queue {
+                q: Mutex::new(VecDeque::new()),
+                cond: Condvar::new(),
+                data: Notify::new(),
+                space: Arc::new(Notify::new()),
+            },
             handler: Mutex::new(None),
             written: AtomicU64::new(0),
             output_dropped: Arc::new(AtomicU64::new(0)),
@@ -586,7 +661,10 @@ impl Port {
         let rt = crate::runtime::handle();
         let listener = {
             let _guard = rt.enter();
-            tokio::net::TcpListener::from_std(listener).map_err(|e| PortError::Io { context: "listener".into(), source: e })?
+            tokio::net::TcpListener::from_std(listener).map_err(|e| PortError::Io {
+                context: "listener".into(),
+                source: e,
+            })?
         };
         rt.spawn(async move {
             loop {
@@ -613,7 +691,9 @@ impl Port {
             }
         });
         net.track(&core);
-        Ok(Port { core: Arc::new(PortHandle(core)) })
+        Ok(Port {
+            core: Arc::new(PortHandle(core)),
+        })
     }
 
     /// Blocking [`Port::open`].
@@ -622,7 +702,11 @@ impl Port {
     }
 
     /// Blocking [`Port::open_with`].
-    pub fn open_with_blocking(net: &Network, name: &str, opts: PortOptions) -> Result<Port, PortError> {
+    pub fn open_with_blocking(
+        net: &Network,
+        name: &str,
+        opts: PortOptions,
+    ) -> Result<Port, PortError> {
         crate::runtime::block_on(Port::open_with(net, name, opts))?
     }
 
@@ -643,12 +727,26 @@ impl Port {
 
     /// Names of the ports connected to this one (inputs).
     pub fn inputs(&self) -> Vec<String> {
-        self.core.0.inputs.lock().unwrap().iter().map(|(_, c)| c.info.from.clone()).collect()
+        self.core
+            .0
+            .inputs
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|(_, c)| c.info.from.clone())
+            .collect()
     }
 
     /// Names of the ports this one sends to (outputs).
     pub fn outputs(&self) -> Vec<String> {
-        self.core.0.outputs.lock().unwrap().iter().map(|o| o.target.clone()).collect()
+        self.core
+            .0
+            .outputs
+            .lock()
+            .unwrap()
+            .iter()
+            .map(|o| o.target.clone())
+            .collect()
     }
 
     /// Sends a Bottle to every output connection. Never blocks beyond the output policy.
@@ -661,7 +759,10 @@ impl Port {
     /// Sends already-encoded Bottle bytes, with an optional envelope (e.g. a Stamp
     /// `"count time"`, which readers get atomically with the data).
     pub fn write_encoded(&self, bytes: &[u8], envelope: Option<&str>) {
-        let cmd = Command::Data { reply: false, envelope: envelope.map(str::to_owned) };
+        let cmd = Command::Data {
+            reply: false,
+            envelope: envelope.map(str::to_owned),
+        };
         self.core.0.write_frame(&cmd, bytes);
     }
 
@@ -780,12 +881,24 @@ pub(crate) fn format_g15(x: f64) -> String {
 
 /// Connects `from` to `to` through `from`'s admin protocol, as `yarp connect` does: works for
 /// any YARP port (ours or real YARP's).
-pub async fn connect(net: &Network, from: &str, to: &str, carrier: Option<Carrier>) -> Result<String, PortError> {
+pub async fn connect(
+    net: &Network,
+    from: &str,
+    to: &str,
+    carrier: Option<Carrier>,
+) -> Result<String, PortError> {
     let target = match carrier {
         Some(c) => format!("{}:/{}", c.name(), to),
         None => to.to_string(),
     };
-    let reply = admin_request(net, from, &Bottle::new().with(crate::vocab("add")).with(target.as_str())).await?;
+    let reply = admin_request(
+        net,
+        from,
+        &Bottle::new()
+            .with(crate::vocab("add"))
+            .with(target.as_str()),
+    )
+    .await?;
     admin_result(reply)
 }
 
@@ -796,27 +909,45 @@ pub async fn disconnect(net: &Network, from: &str, to: &str) -> Result<String, P
 }
 
 fn admin_result(reply: Bottle) -> Result<String, PortError> {
-    let msg = reply.get(1).and_then(|v| v.as_str()).unwrap_or("").trim_end().to_string();
+    let msg = reply
+        .get(1)
+        .and_then(|v| v.as_str())
+        .unwrap_or("")
+        .trim_end()
+        .to_string();
     match reply.get(0).and_then(|v| v.as_i32()) {
         Some(0) => Ok(msg),
-        _ => Err(PortError::Protocol(if msg.is_empty() { reply.to_text() } else { msg })),
+        _ => Err(PortError::Protocol(if msg.is_empty() {
+            reply.to_text()
+        } else {
+            msg
+        })),
     }
 }
 
 /// Sends one admin Bottle to a port (text_ack carrier, sender `admin`, as YARP's tools do)
 /// and returns its answer.
 pub async fn admin_request(net: &Network, port: &str, cmd: &Bottle) -> Result<Bottle, PortError> {
-    let contact = net.lookup(port).await?.ok_or_else(|| PortError::NoSuchPort(port.to_string()))?;
+    let contact = net
+        .lookup(port)
+        .await?
+        .ok_or_else(|| PortError::NoSuchPort(port.to_string()))?;
     let addr = contact.addr()?;
     let text = cmd.to_text();
     let fut = async move {
         use tokio::io::{AsyncReadExt, AsyncWriteExt};
         let mut s = tokio::net::TcpStream::connect(addr)
             .await
-            .map_err(|e| PortError::Io { context: format!("connect to {port}"), source: e })?;
+            .map_err(|e| PortError::Io {
+                context: format!("connect to {port}"),
+                source: e,
+            })?;
         s.write_all(format!("CONNACK admin\r\na\r\n{text}\r\n").as_bytes())
             .await
-            .map_err(|e| PortError::Io { context: "admin write".into(), source: e })?;
+            .map_err(|e| PortError::Io {
+                context: "admin write".into(),
+                source: e,
+            })?;
         let mut buf = Vec::new();
         let mut chunk = [0u8; 4096];
         loop {
@@ -827,19 +958,25 @@ pub async fn admin_request(net: &Network, port: &str, cmd: &Bottle) -> Result<Bo
                 lines.next(); // Welcome admin
                 let reply: String = lines.collect::<Vec<_>>().join("\n");
                 let _ = s.write_all(b"q\r\n").await;
-                return Bottle::from_text(reply.trim()).map_err(|e| PortError::Protocol(e.to_string()));
+                return Bottle::from_text(reply.trim())
+                    .map_err(|e| PortError::Protocol(e.to_string()));
             }
             if buf.len() > 1 << 20 {
                 return Err(PortError::Protocol("admin reply too long".into()));
             }
-            let n = s.read(&mut chunk).await.map_err(|e| PortError::Io { context: "admin read".into(), source: e })?;
+            let n = s.read(&mut chunk).await.map_err(|e| PortError::Io {
+                context: "admin read".into(),
+                source: e,
+            })?;
             if n == 0 {
                 return Err(PortError::NoReply(port.to_string()));
             }
             buf.extend_from_slice(&chunk[..n]);
         }
     };
-    tokio::time::timeout(Duration::from_secs(5), fut).await.map_err(|_| PortError::Timeout("admin request", Duration::from_secs(5)))?
+    tokio::time::timeout(Duration::from_secs(5), fut)
+        .await
+        .map_err(|_| PortError::Timeout("admin request", Duration::from_secs(5)))?
 }
 
 #[cfg(test)]
@@ -847,7 +984,10 @@ mod tests {
     #[test]
     fn envelope_times_print_with_15_digits() {
         assert_eq!(super::format_g15(0.0), "0");
-        assert_eq!(super::format_g15(1797243886.13257884979), "1797243886.13258");
+        assert_eq!(
+            super::format_g15(1797243886.13257884979),
+            "1797243886.13258"
+        );
         assert_eq!(super::format_g15(1.5), "1.5");
     }
 }

@@ -39,7 +39,11 @@ impl FramePool {
         // Reuse the oldest frame once no connection holds it any more.
         let mut f = match self.frames.front_mut().map(Arc::get_mut) {
             Some(Some(_)) => self.frames.pop_front().unwrap(),
-            _ => Arc::new(Frame { binary: Vec::with_capacity(payload.len() + 64), payload_at: 0, reply: false }),
+            _ => Arc::new(Frame {
+                binary: Vec::with_capacity(payload.len() + 64),
+                payload_at: 0,
+                reply: false,
+            }),
         };
         {
             let fm = Arc::get_mut(&mut f).expect("unique frame");
@@ -112,7 +116,11 @@ impl Output {
     }
 
     /// Connects to `contact` and starts the connection's task.
-    pub(crate) async fn connect(core: &Arc<Core>, contact: Contact, carrier: Carrier) -> Result<Arc<Output>, PortError> {
+    pub(crate) async fn connect(
+        core: &Arc<Core>,
+        contact: Contact,
+        carrier: Carrier,
+    ) -> Result<Arc<Output>, PortError> {
         let stream = handshake(&core.name, &contact, carrier).await?;
         let out = Arc::new(Output {
             target: contact.name.clone(),
@@ -133,18 +141,31 @@ impl Output {
     }
 }
 
-async fn handshake(sender: &str, contact: &Contact, carrier: Carrier) -> Result<TcpStream, PortError> {
+async fn handshake(
+    sender: &str,
+    contact: &Contact,
+    carrier: Carrier,
+) -> Result<TcpStream, PortError> {
     let addr = contact.addr()?;
     let connect = TcpStream::connect(addr);
     let mut s = tokio::time::timeout(Duration::from_secs(3), connect)
         .await
         .map_err(|_| PortError::Timeout("connect", Duration::from_secs(3)))?
-        .map_err(|e| PortError::Io { context: format!("connect to {} at {addr}", contact.name), source: e })?;
+        .map_err(|e| PortError::Io {
+            context: format!("connect to {} at {addr}", contact.name),
+            source: e,
+        })?;
     let _ = s.set_nodelay(true);
     let mut hdr = Vec::new();
     wire::encode_header(carrier, sender, &mut hdr);
-    s.write_all(&hdr).await.map_err(|e| PortError::Io { context: "handshake".into(), source: e })?;
-    let io = |e| PortError::Io { context: "handshake reply".into(), source: e };
+    s.write_all(&hdr).await.map_err(|e| PortError::Io {
+        context: "handshake".into(),
+        source: e,
+    })?;
+    let io = |e| PortError::Io {
+        context: "handshake reply".into(),
+        source: e,
+    };
     match carrier {
         Carrier::Tcp | Carrier::FastTcp => {
             let mut r = [0u8; 8];
@@ -153,7 +174,10 @@ async fn handshake(sender: &str, contact: &Contact, carrier: Carrier) -> Result<
                 .map_err(|_| PortError::Timeout("handshake", Duration::from_secs(3)))?
                 .map_err(io)?;
             if wire::parse_ya_number(&r).is_none() {
-                return Err(PortError::Protocol(format!("bad handshake reply {:02x?}", r)));
+                return Err(PortError::Protocol(format!(
+                    "bad handshake reply {:02x?}",
+                    r
+                )));
             }
         }
         Carrier::TextAck => {
@@ -249,7 +273,9 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
                                     used += 8 + extra as usize;
                                     count += 1;
                                 }
-                                Some(extra) if extra >= 0 && (extra as usize) < buf.len() - 8 => break,
+                                Some(extra) if extra >= 0 && (extra as usize) < buf.len() - 8 => {
+                                    break
+                                }
                                 _ => {
                                     // Not an ack: a reply from an RPC-ish reader we ignore; skip a byte.
                                     used += 1;
@@ -270,7 +296,8 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
                 have -= used;
                 if count > 0 {
                     let prev = out.in_flight.load(Ordering::SeqCst);
-                    out.in_flight.store(prev.saturating_sub(count), Ordering::SeqCst);
+                    out.in_flight
+                        .store(prev.saturating_sub(count), Ordering::SeqCst);
                     acked.notify_one();
                 }
                 if have == buf.len() {
@@ -302,9 +329,16 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
             break Ok(());
         }
         if failed.load(Ordering::SeqCst) {
-            break Err(std::io::Error::new(std::io::ErrorKind::ConnectionReset, "peer closed"));
+            break Err(std::io::Error::new(
+                std::io::ErrorKind::ConnectionReset,
+                "peer closed",
+            ));
         }
-        let window = if acks { WINDOW.saturating_sub(out.in_flight.load(Ordering::SeqCst)) } else { usize::MAX };
+        let window = if acks {
+            WINDOW.saturating_sub(out.in_flight.load(Ordering::SeqCst))
+        } else {
+            usize::MAX
+        };
         {
             let mut q = out.queue.lock().unwrap();
             while taken.len() < window.min(256) {
@@ -330,7 +364,9 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
             match out.carrier {
                 Carrier::Text | Carrier::TextAck => {
                     batch.extend_from_slice(if f.reply { b"d\r\n" } else { b"D\r\n" });
-                    let text = crate::Bottle::decode(&f.binary[f.payload_at..]).map(|b| b.to_text()).unwrap_or_default();
+                    let text = crate::Bottle::decode(&f.binary[f.payload_at..])
+                        .map(|b| b.to_text())
+                        .unwrap_or_default();
                     batch.extend_from_slice(text.as_bytes());
                     batch.extend_from_slice(b"\r\n");
                 }

@@ -1,0 +1,442 @@
+//! Ports, RPC and the name server on loopback, including the faults YARP handled badly.
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::time::{Duration, Instant};
+
+use yarp_lite::name::{NameClient, NameError, NameServer};
+use yarp_lite::{
+    Bottle, BufferedPort, Carrier, InputPolicy, Network, OutputPolicy, Port, PortError,
+    PortOptions, RpcClient, RpcServer,
+};
+
+fn server() -> (NameServer, Network) {
+    let ns = yarp_lite::runtime::handle()
+        .block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None))
+        .unwrap();
+    let net = Network::with_name_server(ns.addr());
+    (ns, net)
+}
+
+fn open(net: &Network, name: &str, opts: PortOptions) -> Port {
+    Port::open_with_blocking(net, name, opts).unwrap()
+}
+
+fn wait_until(what: &str, f: impl Fn() -> bool) {
+    let t0 = Instant::now();
+    while !f() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "timed out waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn one_writer_reaches_many_readers_on_every_carrier() {
+    let (_ns, net) = server();
+    let w = open(&net, "/t1/w", PortOptions::default());
+    let carriers = [
+        Carrier::Tcp,
+        Carrier::FastTcp,
+        Carrier::Text,
+        Carrier::TextAck,
+    ];
+    let readers: Vec<Port> = carriers
+        .iter()
+        .enumerate()
+        .map(|(i, _)| open(&net, &format!("/t1/r{i}"), PortOptions::default()))
+        .collect();
+    for (r, c) in readers.iter().zip(carriers) {
+        w.connect_to_blocking(r.name(), c).unwrap();
+    }
+    let b = Bottle::from_text(r#"1 2.5 "a b" (3 4) [ok] {1 2}"#).unwrap();
+    w.write(&b);
+    for r in &readers {
+        let m = r
+            .read_blocking(Some(Duration::from_secs(5)))
+            .unwrap()
+            .expect("message");
+        assert_eq!(m.bottle().unwrap(), b);
+        assert_eq!(&*m.from, "/t1/w");
+    }
+}
+
+#[test]
+fn many_writers_into_one_reader_and_envelopes_arrive_with_their_data() {
+    let (_ns, net) = server();
+    let r: BufferedPort<Vec<f64>> =
+        BufferedPort::open_blocking(&net, "/t2/r", InputPolicy::Fifo(1000)).unwrap();
+    let writers: Vec<BufferedPort<Vec<f64>>> = (0..3)
+        .map(|i| {
+            BufferedPort::open_blocking(&net, &format!("/t2/w{i}"), InputPolicy::Latest).unwrap()
+        })
+        .collect();
+    for w in &writers {
+        w.connect_to_blocking("/t2/r", Carrier::Tcp).unwrap();
+    }
+    for k in 0..50 {
+        for (i, w) in writers.iter().enumerate() {
+            w.write_stamped(&vec![i as f64, k as f64], k, 1000.0 + k as f64 * 0.001)
+                .unwrap();
+        }
+    }
+    let mut v = Vec::new();
+    for _ in 0..150 {
+        let stamp = r
+            .read_into(&mut v, Some(Duration::from_secs(5)))
+            .unwrap()
+            .expect("message")
+            .expect("stamp");
+        // the stamp was sent with exactly this data
+        assert_eq!(stamp.0 as f64, v[1]);
+        assert!((stamp.1 - (1000.0 + v[1] * 0.001)).abs() < 1e-9);
+    }
+    assert_eq!(r.stats().input_dropped, 0);
+}
+
+#[test]
+fn latest_policy_keeps_the_newest_and_counts_drops() {
+    let (_ns, net) = server();
+    let r = open(
+        &net,
+        "/t3/r",
+        PortOptions {
+            input: InputPolicy::Latest,
+            ..Default::default()
+        },
+    );
+    let w = open(
+        &net,
+        "/t3/w",
+        PortOptions {
+            output: OutputPolicy {
+                capacity: 1000,
+                max_wait: Duration::from_secs(1),
+            },
+            ..Default::default()
+        },
+    );
+    w.connect_to_blocking("/t3/r", Carrier::Tcp).unwrap();
+    for i in 0..200 {
+        w.write(&Bottle::new().with(i));
+    }
+    wait_until("all received", || r.stats().received == 200);
+    let m = r.try_read().unwrap();
+    assert_eq!(m.bottle().unwrap().get(0).unwrap().as_i32(), Some(199));
+    assert_eq!(r.stats().input_dropped, 199);
+    assert!(r.try_read().is_none());
+}
+
+#[test]
+fn a_reader_that_stops_reading_never_blocks_the_writer() {
+    let (_ns, net) = server();
+    // Lossless reader that nobody reads: TCP back-pressure reaches the writer's queue.
+    let _r = open(
+        &net,
+        "/t4/r",
+        PortOptions {
+            input: InputPolicy::Lossless(10),
+            ..Default::default()
+        },
+    );
+    let w = open(
+        &net,
+        "/t4/w",
+        PortOptions {
+            output: OutputPolicy::non_blocking(16),
+            ..Default::default()
+        },
+    );
+    w.connect_to_blocking("/t4/r", Carrier::Tcp).unwrap();
+    let big = Bottle::new()
+        .with(yarp_lite::Value::Blob(vec![0u8; 64 * 1024]))
+        .encode();
+    let mut worst = Duration::ZERO;
+    for _ in 0..2000 {
+        let t = Instant::now();
+        w.write_encoded(&big, None);
+        worst = worst.max(t.elapsed());
+    }
+    // A write is a queue push: bounded far below a control period (checked loosely here;
+    // speed is measured in benchmarks, this guards against blocking on the socket).
+    assert!(
+        worst < Duration::from_millis(200),
+        "a write blocked for {worst:?}"
+    );
+    wait_until("drops counted", || w.stats().output_dropped > 0);
+}
+
+#[test]
+fn rpc_round_trip_typed_and_inline() {
+    let (_ns, net) = server();
+    let s = RpcServer::open_blocking(&net, "/t5/rpc").unwrap();
+    let s2 = s.clone();
+    std::thread::spawn(move || {
+        while let Ok(Some(m)) = s2.read_blocking(None) {
+            let b = m.bottle().unwrap();
+            let sum: f64 = b.iter().filter_map(|v| v.as_f64()).sum();
+            m.reply(&Bottle::new().with(sum));
+        }
+    });
+    let mut c = RpcClient::connect(&net, "/t5/rpc").unwrap();
+    assert_eq!(
+        c.call(&Bottle::from_text("1 2 3.5").unwrap())
+            .unwrap()
+            .to_text(),
+        "6.5"
+    );
+    let r: f64 = c.call_typed(&(1.0f64, 2.0f64)).unwrap();
+    assert_eq!(r, 3.0);
+
+    let fast = RpcServer::open_blocking(&net, "/t5/fast").unwrap();
+    fast.serve(|req| req.clone());
+    let mut c = RpcClient::connect(&net, "/t5/fast").unwrap();
+    let b = Bottle::from_text("[get] [encs]").unwrap();
+    assert_eq!(c.call(&b).unwrap(), b);
+}
+
+#[test]
+fn rpc_to_a_plain_reader_reports_no_reply_instead_of_hanging() {
+    let (_ns, net) = server();
+    let _r = open(&net, "/t6/r", PortOptions::default());
+    let mut c = RpcClient::connect(&net, "/t6/r").unwrap();
+    c.set_timeout(Duration::from_secs(2));
+    match c.call(&Bottle::from_text("1 2 3").unwrap()) {
+        Err(PortError::NoReply(_)) => {}
+        other => panic!("expected NoReply, got {other:?}"),
+    }
+}
+
+#[test]
+fn rpc_to_a_silent_server_times_out() {
+    let (_ns, net) = server();
+    let s = RpcServer::open_blocking(&net, "/t7/rpc").unwrap(); // never reads
+    let mut c = RpcClient::connect(&net, "/t7/rpc").unwrap();
+    c.set_timeout(Duration::from_millis(300));
+    let t = Instant::now();
+    assert!(matches!(
+        c.call(&Bottle::new().with(1)),
+        Err(PortError::Timeout(..))
+    ));
+    assert!(t.elapsed() < Duration::from_secs(3));
+    drop(s);
+}
+
+#[test]
+fn a_name_owned_by_a_live_port_is_refused_and_a_stale_one_is_cleaned() {
+    let (ns, net) = server();
+    let p = open(&net, "/t8/p", PortOptions::default());
+    match Port::open_with_blocking(&net, "/t8/p", PortOptions::default()) {
+        Err(PortError::Name(NameError::NameInUse { name, .. })) => assert_eq!(name, "/t8/p"),
+        other => panic!("expected NameInUse, got {other:?}"),
+    }
+    // The server refuses too, even for a client that does not check first.
+    let nc = NameClient::new(ns.addr(), Duration::from_secs(2));
+    assert!(nc
+        .register("/t8/p", Some("tcp"), Some("127.0.0.1"), Some(1))
+        .is_err());
+    // A registration whose port is dead (a crashed process) is detected and cleaned.
+    let dead = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    nc.register("/t8/ghost", Some("tcp"), Some("127.0.0.1"), Some(dead))
+        .unwrap();
+    let removed = nc.clean().unwrap();
+    assert_eq!(removed, vec!["/t8/ghost".to_string()]);
+    assert!(nc.query("/t8/p").unwrap().is_some(), "live port kept");
+    drop(p);
+    wait_until("unregistered on drop", || {
+        nc.query("/t8/p").unwrap().is_none()
+    });
+}
+
+#[test]
+fn name_lookups_time_out_with_a_clear_error() {
+    // A listener that accepts and never answers.
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = l.local_addr().unwrap();
+    let _h = std::thread::spawn(move || {
+        let _conns: Vec<_> = l.incoming().take(2).collect();
+        std::thread::sleep(Duration::from_secs(5));
+    });
+    let nc = NameClient::new(addr, Duration::from_millis(300));
+    let t = Instant::now();
+    let e = nc.query("/x").unwrap_err();
+    assert!(matches!(e, NameError::Timeout { .. }), "{e}");
+    assert!(t.elapsed() < Duration::from_secs(2));
+    // And an address where nothing listens is "unreachable", at once.
+    let free = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap();
+    let e = NameClient::new(free, Duration::from_millis(300))
+        .query("/x")
+        .unwrap_err();
+    assert!(
+        e.to_string().contains("cannot reach the name server"),
+        "{e}"
+    );
+}
+
+#[test]
+fn ports_register_again_after_a_name_server_restart() {
+    let ns = yarp_lite::runtime::handle()
+        .block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None))
+        .unwrap();
+    let addr = ns.addr();
+    let net = Network::with_name_server(addr);
+    let p = open(&net, "/t9/p", PortOptions::default());
+    drop(ns);
+    std::thread::sleep(Duration::from_millis(200));
+    let t0 = Instant::now();
+    let ns2 = loop {
+        match yarp_lite::runtime::handle().block_on(NameServer::start(addr, None)) {
+            Ok(ns) => break ns,
+            Err(e) if t0.elapsed() < Duration::from_secs(5) => {
+                eprintln!("rebinding {addr}: {e}");
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            Err(e) => panic!("cannot restart the name server on {addr}: {e}"),
+        }
+    };
+    let nc = NameClient::new(ns2.addr(), Duration::from_secs(1));
+    wait_until("re-registration", || {
+        nc.query("/t9/p").ok().flatten().map(|c| c.port) == Some(p.contact().port)
+    });
+}
+
+#[test]
+fn a_peer_killed_mid_message_only_drops_its_own_connection() {
+    let (_ns, net) = server();
+    let r = open(&net, "/t10/r", PortOptions::default());
+    let addr = r.contact().addr().unwrap();
+    // A raw peer: tcp handshake, then half a message, then gone.
+    {
+        let mut s = TcpStream::connect(addr).unwrap();
+        let mut hdr = Vec::new();
+        yarp_lite::wire::encode_header(Carrier::Tcp, "/evil", &mut hdr);
+        s.write_all(&hdr).unwrap();
+        let mut reply = [0u8; 8];
+        s.read_exact(&mut reply).unwrap();
+        let mut msg = Vec::new();
+        yarp_lite::wire::encode_message(
+            &yarp_lite::wire::Command::Data {
+                reply: false,
+                envelope: None,
+            },
+            &Bottle::new().with(1).encode(),
+            &mut msg,
+        );
+        s.write_all(&msg[..msg.len() - 3]).unwrap();
+    }
+    // Garbage and an absurd length from another peer.
+    {
+        let mut s = TcpStream::connect(addr).unwrap();
+        s.write_all(&Carrier::Tcp.magic()).unwrap();
+        s.write_all(&[0xff, 0xff, 0xff, 0x7f]).unwrap();
+        let mut b = [0u8; 16];
+        let _ = s.read(&mut b); // closed by the port
+    }
+    // A good writer still gets through.
+    let w = open(&net, "/t10/w", PortOptions::default());
+    w.connect_to_blocking("/t10/r", Carrier::Tcp).unwrap();
+    w.write(&Bottle::new().with("ok"));
+    let m = r
+        .read_blocking(Some(Duration::from_secs(5)))
+        .unwrap()
+        .unwrap();
+    assert_eq!(m.bottle().unwrap().to_text(), "ok");
+    assert_eq!(r.stats().received, 1);
+}
+
+#[test]
+fn admin_protocol_connects_lists_and_disconnects() {
+    let (_ns, net) = server();
+    let w = open(&net, "/t11/w", PortOptions::default());
+    let r = open(&net, "/t11/r", PortOptions::default());
+    let rt = yarp_lite::runtime::handle();
+    let msg = rt
+        .block_on(yarp_lite::port::connect(
+            &net,
+            "/t11/w",
+            "/t11/r",
+            Some(Carrier::Text),
+        ))
+        .unwrap();
+    assert_eq!(msg, "Added connection from /t11/w to text://t11/r");
+    let detail = rt
+        .block_on(yarp_lite::port::admin_request(
+            &net,
+            "/t11/w",
+            &Bottle::from_text(r#"[list] [out] "/t11/r""#).unwrap(),
+        ))
+        .unwrap();
+    assert_eq!(
+        detail.to_text(),
+        r#"(from "/t11/w") (to "/t11/r") (carrier text)"#
+    );
+    wait_until("input seen", || r.inputs() == vec!["/t11/w".to_string()]);
+    let ver = rt
+        .block_on(yarp_lite::port::admin_request(
+            &net,
+            "/t11/r",
+            &Bottle::from_text("[ver]").unwrap(),
+        ))
+        .unwrap();
+    assert_eq!(ver.to_text(), "[ver] 1 2 3");
+    rt.block_on(yarp_lite::port::disconnect(&net, "/t11/w", "/t11/r"))
+        .unwrap();
+    assert!(w.outputs().is_empty());
+    assert!(rt
+        .block_on(yarp_lite::port::disconnect(&net, "/t11/w", "/t11/r"))
+        .is_err());
+}
+
+fn open_fds() -> usize {
+    std::fs::read_dir("/proc/self/fd")
+        .map(|d| d.count())
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_thousand_ports_and_connections_come_and_go_without_leaking() {
+    let (_ns, net) = server();
+    let hub = open(&net, "/t12/hub", PortOptions::default());
+    // warm up the runtime and name client before counting
+    drop(open(&net, "/t12/warm", PortOptions::default()));
+    std::thread::sleep(Duration::from_millis(300));
+    let before = open_fds();
+    for round in 0..4 {
+        let ports: Vec<Port> = (0..250)
+            .map(|i| open(&net, &format!("/t12/p{round}_{i}"), PortOptions::default()))
+            .collect();
+        for p in &ports {
+            p.connect_to_blocking("/t12/hub", Carrier::FastTcp).unwrap();
+        }
+        wait_until("inputs", || hub.stats().inputs == 250);
+        drop(ports);
+        wait_until("inputs gone", || hub.stats().inputs == 0);
+    }
+    wait_until("sockets closed", || open_fds() <= before + 4);
+    let nc = net.client().unwrap();
+    assert_eq!(
+        nc.list(Some("/t12/p")).unwrap().len(),
+        0,
+        "every name unregistered"
+    );
+}
+
+#[test]
+fn blocking_calls_from_async_code_are_refused_not_deadlocked() {
+    let (_ns, net) = server();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let r = rt.block_on(async { Port::open_with_blocking(&net, "/t13/p", PortOptions::default()) });
+    assert!(matches!(r, Err(PortError::BlockingInAsync(_))));
+}
