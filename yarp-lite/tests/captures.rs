@@ -270,10 +270,6 @@ fn name_server_replies_match_our_server_line_for_line() {
                 &format!("port {}", 10000),
                 &format!("port {}", ns.addr().port()),
             );
-            let ours = ours.replace(
-                &format!("port {}", ns.addr().port()),
-                &format!("port {}", ns.addr().port()),
-            );
             assert_eq!(ours, theirs, "reply to {line:?}");
             checked += 1;
         }

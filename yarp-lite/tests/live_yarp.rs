@@ -79,7 +79,7 @@ fn env(tag: &str) -> Env {
     }
 }
 
-fn yarp(bin: &PathBuf, e: &Env, args: &[&str]) -> Command {
+fn yarp(bin: &std::path::Path, e: &Env, args: &[&str]) -> Command {
     let mut c = Command::new(bin.join("yarp"));
     c.args(args)
         .env("YARP_CONFIG_HOME", &e.conf.0)

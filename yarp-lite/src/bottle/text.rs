@@ -27,7 +27,7 @@ pub(crate) fn format_float(x: f64) -> String {
     let sci = format!("{:.*e}", (P - 1) as usize, x);
     let epos = sci.find('e').expect("exponent");
     let exp: i32 = sci[epos + 1..].parse().expect("exponent digits");
-    let mut s = if exp < -4 || exp >= P {
+    let mut s = if !(-4..P).contains(&exp) {
         let mut m = sci[..epos].to_string();
         strip_zeros(&mut m);
         let sign = if exp < 0 { '-' } else { '+' };
@@ -440,10 +440,7 @@ mod tests {
         assert_eq!(format_float(-0.0), "-0.0");
         assert_eq!(format_float(1.0), "1.0");
         assert_eq!(format_float(100000.0), "100000.0");
-        assert_eq!(
-            format_float(1797243886.13257884979),
-            "1797243886.13257884979"
-        );
+        assert_eq!(format_float(1797243886.1325788), "1797243886.13257884979");
         assert_eq!(format_float(0.1), "0.100000000000000005551");
         assert_eq!(format_float(1e21), "1e+21");
         assert_eq!(format_float(1e-5), "1.0000000000000000818e-05");

@@ -984,10 +984,7 @@ mod tests {
     #[test]
     fn envelope_times_print_with_15_digits() {
         assert_eq!(super::format_g15(0.0), "0");
-        assert_eq!(
-            super::format_g15(1797243886.13257884979),
-            "1797243886.13258"
-        );
+        assert_eq!(super::format_g15(1797243886.1325788), "1797243886.13258");
         assert_eq!(super::format_g15(1.5), "1.5");
     }
 }
