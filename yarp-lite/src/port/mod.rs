@@ -207,6 +207,8 @@ pub type RequestHandler = dyn Fn(&[u8], &mut Vec<u8>) + Send + Sync;
 
 struct InputConn {
     info: InputInfo,
+    /// The sender name, shared by every message from this connection.
+    from: Arc<str>,
     alive: Arc<AtomicBool>,
 }
 
@@ -233,6 +235,8 @@ pub(crate) struct Core {
     received: AtomicU64,
     input_dropped: AtomicU64,
     frames: Mutex<output::FramePool>,
+    /// Encode buffer reused by [`Port::write`].
+    scratch: Mutex<Vec<u8>>,
     local_port: u16,
     shutdown: Notify,
 }
@@ -251,6 +255,7 @@ impl Handler for Core {
             id,
             InputConn {
                 info: info.clone(),
+                from: Arc::from(info.from.as_str()),
                 alive: Arc::new(AtomicBool::new(true)),
             },
         ));
@@ -297,7 +302,7 @@ impl Handler for Core {
             inputs
                 .iter()
                 .find(|(i, _)| *i == id)
-                .map(|(_, c)| Arc::from(c.info.from.as_str()))
+                .map(|(_, c)| c.from.clone())
                 .unwrap_or_else(|| Arc::from("?"))
         };
         let (tx, rx) = if reply && self.opts.rpc_server {
@@ -654,6 +659,7 @@ impl Port {
             received: AtomicU64::new(0),
             input_dropped: AtomicU64::new(0),
             frames: Mutex::new(output::FramePool::default()),
+            scratch: Mutex::new(Vec::new()),
             local_port,
             shutdown: Notify::new(),
         });
@@ -751,7 +757,8 @@ impl Port {
 
     /// Sends a Bottle to every output connection. Never blocks beyond the output policy.
     pub fn write(&self, b: &Bottle) {
-        let mut buf = Vec::new();
+        let mut buf = self.core.0.scratch.lock().unwrap();
+        buf.clear();
         b.encode_into(&mut buf);
         self.write_encoded(&buf, None);
     }

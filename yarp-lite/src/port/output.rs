@@ -48,12 +48,15 @@ impl FramePool {
         {
             let fm = Arc::get_mut(&mut f).expect("unique frame");
             fm.binary.clear();
-            let mut body_cmd = Vec::new();
-            wire::encode_command(cmd, &mut body_cmd);
-            wire::encode_index(body_cmd.len() + payload.len(), &mut fm.binary);
-            fm.binary.extend_from_slice(&body_cmd);
+            // Index with a placeholder length, then command and payload, then the length:
+            // no scratch buffer, so a steady stream of writes does not allocate.
+            wire::encode_index(0, &mut fm.binary);
+            let body_start = fm.binary.len();
+            wire::encode_command(cmd, &mut fm.binary);
             fm.payload_at = fm.binary.len();
             fm.binary.extend_from_slice(payload);
+            let body_len = (fm.binary.len() - body_start) as i32;
+            fm.binary[18..22].copy_from_slice(&body_len.to_le_bytes());
             fm.reply = matches!(cmd, Command::Data { reply: true, .. });
         }
         if self.frames.len() < 64 {
