@@ -162,17 +162,14 @@ fn bench_rpc(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, 
     let mut r = report(p, msg, lat, total, 0);
     // Baseline: the same request bytes (index + command + Bottle) bounced over raw TCP.
     let mut framed = Vec::new();
-    let mut cmd = Vec::new();
-    crate::wire::encode_command(
+    crate::wire::encode_message(
         &crate::wire::Command::Data {
             reply: true,
             envelope: None,
         },
-        &mut cmd,
+        msg,
+        &mut framed,
     );
-    crate::wire::encode_index(cmd.len() + msg.len(), &mut framed);
-    framed.extend_from_slice(&cmd);
-    framed.extend_from_slice(msg);
     r.baseline_p50_us = raw_pingpong(framed.len(), msg.len() + 8, p.count)?;
     r.baseline = "raw loopback TCP ping-pong of the same request and reply bytes";
     Ok(r)

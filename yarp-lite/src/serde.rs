@@ -512,6 +512,15 @@ impl<'a> ser::Serializer for ItemSer<'a> {
     }
 }
 
+/// Serializer methods of [`TopSer`] that wrap a scalar into a one-item Bottle.
+macro_rules! wrap_scalars {
+    ($($m:ident: $t:ty),*) => {$(
+        fn $m(self, v: $t) -> Result<()> {
+            self.wrap(|s| ser::Serializer::$m(s, v))
+        }
+    )*};
+}
+
 /// The top of a message: lists are the message itself; other values become a one-item Bottle.
 struct TopSer<'a> {
     out: &'a mut Vec<u8>,
@@ -540,48 +549,10 @@ impl<'a> ser::Serializer for TopSer<'a> {
     type SerializeStruct = ListSer<'a>;
     type SerializeStructVariant = ListSer<'a>;
 
-    fn serialize_bool(self, v: bool) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_bool(s, v))
-    }
-    fn serialize_i8(self, v: i8) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_i8(s, v))
-    }
-    fn serialize_i16(self, v: i16) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_i16(s, v))
-    }
-    fn serialize_i32(self, v: i32) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_i32(s, v))
-    }
-    fn serialize_i64(self, v: i64) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_i64(s, v))
-    }
-    fn serialize_u8(self, v: u8) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_u8(s, v))
-    }
-    fn serialize_u16(self, v: u16) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_u16(s, v))
-    }
-    fn serialize_u32(self, v: u32) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_u32(s, v))
-    }
-    fn serialize_u64(self, v: u64) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_u64(s, v))
-    }
-    fn serialize_f32(self, v: f32) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_f32(s, v))
-    }
-    fn serialize_f64(self, v: f64) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_f64(s, v))
-    }
-    fn serialize_char(self, v: char) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_char(s, v))
-    }
-    fn serialize_str(self, v: &str) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_str(s, v))
-    }
-    fn serialize_bytes(self, v: &[u8]) -> Result<()> {
-        self.wrap(|s| ser::Serializer::serialize_bytes(s, v))
-    }
+    wrap_scalars!(serialize_bool: bool, serialize_i8: i8, serialize_i16: i16, serialize_i32: i32,
+        serialize_i64: i64, serialize_u8: u8, serialize_u16: u16, serialize_u32: u32, serialize_u64: u64,
+        serialize_f32: f32, serialize_f64: f64, serialize_char: char, serialize_str: &str,
+        serialize_bytes: &[u8]);
     fn serialize_none(self) -> Result<()> {
         ListSer::begin(self.out).finish()
     }

@@ -96,12 +96,19 @@ impl Drop for Kill {
     }
 }
 
+/// Waits until `name` is registered and its port accepts connections (real YARP registers
+/// the name before it listens).
 fn wait_registered(net: &Network, name: &str) {
     let t0 = Instant::now();
-    while net.client().unwrap().query(name).ok().flatten().is_none() {
+    loop {
+        if let Ok(Some(c)) = net.client().unwrap().query(name) {
+            if yarp_lite::name::is_alive(&c, Duration::from_millis(200)) {
+                return;
+            }
+        }
         assert!(
             t0.elapsed() < Duration::from_secs(10),
-            "{name} never registered"
+            "{name} never came up"
         );
         std::thread::sleep(Duration::from_millis(20));
     }

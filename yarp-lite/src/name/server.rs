@@ -6,12 +6,12 @@
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use super::client::{is_alive, Contact};
-use crate::port::input::{self, BoxFuture, Delivery, Handler, InputInfo, Reply};
+use crate::port::input::{self, BoxFuture, ConnState, Delivery, Handler, InputInfo};
 use crate::{Bottle, Value};
 
 #[derive(Clone, Debug)]
@@ -38,8 +38,7 @@ struct Inner {
     host: String,
     port: u16,
     closed: AtomicBool,
-    inputs: Mutex<Vec<u64>>,
-    next_id: AtomicU64,
+    inputs: Mutex<Vec<Arc<ConnState>>>,
     shutdown: tokio::sync::Notify,
     /// Refuse names owned by live ports (YARP would silently steal them).
     exclusive: bool,
@@ -68,7 +67,6 @@ impl NameServer {
             port: local.port(),
             closed: AtomicBool::new(false),
             inputs: Mutex::new(Vec::new()),
-            next_id: AtomicU64::new(1),
             shutdown: tokio::sync::Notify::new(),
             exclusive: true,
         });
@@ -124,6 +122,9 @@ impl NameServer {
         self.inner.closed.store(true, Ordering::SeqCst);
         // notify_one stores a permit, so the accept loop sees it even between two accepts.
         self.inner.shutdown.notify_one();
+        for c in self.inner.inputs.lock().unwrap().iter() {
+            c.kill();
+        }
     }
 
     /// Executes one command line (`register /x`, `query /x`, `bot list`, ...) and returns the
@@ -354,36 +355,51 @@ impl Handler for Inner {
     fn limits(&self) -> usize {
         1 << 20
     }
-    fn on_open(&self, _info: &InputInfo) -> u64 {
-        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
-        self.inputs.lock().unwrap().push(id);
-        id
+    fn on_open(&self, info: &InputInfo) -> Arc<ConnState> {
+        let c = ConnState::new(info);
+        if self.closed.load(Ordering::SeqCst) {
+            c.kill();
+        }
+        self.inputs.lock().unwrap().push(c.clone());
+        c
     }
-    fn on_close(&self, id: u64) {
-        self.inputs.lock().unwrap().retain(|i| *i != id);
+    fn on_close(&self, conn: &Arc<ConnState>) {
+        self.inputs
+            .lock()
+            .unwrap()
+            .retain(|c| !Arc::ptr_eq(c, conn));
     }
-    fn input_alive(&self, _id: u64) -> bool {
-        !self.closed.load(Ordering::Relaxed)
-    }
-    fn on_data(&self, _id: u64, _reply: bool, _env: Option<&str>, data: &[u8]) -> Delivery {
-        let line = match Bottle::decode(data) {
-            Ok(b) => b
-                .iter()
-                .map(|v| v.as_word().unwrap_or_else(|| v.to_text()))
-                .collect::<Vec<_>>()
-                .join(" "),
-            Err(_) => {
-                return Delivery::Reply(Reply::Bottle(Bottle::new().with(crate::vocab("fail"))))
-            }
+    fn on_data(
+        &self,
+        conn: &ConnState,
+        _reply: bool,
+        _env: Option<&str>,
+        data: &[u8],
+        answer: &mut Vec<u8>,
+    ) -> Delivery {
+        let Ok(b) = Bottle::decode(data) else {
+            Bottle::new().with(crate::vocab("fail")).encode_into(answer);
+            return Delivery::Replied;
         };
+        let line = b
+            .iter()
+            .map(|v| v.as_word().unwrap_or_else(|| v.to_text()))
+            .collect::<Vec<_>>()
+            .join(" ");
         // Old-style answers are raw text even on binary connections (as yarpserver does);
         // `bot` commands get proper Bottles.
-        match self.execute(&line, None) {
-            Answer::Text(t) => Delivery::Reply(Reply::Raw(t.into_bytes())),
-            Answer::Bottle(b) => Delivery::Reply(Reply::Bottle(b)),
+        match self.execute(&line, Some(conn.info.peer)) {
+            Answer::Text(t) => {
+                answer.extend_from_slice(t.as_bytes());
+                Delivery::RepliedRaw
+            }
+            Answer::Bottle(b) => {
+                b.encode_into(answer);
+                Delivery::Replied
+            }
         }
     }
-    fn on_admin(self: Arc<Self>, _id: u64, cmd: Bottle) -> BoxFuture<Bottle> {
+    fn on_admin(self: Arc<Self>, cmd: Bottle) -> BoxFuture<Bottle> {
         Box::pin(async move {
             match cmd.get(0).and_then(Value::as_word).as_deref() {
                 Some("ver") => Bottle::new()

@@ -39,7 +39,7 @@ fn status(code: i32, msg: String) -> Bottle {
     Bottle::new().with(code).with(msg)
 }
 
-pub(crate) async fn handle(core: &Arc<Core>, _id: u64, cmd: Bottle) -> Bottle {
+pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
     let me = core.name.clone();
     match word(&cmd, 0).as_str() {
         "help" => {
@@ -107,7 +107,7 @@ pub(crate) async fn handle(core: &Arc<Core>, _id: u64, cmd: Bottle) -> Bottle {
                     .lock()
                     .unwrap()
                     .iter()
-                    .map(|(_, c)| Value::String(c.info.from.clone()))
+                    .map(|c| Value::String(c.info.from.clone()))
                     .collect(),
                 ("out", Some(t)) => {
                     let (_, t) = parse_target(&t, None);
@@ -120,8 +120,8 @@ pub(crate) async fn handle(core: &Arc<Core>, _id: u64, cmd: Bottle) -> Bottle {
                 ("in", Some(t)) => {
                     let (_, t) = parse_target(&t, None);
                     let inputs = core.inputs.lock().unwrap();
-                    match inputs.iter().find(|(_, c)| c.info.from == t) {
-                        Some((_, c)) => detail(&c.info.from, &me, c.info.carrier.name()),
+                    match inputs.iter().find(|c| c.info.from == t) {
+                        Some(c) => detail(&c.info.from, &me, c.info.carrier.name()),
                         None => Bottle::new(),
                     }
                 }

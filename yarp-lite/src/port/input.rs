@@ -3,12 +3,13 @@
 
 use std::future::Future;
 use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
-use tokio::sync::oneshot;
+use tokio::sync::{oneshot, Notify};
 
 use crate::wire::{self, Carrier, Command, WireError};
 use crate::Bottle;
@@ -16,29 +17,19 @@ use crate::Bottle;
 /// A boxed future (used only off the hot path: admin and name-server commands).
 pub(crate) type BoxFuture<T> = Pin<Box<dyn Future<Output = T> + Send + 'static>>;
 
-/// What a reply is made of.
-#[derive(Debug)]
-pub enum Reply {
-    /// A Bottle: binary on binary carriers, a text line on text carriers.
-    Bottle(Bottle),
-    /// Encoded Bottle bytes (binary carriers), converted to text on text carriers.
-    Encoded(Vec<u8>),
-    /// Raw bytes written as they are (the name server's old-style text answers).
-    Raw(Vec<u8>),
-    /// No reply at all (a plain reader that got a `d` message: YARP sends only the ack).
-    Nothing,
-}
-
 /// What the receiving side did with a data message.
 pub(crate) enum Delivery {
     /// Taken; nothing to answer.
     Done,
-    /// Taken; answer this now.
-    Reply(Reply),
-    /// Taken; the answer will come from the application.
-    Later(oneshot::Receiver<Reply>),
+    /// Taken; the answer (encoded Bottle bytes) has been appended to the reply buffer.
+    Replied,
+    /// Taken; the answer (raw bytes, e.g. the name server's old-style text) has been appended
+    /// to the reply buffer and goes on the wire as it is.
+    RepliedRaw,
+    /// Taken; the answer (encoded Bottle bytes) will come from the application.
+    Later(oneshot::Receiver<Vec<u8>>),
     /// The input queue is full and the policy says wait: retry after `space` is notified.
-    Full(Arc<tokio::sync::Notify>),
+    Full(Arc<Notify>),
 }
 
 /// Information about one input connection.
@@ -49,19 +40,63 @@ pub struct InputInfo {
     /// The carrier.
     pub carrier: Carrier,
     /// Peer address.
-    #[allow(dead_code)]
     pub peer: std::net::SocketAddr,
+}
+
+/// The live state of one input connection, shared between its task and its port.
+pub(crate) struct ConnState {
+    /// The sender's name, shared by every message from this connection.
+    pub(crate) from: Arc<str>,
+    pub(crate) info: InputInfo,
+    alive: AtomicBool,
+    closed: Notify,
+}
+
+impl ConnState {
+    pub(crate) fn new(info: &InputInfo) -> Arc<ConnState> {
+        Arc::new(ConnState {
+            from: Arc::from(info.from.as_str()),
+            info: info.clone(),
+            alive: AtomicBool::new(true),
+            closed: Notify::new(),
+        })
+    }
+
+    pub(crate) fn is_alive(&self) -> bool {
+        self.alive.load(Ordering::Relaxed)
+    }
+
+    /// Ends the connection: its task stops at the next message or wake-up.
+    pub(crate) fn kill(&self) {
+        self.alive.store(false, Ordering::SeqCst);
+        // notify_one keeps a permit, so a task not waiting right now still sees it.
+        self.closed.notify_one();
+    }
+
+    async fn wait_closed(&self) {
+        while self.is_alive() {
+            self.closed.notified().await;
+        }
+    }
 }
 
 /// The receiving end of a port (or name server).
 pub(crate) trait Handler: Send + Sync + 'static {
     fn local_port(&self) -> u16;
     fn limits(&self) -> usize;
-    fn on_open(&self, info: &InputInfo) -> u64;
-    fn on_close(&self, id: u64);
-    /// A data message: `data` is Bottle bytes (text carriers are converted first).
-    fn on_data(&self, id: u64, reply: bool, envelope: Option<&str>, data: &[u8]) -> Delivery;
-    fn on_admin(self: Arc<Self>, id: u64, cmd: Bottle) -> BoxFuture<Bottle>;
+    fn on_open(&self, info: &InputInfo) -> Arc<ConnState>;
+    fn on_close(&self, conn: &Arc<ConnState>);
+    /// A data message: `data` is Bottle bytes (text carriers are converted first). An
+    /// immediate answer is appended to `answer`.
+    fn on_data(
+        &self,
+        conn: &ConnState,
+        reply: bool,
+        envelope: Option<&str>,
+        data: &[u8],
+        answer: &mut Vec<u8>,
+    ) -> Delivery;
+    fn on_admin(self: Arc<Self>, cmd: Bottle) -> BoxFuture<Bottle>;
     /// A `NAME_SERVER ...` line; `None` when this endpoint is not a name server.
     fn on_name_ser(
         self: Arc<Self>,
@@ -70,8 +105,6 @@ pub(crate) trait Handler: Send + Sync + 'static {
     ) -> Option<BoxFuture<String>> {
         None
     }
-    /// Whether the connection should end (the port is closing or dropped this input).
-    fn input_alive(&self, id: u64) -> bool;
 }
 
 const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
@@ -95,7 +128,7 @@ pub(crate) async fn serve<H: Handler>(mut s: TcpStream, h: Arc<H>) {
     };
     let mut buf = Buf::new();
     let r = match carrier {
-        Carrier::Tcp | Carrier::FastTcp => binary(&mut s, &mut buf, carrier, peer, &h).await,
+        Carrier::Tcp | Carrier::FastTcp => binary(s, &mut buf, carrier, peer, &h).await,
         Carrier::Text | Carrier::TextAck => text(&mut s, &mut buf, carrier, peer, &h).await,
         Carrier::NameSer => name_ser(&mut s, &mut buf, &h, peer).await,
         Carrier::Http => {
@@ -107,7 +140,7 @@ pub(crate) async fn serve<H: Handler>(mut s: TcpStream, h: Arc<H>) {
         Carrier::Udp | Carrier::Mcast => {
             tracing::warn!(
                 ?peer,
-                "refused a {} connection: not supported yet, connect with carrier tcp",
+                "refused a {} connection: not supported yet, connect with tcp",
                 carrier.name()
             );
             Ok(())
@@ -141,7 +174,7 @@ impl Buf {
             self.start = 0;
         }
     }
-    /// Reads more bytes; `Ok(false)` at end of stream.
+    /// Reads more bytes (room for at least `want` of them); `Ok(false)` at end of stream.
     pub(crate) async fn fill<R: tokio::io::AsyncRead + Unpin>(
         &mut self,
         r: &mut R,
@@ -153,8 +186,7 @@ impl Buf {
             self.data.drain(..self.start);
             self.start = 0;
         }
-        let need = want.max(64 * 1024).min(want.max(4096));
-        self.data.reserve(need);
+        self.data.reserve(want.max(4096));
         let n = r.read_buf(&mut self.data).await?;
         Ok(n > 0)
     }
@@ -172,35 +204,100 @@ pub(crate) enum ConnError {
     Truncated,
 }
 
-async fn binary<H: Handler>(
+/// Flushes pending replies and acks.
+async fn flush(s: &mut TcpStream, out: &mut Vec<u8>) -> Result<(), ConnError> {
+    if !out.is_empty() {
+        s.write_all(out).await?;
+        out.clear();
+    }
+    Ok(())
+}
+
+/// What [`deliver`] left in the answer buffer.
+enum Answer {
+    /// Nothing to send back.
+    Nothing,
+    /// Encoded Bottle bytes.
+    Bottle,
+    /// Raw bytes.
+    Raw,
+    /// The connection was closed while waiting.
+    Closed,
+}
+
+/// Hands a data message to the handler, waiting (after flushing `out`) while its queue is
+/// full or its reply is pending. The answer is left in `answer`.
+#[allow(clippy::too_many_arguments)]
+async fn deliver<H: Handler>(
+    h: &Arc<H>,
+    conn: &ConnState,
     s: &mut TcpStream,
+    out: &mut Vec<u8>,
+    reply: bool,
+    envelope: Option<&str>,
+    data: &[u8],
+    answer: &mut Vec<u8>,
+) -> Result<Answer, ConnError> {
+    loop {
+        answer.clear();
+        match h.on_data(conn, reply, envelope, data, answer) {
+            Delivery::Done => return Ok(Answer::Nothing),
+            Delivery::Replied => return Ok(Answer::Bottle),
+            Delivery::RepliedRaw => return Ok(Answer::Raw),
+            Delivery::Later(rx) => {
+                flush(s, out).await?;
+                match rx.await {
+                    Ok(b) => answer.extend_from_slice(&b),
+                    // The application dropped the request: an empty Bottle, so clients never hang.
+                    Err(_) => Bottle::new().encode_into(answer),
+                }
+                return Ok(Answer::Bottle);
+            }
+            Delivery::Full(space) => {
+                flush(s, out).await?;
+                let notified = space.notified();
+                tokio::select! {
+                    _ = notified => {}
+                    _ = conn.wait_closed() => {}
+                    // The queue may also empty without a notification reaching us first.
+                    _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+                }
+                if !conn.is_alive() {
+                    return Ok(Answer::Closed);
+                }
+            }
+        }
+    }
+}
+
+async fn binary<H: Handler>(
+    mut s: TcpStream,
     buf: &mut Buf,
     carrier: Carrier,
     peer: std::net::SocketAddr,
     h: &Arc<H>,
 ) -> Result<(), ConnError> {
-    let limit = h.limits();
     let from = loop {
         if let Some((name, n)) = wire::decode_binary_name(buf.filled())? {
             buf.consume(n);
             break name;
         }
-        if !tokio::time::timeout(HANDSHAKE_TIMEOUT, buf.fill(s, 1004))
+        if !tokio::time::timeout(HANDSHAKE_TIMEOUT, buf.fill(&mut s, 1004))
             .await
             .map_err(|_| ConnError::Truncated)??
         {
             return Err(ConnError::Truncated);
         }
     };
-    s.write_all(&wire::header_reply(h.local_port())).await?;
     let info = InputInfo {
         from,
         carrier,
         peer,
     };
-    let id = h.on_open(&info);
-    let r = binary_loop(s, buf, carrier, h, id, limit).await;
-    h.on_close(id);
+    s.write_all(&wire::header_reply(h.local_port())).await?;
+    let conn = h.on_open(&info);
+    let r = binary_loop(&mut s, buf, carrier, h, &conn).await;
+    h.on_close(&conn);
     r
 }
 
@@ -209,78 +306,48 @@ async fn binary_loop<H: Handler>(
     buf: &mut Buf,
     carrier: Carrier,
     h: &Arc<H>,
-    id: u64,
-    limit: usize,
+    conn: &ConnState,
 ) -> Result<(), ConnError> {
+    let limit = h.limits();
     let mut out: Vec<u8> = Vec::with_capacity(4096);
+    let mut answer: Vec<u8> = Vec::with_capacity(4096);
     let acks = carrier.acks();
     loop {
         // Handle every complete message already buffered, then flush replies and acks at once.
-        loop {
-            if !h.input_alive(id) {
+        while let Some(frame) = wire::decode_frame(buf.filled(), limit)? {
+            if !conn.is_alive() {
                 return Ok(());
             }
-            let Some(frame) = wire::decode_frame(buf.filled(), limit)? else {
-                break;
-            };
-            let base = buf.start;
-            let data_range = base + frame.data_start..base + frame.consumed;
+            let data = buf.start + frame.data_start..buf.start + frame.consumed;
             match frame.command {
                 Command::Data { reply, envelope } => {
-                    let delivery = loop {
-                        let d = h.on_data(
-                            id,
-                            reply,
-                            envelope.as_deref(),
-                            &buf.data[data_range.clone()],
-                        );
-                        match d {
-                            Delivery::Full(space) => {
-                                if !out.is_empty() {
-                                    s.write_all(&out).await?;
-                                    out.clear();
-                                }
-                                let notified = space.notified();
-                                tokio::select! {
-                                    _ = notified => {}
-                                    _ = tokio::time::sleep(Duration::from_millis(50)) => {}
-                                }
-                                if !h.input_alive(id) {
-                                    return Ok(());
-                                }
-                            }
-                            d => break d,
-                        }
-                    };
-                    let rep = match delivery {
-                        Delivery::Done | Delivery::Full(_) => None,
-                        Delivery::Reply(r) => Some(r),
-                        Delivery::Later(rx) => {
-                            if !out.is_empty() {
-                                s.write_all(&out).await?;
-                                out.clear();
-                            }
-                            Some(rx.await.unwrap_or(Reply::Bottle(Bottle::new())))
-                        }
-                    };
-                    if let Some(r) = rep {
-                        write_binary_reply(r, &mut out);
+                    let a = deliver(
+                        h,
+                        conn,
+                        s,
+                        &mut out,
+                        reply,
+                        envelope.as_deref(),
+                        &buf.data[data],
+                        &mut answer,
+                    )
+                    .await?;
+                    match a {
+                        Answer::Closed => return Ok(()),
+                        Answer::Nothing => {}
+                        Answer::Bottle | Answer::Raw => out.extend_from_slice(&answer),
                     }
                 }
                 Command::Admin => {
-                    let b = Bottle::decode(&buf.data[data_range.clone()]).unwrap_or_default();
-                    if !out.is_empty() {
-                        s.write_all(&out).await?;
-                        out.clear();
-                    }
-                    let reply = h.clone().on_admin(id, b).await;
-                    reply.encode_into(&mut out);
+                    let b = Bottle::decode(&buf.data[data]).unwrap_or_default();
+                    flush(s, &mut out).await?;
+                    h.clone().on_admin(b).await.encode_into(&mut out);
                 }
                 Command::Close => {
                     if acks {
                         out.extend_from_slice(&wire::ACK);
                     }
-                    s.write_all(&out).await?;
+                    flush(s, &mut out).await?;
                     let _ = s.shutdown().await;
                     return Ok(());
                 }
@@ -291,17 +358,14 @@ async fn binary_loop<H: Handler>(
             }
             buf.consume(frame.consumed);
         }
-        if !out.is_empty() {
-            s.write_all(&out).await?;
-            out.clear();
-        }
+        flush(s, &mut out).await?;
         let want = match wire::decode_index(buf.filled(), limit)? {
             Some((hdr, len)) => hdr + len,
             None => 4096,
         };
         let more = tokio::select! {
             r = buf.fill(s, want) => r?,
-            _ = wait_closed(h, id) => return Ok(()),
+            _ = conn.wait_closed() => return Ok(()),
         };
         if !more {
             return if buf.filled().is_empty() {
@@ -313,56 +377,37 @@ async fn binary_loop<H: Handler>(
     }
 }
 
-/// Resolves when the handler drops this input (polled; connections are few).
-async fn wait_closed<H: Handler>(h: &Arc<H>, id: u64) {
-    loop {
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        if !h.input_alive(id) {
-            return;
-        }
-    }
-}
-
-fn write_binary_reply(r: Reply, out: &mut Vec<u8>) {
-    match r {
-        Reply::Bottle(b) => b.encode_into(out),
-        Reply::Encoded(b) | Reply::Raw(b) => out.extend_from_slice(&b),
-        Reply::Nothing => {}
-    }
-}
-
-fn write_text_reply(r: Reply, out: &mut Vec<u8>) {
-    match r {
-        Reply::Bottle(b) => {
-            out.extend_from_slice(b.to_text().as_bytes());
-            out.extend_from_slice(b"\r\n");
-        }
-        Reply::Encoded(b) => {
-            let t = Bottle::decode(&b).map(|b| b.to_text()).unwrap_or_default();
+/// Appends an answer as a text line.
+fn text_answer(kind: Answer, answer: &[u8], out: &mut Vec<u8>) {
+    match kind {
+        Answer::Bottle => {
+            let t = Bottle::decode(answer)
+                .map(|b| b.to_text())
+                .unwrap_or_default();
             out.extend_from_slice(t.as_bytes());
             out.extend_from_slice(b"\r\n");
         }
-        Reply::Raw(b) => out.extend_from_slice(&b),
-        Reply::Nothing => out.extend_from_slice(b"\r\n"),
+        Answer::Raw => out.extend_from_slice(answer),
+        Answer::Nothing | Answer::Closed => out.extend_from_slice(b"\r\n"),
     }
 }
 
-async fn read_line<H: Handler>(
+/// Reads one line; `None` at end of stream or when `conn` closes.
+async fn read_line(
     s: &mut TcpStream,
     buf: &mut Buf,
-    h: &Arc<H>,
-    id: Option<u64>,
+    limit: usize,
+    conn: Option<&ConnState>,
 ) -> Result<Option<String>, ConnError> {
-    let limit = h.limits();
     loop {
         if let Some((line, n)) = wire::decode_line(buf.filled(), limit)? {
             buf.consume(n);
             return Ok(Some(line));
         }
-        let more = match id {
-            Some(id) => tokio::select! {
+        let more = match conn {
+            Some(c) => tokio::select! {
                 r = buf.fill(s, 4096) => r?,
-                _ = wait_closed(h, id) => return Ok(None),
+                _ = c.wait_closed() => return Ok(None),
             },
             None => tokio::time::timeout(HANDSHAKE_TIMEOUT, buf.fill(s, 4096))
                 .await
@@ -374,6 +419,23 @@ async fn read_line<H: Handler>(
     }
 }
 
+/// Reads a text Bottle, which may continue over several lines.
+async fn read_text_bottle(
+    s: &mut TcpStream,
+    buf: &mut Buf,
+    limit: usize,
+) -> Result<Bottle, ConnError> {
+    loop {
+        if let Some((t, n)) = wire::decode_text_bottle(buf.filled(), limit)? {
+            buf.consume(n);
+            return Bottle::from_text(&t).map_err(|e| ConnError::Text(e.to_string()));
+        }
+        if !buf.fill(s, 4096).await? {
+            return Err(ConnError::Truncated);
+        }
+    }
+}
+
 async fn text<H: Handler>(
     s: &mut TcpStream,
     buf: &mut Buf,
@@ -381,19 +443,19 @@ async fn text<H: Handler>(
     peer: std::net::SocketAddr,
     h: &Arc<H>,
 ) -> Result<(), ConnError> {
-    let Some(from) = read_line(s, buf, h, None).await? else {
+    let Some(from) = read_line(s, buf, h.limits(), None).await? else {
         return Ok(());
     };
     let from = from.trim().to_string();
     s.write_all(format!("Welcome {from}\r\n").as_bytes())
         .await?;
-    let id = h.on_open(&InputInfo {
+    let conn = h.on_open(&InputInfo {
         from,
         carrier,
         peer,
     });
-    let r = text_loop(s, buf, carrier, h, id).await;
-    h.on_close(id);
+    let r = text_loop(s, buf, carrier, h, &conn).await;
+    h.on_close(&conn);
     r
 }
 
@@ -402,86 +464,56 @@ async fn text_loop<H: Handler>(
     buf: &mut Buf,
     carrier: Carrier,
     h: &Arc<H>,
-    id: u64,
+    conn: &ConnState,
 ) -> Result<(), ConnError> {
     let limit = h.limits();
     let acks = carrier.acks();
     let mut out = Vec::with_capacity(1024);
+    let mut answer = Vec::with_capacity(1024);
     loop {
-        let Some(line) = read_line(s, buf, h, Some(id)).await? else {
+        let Some(line) = read_line(s, buf, limit, Some(conn)).await? else {
             return Ok(());
         };
-        let cmd = wire::command_from_str(&line);
-        match cmd {
+        match wire::command_from_str(&line) {
             Command::Data { reply, envelope } => {
-                let text = loop {
-                    if let Some((t, n)) = wire::decode_text_bottle(buf.filled(), limit)? {
-                        buf.consume(n);
-                        break t;
-                    }
-                    if !buf.fill(s, 4096).await? {
-                        return Err(ConnError::Truncated);
-                    }
-                };
-                let b = Bottle::from_text(&text).map_err(|e| ConnError::Text(e.to_string()))?;
-                let bytes = b.encode();
-                let delivery = loop {
-                    match h.on_data(id, reply, envelope.as_deref(), &bytes) {
-                        Delivery::Full(space) => {
-                            tokio::select! {
-                                _ = space.notified() => {}
-                                _ = tokio::time::sleep(Duration::from_millis(50)) => {}
-                            }
-                            if !h.input_alive(id) {
-                                return Ok(());
-                            }
-                        }
-                        d => break d,
-                    }
-                };
-                match delivery {
-                    Delivery::Reply(r) => write_text_reply(r, &mut out),
-                    Delivery::Later(rx) => {
-                        write_text_reply(rx.await.unwrap_or(Reply::Nothing), &mut out)
-                    }
-                    Delivery::Done | Delivery::Full(_) => {
-                        if reply {
-                            write_text_reply(Reply::Nothing, &mut out)
-                        }
-                    }
+                let bytes = read_text_bottle(s, buf, limit).await?.encode();
+                let a = deliver(
+                    h,
+                    conn,
+                    s,
+                    &mut out,
+                    reply,
+                    envelope.as_deref(),
+                    &bytes,
+                    &mut answer,
+                )
+                .await?;
+                match a {
+                    Answer::Closed => return Ok(()),
+                    Answer::Nothing if !reply => {}
+                    a => text_answer(a, &answer, &mut out),
                 }
             }
             Command::Admin => {
-                let text = loop {
-                    if let Some((t, n)) = wire::decode_text_bottle(buf.filled(), limit)? {
-                        buf.consume(n);
-                        break t;
-                    }
-                    if !buf.fill(s, 4096).await? {
-                        return Err(ConnError::Truncated);
-                    }
-                };
-                let b = Bottle::from_text(&text).unwrap_or_default();
-                let r = h.clone().on_admin(id, b).await;
-                write_text_reply(Reply::Bottle(r), &mut out);
+                let b = read_text_bottle(s, buf, limit).await.unwrap_or_default();
+                let r = h.clone().on_admin(b).await;
+                text_answer(Answer::Bottle, &r.encode(), &mut out);
             }
             Command::Close => {
                 if acks {
                     out.extend_from_slice(b"<ACK>\r\n");
                 }
-                s.write_all(&out).await?;
+                flush(s, &mut out).await?;
                 return Ok(());
             }
             Command::Other(ref c) if c == "*" => {
                 let r = h
                     .clone()
-                    .on_admin(id, Bottle::new().with(crate::vocab("desc")))
+                    .on_admin(Bottle::new().with(crate::vocab("desc")))
                     .await;
-                for v in r.iter() {
-                    if let Some(t) = v.as_str() {
-                        out.extend_from_slice(t.as_bytes());
-                        out.extend_from_slice(b"\r\n");
-                    }
+                for t in r.iter().filter_map(|v| v.as_str()) {
+                    out.extend_from_slice(t.as_bytes());
+                    out.extend_from_slice(b"\r\n");
                 }
                 out.extend_from_slice(b"*** end of message\r\n");
             }
@@ -494,8 +526,7 @@ async fn text_loop<H: Handler>(
         if acks {
             out.extend_from_slice(b"<ACK>\r\n");
         }
-        s.write_all(&out).await?;
-        out.clear();
+        flush(s, &mut out).await?;
     }
 }
 
@@ -506,7 +537,7 @@ async fn name_ser<H: Handler>(
     peer: std::net::SocketAddr,
 ) -> Result<(), ConnError> {
     // "NAME_SER" was the magic; the rest of the line is "VER <command>".
-    let Some(line) = read_line(s, buf, h, None).await? else {
+    let Some(line) = read_line(s, buf, h.limits(), None).await? else {
         return Ok(());
     };
     let line = line.strip_prefix("VER").unwrap_or(&line).trim().to_string();

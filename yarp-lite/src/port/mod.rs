@@ -23,10 +23,8 @@ use tokio::sync::{oneshot, Notify};
 use crate::name::{Contact, NameClient, NameError};
 use crate::wire::{Carrier, Command};
 use crate::Bottle;
-use input::{Delivery, Handler, InputInfo, Reply};
+use input::{ConnState, Delivery, Handler, InputInfo};
 use output::Output;
-
-pub use input::Reply as RawReply;
 
 /// Errors of port operations.
 #[derive(Debug, thiserror::Error)]
@@ -160,10 +158,56 @@ pub struct Message {
     pub envelope: Option<String>,
     /// Sender port name.
     pub from: Arc<str>,
-    reply: Option<oneshot::Sender<Reply>>,
+    reply: Option<oneshot::Sender<Vec<u8>>>,
+    /// Where `data`'s buffer goes back when the message is dropped.
+    pool: Option<Arc<BufPool>>,
+}
+
+/// Receive buffers recycled between messages, so that a steady stream costs no allocation.
+#[derive(Default)]
+struct BufPool(Mutex<Vec<Vec<u8>>>);
+
+impl BufPool {
+    const KEEP: usize = 64;
+    /// Larger buffers are freed rather than kept (one big message must not pin memory).
+    const MAX_KEPT_CAPACITY: usize = 1 << 20;
+
+    fn take(&self) -> Vec<u8> {
+        self.0.lock().unwrap().pop().unwrap_or_default()
+    }
+
+    fn give(&self, mut b: Vec<u8>) {
+        if b.capacity() <= Self::MAX_KEPT_CAPACITY {
+            let mut free = self.0.lock().unwrap();
+            if free.len() < Self::KEEP {
+                b.clear();
+                free.push(b);
+            }
+        }
+    }
+}
+
+impl std::fmt::Debug for BufPool {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("BufPool")
+    }
+}
+
+impl Drop for Message {
+    fn drop(&mut self) {
+        if let Some(p) = self.pool.take() {
+            p.give(std::mem::take(&mut self.data));
+        }
+    }
 }
 
 impl Message {
+    /// Takes the encoded Bottle out of the message.
+    pub fn into_data(mut self) -> Vec<u8> {
+        self.pool = None;
+        std::mem::take(&mut self.data)
+    }
+
     /// Decodes the Bottle.
     pub fn bottle(&self) -> Result<Bottle, crate::DecodeError> {
         Bottle::decode(&self.data)
@@ -190,14 +234,14 @@ impl Message {
     /// empty Bottle so that the client never hangs.
     pub fn reply(mut self, b: &Bottle) {
         if let Some(tx) = self.reply.take() {
-            let _ = tx.send(Reply::Bottle(b.clone()));
+            let _ = tx.send(b.encode());
         }
     }
 
     /// Sends an already-encoded reply.
     pub fn reply_encoded(mut self, bytes: Vec<u8>) {
         if let Some(tx) = self.reply.take() {
-            let _ = tx.send(Reply::Encoded(bytes));
+            let _ = tx.send(bytes);
         }
     }
 }
@@ -205,18 +249,12 @@ impl Message {
 /// A callback that answers requests inline on the connection task (fastest RPC path).
 pub type RequestHandler = dyn Fn(&[u8], &mut Vec<u8>) + Send + Sync;
 
-struct InputConn {
-    info: InputInfo,
-    /// The sender name, shared by every message from this connection.
-    from: Arc<str>,
-    alive: Arc<AtomicBool>,
-}
-
 struct Queue {
     q: Mutex<VecDeque<Message>>,
     cond: Condvar,
     data: Notify,
     space: Arc<Notify>,
+    free: Arc<BufPool>,
 }
 
 pub(crate) struct Core {
@@ -225,8 +263,7 @@ pub(crate) struct Core {
     opts: PortOptions,
     net: Network,
     closed: AtomicBool,
-    inputs: Mutex<Vec<(u64, InputConn)>>,
-    next_id: AtomicU64,
+    inputs: Mutex<Vec<Arc<ConnState>>>,
     outputs: Mutex<Vec<Arc<Output>>>,
     queue: Queue,
     handler: Mutex<Option<Arc<RequestHandler>>>,
@@ -248,39 +285,34 @@ impl Handler for Core {
     fn limits(&self) -> usize {
         self.opts.max_message
     }
-    fn on_open(&self, info: &InputInfo) -> u64 {
-        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+    fn on_open(&self, info: &InputInfo) -> Arc<ConnState> {
         tracing::debug!(port = %self.name, from = %info.from, carrier = info.carrier.name(), "input connected");
-        self.inputs.lock().unwrap().push((
-            id,
-            InputConn {
-                info: info.clone(),
-                from: Arc::from(info.from.as_str()),
-                alive: Arc::new(AtomicBool::new(true)),
-            },
-        ));
-        id
-    }
-    fn on_close(&self, id: u64) {
-        self.inputs.lock().unwrap().retain(|(i, _)| *i != id);
-    }
-    fn input_alive(&self, id: u64) -> bool {
-        if self.closed.load(Ordering::Relaxed) {
-            return false;
+        let c = ConnState::new(info);
+        if self.closed.load(Ordering::SeqCst) {
+            c.kill();
         }
+        self.inputs.lock().unwrap().push(c.clone());
+        c
+    }
+    fn on_close(&self, conn: &Arc<ConnState>) {
         self.inputs
             .lock()
             .unwrap()
-            .iter()
-            .any(|(i, c)| *i == id && c.alive.load(Ordering::Relaxed))
+            .retain(|c| !Arc::ptr_eq(c, conn));
     }
-    fn on_data(&self, id: u64, reply: bool, envelope: Option<&str>, data: &[u8]) -> Delivery {
+    fn on_data(
+        &self,
+        conn: &ConnState,
+        reply: bool,
+        envelope: Option<&str>,
+        data: &[u8],
+        answer: &mut Vec<u8>,
+    ) -> Delivery {
         if let Some(h) = self.handler.lock().unwrap().clone() {
             self.received.fetch_add(1, Ordering::Relaxed);
-            let mut out = Vec::with_capacity(256);
-            h(data, &mut out);
+            h(data, answer);
             return if reply {
-                Delivery::Reply(Reply::Encoded(out))
+                Delivery::Replied
             } else {
                 Delivery::Done
             };
@@ -297,25 +329,20 @@ impl Handler for Core {
             q.pop_front();
             self.input_dropped.fetch_add(1, Ordering::Relaxed);
         }
-        let from: Arc<str> = {
-            let inputs = self.inputs.lock().unwrap();
-            inputs
-                .iter()
-                .find(|(i, _)| *i == id)
-                .map(|(_, c)| c.from.clone())
-                .unwrap_or_else(|| Arc::from("?"))
-        };
         let (tx, rx) = if reply && self.opts.rpc_server {
             let (tx, rx) = oneshot::channel();
             (Some(tx), Some(rx))
         } else {
             (None, None)
         };
+        let mut buf = self.queue.free.take();
+        buf.extend_from_slice(data);
         q.push_back(Message {
-            data: data.to_vec(),
+            data: buf,
             envelope: envelope.map(str::to_owned),
-            from,
+            from: conn.from.clone(),
             reply: tx,
+            pool: Some(self.queue.free.clone()),
         });
         self.received.fetch_add(1, Ordering::Relaxed);
         drop(q);
@@ -326,8 +353,8 @@ impl Handler for Core {
             None => Delivery::Done,
         }
     }
-    fn on_admin(self: Arc<Self>, id: u64, cmd: Bottle) -> input::BoxFuture<Bottle> {
-        Box::pin(async move { admin::handle(&self, id, cmd).await })
+    fn on_admin(self: Arc<Self>, cmd: Bottle) -> input::BoxFuture<Bottle> {
+        Box::pin(async move { admin::handle(&self, cmd).await })
     }
 }
 
@@ -388,11 +415,9 @@ impl Core {
     pub(crate) fn remove_input(&self, from: &str) -> bool {
         let inputs = self.inputs.lock().unwrap();
         let mut found = false;
-        for (_, c) in inputs.iter() {
-            if c.info.from == from {
-                c.alive.store(false, Ordering::Relaxed);
-                found = true;
-            }
+        for c in inputs.iter().filter(|c| c.info.from == from) {
+            c.kill();
+            found = true;
         }
         found
     }
@@ -416,8 +441,8 @@ impl Core {
         for o in self.outputs.lock().unwrap().drain(..) {
             o.close();
         }
-        for (_, c) in self.inputs.lock().unwrap().iter() {
-            c.alive.store(false, Ordering::Relaxed);
+        for c in self.inputs.lock().unwrap().iter() {
+            c.kill();
         }
         self.shutdown.notify_one();
         self.queue.cond.notify_all();
@@ -645,13 +670,13 @@ impl Port {
             net: net.clone(),
             closed: AtomicBool::new(false),
             inputs: Mutex::new(Vec::new()),
-            next_id: AtomicU64::new(1),
             outputs: Mutex::new(Vec::new()),
             queue: Queue {
                 q: Mutex::new(VecDeque::new()),
                 cond: Condvar::new(),
                 data: Notify::new(),
                 space: Arc::new(Notify::new()),
+                free: Arc::new(BufPool::default()),
             },
             handler: Mutex::new(None),
             written: AtomicU64::new(0),
@@ -739,7 +764,7 @@ impl Port {
             .lock()
             .unwrap()
             .iter()
-            .map(|(_, c)| c.info.from.clone())
+            .map(|c| c.info.from.clone())
             .collect()
     }
 

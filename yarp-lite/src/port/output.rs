@@ -4,7 +4,7 @@
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex, Weak};
+use std::sync::{Arc, Condvar, Mutex, Weak};
 use std::time::{Duration, Instant};
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -48,15 +48,7 @@ impl FramePool {
         {
             let fm = Arc::get_mut(&mut f).expect("unique frame");
             fm.binary.clear();
-            // Index with a placeholder length, then command and payload, then the length:
-            // no scratch buffer, so a steady stream of writes does not allocate.
-            wire::encode_index(0, &mut fm.binary);
-            let body_start = fm.binary.len();
-            wire::encode_command(cmd, &mut fm.binary);
-            fm.payload_at = fm.binary.len();
-            fm.binary.extend_from_slice(payload);
-            let body_len = (fm.binary.len() - body_start) as i32;
-            fm.binary[18..22].copy_from_slice(&body_len.to_le_bytes());
+            fm.payload_at = wire::encode_message(cmd, payload, &mut fm.binary);
             fm.reply = matches!(cmd, Command::Data { reply: true, .. });
         }
         if self.frames.len() < 64 {
@@ -71,7 +63,8 @@ pub(crate) struct Output {
     pub(crate) carrier: Carrier,
     queue: Mutex<VecDeque<Arc<Frame>>>,
     ready: Notify,
-    space: Notify,
+    /// Signalled when the connection task takes frames from `queue` (or closes).
+    room: Condvar,
     closed: AtomicBool,
     dropped: Arc<AtomicU64>,
     in_flight: AtomicUsize,
@@ -85,7 +78,7 @@ impl Output {
     pub(crate) fn close(&self) {
         self.closed.store(true, Ordering::SeqCst);
         self.ready.notify_one();
-        self.space.notify_waiters();
+        self.room.notify_all();
     }
 
     /// Queues a frame under the policy; never waits longer than `policy.max_wait`.
@@ -96,17 +89,14 @@ impl Output {
         let cap = policy.capacity.max(1);
         let mut q = self.queue.lock().unwrap();
         if q.len() >= cap && !policy.max_wait.is_zero() {
+            // Wait for room, bounded by the policy.
             let deadline = Instant::now() + policy.max_wait;
             while q.len() >= cap && !self.is_closed() {
-                drop(q);
-                // Blocking wait bounded by the policy: spin-yield, then short sleeps.
                 let now = Instant::now();
                 if now >= deadline {
-                    q = self.queue.lock().unwrap();
                     break;
                 }
-                std::thread::sleep(Duration::from_micros(20).min(deadline - now));
-                q = self.queue.lock().unwrap();
+                q = self.room.wait_timeout(q, deadline - now).unwrap().0;
             }
         }
         if q.len() >= cap {
@@ -130,7 +120,7 @@ impl Output {
             carrier,
             queue: Mutex::new(VecDeque::new()),
             ready: Notify::new(),
-            space: Notify::new(),
+            room: Condvar::new(),
             closed: AtomicBool::new(false),
             dropped: core.output_dropped.clone(),
             in_flight: AtomicUsize::new(0),
@@ -260,7 +250,7 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
         tokio::spawn(async move {
             let mut buf = vec![0u8; 64 * 1024];
             let mut have = 0usize;
-            loop {
+            'read: loop {
                 let n = match rd.read(&mut buf[have..]).await {
                     Ok(0) | Err(_) => break,
                     Ok(n) => n,
@@ -270,20 +260,20 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
                 let mut count = 0;
                 match carrier {
                     Carrier::Tcp => {
+                        // Each ack is a YA-number n followed by n bytes (YARP sends n = 0).
                         while have - used >= 8 {
-                            match wire::parse_ya_number(&buf[used..]) {
-                                Some(extra) if extra >= 0 && have - used >= 8 + extra as usize => {
-                                    used += 8 + extra as usize;
-                                    count += 1;
-                                }
-                                Some(extra) if extra >= 0 && (extra as usize) < buf.len() - 8 => {
-                                    break
-                                }
+                            let extra = match wire::parse_ya_number(&buf[used..]) {
+                                Some(n) if n >= 0 && (n as usize) <= buf.len() - 8 => n as usize,
                                 _ => {
-                                    // Not an ack: a reply from an RPC-ish reader we ignore; skip a byte.
-                                    used += 1;
+                                    tracing::warn!(to = %out.target, "peer sent something other than an ack: closing");
+                                    break 'read;
                                 }
+                            };
+                            if have - used < 8 + extra {
+                                break;
                             }
+                            used += 8 + extra;
+                            count += 1;
                         }
                     }
                     _ => {
@@ -298,12 +288,16 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
                 buf.copy_within(used..have, 0);
                 have -= used;
                 if count > 0 {
-                    let prev = out.in_flight.load(Ordering::SeqCst);
-                    out.in_flight
-                        .store(prev.saturating_sub(count), Ordering::SeqCst);
+                    // One atomic update: the writer adds to the same counter concurrently.
+                    let _ = out
+                        .in_flight
+                        .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |v| {
+                            Some(v.saturating_sub(count))
+                        });
                     acked.notify_one();
                 }
                 if have == buf.len() {
+                    // Text lines longer than the buffer: not acks; drop them.
                     have = 0;
                 }
             }
@@ -317,14 +311,11 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
     let result = loop {
         if out.is_closed() {
             // Polite close: `q`, then shut the socket.
-            let mut body = Vec::new();
-            wire::encode_command(&Command::Close, &mut body);
             let mut msg = Vec::new();
             match out.carrier {
                 Carrier::Text | Carrier::TextAck => msg.extend_from_slice(b"q\r\n"),
                 _ => {
-                    wire::encode_index(body.len(), &mut msg);
-                    msg.extend_from_slice(&body);
+                    wire::encode_message(&Command::Close, &[], &mut msg);
                 }
             }
             let _ = wr.write_all(&msg).await;
@@ -380,7 +371,7 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
             out.in_flight.fetch_add(taken.len(), Ordering::SeqCst);
         }
         taken.clear();
-        out.space.notify_waiters();
+        out.room.notify_all();
         if let Err(e) = wr.write_all(&batch).await {
             break Err(e);
         }

@@ -163,17 +163,14 @@ impl RpcClient {
     /// Allocation-free once the buffers have grown to the message size.
     pub fn call_encoded(&mut self, request: &[u8], reply: &mut Vec<u8>) -> Result<(), PortError> {
         self.req.clear();
-        let mut cmd = Vec::new();
-        wire::encode_command(
+        wire::encode_message(
             &Command::Data {
                 reply: true,
                 envelope: None,
             },
-            &mut cmd,
+            request,
+            &mut self.req,
         );
-        wire::encode_index(cmd.len() + request.len(), &mut self.req);
-        self.req.extend_from_slice(&cmd);
-        self.req.extend_from_slice(request);
         if self.stream.is_none() {
             self.reconnect()?;
         }
@@ -271,11 +268,8 @@ impl RpcClient {
 impl Drop for RpcClient {
     fn drop(&mut self) {
         if let Some(mut s) = self.stream.take() {
-            let mut body = Vec::new();
-            wire::encode_command(&Command::Close, &mut body);
             let mut msg = Vec::new();
-            wire::encode_index(body.len(), &mut msg);
-            msg.extend_from_slice(&body);
+            wire::encode_message(&Command::Close, &[], &mut msg);
             let _ = s.write_all(&msg);
         }
     }

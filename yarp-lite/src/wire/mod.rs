@@ -327,37 +327,26 @@ pub fn decode_command(p: &[u8]) -> Result<(Command, usize), WireError> {
     Ok((command_from_str(&s), 8 + n as usize))
 }
 
-/// Appends one complete binary message: index, command block and payload block.
-/// `payload` is the user data (e.g. Bottle bytes); it may be empty.
-pub fn encode_message(cmd: &Command, payload: &[u8], out: &mut Vec<u8>) {
+/// Appends one complete binary message (index, port command, payload) and returns the offset
+/// of the payload within `out`. `payload` is the user data (e.g. Bottle bytes) and may be
+/// empty. Everything goes in one block: YARP's receivers sum the block lengths, and block
+/// boundaries carry no meaning. Nothing is allocated beyond `out`'s growth.
+pub fn encode_message(cmd: &Command, payload: &[u8], out: &mut Vec<u8>) -> usize {
     let start = out.len();
     out.extend_from_slice(&ya_number(10));
-    let nblocks: u8 = if payload.is_empty() { 1 } else { 2 };
-    out.extend_from_slice(&[nblocks, 1, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff]);
-    let len_pos = out.len();
-    put_i32(out, 0);
-    if nblocks == 2 {
-        put_i32(out, payload.len() as i32);
-    }
-    put_i32(out, 0); // the one reply-length slot
-    let cmd_start = out.len();
-    encode_command(cmd, out);
-    let cmd_len = (out.len() - cmd_start) as i32;
-    out[len_pos..len_pos + 4].copy_from_slice(&cmd_len.to_le_bytes());
-    out.extend_from_slice(payload);
-    debug_assert!(out.len() > start);
-}
-
-/// Appends the index of a message whose payload (command + data) is `body_len` bytes, in one
-/// block; the caller writes the body itself (used to encode straight into the send buffer).
-pub fn encode_index(body_len: usize, out: &mut Vec<u8>) {
-    out.extend_from_slice(&ya_number(10));
     out.extend_from_slice(&[1, 1, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff]);
-    put_i32(out, body_len as i32);
-    put_i32(out, 0);
+    put_i32(out, 0); // block length, patched below
+    put_i32(out, 0); // the one reply-length slot
+    let body = out.len();
+    encode_command(cmd, out);
+    let payload_at = out.len();
+    out.extend_from_slice(payload);
+    let len = (out.len() - body) as i32;
+    out[start + 18..start + 22].copy_from_slice(&len.to_le_bytes());
+    payload_at
 }
 
-/// Length of the index that [`encode_index`] writes.
+/// Length of the index that [`encode_message`] writes before the port command.
 pub const INDEX_LEN: usize = 8 + 10 + 4 + 4;
 
 /// Parses a message index at the start of `buf`: returns `(header_len, payload_len)` or
@@ -513,10 +502,7 @@ mod tests {
     #[test]
     fn close_message_matches_capture() {
         let mut out = Vec::new();
-        let mut body = Vec::new();
-        encode_command(&Command::Close, &mut body);
-        encode_index(body.len(), &mut out);
-        out.extend_from_slice(&body);
+        encode_message(&Command::Close, &[], &mut out);
         let expect = [
             0x59, 0x41, 0x0a, 0, 0, 0, 0x52, 0x50, 1, 1, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
             0xff, 0x0a, 0, 0, 0, 0, 0, 0, 0, 2, 0, 0, 0, 0x7e, 0, 0, 1, 0x71, 0,
