@@ -11,7 +11,7 @@
 //!   text encodings of YARP 3.5 ([`bottle`]).
 //! - **Typed messages** ([`serde`](mod@crate::serde)): any `Serialize`/`Deserialize` type travels as a
 //!   Bottle, written and read without building a Bottle tree (`Vec<f64>` is a `yarp::sig::Vector`).
-//! - **Connections** ([`wire`]): carriers `tcp` (acked), `fast_tcp`, `text`, `text_ack`; the
+//! - **Connections** ([`wire`]): carriers `tcp` (acked), `fast_tcp`, `udp`, `text`, `text_ack`; the
 //!   handshake, message index, port commands, envelopes, replies and acks, as sans-I/O codecs.
 //! - **Name server** ([`name`]): [`name::NameClient`] for any YARP name server located through
 //!   `yarp.conf`, and [`name::NameServer`], what `yarp-lite server` runs.

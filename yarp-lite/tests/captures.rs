@@ -276,3 +276,50 @@ fn name_server_replies_match_our_server_line_for_line() {
     }
     assert!(checked >= 8, "checked {checked}");
 }
+
+#[test]
+fn udp_datagrams_from_real_yarp_pass_crc_and_decode() {
+    // The hex dump joins a udp stream's datagrams; each message here fits one datagram, so
+    // walking header + frame recovers the boundaries.
+    let mut messages = 0;
+    for s in load("cb_client_udp")
+        .into_iter()
+        .filter(|s| s.title.starts_with("udp"))
+    {
+        let bytes = s.bytes(Dir::ToServer);
+        let mut pos = 0;
+        while pos + 8 <= bytes.len() {
+            let num = i32::from_le_bytes(bytes[pos + 4..pos + 8].try_into().unwrap());
+            if num == -1 {
+                pos += 8 + 10; // interrupt datagram: 10 zero bytes
+                continue;
+            }
+            assert_eq!(
+                num, 0,
+                "{}: single-datagram messages start at packet 0",
+                s.title
+            );
+            let f = wire::decode_frame(&bytes[pos + 8..], 1 << 20)
+                .unwrap()
+                .expect("whole frame");
+            let d = &bytes[pos..pos + 8 + f.consumed];
+            let (n, data) = wire::dgram::parse(d)
+                .unwrap_or_else(|| panic!("{}: CRC mismatch at {pos}", s.title));
+            assert_eq!(n, 0);
+            let payload = &data[f.data_start..f.consumed];
+            let b = Bottle::decode(payload).unwrap();
+            assert_eq!(Bottle::decode(&b.encode()).unwrap(), b);
+            // our datagram encoder reproduces YARP's header (crc, packet number) for the same bytes
+            let mut ours = Vec::new();
+            wire::dgram::split(data, wire::dgram::MAX, |x| {
+                ours.extend_from_slice(x);
+                Ok(())
+            })
+            .unwrap();
+            assert_eq!(ours, d);
+            messages += 1;
+            pos += 8 + f.consumed;
+        }
+    }
+    assert!(messages > 50, "only {messages} udp messages");
+}

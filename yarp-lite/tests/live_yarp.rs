@@ -375,3 +375,74 @@ fn our_ports_on_a_real_yarpserver_in_a_namespace() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn udp_both_ways_with_real_yarp() {
+    let bin = need_yarp!();
+    let e = env("udp");
+    // real yarp write -> (udp, connected by real yarp connect) -> our reader
+    let r = Port::open_with_blocking(&e.net, "/lite/ur", PortOptions::default()).unwrap();
+    let mut w = Kill(
+        yarp(&bin, &e, &["write", "/real/uw"])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    wait_registered(&e.net, "/real/uw");
+    let st = yarp(&bin, &e, &["connect", "/real/uw", "/lite/ur", "udp"])
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "yarp connect udp: {}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    writeln!(w.0.stdin.as_mut().unwrap(), "over udp 1 2.5").unwrap();
+    let m = r
+        .read_blocking(Some(Duration::from_secs(10)))
+        .unwrap()
+        .expect("udp message from yarp write");
+    assert_eq!(m.bottle().unwrap().to_text(), "over udp 1 2.5");
+    // real disconnect tells our input out of band
+    let st = yarp(&bin, &e, &["disconnect", "/real/uw", "/lite/ur"])
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "yarp disconnect udp: {}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let t0 = Instant::now();
+    while !r.inputs().is_empty() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "udp input not removed after yarp disconnect"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // our writer -> udp -> real yarp read
+    let rd = Kill(
+        yarp(&bin, &e, &["read", "/real/ur"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    wait_registered(&e.net, "/real/ur");
+    let ow = Port::open_with_blocking(&e.net, "/lite/uw", PortOptions::default()).unwrap();
+    ow.connect_to_blocking("/real/ur", Carrier::Udp).unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    ow.write(&Bottle::from_text("from lite over udp").unwrap());
+    std::thread::sleep(Duration::from_millis(500));
+    drop(ow);
+    let mut rd = rd;
+    let _ = rd.0.kill();
+    let out = rd.0.wait_with_output_text();
+    assert!(
+        out.lines()
+            .any(|l| l == "\"from lite over udp\"" || l == "from lite over udp"),
+        "yarp read printed {out:?}"
+    );
+}

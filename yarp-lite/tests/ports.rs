@@ -440,3 +440,31 @@ fn blocking_calls_from_async_code_are_refused_not_deadlocked() {
     let r = rt.block_on(async { Port::open_with_blocking(&net, "/t13/p", PortOptions::default()) });
     assert!(matches!(r, Err(PortError::BlockingInAsync(_))));
 }
+
+#[test]
+fn udp_streams_and_disconnects_out_of_band() {
+    let (_ns, net) = server();
+    let w = open(&net, "/t14/w", PortOptions::default());
+    let r = open(&net, "/t14/r", PortOptions::default());
+    w.connect_to_blocking("/t14/r", Carrier::Udp).unwrap();
+    wait_until("udp input", || r.inputs() == vec!["/t14/w".to_string()]);
+    // A message larger than one datagram is cut and reassembled.
+    let big = Bottle::new().with(yarp_lite::Value::Blob(
+        (0..200_000u32).map(|i| i as u8).collect(),
+    ));
+    w.write(&Bottle::from_text("1 2.5 hello").unwrap());
+    w.write(&big);
+    let m = r
+        .read_blocking(Some(Duration::from_secs(5)))
+        .unwrap()
+        .unwrap();
+    assert_eq!(m.bottle().unwrap().to_text(), "1 2.5 hello");
+    let m = r
+        .read_blocking(Some(Duration::from_secs(5)))
+        .unwrap()
+        .unwrap();
+    assert_eq!(m.bottle().unwrap(), big);
+    // Disconnecting the writer tells the reader through a text connection (`~/t14/w`).
+    assert!(w.disconnect_from("/t14/r"));
+    wait_until("udp input removed", || r.inputs().is_empty());
+}

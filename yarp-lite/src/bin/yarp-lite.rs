@@ -85,7 +85,7 @@ enum Cmd {
         from: String,
         /// Destination port.
         to: String,
-        /// Carrier (tcp, fast_tcp, text, text_ack).
+        /// Carrier (tcp, fast_tcp, udp, text, text_ack).
         carrier: Option<String>,
     },
     /// Disconnect two ports (like `yarp disconnect /from /to`).
@@ -186,10 +186,10 @@ fn main() {
 
 fn carrier(s: &str) -> Result<Carrier> {
     let c = Carrier::from_name(s)
-        .ok_or_else(|| anyhow!("unknown carrier {s:?} (try tcp, fast_tcp, text, text_ack)"))?;
+        .ok_or_else(|| anyhow!("unknown carrier {s:?} (try tcp, fast_tcp, udp, text, text_ack)"))?;
     if !c.can_send() {
         bail!(
-            "carrier {s} is not supported by yarp-lite yet (use tcp, fast_tcp, text or text_ack)"
+            "carrier {s} is not supported by yarp-lite yet (use tcp, fast_tcp, udp, text or text_ack)"
         );
     }
     Ok(c)

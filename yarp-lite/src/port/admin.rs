@@ -175,10 +175,15 @@ pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
 }
 
 fn detail(from: &str, to: &str, carrier: &str) -> Bottle {
-    Bottle::new()
+    let mut b = Bottle::new()
         .with(Value::List(Bottle::new().with("from").with(from)))
         .with(Value::List(Bottle::new().with("to").with(to)))
-        .with(Value::List(Bottle::new().with("carrier").with(carrier)))
+        .with(Value::List(Bottle::new().with("carrier").with(carrier)));
+    if carrier == "udp" {
+        // What YARP adds for connectionless carriers (its disconnect then also tells the input).
+        b.push(Value::List(Bottle::new().with("connectionless").with(1)));
+    }
+    b
 }
 
 fn fail() -> Bottle {

@@ -73,7 +73,7 @@ impl ConnState {
         self.closed.notify_one();
     }
 
-    async fn wait_closed(&self) {
+    pub(crate) async fn wait_closed(&self) {
         while self.is_alive() {
             self.closed.notified().await;
         }
@@ -97,6 +97,8 @@ pub(crate) trait Handler: Send + Sync + 'static {
         answer: &mut Vec<u8>,
     ) -> Delivery;
     fn on_admin(self: Arc<Self>, cmd: Bottle) -> BoxFuture<Bottle>;
+    /// Ends the inputs from `from` (the `~/sender` command, how udp senders disconnect).
+    fn remove_input(&self, _from: &str) {}
     /// A `NAME_SERVER ...` line; `None` when this endpoint is not a name server.
     fn on_name_ser(
         self: Arc<Self>,
@@ -128,7 +130,9 @@ pub(crate) async fn serve<H: Handler>(mut s: TcpStream, h: Arc<H>) {
     };
     let mut buf = Buf::new();
     let r = match carrier {
-        Carrier::Tcp | Carrier::FastTcp => binary(s, &mut buf, carrier, peer, &h).await,
+        Carrier::Tcp | Carrier::FastTcp | Carrier::Udp => {
+            binary(s, &mut buf, carrier, peer, &h).await
+        }
         Carrier::Text | Carrier::TextAck => text(&mut s, &mut buf, carrier, peer, &h).await,
         Carrier::NameSer => name_ser(&mut s, &mut buf, &h, peer).await,
         Carrier::Http => {
@@ -137,11 +141,10 @@ pub(crate) async fn serve<H: Handler>(mut s: TcpStream, h: Arc<H>) {
                 .await;
             Ok(())
         }
-        Carrier::Udp | Carrier::Mcast => {
+        Carrier::Mcast => {
             tracing::warn!(
                 ?peer,
-                "refused a {} connection: not supported yet, connect with tcp",
-                carrier.name()
+                "refused an mcast connection: not supported, connect with tcp or udp"
             );
             Ok(())
         }
@@ -213,8 +216,16 @@ async fn flush(s: &mut TcpStream, out: &mut Vec<u8>) -> Result<(), ConnError> {
     Ok(())
 }
 
+/// Flushes pending output if the connection has a stream to answer on (udp has none).
+async fn flush_opt(s: &mut Option<&mut TcpStream>, out: &mut Vec<u8>) -> Result<(), ConnError> {
+    match s {
+        Some(s) => flush(s, out).await,
+        None => Ok(()),
+    }
+}
+
 /// What [`deliver`] left in the answer buffer.
-enum Answer {
+pub(crate) enum Answer {
     /// Nothing to send back.
     Nothing,
     /// Encoded Bottle bytes.
@@ -228,10 +239,10 @@ enum Answer {
 /// Hands a data message to the handler, waiting (after flushing `out`) while its queue is
 /// full or its reply is pending. The answer is left in `answer`.
 #[allow(clippy::too_many_arguments)]
-async fn deliver<H: Handler>(
+pub(crate) async fn deliver<H: Handler>(
     h: &Arc<H>,
     conn: &ConnState,
-    s: &mut TcpStream,
+    mut s: Option<&mut TcpStream>,
     out: &mut Vec<u8>,
     reply: bool,
     envelope: Option<&str>,
@@ -245,7 +256,7 @@ async fn deliver<H: Handler>(
             Delivery::Replied => return Ok(Answer::Bottle),
             Delivery::RepliedRaw => return Ok(Answer::Raw),
             Delivery::Later(rx) => {
-                flush(s, out).await?;
+                flush_opt(&mut s, out).await?;
                 match rx.await {
                     Ok(b) => answer.extend_from_slice(&b),
                     // The application dropped the request: an empty Bottle, so clients never hang.
@@ -254,7 +265,7 @@ async fn deliver<H: Handler>(
                 return Ok(Answer::Bottle);
             }
             Delivery::Full(space) => {
-                flush(s, out).await?;
+                flush_opt(&mut s, out).await?;
                 let notified = space.notified();
                 tokio::select! {
                     _ = notified => {}
@@ -294,6 +305,9 @@ async fn binary<H: Handler>(
         carrier,
         peer,
     };
+    if carrier == Carrier::Udp {
+        return super::udp::serve_input(s, info, h).await;
+    }
     s.write_all(&wire::header_reply(h.local_port())).await?;
     let conn = h.on_open(&info);
     let r = binary_loop(&mut s, buf, carrier, h, &conn).await;
@@ -324,7 +338,7 @@ async fn binary_loop<H: Handler>(
                     let a = deliver(
                         h,
                         conn,
-                        s,
+                        Some(&mut *s),
                         &mut out,
                         reply,
                         envelope.as_deref(),
@@ -351,7 +365,8 @@ async fn binary_loop<H: Handler>(
                     let _ = s.shutdown().await;
                     return Ok(());
                 }
-                Command::RemoveInput(_) | Command::Other(_) => {}
+                Command::RemoveInput(from) => h.remove_input(&from),
+                Command::Other(_) => {}
             }
             if acks {
                 out.extend_from_slice(&wire::ACK);
@@ -480,7 +495,7 @@ async fn text_loop<H: Handler>(
                 let a = deliver(
                     h,
                     conn,
-                    s,
+                    Some(&mut *s),
                     &mut out,
                     reply,
                     envelope.as_deref(),
@@ -517,7 +532,8 @@ async fn text_loop<H: Handler>(
                 }
                 out.extend_from_slice(b"*** end of message\r\n");
             }
-            Command::RemoveInput(_) | Command::Other(_) => {
+            Command::RemoveInput(from) => h.remove_input(&from),
+            Command::Other(_) => {
                 if line.trim().is_empty() {
                     continue;
                 }

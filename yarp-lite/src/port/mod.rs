@@ -11,6 +11,7 @@ pub(crate) mod input;
 mod output;
 pub mod rpc;
 pub mod typed;
+mod udp;
 
 use std::collections::VecDeque;
 use std::net::SocketAddr;
@@ -45,7 +46,7 @@ pub enum PortError {
     NoSuchPort(String),
     /// The carrier cannot be used for this.
     #[error(
-        "carrier {0} is not supported for this connection (use tcp, fast_tcp, text or text_ack)"
+        "carrier {0} is not supported for this connection (use tcp, fast_tcp, udp, text or text_ack)"
     )]
     UnsupportedCarrier(String),
     /// Timed out.
@@ -352,6 +353,9 @@ impl Handler for Core {
             Some(rx) => Delivery::Later(rx),
             None => Delivery::Done,
         }
+    }
+    fn remove_input(&self, from: &str) {
+        Core::remove_input(self, from);
     }
     fn on_admin(self: Arc<Self>, cmd: Bottle) -> input::BoxFuture<Bottle> {
         Box::pin(async move { admin::handle(&self, cmd).await })

@@ -11,6 +11,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::Notify;
 
+use super::udp::UdpLink;
 use super::{Core, OutputPolicy, PortError};
 use crate::name::Contact;
 use crate::wire::{self, Carrier, Command};
@@ -59,6 +60,8 @@ impl FramePool {
 }
 
 pub(crate) struct Output {
+    /// This port's name (udp disconnects name the sender).
+    sender: String,
     pub(crate) target: String,
     pub(crate) carrier: Carrier,
     queue: Mutex<VecDeque<Arc<Frame>>>,
@@ -116,6 +119,7 @@ impl Output {
     ) -> Result<Arc<Output>, PortError> {
         let stream = handshake(&core.name, &contact, carrier).await?;
         let out = Arc::new(Output {
+            sender: core.name.clone(),
             target: contact.name.clone(),
             carrier,
             queue: Mutex::new(VecDeque::new()),
@@ -134,11 +138,7 @@ impl Output {
     }
 }
 
-async fn handshake(
-    sender: &str,
-    contact: &Contact,
-    carrier: Carrier,
-) -> Result<TcpStream, PortError> {
+async fn handshake(sender: &str, contact: &Contact, carrier: Carrier) -> Result<Link, PortError> {
     let addr = contact.addr()?;
     let connect = TcpStream::connect(addr);
     let mut s = tokio::time::timeout(Duration::from_secs(3), connect)
@@ -177,9 +177,22 @@ async fn handshake(
             // "Welcome <name>\r\n"
             read_line(&mut s).await.map_err(io)?;
         }
+        Carrier::Udp => {
+            let link = tokio::time::timeout(Duration::from_secs(3), UdpLink::open(s, contact))
+                .await
+                .map_err(|_| PortError::Timeout("udp handshake", Duration::from_secs(3)))?
+                .map_err(io)?;
+            return Ok(Link::Udp(link));
+        }
         _ => {}
     }
-    Ok(s)
+    Ok(Link::Tcp(s))
+}
+
+/// An established connection.
+enum Link {
+    Tcp(TcpStream),
+    Udp(UdpLink),
 }
 
 async fn read_line(s: &mut TcpStream) -> std::io::Result<String> {
@@ -197,10 +210,13 @@ async fn read_line(s: &mut TcpStream) -> std::io::Result<String> {
     Ok(String::from_utf8_lossy(&line).trim().to_string())
 }
 
-async fn run(out: Arc<Output>, mut stream: TcpStream, contact: Contact, core: Weak<Core>) {
+async fn run(out: Arc<Output>, mut stream: Link, mut contact: Contact, core: Weak<Core>) {
     let mut backoff = Duration::from_millis(50);
     loop {
-        let r = pump(&out, stream).await;
+        let r = match stream {
+            Link::Tcp(s) => pump(&out, s).await,
+            Link::Udp(u) => pump_udp(&out, u, &contact).await,
+        };
         if out.is_closed() {
             return;
         }
@@ -224,6 +240,7 @@ async fn run(out: Arc<Output>, mut stream: TcpStream, contact: Contact, core: We
                 }
                 Err(_) => contact.clone(),
             };
+            contact = target.clone();
             drop(c);
             if let Ok(s) = handshake(&name, &target, out.carrier).await {
                 stream = s;
@@ -231,6 +248,41 @@ async fn run(out: Arc<Output>, mut stream: TcpStream, contact: Contact, core: We
                 out.in_flight.store(0, Ordering::SeqCst);
                 break;
             }
+        }
+    }
+}
+
+/// Moves queued frames to datagrams until sending fails or the output closes; then tells
+/// the receiver, out of band, to drop this input.
+async fn pump_udp(
+    out: &Arc<Output>,
+    link: UdpLink,
+    contact: &Contact,
+) -> Result<(), std::io::Error> {
+    let mut scratch = Vec::with_capacity(64 * 1024);
+    let mut taken: Vec<Arc<Frame>> = Vec::with_capacity(256);
+    loop {
+        if out.is_closed() {
+            super::udp::disconnect(contact, &out.sender).await;
+            return Ok(());
+        }
+        {
+            let mut q = out.queue.lock().unwrap();
+            taken.extend(q.drain(..));
+        }
+        if taken.is_empty() {
+            let ready = out.ready.notified();
+            if out.queue.lock().unwrap().is_empty() && !out.is_closed() {
+                tokio::select! {
+                    _ = ready => {}
+                    _ = tokio::time::sleep(Duration::from_millis(200)) => {}
+                }
+            }
+            continue;
+        }
+        out.room.notify_all();
+        for f in taken.drain(..) {
+            link.send(&f.binary, &mut scratch).await?;
         }
     }
 }

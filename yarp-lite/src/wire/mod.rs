@@ -133,7 +133,7 @@ impl Carrier {
     pub fn can_send(self) -> bool {
         matches!(
             self,
-            Carrier::Tcp | Carrier::FastTcp | Carrier::Text | Carrier::TextAck
+            Carrier::Tcp | Carrier::FastTcp | Carrier::Text | Carrier::TextAck | Carrier::Udp
         )
     }
 
@@ -523,5 +523,87 @@ mod tests {
             }
         );
         assert_eq!(n, 17);
+    }
+}
+
+/// Datagram framing of the `udp` (and `mcast`) carrier: `u32 crc32(data)`, `i32 packet#`,
+/// then `data`, a slice of the same index + payload bytes as on tcp. The packet number
+/// restarts at 0 with each message; `-1` marks an interrupt datagram, to be ignored.
+pub mod dgram {
+    /// Header bytes before the data of each datagram.
+    pub const HEADER: usize = 8;
+    /// Largest datagram YARP sends (header included).
+    pub const MAX: usize = 65499;
+
+    const fn table() -> [u32; 256] {
+        let mut t = [0u32; 256];
+        let mut i = 0;
+        while i < 256 {
+            let mut c = i as u32;
+            let mut k = 0;
+            while k < 8 {
+                c = if c & 1 != 0 {
+                    0xEDB8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
+                k += 1;
+            }
+            t[i] = c;
+            i += 1;
+        }
+        t
+    }
+    static TABLE: [u32; 256] = table();
+
+    /// CRC-32 (poly 0xEDB88320, init and final xor 0xFFFFFFFF: zlib's crc32).
+    pub fn crc32(data: &[u8]) -> u32 {
+        let mut c = 0xFFFF_FFFFu32;
+        for &b in data {
+            c = TABLE[((c ^ b as u32) & 0xff) as usize] ^ (c >> 8);
+        }
+        c ^ 0xFFFF_FFFF
+    }
+
+    /// Appends the datagrams of one message to `out`, calling `emit(range)` for each.
+    pub fn split(
+        message: &[u8],
+        max: usize,
+        mut emit: impl FnMut(&[u8]) -> std::io::Result<()>,
+    ) -> std::io::Result<()> {
+        let chunk = max.saturating_sub(HEADER).max(1);
+        let mut d = Vec::with_capacity(max.min(message.len() + HEADER));
+        for (n, part) in message.chunks(chunk).enumerate() {
+            d.clear();
+            d.extend_from_slice(&crc32(part).to_le_bytes());
+            d.extend_from_slice(&(n as i32).to_le_bytes());
+            d.extend_from_slice(part);
+            emit(&d)?;
+        }
+        Ok(())
+    }
+
+    /// Checks one datagram: returns its packet number and data, or `None` when the CRC is
+    /// wrong or the datagram is too short.
+    pub fn parse(d: &[u8]) -> Option<(i32, &[u8])> {
+        if d.len() < HEADER {
+            return None;
+        }
+        let crc = u32::from_le_bytes([d[0], d[1], d[2], d[3]]);
+        let n = i32::from_le_bytes([d[4], d[5], d[6], d[7]]);
+        let data = &d[HEADER..];
+        if n == -1 {
+            return Some((-1, data)); // interrupt datagram: its CRC is not checked
+        }
+        (crc32(data) == crc).then_some((n, data))
+    }
+
+    #[cfg(test)]
+    mod tests {
+        #[test]
+        fn crc_matches_zlib() {
+            assert_eq!(super::crc32(b"123456789"), 0xCBF4_3926);
+            assert_eq!(super::crc32(b""), 0);
+        }
     }
 }
