@@ -275,15 +275,18 @@ fn raw_stream(frame: usize, count: usize, acks: bool) -> Result<f64, PortError> 
 fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, PortError> {
     let wname = format!("/bench{tag}/out");
     let rname = format!("/bench{tag}/in");
+    // Queues sized by bytes (16 MiB each way, at most 4096 messages): what a real
+    // application would configure, and what keeps large-message runs in reused buffers.
+    let depth = ((16usize << 20) / msg.len().max(1)).clamp(4, 4096);
     let wopts = PortOptions {
         output: OutputPolicy {
-            capacity: 4096,
+            capacity: depth,
             max_wait: Duration::from_secs(5),
         },
         ..Default::default()
     };
     let ropts = PortOptions {
-        input: InputPolicy::Lossless(4096),
+        input: InputPolicy::Lossless(depth),
         ..Default::default()
     };
     let w = Port::open_with_blocking(net, &wname, wopts)?;
@@ -341,7 +344,7 @@ fn bench_pingpong(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Rep
         std::thread::spawn(move || {
             while !stop.load(Ordering::Relaxed) {
                 if let Ok(Some(m)) = b_in.read_blocking(Some(Duration::from_millis(100))) {
-                    b_out.write_encoded(&m.data, None);
+                    b_out.write_encoded(m.data(), None);
                 }
             }
         })

@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use super::client::{is_alive, Contact};
-use crate::port::input::{self, BoxFuture, ConnState, Delivery, Handler, InputInfo};
+use crate::port::input::{self, BoxFuture, ConnState, Delivery, Handler, InputInfo, Payload};
 use crate::{Bottle, Value};
 
 #[derive(Clone, Debug)]
@@ -374,10 +374,10 @@ impl Handler for Inner {
         conn: &ConnState,
         _reply: bool,
         _env: Option<&str>,
-        data: &[u8],
+        data: &mut Payload<'_>,
         answer: &mut Vec<u8>,
     ) -> Delivery {
-        let Ok(b) = Bottle::decode(data) else {
+        let Ok(b) = Bottle::decode(data.bytes()) else {
             Bottle::new().with(crate::vocab("fail")).encode_into(answer);
             return Delivery::Replied;
         };

@@ -17,6 +17,29 @@ use crate::Bottle;
 /// A boxed future (used only off the hot path: admin and name-server commands).
 pub(crate) type BoxFuture<T> = Pin<Box<dyn Future<Output = T> + Send + 'static>>;
 
+/// The bytes of a data message: borrowed from the connection's read buffer, or (large
+/// messages) the buffer itself, which a handler that keeps the message may take as it is.
+pub(crate) enum Payload<'a> {
+    /// Borrowed bytes: copy them to keep them.
+    Slice(&'a [u8]),
+    /// An owned buffer whose bytes from the offset on are the message.
+    Owned(Vec<u8>, usize),
+}
+
+impl Payload<'_> {
+    /// The message bytes.
+    pub(crate) fn bytes(&self) -> &[u8] {
+        match self {
+            Payload::Slice(s) => s,
+            Payload::Owned(b, start) => &b[*start..],
+        }
+    }
+}
+
+/// Messages at least this large are read into a buffer of their own and handed over without
+/// a copy.
+const LARGE_MESSAGE: usize = 256 * 1024;
+
 /// What the receiving side did with a data message.
 pub(crate) enum Delivery {
     /// Taken; nothing to answer.
@@ -93,9 +116,13 @@ pub(crate) trait Handler: Send + Sync + 'static {
         conn: &ConnState,
         reply: bool,
         envelope: Option<&str>,
-        data: &[u8],
+        data: &mut Payload<'_>,
         answer: &mut Vec<u8>,
     ) -> Delivery;
+    /// A buffer for the connection to read a large message into (recycled by ports).
+    fn take_buffer(&self) -> Vec<u8> {
+        Vec::new()
+    }
     fn on_admin(self: Arc<Self>, cmd: Bottle) -> BoxFuture<Bottle>;
     /// Ends the inputs from `from` (the `~/sender` command, how udp senders disconnect).
     fn remove_input(&self, _from: &str) {}
@@ -246,12 +273,12 @@ pub(crate) async fn deliver<H: Handler>(
     out: &mut Vec<u8>,
     reply: bool,
     envelope: Option<&str>,
-    data: &[u8],
+    mut data: Payload<'_>,
     answer: &mut Vec<u8>,
 ) -> Result<Answer, ConnError> {
     loop {
         answer.clear();
-        match h.on_data(conn, reply, envelope, data, answer) {
+        match h.on_data(conn, reply, envelope, &mut data, answer) {
             Delivery::Done => return Ok(Answer::Nothing),
             Delivery::Replied => return Ok(Answer::Bottle),
             Delivery::RepliedRaw => return Ok(Answer::Raw),
@@ -333,8 +360,20 @@ async fn binary_loop<H: Handler>(
                 return Ok(());
             }
             let data = buf.start + frame.data_start..buf.start + frame.consumed;
+            // A large message that fills the read buffer exactly is handed over as it is, and
+            // the connection continues with a fresh (recycled) buffer.
+            let whole = frame.consumed >= LARGE_MESSAGE
+                && buf.start == 0
+                && buf.data.len() == frame.consumed
+                && matches!(frame.command, Command::Data { .. });
             match frame.command {
                 Command::Data { reply, envelope } => {
+                    let payload = if whole {
+                        let fresh = h.take_buffer();
+                        Payload::Owned(std::mem::replace(&mut buf.data, fresh), frame.data_start)
+                    } else {
+                        Payload::Slice(&buf.data[data])
+                    };
                     let a = deliver(
                         h,
                         conn,
@@ -342,7 +381,7 @@ async fn binary_loop<H: Handler>(
                         &mut out,
                         reply,
                         envelope.as_deref(),
-                        &buf.data[data],
+                        payload,
                         &mut answer,
                     )
                     .await?;
@@ -371,16 +410,39 @@ async fn binary_loop<H: Handler>(
             if acks {
                 out.extend_from_slice(&wire::ACK);
             }
-            buf.consume(frame.consumed);
+            if whole {
+                buf.data.clear();
+                buf.start = 0;
+            } else {
+                buf.consume(frame.consumed);
+            }
         }
         flush(s, &mut out).await?;
-        let want = match wire::decode_index(buf.filled(), limit)? {
-            Some((hdr, len)) => hdr + len,
-            None => 4096,
-        };
-        let more = tokio::select! {
-            r = buf.fill(s, want) => r?,
-            _ = conn.wait_closed() => return Ok(()),
+        let more = match wire::decode_index(buf.filled(), limit)? {
+            Some((hdr, len)) if hdr + len >= LARGE_MESSAGE => {
+                // Read exactly to the end of this message, into a buffer that then holds it
+                // alone (see `whole` above).
+                if buf.start > 0 {
+                    buf.data.drain(..buf.start);
+                    buf.start = 0;
+                }
+                let total = hdr + len;
+                buf.data.reserve(total.saturating_sub(buf.data.len()));
+                let rest = (total - buf.data.len()) as u64;
+                let mut limited = (&mut *s).take(rest);
+                tokio::select! {
+                    r = limited.read_buf(&mut buf.data) => r? > 0,
+                    _ = conn.wait_closed() => return Ok(()),
+                }
+            }
+            Some((hdr, len)) => tokio::select! {
+                r = buf.fill(s, hdr + len) => r?,
+                _ = conn.wait_closed() => return Ok(()),
+            },
+            None => tokio::select! {
+                r = buf.fill(s, 4096) => r?,
+                _ = conn.wait_closed() => return Ok(()),
+            },
         };
         if !more {
             return if buf.filled().is_empty() {
@@ -499,7 +561,7 @@ async fn text_loop<H: Handler>(
                     &mut out,
                     reply,
                     envelope.as_deref(),
-                    &bytes,
+                    Payload::Slice(&bytes),
                     &mut answer,
                 )
                 .await?;

@@ -22,9 +22,9 @@ use std::time::{Duration, Instant};
 use tokio::sync::{oneshot, Notify};
 
 use crate::name::{Contact, NameClient, NameError};
-use crate::wire::{Carrier, Command};
+use crate::wire::Carrier;
 use crate::Bottle;
-use input::{ConnState, Delivery, Handler, InputInfo};
+use input::{ConnState, Delivery, Handler, InputInfo, Payload};
 use output::Output;
 
 /// Errors of port operations.
@@ -153,8 +153,10 @@ pub struct PortStats {
 /// A received message: Bottle bytes, with its envelope and sender read atomically with it.
 #[derive(Debug)]
 pub struct Message {
-    /// The encoded Bottle.
-    pub data: Vec<u8>,
+    /// Holds the encoded Bottle from `start` on (large messages keep the bytes where the
+    /// socket put them, framing included, rather than being copied).
+    buf: Vec<u8>,
+    start: usize,
     /// The envelope text (YARP `Stamp`: `"count time"`), if the sender attached one.
     pub envelope: Option<String>,
     /// Sender port name.
@@ -166,24 +168,37 @@ pub struct Message {
 
 /// Receive buffers recycled between messages, so that a steady stream costs no allocation.
 #[derive(Default)]
-struct BufPool(Mutex<Vec<Vec<u8>>>);
+struct BufPool(Mutex<PoolInner>);
+
+#[derive(Default)]
+struct PoolInner {
+    free: Vec<Vec<u8>>,
+    bytes: usize,
+}
 
 impl BufPool {
     const KEEP: usize = 64;
-    /// Larger buffers are freed rather than kept (one big message must not pin memory).
-    const MAX_KEPT_CAPACITY: usize = 1 << 20;
+    /// Bytes the pool may hold in all: big messages are recycled too (fresh large buffers
+    /// cost page faults), but an idle port never pins more than this.
+    const MAX_BYTES: usize = 64 << 20;
 
     fn take(&self) -> Vec<u8> {
-        self.0.lock().unwrap().pop().unwrap_or_default()
+        let mut p = self.0.lock().unwrap();
+        match p.free.pop() {
+            Some(b) => {
+                p.bytes -= b.capacity();
+                b
+            }
+            None => Vec::new(),
+        }
     }
 
     fn give(&self, mut b: Vec<u8>) {
-        if b.capacity() <= Self::MAX_KEPT_CAPACITY {
-            let mut free = self.0.lock().unwrap();
-            if free.len() < Self::KEEP {
-                b.clear();
-                free.push(b);
-            }
+        let mut p = self.0.lock().unwrap();
+        if p.free.len() < Self::KEEP && p.bytes + b.capacity() <= Self::MAX_BYTES {
+            b.clear();
+            p.bytes += b.capacity();
+            p.free.push(b);
         }
     }
 }
@@ -197,26 +212,33 @@ impl std::fmt::Debug for BufPool {
 impl Drop for Message {
     fn drop(&mut self) {
         if let Some(p) = self.pool.take() {
-            p.give(std::mem::take(&mut self.data));
+            p.give(std::mem::take(&mut self.buf));
         }
     }
 }
 
 impl Message {
+    /// The encoded Bottle.
+    pub fn data(&self) -> &[u8] {
+        &self.buf[self.start..]
+    }
+
     /// Takes the encoded Bottle out of the message.
     pub fn into_data(mut self) -> Vec<u8> {
         self.pool = None;
-        std::mem::take(&mut self.data)
+        let mut b = std::mem::take(&mut self.buf);
+        b.drain(..self.start);
+        b
     }
 
     /// Decodes the Bottle.
     pub fn bottle(&self) -> Result<Bottle, crate::DecodeError> {
-        Bottle::decode(&self.data)
+        Bottle::decode(self.data())
     }
 
     /// Decodes a typed message.
     pub fn decode<'a, T: serde::Deserialize<'a>>(&'a self) -> Result<T, crate::serde::SerdeError> {
-        crate::serde::from_bytes(&self.data)
+        crate::serde::from_bytes(self.data())
     }
 
     /// The envelope as a YARP `Stamp` (count, time), when it is one.
@@ -273,8 +295,6 @@ pub(crate) struct Core {
     received: AtomicU64,
     input_dropped: AtomicU64,
     frames: Mutex<output::FramePool>,
-    /// Encode buffer reused by [`Port::write`].
-    scratch: Mutex<Vec<u8>>,
     local_port: u16,
     shutdown: Notify,
 }
@@ -306,12 +326,12 @@ impl Handler for Core {
         conn: &ConnState,
         reply: bool,
         envelope: Option<&str>,
-        data: &[u8],
+        data: &mut Payload<'_>,
         answer: &mut Vec<u8>,
     ) -> Delivery {
         if let Some(h) = self.handler.lock().unwrap().clone() {
             self.received.fetch_add(1, Ordering::Relaxed);
-            h(data, answer);
+            h(data.bytes(), answer);
             return if reply {
                 Delivery::Replied
             } else {
@@ -336,10 +356,17 @@ impl Handler for Core {
         } else {
             (None, None)
         };
-        let mut buf = self.queue.free.take();
-        buf.extend_from_slice(data);
+        let (buf, start) = match std::mem::replace(data, Payload::Slice(&[])) {
+            Payload::Owned(b, start) => (b, start),
+            Payload::Slice(d) => {
+                let mut b = self.queue.free.take();
+                b.extend_from_slice(d);
+                (b, 0)
+            }
+        };
         q.push_back(Message {
-            data: buf,
+            buf,
+            start,
             envelope: envelope.map(str::to_owned),
             from: conn.from.clone(),
             reply: tx,
@@ -356,6 +383,9 @@ impl Handler for Core {
     }
     fn remove_input(&self, from: &str) {
         Core::remove_input(self, from);
+    }
+    fn take_buffer(&self) -> Vec<u8> {
+        self.queue.free.take()
     }
     fn on_admin(self: Arc<Self>, cmd: Bottle) -> input::BoxFuture<Bottle> {
         Box::pin(async move { admin::handle(&self, cmd).await })
@@ -426,16 +456,23 @@ impl Core {
         found
     }
 
-    fn write_frame(&self, cmd: &Command, payload: &[u8]) {
+    /// Encodes one message (its payload written by `payload` straight into a recycled frame)
+    /// and queues it on every output.
+    fn write_with<E>(
+        &self,
+        envelope: Option<&str>,
+        payload: impl FnOnce(&mut Vec<u8>) -> Result<(), E>,
+    ) -> Result<(), E> {
+        let frame = self
+            .frames
+            .lock()
+            .unwrap()
+            .encode_with(false, envelope, payload)?;
         self.written.fetch_add(1, Ordering::Relaxed);
-        let outs = self.outputs.lock().unwrap();
-        if outs.is_empty() {
-            return;
-        }
-        let frame = self.frames.lock().unwrap().encode(cmd, payload);
-        for o in outs.iter() {
+        for o in self.outputs.lock().unwrap().iter() {
             o.push(frame.clone(), &self.opts.output);
         }
+        Ok(())
     }
 
     fn close(&self) {
@@ -688,7 +725,6 @@ impl Port {
             received: AtomicU64::new(0),
             input_dropped: AtomicU64::new(0),
             frames: Mutex::new(output::FramePool::default()),
-            scratch: Mutex::new(Vec::new()),
             local_port,
             shutdown: Notify::new(),
         });
@@ -786,26 +822,39 @@ impl Port {
 
     /// Sends a Bottle to every output connection. Never blocks beyond the output policy.
     pub fn write(&self, b: &Bottle) {
-        let mut buf = self.core.0.scratch.lock().unwrap();
-        buf.clear();
-        b.encode_into(&mut buf);
-        self.write_encoded(&buf, None);
+        let r: Result<(), std::convert::Infallible> = self.core.0.write_with(None, |out| {
+            b.encode_into(out);
+            Ok(())
+        });
+        let _ = r;
+    }
+
+    /// Sends a typed message (see [`crate::serde`]), serialized straight into the frame that
+    /// goes on the wire, with an optional envelope.
+    pub fn write_typed<T: serde::Serialize + ?Sized>(
+        &self,
+        v: &T,
+        envelope: Option<&str>,
+    ) -> Result<(), crate::serde::SerdeError> {
+        self.core
+            .0
+            .write_with(envelope, |out| crate::serde::to_bytes_into(v, out))
     }
 
     /// Sends already-encoded Bottle bytes, with an optional envelope (e.g. a Stamp
     /// `"count time"`, which readers get atomically with the data).
     pub fn write_encoded(&self, bytes: &[u8], envelope: Option<&str>) {
-        let cmd = Command::Data {
-            reply: false,
-            envelope: envelope.map(str::to_owned),
-        };
-        self.core.0.write_frame(&cmd, bytes);
+        let r: Result<(), std::convert::Infallible> = self.core.0.write_with(envelope, |out| {
+            out.extend_from_slice(bytes);
+            Ok(())
+        });
+        let _ = r;
     }
 
-    /// Sends with a YARP `Stamp` envelope.
+    /// Sends with a YARP `Stamp` envelope (count, time in seconds).
     pub fn write_stamped(&self, bytes: &[u8], count: i32, time: f64) {
-        let env = format!("{count} {}", format_g15(time));
-        self.write_encoded(bytes, Some(&env));
+        let env = StampText::new(count, time);
+        self.write_encoded(bytes, Some(env.as_str()));
     }
 
     /// Waits for the next message.
@@ -888,30 +937,88 @@ impl Port {
     }
 }
 
-/// `%.15g`, how YARP prints envelope times.
-pub(crate) fn format_g15(x: f64) -> String {
-    if !x.is_finite() {
-        return format!("{x}");
+/// A Stamp envelope's text, `"<count> <time>"` with the time as `%.15g` (how YARP prints
+/// it), formatted on the stack: stamped writes do not allocate.
+pub(crate) struct StampText {
+    buf: [u8; 96],
+    len: usize,
+}
+
+impl std::fmt::Write for StampText {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        let b = s.as_bytes();
+        let end = self.len + b.len();
+        if end > self.buf.len() {
+            return Err(std::fmt::Error);
+        }
+        self.buf[self.len..end].copy_from_slice(b);
+        self.len = end;
+        Ok(())
     }
-    let sci = format!("{:.14e}", x);
-    let epos = sci.find('e').unwrap();
-    let exp: i32 = sci[epos + 1..].parse().unwrap();
-    let strip = |mut s: String| {
-        if s.contains('.') {
-            while s.ends_with('0') {
-                s.pop();
+}
+
+impl StampText {
+    pub(crate) fn new(count: i32, time: f64) -> StampText {
+        use std::fmt::Write;
+        let mut t = StampText {
+            buf: [0; 96],
+            len: 0,
+        };
+        let _ = write!(t, "{count} ");
+        t.push_g15(time);
+        t
+    }
+
+    pub(crate) fn as_str(&self) -> &str {
+        std::str::from_utf8(&self.buf[..self.len]).unwrap_or("")
+    }
+
+    /// Drops trailing zeros (and a trailing point) of the digits written since `from`.
+    fn strip_zeros(&mut self, from: usize) {
+        if self.buf[from..self.len].contains(&b'.') {
+            while self.len > from && self.buf[self.len - 1] == b'0' {
+                self.len -= 1;
             }
-            if s.ends_with('.') {
-                s.pop();
+            if self.len > from && self.buf[self.len - 1] == b'.' {
+                self.len -= 1;
             }
         }
-        s
-    };
-    if !(-4..15).contains(&exp) {
-        let m = strip(sci[..epos].to_string());
-        format!("{m}e{}{:02}", if exp < 0 { '-' } else { '+' }, exp.abs())
-    } else {
-        strip(format!("{:.*}", (14 - exp) as usize, x))
+    }
+
+    /// Appends `x` as C's `%.15g`.
+    fn push_g15(&mut self, x: f64) {
+        use std::fmt::Write;
+        if !x.is_finite() {
+            let _ = write!(
+                self,
+                "{}",
+                if x.is_nan() {
+                    "nan"
+                } else if x > 0.0 {
+                    "inf"
+                } else {
+                    "-inf"
+                }
+            );
+            return;
+        }
+        let from = self.len;
+        let _ = write!(self, "{:.14e}", x);
+        let text = &self.buf[from..self.len];
+        let epos = text.iter().position(|&c| c == b'e').unwrap_or(text.len());
+        let exp: i32 = std::str::from_utf8(&text[epos + 1..])
+            .ok()
+            .and_then(|e| e.parse().ok())
+            .unwrap_or(0);
+        if !(-4..15).contains(&exp) {
+            self.len = from + epos;
+            self.strip_zeros(from);
+            let _ = write!(self, "e{}{:02}", if exp < 0 { '-' } else { '+' }, exp.abs());
+        } else {
+            self.len = from;
+            let _ = write!(self, "{:.*}", (14 - exp) as usize, x);
+            self.strip_zeros(from);
+        }
     }
 }
 
@@ -1019,8 +1126,11 @@ pub async fn admin_request(net: &Network, port: &str, cmd: &Bottle) -> Result<Bo
 mod tests {
     #[test]
     fn envelope_times_print_with_15_digits() {
-        assert_eq!(super::format_g15(0.0), "0");
-        assert_eq!(super::format_g15(1797243886.1325788), "1797243886.13258");
-        assert_eq!(super::format_g15(1.5), "1.5");
+        let g = |x: f64| super::StampText::new(7, x).as_str().to_string();
+        assert_eq!(g(0.0), "7 0");
+        assert_eq!(g(1e20), "7 1e+20");
+        assert_eq!(g(-1.25e-7), "7 -1.25e-07");
+        assert_eq!(g(1797243886.1325788), "7 1797243886.13258");
+        assert_eq!(g(1.5), "7 1.5");
     }
 }

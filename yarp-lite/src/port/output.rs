@@ -19,6 +19,9 @@ use crate::wire::{self, Carrier, Command};
 /// Messages in flight (written, not yet acked) per connection.
 const WINDOW: usize = 1024;
 
+/// Frames at least this large are written on their own instead of copied into a batch.
+const BATCH_LIMIT: usize = 64 * 1024;
+
 /// An encoded message, shared by all outputs of a port.
 pub(crate) struct Frame {
     /// Binary framing: index + command + payload.
@@ -36,26 +39,48 @@ pub(crate) struct FramePool {
 }
 
 impl FramePool {
-    pub(crate) fn encode(&mut self, cmd: &Command, payload: &[u8]) -> Arc<Frame> {
-        // Reuse the oldest frame once no connection holds it any more.
-        let mut f = match self.frames.front_mut().map(Arc::get_mut) {
-            Some(Some(_)) => self.frames.pop_front().unwrap(),
-            _ => Arc::new(Frame {
-                binary: Vec::with_capacity(payload.len() + 64),
+    /// Encodes a message whose payload `payload` writes, into a recycled frame.
+    pub(crate) fn encode_with<E>(
+        &mut self,
+        reply: bool,
+        envelope: Option<&str>,
+        payload: impl FnOnce(&mut Vec<u8>) -> Result<(), E>,
+    ) -> Result<Arc<Frame>, E> {
+        // Reuse a frame that no connection holds any more (the oldest are the likeliest).
+        let free = self
+            .frames
+            .iter_mut()
+            .position(|f| Arc::get_mut(f).is_some());
+        let mut f = match free {
+            Some(i) => self.frames.remove(i).unwrap(),
+            None => Arc::new(Frame {
+                binary: Vec::new(),
                 payload_at: 0,
                 reply: false,
             }),
         };
-        {
-            let fm = Arc::get_mut(&mut f).expect("unique frame");
-            fm.binary.clear();
-            fm.payload_at = wire::encode_message(cmd, payload, &mut fm.binary);
-            fm.reply = matches!(cmd, Command::Data { reply: true, .. });
-        }
-        if self.frames.len() < 64 {
+        let fm = Arc::get_mut(&mut f).expect("unique frame");
+        fm.binary.clear();
+        let encoded = wire::encode_message_with(
+            &mut fm.binary,
+            |o| wire::encode_data_command(reply, envelope, o),
+            payload,
+        );
+        fm.payload_at = match encoded {
+            Ok(at) => at,
+            Err(e) => {
+                self.frames.push_front(f);
+                return Err(e);
+            }
+        };
+        fm.reply = reply;
+        // Keep at most 64 frames and 32 MiB: enough for the messages a port has in flight,
+        // without pinning memory after a burst of large ones.
+        let kept: usize = self.frames.iter().map(|f| f.binary.capacity()).sum();
+        if self.frames.len() < 64 && kept + fm.binary.capacity() <= 32 << 20 {
             self.frames.push_back(f.clone());
         }
-        f
+        Ok(f)
     }
 }
 
@@ -406,28 +431,44 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
             }
             continue;
         }
-        for f in taken.iter() {
-            match out.carrier {
-                Carrier::Text | Carrier::TextAck => {
-                    batch.extend_from_slice(if f.reply { b"d\r\n" } else { b"D\r\n" });
-                    let text = crate::Bottle::decode(&f.binary[f.payload_at..])
-                        .map(|b| b.to_text())
-                        .unwrap_or_default();
-                    batch.extend_from_slice(text.as_bytes());
-                    batch.extend_from_slice(b"\r\n");
-                }
-                _ => batch.extend_from_slice(&f.binary),
-            }
-        }
         if acks {
+            // Counted before writing, so that an ack can never arrive before its message counts.
             out.in_flight.fetch_add(taken.len(), Ordering::SeqCst);
         }
-        taken.clear();
         out.room.notify_all();
-        if let Err(e) = wr.write_all(&batch).await {
+        let written: std::io::Result<()> = async {
+            for f in taken.iter() {
+                match out.carrier {
+                    Carrier::Text | Carrier::TextAck => {
+                        batch.extend_from_slice(if f.reply { b"d\r\n" } else { b"D\r\n" });
+                        let text = crate::Bottle::decode(&f.binary[f.payload_at..])
+                            .map(|b| b.to_text())
+                            .unwrap_or_default();
+                        batch.extend_from_slice(text.as_bytes());
+                        batch.extend_from_slice(b"\r\n");
+                    }
+                    // Large frames go to the socket straight from the shared frame.
+                    _ if f.binary.len() >= BATCH_LIMIT => {
+                        if !batch.is_empty() {
+                            wr.write_all(&batch).await?;
+                            batch.clear();
+                        }
+                        wr.write_all(&f.binary).await?;
+                    }
+                    _ => batch.extend_from_slice(&f.binary),
+                }
+            }
+            if !batch.is_empty() {
+                wr.write_all(&batch).await?;
+                batch.clear();
+            }
+            Ok(())
+        }
+        .await;
+        taken.clear();
+        if let Err(e) = written {
             break Err(e);
         }
-        batch.clear();
     };
     reader.abort();
     result

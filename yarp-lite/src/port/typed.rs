@@ -1,7 +1,6 @@
 //! [`BufferedPort<T>`]: a port that sends and receives one serde type.
 
 use std::marker::PhantomData;
-use std::sync::Mutex;
 use std::time::Duration;
 
 use serde::de::DeserializeOwned;
@@ -11,11 +10,10 @@ use super::{InputPolicy, Network, Port, PortError, PortOptions, PortStats};
 use crate::wire::Carrier;
 
 /// A port carrying values of type `T` (see [`crate::serde`] for the wire mapping), with an
-/// explicit input queue policy. Writes reuse one encode buffer, reads can decode into an
-/// existing value: a fixed-size message costs no allocation in steady state.
+/// explicit input queue policy. Writes serialize straight into recycled frames and reads can
+/// decode into an existing value: a fixed-size message costs no allocation in steady state.
 pub struct BufferedPort<T> {
     port: Port,
-    buf: Mutex<Vec<u8>>,
     _t: PhantomData<fn() -> T>,
 }
 
@@ -36,7 +34,6 @@ impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
         };
         Ok(BufferedPort {
             port: Port::open_with(net, name, opts).await?,
-            buf: Mutex::new(Vec::new()),
             _t: PhantomData,
         })
     }
@@ -49,7 +46,6 @@ impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
     ) -> Result<Self, PortError> {
         Ok(BufferedPort {
             port: Port::open_with(net, name, opts).await?,
-            buf: Mutex::new(Vec::new()),
             _t: PhantomData,
         })
     }
@@ -71,38 +67,32 @@ impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
 
     /// Sends a value to every output.
     pub fn write(&self, v: &T) -> Result<(), PortError> {
-        let mut b = self.buf.lock().unwrap();
-        b.clear();
-        crate::serde::to_bytes_into(v, &mut b)?;
-        self.port.write_encoded(&b, None);
-        Ok(())
+        Ok(self.port.write_typed(v, None)?)
     }
 
     /// Sends a value with a YARP `Stamp` envelope (count, time in seconds).
     pub fn write_stamped(&self, v: &T, count: i32, time: f64) -> Result<(), PortError> {
-        let mut b = self.buf.lock().unwrap();
-        b.clear();
-        crate::serde::to_bytes_into(v, &mut b)?;
-        self.port.write_stamped(&b, count, time);
-        Ok(())
+        Ok(self
+            .port
+            .write_typed(v, Some(super::StampText::new(count, time).as_str()))?)
     }
 
     /// Waits for the next value.
     pub async fn read(&self) -> Result<T, PortError> {
         let m = self.port.read().await?;
-        Ok(crate::serde::from_bytes(&m.data)?)
+        Ok(crate::serde::from_bytes(m.data())?)
     }
 
     /// Waits for the next value and its envelope stamp, read together.
     pub async fn read_stamped(&self) -> Result<(T, Option<(i32, f64)>), PortError> {
         let m = self.port.read().await?;
-        Ok((crate::serde::from_bytes(&m.data)?, m.stamp()))
+        Ok((crate::serde::from_bytes(m.data())?, m.stamp()))
     }
 
     /// Blocking read with an optional timeout (`Ok(None)` when it expires).
     pub fn read_blocking(&self, timeout: Option<Duration>) -> Result<Option<T>, PortError> {
         match self.port.read_blocking(timeout)? {
-            Some(m) => Ok(Some(crate::serde::from_bytes(&m.data)?)),
+            Some(m) => Ok(Some(crate::serde::from_bytes(m.data())?)),
             None => Ok(None),
         }
     }
@@ -116,7 +106,7 @@ impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
     ) -> Result<Option<Option<(i32, f64)>>, PortError> {
         match self.port.read_blocking(timeout)? {
             Some(m) => {
-                crate::serde::from_bytes_in_place(&m.data, place)?;
+                crate::serde::from_bytes_in_place(m.data(), place)?;
                 Ok(Some(m.stamp()))
             }
             None => Ok(None),

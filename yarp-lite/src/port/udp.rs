@@ -75,7 +75,7 @@ pub(crate) async fn serve_input<H: Handler>(
                         &mut out,
                         false,
                         envelope.as_deref(),
-                        data,
+                        super::input::Payload::Slice(data),
                         &mut answer,
                     )
                     .await?;

@@ -246,18 +246,26 @@ pub fn encode_command(cmd: &Command, out: &mut Vec<u8>) {
         out.push(0);
     };
     match cmd {
-        Command::Data {
-            reply,
-            envelope: None,
-        } => out.extend_from_slice(&letter_header(if *reply { b'd' } else { b'D' })),
-        Command::Data {
-            reply,
-            envelope: Some(e),
-        } => string(&format!("{} {e}", if *reply { 'd' } else { 'D' }), out),
+        Command::Data { reply, envelope } => encode_data_command(*reply, envelope.as_deref(), out),
         Command::Admin => out.extend_from_slice(&letter_header(b'a')),
         Command::Close => string("q", out),
         Command::RemoveInput(s) => string(&format!("~{s}"), out),
         Command::Other(s) => string(s, out),
+    }
+}
+
+/// Appends the command of a data message (`~d`/`~D`, or `"d <envelope>"` / `"D <envelope>"`)
+/// without allocating.
+pub fn encode_data_command(reply: bool, envelope: Option<&str>, out: &mut Vec<u8>) {
+    let letter = if reply { b'd' } else { b'D' };
+    match envelope {
+        None => out.extend_from_slice(&letter_header(letter)),
+        Some(e) => {
+            put_i32(out, e.len() as i32 + 3);
+            out.extend_from_slice(&[b'~', 0, 0, 1, letter, b' ']);
+            out.extend_from_slice(e.as_bytes());
+            out.push(0);
+        }
     }
 }
 
@@ -332,18 +340,43 @@ pub fn decode_command(p: &[u8]) -> Result<(Command, usize), WireError> {
 /// empty. Everything goes in one block: YARP's receivers sum the block lengths, and block
 /// boundaries carry no meaning. Nothing is allocated beyond `out`'s growth.
 pub fn encode_message(cmd: &Command, payload: &[u8], out: &mut Vec<u8>) -> usize {
+    let r: Result<usize, std::convert::Infallible> = encode_message_with(
+        out,
+        |o| encode_command(cmd, o),
+        |o| {
+            o.extend_from_slice(payload);
+            Ok(())
+        },
+    );
+    match r {
+        Ok(at) => at,
+        Err(e) => match e {},
+    }
+}
+
+/// Like [`encode_message`], with the command and the payload written by callbacks straight
+/// into `out` (e.g. [`encode_data_command`] and a Bottle or serde encoder), so that nothing is
+/// copied or allocated. On error `out` is left truncated to its original length.
+pub fn encode_message_with<E>(
+    out: &mut Vec<u8>,
+    command: impl FnOnce(&mut Vec<u8>),
+    payload: impl FnOnce(&mut Vec<u8>) -> Result<(), E>,
+) -> Result<usize, E> {
     let start = out.len();
     out.extend_from_slice(&ya_number(10));
     out.extend_from_slice(&[1, 1, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff]);
     put_i32(out, 0); // block length, patched below
     put_i32(out, 0); // the one reply-length slot
     let body = out.len();
-    encode_command(cmd, out);
+    command(out);
     let payload_at = out.len();
-    out.extend_from_slice(payload);
+    if let Err(e) = payload(out) {
+        out.truncate(start);
+        return Err(e);
+    }
     let len = (out.len() - body) as i32;
     out[start + 18..start + 22].copy_from_slice(&len.to_le_bytes());
-    payload_at
+    Ok(payload_at)
 }
 
 /// Length of the index that [`encode_message`] writes before the port command.
