@@ -294,26 +294,28 @@ fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Repor
     w.connect_to_blocking(&rname, p.carrier)?;
     let warm = p.count.min(1000);
     let total_msgs = warm + p.count;
-    let done = Arc::new(AtomicBool::new(false));
     let reader = {
         let r = r.clone();
-        let done = done.clone();
         std::thread::spawn(move || -> Result<(Instant, Instant, usize), PortError> {
             let mut n = 0usize;
             let mut t_first = Instant::now();
+            let mut t_last = t_first;
+            // Lossy carriers (udp) may never deliver everything: stop after 1 s of silence.
+            let mut wait = Duration::from_secs(10);
             while n < total_msgs {
-                match r.read_blocking(Some(Duration::from_secs(10)))? {
+                match r.read_blocking(Some(wait))? {
                     Some(_) => {
                         n += 1;
+                        t_last = Instant::now();
+                        wait = Duration::from_secs(1);
                         if n == warm {
-                            t_first = Instant::now();
+                            t_first = t_last;
                         }
                     }
                     None => break,
                 }
             }
-            done.store(true, Ordering::SeqCst);
-            Ok((t_first, Instant::now(), n))
+            Ok((t_first, t_last, n))
         })
     };
     for _ in 0..total_msgs {
@@ -323,11 +325,16 @@ fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Repor
         .join()
         .map_err(|_| PortError::Protocol("reader panicked".into()))??;
     let dropped = w.stats().output_dropped + r.stats().input_dropped + (total_msgs - n) as u64;
-    let mut rep = report(p, msg, Vec::new(), t_last - t_first, dropped);
+    // The rate is of what arrived after warm-up.
+    let delivered = Params {
+        count: n.saturating_sub(warm).max(1),
+        ..p.clone()
+    };
+    let mut rep = report(&delivered, msg, Vec::new(), t_last - t_first, dropped);
     let frame = crate::wire::INDEX_LEN + 8 + msg.len();
     rep.baseline_msgs_per_s = raw_stream(frame, p.count, p.carrier.acks())?;
     rep.baseline =
-        "raw loopback TCP stream of the same framed bytes (with 8-byte acks if the carrier acks)";
+        "raw loopback TCP bandwidth for the same framed bytes (plus one 8-byte ack per message if the carrier acks), no per-message work";
     Ok(rep)
 }
 
