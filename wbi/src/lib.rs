@@ -1,1 +1,15 @@
-//! `wbi`: see the milestone issue in ROADMAP; this crate is filled in by a later milestone.
+//! # wbi: the Whole-Body Interface and a floating-base dynamics model
+//!
+//! [`Model`] is an immutable kinematic tree built from a URDF (fixed joints merged, a chosen
+//! list of joints kept, the others locked; every link addressable as a frame). [`Data`] holds
+//! every work buffer, allocated once. The algorithms in [`dynamics`] (kinematics, RNEA, CRBA,
+//! bias and gravity forces, CoM and its Jacobian, frame Jacobians and `J̇ν`, centroidal
+//! momentum matrix) use the MIXED velocity representation of the thesis by default.
+#![warn(missing_docs)]
+
+pub mod dynamics;
+pub mod model;
+pub mod spatial;
+
+pub use dynamics::{Data, DynamicsError, State};
+pub use model::{Model, ModelError, ModelOptions};

@@ -1,0 +1,540 @@
+//! Rigid-body algorithms on a [`Model`], writing into a preallocated [`Data`].
+//!
+//! Every quantity is in the MIXED representation of the thesis (and iDynTree): the base
+//! velocity is the time derivative of the base origin in world coordinates followed by the
+//! base angular velocity in world coordinates, then the joint velocities; 6-D vectors are
+//! linear first. Internally the sweeps run in body coordinates (Featherstone), and the base
+//! rows and columns are converted at the end, which costs a few 3×3 products.
+//!
+//! No function here allocates: all buffers live in [`Data`], sized once by [`Data::new`].
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::model::{JointKind, Model};
+use crate::spatial::{axis_angle, skew, Force, Inertia, Motion, Se3, M3, V3};
+
+/// The robot's configuration and velocity, MIXED: what every algorithm reads.
+#[derive(Clone, Debug, PartialEq)]
+pub struct State {
+    /// World pose of the base frame (`world_H_base`).
+    pub base: Se3,
+    /// Joint positions, in the model's joint order.
+    pub joint_pos: DVector<f64>,
+    /// Generalized velocity ν (6 + n for a floating base): ṗ_B, ω_B (world), ṡ.
+    pub nu: DVector<f64>,
+}
+
+impl State {
+    /// The zero state (base at the origin, joints at zero, at rest).
+    pub fn zeros(model: &Model) -> State {
+        State {
+            base: Se3::IDENTITY,
+            joint_pos: DVector::zeros(model.n_joints()),
+            nu: DVector::zeros(model.nv()),
+        }
+    }
+}
+
+/// Errors of the algorithms: wrong sizes or non-finite inputs, named.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DynamicsError {
+    /// A vector has the wrong length.
+    #[error("{what} has {got} entries, expected {expected}")]
+    Size {
+        /// Which argument.
+        what: &'static str,
+        /// Its length.
+        got: usize,
+        /// The expected length.
+        expected: usize,
+    },
+    /// A NaN or infinity in an input.
+    #[error("{what} contains a non-finite value at index {index}")]
+    NotFinite {
+        /// Which argument.
+        what: &'static str,
+        /// Where.
+        index: usize,
+    },
+    /// A frame index out of range.
+    #[error("frame index {0} out of range")]
+    NoFrame(usize),
+}
+
+/// Work buffers and results, allocated once per model (as Pinocchio's `Data`).
+#[derive(Clone, Debug)]
+pub struct Data {
+    /// Placement of each body in its parent (`parent_X_body`), from the last kinematics.
+    pub limi: Vec<Se3>,
+    /// World placement of each body.
+    pub omi: Vec<Se3>,
+    /// Body twists, body coordinates.
+    pub v: Vec<Motion>,
+    /// Body spatial accelerations, body coordinates.
+    pub a: Vec<Motion>,
+    /// Body wrenches of the last RNEA, body coordinates.
+    pub f: Vec<Force>,
+    /// Composite inertias of the subtrees, body coordinates.
+    pub ic: Vec<Inertia>,
+    /// Motion subspace of each body's joint, body coordinates (zero for the base).
+    s: Vec<Motion>,
+    /// Generalized forces of the last RNEA / bias / gravity call (6 + n).
+    pub tau: DVector<f64>,
+    /// Mass matrix of the last CRBA, MIXED.
+    pub mass_matrix: DMatrix<f64>,
+    /// Centre of mass (world) of the last `com` call.
+    pub com: V3,
+    /// CoM Jacobian (3 × nv), MIXED.
+    pub com_jacobian: DMatrix<f64>,
+    /// Centroidal momentum matrix (6 × nv): momentum about the CoM, world-aligned, linear first.
+    pub cmm: DMatrix<f64>,
+    /// A frame Jacobian (6 × nv), MIXED, from the last `frame_jacobian` call.
+    pub jacobian: DMatrix<f64>,
+}
+
+impl Data {
+    /// Allocates every buffer for `model`.
+    pub fn new(model: &Model) -> Data {
+        let nb = model.bodies.len();
+        let nv = model.nv();
+        let mut s = vec![Motion::ZERO; nb];
+        for j in &model.joints {
+            s[j.body] = match j.kind {
+                JointKind::Revolute => Motion::new(V3::zeros(), j.axis),
+                JointKind::Prismatic => Motion::new(j.axis, V3::zeros()),
+            };
+        }
+        Data {
+            limi: vec![Se3::IDENTITY; nb],
+            omi: vec![Se3::IDENTITY; nb],
+            v: vec![Motion::ZERO; nb],
+            a: vec![Motion::ZERO; nb],
+            f: vec![Force::ZERO; nb],
+            ic: vec![Inertia::ZERO; nb],
+            s,
+            tau: DVector::zeros(nv),
+            mass_matrix: DMatrix::zeros(nv, nv),
+            com: V3::zeros(),
+            com_jacobian: DMatrix::zeros(3, nv),
+            cmm: DMatrix::zeros(6, nv),
+            jacobian: DMatrix::zeros(6, nv),
+        }
+    }
+}
+
+fn check(model: &Model, st: &State) -> Result<(), DynamicsError> {
+    check_len("joint_pos", st.joint_pos.len(), model.n_joints())?;
+    check_len("nu", st.nu.len(), model.nv())?;
+    check_finite("joint_pos", st.joint_pos.as_slice())?;
+    check_finite("nu", st.nu.as_slice())?;
+    check_finite("base rotation", st.base.rot.as_slice())?;
+    check_finite("base position", st.base.pos.as_slice())
+}
+
+fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), DynamicsError> {
+    if got != expected {
+        return Err(DynamicsError::Size {
+            what,
+            got,
+            expected,
+        });
+    }
+    Ok(())
+}
+
+fn check_finite(what: &'static str, x: &[f64]) -> Result<(), DynamicsError> {
+    match x.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(DynamicsError::NotFinite { what, index }),
+        None => Ok(()),
+    }
+}
+
+/// Forward kinematics of every body (positions only).
+pub fn forward_kinematics(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
+    check(model, st)?;
+    fk_positions(model, data, st);
+    Ok(())
+}
+
+fn fk_positions(model: &Model, data: &mut Data, st: &State) {
+    // A fixed base is placed at `st.base` too (usually the identity).
+    data.omi[0] = st.base;
+    for i in 1..model.bodies.len() {
+        let b = &model.bodies[i];
+        let k = b.joint.expect("non-base bodies have joints");
+        let j = &model.joints[k];
+        let q = st.joint_pos[k];
+        let motion = match j.kind {
+            JointKind::Revolute => Se3::new(axis_angle(&j.axis, q), V3::zeros()),
+            JointKind::Prismatic => Se3::new(M3::identity(), j.axis * q),
+        };
+        data.limi[i] = b.placement.compose(&motion);
+        let p = b.parent.expect("non-base bodies have parents");
+        data.omi[i] = data.omi[p].compose(&data.limi[i]);
+    }
+}
+
+/// Base twist in body coordinates from the MIXED base velocity.
+fn base_twist(model: &Model, st: &State) -> Motion {
+    if !model.floating {
+        return Motion::ZERO;
+    }
+    let rt = st.base.rot.transpose();
+    Motion::new(
+        rt * V3::new(st.nu[0], st.nu[1], st.nu[2]),
+        rt * V3::new(st.nu[3], st.nu[4], st.nu[5]),
+    )
+}
+
+/// Joint velocity of body `i`'s joint (0 for the base).
+#[inline]
+fn qdot(model: &Model, st: &State, i: usize) -> f64 {
+    model.bodies[i].v_index.map(|vi| st.nu[vi]).unwrap_or(0.0)
+}
+
+/// Recursive Newton-Euler: generalized forces `tau = M(q) ν̇ + h(q, ν) − Σ Jᵀ f_ext`, MIXED.
+/// `nu_dot` is the MIXED generalized acceleration; `f_ext` (optional) are external wrenches
+/// on the bodies, each in its body frame. With `gravity = false` gravity is left out.
+pub fn rnea(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    nu_dot: &DVector<f64>,
+    f_ext: Option<&[Force]>,
+) -> Result<(), DynamicsError> {
+    check(model, st)?;
+    check_len("nu_dot", nu_dot.len(), model.nv())?;
+    check_finite("nu_dot", nu_dot.as_slice())?;
+    if let Some(f) = f_ext {
+        check_len("external wrenches", f.len(), model.bodies.len())?;
+    }
+    rnea_inner(model, data, st, Some(nu_dot), f_ext, true);
+    Ok(())
+}
+
+/// Bias forces `h(q, ν)` (Coriolis, centrifugal and gravity), MIXED, into `data.tau`.
+pub fn bias_forces(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
+    check(model, st)?;
+    rnea_inner(model, data, st, None, None, true);
+    Ok(())
+}
+
+/// Gravity forces `g(q)`, MIXED, into `data.tau`.
+pub fn gravity_forces(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
+    check_len("joint_pos", st.joint_pos.len(), model.n_joints())?;
+    check_finite("joint_pos", st.joint_pos.as_slice())?;
+    fk_positions(model, data, st);
+    let g_body = st.base.rot.transpose() * model.gravity;
+    data.a[0] = Motion::new(-g_body, V3::zeros());
+    data.f[0] = model.bodies[0].inertia.mul(&data.a[0]);
+    for i in 1..model.bodies.len() {
+        let p = model.bodies[i].parent.unwrap();
+        data.a[i] = data.limi[i].inv_act_motion(&data.a[p]);
+        data.f[i] = model.bodies[i].inertia.mul(&data.a[i]);
+    }
+    backward_tau(model, data, st);
+    Ok(())
+}
+
+fn rnea_inner(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    nu_dot: Option<&DVector<f64>>,
+    f_ext: Option<&[Force]>,
+    gravity: bool,
+) {
+    fk_positions(model, data, st);
+    let r = st.base.rot;
+    let rt = r.transpose();
+    let v0 = base_twist(model, st);
+    // Base spatial acceleration in body coordinates: S ν̇ + Ṡ ν, where the Ṡν term of the
+    // MIXED → body-fixed change is (−ω_B × v_B, 0).
+    let mut a0 = Motion::new(-v0.ang.cross(&v0.lin), V3::zeros());
+    if let (true, Some(nd)) = (model.floating, nu_dot) {
+        a0.lin += rt * V3::new(nd[0], nd[1], nd[2]);
+        a0.ang += rt * V3::new(nd[3], nd[4], nd[5]);
+    }
+    if gravity {
+        a0.lin -= rt * model.gravity;
+    }
+    data.v[0] = v0;
+    data.a[0] = a0;
+    let i0 = &model.bodies[0].inertia;
+    data.f[0] = i0.mul(&a0).add(&v0.cross_force(&i0.mul(&v0)));
+    if let Some(fe) = f_ext {
+        data.f[0] = data.f[0].sub(&fe[0]);
+    }
+    for i in 1..model.bodies.len() {
+        let b = &model.bodies[i];
+        let p = b.parent.unwrap();
+        let qd = qdot(model, st, i);
+        let s = data.s[i];
+        let vj = s.scale(qd);
+        let v = data.limi[i].inv_act_motion(&data.v[p]).add(&vj);
+        let mut a = data.limi[i].inv_act_motion(&data.a[p]).add(&v.cross(&vj));
+        if let (Some(nd), Some(vi)) = (nu_dot, b.v_index) {
+            a = a.add(&s.scale(nd[vi]));
+        }
+        data.v[i] = v;
+        data.a[i] = a;
+        let inertia = &b.inertia;
+        let mut f = inertia.mul(&a).add(&v.cross_force(&inertia.mul(&v)));
+        if let Some(fe) = f_ext {
+            f = f.sub(&fe[i]);
+        }
+        data.f[i] = f;
+    }
+    backward_tau(model, data, st);
+}
+
+/// Accumulates body wrenches towards the root and projects them on the joints and the base.
+fn backward_tau(model: &Model, data: &mut Data, st: &State) {
+    for i in (1..model.bodies.len()).rev() {
+        let b = &model.bodies[i];
+        if let Some(vi) = b.v_index {
+            data.tau[vi] = data.s[i].dot(&data.f[i]);
+        }
+        let p = b.parent.unwrap();
+        let fp = data.limi[i].act_force(&data.f[i]);
+        data.f[p] = data.f[p].add(&fp);
+    }
+    if model.floating {
+        // MIXED base wrench: force and torque about the base origin, world axes.
+        let fl = st.base.rot * data.f[0].lin;
+        let fa = st.base.rot * data.f[0].ang;
+        for k in 0..3 {
+            data.tau[k] = fl[k];
+            data.tau[3 + k] = fa[k];
+        }
+    }
+}
+
+/// Composite inertias of all subtrees (body coordinates), after positions are known.
+fn composite_inertias(model: &Model, data: &mut Data) {
+    for i in 0..model.bodies.len() {
+        data.ic[i] = model.bodies[i].inertia;
+    }
+    for i in (1..model.bodies.len()).rev() {
+        let p = model.bodies[i].parent.unwrap();
+        let c = data.ic[i].transformed(&data.limi[i]);
+        data.ic[p] = data.ic[p].add(&c);
+    }
+}
+
+/// Composite rigid-body algorithm: the mass matrix `M(q)`, MIXED, into `data.mass_matrix`.
+pub fn crba(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
+    check_len("joint_pos", st.joint_pos.len(), model.n_joints())?;
+    check_finite("joint_pos", st.joint_pos.as_slice())?;
+    fk_positions(model, data, st);
+    composite_inertias(model, data);
+    let r = st.base.rot;
+    let nb = model.floating as usize * 6;
+    for i in 1..model.bodies.len() {
+        let Some(vi) = model.bodies[i].v_index else {
+            continue;
+        };
+        let mut f = data.ic[i].mul(&data.s[i]);
+        data.mass_matrix[(vi, vi)] = data.s[i].dot(&f);
+        let mut j = i;
+        while let Some(p) = model.bodies[j].parent {
+            f = data.limi[j].act_force(&f);
+            j = p;
+            if let Some(vj) = model.bodies[j].v_index {
+                let m = data.s[j].dot(&f);
+                data.mass_matrix[(vj, vi)] = m;
+                data.mass_matrix[(vi, vj)] = m;
+            }
+        }
+        if model.floating {
+            // j is the base: MIXED rows are the world-aligned wrench.
+            let fl = r * f.lin;
+            let fa = r * f.ang;
+            for k in 0..3 {
+                data.mass_matrix[(k, vi)] = fl[k];
+                data.mass_matrix[(vi, k)] = fl[k];
+                data.mass_matrix[(3 + k, vi)] = fa[k];
+                data.mass_matrix[(vi, 3 + k)] = fa[k];
+            }
+        }
+    }
+    if nb == 6 {
+        // The base block: the whole robot's inertia about the base origin, world axes.
+        let world_aligned = data.ic[0].transformed(&Se3::new(r, V3::zeros()));
+        let m6 = world_aligned.matrix();
+        for a in 0..6 {
+            for b in 0..6 {
+                data.mass_matrix[(a, b)] = m6[(a, b)];
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Centre of mass (world) and its MIXED Jacobian, into `data.com` and `data.com_jacobian`.
+pub fn com_and_jacobian(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
+    check_len("joint_pos", st.joint_pos.len(), model.n_joints())?;
+    check_finite("joint_pos", st.joint_pos.as_slice())?;
+    fk_positions(model, data, st);
+    composite_inertias(model, data);
+    let total = data.ic[0].mass;
+    let com = data.omi[0].apply(&data.ic[0].com);
+    data.com = com;
+    let j = &mut data.com_jacobian;
+    if model.floating {
+        let d = skew(&(com - st.base.pos));
+        for r in 0..3 {
+            for c in 0..3 {
+                j[(r, c)] = if r == c { 1.0 } else { 0.0 };
+                j[(r, 3 + c)] = -d[(r, c)];
+            }
+        }
+    }
+    for i in 1..model.bodies.len() {
+        let Some(vi) = model.bodies[i].v_index else {
+            continue;
+        };
+        let k = model.bodies[i].joint.unwrap();
+        let o = &data.omi[i];
+        let axis = o.rot * model.joints[k].axis;
+        let share = data.ic[i].mass / total;
+        let col = match model.joints[k].kind {
+            JointKind::Revolute => axis.cross(&(o.apply(&data.ic[i].com) - o.pos)) * share,
+            JointKind::Prismatic => axis * share,
+        };
+        for r in 0..3 {
+            j[(r, vi)] = col[r];
+        }
+    }
+    Ok(())
+}
+
+/// World pose of a frame (after any position-updating call, e.g. [`forward_kinematics`]).
+pub fn frame_pose(model: &Model, data: &Data, frame: usize) -> Result<Se3, DynamicsError> {
+    let f = model
+        .frames
+        .get(frame)
+        .ok_or(DynamicsError::NoFrame(frame))?;
+    Ok(data.omi[f.body].compose(&f.placement))
+}
+
+/// The MIXED Jacobian of a frame (linear velocity of its origin and angular velocity, both in
+/// world coordinates), into `data.jacobian`. Needs body positions (call
+/// [`forward_kinematics`] first).
+pub fn frame_jacobian(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    frame: usize,
+) -> Result<(), DynamicsError> {
+    let f = model
+        .frames
+        .get(frame)
+        .ok_or(DynamicsError::NoFrame(frame))?;
+    let of = data.omi[f.body].compose(&f.placement);
+    let jac = &mut data.jacobian;
+    jac.fill(0.0);
+    if model.floating {
+        let d = skew(&(of.pos - st.base.pos));
+        for r in 0..3 {
+            jac[(r, r)] = 1.0;
+            jac[(3 + r, 3 + r)] = 1.0;
+            for c in 0..3 {
+                jac[(r, 3 + c)] = -d[(r, c)];
+            }
+        }
+    }
+    let mut b = f.body;
+    while let Some(p) = model.bodies[b].parent {
+        let vi = model.bodies[b].v_index.unwrap();
+        let k = model.bodies[b].joint.unwrap();
+        let o = &data.omi[b];
+        let axis = o.rot * model.joints[k].axis;
+        match model.joints[k].kind {
+            JointKind::Revolute => {
+                let lin = axis.cross(&(of.pos - o.pos));
+                for r in 0..3 {
+                    jac[(r, vi)] = lin[r];
+                    jac[(3 + r, vi)] = axis[r];
+                }
+            }
+            JointKind::Prismatic => {
+                for r in 0..3 {
+                    jac[(r, vi)] = axis[r];
+                }
+            }
+        }
+        b = p;
+    }
+    Ok(())
+}
+
+/// `J̇ ν` of a frame, MIXED: the frame's origin acceleration and angular acceleration (world)
+/// when ν̇ = 0. Runs its own velocity sweep.
+pub fn frame_bias_acceleration(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    frame: usize,
+) -> Result<Motion, DynamicsError> {
+    check(model, st)?;
+    let f = model
+        .frames
+        .get(frame)
+        .ok_or(DynamicsError::NoFrame(frame))?
+        .clone();
+    let zero = None;
+    rnea_inner(model, data, st, zero, None, false);
+    let xf = f.placement;
+    let vf = xf.inv_act_motion(&data.v[f.body]);
+    let af = xf.inv_act_motion(&data.a[f.body]);
+    let of = data.omi[f.body].compose(&xf);
+    let lin = of.rot * (af.lin + vf.ang.cross(&vf.lin));
+    Ok(Motion::new(lin, of.rot * af.ang))
+}
+
+/// Centroidal momentum matrix (momentum about the CoM, world axes, linear first), MIXED, into
+/// `data.cmm`; also updates `data.com`.
+pub fn centroidal_momentum_matrix(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+) -> Result<(), DynamicsError> {
+    check_len("joint_pos", st.joint_pos.len(), model.n_joints())?;
+    check_finite("joint_pos", st.joint_pos.as_slice())?;
+    fk_positions(model, data, st);
+    composite_inertias(model, data);
+    let com = data.omi[0].apply(&data.ic[0].com);
+    data.com = com;
+    // gXi: body i seen from the centroidal frame (origin at the CoM, world axes).
+    let to_g = |o: &Se3| Se3::new(o.rot, o.pos - com);
+    for i in 1..model.bodies.len() {
+        let Some(vi) = model.bodies[i].v_index else {
+            continue;
+        };
+        let h = to_g(&data.omi[i]).act_force(&data.ic[i].mul(&data.s[i]));
+        for r in 0..3 {
+            data.cmm[(r, vi)] = h.lin[r];
+            data.cmm[(3 + r, vi)] = h.ang[r];
+        }
+    }
+    if model.floating {
+        let g0 = to_g(&data.omi[0]);
+        let rt = st.base.rot.transpose();
+        for c in 0..6 {
+            let mut u = V3::zeros();
+            u[c % 3] = 1.0;
+            let twist = if c < 3 {
+                Motion::new(rt * u, V3::zeros())
+            } else {
+                Motion::new(V3::zeros(), rt * u)
+            };
+            let h = g0.act_force(&data.ic[0].mul(&twist));
+            for r in 0..3 {
+                data.cmm[(r, c)] = h.lin[r];
+                data.cmm[(3 + r, c)] = h.ang[r];
+            }
+        }
+    }
+    Ok(())
+}

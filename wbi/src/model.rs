@@ -1,0 +1,443 @@
+//! The immutable model: bodies, joints and frames, built from a URDF with urdf-rs.
+//!
+//! Fixed joints (and joints not kept in a reduced model, locked at given values) are merged
+//! into their parent body; every URDF link stays addressable as a frame. Body frames are the
+//! frames of the URDF child links of the kept joints.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use crate::spatial::{axis_angle, Inertia, Se3, V3};
+
+/// Errors building a model.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The URDF could not be read or parsed.
+    #[error("cannot read URDF {path}: {message}")]
+    Urdf {
+        /// The file.
+        path: String,
+        /// The parser's message.
+        message: String,
+    },
+    /// A requested joint is not in the URDF.
+    #[error("joint {0:?} is not in the URDF")]
+    UnknownJoint(String),
+    /// A requested joint cannot move (fixed) or is of an unsupported type.
+    #[error("joint {name:?} is {kind}, not a revolute, continuous or prismatic joint")]
+    UnsupportedJoint {
+        /// Its name.
+        name: String,
+        /// Its type.
+        kind: String,
+    },
+    /// The base link is missing.
+    #[error("base link {0:?} is not in the URDF")]
+    UnknownLink(String),
+    /// The base is not the URDF's root link.
+    #[error("base link {base:?} is not the URDF root ({root:?}); re-rooting the tree is not supported yet")]
+    NotRoot {
+        /// Requested base.
+        base: String,
+        /// The root.
+        root: String,
+    },
+    /// A joint was listed twice.
+    #[error("joint {0:?} is listed twice")]
+    DuplicateJoint(String),
+    /// A value is not finite or not physical.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// Kind of a kept joint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointKind {
+    /// Rotation about the axis.
+    Revolute,
+    /// Translation along the axis.
+    Prismatic,
+}
+
+/// A kept (moving) joint.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Joint {
+    /// URDF name.
+    pub name: String,
+    /// Revolute or prismatic.
+    pub kind: JointKind,
+    /// Unit axis in the body (child link) frame.
+    pub axis: V3,
+    /// Position limits (lower, upper); infinite for continuous joints.
+    pub limits: (f64, f64),
+    /// Velocity limit.
+    pub velocity_limit: f64,
+    /// Effort limit.
+    pub effort_limit: f64,
+    /// The body this joint moves.
+    pub body: usize,
+}
+
+/// A rigid body of the reduced tree (a kept joint's child link, with every link fixed to it).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Body {
+    /// Name of its URDF link.
+    pub name: String,
+    /// Parent body (`None` for the base).
+    pub parent: Option<usize>,
+    /// The joint moving it (`None` for the base).
+    pub joint: Option<usize>,
+    /// Placement of the joint frame in the parent body frame, at zero joint position.
+    pub placement: Se3,
+    /// Inertia of the body and everything merged into it, in its frame.
+    pub inertia: Inertia,
+    /// Velocity index of its joint (`None` for the base).
+    pub v_index: Option<usize>,
+}
+
+/// An addressable frame: a URDF link, attached to a body.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// Name (the URDF link name).
+    pub name: String,
+    /// The body it moves with.
+    pub body: usize,
+    /// Its placement in the body frame.
+    pub placement: Se3,
+}
+
+/// An immutable floating-base (or fixed-base) kinematic tree.
+#[derive(Clone, Debug)]
+pub struct Model {
+    /// Robot name from the URDF.
+    pub name: String,
+    /// Bodies, parents before children; body 0 is the base.
+    pub bodies: Vec<Body>,
+    /// Kept joints, in the order they were requested: joint `k` has velocity index
+    /// `base_dofs() + k`.
+    pub joints: Vec<Joint>,
+    /// Every URDF link as a frame.
+    pub frames: Vec<Frame>,
+    /// Gravity in the world frame (m/s², default (0, 0, −9.81)).
+    pub gravity: V3,
+    /// Whether the base floats (6 velocity DoFs) or is fixed to the world.
+    pub floating: bool,
+    frame_index: HashMap<String, usize>,
+    joint_index: HashMap<String, usize>,
+}
+
+/// How to build a model from a URDF.
+#[derive(Clone, Debug, Default)]
+pub struct ModelOptions<'a> {
+    /// The base link (default: the URDF root).
+    pub base: Option<&'a str>,
+    /// The joints to keep, in this order; `None` keeps every revolute, continuous and
+    /// prismatic joint in URDF order.
+    pub joints: Option<&'a [&'a str]>,
+    /// Positions at which joints that are not kept are locked (default 0).
+    pub locked: &'a [(&'a str, f64)],
+    /// A base fixed to the world instead of floating.
+    pub fixed_base: bool,
+}
+
+impl Model {
+    /// Loads a URDF file.
+    pub fn from_urdf_file(
+        path: impl AsRef<Path>,
+        opts: &ModelOptions<'_>,
+    ) -> Result<Model, ModelError> {
+        let p = path.as_ref();
+        let robot = urdf_rs::read_file(p).map_err(|e| ModelError::Urdf {
+            path: p.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Model::from_urdf(&robot, opts)
+    }
+
+    /// Loads a URDF given as text.
+    pub fn from_urdf_str(text: &str, opts: &ModelOptions<'_>) -> Result<Model, ModelError> {
+        let robot = urdf_rs::read_from_string(text).map_err(|e| ModelError::Urdf {
+            path: "<string>".into(),
+            message: e.to_string(),
+        })?;
+        Model::from_urdf(&robot, opts)
+    }
+
+    /// Builds the model from a parsed URDF.
+    pub fn from_urdf(robot: &urdf_rs::Robot, opts: &ModelOptions<'_>) -> Result<Model, ModelError> {
+        let links: HashMap<&str, &urdf_rs::Link> =
+            robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
+        let mut children: HashMap<&str, Vec<&urdf_rs::Joint>> = HashMap::new();
+        let mut has_parent: HashMap<&str, bool> = HashMap::new();
+        for j in &robot.joints {
+            children.entry(j.parent.link.as_str()).or_default().push(j);
+            has_parent.insert(j.child.link.as_str(), true);
+        }
+        let root = robot
+            .links
+            .iter()
+            .find(|l| !has_parent.contains_key(l.name.as_str()))
+            .map(|l| l.name.clone())
+            .ok_or_else(|| ModelError::Invalid("the URDF has no root link".into()))?;
+        let base = opts.base.unwrap_or(&root);
+        if !links.contains_key(base) {
+            return Err(ModelError::UnknownLink(base.to_string()));
+        }
+        if base != root {
+            return Err(ModelError::NotRoot {
+                base: base.to_string(),
+                root,
+            });
+        }
+        let movable = |j: &urdf_rs::Joint| {
+            matches!(
+                j.joint_type,
+                urdf_rs::JointType::Revolute
+                    | urdf_rs::JointType::Continuous
+                    | urdf_rs::JointType::Prismatic
+            )
+        };
+        let keep: Vec<String> = match opts.joints {
+            Some(list) => {
+                let mut seen = std::collections::HashSet::new();
+                for name in list {
+                    let j = robot
+                        .joints
+                        .iter()
+                        .find(|j| j.name == *name)
+                        .ok_or_else(|| ModelError::UnknownJoint(name.to_string()))?;
+                    if !movable(j) {
+                        return Err(ModelError::UnsupportedJoint {
+                            name: name.to_string(),
+                            kind: format!("{:?}", j.joint_type).to_lowercase(),
+                        });
+                    }
+                    if !seen.insert(*name) {
+                        return Err(ModelError::DuplicateJoint(name.to_string()));
+                    }
+                }
+                list.iter().map(|s| s.to_string()).collect()
+            }
+            None => robot
+                .joints
+                .iter()
+                .filter(|j| movable(j))
+                .map(|j| j.name.clone())
+                .collect(),
+        };
+        for (name, v) in opts.locked {
+            if !robot.joints.iter().any(|j| j.name == *name) {
+                return Err(ModelError::UnknownJoint(name.to_string()));
+            }
+            if !v.is_finite() {
+                return Err(ModelError::Invalid(format!(
+                    "locked position of {name} is not finite"
+                )));
+            }
+        }
+        let keep_index: HashMap<&str, usize> = keep
+            .iter()
+            .enumerate()
+            .map(|(i, n)| (n.as_str(), i))
+            .collect();
+
+        let base_dofs = if opts.fixed_base { 0 } else { 6 };
+        let mut bodies = vec![Body {
+            name: base.to_string(),
+            parent: None,
+            joint: None,
+            placement: Se3::IDENTITY,
+            inertia: link_inertia(links[base])?,
+            v_index: None,
+        }];
+        let mut frames = vec![Frame {
+            name: base.to_string(),
+            body: 0,
+            placement: Se3::IDENTITY,
+        }];
+        let mut joints: Vec<Option<Joint>> = vec![None; keep.len()];
+        // Depth-first walk: (link, body it belongs to, placement of the link in that body).
+        let mut stack: Vec<(&str, usize, Se3)> = vec![(base, 0, Se3::IDENTITY)];
+        while let Some((link, body, x)) = stack.pop() {
+            let Some(js) = children.get(link) else {
+                continue;
+            };
+            for j in js.iter().rev() {
+                let origin = Se3::from_xyz_rpy(j.origin.xyz.0, j.origin.rpy.0);
+                let child = j.child.link.as_str();
+                let child_link = links
+                    .get(child)
+                    .ok_or_else(|| ModelError::UnknownLink(child.to_string()))?;
+                let axis = {
+                    let a = V3::new(j.axis.xyz.0[0], j.axis.xyz.0[1], j.axis.xyz.0[2]);
+                    if movable(j) && (a.norm() <= 1e-12 || !a.norm().is_finite()) {
+                        return Err(ModelError::Invalid(format!(
+                            "joint {} has a zero axis",
+                            j.name
+                        )));
+                    }
+                    if a.norm() > 0.0 {
+                        a / a.norm()
+                    } else {
+                        a
+                    }
+                };
+                match keep_index.get(j.name.as_str()) {
+                    Some(&k) => {
+                        let nb = bodies.len();
+                        bodies.push(Body {
+                            name: child.to_string(),
+                            parent: Some(body),
+                            joint: Some(k),
+                            placement: x.compose(&origin),
+                            inertia: link_inertia(child_link)?,
+                            v_index: Some(base_dofs + k),
+                        });
+                        let kind = if j.joint_type == urdf_rs::JointType::Prismatic {
+                            JointKind::Prismatic
+                        } else {
+                            JointKind::Revolute
+                        };
+                        let limits = if j.joint_type == urdf_rs::JointType::Continuous {
+                            (f64::NEG_INFINITY, f64::INFINITY)
+                        } else {
+                            (j.limit.lower, j.limit.upper)
+                        };
+                        joints[k] = Some(Joint {
+                            name: j.name.clone(),
+                            kind,
+                            axis,
+                            limits,
+                            velocity_limit: j.limit.velocity,
+                            effort_limit: j.limit.effort,
+                            body: nb,
+                        });
+                        frames.push(Frame {
+                            name: child.to_string(),
+                            body: nb,
+                            placement: Se3::IDENTITY,
+                        });
+                        stack.push((child, nb, Se3::IDENTITY));
+                    }
+                    None => {
+                        // Fixed, or locked at its given position: merged into this body.
+                        let q = opts
+                            .locked
+                            .iter()
+                            .find(|(n, _)| *n == j.name)
+                            .map(|(_, v)| *v)
+                            .unwrap_or(0.0);
+                        let motion = match j.joint_type {
+                            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
+                                Se3::new(axis_angle(&axis, q), V3::zeros())
+                            }
+                            urdf_rs::JointType::Prismatic => {
+                                Se3::new(nalgebra::Matrix3::identity(), axis * q)
+                            }
+                            urdf_rs::JointType::Fixed => Se3::IDENTITY,
+                            ref t => {
+                                return Err(ModelError::UnsupportedJoint {
+                                    name: j.name.clone(),
+                                    kind: format!("{t:?}").to_lowercase(),
+                                })
+                            }
+                        };
+                        let xc = x.compose(&origin).compose(&motion);
+                        let inertia = link_inertia(child_link)?;
+                        bodies[body].inertia = bodies[body].inertia.add(&inertia.transformed(&xc));
+                        frames.push(Frame {
+                            name: child.to_string(),
+                            body,
+                            placement: xc,
+                        });
+                        stack.push((child, body, xc));
+                    }
+                }
+            }
+        }
+        // Parents must precede children in `bodies` (the algorithms sweep in that order): the
+        // depth-first construction guarantees it.
+        let joints: Vec<Joint> = joints
+            .into_iter()
+            .map(|j| j.expect("every kept joint was reached"))
+            .collect();
+        let frame_index = frames
+            .iter()
+            .enumerate()
+            .map(|(i, f)| (f.name.clone(), i))
+            .collect();
+        let joint_index = joints
+            .iter()
+            .enumerate()
+            .map(|(i, j)| (j.name.clone(), i))
+            .collect();
+        Ok(Model {
+            name: robot.name.clone(),
+            bodies,
+            joints,
+            frames,
+            gravity: V3::new(0.0, 0.0, -9.81),
+            floating: !opts.fixed_base,
+            frame_index,
+            joint_index,
+        })
+    }
+
+    /// Velocity DoFs of the base: 6 when floating, 0 when fixed.
+    pub fn base_dofs(&self) -> usize {
+        if self.floating {
+            6
+        } else {
+            0
+        }
+    }
+
+    /// Number of kept joints.
+    pub fn n_joints(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// Total velocity DoFs (`base_dofs() + n_joints()`).
+    pub fn nv(&self) -> usize {
+        self.base_dofs() + self.joints.len()
+    }
+
+    /// Index of a frame by name.
+    pub fn frame(&self, name: &str) -> Option<usize> {
+        self.frame_index.get(name).copied()
+    }
+
+    /// Index of a kept joint by name.
+    pub fn joint(&self, name: &str) -> Option<usize> {
+        self.joint_index.get(name).copied()
+    }
+
+    /// Total mass.
+    pub fn total_mass(&self) -> f64 {
+        self.bodies.iter().map(|b| b.inertia.mass).sum()
+    }
+}
+
+fn link_inertia(l: &urdf_rs::Link) -> Result<Inertia, ModelError> {
+    let i = &l.inertial;
+    let m = i.mass.value;
+    if m.is_nan() || m < 0.0 || !m.is_finite() {
+        return Err(ModelError::Invalid(format!("link {} has mass {m}", l.name)));
+    }
+    let t = &i.inertia;
+    let local = nalgebra::Matrix3::new(
+        t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz,
+    );
+    if local.iter().any(|x| !x.is_finite()) {
+        return Err(ModelError::Invalid(format!(
+            "link {} has a non-finite inertia",
+            l.name
+        )));
+    }
+    let o = Se3::from_xyz_rpy(i.origin.xyz.0, i.origin.rpy.0);
+    Ok(Inertia {
+        mass: m,
+        com: o.pos,
+        rot: o.rot * local * o.rot.transpose(),
+    })
+}

@@ -1,0 +1,314 @@
+//! wbi against Pinocchio (PyPI `pin`), on many random states of the 23-DoF floating-base iCub
+//! (iCubGazeboV2_5 from PyPI `icub-models`) and of a small model with a tilted axis, a
+//! prismatic joint and merged fixed links. All quantities MIXED, to 1e-9 relative. Skips,
+//! saying why, when Python, `pin` or `icub-models` are missing.
+
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+use nalgebra::{DVector, UnitQuaternion, Vector3};
+use serde_json::{json, Value};
+use wbi::dynamics::{self, Data, State};
+use wbi::spatial::Se3;
+use wbi::{Model, ModelOptions};
+
+const ICUB_JOINTS: [&str; 23] = [
+    "torso_pitch",
+    "torso_roll",
+    "torso_yaw",
+    "l_shoulder_pitch",
+    "l_shoulder_roll",
+    "l_shoulder_yaw",
+    "l_elbow",
+    "r_shoulder_pitch",
+    "r_shoulder_roll",
+    "r_shoulder_yaw",
+    "r_elbow",
+    "l_hip_pitch",
+    "l_hip_roll",
+    "l_hip_yaw",
+    "l_knee",
+    "l_ankle_pitch",
+    "l_ankle_roll",
+    "r_hip_pitch",
+    "r_hip_roll",
+    "r_hip_yaw",
+    "r_knee",
+    "r_ankle_pitch",
+    "r_ankle_roll",
+];
+
+const SMALL: &str = r#"<robot name="small">
+  <link name="base"><inertial><origin xyz="0.01 0.02 -0.03" rpy="0.1 0.2 0.3"/><mass value="3.0"/>
+    <inertia ixx="0.05" ixy="0.001" ixz="0.002" iyy="0.04" iyz="0.003" izz="0.03"/></inertial></link>
+  <link name="l1"><inertial><origin xyz="0.1 0 0.05" rpy="0 0.3 0"/><mass value="1.2"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.015"/></inertial></link>
+  <link name="l1_tip"><inertial><origin xyz="0 0 0.02"/><mass value="0.3"/>
+    <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.001"/></inertial></link>
+  <link name="l2"><inertial><origin xyz="0 0.05 0" rpy="0.2 0 0.1"/><mass value="0.8"/>
+    <inertia ixx="0.004" ixy="0.0001" ixz="0" iyy="0.005" iyz="0" izz="0.006"/></inertial></link>
+  <link name="l3"><inertial><origin xyz="0.02 0 0"/><mass value="0.5"/>
+    <inertia ixx="0.002" ixy="0" ixz="0" iyy="0.002" iyz="0" izz="0.001"/></inertial></link>
+  <link name="sole"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
+    <origin xyz="0.1 0.0 0.2" rpy="0.3 -0.2 0.1"/><axis xyz="0.2 -0.9 0.3"/><limit lower="-2" upper="2" effort="10" velocity="5"/></joint>
+  <joint name="tip" type="fixed"><parent link="l1"/><child link="l1_tip"/><origin xyz="0.3 0 0" rpy="0 0 1.0"/></joint>
+  <joint name="j2" type="prismatic"><parent link="l1_tip"/><child link="l2"/>
+    <origin xyz="0 0.1 0" rpy="0.5 0 0"/><axis xyz="0 0 1"/><limit lower="-0.2" upper="0.2" effort="100" velocity="1"/></joint>
+  <joint name="j3" type="continuous"><parent link="base"/><child link="l3"/>
+    <origin xyz="-0.1 0.05 0" rpy="0 0 -0.4"/><axis xyz="1 0 0"/></joint>
+  <joint name="sole_joint" type="fixed"><parent link="l3"/><child link="sole"/><origin xyz="0.0035 0 0.004" rpy="3.14159265 0 0"/></joint>
+</robot>"#;
+
+/// A small deterministic generator (tests must be reproducible).
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+}
+
+fn python_ok() -> Result<(), String> {
+    let out = Command::new("python3")
+        .args(["-c", "import pinocchio, numpy"])
+        .output()
+        .map_err(|e| format!("no python3: {e}"))?;
+    if !out.status.success() {
+        return Err("python module `pinocchio` (PyPI `pin`) not importable".into());
+    }
+    Ok(())
+}
+
+fn icub_urdf() -> Result<String, String> {
+    if let Ok(p) = std::env::var("ICUB_URDF") {
+        return Ok(p);
+    }
+    let out = Command::new("python3")
+        .args([
+            "-c",
+            "import icub_models; print(icub_models.get_model_file('iCubGazeboV2_5'))",
+        ])
+        .output()
+        .map_err(|e| e.to_string())?;
+    if !out.status.success() {
+        return Err("python module `icub_models` (PyPI `icub-models`) not importable".into());
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).trim().to_string())
+}
+
+fn reference(req: &Value) -> Value {
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/reference/pin_reference.py"
+    );
+    let mut child = Command::new("python3")
+        .arg(script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(req.to_string().as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success(), "reference script failed");
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn random_states(model: &Model, n: usize, seed: u64) -> Vec<State> {
+    let mut r = Lcg(seed);
+    (0..n)
+        .map(|_| {
+            let q =
+                UnitQuaternion::from_euler_angles(r.next() * 3.0, r.next() * 1.5, r.next() * 3.0);
+            let base = Se3::new(
+                *q.to_rotation_matrix().matrix(),
+                Vector3::new(r.next(), r.next(), r.next() + 0.5),
+            );
+            State {
+                base,
+                joint_pos: DVector::from_fn(model.n_joints(), |_, _| r.next() * 1.2),
+                nu: DVector::from_fn(model.nv(), |_, _| r.next() * 2.0),
+            }
+        })
+        .collect()
+}
+
+fn state_json(st: &State, nu_dot: &DVector<f64>) -> Value {
+    let q = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
+        st.base.rot,
+    ));
+    json!({
+        "base_pos": [st.base.pos.x, st.base.pos.y, st.base.pos.z],
+        "base_quat_wxyz": [q.w, q.i, q.j, q.k],
+        "s": st.joint_pos.as_slice(),
+        "nu": st.nu.as_slice(),
+        "nu_dot": nu_dot.as_slice(),
+    })
+}
+
+/// max |a - b| / max(1, max |b|): relative to the magnitude of the reference.
+fn rel_err(ours: &[f64], theirs: &[f64]) -> f64 {
+    assert_eq!(ours.len(), theirs.len());
+    let scale = theirs.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+    ours.iter()
+        .zip(theirs)
+        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
+        / scale
+}
+
+fn flat(v: &Value) -> Vec<f64> {
+    match v {
+        Value::Array(a) => a.iter().flat_map(flat).collect(),
+        Value::Number(n) => vec![n.as_f64().unwrap()],
+        _ => panic!("not numeric: {v}"),
+    }
+}
+
+fn compare(urdf: &str, joints: &[&str], frames: &[&str], n_states: usize) {
+    let opts = ModelOptions {
+        joints: Some(joints),
+        ..Default::default()
+    };
+    let model = Model::from_urdf_file(urdf, &opts).unwrap();
+    let mut data = Data::new(&model);
+    let states = random_states(&model, n_states, 7);
+    let mut r = Lcg(99);
+    let accs: Vec<DVector<f64>> = states
+        .iter()
+        .map(|_| DVector::from_fn(model.nv(), |_, _| r.next() * 3.0))
+        .collect();
+    let req = json!({
+        "urdf": urdf,
+        "joints": joints,
+        "frames": frames,
+        "states": states.iter().zip(&accs).map(|(s, a)| state_json(s, a)).collect::<Vec<_>>(),
+    });
+    let reference = reference(&req);
+    let tol = 1e-9;
+    assert!(
+        (model.total_mass() - reference["total_mass"].as_f64().unwrap()).abs() < 1e-9,
+        "total mass"
+    );
+    let mut worst = std::collections::BTreeMap::<&str, f64>::new();
+    let mut note = |k: &'static str, e: f64| {
+        let w = worst.entry(k).or_insert(0.0);
+        *w = w.max(e);
+    };
+    for (i, st) in states.iter().enumerate() {
+        let rf = &reference["results"][i];
+        dynamics::crba(&model, &mut data, st).unwrap();
+        // row-major flatten of our matrix
+        let m: Vec<f64> = (0..model.nv())
+            .flat_map(|r| (0..model.nv()).map(move |c| (r, c)))
+            .map(|(r, c)| data.mass_matrix[(r, c)])
+            .collect();
+        note("M", rel_err(&m, &flat(&rf["M"])));
+        dynamics::rnea(&model, &mut data, st, &accs[i], None).unwrap();
+        note("rnea", rel_err(data.tau.as_slice(), &flat(&rf["tau"])));
+        dynamics::bias_forces(&model, &mut data, st).unwrap();
+        note("h", rel_err(data.tau.as_slice(), &flat(&rf["h"])));
+        dynamics::gravity_forces(&model, &mut data, st).unwrap();
+        note("g", rel_err(data.tau.as_slice(), &flat(&rf["g"])));
+        dynamics::com_and_jacobian(&model, &mut data, st).unwrap();
+        note("com", rel_err(data.com.as_slice(), &flat(&rf["com"])));
+        let jc: Vec<f64> = (0..3)
+            .flat_map(|r| (0..model.nv()).map(move |c| (r, c)))
+            .map(|(r, c)| data.com_jacobian[(r, c)])
+            .collect();
+        note("Jcom", rel_err(&jc, &flat(&rf["Jcom"])));
+        dynamics::centroidal_momentum_matrix(&model, &mut data, st).unwrap();
+        let a: Vec<f64> = (0..6)
+            .flat_map(|r| (0..model.nv()).map(move |c| (r, c)))
+            .map(|(r, c)| data.cmm[(r, c)])
+            .collect();
+        note("cmm", rel_err(&a, &flat(&rf["cmm"])));
+        dynamics::forward_kinematics(&model, &mut data, st).unwrap();
+        for name in frames {
+            let fid = model.frame(name).unwrap_or_else(|| panic!("frame {name}"));
+            let fr = &rf["frames"][*name];
+            let pose = dynamics::frame_pose(&model, &data, fid).unwrap();
+            let e = rel_err(pose.pos.as_slice(), &flat(&fr["pos"]));
+            if e > 1e-9 && i == 0 {
+                eprintln!(
+                    "frame {name}: ours {:?} pinocchio {:?}",
+                    pose.pos.as_slice(),
+                    flat(&fr["pos"])
+                );
+            }
+            note("frame pos", e);
+            let rot: Vec<f64> = (0..3)
+                .flat_map(|r| (0..3).map(move |c| (r, c)))
+                .map(|(r, c)| pose.rot[(r, c)])
+                .collect();
+            note("frame rot", rel_err(&rot, &flat(&fr["rot"])));
+            dynamics::frame_jacobian(&model, &mut data, st, fid).unwrap();
+            let j: Vec<f64> = (0..6)
+                .flat_map(|r| (0..model.nv()).map(move |c| (r, c)))
+                .map(|(r, c)| data.jacobian[(r, c)])
+                .collect();
+            note("frame J", rel_err(&j, &flat(&fr["J"])));
+            let jd = dynamics::frame_bias_acceleration(&model, &mut data, st, fid).unwrap();
+            let jdv = [jd.lin.x, jd.lin.y, jd.lin.z, jd.ang.x, jd.ang.y, jd.ang.z];
+            note("Jdot nu", rel_err(&jdv, &flat(&fr["jdotnu"])));
+            dynamics::forward_kinematics(&model, &mut data, st).unwrap();
+        }
+    }
+    eprintln!("worst relative errors over {n_states} states: {worst:?}");
+    for (k, e) in &worst {
+        assert!(*e < tol, "{k}: relative error {e:e} > {tol:e}");
+    }
+}
+
+#[test]
+fn small_model_matches_pinocchio() {
+    if let Err(why) = python_ok() {
+        eprintln!("SKIP: {why}");
+        return;
+    }
+    let path = std::env::temp_dir().join(format!("wbi-small-{}.urdf", std::process::id()));
+    std::fs::write(&path, SMALL).unwrap();
+    compare(
+        path.to_str().unwrap(),
+        &["j1", "j2", "j3"],
+        &["base", "l1", "l1_tip", "l2", "l3", "sole"],
+        50,
+    );
+    let _ = std::fs::remove_file(path);
+}
+
+#[test]
+fn icub_matches_pinocchio_on_random_states() {
+    if let Err(why) = python_ok() {
+        eprintln!("SKIP: {why}");
+        return;
+    }
+    let urdf = match icub_urdf() {
+        Ok(p) => p,
+        Err(why) => {
+            eprintln!("SKIP: {why}");
+            return;
+        }
+    };
+    compare(
+        &urdf,
+        &ICUB_JOINTS,
+        &[
+            "l_sole",
+            "r_sole",
+            "root_link",
+            "chest",
+            "l_hand",
+            "r_foot",
+            "head",
+        ],
+        40,
+    );
+}
