@@ -8,7 +8,7 @@
 //!
 //! No function here allocates: all buffers live in [`Data`], sized once by [`Data::new`].
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 
 use crate::model::{JointKind, Model};
 use crate::spatial::{axis_angle, skew, Force, Inertia, Motion, Se3, M3, V3};
@@ -59,6 +59,9 @@ pub enum DynamicsError {
     /// A frame index out of range.
     #[error("frame index {0} out of range")]
     NoFrame(usize),
+    /// A matrix that must be invertible is not.
+    #[error("{0} is singular")]
+    Singular(&'static str),
 }
 
 /// Work buffers and results, allocated once per model (as Pinocchio's `Data`).
@@ -90,6 +93,20 @@ pub struct Data {
     pub cmm: DMatrix<f64>,
     /// A frame Jacobian (6 × nv), MIXED, from the last `frame_jacobian` call.
     pub jacobian: DMatrix<f64>,
+    /// Generalized acceleration ν̇ of the last ABA, MIXED.
+    pub nu_dot: DVector<f64>,
+    /// The change of variables T(q) of (7.9) from the last [`change_of_variables`] call.
+    pub transform: DMatrix<f64>,
+    /// Articulated-body inertias (ABA), body coordinates.
+    ia: Vec<Matrix6<f64>>,
+    /// Articulated bias forces (ABA).
+    pa: Vec<Vector6<f64>>,
+    /// ABA: `IA S`, `Sᵀ IA S`, `τ − Sᵀ pA` per body.
+    u: Vec<Vector6<f64>>,
+    d: Vec<f64>,
+    uu: Vec<f64>,
+    /// Velocity-product accelerations `v × S q̇` (ABA).
+    c: Vec<Motion>,
 }
 
 impl Data {
@@ -118,6 +135,14 @@ impl Data {
             com_jacobian: DMatrix::zeros(3, nv),
             cmm: DMatrix::zeros(6, nv),
             jacobian: DMatrix::zeros(6, nv),
+            nu_dot: DVector::zeros(nv),
+            transform: DMatrix::identity(nv, nv),
+            ia: vec![Matrix6::zeros(); nb],
+            pa: vec![Vector6::zeros(); nb],
+            u: vec![Vector6::zeros(); nb],
+            d: vec![0.0; nb],
+            uu: vec![0.0; nb],
+            c: vec![Motion::ZERO; nb],
         }
     }
 }
@@ -534,6 +559,155 @@ pub fn centroidal_momentum_matrix(
                 data.cmm[(r, c)] = h.lin[r];
                 data.cmm[(3 + r, c)] = h.ang[r];
             }
+        }
+    }
+    Ok(())
+}
+
+fn m6(m: &Motion) -> Vector6<f64> {
+    Vector6::new(m.lin.x, m.lin.y, m.lin.z, m.ang.x, m.ang.y, m.ang.z)
+}
+
+fn f6(f: &Force) -> Vector6<f64> {
+    Vector6::new(f.lin.x, f.lin.y, f.lin.z, f.ang.x, f.ang.y, f.ang.z)
+}
+
+fn to_motion(v: &Vector6<f64>) -> Motion {
+    Motion::new(V3::new(v[0], v[1], v[2]), V3::new(v[3], v[4], v[5]))
+}
+
+/// Articulated-body algorithm: the generalized acceleration ν̇ (MIXED) produced by the
+/// generalized forces `tau` (MIXED: base wrench, world-aligned at the base origin, then joint
+/// torques), into `data.nu_dot`. For a floating base with a zero base wrench this is the
+/// free-floating forward dynamics.
+pub fn aba(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    tau: &DVector<f64>,
+) -> Result<(), DynamicsError> {
+    check(model, st)?;
+    check_len("tau", tau.len(), model.nv())?;
+    check_finite("tau", tau.as_slice())?;
+    fk_positions(model, data, st);
+    let r = st.base.rot;
+    let rt = r.transpose();
+    let v0 = base_twist(model, st);
+    data.v[0] = v0;
+    let nbodies = model.bodies.len();
+    // Pass 1: velocities, velocity-product terms, rigid-body inertias and bias forces
+    // (gravity enters as the external wrench I (Rᵀg, 0) on each body).
+    for i in 0..nbodies {
+        let b = &model.bodies[i];
+        let inertia = &b.inertia;
+        if i > 0 {
+            let p = b.parent.unwrap();
+            let vj = data.s[i].scale(qdot(model, st, i));
+            let v = data.limi[i].inv_act_motion(&data.v[p]).add(&vj);
+            data.v[i] = v;
+            data.c[i] = v.cross(&vj);
+        } else {
+            data.c[0] = Motion::ZERO;
+        }
+        let v = data.v[i];
+        let g_body = data.omi[i].rot.transpose() * model.gravity;
+        let fg = inertia.mul(&Motion::new(g_body, V3::zeros()));
+        data.ia[i] = inertia.matrix();
+        data.pa[i] = f6(&v.cross_force(&inertia.mul(&v)).sub(&fg));
+    }
+    // Pass 2: articulated inertias, leaves to root.
+    for i in (1..nbodies).rev() {
+        let b = &model.bodies[i];
+        let s = m6(&data.s[i]);
+        let u = data.ia[i] * s;
+        let d = s.dot(&u);
+        let tau_i = b.v_index.map(|vi| tau[vi]).unwrap_or(0.0);
+        let uu = tau_i - s.dot(&data.pa[i]);
+        data.u[i] = u;
+        data.d[i] = d;
+        data.uu[i] = uu;
+        let ia = data.ia[i] - u * u.transpose() / d;
+        let pa = data.pa[i] + ia * m6(&data.c[i]) + u * (uu / d);
+        let x = data.limi[i].inv_motion_matrix(); // parent → child on motions
+        let p = b.parent.unwrap();
+        data.ia[p] += x.transpose() * ia * x;
+        data.pa[p] += x.transpose() * pa;
+    }
+    // Pass 3: accelerations, root to leaves.
+    let a0 = if model.floating {
+        // The MIXED base wrench, in base coordinates.
+        let fl = rt * V3::new(tau[0], tau[1], tau[2]);
+        let fa = rt * V3::new(tau[3], tau[4], tau[5]);
+        let fb = Vector6::new(fl.x, fl.y, fl.z, fa.x, fa.y, fa.z);
+        let rhs = fb - data.pa[0];
+        let a = data.ia[0]
+            .cholesky()
+            .map(|c| c.solve(&rhs))
+            .unwrap_or_else(|| data.ia[0].lu().solve(&rhs).unwrap_or(Vector6::zeros()));
+        to_motion(&a)
+    } else {
+        Motion::ZERO
+    };
+    data.a[0] = a0;
+    for i in 1..nbodies {
+        let b = &model.bodies[i];
+        let p = b.parent.unwrap();
+        let a = data.limi[i].inv_act_motion(&data.a[p]).add(&data.c[i]);
+        let qdd = (data.uu[i] - data.u[i].dot(&m6(&a))) / data.d[i];
+        data.a[i] = a.add(&data.s[i].scale(qdd));
+        if let Some(vi) = b.v_index {
+            data.nu_dot[vi] = qdd;
+        }
+    }
+    if model.floating {
+        // a0 = S ν̇ + Ṡν, with Ṡν = (−ω_B × v_B, 0).
+        let lin = r * (a0.lin + v0.ang.cross(&v0.lin));
+        let ang = r * a0.ang;
+        for k in 0..3 {
+            data.nu_dot[k] = lin[k];
+            data.nu_dot[3 + k] = ang[k];
+        }
+    }
+    Ok(())
+}
+
+/// The change of variables T(q) of Lemma 7.1 (7.9), into `data.transform`: with
+/// ν̄ = T ν the mass matrix T⁻ᵀ M T⁻¹ is block diagonal and ν̄ starts with the CoM velocity
+/// and the average angular velocity. Runs [`crba`] and the CoM computation itself (their
+/// results stay in `data`).
+pub fn change_of_variables(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+) -> Result<(), DynamicsError> {
+    crba(model, data, st)?;
+    com_and_jacobian(model, data, st)?;
+    let nv = model.nv();
+    data.transform.fill(0.0);
+    for k in 0..nv {
+        data.transform[(k, k)] = 1.0;
+    }
+    if !model.floating {
+        return Ok(());
+    }
+    // cXb = [I, -S(p_G - p_B); 0, I]
+    let d = skew(&(data.com - st.base.pos));
+    let mut cxb = Matrix6::<f64>::identity();
+    cxb.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-d));
+    let mb = data.mass_matrix.fixed_view::<6, 6>(0, 0).into_owned();
+    let chol = mb
+        .cholesky()
+        .ok_or(DynamicsError::Singular("base block of the mass matrix"))?;
+    for c in 6..nv {
+        let col = Vector6::from_fn(|r, _| data.mass_matrix[(r, c)]);
+        let ts = cxb * chol.solve(&col);
+        for r in 0..6 {
+            data.transform[(r, c)] = ts[r];
+        }
+    }
+    for r in 0..6 {
+        for c in 0..6 {
+            data.transform[(r, c)] = cxb[(r, c)];
         }
     }
     Ok(())

@@ -104,6 +104,17 @@ impl Se3 {
         }
     }
 
+    /// The 6×6 matrix of [`Se3::inv_act_motion`] (`bXa` on motions, linear first).
+    pub fn inv_motion_matrix(&self) -> nalgebra::Matrix6<f64> {
+        let rt = self.rot.transpose();
+        let mut m = nalgebra::Matrix6::zeros();
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
+        m.fixed_view_mut::<3, 3>(0, 3)
+            .copy_from(&(-rt * skew(&self.pos)));
+        m.fixed_view_mut::<3, 3>(3, 3).copy_from(&rt);
+        m
+    }
+
     /// A force given in `a`, expressed in `b`.
     #[inline]
     pub fn inv_act_force(&self, f: &Force) -> Force {
