@@ -506,14 +506,12 @@ pub fn frame_bias_acceleration(
     let f = model
         .frames
         .get(frame)
-        .ok_or(DynamicsError::NoFrame(frame))?
-        .clone();
-    let zero = None;
-    rnea_inner(model, data, st, zero, None, false);
-    let xf = f.placement;
-    let vf = xf.inv_act_motion(&data.v[f.body]);
-    let af = xf.inv_act_motion(&data.a[f.body]);
-    let of = data.omi[f.body].compose(&xf);
+        .ok_or(DynamicsError::NoFrame(frame))?;
+    let (body, xf) = (f.body, f.placement);
+    rnea_inner(model, data, st, None, None, false);
+    let vf = xf.inv_act_motion(&data.v[body]);
+    let af = xf.inv_act_motion(&data.a[body]);
+    let of = data.omi[body].compose(&xf);
     let lin = of.rot * (af.lin + vf.ang.cross(&vf.lin));
     Ok(Motion::new(lin, of.rot * af.ang))
 }

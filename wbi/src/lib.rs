@@ -8,6 +8,7 @@
 #![warn(missing_docs)]
 
 pub mod dynamics;
+pub mod icub;
 pub mod model;
 pub mod spatial;
 

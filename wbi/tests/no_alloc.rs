@@ -1,0 +1,110 @@
+//! No algorithm call allocates: every buffer lives in `Data`. A counting allocator counts
+//! the allocations of this test's thread between the calls' start and end.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use nalgebra::{DVector, Vector3};
+use wbi::dynamics::{self, Data, State};
+use wbi::spatial::{axis_angle, Se3};
+use wbi::{Model, ModelOptions};
+
+struct Counting;
+thread_local! {
+    static ON: Cell<bool> = const { Cell::new(false) };
+    static N: Cell<u64> = const { Cell::new(0) };
+}
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if ON.with(|c| c.get()) {
+            N.with(|n| n.set(n.get() + 1));
+        }
+        System.alloc(l)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        System.dealloc(p, l)
+    }
+}
+#[global_allocator]
+static A: Counting = Counting;
+
+fn count<R>(f: impl FnOnce() -> R) -> (R, u64) {
+    let before = N.with(|n| n.get());
+    ON.with(|c| c.set(true));
+    let r = f();
+    ON.with(|c| c.set(false));
+    (r, N.with(|n| n.get()) - before)
+}
+
+#[test]
+fn algorithms_do_not_allocate() {
+    let model =
+        Model::from_urdf_str(include_str!("data/small.urdf"), &ModelOptions::default()).unwrap();
+    let mut d = Data::new(&model);
+    let st = State {
+        base: Se3::new(
+            axis_angle(&Vector3::new(0.3, 0.5, 0.8).normalize(), 0.7),
+            Vector3::new(0.1, -0.2, 0.6),
+        ),
+        joint_pos: DVector::from_fn(model.n_joints(), |i, _| 0.3 * i as f64 - 0.5),
+        nu: DVector::from_fn(model.nv(), |i, _| 0.2 * i as f64 - 0.5),
+    };
+    let acc = DVector::from_fn(model.nv(), |i, _| 0.1 * i as f64);
+    let tau = DVector::from_fn(model.nv(), |i, _| 0.4 - 0.1 * i as f64);
+    let frame = model.frame("sole").unwrap();
+    let calls: Vec<(&str, u64)> = vec![
+        (
+            "forward_kinematics",
+            count(|| dynamics::forward_kinematics(&model, &mut d, &st).unwrap()).1,
+        ),
+        (
+            "frame_pose",
+            count(|| dynamics::frame_pose(&model, &d, frame).unwrap()).1,
+        ),
+        (
+            "frame_jacobian",
+            count(|| dynamics::frame_jacobian(&model, &mut d, &st, frame).unwrap()).1,
+        ),
+        (
+            "frame_bias_acceleration",
+            count(|| dynamics::frame_bias_acceleration(&model, &mut d, &st, frame).unwrap()).1,
+        ),
+        (
+            "rnea",
+            count(|| dynamics::rnea(&model, &mut d, &st, &acc, None).unwrap()).1,
+        ),
+        (
+            "bias_forces",
+            count(|| dynamics::bias_forces(&model, &mut d, &st).unwrap()).1,
+        ),
+        (
+            "gravity_forces",
+            count(|| dynamics::gravity_forces(&model, &mut d, &st).unwrap()).1,
+        ),
+        (
+            "crba",
+            count(|| dynamics::crba(&model, &mut d, &st).unwrap()).1,
+        ),
+        (
+            "com_and_jacobian",
+            count(|| dynamics::com_and_jacobian(&model, &mut d, &st).unwrap()).1,
+        ),
+        (
+            "centroidal_momentum_matrix",
+            count(|| dynamics::centroidal_momentum_matrix(&model, &mut d, &st).unwrap()).1,
+        ),
+        (
+            "aba",
+            count(|| dynamics::aba(&model, &mut d, &st, &tau).unwrap()).1,
+        ),
+        (
+            "change_of_variables",
+            count(|| dynamics::change_of_variables(&model, &mut d, &st).unwrap()).1,
+        ),
+    ];
+    let allocating: Vec<_> = calls.iter().filter(|(_, n)| *n > 0).collect();
+    assert!(
+        allocating.is_empty(),
+        "allocations per call: {allocating:?}"
+    );
+}
