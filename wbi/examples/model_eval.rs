@@ -118,7 +118,7 @@ fn run(args: Args) -> Result<()> {
         Some(_) => vec_n(&input, "base_quaternion_wxyz", 4)?,
     };
     let quat = Quaternion::new(qw[0], qw[1], qw[2], qw[3]);
-    if !(quat.norm() > 1e-9) {
+    if quat.norm().is_nan() || quat.norm() <= 1e-9 {
         bail!("base_quaternion_wxyz has zero norm");
     }
     let rot = *UnitQuaternion::from_quaternion(quat)
