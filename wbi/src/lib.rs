@@ -4,13 +4,22 @@
 //! list of joints kept, the others locked; every link addressable as a frame). [`Data`] holds
 //! every work buffer, allocated once. The algorithms in [`dynamics`] (kinematics, RNEA, CRBA,
 //! bias and gravity forces, CoM and its Jacobian, frame Jacobians and `J̇ν`, centroidal
-//! momentum matrix) use the MIXED velocity representation of the thesis by default.
+//! momentum matrix, ABA, the change of variables T(q) of (7.9)) use the MIXED velocity
+//! representation of the thesis. [`interface`] defines the Whole-Body Interface traits that
+//! controllers are written against; [`RobotModel`] implements [`WholeBodyModel`] in any
+//! [`VelocityRepresentation`].
 #![warn(missing_docs)]
 
 pub mod dynamics;
 pub mod icub;
+pub mod interface;
 pub mod model;
 pub mod spatial;
 
 pub use dynamics::{Data, DynamicsError, State};
+pub use interface::{
+    ControlMode, Estimate, JointSelector, RobotModel, SensorKind, Stamped, Time,
+    VelocityRepresentation, WbiError, WholeBodyActuators, WholeBodyModel, WholeBodySensors,
+    WholeBodyStates,
+};
 pub use model::{Model, ModelError, ModelOptions};

@@ -1,0 +1,604 @@
+//! The Whole-Body Interface: what a controller needs from a robot, whatever the robot is
+//! (simulated, real, local or over the network).
+//!
+//! - [`WholeBodyModel`]: model quantities of (2.14) in an explicit [`VelocityRepresentation`]
+//!   (MIXED by default). [`RobotModel`] implements it on [`Model`].
+//! - [`WholeBodyStates`]: estimates (joint, base, F/T, IMU, external wrenches), each
+//!   timestamped.
+//! - [`WholeBodyActuators`]: control modes and references.
+//! - [`WholeBodySensors`]: raw sensor readings.
+//!
+//! Unlike the C++ wholeBodyInterface: sizes are checked and errors typed (no `bool`), "all
+//! joints" is [`JointSelector::All`] (not −1), a missing timestamp is `None`, and every
+//! quantity says which velocity representation it is in.
+
+use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
+
+use crate::dynamics::{self, Data, DynamicsError, State};
+use crate::model::{Model, ModelError};
+use crate::spatial::{skew, Force, Se3, V3};
+
+/// Seconds on the robot's clock (wall or simulated).
+#[derive(Clone, Copy, Debug, PartialEq, PartialOrd, Default)]
+pub struct Time(pub f64);
+
+/// A value with the time it refers to (`None` when the source gives none).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stamped<T> {
+    /// The value.
+    pub value: T,
+    /// When it was measured or estimated.
+    pub time: Option<Time>,
+}
+
+/// How the base velocity is expressed (joint velocities are the same in all three).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum VelocityRepresentation {
+    /// Base origin velocity and angular velocity, both in world coordinates (the thesis's).
+    #[default]
+    Mixed,
+    /// Base twist in base coordinates (Pinocchio's LOCAL).
+    BodyFixed,
+    /// Base twist in world coordinates (spatial velocity at the world origin).
+    Inertial,
+}
+
+/// Which joints a call is about.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointSelector {
+    /// Every joint.
+    All,
+    /// One joint, by index.
+    One(usize),
+}
+
+/// Joint control modes (as the iCub firmware offers them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ControlMode {
+    /// No control: the motor is off.
+    Idle,
+    /// Position control with trajectory generation.
+    Position,
+    /// Position references tracked directly (streamed).
+    PositionDirect,
+    /// Velocity control.
+    Velocity,
+    /// Joint torque control.
+    Torque,
+}
+
+/// What a [`WholeBodyStates`] implementation can estimate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Estimate {
+    /// Joint positions (rad or m).
+    JointPosition,
+    /// Joint velocities.
+    JointVelocity,
+    /// Joint accelerations.
+    JointAcceleration,
+    /// Joint torques (N m or N).
+    JointTorque,
+    /// World pose of the base.
+    BasePose,
+    /// Base velocity (6, in the interface's representation).
+    BaseVelocity,
+    /// Base acceleration (6).
+    BaseAcceleration,
+    /// A six-axis force/torque sensor's wrench.
+    ForceTorque,
+    /// An IMU's orientation, angular velocity and linear acceleration.
+    Imu,
+    /// An external wrench on a frame.
+    ExternalWrench,
+}
+
+/// Raw sensors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SensorKind {
+    /// Joint encoders.
+    Encoder,
+    /// Six-axis force/torque sensors.
+    ForceTorque,
+    /// Inertial measurement units.
+    Imu,
+    /// Accelerometers.
+    Accelerometer,
+    /// Gyroscopes.
+    Gyroscope,
+}
+
+/// One IMU reading.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImuReading {
+    /// Orientation (sensor frame in the IMU's world frame).
+    pub orientation: nalgebra::Matrix3<f64>,
+    /// Angular velocity, sensor frame (rad/s).
+    pub angular_velocity: V3,
+    /// Proper linear acceleration, sensor frame (m/s²).
+    pub linear_acceleration: V3,
+}
+
+/// Errors of the interface.
+#[derive(Debug, thiserror::Error)]
+pub enum WbiError {
+    /// No joint with that name or index.
+    #[error("unknown joint {0}")]
+    UnknownJoint(String),
+    /// No frame with that name.
+    #[error("unknown frame {0}")]
+    UnknownFrame(String),
+    /// No sensor with that name or index.
+    #[error("unknown sensor {0}")]
+    UnknownSensor(String),
+    /// The implementation does not provide this.
+    #[error("not implemented by this robot: {0}")]
+    NotImplemented(&'static str),
+    /// Not available yet (no data received, device starting).
+    #[error("not ready: {0}")]
+    NotReady(String),
+    /// A reference or argument outside its range.
+    #[error("{what} = {value} is outside [{min}, {max}]")]
+    OutOfBounds {
+        /// What.
+        what: String,
+        /// The value.
+        value: f64,
+        /// Lower bound.
+        min: f64,
+        /// Upper bound.
+        max: f64,
+    },
+    /// A wrong-sized buffer.
+    #[error("{what} has {got} entries, expected {expected}")]
+    Size {
+        /// Which argument.
+        what: &'static str,
+        /// Its length.
+        got: usize,
+        /// The expected length.
+        expected: usize,
+    },
+    /// The robot could not be reached.
+    #[error("communication: {0}")]
+    Communication(String),
+    /// A model error.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// An algorithm error (sizes, NaN).
+    #[error(transparent)]
+    Dynamics(#[from] DynamicsError),
+}
+
+/// The model quantities of (2.14), in an explicit velocity representation. Results are
+/// written into caller buffers (no allocation per call).
+pub trait WholeBodyModel {
+    /// Joint names, in generalized-coordinate order.
+    fn joint_names(&self) -> Vec<&str>;
+    /// Joint index by name.
+    fn joint_index(&self, name: &str) -> Result<usize, WbiError>;
+    /// Frame index by name.
+    fn frame_index(&self, name: &str) -> Result<usize, WbiError>;
+    /// Position limits of a joint (lower, upper).
+    fn joint_limits(&self, joint: usize) -> Result<(f64, f64), WbiError>;
+    /// Velocity DoFs (6 + joints for a floating base).
+    fn nv(&self) -> usize;
+    /// Total mass.
+    fn total_mass(&self) -> f64;
+    /// The representation used by every call below.
+    fn velocity_representation(&self) -> VelocityRepresentation;
+    /// Changes the representation.
+    fn set_velocity_representation(&mut self, rep: VelocityRepresentation);
+    /// World pose of a frame.
+    fn frame_pose(&mut self, st: &State, frame: usize) -> Result<Se3, WbiError>;
+    /// Frame Jacobian (6 × nv): frame velocity (origin velocity, angular velocity, world) = J ν.
+    fn frame_jacobian(
+        &mut self,
+        st: &State,
+        frame: usize,
+        out: &mut DMatrix<f64>,
+    ) -> Result<(), WbiError>;
+    /// `J̇ ν` of a frame (6).
+    fn frame_bias_acceleration(
+        &mut self,
+        st: &State,
+        frame: usize,
+    ) -> Result<Vector6<f64>, WbiError>;
+    /// Mass matrix (nv × nv).
+    fn mass_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
+    /// Bias forces h(q, ν) (nv).
+    fn bias_forces(&mut self, st: &State, out: &mut DVector<f64>) -> Result<(), WbiError>;
+    /// Gravity forces g(q) (nv).
+    fn gravity_forces(&mut self, st: &State, out: &mut DVector<f64>) -> Result<(), WbiError>;
+    /// Inverse dynamics: generalized forces for acceleration `nu_dot`, with external wrenches
+    /// on frames (each world-aligned at the frame origin, force first).
+    fn inverse_dynamics(
+        &mut self,
+        st: &State,
+        nu_dot: &DVector<f64>,
+        wrenches: &[(usize, Vector6<f64>)],
+        out: &mut DVector<f64>,
+    ) -> Result<(), WbiError>;
+    /// Centre of mass (world).
+    fn com(&mut self, st: &State) -> Result<V3, WbiError>;
+    /// CoM Jacobian (3 × nv).
+    fn com_jacobian(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
+    /// Centroidal momentum matrix (6 × nv): momentum about the CoM, world axes, linear first.
+    fn centroidal_momentum_matrix(
+        &mut self,
+        st: &State,
+        out: &mut DMatrix<f64>,
+    ) -> Result<(), WbiError>;
+}
+
+/// Estimates of the robot's state.
+pub trait WholeBodyStates {
+    /// What this implementation can estimate.
+    fn available(&self) -> Vec<Estimate>;
+    /// Joint positions (all joints) into `out`; the time of the newest data.
+    fn joint_positions(&mut self, out: &mut DVector<f64>) -> Result<Option<Time>, WbiError>;
+    /// Joint velocities.
+    fn joint_velocities(&mut self, out: &mut DVector<f64>) -> Result<Option<Time>, WbiError>;
+    /// Joint accelerations.
+    fn joint_accelerations(&mut self, _out: &mut DVector<f64>) -> Result<Option<Time>, WbiError> {
+        Err(WbiError::NotImplemented("joint accelerations"))
+    }
+    /// Joint torques.
+    fn joint_torques(&mut self, out: &mut DVector<f64>) -> Result<Option<Time>, WbiError>;
+    /// World pose of the base.
+    fn base_pose(&mut self) -> Result<Stamped<Se3>, WbiError>;
+    /// Base velocity (6, MIXED).
+    fn base_velocity(&mut self) -> Result<Stamped<Vector6<f64>>, WbiError>;
+    /// Wrench of a six-axis F/T sensor, in its frame (force first).
+    fn force_torque(&mut self, sensor: usize) -> Result<Stamped<Vector6<f64>>, WbiError>;
+    /// An IMU reading.
+    fn imu(&mut self, _sensor: usize) -> Result<Stamped<ImuReading>, WbiError> {
+        Err(WbiError::NotImplemented("IMU estimates"))
+    }
+    /// Estimated external wrench on a frame (world-aligned at the frame origin).
+    fn external_wrench(&mut self, _frame: usize) -> Result<Stamped<Vector6<f64>>, WbiError> {
+        Err(WbiError::NotImplemented("external wrench estimates"))
+    }
+}
+
+/// Control modes and references.
+pub trait WholeBodyActuators {
+    /// Sets the control mode of some joints.
+    fn set_control_mode(
+        &mut self,
+        joints: JointSelector,
+        mode: ControlMode,
+    ) -> Result<(), WbiError>;
+    /// The current control mode of one joint.
+    fn control_mode(&mut self, joint: usize) -> Result<ControlMode, WbiError>;
+    /// Sends references for the joints in `joints` (all: one value per joint), interpreted
+    /// in each joint's current mode (rad, rad/s or N m). Non-finite values are refused.
+    fn set_references(&mut self, joints: JointSelector, refs: &[f64]) -> Result<(), WbiError>;
+}
+
+/// Raw sensors.
+pub trait WholeBodySensors {
+    /// Sensor names of a kind, in index order.
+    fn sensors(&self, kind: SensorKind) -> Vec<String>;
+    /// Encoder positions of all joints into `out`.
+    fn read_encoders(&mut self, out: &mut DVector<f64>) -> Result<Option<Time>, WbiError>;
+    /// One F/T sensor (its frame, force first).
+    fn read_force_torque(&mut self, sensor: usize) -> Result<Stamped<Vector6<f64>>, WbiError>;
+    /// One IMU.
+    fn read_imu(&mut self, _sensor: usize) -> Result<Stamped<ImuReading>, WbiError> {
+        Err(WbiError::NotImplemented("IMU"))
+    }
+}
+
+/// [`Model`] with its [`Data`], as a [`WholeBodyModel`].
+#[derive(Clone, Debug)]
+pub struct RobotModel {
+    /// The model.
+    pub model: Model,
+    data: Data,
+    rep: VelocityRepresentation,
+    mixed: State,
+    forces: Vec<Force>,
+    acc: DVector<f64>,
+}
+
+impl RobotModel {
+    /// Wraps a model; MIXED representation.
+    pub fn new(model: Model) -> RobotModel {
+        let data = Data::new(&model);
+        let mixed = State::zeros(&model);
+        let forces = vec![Force::ZERO; model.bodies.len()];
+        let acc = DVector::zeros(model.nv());
+        RobotModel {
+            model,
+            data,
+            rep: VelocityRepresentation::Mixed,
+            mixed,
+            forces,
+            acc,
+        }
+    }
+
+    /// The base block B of ν_mixed = B ν_rep, and Ḃ ν_rep (for the bias terms).
+    fn base_map(&self, st: &State) -> (Matrix6<f64>, Vector6<f64>) {
+        let mut b = Matrix6::identity();
+        let mut bdot = Vector6::zeros();
+        if !self.model.floating || st.nu.len() < 6 {
+            return (b, bdot);
+        }
+        let r = st.base.rot;
+        let lin = V3::new(st.nu[0], st.nu[1], st.nu[2]);
+        let ang = V3::new(st.nu[3], st.nu[4], st.nu[5]);
+        match self.rep {
+            VelocityRepresentation::Mixed => {}
+            VelocityRepresentation::BodyFixed => {
+                b.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+                b.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
+                // d/dt (R v_B) = R (ω_B × v_B)
+                let x = r * ang.cross(&lin);
+                bdot.fixed_rows_mut::<3>(0).copy_from(&x);
+            }
+            VelocityRepresentation::Inertial => {
+                // ṗ = v_O + ω × p  ⇒  B = [I, −S(p); 0, I], Ḃν = ω × ṗ with ṗ = v_O + ω × p
+                b.fixed_view_mut::<3, 3>(0, 3)
+                    .copy_from(&(-skew(&st.base.pos)));
+                let pdot = lin + ang.cross(&st.base.pos);
+                bdot.fixed_rows_mut::<3>(0).copy_from(&ang.cross(&pdot));
+            }
+        }
+        (b, bdot)
+    }
+
+    /// The state with its base velocity converted to MIXED.
+    fn to_mixed(&mut self, st: &State) -> Result<(), WbiError> {
+        if st.nu.len() != self.model.nv() {
+            return Err(WbiError::Size {
+                what: "nu",
+                got: st.nu.len(),
+                expected: self.model.nv(),
+            });
+        }
+        if st.joint_pos.len() != self.model.n_joints() {
+            return Err(WbiError::Size {
+                what: "joint_pos",
+                got: st.joint_pos.len(),
+                expected: self.model.n_joints(),
+            });
+        }
+        self.mixed.base = st.base;
+        self.mixed.joint_pos.copy_from(&st.joint_pos);
+        self.mixed.nu.copy_from(&st.nu);
+        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
+            let (b, _) = self.base_map(st);
+            let nb = b * st.nu.fixed_rows::<6>(0);
+            self.mixed.nu.fixed_rows_mut::<6>(0).copy_from(&nb);
+        }
+        Ok(())
+    }
+
+    /// out ← Bᵀ out on the base rows (generalized forces).
+    fn forces_to_rep(&self, b: &Matrix6<f64>, out: &mut DVector<f64>) {
+        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
+            let t = b.transpose() * out.fixed_rows::<6>(0);
+            out.fixed_rows_mut::<6>(0).copy_from(&t);
+        }
+    }
+
+    /// out ← out · B on the base columns (Jacobians).
+    fn columns_to_rep(&self, b: &Matrix6<f64>, out: &mut DMatrix<f64>) {
+        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
+            let cols = out.columns(0, 6) * b;
+            out.columns_mut(0, 6).copy_from(&cols);
+        }
+    }
+
+    fn check_frame(&self, frame: usize) -> Result<(), WbiError> {
+        if frame >= self.model.frames.len() {
+            return Err(WbiError::UnknownFrame(format!("#{frame}")));
+        }
+        Ok(())
+    }
+}
+
+fn check_out(
+    what: &'static str,
+    m: &DMatrix<f64>,
+    rows: usize,
+    cols: usize,
+) -> Result<(), WbiError> {
+    if m.nrows() != rows || m.ncols() != cols {
+        return Err(WbiError::Size {
+            what,
+            got: m.nrows() * m.ncols(),
+            expected: rows * cols,
+        });
+    }
+    Ok(())
+}
+
+impl WholeBodyModel for RobotModel {
+    fn joint_names(&self) -> Vec<&str> {
+        self.model.joints.iter().map(|j| j.name.as_str()).collect()
+    }
+    fn joint_index(&self, name: &str) -> Result<usize, WbiError> {
+        self.model
+            .joint(name)
+            .ok_or_else(|| WbiError::UnknownJoint(name.to_string()))
+    }
+    fn frame_index(&self, name: &str) -> Result<usize, WbiError> {
+        self.model
+            .frame(name)
+            .ok_or_else(|| WbiError::UnknownFrame(name.to_string()))
+    }
+    fn joint_limits(&self, joint: usize) -> Result<(f64, f64), WbiError> {
+        self.model
+            .joints
+            .get(joint)
+            .map(|j| j.limits)
+            .ok_or_else(|| WbiError::UnknownJoint(format!("#{joint}")))
+    }
+    fn nv(&self) -> usize {
+        self.model.nv()
+    }
+    fn total_mass(&self) -> f64 {
+        self.model.total_mass()
+    }
+    fn velocity_representation(&self) -> VelocityRepresentation {
+        self.rep
+    }
+    fn set_velocity_representation(&mut self, rep: VelocityRepresentation) {
+        self.rep = rep;
+    }
+    fn frame_pose(&mut self, st: &State, frame: usize) -> Result<Se3, WbiError> {
+        self.check_frame(frame)?;
+        self.to_mixed(st)?;
+        dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
+        Ok(dynamics::frame_pose(&self.model, &self.data, frame)?)
+    }
+    fn frame_jacobian(
+        &mut self,
+        st: &State,
+        frame: usize,
+        out: &mut DMatrix<f64>,
+    ) -> Result<(), WbiError> {
+        self.check_frame(frame)?;
+        check_out("jacobian", out, 6, self.model.nv())?;
+        self.to_mixed(st)?;
+        dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
+        dynamics::frame_jacobian(&self.model, &mut self.data, &self.mixed, frame)?;
+        out.copy_from(&self.data.jacobian);
+        let (b, _) = self.base_map(st);
+        self.columns_to_rep(&b, out);
+        Ok(())
+    }
+    fn frame_bias_acceleration(
+        &mut self,
+        st: &State,
+        frame: usize,
+    ) -> Result<Vector6<f64>, WbiError> {
+        self.check_frame(frame)?;
+        self.to_mixed(st)?;
+        let a = dynamics::frame_bias_acceleration(&self.model, &mut self.data, &self.mixed, frame)?;
+        let mut r = Vector6::new(a.lin.x, a.lin.y, a.lin.z, a.ang.x, a.ang.y, a.ang.z);
+        let (_, bdot) = self.base_map(st);
+        if bdot != Vector6::zeros() {
+            // J̇_rep ν_rep = J̇ν (MIXED) + J_mixed Ḃ ν_rep on the base columns
+            dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
+            dynamics::frame_jacobian(&self.model, &mut self.data, &self.mixed, frame)?;
+            r += self.data.jacobian.columns(0, 6) * bdot;
+        }
+        Ok(r)
+    }
+    fn mass_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
+        check_out("mass matrix", out, self.model.nv(), self.model.nv())?;
+        self.to_mixed(st)?;
+        dynamics::crba(&self.model, &mut self.data, &self.mixed)?;
+        out.copy_from(&self.data.mass_matrix);
+        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
+            let (b, _) = self.base_map(st);
+            let cols = out.columns(0, 6) * b;
+            out.columns_mut(0, 6).copy_from(&cols);
+            let rows = b.transpose() * out.rows(0, 6);
+            out.rows_mut(0, 6).copy_from(&rows);
+        }
+        Ok(())
+    }
+    fn bias_forces(&mut self, st: &State, out: &mut DVector<f64>) -> Result<(), WbiError> {
+        self.to_mixed(st)?;
+        let (b, bdot) = self.base_map(st);
+        dynamics::bias_forces(&self.model, &mut self.data, &self.mixed)?;
+        out.copy_from(&self.data.tau);
+        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
+            // h_rep = Bᵀ (h + M Ḃν)
+            dynamics::crba(&self.model, &mut self.data, &self.mixed)?;
+            *out += self.data.mass_matrix.columns(0, 6) * bdot;
+            self.forces_to_rep(&b, out);
+        }
+        Ok(())
+    }
+    fn gravity_forces(&mut self, st: &State, out: &mut DVector<f64>) -> Result<(), WbiError> {
+        self.to_mixed(st)?;
+        dynamics::gravity_forces(&self.model, &mut self.data, &self.mixed)?;
+        out.copy_from(&self.data.tau);
+        let (b, _) = self.base_map(st);
+        self.forces_to_rep(&b, out);
+        Ok(())
+    }
+    fn inverse_dynamics(
+        &mut self,
+        st: &State,
+        nu_dot: &DVector<f64>,
+        wrenches: &[(usize, Vector6<f64>)],
+        out: &mut DVector<f64>,
+    ) -> Result<(), WbiError> {
+        self.to_mixed(st)?;
+        if nu_dot.len() != self.model.nv() {
+            return Err(WbiError::Size {
+                what: "nu_dot",
+                got: nu_dot.len(),
+                expected: self.model.nv(),
+            });
+        }
+        let (b, bdot) = self.base_map(st);
+        // ν̇_mixed = B ν̇_rep + Ḃ ν_rep
+        self.acc.copy_from(nu_dot);
+        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
+            let ab = b * nu_dot.fixed_rows::<6>(0) + bdot;
+            self.acc.fixed_rows_mut::<6>(0).copy_from(&ab);
+        }
+        dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
+        self.forces.iter_mut().for_each(|f| *f = Force::ZERO);
+        for (frame, w) in wrenches {
+            self.check_frame(*frame)?;
+            let fr = &self.model.frames[*frame];
+            let of = self.data.omi[fr.body].compose(&fr.placement);
+            // world-aligned at the frame origin → body coordinates
+            let world = Se3::new(nalgebra::Matrix3::identity(), of.pos);
+            let f_world_origin = world.act_force(&Force::new(
+                V3::new(w[0], w[1], w[2]),
+                V3::new(w[3], w[4], w[5]),
+            ));
+            let f_body = self.data.omi[fr.body].inv_act_force(&f_world_origin);
+            self.forces[fr.body] = self.forces[fr.body].add(&f_body);
+        }
+        dynamics::rnea(
+            &self.model,
+            &mut self.data,
+            &self.mixed,
+            &self.acc,
+            Some(&self.forces),
+        )?;
+        out.copy_from(&self.data.tau);
+        self.forces_to_rep(&b, out);
+        Ok(())
+    }
+    fn com(&mut self, st: &State) -> Result<V3, WbiError> {
+        self.to_mixed(st)?;
+        dynamics::com_and_jacobian(&self.model, &mut self.data, &self.mixed)?;
+        Ok(self.data.com)
+    }
+    fn com_jacobian(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
+        check_out("CoM Jacobian", out, 3, self.model.nv())?;
+        self.to_mixed(st)?;
+        dynamics::com_and_jacobian(&self.model, &mut self.data, &self.mixed)?;
+        out.copy_from(&self.data.com_jacobian);
+        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
+            let (b, _) = self.base_map(st);
+            let cols = out.columns(0, 6) * b;
+            out.columns_mut(0, 6).copy_from(&cols);
+        }
+        Ok(())
+    }
+    fn centroidal_momentum_matrix(
+        &mut self,
+        st: &State,
+        out: &mut DMatrix<f64>,
+    ) -> Result<(), WbiError> {
+        check_out("centroidal momentum matrix", out, 6, self.model.nv())?;
+        self.to_mixed(st)?;
+        dynamics::centroidal_momentum_matrix(&self.model, &mut self.data, &self.mixed)?;
+        out.copy_from(&self.data.cmm);
+        let (b, _) = self.base_map(st);
+        self.columns_to_rep(&b, out);
+        Ok(())
+    }
+}
