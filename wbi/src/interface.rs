@@ -349,7 +349,7 @@ impl RobotModel {
     }
 
     /// The state with its base velocity converted to MIXED.
-    fn to_mixed(&mut self, st: &State) -> Result<(), WbiError> {
+    fn load_mixed(&mut self, st: &State) -> Result<(), WbiError> {
         if st.nu.len() != self.model.nv() {
             return Err(WbiError::Size {
                 what: "nu",
@@ -450,7 +450,7 @@ impl WholeBodyModel for RobotModel {
     }
     fn frame_pose(&mut self, st: &State, frame: usize) -> Result<Se3, WbiError> {
         self.check_frame(frame)?;
-        self.to_mixed(st)?;
+        self.load_mixed(st)?;
         dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
         Ok(dynamics::frame_pose(&self.model, &self.data, frame)?)
     }
@@ -462,7 +462,7 @@ impl WholeBodyModel for RobotModel {
     ) -> Result<(), WbiError> {
         self.check_frame(frame)?;
         check_out("jacobian", out, 6, self.model.nv())?;
-        self.to_mixed(st)?;
+        self.load_mixed(st)?;
         dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
         dynamics::frame_jacobian(&self.model, &mut self.data, &self.mixed, frame)?;
         out.copy_from(&self.data.jacobian);
@@ -476,7 +476,7 @@ impl WholeBodyModel for RobotModel {
         frame: usize,
     ) -> Result<Vector6<f64>, WbiError> {
         self.check_frame(frame)?;
-        self.to_mixed(st)?;
+        self.load_mixed(st)?;
         let a = dynamics::frame_bias_acceleration(&self.model, &mut self.data, &self.mixed, frame)?;
         let mut r = Vector6::new(a.lin.x, a.lin.y, a.lin.z, a.ang.x, a.ang.y, a.ang.z);
         let (_, bdot) = self.base_map(st);
@@ -490,7 +490,7 @@ impl WholeBodyModel for RobotModel {
     }
     fn mass_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
         check_out("mass matrix", out, self.model.nv(), self.model.nv())?;
-        self.to_mixed(st)?;
+        self.load_mixed(st)?;
         dynamics::crba(&self.model, &mut self.data, &self.mixed)?;
         out.copy_from(&self.data.mass_matrix);
         if self.model.floating && self.rep != VelocityRepresentation::Mixed {
@@ -503,7 +503,7 @@ impl WholeBodyModel for RobotModel {
         Ok(())
     }
     fn bias_forces(&mut self, st: &State, out: &mut DVector<f64>) -> Result<(), WbiError> {
-        self.to_mixed(st)?;
+        self.load_mixed(st)?;
         let (b, bdot) = self.base_map(st);
         dynamics::bias_forces(&self.model, &mut self.data, &self.mixed)?;
         out.copy_from(&self.data.tau);
@@ -516,7 +516,7 @@ impl WholeBodyModel for RobotModel {
         Ok(())
     }
     fn gravity_forces(&mut self, st: &State, out: &mut DVector<f64>) -> Result<(), WbiError> {
-        self.to_mixed(st)?;
+        self.load_mixed(st)?;
         dynamics::gravity_forces(&self.model, &mut self.data, &self.mixed)?;
         out.copy_from(&self.data.tau);
         let (b, _) = self.base_map(st);
@@ -530,7 +530,7 @@ impl WholeBodyModel for RobotModel {
         wrenches: &[(usize, Vector6<f64>)],
         out: &mut DVector<f64>,
     ) -> Result<(), WbiError> {
-        self.to_mixed(st)?;
+        self.load_mixed(st)?;
         if nu_dot.len() != self.model.nv() {
             return Err(WbiError::Size {
                 what: "nu_dot",
@@ -572,13 +572,13 @@ impl WholeBodyModel for RobotModel {
         Ok(())
     }
     fn com(&mut self, st: &State) -> Result<V3, WbiError> {
-        self.to_mixed(st)?;
+        self.load_mixed(st)?;
         dynamics::com_and_jacobian(&self.model, &mut self.data, &self.mixed)?;
         Ok(self.data.com)
     }
     fn com_jacobian(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
         check_out("CoM Jacobian", out, 3, self.model.nv())?;
-        self.to_mixed(st)?;
+        self.load_mixed(st)?;
         dynamics::com_and_jacobian(&self.model, &mut self.data, &self.mixed)?;
         out.copy_from(&self.data.com_jacobian);
         if self.model.floating && self.rep != VelocityRepresentation::Mixed {
@@ -594,7 +594,7 @@ impl WholeBodyModel for RobotModel {
         out: &mut DMatrix<f64>,
     ) -> Result<(), WbiError> {
         check_out("centroidal momentum matrix", out, 6, self.model.nv())?;
-        self.to_mixed(st)?;
+        self.load_mixed(st)?;
         dynamics::centroidal_momentum_matrix(&self.model, &mut self.data, &self.mixed)?;
         out.copy_from(&self.data.cmm);
         let (b, _) = self.base_map(st);
