@@ -16,31 +16,19 @@ fn bench(c: &mut Criterion) {
             return;
         }
     };
-    let model = Model::from_urdf_file(
-        &path,
-        &ModelOptions {
-            joints: Some(&wbi::icub::THESIS_JOINTS),
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let model =
+        Model::from_urdf_file(&path, &ModelOptions { joints: Some(&wbi::icub::THESIS_JOINTS), ..Default::default() })
+            .unwrap();
     let mut d = Data::new(&model);
     let st = State {
-        base: Se3::new(
-            axis_angle(&Vector3::new(0.3, 0.5, 0.8).normalize(), 0.7),
-            Vector3::new(0.1, -0.2, 0.6),
-        ),
+        base: Se3::new(axis_angle(&Vector3::new(0.3, 0.5, 0.8).normalize(), 0.7), Vector3::new(0.1, -0.2, 0.6)),
         joint_pos: DVector::from_fn(model.n_joints(), |i, _| 0.1 * i as f64 - 1.0),
         nu: DVector::from_fn(model.nv(), |i, _| 0.05 * i as f64 - 0.5),
     };
     let acc = DVector::from_fn(model.nv(), |i, _| 0.03 * i as f64);
     let sole = model.frame("l_sole").unwrap();
-    c.bench_function("rnea", |b| {
-        b.iter(|| dynamics::rnea(&model, &mut d, black_box(&st), &acc, None).unwrap())
-    });
-    c.bench_function("crba", |b| {
-        b.iter(|| dynamics::crba(&model, &mut d, black_box(&st)).unwrap())
-    });
+    c.bench_function("rnea", |b| b.iter(|| dynamics::rnea(&model, &mut d, black_box(&st), &acc, None).unwrap()));
+    c.bench_function("crba", |b| b.iter(|| dynamics::crba(&model, &mut d, black_box(&st)).unwrap()));
     c.bench_function("fk_all", |b| {
         b.iter(|| {
             dynamics::forward_kinematics(&model, &mut d, black_box(&st)).unwrap();
@@ -61,9 +49,7 @@ fn bench(c: &mut Criterion) {
     });
     dynamics::rnea(&model, &mut d, &st, &acc, None).unwrap();
     let tau = d.tau.clone();
-    c.bench_function("aba", |b| {
-        b.iter(|| dynamics::aba(&model, &mut d, black_box(&st), &tau).unwrap())
-    });
+    c.bench_function("aba", |b| b.iter(|| dynamics::aba(&model, &mut d, black_box(&st), &tau).unwrap()));
 }
 
 criterion_group!(benches, bench);

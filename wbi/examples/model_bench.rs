@@ -56,39 +56,21 @@ fn run(args: Args) -> Result<()> {
     let urdf = wbi::icub::find_model(args.urdf.as_deref(), "iCubGazeboV2_5")?;
     let joints: Vec<String> = match &args.joints {
         Some(j) => j.split(',').map(|s| s.trim().to_string()).collect(),
-        None => wbi::icub::THESIS_JOINTS
-            .iter()
-            .map(|s| s.to_string())
-            .collect(),
+        None => wbi::icub::THESIS_JOINTS.iter().map(|s| s.to_string()).collect(),
     };
     let jrefs: Vec<&str> = joints.iter().map(String::as_str).collect();
-    let model = Model::from_urdf_file(
-        &urdf,
-        &ModelOptions {
-            joints: Some(&jrefs),
-            ..Default::default()
-        },
-    )?;
+    let model = Model::from_urdf_file(&urdf, &ModelOptions { joints: Some(&jrefs), ..Default::default() })?;
     let mut d = Data::new(&model);
     let st = State {
-        base: Se3::new(
-            axis_angle(&Vector3::new(0.3, 0.5, 0.8).normalize(), 0.7),
-            Vector3::new(0.1, -0.2, 0.6),
-        ),
+        base: Se3::new(axis_angle(&Vector3::new(0.3, 0.5, 0.8).normalize(), 0.7), Vector3::new(0.1, -0.2, 0.6)),
         joint_pos: DVector::from_fn(model.n_joints(), |i, _| 0.1 * i as f64 - 1.0),
         nu: DVector::from_fn(model.nv(), |i, _| 0.05 * i as f64 - 0.5),
     };
     let acc = DVector::from_fn(model.nv(), |i, _| 0.03 * i as f64);
     let frame = model.frame("l_sole").unwrap_or(model.frames.len() - 1);
     let mut res: Vec<(&str, f64)> = Vec::new();
-    res.push((
-        "rnea",
-        median_us(|| dynamics::rnea(&model, &mut d, &st, &acc, None).unwrap()),
-    ));
-    res.push((
-        "crba",
-        median_us(|| dynamics::crba(&model, &mut d, &st).unwrap()),
-    ));
+    res.push(("rnea", median_us(|| dynamics::rnea(&model, &mut d, &st, &acc, None).unwrap())));
+    res.push(("crba", median_us(|| dynamics::crba(&model, &mut d, &st).unwrap())));
     res.push((
         "fk_all",
         median_us(|| {
@@ -99,37 +81,18 @@ fn run(args: Args) -> Result<()> {
         }),
     ));
     dynamics::forward_kinematics(&model, &mut d, &st)?;
-    res.push((
-        "jacobian",
-        median_us(|| dynamics::frame_jacobian(&model, &mut d, &st, frame).unwrap()),
-    ));
-    res.push((
-        "com_jacobian",
-        median_us(|| dynamics::com_and_jacobian(&model, &mut d, &st).unwrap()),
-    ));
-    res.push((
-        "cmm",
-        median_us(|| dynamics::centroidal_momentum_matrix(&model, &mut d, &st).unwrap()),
-    ));
+    res.push(("jacobian", median_us(|| dynamics::frame_jacobian(&model, &mut d, &st, frame).unwrap())));
+    res.push(("com_jacobian", median_us(|| dynamics::com_and_jacobian(&model, &mut d, &st).unwrap())));
+    res.push(("cmm", median_us(|| dynamics::centroidal_momentum_matrix(&model, &mut d, &st).unwrap())));
     dynamics::rnea(&model, &mut d, &st, &acc, None)?;
     let tau = d.tau.clone();
-    res.push((
-        "aba",
-        median_us(|| dynamics::aba(&model, &mut d, &st, &tau).unwrap()),
-    ));
+    res.push(("aba", median_us(|| dynamics::aba(&model, &mut d, &st, &tau).unwrap())));
     if args.json {
-        let obj: serde_json::Map<String, serde_json::Value> = res
-            .iter()
-            .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
-            .collect();
+        let obj: serde_json::Map<String, serde_json::Value> =
+            res.iter().map(|(k, v)| (k.to_string(), serde_json::json!(v))).collect();
         println!("{}", serde_json::Value::Object(obj));
     } else {
-        println!(
-            "{} ({} frames, nv = {}):",
-            model.name,
-            model.frames.len(),
-            model.nv()
-        );
+        println!("{} ({} frames, nv = {}):", model.name, model.frames.len(), model.nv());
         for (k, v) in res {
             println!("  {k:14} {v:8.3} µs");
         }

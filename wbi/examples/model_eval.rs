@@ -39,13 +39,9 @@ struct Args {
 fn vec_n(v: &Value, key: &str, n: usize) -> Result<Vec<f64>> {
     match v.get(key) {
         None | Some(Value::Null) => Ok(vec![0.0; n]),
-        Some(Value::Array(a)) if a.len() == n => a
-            .iter()
-            .map(|x| {
-                x.as_f64()
-                    .ok_or_else(|| anyhow!("{key}: not a number: {x}"))
-            })
-            .collect(),
+        Some(Value::Array(a)) if a.len() == n => {
+            a.iter().map(|x| x.as_f64().ok_or_else(|| anyhow!("{key}: not a number: {x}"))).collect()
+        }
         Some(other) => bail!("{key} must be an array of {n} numbers, got {other}"),
     }
 }
@@ -53,27 +49,17 @@ fn vec_n(v: &Value, key: &str, n: usize) -> Result<Vec<f64>> {
 fn named(v: &Value, key: &str, model: &Model) -> Result<Vec<f64>> {
     let mut out = vec![0.0; model.n_joints()];
     if let Some(obj) = v.get(key) {
-        let obj = obj
-            .as_object()
-            .ok_or_else(|| anyhow!("{key} must be an object name → value"))?;
+        let obj = obj.as_object().ok_or_else(|| anyhow!("{key} must be an object name → value"))?;
         for (name, x) in obj {
-            let k = model
-                .joint(name)
-                .ok_or_else(|| anyhow!("{key}: unknown joint {name:?} (not in --joints)"))?;
-            out[k] = x
-                .as_f64()
-                .ok_or_else(|| anyhow!("{key}.{name}: not a number"))?;
+            let k = model.joint(name).ok_or_else(|| anyhow!("{key}: unknown joint {name:?} (not in --joints)"))?;
+            out[k] = x.as_f64().ok_or_else(|| anyhow!("{key}.{name}: not a number"))?;
         }
     }
     Ok(out)
 }
 
 fn rows(m: &DMatrix<f64>) -> Value {
-    Value::Array(
-        (0..m.nrows())
-            .map(|r| Value::Array((0..m.ncols()).map(|c| json!(m[(r, c)])).collect()))
-            .collect(),
-    )
+    Value::Array((0..m.nrows()).map(|r| Value::Array((0..m.ncols()).map(|c| json!(m[(r, c)])).collect())).collect())
 }
 
 fn main() {
@@ -86,30 +72,18 @@ fn main() {
 fn run(args: Args) -> Result<()> {
     let urdf = wbi::icub::find_model(args.urdf.as_deref(), "iCubGazeboV2_5")?;
     let joints: Vec<String> = match &args.joints {
-        Some(j) => j
-            .split(',')
-            .map(|s| s.trim().to_string())
-            .filter(|s| !s.is_empty())
-            .collect(),
-        None => wbi::icub::THESIS_JOINTS
-            .iter()
-            .map(|s| s.to_string())
-            .collect(),
+        Some(j) => j.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect(),
+        None => wbi::icub::THESIS_JOINTS.iter().map(|s| s.to_string()).collect(),
     };
     let jrefs: Vec<&str> = joints.iter().map(String::as_str).collect();
     let model = Model::from_urdf_file(
         &urdf,
-        &ModelOptions {
-            joints: Some(&jrefs),
-            fixed_base: args.fixed_base,
-            ..Default::default()
-        },
+        &ModelOptions { joints: Some(&jrefs), fixed_base: args.fixed_base, ..Default::default() },
     )?;
     let text = if args.input == "-" {
         std::io::read_to_string(std::io::stdin())?
     } else {
-        std::fs::read_to_string(&args.input)
-            .with_context(|| format!("cannot read {}", args.input))?
+        std::fs::read_to_string(&args.input).with_context(|| format!("cannot read {}", args.input))?
     };
     let input: Value = serde_json::from_str(&text).context("input is not JSON")?;
     let p = vec_n(&input, "base_position", 3)?;
@@ -121,9 +95,7 @@ fn run(args: Args) -> Result<()> {
     if quat.norm().is_nan() || quat.norm() <= 1e-9 {
         bail!("base_quaternion_wxyz has zero norm");
     }
-    let rot = *UnitQuaternion::from_quaternion(quat)
-        .to_rotation_matrix()
-        .matrix();
+    let rot = *UnitQuaternion::from_quaternion(quat).to_rotation_matrix().matrix();
     let nb = model.base_dofs();
     let mut nu = DVector::zeros(model.nv());
     let mut nu_dot = DVector::zeros(model.nv());
@@ -131,23 +103,14 @@ fn run(args: Args) -> Result<()> {
         for (k, x) in vec_n(&input, "base_velocity", 6)?.into_iter().enumerate() {
             nu[k] = x;
         }
-        for (k, x) in vec_n(&input, "base_acceleration", 6)?
-            .into_iter()
-            .enumerate()
-        {
+        for (k, x) in vec_n(&input, "base_acceleration", 6)?.into_iter().enumerate() {
             nu_dot[k] = x;
         }
     }
-    for (k, x) in named(&input, "joint_velocities", &model)?
-        .into_iter()
-        .enumerate()
-    {
+    for (k, x) in named(&input, "joint_velocities", &model)?.into_iter().enumerate() {
         nu[nb + k] = x;
     }
-    for (k, x) in named(&input, "joint_accelerations", &model)?
-        .into_iter()
-        .enumerate()
-    {
+    for (k, x) in named(&input, "joint_accelerations", &model)?.into_iter().enumerate() {
         nu_dot[nb + k] = x;
     }
     let st = State {
@@ -169,10 +132,7 @@ fn run(args: Args) -> Result<()> {
     dynamics::centroidal_momentum_matrix(&model, &mut d, &st)?;
     out.insert("com".into(), json!(d.com.as_slice()));
     out.insert("centroidal_momentum_matrix".into(), rows(&d.cmm));
-    out.insert(
-        "centroidal_momentum".into(),
-        json!((&d.cmm * &st.nu).as_slice()),
-    );
+    out.insert("centroidal_momentum".into(), json!((&d.cmm * &st.nu).as_slice()));
     dynamics::forward_kinematics(&model, &mut d, &st)?;
     let mut poses = Map::new();
     let mut jacs = Map::new();
@@ -180,26 +140,15 @@ fn run(args: Args) -> Result<()> {
         None => Vec::new(),
         Some(Value::Array(a)) => a
             .iter()
-            .map(|f| {
-                f.as_str()
-                    .map(str::to_owned)
-                    .ok_or_else(|| anyhow!("frames must be strings"))
-            })
+            .map(|f| f.as_str().map(str::to_owned).ok_or_else(|| anyhow!("frames must be strings")))
             .collect::<Result<_>>()?,
         Some(_) => bail!("frames must be an array of names"),
     };
     for name in &frames {
-        let fid = model
-            .frame(name)
-            .ok_or_else(|| anyhow!("unknown frame {name:?}"))?;
+        let fid = model.frame(name).ok_or_else(|| anyhow!("unknown frame {name:?}"))?;
         let pose = dynamics::frame_pose(&model, &d, fid)?;
-        let q = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
-            pose.rot,
-        ));
-        poses.insert(
-            name.clone(),
-            json!({"position": pose.pos.as_slice(), "quaternion_wxyz": [q.w, q.i, q.j, q.k]}),
-        );
+        let q = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(pose.rot));
+        poses.insert(name.clone(), json!({"position": pose.pos.as_slice(), "quaternion_wxyz": [q.w, q.i, q.j, q.k]}));
         dynamics::frame_jacobian(&model, &mut d, &st, fid)?;
         jacs.insert(name.clone(), rows(&d.jacobian));
     }

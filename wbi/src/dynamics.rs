@@ -27,11 +27,7 @@ pub struct State {
 impl State {
     /// The zero state (base at the origin, joints at zero, at rest).
     pub fn zeros(model: &Model) -> State {
-        State {
-            base: Se3::IDENTITY,
-            joint_pos: DVector::zeros(model.n_joints()),
-            nu: DVector::zeros(model.nv()),
-        }
+        State { base: Se3::IDENTITY, joint_pos: DVector::zeros(model.n_joints()), nu: DVector::zeros(model.nv()) }
     }
 }
 
@@ -158,11 +154,7 @@ fn check(model: &Model, st: &State) -> Result<(), DynamicsError> {
 
 fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), DynamicsError> {
     if got != expected {
-        return Err(DynamicsError::Size {
-            what,
-            got,
-            expected,
-        });
+        return Err(DynamicsError::Size { what, got, expected });
     }
     Ok(())
 }
@@ -205,10 +197,7 @@ fn base_twist(model: &Model, st: &State) -> Motion {
         return Motion::ZERO;
     }
     let rt = st.base.rot.transpose();
-    Motion::new(
-        rt * V3::new(st.nu[0], st.nu[1], st.nu[2]),
-        rt * V3::new(st.nu[3], st.nu[4], st.nu[5]),
-    )
+    Motion::new(rt * V3::new(st.nu[0], st.nu[1], st.nu[2]), rt * V3::new(st.nu[3], st.nu[4], st.nu[5]))
 }
 
 /// Joint velocity of body `i`'s joint (0 for the base).
@@ -436,26 +425,15 @@ pub fn com_and_jacobian(model: &Model, data: &mut Data, st: &State) -> Result<()
 
 /// World pose of a frame (after any position-updating call, e.g. [`forward_kinematics`]).
 pub fn frame_pose(model: &Model, data: &Data, frame: usize) -> Result<Se3, DynamicsError> {
-    let f = model
-        .frames
-        .get(frame)
-        .ok_or(DynamicsError::NoFrame(frame))?;
+    let f = model.frames.get(frame).ok_or(DynamicsError::NoFrame(frame))?;
     Ok(data.omi[f.body].compose(&f.placement))
 }
 
 /// The MIXED Jacobian of a frame (linear velocity of its origin and angular velocity, both in
 /// world coordinates), into `data.jacobian`. Needs body positions (call
 /// [`forward_kinematics`] first).
-pub fn frame_jacobian(
-    model: &Model,
-    data: &mut Data,
-    st: &State,
-    frame: usize,
-) -> Result<(), DynamicsError> {
-    let f = model
-        .frames
-        .get(frame)
-        .ok_or(DynamicsError::NoFrame(frame))?;
+pub fn frame_jacobian(model: &Model, data: &mut Data, st: &State, frame: usize) -> Result<(), DynamicsError> {
+    let f = model.frames.get(frame).ok_or(DynamicsError::NoFrame(frame))?;
     let of = data.omi[f.body].compose(&f.placement);
     let jac = &mut data.jacobian;
     jac.fill(0.0);
@@ -503,10 +481,7 @@ pub fn frame_bias_acceleration(
     frame: usize,
 ) -> Result<Motion, DynamicsError> {
     check(model, st)?;
-    let f = model
-        .frames
-        .get(frame)
-        .ok_or(DynamicsError::NoFrame(frame))?;
+    let f = model.frames.get(frame).ok_or(DynamicsError::NoFrame(frame))?;
     let (body, xf) = (f.body, f.placement);
     rnea_inner(model, data, st, None, None, false);
     let vf = xf.inv_act_motion(&data.v[body]);
@@ -518,11 +493,7 @@ pub fn frame_bias_acceleration(
 
 /// Centroidal momentum matrix (momentum about the CoM, world axes, linear first), MIXED, into
 /// `data.cmm`; also updates `data.com`.
-pub fn centroidal_momentum_matrix(
-    model: &Model,
-    data: &mut Data,
-    st: &State,
-) -> Result<(), DynamicsError> {
+pub fn centroidal_momentum_matrix(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
     check_len("joint_pos", st.joint_pos.len(), model.n_joints())?;
     check_finite("joint_pos", st.joint_pos.as_slice())?;
     fk_positions(model, data, st);
@@ -547,11 +518,7 @@ pub fn centroidal_momentum_matrix(
         for c in 0..6 {
             let mut u = V3::zeros();
             u[c % 3] = 1.0;
-            let twist = if c < 3 {
-                Motion::new(rt * u, V3::zeros())
-            } else {
-                Motion::new(V3::zeros(), rt * u)
-            };
+            let twist = if c < 3 { Motion::new(rt * u, V3::zeros()) } else { Motion::new(V3::zeros(), rt * u) };
             let h = g0.act_force(&data.ic[0].mul(&twist));
             for r in 0..3 {
                 data.cmm[(r, c)] = h.lin[r];
@@ -578,12 +545,7 @@ fn to_motion(v: &Vector6<f64>) -> Motion {
 /// generalized forces `tau` (MIXED: base wrench, world-aligned at the base origin, then joint
 /// torques), into `data.nu_dot`. For a floating base with a zero base wrench this is the
 /// free-floating forward dynamics.
-pub fn aba(
-    model: &Model,
-    data: &mut Data,
-    st: &State,
-    tau: &DVector<f64>,
-) -> Result<(), DynamicsError> {
+pub fn aba(model: &Model, data: &mut Data, st: &State, tau: &DVector<f64>) -> Result<(), DynamicsError> {
     check(model, st)?;
     check_len("tau", tau.len(), model.nv())?;
     check_finite("tau", tau.as_slice())?;
@@ -673,11 +635,7 @@ pub fn aba(
 /// ν̄ = T ν the mass matrix T⁻ᵀ M T⁻¹ is block diagonal and ν̄ starts with the CoM velocity
 /// and the average angular velocity. Runs [`crba`] and the CoM computation itself (their
 /// results stay in `data`).
-pub fn change_of_variables(
-    model: &Model,
-    data: &mut Data,
-    st: &State,
-) -> Result<(), DynamicsError> {
+pub fn change_of_variables(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
     crba(model, data, st)?;
     com_and_jacobian(model, data, st)?;
     let nv = model.nv();
@@ -693,9 +651,7 @@ pub fn change_of_variables(
     let mut cxb = Matrix6::<f64>::identity();
     cxb.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-d));
     let mb = data.mass_matrix.fixed_view::<6, 6>(0, 0).into_owned();
-    let chol = mb
-        .cholesky()
-        .ok_or(DynamicsError::Singular("base block of the mass matrix"))?;
+    let chol = mb.cholesky().ok_or(DynamicsError::Singular("base block of the mass matrix"))?;
     for c in 6..nv {
         let col = Vector6::from_fn(|r, _| data.mass_matrix[(r, c)]);
         let ts = cxb * chol.solve(&col);

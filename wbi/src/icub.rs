@@ -43,13 +43,10 @@ pub fn find_model(explicit: Option<&str>, name: &str) -> Result<PathBuf, ModelEr
     let script = format!("import icub_models; print(icub_models.get_model_file('{name}'))");
     let missing = || {
         ModelError::Invalid(format!(
-        "cannot find the iCub model {name}: pass --urdf FILE, set ICUB_URDF, or `pip install icub-models`"
-    ))
+            "cannot find the iCub model {name}: pass --urdf FILE, set ICUB_URDF, or `pip install icub-models`"
+        ))
     };
-    let out = std::process::Command::new("python3")
-        .args(["-c", &script])
-        .output()
-        .map_err(|_| missing())?;
+    let out = std::process::Command::new("python3").args(["-c", &script]).output().map_err(|_| missing())?;
     if !out.status.success() {
         return Err(missing());
     }

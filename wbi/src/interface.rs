@@ -191,18 +191,9 @@ pub trait WholeBodyModel {
     /// World pose of a frame.
     fn frame_pose(&mut self, st: &State, frame: usize) -> Result<Se3, WbiError>;
     /// Frame Jacobian (6 × nv): frame velocity (origin velocity, angular velocity, world) = J ν.
-    fn frame_jacobian(
-        &mut self,
-        st: &State,
-        frame: usize,
-        out: &mut DMatrix<f64>,
-    ) -> Result<(), WbiError>;
+    fn frame_jacobian(&mut self, st: &State, frame: usize, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
     /// `J̇ ν` of a frame (6).
-    fn frame_bias_acceleration(
-        &mut self,
-        st: &State,
-        frame: usize,
-    ) -> Result<Vector6<f64>, WbiError>;
+    fn frame_bias_acceleration(&mut self, st: &State, frame: usize) -> Result<Vector6<f64>, WbiError>;
     /// Mass matrix (nv × nv).
     fn mass_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
     /// Bias forces h(q, ν) (nv).
@@ -223,11 +214,7 @@ pub trait WholeBodyModel {
     /// CoM Jacobian (3 × nv).
     fn com_jacobian(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
     /// Centroidal momentum matrix (6 × nv): momentum about the CoM, world axes, linear first.
-    fn centroidal_momentum_matrix(
-        &mut self,
-        st: &State,
-        out: &mut DMatrix<f64>,
-    ) -> Result<(), WbiError>;
+    fn centroidal_momentum_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
 }
 
 /// Estimates of the robot's state.
@@ -263,11 +250,7 @@ pub trait WholeBodyStates {
 /// Control modes and references.
 pub trait WholeBodyActuators {
     /// Sets the control mode of some joints.
-    fn set_control_mode(
-        &mut self,
-        joints: JointSelector,
-        mode: ControlMode,
-    ) -> Result<(), WbiError>;
+    fn set_control_mode(&mut self, joints: JointSelector, mode: ControlMode) -> Result<(), WbiError>;
     /// The current control mode of one joint.
     fn control_mode(&mut self, joint: usize) -> Result<ControlMode, WbiError>;
     /// Sends references for the joints in `joints` (all: one value per joint), interpreted
@@ -308,14 +291,7 @@ impl RobotModel {
         let mixed = State::zeros(&model);
         let forces = vec![Force::ZERO; model.bodies.len()];
         let acc = DVector::zeros(model.nv());
-        RobotModel {
-            model,
-            data,
-            rep: VelocityRepresentation::Mixed,
-            mixed,
-            forces,
-            acc,
-        }
+        RobotModel { model, data, rep: VelocityRepresentation::Mixed, mixed, forces, acc }
     }
 
     /// The base block B of ν_mixed = B ν_rep, and Ḃ ν_rep (for the bias terms).
@@ -339,8 +315,7 @@ impl RobotModel {
             }
             VelocityRepresentation::Inertial => {
                 // ṗ = v_O + ω × p  ⇒  B = [I, −S(p); 0, I], Ḃν = ω × ṗ with ṗ = v_O + ω × p
-                b.fixed_view_mut::<3, 3>(0, 3)
-                    .copy_from(&(-skew(&st.base.pos)));
+                b.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(&st.base.pos)));
                 let pdot = lin + ang.cross(&st.base.pos);
                 bdot.fixed_rows_mut::<3>(0).copy_from(&ang.cross(&pdot));
             }
@@ -351,18 +326,10 @@ impl RobotModel {
     /// The state with its base velocity converted to MIXED.
     fn load_mixed(&mut self, st: &State) -> Result<(), WbiError> {
         if st.nu.len() != self.model.nv() {
-            return Err(WbiError::Size {
-                what: "nu",
-                got: st.nu.len(),
-                expected: self.model.nv(),
-            });
+            return Err(WbiError::Size { what: "nu", got: st.nu.len(), expected: self.model.nv() });
         }
         if st.joint_pos.len() != self.model.n_joints() {
-            return Err(WbiError::Size {
-                what: "joint_pos",
-                got: st.joint_pos.len(),
-                expected: self.model.n_joints(),
-            });
+            return Err(WbiError::Size { what: "joint_pos", got: st.joint_pos.len(), expected: self.model.n_joints() });
         }
         self.mixed.base = st.base;
         self.mixed.joint_pos.copy_from(&st.joint_pos);
@@ -399,18 +366,9 @@ impl RobotModel {
     }
 }
 
-fn check_out(
-    what: &'static str,
-    m: &DMatrix<f64>,
-    rows: usize,
-    cols: usize,
-) -> Result<(), WbiError> {
+fn check_out(what: &'static str, m: &DMatrix<f64>, rows: usize, cols: usize) -> Result<(), WbiError> {
     if m.nrows() != rows || m.ncols() != cols {
-        return Err(WbiError::Size {
-            what,
-            got: m.nrows() * m.ncols(),
-            expected: rows * cols,
-        });
+        return Err(WbiError::Size { what, got: m.nrows() * m.ncols(), expected: rows * cols });
     }
     Ok(())
 }
@@ -420,21 +378,13 @@ impl WholeBodyModel for RobotModel {
         self.model.joints.iter().map(|j| j.name.as_str()).collect()
     }
     fn joint_index(&self, name: &str) -> Result<usize, WbiError> {
-        self.model
-            .joint(name)
-            .ok_or_else(|| WbiError::UnknownJoint(name.to_string()))
+        self.model.joint(name).ok_or_else(|| WbiError::UnknownJoint(name.to_string()))
     }
     fn frame_index(&self, name: &str) -> Result<usize, WbiError> {
-        self.model
-            .frame(name)
-            .ok_or_else(|| WbiError::UnknownFrame(name.to_string()))
+        self.model.frame(name).ok_or_else(|| WbiError::UnknownFrame(name.to_string()))
     }
     fn joint_limits(&self, joint: usize) -> Result<(f64, f64), WbiError> {
-        self.model
-            .joints
-            .get(joint)
-            .map(|j| j.limits)
-            .ok_or_else(|| WbiError::UnknownJoint(format!("#{joint}")))
+        self.model.joints.get(joint).map(|j| j.limits).ok_or_else(|| WbiError::UnknownJoint(format!("#{joint}")))
     }
     fn nv(&self) -> usize {
         self.model.nv()
@@ -454,12 +404,7 @@ impl WholeBodyModel for RobotModel {
         dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
         Ok(dynamics::frame_pose(&self.model, &self.data, frame)?)
     }
-    fn frame_jacobian(
-        &mut self,
-        st: &State,
-        frame: usize,
-        out: &mut DMatrix<f64>,
-    ) -> Result<(), WbiError> {
+    fn frame_jacobian(&mut self, st: &State, frame: usize, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
         self.check_frame(frame)?;
         check_out("jacobian", out, 6, self.model.nv())?;
         self.load_mixed(st)?;
@@ -470,11 +415,7 @@ impl WholeBodyModel for RobotModel {
         self.columns_to_rep(&b, out);
         Ok(())
     }
-    fn frame_bias_acceleration(
-        &mut self,
-        st: &State,
-        frame: usize,
-    ) -> Result<Vector6<f64>, WbiError> {
+    fn frame_bias_acceleration(&mut self, st: &State, frame: usize) -> Result<Vector6<f64>, WbiError> {
         self.check_frame(frame)?;
         self.load_mixed(st)?;
         let a = dynamics::frame_bias_acceleration(&self.model, &mut self.data, &self.mixed, frame)?;
@@ -532,11 +473,7 @@ impl WholeBodyModel for RobotModel {
     ) -> Result<(), WbiError> {
         self.load_mixed(st)?;
         if nu_dot.len() != self.model.nv() {
-            return Err(WbiError::Size {
-                what: "nu_dot",
-                got: nu_dot.len(),
-                expected: self.model.nv(),
-            });
+            return Err(WbiError::Size { what: "nu_dot", got: nu_dot.len(), expected: self.model.nv() });
         }
         let (b, bdot) = self.base_map(st);
         // ν̇_mixed = B ν̇_rep + Ḃ ν_rep
@@ -553,20 +490,11 @@ impl WholeBodyModel for RobotModel {
             let of = self.data.omi[fr.body].compose(&fr.placement);
             // world-aligned at the frame origin → body coordinates
             let world = Se3::new(nalgebra::Matrix3::identity(), of.pos);
-            let f_world_origin = world.act_force(&Force::new(
-                V3::new(w[0], w[1], w[2]),
-                V3::new(w[3], w[4], w[5]),
-            ));
+            let f_world_origin = world.act_force(&Force::new(V3::new(w[0], w[1], w[2]), V3::new(w[3], w[4], w[5])));
             let f_body = self.data.omi[fr.body].inv_act_force(&f_world_origin);
             self.forces[fr.body] = self.forces[fr.body].add(&f_body);
         }
-        dynamics::rnea(
-            &self.model,
-            &mut self.data,
-            &self.mixed,
-            &self.acc,
-            Some(&self.forces),
-        )?;
+        dynamics::rnea(&self.model, &mut self.data, &self.mixed, &self.acc, Some(&self.forces))?;
         out.copy_from(&self.data.tau);
         self.forces_to_rep(&b, out);
         Ok(())
@@ -588,11 +516,7 @@ impl WholeBodyModel for RobotModel {
         }
         Ok(())
     }
-    fn centroidal_momentum_matrix(
-        &mut self,
-        st: &State,
-        out: &mut DMatrix<f64>,
-    ) -> Result<(), WbiError> {
+    fn centroidal_momentum_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
         check_out("centroidal momentum matrix", out, 6, self.model.nv())?;
         self.load_mixed(st)?;
         dynamics::centroidal_momentum_matrix(&self.model, &mut self.data, &self.mixed)?;

@@ -18,8 +18,7 @@ pub mod spatial;
 
 pub use dynamics::{Data, DynamicsError, State};
 pub use interface::{
-    ControlMode, Estimate, JointSelector, RobotModel, SensorKind, Stamped, Time,
-    VelocityRepresentation, WbiError, WholeBodyActuators, WholeBodyModel, WholeBodySensors,
-    WholeBodyStates,
+    ControlMode, Estimate, JointSelector, RobotModel, SensorKind, Stamped, Time, VelocityRepresentation, WbiError,
+    WholeBodyActuators, WholeBodyModel, WholeBodySensors, WholeBodyStates,
 };
 pub use model::{Model, ModelError, ModelOptions};

@@ -142,31 +142,23 @@ pub struct ModelOptions<'a> {
 
 impl Model {
     /// Loads a URDF file.
-    pub fn from_urdf_file(
-        path: impl AsRef<Path>,
-        opts: &ModelOptions<'_>,
-    ) -> Result<Model, ModelError> {
+    pub fn from_urdf_file(path: impl AsRef<Path>, opts: &ModelOptions<'_>) -> Result<Model, ModelError> {
         let p = path.as_ref();
-        let robot = urdf_rs::read_file(p).map_err(|e| ModelError::Urdf {
-            path: p.display().to_string(),
-            message: e.to_string(),
-        })?;
+        let robot = urdf_rs::read_file(p)
+            .map_err(|e| ModelError::Urdf { path: p.display().to_string(), message: e.to_string() })?;
         Model::from_urdf(&robot, opts)
     }
 
     /// Loads a URDF given as text.
     pub fn from_urdf_str(text: &str, opts: &ModelOptions<'_>) -> Result<Model, ModelError> {
-        let robot = urdf_rs::read_from_string(text).map_err(|e| ModelError::Urdf {
-            path: "<string>".into(),
-            message: e.to_string(),
-        })?;
+        let robot = urdf_rs::read_from_string(text)
+            .map_err(|e| ModelError::Urdf { path: "<string>".into(), message: e.to_string() })?;
         Model::from_urdf(&robot, opts)
     }
 
     /// Builds the model from a parsed URDF.
     pub fn from_urdf(robot: &urdf_rs::Robot, opts: &ModelOptions<'_>) -> Result<Model, ModelError> {
-        let links: HashMap<&str, &urdf_rs::Link> =
-            robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
+        let links: HashMap<&str, &urdf_rs::Link> = robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
         let mut children: HashMap<&str, Vec<&urdf_rs::Joint>> = HashMap::new();
         let mut has_parent: HashMap<&str, bool> = HashMap::new();
         for j in &robot.joints {
@@ -184,17 +176,12 @@ impl Model {
             return Err(ModelError::UnknownLink(base.to_string()));
         }
         if base != root {
-            return Err(ModelError::NotRoot {
-                base: base.to_string(),
-                root,
-            });
+            return Err(ModelError::NotRoot { base: base.to_string(), root });
         }
         let movable = |j: &urdf_rs::Joint| {
             matches!(
                 j.joint_type,
-                urdf_rs::JointType::Revolute
-                    | urdf_rs::JointType::Continuous
-                    | urdf_rs::JointType::Prismatic
+                urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous | urdf_rs::JointType::Prismatic
             )
         };
         let keep: Vec<String> = match opts.joints {
@@ -218,28 +205,17 @@ impl Model {
                 }
                 list.iter().map(|s| s.to_string()).collect()
             }
-            None => robot
-                .joints
-                .iter()
-                .filter(|j| movable(j))
-                .map(|j| j.name.clone())
-                .collect(),
+            None => robot.joints.iter().filter(|j| movable(j)).map(|j| j.name.clone()).collect(),
         };
         for (name, v) in opts.locked {
             if !robot.joints.iter().any(|j| j.name == *name) {
                 return Err(ModelError::UnknownJoint(name.to_string()));
             }
             if !v.is_finite() {
-                return Err(ModelError::Invalid(format!(
-                    "locked position of {name} is not finite"
-                )));
+                return Err(ModelError::Invalid(format!("locked position of {name} is not finite")));
             }
         }
-        let keep_index: HashMap<&str, usize> = keep
-            .iter()
-            .enumerate()
-            .map(|(i, n)| (n.as_str(), i))
-            .collect();
+        let keep_index: HashMap<&str, usize> = keep.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
 
         let base_dofs = if opts.fixed_base { 0 } else { 6 };
         let mut bodies = vec![Body {
@@ -250,11 +226,7 @@ impl Model {
             inertia: link_inertia(links[base])?,
             v_index: None,
         }];
-        let mut frames = vec![Frame {
-            name: base.to_string(),
-            body: 0,
-            placement: Se3::IDENTITY,
-        }];
+        let mut frames = vec![Frame { name: base.to_string(), body: 0, placement: Se3::IDENTITY }];
         let mut joints: Vec<Option<Joint>> = vec![None; keep.len()];
         // Depth-first walk: (link, body it belongs to, placement of the link in that body).
         let mut stack: Vec<(&str, usize, Se3)> = vec![(base, 0, Se3::IDENTITY)];
@@ -265,16 +237,11 @@ impl Model {
             for j in js.iter().rev() {
                 let origin = Se3::from_xyz_rpy(j.origin.xyz.0, j.origin.rpy.0);
                 let child = j.child.link.as_str();
-                let child_link = links
-                    .get(child)
-                    .ok_or_else(|| ModelError::UnknownLink(child.to_string()))?;
+                let child_link = links.get(child).ok_or_else(|| ModelError::UnknownLink(child.to_string()))?;
                 let axis = {
                     let a = V3::new(j.axis.xyz.0[0], j.axis.xyz.0[1], j.axis.xyz.0[2]);
                     if movable(j) && (a.norm() <= 1e-12 || !a.norm().is_finite()) {
-                        return Err(ModelError::Invalid(format!(
-                            "joint {} has a zero axis",
-                            j.name
-                        )));
+                        return Err(ModelError::Invalid(format!("joint {} has a zero axis", j.name)));
                     }
                     if a.norm() > 0.0 {
                         a / a.norm()
@@ -312,28 +279,17 @@ impl Model {
                             effort_limit: j.limit.effort,
                             body: nb,
                         });
-                        frames.push(Frame {
-                            name: child.to_string(),
-                            body: nb,
-                            placement: Se3::IDENTITY,
-                        });
+                        frames.push(Frame { name: child.to_string(), body: nb, placement: Se3::IDENTITY });
                         stack.push((child, nb, Se3::IDENTITY));
                     }
                     None => {
                         // Fixed, or locked at its given position: merged into this body.
-                        let q = opts
-                            .locked
-                            .iter()
-                            .find(|(n, _)| *n == j.name)
-                            .map(|(_, v)| *v)
-                            .unwrap_or(0.0);
+                        let q = opts.locked.iter().find(|(n, _)| *n == j.name).map(|(_, v)| *v).unwrap_or(0.0);
                         let motion = match j.joint_type {
                             urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous => {
                                 Se3::new(axis_angle(&axis, q), V3::zeros())
                             }
-                            urdf_rs::JointType::Prismatic => {
-                                Se3::new(nalgebra::Matrix3::identity(), axis * q)
-                            }
+                            urdf_rs::JointType::Prismatic => Se3::new(nalgebra::Matrix3::identity(), axis * q),
                             urdf_rs::JointType::Fixed => Se3::IDENTITY,
                             ref t => {
                                 return Err(ModelError::UnsupportedJoint {
@@ -345,11 +301,7 @@ impl Model {
                         let xc = x.compose(&origin).compose(&motion);
                         let inertia = link_inertia(child_link)?;
                         bodies[body].inertia = bodies[body].inertia.add(&inertia.transformed(&xc));
-                        frames.push(Frame {
-                            name: child.to_string(),
-                            body,
-                            placement: xc,
-                        });
+                        frames.push(Frame { name: child.to_string(), body, placement: xc });
                         stack.push((child, body, xc));
                     }
                 }
@@ -357,20 +309,9 @@ impl Model {
         }
         // Parents must precede children in `bodies` (the algorithms sweep in that order): the
         // depth-first construction guarantees it.
-        let joints: Vec<Joint> = joints
-            .into_iter()
-            .map(|j| j.expect("every kept joint was reached"))
-            .collect();
-        let frame_index = frames
-            .iter()
-            .enumerate()
-            .map(|(i, f)| (f.name.clone(), i))
-            .collect();
-        let joint_index = joints
-            .iter()
-            .enumerate()
-            .map(|(i, j)| (j.name.clone(), i))
-            .collect();
+        let joints: Vec<Joint> = joints.into_iter().map(|j| j.expect("every kept joint was reached")).collect();
+        let frame_index = frames.iter().enumerate().map(|(i, f)| (f.name.clone(), i)).collect();
+        let joint_index = joints.iter().enumerate().map(|(i, j)| (j.name.clone(), i)).collect();
         Ok(Model {
             name: robot.name.clone(),
             bodies,
@@ -425,19 +366,10 @@ fn link_inertia(l: &urdf_rs::Link) -> Result<Inertia, ModelError> {
         return Err(ModelError::Invalid(format!("link {} has mass {m}", l.name)));
     }
     let t = &i.inertia;
-    let local = nalgebra::Matrix3::new(
-        t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz,
-    );
+    let local = nalgebra::Matrix3::new(t.ixx, t.ixy, t.ixz, t.ixy, t.iyy, t.iyz, t.ixz, t.iyz, t.izz);
     if local.iter().any(|x| !x.is_finite()) {
-        return Err(ModelError::Invalid(format!(
-            "link {} has a non-finite inertia",
-            l.name
-        )));
+        return Err(ModelError::Invalid(format!("link {} has a non-finite inertia", l.name)));
     }
     let o = Se3::from_xyz_rpy(i.origin.xyz.0, i.origin.rpy.0);
-    Ok(Inertia {
-        mass: m,
-        com: o.pos,
-        rot: o.rot * local * o.rot.transpose(),
-    })
+    Ok(Inertia { mass: m, com: o.pos, rot: o.rot * local * o.rot.transpose() })
 }

@@ -31,10 +31,8 @@ impl Default for Se3 {
 
 impl Se3 {
     /// The identity.
-    pub const IDENTITY: Se3 = Se3 {
-        rot: M3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
-        pos: V3::new(0.0, 0.0, 0.0),
-    };
+    pub const IDENTITY: Se3 =
+        Se3 { rot: M3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0), pos: V3::new(0.0, 0.0, 0.0) };
 
     /// From rotation and translation.
     pub fn new(rot: M3, pos: V3) -> Se3 {
@@ -43,29 +41,20 @@ impl Se3 {
 
     /// From URDF `xyz` and `rpy` (fixed-axis roll, pitch, yaw: R = Rz(y) Ry(p) Rx(r)).
     pub fn from_xyz_rpy(xyz: [f64; 3], rpy: [f64; 3]) -> Se3 {
-        Se3 {
-            rot: rpy_to_rot(rpy),
-            pos: V3::new(xyz[0], xyz[1], xyz[2]),
-        }
+        Se3 { rot: rpy_to_rot(rpy), pos: V3::new(xyz[0], xyz[1], xyz[2]) }
     }
 
     /// `self * other` (compose: aXb * bXc = aXc).
     #[inline]
     pub fn compose(&self, o: &Se3) -> Se3 {
-        Se3 {
-            rot: self.rot * o.rot,
-            pos: self.rot * o.pos + self.pos,
-        }
+        Se3 { rot: self.rot * o.rot, pos: self.rot * o.pos + self.pos }
     }
 
     /// The inverse transform `bXa`.
     #[inline]
     pub fn inverse(&self) -> Se3 {
         let rt = self.rot.transpose();
-        Se3 {
-            rot: rt,
-            pos: -(rt * self.pos),
-        }
+        Se3 { rot: rt, pos: -(rt * self.pos) }
     }
 
     /// Maps a point.
@@ -78,30 +67,21 @@ impl Se3 {
     #[inline]
     pub fn act_motion(&self, m: &Motion) -> Motion {
         let w = self.rot * m.ang;
-        Motion {
-            lin: self.rot * m.lin + self.pos.cross(&w),
-            ang: w,
-        }
+        Motion { lin: self.rot * m.lin + self.pos.cross(&w), ang: w }
     }
 
     /// A motion vector given in `a`, expressed in `b`.
     #[inline]
     pub fn inv_act_motion(&self, m: &Motion) -> Motion {
         let rt = self.rot.transpose();
-        Motion {
-            lin: rt * (m.lin - self.pos.cross(&m.ang)),
-            ang: rt * m.ang,
-        }
+        Motion { lin: rt * (m.lin - self.pos.cross(&m.ang)), ang: rt * m.ang }
     }
 
     /// A force given in `b`, expressed in `a`.
     #[inline]
     pub fn act_force(&self, f: &Force) -> Force {
         let lin = self.rot * f.lin;
-        Force {
-            lin,
-            ang: self.rot * f.ang + self.pos.cross(&lin),
-        }
+        Force { lin, ang: self.rot * f.ang + self.pos.cross(&lin) }
     }
 
     /// The 6×6 matrix of [`Se3::inv_act_motion`] (`bXa` on motions, linear first).
@@ -109,8 +89,7 @@ impl Se3 {
         let rt = self.rot.transpose();
         let mut m = nalgebra::Matrix6::zeros();
         m.fixed_view_mut::<3, 3>(0, 0).copy_from(&rt);
-        m.fixed_view_mut::<3, 3>(0, 3)
-            .copy_from(&(-rt * skew(&self.pos)));
+        m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-rt * skew(&self.pos)));
         m.fixed_view_mut::<3, 3>(3, 3).copy_from(&rt);
         m
     }
@@ -119,10 +98,7 @@ impl Se3 {
     #[inline]
     pub fn inv_act_force(&self, f: &Force) -> Force {
         let rt = self.rot.transpose();
-        Force {
-            lin: rt * f.lin,
-            ang: rt * (f.ang - self.pos.cross(&f.lin)),
-        }
+        Force { lin: rt * f.lin, ang: rt * (f.ang - self.pos.cross(&f.lin)) }
     }
 }
 
@@ -163,10 +139,7 @@ pub struct Motion {
 
 impl Motion {
     /// Zero.
-    pub const ZERO: Motion = Motion {
-        lin: V3::new(0.0, 0.0, 0.0),
-        ang: V3::new(0.0, 0.0, 0.0),
-    };
+    pub const ZERO: Motion = Motion { lin: V3::new(0.0, 0.0, 0.0), ang: V3::new(0.0, 0.0, 0.0) };
 
     /// From parts.
     pub fn new(lin: V3, ang: V3) -> Motion {
@@ -176,37 +149,25 @@ impl Motion {
     /// `self × m` (motion cross product).
     #[inline]
     pub fn cross(&self, m: &Motion) -> Motion {
-        Motion {
-            lin: self.ang.cross(&m.lin) + self.lin.cross(&m.ang),
-            ang: self.ang.cross(&m.ang),
-        }
+        Motion { lin: self.ang.cross(&m.lin) + self.lin.cross(&m.ang), ang: self.ang.cross(&m.ang) }
     }
 
     /// `self ×* f` (force cross product).
     #[inline]
     pub fn cross_force(&self, f: &Force) -> Force {
-        Force {
-            lin: self.ang.cross(&f.lin),
-            ang: self.ang.cross(&f.ang) + self.lin.cross(&f.lin),
-        }
+        Force { lin: self.ang.cross(&f.lin), ang: self.ang.cross(&f.ang) + self.lin.cross(&f.lin) }
     }
 
     /// Scaled by `k`.
     #[inline]
     pub fn scale(&self, k: f64) -> Motion {
-        Motion {
-            lin: self.lin * k,
-            ang: self.ang * k,
-        }
+        Motion { lin: self.lin * k, ang: self.ang * k }
     }
 
     /// Sum.
     #[inline]
     pub fn add(&self, o: &Motion) -> Motion {
-        Motion {
-            lin: self.lin + o.lin,
-            ang: self.ang + o.ang,
-        }
+        Motion { lin: self.lin + o.lin, ang: self.ang + o.ang }
     }
 
     /// Power pairing `fᵀ m`.
@@ -227,10 +188,7 @@ pub struct Force {
 
 impl Force {
     /// Zero.
-    pub const ZERO: Force = Force {
-        lin: V3::new(0.0, 0.0, 0.0),
-        ang: V3::new(0.0, 0.0, 0.0),
-    };
+    pub const ZERO: Force = Force { lin: V3::new(0.0, 0.0, 0.0), ang: V3::new(0.0, 0.0, 0.0) };
 
     /// From parts.
     pub fn new(lin: V3, ang: V3) -> Force {
@@ -240,19 +198,13 @@ impl Force {
     /// Sum.
     #[inline]
     pub fn add(&self, o: &Force) -> Force {
-        Force {
-            lin: self.lin + o.lin,
-            ang: self.ang + o.ang,
-        }
+        Force { lin: self.lin + o.lin, ang: self.ang + o.ang }
     }
 
     /// Difference.
     #[inline]
     pub fn sub(&self, o: &Force) -> Force {
-        Force {
-            lin: self.lin - o.lin,
-            ang: self.ang - o.ang,
-        }
+        Force { lin: self.lin - o.lin, ang: self.ang - o.ang }
     }
 }
 
@@ -276,30 +228,20 @@ impl Default for Inertia {
 
 impl Inertia {
     /// No mass.
-    pub const ZERO: Inertia = Inertia {
-        mass: 0.0,
-        com: V3::new(0.0, 0.0, 0.0),
-        rot: M3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
-    };
+    pub const ZERO: Inertia =
+        Inertia { mass: 0.0, com: V3::new(0.0, 0.0, 0.0), rot: M3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) };
 
     /// Momentum `I v` of the body moving with twist `v` (about the frame origin).
     #[inline]
     pub fn mul(&self, v: &Motion) -> Force {
         let lin = (v.lin - self.com.cross(&v.ang)) * self.mass;
-        Force {
-            lin,
-            ang: self.rot * v.ang + self.com.cross(&lin),
-        }
+        Force { lin, ang: self.rot * v.ang + self.com.cross(&lin) }
     }
 
     /// The same inertia seen from frame `a`, given `aXb` (the body frame is `b`).
     #[inline]
     pub fn transformed(&self, x: &Se3) -> Inertia {
-        Inertia {
-            mass: self.mass,
-            com: x.apply(&self.com),
-            rot: x.rot * self.rot * x.rot.transpose(),
-        }
+        Inertia { mass: self.mass, com: x.apply(&self.com), rot: x.rot * self.rot * x.rot.transpose() }
     }
 
     /// Sum of two inertias in the same frame.
@@ -313,23 +255,17 @@ impl Inertia {
         let d2 = o.com - c;
         // parallel-axis terms: m (|d|² I - d dᵀ)
         let pa = |d: &V3, mm: f64| (M3::identity() * d.norm_squared() - d * d.transpose()) * mm;
-        Inertia {
-            mass: m,
-            com: c,
-            rot: self.rot + o.rot + pa(&d1, self.mass) + pa(&d2, o.mass),
-        }
+        Inertia { mass: m, com: c, rot: self.rot + o.rot + pa(&d1, self.mass) + pa(&d2, o.mass) }
     }
 
     /// The 6×6 matrix (linear first) of this inertia about the frame origin.
     pub fn matrix(&self) -> nalgebra::Matrix6<f64> {
         let mut m = nalgebra::Matrix6::zeros();
         let c = skew(&self.com);
-        m.fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&(M3::identity() * self.mass));
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&(M3::identity() * self.mass));
         m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-c * self.mass));
         m.fixed_view_mut::<3, 3>(3, 0).copy_from(&(c * self.mass));
-        m.fixed_view_mut::<3, 3>(3, 3)
-            .copy_from(&(self.rot - c * c * self.mass));
+        m.fixed_view_mut::<3, 3>(3, 3).copy_from(&(self.rot - c * c * self.mass));
         m
     }
 }
@@ -363,10 +299,7 @@ mod tests {
         let h = i.mul(&v);
         let vv = nalgebra::Vector6::new(v.lin.x, v.lin.y, v.lin.z, v.ang.x, v.ang.y, v.ang.z);
         let hh = i.matrix() * vv;
-        assert!(
-            (hh.fixed_rows::<3>(0) - h.lin).norm() < 1e-14
-                && (hh.fixed_rows::<3>(3) - h.ang).norm() < 1e-14
-        );
+        assert!((hh.fixed_rows::<3>(0) - h.lin).norm() < 1e-14 && (hh.fixed_rows::<3>(3) - h.ang).norm() < 1e-14);
         let x = Se3::from_xyz_rpy([0.1, 0.2, 0.3], [0.3, 0.2, 0.1]);
         // I_a (aXb v) == aXb* (I_b v)
         let lhs = i.transformed(&x).mul(&x.act_motion(&v));

@@ -45,10 +45,7 @@ const SMALL: &str = include_str!("data/small.urdf");
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
 }
@@ -69,10 +66,7 @@ fn icub_urdf() -> Result<String, String> {
         return Ok(p);
     }
     let out = Command::new("python3")
-        .args([
-            "-c",
-            "import icub_models; print(icub_models.get_model_file('iCubGazeboV2_5'))",
-        ])
+        .args(["-c", "import icub_models; print(icub_models.get_model_file('iCubGazeboV2_5'))"])
         .output()
         .map_err(|e| e.to_string())?;
     if !out.status.success() {
@@ -82,22 +76,9 @@ fn icub_urdf() -> Result<String, String> {
 }
 
 fn reference(req: &Value) -> Value {
-    let script = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/reference/pin_reference.py"
-    );
-    let mut child = Command::new("python3")
-        .arg(script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child
-        .stdin
-        .take()
-        .unwrap()
-        .write_all(req.to_string().as_bytes())
-        .unwrap();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reference/pin_reference.py");
+    let mut child = Command::new("python3").arg(script).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().unwrap();
+    child.stdin.take().unwrap().write_all(req.to_string().as_bytes()).unwrap();
     let out = child.wait_with_output().unwrap();
     assert!(out.status.success(), "reference script failed");
     serde_json::from_slice(&out.stdout).unwrap()
@@ -107,12 +88,8 @@ fn random_states(model: &Model, n: usize, seed: u64) -> Vec<State> {
     let mut r = Lcg(seed);
     (0..n)
         .map(|_| {
-            let q =
-                UnitQuaternion::from_euler_angles(r.next() * 3.0, r.next() * 1.5, r.next() * 3.0);
-            let base = Se3::new(
-                *q.to_rotation_matrix().matrix(),
-                Vector3::new(r.next(), r.next(), r.next() + 0.5),
-            );
+            let q = UnitQuaternion::from_euler_angles(r.next() * 3.0, r.next() * 1.5, r.next() * 3.0);
+            let base = Se3::new(*q.to_rotation_matrix().matrix(), Vector3::new(r.next(), r.next(), r.next() + 0.5));
             State {
                 base,
                 joint_pos: DVector::from_fn(model.n_joints(), |_, _| r.next() * 1.2),
@@ -123,9 +100,7 @@ fn random_states(model: &Model, n: usize, seed: u64) -> Vec<State> {
 }
 
 fn state_json(st: &State, nu_dot: &DVector<f64>) -> Value {
-    let q = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
-        st.base.rot,
-    ));
+    let q = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(st.base.rot));
     json!({
         "base_pos": [st.base.pos.x, st.base.pos.y, st.base.pos.z],
         "base_quat_wxyz": [q.w, q.i, q.j, q.k],
@@ -139,10 +114,7 @@ fn state_json(st: &State, nu_dot: &DVector<f64>) -> Value {
 fn rel_err(ours: &[f64], theirs: &[f64]) -> f64 {
     assert_eq!(ours.len(), theirs.len());
     let scale = theirs.iter().fold(1.0f64, |m, x| m.max(x.abs()));
-    ours.iter()
-        .zip(theirs)
-        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()))
-        / scale
+    ours.iter().zip(theirs).fold(0.0f64, |m, (a, b)| m.max((a - b).abs())) / scale
 }
 
 fn flat(v: &Value) -> Vec<f64> {
@@ -154,18 +126,12 @@ fn flat(v: &Value) -> Vec<f64> {
 }
 
 fn compare(urdf: &str, joints: &[&str], frames: &[&str], n_states: usize) {
-    let opts = ModelOptions {
-        joints: Some(joints),
-        ..Default::default()
-    };
+    let opts = ModelOptions { joints: Some(joints), ..Default::default() };
     let model = Model::from_urdf_file(urdf, &opts).unwrap();
     let mut data = Data::new(&model);
     let states = random_states(&model, n_states, 7);
     let mut r = Lcg(99);
-    let accs: Vec<DVector<f64>> = states
-        .iter()
-        .map(|_| DVector::from_fn(model.nv(), |_, _| r.next() * 3.0))
-        .collect();
+    let accs: Vec<DVector<f64>> = states.iter().map(|_| DVector::from_fn(model.nv(), |_, _| r.next() * 3.0)).collect();
     let req = json!({
         "urdf": urdf,
         "joints": joints,
@@ -174,10 +140,7 @@ fn compare(urdf: &str, joints: &[&str], frames: &[&str], n_states: usize) {
     });
     let reference = reference(&req);
     let tol = 1e-9;
-    assert!(
-        (model.total_mass() - reference["total_mass"].as_f64().unwrap()).abs() < 1e-9,
-        "total mass"
-    );
+    assert!((model.total_mass() - reference["total_mass"].as_f64().unwrap()).abs() < 1e-9, "total mass");
     let mut worst = std::collections::BTreeMap::<&str, f64>::new();
     let mut note = |k: &'static str, e: f64| {
         let w = worst.entry(k).or_insert(0.0);
@@ -200,16 +163,12 @@ fn compare(urdf: &str, joints: &[&str], frames: &[&str], n_states: usize) {
         note("g", rel_err(data.tau.as_slice(), &flat(&rf["g"])));
         dynamics::com_and_jacobian(&model, &mut data, st).unwrap();
         note("com", rel_err(data.com.as_slice(), &flat(&rf["com"])));
-        let jc: Vec<f64> = (0..3)
-            .flat_map(|r| (0..model.nv()).map(move |c| (r, c)))
-            .map(|(r, c)| data.com_jacobian[(r, c)])
-            .collect();
+        let jc: Vec<f64> =
+            (0..3).flat_map(|r| (0..model.nv()).map(move |c| (r, c))).map(|(r, c)| data.com_jacobian[(r, c)]).collect();
         note("Jcom", rel_err(&jc, &flat(&rf["Jcom"])));
         dynamics::centroidal_momentum_matrix(&model, &mut data, st).unwrap();
-        let a: Vec<f64> = (0..6)
-            .flat_map(|r| (0..model.nv()).map(move |c| (r, c)))
-            .map(|(r, c)| data.cmm[(r, c)])
-            .collect();
+        let a: Vec<f64> =
+            (0..6).flat_map(|r| (0..model.nv()).map(move |c| (r, c))).map(|(r, c)| data.cmm[(r, c)]).collect();
         note("cmm", rel_err(&a, &flat(&rf["cmm"])));
         dynamics::forward_kinematics(&model, &mut data, st).unwrap();
         for name in frames {
@@ -218,23 +177,15 @@ fn compare(urdf: &str, joints: &[&str], frames: &[&str], n_states: usize) {
             let pose = dynamics::frame_pose(&model, &data, fid).unwrap();
             let e = rel_err(pose.pos.as_slice(), &flat(&fr["pos"]));
             if e > 1e-9 && i == 0 {
-                eprintln!(
-                    "frame {name}: ours {:?} pinocchio {:?}",
-                    pose.pos.as_slice(),
-                    flat(&fr["pos"])
-                );
+                eprintln!("frame {name}: ours {:?} pinocchio {:?}", pose.pos.as_slice(), flat(&fr["pos"]));
             }
             note("frame pos", e);
-            let rot: Vec<f64> = (0..3)
-                .flat_map(|r| (0..3).map(move |c| (r, c)))
-                .map(|(r, c)| pose.rot[(r, c)])
-                .collect();
+            let rot: Vec<f64> =
+                (0..3).flat_map(|r| (0..3).map(move |c| (r, c))).map(|(r, c)| pose.rot[(r, c)]).collect();
             note("frame rot", rel_err(&rot, &flat(&fr["rot"])));
             dynamics::frame_jacobian(&model, &mut data, st, fid).unwrap();
-            let j: Vec<f64> = (0..6)
-                .flat_map(|r| (0..model.nv()).map(move |c| (r, c)))
-                .map(|(r, c)| data.jacobian[(r, c)])
-                .collect();
+            let j: Vec<f64> =
+                (0..6).flat_map(|r| (0..model.nv()).map(move |c| (r, c))).map(|(r, c)| data.jacobian[(r, c)]).collect();
             note("frame J", rel_err(&j, &flat(&fr["J"])));
             let jd = dynamics::frame_bias_acceleration(&model, &mut data, st, fid).unwrap();
             let jdv = [jd.lin.x, jd.lin.y, jd.lin.z, jd.ang.x, jd.ang.y, jd.ang.z];
@@ -256,12 +207,7 @@ fn small_model_matches_pinocchio() {
     }
     let path = std::env::temp_dir().join(format!("wbi-small-{}.urdf", std::process::id()));
     std::fs::write(&path, SMALL).unwrap();
-    compare(
-        path.to_str().unwrap(),
-        &["j1", "j2", "j3"],
-        &["base", "l1", "l1_tip", "l2", "l3", "sole"],
-        50,
-    );
+    compare(path.to_str().unwrap(), &["j1", "j2", "j3"], &["base", "l1", "l1_tip", "l2", "l3", "sole"], 50);
     let _ = std::fs::remove_file(path);
 }
 
@@ -278,18 +224,5 @@ fn icub_matches_pinocchio_on_random_states() {
             return;
         }
     };
-    compare(
-        &urdf,
-        &ICUB_JOINTS,
-        &[
-            "l_sole",
-            "r_sole",
-            "root_link",
-            "chest",
-            "l_hand",
-            "r_foot",
-            "head",
-        ],
-        40,
-    );
+    compare(&urdf, &ICUB_JOINTS, &["l_sole", "r_sole", "root_link", "chest", "l_hand", "r_foot", "head"], 40);
 }

@@ -38,14 +38,10 @@ fn count<R>(f: impl FnOnce() -> R) -> (R, u64) {
 
 #[test]
 fn algorithms_do_not_allocate() {
-    let model =
-        Model::from_urdf_str(include_str!("data/small.urdf"), &ModelOptions::default()).unwrap();
+    let model = Model::from_urdf_str(include_str!("data/small.urdf"), &ModelOptions::default()).unwrap();
     let mut d = Data::new(&model);
     let st = State {
-        base: Se3::new(
-            axis_angle(&Vector3::new(0.3, 0.5, 0.8).normalize(), 0.7),
-            Vector3::new(0.1, -0.2, 0.6),
-        ),
+        base: Se3::new(axis_angle(&Vector3::new(0.3, 0.5, 0.8).normalize(), 0.7), Vector3::new(0.1, -0.2, 0.6)),
         joint_pos: DVector::from_fn(model.n_joints(), |i, _| 0.3 * i as f64 - 0.5),
         nu: DVector::from_fn(model.nv(), |i, _| 0.2 * i as f64 - 0.5),
     };
@@ -53,58 +49,19 @@ fn algorithms_do_not_allocate() {
     let tau = DVector::from_fn(model.nv(), |i, _| 0.4 - 0.1 * i as f64);
     let frame = model.frame("sole").unwrap();
     let calls: Vec<(&str, u64)> = vec![
-        (
-            "forward_kinematics",
-            count(|| dynamics::forward_kinematics(&model, &mut d, &st).unwrap()).1,
-        ),
-        (
-            "frame_pose",
-            count(|| dynamics::frame_pose(&model, &d, frame).unwrap()).1,
-        ),
-        (
-            "frame_jacobian",
-            count(|| dynamics::frame_jacobian(&model, &mut d, &st, frame).unwrap()).1,
-        ),
-        (
-            "frame_bias_acceleration",
-            count(|| dynamics::frame_bias_acceleration(&model, &mut d, &st, frame).unwrap()).1,
-        ),
-        (
-            "rnea",
-            count(|| dynamics::rnea(&model, &mut d, &st, &acc, None).unwrap()).1,
-        ),
-        (
-            "bias_forces",
-            count(|| dynamics::bias_forces(&model, &mut d, &st).unwrap()).1,
-        ),
-        (
-            "gravity_forces",
-            count(|| dynamics::gravity_forces(&model, &mut d, &st).unwrap()).1,
-        ),
-        (
-            "crba",
-            count(|| dynamics::crba(&model, &mut d, &st).unwrap()).1,
-        ),
-        (
-            "com_and_jacobian",
-            count(|| dynamics::com_and_jacobian(&model, &mut d, &st).unwrap()).1,
-        ),
-        (
-            "centroidal_momentum_matrix",
-            count(|| dynamics::centroidal_momentum_matrix(&model, &mut d, &st).unwrap()).1,
-        ),
-        (
-            "aba",
-            count(|| dynamics::aba(&model, &mut d, &st, &tau).unwrap()).1,
-        ),
-        (
-            "change_of_variables",
-            count(|| dynamics::change_of_variables(&model, &mut d, &st).unwrap()).1,
-        ),
+        ("forward_kinematics", count(|| dynamics::forward_kinematics(&model, &mut d, &st).unwrap()).1),
+        ("frame_pose", count(|| dynamics::frame_pose(&model, &d, frame).unwrap()).1),
+        ("frame_jacobian", count(|| dynamics::frame_jacobian(&model, &mut d, &st, frame).unwrap()).1),
+        ("frame_bias_acceleration", count(|| dynamics::frame_bias_acceleration(&model, &mut d, &st, frame).unwrap()).1),
+        ("rnea", count(|| dynamics::rnea(&model, &mut d, &st, &acc, None).unwrap()).1),
+        ("bias_forces", count(|| dynamics::bias_forces(&model, &mut d, &st).unwrap()).1),
+        ("gravity_forces", count(|| dynamics::gravity_forces(&model, &mut d, &st).unwrap()).1),
+        ("crba", count(|| dynamics::crba(&model, &mut d, &st).unwrap()).1),
+        ("com_and_jacobian", count(|| dynamics::com_and_jacobian(&model, &mut d, &st).unwrap()).1),
+        ("centroidal_momentum_matrix", count(|| dynamics::centroidal_momentum_matrix(&model, &mut d, &st).unwrap()).1),
+        ("aba", count(|| dynamics::aba(&model, &mut d, &st, &tau).unwrap()).1),
+        ("change_of_variables", count(|| dynamics::change_of_variables(&model, &mut d, &st).unwrap()).1),
     ];
     let allocating: Vec<_> = calls.iter().filter(|(_, n)| *n > 0).collect();
-    assert!(
-        allocating.is_empty(),
-        "allocations per call: {allocating:?}"
-    );
+    assert!(allocating.is_empty(), "allocations per call: {allocating:?}");
 }

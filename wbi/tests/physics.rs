@@ -13,10 +13,7 @@ const SMALL: &str = include_str!("data/small.urdf");
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
 }
@@ -24,34 +21,15 @@ impl Lcg {
 fn models() -> Vec<Model> {
     let mut v = vec![
         Model::from_urdf_str(SMALL, &ModelOptions::default()).unwrap(),
-        Model::from_urdf_str(
-            SMALL,
-            &ModelOptions {
-                fixed_base: true,
-                ..Default::default()
-            },
-        )
-        .unwrap(),
+        Model::from_urdf_str(SMALL, &ModelOptions { fixed_base: true, ..Default::default() }).unwrap(),
     ];
     if let Ok(out) = std::process::Command::new("python3")
-        .args([
-            "-c",
-            "import icub_models; print(icub_models.get_model_file('iCubGazeboV2_5'))",
-        ])
+        .args(["-c", "import icub_models; print(icub_models.get_model_file('iCubGazeboV2_5'))"])
         .output()
     {
         if out.status.success() {
             let path = String::from_utf8_lossy(&out.stdout).trim().to_string();
-            v.push(
-                Model::from_urdf_file(
-                    &path,
-                    &ModelOptions {
-                        joints: Some(&ICUB),
-                        ..Default::default()
-                    },
-                )
-                .unwrap(),
-            );
+            v.push(Model::from_urdf_file(&path, &ModelOptions { joints: Some(&ICUB), ..Default::default() }).unwrap());
         } else {
             eprintln!("note: icub-models not installed; checking the small model only");
         }
@@ -86,16 +64,9 @@ const ICUB: [&str; 23] = [
 ];
 
 fn random_state(m: &Model, r: &mut Lcg) -> State {
-    let rot = axis_angle(
-        &Vector3::new(r.next(), r.next(), r.next()).normalize(),
-        r.next() * 3.0,
-    );
+    let rot = axis_angle(&Vector3::new(r.next(), r.next(), r.next()).normalize(), r.next() * 3.0);
     State {
-        base: if m.floating {
-            Se3::new(rot, Vector3::new(r.next(), r.next(), r.next()))
-        } else {
-            Se3::IDENTITY
-        },
+        base: if m.floating { Se3::new(rot, Vector3::new(r.next(), r.next(), r.next())) } else { Se3::IDENTITY },
         joint_pos: DVector::from_fn(m.n_joints(), |_, _| r.next()),
         nu: DVector::from_fn(m.nv(), |_, _| r.next() * 2.0),
     }
@@ -107,15 +78,8 @@ fn advance(m: &Model, st: &State, h: f64) -> State {
     if m.floating {
         let w = Vector3::new(st.nu[3], st.nu[4], st.nu[5]);
         let n = w.norm();
-        let rot = if n > 0.0 {
-            axis_angle(&(w / n), n * h)
-        } else {
-            nalgebra::Matrix3::identity()
-        };
-        s.base = Se3::new(
-            rot * st.base.rot,
-            st.base.pos + Vector3::new(st.nu[0], st.nu[1], st.nu[2]) * h,
-        );
+        let rot = if n > 0.0 { axis_angle(&(w / n), n * h) } else { nalgebra::Matrix3::identity() };
+        s.base = Se3::new(rot * st.base.rot, st.base.pos + Vector3::new(st.nu[0], st.nu[1], st.nu[2]) * h);
     }
     for k in 0..m.n_joints() {
         s.joint_pos[k] += st.nu[m.base_dofs() + k] * h;
@@ -133,11 +97,7 @@ fn mass_matrix_is_symmetric_positive_definite() {
             dynamics::crba(&m, &mut d, &st).unwrap();
             let mm = d.mass_matrix.clone();
             assert!((&mm - mm.transpose()).amax() < 1e-12 * mm.amax());
-            assert!(
-                mm.clone().cholesky().is_some(),
-                "{}: M not positive definite",
-                m.name
-            );
+            assert!(mm.clone().cholesky().is_some(), "{}: M not positive definite", m.name);
         }
     }
 }
@@ -160,11 +120,7 @@ fn energy_balance_mdot_minus_2c_is_skew_along_nu() {
             let cnu = hb - &d.tau;
             let lhs = st.nu.dot(&(&mdot * &st.nu));
             let rhs = 2.0 * st.nu.dot(&cnu);
-            assert!(
-                (lhs - rhs).abs() < 1e-6 * (1.0 + lhs.abs()),
-                "{}: ν'Ṁν = {lhs}, 2ν'Cν = {rhs}",
-                m.name
-            );
+            assert!((lhs - rhs).abs() < 1e-6 * (1.0 + lhs.abs()), "{}: ν'Ṁν = {lhs}, 2ν'Cν = {rhs}", m.name);
         }
     }
 }
@@ -172,11 +128,7 @@ fn energy_balance_mdot_minus_2c_is_skew_along_nu() {
 /// log of a rotation close to the identity: vee(R − Rᵀ)/2 (sin θ ≈ θ to θ²/6 here; acos-based
 /// logs lose precision at such small angles).
 fn log_so3(r: &nalgebra::Matrix3<f64>) -> Vector3<f64> {
-    Vector3::new(
-        r[(2, 1)] - r[(1, 2)],
-        r[(0, 2)] - r[(2, 0)],
-        r[(1, 0)] - r[(0, 1)],
-    ) / 2.0
+    Vector3::new(r[(2, 1)] - r[(1, 2)], r[(0, 2)] - r[(2, 0)], r[(1, 0)] - r[(0, 1)]) / 2.0
 }
 
 #[test]
@@ -213,11 +165,9 @@ fn jacobians_and_jdot_nu_equal_finite_differences() {
                 dynamics::frame_jacobian(&m, d, s, fid).unwrap();
                 &d.jacobian * &st.nu
             };
-            let fd2 = (jnu(&mut d, &advance(&m, &st, h)) - jnu(&mut d, &advance(&m, &st, -h)))
-                / (2.0 * h);
+            let fd2 = (jnu(&mut d, &advance(&m, &st, h)) - jnu(&mut d, &advance(&m, &st, -h))) / (2.0 * h);
             let jd = dynamics::frame_bias_acceleration(&m, &mut d, &st, fid).unwrap();
-            let jdv =
-                nalgebra::Vector6::new(jd.lin.x, jd.lin.y, jd.lin.z, jd.ang.x, jd.ang.y, jd.ang.z);
+            let jdv = nalgebra::Vector6::new(jd.lin.x, jd.lin.y, jd.lin.z, jd.ang.x, jd.ang.y, jd.ang.z);
             assert!(
                 (fd2.fixed_rows::<6>(0) - jdv).amax() < 1e-5 * (1.0 + jdv.amax()),
                 "{} frame {}: J̇ν",
@@ -241,10 +191,7 @@ fn momentum_is_consistent_with_the_com() {
             let hg = &d.cmm * &st.nu;
             let mass = m.total_mass();
             for k in 0..3 {
-                assert!(
-                    (hg[k] - mass * vcom[k]).abs() < 1e-10 * (1.0 + hg[k].abs()),
-                    "linear momentum = m v_com"
-                );
+                assert!((hg[k] - mass * vcom[k]).abs() < 1e-10 * (1.0 + hg[k].abs()), "linear momentum = m v_com");
             }
             // the CMM is the top rows of T⁻ᵀ M (momentum = M̄_b ν̄_b), i.e. kinetic energy splits
             dynamics::crba(&m, &mut d, &st).unwrap();
@@ -288,24 +235,16 @@ fn change_of_variables_block_diagonalizes_the_mass_matrix() {
             let mbar = tinv.transpose() * &d.mass_matrix * &tinv;
             let nv = m.nv();
             let off = mbar.view((0, 6), (6, nv - 6)).amax();
-            assert!(
-                off < 1e-9 * mbar.amax(),
-                "{}: coupling {off} left in T⁻ᵀMT⁻¹",
-                m.name
-            );
+            assert!(off < 1e-9 * mbar.amax(), "{}: coupling {off} left in T⁻ᵀMT⁻¹", m.name);
             // M̄_b = blkdiag(m I3, I(q)) (7.11), ḡ = m g e3 (7.11c)
             let mass = m.total_mass();
             let mb: DMatrix<f64> = mbar.view((0, 0), (6, 6)).into_owned();
-            assert!(
-                (mb.view((0, 0), (3, 3)).into_owned() - DMatrix::identity(3, 3) * mass).amax()
-                    < 1e-9 * mass
-            );
+            assert!((mb.view((0, 0), (3, 3)).into_owned() - DMatrix::identity(3, 3) * mass).amax() < 1e-9 * mass);
             assert!(mb.view((0, 3), (3, 3)).amax() < 1e-9 * mass);
             dynamics::gravity_forces(&m, &mut d, &st).unwrap();
             let gbar = tinv.transpose() * &d.tau;
             assert!(
-                (gbar[2] - mass * 9.81).abs() < 1e-9 * mass
-                    && gbar.rows(3, nv - 3).amax() < 1e-8 * mass,
+                (gbar[2] - mass * 9.81).abs() < 1e-9 * mass && gbar.rows(3, nv - 3).amax() < 1e-8 * mass,
                 "ḡ = {gbar}"
             );
         }
@@ -318,48 +257,23 @@ fn bad_input_gives_typed_errors() {
     let mut d = Data::new(&m);
     let mut st = State::zeros(&m);
     st.joint_pos[1] = f64::NAN;
-    assert_eq!(
-        dynamics::crba(&m, &mut d, &st),
-        Err(DynamicsError::NotFinite {
-            what: "joint_pos",
-            index: 1
-        })
-    );
-    let short = State {
-        joint_pos: DVector::zeros(2),
-        ..State::zeros(&m)
-    };
+    assert_eq!(dynamics::crba(&m, &mut d, &st), Err(DynamicsError::NotFinite { what: "joint_pos", index: 1 }));
+    let short = State { joint_pos: DVector::zeros(2), ..State::zeros(&m) };
     assert_eq!(
         dynamics::rnea(&m, &mut d, &short, &DVector::zeros(m.nv()), None),
-        Err(DynamicsError::Size {
-            what: "joint_pos",
-            got: 2,
-            expected: 3
-        })
+        Err(DynamicsError::Size { what: "joint_pos", got: 2, expected: 3 })
     );
     assert!(
         matches!(Model::from_urdf_str(SMALL, &ModelOptions { joints: Some(&["nope"]), ..Default::default() }), Err(ModelError::UnknownJoint(j)) if j == "nope")
     );
     assert!(matches!(
-        Model::from_urdf_str(
-            SMALL,
-            &ModelOptions {
-                joints: Some(&["tip"]),
-                ..Default::default()
-            }
-        ),
+        Model::from_urdf_str(SMALL, &ModelOptions { joints: Some(&["tip"]), ..Default::default() }),
         Err(ModelError::UnsupportedJoint { .. })
     ));
-    assert!(matches!(
-        Model::from_urdf_str("<robot><link", &ModelOptions::default()),
-        Err(ModelError::Urdf { .. })
-    ));
+    assert!(matches!(Model::from_urdf_str("<robot><link", &ModelOptions::default()), Err(ModelError::Urdf { .. })));
     assert!(matches!(
         Model::from_urdf_file("/nonexistent.urdf", &ModelOptions::default()),
         Err(ModelError::Urdf { .. })
     ));
-    assert_eq!(
-        dynamics::frame_pose(&m, &d, 999),
-        Err(DynamicsError::NoFrame(999))
-    );
+    assert_eq!(dynamics::frame_pose(&m, &d, 999), Err(DynamicsError::NoFrame(999)));
 }

@@ -11,10 +11,7 @@ const SMALL: &str = include_str!("data/small.urdf");
 
 fn state() -> State {
     State {
-        base: Se3::new(
-            axis_angle(&Vector3::new(0.2, -0.7, 0.4).normalize(), 1.1),
-            Vector3::new(0.3, -0.4, 0.8),
-        ),
+        base: Se3::new(axis_angle(&Vector3::new(0.2, -0.7, 0.4).normalize(), 1.1), Vector3::new(0.3, -0.4, 0.8)),
         joint_pos: DVector::from_vec(vec![0.4, -0.05, 1.2]),
         nu: DVector::from_vec(vec![0.3, -0.2, 0.5, 0.7, -0.4, 0.9, 1.1, -0.3, 0.6]),
     }
@@ -30,8 +27,7 @@ fn b_of(rep: VelocityRepresentation, st: &State) -> Matrix6<f64> {
             b.fixed_view_mut::<3, 3>(3, 3).copy_from(&st.base.rot);
         }
         VelocityRepresentation::Inertial => {
-            b.fixed_view_mut::<3, 3>(0, 3)
-                .copy_from(&(-skew(&st.base.pos)));
+            b.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(&st.base.pos)));
         }
     }
     b
@@ -73,23 +69,14 @@ fn energy_and_frame_velocity_do_not_depend_on_the_representation() {
     let ke = 0.5 * mixed.nu.dot(&(&m * &mixed.nu));
     rm.frame_jacobian(&mixed, frame, &mut j).unwrap();
     let vf = &j * &mixed.nu;
-    for rep in [
-        VelocityRepresentation::BodyFixed,
-        VelocityRepresentation::Inertial,
-    ] {
+    for rep in [VelocityRepresentation::BodyFixed, VelocityRepresentation::Inertial] {
         rm.set_velocity_representation(rep);
         let st = in_rep(rep, &mixed);
         rm.mass_matrix(&st, &mut m).unwrap();
         let ke_r = 0.5 * st.nu.dot(&(&m * &st.nu));
-        assert!(
-            (ke - ke_r).abs() < 1e-12 * ke,
-            "{rep:?}: kinetic energy {ke_r} vs {ke}"
-        );
+        assert!((ke - ke_r).abs() < 1e-12 * ke, "{rep:?}: kinetic energy {ke_r} vs {ke}");
         rm.frame_jacobian(&st, frame, &mut j).unwrap();
-        assert!(
-            (&j * &st.nu - &vf).amax() < 1e-12,
-            "{rep:?}: frame velocity"
-        );
+        assert!((&j * &st.nu - &vf).amax() < 1e-12, "{rep:?}: frame velocity");
     }
 }
 
@@ -98,11 +85,7 @@ fn energy_balance_and_jdot_nu_hold_in_every_representation() {
     let mut rm = RobotModel::new(Model::from_urdf_str(SMALL, &ModelOptions::default()).unwrap());
     let nv = rm.nv();
     let frame = rm.frame_index("l2").unwrap();
-    for rep in [
-        VelocityRepresentation::Mixed,
-        VelocityRepresentation::BodyFixed,
-        VelocityRepresentation::Inertial,
-    ] {
+    for rep in [VelocityRepresentation::Mixed, VelocityRepresentation::BodyFixed, VelocityRepresentation::Inertial] {
         rm.set_velocity_representation(rep);
         let st = in_rep(rep, &state());
         let h = 1e-6;
@@ -115,10 +98,7 @@ fn energy_balance_and_jdot_nu_hold_in_every_representation() {
         rm.gravity_forces(&st, &mut g).unwrap();
         let lhs = st.nu.dot(&(&mdot * &st.nu));
         let rhs = 2.0 * st.nu.dot(&(hb - g));
-        assert!(
-            (lhs - rhs).abs() < 1e-6 * (1.0 + lhs.abs()),
-            "{rep:?}: ν'Ṁν = {lhs}, 2ν'Cν = {rhs}"
-        );
+        assert!((lhs - rhs).abs() < 1e-6 * (1.0 + lhs.abs()), "{rep:?}: ν'Ṁν = {lhs}, 2ν'Cν = {rhs}");
         let mut j = DMatrix::zeros(6, nv);
         let mut jnu = |s: &State| {
             rm.frame_jacobian(s, frame, &mut j).unwrap();
@@ -126,10 +106,7 @@ fn energy_balance_and_jdot_nu_hold_in_every_representation() {
         };
         let fd = (jnu(&advance(rep, &st, h)) - jnu(&advance(rep, &st, -h))) / (2.0 * h);
         let jd: Vector6<f64> = rm.frame_bias_acceleration(&st, frame).unwrap();
-        assert!(
-            (fd.fixed_rows::<6>(0) - jd).amax() < 1e-5 * (1.0 + jd.amax()),
-            "{rep:?}: J̇ν {jd} vs {fd}"
-        );
+        assert!((fd.fixed_rows::<6>(0) - jd).amax() < 1e-5 * (1.0 + jd.amax()), "{rep:?}: J̇ν {jd} vs {fd}");
     }
 }
 
@@ -150,11 +127,6 @@ fn inverse_dynamics_with_a_contact_wrench_balances_gravity_at_rest() {
     let tq = (com - pf).cross(&f);
     let w = Vector6::new(f.x, f.y, f.z, tq.x, tq.y, tq.z);
     let mut tau = DVector::zeros(nv);
-    rm.inverse_dynamics(&st, &DVector::zeros(nv), &[(frame, w)], &mut tau)
-        .unwrap();
-    assert!(
-        tau.fixed_rows::<6>(0).amax() < 1e-9 * mg,
-        "base wrench left: {}",
-        tau.fixed_rows::<6>(0)
-    );
+    rm.inverse_dynamics(&st, &DVector::zeros(nv), &[(frame, w)], &mut tau).unwrap();
+    assert!(tau.fixed_rows::<6>(0).amax() < 1e-9 * mg, "base wrench left: {}", tau.fixed_rows::<6>(0));
 }

@@ -15,9 +15,7 @@ fn codecs(c: &mut Criterion) {
             black_box(&b).encode_into(&mut out);
         })
     });
-    c.bench_function("bottle_decode_23f64", |k| {
-        k.iter(|| Bottle::decode(black_box(&bytes)).unwrap())
-    });
+    c.bench_function("bottle_decode_23f64", |k| k.iter(|| Bottle::decode(black_box(&bytes)).unwrap()));
     c.bench_function("serde_encode_vec23", |k| {
         k.iter(|| {
             out.clear();
@@ -29,21 +27,10 @@ fn codecs(c: &mut Criterion) {
         k.iter(|| yarp_lite::serde::from_bytes_in_place(black_box(&bytes), &mut place).unwrap())
     });
     let mut frame = Vec::new();
-    wire::encode_message(
-        &wire::Command::Data {
-            reply: false,
-            envelope: None,
-        },
-        &bytes,
-        &mut frame,
-    );
-    c.bench_function("wire_decode_frame", |k| {
-        k.iter(|| wire::decode_frame(black_box(&frame), 1 << 20).unwrap())
-    });
+    wire::encode_message(&wire::Command::Data { reply: false, envelope: None }, &bytes, &mut frame);
+    c.bench_function("wire_decode_frame", |k| k.iter(|| wire::decode_frame(black_box(&frame), 1 << 20).unwrap()));
     let text = b.to_text();
-    c.bench_function("bottle_text_parse_23f64", |k| {
-        k.iter(|| Bottle::from_text(black_box(&text)).unwrap())
-    });
+    c.bench_function("bottle_text_parse_23f64", |k| k.iter(|| Bottle::from_text(black_box(&text)).unwrap()));
 }
 
 criterion_group!(benches, codecs);

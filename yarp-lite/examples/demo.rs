@@ -7,10 +7,7 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 use yarp_lite::name::NameServer;
-use yarp_lite::{
-    Bottle, BufferedPort, Carrier, InputPolicy, Network, OutputPolicy, PortOptions, RpcClient,
-    RpcServer,
-};
+use yarp_lite::{Bottle, BufferedPort, Carrier, InputPolicy, Network, OutputPolicy, PortOptions, RpcClient, RpcServer};
 
 /// A joint-state message as a robot would stream it (travels as a YARP Bottle).
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
@@ -27,13 +24,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let net = Network::with_name_server(ns.addr());
 
     // The writer may wait up to 1 s for room in a connection's queue: a lossless burst.
-    let out_opts = PortOptions {
-        output: OutputPolicy {
-            capacity: 256,
-            max_wait: Duration::from_secs(1),
-        },
-        ..Default::default()
-    };
+    let out_opts =
+        PortOptions { output: OutputPolicy { capacity: 256, max_wait: Duration::from_secs(1) }, ..Default::default() };
     let state_out: BufferedPort<JointState> =
         yarp_lite::runtime::block_on(BufferedPort::open_with(&net, "/demo/state:o", out_opts))??;
     let state_in: BufferedPort<JointState> =
@@ -44,18 +36,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n = 1000;
     let t0 = Instant::now();
     for i in 0..n {
-        let s = JointState {
-            positions: vec![i as f64 * 1e-3; 23],
-            velocities: vec![0.0; 23],
-            valid: true,
-        };
+        let s = JointState { positions: vec![i as f64 * 1e-3; 23], velocities: vec![0.0; 23], valid: true };
         state_out.write_stamped(&s, i, t0.elapsed().as_secs_f64())?;
     }
-    let mut last = JointState {
-        positions: Vec::with_capacity(23),
-        velocities: Vec::with_capacity(23),
-        valid: false,
-    };
+    let mut last = JointState { positions: Vec::with_capacity(23), velocities: Vec::with_capacity(23), valid: false };
     let mut got = 0;
     let mut last_stamp = None;
     while got < n {
@@ -92,18 +76,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for _ in 0..k {
         client.call_encoded(&req, &mut rep)?;
     }
-    println!(
-        "rpc: {k} round trips, mean {:.1} us",
-        t.elapsed().as_secs_f64() * 1e6 / k as f64
-    );
+    println!("rpc: {k} round trips, mean {:.1} us", t.elapsed().as_secs_f64() * 1e6 / k as f64);
     println!(
         "ports: {:?}",
-        net.client()
-            .unwrap()
-            .list(Some("/demo"))?
-            .iter()
-            .map(|c| c.name.as_str())
-            .collect::<Vec<_>>()
+        net.client().unwrap().list(Some("/demo"))?.iter().map(|c| c.name.as_str()).collect::<Vec<_>>()
     );
     Ok(())
 }

@@ -10,10 +10,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     port.connect_to_blocking("/example/reader", Carrier::Tcp)?;
     let t0 = Instant::now();
     for i in 0.. {
-        let b = Bottle::new()
-            .with("tick")
-            .with(i)
-            .with(t0.elapsed().as_secs_f64());
+        let b = Bottle::new().with("tick").with(i).with(t0.elapsed().as_secs_f64());
         port.write(&b);
         println!("sent {}", b.to_text());
         std::thread::sleep(Duration::from_millis(100));

@@ -86,9 +86,7 @@ fn message(p: &Params) -> Bottle {
     if p.blob {
         Bottle::new().with(Value::Blob((0..p.size).map(|i| i as u8).collect()))
     } else {
-        (0..p.size)
-            .map(|i| Value::Float64(i as f64 * 0.5))
-            .collect()
+        (0..p.size).map(|i| Value::Float64(i as f64 * 0.5)).collect()
     }
 }
 
@@ -103,10 +101,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 pub fn run(p: &Params) -> Result<Report, PortError> {
     let ns = crate::runtime::handle()
         .block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None))
-        .map_err(|e| PortError::Io {
-            context: "bench name server".into(),
-            source: e,
-        })?;
+        .map_err(|e| PortError::Io { context: "bench name server".into(), source: e })?;
     let net = Network::with_name_server(ns.addr());
     let msg = message(p).encode();
     let tag = std::process::id();
@@ -140,9 +135,7 @@ fn report(p: &Params, msg: &[u8], mut lat: Vec<f64>, total: Duration, dropped: u
 fn bench_rpc(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, PortError> {
     let name = format!("/bench{tag}/rpc");
     let server = RpcServer::open_blocking(net, &name)?;
-    server
-        .port()
-        .set_request_handler(|req, out| out.extend_from_slice(req));
+    server.port().set_request_handler(|req, out| out.extend_from_slice(req));
     let mut client = RpcClient::connect(net, &name)?;
     let mut rep = Vec::with_capacity(msg.len());
     for _ in 0..p.count.min(2000) {
@@ -162,14 +155,7 @@ fn bench_rpc(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, 
     let mut r = report(p, msg, lat, total, 0);
     // Baseline: the same request bytes (index + command + Bottle) bounced over raw TCP.
     let mut framed = Vec::new();
-    crate::wire::encode_message(
-        &crate::wire::Command::Data {
-            reply: true,
-            envelope: None,
-        },
-        msg,
-        &mut framed,
-    );
+    crate::wire::encode_message(&crate::wire::Command::Data { reply: true, envelope: None }, msg, &mut framed);
     r.baseline_p50_us = raw_pingpong(framed.len(), msg.len() + 8, p.count)?;
     r.baseline = "raw loopback TCP ping-pong of the same request and reply bytes";
     Ok(r)
@@ -177,10 +163,7 @@ fn bench_rpc(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, 
 
 /// Median round trip of `req` bytes out and `rep` bytes back over a plain TCP socket.
 fn raw_pingpong(req: usize, rep: usize, count: usize) -> Result<f64, PortError> {
-    let io = |e| PortError::Io {
-        context: "baseline".into(),
-        source: e,
-    };
+    let io = |e| PortError::Io { context: "baseline".into(), source: e };
     let l = TcpListener::bind("127.0.0.1:0").map_err(io)?;
     let addr = l.local_addr().map_err(io)?;
     let h = std::thread::spawn(move || -> std::io::Result<()> {
@@ -215,10 +198,7 @@ fn raw_pingpong(req: usize, rep: usize, count: usize) -> Result<f64, PortError> 
 /// One-way rate of fixed-size frames over a plain TCP socket, with one 8-byte ack back per
 /// message read by a second thread (the same work an acked carrier does).
 fn raw_stream(frame: usize, count: usize, acks: bool) -> Result<f64, PortError> {
-    let io = |e| PortError::Io {
-        context: "baseline".into(),
-        source: e,
-    };
+    let io = |e| PortError::Io { context: "baseline".into(), source: e };
     let l = TcpListener::bind("127.0.0.1:0").map_err(io)?;
     let addr: SocketAddr = l.local_addr().map_err(io)?;
     let h = std::thread::spawn(move || -> std::io::Result<()> {
@@ -279,16 +259,10 @@ fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Repor
     // application would configure, and what keeps large-message runs in reused buffers.
     let depth = ((16usize << 20) / msg.len().max(1)).clamp(4, 4096);
     let wopts = PortOptions {
-        output: OutputPolicy {
-            capacity: depth,
-            max_wait: Duration::from_secs(5),
-        },
+        output: OutputPolicy { capacity: depth, max_wait: Duration::from_secs(5) },
         ..Default::default()
     };
-    let ropts = PortOptions {
-        input: InputPolicy::Lossless(depth),
-        ..Default::default()
-    };
+    let ropts = PortOptions { input: InputPolicy::Lossless(depth), ..Default::default() };
     let w = Port::open_with_blocking(net, &wname, wopts)?;
     let r = Port::open_with_blocking(net, &rname, ropts)?;
     w.connect_to_blocking(&rname, p.carrier)?;
@@ -321,15 +295,10 @@ fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Repor
     for _ in 0..total_msgs {
         w.write_encoded(msg, None);
     }
-    let (t_first, t_last, n) = reader
-        .join()
-        .map_err(|_| PortError::Protocol("reader panicked".into()))??;
+    let (t_first, t_last, n) = reader.join().map_err(|_| PortError::Protocol("reader panicked".into()))??;
     let dropped = w.stats().output_dropped + r.stats().input_dropped + (total_msgs - n) as u64;
     // The rate is of what arrived after warm-up.
-    let delivered = Params {
-        count: n.saturating_sub(warm).max(1),
-        ..p.clone()
-    };
+    let delivered = Params { count: n.saturating_sub(warm).max(1), ..p.clone() };
     let mut rep = report(&delivered, msg, Vec::new(), t_last - t_first, dropped);
     let frame = crate::wire::INDEX_LEN + 8 + msg.len();
     rep.baseline_msgs_per_s = raw_stream(frame, p.count, p.carrier.acks())?;

@@ -49,7 +49,5 @@ pub mod wire;
 pub use bottle::{vocab, Bottle, DecodeError, Limits, Value, Vocab};
 pub use port::rpc::{RpcClient, RpcServer};
 pub use port::typed::BufferedPort;
-pub use port::{
-    InputPolicy, Message, Network, OutputPolicy, Port, PortError, PortOptions, PortStats,
-};
+pub use port::{InputPolicy, Message, Network, OutputPolicy, Port, PortError, PortOptions, PortStats};
 pub use wire::Carrier;

@@ -24,9 +24,7 @@ pub fn handle() -> tokio::runtime::Handle {
 
 /// Error from a blocking call made where blocking is not allowed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error(
-    "a blocking yarp-lite call was made from inside an async task; use the async method instead"
-)]
+#[error("a blocking yarp-lite call was made from inside an async task; use the async method instead")]
 pub struct BlockingInAsync;
 
 /// Runs `f` to completion on the shared runtime from a plain thread.

@@ -127,10 +127,7 @@ impl<'de> de::Deserialize<'de> for Vocab {
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
                 f.write_str("a vocab")
             }
-            fn visit_newtype_struct<D: de::Deserializer<'de>>(
-                self,
-                d: D,
-            ) -> std::result::Result<Vocab, D::Error> {
+            fn visit_newtype_struct<D: de::Deserializer<'de>>(self, d: D) -> std::result::Result<Vocab, D::Error> {
                 u32::deserialize(d).map(Vocab)
             }
             fn visit_u32<E: de::Error>(self, v: u32) -> std::result::Result<Vocab, E> {
@@ -185,13 +182,7 @@ impl<'a> ListSer<'a> {
         let tag_pos = out.len();
         put_i32(out, tag::LIST);
         put_i32(out, 0);
-        ListSer {
-            out,
-            tag_pos,
-            count: 0,
-            common: None,
-            mixed: false,
-        }
+        ListSer { out, tag_pos, count: 0, common: None, mixed: false }
     }
 
     fn item<T: Serialize + ?Sized>(&mut self, v: &T) -> Result<()> {
@@ -298,22 +289,12 @@ impl ser::SerializeMap for MapSer<'_> {
         Ok(())
     }
     fn serialize_value<T: Serialize + ?Sized>(&mut self, v: &T) -> Result<()> {
-        let (pair_pos, kt) = self
-            .pair
-            .take()
-            .ok_or_else(|| SerdeError::Custom("map value without key".into()))?;
+        let (pair_pos, kt) = self.pair.take().ok_or_else(|| SerdeError::Custom("map value without key".into()))?;
         let out = &mut *self.list.out;
         let at = out.len();
         v.serialize(ItemSer { out: &mut *out })?;
         let vt = i32::from_le_bytes(out[at..at + 4].try_into().unwrap());
-        ListSer {
-            out,
-            tag_pos: pair_pos,
-            count: 2,
-            common: Some(kt),
-            mixed: kt != vt,
-        }
-        .finish()?;
+        ListSer { out, tag_pos: pair_pos, count: 2, common: Some(kt), mixed: kt != vt }.finish()?;
         self.list.count += 1;
         self.list.common = Some(tag::LIST);
         Ok(())
@@ -353,8 +334,7 @@ impl<'a> ser::Serializer for ItemSer<'a> {
 
     fn serialize_bool(self, v: bool) -> Result<()> {
         put_i32(self.out, tag::VOCAB32);
-        self.out
-            .extend_from_slice(&Vocab::new(if v { "ok" } else { "fail" }).0.to_le_bytes());
+        self.out.extend_from_slice(&Vocab::new(if v { "ok" } else { "fail" }).0.to_le_bytes());
         Ok(())
     }
     fn serialize_i8(self, v: i8) -> Result<()> {
@@ -387,10 +367,7 @@ impl<'a> ser::Serializer for ItemSer<'a> {
         self.serialize_i64(v as i64)
     }
     fn serialize_u64(self, v: u64) -> Result<()> {
-        let x = i64::try_from(v).map_err(|_| SerdeError::OutOfRange {
-            value: v.to_string(),
-            ty: "int64",
-        })?;
+        let x = i64::try_from(v).map_err(|_| SerdeError::OutOfRange { value: v.to_string(), ty: "int64" })?;
         self.serialize_i64(x)
     }
     fn serialize_f32(self, v: f32) -> Result<()> {
@@ -409,19 +386,13 @@ impl<'a> ser::Serializer for ItemSer<'a> {
     }
     fn serialize_str(self, v: &str) -> Result<()> {
         put_i32(self.out, tag::STRING);
-        put_i32(
-            self.out,
-            i32::try_from(v.len()).map_err(|_| SerdeError::TooLong)?,
-        );
+        put_i32(self.out, i32::try_from(v.len()).map_err(|_| SerdeError::TooLong)?);
         self.out.extend_from_slice(v.as_bytes());
         Ok(())
     }
     fn serialize_bytes(self, v: &[u8]) -> Result<()> {
         put_i32(self.out, tag::BLOB);
-        put_i32(
-            self.out,
-            i32::try_from(v.len()).map_err(|_| SerdeError::TooLong)?,
-        );
+        put_i32(self.out, i32::try_from(v.len()).map_err(|_| SerdeError::TooLong)?);
         self.out.extend_from_slice(v);
         Ok(())
     }
@@ -442,11 +413,7 @@ impl<'a> ser::Serializer for ItemSer<'a> {
     fn serialize_unit_variant(self, _: &'static str, _: u32, variant: &'static str) -> Result<()> {
         self.serialize_str(variant)
     }
-    fn serialize_newtype_struct<T: Serialize + ?Sized>(
-        self,
-        name: &'static str,
-        v: &T,
-    ) -> Result<()> {
+    fn serialize_newtype_struct<T: Serialize + ?Sized>(self, name: &'static str, v: &T) -> Result<()> {
         if name == VOCAB_TOKEN {
             put_i32(self.out, tag::VOCAB32);
             let at = self.out.len();
@@ -481,33 +448,18 @@ impl<'a> ser::Serializer for ItemSer<'a> {
     fn serialize_tuple_struct(self, _: &'static str, n: usize) -> Result<ListSer<'a>> {
         self.serialize_seq(Some(n))
     }
-    fn serialize_tuple_variant(
-        self,
-        _: &'static str,
-        _: u32,
-        variant: &'static str,
-        n: usize,
-    ) -> Result<ListSer<'a>> {
+    fn serialize_tuple_variant(self, _: &'static str, _: u32, variant: &'static str, n: usize) -> Result<ListSer<'a>> {
         let mut l = self.serialize_seq(Some(n + 1))?;
         l.item(variant)?;
         Ok(l)
     }
     fn serialize_map(self, n: Option<usize>) -> Result<MapSer<'a>> {
-        Ok(MapSer {
-            list: self.serialize_seq(n)?,
-            pair: None,
-        })
+        Ok(MapSer { list: self.serialize_seq(n)?, pair: None })
     }
     fn serialize_struct(self, _: &'static str, n: usize) -> Result<ListSer<'a>> {
         self.serialize_seq(Some(n))
     }
-    fn serialize_struct_variant(
-        self,
-        _: &'static str,
-        _: u32,
-        variant: &'static str,
-        n: usize,
-    ) -> Result<ListSer<'a>> {
+    fn serialize_struct_variant(self, _: &'static str, _: u32, variant: &'static str, n: usize) -> Result<ListSer<'a>> {
         self.serialize_tuple_variant("", 0, variant, n)
     }
 }
@@ -570,11 +522,7 @@ impl<'a> ser::Serializer for TopSer<'a> {
     fn serialize_unit_variant(self, _: &'static str, _: u32, variant: &'static str) -> Result<()> {
         self.serialize_str(variant)
     }
-    fn serialize_newtype_struct<T: Serialize + ?Sized>(
-        self,
-        name: &'static str,
-        v: &T,
-    ) -> Result<()> {
+    fn serialize_newtype_struct<T: Serialize + ?Sized>(self, name: &'static str, v: &T) -> Result<()> {
         if name == VOCAB_TOKEN {
             return self.wrap(|s| ser::Serializer::serialize_newtype_struct(s, name, v));
         }
@@ -601,33 +549,18 @@ impl<'a> ser::Serializer for TopSer<'a> {
     fn serialize_tuple_struct(self, _: &'static str, n: usize) -> Result<ListSer<'a>> {
         self.serialize_seq(Some(n))
     }
-    fn serialize_tuple_variant(
-        self,
-        _: &'static str,
-        _: u32,
-        variant: &'static str,
-        n: usize,
-    ) -> Result<ListSer<'a>> {
+    fn serialize_tuple_variant(self, _: &'static str, _: u32, variant: &'static str, n: usize) -> Result<ListSer<'a>> {
         let mut l = self.serialize_seq(Some(n + 1))?;
         l.item(variant)?;
         Ok(l)
     }
     fn serialize_map(self, n: Option<usize>) -> Result<MapSer<'a>> {
-        Ok(MapSer {
-            list: self.serialize_seq(n)?,
-            pair: None,
-        })
+        Ok(MapSer { list: self.serialize_seq(n)?, pair: None })
     }
     fn serialize_struct(self, _: &'static str, n: usize) -> Result<ListSer<'a>> {
         self.serialize_seq(Some(n))
     }
-    fn serialize_struct_variant(
-        self,
-        _: &'static str,
-        _: u32,
-        variant: &'static str,
-        n: usize,
-    ) -> Result<ListSer<'a>> {
+    fn serialize_struct_variant(self, _: &'static str, _: u32, variant: &'static str, n: usize) -> Result<ListSer<'a>> {
         self.serialize_tuple_variant("", 0, variant, n)
     }
 }
@@ -641,15 +574,8 @@ pub fn from_bytes<'de, T: de::Deserialize<'de>>(bytes: &'de [u8]) -> Result<T> {
 }
 
 /// [`from_bytes`] with explicit decoding limits.
-pub fn from_bytes_with_limits<'de, T: de::Deserialize<'de>>(
-    bytes: &'de [u8],
-    limits: &Limits,
-) -> Result<T> {
-    let mut r = Reader {
-        c: Cursor::new(bytes),
-        depth: 0,
-        limits: *limits,
-    };
+pub fn from_bytes_with_limits<'de, T: de::Deserialize<'de>>(bytes: &'de [u8], limits: &Limits) -> Result<T> {
+    let mut r = Reader { c: Cursor::new(bytes), depth: 0, limits: *limits };
     let v = T::deserialize(TopDe { r: &mut r })?;
     r.finish()?;
     Ok(v)
@@ -657,15 +583,8 @@ pub fn from_bytes_with_limits<'de, T: de::Deserialize<'de>>(
 
 /// Decodes into an existing value, reusing its allocations where the type supports it
 /// (`Vec`s keep their capacity): the zero-allocation read path for fixed-size messages.
-pub fn from_bytes_in_place<'de, T: de::Deserialize<'de>>(
-    bytes: &'de [u8],
-    place: &mut T,
-) -> Result<()> {
-    let mut r = Reader {
-        c: Cursor::new(bytes),
-        depth: 0,
-        limits: Limits::default(),
-    };
+pub fn from_bytes_in_place<'de, T: de::Deserialize<'de>>(bytes: &'de [u8], place: &mut T) -> Result<()> {
+    let mut r = Reader { c: Cursor::new(bytes), depth: 0, limits: Limits::default() };
     T::deserialize_in_place(TopDe { r: &mut r }, place)?;
     r.finish()
 }
@@ -685,11 +604,7 @@ struct Reader<'de> {
 impl<'de> Reader<'de> {
     fn finish(&self) -> Result<()> {
         if self.c.pos != self.c.buf.len() {
-            return Err(DecodeError::TrailingBytes {
-                at: self.c.pos,
-                len: self.c.buf.len(),
-            }
-            .into());
+            return Err(DecodeError::TrailingBytes { at: self.c.pos, len: self.c.buf.len() }.into());
         }
         Ok(())
     }
@@ -697,10 +612,7 @@ impl<'de> Reader<'de> {
     fn bytes(&mut self) -> Result<&'de [u8]> {
         let n = self.c.len()?;
         if n > self.limits.max_bytes {
-            return Err(DecodeError::TooLarge {
-                limit: self.limits.max_bytes,
-            }
-            .into());
+            return Err(DecodeError::TooLarge { limit: self.limits.max_bytes }.into());
         }
         Ok(self.c.take(n)?)
     }
@@ -712,12 +624,7 @@ impl<'de> Reader<'de> {
             tag::INT16 => i16::from_le_bytes(self.c.take(2)?.try_into().unwrap()) as i64,
             tag::INT32 => self.c.i32()? as i64,
             tag::INT64 => i64::from_le_bytes(self.c.take(8)?.try_into().unwrap()),
-            t => {
-                return Err(SerdeError::TypeMismatch {
-                    expected: "an integer",
-                    found: type_tag_mismatch(t),
-                })
-            }
+            t => return Err(SerdeError::TypeMismatch { expected: "an integer", found: type_tag_mismatch(t) }),
         })
     }
 
@@ -726,12 +633,7 @@ impl<'de> Reader<'de> {
             tag::FLOAT32 => f32::from_le_bytes(self.c.take(4)?.try_into().unwrap()) as f64,
             tag::FLOAT64 => f64::from_le_bytes(self.c.take(8)?.try_into().unwrap()),
             tag::INT8 | tag::INT16 | tag::INT32 | tag::INT64 => self.int(t)? as f64,
-            t => {
-                return Err(SerdeError::TypeMismatch {
-                    expected: "a number",
-                    found: type_tag_mismatch(t),
-                })
-            }
+            t => return Err(SerdeError::TypeMismatch { expected: "a number", found: type_tag_mismatch(t) }),
         })
     }
 
@@ -739,10 +641,7 @@ impl<'de> Reader<'de> {
     /// checks the nesting bound on the way in.
     fn list<R>(&mut self, t: i32, f: impl FnOnce(&mut Self, i32, usize) -> Result<R>) -> Result<R> {
         if t & tag::LIST == 0 {
-            return Err(SerdeError::TypeMismatch {
-                expected: "a list",
-                found: type_tag_mismatch(t),
-            });
+            return Err(SerdeError::TypeMismatch { expected: "a list", found: type_tag_mismatch(t) });
         }
         let t = if t & tag::DICT != 0 {
             // A dict is followed by a complete Bottle of (key value) lists.
@@ -756,10 +655,7 @@ impl<'de> Reader<'de> {
         };
         self.depth += 1;
         if self.depth > self.limits.max_depth {
-            return Err(DecodeError::TooDeep {
-                limit: self.limits.max_depth,
-            }
-            .into());
+            return Err(DecodeError::TooDeep { limit: self.limits.max_depth }.into());
         }
         let spec = t & tag::UNIT_MASK;
         let n = self.c.len()?;
@@ -794,10 +690,7 @@ impl<'a, 'de> TopDe<'a, 'de> {
         let t = item.t;
         item.r.list(t, |r, spec, n| {
             if n != 1 {
-                return Err(SerdeError::TypeMismatch {
-                    expected: "a Bottle of one item",
-                    found: format!("{n} items"),
-                });
+                return Err(SerdeError::TypeMismatch { expected: "a Bottle of one item", found: format!("{n} items") });
             }
             let t = if spec == 0 { r.c.i32()? } else { spec };
             f(ItemDe { r, t })
@@ -851,11 +744,7 @@ impl<'de> de::Deserializer<'de> for TopDe<'_, 'de> {
     fn deserialize_unit_struct<V: Visitor<'de>>(self, _: &'static str, v: V) -> Result<V::Value> {
         self.deserialize_unit(v)
     }
-    fn deserialize_newtype_struct<V: Visitor<'de>>(
-        self,
-        name: &'static str,
-        v: V,
-    ) -> Result<V::Value> {
+    fn deserialize_newtype_struct<V: Visitor<'de>>(self, name: &'static str, v: V) -> Result<V::Value> {
         if name == VOCAB_TOKEN {
             return self.single(|i| i.deserialize_newtype_struct(name, v));
         }
@@ -864,12 +753,7 @@ impl<'de> de::Deserializer<'de> for TopDe<'_, 'de> {
     fn deserialize_tuple<V: Visitor<'de>>(self, _: usize, v: V) -> Result<V::Value> {
         self.deserialize_seq(v)
     }
-    fn deserialize_tuple_struct<V: Visitor<'de>>(
-        self,
-        _: &'static str,
-        _: usize,
-        v: V,
-    ) -> Result<V::Value> {
+    fn deserialize_tuple_struct<V: Visitor<'de>>(self, _: &'static str, _: usize, v: V) -> Result<V::Value> {
         self.deserialize_seq(v)
     }
     fn deserialize_struct<V: Visitor<'de>>(
@@ -899,18 +783,12 @@ struct ItemDe<'a, 'de> {
 
 impl<'de> ItemDe<'_, 'de> {
     fn mismatch(&self, expected: &'static str) -> SerdeError {
-        SerdeError::TypeMismatch {
-            expected,
-            found: type_tag_mismatch(self.t),
-        }
+        SerdeError::TypeMismatch { expected, found: type_tag_mismatch(self.t) }
     }
 
     fn int_in<T: TryFrom<i64>>(self, ty: &'static str) -> Result<T> {
         let x = self.r.int(self.t)?;
-        T::try_from(x).map_err(|_| SerdeError::OutOfRange {
-            value: x.to_string(),
-            ty,
-        })
+        T::try_from(x).map_err(|_| SerdeError::OutOfRange { value: x.to_string(), ty })
     }
 
     fn string(self) -> Result<&'de str> {
@@ -954,11 +832,7 @@ impl<'de> de::Deserializer<'de> for ItemDe<'_, 'de> {
             tag::BLOB => v.visit_borrowed_bytes(self.r.bytes()?),
             t if t & tag::DICT != 0 => self.deserialize_map(v),
             t if t & tag::LIST != 0 => self.seq(v),
-            t => Err(DecodeError::UnknownTag {
-                code: t,
-                at: self.r.c.pos,
-            }
-            .into()),
+            t => Err(DecodeError::UnknownTag { code: t, at: self.r.c.pos }.into()),
         }
     }
 
@@ -971,19 +845,13 @@ impl<'de> de::Deserializer<'de> for ItemDe<'_, 'de> {
                 } else if x == Vocab::new("fail") || x == Vocab::FALSE {
                     v.visit_bool(false)
                 } else {
-                    Err(SerdeError::TypeMismatch {
-                        expected: "a bool ([ok] or [fail])",
-                        found: format!("{x:?}"),
-                    })
+                    Err(SerdeError::TypeMismatch { expected: "a bool ([ok] or [fail])", found: format!("{x:?}") })
                 }
             }
             tag::INT8 | tag::INT16 | tag::INT32 | tag::INT64 => match self.r.int(self.t)? {
                 0 => v.visit_bool(false),
                 1 => v.visit_bool(true),
-                x => Err(SerdeError::OutOfRange {
-                    value: x.to_string(),
-                    ty: "bool",
-                }),
+                x => Err(SerdeError::OutOfRange { value: x.to_string(), ty: "bool" }),
             },
             _ => Err(self.mismatch("a bool")),
         }
@@ -1028,10 +896,7 @@ impl<'de> de::Deserializer<'de> for ItemDe<'_, 'de> {
         let mut it = s.chars();
         match (it.next(), it.next()) {
             (Some(c), None) => v.visit_char(c),
-            _ => Err(SerdeError::TypeMismatch {
-                expected: "a one-character string",
-                found: format!("{s:?}"),
-            }),
+            _ => Err(SerdeError::TypeMismatch { expected: "a one-character string", found: format!("{s:?}") }),
         }
     }
     fn deserialize_str<V: Visitor<'de>>(self, v: V) -> Result<V::Value> {
@@ -1062,30 +927,17 @@ impl<'de> de::Deserializer<'de> for ItemDe<'_, 'de> {
                 let t = if spec == 0 { r.c.i32()? } else { spec };
                 v.visit_some(ItemDe { r, t })
             }
-            n => Err(SerdeError::TypeMismatch {
-                expected: "an option: () or (x)",
-                found: format!("{n} items"),
-            }),
+            n => Err(SerdeError::TypeMismatch { expected: "an option: () or (x)", found: format!("{n} items") }),
         })
     }
     fn deserialize_unit<V: Visitor<'de>>(self, v: V) -> Result<V::Value> {
         let t = self.t;
-        self.r.list(t, |_, _, n| {
-            if n != 0 {
-                Err(SerdeError::TrailingItems(n))
-            } else {
-                v.visit_unit()
-            }
-        })
+        self.r.list(t, |_, _, n| if n != 0 { Err(SerdeError::TrailingItems(n)) } else { v.visit_unit() })
     }
     fn deserialize_unit_struct<V: Visitor<'de>>(self, _: &'static str, v: V) -> Result<V::Value> {
         self.deserialize_unit(v)
     }
-    fn deserialize_newtype_struct<V: Visitor<'de>>(
-        self,
-        name: &'static str,
-        v: V,
-    ) -> Result<V::Value> {
+    fn deserialize_newtype_struct<V: Visitor<'de>>(self, name: &'static str, v: V) -> Result<V::Value> {
         if name == VOCAB_TOKEN {
             return match self.t {
                 tag::VOCAB32 => v.visit_u32(self.r.c.i32()? as u32),
@@ -1101,23 +953,13 @@ impl<'de> de::Deserializer<'de> for ItemDe<'_, 'de> {
     fn deserialize_tuple<V: Visitor<'de>>(self, _: usize, v: V) -> Result<V::Value> {
         self.seq(v)
     }
-    fn deserialize_tuple_struct<V: Visitor<'de>>(
-        self,
-        _: &'static str,
-        _: usize,
-        v: V,
-    ) -> Result<V::Value> {
+    fn deserialize_tuple_struct<V: Visitor<'de>>(self, _: &'static str, _: usize, v: V) -> Result<V::Value> {
         self.seq(v)
     }
     fn deserialize_map<V: Visitor<'de>>(self, v: V) -> Result<V::Value> {
         let t = self.t;
         self.r.list(t, |r, spec, left| {
-            let mut acc = MapAccess {
-                r,
-                spec,
-                left,
-                value_tag: 0,
-            };
+            let mut acc = MapAccess { r, spec, left, value_tag: 0 };
             let out = v.visit_map(&mut acc)?;
             if acc.left != 0 {
                 return Err(SerdeError::TrailingItems(acc.left));
@@ -1133,20 +975,12 @@ impl<'de> de::Deserializer<'de> for ItemDe<'_, 'de> {
     ) -> Result<V::Value> {
         self.seq(v)
     }
-    fn deserialize_enum<V: Visitor<'de>>(
-        self,
-        _: &'static str,
-        _: &'static [&'static str],
-        v: V,
-    ) -> Result<V::Value> {
+    fn deserialize_enum<V: Visitor<'de>>(self, _: &'static str, _: &'static [&'static str], v: V) -> Result<V::Value> {
         match self.t {
             tag::STRING | tag::VOCAB32 => v.visit_enum(UnitEnum { de: self }),
             t if t & tag::LIST != 0 => self.r.list(t, |r, spec, left| {
                 if left == 0 {
-                    return Err(SerdeError::TypeMismatch {
-                        expected: "an enum variant",
-                        found: "()".into(),
-                    });
+                    return Err(SerdeError::TypeMismatch { expected: "an enum variant", found: "()".into() });
                 }
                 v.visit_enum(SeqAccess { r, spec, left })
             }),
@@ -1173,11 +1007,7 @@ impl<'de> SeqAccess<'_, 'de> {
             return Ok(None);
         }
         self.left -= 1;
-        let t = if self.spec == 0 {
-            self.r.c.i32()?
-        } else {
-            self.spec
-        };
+        let t = if self.spec == 0 { self.r.c.i32()? } else { self.spec };
         Ok(Some(ItemDe { r: self.r, t }))
     }
 
@@ -1217,35 +1047,21 @@ impl<'de> de::MapAccess<'de> for MapAccess<'_, 'de> {
             return Ok(None);
         }
         self.left -= 1;
-        let t = if self.spec == 0 {
-            self.r.c.i32()?
-        } else {
-            self.spec
-        };
+        let t = if self.spec == 0 { self.r.c.i32()? } else { self.spec };
         if t & tag::LIST == 0 {
-            return Err(SerdeError::TypeMismatch {
-                expected: "a (key value) pair",
-                found: type_tag_mismatch(t),
-            });
+            return Err(SerdeError::TypeMismatch { expected: "a (key value) pair", found: type_tag_mismatch(t) });
         }
         let spec = t & tag::UNIT_MASK;
         let n = self.r.c.len()?;
         if n != 2 {
-            return Err(SerdeError::TypeMismatch {
-                expected: "a (key value) pair",
-                found: format!("{n} items"),
-            });
+            return Err(SerdeError::TypeMismatch { expected: "a (key value) pair", found: format!("{n} items") });
         }
         let kt = if spec == 0 { self.r.c.i32()? } else { spec };
         self.value_tag = spec;
         seed.deserialize(ItemDe { r: self.r, t: kt }).map(Some)
     }
     fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value> {
-        let t = if self.value_tag == 0 {
-            self.r.c.i32()?
-        } else {
-            self.value_tag
-        };
+        let t = if self.value_tag == 0 { self.r.c.i32()? } else { self.value_tag };
         seed.deserialize(ItemDe { r: self.r, t })
     }
 }
@@ -1270,22 +1086,13 @@ impl<'de> de::VariantAccess<'de> for UnitOnly {
         Ok(())
     }
     fn newtype_variant_seed<T: DeserializeSeed<'de>>(self, _: T) -> Result<T::Value> {
-        Err(SerdeError::TypeMismatch {
-            expected: "(Variant value)",
-            found: "a bare variant name".into(),
-        })
+        Err(SerdeError::TypeMismatch { expected: "(Variant value)", found: "a bare variant name".into() })
     }
     fn tuple_variant<V: Visitor<'de>>(self, _: usize, _: V) -> Result<V::Value> {
-        Err(SerdeError::TypeMismatch {
-            expected: "(Variant fields...)",
-            found: "a bare variant name".into(),
-        })
+        Err(SerdeError::TypeMismatch { expected: "(Variant fields...)", found: "a bare variant name".into() })
     }
     fn struct_variant<V: Visitor<'de>>(self, _: &'static [&'static str], _: V) -> Result<V::Value> {
-        Err(SerdeError::TypeMismatch {
-            expected: "(Variant fields...)",
-            found: "a bare variant name".into(),
-        })
+        Err(SerdeError::TypeMismatch { expected: "(Variant fields...)", found: "a bare variant name".into() })
     }
 }
 
@@ -1293,14 +1100,9 @@ impl<'de> de::VariantAccess<'de> for UnitOnly {
 impl<'a, 'de> de::EnumAccess<'de> for SeqAccess<'a, 'de> {
     type Error = SerdeError;
     type Variant = SeqAccess<'a, 'de>;
-    fn variant_seed<V: DeserializeSeed<'de>>(
-        mut self,
-        seed: V,
-    ) -> Result<(V::Value, Self::Variant)> {
-        let item = self.next_item()?.ok_or(SerdeError::TypeMismatch {
-            expected: "a variant name",
-            found: "()".into(),
-        })?;
+    fn variant_seed<V: DeserializeSeed<'de>>(mut self, seed: V) -> Result<(V::Value, Self::Variant)> {
+        let item =
+            self.next_item()?.ok_or(SerdeError::TypeMismatch { expected: "a variant name", found: "()".into() })?;
         let name = seed.deserialize(item)?;
         Ok((name, self))
     }
@@ -1312,10 +1114,9 @@ impl<'de> de::VariantAccess<'de> for SeqAccess<'_, 'de> {
         self.done()
     }
     fn newtype_variant_seed<T: DeserializeSeed<'de>>(mut self, seed: T) -> Result<T::Value> {
-        let item = self.next_item()?.ok_or(SerdeError::TypeMismatch {
-            expected: "(Variant value)",
-            found: "(Variant)".into(),
-        })?;
+        let item = self
+            .next_item()?
+            .ok_or(SerdeError::TypeMismatch { expected: "(Variant value)", found: "(Variant)".into() })?;
         let v = seed.deserialize(item)?;
         self.done()?;
         Ok(v)
@@ -1393,9 +1194,7 @@ impl<'de> Visitor<'de> for ValueVisitor {
         Ok(crate::Value::Int64(v))
     }
     fn visit_u64<E: de::Error>(self, v: u64) -> std::result::Result<crate::Value, E> {
-        i64::try_from(v)
-            .map(crate::Value::Int64)
-            .map_err(|_| E::custom("u64 out of int64 range"))
+        i64::try_from(v).map(crate::Value::Int64).map_err(|_| E::custom("u64 out of int64 range"))
     }
     fn visit_f32<E: de::Error>(self, v: f32) -> std::result::Result<crate::Value, E> {
         Ok(crate::Value::Float32(v))
@@ -1412,28 +1211,19 @@ impl<'de> Visitor<'de> for ValueVisitor {
     fn visit_unit<E: de::Error>(self) -> std::result::Result<crate::Value, E> {
         Ok(crate::Value::List(crate::Bottle::new()))
     }
-    fn visit_newtype_struct<D: de::Deserializer<'de>>(
-        self,
-        d: D,
-    ) -> std::result::Result<crate::Value, D::Error> {
+    fn visit_newtype_struct<D: de::Deserializer<'de>>(self, d: D) -> std::result::Result<crate::Value, D::Error> {
         // Only vocabs reach here from this crate's deserializer.
         use de::Deserialize;
         u32::deserialize(d).map(|x| crate::Value::Vocab(Vocab(x)))
     }
-    fn visit_seq<A: de::SeqAccess<'de>>(
-        self,
-        mut a: A,
-    ) -> std::result::Result<crate::Value, A::Error> {
+    fn visit_seq<A: de::SeqAccess<'de>>(self, mut a: A) -> std::result::Result<crate::Value, A::Error> {
         let mut items = Vec::with_capacity(a.size_hint().unwrap_or(0).min(1024));
         while let Some(v) = a.next_element()? {
             items.push(v);
         }
         Ok(crate::Value::List(crate::Bottle::from_values(items)))
     }
-    fn visit_map<A: de::MapAccess<'de>>(
-        self,
-        mut a: A,
-    ) -> std::result::Result<crate::Value, A::Error> {
+    fn visit_map<A: de::MapAccess<'de>>(self, mut a: A) -> std::result::Result<crate::Value, A::Error> {
         let mut d = Vec::new();
         while let Some((k, v)) = a.next_entry::<String, crate::Value>()? {
             d.push((k, v));

@@ -9,17 +9,8 @@ use yarp_lite::bottle::Limits;
 use yarp_lite::wire::{self, Carrier, Command};
 use yarp_lite::Bottle;
 
-const ALL: &[&str] = &[
-    "rw_tcp",
-    "rw_text",
-    "rw_mcast",
-    "ns_rpc",
-    "cb_rpc",
-    "cb_stream",
-    "cb_client_udp",
-    "imu",
-    "rpc_noreply",
-];
+const ALL: &[&str] =
+    &["rw_tcp", "rw_text", "rw_mcast", "ns_rpc", "cb_rpc", "cb_stream", "cb_client_udp", "imu", "rpc_noreply"];
 
 struct Seen {
     messages: usize,
@@ -33,29 +24,18 @@ fn check_binary(s: &Stream, seen: &mut Seen) {
     let c2s = s.bytes(Dir::ToServer);
     let s2c = s.bytes(Dir::ToClient);
     let magic: [u8; 8] = c2s[..8].try_into().unwrap();
-    let carrier =
-        Carrier::from_magic(&magic).unwrap_or_else(|| panic!("{}: unknown magic", s.title));
-    let (name, n) = wire::decode_binary_name(&c2s[8..])
-        .unwrap()
-        .expect("complete name");
+    let carrier = Carrier::from_magic(&magic).unwrap_or_else(|| panic!("{}: unknown magic", s.title));
+    let (name, n) = wire::decode_binary_name(&c2s[8..]).unwrap().expect("complete name");
     assert!(!name.is_empty());
     let mut pos = 8 + n;
     if carrier == Carrier::Mcast {
         // 6 extra bytes: IPv4 group and big-endian port; no header reply.
         assert_eq!(c2s.len() - pos, 6, "{}: mcast extra header", s.title);
-        assert!(
-            (224..240).contains(&c2s[pos]),
-            "{}: multicast group",
-            s.title
-        );
+        assert!((224..240).contains(&c2s[pos]), "{}: multicast group", s.title);
         return;
     }
     // The receiver's header reply is a YA-number (for udp: its UDP port).
-    assert!(
-        wire::parse_ya_number(&s2c).is_some(),
-        "{}: header reply",
-        s.title
-    );
+    assert!(wire::parse_ya_number(&s2c).is_some(), "{}: header reply", s.title);
     let mut rpos = 8;
     if carrier == Carrier::Udp {
         return; // datagrams follow out of band
@@ -66,10 +46,7 @@ fn check_binary(s: &Stream, seen: &mut Seen) {
             .unwrap_or_else(|| panic!("{}: truncated frame at {pos}", s.title));
         seen.messages += 1;
         let data = &c2s[pos + f.data_start..pos + f.consumed];
-        let wants_reply = matches!(
-            f.command,
-            Command::Data { reply: true, .. } | Command::Admin
-        );
+        let wants_reply = matches!(f.command, Command::Data { reply: true, .. } | Command::Admin);
         if !data.is_empty() {
             let b = Bottle::decode(data).unwrap_or_else(|e| panic!("{}: {e}", s.title));
             // Our encoder reproduces YARP's bytes, except for the rare sender that split a
@@ -77,12 +54,7 @@ fn check_binary(s: &Stream, seen: &mut Seen) {
             // must at least be stable.
             let again = b.encode();
             if again != data {
-                assert_eq!(
-                    Bottle::decode(&again).unwrap(),
-                    b,
-                    "{}: unstable re-encoding",
-                    s.title
-                );
+                assert_eq!(Bottle::decode(&again).unwrap(), b, "{}: unstable re-encoding", s.title);
             } else {
                 seen.bottles += 1;
             }
@@ -98,12 +70,7 @@ fn check_binary(s: &Stream, seen: &mut Seen) {
                     seen.bottles += 1;
                 } else {
                     // thrift writers send unspecialised lists; equal content is what matters
-                    assert_eq!(
-                        Bottle::decode(&b.encode()).unwrap(),
-                        b,
-                        "{}: reply round trip",
-                        s.title
-                    );
+                    assert_eq!(Bottle::decode(&b.encode()).unwrap(), b, "{}: reply round trip", s.title);
                 }
                 rpos += n;
                 seen.replies += 1;
@@ -145,18 +112,11 @@ fn check_text(s: &Stream, seen: &mut Seen) {
         pos += n;
         match wire::command_from_str(&line) {
             Command::Data { .. } | Command::Admin => {
-                let (t, n) = wire::decode_text_bottle(&c2s[pos..], 1 << 20)
-                    .unwrap()
-                    .unwrap();
+                let (t, n) = wire::decode_text_bottle(&c2s[pos..], 1 << 20).unwrap().unwrap();
                 pos += n;
                 let b = Bottle::from_text(&t).unwrap();
                 // Text form is stable through our printer and parser.
-                assert_eq!(
-                    Bottle::from_text(&b.to_text()).unwrap(),
-                    b,
-                    "{}: {t}",
-                    s.title
-                );
+                assert_eq!(Bottle::from_text(&b.to_text()).unwrap(), b, "{}: {t}", s.title);
                 seen.messages += 1;
             }
             _ => {}
@@ -166,11 +126,7 @@ fn check_text(s: &Stream, seen: &mut Seen) {
 
 #[test]
 fn every_capture_decodes_and_reencodes_byte_for_byte() {
-    let mut seen = Seen {
-        messages: 0,
-        bottles: 0,
-        replies: 0,
-    };
+    let mut seen = Seen { messages: 0, bottles: 0, replies: 0 };
     for name in ALL {
         for s in load(name) {
             if !s.title.starts_with("tcp") || s.chunks.is_empty() {
@@ -187,16 +143,8 @@ fn every_capture_decodes_and_reencodes_byte_for_byte() {
             }
         }
     }
-    assert!(
-        seen.messages > 200,
-        "only {} messages checked",
-        seen.messages
-    );
-    assert!(
-        seen.bottles > 100,
-        "only {} Bottles byte-identical",
-        seen.bottles
-    );
+    assert!(seen.messages > 200, "only {} messages checked", seen.messages);
+    assert!(seen.bottles > 100, "only {} Bottles byte-identical", seen.bottles);
     assert!(seen.replies > 20, "only {} replies", seen.replies);
 }
 
@@ -215,19 +163,10 @@ fn stream_state_vector_and_stateext_decode() {
         };
         let mut pos = 8 + n;
         while let Ok(Some(f)) = wire::decode_frame(&c2s[pos..], 1 << 24) {
-            if let Command::Data {
-                envelope: Some(e), ..
-            } = &f.command
-            {
+            if let Command::Data { envelope: Some(e), .. } = &f.command {
                 let mut it = e.split_whitespace();
-                assert!(
-                    it.next().unwrap().parse::<i32>().is_ok(),
-                    "stamp count in {e:?}"
-                );
-                assert!(
-                    it.next().unwrap().parse::<f64>().is_ok(),
-                    "stamp time in {e:?}"
-                );
+                assert!(it.next().unwrap().parse::<i32>().is_ok(), "stamp count in {e:?}");
+                assert!(it.next().unwrap().parse::<f64>().is_ok(), "stamp time in {e:?}");
                 let data = &c2s[pos + f.data_start..pos + f.consumed];
                 if data.len() >= 4 && data[..4] == [0x0a, 0x01, 0, 0] {
                     let v: Vec<f64> = yarp_lite::serde::from_bytes(data).unwrap();
@@ -246,12 +185,7 @@ fn name_server_replies_match_our_server_line_for_line() {
     // Our name server answers the recorded text commands with the recorded bytes (for the
     // commands whose answers do not depend on the process: set/get/check/route/query/list).
     let rt = yarp_lite::runtime::handle();
-    let ns = rt
-        .block_on(yarp_lite::name::NameServer::start(
-            "127.0.0.1:0".parse().unwrap(),
-            None,
-        ))
-        .unwrap();
+    let ns = rt.block_on(yarp_lite::name::NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
     let mut checked = 0;
     for s in load("ns_rpc") {
         let c2s = s.bytes(Dir::ToServer);
@@ -259,17 +193,12 @@ fn name_server_replies_match_our_server_line_for_line() {
         if !c2s.starts_with(b"NAME_SERVER ") {
             continue;
         }
-        let line = String::from_utf8_lossy(&c2s["NAME_SERVER ".len()..])
-            .trim()
-            .to_string();
+        let line = String::from_utf8_lossy(&c2s["NAME_SERVER ".len()..]).trim().to_string();
         let ours = ns.execute(&line);
         let theirs = String::from_utf8_lossy(&s2c).to_string();
         let cmd = line.split_whitespace().next().unwrap();
         if ["register", "set", "get", "check", "route", "unregister"].contains(&cmd) {
-            let theirs = theirs.replace(
-                &format!("port {}", 10000),
-                &format!("port {}", ns.addr().port()),
-            );
+            let theirs = theirs.replace(&format!("port {}", 10000), &format!("port {}", ns.addr().port()));
             assert_eq!(ours, theirs, "reply to {line:?}");
             checked += 1;
         }
@@ -282,10 +211,7 @@ fn udp_datagrams_from_real_yarp_pass_crc_and_decode() {
     // The hex dump joins a udp stream's datagrams; each message here fits one datagram, so
     // walking header + frame recovers the boundaries.
     let mut messages = 0;
-    for s in load("cb_client_udp")
-        .into_iter()
-        .filter(|s| s.title.starts_with("udp"))
-    {
+    for s in load("cb_client_udp").into_iter().filter(|s| s.title.starts_with("udp")) {
         let bytes = s.bytes(Dir::ToServer);
         let mut pos = 0;
         while pos + 8 <= bytes.len() {
@@ -294,17 +220,10 @@ fn udp_datagrams_from_real_yarp_pass_crc_and_decode() {
                 pos += 8 + 10; // interrupt datagram: 10 zero bytes
                 continue;
             }
-            assert_eq!(
-                num, 0,
-                "{}: single-datagram messages start at packet 0",
-                s.title
-            );
-            let f = wire::decode_frame(&bytes[pos + 8..], 1 << 20)
-                .unwrap()
-                .expect("whole frame");
+            assert_eq!(num, 0, "{}: single-datagram messages start at packet 0", s.title);
+            let f = wire::decode_frame(&bytes[pos + 8..], 1 << 20).unwrap().expect("whole frame");
             let d = &bytes[pos..pos + 8 + f.consumed];
-            let (n, data) = wire::dgram::parse(d)
-                .unwrap_or_else(|| panic!("{}: CRC mismatch at {pos}", s.title));
+            let (n, data) = wire::dgram::parse(d).unwrap_or_else(|| panic!("{}: CRC mismatch at {pos}", s.title));
             assert_eq!(n, 0);
             let payload = &data[f.data_start..f.consumed];
             let b = Bottle::decode(payload).unwrap();

@@ -13,12 +13,8 @@ fn arb_value() -> impl Strategy<Value = Value> {
         any::<i16>().prop_map(Value::Int16),
         any::<i32>().prop_map(Value::Int32),
         any::<i64>().prop_map(Value::Int64),
-        any::<f64>()
-            .prop_filter("nan", |x| !x.is_nan())
-            .prop_map(Value::Float64),
-        any::<f32>()
-            .prop_filter("nan", |x| !x.is_nan())
-            .prop_map(Value::Float32),
+        any::<f64>().prop_filter("nan", |x| !x.is_nan()).prop_map(Value::Float64),
+        any::<f32>().prop_filter("nan", |x| !x.is_nan()).prop_map(Value::Float32),
         "[a-z]{1,4}".prop_map(|s| Value::Vocab(yarp_lite::vocab(&s))),
         ".{0,12}".prop_map(Value::String),
         proptest::collection::vec(any::<u8>(), 0..16).prop_map(Value::Blob),

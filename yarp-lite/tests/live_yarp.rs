@@ -12,24 +12,15 @@ use yarp_lite::name::NameServer;
 use yarp_lite::{Bottle, Carrier, Network, Port, PortOptions, RpcClient, RpcServer};
 
 fn yarp_bin() -> Option<PathBuf> {
-    let cands = [
-        std::env::var_os("YARP_BIN").map(PathBuf::from),
-        Some(PathBuf::from("/opt/yarp-3.5/bin")),
-    ];
+    let cands = [std::env::var_os("YARP_BIN").map(PathBuf::from), Some(PathBuf::from("/opt/yarp-3.5/bin"))];
     for c in cands.into_iter().flatten() {
         if c.join("yarp").exists() {
             return Some(c);
         }
     }
-    let out = Command::new("sh")
-        .arg("-c")
-        .arg("command -v yarp")
-        .output()
-        .ok()?;
+    let out = Command::new("sh").arg("-c").arg("command -v yarp").output().ok()?;
     let p = PathBuf::from(String::from_utf8_lossy(&out.stdout).trim());
-    p.parent()
-        .filter(|_| out.status.success())
-        .map(|d| d.to_path_buf())
+    p.parent().filter(|_| out.status.success()).map(|d| d.to_path_buf())
 }
 
 macro_rules! need_yarp {
@@ -61,30 +52,17 @@ mod tempdir {
 }
 
 fn env(tag: &str) -> Env {
-    let ns = yarp_lite::runtime::handle()
-        .block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None))
-        .unwrap();
+    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
     let dir = std::env::temp_dir().join(format!("yarp-lite-live-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(
-        dir.join("yarp.conf"),
-        format!("127.0.0.1 {} yarp\n", ns.addr().port()),
-    )
-    .unwrap();
+    std::fs::write(dir.join("yarp.conf"), format!("127.0.0.1 {} yarp\n", ns.addr().port())).unwrap();
     let net = Network::with_name_server(ns.addr());
-    Env {
-        _ns: ns,
-        net,
-        conf: tempdir::Dir(dir),
-    }
+    Env { _ns: ns, net, conf: tempdir::Dir(dir) }
 }
 
 fn yarp(bin: &std::path::Path, e: &Env, args: &[&str]) -> Command {
     let mut c = Command::new(bin.join("yarp"));
-    c.args(args)
-        .env("YARP_CONFIG_HOME", &e.conf.0)
-        .env_remove("YARP_NAMESPACE")
-        .env("YARP_COLORED_OUTPUT", "0");
+    c.args(args).env("YARP_CONFIG_HOME", &e.conf.0).env_remove("YARP_NAMESPACE").env("YARP_COLORED_OUTPUT", "0");
     c
 }
 
@@ -106,10 +84,7 @@ fn wait_registered(net: &Network, name: &str) {
                 return;
             }
         }
-        assert!(
-            t0.elapsed() < Duration::from_secs(10),
-            "{name} never came up"
-        );
+        assert!(t0.elapsed() < Duration::from_secs(10), "{name} never came up");
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -129,25 +104,12 @@ fn real_yarp_write_reaches_our_reader() {
     );
     let t0 = Instant::now();
     while r.inputs().is_empty() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(10),
-            "yarp write never connected"
-        );
+        assert!(t0.elapsed() < Duration::from_secs(10), "yarp write never connected");
         std::thread::sleep(Duration::from_millis(20));
     }
-    writeln!(
-        w.0.stdin.as_mut().unwrap(),
-        "1 2.5 \"hello world\" (3 4) [vocab]"
-    )
-    .unwrap();
-    let m = r
-        .read_blocking(Some(Duration::from_secs(10)))
-        .unwrap()
-        .expect("message from yarp write");
-    assert_eq!(
-        m.bottle().unwrap().to_text(),
-        "1 2.5 \"hello world\" (3 4) [voca]"
-    );
+    writeln!(w.0.stdin.as_mut().unwrap(), "1 2.5 \"hello world\" (3 4) [vocab]").unwrap();
+    let m = r.read_blocking(Some(Duration::from_secs(10))).unwrap().expect("message from yarp write");
+    assert_eq!(m.bottle().unwrap().to_text(), "1 2.5 \"hello world\" (3 4) [voca]");
     assert_eq!(&*m.from, "/real/w");
 }
 
@@ -155,13 +117,7 @@ fn real_yarp_write_reaches_our_reader() {
 fn our_writer_reaches_real_yarp_read() {
     let bin = need_yarp!();
     let e = env("r2w");
-    let rd = Kill(
-        yarp(&bin, &e, &["read", "/real/r"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let rd = Kill(yarp(&bin, &e, &["read", "/real/r"]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
     wait_registered(&e.net, "/real/r");
     let w = Port::open_with_blocking(&e.net, "/lite/w", PortOptions::default()).unwrap();
     w.connect_to_blocking("/real/r", Carrier::Tcp).unwrap();
@@ -174,15 +130,8 @@ fn our_writer_reaches_real_yarp_read() {
     let _ = rd.0.kill();
     let out = rd.0.wait_with_output_text();
     // Real YARP prints the Bottle exactly as our text encoder does (floats with %.21g).
-    assert!(
-        out.lines().any(|l| l == sent.to_text()),
-        "yarp read printed {out:?}, we print {:?}",
-        sent.to_text()
-    );
-    assert!(
-        out.contains("1.00000000000000002506e-300 0.100000000000000005551"),
-        "{out}"
-    );
+    assert!(out.lines().any(|l| l == sent.to_text()), "yarp read printed {out:?}, we print {:?}", sent.to_text());
+    assert!(out.contains("1.00000000000000002506e-300 0.100000000000000005551"), "{out}");
     assert!(out.contains("done"));
 }
 
@@ -208,28 +157,13 @@ fn real_yarp_connect_and_disconnect_our_ports() {
     let w = Port::open_with_blocking(&e.net, "/lite/cw", PortOptions::default()).unwrap();
     let r = Port::open_with_blocking(&e.net, "/lite/cr", PortOptions::default()).unwrap();
     for car in ["tcp", "text", "fast_tcp"] {
-        let st = yarp(&bin, &e, &["connect", "/lite/cw", "/lite/cr", car])
-            .output()
-            .unwrap();
-        assert!(
-            st.status.success(),
-            "yarp connect {car}: {}",
-            String::from_utf8_lossy(&st.stderr)
-        );
+        let st = yarp(&bin, &e, &["connect", "/lite/cw", "/lite/cr", car]).output().unwrap();
+        assert!(st.status.success(), "yarp connect {car}: {}", String::from_utf8_lossy(&st.stderr));
         w.write(&Bottle::new().with(car));
-        let m = r
-            .read_blocking(Some(Duration::from_secs(5)))
-            .unwrap()
-            .expect("message");
+        let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("message");
         assert_eq!(m.bottle().unwrap().to_text(), car);
-        let st = yarp(&bin, &e, &["disconnect", "/lite/cw", "/lite/cr"])
-            .output()
-            .unwrap();
-        assert!(
-            st.status.success(),
-            "yarp disconnect: {}",
-            String::from_utf8_lossy(&st.stderr)
-        );
+        let st = yarp(&bin, &e, &["disconnect", "/lite/cw", "/lite/cr"]).output().unwrap();
+        assert!(st.status.success(), "yarp disconnect: {}", String::from_utf8_lossy(&st.stderr));
         assert!(w.outputs().is_empty());
     }
 }
@@ -239,11 +173,7 @@ fn real_yarp_rpc_calls_our_server_and_we_call_real_name_listing() {
     let bin = need_yarp!();
     let e = env("rpc");
     let s = RpcServer::open_blocking(&e.net, "/lite/rpc").unwrap();
-    s.serve(|req| {
-        Bottle::new()
-            .with(yarp_lite::vocab("ok"))
-            .with(req.len() as i32)
-    });
+    s.serve(|req| Bottle::new().with(yarp_lite::vocab("ok")).with(req.len() as i32));
     let mut c = yarp(&bin, &e, &["rpc", "/lite/rpc"])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
@@ -257,57 +187,30 @@ fn real_yarp_rpc_calls_our_server_and_we_call_real_name_listing() {
 
     let list = yarp(&bin, &e, &["name", "list"]).output().unwrap();
     let text = String::from_utf8_lossy(&list.stdout);
-    assert!(
-        text.contains("registration name /lite/rpc ip 127.0.0.1"),
-        "yarp name list printed {text:?}"
-    );
+    assert!(text.contains("registration name /lite/rpc ip 127.0.0.1"), "yarp name list printed {text:?}");
     // and our RPC client reads a real YARP port's admin answers
-    let _rd = Kill(
-        yarp(&bin, &e, &["read", "/real/target"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let _rd =
+        Kill(yarp(&bin, &e, &["read", "/real/target"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
     wait_registered(&e.net, "/real/target");
     let ver = yarp_lite::runtime::handle()
-        .block_on(yarp_lite::port::admin_request(
-            &e.net,
-            "/real/target",
-            &Bottle::from_text("[ver]").unwrap(),
-        ))
+        .block_on(yarp_lite::port::admin_request(&e.net, "/real/target", &Bottle::from_text("[ver]").unwrap()))
         .unwrap();
     assert_eq!(ver.to_text(), "[ver] 1 2 3");
     let mut rc = RpcClient::connect(&e.net, "/real/target").unwrap();
     rc.set_timeout(Duration::from_secs(2));
-    assert!(
-        rc.call(&Bottle::new().with(1)).is_err(),
-        "a plain yarp reader does not reply"
-    );
+    assert!(rc.call(&Bottle::new().with(1)).is_err(), "a plain yarp reader does not reply");
 }
 
 #[test]
 fn our_ports_on_a_real_yarpserver_in_a_namespace() {
     let bin = need_yarp!();
-    let ip_ok = Command::new("ip")
-        .arg("netns")
-        .arg("list")
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false);
+    let ip_ok = Command::new("ip").arg("netns").arg("list").status().map(|s| s.success()).unwrap_or(false);
     if !ip_ok {
         eprintln!("SKIP: `ip netns` unavailable (needs root and iproute2); the real yarpserver uses multicast");
         return;
     }
     let ns = format!("ylt{}", std::process::id());
-    let sh = |c: &str| {
-        Command::new("sh")
-            .arg("-c")
-            .arg(c)
-            .status()
-            .map(|s| s.success())
-            .unwrap_or(false)
-    };
+    let sh = |c: &str| Command::new("sh").arg("-c").arg(c).status().map(|s| s.success()).unwrap_or(false);
     if !sh(&format!("ip netns add {ns} && ip netns exec {ns} ip link set lo up && ip netns exec {ns} ip route add 224.0.0.0/4 dev lo")) {
         eprintln!("SKIP: cannot create a network namespace here");
         let _ = sh(&format!("ip netns del {ns}"));
@@ -326,19 +229,11 @@ fn our_ports_on_a_real_yarpserver_in_a_namespace() {
     let lite = PathBuf::from(env!("CARGO_BIN_EXE_yarp-lite"));
     let run_in = |prog: &std::path::Path, args: &[&str]| {
         let mut c = Command::new("ip");
-        c.args(["netns", "exec", &ns])
-            .arg(prog)
-            .args(args)
-            .env("YARP_CONFIG_HOME", &dir);
+        c.args(["netns", "exec", &ns]).arg(prog).args(args).env("YARP_CONFIG_HOME", &dir);
         c
     };
-    let _server = Kill(
-        run_in(&bin.join("yarpserver"), &["--read"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let _server =
+        Kill(run_in(&bin.join("yarpserver"), &["--read"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
     std::thread::sleep(Duration::from_millis(1500));
     // our reader registers on the real yarpserver; a real writer finds it and sends
     let mut rd = run_in(&lite, &["read", "/lite/r", "--count", "1"])
@@ -359,20 +254,14 @@ fn our_ports_on_a_real_yarpserver_in_a_namespace() {
     writeln!(w.0.stdin.as_mut().unwrap(), "from real yarp 42").unwrap();
     let t0 = Instant::now();
     while rd.try_wait().unwrap().is_none() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(10),
-            "our reader never got the message"
-        );
+        assert!(t0.elapsed() < Duration::from_secs(10), "our reader never got the message");
         std::thread::sleep(Duration::from_millis(50));
     }
     let out = rd.wait_with_output_text();
     assert_eq!(out.trim(), "from real yarp 42");
     let list = run_in(&lite, &["name", "list"]).output().unwrap();
     let text = String::from_utf8_lossy(&list.stdout);
-    assert!(
-        text.contains("registration name /real/w"),
-        "our `name list` against yarpserver: {text:?}"
-    );
+    assert!(text.contains("registration name /real/w"), "our `name list` against yarpserver: {text:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -391,45 +280,21 @@ fn udp_both_ways_with_real_yarp() {
             .unwrap(),
     );
     wait_registered(&e.net, "/real/uw");
-    let st = yarp(&bin, &e, &["connect", "/real/uw", "/lite/ur", "udp"])
-        .output()
-        .unwrap();
-    assert!(
-        st.status.success(),
-        "yarp connect udp: {}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    let st = yarp(&bin, &e, &["connect", "/real/uw", "/lite/ur", "udp"]).output().unwrap();
+    assert!(st.status.success(), "yarp connect udp: {}", String::from_utf8_lossy(&st.stderr));
     writeln!(w.0.stdin.as_mut().unwrap(), "over udp 1 2.5").unwrap();
-    let m = r
-        .read_blocking(Some(Duration::from_secs(10)))
-        .unwrap()
-        .expect("udp message from yarp write");
+    let m = r.read_blocking(Some(Duration::from_secs(10))).unwrap().expect("udp message from yarp write");
     assert_eq!(m.bottle().unwrap().to_text(), "over udp 1 2.5");
     // real disconnect tells our input out of band
-    let st = yarp(&bin, &e, &["disconnect", "/real/uw", "/lite/ur"])
-        .output()
-        .unwrap();
-    assert!(
-        st.status.success(),
-        "yarp disconnect udp: {}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    let st = yarp(&bin, &e, &["disconnect", "/real/uw", "/lite/ur"]).output().unwrap();
+    assert!(st.status.success(), "yarp disconnect udp: {}", String::from_utf8_lossy(&st.stderr));
     let t0 = Instant::now();
     while !r.inputs().is_empty() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(10),
-            "udp input not removed after yarp disconnect"
-        );
+        assert!(t0.elapsed() < Duration::from_secs(10), "udp input not removed after yarp disconnect");
         std::thread::sleep(Duration::from_millis(20));
     }
     // our writer -> udp -> real yarp read
-    let rd = Kill(
-        yarp(&bin, &e, &["read", "/real/ur"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let rd = Kill(yarp(&bin, &e, &["read", "/real/ur"]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
     wait_registered(&e.net, "/real/ur");
     let ow = Port::open_with_blocking(&e.net, "/lite/uw", PortOptions::default()).unwrap();
     ow.connect_to_blocking("/real/ur", Carrier::Udp).unwrap();
@@ -441,8 +306,7 @@ fn udp_both_ways_with_real_yarp() {
     let _ = rd.0.kill();
     let out = rd.0.wait_with_output_text();
     assert!(
-        out.lines()
-            .any(|l| l == "\"from lite over udp\"" || l == "from lite over udp"),
+        out.lines().any(|l| l == "\"from lite over udp\"" || l == "from lite over udp"),
         "yarp read printed {out:?}"
     );
 }

@@ -33,11 +33,7 @@ unsafe impl GlobalAlloc for Counting {
             ALLOCS.with(|a| a.set(a.get() + 1));
             if TRACE.load(std::sync::atomic::Ordering::Relaxed) {
                 COUNT_HERE.with(|c| c.set(false));
-                eprintln!(
-                    "alloc {} bytes at\n{}",
-                    l.size(),
-                    std::backtrace::Backtrace::force_capture()
-                );
+                eprintln!("alloc {} bytes at\n{}", l.size(), std::backtrace::Backtrace::force_capture());
                 COUNT_HERE.with(|c| c.set(true));
             }
         }
@@ -66,45 +62,26 @@ struct State {
 
 #[test]
 fn stamped_typed_write_and_read_into_do_not_allocate() {
-    TRACE.store(
-        std::env::var_os("NO_ALLOC_TRACE").is_some(),
-        std::sync::atomic::Ordering::Relaxed,
-    );
-    let ns = yarp_lite::runtime::handle()
-        .block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None))
-        .unwrap();
+    TRACE.store(std::env::var_os("NO_ALLOC_TRACE").is_some(), std::sync::atomic::Ordering::Relaxed);
+    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
     let net = Network::with_name_server(ns.addr());
-    let w: BufferedPort<State> =
-        BufferedPort::open_blocking(&net, "/na/w", InputPolicy::Latest).unwrap();
-    let r: BufferedPort<State> =
-        BufferedPort::open_blocking(&net, "/na/r", InputPolicy::Fifo(1000)).unwrap();
+    let w: BufferedPort<State> = BufferedPort::open_blocking(&net, "/na/w", InputPolicy::Latest).unwrap();
+    let r: BufferedPort<State> = BufferedPort::open_blocking(&net, "/na/r", InputPolicy::Fifo(1000)).unwrap();
     w.connect_to_blocking("/na/r", Carrier::Tcp).unwrap();
     let (warm, measured) = (300, 700);
     let reader = std::thread::spawn(move || {
-        let mut s = State {
-            q: Vec::with_capacity(23),
-            dq: Vec::with_capacity(23),
-            ok: false,
-        };
+        let mut s = State { q: Vec::with_capacity(23), dq: Vec::with_capacity(23), ok: false };
         for i in 0..warm + measured {
             if i == warm {
                 count(true);
             }
-            let stamp = r
-                .read_into(&mut s, Some(Duration::from_secs(5)))
-                .unwrap()
-                .expect("message")
-                .expect("stamp");
+            let stamp = r.read_into(&mut s, Some(Duration::from_secs(5))).unwrap().expect("message").expect("stamp");
             assert_eq!(stamp.0 as f64, s.q[0]);
         }
         count(false);
         counted()
     });
-    let mut s = State {
-        q: vec![0.0; 23],
-        dq: vec![0.0; 23],
-        ok: true,
-    };
+    let mut s = State { q: vec![0.0; 23], dq: vec![0.0; 23], ok: true };
     for i in 0..warm + measured {
         if i == warm {
             count(true);
@@ -120,12 +97,6 @@ fn stamped_typed_write_and_read_into_do_not_allocate() {
     // The reader allocates nothing. The writer only grows its frame pool when more frames are
     // in flight at once than ever before: at most 64 frames (an Arc and a buffer each), never
     // one per message.
-    assert_eq!(
-        reader_allocs, 0,
-        "reader allocations over {measured} messages"
-    );
-    assert!(
-        writer_allocs <= 2 * 64,
-        "writer made {writer_allocs} allocations over {measured} messages"
-    );
+    assert_eq!(reader_allocs, 0, "reader allocations over {measured} messages");
+    assert!(writer_allocs <= 2 * 64, "writer made {writer_allocs} allocations over {measured} messages");
 }

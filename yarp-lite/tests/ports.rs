@@ -6,14 +6,12 @@ use std::time::{Duration, Instant};
 
 use yarp_lite::name::{NameClient, NameError, NameServer};
 use yarp_lite::{
-    Bottle, BufferedPort, Carrier, InputPolicy, Network, OutputPolicy, Port, PortError,
-    PortOptions, RpcClient, RpcServer,
+    Bottle, BufferedPort, Carrier, InputPolicy, Network, OutputPolicy, Port, PortError, PortOptions, RpcClient,
+    RpcServer,
 };
 
 fn server() -> (NameServer, Network) {
-    let ns = yarp_lite::runtime::handle()
-        .block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None))
-        .unwrap();
+    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
     let net = Network::with_name_server(ns.addr());
     (ns, net)
 }
@@ -25,10 +23,7 @@ fn open(net: &Network, name: &str, opts: PortOptions) -> Port {
 fn wait_until(what: &str, f: impl Fn() -> bool) {
     let t0 = Instant::now();
     while !f() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(10),
-            "timed out waiting for {what}"
-        );
+        assert!(t0.elapsed() < Duration::from_secs(10), "timed out waiting for {what}");
         std::thread::sleep(Duration::from_millis(10));
     }
 }
@@ -37,27 +32,16 @@ fn wait_until(what: &str, f: impl Fn() -> bool) {
 fn one_writer_reaches_many_readers_on_every_carrier() {
     let (_ns, net) = server();
     let w = open(&net, "/t1/w", PortOptions::default());
-    let carriers = [
-        Carrier::Tcp,
-        Carrier::FastTcp,
-        Carrier::Text,
-        Carrier::TextAck,
-    ];
-    let readers: Vec<Port> = carriers
-        .iter()
-        .enumerate()
-        .map(|(i, _)| open(&net, &format!("/t1/r{i}"), PortOptions::default()))
-        .collect();
+    let carriers = [Carrier::Tcp, Carrier::FastTcp, Carrier::Text, Carrier::TextAck];
+    let readers: Vec<Port> =
+        carriers.iter().enumerate().map(|(i, _)| open(&net, &format!("/t1/r{i}"), PortOptions::default())).collect();
     for (r, c) in readers.iter().zip(carriers) {
         w.connect_to_blocking(r.name(), c).unwrap();
     }
     let b = Bottle::from_text(r#"1 2.5 "a b" (3 4) [ok] {1 2}"#).unwrap();
     w.write(&b);
     for r in &readers {
-        let m = r
-            .read_blocking(Some(Duration::from_secs(5)))
-            .unwrap()
-            .expect("message");
+        let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("message");
         assert_eq!(m.bottle().unwrap(), b);
         assert_eq!(&*m.from, "/t1/w");
     }
@@ -66,29 +50,20 @@ fn one_writer_reaches_many_readers_on_every_carrier() {
 #[test]
 fn many_writers_into_one_reader_and_envelopes_arrive_with_their_data() {
     let (_ns, net) = server();
-    let r: BufferedPort<Vec<f64>> =
-        BufferedPort::open_blocking(&net, "/t2/r", InputPolicy::Fifo(1000)).unwrap();
-    let writers: Vec<BufferedPort<Vec<f64>>> = (0..3)
-        .map(|i| {
-            BufferedPort::open_blocking(&net, &format!("/t2/w{i}"), InputPolicy::Latest).unwrap()
-        })
-        .collect();
+    let r: BufferedPort<Vec<f64>> = BufferedPort::open_blocking(&net, "/t2/r", InputPolicy::Fifo(1000)).unwrap();
+    let writers: Vec<BufferedPort<Vec<f64>>> =
+        (0..3).map(|i| BufferedPort::open_blocking(&net, &format!("/t2/w{i}"), InputPolicy::Latest).unwrap()).collect();
     for w in &writers {
         w.connect_to_blocking("/t2/r", Carrier::Tcp).unwrap();
     }
     for k in 0..50 {
         for (i, w) in writers.iter().enumerate() {
-            w.write_stamped(&vec![i as f64, k as f64], k, 1000.0 + k as f64 * 0.001)
-                .unwrap();
+            w.write_stamped(&vec![i as f64, k as f64], k, 1000.0 + k as f64 * 0.001).unwrap();
         }
     }
     let mut v = Vec::new();
     for _ in 0..150 {
-        let stamp = r
-            .read_into(&mut v, Some(Duration::from_secs(5)))
-            .unwrap()
-            .expect("message")
-            .expect("stamp");
+        let stamp = r.read_into(&mut v, Some(Duration::from_secs(5))).unwrap().expect("message").expect("stamp");
         // the stamp was sent with exactly this data
         assert_eq!(stamp.0 as f64, v[1]);
         assert!((stamp.1 - (1000.0 + v[1] * 0.001)).abs() < 1e-9);
@@ -99,24 +74,11 @@ fn many_writers_into_one_reader_and_envelopes_arrive_with_their_data() {
 #[test]
 fn latest_policy_keeps_the_newest_and_counts_drops() {
     let (_ns, net) = server();
-    let r = open(
-        &net,
-        "/t3/r",
-        PortOptions {
-            input: InputPolicy::Latest,
-            ..Default::default()
-        },
-    );
+    let r = open(&net, "/t3/r", PortOptions { input: InputPolicy::Latest, ..Default::default() });
     let w = open(
         &net,
         "/t3/w",
-        PortOptions {
-            output: OutputPolicy {
-                capacity: 1000,
-                max_wait: Duration::from_secs(1),
-            },
-            ..Default::default()
-        },
+        PortOptions { output: OutputPolicy { capacity: 1000, max_wait: Duration::from_secs(1) }, ..Default::default() },
     );
     w.connect_to_blocking("/t3/r", Carrier::Tcp).unwrap();
     for i in 0..200 {
@@ -133,26 +95,10 @@ fn latest_policy_keeps_the_newest_and_counts_drops() {
 fn a_reader_that_stops_reading_never_blocks_the_writer() {
     let (_ns, net) = server();
     // Lossless reader that nobody reads: TCP back-pressure reaches the writer's queue.
-    let _r = open(
-        &net,
-        "/t4/r",
-        PortOptions {
-            input: InputPolicy::Lossless(10),
-            ..Default::default()
-        },
-    );
-    let w = open(
-        &net,
-        "/t4/w",
-        PortOptions {
-            output: OutputPolicy::non_blocking(16),
-            ..Default::default()
-        },
-    );
+    let _r = open(&net, "/t4/r", PortOptions { input: InputPolicy::Lossless(10), ..Default::default() });
+    let w = open(&net, "/t4/w", PortOptions { output: OutputPolicy::non_blocking(16), ..Default::default() });
     w.connect_to_blocking("/t4/r", Carrier::Tcp).unwrap();
-    let big = Bottle::new()
-        .with(yarp_lite::Value::Blob(vec![0u8; 64 * 1024]))
-        .encode();
+    let big = Bottle::new().with(yarp_lite::Value::Blob(vec![0u8; 64 * 1024])).encode();
     let mut worst = Duration::ZERO;
     for _ in 0..2000 {
         let t = Instant::now();
@@ -161,10 +107,7 @@ fn a_reader_that_stops_reading_never_blocks_the_writer() {
     }
     // A write is a queue push: bounded far below a control period (checked loosely here;
     // speed is measured in benchmarks, this guards against blocking on the socket).
-    assert!(
-        worst < Duration::from_millis(200),
-        "a write blocked for {worst:?}"
-    );
+    assert!(worst < Duration::from_millis(200), "a write blocked for {worst:?}");
     wait_until("drops counted", || w.stats().output_dropped > 0);
 }
 
@@ -181,12 +124,7 @@ fn rpc_round_trip_typed_and_inline() {
         }
     });
     let mut c = RpcClient::connect(&net, "/t5/rpc").unwrap();
-    assert_eq!(
-        c.call(&Bottle::from_text("1 2 3.5").unwrap())
-            .unwrap()
-            .to_text(),
-        "6.5"
-    );
+    assert_eq!(c.call(&Bottle::from_text("1 2 3.5").unwrap()).unwrap().to_text(), "6.5");
     let r: f64 = c.call_typed(&(1.0f64, 2.0f64)).unwrap();
     assert_eq!(r, 3.0);
 
@@ -216,10 +154,7 @@ fn rpc_to_a_silent_server_times_out() {
     let mut c = RpcClient::connect(&net, "/t7/rpc").unwrap();
     c.set_timeout(Duration::from_millis(300));
     let t = Instant::now();
-    assert!(matches!(
-        c.call(&Bottle::new().with(1)),
-        Err(PortError::Timeout(..))
-    ));
+    assert!(matches!(c.call(&Bottle::new().with(1)), Err(PortError::Timeout(..))));
     assert!(t.elapsed() < Duration::from_secs(3));
     drop(s);
 }
@@ -234,24 +169,15 @@ fn a_name_owned_by_a_live_port_is_refused_and_a_stale_one_is_cleaned() {
     }
     // The server refuses too, even for a client that does not check first.
     let nc = NameClient::new(ns.addr(), Duration::from_secs(2));
-    assert!(nc
-        .register("/t8/p", Some("tcp"), Some("127.0.0.1"), Some(1))
-        .is_err());
+    assert!(nc.register("/t8/p", Some("tcp"), Some("127.0.0.1"), Some(1)).is_err());
     // A registration whose port is dead (a crashed process) is detected and cleaned.
-    let dead = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    nc.register("/t8/ghost", Some("tcp"), Some("127.0.0.1"), Some(dead))
-        .unwrap();
+    let dead = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    nc.register("/t8/ghost", Some("tcp"), Some("127.0.0.1"), Some(dead)).unwrap();
     let removed = nc.clean().unwrap();
     assert_eq!(removed, vec!["/t8/ghost".to_string()]);
     assert!(nc.query("/t8/p").unwrap().is_some(), "live port kept");
     drop(p);
-    wait_until("unregistered on drop", || {
-        nc.query("/t8/p").unwrap().is_none()
-    });
+    wait_until("unregistered on drop", || nc.query("/t8/p").unwrap().is_none());
 }
 
 #[test]
@@ -269,24 +195,14 @@ fn name_lookups_time_out_with_a_clear_error() {
     assert!(matches!(e, NameError::Timeout { .. }), "{e}");
     assert!(t.elapsed() < Duration::from_secs(2));
     // And an address where nothing listens is "unreachable", at once.
-    let free = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
-    let e = NameClient::new(free, Duration::from_millis(300))
-        .query("/x")
-        .unwrap_err();
-    assert!(
-        e.to_string().contains("cannot reach the name server"),
-        "{e}"
-    );
+    let free = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
+    let e = NameClient::new(free, Duration::from_millis(300)).query("/x").unwrap_err();
+    assert!(e.to_string().contains("cannot reach the name server"), "{e}");
 }
 
 #[test]
 fn ports_register_again_after_a_name_server_restart() {
-    let ns = yarp_lite::runtime::handle()
-        .block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None))
-        .unwrap();
+    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
     let addr = ns.addr();
     let net = Network::with_name_server(addr);
     let p = open(&net, "/t9/p", PortOptions::default());
@@ -304,9 +220,7 @@ fn ports_register_again_after_a_name_server_restart() {
         }
     };
     let nc = NameClient::new(ns2.addr(), Duration::from_secs(1));
-    wait_until("re-registration", || {
-        nc.query("/t9/p").ok().flatten().map(|c| c.port) == Some(p.contact().port)
-    });
+    wait_until("re-registration", || nc.query("/t9/p").ok().flatten().map(|c| c.port) == Some(p.contact().port));
 }
 
 #[test]
@@ -324,10 +238,7 @@ fn a_peer_killed_mid_message_only_drops_its_own_connection() {
         s.read_exact(&mut reply).unwrap();
         let mut msg = Vec::new();
         yarp_lite::wire::encode_message(
-            &yarp_lite::wire::Command::Data {
-                reply: false,
-                envelope: None,
-            },
+            &yarp_lite::wire::Command::Data { reply: false, envelope: None },
             &Bottle::new().with(1).encode(),
             &mut msg,
         );
@@ -345,10 +256,7 @@ fn a_peer_killed_mid_message_only_drops_its_own_connection() {
     let w = open(&net, "/t10/w", PortOptions::default());
     w.connect_to_blocking("/t10/r", Carrier::Tcp).unwrap();
     w.write(&Bottle::new().with("ok"));
-    let m = r
-        .read_blocking(Some(Duration::from_secs(5)))
-        .unwrap()
-        .unwrap();
+    let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().unwrap();
     assert_eq!(m.bottle().unwrap().to_text(), "ok");
     assert_eq!(r.stats().received, 1);
 }
@@ -359,14 +267,7 @@ fn admin_protocol_connects_lists_and_disconnects() {
     let w = open(&net, "/t11/w", PortOptions::default());
     let r = open(&net, "/t11/r", PortOptions::default());
     let rt = yarp_lite::runtime::handle();
-    let msg = rt
-        .block_on(yarp_lite::port::connect(
-            &net,
-            "/t11/w",
-            "/t11/r",
-            Some(Carrier::Text),
-        ))
-        .unwrap();
+    let msg = rt.block_on(yarp_lite::port::connect(&net, "/t11/w", "/t11/r", Some(Carrier::Text))).unwrap();
     assert_eq!(msg, "Added connection from /t11/w to text://t11/r");
     let detail = rt
         .block_on(yarp_lite::port::admin_request(
@@ -375,31 +276,18 @@ fn admin_protocol_connects_lists_and_disconnects() {
             &Bottle::from_text(r#"[list] [out] "/t11/r""#).unwrap(),
         ))
         .unwrap();
-    assert_eq!(
-        detail.to_text(),
-        r#"(from "/t11/w") (to "/t11/r") (carrier text)"#
-    );
+    assert_eq!(detail.to_text(), r#"(from "/t11/w") (to "/t11/r") (carrier text)"#);
     wait_until("input seen", || r.inputs() == vec!["/t11/w".to_string()]);
-    let ver = rt
-        .block_on(yarp_lite::port::admin_request(
-            &net,
-            "/t11/r",
-            &Bottle::from_text("[ver]").unwrap(),
-        ))
-        .unwrap();
+    let ver =
+        rt.block_on(yarp_lite::port::admin_request(&net, "/t11/r", &Bottle::from_text("[ver]").unwrap())).unwrap();
     assert_eq!(ver.to_text(), "[ver] 1 2 3");
-    rt.block_on(yarp_lite::port::disconnect(&net, "/t11/w", "/t11/r"))
-        .unwrap();
+    rt.block_on(yarp_lite::port::disconnect(&net, "/t11/w", "/t11/r")).unwrap();
     assert!(w.outputs().is_empty());
-    assert!(rt
-        .block_on(yarp_lite::port::disconnect(&net, "/t11/w", "/t11/r"))
-        .is_err());
+    assert!(rt.block_on(yarp_lite::port::disconnect(&net, "/t11/w", "/t11/r")).is_err());
 }
 
 fn open_fds() -> usize {
-    std::fs::read_dir("/proc/self/fd")
-        .map(|d| d.count())
-        .unwrap_or(0)
+    std::fs::read_dir("/proc/self/fd").map(|d| d.count()).unwrap_or(0)
 }
 
 #[test]
@@ -411,9 +299,8 @@ fn a_thousand_ports_and_connections_come_and_go_without_leaking() {
     std::thread::sleep(Duration::from_millis(300));
     let before = open_fds();
     for round in 0..4 {
-        let ports: Vec<Port> = (0..250)
-            .map(|i| open(&net, &format!("/t12/p{round}_{i}"), PortOptions::default()))
-            .collect();
+        let ports: Vec<Port> =
+            (0..250).map(|i| open(&net, &format!("/t12/p{round}_{i}"), PortOptions::default())).collect();
         for p in &ports {
             p.connect_to_blocking("/t12/hub", Carrier::FastTcp).unwrap();
         }
@@ -423,20 +310,13 @@ fn a_thousand_ports_and_connections_come_and_go_without_leaking() {
     }
     wait_until("sockets closed", || open_fds() <= before + 4);
     let nc = net.client().unwrap();
-    assert_eq!(
-        nc.list(Some("/t12/p")).unwrap().len(),
-        0,
-        "every name unregistered"
-    );
+    assert_eq!(nc.list(Some("/t12/p")).unwrap().len(), 0, "every name unregistered");
 }
 
 #[test]
 fn blocking_calls_from_async_code_are_refused_not_deadlocked() {
     let (_ns, net) = server();
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     let r = rt.block_on(async { Port::open_with_blocking(&net, "/t13/p", PortOptions::default()) });
     assert!(matches!(r, Err(PortError::BlockingInAsync(_))));
 }
@@ -449,20 +329,12 @@ fn udp_streams_and_disconnects_out_of_band() {
     w.connect_to_blocking("/t14/r", Carrier::Udp).unwrap();
     wait_until("udp input", || r.inputs() == vec!["/t14/w".to_string()]);
     // A message larger than one datagram is cut and reassembled.
-    let big = Bottle::new().with(yarp_lite::Value::Blob(
-        (0..200_000u32).map(|i| i as u8).collect(),
-    ));
+    let big = Bottle::new().with(yarp_lite::Value::Blob((0..200_000u32).map(|i| i as u8).collect()));
     w.write(&Bottle::from_text("1 2.5 hello").unwrap());
     w.write(&big);
-    let m = r
-        .read_blocking(Some(Duration::from_secs(5)))
-        .unwrap()
-        .unwrap();
+    let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().unwrap();
     assert_eq!(m.bottle().unwrap().to_text(), "1 2.5 hello");
-    let m = r
-        .read_blocking(Some(Duration::from_secs(5)))
-        .unwrap()
-        .unwrap();
+    let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().unwrap();
     assert_eq!(m.bottle().unwrap(), big);
     // Disconnecting the writer tells the reader through a text connection (`~/t14/w`).
     assert!(w.disconnect_from("/t14/r"));

@@ -59,22 +59,14 @@ fn structs_are_positional_lists_with_thrift_bools() {
 fn enums_scalars_maps_and_blobs() {
     assert_eq!(to_text(&Cmd::Stop).unwrap(), "Stop");
     assert_eq!(to_text(&Cmd::Pos(3, 10.0)).unwrap(), "Pos 3 10.0");
-    for c in [
-        Cmd::Stop,
-        Cmd::Pos(3, 10.0),
-        Cmd::Gains { kp: 1.0, kd: 0.1 },
-    ] {
+    for c in [Cmd::Stop, Cmd::Pos(3, 10.0), Cmd::Gains { kp: 1.0, kd: 0.1 }] {
         assert_eq!(from_bytes::<Cmd>(&to_bytes(&c).unwrap()).unwrap(), c);
     }
     assert_eq!(to_text(&1.5f64).unwrap(), "1.5");
     assert_eq!(from_bytes::<f64>(&to_bytes(&1.5f64).unwrap()).unwrap(), 1.5);
-    let m: std::collections::BTreeMap<String, i32> =
-        [("a".to_string(), 1), ("b".to_string(), 2)].into();
+    let m: std::collections::BTreeMap<String, i32> = [("a".to_string(), 1), ("b".to_string(), 2)].into();
     assert_eq!(to_text(&m).unwrap(), "(a 1) (b 2)");
-    assert_eq!(
-        from_bytes::<std::collections::BTreeMap<String, i32>>(&to_bytes(&m).unwrap()).unwrap(),
-        m
-    );
+    assert_eq!(from_bytes::<std::collections::BTreeMap<String, i32>>(&to_bytes(&m).unwrap()).unwrap(), m);
     let blob = Blob(vec![1, 2, 255]);
     assert_eq!(to_text(&blob).unwrap(), "{1 2 255}");
     assert_eq!(from_bytes::<Blob>(&to_bytes(&blob).unwrap()).unwrap(), blob);
@@ -84,16 +76,7 @@ fn enums_scalars_maps_and_blobs() {
 fn type_errors_are_typed_and_name_what_was_wrong() {
     let b = to_bytes(&("x", 1)).unwrap();
     let e = from_bytes::<(f64, f64)>(&b).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            SerdeError::TypeMismatch {
-                expected: "a number",
-                ..
-            }
-        ),
-        "{e}"
-    );
+    assert!(matches!(e, SerdeError::TypeMismatch { expected: "a number", .. }), "{e}");
     let e = from_bytes::<(i8,)>(&to_bytes(&(1000,)).unwrap()).unwrap_err();
     assert!(matches!(e, SerdeError::OutOfRange { .. }), "{e}");
     let e = from_bytes::<(i32,)>(&to_bytes(&(1, 2)).unwrap()).unwrap_err();

@@ -144,39 +144,22 @@ enum NameCmd {
     /// Show where a port is.
     Query { port: String },
     /// Register a name: `register /name [carrier host port]`.
-    Register {
-        port: String,
-        carrier: Option<String>,
-        host: Option<String>,
-        number: Option<u16>,
-    },
+    Register { port: String, carrier: Option<String>, host: Option<String>, number: Option<u16> },
     /// Remove a registration.
     Unregister { port: String },
     /// Remove registrations whose port no longer answers (crashed processes).
     Clean,
     /// Set a property: `set /port key values...`.
-    Set {
-        port: String,
-        key: String,
-        values: Vec<String>,
-    },
+    Set { port: String, key: String, values: Vec<String> },
     /// Get a property.
     Get { port: String, key: String },
     /// Check a property value.
-    Check {
-        port: String,
-        key: String,
-        value: String,
-    },
+    Check { port: String, key: String, value: String },
 }
 
 fn main() {
-    let filter = tracing_subscriber::EnvFilter::try_from_env("YARP_LITE_LOG")
-        .unwrap_or_else(|_| "warn".into());
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .init();
+    let filter = tracing_subscriber::EnvFilter::try_from_env("YARP_LITE_LOG").unwrap_or_else(|_| "warn".into());
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
     let cli = Cli::parse();
     if let Err(e) = run(cli) {
         eprintln!("yarp-lite: {e:#}");
@@ -188,9 +171,7 @@ fn carrier(s: &str) -> Result<Carrier> {
     let c = Carrier::from_name(s)
         .ok_or_else(|| anyhow!("unknown carrier {s:?} (try tcp, fast_tcp, udp, text, text_ack)"))?;
     if !c.can_send() {
-        bail!(
-            "carrier {s} is not supported by yarp-lite yet (use tcp, fast_tcp, udp, text or text_ack)"
-        );
+        bail!("carrier {s} is not supported by yarp-lite yet (use tcp, fast_tcp, udp, text or text_ack)");
     }
     Ok(c)
 }
@@ -202,12 +183,7 @@ fn net() -> Result<Network> {
 fn run(cli: Cli) -> Result<()> {
     let rt = yarp_lite::runtime::handle();
     match cli.cmd {
-        Cmd::Server {
-            ip,
-            socket,
-            read,
-            write: _,
-        } => {
+        Cmd::Server { ip, socket, read, write: _ } => {
             let (ip, socket) = if read {
                 match NameServerConfig::load() {
                     Ok(c) => (c.host, c.port),
@@ -216,46 +192,27 @@ fn run(cli: Cli) -> Result<()> {
             } else {
                 (ip, socket)
             };
-            let addr: SocketAddr = format!("{ip}:{socket}")
-                .parse()
-                .with_context(|| format!("bad address {ip}:{socket}"))?;
+            let addr: SocketAddr =
+                format!("{ip}:{socket}").parse().with_context(|| format!("bad address {ip}:{socket}"))?;
             let ns = rt
                 .block_on(NameServer::start(addr, Some(ip.clone())))
                 .with_context(|| format!("cannot listen on {addr}"))?;
             if !read {
-                let path = NameServerConfig {
-                    host: ip.clone(),
-                    port: ns.addr().port(),
-                    mode: "yarp".into(),
-                }
-                .save()?;
+                let path = NameServerConfig { host: ip.clone(), port: ns.addr().port(), mode: "yarp".into() }.save()?;
                 eprintln!("yarp-lite: wrote {}", path.display());
             }
-            println!(
-                "yarp-lite name server running at tcp://{}:{}/",
-                ip,
-                ns.addr().port()
-            );
+            println!("yarp-lite name server running at tcp://{}:{}/", ip, ns.addr().port());
             loop {
                 std::thread::sleep(Duration::from_secs(3600));
             }
         }
         Cmd::Name { cmd } => name_cmd(cmd),
-        Cmd::Read {
-            port: name,
-            source,
-            envelope,
-            count,
-            carrier: car,
-        } => {
+        Cmd::Read { port: name, source, envelope, count, carrier: car } => {
             let net = net()?;
             let p = Port::open_with_blocking(
                 &net,
                 &name,
-                PortOptions {
-                    input: InputPolicy::Fifo(10_000),
-                    ..Default::default()
-                },
+                PortOptions { input: InputPolicy::Fifo(10_000), ..Default::default() },
             )?;
             if let Some(src) = source {
                 let msg = rt.block_on(port::connect(&net, &src, &name, Some(carrier(&car)?)))?;
@@ -282,17 +239,12 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         }
-        Cmd::Write {
-            port: name,
-            destinations,
-            carrier: car,
-        } => {
+        Cmd::Write { port: name, destinations, carrier: car } => {
             let net = net()?;
             let car = carrier(&car)?;
             let p = Port::open_with_blocking(&net, &name, PortOptions::default())?;
             for d in &destinations {
-                p.connect_to_blocking(d, car)
-                    .with_context(|| format!("cannot connect {name} to {d}"))?;
+                p.connect_to_blocking(d, car).with_context(|| format!("cannot connect {name} to {d}"))?;
             }
             let stdin = std::io::stdin();
             let mut pending = String::new();
@@ -316,11 +268,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Connect {
-            from,
-            to,
-            carrier: car,
-        } => {
+        Cmd::Connect { from, to, carrier: car } => {
             let net = net()?;
             let car = car.as_deref().map(carrier).transpose()?;
             let msg = rt.block_on(port::connect(&net, &from, &to, car))?;
@@ -352,35 +300,16 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Ping { port: name, count } => {
             let net = net()?;
-            let c = net
-                .client()
-                .unwrap()
-                .query(&name)?
-                .ok_or_else(|| anyhow!("no port named {name} is registered"))?;
+            let c = net.client().unwrap().query(&name)?.ok_or_else(|| anyhow!("no port named {name} is registered"))?;
             println!("{name} is registered at {}", c.uri());
             for _ in 0..count {
                 let t = Instant::now();
-                let r = rt.block_on(port::admin_request(
-                    &net,
-                    &name,
-                    &Bottle::new().with(yarp_lite::vocab("ver")),
-                ))?;
-                println!(
-                    "{name} answered {} in {:.3} ms",
-                    r.to_text(),
-                    t.elapsed().as_secs_f64() * 1e3
-                );
+                let r = rt.block_on(port::admin_request(&net, &name, &Bottle::new().with(yarp_lite::vocab("ver"))))?;
+                println!("{name} answered {} in {:.3} ms", r.to_text(), t.elapsed().as_secs_f64() * 1e3);
             }
             Ok(())
         }
-        Cmd::Bench {
-            mode,
-            size,
-            blob,
-            carrier: car,
-            count,
-            json,
-        } => {
+        Cmd::Bench { mode, size, blob, carrier: car, count, json } => {
             let mode = match mode.as_str() {
                 "rpc" => yarp_lite::bench::Mode::Rpc,
                 "stream" => yarp_lite::bench::Mode::Stream,
@@ -403,30 +332,16 @@ fn run(cli: Cli) -> Result<()> {
             if json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
-                println!(
-                    "{} over {}: {} messages of {} bytes",
-                    r.mode, r.carrier, r.count, r.message_bytes
-                );
+                println!("{} over {}: {} messages of {} bytes", r.mode, r.carrier, r.count, r.message_bytes);
                 if r.p50_us > 0.0 {
                     println!("  latency p50 {:.1} us, p99 {:.1} us", r.p50_us, r.p99_us);
                 }
-                println!(
-                    "  {:.0} msg/s, {:.3} GB/s, {} dropped",
-                    r.msgs_per_s,
-                    r.bytes_per_s / 1e9,
-                    r.dropped
-                );
+                println!("  {:.0} msg/s, {:.3} GB/s, {} dropped", r.msgs_per_s, r.bytes_per_s / 1e9, r.dropped);
                 if r.baseline_p50_us > 0.0 {
-                    println!(
-                        "  baseline ({}): p50 {:.1} us",
-                        r.baseline, r.baseline_p50_us
-                    );
+                    println!("  baseline ({}): p50 {:.1} us", r.baseline, r.baseline_p50_us);
                 }
                 if r.baseline_msgs_per_s > 0.0 {
-                    println!(
-                        "  baseline ({}): {:.0} msg/s",
-                        r.baseline, r.baseline_msgs_per_s
-                    );
+                    println!("  baseline ({}): {:.0} msg/s", r.baseline, r.baseline_msgs_per_s);
                 }
             }
             Ok(())
@@ -445,23 +360,12 @@ fn name_cmd(cmd: NameCmd) -> Result<()> {
             print!("{}", r.replace("\r\n", "\n"));
         }
         NameCmd::Query { port } => match nc.query(&port)? {
-            Some(c) => println!(
-                "registration name {} ip {} port {} type {}",
-                c.name, c.host, c.port, c.carrier
-            ),
+            Some(c) => println!("registration name {} ip {} port {} type {}", c.name, c.host, c.port, c.carrier),
             None => bail!("no port named {port} is registered"),
         },
-        NameCmd::Register {
-            port,
-            carrier,
-            host,
-            number,
-        } => {
+        NameCmd::Register { port, carrier, host, number } => {
             let c = nc.register(&port, carrier.as_deref(), host.as_deref(), number)?;
-            println!(
-                "registration name {} ip {} port {} type {}",
-                c.name, c.host, c.port, c.carrier
-            );
+            println!("registration name {} ip {} port {} type {}", c.name, c.host, c.port, c.carrier);
         }
         NameCmd::Unregister { port } => {
             nc.unregister(&port)?;

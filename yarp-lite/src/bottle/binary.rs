@@ -13,10 +13,7 @@ pub struct Limits {
 
 impl Default for Limits {
     fn default() -> Self {
-        Limits {
-            max_bytes: 64 << 20,
-            max_depth: 64,
-        }
+        Limits { max_bytes: 64 << 20, max_depth: 64 }
     }
 }
 
@@ -109,12 +106,7 @@ fn write_raw(v: &Value, out: &mut Vec<u8>) {
             // YARP writes a Property as a complete top-level Bottle of (key value) lists.
             let b: Bottle = d
                 .iter()
-                .map(|(k, v)| {
-                    Value::List(Bottle::from_values(vec![
-                        Value::String(k.clone()),
-                        v.clone(),
-                    ]))
-                })
+                .map(|(k, v)| Value::List(Bottle::from_values(vec![Value::String(k.clone()), v.clone()])))
                 .collect();
             encode_bottle(&b, out, true);
         }
@@ -210,9 +202,7 @@ struct Decoder<'a, 'l> {
 impl Decoder<'_, '_> {
     fn check_size(&self) -> Result<(), DecodeError> {
         if self.c.pos > self.limits.max_bytes {
-            return Err(DecodeError::TooLarge {
-                limit: self.limits.max_bytes,
-            });
+            return Err(DecodeError::TooLarge { limit: self.limits.max_bytes });
         }
         Ok(())
     }
@@ -221,9 +211,7 @@ impl Decoder<'_, '_> {
         let at = self.c.pos;
         let n = self.c.len()?;
         if n > self.limits.max_bytes {
-            return Err(DecodeError::TooLarge {
-                limit: self.limits.max_bytes,
-            });
+            return Err(DecodeError::TooLarge { limit: self.limits.max_bytes });
         }
         let _ = at;
         self.c.take(n)
@@ -270,11 +258,7 @@ impl Decoder<'_, '_> {
                             Value::Vocab(v) => v.as_string(),
                             _ => return Err(DecodeError::BadDict { at }),
                         };
-                        let val = if kv.len() == 1 {
-                            kv.items.pop().unwrap()
-                        } else {
-                            Value::List(kv)
-                        };
+                        let val = if kv.len() == 1 { kv.items.pop().unwrap() } else { Value::List(kv) };
                         d.push((key, val));
                     }
                     Value::Dict(d)
@@ -288,15 +272,10 @@ impl Decoder<'_, '_> {
 
     fn list(&mut self, spec: i32, depth: usize, at: usize) -> Result<Bottle, DecodeError> {
         if depth > self.limits.max_depth {
-            return Err(DecodeError::TooDeep {
-                limit: self.limits.max_depth,
-            });
+            return Err(DecodeError::TooDeep { limit: self.limits.max_depth });
         }
         if spec != 0 && !is_known_primitive(spec) {
-            return Err(DecodeError::UnknownTag {
-                code: tag::LIST + spec,
-                at,
-            });
+            return Err(DecodeError::UnknownTag { code: tag::LIST + spec, at });
         }
         let n = self.c.len()?;
         // Capacity bounded by what the remaining bytes could hold, never by `n` alone.
@@ -313,10 +292,7 @@ impl Decoder<'_, '_> {
 
 /// Decodes a top-level Bottle (tag, count, items) from the start of `bytes`.
 pub(crate) fn decode_bottle(bytes: &[u8], limits: &Limits) -> Result<(Bottle, usize), DecodeError> {
-    let mut d = Decoder {
-        c: Cursor::new(bytes),
-        limits,
-    };
+    let mut d = Decoder { c: Cursor::new(bytes), limits };
     let t = d.c.i32()?;
     if t & tag::LIST == 0 {
         return Err(DecodeError::NotAList { code: t });

@@ -42,8 +42,7 @@ pub mod tag {
     /// Dictionary bit; a dict is tagged `LIST | DICT`.
     pub const DICT: i32 = 512;
     /// Bits that name a primitive type.
-    pub const UNIT_MASK: i32 =
-        INT8 | INT16 | INT32 | INT64 | FLOAT32 | FLOAT64 | VOCAB32 | STRING | BLOB;
+    pub const UNIT_MASK: i32 = INT8 | INT16 | INT32 | INT64 | FLOAT32 | FLOAT64 | VOCAB32 | STRING | BLOB;
     /// Bits that name a group (list or dict).
     pub const GROUP_MASK: i32 = LIST | DICT;
 }
@@ -359,10 +358,7 @@ impl Bottle {
     pub fn decode(bytes: &[u8]) -> Result<Bottle, DecodeError> {
         let (b, n) = binary::decode_bottle(bytes, &Limits::default())?;
         if n != bytes.len() {
-            return Err(DecodeError::TrailingBytes {
-                at: n,
-                len: bytes.len(),
-            });
+            return Err(DecodeError::TrailingBytes { at: n, len: bytes.len() });
         }
         Ok(b)
     }
@@ -394,9 +390,7 @@ impl fmt::Display for Bottle {
 
 impl FromIterator<Value> for Bottle {
     fn from_iter<I: IntoIterator<Item = Value>>(iter: I) -> Self {
-        Bottle {
-            items: iter.into_iter().collect(),
-        }
+        Bottle { items: iter.into_iter().collect() }
     }
 }
 

@@ -221,8 +221,7 @@ fn parse_depth(line: &str, depth: usize) -> Result<Bottle, TextError> {
         if ch == '\\' {
             back = true;
             arg.push(ch);
-        } else if !quoted && matches!(ch, ',' | ' ' | '\t' | '\n' | '\r') && nested == 0 && alt == 0
-        {
+        } else if !quoted && matches!(ch, ',' | ' ' | '\t' | '\n' | '\r') && nested == 0 && alt == 0 {
             if !arg.is_empty() {
                 if arg == "null" {
                     out.push(Value::Vocab(Vocab::new("null")));
@@ -310,12 +309,7 @@ fn smart_value(s: &str, depth: usize) -> Result<Value, TextError> {
         }
         b'{' => {
             let inner = parse_depth(&s[1..s.len() - 1], depth + 1)?;
-            Ok(Value::Blob(
-                inner
-                    .iter()
-                    .map(|v| v.as_i64().unwrap_or(0) as u8)
-                    .collect(),
-            ))
+            Ok(Value::Blob(inner.iter().map(|v| v.as_i64().unwrap_or(0) as u8).collect()))
         }
         _ => {
             let quoted = ch == b'"';
@@ -446,10 +440,7 @@ mod tests {
         assert_eq!(format_float(1e-5), "1.0000000000000000818e-05");
         assert_eq!(format_float(0.0001), "0.000100000000000000004792");
         assert_eq!(format_float(f32::MAX as f64), "3.40282346638528859812e+38");
-        assert_eq!(
-            format_float(1.2345678901234569e23),
-            "1.23456789012345685803e+23"
-        );
+        assert_eq!(format_float(1.2345678901234569e23), "1.23456789012345685803e+23");
         assert_eq!(format_float(1e20), "100000000000000000000.0");
         assert_eq!(format_float(-1.5e-300), "-1.50000000000000012048e-300");
         assert_eq!(format_float(5e-324), "4.94065645841246544177e-324");

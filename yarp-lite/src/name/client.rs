@@ -33,10 +33,7 @@ impl Contact {
 
     /// YARP's text form, `tcp://host:port/name`.
     pub fn uri(&self) -> String {
-        format!(
-            "{}://{}:{}{}",
-            self.carrier, self.host, self.port, self.name
-        )
+        format!("{}://{}:{}{}", self.carrier, self.host, self.port, self.name)
     }
 }
 
@@ -123,41 +120,27 @@ impl NameClient {
     /// the terminating line (`*** end of message` or a `[...]` line).
     pub fn raw(&self, command: &str) -> Result<String, NameError> {
         let map_io = |e: std::io::Error| {
-            if matches!(
-                e.kind(),
-                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-            ) {
-                NameError::Timeout {
-                    addr: self.addr,
-                    timeout: self.timeout,
-                }
+            if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) {
+                NameError::Timeout { addr: self.addr, timeout: self.timeout }
             } else {
                 NameError::Io(e)
             }
         };
         let mut s = TcpStream::connect_timeout(&self.addr, self.timeout).map_err(|e| {
             if e.kind() == std::io::ErrorKind::TimedOut {
-                NameError::Timeout {
-                    addr: self.addr,
-                    timeout: self.timeout,
-                }
+                NameError::Timeout { addr: self.addr, timeout: self.timeout }
             } else {
                 NameError::Unreachable {
                     addr: self.addr,
                     source: e,
-                    conf: NameServerConfig::file_for(&NameServerConfig::namespace())
-                        .display()
-                        .to_string(),
+                    conf: NameServerConfig::file_for(&NameServerConfig::namespace()).display().to_string(),
                 }
             }
         })?;
-        s.set_read_timeout(Some(self.timeout))
-            .map_err(NameError::Io)?;
-        s.set_write_timeout(Some(self.timeout))
-            .map_err(NameError::Io)?;
+        s.set_read_timeout(Some(self.timeout)).map_err(NameError::Io)?;
+        s.set_write_timeout(Some(self.timeout)).map_err(NameError::Io)?;
         let _ = s.set_nodelay(true);
-        s.write_all(format!("NAME_SERVER {command}\r\n").as_bytes())
-            .map_err(map_io)?;
+        s.write_all(format!("NAME_SERVER {command}\r\n").as_bytes()).map_err(map_io)?;
         let deadline = std::time::Instant::now() + self.timeout;
         let mut buf = Vec::with_capacity(256);
         let mut chunk = [0u8; 4096];
@@ -167,10 +150,7 @@ impl NameClient {
                 break;
             }
             if std::time::Instant::now() > deadline {
-                return Err(NameError::Timeout {
-                    addr: self.addr,
-                    timeout: self.timeout,
-                });
+                return Err(NameError::Timeout { addr: self.addr, timeout: self.timeout });
             }
             if buf.len() > 16 << 20 {
                 return Err(NameError::BadReply("reply larger than 16 MiB".into()));
@@ -210,10 +190,7 @@ impl NameClient {
         if let Some(e) = r.lines().find(|l| l.starts_with("*** error")) {
             return Err(NameError::BadReply(e.to_string()));
         }
-        parse_registrations(&r)
-            .into_iter()
-            .next()
-            .ok_or_else(|| NameError::BadReply(r.trim().to_string()))
+        parse_registrations(&r).into_iter().next().ok_or_else(|| NameError::BadReply(r.trim().to_string()))
     }
 
     /// Registers `name` only if no live port owns it: a stale registration (its owner does not
@@ -228,10 +205,7 @@ impl NameClient {
         check_port_name(name)?;
         if let Some(c) = self.query(name)? {
             if is_alive(&c, Duration::from_millis(300)) {
-                return Err(NameError::NameInUse {
-                    name: name.to_string(),
-                    uri: c.uri(),
-                });
+                return Err(NameError::NameInUse { name: name.to_string(), uri: c.uri() });
             }
         }
         self.register(name, carrier, host, port)
@@ -253,8 +227,7 @@ impl NameClient {
 
     /// Sets a property of a registration (`set /port key v1 v2 ...`).
     pub fn set(&self, name: &str, key: &str, values: &[&str]) -> Result<(), NameError> {
-        self.raw(&format!("set {name} {key} {}", values.join(" ")))
-            .map(|_| ())
+        self.raw(&format!("set {name} {key} {}", values.join(" "))).map(|_| ())
     }
 
     /// Announces a new port (subscription bookkeeping; answered with `[ok]`).

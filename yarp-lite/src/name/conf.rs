@@ -46,9 +46,7 @@ impl NameServerConfig {
         if let Some(d) = std::env::var_os("XDG_CONFIG_HOME").filter(|s| !s.is_empty()) {
             return PathBuf::from(d).join("yarp");
         }
-        let home = std::env::var_os("HOME")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| PathBuf::from("."));
+        let home = std::env::var_os("HOME").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("."));
         home.join(".config").join("yarp")
     }
 
@@ -74,10 +72,7 @@ impl NameServerConfig {
         let name = if namespace == "/root" {
             "yarp.conf".to_string()
         } else {
-            let mut s: String = namespace
-                .chars()
-                .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-                .collect();
+            let mut s: String = namespace.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect();
             s.push_str(".conf");
             s
         };
@@ -108,11 +103,7 @@ impl NameServerConfig {
                 _ => {}
             }
         }
-        Some(NameServerConfig {
-            host: host?,
-            port: port?,
-            mode,
-        })
+        Some(NameServerConfig { host: host?, port: port?, mode })
     }
 
     /// Reads the configuration of the current namespace.
@@ -120,9 +111,7 @@ impl NameServerConfig {
         let path = Self::file_for(&Self::namespace());
         let content = match std::fs::read_to_string(&path) {
             Ok(c) => c,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                return Err(ConfError::Missing(path))
-            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(ConfError::Missing(path)),
             Err(e) => return Err(ConfError::Io(path, e)),
         };
         Self::parse(&content).ok_or(ConfError::Malformed { path, content })
@@ -134,11 +123,8 @@ impl NameServerConfig {
         if let Some(d) = path.parent() {
             std::fs::create_dir_all(d).map_err(|e| ConfError::Io(d.to_path_buf(), e))?;
         }
-        std::fs::write(
-            &path,
-            format!("{} {} {}\n", self.host, self.port, self.mode),
-        )
-        .map_err(|e| ConfError::Io(path.clone(), e))?;
+        std::fs::write(&path, format!("{} {} {}\n", self.host, self.port, self.mode))
+            .map_err(|e| ConfError::Io(path.clone(), e))?;
         Ok(path)
     }
 
@@ -159,10 +145,7 @@ mod tests {
     #[test]
     fn parses_plain_and_ini_forms() {
         let c = NameServerConfig::parse("127.0.0.1 10000 yarp\n").unwrap();
-        assert_eq!(
-            (c.host.as_str(), c.port, c.mode.as_str()),
-            ("127.0.0.1", 10000, "yarp")
-        );
+        assert_eq!((c.host.as_str(), c.port, c.mode.as_str()), ("127.0.0.1", 10000, "yarp"));
         let c = NameServerConfig::parse("[name]\nhost 10.0.0.1\nport 10001\n").unwrap();
         assert_eq!((c.host.as_str(), c.port), ("10.0.0.1", 10001));
         assert!(NameServerConfig::parse("garbage").is_none());

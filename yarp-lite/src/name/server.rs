@@ -50,19 +50,18 @@ impl NameServer {
     pub async fn start(addr: SocketAddr, host: Option<String>) -> std::io::Result<NameServer> {
         let listener = tokio::net::TcpListener::bind(addr).await?;
         let local = listener.local_addr()?;
-        let host = host.unwrap_or_else(|| {
-            if local.ip().is_unspecified() {
-                "127.0.0.1".into()
-            } else {
-                local.ip().to_string()
-            }
-        });
+        let host =
+            host.unwrap_or_else(
+                || {
+                    if local.ip().is_unspecified() {
+                        "127.0.0.1".into()
+                    } else {
+                        local.ip().to_string()
+                    }
+                },
+            );
         let inner = Arc::new(Inner {
-            state: Mutex::new(State {
-                entries: Vec::new(),
-                next_mcast: 3,
-                next_tmp: 1,
-            }),
+            state: Mutex::new(State { entries: Vec::new(), next_mcast: 3, next_tmp: 1 }),
             host: host.clone(),
             port: local.port(),
             closed: AtomicBool::new(false),
@@ -151,10 +150,7 @@ enum Answer {
 const END: &str = "*** end of message\r\n";
 
 fn reg_line(c: &Contact) -> String {
-    format!(
-        "registration name {} ip {} port {} type {}\r\n",
-        c.name, c.host, c.port, c.carrier
-    )
+    format!("registration name {} ip {} port {} type {}\r\n", c.name, c.host, c.port, c.carrier)
 }
 
 fn reg_bottle(c: &Contact) -> Bottle {
@@ -170,11 +166,7 @@ fn reg_bottle(c: &Contact) -> Bottle {
 impl Inner {
     fn execute(&self, line: &str, peer: Option<SocketAddr>) -> Answer {
         let words: Vec<String> = Bottle::from_text(line)
-            .map(|b| {
-                b.iter()
-                    .map(|v| v.as_word().unwrap_or_else(|| v.to_text()))
-                    .collect()
-            })
+            .map(|b| b.iter().map(|v| v.as_word().unwrap_or_else(|| v.to_text())).collect())
             .unwrap_or_else(|_| line.split_whitespace().map(str::to_owned).collect());
         let mut w: Vec<&str> = words.iter().map(String::as_str).collect();
         if w.first() == Some(&"NAME_SERVER") {
@@ -303,7 +295,12 @@ impl Inner {
             "route" => {
                 let from = arg(1).unwrap_or("");
                 let to = arg(2).unwrap_or("");
-                let car = st.entries.iter().find(|e| e.contact.name == to).map(|e| e.contact.carrier.clone()).unwrap_or("tcp".into());
+                let car = st
+                    .entries
+                    .iter()
+                    .find(|e| e.contact.name == to)
+                    .map(|e| e.contact.carrier.clone())
+                    .unwrap_or("tcp".into());
                 Answer::Text(format!("port {from} route {to} = {car}:/{to}\r\n{END}"))
             }
             "announce" => Answer::Text("[ok]\r\n".into()),
@@ -315,8 +312,11 @@ impl Inner {
                     .filter(|c| c.name != "/root" && c.carrier != "mcast" && c.name != "fallback")
                     .collect();
                 drop(st);
-                let dead: Vec<String> =
-                    candidates.into_iter().filter(|c| !is_alive(c, Duration::from_millis(300))).map(|c| c.name).collect();
+                let dead: Vec<String> = candidates
+                    .into_iter()
+                    .filter(|c| !is_alive(c, Duration::from_millis(300)))
+                    .map(|c| c.name)
+                    .collect();
                 let mut st = self.state.lock().unwrap();
                 st.entries.retain(|e| !dead.contains(&e.contact.name));
                 let mut s: String = dead.iter().map(|n| format!("removed {n}\r\n")).collect();
@@ -337,11 +337,7 @@ impl Inner {
 
     fn alloc_port(&self, st: &State) -> u16 {
         let mut p = self.port.saturating_add(2);
-        while st
-            .entries
-            .iter()
-            .any(|e| e.contact.port == p && e.contact.carrier != "mcast")
-        {
+        while st.entries.iter().any(|e| e.contact.port == p && e.contact.carrier != "mcast") {
             p = p.saturating_add(1);
         }
         p
@@ -364,10 +360,7 @@ impl Handler for Inner {
         c
     }
     fn on_close(&self, conn: &Arc<ConnState>) {
-        self.inputs
-            .lock()
-            .unwrap()
-            .retain(|c| !Arc::ptr_eq(c, conn));
+        self.inputs.lock().unwrap().retain(|c| !Arc::ptr_eq(c, conn));
     }
     fn on_data(
         &self,
@@ -381,11 +374,7 @@ impl Handler for Inner {
             Bottle::new().with(crate::vocab("fail")).encode_into(answer);
             return Delivery::Replied;
         };
-        let line = b
-            .iter()
-            .map(|v| v.as_word().unwrap_or_else(|| v.to_text()))
-            .collect::<Vec<_>>()
-            .join(" ");
+        let line = b.iter().map(|v| v.as_word().unwrap_or_else(|| v.to_text())).collect::<Vec<_>>().join(" ");
         // Old-style answers are raw text even on binary connections (as yarpserver does);
         // `bot` commands get proper Bottles.
         match self.execute(&line, Some(conn.info.peer)) {
@@ -402,15 +391,9 @@ impl Handler for Inner {
     fn on_admin(self: Arc<Self>, cmd: Bottle) -> BoxFuture<Bottle> {
         Box::pin(async move {
             match cmd.get(0).and_then(Value::as_word).as_deref() {
-                Some("ver") => Bottle::new()
-                    .with(crate::vocab("ver"))
-                    .with(1)
-                    .with(2)
-                    .with(3),
+                Some("ver") => Bottle::new().with(crate::vocab("ver")).with(1).with(2).with(3),
                 Some("list") => Bottle::new(),
-                _ => Bottle::new()
-                    .with(crate::vocab("fail"))
-                    .with("send [help] for list of valid commands"),
+                _ => Bottle::new().with(crate::vocab("fail")).with("send [help] for list of valid commands"),
             }
         })
     }

@@ -51,26 +51,14 @@ pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
         }
         "ver" => Bottle::new().with(vocab("ver")).with(1).with(2).with(3),
         "add" => {
-            let (car, target) = parse_target(
-                &word(&cmd, 1),
-                cmd.get(2).and_then(Value::as_word).as_deref(),
-            );
+            let (car, target) = parse_target(&word(&cmd, 1), cmd.get(2).and_then(Value::as_word).as_deref());
             let car_name = car.unwrap_or_else(|| "tcp".to_string());
             let Some(carrier) = Carrier::from_name(&car_name) else {
                 return status(-1, format!("Unknown carrier {car_name}\r\n"));
             };
             match core.add_output(&target, carrier).await {
-                Ok(()) => status(
-                    0,
-                    format!(
-                        "Added connection from {me} to {}:/{target}\r\n",
-                        carrier.name()
-                    ),
-                ),
-                Err(e) => status(
-                    -1,
-                    format!("Failure: cannot connect {me} to {target}: {e}\r\n"),
-                ),
+                Ok(()) => status(0, format!("Added connection from {me} to {}:/{target}\r\n", carrier.name())),
+                Err(e) => status(-1, format!("Failure: cannot connect {me} to {target}: {e}\r\n")),
             }
         }
         "del" => {
@@ -78,37 +66,20 @@ pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
             let out = core.remove_output(&target);
             let inp = core.remove_input(&target);
             if out || inp {
-                let (a, b) = if out {
-                    (me.clone(), target.clone())
-                } else {
-                    (target.clone(), me.clone())
-                };
+                let (a, b) = if out { (me.clone(), target.clone()) } else { (target.clone(), me.clone()) };
                 status(0, format!("Removed connection from {a} to {b}\r\n"))
             } else {
-                status(
-                    -1,
-                    format!("Could not find an incoming or outgoing connection to {target}\r\n"),
-                )
+                status(-1, format!("Could not find an incoming or outgoing connection to {target}\r\n"))
             }
         }
         "list" => {
             let dir = word(&cmd, 1);
             let which = cmd.get(2).and_then(Value::as_word);
             match (dir.as_str(), which) {
-                ("out", None) => core
-                    .outputs
-                    .lock()
-                    .unwrap()
-                    .iter()
-                    .map(|o| Value::String(o.target.clone()))
-                    .collect(),
-                ("in", None) => core
-                    .inputs
-                    .lock()
-                    .unwrap()
-                    .iter()
-                    .map(|c| Value::String(c.info.from.clone()))
-                    .collect(),
+                ("out", None) => core.outputs.lock().unwrap().iter().map(|o| Value::String(o.target.clone())).collect(),
+                ("in", None) => {
+                    core.inputs.lock().unwrap().iter().map(|c| Value::String(c.info.from.clone())).collect()
+                }
                 ("out", Some(t)) => {
                     let (_, t) = parse_target(&t, None);
                     let outs = core.outputs.lock().unwrap();
@@ -135,18 +106,14 @@ pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
                     let pid = std::process::id() as i32;
                     Bottle::new()
                         .with(Value::List(
-                            Bottle::new()
-                                .with("process")
-                                .with(Value::Dict(vec![("pid".into(), Value::Int32(pid))])),
+                            Bottle::new().with("process").with(Value::Dict(vec![("pid".into(), Value::Int32(pid))])),
                         ))
-                        .with(Value::List(Bottle::new().with("port").with(Value::Dict(
-                            vec![
-                                ("is_input".into(), true.into()),
-                                ("is_output".into(), true.into()),
-                                ("is_rpc".into(), Value::from(core.opts.rpc_server)),
-                                ("type".into(), Value::from("bottle")),
-                            ],
-                        ))))
+                        .with(Value::List(Bottle::new().with("port").with(Value::Dict(vec![
+                            ("is_input".into(), true.into()),
+                            ("is_output".into(), true.into()),
+                            ("is_rpc".into(), Value::from(core.opts.rpc_server)),
+                            ("type".into(), Value::from("bottle")),
+                        ]))))
                 } else {
                     Bottle::new()
                 }
@@ -158,18 +125,10 @@ pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
             let c = core.contact.lock().unwrap().clone();
             Bottle::new()
                 .with(format!("This is {me} at tcp://{}:{}/", c.host, c.port))
-                .with(format!(
-                    "There are {} outgoing connections",
-                    core.outputs.lock().unwrap().len()
-                ))
-                .with(format!(
-                    "There are {} incoming connections",
-                    core.inputs.lock().unwrap().len()
-                ))
+                .with(format!("There are {} outgoing connections", core.outputs.lock().unwrap().len()))
+                .with(format!("There are {} incoming connections", core.inputs.lock().unwrap().len()))
         }
-        "atch" | "dtch" => Bottle::new()
-            .with(vocab("fail"))
-            .with("port monitors are not supported by yarp-lite"),
+        "atch" | "dtch" => Bottle::new().with(vocab("fail")).with("port monitors are not supported by yarp-lite"),
         _ => fail(),
     }
 }
@@ -187,7 +146,5 @@ fn detail(from: &str, to: &str, carrier: &str) -> Bottle {
 }
 
 fn fail() -> Bottle {
-    Bottle::new()
-        .with(vocab("fail"))
-        .with("send [help] for list of valid commands")
+    Bottle::new().with(vocab("fail")).with("send [help] for list of valid commands")
 }

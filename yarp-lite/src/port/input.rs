@@ -127,11 +127,7 @@ pub(crate) trait Handler: Send + Sync + 'static {
     /// Ends the inputs from `from` (the `~/sender` command, how udp senders disconnect).
     fn remove_input(&self, _from: &str) {}
     /// A `NAME_SERVER ...` line; `None` when this endpoint is not a name server.
-    fn on_name_ser(
-        self: Arc<Self>,
-        _line: String,
-        _peer: std::net::SocketAddr,
-    ) -> Option<BoxFuture<String>> {
+    fn on_name_ser(self: Arc<Self>, _line: String, _peer: std::net::SocketAddr) -> Option<BoxFuture<String>> {
         None
     }
 }
@@ -157,9 +153,7 @@ pub(crate) async fn serve<H: Handler>(mut s: TcpStream, h: Arc<H>) {
     };
     let mut buf = Buf::new();
     let r = match carrier {
-        Carrier::Tcp | Carrier::FastTcp | Carrier::Udp => {
-            binary(s, &mut buf, carrier, peer, &h).await
-        }
+        Carrier::Tcp | Carrier::FastTcp | Carrier::Udp => binary(s, &mut buf, carrier, peer, &h).await,
         Carrier::Text | Carrier::TextAck => text(&mut s, &mut buf, carrier, peer, &h).await,
         Carrier::NameSer => name_ser(&mut s, &mut buf, &h, peer).await,
         Carrier::Http => {
@@ -169,10 +163,7 @@ pub(crate) async fn serve<H: Handler>(mut s: TcpStream, h: Arc<H>) {
             Ok(())
         }
         Carrier::Mcast => {
-            tracing::warn!(
-                ?peer,
-                "refused an mcast connection: not supported, connect with tcp or udp"
-            );
+            tracing::warn!(?peer, "refused an mcast connection: not supported, connect with tcp or udp");
             Ok(())
         }
     };
@@ -189,10 +180,7 @@ pub(crate) struct Buf {
 
 impl Buf {
     pub(crate) fn new() -> Self {
-        Buf {
-            data: Vec::with_capacity(64 * 1024),
-            start: 0,
-        }
+        Buf { data: Vec::with_capacity(64 * 1024), start: 0 }
     }
     pub(crate) fn filled(&self) -> &[u8] {
         &self.data[self.start..]
@@ -210,9 +198,7 @@ impl Buf {
         r: &mut R,
         want: usize,
     ) -> std::io::Result<bool> {
-        if self.start > 0
-            && (self.start > self.data.len() / 2 || self.data.capacity() - self.data.len() < 4096)
-        {
+        if self.start > 0 && (self.start > self.data.len() / 2 || self.data.capacity() - self.data.len() < 4096) {
             self.data.drain(..self.start);
             self.start = 0;
         }
@@ -327,11 +313,7 @@ async fn binary<H: Handler>(
             return Err(ConnError::Truncated);
         }
     };
-    let info = InputInfo {
-        from,
-        carrier,
-        peer,
-    };
+    let info = InputInfo { from, carrier, peer };
     if carrier == Carrier::Udp {
         return super::udp::serve_input(s, info, h).await;
     }
@@ -374,17 +356,8 @@ async fn binary_loop<H: Handler>(
                     } else {
                         Payload::Slice(&buf.data[data])
                     };
-                    let a = deliver(
-                        h,
-                        conn,
-                        Some(&mut *s),
-                        &mut out,
-                        reply,
-                        envelope.as_deref(),
-                        payload,
-                        &mut answer,
-                    )
-                    .await?;
+                    let a = deliver(h, conn, Some(&mut *s), &mut out, reply, envelope.as_deref(), payload, &mut answer)
+                        .await?;
                     match a {
                         Answer::Closed => return Ok(()),
                         Answer::Nothing => {}
@@ -445,11 +418,7 @@ async fn binary_loop<H: Handler>(
             },
         };
         if !more {
-            return if buf.filled().is_empty() {
-                Ok(())
-            } else {
-                Err(ConnError::Truncated)
-            };
+            return if buf.filled().is_empty() { Ok(()) } else { Err(ConnError::Truncated) };
         }
     }
 }
@@ -458,9 +427,7 @@ async fn binary_loop<H: Handler>(
 fn text_answer(kind: Answer, answer: &[u8], out: &mut Vec<u8>) {
     match kind {
         Answer::Bottle => {
-            let t = Bottle::decode(answer)
-                .map(|b| b.to_text())
-                .unwrap_or_default();
+            let t = Bottle::decode(answer).map(|b| b.to_text()).unwrap_or_default();
             out.extend_from_slice(t.as_bytes());
             out.extend_from_slice(b"\r\n");
         }
@@ -486,9 +453,9 @@ async fn read_line(
                 r = buf.fill(s, 4096) => r?,
                 _ = c.wait_closed() => return Ok(None),
             },
-            None => tokio::time::timeout(HANDSHAKE_TIMEOUT, buf.fill(s, 4096))
-                .await
-                .map_err(|_| ConnError::Truncated)??,
+            None => {
+                tokio::time::timeout(HANDSHAKE_TIMEOUT, buf.fill(s, 4096)).await.map_err(|_| ConnError::Truncated)??
+            }
         };
         if !more {
             return Ok(None);
@@ -497,11 +464,7 @@ async fn read_line(
 }
 
 /// Reads a text Bottle, which may continue over several lines.
-async fn read_text_bottle(
-    s: &mut TcpStream,
-    buf: &mut Buf,
-    limit: usize,
-) -> Result<Bottle, ConnError> {
+async fn read_text_bottle(s: &mut TcpStream, buf: &mut Buf, limit: usize) -> Result<Bottle, ConnError> {
     loop {
         if let Some((t, n)) = wire::decode_text_bottle(buf.filled(), limit)? {
             buf.consume(n);
@@ -524,13 +487,8 @@ async fn text<H: Handler>(
         return Ok(());
     };
     let from = from.trim().to_string();
-    s.write_all(format!("Welcome {from}\r\n").as_bytes())
-        .await?;
-    let conn = h.on_open(&InputInfo {
-        from,
-        carrier,
-        peer,
-    });
+    s.write_all(format!("Welcome {from}\r\n").as_bytes()).await?;
+    let conn = h.on_open(&InputInfo { from, carrier, peer });
     let r = text_loop(s, buf, carrier, h, &conn).await;
     h.on_close(&conn);
     r
@@ -584,10 +542,7 @@ async fn text_loop<H: Handler>(
                 return Ok(());
             }
             Command::Other(ref c) if c == "*" => {
-                let r = h
-                    .clone()
-                    .on_admin(Bottle::new().with(crate::vocab("desc")))
-                    .await;
+                let r = h.clone().on_admin(Bottle::new().with(crate::vocab("desc"))).await;
                 for t in r.iter().filter_map(|v| v.as_str()) {
                     out.extend_from_slice(t.as_bytes());
                     out.extend_from_slice(b"\r\n");
@@ -625,8 +580,7 @@ async fn name_ser<H: Handler>(
             s.write_all(reply.as_bytes()).await?;
         }
         None => {
-            s.write_all(b"*** error: this port is not a name server\r\n*** end of message\r\n")
-                .await?;
+            s.write_all(b"*** error: this port is not a name server\r\n*** end of message\r\n").await?;
         }
     }
     let _ = s.shutdown().await;

@@ -45,9 +45,7 @@ pub enum PortError {
     #[error("no port named {0} is registered")]
     NoSuchPort(String),
     /// The carrier cannot be used for this.
-    #[error(
-        "carrier {0} is not supported for this connection (use tcp, fast_tcp, udp, text or text_ack)"
-    )]
+    #[error("carrier {0} is not supported for this connection (use tcp, fast_tcp, udp, text or text_ack)")]
     UnsupportedCarrier(String),
     /// Timed out.
     #[error("{0} timed out after {1:?}")]
@@ -98,10 +96,7 @@ impl OutputPolicy {
     /// Never wait: a full queue drops its oldest message (the default; a control loop's
     /// write costs a queue push, whatever the readers do).
     pub const fn non_blocking(capacity: usize) -> Self {
-        OutputPolicy {
-            capacity,
-            max_wait: Duration::ZERO,
-        }
+        OutputPolicy { capacity, max_wait: Duration::ZERO }
     }
 }
 
@@ -316,10 +311,7 @@ impl Handler for Core {
         c
     }
     fn on_close(&self, conn: &Arc<ConnState>) {
-        self.inputs
-            .lock()
-            .unwrap()
-            .retain(|c| !Arc::ptr_eq(c, conn));
+        self.inputs.lock().unwrap().retain(|c| !Arc::ptr_eq(c, conn));
     }
     fn on_data(
         &self,
@@ -332,11 +324,7 @@ impl Handler for Core {
         if let Some(h) = self.handler.lock().unwrap().clone() {
             self.received.fetch_add(1, Ordering::Relaxed);
             h(data.bytes(), answer);
-            return if reply {
-                Delivery::Replied
-            } else {
-                Delivery::Done
-            };
+            return if reply { Delivery::Replied } else { Delivery::Done };
         }
         let mut q = self.queue.q.lock().unwrap();
         let cap = match self.opts.input {
@@ -405,28 +393,14 @@ impl Core {
     }
 
     /// Opens an output connection to `target` (a registered port name) with `carrier`.
-    pub(crate) async fn add_output(
-        self: &Arc<Self>,
-        target: &str,
-        carrier: Carrier,
-    ) -> Result<(), PortError> {
+    pub(crate) async fn add_output(self: &Arc<Self>, target: &str, carrier: Carrier) -> Result<(), PortError> {
         if !carrier.can_send() {
             return Err(PortError::UnsupportedCarrier(carrier.name().into()));
         }
-        if self
-            .outputs
-            .lock()
-            .unwrap()
-            .iter()
-            .any(|o| o.target == target && !o.is_closed())
-        {
+        if self.outputs.lock().unwrap().iter().any(|o| o.target == target && !o.is_closed()) {
             return Ok(());
         }
-        let contact = self
-            .net
-            .lookup(target)
-            .await?
-            .ok_or_else(|| PortError::NoSuchPort(target.to_string()))?;
+        let contact = self.net.lookup(target).await?.ok_or_else(|| PortError::NoSuchPort(target.to_string()))?;
         let out = Output::connect(self, contact, carrier).await?;
         self.outputs.lock().unwrap().push(out);
         Ok(())
@@ -463,11 +437,7 @@ impl Core {
         envelope: Option<&str>,
         payload: impl FnOnce(&mut Vec<u8>) -> Result<(), E>,
     ) -> Result<(), E> {
-        let frame = self
-            .frames
-            .lock()
-            .unwrap()
-            .encode_with(false, envelope, payload)?;
+        let frame = self.frames.lock().unwrap().encode_with(false, envelope, payload)?;
         self.written.fetch_add(1, Ordering::Relaxed);
         for o in self.outputs.lock().unwrap().iter() {
             o.push(frame.clone(), &self.opts.output);
@@ -517,9 +487,7 @@ struct NetInner {
 
 impl std::fmt::Debug for Network {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Network")
-            .field("name_server", &self.inner.client.as_ref().map(|c| c.addr()))
-            .finish()
+        f.debug_struct("Network").field("name_server", &self.inner.client.as_ref().map(|c| c.addr())).finish()
     }
 }
 
@@ -575,18 +543,12 @@ impl Network {
     pub async fn lookup(&self, name: &str) -> Result<Option<Contact>, PortError> {
         let nc = self.client_or_err()?;
         let name = name.to_string();
-        let r = crate::runtime::handle()
-            .spawn_blocking(move || nc.query(&name))
-            .await;
+        let r = crate::runtime::handle().spawn_blocking(move || nc.query(&name)).await;
         Ok(r.map_err(|e| PortError::Protocol(e.to_string()))??)
     }
 
     fn forget(&self, name: &str) {
-        self.inner
-            .ports
-            .lock()
-            .unwrap()
-            .retain(|w| w.upgrade().map(|c| c.name != name).unwrap_or(false));
+        self.inner.ports.lock().unwrap().retain(|w| w.upgrade().map(|c| c.name != name).unwrap_or(false));
     }
 
     fn track(&self, core: &Arc<Core>) {
@@ -606,13 +568,7 @@ fn reregister_loop(inner: Weak<NetInner>) {
     loop {
         let Some(net) = inner.upgrade() else { return };
         let period = net.reregister_period;
-        let ports: Vec<Arc<Core>> = net
-            .ports
-            .lock()
-            .unwrap()
-            .iter()
-            .filter_map(Weak::upgrade)
-            .collect();
+        let ports: Vec<Arc<Core>> = net.ports.lock().unwrap().iter().filter_map(Weak::upgrade).collect();
         net.ports.lock().unwrap().retain(|w| w.strong_count() > 0);
         if let Some(nc) = net.client.clone() {
             drop(net);
@@ -664,9 +620,7 @@ impl Drop for PortHandle {
 
 impl std::fmt::Debug for Port {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Port")
-            .field("name", &self.core.0.name)
-            .finish()
+        f.debug_struct("Port").field("name", &self.core.0.name).finish()
     }
 }
 
@@ -677,27 +631,13 @@ impl Port {
     }
 
     /// Opens a port: listens, registers the name (refused if a live port owns it).
-    pub async fn open_with(
-        net: &Network,
-        name: &str,
-        opts: PortOptions,
-    ) -> Result<Port, PortError> {
+    pub async fn open_with(net: &Network, name: &str, opts: PortOptions) -> Result<Port, PortError> {
         crate::name::check_port_name(name)?;
-        let listener = std::net::TcpListener::bind(opts.listen).map_err(|e| PortError::Io {
-            context: format!("listen on {}", opts.listen),
-            source: e,
-        })?;
-        listener.set_nonblocking(true).map_err(|e| PortError::Io {
-            context: "listener".into(),
-            source: e,
-        })?;
-        let local_port = listener
-            .local_addr()
-            .map_err(|e| PortError::Io {
-                context: "listener".into(),
-                source: e,
-            })?
-            .port();
+        let listener = std::net::TcpListener::bind(opts.listen)
+            .map_err(|e| PortError::Io { context: format!("listen on {}", opts.listen), source: e })?;
+        listener.set_nonblocking(true).map_err(|e| PortError::Io { context: "listener".into(), source: e })?;
+        let local_port =
+            listener.local_addr().map_err(|e| PortError::Io { context: "listener".into(), source: e })?.port();
         let nc = net.client_or_err()?;
         let n = name.to_string();
         let contact = crate::runtime::handle()
@@ -732,10 +672,8 @@ impl Port {
         let rt = crate::runtime::handle();
         let listener = {
             let _guard = rt.enter();
-            tokio::net::TcpListener::from_std(listener).map_err(|e| PortError::Io {
-                context: "listener".into(),
-                source: e,
-            })?
+            tokio::net::TcpListener::from_std(listener)
+                .map_err(|e| PortError::Io { context: "listener".into(), source: e })?
         };
         rt.spawn(async move {
             loop {
@@ -762,9 +700,7 @@ impl Port {
             }
         });
         net.track(&core);
-        Ok(Port {
-            core: Arc::new(PortHandle(core)),
-        })
+        Ok(Port { core: Arc::new(PortHandle(core)) })
     }
 
     /// Blocking [`Port::open`].
@@ -773,11 +709,7 @@ impl Port {
     }
 
     /// Blocking [`Port::open_with`].
-    pub fn open_with_blocking(
-        net: &Network,
-        name: &str,
-        opts: PortOptions,
-    ) -> Result<Port, PortError> {
+    pub fn open_with_blocking(net: &Network, name: &str, opts: PortOptions) -> Result<Port, PortError> {
         crate::runtime::block_on(Port::open_with(net, name, opts))?
     }
 
@@ -798,26 +730,12 @@ impl Port {
 
     /// Names of the ports connected to this one (inputs).
     pub fn inputs(&self) -> Vec<String> {
-        self.core
-            .0
-            .inputs
-            .lock()
-            .unwrap()
-            .iter()
-            .map(|c| c.info.from.clone())
-            .collect()
+        self.core.0.inputs.lock().unwrap().iter().map(|c| c.info.from.clone()).collect()
     }
 
     /// Names of the ports this one sends to (outputs).
     pub fn outputs(&self) -> Vec<String> {
-        self.core
-            .0
-            .outputs
-            .lock()
-            .unwrap()
-            .iter()
-            .map(|o| o.target.clone())
-            .collect()
+        self.core.0.outputs.lock().unwrap().iter().map(|o| o.target.clone()).collect()
     }
 
     /// Sends a Bottle to every output connection. Never blocks beyond the output policy.
@@ -836,9 +754,7 @@ impl Port {
         v: &T,
         envelope: Option<&str>,
     ) -> Result<(), crate::serde::SerdeError> {
-        self.core
-            .0
-            .write_with(envelope, |out| crate::serde::to_bytes_into(v, out))
+        self.core.0.write_with(envelope, |out| crate::serde::to_bytes_into(v, out))
     }
 
     /// Sends already-encoded Bottle bytes, with an optional envelope (e.g. a Stamp
@@ -960,10 +876,7 @@ impl std::fmt::Write for StampText {
 impl StampText {
     pub(crate) fn new(count: i32, time: f64) -> StampText {
         use std::fmt::Write;
-        let mut t = StampText {
-            buf: [0; 96],
-            len: 0,
-        };
+        let mut t = StampText { buf: [0; 96], len: 0 };
         let _ = write!(t, "{count} ");
         t.push_g15(time);
         t
@@ -1006,10 +919,7 @@ impl StampText {
         let _ = write!(self, "{:.14e}", x);
         let text = &self.buf[from..self.len];
         let epos = text.iter().position(|&c| c == b'e').unwrap_or(text.len());
-        let exp: i32 = std::str::from_utf8(&text[epos + 1..])
-            .ok()
-            .and_then(|e| e.parse().ok())
-            .unwrap_or(0);
+        let exp: i32 = std::str::from_utf8(&text[epos + 1..]).ok().and_then(|e| e.parse().ok()).unwrap_or(0);
         if !(-4..15).contains(&exp) {
             self.len = from + epos;
             self.strip_zeros(from);
@@ -1024,24 +934,12 @@ impl StampText {
 
 /// Connects `from` to `to` through `from`'s admin protocol, as `yarp connect` does: works for
 /// any YARP port (ours or real YARP's).
-pub async fn connect(
-    net: &Network,
-    from: &str,
-    to: &str,
-    carrier: Option<Carrier>,
-) -> Result<String, PortError> {
+pub async fn connect(net: &Network, from: &str, to: &str, carrier: Option<Carrier>) -> Result<String, PortError> {
     let target = match carrier {
         Some(c) => format!("{}:/{}", c.name(), to),
         None => to.to_string(),
     };
-    let reply = admin_request(
-        net,
-        from,
-        &Bottle::new()
-            .with(crate::vocab("add"))
-            .with(target.as_str()),
-    )
-    .await?;
+    let reply = admin_request(net, from, &Bottle::new().with(crate::vocab("add")).with(target.as_str())).await?;
     admin_result(reply)
 }
 
@@ -1052,45 +950,27 @@ pub async fn disconnect(net: &Network, from: &str, to: &str) -> Result<String, P
 }
 
 fn admin_result(reply: Bottle) -> Result<String, PortError> {
-    let msg = reply
-        .get(1)
-        .and_then(|v| v.as_str())
-        .unwrap_or("")
-        .trim_end()
-        .to_string();
+    let msg = reply.get(1).and_then(|v| v.as_str()).unwrap_or("").trim_end().to_string();
     match reply.get(0).and_then(|v| v.as_i32()) {
         Some(0) => Ok(msg),
-        _ => Err(PortError::Protocol(if msg.is_empty() {
-            reply.to_text()
-        } else {
-            msg
-        })),
+        _ => Err(PortError::Protocol(if msg.is_empty() { reply.to_text() } else { msg })),
     }
 }
 
 /// Sends one admin Bottle to a port (text_ack carrier, sender `admin`, as YARP's tools do)
 /// and returns its answer.
 pub async fn admin_request(net: &Network, port: &str, cmd: &Bottle) -> Result<Bottle, PortError> {
-    let contact = net
-        .lookup(port)
-        .await?
-        .ok_or_else(|| PortError::NoSuchPort(port.to_string()))?;
+    let contact = net.lookup(port).await?.ok_or_else(|| PortError::NoSuchPort(port.to_string()))?;
     let addr = contact.addr()?;
     let text = cmd.to_text();
     let fut = async move {
         use tokio::io::{AsyncReadExt, AsyncWriteExt};
         let mut s = tokio::net::TcpStream::connect(addr)
             .await
-            .map_err(|e| PortError::Io {
-                context: format!("connect to {port}"),
-                source: e,
-            })?;
+            .map_err(|e| PortError::Io { context: format!("connect to {port}"), source: e })?;
         s.write_all(format!("CONNACK admin\r\na\r\n{text}\r\n").as_bytes())
             .await
-            .map_err(|e| PortError::Io {
-                context: "admin write".into(),
-                source: e,
-            })?;
+            .map_err(|e| PortError::Io { context: "admin write".into(), source: e })?;
         let mut buf = Vec::new();
         let mut chunk = [0u8; 4096];
         loop {
@@ -1101,16 +981,12 @@ pub async fn admin_request(net: &Network, port: &str, cmd: &Bottle) -> Result<Bo
                 lines.next(); // Welcome admin
                 let reply: String = lines.collect::<Vec<_>>().join("\n");
                 let _ = s.write_all(b"q\r\n").await;
-                return Bottle::from_text(reply.trim())
-                    .map_err(|e| PortError::Protocol(e.to_string()));
+                return Bottle::from_text(reply.trim()).map_err(|e| PortError::Protocol(e.to_string()));
             }
             if buf.len() > 1 << 20 {
                 return Err(PortError::Protocol("admin reply too long".into()));
             }
-            let n = s.read(&mut chunk).await.map_err(|e| PortError::Io {
-                context: "admin read".into(),
-                source: e,
-            })?;
+            let n = s.read(&mut chunk).await.map_err(|e| PortError::Io { context: "admin read".into(), source: e })?;
             if n == 0 {
                 return Err(PortError::NoReply(port.to_string()));
             }

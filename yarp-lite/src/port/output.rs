@@ -47,25 +47,15 @@ impl FramePool {
         payload: impl FnOnce(&mut Vec<u8>) -> Result<(), E>,
     ) -> Result<Arc<Frame>, E> {
         // Reuse a frame that no connection holds any more (the oldest are the likeliest).
-        let free = self
-            .frames
-            .iter_mut()
-            .position(|f| Arc::get_mut(f).is_some());
+        let free = self.frames.iter_mut().position(|f| Arc::get_mut(f).is_some());
         let mut f = match free {
             Some(i) => self.frames.remove(i).unwrap(),
-            None => Arc::new(Frame {
-                binary: Vec::new(),
-                payload_at: 0,
-                reply: false,
-            }),
+            None => Arc::new(Frame { binary: Vec::new(), payload_at: 0, reply: false }),
         };
         let fm = Arc::get_mut(&mut f).expect("unique frame");
         fm.binary.clear();
-        let encoded = wire::encode_message_with(
-            &mut fm.binary,
-            |o| wire::encode_data_command(reply, envelope, o),
-            payload,
-        );
+        let encoded =
+            wire::encode_message_with(&mut fm.binary, |o| wire::encode_data_command(reply, envelope, o), payload);
         fm.payload_at = match encoded {
             Ok(at) => at,
             Err(e) => {
@@ -169,21 +159,12 @@ async fn handshake(sender: &str, contact: &Contact, carrier: Carrier) -> Result<
     let mut s = tokio::time::timeout(Duration::from_secs(3), connect)
         .await
         .map_err(|_| PortError::Timeout("connect", Duration::from_secs(3)))?
-        .map_err(|e| PortError::Io {
-            context: format!("connect to {} at {addr}", contact.name),
-            source: e,
-        })?;
+        .map_err(|e| PortError::Io { context: format!("connect to {} at {addr}", contact.name), source: e })?;
     let _ = s.set_nodelay(true);
     let mut hdr = Vec::new();
     wire::encode_header(carrier, sender, &mut hdr);
-    s.write_all(&hdr).await.map_err(|e| PortError::Io {
-        context: "handshake".into(),
-        source: e,
-    })?;
-    let io = |e| PortError::Io {
-        context: "handshake reply".into(),
-        source: e,
-    };
+    s.write_all(&hdr).await.map_err(|e| PortError::Io { context: "handshake".into(), source: e })?;
+    let io = |e| PortError::Io { context: "handshake reply".into(), source: e };
     match carrier {
         Carrier::Tcp | Carrier::FastTcp => {
             let mut r = [0u8; 8];
@@ -192,10 +173,7 @@ async fn handshake(sender: &str, contact: &Contact, carrier: Carrier) -> Result<
                 .map_err(|_| PortError::Timeout("handshake", Duration::from_secs(3)))?
                 .map_err(io)?;
             if wire::parse_ya_number(&r).is_none() {
-                return Err(PortError::Protocol(format!(
-                    "bad handshake reply {:02x?}",
-                    r
-                )));
+                return Err(PortError::Protocol(format!("bad handshake reply {:02x?}", r)));
             }
         }
         Carrier::TextAck => {
@@ -279,11 +257,7 @@ async fn run(out: Arc<Output>, mut stream: Link, mut contact: Contact, core: Wea
 
 /// Moves queued frames to datagrams until sending fails or the output closes; then tells
 /// the receiver, out of band, to drop this input.
-async fn pump_udp(
-    out: &Arc<Output>,
-    link: UdpLink,
-    contact: &Contact,
-) -> Result<(), std::io::Error> {
+async fn pump_udp(out: &Arc<Output>, link: UdpLink, contact: &Contact) -> Result<(), std::io::Error> {
     let mut scratch = Vec::with_capacity(64 * 1024);
     let mut taken: Vec<Arc<Frame>> = Vec::with_capacity(256);
     loop {
@@ -368,9 +342,7 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
                     // One atomic update: the writer adds to the same counter concurrently.
                     let _ = out
                         .in_flight
-                        .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |v| {
-                            Some(v.saturating_sub(count))
-                        });
+                        .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |v| Some(v.saturating_sub(count)));
                     acked.notify_one();
                 }
                 if have == buf.len() {
@@ -400,16 +372,9 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
             break Ok(());
         }
         if failed.load(Ordering::SeqCst) {
-            break Err(std::io::Error::new(
-                std::io::ErrorKind::ConnectionReset,
-                "peer closed",
-            ));
+            break Err(std::io::Error::new(std::io::ErrorKind::ConnectionReset, "peer closed"));
         }
-        let window = if acks {
-            WINDOW.saturating_sub(out.in_flight.load(Ordering::SeqCst))
-        } else {
-            usize::MAX
-        };
+        let window = if acks { WINDOW.saturating_sub(out.in_flight.load(Ordering::SeqCst)) } else { usize::MAX };
         {
             let mut q = out.queue.lock().unwrap();
             while taken.len() < window.min(256) {
@@ -441,9 +406,8 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
                 match out.carrier {
                     Carrier::Text | Carrier::TextAck => {
                         batch.extend_from_slice(if f.reply { b"d\r\n" } else { b"D\r\n" });
-                        let text = crate::Bottle::decode(&f.binary[f.payload_at..])
-                            .map(|b| b.to_text())
-                            .unwrap_or_default();
+                        let text =
+                            crate::Bottle::decode(&f.binary[f.payload_at..]).map(|b| b.to_text()).unwrap_or_default();
                         batch.extend_from_slice(text.as_bytes());
                         batch.extend_from_slice(b"\r\n");
                     }

@@ -37,13 +37,7 @@ fn parse_reply(buf: &[u8], limit: usize) -> Result<Option<Parsed>, PortError> {
     }
     let tag = i32::from_le_bytes([buf[0], buf[1], buf[2], buf[3]]);
     if tag & crate::bottle::tag::LIST != 0 && tag & !0x3ff == 0 {
-        match Bottle::decode_prefix(
-            buf,
-            &Limits {
-                max_bytes: limit,
-                max_depth: 64,
-            },
-        ) {
+        match Bottle::decode_prefix(buf, &Limits { max_bytes: limit, max_depth: 64 }) {
             Ok((_, n)) => {
                 if buf.len() < n + 8 {
                     return Ok(None);
@@ -54,10 +48,7 @@ fn parse_reply(buf: &[u8], limit: usize) -> Result<Option<Parsed>, PortError> {
                         &buf[n..n + 8]
                     )));
                 }
-                Ok(Some(Parsed::Reply {
-                    reply_len: n,
-                    total: n + 8,
-                }))
+                Ok(Some(Parsed::Reply { reply_len: n, total: n + 8 }))
             }
             Err(DecodeError::Incomplete) => Ok(None),
             Err(e) => Err(e.into()),
@@ -65,10 +56,7 @@ fn parse_reply(buf: &[u8], limit: usize) -> Result<Option<Parsed>, PortError> {
     } else {
         // Raw text: everything up to the ack.
         match buf.windows(8).position(|w| w == wire::ACK) {
-            Some(i) => Ok(Some(Parsed::Text {
-                text_len: i,
-                total: i + 8,
-            })),
+            Some(i) => Ok(Some(Parsed::Text { text_len: i, total: i + 8 })),
             None if buf.len() > limit => Err(PortError::Protocol("unterminated text reply".into())),
             None => Ok(None),
         }
@@ -89,9 +77,7 @@ pub struct RpcClient {
 
 impl std::fmt::Debug for RpcClient {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RpcClient")
-            .field("target", &self.target)
-            .finish()
+        f.debug_struct("RpcClient").field("target", &self.target).finish()
     }
 }
 
@@ -104,9 +90,7 @@ impl RpcClient {
     /// Like [`RpcClient::connect`], with the sender name `name`.
     pub fn connect_as(net: &Network, target: &str, name: &str) -> Result<RpcClient, PortError> {
         let nc = net.client_or_err()?;
-        let contact = nc
-            .query(target)?
-            .ok_or_else(|| PortError::NoSuchPort(target.to_string()))?;
+        let contact = nc.query(target)?.ok_or_else(|| PortError::NoSuchPort(target.to_string()))?;
         RpcClient::connect_contact(contact, name)
     }
 
@@ -142,18 +126,14 @@ impl RpcClient {
         };
         let mut s = TcpStream::connect_timeout(&addr, self.timeout).map_err(io("connect"))?;
         s.set_nodelay(true).map_err(io("nodelay"))?;
-        s.set_read_timeout(Some(self.timeout))
-            .map_err(io("timeout"))?;
+        s.set_read_timeout(Some(self.timeout)).map_err(io("timeout"))?;
         let mut hdr = Vec::new();
         wire::encode_header(Carrier::Tcp, &self.name, &mut hdr);
         s.write_all(&hdr).map_err(io("handshake"))?;
         let mut r = [0u8; 8];
         s.read_exact(&mut r).map_err(io("handshake reply"))?;
         if wire::parse_ya_number(&r).is_none() {
-            return Err(PortError::Protocol(format!(
-                "bad handshake reply {:02x?}",
-                r
-            )));
+            return Err(PortError::Protocol(format!("bad handshake reply {:02x?}", r)));
         }
         self.stream = Some(s);
         Ok(())
@@ -163,14 +143,7 @@ impl RpcClient {
     /// Allocation-free once the buffers have grown to the message size.
     pub fn call_encoded(&mut self, request: &[u8], reply: &mut Vec<u8>) -> Result<(), PortError> {
         self.req.clear();
-        wire::encode_message(
-            &Command::Data {
-                reply: true,
-                envelope: None,
-            },
-            request,
-            &mut self.req,
-        );
+        wire::encode_message(&Command::Data { reply: true, envelope: None }, request, &mut self.req);
         if self.stream.is_none() {
             self.reconnect()?;
         }
@@ -184,10 +157,7 @@ impl RpcClient {
     fn exchange(&mut self, reply: &mut Vec<u8>) -> Result<(), PortError> {
         let timeout = self.timeout;
         let s = self.stream.as_mut().expect("connected");
-        s.write_all(&self.req).map_err(|e| PortError::Io {
-            context: "rpc write".into(),
-            source: e,
-        })?;
+        s.write_all(&self.req).map_err(|e| PortError::Io { context: "rpc write".into(), source: e })?;
         self.buf.clear();
         let deadline = Instant::now() + timeout;
         let mut chunk = [0u8; 16 * 1024];
@@ -201,9 +171,7 @@ impl RpcClient {
                     }
                     Parsed::Text { text_len, .. } => {
                         let t = String::from_utf8_lossy(&self.buf[..text_len]).into_owned();
-                        Bottle::new()
-                            .with(t.trim_end().to_string())
-                            .encode_into(reply);
+                        Bottle::new().with(t.trim_end().to_string()).encode_into(reply);
                         Ok(())
                     }
                     Parsed::NoReply => Err(PortError::NoReply(self.target.clone())),
@@ -215,20 +183,10 @@ impl RpcClient {
             let n = match s.read(&mut chunk) {
                 Ok(0) => return Err(PortError::NoReply(self.target.clone())),
                 Ok(n) => n,
-                Err(e)
-                    if matches!(
-                        e.kind(),
-                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                    ) =>
-                {
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
                     return Err(PortError::Timeout("rpc call", timeout))
                 }
-                Err(e) => {
-                    return Err(PortError::Io {
-                        context: "rpc read".into(),
-                        source: e,
-                    })
-                }
+                Err(e) => return Err(PortError::Io { context: "rpc read".into(), source: e }),
             };
             self.buf.extend_from_slice(&chunk[..n]);
         }
@@ -254,10 +212,7 @@ impl RpcClient {
     }
 
     /// Async call: runs the blocking exchange off the async threads.
-    pub async fn call_async(
-        client: Arc<Mutex<RpcClient>>,
-        request: Bottle,
-    ) -> Result<Bottle, PortError> {
+    pub async fn call_async(client: Arc<Mutex<RpcClient>>, request: Bottle) -> Result<Bottle, PortError> {
         crate::runtime::handle()
             .spawn_blocking(move || client.lock().unwrap().call(&request))
             .await
@@ -285,14 +240,8 @@ pub struct RpcServer {
 impl RpcServer {
     /// Opens the server port.
     pub async fn open(net: &Network, name: &str) -> Result<RpcServer, PortError> {
-        let opts = PortOptions {
-            rpc_server: true,
-            input: super::InputPolicy::Lossless(1000),
-            ..Default::default()
-        };
-        Ok(RpcServer {
-            port: Port::open_with(net, name, opts).await?,
-        })
+        let opts = PortOptions { rpc_server: true, input: super::InputPolicy::Lossless(1000), ..Default::default() };
+        Ok(RpcServer { port: Port::open_with(net, name, opts).await? })
     }
 
     /// Blocking [`RpcServer::open`].
@@ -318,14 +267,10 @@ impl RpcServer {
     /// Answers every request inline with `f`, on the connection's own task (lowest latency).
     /// An undecodable request gets `[fail]`.
     pub fn serve(&self, f: impl Fn(&Bottle) -> Bottle + Send + Sync + 'static) {
-        self.port
-            .set_request_handler(move |req, out| match Bottle::decode(req) {
-                Ok(b) => f(&b).encode_into(out),
-                Err(e) => Bottle::new()
-                    .with(crate::vocab("fail"))
-                    .with(e.to_string())
-                    .encode_into(out),
-            });
+        self.port.set_request_handler(move |req, out| match Bottle::decode(req) {
+            Ok(b) => f(&b).encode_into(out),
+            Err(e) => Bottle::new().with(crate::vocab("fail")).with(e.to_string()).encode_into(out),
+        });
     }
 }
 
@@ -338,29 +283,12 @@ mod tests {
         let mut b = Bottle::new().with(1).encode();
         let n = b.len();
         b.extend_from_slice(&wire::ACK);
-        assert_eq!(
-            parse_reply(&b, 1 << 20).unwrap(),
-            Some(Parsed::Reply {
-                reply_len: n,
-                total: n + 8
-            })
-        );
+        assert_eq!(parse_reply(&b, 1 << 20).unwrap(), Some(Parsed::Reply { reply_len: n, total: n + 8 }));
         assert_eq!(parse_reply(&b[..n + 3], 1 << 20).unwrap(), None);
-        assert_eq!(
-            parse_reply(&wire::ACK, 1 << 20).unwrap(),
-            Some(Parsed::NoReply)
-        );
-        let mut t =
-            b"registration name /root ip 127.0.0.1 port 10000 type tcp\r\n*** end of message\r\n"
-                .to_vec();
+        assert_eq!(parse_reply(&wire::ACK, 1 << 20).unwrap(), Some(Parsed::NoReply));
+        let mut t = b"registration name /root ip 127.0.0.1 port 10000 type tcp\r\n*** end of message\r\n".to_vec();
         let tl = t.len();
         t.extend_from_slice(&wire::ACK);
-        assert_eq!(
-            parse_reply(&t, 1 << 20).unwrap(),
-            Some(Parsed::Text {
-                text_len: tl,
-                total: tl + 8
-            })
-        );
+        assert_eq!(parse_reply(&t, 1 << 20).unwrap(), Some(Parsed::Text { text_len: tl, total: tl + 8 }));
     }
 }

@@ -19,35 +19,20 @@ pub struct BufferedPort<T> {
 
 impl<T> std::fmt::Debug for BufferedPort<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("BufferedPort")
-            .field("port", &self.port)
-            .finish()
+        f.debug_struct("BufferedPort").field("port", &self.port).finish()
     }
 }
 
 impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
     /// Opens a typed port with the given input policy.
     pub async fn open(net: &Network, name: &str, input: InputPolicy) -> Result<Self, PortError> {
-        let opts = PortOptions {
-            input,
-            ..Default::default()
-        };
-        Ok(BufferedPort {
-            port: Port::open_with(net, name, opts).await?,
-            _t: PhantomData,
-        })
+        let opts = PortOptions { input, ..Default::default() };
+        Ok(BufferedPort { port: Port::open_with(net, name, opts).await?, _t: PhantomData })
     }
 
     /// Opens a typed port with full options.
-    pub async fn open_with(
-        net: &Network,
-        name: &str,
-        opts: PortOptions,
-    ) -> Result<Self, PortError> {
-        Ok(BufferedPort {
-            port: Port::open_with(net, name, opts).await?,
-            _t: PhantomData,
-        })
+    pub async fn open_with(net: &Network, name: &str, opts: PortOptions) -> Result<Self, PortError> {
+        Ok(BufferedPort { port: Port::open_with(net, name, opts).await?, _t: PhantomData })
     }
 
     /// Blocking [`BufferedPort::open`].
@@ -72,9 +57,7 @@ impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
 
     /// Sends a value with a YARP `Stamp` envelope (count, time in seconds).
     pub fn write_stamped(&self, v: &T, count: i32, time: f64) -> Result<(), PortError> {
-        Ok(self
-            .port
-            .write_typed(v, Some(super::StampText::new(count, time).as_str()))?)
+        Ok(self.port.write_typed(v, Some(super::StampText::new(count, time).as_str()))?)
     }
 
     /// Waits for the next value.
@@ -99,11 +82,7 @@ impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
 
     /// Blocking read into `place`, reusing its allocations (`Vec`s keep their capacity).
     /// Returns the stamp if there was one; `Ok(None)` on timeout leaves `place` untouched.
-    pub fn read_into(
-        &self,
-        place: &mut T,
-        timeout: Option<Duration>,
-    ) -> Result<Option<Option<(i32, f64)>>, PortError> {
+    pub fn read_into(&self, place: &mut T, timeout: Option<Duration>) -> Result<Option<Option<(i32, f64)>>, PortError> {
         match self.port.read_blocking(timeout)? {
             Some(m) => {
                 crate::serde::from_bytes_in_place(m.data(), place)?;

@@ -12,11 +12,7 @@ use crate::name::Contact;
 use crate::wire::{self, dgram};
 
 /// Receives one udp input until its sender disconnects or the port closes.
-pub(crate) async fn serve_input<H: Handler>(
-    mut tcp: TcpStream,
-    info: InputInfo,
-    h: &Arc<H>,
-) -> Result<(), ConnError> {
+pub(crate) async fn serve_input<H: Handler>(mut tcp: TcpStream, info: InputInfo, h: &Arc<H>) -> Result<(), ConnError> {
     let sock = UdpSocket::bind(("0.0.0.0", 0)).await?;
     let port = sock.local_addr()?.port();
     tcp.write_all(&wire::ya_number(port as i32)).await?;
@@ -108,23 +104,12 @@ impl UdpLink {
     pub(crate) async fn open(mut tcp: TcpStream, contact: &Contact) -> std::io::Result<UdpLink> {
         let mut r = [0u8; 8];
         tcp.read_exact(&mut r).await?;
-        let port = wire::parse_ya_number(&r)
-            .filter(|p| (1..=65535).contains(p))
-            .ok_or_else(|| {
-                std::io::Error::new(
-                    std::io::ErrorKind::InvalidData,
-                    format!("bad udp handshake reply {r:02x?}"),
-                )
-            })?;
-        let addr = contact.addr().map_err(|e| {
-            std::io::Error::new(std::io::ErrorKind::AddrNotAvailable, e.to_string())
+        let port = wire::parse_ya_number(&r).filter(|p| (1..=65535).contains(p)).ok_or_else(|| {
+            std::io::Error::new(std::io::ErrorKind::InvalidData, format!("bad udp handshake reply {r:02x?}"))
         })?;
-        let sock = UdpSocket::bind(if addr.is_ipv4() {
-            "0.0.0.0:0"
-        } else {
-            "[::]:0"
-        })
-        .await?;
+        let addr =
+            contact.addr().map_err(|e| std::io::Error::new(std::io::ErrorKind::AddrNotAvailable, e.to_string()))?;
+        let sock = UdpSocket::bind(if addr.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).await?;
         sock.connect((addr.ip(), port as u16)).await?;
         Ok(UdpLink { sock })
     }
@@ -151,8 +136,7 @@ pub(crate) async fn disconnect(contact: &Contact, sender: &str) {
     let Ok(addr) = contact.addr() else { return };
     let fut = async {
         let mut s = TcpStream::connect(addr).await?;
-        s.write_all(format!("CONNECT admin\r\n~{sender}\r\nq\r\n").as_bytes())
-            .await?;
+        s.write_all(format!("CONNECT admin\r\n~{sender}\r\nq\r\n").as_bytes()).await?;
         let mut b = [0u8; 256];
         let _ = s.read(&mut b).await; // "Welcome admin"
         Ok::<(), std::io::Error>(())

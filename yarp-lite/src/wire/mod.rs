@@ -118,10 +118,7 @@ impl Carrier {
 
     /// Binary framing (index + payload) rather than lines.
     pub fn is_binary(self) -> bool {
-        matches!(
-            self,
-            Carrier::Tcp | Carrier::FastTcp | Carrier::Udp | Carrier::Mcast
-        )
+        matches!(self, Carrier::Tcp | Carrier::FastTcp | Carrier::Udp | Carrier::Mcast)
     }
 
     /// The receiver acknowledges each message.
@@ -131,10 +128,7 @@ impl Carrier {
 
     /// Carriers this implementation can open as a sender (output).
     pub fn can_send(self) -> bool {
-        matches!(
-            self,
-            Carrier::Tcp | Carrier::FastTcp | Carrier::Text | Carrier::TextAck | Carrier::Udp
-        )
+        matches!(self, Carrier::Tcp | Carrier::FastTcp | Carrier::Text | Carrier::TextAck | Carrier::Udp)
     }
 
     /// The carrier list a YARP port advertises in its `offers`/`accepts` properties.
@@ -277,21 +271,10 @@ pub fn command_from_str(s: &str) -> Command {
         None => (s, None),
     };
     // Envelope text is cut at the first control byte, as YARP does.
-    let envelope = rest.map(|r| {
-        r.split(|c: char| (c as u32) < 0x20)
-            .next()
-            .unwrap_or("")
-            .to_string()
-    });
+    let envelope = rest.map(|r| r.split(|c: char| (c as u32) < 0x20).next().unwrap_or("").to_string());
     match head {
-        "d" => Command::Data {
-            reply: true,
-            envelope,
-        },
-        "D" => Command::Data {
-            reply: false,
-            envelope,
-        },
+        "d" => Command::Data { reply: true, envelope },
+        "D" => Command::Data { reply: false, envelope },
         "a" => Command::Admin,
         "q" => Command::Close,
         h if h.starts_with('~') && h.len() > 1 => Command::RemoveInput(h[1..].to_string()),
@@ -313,14 +296,8 @@ pub fn decode_command(p: &[u8]) -> Result<(Command, usize), WireError> {
     let n = i32::from_le_bytes([h[0], h[1], h[2], h[3]]);
     if h[5] != 0 {
         let cmd = match h[5] {
-            b'd' => Command::Data {
-                reply: true,
-                envelope: None,
-            },
-            b'D' => Command::Data {
-                reply: false,
-                envelope: None,
-            },
+            b'd' => Command::Data { reply: true, envelope: None },
+            b'D' => Command::Data { reply: false, envelope: None },
             b'a' => Command::Admin,
             b'q' => Command::Close,
             c => Command::Other((c as char).to_string()),
@@ -435,11 +412,7 @@ pub fn decode_frame(buf: &[u8], limit: usize) -> Result<Option<Frame>, WireError
         return Ok(None);
     }
     let (command, clen) = decode_command(&buf[hdr..hdr + len])?;
-    Ok(Some(Frame {
-        command,
-        consumed: hdr + len,
-        data_start: hdr + clen,
-    }))
+    Ok(Some(Frame { command, consumed: hdr + len, data_start: hdr + clen }))
 }
 
 /// Reads one text line from `buf` (dropping `\r` and `\0`, as YARP does): returns the line and
@@ -450,11 +423,7 @@ pub fn decode_line(buf: &[u8], limit: usize) -> Result<Option<(String, usize)>, 
             if i > limit {
                 return Err(WireError::LineTooLong(limit));
             }
-            let raw: Vec<u8> = buf[..i]
-                .iter()
-                .copied()
-                .filter(|&c| c != b'\r' && c != 0)
-                .collect();
+            let raw: Vec<u8> = buf[..i].iter().copied().filter(|&c| c != b'\r' && c != 0).collect();
             Ok(Some((String::from_utf8_lossy(&raw).into_owned(), i + 1)))
         }
         None if buf.len() > limit => Err(WireError::LineTooLong(limit)),
@@ -501,33 +470,12 @@ mod tests {
 
     #[test]
     fn magic_table_matches_yarp() {
-        assert_eq!(
-            Carrier::Tcp.magic(),
-            [0x59, 0x41, 0xe4, 0x1e, 0, 0, 0x52, 0x50]
-        );
-        assert_eq!(
-            Carrier::FastTcp.magic(),
-            [0x59, 0x41, 0x64, 0x1e, 0, 0, 0x52, 0x50]
-        );
-        assert_eq!(
-            Carrier::Udp.magic(),
-            [0x59, 0x41, 0x61, 0x1e, 0, 0, 0x52, 0x50]
-        );
-        assert_eq!(
-            Carrier::from_magic(&[0x59, 0x41, 0xe1, 0x1e, 0, 0, 0x52, 0x50]),
-            Some(Carrier::Udp)
-        );
-        assert_eq!(
-            Carrier::from_magic(&[0x59, 0x41, 0xe2, 0x1e, 0, 0, 0x52, 0x50]),
-            Some(Carrier::Mcast)
-        );
-        for c in [
-            Carrier::Tcp,
-            Carrier::FastTcp,
-            Carrier::Text,
-            Carrier::TextAck,
-            Carrier::NameSer,
-        ] {
+        assert_eq!(Carrier::Tcp.magic(), [0x59, 0x41, 0xe4, 0x1e, 0, 0, 0x52, 0x50]);
+        assert_eq!(Carrier::FastTcp.magic(), [0x59, 0x41, 0x64, 0x1e, 0, 0, 0x52, 0x50]);
+        assert_eq!(Carrier::Udp.magic(), [0x59, 0x41, 0x61, 0x1e, 0, 0, 0x52, 0x50]);
+        assert_eq!(Carrier::from_magic(&[0x59, 0x41, 0xe1, 0x1e, 0, 0, 0x52, 0x50]), Some(Carrier::Udp));
+        assert_eq!(Carrier::from_magic(&[0x59, 0x41, 0xe2, 0x1e, 0, 0, 0x52, 0x50]), Some(Carrier::Mcast));
+        for c in [Carrier::Tcp, Carrier::FastTcp, Carrier::Text, Carrier::TextAck, Carrier::NameSer] {
             assert_eq!(Carrier::from_magic(&c.magic()), Some(c));
         }
     }
@@ -537,8 +485,8 @@ mod tests {
         let mut out = Vec::new();
         encode_message(&Command::Close, &[], &mut out);
         let expect = [
-            0x59, 0x41, 0x0a, 0, 0, 0, 0x52, 0x50, 1, 1, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff,
-            0xff, 0x0a, 0, 0, 0, 0, 0, 0, 0, 2, 0, 0, 0, 0x7e, 0, 0, 1, 0x71, 0,
+            0x59, 0x41, 0x0a, 0, 0, 0, 0x52, 0x50, 1, 1, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x0a, 0, 0, 0,
+            0, 0, 0, 0, 2, 0, 0, 0, 0x7e, 0, 0, 1, 0x71, 0,
         ];
         assert_eq!(out, expect);
         let f = decode_frame(&out, 1 << 20).unwrap().unwrap();
@@ -548,13 +496,7 @@ mod tests {
     #[test]
     fn envelope_command_parses() {
         let (c, n) = decode_command(b"\x09\x00\x00\x00~\x00\x00\x01D 4597 0\x00").unwrap();
-        assert_eq!(
-            c,
-            Command::Data {
-                reply: false,
-                envelope: Some("4597 0".into())
-            }
-        );
+        assert_eq!(c, Command::Data { reply: false, envelope: Some("4597 0".into()) });
         assert_eq!(n, 17);
     }
 }
@@ -575,11 +517,7 @@ pub mod dgram {
             let mut c = i as u32;
             let mut k = 0;
             while k < 8 {
-                c = if c & 1 != 0 {
-                    0xEDB8_8320 ^ (c >> 1)
-                } else {
-                    c >> 1
-                };
+                c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
                 k += 1;
             }
             t[i] = c;

@@ -26,19 +26,13 @@ pub struct Stream {
 impl Stream {
     /// All bytes sent in one direction, concatenated.
     pub fn bytes(&self, d: Dir) -> Vec<u8> {
-        self.chunks
-            .iter()
-            .filter(|(x, _)| *x == d)
-            .flat_map(|(_, b)| b.clone())
-            .collect()
+        self.chunks.iter().filter(|(x, _)| *x == d).flat_map(|(_, b)| b.clone()).collect()
     }
 }
 
 /// Parses `tests/captures/<name>.hex.txt`.
 pub fn load(name: &str) -> Vec<Stream> {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/captures")
-        .join(format!("{name}.hex.txt"));
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/captures").join(format!("{name}.hex.txt"));
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut out: Vec<Stream> = Vec::new();
     for line in text.lines() {
@@ -50,24 +44,13 @@ pub fn load(name: &str) -> Vec<Stream> {
                 .and_then(|s| s.split_whitespace().next())
                 .and_then(|s| s.parse().ok())
                 .unwrap_or(0);
-            out.push(Stream {
-                title: t.to_string(),
-                server_port,
-                chunks: Vec::new(),
-            });
+            out.push(Stream { title: t.to_string(), server_port, chunks: Vec::new() });
         } else if t.starts_with('[') && (t.contains("C->S") || t.contains("S->C")) {
-            let d = if t.contains("C->S") {
-                Dir::ToServer
-            } else {
-                Dir::ToClient
-            };
+            let d = if t.contains("C->S") { Dir::ToServer } else { Dir::ToClient };
             if let Some(s) = out.last_mut() {
                 s.chunks.push((d, Vec::new()));
             }
-        } else if t.len() > 6
-            && t.as_bytes()[..4].iter().all(|c| c.is_ascii_hexdigit())
-            && t.as_bytes()[4] == b' '
-        {
+        } else if t.len() > 6 && t.as_bytes()[..4].iter().all(|c| c.is_ascii_hexdigit()) && t.as_bytes()[4] == b' ' {
             let hexpart = t[4..].split('|').next().unwrap_or("");
             if let Some((_, chunk)) = out.last_mut().and_then(|s| s.chunks.last_mut()) {
                 for b in hexpart.split_whitespace() {
