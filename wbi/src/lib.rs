@@ -14,6 +14,7 @@ pub mod dynamics;
 pub mod icub;
 pub mod interface;
 pub mod model;
+pub mod sensors;
 pub mod spatial;
 
 pub use dynamics::{Data, DynamicsError, State};

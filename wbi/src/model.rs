@@ -106,6 +106,25 @@ pub struct Frame {
     pub placement: Se3,
 }
 
+/// A six-axis F/T sensor of the model.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FtSensor {
+    /// Sensor name (also the name of its frame).
+    pub name: String,
+    /// The fixed joint it sits in.
+    pub joint: String,
+    /// Parent link of that joint.
+    pub parent_link: String,
+    /// Child link of that joint.
+    pub child_link: String,
+    /// Every link on the child side (the child link's subtree).
+    pub child_side: Vec<String>,
+    /// Frame (index into [`Model::frames`]) in which the wrench is expressed.
+    pub frame: usize,
+    /// Which wrench is measured.
+    pub direction: crate::sensors::MeasureDirection,
+}
+
 /// An immutable floating-base (or fixed-base) kinematic tree.
 #[derive(Clone, Debug)]
 pub struct Model {
@@ -116,8 +135,10 @@ pub struct Model {
     /// Kept joints, in the order they were requested: joint `k` has velocity index
     /// `base_dofs() + k`.
     pub joints: Vec<Joint>,
-    /// Every URDF link as a frame.
+    /// Every URDF link as a frame, then every joint (named after it) and every F/T sensor.
     pub frames: Vec<Frame>,
+    /// Six-axis F/T sensors declared by the URDF (`<sensor type="force_torque">`).
+    pub ft_sensors: Vec<FtSensor>,
     /// Gravity in the world frame (m/s², default (0, 0, −9.81)).
     pub gravity: V3,
     /// Whether the base floats (6 velocity DoFs) or is fixed to the world.
@@ -144,20 +165,35 @@ impl Model {
     /// Loads a URDF file.
     pub fn from_urdf_file(path: impl AsRef<Path>, opts: &ModelOptions<'_>) -> Result<Model, ModelError> {
         let p = path.as_ref();
-        let robot = urdf_rs::read_file(p)
+        let text = std::fs::read_to_string(p)
             .map_err(|e| ModelError::Urdf { path: p.display().to_string(), message: e.to_string() })?;
-        Model::from_urdf(&robot, opts)
+        Model::from_urdf_text(&text, &p.display().to_string(), opts)
     }
 
     /// Loads a URDF given as text.
     pub fn from_urdf_str(text: &str, opts: &ModelOptions<'_>) -> Result<Model, ModelError> {
-        let robot = urdf_rs::read_from_string(text)
-            .map_err(|e| ModelError::Urdf { path: "<string>".into(), message: e.to_string() })?;
-        Model::from_urdf(&robot, opts)
+        Model::from_urdf_text(text, "<string>", opts)
     }
 
-    /// Builds the model from a parsed URDF.
+    fn from_urdf_text(text: &str, path: &str, opts: &ModelOptions<'_>) -> Result<Model, ModelError> {
+        let robot = urdf_rs::read_from_string(text)
+            .map_err(|e| ModelError::Urdf { path: path.into(), message: e.to_string() })?;
+        let sensors = crate::sensors::force_torque_sensors(text)
+            .map_err(|e| ModelError::Urdf { path: path.into(), message: e.to_string() })?;
+        Model::build(&robot, &sensors, opts)
+    }
+
+    /// Builds the model from a parsed URDF (without F/T sensors: urdf-rs does not read them;
+    /// use [`Model::from_urdf_file`] or [`Model::from_urdf_str`] to get them).
     pub fn from_urdf(robot: &urdf_rs::Robot, opts: &ModelOptions<'_>) -> Result<Model, ModelError> {
+        Model::build(robot, &[], opts)
+    }
+
+    fn build(
+        robot: &urdf_rs::Robot,
+        sensors: &[crate::sensors::FtSensorSpec],
+        opts: &ModelOptions<'_>,
+    ) -> Result<Model, ModelError> {
         let links: HashMap<&str, &urdf_rs::Link> = robot.links.iter().map(|l| (l.name.as_str(), l)).collect();
         let mut children: HashMap<&str, Vec<&urdf_rs::Joint>> = HashMap::new();
         let mut has_parent: HashMap<&str, bool> = HashMap::new();
@@ -227,6 +263,8 @@ impl Model {
             v_index: None,
         }];
         let mut frames = vec![Frame { name: base.to_string(), body: 0, placement: Se3::IDENTITY }];
+        // Every joint's frame (at zero motion for kept joints), by joint name.
+        let mut joint_frames: Vec<Frame> = Vec::new();
         let mut joints: Vec<Option<Joint>> = vec![None; keep.len()];
         // Depth-first walk: (link, body it belongs to, placement of the link in that body).
         let mut stack: Vec<(&str, usize, Se3)> = vec![(base, 0, Se3::IDENTITY)];
@@ -280,6 +318,7 @@ impl Model {
                             body: nb,
                         });
                         frames.push(Frame { name: child.to_string(), body: nb, placement: Se3::IDENTITY });
+                        joint_frames.push(Frame { name: j.name.clone(), body: nb, placement: Se3::IDENTITY });
                         stack.push((child, nb, Se3::IDENTITY));
                     }
                     None => {
@@ -302,6 +341,7 @@ impl Model {
                         let inertia = link_inertia(child_link)?;
                         bodies[body].inertia = bodies[body].inertia.add(&inertia.transformed(&xc));
                         frames.push(Frame { name: child.to_string(), body, placement: xc });
+                        joint_frames.push(Frame { name: j.name.clone(), body, placement: x.compose(&origin) });
                         stack.push((child, body, xc));
                     }
                 }
@@ -310,6 +350,53 @@ impl Model {
         // Parents must precede children in `bodies` (the algorithms sweep in that order): the
         // depth-first construction guarantees it.
         let joints: Vec<Joint> = joints.into_iter().map(|j| j.expect("every kept joint was reached")).collect();
+        // Joint frames, unless a link already has the name.
+        for jf in joint_frames.iter() {
+            if !frames.iter().any(|f| f.name == jf.name) {
+                frames.push(jf.clone());
+            }
+        }
+        let mut ft_sensors = Vec::new();
+        for s in sensors {
+            let j = robot
+                .joints
+                .iter()
+                .find(|j| j.name == s.joint)
+                .ok_or_else(|| ModelError::UnknownJoint(format!("{} (parent of sensor {})", s.joint, s.name)))?;
+            let jf = joint_frames.iter().find(|f| f.name == s.joint).expect("every joint has a frame");
+            let link_frame = |l: &str| {
+                frames.iter().find(|f| f.name == l).map(|f| (f.body, f.placement)).unwrap_or((jf.body, jf.placement))
+            };
+            let (body, placement) = match s.frame {
+                crate::sensors::FtFrame::Sensor => (jf.body, jf.placement.compose(&s.origin)),
+                crate::sensors::FtFrame::Child => link_frame(&j.child.link),
+                crate::sensors::FtFrame::Parent => link_frame(&j.parent.link),
+            };
+            let frame = match frames.iter().position(|f| f.name == s.name) {
+                Some(i) => i,
+                None => {
+                    frames.push(Frame { name: s.name.clone(), body, placement });
+                    frames.len() - 1
+                }
+            };
+            let mut child_side = Vec::new();
+            let mut todo = vec![j.child.link.as_str()];
+            while let Some(l) = todo.pop() {
+                child_side.push(l.to_string());
+                if let Some(cs) = children.get(l) {
+                    todo.extend(cs.iter().map(|c| c.child.link.as_str()));
+                }
+            }
+            ft_sensors.push(FtSensor {
+                name: s.name.clone(),
+                joint: s.joint.clone(),
+                parent_link: j.parent.link.clone(),
+                child_link: j.child.link.clone(),
+                child_side,
+                frame,
+                direction: s.direction,
+            });
+        }
         let frame_index = frames.iter().enumerate().map(|(i, f)| (f.name.clone(), i)).collect();
         let joint_index = joints.iter().enumerate().map(|(i, j)| (j.name.clone(), i)).collect();
         Ok(Model {
@@ -317,6 +404,7 @@ impl Model {
             bodies,
             joints,
             frames,
+            ft_sensors,
             gravity: V3::new(0.0, 0.0, -9.81),
             floating: !opts.fixed_base,
             frame_index,

@@ -77,7 +77,10 @@ pub fn force_torque_sensors(urdf: &str) -> Result<Vec<FtSensorSpec>, SensorError
             Event::Start(ref e) | Event::Empty(ref e) => {
                 let name = String::from_utf8_lossy(e.name().as_ref()).into_owned();
                 let attr = |k: &str| -> Option<String> {
-                    e.attributes().flatten().find(|a| a.key.as_ref() == k.as_bytes()).map(|a| String::from_utf8_lossy(&a.value).into_owned())
+                    e.attributes()
+                        .flatten()
+                        .find(|a| a.key.as_ref() == k.as_bytes())
+                        .map(|a| String::from_utf8_lossy(&a.value).into_owned())
                 };
                 let top_level_sensor = name == "sensor" && path.len() == 1 && path[0] == "robot";
                 if top_level_sensor && attr("type").as_deref() == Some("force_torque") {
@@ -107,13 +110,23 @@ pub fn force_torque_sensors(urdf: &str) -> Result<Vec<FtSensorSpec>, SensorError
                             "sensor" => FtFrame::Sensor,
                             "child" => FtFrame::Child,
                             "parent" => FtFrame::Parent,
-                            other => return Err(SensorError::Bad { sensor: c.0.clone(), problem: format!("unknown frame {other:?}") }),
+                            other => {
+                                return Err(SensorError::Bad {
+                                    sensor: c.0.clone(),
+                                    problem: format!("unknown frame {other:?}"),
+                                })
+                            }
                         });
                     } else {
                         c.3 = Some(match v.as_str() {
                             "child_to_parent" => MeasureDirection::ChildToParent,
                             "parent_to_child" => MeasureDirection::ParentToChild,
-                            other => return Err(SensorError::Bad { sensor: c.0.clone(), problem: format!("unknown measure_direction {other:?}") }),
+                            other => {
+                                return Err(SensorError::Bad {
+                                    sensor: c.0.clone(),
+                                    problem: format!("unknown measure_direction {other:?}"),
+                                })
+                            }
                         });
                     }
                 }
@@ -123,7 +136,10 @@ pub fn force_torque_sensors(urdf: &str) -> Result<Vec<FtSensorSpec>, SensorError
                 let name = path.pop().unwrap_or_default();
                 if name == "sensor" && path.len() == 1 {
                     if let Some((sname, joint, frame, dir, origin)) = cur.take() {
-                        let joint = joint.ok_or_else(|| SensorError::Bad { sensor: sname.clone(), problem: "no <parent joint=...>".into() })?;
+                        let joint = joint.ok_or_else(|| SensorError::Bad {
+                            sensor: sname.clone(),
+                            problem: "no <parent joint=...>".into(),
+                        })?;
                         out.push(FtSensorSpec {
                             name: sname,
                             joint,

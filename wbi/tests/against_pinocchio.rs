@@ -224,5 +224,21 @@ fn icub_matches_pinocchio_on_random_states() {
             return;
         }
     };
-    compare(&urdf, &ICUB_JOINTS, &["l_sole", "r_sole", "root_link", "chest", "l_hand", "r_foot", "head"], 40);
+    compare(
+        &urdf,
+        &ICUB_JOINTS,
+        &[
+            "l_sole",
+            "r_sole",
+            "root_link",
+            "chest",
+            "l_hand",
+            "r_foot",
+            "head",
+            "l_leg_ft_sensor",
+            "r_foot_ft_sensor",
+            "l_arm_ft_sensor",
+        ],
+        40,
+    );
 }
