@@ -34,14 +34,6 @@ pub enum ModelError {
     /// The base link is missing.
     #[error("base link {0:?} is not in the URDF")]
     UnknownLink(String),
-    /// The base is not the URDF's root link.
-    #[error("base link {base:?} is not the URDF root ({root:?}); re-rooting the tree is not supported yet")]
-    NotRoot {
-        /// Requested base.
-        base: String,
-        /// The root.
-        root: String,
-    },
     /// A joint was listed twice.
     #[error("joint {0:?} is listed twice")]
     DuplicateJoint(String),
@@ -135,7 +127,8 @@ pub struct Model {
     /// Kept joints, in the order they were requested: joint `k` has velocity index
     /// `base_dofs() + k`.
     pub joints: Vec<Joint>,
-    /// Every URDF link as a frame, then every joint (named after it) and every F/T sensor.
+    /// Every URDF link as a frame, then every joint (named after it: its URDF child link's
+    /// frame) and every F/T sensor.
     pub frames: Vec<Frame>,
     /// Six-axis F/T sensors declared by the URDF (`<sensor type="force_torque">`).
     pub ft_sensors: Vec<FtSensor>,
@@ -211,9 +204,6 @@ impl Model {
         if !links.contains_key(base) {
             return Err(ModelError::UnknownLink(base.to_string()));
         }
-        if base != root {
-            return Err(ModelError::NotRoot { base: base.to_string(), root });
-        }
         let movable = |j: &urdf_rs::Joint| {
             matches!(
                 j.joint_type,
@@ -266,16 +256,27 @@ impl Model {
         // Every joint's frame (at zero motion for kept joints), by joint name.
         let mut joint_frames: Vec<Frame> = Vec::new();
         let mut joints: Vec<Option<Joint>> = vec![None; keep.len()];
+        // Every joint seen from both of its links: from the parent it is walked forward, from the
+        // child (when the base is not the URDF root) backward.
+        let mut adjacent: HashMap<&str, Vec<(&urdf_rs::Joint, bool)>> = HashMap::new();
+        for j in &robot.joints {
+            adjacent.entry(j.parent.link.as_str()).or_default().push((j, true));
+            adjacent.entry(j.child.link.as_str()).or_default().push((j, false));
+        }
+        let mut walked: std::collections::HashSet<&str> = std::collections::HashSet::new();
         // Depth-first walk: (link, body it belongs to, placement of the link in that body).
         let mut stack: Vec<(&str, usize, Se3)> = vec![(base, 0, Se3::IDENTITY)];
         while let Some((link, body, x)) = stack.pop() {
-            let Some(js) = children.get(link) else {
+            let Some(js) = adjacent.get(link) else {
                 continue;
             };
-            for j in js.iter().rev() {
+            for &(j, forward) in js.iter().rev() {
+                if !walked.insert(j.name.as_str()) {
+                    continue;
+                }
                 let origin = Se3::from_xyz_rpy(j.origin.xyz.0, j.origin.rpy.0);
-                let child = j.child.link.as_str();
-                let child_link = links.get(child).ok_or_else(|| ModelError::UnknownLink(child.to_string()))?;
+                let next = if forward { j.child.link.as_str() } else { j.parent.link.as_str() };
+                let next_link = links.get(next).ok_or_else(|| ModelError::UnknownLink(next.to_string()))?;
                 let axis = {
                     let a = V3::new(j.axis.xyz.0[0], j.axis.xyz.0[1], j.axis.xyz.0[2]);
                     if movable(j) && (a.norm() <= 1e-12 || !a.norm().is_finite()) {
@@ -289,13 +290,22 @@ impl Model {
                 };
                 match keep_index.get(j.name.as_str()) {
                     Some(&k) => {
+                        // Forward: the body frame is the child link's, placed at the joint origin.
+                        // Backward: the URDF child is the current link, child = Jp·motion(q), so the
+                        // new body frame Jp sits at the current link's frame and moves by
+                        // motion(q)⁻¹ (the axis reversed); the URDF parent is at origin⁻¹ in it.
+                        let (placement, body_axis, next_in_body) = if forward {
+                            (x.compose(&origin), axis, Se3::IDENTITY)
+                        } else {
+                            (x, -axis, origin.inverse())
+                        };
                         let nb = bodies.len();
                         bodies.push(Body {
-                            name: child.to_string(),
+                            name: next.to_string(),
                             parent: Some(body),
                             joint: Some(k),
-                            placement: x.compose(&origin),
-                            inertia: link_inertia(child_link)?,
+                            placement,
+                            inertia: link_inertia(next_link)?.transformed(&next_in_body),
                             v_index: Some(base_dofs + k),
                         });
                         let kind = if j.joint_type == urdf_rs::JointType::Prismatic {
@@ -311,15 +321,22 @@ impl Model {
                         joints[k] = Some(Joint {
                             name: j.name.clone(),
                             kind,
-                            axis,
+                            axis: body_axis,
                             limits,
                             velocity_limit: j.limit.velocity,
                             effort_limit: j.limit.effort,
                             body: nb,
                         });
-                        frames.push(Frame { name: child.to_string(), body: nb, placement: Se3::IDENTITY });
-                        joint_frames.push(Frame { name: j.name.clone(), body: nb, placement: Se3::IDENTITY });
-                        stack.push((child, nb, Se3::IDENTITY));
+                        frames.push(Frame { name: next.to_string(), body: nb, placement: next_in_body });
+                        // The joint's frame is its URDF child link's: the new body's for forward joints, the
+                        // current link for backward ones.
+                        let jf = if forward {
+                            Frame { name: j.name.clone(), body: nb, placement: Se3::IDENTITY }
+                        } else {
+                            Frame { name: j.name.clone(), body, placement: x }
+                        };
+                        joint_frames.push(jf);
+                        stack.push((next, nb, next_in_body));
                     }
                     None => {
                         // Fixed, or locked at its given position: merged into this body.
@@ -337,12 +354,18 @@ impl Model {
                                 })
                             }
                         };
-                        let xc = x.compose(&origin).compose(&motion);
-                        let inertia = link_inertia(child_link)?;
+                        // The joint's frame is its URDF child link's (the current link when walking backward).
+                        let (xc, joint_frame) = if forward {
+                            let xc = x.compose(&origin).compose(&motion);
+                            (xc, xc)
+                        } else {
+                            (x.compose(&motion.inverse()).compose(&origin.inverse()), x)
+                        };
+                        let inertia = link_inertia(next_link)?;
                         bodies[body].inertia = bodies[body].inertia.add(&inertia.transformed(&xc));
-                        frames.push(Frame { name: child.to_string(), body, placement: xc });
-                        joint_frames.push(Frame { name: j.name.clone(), body, placement: x.compose(&origin) });
-                        stack.push((child, body, xc));
+                        frames.push(Frame { name: next.to_string(), body, placement: xc });
+                        joint_frames.push(Frame { name: j.name.clone(), body, placement: joint_frame });
+                        stack.push((next, body, xc));
                     }
                 }
             }

@@ -62,6 +62,9 @@ fn numbers(s: &str) -> Option<[f64; 3]> {
     (v.len() == 3).then(|| [v[0], v[1], v[2]])
 }
 
+/// A sensor element being read: name, parent joint, frame, direction, origin.
+type Partial = (String, Option<String>, Option<FtFrame>, Option<MeasureDirection>, Se3);
+
 /// Reads the force/torque sensors declared directly under `<robot>` (those inside
 /// `<gazebo>` are simulator plug-in configuration and are skipped).
 pub fn force_torque_sensors(urdf: &str) -> Result<Vec<FtSensorSpec>, SensorError> {
@@ -69,7 +72,7 @@ pub fn force_torque_sensors(urdf: &str) -> Result<Vec<FtSensorSpec>, SensorError
     let mut out = Vec::new();
     // Element path from the root, to know where we are.
     let mut path: Vec<String> = Vec::new();
-    let mut cur: Option<(String, Option<String>, Option<FtFrame>, Option<MeasureDirection>, Se3)> = None;
+    let mut cur: Option<Partial> = None;
     let mut text_target: Option<String> = None;
     loop {
         let ev = r.read_event().map_err(|e| SensorError::Xml(e.to_string()))?;

@@ -277,3 +277,62 @@ fn bad_input_gives_typed_errors() {
     ));
     assert_eq!(dynamics::frame_pose(&m, &d, 999), Err(DynamicsError::NoFrame(999)));
 }
+
+/// The same robot with its floating base at another link (the tree re-rooted there) is the
+/// same mechanical system: placed so that the links coincide, every frame pose and the CoM
+/// agree, and the same motion has the same kinetic energy.
+#[test]
+fn a_base_at_another_link_describes_the_same_robot() {
+    let mut cases: Vec<(String, Vec<&str>, &str)> =
+        vec![(SMALL.to_string(), vec!["j1", "j2", "j3"], "sole"), (SMALL.to_string(), vec!["j1", "j2", "j3"], "l2")];
+    if let Ok(p) = wbi::icub::find_model(None, "iCubGazeboV2_5") {
+        cases.push((std::fs::read_to_string(p).unwrap(), ICUB.to_vec(), "l_sole"));
+    }
+    for (urdf, joints, new_base) in cases {
+        let a = Model::from_urdf_str(&urdf, &ModelOptions { joints: Some(&joints), ..Default::default() }).unwrap();
+        let b = Model::from_urdf_str(
+            &urdf,
+            &ModelOptions { base: Some(new_base), joints: Some(&joints), ..Default::default() },
+        )
+        .unwrap();
+        assert!((a.total_mass() - b.total_mass()).abs() < 1e-12);
+        let (mut da, mut db) = (Data::new(&a), Data::new(&b));
+        let mut r = Lcg(8);
+        for _ in 0..5 {
+            let sa = random_state(&a, &mut r);
+            dynamics::forward_kinematics(&a, &mut da, &sa).unwrap();
+            let fb = a.frame(new_base).unwrap();
+            let base_pose = dynamics::frame_pose(&a, &da, fb).unwrap();
+            // the same motion: the new base moves as that frame does
+            dynamics::frame_jacobian(&a, &mut da, &sa, fb).unwrap();
+            let vb = &da.jacobian * &sa.nu;
+            let mut nu = DVector::zeros(b.nv());
+            for k in 0..6 {
+                nu[k] = vb[k];
+            }
+            for k in 0..b.n_joints() {
+                nu[6 + k] = sa.nu[6 + k];
+            }
+            let sb = State { base: base_pose, joint_pos: sa.joint_pos.clone(), nu };
+            dynamics::forward_kinematics(&b, &mut db, &sb).unwrap();
+            for f in &a.frames {
+                let pa = dynamics::frame_pose(&a, &da, a.frame(&f.name).unwrap()).unwrap();
+                let pb = dynamics::frame_pose(&b, &db, b.frame(&f.name).unwrap()).unwrap();
+                assert!(
+                    (pa.pos - pb.pos).amax() < 1e-12 && (pa.rot - pb.rot).amax() < 1e-12,
+                    "{new_base}: frame {}",
+                    f.name
+                );
+            }
+            dynamics::com_and_jacobian(&a, &mut da, &sa).unwrap();
+            dynamics::com_and_jacobian(&b, &mut db, &sb).unwrap();
+            assert!((da.com - db.com).amax() < 1e-12, "{new_base}: CoM");
+            dynamics::crba(&a, &mut da, &sa).unwrap();
+            dynamics::crba(&b, &mut db, &sb).unwrap();
+            let ka = 0.5 * sa.nu.dot(&(&da.mass_matrix * &sa.nu));
+            let kb = 0.5 * sb.nu.dot(&(&db.mass_matrix * &sb.nu));
+            assert!((ka - kb).abs() < 1e-10 * ka, "{new_base}: kinetic energy {ka} vs {kb}");
+            assert!(db.mass_matrix.clone().cholesky().is_some());
+        }
+    }
+}
