@@ -1,0 +1,62 @@
+#!/usr/bin/env python3
+"""Pinocchio (PyPI `pin`) per-call medians on the same 23-DoF floating-base iCub, for the
+same-run baseline of docs/benchmarks.md. Python adds about 0.5 µs per call (shared/design).
+Prints one JSON object name -> µs.   python3 wbi/benches/pinocchio_timings.py"""
+import json, time
+import numpy as np
+import pinocchio as pin
+import icub_models
+
+JOINTS = ["torso_pitch", "torso_roll", "torso_yaw", "l_shoulder_pitch", "l_shoulder_roll", "l_shoulder_yaw", "l_elbow",
+          "r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow", "l_hip_pitch", "l_hip_roll", "l_hip_yaw",
+          "l_knee", "l_ankle_pitch", "l_ankle_roll", "r_hip_pitch", "r_hip_roll", "r_hip_yaw", "r_knee", "r_ankle_pitch",
+          "r_ankle_roll"]
+full = pin.buildModelFromUrdf(icub_models.get_model_file("iCubGazeboV2_5"), pin.JointModelFreeFlyer())
+lock = [j for j in range(1, full.njoints) if full.names[j] not in JOINTS and full.joints[j].nv == 1]
+m = pin.buildReducedModel(full, lock, pin.neutral(full))
+d = m.createData()
+q = pin.randomConfiguration(m, -np.ones(m.nq), np.ones(m.nq)) if False else pin.neutral(m)
+q[7:] = np.linspace(-1, 1, m.nq - 7)
+v = np.linspace(-0.5, 0.5, m.nv)
+a = np.linspace(0, 0.3, m.nv)
+tau = pin.rnea(m, d, q, v, a)
+fid = m.getFrameId("l_sole")
+
+
+def med(f, n=20000):
+    for _ in range(2000):
+        f()
+    batches = []
+    for _ in range(21):
+        t = time.perf_counter()
+        for _ in range(n // 20):
+            f()
+        batches.append((time.perf_counter() - t) * 1e6 / (n // 20))
+    return sorted(batches)[len(batches) // 2]
+
+
+def fk_all():
+    pin.forwardKinematics(m, d, q)
+    pin.updateFramePlacements(m, d)
+
+
+def jac():
+    pin.computeFrameJacobian(m, d, q, fid, pin.LOCAL_WORLD_ALIGNED)
+
+
+def com_j():
+    pin.centerOfMass(m, d, q)
+    pin.jacobianCenterOfMass(m, d, q)
+
+
+pin.forwardKinematics(m, d, q)
+out = {
+    "rnea": med(lambda: pin.rnea(m, d, q, v, a)),
+    "crba": med(lambda: pin.crba(m, d, q)),
+    "fk_all": med(fk_all),
+    "jacobian": med(jac),
+    "com_jacobian": med(com_j),
+    "cmm": med(lambda: pin.computeCentroidalMap(m, d, q)),
+    "aba": med(lambda: pin.aba(m, d, q, v, tau)),
+}
+print(json.dumps(out))
