@@ -1,1 +1,19 @@
-//! `devices`: see the milestone issue in ROADMAP; this crate is filled in by a later milestone.
+//! # devices: device interfaces and drivers
+//!
+//! The local interfaces of robot devices ([`interfaces`]), modelled on YARP's device
+//! interfaces but with typed errors ([`DeviceError`]) and checked slice lengths; a
+//! [`Registry`] that creates devices by driver name from a serde configuration; and
+//! `fake_motion_control`, an ideal n-axis device ([`fake::FakeMotionControl`]).
+//!
+//! The network servers and remote clients (YARP's `controlBoard_nws_yarp` /
+//! `remote_controlboard` layout) come with milestone M4.
+#![warn(missing_docs)]
+
+pub mod error;
+pub mod fake;
+pub mod interfaces;
+pub mod registry;
+
+pub use error::{DeviceError, Result};
+pub use interfaces::{ControlMode, Stamp};
+pub use registry::{Device, DeviceConfig, Registry};

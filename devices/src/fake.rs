@@ -1,0 +1,390 @@
+//! `fake_motion_control`: an n-axis device that tracks its references ideally, as YARP's
+//! `fakeMotionControl` does. For tests, examples and wiring without a robot.
+
+use serde::Deserialize;
+
+use crate::error::{DeviceError, Result};
+use crate::interfaces::*;
+use crate::registry::{Device, DeviceConfig};
+
+/// Parameters of `fake_motion_control`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FakeParams {
+    /// Axis names (their number is the number of axes).
+    pub axes: Vec<String>,
+    /// Position limits per axis (default ±π).
+    #[serde(default)]
+    pub limits: Option<Vec<(f64, f64)>>,
+    /// Torque limit per axis (default 50 N m).
+    #[serde(default)]
+    pub max_torque: Option<f64>,
+}
+
+/// The fake device.
+#[derive(Clone, Debug)]
+pub struct FakeMotionControl {
+    names: Vec<String>,
+    pos: Vec<f64>,
+    vel: Vec<f64>,
+    acc: Vec<f64>,
+    modes: Vec<ControlMode>,
+    target: Vec<f64>,
+    ref_speed: Vec<f64>,
+    ref_vel: Vec<f64>,
+    ref_torque: Vec<f64>,
+    limits: Vec<(f64, f64)>,
+    max_torque: f64,
+    pids: Vec<[Pid; 3]>,
+    motors: Vec<MotorParams>,
+    stamp: Stamp,
+}
+
+impl FakeMotionControl {
+    /// Creates the device.
+    pub fn new(p: FakeParams) -> Result<FakeMotionControl> {
+        let n = p.axes.len();
+        if n == 0 {
+            return Err(DeviceError::Config("axes is empty".into()));
+        }
+        let limits = p.limits.unwrap_or_else(|| vec![(-std::f64::consts::PI, std::f64::consts::PI); n]);
+        check_axes("limits", limits.len(), n)?;
+        for (a, (lo, hi)) in limits.iter().enumerate() {
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(DeviceError::Config(format!("limits of axis {a} are not an interval: [{lo}, {hi}]")));
+            }
+        }
+        let max_torque = p.max_torque.unwrap_or(50.0);
+        if !(max_torque.is_finite() && max_torque > 0.0) {
+            return Err(DeviceError::Config(format!("max_torque = {max_torque} must be positive")));
+        }
+        Ok(FakeMotionControl {
+            names: p.axes,
+            pos: vec![0.0; n],
+            vel: vec![0.0; n],
+            acc: vec![0.0; n],
+            modes: vec![ControlMode::Position; n],
+            target: vec![0.0; n],
+            ref_speed: vec![1.0; n],
+            ref_vel: vec![0.0; n],
+            ref_torque: vec![0.0; n],
+            limits,
+            max_torque,
+            pids: vec![[Pid::default(); 3]; n],
+            motors: vec![MotorParams::default(); n],
+            stamp: Stamp::default(),
+        })
+    }
+
+    /// The registry factory.
+    pub fn factory(c: &DeviceConfig) -> Result<Box<dyn Device>> {
+        let p: FakeParams = serde_json::from_value(c.params.clone()).map_err(|e| DeviceError::Config(e.to_string()))?;
+        Ok(Box::new(FakeMotionControl::new(p)?))
+    }
+
+    /// Advances time by `dt` seconds: each axis follows its reference in its mode.
+    pub fn advance(&mut self, dt: f64) {
+        for a in 0..self.names.len() {
+            let old_v = self.vel[a];
+            let p = self.pos[a];
+            let new = match self.modes[a] {
+                ControlMode::Idle | ControlMode::Torque => p,
+                ControlMode::Position => {
+                    let step = self.ref_speed[a] * dt;
+                    p + (self.target[a] - p).clamp(-step, step)
+                }
+                ControlMode::PositionDirect => self.target[a],
+                ControlMode::Velocity => p + self.ref_vel[a] * dt,
+            };
+            let (lo, hi) = self.limits[a];
+            let new = new.clamp(lo, hi);
+            self.vel[a] = if dt > 0.0 { (new - p) / dt } else { 0.0 };
+            self.acc[a] = if dt > 0.0 { (self.vel[a] - old_v) / dt } else { 0.0 };
+            self.pos[a] = new;
+        }
+        self.stamp.count += 1;
+        self.stamp.time += dt;
+    }
+
+    fn axis(&self, a: usize) -> Result<usize> {
+        if a >= self.names.len() {
+            return Err(DeviceError::OutOfRange { what: "axis", index: a, count: self.names.len() });
+        }
+        Ok(a)
+    }
+
+    fn need(&self, a: usize, mode: ControlMode, what: &'static str) -> Result<()> {
+        let m = self.modes[self.axis(a)?];
+        if m != mode {
+            return Err(DeviceError::WrongMode { axis: a, mode: m.vocab(), what, needed: mode.vocab() });
+        }
+        Ok(())
+    }
+
+    fn in_limits(&self, a: usize, what: &'static str, v: f64) -> Result<f64> {
+        check_finite(what, &[v]).map_err(|_| DeviceError::NotFinite { what, axis: a })?;
+        let (min, max) = self.limits[a];
+        if v < min || v > max {
+            return Err(DeviceError::OutOfBounds { what, axis: a, value: v, min, max });
+        }
+        Ok(v)
+    }
+}
+
+impl AxisInfo for FakeMotionControl {
+    fn axes(&self) -> usize {
+        self.names.len()
+    }
+    fn axis_name(&self, axis: usize) -> Result<&str> {
+        Ok(&self.names[self.axis(axis)?])
+    }
+}
+
+impl Encoders for FakeMotionControl {
+    fn encoders(&self, out: &mut [f64]) -> Result<Stamp> {
+        check_axes("encoders", out.len(), self.axes())?;
+        out.copy_from_slice(&self.pos);
+        Ok(self.stamp)
+    }
+    fn encoder_speeds(&self, out: &mut [f64]) -> Result<Stamp> {
+        check_axes("encoder speeds", out.len(), self.axes())?;
+        out.copy_from_slice(&self.vel);
+        Ok(self.stamp)
+    }
+    fn encoder_accelerations(&self, out: &mut [f64]) -> Result<Stamp> {
+        check_axes("encoder accelerations", out.len(), self.axes())?;
+        out.copy_from_slice(&self.acc);
+        Ok(self.stamp)
+    }
+}
+
+impl ControlModes for FakeMotionControl {
+    fn control_mode(&self, axis: usize) -> Result<ControlMode> {
+        Ok(self.modes[self.axis(axis)?])
+    }
+    fn control_modes(&self, out: &mut [ControlMode]) -> Result<()> {
+        check_axes("modes", out.len(), self.axes())?;
+        out.copy_from_slice(&self.modes);
+        Ok(())
+    }
+    fn set_control_mode(&mut self, axis: usize, mode: ControlMode) -> Result<()> {
+        let a = self.axis(axis)?;
+        // Entering a mode starts from where the axis is (no jump).
+        self.target[a] = self.pos[a];
+        self.ref_vel[a] = 0.0;
+        self.modes[a] = mode;
+        Ok(())
+    }
+}
+
+impl TorqueControl for FakeMotionControl {
+    fn set_ref_torque(&mut self, axis: usize, torque: f64) -> Result<()> {
+        self.need(axis, ControlMode::Torque, "set_ref_torque")?;
+        if !torque.is_finite() {
+            return Err(DeviceError::NotFinite { what: "torque reference", axis });
+        }
+        if torque.abs() > self.max_torque {
+            return Err(DeviceError::OutOfBounds {
+                what: "torque reference",
+                axis,
+                value: torque,
+                min: -self.max_torque,
+                max: self.max_torque,
+            });
+        }
+        self.ref_torque[axis] = torque;
+        Ok(())
+    }
+    fn set_ref_torques(&mut self, torques: &[f64]) -> Result<()> {
+        check_axes("torques", torques.len(), self.axes())?;
+        check_finite("torque reference", torques)?;
+        for (a, t) in torques.iter().enumerate() {
+            self.set_ref_torque(a, *t)?;
+        }
+        Ok(())
+    }
+    fn ref_torques(&self, out: &mut [f64]) -> Result<()> {
+        check_axes("torques", out.len(), self.axes())?;
+        out.copy_from_slice(&self.ref_torque);
+        Ok(())
+    }
+    fn torques(&self, out: &mut [f64]) -> Result<Stamp> {
+        check_axes("torques", out.len(), self.axes())?;
+        for ((o, m), r) in out.iter_mut().zip(&self.modes).zip(&self.ref_torque) {
+            *o = if *m == ControlMode::Torque { *r } else { 0.0 };
+        }
+        Ok(self.stamp)
+    }
+    fn torque_range(&self, axis: usize) -> Result<(f64, f64)> {
+        self.axis(axis)?;
+        Ok((-self.max_torque, self.max_torque))
+    }
+}
+
+impl PositionControl for FakeMotionControl {
+    fn position_move(&mut self, axis: usize, position: f64) -> Result<()> {
+        self.need(axis, ControlMode::Position, "position_move")?;
+        self.target[axis] = self.in_limits(axis, "position target", position)?;
+        Ok(())
+    }
+    fn position_moves(&mut self, positions: &[f64]) -> Result<()> {
+        check_axes("positions", positions.len(), self.axes())?;
+        for (a, p) in positions.iter().enumerate() {
+            self.in_limits(a, "position target", *p)?;
+            self.need(a, ControlMode::Position, "position_moves")?;
+        }
+        self.target.copy_from_slice(positions);
+        Ok(())
+    }
+    fn set_ref_speed(&mut self, axis: usize, speed: f64) -> Result<()> {
+        let a = self.axis(axis)?;
+        if !(speed.is_finite() && speed > 0.0) {
+            return Err(DeviceError::InvalidValue {
+                what: "reference speed",
+                reason: format!("{speed} must be positive"),
+            });
+        }
+        self.ref_speed[a] = speed;
+        Ok(())
+    }
+    fn motion_done(&self, axis: usize) -> Result<bool> {
+        let a = self.axis(axis)?;
+        Ok(self.modes[a] != ControlMode::Position || (self.pos[a] - self.target[a]).abs() < 1e-9)
+    }
+    fn stop(&mut self, axis: usize) -> Result<()> {
+        let a = self.axis(axis)?;
+        self.target[a] = self.pos[a];
+        self.ref_vel[a] = 0.0;
+        Ok(())
+    }
+}
+
+impl PositionDirect for FakeMotionControl {
+    fn set_position(&mut self, axis: usize, position: f64) -> Result<()> {
+        self.need(axis, ControlMode::PositionDirect, "set_position")?;
+        self.target[axis] = self.in_limits(axis, "position reference", position)?;
+        Ok(())
+    }
+    fn set_positions(&mut self, positions: &[f64]) -> Result<()> {
+        check_axes("positions", positions.len(), self.axes())?;
+        for (a, p) in positions.iter().enumerate() {
+            self.in_limits(a, "position reference", *p)?;
+            self.need(a, ControlMode::PositionDirect, "set_positions")?;
+        }
+        self.target.copy_from_slice(positions);
+        Ok(())
+    }
+}
+
+impl VelocityControl for FakeMotionControl {
+    fn velocity_move(&mut self, axis: usize, velocity: f64) -> Result<()> {
+        self.need(axis, ControlMode::Velocity, "velocity_move")?;
+        if !velocity.is_finite() {
+            return Err(DeviceError::NotFinite { what: "velocity reference", axis });
+        }
+        self.ref_vel[axis] = velocity;
+        Ok(())
+    }
+    fn velocity_moves(&mut self, velocities: &[f64]) -> Result<()> {
+        check_axes("velocities", velocities.len(), self.axes())?;
+        check_finite("velocity reference", velocities)?;
+        for a in 0..self.axes() {
+            self.need(a, ControlMode::Velocity, "velocity_moves")?;
+        }
+        self.ref_vel.copy_from_slice(velocities);
+        Ok(())
+    }
+}
+
+impl ControlLimits for FakeMotionControl {
+    fn limits(&self, axis: usize) -> Result<(f64, f64)> {
+        Ok(self.limits[self.axis(axis)?])
+    }
+    fn set_limits(&mut self, axis: usize, lower: f64, upper: f64) -> Result<()> {
+        let a = self.axis(axis)?;
+        if !(lower.is_finite() && upper.is_finite() && lower < upper) {
+            return Err(DeviceError::InvalidValue {
+                what: "limits",
+                reason: format!("[{lower}, {upper}] is not an interval"),
+            });
+        }
+        self.limits[a] = (lower, upper);
+        Ok(())
+    }
+    fn velocity_limit(&self, axis: usize) -> Result<f64> {
+        self.axis(axis)?;
+        Ok(f64::INFINITY)
+    }
+}
+
+impl PidControl for FakeMotionControl {
+    fn pid(&self, kind: PidKind, axis: usize) -> Result<Pid> {
+        Ok(self.pids[self.axis(axis)?][kind as usize])
+    }
+    fn set_pid(&mut self, kind: PidKind, axis: usize, pid: Pid) -> Result<()> {
+        let a = self.axis(axis)?;
+        pid.validate("pid")?;
+        self.pids[a][kind as usize] = pid;
+        Ok(())
+    }
+}
+
+impl MotorParameters for FakeMotionControl {
+    fn motor_params(&self, axis: usize) -> Result<MotorParams> {
+        Ok(self.motors[self.axis(axis)?])
+    }
+    fn set_motor_params(&mut self, axis: usize, params: MotorParams) -> Result<()> {
+        let a = self.axis(axis)?;
+        for (n, v) in
+            [("k_tau", params.k_tau), ("k_c", params.k_c), ("k_v", params.k_v), ("max_command", params.max_command)]
+        {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(DeviceError::InvalidValue {
+                    what: "motor parameters",
+                    reason: format!("{n} = {v} must be finite and non-negative"),
+                });
+            }
+        }
+        self.motors[a] = params;
+        Ok(())
+    }
+}
+
+impl Device for FakeMotionControl {
+    fn driver(&self) -> &str {
+        "fake_motion_control"
+    }
+    fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
+        self
+    }
+    fn axis_info(&self) -> Option<&dyn AxisInfo> {
+        Some(self)
+    }
+    fn encoders(&self) -> Option<&dyn Encoders> {
+        Some(self)
+    }
+    fn control_modes(&mut self) -> Option<&mut dyn ControlModes> {
+        Some(self)
+    }
+    fn torque_control(&mut self) -> Option<&mut dyn TorqueControl> {
+        Some(self)
+    }
+    fn position_control(&mut self) -> Option<&mut dyn PositionControl> {
+        Some(self)
+    }
+    fn position_direct(&mut self) -> Option<&mut dyn PositionDirect> {
+        Some(self)
+    }
+    fn velocity_control(&mut self) -> Option<&mut dyn VelocityControl> {
+        Some(self)
+    }
+    fn control_limits(&mut self) -> Option<&mut dyn ControlLimits> {
+        Some(self)
+    }
+    fn pid_control(&mut self) -> Option<&mut dyn PidControl> {
+        Some(self)
+    }
+    fn motor_parameters(&mut self) -> Option<&mut dyn MotorParameters> {
+        Some(self)
+    }
+}
