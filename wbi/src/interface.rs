@@ -215,6 +215,12 @@ pub trait WholeBodyModel {
     fn com_jacobian(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
     /// Centroidal momentum matrix (6 × nv): momentum about the CoM, world axes, linear first.
     fn centroidal_momentum_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
+    /// Centroidal momentum `A_G ν` (6): linear momentum, then angular momentum about the CoM.
+    fn centroidal_momentum(&mut self, st: &State) -> Result<Vector6<f64>, WbiError>;
+    /// Names of the six-axis F/T sensors the model declares, in index order.
+    fn ft_sensor_names(&self) -> Vec<&str>;
+    /// The frame index in which an F/T sensor's wrench is expressed.
+    fn ft_sensor_frame(&self, sensor: usize) -> Result<usize, WbiError>;
 }
 
 /// Estimates of the robot's state.
@@ -235,6 +241,10 @@ pub trait WholeBodyStates {
     fn base_pose(&mut self) -> Result<Stamped<Se3>, WbiError>;
     /// Base velocity (6, MIXED).
     fn base_velocity(&mut self) -> Result<Stamped<Vector6<f64>>, WbiError>;
+    /// Base acceleration (6, MIXED: origin acceleration, angular acceleration, world).
+    fn base_acceleration(&mut self) -> Result<Stamped<Vector6<f64>>, WbiError> {
+        Err(WbiError::NotImplemented("base acceleration estimates"))
+    }
     /// Wrench of a six-axis F/T sensor, in its frame (force first).
     fn force_torque(&mut self, sensor: usize) -> Result<Stamped<Vector6<f64>>, WbiError>;
     /// An IMU reading.
@@ -269,6 +279,14 @@ pub trait WholeBodySensors {
     /// One IMU.
     fn read_imu(&mut self, _sensor: usize) -> Result<Stamped<ImuReading>, WbiError> {
         Err(WbiError::NotImplemented("IMU"))
+    }
+    /// One accelerometer: proper acceleration in its frame (m/s²).
+    fn read_accelerometer(&mut self, _sensor: usize) -> Result<Stamped<V3>, WbiError> {
+        Err(WbiError::NotImplemented("accelerometers"))
+    }
+    /// One gyroscope: angular velocity in its frame (rad/s).
+    fn read_gyroscope(&mut self, _sensor: usize) -> Result<Stamped<V3>, WbiError> {
+        Err(WbiError::NotImplemented("gyroscopes"))
     }
 }
 
@@ -515,6 +533,19 @@ impl WholeBodyModel for RobotModel {
             out.columns_mut(0, 6).copy_from(&cols);
         }
         Ok(())
+    }
+    fn centroidal_momentum(&mut self, st: &State) -> Result<Vector6<f64>, WbiError> {
+        // Momentum is a physical quantity: compute it in MIXED, whatever the representation.
+        self.load_mixed(st)?;
+        dynamics::centroidal_momentum_matrix(&self.model, &mut self.data, &self.mixed)?;
+        let h = &self.data.cmm * &self.mixed.nu;
+        Ok(Vector6::from_fn(|r, _| h[r]))
+    }
+    fn ft_sensor_names(&self) -> Vec<&str> {
+        self.model.ft_sensors.iter().map(|s| s.name.as_str()).collect()
+    }
+    fn ft_sensor_frame(&self, sensor: usize) -> Result<usize, WbiError> {
+        self.model.ft_sensors.get(sensor).map(|s| s.frame).ok_or_else(|| WbiError::UnknownSensor(format!("#{sensor}")))
     }
     fn centroidal_momentum_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
         check_out("centroidal momentum matrix", out, 6, self.model.nv())?;

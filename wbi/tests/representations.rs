@@ -77,6 +77,10 @@ fn energy_and_frame_velocity_do_not_depend_on_the_representation() {
         assert!((ke - ke_r).abs() < 1e-12 * ke, "{rep:?}: kinetic energy {ke_r} vs {ke}");
         rm.frame_jacobian(&st, frame, &mut j).unwrap();
         assert!((&j * &st.nu - &vf).amax() < 1e-12, "{rep:?}: frame velocity");
+        let mut a = DMatrix::zeros(6, nv);
+        rm.centroidal_momentum_matrix(&st, &mut a).unwrap();
+        let h = rm.centroidal_momentum(&st).unwrap();
+        assert!(((&a * &st.nu).fixed_rows::<6>(0) - h).amax() < 1e-12, "{rep:?}: A_G ν is the momentum");
     }
 }
 
