@@ -143,13 +143,19 @@ impl Data {
     }
 }
 
-fn check(model: &Model, st: &State) -> Result<(), DynamicsError> {
+/// Checks what position-level algorithms read: joint positions and the base pose.
+fn check_positions(model: &Model, st: &State) -> Result<(), DynamicsError> {
     check_len("joint_pos", st.joint_pos.len(), model.n_joints())?;
-    check_len("nu", st.nu.len(), model.nv())?;
     check_finite("joint_pos", st.joint_pos.as_slice())?;
-    check_finite("nu", st.nu.as_slice())?;
     check_finite("base rotation", st.base.rot.as_slice())?;
     check_finite("base position", st.base.pos.as_slice())
+}
+
+/// Checks the whole state, velocities included.
+fn check(model: &Model, st: &State) -> Result<(), DynamicsError> {
+    check_positions(model, st)?;
+    check_len("nu", st.nu.len(), model.nv())?;
+    check_finite("nu", st.nu.as_slice())
 }
 
 fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), DynamicsError> {
@@ -235,8 +241,7 @@ pub fn bias_forces(model: &Model, data: &mut Data, st: &State) -> Result<(), Dyn
 
 /// Gravity forces `g(q)`, MIXED, into `data.tau`.
 pub fn gravity_forces(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
-    check_len("joint_pos", st.joint_pos.len(), model.n_joints())?;
-    check_finite("joint_pos", st.joint_pos.as_slice())?;
+    check_positions(model, st)?;
     fk_positions(model, data, st);
     let g_body = st.base.rot.transpose() * model.gravity;
     data.a[0] = Motion::new(-g_body, V3::zeros());
@@ -338,8 +343,7 @@ fn composite_inertias(model: &Model, data: &mut Data) {
 
 /// Composite rigid-body algorithm: the mass matrix `M(q)`, MIXED, into `data.mass_matrix`.
 pub fn crba(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
-    check_len("joint_pos", st.joint_pos.len(), model.n_joints())?;
-    check_finite("joint_pos", st.joint_pos.as_slice())?;
+    check_positions(model, st)?;
     fk_positions(model, data, st);
     composite_inertias(model, data);
     let r = st.base.rot;
@@ -387,8 +391,7 @@ pub fn crba(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsEr
 
 /// Centre of mass (world) and its MIXED Jacobian, into `data.com` and `data.com_jacobian`.
 pub fn com_and_jacobian(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
-    check_len("joint_pos", st.joint_pos.len(), model.n_joints())?;
-    check_finite("joint_pos", st.joint_pos.as_slice())?;
+    check_positions(model, st)?;
     fk_positions(model, data, st);
     composite_inertias(model, data);
     let total = data.ic[0].mass;
@@ -494,8 +497,7 @@ pub fn frame_bias_acceleration(
 /// Centroidal momentum matrix (momentum about the CoM, world axes, linear first), MIXED, into
 /// `data.cmm`; also updates `data.com`.
 pub fn centroidal_momentum_matrix(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
-    check_len("joint_pos", st.joint_pos.len(), model.n_joints())?;
-    check_finite("joint_pos", st.joint_pos.as_slice())?;
+    check_positions(model, st)?;
     fk_positions(model, data, st);
     composite_inertias(model, data);
     let com = data.omi[0].apply(&data.ic[0].com);

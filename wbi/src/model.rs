@@ -240,6 +240,9 @@ impl Model {
             if !v.is_finite() {
                 return Err(ModelError::Invalid(format!("locked position of {name} is not finite")));
             }
+            if keep.iter().any(|k| k == name) {
+                return Err(ModelError::Invalid(format!("joint {name} is both kept and locked")));
+            }
         }
         let keep_index: HashMap<&str, usize> = keep.iter().enumerate().map(|(i, n)| (n.as_str(), i)).collect();
 

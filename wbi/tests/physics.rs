@@ -276,6 +276,16 @@ fn bad_input_gives_typed_errors() {
         Err(ModelError::Urdf { .. })
     ));
     assert_eq!(dynamics::frame_pose(&m, &d, 999), Err(DynamicsError::NoFrame(999)));
+    let both = ModelOptions { joints: Some(&["j1"]), locked: &[("j1", 0.3)], ..Default::default() };
+    assert!(
+        matches!(Model::from_urdf_str(SMALL, &both), Err(ModelError::Invalid(m)) if m.contains("both kept and locked"))
+    );
+    let mut bad_base = State::zeros(&m);
+    bad_base.base.pos.x = f64::INFINITY;
+    assert!(matches!(
+        dynamics::crba(&m, &mut d, &bad_base),
+        Err(DynamicsError::NotFinite { what: "base position", .. })
+    ));
 }
 
 /// The same robot with its floating base at another link (the tree re-rooted there) is the
