@@ -229,7 +229,7 @@ fn run(cli: Cli) -> Result<()> {
                     Err(e) => format!("(undecodable message: {e})"),
                 };
                 if envelope {
-                    println!("{} {text}", m.envelope.as_deref().unwrap_or(""));
+                    println!("{} {text}", m.envelope().unwrap_or(""));
                 } else {
                     println!("{text}");
                 }

@@ -152,8 +152,10 @@ pub struct Message {
     /// socket put them, framing included, rather than being copied).
     buf: Vec<u8>,
     start: usize,
-    /// The envelope text (YARP `Stamp`: `"count time"`), if the sender attached one.
-    pub envelope: Option<String>,
+    /// End of the Bottle in `buf`; the envelope text, if any, follows it (no allocation of
+    /// its own).
+    end: usize,
+    has_envelope: bool,
     /// Sender port name.
     pub from: Arc<str>,
     reply: Option<oneshot::Sender<Vec<u8>>>,
@@ -215,13 +217,23 @@ impl Drop for Message {
 impl Message {
     /// The encoded Bottle.
     pub fn data(&self) -> &[u8] {
-        &self.buf[self.start..]
+        &self.buf[self.start..self.end]
+    }
+
+    /// The envelope text (YARP `Stamp`: `"count time"`), if the sender attached one.
+    pub fn envelope(&self) -> Option<&str> {
+        if self.has_envelope {
+            std::str::from_utf8(&self.buf[self.end..]).ok()
+        } else {
+            None
+        }
     }
 
     /// Takes the encoded Bottle out of the message.
     pub fn into_data(mut self) -> Vec<u8> {
         self.pool = None;
         let mut b = std::mem::take(&mut self.buf);
+        b.truncate(self.end);
         b.drain(..self.start);
         b
     }
@@ -238,7 +250,7 @@ impl Message {
 
     /// The envelope as a YARP `Stamp` (count, time), when it is one.
     pub fn stamp(&self) -> Option<(i32, f64)> {
-        let e = self.envelope.as_deref()?;
+        let e = self.envelope()?;
         let mut it = e.split_whitespace();
         Some((it.next()?.parse().ok()?, it.next()?.parse().ok()?))
     }
@@ -344,7 +356,7 @@ impl Handler for Core {
         } else {
             (None, None)
         };
-        let (buf, start) = match std::mem::replace(data, Payload::Slice(&[])) {
+        let (mut buf, start) = match std::mem::replace(data, Payload::Slice(&[])) {
             Payload::Owned(b, start) => (b, start),
             Payload::Slice(d) => {
                 let mut b = self.queue.free.take();
@@ -352,10 +364,15 @@ impl Handler for Core {
                 (b, 0)
             }
         };
+        let end = buf.len();
+        if let Some(e) = envelope {
+            buf.extend_from_slice(e.as_bytes());
+        }
         q.push_back(Message {
             buf,
             start,
-            envelope: envelope.map(str::to_owned),
+            end,
+            has_envelope: envelope.is_some(),
             from: conn.from.clone(),
             reply: tx,
             pool: Some(self.queue.free.clone()),
