@@ -164,13 +164,19 @@ pub struct Message {
 }
 
 /// Receive buffers recycled between messages, so that a steady stream costs no allocation.
-#[derive(Default)]
 struct BufPool(Mutex<PoolInner>);
 
-#[derive(Default)]
 struct PoolInner {
     free: Vec<Vec<u8>>,
     bytes: usize,
+}
+
+impl Default for BufPool {
+    fn default() -> Self {
+        // Room for every kept buffer up front: giving one back never grows the list (that
+        // would allocate on the reader's thread).
+        BufPool(Mutex::new(PoolInner { free: Vec::with_capacity(BufPool::KEEP), bytes: 0 }))
+    }
 }
 
 impl BufPool {
