@@ -14,24 +14,19 @@ pub struct Stamp {
     pub time: f64,
 }
 
-/// Joint control modes, with YARP's vocabs (for the network wrappers).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum ControlMode {
-    /// Motor off (`idl`).
-    Idle,
-    /// Position control with trajectory generation (`pos`).
-    Position,
-    /// Streamed position references, tracked directly (`posd`).
-    PositionDirect,
-    /// Velocity control (`vel`).
-    Velocity,
-    /// Joint torque control (`torq`).
-    Torque,
+pub use wbi::ControlMode;
+
+/// YARP's vocabs for control modes (what `remote_controlboard` sends: `idl`, `pos`, `posd`,
+/// `vel`, `torq`).
+pub trait ControlModeVocab: Sized {
+    /// YARP's vocab for the mode.
+    fn vocab(self) -> &'static str;
+    /// The mode of a YARP vocab.
+    fn from_vocab(v: &str) -> Option<Self>;
 }
 
-impl ControlMode {
-    /// YARP's vocab for the mode.
-    pub fn vocab(self) -> &'static str {
+impl ControlModeVocab for ControlMode {
+    fn vocab(self) -> &'static str {
         match self {
             ControlMode::Idle => "idl",
             ControlMode::Position => "pos",
@@ -41,8 +36,7 @@ impl ControlMode {
         }
     }
 
-    /// The mode of a YARP vocab.
-    pub fn from_vocab(v: &str) -> Option<ControlMode> {
+    fn from_vocab(v: &str) -> Option<ControlMode> {
         Some(match v {
             "idl" => ControlMode::Idle,
             "pos" => ControlMode::Position,

@@ -15,5 +15,5 @@ pub mod interfaces;
 pub mod registry;
 
 pub use error::{DeviceError, Result};
-pub use interfaces::{ControlMode, Stamp};
+pub use interfaces::{ControlMode, ControlModeVocab, Stamp};
 pub use registry::{Device, DeviceConfig, Registry};

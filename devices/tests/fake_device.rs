@@ -4,7 +4,7 @@
 
 use devices::fake::FakeMotionControl;
 use devices::interfaces::*;
-use devices::{ControlMode, DeviceError, Registry};
+use devices::{ControlMode, ControlModeVocab, DeviceError, Registry};
 
 const CONFIG: &str = r#"[
   {"name": "left_leg", "driver": "fake_motion_control",

@@ -10,7 +10,6 @@ use clap::Parser;
 use nalgebra::{DVector, Vector3};
 use wbi::dynamics::{self, Data, State};
 use wbi::spatial::{axis_angle, Se3};
-use wbi::{Model, ModelOptions};
 
 #[derive(Parser)]
 #[command(about = "Time wbi's algorithms; median µs per call")]
@@ -53,13 +52,7 @@ fn main() {
 }
 
 fn run(args: Args) -> Result<()> {
-    let urdf = wbi::icub::find_model(args.urdf.as_deref(), "iCubGazeboV2_5")?;
-    let joints: Vec<String> = match &args.joints {
-        Some(j) => j.split(',').map(|s| s.trim().to_string()).collect(),
-        None => wbi::icub::THESIS_JOINTS.iter().map(|s| s.to_string()).collect(),
-    };
-    let jrefs: Vec<&str> = joints.iter().map(String::as_str).collect();
-    let model = Model::from_urdf_file(&urdf, &ModelOptions { joints: Some(&jrefs), ..Default::default() })?;
+    let model = wbi::icub::load_model(args.urdf.as_deref(), args.joints.as_deref(), false)?;
     let mut d = Data::new(&model);
     let st = State {
         base: Se3::new(axis_angle(&Vector3::new(0.3, 0.5, 0.8).normalize(), 0.7), Vector3::new(0.1, -0.2, 0.6)),

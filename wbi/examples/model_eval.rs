@@ -17,7 +17,7 @@ use nalgebra::{DMatrix, DVector, Quaternion, UnitQuaternion, Vector3};
 use serde_json::{json, Map, Value};
 use wbi::dynamics::{self, Data, State};
 use wbi::spatial::Se3;
-use wbi::{Model, ModelOptions};
+use wbi::Model;
 
 #[derive(Parser)]
 #[command(about = "Evaluate wbi's model at one state; prints JSON")]
@@ -70,16 +70,7 @@ fn main() {
 }
 
 fn run(args: Args) -> Result<()> {
-    let urdf = wbi::icub::find_model(args.urdf.as_deref(), "iCubGazeboV2_5")?;
-    let joints: Vec<String> = match &args.joints {
-        Some(j) => j.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect(),
-        None => wbi::icub::THESIS_JOINTS.iter().map(|s| s.to_string()).collect(),
-    };
-    let jrefs: Vec<&str> = joints.iter().map(String::as_str).collect();
-    let model = Model::from_urdf_file(
-        &urdf,
-        &ModelOptions { joints: Some(&jrefs), fixed_base: args.fixed_base, ..Default::default() },
-    )?;
+    let model = wbi::icub::load_model(args.urdf.as_deref(), args.joints.as_deref(), args.fixed_base)?;
     let text = if args.input == "-" {
         std::io::read_to_string(std::io::stdin())?
     } else {

@@ -57,3 +57,15 @@ pub fn find_model(explicit: Option<&str>, name: &str) -> Result<PathBuf, ModelEr
         Err(missing())
     }
 }
+
+/// Loads the model the command-line tools work on: `urdf` (default: [`find_model`] for
+/// iCubGazeboV2_5) reduced to the comma-separated `joints` (default: [`THESIS_JOINTS`]).
+pub fn load_model(urdf: Option<&str>, joints: Option<&str>, fixed_base: bool) -> Result<crate::Model, ModelError> {
+    let path = find_model(urdf, "iCubGazeboV2_5")?;
+    let list: Vec<String> = match joints {
+        Some(j) => j.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect(),
+        None => THESIS_JOINTS.iter().map(|s| s.to_string()).collect(),
+    };
+    let refs: Vec<&str> = list.iter().map(String::as_str).collect();
+    crate::Model::from_urdf_file(&path, &crate::ModelOptions { joints: Some(&refs), fixed_base, ..Default::default() })
+}

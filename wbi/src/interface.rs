@@ -53,7 +53,7 @@ pub enum JointSelector {
 }
 
 /// Joint control modes (as the iCub firmware offers them).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ControlMode {
     /// No control: the motor is off.
     Idle,
@@ -452,10 +452,10 @@ impl WholeBodyModel for RobotModel {
         self.load_mixed(st)?;
         dynamics::crba(&self.model, &mut self.data, &self.mixed)?;
         out.copy_from(&self.data.mass_matrix);
+        let (b, _) = self.base_map(st);
+        // M_rep = Bᵀ M B on the base rows and columns
+        self.columns_to_rep(&b, out);
         if self.model.floating && self.rep != VelocityRepresentation::Mixed {
-            let (b, _) = self.base_map(st);
-            let cols = out.columns(0, 6) * b;
-            out.columns_mut(0, 6).copy_from(&cols);
             let rows = b.transpose() * out.rows(0, 6);
             out.rows_mut(0, 6).copy_from(&rows);
         }
@@ -527,11 +527,8 @@ impl WholeBodyModel for RobotModel {
         self.load_mixed(st)?;
         dynamics::com_and_jacobian(&self.model, &mut self.data, &self.mixed)?;
         out.copy_from(&self.data.com_jacobian);
-        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
-            let (b, _) = self.base_map(st);
-            let cols = out.columns(0, 6) * b;
-            out.columns_mut(0, 6).copy_from(&cols);
-        }
+        let (b, _) = self.base_map(st);
+        self.columns_to_rep(&b, out);
         Ok(())
     }
     fn centroidal_momentum(&mut self, st: &State) -> Result<Vector6<f64>, WbiError> {

@@ -12,31 +12,7 @@ use wbi::dynamics::{self, Data, State};
 use wbi::spatial::Se3;
 use wbi::{Model, ModelOptions};
 
-const ICUB_JOINTS: [&str; 23] = [
-    "torso_pitch",
-    "torso_roll",
-    "torso_yaw",
-    "l_shoulder_pitch",
-    "l_shoulder_roll",
-    "l_shoulder_yaw",
-    "l_elbow",
-    "r_shoulder_pitch",
-    "r_shoulder_roll",
-    "r_shoulder_yaw",
-    "r_elbow",
-    "l_hip_pitch",
-    "l_hip_roll",
-    "l_hip_yaw",
-    "l_knee",
-    "l_ankle_pitch",
-    "l_ankle_roll",
-    "r_hip_pitch",
-    "r_hip_roll",
-    "r_hip_yaw",
-    "r_knee",
-    "r_ankle_pitch",
-    "r_ankle_roll",
-];
+const ICUB_JOINTS: [&str; 23] = wbi::icub::THESIS_JOINTS;
 
 /// A small hand-checkable model: tilted axis, prismatic and continuous joints, merged fixed links.
 const SMALL: &str = include_str!("data/small.urdf");

@@ -37,31 +37,7 @@ fn models() -> Vec<Model> {
     v
 }
 
-const ICUB: [&str; 23] = [
-    "torso_pitch",
-    "torso_roll",
-    "torso_yaw",
-    "l_shoulder_pitch",
-    "l_shoulder_roll",
-    "l_shoulder_yaw",
-    "l_elbow",
-    "r_shoulder_pitch",
-    "r_shoulder_roll",
-    "r_shoulder_yaw",
-    "r_elbow",
-    "l_hip_pitch",
-    "l_hip_roll",
-    "l_hip_yaw",
-    "l_knee",
-    "l_ankle_pitch",
-    "l_ankle_roll",
-    "r_hip_pitch",
-    "r_hip_roll",
-    "r_hip_yaw",
-    "r_knee",
-    "r_ankle_pitch",
-    "r_ankle_roll",
-];
+const ICUB: [&str; 23] = wbi::icub::THESIS_JOINTS;
 
 fn random_state(m: &Model, r: &mut Lcg) -> State {
     let rot = axis_angle(&Vector3::new(r.next(), r.next(), r.next()).normalize(), r.next() * 3.0);

@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use super::client::{is_alive, Contact};
-use crate::port::input::{self, BoxFuture, ConnState, Delivery, Handler, InputInfo, Payload};
+use crate::port::input::{self, BoxFuture, ConnState, Delivery, Handler, Payload};
 use crate::{Bottle, Value};
 
 #[derive(Clone, Debug)]
@@ -38,7 +38,7 @@ struct Inner {
     host: String,
     port: u16,
     closed: AtomicBool,
-    inputs: Mutex<Vec<Arc<ConnState>>>,
+    inputs: input::Inputs,
     shutdown: tokio::sync::Notify,
     /// Refuse names owned by live ports (YARP would silently steal them).
     exclusive: bool,
@@ -351,16 +351,11 @@ impl Handler for Inner {
     fn limits(&self) -> usize {
         1 << 20
     }
-    fn on_open(&self, info: &InputInfo) -> Arc<ConnState> {
-        let c = ConnState::new(info);
-        if self.closed.load(Ordering::SeqCst) {
-            c.kill();
-        }
-        self.inputs.lock().unwrap().push(c.clone());
-        c
+    fn inputs(&self) -> &input::Inputs {
+        &self.inputs
     }
-    fn on_close(&self, conn: &Arc<ConnState>) {
-        self.inputs.lock().unwrap().retain(|c| !Arc::ptr_eq(c, conn));
+    fn is_closed(&self) -> bool {
+        self.closed.load(Ordering::SeqCst)
     }
     fn on_data(
         &self,

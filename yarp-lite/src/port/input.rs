@@ -103,12 +103,31 @@ impl ConnState {
     }
 }
 
+/// The input connections of an endpoint.
+pub(crate) type Inputs = std::sync::Mutex<Vec<Arc<ConnState>>>;
+
 /// The receiving end of a port (or name server).
 pub(crate) trait Handler: Send + Sync + 'static {
     fn local_port(&self) -> u16;
     fn limits(&self) -> usize;
-    fn on_open(&self, info: &InputInfo) -> Arc<ConnState>;
-    fn on_close(&self, conn: &Arc<ConnState>);
+    /// The live input connections.
+    fn inputs(&self) -> &Inputs;
+    /// Whether the endpoint is closing (new inputs are then refused).
+    fn is_closed(&self) -> bool;
+    /// A new input connection: tracked until [`Handler::on_close`].
+    fn on_open(&self, info: &InputInfo) -> Arc<ConnState> {
+        tracing::debug!(from = %info.from, carrier = info.carrier.name(), "input connected");
+        let c = ConnState::new(info);
+        if self.is_closed() {
+            c.kill();
+        }
+        self.inputs().lock().unwrap().push(c.clone());
+        c
+    }
+    /// An input connection ended.
+    fn on_close(&self, conn: &Arc<ConnState>) {
+        self.inputs().lock().unwrap().retain(|c| !Arc::ptr_eq(c, conn));
+    }
     /// A data message: `data` is Bottle bytes (text carriers are converted first). An
     /// immediate answer is appended to `answer`.
     fn on_data(

@@ -24,7 +24,7 @@ use tokio::sync::{oneshot, Notify};
 use crate::name::{Contact, NameClient, NameError};
 use crate::wire::Carrier;
 use crate::Bottle;
-use input::{ConnState, Delivery, Handler, InputInfo, Payload};
+use input::{ConnState, Delivery, Handler, Payload};
 use output::Output;
 
 /// Errors of port operations.
@@ -299,7 +299,7 @@ pub(crate) struct Core {
     opts: PortOptions,
     net: Network,
     closed: AtomicBool,
-    inputs: Mutex<Vec<Arc<ConnState>>>,
+    inputs: input::Inputs,
     outputs: Mutex<Vec<Arc<Output>>>,
     queue: Queue,
     handler: Mutex<Option<Arc<RequestHandler>>>,
@@ -319,17 +319,11 @@ impl Handler for Core {
     fn limits(&self) -> usize {
         self.opts.max_message
     }
-    fn on_open(&self, info: &InputInfo) -> Arc<ConnState> {
-        tracing::debug!(port = %self.name, from = %info.from, carrier = info.carrier.name(), "input connected");
-        let c = ConnState::new(info);
-        if self.closed.load(Ordering::SeqCst) {
-            c.kill();
-        }
-        self.inputs.lock().unwrap().push(c.clone());
-        c
+    fn inputs(&self) -> &input::Inputs {
+        &self.inputs
     }
-    fn on_close(&self, conn: &Arc<ConnState>) {
-        self.inputs.lock().unwrap().retain(|c| !Arc::ptr_eq(c, conn));
+    fn is_closed(&self) -> bool {
+        self.closed.load(Ordering::SeqCst)
     }
     fn on_data(
         &self,
