@@ -75,7 +75,7 @@ fn random_states(model: &Model, n: usize, seed: u64) -> Vec<State> {
         .collect()
 }
 
-fn state_json(st: &State, nu_dot: &DVector<f64>) -> Value {
+fn state_json(st: &State, nu_dot: &DVector<f64>, tau: &DVector<f64>) -> Value {
     let q = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(st.base.rot));
     json!({
         "base_pos": [st.base.pos.x, st.base.pos.y, st.base.pos.z],
@@ -83,6 +83,7 @@ fn state_json(st: &State, nu_dot: &DVector<f64>) -> Value {
         "s": st.joint_pos.as_slice(),
         "nu": st.nu.as_slice(),
         "nu_dot": nu_dot.as_slice(),
+        "tau": tau.as_slice(),
     })
 }
 
@@ -108,11 +109,12 @@ fn compare(urdf: &str, joints: &[&str], frames: &[&str], n_states: usize) {
     let states = random_states(&model, n_states, 7);
     let mut r = Lcg(99);
     let accs: Vec<DVector<f64>> = states.iter().map(|_| DVector::from_fn(model.nv(), |_, _| r.next() * 3.0)).collect();
+    let taus: Vec<DVector<f64>> = states.iter().map(|_| DVector::from_fn(model.nv(), |_, _| r.next() * 20.0)).collect();
     let req = json!({
         "urdf": urdf,
         "joints": joints,
         "frames": frames,
-        "states": states.iter().zip(&accs).map(|(s, a)| state_json(s, a)).collect::<Vec<_>>(),
+        "states": states.iter().zip(&accs).zip(&taus).map(|((s, a), t)| state_json(s, a, t)).collect::<Vec<_>>(),
     });
     let reference = reference(&req);
     let tol = 1e-9;
@@ -133,6 +135,8 @@ fn compare(urdf: &str, joints: &[&str], frames: &[&str], n_states: usize) {
         note("M", rel_err(&m, &flat(&rf["M"])));
         dynamics::rnea(&model, &mut data, st, &accs[i], None).unwrap();
         note("rnea", rel_err(data.tau.as_slice(), &flat(&rf["tau"])));
+        dynamics::aba(&model, &mut data, st, &taus[i]).unwrap();
+        note("aba", rel_err(data.nu_dot.as_slice(), &flat(&rf["aba"])));
         dynamics::bias_forces(&model, &mut data, st).unwrap();
         note("h", rel_err(data.tau.as_slice(), &flat(&rf["h"])));
         dynamics::gravity_forces(&model, &mut data, st).unwrap();

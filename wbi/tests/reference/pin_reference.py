@@ -2,7 +2,7 @@
 """Reference values from Pinocchio for wbi's tests, converted to the MIXED representation.
 
 stdin: {"urdf": path, "joints": [names], "frames": [names], "fixed_base": bool,
-        "states": [{"base_pos": [3], "base_quat_wxyz": [4], "s": [n], "nu": [6+n], "nu_dot": [6+n]}]}
+        "states": [{"base_pos": [3], "base_quat_wxyz": [4], "s": [n], "nu": [6+n], "nu_dot": [6+n], "tau": [6+n]}]}
 stdout: {"total_mass": m, "results": [{"M": [[...]], "h": [...], "g": [...], "tau": [...], "com": [3],
          "Jcom": [[...]], "cmm": [[...]], "frames": {name: {"pos": [3], "rot": [[3x3]], "J": [[6 x nv]], "jdotnu": [6]}}}]}
 Pinocchio's free-flyer velocity is body-fixed; MIXED = S·(that) with S = blkdiag(R^T, R^T, I).
@@ -73,7 +73,11 @@ def main():
         com = pin.centerOfMass(model, data, q)
         Jcom = pin.jacobianCenterOfMass(model, data, q)
         Ag = pin.computeCentroidalMap(model, data, q)
+        # Forward dynamics for the given MIXED generalized forces: tau_pin = Sp^-T tau
+        tau_m = np.array(st["tau"])
+        acc_pin = pin.aba(model, data, q, v, np.linalg.solve(Sp.T, tau_m))
         res = {
+            "aba": np.linalg.solve(Sp, acc_pin - sdot).tolist(),
             "M": (Sp.T @ M @ Sp).tolist(),
             "tau": (Sp.T @ tau).tolist(),
             "h": (Sp.T @ h).tolist(),
