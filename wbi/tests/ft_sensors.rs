@@ -31,7 +31,10 @@ fn icub_has_its_six_ft_sensors_with_frames_and_sides() {
         assert_eq!(m.frames[s.frame].name, name, "the sensor is an addressable frame");
         assert!(m.frame(joint).is_some(), "the sensor joint is an addressable frame");
     }
-    assert!(m.frame("imu_frame").is_some() && m.frame("l_sole").is_some() && m.frame("r_sole").is_some(), "IMU and sole frames");
+    assert!(
+        m.frame("imu_frame").is_some() && m.frame("l_sole").is_some() && m.frame("r_sole").is_some(),
+        "IMU and sole frames"
+    );
     let foot = m.ft_sensors.iter().find(|s| s.name == "l_foot_ft").unwrap();
     assert!(foot.child_side.iter().any(|l| l == "l_sole"), "the sole lies beyond the foot sensor");
     // the arm sensors are expressed in the child frame
