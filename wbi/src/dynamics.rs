@@ -76,7 +76,12 @@ pub struct Data {
     /// Composite inertias of the subtrees, body coordinates.
     pub ic: Vec<Inertia>,
     /// Motion subspace of each body's joint, body coordinates (zero for the base).
-    s: Vec<Motion>,
+    pub(crate) s: Vec<Motion>,
+    /// External wrenches per body (F/T sensor algorithms).
+    pub(crate) fext: Vec<Force>,
+    /// Bodies whose subtree an F/T sensor measures (their wrench is not propagated to the
+    /// parent by the torque estimator).
+    pub(crate) cut: Vec<bool>,
     /// Generalized forces of the last RNEA / bias / gravity call (6 + n).
     pub tau: DVector<f64>,
     /// Mass matrix of the last CRBA, MIXED.
@@ -117,7 +122,15 @@ impl Data {
                 JointKind::Prismatic => Motion::new(j.axis, V3::zeros()),
             };
         }
+        let mut cut = vec![false; nb];
+        for sensor in &model.ft_sensors {
+            for &c in &sensor.split.downstream_bodies {
+                cut[c] = true;
+            }
+        }
         Data {
+            fext: vec![Force::ZERO; nb],
+            cut,
             limi: vec![Se3::IDENTITY; nb],
             omi: vec![Se3::IDENTITY; nb],
             v: vec![Motion::ZERO; nb],
@@ -152,20 +165,20 @@ fn check_positions(model: &Model, st: &State) -> Result<(), DynamicsError> {
 }
 
 /// Checks the whole state, velocities included.
-fn check(model: &Model, st: &State) -> Result<(), DynamicsError> {
+pub(crate) fn check(model: &Model, st: &State) -> Result<(), DynamicsError> {
     check_positions(model, st)?;
     check_len("nu", st.nu.len(), model.nv())?;
     check_finite("nu", st.nu.as_slice())
 }
 
-fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), DynamicsError> {
+pub(crate) fn check_len(what: &'static str, got: usize, expected: usize) -> Result<(), DynamicsError> {
     if got != expected {
         return Err(DynamicsError::Size { what, got, expected });
     }
     Ok(())
 }
 
-fn check_finite(what: &'static str, x: &[f64]) -> Result<(), DynamicsError> {
+pub(crate) fn check_finite(what: &'static str, x: &[f64]) -> Result<(), DynamicsError> {
     match x.iter().position(|v| !v.is_finite()) {
         Some(index) => Err(DynamicsError::NotFinite { what, index }),
         None => Ok(()),
@@ -255,7 +268,7 @@ pub fn gravity_forces(model: &Model, data: &mut Data, st: &State) -> Result<(), 
     Ok(())
 }
 
-fn rnea_inner(
+pub(crate) fn rnea_inner(
     model: &Model,
     data: &mut Data,
     st: &State,

@@ -11,6 +11,7 @@
 #![warn(missing_docs)]
 
 pub mod dynamics;
+pub mod ft;
 pub mod icub;
 pub mod interface;
 pub mod model;

@@ -115,6 +115,27 @@ pub struct FtSensor {
     pub frame: usize,
     /// Which wrench is measured.
     pub direction: crate::sensors::MeasureDirection,
+    /// How the sensor splits the tree: what lies beyond it, seen from the model's base.
+    pub split: FtSplit,
+}
+
+/// Where an F/T sensor cuts the reduced tree. The sensor's fixed joint is merged into one
+/// body; the links of that body on the far side of the sensor (seen from the base), with the
+/// bodies hanging from them, form the *downstream* part. With the URDF root as base this is
+/// the sensor's child side; in a model re-rooted beyond the sensor it is the parent side.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FtSplit {
+    /// The body that contains the sensor's joint.
+    pub body: usize,
+    /// Whether the downstream part is the URDF child side of the sensor.
+    pub downstream_is_child: bool,
+    /// Inertia of the downstream links merged into `body`, in `body`'s frame.
+    pub downstream_inertia: Inertia,
+    /// Bodies whose parent is `body` and that hang from the downstream part.
+    pub downstream_bodies: Vec<usize>,
+    /// Frames attached to `body` on the downstream part (wrenches applied there pass through
+    /// the sensor).
+    pub downstream_frames: Vec<usize>,
 }
 
 /// An immutable floating-base (or fixed-base) kinematic tree.
@@ -413,6 +434,7 @@ impl Model {
                     todo.extend(cs.iter().map(|c| c.child.link.as_str()));
                 }
             }
+            let split = ft_split(&bodies, &frames, robot, &links, jf.body, &child_side)?;
             ft_sensors.push(FtSensor {
                 name: s.name.clone(),
                 joint: s.joint.clone(),
@@ -421,6 +443,7 @@ impl Model {
                 child_side,
                 frame,
                 direction: s.direction,
+                split,
             });
         }
         let frame_index = frames.iter().enumerate().map(|(i, f)| (f.name.clone(), i)).collect();
@@ -471,6 +494,49 @@ impl Model {
     pub fn total_mass(&self) -> f64 {
         self.bodies.iter().map(|b| b.inertia.mass).sum()
     }
+}
+
+/// The downstream part of the body `body` that holds a sensor whose URDF child side is
+/// `child_side` (see [`FtSplit`]).
+fn ft_split(
+    bodies: &[Body],
+    frames: &[Frame],
+    robot: &urdf_rs::Robot,
+    links: &HashMap<&str, &urdf_rs::Link>,
+    body: usize,
+    child_side: &[String],
+) -> Result<FtSplit, ModelError> {
+    let on_child = |link: &str| child_side.iter().any(|l| l == link);
+    // The body frame is the link through which the body hangs from its parent (or the base):
+    // the side holding it is upstream.
+    let downstream_is_child = !on_child(&bodies[body].name);
+    let downstream = |link: &str| on_child(link) == downstream_is_child;
+    // A frame's link: itself for link frames, the URDF child link for joint frames.
+    let frame_link = |name: &str| -> Option<String> {
+        if links.contains_key(name) {
+            return Some(name.to_string());
+        }
+        robot.joints.iter().find(|j| j.name == name).map(|j| j.child.link.clone())
+    };
+    let mut downstream_inertia = Inertia::ZERO;
+    let mut downstream_frames = Vec::new();
+    for (i, f) in frames.iter().enumerate() {
+        if f.body != body {
+            continue;
+        }
+        let Some(link) = frame_link(&f.name) else { continue };
+        if !downstream(&link) {
+            continue;
+        }
+        downstream_frames.push(i);
+        if f.name == link {
+            let inertia = link_inertia(links[link.as_str()])?;
+            downstream_inertia = downstream_inertia.add(&inertia.transformed(&f.placement));
+        }
+    }
+    let downstream_bodies =
+        (0..bodies.len()).filter(|&c| bodies[c].parent == Some(body) && downstream(&bodies[c].name)).collect();
+    Ok(FtSplit { body, downstream_is_child, downstream_inertia, downstream_bodies, downstream_frames })
 }
 
 fn link_inertia(l: &urdf_rs::Link) -> Result<Inertia, ModelError> {

@@ -1,0 +1,68 @@
+//! Steps per second of the simulated iCub standing under PD + gravity compensation: the full
+//! device (firmware, physics, F/T sensors, torque estimation, IMU, controller) against the
+//! plain rapier step of the same world in the same run. A plain harness (not criterion): a
+//! step is ~0.2 ms and the interesting figure is the sustained rate over seconds.
+//!
+//! `cargo bench -p sim-device --bench device_step` (add `-- --json` for one JSON line).
+
+use std::time::Instant;
+
+use nalgebra::DVector;
+use sim_device::gravity_comp::GravityCompensation;
+use sim_device::{SimConfig, SimRobot};
+
+fn standing(config: SimConfig) -> (SimRobot, GravityCompensation) {
+    let mut robot = SimRobot::new(config).expect("the iCub model (pip install icub-models)");
+    let model = robot.model().clone();
+    let n = model.n_joints();
+    let kp = DVector::from_element(n, 30.0);
+    let kd = &kp / 40.0;
+    let sole = robot.frame_pose("l_sole").unwrap();
+    let q0 = robot.state().joint_pos.clone();
+    let c = GravityCompensation::new(model, q0, kp, kd, &["l_sole", "r_sole"], sole).unwrap();
+    c.start(&mut robot).unwrap();
+    (robot, c)
+}
+
+fn main() {
+    let json = std::env::args().any(|a| a == "--json");
+    if wbi::icub::find_model(None, "iCubGazeboV2_5").map(|p| !p.is_file()).unwrap_or(true) {
+        eprintln!("SKIP: iCub model not found (pip install icub-models)");
+        return;
+    }
+    let steps = 5000;
+    let mut rows = Vec::new();
+    for (name, mesh) in [("floor contacts of the soles only", false), ("sole boxes + link hulls (default)", true)] {
+        let (mut robot, mut c) = standing(SimConfig { mesh_collisions: mesh, ..Default::default() });
+        for _ in 0..500 {
+            c.step(&mut robot).unwrap();
+            robot.step().unwrap();
+        }
+        let t = Instant::now();
+        for _ in 0..steps {
+            c.step(&mut robot).unwrap();
+            robot.step().unwrap();
+        }
+        let full = steps as f64 / t.elapsed().as_secs_f64();
+        // The same world stepped by rapier alone (torques left as they were).
+        let t = Instant::now();
+        for _ in 0..steps {
+            robot.world_mut().step();
+        }
+        let plain = steps as f64 / t.elapsed().as_secs_f64();
+        rows.push((name, full, plain));
+    }
+    if json {
+        let v: Vec<_> = rows
+            .iter()
+            .map(|(n, f, p)| serde_json::json!({"case": n, "device_steps_per_s": f, "rapier_steps_per_s": p, "device_real_time_factor": f / 1000.0}))
+            .collect();
+        println!("{}", serde_json::Value::Array(v));
+    } else {
+        println!("| case | full device (steps/s, RTF at 1 kHz) | plain rapier step (steps/s) | device / rapier |");
+        println!("|---|---|---|---|");
+        for (n, f, p) in rows {
+            println!("| {n} | {f:.0} ({:.2}×) | {p:.0} | {:.2} |", f / 1000.0, f / p);
+        }
+    }
+}

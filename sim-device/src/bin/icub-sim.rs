@@ -1,0 +1,183 @@
+//! `icub-sim`: runs the simulated iCub standing on both feet, idle or under PD + gravity
+//! compensation, and reports how well it stands and how fast it runs.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, ValueEnum};
+use devices::interfaces::ControlModes;
+use devices::ControlMode;
+use nalgebra::DVector;
+use sim_device::clock::{self, ClockMode};
+use sim_device::gravity_comp::GravityCompensation;
+use sim_device::{Foot, SimConfig, SimRobot};
+use wbi::dynamics::{Data, State};
+use wbi::ft::ft_sensor_wrenches;
+use wbi::spatial::Force;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum Controller {
+    /// Every joint idle: the robot falls like a rag doll.
+    Idle,
+    /// PD + gravity and contact-force compensation through the torque interface (§6.1.2.2).
+    GravityComp,
+}
+
+/// Simulated torque-controlled iCub (rapier3d, 1 kHz firmware emulation, F/T sensors and
+/// torque estimation). Prints a summary, or one JSON object with --json.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Args {
+    /// Simulated seconds to run.
+    #[arg(long, default_value_t = 10.0)]
+    duration: f64,
+    /// What drives the joints.
+    #[arg(long, value_enum, default_value_t = Controller::GravityComp)]
+    controller: Controller,
+    /// Advance as fast as possible, deterministically (the default).
+    #[arg(long, conflicts_with = "realtime")]
+    lockstep: bool,
+    /// Advance at 1 kHz against the wall clock, counting overruns.
+    #[arg(long)]
+    realtime: bool,
+    /// Simulator configuration (JSON; see sim_device::SimConfig). Default: built-in iCub.
+    #[arg(long)]
+    config: Option<String>,
+    /// The URDF (default: $ICUB_URDF, then the icub-models Python package).
+    #[arg(long)]
+    urdf: Option<String>,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("icub-sim: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
+    let args = Args::parse();
+    if !(args.duration.is_finite() && args.duration > 0.0) {
+        bail!("--duration must be a positive number of seconds");
+    }
+    let mut config = match &args.config {
+        Some(p) => SimConfig::from_json(&std::fs::read_to_string(p).with_context(|| format!("reading {p}"))?)?,
+        None => SimConfig::default(),
+    };
+    if args.urdf.is_some() {
+        config.urdf = args.urdf.clone();
+    }
+    let mut robot = SimRobot::new(config).context("building the simulator")?;
+    let mode = if args.realtime { ClockMode::Realtime } else { ClockMode::Lockstep };
+    let model = robot.model().clone();
+    let n = model.n_joints();
+    let mg = model.total_mass() * model.gravity.norm();
+    let mut base0 = robot.state().base.pos;
+    let start_height = base0.z;
+    let settle = 1.0_f64.min(args.duration / 2.0);
+
+    let mut controller = None;
+    match args.controller {
+        Controller::Idle => robot.set_control_modes(&vec![ControlMode::Idle; n])?,
+        Controller::GravityComp => {
+            let q0 = robot.state().joint_pos.clone();
+            let (kp, kd): (Vec<f64>, Vec<f64>) = model
+                .joints
+                .iter()
+                .map(
+                    |j| if j.name.contains("shoulder") || j.name.contains("elbow") { (10.0, 0.3) } else { (60.0, 1.5) },
+                )
+                .unzip();
+            let sole = robot.frame_pose("l_sole").context("the model has no l_sole frame")?;
+            let c = GravityCompensation::new(
+                model.clone(),
+                q0,
+                DVector::from_vec(kp),
+                DVector::from_vec(kd),
+                &["l_sole", "r_sole"],
+                sole,
+            )?;
+            c.start(&mut robot)?;
+            controller = Some(c);
+        }
+    }
+
+    // What the run measures after settling.
+    let mut data = Data::new(&model);
+    let mut still = State::zeros(&model);
+    let zero = DVector::zeros(model.nv());
+    let mut expected = vec![Force::ZERO; model.ft_sensors.len()];
+    let mut max_ft_err: f64 = 0.0;
+    let mut max_tau_err: f64 = 0.0;
+    let mut fz_sum = 0.0;
+    let mut fz_n = 0u64;
+    let mut max_fz_err: f64 = 0.0;
+    let mut max_drift: f64 = 0.0;
+    let mut lowest_base: f64 = f64::INFINITY;
+    let stats = clock::run(&mut robot, mode, args.duration, |r| {
+        if let Some(c) = controller.as_mut() {
+            c.step(r).map_err(|e| sim_device::SimError::Config(e.to_string()))?;
+        }
+        if r.time() >= settle {
+            let st = r.state();
+            if fz_n == 0 {
+                // Drift is measured from where the robot stands once its feet have settled.
+                base0 = st.base.pos;
+            }
+            max_drift = max_drift.max((st.base.pos - base0).norm());
+            lowest_base = lowest_base.min(st.base.pos.z);
+            let fz = r.total_contact_force_z();
+            fz_sum += fz;
+            fz_n += 1;
+            max_fz_err = max_fz_err.max((fz / mg - 1.0).abs());
+            let est = r.estimated_joint_torques();
+            let truth = r.true_joint_torques();
+            max_tau_err = max_tau_err.max((est - truth).amax());
+            // The model's static wrench, with the contacts the floor applies.
+            still.base = st.base;
+            still.joint_pos.copy_from(&st.joint_pos);
+            if ft_sensor_wrenches(&model, &mut data, &still, &zero, r.contacts(), &mut expected).is_ok() {
+                for (k, e) in expected.iter().enumerate() {
+                    let mut m = [0.0; 6];
+                    if devices::interfaces::SixAxisForceTorqueSensors::ft_measure(r, k, &mut m).is_ok() {
+                        let d = (nalgebra::Vector3::new(m[0], m[1], m[2]) - e.lin).norm();
+                        max_ft_err = max_ft_err.max(d);
+                    }
+                }
+            }
+        }
+        Ok(())
+    })?;
+    let fz_ratio = if fz_n > 0 { fz_sum / fz_n as f64 / mg } else { 0.0 };
+    let base = robot.state().base.pos;
+    let lf = robot.foot_wrench(Foot::Left);
+    let rf = robot.foot_wrench(Foot::Right);
+    let json = serde_json::json!({
+        "controller": format!("{:?}", args.controller).to_lowercase(),
+        "mode": if args.realtime { "realtime" } else { "lockstep" },
+        "steps": stats.steps,
+        "sim_time_s": stats.sim_time,
+        "wall_time_s": stats.wall_time,
+        "real_time_factor": stats.real_time_factor(),
+        "firmware_overruns": stats.overruns,
+        "max_step_us": stats.max_step * 1e6,
+        "base_drift_m": max_drift,
+        "base_height_m": base.z,
+        "final_base_drift_m": (base - base0).norm(),
+        "settling_sink_m": start_height - base0.z,
+        "contact_force_z_over_mg": fz_ratio,
+        "max_contact_force_z_error": max_fz_err,
+        "left_foot_fz_n": lf[2],
+        "right_foot_fz_n": rf[2],
+        "max_ft_error_n": max_ft_err,
+        "max_torque_estimate_error_nm": max_tau_err,
+        "settle_s": settle,
+    });
+    if args.json {
+        println!("{json}");
+    } else {
+        println!("{}", serde_json::to_string_pretty(&json)?);
+    }
+    Ok(())
+}

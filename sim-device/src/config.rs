@@ -1,0 +1,262 @@
+//! Simulation parameters, read from JSON (every field has a documented default, so `{}` is a
+//! valid configuration) and validated before anything is built.
+
+use std::collections::BTreeMap;
+
+use devices::interfaces::{MotorParams, Pid};
+use serde::{Deserialize, Serialize};
+
+use crate::SimError;
+
+/// Everything the simulated robot needs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// The URDF (default: the official `iCubGazeboV2_5` found as [`wbi::icub::find_model`]
+    /// does: `$ICUB_URDF`, then the `icub-models` Python package).
+    pub urdf: Option<String>,
+    /// The torque-controlled joints, in axis order (default: the thesis's 23). Every other
+    /// joint is locked at its `initial_positions` entry (default 0).
+    pub joints: Vec<String>,
+    /// Physics and firmware period (s). Default 0.001 (the 1 kHz of iCub's joint firmware).
+    pub dt: f64,
+    /// Constraint-solver iterations per step. Default 1: with reduced-coordinate
+    /// multibodies contacts are as good as with 4 and the step is 3× faster
+    /// (`shared/design/sim-notes.md`).
+    pub solver_iterations: usize,
+    /// Coulomb friction coefficient between the soles (and any other collider) and the floor.
+    /// Default 1.0.
+    pub floor_friction: f64,
+    /// Give every link the convex hull of its collision mesh, so that a falling robot lands on
+    /// the floor (default true; the soles' boxes are always there). Links never collide with
+    /// each other.
+    pub mesh_collisions: bool,
+    /// Hang the robot from a fixed base (as iCub on its pole) instead of standing on the
+    /// floor. Default false.
+    pub fixed_base: bool,
+    /// Height of the lowest sole point above the floor at the start (m). Default 0 (standing);
+    /// a hanging (`fixed_base`) robot is placed at least 0.3 m up.
+    pub start_height: f64,
+    /// Initial joint positions (rad) by joint name, locked joints included. Joints not listed
+    /// start at the home pose ([`SimConfig::home_pose`]) or 0.
+    pub initial_positions: BTreeMap<String, f64>,
+    /// Level the soles by solving the ankle pitch and roll of the initial pose (default true;
+    /// only when the model has iCub's leg joints and the base floats).
+    pub level_feet: bool,
+    /// Per-joint parameters; missing joints use [`JointConfig::default_for`].
+    pub joint_params: BTreeMap<String, JointConfig>,
+    /// F/T sensor imperfections (all six sensors).
+    pub ft: FtConfig,
+    /// IMU imperfections.
+    pub imu: ImuConfig,
+    /// Seed of the (deterministic) noise generator.
+    pub seed: u64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            urdf: None,
+            joints: wbi::icub::THESIS_JOINTS.iter().map(|s| s.to_string()).collect(),
+            dt: 0.001,
+            solver_iterations: 1,
+            floor_friction: 1.0,
+            mesh_collisions: true,
+            fixed_base: false,
+            start_height: 0.0,
+            initial_positions: BTreeMap::new(),
+            level_feet: true,
+            joint_params: BTreeMap::new(),
+            ft: FtConfig::default(),
+            imu: ImuConfig::default(),
+            seed: 1,
+        }
+    }
+}
+
+/// Motor, friction and firmware parameters of one joint (thesis §3.2.2).
+///
+/// The motor gives `τ_m = k_τ V` for a command `V` (volts), saturated at `±max_command`
+/// and then at `±max_torque`; the joint receives `τ = τ_m − k_c σ(θ̇) − k_v θ̇`, where
+/// `σ` is the sign function made linear inside `±friction_band` rad/s (an explicit 1 kHz
+/// step cannot integrate a discontinuous friction without chattering). In torque mode the
+/// firmware applies `V = [k_ff τ_d + PI(τ_d − τ̂)] / k̂_τ + (k̂_c σ(θ̇) + k̂_v θ̇) / k̂_τ`, where
+/// τ̂ is the torque estimated from the F/T sensors and the hatted constants are the
+/// *identified* ones (`identified`, default equal to the true ones).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointConfig {
+    /// The motor and friction as they are.
+    pub motor: MotorParams,
+    /// The motor and friction as the firmware believes them (default: `motor`).
+    #[serde(default)]
+    pub identified: Option<MotorParams>,
+    /// Largest joint torque the drive delivers (N m).
+    pub max_torque: f64,
+    /// Width of the linear zone of the Coulomb friction (rad/s); raised where needed so that
+    /// the friction stays stable on the joint's inertia.
+    pub friction_band: f64,
+    /// Torque PI (kd unused), in N m per N m of error; output clamp in N m.
+    pub torque_pid: Pid,
+    /// Torque feedforward gain k_ff (0 is the thesis's law; iCub's firmware uses 1).
+    pub torque_feedforward: f64,
+    /// Position PID (N m/rad, N m s/rad), used in position, position-direct and velocity modes.
+    pub position_pid: Pid,
+    /// Reference speed of position moves (rad/s).
+    pub ref_speed: f64,
+}
+
+impl JointConfig {
+    /// iCub-like defaults by joint name: legs and torso carry the body, so their motors are
+    /// stronger and their friction larger than the arms'.
+    pub fn default_for(joint: &str) -> JointConfig {
+        let leg_or_torso =
+            joint.contains("hip") || joint.contains("knee") || joint.contains("ankle") || joint.contains("torso");
+        let (k_tau, k_c, k_v, max_torque, kp, kd) =
+            if leg_or_torso { (2.0, 0.4, 0.2, 40.0, 200.0, 4.0) } else { (1.0, 0.2, 0.1, 20.0, 40.0, 0.8) };
+        JointConfig {
+            motor: MotorParams { k_tau, k_c, k_v, max_command: 24.0 },
+            identified: None,
+            max_torque,
+            friction_band: 0.05,
+            torque_pid: Pid { kp: 0.2, ki: 300.0, kd: 0.0, max_int: max_torque, max_output: max_torque },
+            torque_feedforward: 0.0,
+            position_pid: Pid { kp, ki: 0.0, kd, max_int: max_torque, max_output: max_torque },
+            ref_speed: 0.5,
+        }
+    }
+
+    /// The constants the firmware uses.
+    pub fn identified(&self) -> MotorParams {
+        self.identified.unwrap_or(self.motor)
+    }
+
+    /// Refuses negative, zero or non-finite values where they make no sense.
+    pub fn validate(&self, joint: &str) -> Result<(), SimError> {
+        let bad = |what: &str, v: f64| SimError::Config(format!("joint {joint}: {what} = {v} is invalid"));
+        for (what, m) in [("motor", self.motor), ("identified", self.identified())] {
+            for (name, v) in [("k_c", m.k_c), ("k_v", m.k_v)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(bad(&format!("{what}.{name}"), v));
+                }
+            }
+            for (name, v) in [("k_tau", m.k_tau), ("max_command", m.max_command)] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(bad(&format!("{what}.{name}"), v));
+                }
+            }
+        }
+        for (what, v) in [("max_torque", self.max_torque), ("friction_band", self.friction_band)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(bad(what, v));
+            }
+        }
+        for (what, v) in [("torque_feedforward", self.torque_feedforward), ("ref_speed", self.ref_speed)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(what, v));
+            }
+        }
+        self.torque_pid.validate("torque_pid").map_err(|e| SimError::Config(format!("joint {joint}: {e}")))?;
+        self.position_pid.validate("position_pid").map_err(|e| SimError::Config(format!("joint {joint}: {e}")))?;
+        Ok(())
+    }
+}
+
+/// Imperfections of the six-axis F/T sensors.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FtConfig {
+    /// Standard deviation of the white noise on each force axis (N). Default 0.05.
+    pub force_noise: f64,
+    /// Standard deviation of the white noise on each torque axis (N m). Default 0.002.
+    pub torque_noise: f64,
+    /// Constant offset added to every reading (force then torque). Default 0. The
+    /// estimator removes it after [`crate::SimRobot::calibrate_ft_offsets`].
+    pub offset: [f64; 6],
+}
+
+impl Default for FtConfig {
+    fn default() -> Self {
+        FtConfig { force_noise: 0.05, torque_noise: 0.002, offset: [0.0; 6] }
+    }
+}
+
+/// Imperfections of the head IMU.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImuConfig {
+    /// Gyroscope noise (rad/s). Default 0.001.
+    pub gyro_noise: f64,
+    /// Accelerometer noise (m/s²). Default 0.01.
+    pub accel_noise: f64,
+}
+
+impl Default for ImuConfig {
+    fn default() -> Self {
+        ImuConfig { gyro_noise: 0.001, accel_noise: 0.01 }
+    }
+}
+
+impl SimConfig {
+    /// Parses JSON (unknown fields are errors, missing ones take their defaults).
+    pub fn from_json(text: &str) -> Result<SimConfig, SimError> {
+        serde_json::from_str(text).map_err(|e| SimError::Config(format!("bad simulator config: {e}")))
+    }
+
+    /// iCub's usual home pose for balancing: arms slightly forward and out, elbows bent,
+    /// knees slightly bent.
+    pub fn home_pose() -> BTreeMap<String, f64> {
+        let mut m = BTreeMap::new();
+        for side in ["l", "r"] {
+            for (j, v) in [
+                ("shoulder_pitch", -0.5),
+                ("shoulder_roll", 0.4),
+                ("shoulder_yaw", 0.0),
+                ("elbow", 0.8),
+                ("hip_pitch", 0.2),
+                ("knee", -0.35),
+                ("ankle_pitch", -0.15),
+            ] {
+                m.insert(format!("{side}_{j}"), v);
+            }
+        }
+        m
+    }
+
+    /// Checks everything that does not need the model.
+    pub fn validate(&self) -> Result<(), SimError> {
+        if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 0.01) {
+            return Err(SimError::Config(format!("dt = {} must be in (0, 0.01] s", self.dt)));
+        }
+        if self.solver_iterations == 0 || self.solver_iterations > 100 {
+            return Err(SimError::Config(format!("solver_iterations = {} must be in 1..=100", self.solver_iterations)));
+        }
+        if !(self.floor_friction.is_finite() && self.floor_friction >= 0.0) {
+            return Err(SimError::Config(format!("floor_friction = {} must be finite, ≥ 0", self.floor_friction)));
+        }
+        if !(self.start_height.is_finite() && self.start_height >= 0.0) {
+            return Err(SimError::Config(format!("start_height = {} must be finite, ≥ 0", self.start_height)));
+        }
+        if self.joints.is_empty() {
+            return Err(SimError::Config("no torque-controlled joints listed".into()));
+        }
+        for (j, v) in &self.initial_positions {
+            if !v.is_finite() {
+                return Err(SimError::Config(format!("initial position of {j} is not finite")));
+            }
+        }
+        for (j, c) in &self.joint_params {
+            c.validate(j)?;
+        }
+        let ft = &self.ft;
+        for v in [ft.force_noise, ft.torque_noise, self.imu.gyro_noise, self.imu.accel_noise] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(SimError::Config(format!("sensor noise {v} must be finite, ≥ 0")));
+            }
+        }
+        if ft.offset.iter().any(|v| !v.is_finite()) {
+            return Err(SimError::Config("F/T offset is not finite".into()));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,229 @@
+//! The joint firmware of thesis §3.2.2, one instance per joint, run at the physics rate:
+//! the torque PI with friction compensation, position / velocity PIDs, the motor model with
+//! its voltage and torque saturations, and the friction the motor fights.
+
+use devices::ControlMode;
+
+use crate::config::JointConfig;
+
+/// `sign(v)` made linear inside `±band`.
+#[inline]
+pub fn smooth_sign(v: f64, band: f64) -> f64 {
+    (v / band).clamp(-1.0, 1.0)
+}
+
+/// State and references of one joint's firmware.
+#[derive(Clone, Debug)]
+pub struct JointFirmware {
+    /// Parameters.
+    pub config: JointConfig,
+    /// Friction band actually used (≥ the configured one; see [`JointFirmware::new`]).
+    pub band: f64,
+    /// Position limits (rad).
+    pub limits: (f64, f64),
+    /// Control mode.
+    pub mode: ControlMode,
+    /// Torque reference (N m).
+    pub torque_ref: f64,
+    /// Position-mode target (rad).
+    pub position_target: f64,
+    /// Position-direct reference (rad).
+    pub position_direct_ref: f64,
+    /// Velocity reference (rad/s).
+    pub velocity_ref: f64,
+    /// Reference speed of position moves (rad/s).
+    pub ref_speed: f64,
+    /// The setpoint the position PID tracks (rad) and its rate (rad/s).
+    setpoint: f64,
+    setpoint_rate: f64,
+    torque_integral: f64,
+    position_integral: f64,
+    /// Last motor command (V) and motor torque (N m).
+    pub command: f64,
+    /// Motor torque after saturation (N m).
+    pub motor_torque: f64,
+    /// The torque the joint receives: motor minus friction (N m), the ground truth (after
+    /// [`JointFirmware::finish`]).
+    pub joint_torque: f64,
+    /// The friction's constant part this step, applied explicitly (N m).
+    friction_explicit: f64,
+    /// The friction's slope this step (N m s/rad), integrated implicitly by the physics.
+    friction_slope: f64,
+}
+
+impl JointFirmware {
+    /// A firmware in idle mode at position `q`. `inertia` (kg m², the joint's diagonal entry
+    /// of the mass matrix) widens the friction band where an explicit step of `dt` would
+    /// make the friction's slope unstable (slope ≤ inertia / (4 dt)).
+    pub fn new(config: JointConfig, limits: (f64, f64), q: f64, inertia: f64, dt: f64) -> JointFirmware {
+        let band = config.friction_band.max(4.0 * config.motor.k_c * dt / inertia.max(1e-9));
+        JointFirmware {
+            config,
+            band,
+            limits,
+            mode: ControlMode::Idle,
+            torque_ref: 0.0,
+            position_target: q,
+            position_direct_ref: q,
+            velocity_ref: 0.0,
+            ref_speed: config.ref_speed,
+            setpoint: q,
+            setpoint_rate: 0.0,
+            torque_integral: 0.0,
+            position_integral: 0.0,
+            command: 0.0,
+            motor_torque: 0.0,
+            joint_torque: 0.0,
+            friction_explicit: 0.0,
+            friction_slope: 0.0,
+        }
+    }
+
+    /// Changes mode, starting the new loop bumplessly from the current position.
+    pub fn set_mode(&mut self, mode: ControlMode, q: f64) {
+        if mode == self.mode {
+            return;
+        }
+        self.mode = mode;
+        self.torque_integral = 0.0;
+        self.position_integral = 0.0;
+        self.setpoint = q;
+        self.setpoint_rate = 0.0;
+        self.position_target = q;
+        self.position_direct_ref = q;
+        self.velocity_ref = 0.0;
+    }
+
+    /// Whether a position move has reached its target.
+    pub fn motion_done(&self) -> bool {
+        (self.setpoint - self.position_target).abs() < 1e-9
+    }
+
+    /// The friction the joint really has at speed `qd` (N m, opposing motion when positive).
+    pub fn friction(&self, qd: f64) -> f64 {
+        self.config.motor.k_c * smooth_sign(qd, self.band) + self.config.motor.k_v * qd
+    }
+
+    /// One firmware tick: from the measured position `q`, speed `qd` and estimated torque
+    /// `tau_est`, computes the motor command. Returns `(τ₀, c)`: the joint receives
+    /// `τ₀ − c θ̇⁺` over the step, where `θ̇⁺` is the speed at its end. The friction's slope `c`
+    /// must be integrated implicitly (a stiff friction on a light link is unstable
+    /// otherwise); the firmware's own terms, computed from the sampled speed, are explicit as
+    /// on the real, digital, controller.
+    pub fn tick(&mut self, q: f64, qd: f64, tau_est: f64, dt: f64) -> (f64, f64) {
+        let id = self.config.identified();
+        let command = match self.mode {
+            ControlMode::Idle => 0.0,
+            ControlMode::Torque => {
+                let pid = &self.config.torque_pid;
+                let e = self.torque_ref - tau_est;
+                self.torque_integral = (self.torque_integral + pid.ki * e * dt).clamp(-pid.max_int, pid.max_int);
+                let u = (self.config.torque_feedforward * self.torque_ref + pid.kp * e + self.torque_integral)
+                    .clamp(-pid.max_output, pid.max_output);
+                (u + id.k_c * smooth_sign(qd, self.band) + id.k_v * qd) / id.k_tau
+            }
+            ControlMode::Position | ControlMode::PositionDirect | ControlMode::Velocity => {
+                self.advance_setpoint(dt);
+                let pid = &self.config.position_pid;
+                let e = self.setpoint - q;
+                self.position_integral = (self.position_integral + pid.ki * e * dt).clamp(-pid.max_int, pid.max_int);
+                let u = (pid.kp * e + pid.kd * (self.setpoint_rate - qd) + self.position_integral)
+                    .clamp(-pid.max_output, pid.max_output);
+                u / id.k_tau
+            }
+        };
+        let m = &self.config.motor;
+        self.command = command.clamp(-m.max_command, m.max_command);
+        self.motor_torque = (m.k_tau * self.command).clamp(-self.config.max_torque, self.config.max_torque);
+        // Inside the band the Coulomb friction is a slope; outside, a constant.
+        if qd.abs() < self.band {
+            self.friction_explicit = 0.0;
+            self.friction_slope = m.k_c / self.band + m.k_v;
+        } else {
+            self.friction_explicit = m.k_c * qd.signum();
+            self.friction_slope = m.k_v;
+        }
+        (self.motor_torque - self.friction_explicit, self.friction_slope)
+    }
+
+    /// Completes the tick once the speed at the end of the step `qd_end` is known; returns
+    /// the torque the joint received ([`JointFirmware::joint_torque`]).
+    pub fn finish(&mut self, qd_end: f64) -> f64 {
+        self.joint_torque = self.motor_torque - self.friction_explicit - self.friction_slope * qd_end;
+        self.joint_torque
+    }
+
+    /// Moves the position setpoint: towards the target at the reference speed (position),
+    /// to the direct reference (position-direct), or by the velocity reference (velocity);
+    /// always inside the joint limits.
+    fn advance_setpoint(&mut self, dt: f64) {
+        let (lo, hi) = self.limits;
+        let previous = self.setpoint;
+        self.setpoint = match self.mode {
+            ControlMode::Position => {
+                let step = self.ref_speed * dt;
+                let d = (self.position_target - self.setpoint).clamp(-step, step);
+                self.setpoint + d
+            }
+            ControlMode::PositionDirect => self.position_direct_ref,
+            ControlMode::Velocity => self.setpoint + self.velocity_ref * dt,
+            _ => self.setpoint,
+        }
+        .clamp(lo, hi);
+        self.setpoint_rate = (self.setpoint - previous) / dt;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn torque_mode_compensates_friction_and_saturates() {
+        let mut c = JointConfig::default_for("l_elbow");
+        c.torque_feedforward = 1.0;
+        c.torque_pid.ki = 0.0;
+        c.torque_pid.kp = 0.0;
+        let mut f = JointFirmware::new(c, (-1.0, 1.0), 0.0, 1.0, 0.001);
+        f.set_mode(ControlMode::Torque, 0.0);
+        f.torque_ref = 1.5;
+        // Moving joint, identified friction = true friction: the joint gets exactly τ_d.
+        f.tick(0.0, 0.7, 0.0, 0.001);
+        let tau = f.finish(0.7);
+        assert!((tau - 1.5).abs() < 1e-12, "{tau}");
+        // Saturation of the drive.
+        f.torque_ref = 1e6;
+        f.tick(0.0, 0.0, 0.0, 0.001);
+        let tau = f.finish(0.0);
+        assert!((f.motor_torque - c.max_torque.min(c.motor.k_tau * c.motor.max_command)).abs() < 1e-12);
+        assert!(tau <= c.max_torque);
+    }
+
+    #[test]
+    fn idle_joints_only_feel_friction() {
+        let c = JointConfig::default_for("l_knee");
+        let mut f = JointFirmware::new(c, (-2.0, 0.1), 0.0, 1.0, 0.001);
+        f.tick(0.0, 1.0, 5.0, 0.001);
+        let tau = f.finish(1.0);
+        assert!((tau + c.motor.k_c + c.motor.k_v).abs() < 1e-12);
+        // Slow: inside the band the friction is the implicit slope.
+        let (t0, slope) = f.tick(0.0, 0.001, 5.0, 0.001);
+        assert_eq!(t0, 0.0);
+        assert!((f.finish(0.002) + slope * 0.002).abs() < 1e-15);
+    }
+
+    #[test]
+    fn position_setpoints_ramp_at_the_reference_speed_inside_the_limits() {
+        let c = JointConfig::default_for("l_knee");
+        let mut f = JointFirmware::new(c, (-2.0, 0.1), 0.0, 1.0, 0.001);
+        f.set_mode(ControlMode::Position, 0.0);
+        f.position_target = 5.0;
+        for _ in 0..1000 {
+            f.tick(0.0, 0.0, 0.0, 0.001);
+        }
+        assert!((f.setpoint - 0.1).abs() < 1e-12, "clamped at the upper limit: {}", f.setpoint);
+        f.position_target = -0.4;
+        f.tick(0.0, 0.0, 0.0, 0.001);
+        assert!((f.setpoint - (0.1 - c.ref_speed * 0.001)).abs() < 1e-12);
+    }
+}

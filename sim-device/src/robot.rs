@@ -1,0 +1,779 @@
+//! The simulated robot: physics, firmware, sensors and torque estimation in one loop, and
+//! the `devices` traits on top.
+
+use std::path::PathBuf;
+
+use devices::interfaces::{
+    check_axes, AxisInfo, ControlLimits, ControlModes, Encoders, ImuMeasure, InertialSensors, MotorParameters,
+    MotorParams, Pid, PidControl, PidKind, PositionControl, PositionDirect, SixAxisForceTorqueSensors, TorqueControl,
+    VelocityControl,
+};
+use devices::{ControlMode, ControlModeVocab, DeviceError, Stamp};
+use nalgebra::{DVector, Vector3};
+use wbi::dynamics::{self, Data, State};
+use wbi::ft::{ft_sensor_wrenches, joint_torques_from_ft, FrameWrench};
+use wbi::spatial::{Force, Se3};
+use wbi::{Model, ModelOptions};
+
+use crate::config::{JointConfig, SimConfig};
+use crate::firmware::JointFirmware;
+use crate::physics::{Collisions, World, WorldOptions};
+use crate::rng::Noise;
+use crate::SimError;
+
+type DResult<T> = std::result::Result<T, DeviceError>;
+
+/// A foot of the robot, for ground-truth contact wrenches.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Foot {
+    /// Left.
+    Left,
+    /// Right.
+    Right,
+}
+
+/// The simulated iCub (or any URDF robot): advance it with [`SimRobot::step`].
+pub struct SimRobot {
+    config: SimConfig,
+    model: Model,
+    data: Data,
+    world: World,
+    firmware: Vec<JointFirmware>,
+    /// State after the last step, and before it.
+    st: State,
+    prev: State,
+    nu_dot: DVector<f64>,
+    tau_true: DVector<f64>,
+    tau_est: DVector<f64>,
+    tau_cmd: Vec<f64>,
+    damping: Vec<f64>,
+    ft_true: Vec<Force>,
+    ft_meas: Vec<Force>,
+    ft_offset_estimate: Vec<Force>,
+    ft_corrected: Vec<Force>,
+    ft_names: Vec<String>,
+    ft_frames: Vec<String>,
+    contacts: Vec<(usize, FrameWrench)>,
+    contact_list: Vec<FrameWrench>,
+    collider_poses: Vec<Se3>,
+    body_coms: Vec<Vector3<f64>>,
+    foot_colliders: [Vec<usize>; 2],
+    sole_frames: [Option<usize>; 2],
+    imu_frame: Option<usize>,
+    imu: ImuMeasure,
+    noise: Noise,
+    time: f64,
+    count: u32,
+}
+
+impl SimRobot {
+    /// Builds the robot from a configuration.
+    pub fn new(config: SimConfig) -> Result<SimRobot, SimError> {
+        config.validate()?;
+        let path: PathBuf = wbi::icub::find_model(config.urdf.as_deref(), "iCubGazeboV2_5")
+            .map_err(|e| SimError::Model(e.to_string()))?;
+        if !path.is_file() {
+            return Err(SimError::Model(format!(
+                "URDF {} not found (give a path, set ICUB_URDF, or pip install icub-models)",
+                path.display()
+            )));
+        }
+        let joints: Vec<&str> = config.joints.iter().map(String::as_str).collect();
+        let mut initial = SimConfig::home_pose();
+        initial.retain(|k, _| joints.contains(&k.as_str()));
+        initial.extend(config.initial_positions.iter().map(|(k, v)| (k.clone(), *v)));
+        for name in config.joint_params.keys() {
+            if !joints.contains(&name.as_str()) {
+                return Err(SimError::Config(format!("joint_params names {name}, which is not a controlled joint")));
+            }
+        }
+        let locked: Vec<(&str, f64)> =
+            initial.iter().filter(|(k, _)| !joints.contains(&k.as_str())).map(|(k, v)| (k.as_str(), *v)).collect();
+        let model = Model::from_urdf_file(
+            &path,
+            &ModelOptions { joints: Some(&joints), locked: &locked, ..Default::default() },
+        )
+        .map_err(|e| SimError::Model(e.to_string()))?;
+        let mut data = Data::new(&model);
+        let mut st = State::zeros(&model);
+        for (k, j) in model.joints.iter().enumerate() {
+            let q = initial.get(&j.name).copied().unwrap_or(0.0);
+            if q < j.limits.0 || q > j.limits.1 {
+                return Err(SimError::Config(format!(
+                    "initial position {q} of {} is outside its limits [{}, {}]",
+                    j.name, j.limits.0, j.limits.1
+                )));
+            }
+            st.joint_pos[k] = q;
+        }
+        let floating = !config.fixed_base;
+        if floating && config.level_feet {
+            level_feet(&model, &mut data, &mut st)?;
+        }
+        // Stand on the floor: the lowest point of the sole boxes at z = 0 (fixed base: hang
+        // the robot with its soles 0.3 m above the floor).
+        let urdf = urdf_rs::read_file(&path).map_err(|e| SimError::Model(e.to_string()))?;
+        let lowest = lowest_box_point(&model, &mut data, &st, &urdf)?;
+        let lift = if floating { config.start_height } else { config.start_height.max(0.3) };
+        st.base.pos.z += lift - lowest.unwrap_or(0.0);
+        let collisions =
+            if config.mesh_collisions { Collisions::PrimitivesAndMeshHulls } else { Collisions::Primitives };
+        let opts = WorldOptions {
+            dt: config.dt,
+            solver_iterations: config.solver_iterations,
+            friction: config.floor_friction,
+            fixed_base: config.fixed_base,
+            collisions,
+        };
+        let world = World::new(&model, &path, &st, &opts)?;
+        // Each joint's firmware, with its inertia to bound the friction slope.
+        dynamics::crba(&model, &mut data, &st).map_err(|e| SimError::Model(e.to_string()))?;
+        let mut firmware = Vec::with_capacity(model.n_joints());
+        for (k, j) in model.joints.iter().enumerate() {
+            let c = config.joint_params.get(&j.name).copied().unwrap_or_else(|| JointConfig::default_for(&j.name));
+            let vi = model.base_dofs() + k;
+            firmware.push(JointFirmware::new(c, j.limits, st.joint_pos[k], data.mass_matrix[(vi, vi)], config.dt));
+        }
+        let colliders_of = |link: &str| -> Vec<usize> {
+            world.colliders.iter().enumerate().filter(|(_, c)| c.link == link).map(|(i, _)| i).collect()
+        };
+        let foot_colliders = [colliders_of("l_foot"), colliders_of("r_foot")];
+        let n = model.n_joints();
+        let ns = model.ft_sensors.len();
+        let nc = world.colliders.len();
+        let nb = model.bodies.len();
+        let ft_names = model.ft_sensors.iter().map(|s| s.name.clone()).collect();
+        let ft_frames = model.ft_sensors.iter().map(|s| model.frames[s.frame].name.clone()).collect();
+        let mut robot = SimRobot {
+            sole_frames: [model.frame("l_sole"), model.frame("r_sole")],
+            imu_frame: model.frame("imu_frame"),
+            noise: Noise::new(config.seed),
+            prev: st.clone(),
+            nu_dot: DVector::zeros(model.nv()),
+            tau_true: DVector::zeros(n),
+            tau_est: DVector::zeros(n),
+            tau_cmd: vec![0.0; n],
+            damping: vec![0.0; n],
+            ft_true: vec![Force::ZERO; ns],
+            ft_meas: vec![Force::ZERO; ns],
+            ft_offset_estimate: vec![Force::ZERO; ns],
+            ft_corrected: vec![Force::ZERO; ns],
+            ft_names,
+            ft_frames,
+            contacts: Vec::with_capacity(nc),
+            contact_list: Vec::with_capacity(nc),
+            collider_poses: vec![Se3::IDENTITY; nc],
+            body_coms: vec![Vector3::zeros(); nb],
+            foot_colliders,
+            imu: ImuMeasure::default(),
+            time: 0.0,
+            count: 0,
+            st,
+            config,
+            model,
+            data,
+            world,
+            firmware,
+        };
+        let mut st = robot.st.clone();
+        robot.world.read_state(&robot.model, &mut st);
+        robot.st = st;
+        robot.prev = robot.st.clone();
+        Ok(robot)
+    }
+
+    /// Advances the simulation by one period: firmware, physics, sensors, estimation.
+    pub fn step(&mut self) -> Result<(), SimError> {
+        let dt = self.config.dt;
+        let nb = self.model.base_dofs();
+        for (k, f) in self.firmware.iter_mut().enumerate() {
+            (self.tau_cmd[k], self.damping[k]) = f.tick(self.st.joint_pos[k], self.st.nu[nb + k], self.tau_est[k], dt);
+        }
+        // Where the colliders and centres of mass are at the start of the step.
+        dynamics::forward_kinematics(&self.model, &mut self.data, &self.st).map_err(sim_model)?;
+        for (i, c) in self.world.colliders.iter().enumerate() {
+            self.collider_poses[i] = dynamics::frame_pose(&self.model, &self.data, c.frame).map_err(sim_model)?;
+        }
+        for (i, b) in self.model.bodies.iter().enumerate() {
+            self.body_coms[i] = self.data.omi[i].apply(&b.inertia.com);
+        }
+        self.world.apply_joint_torques(&self.model, &self.tau_cmd, &self.damping);
+        self.world.step();
+        std::mem::swap(&mut self.prev, &mut self.st);
+        self.world.read_state(&self.model, &mut self.st);
+        for (k, f) in self.firmware.iter_mut().enumerate() {
+            self.tau_true[k] = f.finish(self.st.nu[nb + k]);
+        }
+        for i in 0..self.nu_dot.len() {
+            self.nu_dot[i] = (self.st.nu[i] - self.prev.nu[i]) / dt;
+        }
+        if self.st.nu.iter().any(|v| !v.is_finite()) || self.st.joint_pos.iter().any(|v| !v.is_finite()) {
+            return Err(SimError::Diverged(self.time));
+        }
+        self.world.contact_wrenches(&self.collider_poses, &self.body_coms, &mut self.contacts);
+        self.contact_list.clear();
+        self.contact_list.extend(self.contacts.iter().map(|(_, w)| *w));
+        // The sensors and the estimator describe the step that just ended: the state at its
+        // start with the acceleration it produced.
+        ft_sensor_wrenches(
+            &self.model,
+            &mut self.data,
+            &self.prev,
+            &self.nu_dot,
+            &self.contact_list,
+            &mut self.ft_true,
+        )
+        .map_err(sim_model)?;
+        let ftc = self.config.ft;
+        for k in 0..self.ft_true.len() {
+            let mut m = self.ft_true[k];
+            for a in 0..3 {
+                m.lin[a] += ftc.offset[a] + ftc.force_noise * self.noise.gaussian();
+                m.ang[a] += ftc.offset[3 + a] + ftc.torque_noise * self.noise.gaussian();
+            }
+            self.ft_meas[k] = m;
+            self.ft_corrected[k] = m.sub(&self.ft_offset_estimate[k]);
+        }
+        joint_torques_from_ft(
+            &self.model,
+            &mut self.data,
+            &self.prev,
+            &self.nu_dot,
+            &self.ft_corrected,
+            &mut self.tau_est,
+        )
+        .map_err(sim_model)?;
+        self.update_imu()?;
+        self.time += dt;
+        self.count = self.count.wrapping_add(1);
+        Ok(())
+    }
+
+    fn update_imu(&mut self) -> Result<(), SimError> {
+        let Some(f) = self.imu_frame else { return Ok(()) };
+        let m = &self.model;
+        dynamics::forward_kinematics(m, &mut self.data, &self.prev).map_err(sim_model)?;
+        let x = dynamics::frame_pose(m, &self.data, f).map_err(sim_model)?;
+        dynamics::frame_jacobian(m, &mut self.data, &self.prev, f).map_err(sim_model)?;
+        let v = &self.data.jacobian * &self.prev.nu;
+        let a = &self.data.jacobian * &self.nu_dot;
+        let bias = dynamics::frame_bias_acceleration(m, &mut self.data, &self.prev, f).map_err(sim_model)?;
+        let rt = x.rot.transpose();
+        let w = rt * Vector3::new(v[3], v[4], v[5]);
+        let acc = rt * (Vector3::new(a[0], a[1], a[2]) + bias.lin - m.gravity);
+        let c = self.config.imu;
+        for i in 0..3 {
+            self.imu.gyro[i] = w[i] + c.gyro_noise * self.noise.gaussian();
+            self.imu.accel[i] = acc[i] + c.accel_noise * self.noise.gaussian();
+        }
+        let r = &x.rot;
+        // Roll, pitch, yaw of R = Rz(y) Ry(p) Rx(r).
+        self.imu.rpy = [r[(2, 1)].atan2(r[(2, 2)]), (-r[(2, 0)]).clamp(-1.0, 1.0).asin(), r[(1, 0)].atan2(r[(0, 0)])];
+        Ok(())
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Physics period (s).
+    pub fn dt(&self) -> f64 {
+        self.config.dt
+    }
+
+    /// The model the simulator is built from (the same one controllers can use).
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// The true state (base pose, joint positions, MIXED velocity).
+    pub fn state(&self) -> &State {
+        &self.st
+    }
+
+    /// The true generalized acceleration of the last step (MIXED).
+    pub fn acceleration(&self) -> &DVector<f64> {
+        &self.nu_dot
+    }
+
+    /// The torques the joints received in the last step (motor minus friction): ground truth.
+    pub fn true_joint_torques(&self) -> &DVector<f64> {
+        &self.tau_true
+    }
+
+    /// The torques estimated from the F/T sensors in the last step (what the firmware sees).
+    pub fn estimated_joint_torques(&self) -> &DVector<f64> {
+        &self.tau_est
+    }
+
+    /// The true wrenches through the F/T sensors (noise-free, offset-free), sensor frames.
+    pub fn true_ft_wrenches(&self) -> &[Force] {
+        &self.ft_true
+    }
+
+    /// Sets the offsets the estimator subtracts from the F/T readings (one per sensor: force,
+    /// then torque), as a calibration would find them.
+    pub fn set_ft_offset_estimates(&mut self, offsets: &[[f64; 6]]) -> Result<(), SimError> {
+        if offsets.len() != self.ft_offset_estimate.len() || offsets.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(SimError::Config(format!("{} finite F/T offsets expected", self.ft_offset_estimate.len())));
+        }
+        for (e, o) in self.ft_offset_estimate.iter_mut().zip(offsets) {
+            *e = Force::new(Vector3::new(o[0], o[1], o[2]), Vector3::new(o[3], o[4], o[5]));
+        }
+        Ok(())
+    }
+
+    /// The contact wrenches of the last step, by model frame.
+    pub fn contacts(&self) -> &[FrameWrench] {
+        &self.contact_list
+    }
+
+    /// The floor's wrench on a foot in the last step: force then torque, world axes, about
+    /// the sole frame's origin (zero without contact or without a sole frame).
+    pub fn foot_wrench(&self, foot: Foot) -> [f64; 6] {
+        let fi = foot as usize;
+        let Some(sole) = self.sole_frames[fi] else { return [0.0; 6] };
+        let mut data = self.data.clone();
+        if dynamics::forward_kinematics(&self.model, &mut data, &self.prev).is_err() {
+            return [0.0; 6];
+        }
+        let Ok(ps) = dynamics::frame_pose(&self.model, &data, sole) else { return [0.0; 6] };
+        let (mut f, mut m) = (Vector3::zeros(), Vector3::zeros());
+        for (ci, w) in &self.contacts {
+            if !self.foot_colliders[fi].contains(ci) {
+                continue;
+            }
+            let x = &self.collider_poses[*ci];
+            let fw = x.rot * w.wrench.lin;
+            f += fw;
+            m += x.rot * w.wrench.ang + (x.pos - ps.pos).cross(&fw);
+        }
+        [f.x, f.y, f.z, m.x, m.y, m.z]
+    }
+
+    /// Total vertical force of the floor on the robot in the last step (N).
+    pub fn total_contact_force_z(&self) -> f64 {
+        self.contacts.iter().map(|(ci, w)| (self.collider_poses[*ci].rot * w.wrench.lin).z).sum()
+    }
+
+    /// World pose of a model frame in the current state.
+    pub fn frame_pose(&self, name: &str) -> Option<Se3> {
+        let f = self.model.frame(name)?;
+        let mut data = self.data.clone();
+        dynamics::forward_kinematics(&self.model, &mut data, &self.st).ok()?;
+        dynamics::frame_pose(&self.model, &data, f).ok()
+    }
+
+    /// Direct access to the physics world (for checks and extensions).
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// Mutable access to the physics world. Stepping it directly bypasses the firmware and
+    /// the sensors (benchmarks compare against that).
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
+
+    fn stamp(&self) -> Stamp {
+        Stamp { count: self.count, time: self.time }
+    }
+
+    fn axis(&self, axis: usize) -> DResult<()> {
+        if axis >= self.firmware.len() {
+            return Err(DeviceError::OutOfRange { what: "axis", index: axis, count: self.firmware.len() });
+        }
+        Ok(())
+    }
+
+    fn require_mode(&self, axis: usize, needed: ControlMode, what: &'static str) -> DResult<()> {
+        let mode = self.firmware[axis].mode;
+        if mode != needed {
+            return Err(DeviceError::WrongMode { axis, mode: mode.vocab(), what, needed: needed.vocab() });
+        }
+        Ok(())
+    }
+
+    fn finite(what: &'static str, axis: usize, v: f64) -> DResult<()> {
+        if !v.is_finite() {
+            return Err(DeviceError::NotFinite { what, axis });
+        }
+        Ok(())
+    }
+}
+
+fn sim_model(e: wbi::DynamicsError) -> SimError {
+    SimError::Model(e.to_string())
+}
+
+/// Solves each leg's ankle pitch and roll so that its sole is level (Newton's method on the
+/// sole's z axis), when the model has iCub's sole frames and ankle joints.
+fn level_feet(model: &Model, data: &mut Data, st: &mut State) -> Result<(), SimError> {
+    for side in ["l", "r"] {
+        let (Some(sole), Some(jp), Some(jr)) = (
+            model.frame(&format!("{side}_sole")),
+            model.joint(&format!("{side}_ankle_pitch")),
+            model.joint(&format!("{side}_ankle_roll")),
+        ) else {
+            continue;
+        };
+        let tilt = |data: &mut Data, st: &State| -> Result<(f64, f64), SimError> {
+            dynamics::forward_kinematics(model, data, st).map_err(sim_model)?;
+            let r = dynamics::frame_pose(model, data, sole).map_err(sim_model)?.rot;
+            Ok((r[(2, 0)], r[(2, 1)]))
+        };
+        for _ in 0..20 {
+            let (a, b) = tilt(data, st)?;
+            if a.abs().max(b.abs()) < 1e-12 {
+                break;
+            }
+            let h = 1e-6;
+            let mut jac = nalgebra::Matrix2::zeros();
+            for (c, &j) in [jp, jr].iter().enumerate() {
+                st.joint_pos[j] += h;
+                let (a2, b2) = tilt(data, st)?;
+                st.joint_pos[j] -= h;
+                jac[(0, c)] = (a2 - a) / h;
+                jac[(1, c)] = (b2 - b) / h;
+            }
+            let Some(inv) = jac.try_inverse() else { break };
+            let d = inv * nalgebra::Vector2::new(a, b);
+            st.joint_pos[jp] -= d[0];
+            st.joint_pos[jr] -= d[1];
+        }
+        for j in [jp, jr] {
+            let (lo, hi) = model.joints[j].limits;
+            if st.joint_pos[j] < lo || st.joint_pos[j] > hi {
+                return Err(SimError::Config(format!(
+                    "levelling the {side} foot needs {} = {:.3}, outside its limits",
+                    model.joints[j].name, st.joint_pos[j]
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The lowest world z of every box collision of the URDF in configuration `st`.
+fn lowest_box_point(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    urdf: &urdf_rs::Robot,
+) -> Result<Option<f64>, SimError> {
+    dynamics::forward_kinematics(model, data, st).map_err(sim_model)?;
+    let mut lowest: Option<f64> = None;
+    for link in &urdf.links {
+        let Some(f) = model.frame(&link.name) else { continue };
+        for c in &link.collision {
+            if let urdf_rs::Geometry::Box { size } = &c.geometry {
+                let x = dynamics::frame_pose(model, data, f)
+                    .map_err(sim_model)?
+                    .compose(&Se3::from_xyz_rpy(c.origin.xyz.0, c.origin.rpy.0));
+                for corner in 0..8 {
+                    let s = |bit: usize, v: f64| if corner & (1 << bit) != 0 { v / 2.0 } else { -v / 2.0 };
+                    let p = x.apply(&Vector3::new(s(0, size[0]), s(1, size[1]), s(2, size[2])));
+                    lowest = Some(lowest.map_or(p.z, |l: f64| l.min(p.z)));
+                }
+            }
+        }
+    }
+    Ok(lowest)
+}
+
+impl AxisInfo for SimRobot {
+    fn axes(&self) -> usize {
+        self.firmware.len()
+    }
+    fn axis_name(&self, axis: usize) -> DResult<&str> {
+        self.axis(axis)?;
+        Ok(&self.model.joints[axis].name)
+    }
+}
+
+impl Encoders for SimRobot {
+    fn encoders(&self, out: &mut [f64]) -> DResult<Stamp> {
+        check_axes("encoders", out.len(), self.axes())?;
+        out.copy_from_slice(self.st.joint_pos.as_slice());
+        Ok(self.stamp())
+    }
+    fn encoder_speeds(&self, out: &mut [f64]) -> DResult<Stamp> {
+        check_axes("encoder speeds", out.len(), self.axes())?;
+        let nb = self.model.base_dofs();
+        out.copy_from_slice(&self.st.nu.as_slice()[nb..]);
+        Ok(self.stamp())
+    }
+    fn encoder_accelerations(&self, out: &mut [f64]) -> DResult<Stamp> {
+        check_axes("encoder accelerations", out.len(), self.axes())?;
+        let nb = self.model.base_dofs();
+        out.copy_from_slice(&self.nu_dot.as_slice()[nb..]);
+        Ok(self.stamp())
+    }
+}
+
+impl ControlModes for SimRobot {
+    fn control_mode(&self, axis: usize) -> DResult<ControlMode> {
+        self.axis(axis)?;
+        Ok(self.firmware[axis].mode)
+    }
+    fn control_modes(&self, out: &mut [ControlMode]) -> DResult<()> {
+        check_axes("control modes", out.len(), self.axes())?;
+        for (o, f) in out.iter_mut().zip(&self.firmware) {
+            *o = f.mode;
+        }
+        Ok(())
+    }
+    fn set_control_mode(&mut self, axis: usize, mode: ControlMode) -> DResult<()> {
+        self.axis(axis)?;
+        let q = self.st.joint_pos[axis];
+        self.firmware[axis].set_mode(mode, q);
+        Ok(())
+    }
+}
+
+impl TorqueControl for SimRobot {
+    fn set_ref_torque(&mut self, axis: usize, torque: f64) -> DResult<()> {
+        self.axis(axis)?;
+        Self::finite("torque reference", axis, torque)?;
+        self.require_mode(axis, ControlMode::Torque, "a torque reference")?;
+        self.firmware[axis].torque_ref = torque;
+        Ok(())
+    }
+    fn set_ref_torques(&mut self, torques: &[f64]) -> DResult<()> {
+        check_axes("torque references", torques.len(), self.axes())?;
+        // All or nothing: check every axis before changing any.
+        for (axis, &t) in torques.iter().enumerate() {
+            Self::finite("torque reference", axis, t)?;
+            self.require_mode(axis, ControlMode::Torque, "a torque reference")?;
+        }
+        for (f, &t) in self.firmware.iter_mut().zip(torques) {
+            f.torque_ref = t;
+        }
+        Ok(())
+    }
+    fn ref_torques(&self, out: &mut [f64]) -> DResult<()> {
+        check_axes("torque references", out.len(), self.axes())?;
+        for (o, f) in out.iter_mut().zip(&self.firmware) {
+            *o = f.torque_ref;
+        }
+        Ok(())
+    }
+    fn torques(&self, out: &mut [f64]) -> DResult<Stamp> {
+        check_axes("torques", out.len(), self.axes())?;
+        out.copy_from_slice(self.tau_est.as_slice());
+        Ok(self.stamp())
+    }
+    fn torque_range(&self, axis: usize) -> DResult<(f64, f64)> {
+        self.axis(axis)?;
+        let t = self.firmware[axis].config.max_torque;
+        Ok((-t, t))
+    }
+}
+
+impl PositionControl for SimRobot {
+    fn position_move(&mut self, axis: usize, position: f64) -> DResult<()> {
+        self.axis(axis)?;
+        Self::finite("position target", axis, position)?;
+        self.require_mode(axis, ControlMode::Position, "a position move")?;
+        let (lo, hi) = self.firmware[axis].limits;
+        if position < lo || position > hi {
+            return Err(DeviceError::OutOfBounds { what: "position target", axis, value: position, min: lo, max: hi });
+        }
+        self.firmware[axis].position_target = position;
+        Ok(())
+    }
+    fn position_moves(&mut self, positions: &[f64]) -> DResult<()> {
+        check_axes("position targets", positions.len(), self.axes())?;
+        for (axis, &p) in positions.iter().enumerate() {
+            Self::finite("position target", axis, p)?;
+            self.require_mode(axis, ControlMode::Position, "a position move")?;
+            let (lo, hi) = self.firmware[axis].limits;
+            if p < lo || p > hi {
+                return Err(DeviceError::OutOfBounds { what: "position target", axis, value: p, min: lo, max: hi });
+            }
+        }
+        for (f, &p) in self.firmware.iter_mut().zip(positions) {
+            f.position_target = p;
+        }
+        Ok(())
+    }
+    fn set_ref_speed(&mut self, axis: usize, speed: f64) -> DResult<()> {
+        self.axis(axis)?;
+        if !(speed.is_finite() && speed > 0.0) {
+            return Err(DeviceError::InvalidValue { what: "reference speed", reason: format!("{speed} must be > 0") });
+        }
+        self.firmware[axis].ref_speed = speed;
+        Ok(())
+    }
+    fn motion_done(&self, axis: usize) -> DResult<bool> {
+        self.axis(axis)?;
+        Ok(self.firmware[axis].motion_done())
+    }
+    fn stop(&mut self, axis: usize) -> DResult<()> {
+        self.axis(axis)?;
+        let q = self.st.joint_pos[axis];
+        let f = &mut self.firmware[axis];
+        f.position_target = q.clamp(f.limits.0, f.limits.1);
+        f.velocity_ref = 0.0;
+        Ok(())
+    }
+}
+
+impl PositionDirect for SimRobot {
+    fn set_position(&mut self, axis: usize, position: f64) -> DResult<()> {
+        self.axis(axis)?;
+        Self::finite("position reference", axis, position)?;
+        self.require_mode(axis, ControlMode::PositionDirect, "a direct position")?;
+        self.firmware[axis].position_direct_ref = position;
+        Ok(())
+    }
+    fn set_positions(&mut self, positions: &[f64]) -> DResult<()> {
+        check_axes("position references", positions.len(), self.axes())?;
+        for (axis, &p) in positions.iter().enumerate() {
+            Self::finite("position reference", axis, p)?;
+            self.require_mode(axis, ControlMode::PositionDirect, "a direct position")?;
+        }
+        for (f, &p) in self.firmware.iter_mut().zip(positions) {
+            f.position_direct_ref = p;
+        }
+        Ok(())
+    }
+}
+
+impl VelocityControl for SimRobot {
+    fn velocity_move(&mut self, axis: usize, velocity: f64) -> DResult<()> {
+        self.axis(axis)?;
+        Self::finite("velocity reference", axis, velocity)?;
+        self.require_mode(axis, ControlMode::Velocity, "a velocity reference")?;
+        self.firmware[axis].velocity_ref = velocity;
+        Ok(())
+    }
+    fn velocity_moves(&mut self, velocities: &[f64]) -> DResult<()> {
+        check_axes("velocity references", velocities.len(), self.axes())?;
+        for (axis, &v) in velocities.iter().enumerate() {
+            Self::finite("velocity reference", axis, v)?;
+            self.require_mode(axis, ControlMode::Velocity, "a velocity reference")?;
+        }
+        for (f, &v) in self.firmware.iter_mut().zip(velocities) {
+            f.velocity_ref = v;
+        }
+        Ok(())
+    }
+}
+
+impl ControlLimits for SimRobot {
+    fn limits(&self, axis: usize) -> DResult<(f64, f64)> {
+        self.axis(axis)?;
+        Ok(self.firmware[axis].limits)
+    }
+    fn set_limits(&mut self, axis: usize, lower: f64, upper: f64) -> DResult<()> {
+        self.axis(axis)?;
+        // Software limits may only narrow the mechanical ones the physics enforces.
+        let (lo, hi) = self.model.joints[axis].limits;
+        if !(lower.is_finite() && upper.is_finite() && lower < upper && lower >= lo && upper <= hi) {
+            return Err(DeviceError::InvalidValue {
+                what: "joint limits",
+                reason: format!("[{lower}, {upper}] must be an interval inside [{lo}, {hi}]"),
+            });
+        }
+        self.firmware[axis].limits = (lower, upper);
+        Ok(())
+    }
+    fn velocity_limit(&self, axis: usize) -> DResult<f64> {
+        self.axis(axis)?;
+        Ok(self.model.joints[axis].velocity_limit)
+    }
+}
+
+impl PidControl for SimRobot {
+    fn pid(&self, kind: PidKind, axis: usize) -> DResult<Pid> {
+        self.axis(axis)?;
+        let c = &self.firmware[axis].config;
+        Ok(match kind {
+            PidKind::Torque => c.torque_pid,
+            PidKind::Position | PidKind::Velocity => c.position_pid,
+        })
+    }
+    fn set_pid(&mut self, kind: PidKind, axis: usize, pid: Pid) -> DResult<()> {
+        self.axis(axis)?;
+        pid.validate("pid")?;
+        let c = &mut self.firmware[axis].config;
+        match kind {
+            PidKind::Torque => c.torque_pid = pid,
+            PidKind::Position | PidKind::Velocity => c.position_pid = pid,
+        }
+        Ok(())
+    }
+}
+
+impl MotorParameters for SimRobot {
+    fn motor_params(&self, axis: usize) -> DResult<MotorParams> {
+        self.axis(axis)?;
+        Ok(self.firmware[axis].config.identified())
+    }
+    fn set_motor_params(&mut self, axis: usize, params: MotorParams) -> DResult<()> {
+        self.axis(axis)?;
+        let mut c = self.firmware[axis].config;
+        c.identified = Some(params);
+        c.validate(&self.model.joints[axis].name)
+            .map_err(|e| DeviceError::InvalidValue { what: "motor parameters", reason: e.to_string() })?;
+        // These are the firmware's (identified) constants; the motor itself does not change.
+        self.firmware[axis].config = c;
+        Ok(())
+    }
+}
+
+impl SixAxisForceTorqueSensors for SimRobot {
+    fn ft_sensor_count(&self) -> usize {
+        self.ft_meas.len()
+    }
+    fn ft_sensor_name(&self, sensor: usize) -> DResult<&str> {
+        self.ft_names.get(sensor).map(String::as_str).ok_or(DeviceError::OutOfRange {
+            what: "F/T sensor",
+            index: sensor,
+            count: self.ft_names.len(),
+        })
+    }
+    fn ft_sensor_frame(&self, sensor: usize) -> DResult<&str> {
+        self.ft_frames.get(sensor).map(String::as_str).ok_or(DeviceError::OutOfRange {
+            what: "F/T sensor",
+            index: sensor,
+            count: self.ft_frames.len(),
+        })
+    }
+    fn ft_measure(&self, sensor: usize, out: &mut [f64; 6]) -> DResult<Stamp> {
+        let m = self.ft_meas.get(sensor).ok_or(DeviceError::OutOfRange {
+            what: "F/T sensor",
+            index: sensor,
+            count: self.ft_meas.len(),
+        })?;
+        out[..3].copy_from_slice(m.lin.as_slice());
+        out[3..].copy_from_slice(m.ang.as_slice());
+        Ok(self.stamp())
+    }
+}
+
+impl InertialSensors for SimRobot {
+    fn imu_count(&self) -> usize {
+        usize::from(self.imu_frame.is_some())
+    }
+    fn imu_name(&self, imu: usize) -> DResult<&str> {
+        self.imu_frame(imu).map(|_| "head_imu")
+    }
+    fn imu_frame(&self, imu: usize) -> DResult<&str> {
+        match (imu, self.imu_frame) {
+            (0, Some(_)) => Ok("imu_frame"),
+            _ => Err(DeviceError::OutOfRange { what: "IMU", index: imu, count: self.imu_count() }),
+        }
+    }
+    fn imu_measure(&self, imu: usize) -> DResult<(ImuMeasure, Stamp)> {
+        self.imu_frame(imu)?;
+        Ok((self.imu, self.stamp()))
+    }
+}

@@ -1,0 +1,235 @@
+//! The simulated iCub end to end (release build: `cargo test --release`): standing under PD +
+//! gravity compensation, determinism, the rag-doll fall, a torque step through the firmware,
+//! and bad configurations and references.
+
+use devices::interfaces::{ControlModes, SixAxisForceTorqueSensors, TorqueControl};
+use devices::{ControlMode, DeviceConfig, DeviceError, Registry};
+use nalgebra::DVector;
+use sim_device::gravity_comp::GravityCompensation;
+use sim_device::{JointConfig, SimConfig, SimError, SimRobot};
+use wbi::dynamics::{Data, State};
+use wbi::ft::ft_sensor_wrenches;
+use wbi::spatial::Force;
+
+fn have_model() -> bool {
+    if wbi::icub::find_model(None, "iCubGazeboV2_5").map(|p| p.is_file()).unwrap_or(false) {
+        true
+    } else {
+        eprintln!("SKIP: iCub model not found (pip install icub-models)");
+        false
+    }
+}
+
+fn gravity_comp(robot: &mut SimRobot) -> GravityCompensation {
+    let model = robot.model().clone();
+    let n = model.n_joints();
+    let kp = DVector::from_fn(n, |k, _| {
+        if model.joints[k].name.contains("shoulder") || model.joints[k].name.contains("elbow") {
+            10.0
+        } else {
+            60.0
+        }
+    });
+    let kd = &kp / 40.0;
+    let sole = robot.frame_pose("l_sole").unwrap();
+    let q0 = robot.state().joint_pos.clone();
+    let c = GravityCompensation::new(model, q0, kp, kd, &["l_sole", "r_sole"], sole).unwrap();
+    c.start(robot).unwrap();
+    c
+}
+
+#[test]
+fn stands_ten_seconds_under_gravity_compensation() {
+    if !have_model() {
+        return;
+    }
+    let mut robot = SimRobot::new(SimConfig::default()).unwrap();
+    let mut c = gravity_comp(&mut robot);
+    let model = robot.model().clone();
+    let mg = model.total_mass() * 9.81;
+    let mut data = Data::new(&model);
+    let mut still = State::zeros(&model);
+    let zero = DVector::zeros(model.nv());
+    let mut expected = vec![Force::ZERO; 6];
+    let (mut drift, mut fz_err, mut ft_err, mut tau_err) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    let mut base0 = None;
+    for _ in 0..10_000 {
+        c.step(&mut robot).unwrap();
+        robot.step().unwrap();
+        if robot.time() < 1.0 {
+            continue;
+        }
+        let st = robot.state();
+        let b0 = *base0.get_or_insert(st.base.pos);
+        drift = drift.max((st.base.pos - b0).norm());
+        fz_err = fz_err.max((robot.total_contact_force_z() / mg - 1.0).abs());
+        tau_err = tau_err.max((robot.estimated_joint_torques() - robot.true_joint_torques()).amax());
+        still.base = st.base;
+        still.joint_pos.copy_from(&st.joint_pos);
+        ft_sensor_wrenches(&model, &mut data, &still, &zero, robot.contacts(), &mut expected).unwrap();
+        for (k, e) in expected.iter().enumerate() {
+            let mut m = [0.0; 6];
+            robot.ft_measure(k, &mut m).unwrap();
+            ft_err = ft_err.max((nalgebra::Vector3::new(m[0], m[1], m[2]) - e.lin).norm());
+        }
+    }
+    eprintln!("drift {drift:e} m, contact force error {fz_err:e}, F/T error {ft_err} N, torque error {tau_err} N m");
+    assert!(drift < 1e-3, "base drift {drift} m");
+    assert!(fz_err < 5e-3, "vertical contact force off by {fz_err}");
+    assert!(ft_err < 1.0, "F/T force error {ft_err} N");
+    assert!(tau_err < 0.5, "torque estimate error {tau_err} N m");
+    // Both feet carry about half the weight.
+    let l = robot.foot_wrench(sim_device::Foot::Left)[2];
+    let r = robot.foot_wrench(sim_device::Foot::Right)[2];
+    assert!((l + r - mg).abs() < 0.01 * mg && l > 0.3 * mg && r > 0.3 * mg, "feet {l} N, {r} N");
+}
+
+#[test]
+fn lockstep_runs_are_bit_identical() {
+    if !have_model() {
+        return;
+    }
+    let run = || {
+        let mut robot = SimRobot::new(SimConfig::default()).unwrap();
+        let mut c = gravity_comp(&mut robot);
+        for _ in 0..500 {
+            c.step(&mut robot).unwrap();
+            robot.step().unwrap();
+        }
+        let st = robot.state();
+        let mut bits: Vec<u64> = st.joint_pos.iter().chain(st.nu.iter()).map(|v| v.to_bits()).collect();
+        bits.extend(st.base.pos.iter().map(|v| v.to_bits()));
+        bits.extend(robot.estimated_joint_torques().iter().map(|v| v.to_bits()));
+        let mut m = [0.0; 6];
+        robot.ft_measure(0, &mut m).unwrap();
+        bits.extend(m.iter().map(|v| v.to_bits()));
+        bits
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn idle_joints_fall_like_a_rag_doll_without_blowing_up() {
+    if !have_model() {
+        return;
+    }
+    let mut robot = SimRobot::new(SimConfig::default()).unwrap();
+    let n = devices::interfaces::AxisInfo::axes(&robot);
+    robot.set_control_modes(&vec![ControlMode::Idle; n]).unwrap();
+    let z0 = robot.state().base.pos.z;
+    for _ in 0..3000 {
+        robot.step().expect("no divergence");
+    }
+    let st = robot.state();
+    assert!(st.base.pos.z < z0 - 0.3, "fell: base from {z0} to {}", st.base.pos.z);
+    assert!(st.base.pos.z > 0.0, "landed on the floor, not through it: {}", st.base.pos.z);
+    assert!(st.nu.amax() < 5.0, "at rest-ish after the fall: {}", st.nu.amax());
+}
+
+#[test]
+fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
+    if !have_model() {
+        return;
+    }
+    // On the pole (fixed base), elbow in torque mode, everything else holding position.
+    // The firmware's friction constants are 30 % off, so only the PI removes the error.
+    let mut config = SimConfig { fixed_base: true, ..Default::default() };
+    let mut elbow = JointConfig::default_for("l_elbow");
+    elbow.identified = Some(devices::interfaces::MotorParams {
+        k_c: elbow.motor.k_c * 0.7,
+        k_v: elbow.motor.k_v * 1.3,
+        ..elbow.motor
+    });
+    config.joint_params.insert("l_elbow".into(), elbow);
+    let mut robot = SimRobot::new(config).unwrap();
+    let n = devices::interfaces::AxisInfo::axes(&robot);
+    let e = robot.model().joint("l_elbow").unwrap();
+    // Hold the posture in position mode, then hand the elbow to the torque loop with the
+    // torque it was getting, let it settle, and step the reference by +0.5 N m.
+    robot.set_control_modes(&vec![ControlMode::Position; n]).unwrap();
+    for _ in 0..300 {
+        robot.step().unwrap();
+    }
+    let hold = robot.true_joint_torques()[e];
+    robot.set_control_mode(e, ControlMode::Torque).unwrap();
+    for _ in 0..300 {
+        robot.set_ref_torque(e, hold).unwrap();
+        robot.step().unwrap();
+    }
+    let before = robot.true_joint_torques()[e];
+    let target = before + 0.5;
+    robot.set_ref_torque(e, target).unwrap();
+    let (mut rise, mut t) = (None, 0.0);
+    let mut trace = Vec::new();
+    for _ in 0..100 {
+        robot.step().unwrap();
+        t += robot.dt();
+        let tau = robot.true_joint_torques()[e];
+        trace.push(tau);
+        if rise.is_none() && tau >= before + 0.9 * 0.5 {
+            rise = Some(t);
+        }
+    }
+    let rise = rise.unwrap_or_else(|| panic!("never reached 90 %: {trace:?}"));
+    let last = *trace.last().unwrap();
+    eprintln!("rise time (to 90 %) {:.1} ms, final error {:.4} N m", rise * 1e3, last - target);
+    assert!(rise < 0.03, "rise time {rise} s");
+    assert!((last - target).abs() < 0.01, "steady-state error {} N m", last - target);
+}
+
+#[test]
+fn bad_configurations_and_references_are_clear_errors() {
+    if !have_model() {
+        return;
+    }
+    let err = |c: SimConfig| SimRobot::new(c).err().expect("must fail");
+    let e = err(SimConfig { joints: vec!["no_such_joint".into()], ..Default::default() });
+    assert!(e.to_string().contains("no_such_joint"), "{e}");
+    let e = err(SimConfig { urdf: Some("/nonexistent/model.urdf".into()), ..Default::default() });
+    assert!(matches!(e, SimError::Model(_)), "{e}");
+    let mut bad = JointConfig::default_for("l_knee");
+    bad.position_pid.kp = -1.0;
+    let mut c = SimConfig::default();
+    c.joint_params.insert("l_knee".into(), bad);
+    assert!(err(c).to_string().contains("kp"));
+    let e = err(SimConfig { dt: f64::NAN, ..Default::default() });
+    assert!(matches!(e, SimError::Config(_)));
+    assert!(SimConfig::from_json(r#"{"dtt": 0.001}"#).is_err(), "unknown fields are refused");
+
+    let mut robot = SimRobot::new(SimConfig::default()).unwrap();
+    let n = devices::interfaces::AxisInfo::axes(&robot);
+    assert!(matches!(robot.set_ref_torque(0, 1.0), Err(DeviceError::WrongMode { .. })));
+    robot.set_control_modes(&vec![ControlMode::Torque; n]).unwrap();
+    let mut refs = vec![0.0; n];
+    robot.set_ref_torques(&refs).unwrap();
+    refs[3] = f64::NAN;
+    assert!(matches!(robot.set_ref_torques(&refs), Err(DeviceError::NotFinite { .. })));
+    assert!(matches!(robot.set_ref_torque(2, f64::INFINITY), Err(DeviceError::NotFinite { .. })));
+    let mut out = vec![0.0; n];
+    robot.ref_torques(&mut out).unwrap();
+    assert!(out.iter().all(|v| *v == 0.0), "a refused reference is not applied: {out:?}");
+    robot.step().unwrap();
+    assert!(robot.state().nu.iter().all(|v| v.is_finite()));
+}
+
+#[test]
+fn the_registry_creates_the_simulator_from_json() {
+    if !have_model() {
+        return;
+    }
+    let mut reg = Registry::new();
+    sim_device::register(&mut reg);
+    let cfg: DeviceConfig =
+        serde_json::from_value(serde_json::json!({"name": "icub", "driver": "sim_icub", "params": {"seed": 3}}))
+            .unwrap();
+    let mut dev = reg.create(&cfg).unwrap();
+    assert_eq!(dev.driver(), "sim_icub");
+    assert_eq!(dev.axis_info().unwrap().axes(), 23);
+    assert_eq!(dev.ft_sensors().unwrap().ft_sensor_count(), 6);
+    assert!(dev.torque_control().is_some());
+    let bad: DeviceConfig = serde_json::from_value(
+        serde_json::json!({"name": "icub", "driver": "sim_icub", "params": {"floor_friction": -1.0}}),
+    )
+    .unwrap();
+    assert!(reg.create(&bad).is_err());
+}
