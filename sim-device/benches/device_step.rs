@@ -7,19 +7,12 @@
 
 use std::time::Instant;
 
-use nalgebra::DVector;
 use sim_device::gravity_comp::GravityCompensation;
 use sim_device::{SimConfig, SimRobot};
 
 fn standing(config: SimConfig) -> (SimRobot, GravityCompensation) {
     let mut robot = SimRobot::new(config).expect("the iCub model (pip install icub-models)");
-    let model = robot.model().clone();
-    let n = model.n_joints();
-    let kp = DVector::from_element(n, 30.0);
-    let kd = &kp / 40.0;
-    let sole = robot.frame_pose("l_sole").unwrap();
-    let q0 = robot.state().joint_pos.clone();
-    let c = GravityCompensation::new(model, q0, kp, kd, &["l_sole", "r_sole"], sole).unwrap();
+    let c = GravityCompensation::standing(&robot).unwrap();
     c.start(&mut robot).unwrap();
     (robot, c)
 }

@@ -38,7 +38,7 @@ pub struct JointFirmware {
     setpoint_rate: f64,
     torque_integral: f64,
     position_integral: f64,
-    /// Last motor command (V) and motor torque (N m).
+    /// Last motor command (V).
     pub command: f64,
     /// Motor torque after saturation (N m).
     pub motor_torque: f64,

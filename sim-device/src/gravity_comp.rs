@@ -79,6 +79,25 @@ impl GravityCompensation {
         })
     }
 
+    /// The controller `icub-sim` runs: hold `robot`'s current posture standing on `l_sole` and
+    /// `r_sole`, with stiff legs and torso (K_p = 60 N m/rad) and compliant arms (10 N m/rad),
+    /// K_d = K_p / 40 s.
+    pub fn standing(robot: &crate::SimRobot) -> Result<GravityCompensation, DeviceError> {
+        let model = robot.model().clone();
+        let kp = DVector::from_fn(model.n_joints(), |k, _| {
+            let name = &model.joints[k].name;
+            if name.contains("shoulder") || name.contains("elbow") {
+                10.0
+            } else {
+                60.0
+            }
+        });
+        let kd = &kp / 40.0;
+        let sole = robot.frame_pose("l_sole").ok_or_else(|| DeviceError::UnknownAxis("frame l_sole".into()))?;
+        let q0 = robot.state().joint_pos.clone();
+        GravityCompensation::new(model, q0, kp, kd, &["l_sole", "r_sole"], sole)
+    }
+
     /// Puts every joint of `robot` in torque mode.
     pub fn start<R: devices::interfaces::ControlModes + ?Sized>(&self, robot: &mut R) -> Result<(), DeviceError> {
         robot.set_control_modes(&vec![ControlMode::Torque; self.model.n_joints()])
@@ -113,8 +132,12 @@ impl GravityCompensation {
                 self.jc.view_mut((6 * c, 0), (6, self.model.nv())).copy_from(&self.data.jacobian);
             }
             // Least-norm wrenches with J_bᵀ f = g_b: f = J_b (J_bᵀ J_b)⁻¹ g_b; then g − Jᵀ f.
-            let jb = self.jc.columns(0, 6);
-            let a: Matrix6<f64> = jb.tr_mul(&jb).fixed_view::<6, 6>(0, 0).into_owned();
+            let mut a = Matrix6::zeros();
+            for r in 0..6 {
+                for c in 0..6 {
+                    a[(r, c)] = (0..self.jc.nrows()).map(|k| self.jc[(k, r)] * self.jc[(k, c)]).sum();
+                }
+            }
             let gb = Vector6::from_iterator(self.g.rows(0, 6).iter().copied());
             let lambda =
                 a.cholesky().ok_or_else(|| DeviceError::NotReady("singular contact Jacobian".into()))?.solve(&gb);

@@ -10,7 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{DVector, Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use rapier3d_f64::glamx::{DMat3, DQuat, DVec3};
 use rapier3d_f64::prelude::*;
 use wbi::dynamics::{self, Data, State};
@@ -29,13 +29,16 @@ fn nv3(v: DVec3) -> Vector3<f64> {
     Vector3::new(v.x, v.y, v.z)
 }
 
-fn quat(r: &Matrix3<f64>) -> DQuat {
-    let m = DMat3::from_cols(
+fn dmat3(r: &Matrix3<f64>) -> DMat3 {
+    DMat3::from_cols(
         DVec3::new(r[(0, 0)], r[(1, 0)], r[(2, 0)]),
         DVec3::new(r[(0, 1)], r[(1, 1)], r[(2, 1)]),
         DVec3::new(r[(0, 2)], r[(1, 2)], r[(2, 2)]),
-    );
-    DQuat::from_mat3(&m).normalize()
+    )
+}
+
+fn quat(r: &Matrix3<f64>) -> DQuat {
+    DQuat::from_mat3(&dmat3(r)).normalize()
 }
 
 fn mat(q: DQuat) -> Matrix3<f64> {
@@ -117,7 +120,14 @@ const FLOOR: Group = Group::GROUP_2;
 
 impl World {
     /// Builds the world with the robot in configuration `st` (velocities ignored).
-    pub fn new(model: &Model, urdf_path: &Path, st: &State, opts: &WorldOptions) -> Result<World, SimError> {
+    /// `urdf` is the parsed `urdf_path` (its collision shapes; meshes are found next to it).
+    pub fn new(
+        model: &Model,
+        urdf: &urdf_rs::Robot,
+        urdf_path: &Path,
+        st: &State,
+        opts: &WorldOptions,
+    ) -> Result<World, SimError> {
         let WorldOptions { dt, solver_iterations, friction, fixed_base, collisions } = *opts;
         let mut world = PhysicsWorld::new();
         world.gravity = v3(&model.gravity);
@@ -136,16 +146,7 @@ impl World {
             }
             let offset = if i == 0 { Se3::new(Matrix3::identity(), inertia.com) } else { Se3::IDENTITY };
             let local_com = offset.inverse().apply(&inertia.com);
-            let r = &inertia.rot;
-            let props = MassProperties::with_inertia_matrix(
-                v3(&local_com),
-                inertia.mass,
-                DMat3::from_cols(
-                    DVec3::new(r[(0, 0)], r[(1, 0)], r[(2, 0)]),
-                    DVec3::new(r[(0, 1)], r[(1, 1)], r[(2, 1)]),
-                    DVec3::new(r[(0, 2)], r[(1, 2)], r[(2, 2)]),
-                ),
-            );
+            let props = MassProperties::with_inertia_matrix(v3(&local_com), inertia.mass, dmat3(&inertia.rot));
             let builder = if i == 0 && fixed_base { RigidBodyBuilder::fixed() } else { RigidBodyBuilder::dynamic() };
             let rb = builder
                 .pose(pose(&data.omi[i].compose(&offset)))
@@ -233,20 +234,19 @@ impl World {
             fixed_base,
             axes_world: vec![Vector3::zeros(); nb],
         };
-        w.add_colliders(model, urdf_path, friction, collisions)?;
+        w.add_colliders(model, urdf, urdf_path, friction, collisions)?;
         Ok(w)
     }
 
     fn add_colliders(
         &mut self,
         model: &Model,
+        urdf: &urdf_rs::Robot,
         urdf_path: &Path,
         friction: f64,
         collisions: Collisions,
     ) -> Result<(), SimError> {
-        let robot = urdf_rs::read_file(urdf_path)
-            .map_err(|e| SimError::Model(format!("cannot read URDF {}: {e}", urdf_path.display())))?;
-        for link in &robot.links {
+        for link in &urdf.links {
             let Some(frame) = model.frame(&link.name) else { continue };
             let f = &model.frames[frame];
             for c in &link.collision {
@@ -373,17 +373,20 @@ impl World {
     }
 
     /// The wrench each robot collider received from the floor in the last step, as
-    /// [`FrameWrench`]es at its link frame (`out` is cleared first; colliders without
-    /// contact are left out). `link_poses` are the world poses of the model frames of
+    /// [`FrameWrench`]es at its link frame, into `out`, with the index of the collider in
+    /// [`World::colliders`] into `colliders` (both cleared first; colliders without contact
+    /// are left out). `link_poses` are the world poses of the model frames of
     /// [`World::colliders`] (same order) at the start of the step, `body_coms` the world
     /// centres of mass of the model bodies then (the solver's lever arms start there).
     pub fn contact_wrenches(
         &self,
         link_poses: &[Se3],
         body_coms: &[Vector3<f64>],
-        out: &mut Vec<(usize, FrameWrench)>,
+        out: &mut Vec<FrameWrench>,
+        colliders: &mut Vec<usize>,
     ) {
         out.clear();
+        colliders.clear();
         let dt = self.world.integration_parameters.dt;
         for (ci, c) in self.colliders.iter().enumerate() {
             let Some(pair) = self.world.narrow_phase.contact_pair(self.floor, c.handle) else { continue };
@@ -413,15 +416,8 @@ impl World {
             let fw = nv3(f);
             let mw = nv3(m) + (com - x.pos).cross(&fw);
             let wrench = Force::new(x.rot.transpose() * fw, x.rot.transpose() * mw);
-            out.push((ci, FrameWrench { frame: c.frame, wrench }));
-        }
-    }
-
-    /// Generalized velocity as rapier stores it (for checks).
-    pub fn raw_velocity(&self) -> DVector<f64> {
-        match self.mb_handle.and_then(|h| self.world.multibody_joints.get(h)) {
-            Some((mb, _)) => DVector::from_iterator(mb.ndofs(), mb.generalized_velocity().iter().copied()),
-            None => DVector::zeros(0),
+            out.push(FrameWrench { frame: c.frame, wrench });
+            colliders.push(ci);
         }
     }
 

@@ -51,16 +51,21 @@ pub struct SimRobot {
     ft_meas: Vec<Force>,
     ft_offset_estimate: Vec<Force>,
     ft_corrected: Vec<Force>,
-    ft_names: Vec<String>,
-    ft_frames: Vec<String>,
-    contacts: Vec<(usize, FrameWrench)>,
-    contact_list: Vec<FrameWrench>,
+    /// Contact wrenches of the last step, and the collider each comes from.
+    contacts: Vec<FrameWrench>,
+    contact_colliders: Vec<usize>,
     collider_poses: Vec<Se3>,
     body_coms: Vec<Vector3<f64>>,
     foot_colliders: [Vec<usize>; 2],
     sole_frames: [Option<usize>; 2],
+    /// World poses of the sole frames at the start of the last step.
+    sole_poses: [Se3; 2],
     imu_frame: Option<usize>,
     imu: ImuMeasure,
+    /// Scratch for [`SimRobot::static_ft_force_error`].
+    still: State,
+    zero_acc: DVector<f64>,
+    ft_static: Vec<Force>,
     noise: Noise,
     time: f64,
     count: u32,
@@ -125,7 +130,7 @@ impl SimRobot {
             fixed_base: config.fixed_base,
             collisions,
         };
-        let world = World::new(&model, &path, &st, &opts)?;
+        let world = World::new(&model, &urdf, &path, &st, &opts)?;
         // Each joint's firmware, with its inertia to bound the friction slope.
         dynamics::crba(&model, &mut data, &st).map_err(|e| SimError::Model(e.to_string()))?;
         let mut firmware = Vec::with_capacity(model.n_joints());
@@ -142,10 +147,9 @@ impl SimRobot {
         let ns = model.ft_sensors.len();
         let nc = world.colliders.len();
         let nb = model.bodies.len();
-        let ft_names = model.ft_sensors.iter().map(|s| s.name.clone()).collect();
-        let ft_frames = model.ft_sensors.iter().map(|s| model.frames[s.frame].name.clone()).collect();
         let mut robot = SimRobot {
             sole_frames: [model.frame("l_sole"), model.frame("r_sole")],
+            sole_poses: [Se3::IDENTITY; 2],
             imu_frame: model.frame("imu_frame"),
             noise: Noise::new(config.seed),
             prev: st.clone(),
@@ -158,14 +162,15 @@ impl SimRobot {
             ft_meas: vec![Force::ZERO; ns],
             ft_offset_estimate: vec![Force::ZERO; ns],
             ft_corrected: vec![Force::ZERO; ns],
-            ft_names,
-            ft_frames,
             contacts: Vec::with_capacity(nc),
-            contact_list: Vec::with_capacity(nc),
+            contact_colliders: Vec::with_capacity(nc),
             collider_poses: vec![Se3::IDENTITY; nc],
             body_coms: vec![Vector3::zeros(); nb],
             foot_colliders,
             imu: ImuMeasure::default(),
+            still: st.clone(),
+            zero_acc: DVector::zeros(model.nv()),
+            ft_static: vec![Force::ZERO; ns],
             time: 0.0,
             count: 0,
             st,
@@ -197,6 +202,11 @@ impl SimRobot {
         for (i, b) in self.model.bodies.iter().enumerate() {
             self.body_coms[i] = self.data.omi[i].apply(&b.inertia.com);
         }
+        for (pose, frame) in self.sole_poses.iter_mut().zip(self.sole_frames) {
+            if let Some(f) = frame {
+                *pose = dynamics::frame_pose(&self.model, &self.data, f).map_err(sim_model)?;
+            }
+        }
         self.world.apply_joint_torques(&self.model, &self.tau_cmd, &self.damping);
         self.world.step();
         std::mem::swap(&mut self.prev, &mut self.st);
@@ -210,20 +220,16 @@ impl SimRobot {
         if self.st.nu.iter().any(|v| !v.is_finite()) || self.st.joint_pos.iter().any(|v| !v.is_finite()) {
             return Err(SimError::Diverged(self.time));
         }
-        self.world.contact_wrenches(&self.collider_poses, &self.body_coms, &mut self.contacts);
-        self.contact_list.clear();
-        self.contact_list.extend(self.contacts.iter().map(|(_, w)| *w));
+        self.world.contact_wrenches(
+            &self.collider_poses,
+            &self.body_coms,
+            &mut self.contacts,
+            &mut self.contact_colliders,
+        );
         // The sensors and the estimator describe the step that just ended: the state at its
         // start with the acceleration it produced.
-        ft_sensor_wrenches(
-            &self.model,
-            &mut self.data,
-            &self.prev,
-            &self.nu_dot,
-            &self.contact_list,
-            &mut self.ft_true,
-        )
-        .map_err(sim_model)?;
+        ft_sensor_wrenches(&self.model, &mut self.data, &self.prev, &self.nu_dot, &self.contacts, &mut self.ft_true)
+            .map_err(sim_model)?;
         let ftc = self.config.ft;
         for k in 0..self.ft_true.len() {
             let mut m = self.ft_true[k];
@@ -252,15 +258,17 @@ impl SimRobot {
     fn update_imu(&mut self) -> Result<(), SimError> {
         let Some(f) = self.imu_frame else { return Ok(()) };
         let m = &self.model;
-        dynamics::forward_kinematics(m, &mut self.data, &self.prev).map_err(sim_model)?;
+        // Body poses are those of `prev`: the estimator's Newton-Euler pass just set them.
         let x = dynamics::frame_pose(m, &self.data, f).map_err(sim_model)?;
         dynamics::frame_jacobian(m, &mut self.data, &self.prev, f).map_err(sim_model)?;
-        let v = &self.data.jacobian * &self.prev.nu;
-        let a = &self.data.jacobian * &self.nu_dot;
+        let j = &self.data.jacobian;
+        let row = |r: usize, x: &DVector<f64>| (0..x.len()).map(|c| j[(r, c)] * x[c]).sum::<f64>();
+        let w = Vector3::new(row(3, &self.prev.nu), row(4, &self.prev.nu), row(5, &self.prev.nu));
+        let a = Vector3::new(row(0, &self.nu_dot), row(1, &self.nu_dot), row(2, &self.nu_dot));
         let bias = dynamics::frame_bias_acceleration(m, &mut self.data, &self.prev, f).map_err(sim_model)?;
         let rt = x.rot.transpose();
-        let w = rt * Vector3::new(v[3], v[4], v[5]);
-        let acc = rt * (Vector3::new(a[0], a[1], a[2]) + bias.lin - m.gravity);
+        let w = rt * w;
+        let acc = rt * (a + bias.lin - m.gravity);
         let c = self.config.imu;
         for i in 0..3 {
             self.imu.gyro[i] = w[i] + c.gyro_noise * self.noise.gaussian();
@@ -317,6 +325,25 @@ impl SimRobot {
         &self.ft_true
     }
 
+    /// The largest distance (N) between a measured F/T force and the force the model predicts
+    /// for the robot at rest in its current posture under the last step's contacts: what the
+    /// sensors should read when standing still.
+    pub fn static_ft_force_error(&mut self) -> Result<f64, SimError> {
+        self.still.base = self.st.base;
+        self.still.joint_pos.copy_from(&self.st.joint_pos);
+        self.still.nu.fill(0.0);
+        ft_sensor_wrenches(
+            &self.model,
+            &mut self.data,
+            &self.still,
+            &self.zero_acc,
+            &self.contacts,
+            &mut self.ft_static,
+        )
+        .map_err(sim_model)?;
+        Ok(self.ft_static.iter().zip(&self.ft_meas).map(|(e, m)| (m.lin - e.lin).norm()).fold(0.0, f64::max))
+    }
+
     /// Sets the offsets the estimator subtracts from the F/T readings (one per sensor: force,
     /// then torque), as a calibration would find them.
     pub fn set_ft_offset_estimates(&mut self, offsets: &[[f64; 6]]) -> Result<(), SimError> {
@@ -331,21 +358,19 @@ impl SimRobot {
 
     /// The contact wrenches of the last step, by model frame.
     pub fn contacts(&self) -> &[FrameWrench] {
-        &self.contact_list
+        &self.contacts
     }
 
     /// The floor's wrench on a foot in the last step: force then torque, world axes, about
     /// the sole frame's origin (zero without contact or without a sole frame).
     pub fn foot_wrench(&self, foot: Foot) -> [f64; 6] {
         let fi = foot as usize;
-        let Some(sole) = self.sole_frames[fi] else { return [0.0; 6] };
-        let mut data = self.data.clone();
-        if dynamics::forward_kinematics(&self.model, &mut data, &self.prev).is_err() {
+        if self.sole_frames[fi].is_none() {
             return [0.0; 6];
         }
-        let Ok(ps) = dynamics::frame_pose(&self.model, &data, sole) else { return [0.0; 6] };
+        let ps = &self.sole_poses[fi];
         let (mut f, mut m) = (Vector3::zeros(), Vector3::zeros());
-        for (ci, w) in &self.contacts {
+        for (w, ci) in self.contacts.iter().zip(&self.contact_colliders) {
             if !self.foot_colliders[fi].contains(ci) {
                 continue;
             }
@@ -359,7 +384,11 @@ impl SimRobot {
 
     /// Total vertical force of the floor on the robot in the last step (N).
     pub fn total_contact_force_z(&self) -> f64 {
-        self.contacts.iter().map(|(ci, w)| (self.collider_poses[*ci].rot * w.wrench.lin).z).sum()
+        self.contacts
+            .iter()
+            .zip(&self.contact_colliders)
+            .map(|(w, ci)| (self.collider_poses[*ci].rot * w.wrench.lin).z)
+            .sum()
     }
 
     /// World pose of a model frame in the current state.
@@ -388,21 +417,6 @@ impl SimRobot {
     fn axis(&self, axis: usize) -> DResult<()> {
         if axis >= self.firmware.len() {
             return Err(DeviceError::OutOfRange { what: "axis", index: axis, count: self.firmware.len() });
-        }
-        Ok(())
-    }
-
-    fn require_mode(&self, axis: usize, needed: ControlMode, what: &'static str) -> DResult<()> {
-        let mode = self.firmware[axis].mode;
-        if mode != needed {
-            return Err(DeviceError::WrongMode { axis, mode: mode.vocab(), what, needed: needed.vocab() });
-        }
-        Ok(())
-    }
-
-    fn finite(what: &'static str, axis: usize, v: f64) -> DResult<()> {
-        if !v.is_finite() {
-            return Err(DeviceError::NotFinite { what, axis });
         }
         Ok(())
     }
@@ -537,25 +551,76 @@ impl ControlModes for SimRobot {
     }
 }
 
-impl TorqueControl for SimRobot {
-    fn set_ref_torque(&mut self, axis: usize, torque: f64) -> DResult<()> {
-        self.axis(axis)?;
-        Self::finite("torque reference", axis, torque)?;
-        self.require_mode(axis, ControlMode::Torque, "a torque reference")?;
-        self.firmware[axis].torque_ref = torque;
+/// One kind of joint reference: its name in errors, the mode it needs, whether it must lie
+/// inside the joint limits, and where the firmware keeps it.
+struct Reference {
+    what: &'static str,
+    mode: ControlMode,
+    bounded: bool,
+    slot: fn(&mut JointFirmware) -> &mut f64,
+}
+
+const TORQUE_REF: Reference =
+    Reference { what: "torque reference", mode: ControlMode::Torque, bounded: false, slot: |f| &mut f.torque_ref };
+const POSITION_TARGET: Reference =
+    Reference { what: "position target", mode: ControlMode::Position, bounded: true, slot: |f| &mut f.position_target };
+const POSITION_DIRECT_REF: Reference = Reference {
+    what: "position reference",
+    mode: ControlMode::PositionDirect,
+    bounded: false,
+    slot: |f| &mut f.position_direct_ref,
+};
+const VELOCITY_REF: Reference = Reference {
+    what: "velocity reference",
+    mode: ControlMode::Velocity,
+    bounded: false,
+    slot: |f| &mut f.velocity_ref,
+};
+
+impl SimRobot {
+    /// Refuses a reference that is not finite, comes in the wrong mode, or (for bounded ones)
+    /// lies outside the limits: it is never stored, let alone integrated.
+    fn check_reference(&self, r: &Reference, axis: usize, v: f64) -> DResult<()> {
+        if !v.is_finite() {
+            return Err(DeviceError::NotFinite { what: r.what, axis });
+        }
+        let f = &self.firmware[axis];
+        if f.mode != r.mode {
+            return Err(DeviceError::WrongMode { axis, mode: f.mode.vocab(), what: r.what, needed: r.mode.vocab() });
+        }
+        let (lo, hi) = f.limits;
+        if r.bounded && (v < lo || v > hi) {
+            return Err(DeviceError::OutOfBounds { what: r.what, axis, value: v, min: lo, max: hi });
+        }
         Ok(())
     }
-    fn set_ref_torques(&mut self, torques: &[f64]) -> DResult<()> {
-        check_axes("torque references", torques.len(), self.axes())?;
-        // All or nothing: check every axis before changing any.
-        for (axis, &t) in torques.iter().enumerate() {
-            Self::finite("torque reference", axis, t)?;
-            self.require_mode(axis, ControlMode::Torque, "a torque reference")?;
+
+    fn set_reference(&mut self, r: &Reference, axis: usize, v: f64) -> DResult<()> {
+        self.axis(axis)?;
+        self.check_reference(r, axis, v)?;
+        *(r.slot)(&mut self.firmware[axis]) = v;
+        Ok(())
+    }
+
+    /// All or nothing: every axis is checked before any changes.
+    fn set_references(&mut self, r: &Reference, values: &[f64]) -> DResult<()> {
+        check_axes(r.what, values.len(), self.axes())?;
+        for (axis, &v) in values.iter().enumerate() {
+            self.check_reference(r, axis, v)?;
         }
-        for (f, &t) in self.firmware.iter_mut().zip(torques) {
-            f.torque_ref = t;
+        for (f, &v) in self.firmware.iter_mut().zip(values) {
+            *(r.slot)(f) = v;
         }
         Ok(())
+    }
+}
+
+impl TorqueControl for SimRobot {
+    fn set_ref_torque(&mut self, axis: usize, torque: f64) -> DResult<()> {
+        self.set_reference(&TORQUE_REF, axis, torque)
+    }
+    fn set_ref_torques(&mut self, torques: &[f64]) -> DResult<()> {
+        self.set_references(&TORQUE_REF, torques)
     }
     fn ref_torques(&self, out: &mut [f64]) -> DResult<()> {
         check_axes("torque references", out.len(), self.axes())?;
@@ -578,30 +643,10 @@ impl TorqueControl for SimRobot {
 
 impl PositionControl for SimRobot {
     fn position_move(&mut self, axis: usize, position: f64) -> DResult<()> {
-        self.axis(axis)?;
-        Self::finite("position target", axis, position)?;
-        self.require_mode(axis, ControlMode::Position, "a position move")?;
-        let (lo, hi) = self.firmware[axis].limits;
-        if position < lo || position > hi {
-            return Err(DeviceError::OutOfBounds { what: "position target", axis, value: position, min: lo, max: hi });
-        }
-        self.firmware[axis].position_target = position;
-        Ok(())
+        self.set_reference(&POSITION_TARGET, axis, position)
     }
     fn position_moves(&mut self, positions: &[f64]) -> DResult<()> {
-        check_axes("position targets", positions.len(), self.axes())?;
-        for (axis, &p) in positions.iter().enumerate() {
-            Self::finite("position target", axis, p)?;
-            self.require_mode(axis, ControlMode::Position, "a position move")?;
-            let (lo, hi) = self.firmware[axis].limits;
-            if p < lo || p > hi {
-                return Err(DeviceError::OutOfBounds { what: "position target", axis, value: p, min: lo, max: hi });
-            }
-        }
-        for (f, &p) in self.firmware.iter_mut().zip(positions) {
-            f.position_target = p;
-        }
-        Ok(())
+        self.set_references(&POSITION_TARGET, positions)
     }
     fn set_ref_speed(&mut self, axis: usize, speed: f64) -> DResult<()> {
         self.axis(axis)?;
@@ -627,43 +672,19 @@ impl PositionControl for SimRobot {
 
 impl PositionDirect for SimRobot {
     fn set_position(&mut self, axis: usize, position: f64) -> DResult<()> {
-        self.axis(axis)?;
-        Self::finite("position reference", axis, position)?;
-        self.require_mode(axis, ControlMode::PositionDirect, "a direct position")?;
-        self.firmware[axis].position_direct_ref = position;
-        Ok(())
+        self.set_reference(&POSITION_DIRECT_REF, axis, position)
     }
     fn set_positions(&mut self, positions: &[f64]) -> DResult<()> {
-        check_axes("position references", positions.len(), self.axes())?;
-        for (axis, &p) in positions.iter().enumerate() {
-            Self::finite("position reference", axis, p)?;
-            self.require_mode(axis, ControlMode::PositionDirect, "a direct position")?;
-        }
-        for (f, &p) in self.firmware.iter_mut().zip(positions) {
-            f.position_direct_ref = p;
-        }
-        Ok(())
+        self.set_references(&POSITION_DIRECT_REF, positions)
     }
 }
 
 impl VelocityControl for SimRobot {
     fn velocity_move(&mut self, axis: usize, velocity: f64) -> DResult<()> {
-        self.axis(axis)?;
-        Self::finite("velocity reference", axis, velocity)?;
-        self.require_mode(axis, ControlMode::Velocity, "a velocity reference")?;
-        self.firmware[axis].velocity_ref = velocity;
-        Ok(())
+        self.set_reference(&VELOCITY_REF, axis, velocity)
     }
     fn velocity_moves(&mut self, velocities: &[f64]) -> DResult<()> {
-        check_axes("velocity references", velocities.len(), self.axes())?;
-        for (axis, &v) in velocities.iter().enumerate() {
-            Self::finite("velocity reference", axis, v)?;
-            self.require_mode(axis, ControlMode::Velocity, "a velocity reference")?;
-        }
-        for (f, &v) in self.firmware.iter_mut().zip(velocities) {
-            f.velocity_ref = v;
-        }
-        Ok(())
+        self.set_references(&VELOCITY_REF, velocities)
     }
 }
 
@@ -734,18 +755,18 @@ impl SixAxisForceTorqueSensors for SimRobot {
         self.ft_meas.len()
     }
     fn ft_sensor_name(&self, sensor: usize) -> DResult<&str> {
-        self.ft_names.get(sensor).map(String::as_str).ok_or(DeviceError::OutOfRange {
+        self.model.ft_sensors.get(sensor).map(|s| s.name.as_str()).ok_or(DeviceError::OutOfRange {
             what: "F/T sensor",
             index: sensor,
-            count: self.ft_names.len(),
+            count: self.model.ft_sensors.len(),
         })
     }
     fn ft_sensor_frame(&self, sensor: usize) -> DResult<&str> {
-        self.ft_frames.get(sensor).map(String::as_str).ok_or(DeviceError::OutOfRange {
-            what: "F/T sensor",
-            index: sensor,
-            count: self.ft_frames.len(),
-        })
+        self.model
+            .ft_sensors
+            .get(sensor)
+            .map(|s| self.model.frames[s.frame].name.as_str())
+            .ok_or(DeviceError::OutOfRange { what: "F/T sensor", index: sensor, count: self.model.ft_sensors.len() })
     }
     fn ft_measure(&self, sensor: usize, out: &mut [f64; 6]) -> DResult<Stamp> {
         let m = self.ft_meas.get(sensor).ok_or(DeviceError::OutOfRange {

@@ -4,12 +4,8 @@
 
 use devices::interfaces::{ControlModes, SixAxisForceTorqueSensors, TorqueControl};
 use devices::{ControlMode, DeviceConfig, DeviceError, Registry};
-use nalgebra::DVector;
 use sim_device::gravity_comp::GravityCompensation;
 use sim_device::{JointConfig, SimConfig, SimError, SimRobot};
-use wbi::dynamics::{Data, State};
-use wbi::ft::ft_sensor_wrenches;
-use wbi::spatial::Force;
 
 fn have_model() -> bool {
     if wbi::icub::find_model(None, "iCubGazeboV2_5").map(|p| p.is_file()).unwrap_or(false) {
@@ -21,19 +17,7 @@ fn have_model() -> bool {
 }
 
 fn gravity_comp(robot: &mut SimRobot) -> GravityCompensation {
-    let model = robot.model().clone();
-    let n = model.n_joints();
-    let kp = DVector::from_fn(n, |k, _| {
-        if model.joints[k].name.contains("shoulder") || model.joints[k].name.contains("elbow") {
-            10.0
-        } else {
-            60.0
-        }
-    });
-    let kd = &kp / 40.0;
-    let sole = robot.frame_pose("l_sole").unwrap();
-    let q0 = robot.state().joint_pos.clone();
-    let c = GravityCompensation::new(model, q0, kp, kd, &["l_sole", "r_sole"], sole).unwrap();
+    let c = GravityCompensation::standing(robot).unwrap();
     c.start(robot).unwrap();
     c
 }
@@ -47,10 +31,6 @@ fn stands_ten_seconds_under_gravity_compensation() {
     let mut c = gravity_comp(&mut robot);
     let model = robot.model().clone();
     let mg = model.total_mass() * 9.81;
-    let mut data = Data::new(&model);
-    let mut still = State::zeros(&model);
-    let zero = DVector::zeros(model.nv());
-    let mut expected = vec![Force::ZERO; 6];
     let (mut drift, mut fz_err, mut ft_err, mut tau_err) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
     let mut base0 = None;
     for _ in 0..10_000 {
@@ -64,14 +44,7 @@ fn stands_ten_seconds_under_gravity_compensation() {
         drift = drift.max((st.base.pos - b0).norm());
         fz_err = fz_err.max((robot.total_contact_force_z() / mg - 1.0).abs());
         tau_err = tau_err.max((robot.estimated_joint_torques() - robot.true_joint_torques()).amax());
-        still.base = st.base;
-        still.joint_pos.copy_from(&st.joint_pos);
-        ft_sensor_wrenches(&model, &mut data, &still, &zero, robot.contacts(), &mut expected).unwrap();
-        for (k, e) in expected.iter().enumerate() {
-            let mut m = [0.0; 6];
-            robot.ft_measure(k, &mut m).unwrap();
-            ft_err = ft_err.max((nalgebra::Vector3::new(m[0], m[1], m[2]) - e.lin).norm());
-        }
+        ft_err = ft_err.max(robot.static_ft_force_error().unwrap());
     }
     eprintln!("drift {drift:e} m, contact force error {fz_err:e}, F/T error {ft_err} N, torque error {tau_err} N m");
     assert!(drift < 1e-3, "base drift {drift} m");

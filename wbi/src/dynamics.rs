@@ -276,6 +276,20 @@ pub(crate) fn rnea_inner(
     f_ext: Option<&[Force]>,
     gravity: bool,
 ) {
+    rnea_forward(model, data, st, nu_dot, f_ext, gravity);
+    backward_tau(model, data, st);
+}
+
+/// RNEA's forward pass: body poses, twists, accelerations and each body's own wrench
+/// `I a + v ×* I v − f_ext` (not yet accumulated towards the root).
+pub(crate) fn rnea_forward(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    nu_dot: Option<&DVector<f64>>,
+    f_ext: Option<&[Force]>,
+    gravity: bool,
+) {
     fk_positions(model, data, st);
     let r = st.base.rot;
     let rt = r.transpose();
@@ -317,7 +331,6 @@ pub(crate) fn rnea_inner(
         }
         data.f[i] = f;
     }
-    backward_tau(model, data, st);
 }
 
 /// Accumulates body wrenches towards the root and projects them on the joints and the base.

@@ -13,7 +13,7 @@
 
 use nalgebra::DVector;
 
-use crate::dynamics::{check, check_finite, check_len, rnea_inner, Data, DynamicsError, State};
+use crate::dynamics::{check, check_finite, check_len, rnea_forward, rnea_inner, Data, DynamicsError, State};
 use crate::model::{FtSensor, Model};
 use crate::sensors::MeasureDirection;
 use crate::spatial::{Force, Se3};
@@ -116,12 +116,8 @@ pub fn joint_torques_from_ft(
         check_finite("measured wrench", m.lin.as_slice())?;
         check_finite("measured wrench", m.ang.as_slice())?;
     }
-    // Velocities and accelerations of every body.
-    rnea_inner(model, data, st, Some(nu_dot), None, true);
-    for i in 0..model.bodies.len() {
-        let inertia = &model.bodies[i].inertia;
-        data.f[i] = inertia.mul(&data.a[i]).add(&data.v[i].cross_force(&inertia.mul(&data.v[i])));
-    }
+    // Every body's motion and own Newton-Euler wrench, not yet accumulated.
+    rnea_forward(model, data, st, Some(nu_dot), None, true);
     for (s, m) in model.ft_sensors.iter().zip(measured) {
         // The holding body keeps its upstream part and pushes the downstream part with the
         // measured wrench (the measurement's map is an involution: apply it again to invert).

@@ -5,13 +5,9 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, ValueEnum};
 use devices::interfaces::ControlModes;
 use devices::ControlMode;
-use nalgebra::DVector;
 use sim_device::clock::{self, ClockMode};
 use sim_device::gravity_comp::GravityCompensation;
 use sim_device::{Foot, SimConfig, SimRobot};
-use wbi::dynamics::{Data, State};
-use wbi::ft::ft_sensor_wrenches;
-use wbi::spatial::Force;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum Controller {
@@ -81,33 +77,13 @@ fn run() -> Result<()> {
     match args.controller {
         Controller::Idle => robot.set_control_modes(&vec![ControlMode::Idle; n])?,
         Controller::GravityComp => {
-            let q0 = robot.state().joint_pos.clone();
-            let (kp, kd): (Vec<f64>, Vec<f64>) = model
-                .joints
-                .iter()
-                .map(
-                    |j| if j.name.contains("shoulder") || j.name.contains("elbow") { (10.0, 0.3) } else { (60.0, 1.5) },
-                )
-                .unzip();
-            let sole = robot.frame_pose("l_sole").context("the model has no l_sole frame")?;
-            let c = GravityCompensation::new(
-                model.clone(),
-                q0,
-                DVector::from_vec(kp),
-                DVector::from_vec(kd),
-                &["l_sole", "r_sole"],
-                sole,
-            )?;
+            let c = GravityCompensation::standing(&robot)?;
             c.start(&mut robot)?;
             controller = Some(c);
         }
     }
 
     // What the run measures after settling.
-    let mut data = Data::new(&model);
-    let mut still = State::zeros(&model);
-    let zero = DVector::zeros(model.nv());
-    let mut expected = vec![Force::ZERO; model.ft_sensors.len()];
     let mut max_ft_err: f64 = 0.0;
     let mut max_tau_err: f64 = 0.0;
     let mut fz_sum = 0.0;
@@ -134,18 +110,7 @@ fn run() -> Result<()> {
             let est = r.estimated_joint_torques();
             let truth = r.true_joint_torques();
             max_tau_err = max_tau_err.max((est - truth).amax());
-            // The model's static wrench, with the contacts the floor applies.
-            still.base = st.base;
-            still.joint_pos.copy_from(&st.joint_pos);
-            if ft_sensor_wrenches(&model, &mut data, &still, &zero, r.contacts(), &mut expected).is_ok() {
-                for (k, e) in expected.iter().enumerate() {
-                    let mut m = [0.0; 6];
-                    if devices::interfaces::SixAxisForceTorqueSensors::ft_measure(r, k, &mut m).is_ok() {
-                        let d = (nalgebra::Vector3::new(m[0], m[1], m[2]) - e.lin).norm();
-                        max_ft_err = max_ft_err.max(d);
-                    }
-                }
-            }
+            max_ft_err = max_ft_err.max(r.static_ft_force_error()?);
         }
         Ok(())
     })?;
