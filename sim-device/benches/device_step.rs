@@ -23,7 +23,13 @@ fn main() {
         eprintln!("SKIP: iCub model not found (pip install icub-models)");
         return;
     }
-    let steps = 5000;
+    // Rounds of a few thousand steps, median reported: this VM's speed wanders by ±20 % over
+    // seconds, and a single long run averages a slow patch into the figure.
+    let (rounds, steps) = (7, 1500);
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
     let mut rows = Vec::new();
     for (name, mesh) in [("floor contacts of the soles only", false), ("sole boxes + link hulls (default)", true)] {
         let (mut robot, mut c) = standing(SimConfig { mesh_collisions: mesh, ..Default::default() });
@@ -31,19 +37,26 @@ fn main() {
             c.step(&mut robot).unwrap();
             robot.step().unwrap();
         }
-        let t = Instant::now();
-        for _ in 0..steps {
-            c.step(&mut robot).unwrap();
-            robot.step().unwrap();
+        let mut full = Vec::new();
+        for _ in 0..rounds {
+            let t = Instant::now();
+            for _ in 0..steps {
+                c.step(&mut robot).unwrap();
+                robot.step().unwrap();
+            }
+            full.push(steps as f64 / t.elapsed().as_secs_f64());
         }
-        let full = steps as f64 / t.elapsed().as_secs_f64();
-        // The same world stepped by rapier alone (torques left as they were).
-        let t = Instant::now();
-        for _ in 0..steps {
-            robot.world_mut().step();
+        // The same world stepped by rapier alone (torques left as they were), after the
+        // device rounds so that they measure the standing robot.
+        let mut plain = Vec::new();
+        for _ in 0..rounds {
+            let t = Instant::now();
+            for _ in 0..steps / 5 {
+                robot.world_mut().step();
+            }
+            plain.push((steps / 5) as f64 / t.elapsed().as_secs_f64());
         }
-        let plain = steps as f64 / t.elapsed().as_secs_f64();
-        rows.push((name, full, plain));
+        rows.push((name, median(full), median(plain)));
     }
     if json {
         let v: Vec<_> = rows

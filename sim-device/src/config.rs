@@ -24,6 +24,11 @@ pub struct SimConfig {
     /// multibodies contacts are as good as with 4 and the step is 3× faster
     /// (`shared/design/sim-notes.md`).
     pub solver_iterations: usize,
+    /// How far apart (m) a robot collider and the floor get contact constraints before they
+    /// touch. Default 0.005: it covers 5 m/s of approach per 1 ms step (a fall from standing
+    /// lands at about 3.4 m/s), and leaves out the ankle links hovering 15 mm above the floor,
+    /// which at rapier's 0.02 doubled the contact constraints of standing for no force.
+    pub contact_prediction_distance: f64,
     /// Coulomb friction coefficient between the soles (and any other collider) and the floor.
     /// Default 1.0.
     pub floor_friction: f64,
@@ -60,6 +65,7 @@ impl Default for SimConfig {
             joints: wbi::icub::THESIS_JOINTS.iter().map(|s| s.to_string()).collect(),
             dt: 0.001,
             solver_iterations: 1,
+            contact_prediction_distance: 0.005,
             floor_friction: 1.0,
             mesh_collisions: true,
             fixed_base: false,
@@ -230,6 +236,10 @@ impl SimConfig {
         }
         if self.solver_iterations == 0 || self.solver_iterations > 100 {
             return Err(SimError::Config(format!("solver_iterations = {} must be in 1..=100", self.solver_iterations)));
+        }
+        let d = self.contact_prediction_distance;
+        if !(d.is_finite() && d > 0.0 && d <= 0.1) {
+            return Err(SimError::Config(format!("contact_prediction_distance = {d} must be in (0, 0.1] m")));
         }
         if !(self.floor_friction.is_finite() && self.floor_friction >= 0.0) {
             return Err(SimError::Config(format!("floor_friction = {} must be finite, ≥ 0", self.floor_friction)));

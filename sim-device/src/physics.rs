@@ -84,6 +84,8 @@ pub struct WorldOptions {
     pub dt: f64,
     /// Constraint-solver iterations.
     pub solver_iterations: usize,
+    /// Gap (m) below which colliders get contact constraints.
+    pub prediction_distance: f64,
     /// Friction coefficient of every collider.
     pub friction: f64,
     /// Root fixed to the world.
@@ -128,11 +130,17 @@ impl World {
         st: &State,
         opts: &WorldOptions,
     ) -> Result<World, SimError> {
-        let WorldOptions { dt, solver_iterations, friction, fixed_base, collisions } = *opts;
+        let WorldOptions { dt, solver_iterations, prediction_distance, friction, fixed_base, collisions } = *opts;
         let mut world = PhysicsWorld::new();
         world.gravity = v3(&model.gravity);
         world.integration_parameters.dt = dt;
         world.integration_parameters.num_solver_iterations = solver_iterations;
+        world.integration_parameters.normalized_prediction_distance =
+            prediction_distance / world.integration_parameters.length_unit;
+        // rapier reuses a pair's contact points while the pair moves less than 5 cm; a rocking
+        // foot's centre of pressure would then be computed from stale points. Fresh contacts
+        // cost about 2 % of a step.
+        world.integration_parameters.contact_recycling = false;
         let mut data = Data::new(model);
         dynamics::forward_kinematics(model, &mut data, st).map_err(|e| SimError::Model(e.to_string()))?;
 

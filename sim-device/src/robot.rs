@@ -126,6 +126,7 @@ impl SimRobot {
         let opts = WorldOptions {
             dt: config.dt,
             solver_iterations: config.solver_iterations,
+            prediction_distance: config.contact_prediction_distance,
             friction: config.floor_friction,
             fixed_base: config.fixed_base,
             collisions,

@@ -206,3 +206,41 @@ fn the_registry_creates_the_simulator_from_json() {
     .unwrap();
     assert!(reg.create(&bad).is_err());
 }
+
+#[test]
+fn real_time_never_runs_ahead_of_the_wall_clock_and_restores_the_thread() {
+    if !have_model() {
+        return;
+    }
+    use sim_device::clock::{run, ClockMode, RealtimeOptions};
+    let mut robot = SimRobot::new(SimConfig::default()).unwrap();
+    let policy_before = sched_policy();
+    let mut ticks = 0u64;
+    let stats = run(&mut robot, ClockMode::Realtime(RealtimeOptions::default()), 0.3, |_| {
+        ticks += 1;
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(stats.steps, 300);
+    assert_eq!(ticks, 300, "the callback runs once per tick");
+    assert!((robot.time() - 0.3).abs() < 1e-9, "simulated clock: {}", robot.time());
+    // Ticks start at absolute deadlines, so 300 of them cannot take less than 299 periods.
+    assert!(stats.wall_time >= 0.299, "ran ahead of the wall clock: {} s", stats.wall_time);
+    assert!(stats.stalls <= stats.overruns);
+    assert!(stats.p50_step <= stats.p99_step && stats.p99_step <= stats.p999_step);
+    assert!(stats.p50_step > 0.0 && stats.max_step > 0.0);
+    let measures = stats.setup.applied.len() + stats.setup.refused.len();
+    assert_eq!(measures, 3, "mlockall, SCHED_FIFO and poll idle each applied or refused: {:?}", stats.setup);
+    assert_eq!(sched_policy(), policy_before, "the scheduler is restored after the run");
+
+    // Lockstep takes no OS measures and counts no overruns.
+    let stats = run(&mut robot, ClockMode::Lockstep, 0.05, |_| Ok(())).unwrap();
+    assert_eq!((stats.steps, stats.overruns), (50, 0));
+    assert!(stats.setup.applied.is_empty() && stats.setup.refused.is_empty());
+}
+
+/// The calling thread's scheduling policy.
+fn sched_policy() -> i32 {
+    // SAFETY: a query of the calling thread.
+    unsafe { libc::sched_getscheduler(0) }
+}

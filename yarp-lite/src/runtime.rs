@@ -12,7 +12,7 @@ pub fn handle() -> tokio::runtime::Handle {
     RUNTIME
         .get_or_init(|| {
             tokio::runtime::Builder::new_multi_thread()
-                .worker_threads(2)
+                .worker_threads(std::env::var("YARP_LITE_WORKERS").ok().and_then(|v| v.parse().ok()).unwrap_or(2))
                 .thread_name("yarp-lite")
                 .enable_all()
                 .build()

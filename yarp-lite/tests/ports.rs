@@ -105,10 +105,83 @@ fn a_reader_that_stops_reading_never_blocks_the_writer() {
         w.write_encoded(&big, None);
         worst = worst.max(t.elapsed());
     }
-    // A write is a queue push: bounded far below a control period (checked loosely here;
-    // speed is measured in benchmarks, this guards against blocking on the socket).
+    // A write is a non-blocking socket write or a queue push: bounded far below a control
+    // period (checked loosely here; speed is measured in benchmarks, this guards against
+    // blocking on the socket).
     assert!(worst < Duration::from_millis(200), "a write blocked for {worst:?}");
     wait_until("drops counted", || w.stats().output_dropped > 0);
+}
+
+#[test]
+fn direct_and_queued_writes_interleave_without_tearing_a_message() {
+    // Writers write straight to the socket when nothing is queued and hand unsent tails to the
+    // connection's task; a reader that stalls makes both happen. Every message must arrive
+    // whole, once, in each writer's order.
+    // Writer 0 sends large messages only, writer 1 alternates small and large.
+    fn is_small(t: i32, k: i32) -> bool {
+        t == 1 && k % 2 == 0
+    }
+    let (_ns, net) = server();
+    let r = open(&net, "/t14/r", PortOptions { input: InputPolicy::Lossless(8), ..Default::default() });
+    // Waiting writers finish their messages themselves; non-blocking ones leave tails.
+    let waiting = OutputPolicy { capacity: 64, max_wait: Duration::from_secs(10) };
+    let non_blocking = OutputPolicy::non_blocking(1000);
+    let cases = [
+        (Carrier::Tcp, "tcp_wait", waiting),
+        (Carrier::Tcp, "tcp_nb", non_blocking),
+        (Carrier::FastTcp, "fast_wait", waiting),
+        (Carrier::FastTcp, "fast_nb", non_blocking),
+    ];
+    for (carrier, tag, policy) in cases {
+        let w = open(&net, &format!("/t14/w_{tag}"), PortOptions { output: policy, ..Default::default() });
+        w.connect_to_blocking("/t14/r", carrier).unwrap();
+        let per_thread = 60;
+        let writers: Vec<_> = (0..2)
+            .map(|t| {
+                let w = w.clone();
+                std::thread::spawn(move || {
+                    for k in 0..per_thread {
+                        if is_small(t, k) {
+                            w.write(&Bottle::new().with(t).with(k));
+                        } else {
+                            // ~1 MiB: 60 of them overflow the socket buffers (tens of MiB)
+                            // while the reader stalls, so tails go through the queue.
+                            let n = (1 << 20) + k as usize * 997;
+                            let blob: Vec<u8> = (0..n).map(|i| (i as u32 ^ (k as u32 * 31 + t as u32)) as u8).collect();
+                            let b = Bottle::new().with(t).with(k).with(yarp_lite::Value::Blob(blob));
+                            w.write_encoded(&b.encode(), None);
+                        }
+                    }
+                })
+            })
+            .collect();
+        // Stall, then read everything.
+        std::thread::sleep(Duration::from_millis(300));
+        let mut next = [0i32; 2];
+        for _ in 0..2 * per_thread {
+            let m = r.read_blocking(Some(Duration::from_secs(10))).unwrap().expect("message");
+            let b = m.bottle().expect("a whole Bottle");
+            let t = b.get(0).unwrap().as_i32().unwrap();
+            let k = b.get(1).unwrap().as_i32().unwrap();
+            assert_eq!(k, next[t as usize], "{tag}: writer {t}'s messages in order");
+            next[t as usize] += 1;
+            if !is_small(t, k) {
+                let Some(yarp_lite::Value::Blob(blob)) = b.get(2) else { panic!("{tag}: blob missing") };
+                assert_eq!(blob.len(), (1 << 20) + k as usize * 997);
+                assert!(
+                    blob.iter().enumerate().all(|(i, &v)| v == (i as u32 ^ (k as u32 * 31 + t as u32)) as u8),
+                    "{tag}: blob {k} of writer {t} intact"
+                );
+            }
+        }
+        for h in writers {
+            h.join().unwrap();
+        }
+        assert_eq!(w.stats().output_dropped, 0, "{tag}");
+        assert!(r.try_read().is_none(), "{tag}: nothing duplicated");
+        drop(w);
+    }
+    assert_eq!(r.stats().input_dropped, 0);
 }
 
 #[test]

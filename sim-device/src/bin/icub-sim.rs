@@ -5,9 +5,10 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, ValueEnum};
 use devices::interfaces::ControlModes;
 use devices::ControlMode;
-use sim_device::clock::{self, ClockMode};
+use sim_device::clock::{self, ClockMode, RealtimeOptions};
 use sim_device::gravity_comp::GravityCompensation;
 use sim_device::{Foot, SimConfig, SimRobot};
+use std::time::Duration;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum Controller {
@@ -34,6 +35,21 @@ struct Args {
     /// Advance at 1 kHz against the wall clock, counting overruns.
     #[arg(long)]
     realtime: bool,
+    /// Real time: SCHED_FIFO priority of the stepping thread (1-99; 0 leaves the scheduler alone).
+    #[arg(long, default_value_t = 80, value_parser = clap::value_parser!(i32).range(0..=99))]
+    rt_priority: i32,
+    /// Real time: pin the stepping thread to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Real time: do not lock memory (mlockall).
+    #[arg(long)]
+    no_mlock: bool,
+    /// Real time: let idle CPUs halt (no /dev/cpu_dma_latency request); wake-ups get slower.
+    #[arg(long)]
+    no_poll_idle: bool,
+    /// Real time: busy-wait this many microseconds before each deadline instead of sleeping.
+    #[arg(long, default_value_t = 200)]
+    spin_us: u64,
     /// Simulator configuration (JSON; see sim_device::SimConfig). Default: built-in iCub.
     #[arg(long)]
     config: Option<String>,
@@ -65,7 +81,17 @@ fn run() -> Result<()> {
         config.urdf = args.urdf.clone();
     }
     let mut robot = SimRobot::new(config).context("building the simulator")?;
-    let mode = if args.realtime { ClockMode::Realtime } else { ClockMode::Lockstep };
+    let mode = if args.realtime {
+        ClockMode::Realtime(RealtimeOptions {
+            lock_memory: !args.no_mlock,
+            fifo_priority: (args.rt_priority > 0).then_some(args.rt_priority),
+            cpu: args.cpu,
+            poll_idle: !args.no_poll_idle,
+            spin: Duration::from_micros(args.spin_us),
+        })
+    } else {
+        ClockMode::Lockstep
+    };
     let model = robot.model().clone();
     let n = model.n_joints();
     let mg = model.total_mass() * model.gravity.norm();
@@ -126,7 +152,15 @@ fn run() -> Result<()> {
         "wall_time_s": stats.wall_time,
         "real_time_factor": stats.real_time_factor(),
         "firmware_overruns": stats.overruns,
+        "overrun_stalls": stats.stalls,
+        "overrun_compute": stats.compute_overruns(),
+        "max_lateness_us": stats.max_lateness * 1e6,
+        "p50_step_us": stats.p50_step * 1e6,
+        "p99_step_us": stats.p99_step * 1e6,
+        "p999_step_us": stats.p999_step * 1e6,
         "max_step_us": stats.max_step * 1e6,
+        "realtime_applied": stats.setup.applied,
+        "realtime_refused": stats.setup.refused,
         "base_drift_m": max_drift,
         "base_height_m": base.z,
         "final_base_drift_m": (base - base0).norm(),

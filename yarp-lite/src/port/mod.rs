@@ -308,6 +308,8 @@ pub(crate) struct Core {
     received: AtomicU64,
     input_dropped: AtomicU64,
     frames: Mutex<output::FramePool>,
+    /// Scratch for the index and command of directly written messages.
+    header: Mutex<Vec<u8>>,
     local_port: u16,
     shutdown: Notify,
 }
@@ -449,6 +451,41 @@ impl Core {
 
     /// Encodes one message (its payload written by `payload` straight into a recycled frame)
     /// and queues it on every output.
+    /// Sends already-encoded payload bytes. Connections whose socket is free get them straight
+    /// from `payload` (scatter write, no copy); the others share one queued frame.
+    fn write_parts(&self, envelope: Option<&str>, payload: &[u8]) {
+        self.written.fetch_add(1, Ordering::Relaxed);
+        let outputs = self.outputs.lock().unwrap();
+        if outputs.is_empty() {
+            return;
+        }
+        let mut header = self.header.lock().unwrap();
+        header.clear();
+        crate::wire::encode_message_header(
+            &mut header,
+            |o| crate::wire::encode_data_command(false, envelope, o),
+            payload.len(),
+        );
+        let mut frame: Option<Arc<output::Frame>> = None;
+        for o in outputs.iter() {
+            o.push_parts(&header, payload, &self.opts.output, || {
+                frame
+                    .get_or_insert_with(|| {
+                        let r: Result<_, std::convert::Infallible> =
+                            self.frames.lock().unwrap().encode_with(false, envelope, |out| {
+                                out.extend_from_slice(payload);
+                                Ok(())
+                            });
+                        match r {
+                            Ok(f) => f,
+                            Err(e) => match e {},
+                        }
+                    })
+                    .clone()
+            });
+        }
+    }
+
     fn write_with<E>(
         &self,
         envelope: Option<&str>,
@@ -682,6 +719,7 @@ impl Port {
             received: AtomicU64::new(0),
             input_dropped: AtomicU64::new(0),
             frames: Mutex::new(output::FramePool::default()),
+            header: Mutex::new(Vec::with_capacity(256)),
             local_port,
             shutdown: Notify::new(),
         });
@@ -777,11 +815,7 @@ impl Port {
     /// Sends already-encoded Bottle bytes, with an optional envelope (e.g. a Stamp
     /// `"count time"`, which readers get atomically with the data).
     pub fn write_encoded(&self, bytes: &[u8], envelope: Option<&str>) {
-        let r: Result<(), std::convert::Infallible> = self.core.0.write_with(envelope, |out| {
-            out.extend_from_slice(bytes);
-            Ok(())
-        });
-        let _ = r;
+        self.core.0.write_parts(envelope, bytes);
     }
 
     /// Sends with a YARP `Stamp` envelope (count, time in seconds).

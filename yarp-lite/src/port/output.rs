@@ -7,6 +7,8 @@ use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, Weak};
 use std::time::{Duration, Instant};
 
+use std::io::Write;
+
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::Notify;
@@ -21,6 +23,10 @@ const WINDOW: usize = 1024;
 
 /// Frames at least this large are written on their own instead of copied into a batch.
 const BATCH_LIMIT: usize = 64 * 1024;
+
+/// Small messages closer together than this are queued for a coalesced write instead of
+/// written directly by the caller.
+const BURST_GAP: Duration = Duration::from_micros(50);
 
 /// An encoded message, shared by all outputs of a port.
 pub(crate) struct Frame {
@@ -74,12 +80,42 @@ impl FramePool {
     }
 }
 
+/// What waits to go out on one connection, and who is writing to its socket.
+struct OutQueue {
+    frames: VecDeque<Arc<Frame>>,
+    /// The unsent tail of a frame that a caller's thread began writing directly, from byte
+    /// `.1`, on connection number `.2`: it goes out before `frames`, and only on that connection.
+    rest: Option<(Arc<Frame>, usize, u64)>,
+    /// The pump or a direct writer is writing to the socket: nobody else may.
+    busy: bool,
+    /// The current connection's socket, for direct writes (tcp and fast_tcp), and its number.
+    direct: Option<Arc<std::net::TcpStream>>,
+    conn: u64,
+    /// When the last direct write began.
+    last_direct: Option<Instant>,
+}
+
+impl OutQueue {
+    /// Nothing to write.
+    fn is_idle(&self) -> bool {
+        self.frames.is_empty() && self.rest.is_none()
+    }
+}
+
+/// What a direct write did.
+enum Direct {
+    /// The message is on the wire (or the connection failed under it, as a queued frame would).
+    Done,
+    /// The socket was not free for a direct write: queue the whole message.
+    NotTried,
+}
+
 pub(crate) struct Output {
     /// This port's name (udp disconnects name the sender).
     sender: String,
     pub(crate) target: String,
     pub(crate) carrier: Carrier,
-    queue: Mutex<VecDeque<Arc<Frame>>>,
+    queue: Mutex<OutQueue>,
     ready: Notify,
     /// Signalled when the connection task takes frames from `queue` (or closes).
     room: Condvar,
@@ -99,17 +135,130 @@ impl Output {
         self.room.notify_all();
     }
 
-    /// Queues a frame under the policy; never waits longer than `policy.max_wait`.
+    /// Sends an encoded frame: straight to the socket from the caller's thread when nothing is
+    /// queued before it, else through the queue under the policy. Never waits longer than
+    /// `policy.max_wait`.
     pub(crate) fn push(&self, f: Arc<Frame>, policy: &OutputPolicy) {
         if self.is_closed() {
             return;
         }
+        let parts = [&f.binary[..], &[][..]];
+        if let Direct::Done = self.write_direct(parts, policy, |sent| (f.clone(), sent)) {
+            return;
+        }
+        self.enqueue(f, policy);
+    }
+
+    /// Sends `header` + `payload` (one message), writing from the caller's buffers when the
+    /// socket is free; `frame` builds the queued copy only if it is needed.
+    pub(crate) fn push_parts(
+        &self,
+        header: &[u8],
+        payload: &[u8],
+        policy: &OutputPolicy,
+        frame: impl FnOnce() -> Arc<Frame>,
+    ) {
+        if self.is_closed() {
+            return;
+        }
+        let direct = self.write_direct([header, payload], policy, |sent| {
+            // Only the unsent tail is copied.
+            let mut tail = Vec::with_capacity(header.len() + payload.len() - sent);
+            if sent < header.len() {
+                tail.extend_from_slice(&header[sent..]);
+                tail.extend_from_slice(payload);
+            } else {
+                tail.extend_from_slice(&payload[sent - header.len()..]);
+            }
+            (Arc::new(Frame { binary: tail, payload_at: 0, reply: false }), 0)
+        });
+        if let Direct::NotTried = direct {
+            self.enqueue(frame(), policy);
+        }
+    }
+
+    /// Writes one message to the socket from the caller's thread if nothing else is queued
+    /// or being written. A socket that will not take it all within `policy.max_wait` hands
+    /// the unsent tail to the connection's task (`rest` gives the frame and the offset).
+    fn write_direct(
+        &self,
+        parts: [&[u8]; 2],
+        policy: &OutputPolicy,
+        rest: impl FnOnce(usize) -> (Arc<Frame>, usize),
+    ) -> Direct {
+        let acks = self.carrier.acks();
+        let total = parts[0].len() + parts[1].len();
+        let (sock, conn) = {
+            let mut q = self.queue.lock().unwrap();
+            let window_full = acks && self.in_flight.load(Ordering::SeqCst) >= WINDOW;
+            // Small messages in quick succession go through the queue, where the connection's
+            // task coalesces them into one socket write: a syscall each would halve the rate.
+            let now = Instant::now();
+            let burst = total < BATCH_LIMIT && q.last_direct.is_some_and(|t| now - t < BURST_GAP);
+            match &q.direct {
+                Some(s) if !q.busy && q.is_idle() && !window_full && !burst => {
+                    let s = s.clone();
+                    q.busy = true;
+                    q.last_direct = Some(now);
+                    (s, q.conn)
+                }
+                _ => return Direct::NotTried,
+            }
+        };
+        if acks {
+            // Counted before writing, so that an ack can never arrive before its message counts.
+            self.in_flight.fetch_add(1, Ordering::SeqCst);
+        }
+        let deadline = Instant::now() + policy.max_wait;
+        let mut sent = 0usize;
+        let mut failed = false;
+        while sent < total {
+            let (a, b) = if sent < parts[0].len() {
+                (&parts[0][sent..], parts[1])
+            } else {
+                (&parts[1][sent - parts[0].len()..], &[][..])
+            };
+            let iov = [std::io::IoSlice::new(a), std::io::IoSlice::new(b)];
+            match (&*sock).write_vectored(&iov) {
+                Ok(0) => {
+                    failed = true;
+                    break;
+                }
+                Ok(n) => sent += n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    let now = Instant::now();
+                    if now >= deadline || self.is_closed() || !wait_writable(&sock, deadline - now) {
+                        break;
+                    }
+                }
+                Err(_) => {
+                    // The connection's task sees the failure too and reconnects; the message
+                    // is lost with the connection, as a queued one would be.
+                    failed = true;
+                    break;
+                }
+            }
+        }
+        let tail = (sent < total && !failed).then(|| rest(sent));
+        let mut q = self.queue.lock().unwrap();
+        q.busy = false;
+        if let Some((f, at)) = tail {
+            q.rest = Some((f, at, conn));
+        }
+        drop(q);
+        self.ready.notify_one();
+        Direct::Done
+    }
+
+    /// Queues a frame under the policy; never waits longer than `policy.max_wait`.
+    fn enqueue(&self, f: Arc<Frame>, policy: &OutputPolicy) {
         let cap = policy.capacity.max(1);
         let mut q = self.queue.lock().unwrap();
-        if q.len() >= cap && !policy.max_wait.is_zero() {
+        if q.frames.len() >= cap && !policy.max_wait.is_zero() {
             // Wait for room, bounded by the policy.
             let deadline = Instant::now() + policy.max_wait;
-            while q.len() >= cap && !self.is_closed() {
+            while q.frames.len() >= cap && !self.is_closed() {
                 let now = Instant::now();
                 if now >= deadline {
                     break;
@@ -117,11 +266,11 @@ impl Output {
                 q = self.room.wait_timeout(q, deadline - now).unwrap().0;
             }
         }
-        if q.len() >= cap {
-            q.pop_front();
+        if q.frames.len() >= cap {
+            q.frames.pop_front();
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
-        q.push_back(f);
+        q.frames.push_back(f);
         drop(q);
         self.ready.notify_one();
     }
@@ -137,7 +286,14 @@ impl Output {
             sender: core.name.clone(),
             target: contact.name.clone(),
             carrier,
-            queue: Mutex::new(VecDeque::new()),
+            queue: Mutex::new(OutQueue {
+                frames: VecDeque::new(),
+                rest: None,
+                busy: false,
+                direct: None,
+                conn: 0,
+                last_direct: None,
+            }),
             ready: Notify::new(),
             room: Condvar::new(),
             closed: AtomicBool::new(false),
@@ -267,11 +423,11 @@ async fn pump_udp(out: &Arc<Output>, link: UdpLink, contact: &Contact) -> Result
         }
         {
             let mut q = out.queue.lock().unwrap();
-            taken.extend(q.drain(..));
+            taken.extend(q.frames.drain(..));
         }
         if taken.is_empty() {
             let ready = out.ready.notified();
-            if out.queue.lock().unwrap().is_empty() && !out.is_closed() {
+            if out.queue.lock().unwrap().is_idle() && !out.is_closed() {
                 tokio::select! {
                     _ = ready => {}
                     _ = tokio::time::sleep(Duration::from_millis(200)) => {}
@@ -288,6 +444,40 @@ async fn pump_udp(out: &Arc<Output>, link: UdpLink, contact: &Contact) -> Result
 
 /// Moves queued frames to the socket until the connection fails or the output closes.
 async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error> {
+    // Binary carriers' frames go out as they are, so callers may write them directly.
+    let direct = match out.carrier {
+        Carrier::Tcp | Carrier::FastTcp => {
+            use std::os::fd::AsFd;
+            stream.as_fd().try_clone_to_owned().ok().map(|fd| Arc::new(std::net::TcpStream::from(fd)))
+        }
+        _ => None,
+    };
+    {
+        let mut q = out.queue.lock().unwrap();
+        q.conn += 1;
+        q.direct = direct;
+    }
+    let result = pump_tcp(out, stream).await;
+    // No direct write may start on this socket any more (one in progress fails or finishes).
+    out.queue.lock().unwrap().direct = None;
+    result
+}
+
+/// Claims the socket for the connection's task, waiting for a direct writer to finish.
+async fn claim(out: &Output) {
+    loop {
+        {
+            let mut q = out.queue.lock().unwrap();
+            if !q.busy {
+                q.busy = true;
+                return;
+            }
+        }
+        tokio::time::sleep(Duration::from_micros(100)).await;
+    }
+}
+
+async fn pump_tcp(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error> {
     let (mut rd, mut wr) = stream.into_split();
     let acks = out.carrier.acks();
     let acked = Arc::new(Notify::new());
@@ -367,6 +557,7 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
                     wire::encode_message(&Command::Close, &[], &mut msg);
                 }
             }
+            claim(out).await;
             let _ = wr.write_all(&msg).await;
             let _ = wr.shutdown().await;
             break Ok(());
@@ -375,19 +566,37 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
             break Err(std::io::Error::new(std::io::ErrorKind::ConnectionReset, "peer closed"));
         }
         let window = if acks { WINDOW.saturating_sub(out.in_flight.load(Ordering::SeqCst)) } else { usize::MAX };
+        let mut rest_at = 0;
+        let mut rest_counted = false;
         {
             let mut q = out.queue.lock().unwrap();
-            while taken.len() < window.min(256) {
-                match q.pop_front() {
-                    Some(f) => taken.push(f),
-                    None => break,
+            if !q.busy {
+                if let Some((f, at, conn)) = q.rest.take() {
+                    // A tail from an earlier connection would corrupt this one's framing.
+                    if conn == q.conn {
+                        taken.push(f);
+                        rest_at = at;
+                        // Its message was counted in flight when the direct write began.
+                        rest_counted = true;
+                    }
                 }
+                while taken.len() < window.min(256) {
+                    match q.frames.pop_front() {
+                        Some(f) => taken.push(f),
+                        None => break,
+                    }
+                }
+                q.busy = !taken.is_empty();
             }
         }
         if taken.is_empty() {
             let ready = out.ready.notified();
             let ack = acked.notified();
-            if out.queue.lock().unwrap().is_empty() || window == 0 {
+            let idle = {
+                let q = out.queue.lock().unwrap();
+                q.busy || q.is_idle()
+            };
+            if idle || window == 0 {
                 tokio::select! {
                     _ = ready => {}
                     _ = ack => {}
@@ -398,11 +607,15 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
         }
         if acks {
             // Counted before writing, so that an ack can never arrive before its message counts.
-            out.in_flight.fetch_add(taken.len(), Ordering::SeqCst);
+            out.in_flight.fetch_add(taken.len() - rest_counted as usize, Ordering::SeqCst);
         }
         out.room.notify_all();
         let written: std::io::Result<()> = async {
-            for f in taken.iter() {
+            for (i, f) in taken.iter().enumerate() {
+                if i == 0 && rest_counted {
+                    wr.write_all(&f.binary[rest_at..]).await?;
+                    continue;
+                }
                 match out.carrier {
                     Carrier::Text | Carrier::TextAck => {
                         batch.extend_from_slice(if f.reply { b"d\r\n" } else { b"D\r\n" });
@@ -430,10 +643,21 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
         }
         .await;
         taken.clear();
+        out.queue.lock().unwrap().busy = false;
         if let Err(e) = written {
             break Err(e);
         }
     };
     reader.abort();
     result
+}
+
+/// Waits until `sock` can take more bytes, at most `timeout`; false on timeout or error.
+fn wait_writable(sock: &std::net::TcpStream, timeout: Duration) -> bool {
+    use std::os::fd::AsRawFd;
+    let mut pfd = libc::pollfd { fd: sock.as_raw_fd(), events: libc::POLLOUT, revents: 0 };
+    let ms = timeout.as_millis().clamp(1, i32::MAX as u128) as i32;
+    // SAFETY: one pollfd we own, for a descriptor that `sock` keeps open.
+    let r = unsafe { libc::poll(&mut pfd, 1, ms) };
+    r > 0 && pfd.revents & (libc::POLLERR | libc::POLLHUP | libc::POLLNVAL) == 0
 }

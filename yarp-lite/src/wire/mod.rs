@@ -356,6 +356,16 @@ pub fn encode_message_with<E>(
     Ok(payload_at)
 }
 
+/// Appends the index and the port command of a message whose payload of `payload_len` bytes
+/// the caller sends right after (a scatter write from its own buffer, with no copy).
+pub fn encode_message_header(out: &mut Vec<u8>, command: impl FnOnce(&mut Vec<u8>), payload_len: usize) {
+    let start = out.len();
+    let r: Result<usize, std::convert::Infallible> = encode_message_with(out, command, |_| Ok(()));
+    let _ = r;
+    let len = (out.len() - start - INDEX_LEN + payload_len) as i32;
+    out[start + 18..start + 22].copy_from_slice(&len.to_le_bytes());
+}
+
 /// Length of the index that [`encode_message`] writes before the port command.
 pub const INDEX_LEN: usize = 8 + 10 + 4 + 4;
 
