@@ -188,6 +188,46 @@ pub fn run(
     Ok(stats)
 }
 
+/// What [`probe_stalls`] saw: how often a thread that never sleeps lost the CPU.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct StallProbe {
+    /// Seconds probed.
+    pub duration: f64,
+    /// Gaps between consecutive clock reads longer than 0.5 ms.
+    pub over_500us: u64,
+    /// Gaps longer than 1 ms (a 1 kHz tick missed, whatever the program does).
+    pub over_1ms: u64,
+    /// The longest gap (s).
+    pub longest: f64,
+}
+
+/// Spins for `duration` reading the clock and records the gaps: the stalls this machine
+/// imposes on any program (hypervisor, interrupts, other tasks), which no real-time loop
+/// can avoid. Run it with the same [`RealtimeOptions`] as the loop to compare like with like.
+pub fn probe_stalls(duration: Duration, opts: Option<&RealtimeOptions>) -> (StallProbe, RealtimeSetup) {
+    // A spinning SCHED_FIFO thread would be throttled by the kernel (it never sleeps): probe
+    // under the normal scheduler, with the other measures.
+    let guard = opts.map(|o| os::RealtimeGuard::apply(&RealtimeOptions { fifo_priority: None, ..*o }));
+    let setup = guard.as_ref().map(|g| g.setup.clone()).unwrap_or_default();
+    let start = Instant::now();
+    let mut last = start;
+    let mut p = StallProbe { duration: duration.as_secs_f64(), ..Default::default() };
+    while last - start < duration {
+        let now = Instant::now();
+        let gap = now - last;
+        if gap > Duration::from_micros(500) {
+            p.over_500us += 1;
+            if gap > Duration::from_millis(1) {
+                p.over_1ms += 1;
+            }
+            p.longest = p.longest.max(gap.as_secs_f64());
+        }
+        last = now;
+    }
+    drop(guard);
+    (p, setup)
+}
+
 /// Sleeps until `deadline`: the OS sleep for most of the wait, then a spin of `spin`.
 fn sleep_until(deadline: Instant, spin: Duration) {
     loop {

@@ -59,6 +59,11 @@ struct Args {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Instead of simulating, spin for this many seconds reading the clock and report how
+    /// often the machine took the CPU away for over 0.5 and 1 ms: the overruns no real-time
+    /// loop can avoid here.
+    #[arg(long, value_name = "SECONDS")]
+    probe_stalls: Option<f64>,
 }
 
 fn main() {
@@ -70,6 +75,30 @@ fn main() {
 
 fn run() -> Result<()> {
     let args = Args::parse();
+    let rt = RealtimeOptions {
+        lock_memory: !args.no_mlock,
+        fifo_priority: (args.rt_priority > 0).then_some(args.rt_priority),
+        cpu: args.cpu,
+        poll_idle: !args.no_poll_idle,
+        spin: Duration::from_micros(args.spin_us),
+    };
+    if let Some(secs) = args.probe_stalls {
+        if !(secs.is_finite() && secs > 0.0) {
+            bail!("--probe-stalls must be a positive number of seconds");
+        }
+        let (p, setup) = clock::probe_stalls(Duration::from_secs_f64(secs), Some(&rt));
+        let json = serde_json::json!({
+            "probe_s": p.duration,
+            "stalls_over_500us": p.over_500us,
+            "stalls_over_1ms": p.over_1ms,
+            "stalls_over_1ms_per_minute": p.over_1ms as f64 * 60.0 / p.duration,
+            "longest_stall_us": p.longest * 1e6,
+            "realtime_applied": setup.applied,
+            "realtime_refused": setup.refused,
+        });
+        println!("{}", if args.json { json.to_string() } else { serde_json::to_string_pretty(&json)? });
+        return Ok(());
+    }
     if !(args.duration.is_finite() && args.duration > 0.0) {
         bail!("--duration must be a positive number of seconds");
     }
@@ -81,17 +110,7 @@ fn run() -> Result<()> {
         config.urdf = args.urdf.clone();
     }
     let mut robot = SimRobot::new(config).context("building the simulator")?;
-    let mode = if args.realtime {
-        ClockMode::Realtime(RealtimeOptions {
-            lock_memory: !args.no_mlock,
-            fifo_priority: (args.rt_priority > 0).then_some(args.rt_priority),
-            cpu: args.cpu,
-            poll_idle: !args.no_poll_idle,
-            spin: Duration::from_micros(args.spin_us),
-        })
-    } else {
-        ClockMode::Lockstep
-    };
+    let mode = if args.realtime { ClockMode::Realtime(rt) } else { ClockMode::Lockstep };
     let model = robot.model().clone();
     let n = model.n_joints();
     let mg = model.total_mass() * model.gravity.norm();

@@ -87,14 +87,14 @@ pub enum InputPolicy {
 pub struct OutputPolicy {
     /// Messages queued per connection before the policy applies.
     pub capacity: usize,
-    /// How long `write` may wait for room; after that (or at once when zero) the oldest
-    /// queued message of that connection is dropped and counted.
+    /// How long `write` may wait for room in the socket or the queue; after that (or at once
+    /// when zero) the oldest queued message of that connection is dropped and counted.
     pub max_wait: Duration,
 }
 
 impl OutputPolicy {
     /// Never wait: a full queue drops its oldest message (the default; a control loop's
-    /// write costs a queue push, whatever the readers do).
+    /// write costs a non-blocking socket write or a queue push, whatever the readers do).
     pub const fn non_blocking(capacity: usize) -> Self {
         OutputPolicy { capacity, max_wait: Duration::ZERO }
     }
