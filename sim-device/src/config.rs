@@ -110,6 +110,14 @@ pub struct JointConfig {
     pub position_pid: Pid,
     /// Reference speed of position moves (rad/s).
     pub ref_speed: f64,
+    /// Reflected rotor inertia, rotor inertia × gear ratio² (kg m²). The motor accelerates it
+    /// besides the link, so the torque reaching the link (what the F/T sensors see and the
+    /// firmware's torque loop closes on) falls short of the motor's by `armature · θ̈`, as on
+    /// the real robot, and the joint responds more slowly. Default 0: the rigid-body model
+    /// alone, as the controllers' model assumes; iCub's brushless motors behind 100:1
+    /// harmonic drives are of order 0.01-0.1 kg m² (not identified here).
+    #[serde(default)]
+    pub armature: f64,
 }
 
 impl JointConfig {
@@ -129,6 +137,7 @@ impl JointConfig {
             torque_feedforward: 0.0,
             position_pid: Pid { kp, ki: 0.0, kd, max_int: max_torque, max_output: max_torque },
             ref_speed: 0.5,
+            armature: 0.0,
         }
     }
 
@@ -157,7 +166,11 @@ impl JointConfig {
                 return Err(bad(what, v));
             }
         }
-        for (what, v) in [("torque_feedforward", self.torque_feedforward), ("ref_speed", self.ref_speed)] {
+        for (what, v) in [
+            ("torque_feedforward", self.torque_feedforward),
+            ("ref_speed", self.ref_speed),
+            ("armature", self.armature),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(what, v));
             }

@@ -94,6 +94,21 @@ impl JointFirmware {
         self.velocity_ref = 0.0;
     }
 
+    /// The motor command of the last tick (V).
+    pub fn command(&self) -> f64 {
+        self.command
+    }
+
+    /// The torque the motor delivered in the last tick, after the gearbox (N m).
+    pub fn motor_torque(&self) -> f64 {
+        self.motor_torque
+    }
+
+    /// The torque that reached the link in the last tick (N m): the ground truth.
+    pub fn joint_torque(&self) -> f64 {
+        self.joint_torque
+    }
+
     /// Whether a position move has reached its target.
     pub fn motion_done(&self) -> bool {
         (self.setpoint - self.position_target).abs() < 1e-9
@@ -146,10 +161,13 @@ impl JointFirmware {
         (self.motor_torque - self.friction_explicit, self.friction_slope)
     }
 
-    /// Completes the tick once the speed at the end of the step `qd_end` is known; returns
-    /// the torque the joint received ([`JointFirmware::joint_torque`]).
-    pub fn finish(&mut self, qd_end: f64) -> f64 {
-        self.joint_torque = self.motor_torque - self.friction_explicit - self.friction_slope * qd_end;
+    /// Completes the tick once the speed at the end of the step `qd_end` is known (it was
+    /// `qd_start` at the beginning, `dt` earlier); returns the torque the link received
+    /// ([`JointFirmware::joint_torque`]): the motor's, less friction, less what accelerated
+    /// the rotor (`armature · θ̈`).
+    pub fn finish(&mut self, qd_start: f64, qd_end: f64, dt: f64) -> f64 {
+        let rotor = self.config.armature * (qd_end - qd_start) / dt;
+        self.joint_torque = self.motor_torque - self.friction_explicit - self.friction_slope * qd_end - rotor;
         self.joint_torque
     }
 
@@ -189,12 +207,12 @@ mod tests {
         f.torque_ref = 1.5;
         // Moving joint, identified friction = true friction: the joint gets exactly τ_d.
         f.tick(0.0, 0.7, 0.0, 0.001);
-        let tau = f.finish(0.7);
+        let tau = f.finish(0.7, 0.7, 1e-3);
         assert!((tau - 1.5).abs() < 1e-12, "{tau}");
         // Saturation of the drive.
         f.torque_ref = 1e6;
         f.tick(0.0, 0.0, 0.0, 0.001);
-        let tau = f.finish(0.0);
+        let tau = f.finish(0.0, 0.0, 1e-3);
         assert!((f.motor_torque - c.max_torque.min(c.motor.k_tau * c.motor.max_command)).abs() < 1e-12);
         assert!(tau <= c.max_torque);
     }
@@ -204,12 +222,12 @@ mod tests {
         let c = JointConfig::default_for("l_knee");
         let mut f = JointFirmware::new(c, (-2.0, 0.1), 0.0, 1.0, 0.001);
         f.tick(0.0, 1.0, 5.0, 0.001);
-        let tau = f.finish(1.0);
+        let tau = f.finish(1.0, 1.0, 1e-3);
         assert!((tau + c.motor.k_c + c.motor.k_v).abs() < 1e-12);
         // Slow: inside the band the friction is the implicit slope.
         let (t0, slope) = f.tick(0.0, 0.001, 5.0, 0.001);
         assert_eq!(t0, 0.0);
-        assert!((f.finish(0.002) + slope * 0.002).abs() < 1e-15);
+        assert!((f.finish(0.002, 0.002, 1e-3) + slope * 0.002).abs() < 1e-15);
     }
 
     #[test]

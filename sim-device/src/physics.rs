@@ -339,6 +339,17 @@ impl World {
         }
     }
 
+    /// Sets each joint's reflected rotor inertia (kg m², by joint index), added to the
+    /// multibody's mass matrix on that DoF.
+    pub fn set_armature(&mut self, model: &Model, armature: &[f64]) {
+        if let Some((mb, _)) = self.mb_handle.and_then(|h| self.world.multibody_joints.get_mut(h)) {
+            for (i, b) in model.bodies.iter().enumerate().skip(1) {
+                let dof = mb.link(self.links[i]).expect("link ids are valid").assembly_id();
+                mb.armature_mut()[dof] = armature[b.joint.expect("non-base bodies have joints")];
+            }
+        }
+    }
+
     /// Applies one torque (or force, for prismatic joints) per joint, replacing the previous
     /// ones: the child receives `τ a` and the parent `−τ a` (joint axis `a` from the last
     /// [`World::read_state`]), which rapier maps exactly onto the joint's DoF. `damping` (one

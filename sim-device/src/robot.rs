@@ -131,15 +131,19 @@ impl SimRobot {
             fixed_base: config.fixed_base,
             collisions,
         };
-        let world = World::new(&model, &urdf, &path, &st, &opts)?;
+        let mut world = World::new(&model, &urdf, &path, &st, &opts)?;
         // Each joint's firmware, with its inertia to bound the friction slope.
         dynamics::crba(&model, &mut data, &st).map_err(|e| SimError::Model(e.to_string()))?;
         let mut firmware = Vec::with_capacity(model.n_joints());
+        let mut armature = Vec::with_capacity(model.n_joints());
         for (k, j) in model.joints.iter().enumerate() {
             let c = config.joint_params.get(&j.name).copied().unwrap_or_else(|| JointConfig::default_for(&j.name));
             let vi = model.base_dofs() + k;
-            firmware.push(JointFirmware::new(c, j.limits, st.joint_pos[k], data.mass_matrix[(vi, vi)], config.dt));
+            let inertia = data.mass_matrix[(vi, vi)] + c.armature;
+            firmware.push(JointFirmware::new(c, j.limits, st.joint_pos[k], inertia, config.dt));
+            armature.push(c.armature);
         }
+        world.set_armature(&model, &armature);
         let colliders_of = |link: &str| -> Vec<usize> {
             world.colliders.iter().enumerate().filter(|(_, c)| c.link == link).map(|(i, _)| i).collect()
         };
@@ -213,7 +217,7 @@ impl SimRobot {
         std::mem::swap(&mut self.prev, &mut self.st);
         self.world.read_state(&self.model, &mut self.st);
         for (k, f) in self.firmware.iter_mut().enumerate() {
-            self.tau_true[k] = f.finish(self.st.nu[nb + k]);
+            self.tau_true[k] = f.finish(self.prev.nu[nb + k], self.st.nu[nb + k], dt);
         }
         for i in 0..self.nu_dot.len() {
             self.nu_dot[i] = (self.st.nu[i] - self.prev.nu[i]) / dt;
@@ -316,6 +320,11 @@ impl SimRobot {
         &self.tau_true
     }
 
+    /// Each joint's firmware (motor command and torque of the last tick), by axis.
+    pub fn firmware(&self) -> &[JointFirmware] {
+        &self.firmware
+    }
+
     /// The torques estimated from the F/T sensors in the last step (what the firmware sees).
     pub fn estimated_joint_torques(&self) -> &DVector<f64> {
         &self.tau_est
@@ -343,6 +352,41 @@ impl SimRobot {
         )
         .map_err(sim_model)?;
         Ok(self.ft_static.iter().zip(&self.ft_meas).map(|(e, m)| (m.lin - e.lin).norm()).fold(0.0, f64::max))
+    }
+
+    /// Calibrates the F/T offsets as on iCub's pole: with nothing touching the robot, steps
+    /// the simulation `steps` times and averages, per sensor, the measurement minus the wrench
+    /// the model predicts from the motion alone; the estimator subtracts the result from then
+    /// on (also returned: force, then torque). Hold the joints still meanwhile (position
+    /// mode); on a standing robot, contacts make the prediction unknowable and the calibration
+    /// is refused. The noise left in the estimate falls as 1/√steps.
+    pub fn calibrate_ft_offsets(&mut self, steps: usize) -> Result<Vec<[f64; 6]>, SimError> {
+        if steps == 0 {
+            return Err(SimError::Config("F/T calibration needs at least one step".into()));
+        }
+        let ns = self.ft_meas.len();
+        let mut sum = vec![[0.0; 6]; ns];
+        for _ in 0..steps {
+            self.step()?;
+            if let Some(c) = self.contacts.first() {
+                return Err(SimError::Config(format!(
+                    "F/T calibration needs the robot off the ground, but {} touches the floor (hang it: fixed_base)",
+                    self.model.frames[c.frame].name
+                )));
+            }
+            ft_sensor_wrenches(&self.model, &mut self.data, &self.prev, &self.nu_dot, &[], &mut self.ft_static)
+                .map_err(sim_model)?;
+            for (k, acc) in sum.iter_mut().enumerate() {
+                let d = self.ft_meas[k].sub(&self.ft_static[k]);
+                for a in 0..3 {
+                    acc[a] += d.lin[a];
+                    acc[3 + a] += d.ang[a];
+                }
+            }
+        }
+        let offsets: Vec<[f64; 6]> = sum.iter().map(|acc| acc.map(|v| v / steps as f64)).collect();
+        self.set_ft_offset_estimates(&offsets)?;
+        Ok(offsets)
     }
 
     /// Sets the offsets the estimator subtracts from the F/T readings (one per sensor: force,

@@ -151,6 +151,111 @@ fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
 }
 
 #[test]
+fn rotor_inertia_takes_its_share_and_the_ft_estimate_sees_the_link_torque() {
+    if !have_model() {
+        return;
+    }
+    // The same elbow torque step with and without 0.05 kg m² of reflected rotor inertia. The
+    // elbow's estimate is the Newton-Euler balance of the forearm from its measured motion
+    // (no sensor lies beyond it), so it is the torque that reached the link; the ground truth
+    // must be that torque (motor minus friction minus armature·θ̈), or the two would differ
+    // by armature·θ̈ while the joint accelerates. The torque loop, closed on the link torque,
+    // makes the motor supply the rotor's share on top.
+    let run = |armature: f64| {
+        let mut config = SimConfig { fixed_base: true, ..Default::default() };
+        let mut elbow = JointConfig::default_for("l_elbow");
+        elbow.armature = armature;
+        config.joint_params.insert("l_elbow".into(), elbow);
+        let mut robot = SimRobot::new(config).unwrap();
+        let n = devices::interfaces::AxisInfo::axes(&robot);
+        let e = robot.model().joint("l_elbow").unwrap();
+        let nb = robot.model().base_dofs();
+        robot.set_control_modes(&vec![ControlMode::Position; n]).unwrap();
+        for _ in 0..300 {
+            robot.step().unwrap();
+        }
+        let hold = robot.true_joint_torques()[e];
+        robot.set_control_mode(e, ControlMode::Torque).unwrap();
+        for _ in 0..200 {
+            robot.set_ref_torque(e, hold).unwrap();
+            robot.step().unwrap();
+        }
+        let target = hold + 1.0;
+        robot.set_ref_torque(e, target).unwrap();
+        let (mut worst_est, mut peak_rotor, mut peak_motor_excess) = (0.0f64, 0.0f64, 0.0f64);
+        // 150 ms: the arm swings freely, well before its joint limit.
+        let mut tail = Vec::new();
+        for k in 0..150 {
+            let qd0 = robot.state().nu[nb + e];
+            robot.step().unwrap();
+            let qdd = (robot.state().nu[nb + e] - qd0) / robot.dt();
+            peak_rotor = peak_rotor.max((armature * qdd).abs());
+            let truth = robot.true_joint_torques()[e];
+            worst_est = worst_est.max((robot.estimated_joint_torques()[e] - truth).abs());
+            peak_motor_excess = peak_motor_excess.max(robot.firmware()[e].motor_torque() - truth);
+            if k >= 120 {
+                tail.push(truth - target);
+            }
+        }
+        // Worst error over the last 30 ms.
+        let err = tail.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        (worst_est, peak_rotor, peak_motor_excess, err)
+    };
+    let (est0, _, excess0, err0) = run(0.0);
+    let (est1, rotor1, excess1, err1) = run(0.05);
+    eprintln!("no armature: estimate − truth {est0:.2e} N m, motor − link {excess0:.3} N m, error over the last 30 ms {err0:.4}");
+    eprintln!(
+        "armature 0.05: estimate − truth {est1:.2e} N m, rotor torque up to {rotor1:.3} N m, \
+         motor − link {excess1:.3} N m, error over the last 30 ms {err1:.4}"
+    );
+    assert!(rotor1 > 0.1, "the rotor takes a visible share of the motor torque: {rotor1} N m");
+    assert!(excess1 > excess0 + 0.5 * rotor1, "the motor supplies the rotor's share: {excess1} vs {excess0}");
+    assert!(est0 < 1e-3 && est1 < 1e-3, "ground truth is the torque that reached the link: {est0}, {est1} N m");
+    assert!(
+        err0 < 0.01 && err1 < 0.1,
+        "the torque loop still reaches its reference (slower with a rotor): {err0}, {err1}"
+    );
+}
+
+#[test]
+fn ft_offsets_are_calibrated_on_the_pole_and_refused_on_the_floor() {
+    if !have_model() {
+        return;
+    }
+    let offset = [1.5, -0.8, 2.0, 0.05, -0.03, 0.02];
+    let mut config = SimConfig { fixed_base: true, ..Default::default() };
+    config.ft.offset = offset;
+    let mut robot = SimRobot::new(config.clone()).unwrap();
+    let n = devices::interfaces::AxisInfo::axes(&robot);
+    robot.set_control_modes(&vec![ControlMode::Position; n]).unwrap();
+    for _ in 0..300 {
+        robot.step().unwrap();
+    }
+    let before = (robot.estimated_joint_torques() - robot.true_joint_torques()).amax();
+    assert!(before > 0.1, "uncalibrated offsets bias the estimate: {before} N m");
+    let found = robot.calibrate_ft_offsets(1000).unwrap();
+    assert_eq!(found.len(), 6);
+    for (s, o) in found.iter().enumerate() {
+        for a in 0..6 {
+            // Noise 0.05 N / 0.002 N m per sample, averaged over 1000: ~1.6e-3 / 6e-5.
+            let tol = if a < 3 { 0.01 } else { 5e-4 };
+            assert!((o[a] - offset[a]).abs() < tol, "sensor {s}, axis {a}: {} vs {}", o[a], offset[a]);
+        }
+    }
+    // The estimator now works on corrected readings: its torques match the ground truth again.
+    robot.step().unwrap();
+    let err = (robot.estimated_joint_torques() - robot.true_joint_torques()).amax();
+    assert!(err < 0.05, "estimate after calibration: {err} N m (before: {before})");
+
+    // Standing, the feet touch the floor: the model cannot predict the foot sensors.
+    config.fixed_base = false;
+    let mut standing = SimRobot::new(config).unwrap();
+    let e = standing.calibrate_ft_offsets(10).unwrap_err();
+    assert!(matches!(e, SimError::Config(ref m) if m.contains("off the ground")), "{e}");
+    assert!(standing.calibrate_ft_offsets(0).is_err());
+}
+
+#[test]
 fn bad_configurations_and_references_are_clear_errors() {
     if !have_model() {
         return;
