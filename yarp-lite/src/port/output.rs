@@ -161,8 +161,8 @@ impl Output {
         if self.is_closed() {
             return;
         }
-        let direct = self.write_direct([header, payload], policy, |sent| {
-            // Only the unsent tail is copied.
+        // Only the unsent tail is copied.
+        let tail = |sent: usize| {
             let mut tail = Vec::with_capacity(header.len() + payload.len() - sent);
             if sent < header.len() {
                 tail.extend_from_slice(&header[sent..]);
@@ -171,9 +171,36 @@ impl Output {
                 tail.extend_from_slice(&payload[sent - header.len()..]);
             }
             (Arc::new(Frame { binary: tail, payload_at: 0, reply: false }), 0)
-        });
+        };
+        let direct = self.write_direct([header, payload], policy, tail);
         if let Direct::NotTried = direct {
+            // A large message is better written late than copied: a writer allowed to wait
+            // waits for the connection to go idle, then writes it directly.
+            if payload.len() >= BATCH_LIMIT && !policy.max_wait.is_zero() && self.wait_idle(policy.max_wait) {
+                if let Direct::Done = self.write_direct([header, payload], policy, |sent| tail(sent)) {
+                    return;
+                }
+            }
             self.enqueue(frame(), policy);
+        }
+    }
+
+    /// Waits up to `timeout` for nothing to be queued or being written; true if so.
+    fn wait_idle(&self, timeout: Duration) -> bool {
+        let deadline = Instant::now() + timeout;
+        let mut q = self.queue.lock().unwrap();
+        loop {
+            if self.is_closed() || q.direct.is_none() {
+                return false;
+            }
+            if !q.busy && q.is_idle() {
+                return true;
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return false;
+            }
+            q = self.room.wait_timeout(q, deadline - now).unwrap().0;
         }
     }
 
@@ -275,6 +302,22 @@ impl Output {
         self.ready.notify_one();
     }
 
+    /// Makes `link` the connection that direct writes go to (binary carriers only: their
+    /// frames go out as they are), numbered after the previous one. Called before the
+    /// connection's task starts on it, so that no write can race the numbering.
+    fn attach(&self, link: &Link) {
+        let direct = match (link, self.carrier) {
+            (Link::Tcp(s), Carrier::Tcp | Carrier::FastTcp) => {
+                use std::os::fd::AsFd;
+                s.as_fd().try_clone_to_owned().ok().map(|fd| Arc::new(std::net::TcpStream::from(fd)))
+            }
+            _ => None,
+        };
+        let mut q = self.queue.lock().unwrap();
+        q.conn += 1;
+        q.direct = direct;
+    }
+
     /// Connects to `contact` and starts the connection's task.
     pub(crate) async fn connect(
         core: &Arc<Core>,
@@ -300,6 +343,7 @@ impl Output {
             dropped: core.output_dropped.clone(),
             in_flight: AtomicUsize::new(0),
         });
+        out.attach(&stream);
         let weak_core = Arc::downgrade(core);
         let o = out.clone();
         crate::runtime::handle().spawn(async move {
@@ -402,6 +446,7 @@ async fn run(out: Arc<Output>, mut stream: Link, mut contact: Contact, core: Wea
             contact = target.clone();
             drop(c);
             if let Ok(s) = handshake(&name, &target, out.carrier).await {
+                out.attach(&s);
                 stream = s;
                 backoff = Duration::from_millis(50);
                 out.in_flight.store(0, Ordering::SeqCst);
@@ -444,19 +489,6 @@ async fn pump_udp(out: &Arc<Output>, link: UdpLink, contact: &Contact) -> Result
 
 /// Moves queued frames to the socket until the connection fails or the output closes.
 async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error> {
-    // Binary carriers' frames go out as they are, so callers may write them directly.
-    let direct = match out.carrier {
-        Carrier::Tcp | Carrier::FastTcp => {
-            use std::os::fd::AsFd;
-            stream.as_fd().try_clone_to_owned().ok().map(|fd| Arc::new(std::net::TcpStream::from(fd)))
-        }
-        _ => None,
-    };
-    {
-        let mut q = out.queue.lock().unwrap();
-        q.conn += 1;
-        q.direct = direct;
-    }
     let result = pump_tcp(out, stream).await;
     // No direct write may start on this socket any more (one in progress fails or finishes).
     out.queue.lock().unwrap().direct = None;
@@ -644,6 +676,8 @@ async fn pump_tcp(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::E
         .await;
         taken.clear();
         out.queue.lock().unwrap().busy = false;
+        // Writers waiting for the connection to go idle (large direct writes) look again.
+        out.room.notify_all();
         if let Err(e) = written {
             break Err(e);
         }
