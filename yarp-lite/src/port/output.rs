@@ -177,7 +177,7 @@ impl Output {
             // A large message is better written late than copied: a writer allowed to wait
             // waits for the connection to go idle, then writes it directly.
             if payload.len() >= BATCH_LIMIT && !policy.max_wait.is_zero() && self.wait_idle(policy.max_wait) {
-                if let Direct::Done = self.write_direct([header, payload], policy, |sent| tail(sent)) {
+                if let Direct::Done = self.write_direct([header, payload], policy, tail) {
                     return;
                 }
             }
