@@ -23,6 +23,9 @@ use crate::SimError;
 
 type DResult<T> = std::result::Result<T, DeviceError>;
 
+/// How close to a joint limit (rad) the end stop may be pushing.
+const END_STOP_MARGIN: f64 = 0.01;
+
 /// A foot of the robot, for ground-truth contact wrenches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Foot {
@@ -44,6 +47,8 @@ pub struct SimRobot {
     prev: State,
     nu_dot: DVector<f64>,
     tau_true: DVector<f64>,
+    /// The part of `tau_true` that the joints' end stops applied in the last step.
+    end_stop: DVector<f64>,
     tau_est: DVector<f64>,
     tau_cmd: Vec<f64>,
     damping: Vec<f64>,
@@ -160,6 +165,7 @@ impl SimRobot {
             prev: st.clone(),
             nu_dot: DVector::zeros(model.nv()),
             tau_true: DVector::zeros(n),
+            end_stop: DVector::zeros(n),
             tau_est: DVector::zeros(n),
             tau_cmd: vec![0.0; n],
             damping: vec![0.0; n],
@@ -235,6 +241,20 @@ impl SimRobot {
         // start with the acceleration it produced.
         ft_sensor_wrenches(&self.model, &mut self.data, &self.prev, &self.nu_dot, &self.contacts, &mut self.ft_true)
             .map_err(sim_model)?;
+        // End stops: rapier's limit constraints push on a joint but leave no impulse to read.
+        // Near a limit the torque through the joint is what inverse dynamics of the step's
+        // motion and contacts says (the RNEA that just ran, in `data.tau`); elsewhere the
+        // firmware's own account stands, and stays an independent check of the physics.
+        for (k, j) in self.model.joints.iter().enumerate() {
+            let (lo, hi) = j.limits;
+            let near = |q: f64| q <= lo + END_STOP_MARGIN || q >= hi - END_STOP_MARGIN;
+            self.end_stop[k] = if near(self.prev.joint_pos[k]) || near(self.st.joint_pos[k]) {
+                self.data.tau[nb + k] - self.tau_true[k]
+            } else {
+                0.0
+            };
+            self.tau_true[k] += self.end_stop[k];
+        }
         let ftc = self.config.ft;
         for k in 0..self.ft_true.len() {
             let mut m = self.ft_true[k];
@@ -315,7 +335,9 @@ impl SimRobot {
         &self.nu_dot
     }
 
-    /// The torques the joints received in the last step (motor minus friction): ground truth.
+    /// The torques the links received through their joints in the last step: motor minus
+    /// friction minus what accelerated the rotor, plus the end stops' push at the limits.
+    /// Ground truth.
     pub fn true_joint_torques(&self) -> &DVector<f64> {
         &self.tau_true
     }
@@ -323,6 +345,12 @@ impl SimRobot {
     /// Each joint's firmware (motor command and torque of the last tick), by axis.
     pub fn firmware(&self) -> &[JointFirmware] {
         &self.firmware
+    }
+
+    /// The torques the joints' end stops applied in the last step (part of
+    /// [`SimRobot::true_joint_torques`]; zero away from the limits).
+    pub fn end_stop_torques(&self) -> &DVector<f64> {
+        &self.end_stop
     }
 
     /// The torques estimated from the F/T sensors in the last step (what the firmware sees).

@@ -256,6 +256,29 @@ fn ft_offsets_are_calibrated_on_the_pole_and_refused_on_the_floor() {
 }
 
 #[test]
+fn end_stops_are_part_of_the_ground_truth_torque() {
+    if !have_model() {
+        return;
+    }
+    // Hanging on the pole with every joint idle, limbs swing down onto their end stops. The
+    // F/T estimate sees what the stops push (as on the robot); so must the ground truth.
+    let mut robot = SimRobot::new(SimConfig { fixed_base: true, ..Default::default() }).unwrap();
+    let n = devices::interfaces::AxisInfo::axes(&robot);
+    robot.set_control_modes(&vec![ControlMode::Idle; n]).unwrap();
+    let (mut worst, mut stop) = (0.0f64, 0.0f64);
+    for k in 0..3000 {
+        robot.step().unwrap();
+        if k >= 2000 {
+            worst = worst.max((robot.estimated_joint_torques() - robot.true_joint_torques()).amax());
+            stop = stop.max(robot.end_stop_torques().amax());
+        }
+    }
+    eprintln!("resting on the stops: end-stop torque up to {stop:.3} N m, estimate − truth {worst:.4} N m");
+    assert!(stop > 0.1, "some joint rests on its stop: {stop} N m");
+    assert!(worst < 0.5, "estimate and ground truth agree on the stops: {worst} N m");
+}
+
+#[test]
 fn bad_configurations_and_references_are_clear_errors() {
     if !have_model() {
         return;
