@@ -254,6 +254,22 @@ fn a_name_owned_by_a_live_port_is_refused_and_a_stale_one_is_cleaned() {
 }
 
 #[test]
+fn the_name_server_never_hands_out_a_port_another_socket_holds() {
+    // Real YARP ports listen on the number the name server gives them; one already bound by
+    // an unrelated socket would leave them unable to start.
+    let (ns, _net) = server();
+    let base = ns.addr().port();
+    let taken: Vec<std::net::TcpListener> =
+        (2..5).filter_map(|d| std::net::TcpListener::bind(("127.0.0.1", base.checked_add(d)?)).ok()).collect();
+    let nc = NameClient::new(ns.addr(), Duration::from_secs(2));
+    let c = nc.register("/t15/p", Some("tcp"), Some("127.0.0.1"), None).unwrap();
+    for l in &taken {
+        assert_ne!(c.port, l.local_addr().unwrap().port(), "handed out a bound port");
+    }
+    assert!(std::net::TcpListener::bind(("127.0.0.1", c.port)).is_ok(), "the port given is free");
+}
+
+#[test]
 fn name_lookups_time_out_with_a_clear_error() {
     // A listener that accepts and never answers.
     let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();

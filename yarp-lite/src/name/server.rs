@@ -217,9 +217,10 @@ impl Inner {
                 let (host, port) = if carrier == "mcast" {
                     let n = st.next_mcast;
                     st.next_mcast += 1;
-                    (format!("224.1.{}.{}", 1 + n / 255, n % 255), self.alloc_port(&st))
+                    (format!("224.1.{}.{}", 1 + n / 255, n % 255), self.alloc_port(&st, None))
                 } else {
-                    (host, port_req.unwrap_or_else(|| self.alloc_port(&st)))
+                    let port = port_req.unwrap_or_else(|| self.alloc_port(&st, Some(&host)));
+                    (host, port)
                 };
                 let c = Contact { name, host, port, carrier };
                 st.entries.push(Entry { contact: c.clone(), props: BTreeMap::new() });
@@ -335,12 +336,28 @@ impl Inner {
         }
     }
 
-    fn alloc_port(&self, st: &State) -> u16 {
+    /// The next port after the server's own that no registration uses and, when `host` is
+    /// an address of this machine, that nothing else is bound to: real YARP ports listen on
+    /// the number they are given, and one taken by an unrelated socket (an ephemeral client
+    /// port, say) would leave them unable to start. Remote hosts cannot be checked from
+    /// here; YARP does not check at all.
+    fn alloc_port(&self, st: &State, host: Option<&str>) -> u16 {
+        let local_ip = host.and_then(|h| h.parse::<std::net::IpAddr>().ok());
         let mut p = self.port.saturating_add(2);
-        while st.entries.iter().any(|e| e.contact.port == p && e.contact.carrier != "mcast") {
-            p = p.saturating_add(1);
+        loop {
+            let registered = st.entries.iter().any(|e| e.contact.port == p && e.contact.carrier != "mcast");
+            let in_use = !registered
+                && local_ip.is_some_and(|ip| {
+                    matches!(
+                        std::net::TcpListener::bind((ip, p)),
+                        Err(ref e) if e.kind() == std::io::ErrorKind::AddrInUse
+                    )
+                });
+            if (!registered && !in_use) || p == u16::MAX {
+                return p;
+            }
+            p += 1;
         }
-        p
     }
 }
 
