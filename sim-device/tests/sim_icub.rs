@@ -99,26 +99,15 @@ fn idle_joints_fall_like_a_rag_doll_without_blowing_up() {
     assert!(st.nu.amax() < 5.0, "at rest-ish after the fall: {}", st.nu.amax());
 }
 
-#[test]
-fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
-    if !have_model() {
-        return;
-    }
-    // On the pole (fixed base), elbow in torque mode, everything else holding position.
-    // The firmware's friction constants are 30 % off, so only the PI removes the error.
+/// The robot on the pole (fixed base) with every joint holding its posture in position mode
+/// except the left elbow, handed to the torque loop with the torque it was getting and let
+/// settle. Returns the robot and the elbow's axis.
+fn elbow_in_torque_mode(elbow: JointConfig) -> (SimRobot, usize) {
     let mut config = SimConfig { fixed_base: true, ..Default::default() };
-    let mut elbow = JointConfig::default_for("l_elbow");
-    elbow.identified = Some(devices::interfaces::MotorParams {
-        k_c: elbow.motor.k_c * 0.7,
-        k_v: elbow.motor.k_v * 1.3,
-        ..elbow.motor
-    });
     config.joint_params.insert("l_elbow".into(), elbow);
     let mut robot = SimRobot::new(config).unwrap();
     let n = devices::interfaces::AxisInfo::axes(&robot);
     let e = robot.model().joint("l_elbow").unwrap();
-    // Hold the posture in position mode, then hand the elbow to the torque loop with the
-    // torque it was getting, let it settle, and step the reference by +0.5 N m.
     robot.set_control_modes(&vec![ControlMode::Position; n]).unwrap();
     for _ in 0..300 {
         robot.step().unwrap();
@@ -129,6 +118,23 @@ fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
         robot.set_ref_torque(e, hold).unwrap();
         robot.step().unwrap();
     }
+    (robot, e)
+}
+
+#[test]
+fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
+    if !have_model() {
+        return;
+    }
+    // The firmware's friction constants are 30 % off, so only the PI removes the error. Step
+    // the settled elbow's reference by +0.5 N m.
+    let mut elbow = JointConfig::default_for("l_elbow");
+    elbow.identified = Some(devices::interfaces::MotorParams {
+        k_c: elbow.motor.k_c * 0.7,
+        k_v: elbow.motor.k_v * 1.3,
+        ..elbow.motor
+    });
+    let (mut robot, e) = elbow_in_torque_mode(elbow);
     let before = robot.true_joint_torques()[e];
     let target = before + 0.5;
     robot.set_ref_torque(e, target).unwrap();
@@ -162,25 +168,11 @@ fn rotor_inertia_takes_its_share_and_the_ft_estimate_sees_the_link_torque() {
     // by armature·θ̈ while the joint accelerates. The torque loop, closed on the link torque,
     // makes the motor supply the rotor's share on top.
     let run = |armature: f64| {
-        let mut config = SimConfig { fixed_base: true, ..Default::default() };
         let mut elbow = JointConfig::default_for("l_elbow");
         elbow.armature = armature;
-        config.joint_params.insert("l_elbow".into(), elbow);
-        let mut robot = SimRobot::new(config).unwrap();
-        let n = devices::interfaces::AxisInfo::axes(&robot);
-        let e = robot.model().joint("l_elbow").unwrap();
+        let (mut robot, e) = elbow_in_torque_mode(elbow);
         let nb = robot.model().base_dofs();
-        robot.set_control_modes(&vec![ControlMode::Position; n]).unwrap();
-        for _ in 0..300 {
-            robot.step().unwrap();
-        }
-        let hold = robot.true_joint_torques()[e];
-        robot.set_control_mode(e, ControlMode::Torque).unwrap();
-        for _ in 0..200 {
-            robot.set_ref_torque(e, hold).unwrap();
-            robot.step().unwrap();
-        }
-        let target = hold + 1.0;
+        let target = robot.true_joint_torques()[e] + 1.0;
         robot.set_ref_torque(e, target).unwrap();
         let (mut worst_est, mut peak_rotor, mut peak_motor_excess) = (0.0f64, 0.0f64, 0.0f64);
         // 150 ms: the arm swings freely, well before its joint limit.

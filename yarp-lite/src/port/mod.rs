@@ -813,7 +813,10 @@ impl Port {
     }
 
     /// Sends already-encoded Bottle bytes, with an optional envelope (e.g. a Stamp
-    /// `"count time"`, which readers get atomically with the data).
+    /// `"count time"`, which readers get atomically with the data). Connections with nothing
+    /// queued get the bytes straight from `bytes` (a scatter write, no copy); only what a
+    /// socket does not take is copied for the connection's task. The cheapest way to send
+    /// large messages (images, blobs).
     pub fn write_encoded(&self, bytes: &[u8], envelope: Option<&str>) {
         self.core.0.write_parts(envelope, bytes);
     }
