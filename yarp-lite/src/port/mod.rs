@@ -114,6 +114,14 @@ pub struct PortOptions {
     /// Answer `d` (reply-wanted) messages through [`Port::read`]'s [`Message::reply`]
     /// (an RPC server) instead of ignoring the reply request (a plain reader).
     pub rpc_server: bool,
+    /// How long [`Port::read_blocking`] keeps looking at an empty queue, yielding the CPU
+    /// between looks, before it sleeps (default 100 µs; zero sleeps at once). The library's
+    /// I/O thread that receives the message is usually woken on the reader's CPU; a
+    /// yielding reader lets it run there and finds the message without being woken from
+    /// another CPU, which costs tens of microseconds on a VM whose idle CPUs halt (ping-pong
+    /// here: 23-25 µs instead of 80-110 µs). The price is at most this much CPU per read
+    /// that has to wait.
+    pub read_poll: Duration,
 }
 
 impl Default for PortOptions {
@@ -124,6 +132,7 @@ impl Default for PortOptions {
             max_message: 64 << 20,
             listen: "0.0.0.0:0".parse().unwrap(),
             rpc_server: false,
+            read_poll: Duration::from_micros(100),
         }
     }
 }
@@ -846,7 +855,9 @@ impl Port {
     /// Blocking read: waits up to `timeout` (forever if `None`); `Ok(None)` on timeout.
     pub fn read_blocking(&self, timeout: Option<Duration>) -> Result<Option<Message>, PortError> {
         let c = &self.core.0;
-        let deadline = timeout.map(|t| Instant::now() + t);
+        let start = Instant::now();
+        let deadline = timeout.map(|t| start + t);
+        let mut poll = c.opts.read_poll.min(timeout.unwrap_or(Duration::MAX));
         let mut q = c.queue.q.lock().unwrap();
         loop {
             if let Some(m) = q.pop_front() {
@@ -856,6 +867,20 @@ impl Port {
             }
             if c.closed.load(Ordering::Relaxed) {
                 return Err(PortError::Closed);
+            }
+            if !poll.is_zero() {
+                // Look again, yielding the CPU between looks, before sleeping (see
+                // `PortOptions::read_poll`).
+                drop(q);
+                while start.elapsed() < poll {
+                    if c.closed.load(Ordering::Relaxed) || c.queue.q.try_lock().is_ok_and(|q| !q.is_empty()) {
+                        break;
+                    }
+                    std::thread::yield_now();
+                }
+                poll = Duration::ZERO;
+                q = c.queue.q.lock().unwrap();
+                continue;
             }
             q = match deadline {
                 None => c.queue.cond.wait(q).unwrap(),
