@@ -7,12 +7,13 @@ use std::sync::OnceLock;
 
 static RUNTIME: OnceLock<tokio::runtime::Runtime> = OnceLock::new();
 
-/// The shared runtime (two worker threads named `yarp-lite`), created on first use.
+/// The shared runtime (two worker threads named `yarp-lite`, or `$YARP_LITE_WORKERS`),
+/// created on first use.
 pub fn handle() -> tokio::runtime::Handle {
     RUNTIME
         .get_or_init(|| {
             tokio::runtime::Builder::new_multi_thread()
-                .worker_threads(std::env::var("YARP_LITE_WORKERS").ok().and_then(|v| v.parse().ok()).unwrap_or(2))
+                .worker_threads(workers())
                 .thread_name("yarp-lite")
                 .enable_all()
                 .build()
@@ -20,6 +21,15 @@ pub fn handle() -> tokio::runtime::Handle {
         })
         .handle()
         .clone()
+}
+
+/// Worker threads: `$YARP_LITE_WORKERS` when it is a number in 1..=64, else 2.
+fn workers() -> usize {
+    std::env::var("YARP_LITE_WORKERS")
+        .ok()
+        .and_then(|v| v.trim().parse().ok())
+        .filter(|n| (1..=64).contains(n))
+        .unwrap_or(2)
 }
 
 /// Error from a blocking call made where blocking is not allowed.

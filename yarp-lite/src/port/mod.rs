@@ -119,8 +119,9 @@ pub struct PortOptions {
     /// I/O thread that receives the message is usually woken on the reader's CPU; a
     /// yielding reader lets it run there and finds the message without being woken from
     /// another CPU, which costs tens of microseconds on a VM whose idle CPUs halt (ping-pong
-    /// here: 23-25 µs instead of 80-110 µs). The price is at most this much CPU per read
-    /// that has to wait.
+    /// here: 23-31 µs instead of 80-110 µs). The price is at most this much CPU per read
+    /// that has to wait. Threads under a real-time policy (`SCHED_FIFO`, `SCHED_RR`) never
+    /// poll: their yield would keep the I/O thread off their CPU.
     pub read_poll: Duration,
 }
 
@@ -858,6 +859,11 @@ impl Port {
         let start = Instant::now();
         let deadline = timeout.map(|t| start + t);
         let mut poll = c.opts.read_poll.min(timeout.unwrap_or(Duration::MAX));
+        if !poll.is_zero() && real_time_thread() {
+            // A real-time thread's yield lets nothing else run on its CPU: it would only
+            // delay the I/O thread it waits for.
+            poll = Duration::ZERO;
+        }
         let mut q = c.queue.q.lock().unwrap();
         loop {
             if let Some(m) = q.pop_front() {
@@ -1087,5 +1093,19 @@ mod tests {
         assert_eq!(g(-1.25e-7), "7 -1.25e-07");
         assert_eq!(g(1797243886.1325788), "7 1797243886.13258");
         assert_eq!(g(1.5), "7 1.5");
+    }
+}
+
+/// Whether the calling thread runs under a real-time scheduling policy.
+fn real_time_thread() -> bool {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: a query about the calling thread.
+        let policy = unsafe { libc::sched_getscheduler(0) };
+        policy == libc::SCHED_FIFO || policy == libc::SCHED_RR
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        false
     }
 }
