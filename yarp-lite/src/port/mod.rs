@@ -1083,19 +1083,6 @@ pub async fn admin_request(net: &Network, port: &str, cmd: &Bottle) -> Result<Bo
         .map_err(|_| PortError::Timeout("admin request", Duration::from_secs(5)))?
 }
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn envelope_times_print_with_15_digits() {
-        let g = |x: f64| super::StampText::new(7, x).as_str().to_string();
-        assert_eq!(g(0.0), "7 0");
-        assert_eq!(g(1e20), "7 1e+20");
-        assert_eq!(g(-1.25e-7), "7 -1.25e-07");
-        assert_eq!(g(1797243886.1325788), "7 1797243886.13258");
-        assert_eq!(g(1.5), "7 1.5");
-    }
-}
-
 /// Whether the calling thread runs under a real-time scheduling policy.
 fn real_time_thread() -> bool {
     #[cfg(target_os = "linux")]
@@ -1107,5 +1094,18 @@ fn real_time_thread() -> bool {
     #[cfg(not(target_os = "linux"))]
     {
         false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn envelope_times_print_with_15_digits() {
+        let g = |x: f64| super::StampText::new(7, x).as_str().to_string();
+        assert_eq!(g(0.0), "7 0");
+        assert_eq!(g(1e20), "7 1e+20");
+        assert_eq!(g(-1.25e-7), "7 -1.25e-07");
+        assert_eq!(g(1797243886.1325788), "7 1797243886.13258");
+        assert_eq!(g(1.5), "7 1.5");
     }
 }
