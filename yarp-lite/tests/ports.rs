@@ -270,6 +270,83 @@ fn the_name_server_never_hands_out_a_port_another_socket_holds() {
 }
 
 #[test]
+fn a_reconnection_never_receives_the_tail_of_a_message_cut_by_the_old_one() {
+    // A reader that stays registered dies while the writer's direct writes are part-way
+    // through messages (it stopped reading, so the socket was full). The writer reconnects
+    // when the reader comes back; the new connection must start on a message boundary.
+    use yarp_lite::wire;
+    let (ns, net) = server();
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let nc = NameClient::new(ns.addr(), Duration::from_secs(2));
+    nc.register("/t16/r", Some("fast_tcp"), Some("127.0.0.1"), Some(port)).unwrap();
+    // Accepts one connection and answers its handshake.
+    let accept = move |l: &std::net::TcpListener| -> (TcpStream, Vec<u8>) {
+        let (mut s, _) = l.accept().unwrap();
+        let mut buf = vec![0u8; 8];
+        s.read_exact(&mut buf).unwrap();
+        loop {
+            if let Some((_, n)) = wire::decode_binary_name(&buf[8..]).unwrap() {
+                s.write_all(&wire::header_reply(port)).unwrap();
+                return (s, buf.split_off(8 + n));
+            }
+            let mut b = [0u8; 256];
+            let k = s.read(&mut b).unwrap();
+            assert!(k > 0, "handshake cut short");
+            buf.extend_from_slice(&b[..k]);
+        }
+    };
+    let server = std::thread::spawn(move || {
+        // First life: take 300 KiB, stop reading until the socket is full (the writer's
+        // direct writes then stop part-way through messages), then die with the rest unread.
+        let (mut s, _) = accept(&listener);
+        let mut got = 0;
+        let mut b = vec![0u8; 64 * 1024];
+        while got < 300 * 1024 {
+            got += s.read(&mut b).unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(400));
+        drop(s);
+        // Second life: every message must parse from the first byte on.
+        let (mut s, mut buf) = accept(&listener);
+        let mut seqs = Vec::new();
+        while seqs.len() < 5 {
+            while let Some(f) = wire::decode_frame(&buf, 16 << 20).expect("the stream starts on a message") {
+                let b = Bottle::decode(&buf[f.data_start..f.consumed]).expect("a whole Bottle");
+                let seq = b.get(0).and_then(|v| v.as_i32()).expect("sequence number");
+                let Some(yarp_lite::Value::Blob(blob)) = b.get(1) else { panic!("blob missing") };
+                assert!(blob.iter().enumerate().all(|(i, &v)| v == (i as i32 ^ seq) as u8), "message {seq} intact");
+                seqs.push(seq);
+                buf.drain(..f.consumed);
+            }
+            let k = s.read(&mut b).unwrap();
+            assert!(k > 0, "the writer closed");
+            buf.extend_from_slice(&b[..k]);
+        }
+        seqs
+    });
+    let w = open(&net, "/t16/w", PortOptions { output: OutputPolicy::non_blocking(64), ..Default::default() });
+    w.connect_to_blocking("/t16/r", Carrier::FastTcp).unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let writer = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut seq = 0i32;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                let blob: Vec<u8> = (0..200 * 1024).map(|i| (i as i32 ^ seq) as u8).collect();
+                w.write_encoded(&Bottle::new().with(seq).with(yarp_lite::Value::Blob(blob)).encode(), None);
+                seq += 1;
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        })
+    };
+    let seqs = server.join().expect("the second connection parsed cleanly");
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    writer.join().unwrap();
+    assert!(seqs.windows(2).all(|p| p[0] < p[1]), "in order: {seqs:?}");
+}
+
+#[test]
 fn name_lookups_time_out_with_a_clear_error() {
     // A listener that accepts and never answers.
     let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
