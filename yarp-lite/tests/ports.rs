@@ -333,7 +333,7 @@ fn a_reconnection_never_receives_the_tail_of_a_message_cut_by_the_old_one() {
         std::thread::spawn(move || {
             let mut seq = 0i32;
             while !stop.load(std::sync::atomic::Ordering::Relaxed) {
-                let blob: Vec<u8> = (0..200 * 1024).map(|i| (i as i32 ^ seq) as u8).collect();
+                let blob: Vec<u8> = (0..200 * 1024i32).map(|i| (i ^ seq) as u8).collect();
                 w.write_encoded(&Bottle::new().with(seq).with(yarp_lite::Value::Blob(blob)).encode(), None);
                 seq += 1;
                 std::thread::sleep(Duration::from_millis(2));
