@@ -287,6 +287,13 @@ fn bad_configurations_and_references_are_clear_errors() {
     assert!(err(c).to_string().contains("kp"));
     let e = err(SimConfig { dt: f64::NAN, ..Default::default() });
     assert!(matches!(e, SimError::Config(_)));
+    let e = err(SimConfig { contact_prediction_distance: -0.001, ..Default::default() });
+    assert!(e.to_string().contains("contact_prediction_distance"), "{e}");
+    let mut bad = JointConfig::default_for("l_elbow");
+    bad.armature = -0.01;
+    let mut c = SimConfig::default();
+    c.joint_params.insert("l_elbow".into(), bad);
+    assert!(err(c).to_string().contains("armature"));
     assert!(SimConfig::from_json(r#"{"dtt": 0.001}"#).is_err(), "unknown fields are refused");
 
     let mut robot = SimRobot::new(SimConfig::default()).unwrap();
