@@ -1084,7 +1084,7 @@ pub async fn admin_request(net: &Network, port: &str, cmd: &Bottle) -> Result<Bo
 }
 
 /// Whether the calling thread runs under a real-time scheduling policy.
-fn real_time_thread() -> bool {
+pub(crate) fn real_time_thread() -> bool {
     #[cfg(target_os = "linux")]
     {
         // SAFETY: a query about the calling thread.

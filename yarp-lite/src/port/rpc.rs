@@ -70,6 +70,8 @@ pub struct RpcClient {
     contact: Contact,
     stream: Option<TcpStream>,
     timeout: Duration,
+    /// How long a call looks for its reply, yielding, before it sleeps.
+    poll: Duration,
     req: Vec<u8>,
     buf: Vec<u8>,
     limit: usize,
@@ -102,12 +104,22 @@ impl RpcClient {
             contact,
             stream: None,
             timeout: Duration::from_secs(5),
+            poll: Duration::from_micros(100),
             req: Vec::with_capacity(1024),
             buf: Vec::with_capacity(4096),
             limit: 64 << 20,
         };
         c.reconnect()?;
         Ok(c)
+    }
+
+    /// Sets how long a call looks for its reply, yielding the CPU between looks, before it
+    /// sleeps (default 100 µs; zero sleeps at once). As with `PortOptions::read_poll`, the
+    /// server's I/O thread then usually runs on the caller's CPU and the reply needs no
+    /// cross-CPU wake-up: on this project's VM the round trip's p99 fell from 170-250 µs to
+    /// 11-105 µs. Real-time threads (`SCHED_FIFO`, `SCHED_RR`) never poll.
+    pub fn set_reply_poll(&mut self, poll: Duration) {
+        self.poll = poll;
     }
 
     /// Sets the per-call timeout (default 5 s).
@@ -161,6 +173,8 @@ impl RpcClient {
         self.buf.clear();
         let deadline = Instant::now() + timeout;
         let mut chunk = [0u8; 16 * 1024];
+        let mut poll_until =
+            (!self.poll.is_zero() && !super::real_time_thread()).then(|| Instant::now() + self.poll.min(timeout));
         loop {
             if let Some(p) = parse_reply(&self.buf, self.limit)? {
                 reply.clear();
@@ -179,6 +193,24 @@ impl RpcClient {
             }
             if Instant::now() > deadline {
                 return Err(PortError::Timeout("rpc call", timeout));
+            }
+            if let Some(until) = poll_until {
+                // Look for the reply, yielding between looks, before sleeping in `read`: the
+                // server's I/O thread, woken on this CPU, then runs here (see
+                // `PortOptions::read_poll`).
+                match try_read(s, &mut chunk) {
+                    Some(Ok(0)) => return Err(PortError::NoReply(self.target.clone())),
+                    Some(Ok(n)) => {
+                        self.buf.extend_from_slice(&chunk[..n]);
+                        continue;
+                    }
+                    Some(Err(e)) => return Err(PortError::Io { context: "rpc read".into(), source: e }),
+                    None if Instant::now() < until => {
+                        std::thread::yield_now();
+                        continue;
+                    }
+                    None => poll_until = None,
+                }
             }
             let n = match s.read(&mut chunk) {
                 Ok(0) => return Err(PortError::NoReply(self.target.clone())),
@@ -271,6 +303,21 @@ impl RpcServer {
             Ok(b) => f(&b).encode_into(out),
             Err(e) => Bottle::new().with(crate::vocab("fail")).with(e.to_string()).encode_into(out),
         });
+    }
+}
+
+/// One non-blocking read: `None` if nothing is there yet.
+fn try_read(s: &TcpStream, buf: &mut [u8]) -> Option<std::io::Result<usize>> {
+    use std::os::fd::AsRawFd;
+    // SAFETY: reads into a buffer we own, from a descriptor `s` keeps open.
+    let n = unsafe { libc::recv(s.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len(), libc::MSG_DONTWAIT) };
+    if n >= 0 {
+        return Some(Ok(n as usize));
+    }
+    let e = std::io::Error::last_os_error();
+    match e.kind() {
+        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::Interrupted => None,
+        _ => Some(Err(e)),
     }
 }
 
