@@ -49,6 +49,9 @@ pub struct Params {
     pub carrier: Carrier,
     /// Messages measured (after warm-up).
     pub count: usize,
+    /// How long blocking reads and RPC calls look (yielding) for their message before they
+    /// sleep (`PortOptions::read_poll`, `RpcClient::set_reply_poll`); zero to compare without.
+    pub read_poll: Duration,
 }
 
 /// Results.
@@ -137,6 +140,7 @@ fn bench_rpc(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, 
     let server = RpcServer::open_blocking(net, &name)?;
     server.port().set_request_handler(|req, out| out.extend_from_slice(req));
     let mut client = RpcClient::connect(net, &name)?;
+    client.set_reply_poll(p.read_poll);
     let mut rep = Vec::with_capacity(msg.len());
     for _ in 0..p.count.min(2000) {
         client.call_encoded(msg, &mut rep)?;
@@ -262,7 +266,7 @@ fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Repor
         output: OutputPolicy { capacity: depth, max_wait: Duration::from_secs(5) },
         ..Default::default()
     };
-    let ropts = PortOptions { input: InputPolicy::Lossless(depth), ..Default::default() };
+    let ropts = PortOptions { input: InputPolicy::Lossless(depth), read_poll: p.read_poll, ..Default::default() };
     let w = Port::open_with_blocking(net, &wname, wopts)?;
     let r = Port::open_with_blocking(net, &rname, ropts)?;
     w.connect_to_blocking(&rname, p.carrier)?;
@@ -308,10 +312,11 @@ fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Repor
 }
 
 fn bench_pingpong(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, PortError> {
-    let a_out = Port::open_with_blocking(net, &format!("/bench{tag}/a:o"), PortOptions::default())?;
-    let a_in = Port::open_with_blocking(net, &format!("/bench{tag}/a:i"), PortOptions::default())?;
-    let b_out = Port::open_with_blocking(net, &format!("/bench{tag}/b:o"), PortOptions::default())?;
-    let b_in = Port::open_with_blocking(net, &format!("/bench{tag}/b:i"), PortOptions::default())?;
+    let opts = || PortOptions { read_poll: p.read_poll, ..Default::default() };
+    let a_out = Port::open_with_blocking(net, &format!("/bench{tag}/a:o"), opts())?;
+    let a_in = Port::open_with_blocking(net, &format!("/bench{tag}/a:i"), opts())?;
+    let b_out = Port::open_with_blocking(net, &format!("/bench{tag}/b:o"), opts())?;
+    let b_in = Port::open_with_blocking(net, &format!("/bench{tag}/b:i"), opts())?;
     a_out.connect_to_blocking(b_in.name(), p.carrier)?;
     b_out.connect_to_blocking(a_in.name(), p.carrier)?;
     let stop = Arc::new(AtomicBool::new(false));

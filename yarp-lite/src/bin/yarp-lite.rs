@@ -131,6 +131,10 @@ enum Cmd {
         /// Messages to measure.
         #[arg(long)]
         count: Option<usize>,
+        /// Microseconds that blocking reads and RPC calls look (yielding) for their message
+        /// before sleeping; 0 compares with plain sleeping.
+        #[arg(long, default_value_t = 100)]
+        read_poll_us: u64,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -309,7 +313,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Bench { mode, size, blob, carrier: car, count, json } => {
+        Cmd::Bench { mode, size, blob, carrier: car, count, read_poll_us, json } => {
             let mode = match mode.as_str() {
                 "rpc" => yarp_lite::bench::Mode::Rpc,
                 "stream" => yarp_lite::bench::Mode::Stream,
@@ -327,6 +331,7 @@ fn run(cli: Cli) -> Result<()> {
                 blob,
                 carrier: carrier(&car)?,
                 count: count.unwrap_or(default_count),
+                read_poll: Duration::from_micros(read_poll_us),
             };
             let r = yarp_lite::bench::run(&p)?;
             if json {
