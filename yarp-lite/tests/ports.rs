@@ -281,8 +281,22 @@ fn a_reconnection_never_receives_the_tail_of_a_message_cut_by_the_old_one() {
     let nc = NameClient::new(ns.addr(), Duration::from_secs(2));
     nc.register("/t16/r", Some("fast_tcp"), Some("127.0.0.1"), Some(port)).unwrap();
     // Accepts one connection and answers its handshake.
+    // Bounded waits throughout: a writer that never comes back fails the test, never hangs it.
+    listener.set_nonblocking(true).unwrap();
     let accept = move |l: &std::net::TcpListener| -> (TcpStream, Vec<u8>) {
-        let (mut s, _) = l.accept().unwrap();
+        let t0 = Instant::now();
+        let mut s = loop {
+            match l.accept() {
+                Ok((s, _)) => break s,
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    assert!(t0.elapsed() < Duration::from_secs(10), "the writer never (re)connected");
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                Err(e) => panic!("accept: {e}"),
+            }
+        };
+        s.set_nonblocking(false).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
         let mut buf = vec![0u8; 8];
         s.read_exact(&mut buf).unwrap();
         loop {
