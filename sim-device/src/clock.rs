@@ -63,13 +63,6 @@ impl Default for RealtimeOptions {
     }
 }
 
-impl RealtimeOptions {
-    /// No OS measures: plain sleeps to absolute deadlines with the default spin.
-    pub fn plain() -> Self {
-        RealtimeOptions { lock_memory: false, fifo_priority: None, cpu: None, poll_idle: false, ..Default::default() }
-    }
-}
-
 /// What a run measured.
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct RunStats {
