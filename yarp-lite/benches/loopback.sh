@@ -16,6 +16,9 @@ cases=(
   "stream --carrier udp --count 20000"
   "pingpong"
   "stream --blob --size 1048576"
+  "stream --blob --size 1048576 --carrier shm"
+  "stream --carrier shm"
+  "pingpong --carrier shm"
   "rpc --blob --size 1048576 --count 500"
 )
 {
@@ -58,13 +61,15 @@ ns=$!
 trap 'kill $ns 2>/dev/null; rm -rf "$conf"' EXIT
 sleep 0.5
 # YARP logs to stdout: only its JSON line is kept.
-# yarp-lite case | real YARP case (mode carrier count size) | the figure compared
+# yarp-lite case | real YARP case (mode carrier count size) | the figure compared.
+# Our shm is compared with YARP's own shared-memory carrier, shmem (a different protocol).
 pairs=(
   "rpc|rpc tcp 10000 23|p50_us"
   "stream --count 20000|stream tcp 20000 23|msgs_per_s"
   "stream --carrier fast_tcp --count 20000|stream fast_tcp 20000 23|msgs_per_s"
   "stream --blob --size 1048576 --count 1000|blob tcp 1000 1048576|bytes_per_s"
   "stream --blob --size 1048576 --carrier fast_tcp --count 1000|blob fast_tcp 1000 1048576|bytes_per_s"
+  "stream --blob --size 1048576 --carrier shm --count 1000|blob shmem 1000 1048576|bytes_per_s"
 )
 echo
 {
@@ -74,7 +79,8 @@ echo
       # shellcheck disable=SC2086
       a=$($B bench $ours --json)
       # shellcheck disable=SC2086
-      b=$(YARP_CONFIG_HOME=$conf YARP_COLORED_OUTPUT=0 "$YB" $theirs 2>/dev/null | grep '^{')
+      # YARP_DATA_DIRS: where real YARP finds its carrier plugins (shmem).
+      b=$(YARP_CONFIG_HOME=$conf YARP_DATA_DIRS="$PREFIX/share/yarp" YARP_COLORED_OUTPUT=0 "$YB" $theirs 2>/dev/null | grep '^{')
       printf '%s\t%s\t%s\t%s\n' "$ours" "$key" "$a" "$b"
     done
   done

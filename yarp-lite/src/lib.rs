@@ -13,6 +13,9 @@
 //!   Bottle, written and read without building a Bottle tree (`Vec<f64>` is a `yarp::sig::Vector`).
 //! - **Connections** ([`wire`]): carriers `tcp` (acked), `fast_tcp`, `udp`, `text`, `text_ack`; the
 //!   handshake, message index, port commands, envelopes, replies and acks, as sans-I/O codecs.
+//!   Plus `shm` ([`Carrier::Shm`]), our own carrier between ports on one host: messages go
+//!   through a shared-memory ring, at about twice loopback TCP's rate for large ones (real
+//!   YARP ports refuse it).
 //! - **Name server** ([`name`]): [`name::NameClient`] for any YARP name server located through
 //!   `yarp.conf`, and [`name::NameServer`], what `yarp-lite server` runs.
 //! - **Ports** ([`port`]): [`Port`] (many writers in, many readers out), [`BufferedPort<T>`]

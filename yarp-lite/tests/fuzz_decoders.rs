@@ -60,6 +60,16 @@ proptest! {
         let _ = wire::decode_binary_name(&bytes);
         let _ = wire::decode_command(&bytes);
         let _ = wire::decode_text_bottle(&bytes, 4096);
+        if let Ok(Some((d, n))) = wire::decode_shm_descriptor(&bytes) {
+            prop_assert!(n <= bytes.len() && d.path.len() <= wire::MAX_SHM_PATH);
+        }
+        if bytes.len() >= 16 {
+            let word = u64::from_le_bytes(bytes[..8].try_into().unwrap());
+            let pos = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
+            if let Ok(wire::RingRecord::Frame(len)) = wire::decode_ring_record(word, pos, 1 << 20, 4096) {
+                prop_assert!(len <= 4096 && pos + wire::RING_RECORD_HEADER + len <= 1 << 20);
+            }
+        }
         if let Ok(s) = std::str::from_utf8(&bytes) {
             let _ = Bottle::from_text(s);
         }
@@ -74,5 +84,20 @@ proptest! {
         }
         let _ = Bottle::decode(&bytes);
         let _ = yarp_lite::serde::from_bytes::<Value>(&bytes);
+    }
+
+    #[test]
+    fn shm_descriptors_round_trip_and_truncations_ask_for_more(
+        capacity in any::<u64>(),
+        token in any::<[u8; 16]>(),
+        path in "[a-z/_-]{1,256}",
+    ) {
+        let d = wire::ShmDescriptor { capacity, token, path };
+        let mut b = Vec::new();
+        wire::encode_shm_descriptor(&d, &mut b);
+        prop_assert_eq!(wire::decode_shm_descriptor(&b).unwrap(), Some((d, b.len())));
+        for cut in 0..b.len() {
+            prop_assert_eq!(wire::decode_shm_descriptor(&b[..cut]).unwrap(), None);
+        }
     }
 }

@@ -120,6 +120,9 @@ fn our_writer_reaches_real_yarp_read() {
     let rd = Kill(yarp(&bin, &e, &["read", "/real/r"]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
     wait_registered(&e.net, "/real/r");
     let w = Port::open_with_blocking(&e.net, "/lite/w", PortOptions::default()).unwrap();
+    // Our own same-host carrier is refused by a real YARP port, with an error that says so.
+    let refused = w.connect_to_blocking("/real/r", Carrier::Shm).unwrap_err();
+    assert!(refused.to_string().contains("does not speak shm"), "{refused}");
     w.connect_to_blocking("/real/r", Carrier::Tcp).unwrap();
     let sent = Bottle::from_text("1 2.5 hello (3 4) [ok] -7 1e-300 0.1 \"a b\"").unwrap();
     w.write(&sent);

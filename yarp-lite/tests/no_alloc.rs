@@ -62,12 +62,22 @@ struct State {
 
 #[test]
 fn stamped_typed_write_and_read_into_do_not_allocate() {
+    write_and_read_without_allocating(Carrier::Tcp);
+}
+
+#[test]
+fn the_shm_carrier_does_not_allocate_either() {
+    write_and_read_without_allocating(Carrier::Shm);
+}
+
+fn write_and_read_without_allocating(carrier: Carrier) {
     TRACE.store(std::env::var_os("NO_ALLOC_TRACE").is_some(), std::sync::atomic::Ordering::Relaxed);
     let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
     let net = Network::with_name_server(ns.addr());
-    let w: BufferedPort<State> = BufferedPort::open_blocking(&net, "/na/w", InputPolicy::Latest).unwrap();
-    let r: BufferedPort<State> = BufferedPort::open_blocking(&net, "/na/r", InputPolicy::Fifo(1000)).unwrap();
-    w.connect_to_blocking("/na/r", Carrier::Tcp).unwrap();
+    let (wn, rn) = (format!("/na/{}/w", carrier.name()), format!("/na/{}/r", carrier.name()));
+    let w: BufferedPort<State> = BufferedPort::open_blocking(&net, &wn, InputPolicy::Latest).unwrap();
+    let r: BufferedPort<State> = BufferedPort::open_blocking(&net, &rn, InputPolicy::Fifo(1000)).unwrap();
+    w.connect_to_blocking(&rn, carrier).unwrap();
     let (warm, measured) = (300, 700);
     let reader = std::thread::spawn(move || {
         let mut s = State { q: Vec::with_capacity(23), dq: Vec::with_capacity(23), ok: false };

@@ -10,6 +10,12 @@ fuzz_target!(|data: &[u8]| {
         let _ = yarp_lite::Bottle::decode_prefix(&data[f.data_start..f.consumed], &lim);
     }
     let _ = yarp_lite::wire::decode_binary_name(data);
+    let _ = yarp_lite::wire::decode_shm_descriptor(data);
+    if data.len() >= 16 {
+        let word = u64::from_le_bytes(data[..8].try_into().unwrap());
+        let pos = u64::from_le_bytes(data[8..16].try_into().unwrap()) as usize;
+        let _ = yarp_lite::wire::decode_ring_record(word, pos, 1 << 20, 1 << 16);
+    }
     let _ = yarp_lite::wire::decode_text_bottle(data, 1 << 16);
     let _ = yarp_lite::Bottle::decode_prefix(data, &lim);
     let _ = yarp_lite::serde::from_bytes_with_limits::<yarp_lite::Value>(data, &lim);

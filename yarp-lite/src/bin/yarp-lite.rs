@@ -85,7 +85,8 @@ enum Cmd {
         from: String,
         /// Destination port.
         to: String,
-        /// Carrier (tcp, fast_tcp, udp, text, text_ack).
+        /// Carrier: tcp, fast_tcp, udp, text, text_ack, or shm (yarp-lite's own shared-memory
+        /// carrier between ports on one host; real YARP ports refuse it).
         carrier: Option<String>,
     },
     /// Disconnect two ports (like `yarp disconnect /from /to`).
@@ -125,7 +126,7 @@ enum Cmd {
         /// Send a blob of --size bytes instead of float64 values.
         #[arg(long)]
         blob: bool,
-        /// Carrier for stream and pingpong (tcp, fast_tcp).
+        /// Carrier for stream and pingpong (tcp, fast_tcp, udp, text, text_ack, shm).
         #[arg(long, default_value = "tcp")]
         carrier: String,
         /// Messages to measure.
@@ -173,9 +174,9 @@ fn main() {
 
 fn carrier(s: &str) -> Result<Carrier> {
     let c = Carrier::from_name(s)
-        .ok_or_else(|| anyhow!("unknown carrier {s:?} (try tcp, fast_tcp, udp, text, text_ack)"))?;
+        .ok_or_else(|| anyhow!("unknown carrier {s:?} (try tcp, fast_tcp, udp, text, text_ack, shm)"))?;
     if !c.can_send() {
-        bail!("carrier {s} is not supported by yarp-lite yet (use tcp, fast_tcp, udp, text or text_ack)");
+        bail!("carrier {s} is not supported by yarp-lite yet (use tcp, fast_tcp, udp, text, text_ack or shm)");
     }
     Ok(c)
 }

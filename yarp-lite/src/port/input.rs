@@ -38,7 +38,7 @@ impl Payload<'_> {
 
 /// Messages at least this large are read into a buffer of their own and handed over without
 /// a copy.
-const LARGE_MESSAGE: usize = 256 * 1024;
+pub(crate) const LARGE_MESSAGE: usize = 256 * 1024;
 
 /// What the receiving side did with a data message.
 pub(crate) enum Delivery {
@@ -151,7 +151,7 @@ pub(crate) trait Handler: Send + Sync + 'static {
     }
 }
 
-const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
+pub(crate) const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Serves one accepted connection until it closes. Errors end only this connection.
 pub(crate) async fn serve<H: Handler>(mut s: TcpStream, h: Arc<H>) {
@@ -181,6 +181,7 @@ pub(crate) async fn serve<H: Handler>(mut s: TcpStream, h: Arc<H>) {
                 .await;
             Ok(())
         }
+        Carrier::Shm => super::shm::serve_input(s, &mut buf, peer, &h).await,
         Carrier::Mcast => {
             tracing::warn!(?peer, "refused an mcast connection: not supported, connect with tcp or udp");
             Ok(())
@@ -313,6 +314,19 @@ pub(crate) async fn deliver<H: Handler>(
     }
 }
 
+/// Reads the sender name of a binary handshake (after the magic), within the handshake timeout.
+pub(crate) async fn read_binary_name(s: &mut TcpStream, buf: &mut Buf) -> Result<String, ConnError> {
+    loop {
+        if let Some((name, n)) = wire::decode_binary_name(buf.filled())? {
+            buf.consume(n);
+            return Ok(name);
+        }
+        if !tokio::time::timeout(HANDSHAKE_TIMEOUT, buf.fill(s, 1004)).await.map_err(|_| ConnError::Truncated)?? {
+            return Err(ConnError::Truncated);
+        }
+    }
+}
+
 async fn binary<H: Handler>(
     mut s: TcpStream,
     buf: &mut Buf,
@@ -320,18 +334,7 @@ async fn binary<H: Handler>(
     peer: std::net::SocketAddr,
     h: &Arc<H>,
 ) -> Result<(), ConnError> {
-    let from = loop {
-        if let Some((name, n)) = wire::decode_binary_name(buf.filled())? {
-            buf.consume(n);
-            break name;
-        }
-        if !tokio::time::timeout(HANDSHAKE_TIMEOUT, buf.fill(&mut s, 1004))
-            .await
-            .map_err(|_| ConnError::Truncated)??
-        {
-            return Err(ConnError::Truncated);
-        }
-    };
+    let from = read_binary_name(&mut s, buf).await?;
     let info = InputInfo { from, carrier, peer };
     if carrier == Carrier::Udp {
         return super::udp::serve_input(s, info, h).await;

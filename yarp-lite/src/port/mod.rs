@@ -10,6 +10,7 @@ mod admin;
 pub(crate) mod input;
 mod output;
 pub mod rpc;
+mod shm;
 pub mod typed;
 mod udp;
 
@@ -45,7 +46,7 @@ pub enum PortError {
     #[error("no port named {0} is registered")]
     NoSuchPort(String),
     /// The carrier cannot be used for this.
-    #[error("carrier {0} is not supported for this connection (use tcp, fast_tcp, udp, text or text_ack)")]
+    #[error("carrier {0} is not supported for this connection (use tcp, fast_tcp, udp, text, text_ack or shm)")]
     UnsupportedCarrier(String),
     /// Timed out.
     #[error("{0} timed out after {1:?}")]
@@ -53,6 +54,10 @@ pub enum PortError {
     /// The port has been closed.
     #[error("the port is closed")]
     Closed,
+    /// The `shm` carrier could not be set up (another host, no room for the ring, or a
+    /// reader that refused it).
+    #[error("shm carrier: {0}")]
+    Shm(String),
     /// A blocking call from async code.
     #[error(transparent)]
     BlockingInAsync(#[from] crate::runtime::BlockingInAsync),
@@ -123,6 +128,10 @@ pub struct PortOptions {
     /// that has to wait. Threads under a real-time policy (`SCHED_FIFO`, `SCHED_RR`) never
     /// poll: their yield would keep the I/O thread off their CPU.
     pub read_poll: Duration,
+    /// Bytes of the shared-memory ring of each `shm` output connection (default 16 MiB,
+    /// reserved when the connection opens; kept within 64 KiB..=1 GiB). A message larger than
+    /// the ring cannot go through it: it is dropped and counted.
+    pub shm_ring: usize,
 }
 
 impl Default for PortOptions {
@@ -134,6 +143,7 @@ impl Default for PortOptions {
             listen: "0.0.0.0:0".parse().unwrap(),
             rpc_server: false,
             read_poll: Duration::from_micros(100),
+            shm_ring: shm::DEFAULT_RING,
         }
     }
 }

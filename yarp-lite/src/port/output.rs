@@ -13,6 +13,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::Notify;
 
+use super::shm::{NewRing, Put, RingWriter};
 use super::udp::UdpLink;
 use super::{Core, OutputPolicy, PortError};
 use crate::name::Contact;
@@ -110,6 +111,21 @@ enum Direct {
     NotTried,
 }
 
+/// The ring of an `shm` connection, and the doorbell that wakes its reader.
+struct ShmOut {
+    ring: RingWriter,
+    /// The connection's socket (non-blocking), for the one-byte wake-ups.
+    bell: std::net::TcpStream,
+}
+
+impl ShmOut {
+    fn ring_bell(&self) {
+        // One pending byte is enough: if the socket cannot take it, the reader has unread
+        // bytes and wakes anyway.
+        let _ = (&self.bell).write(&[1]);
+    }
+}
+
 pub(crate) struct Output {
     /// This port's name (udp disconnects name the sender).
     sender: String,
@@ -122,6 +138,13 @@ pub(crate) struct Output {
     closed: AtomicBool,
     dropped: Arc<AtomicU64>,
     in_flight: AtomicUsize,
+    /// `shm` only: the current connection's ring (`None` between connections), the writers
+    /// waiting for room in it, the ring size to ask for, and whether an oversized message has
+    /// been reported.
+    shm: Mutex<Option<ShmOut>>,
+    space: Condvar,
+    shm_ring: usize,
+    warned_large: AtomicBool,
 }
 
 impl Output {
@@ -133,6 +156,7 @@ impl Output {
         self.closed.store(true, Ordering::SeqCst);
         self.ready.notify_one();
         self.room.notify_all();
+        self.space.notify_all();
     }
 
     /// Sends an encoded frame: straight to the socket from the caller's thread when nothing is
@@ -141,6 +165,9 @@ impl Output {
     pub(crate) fn push(&self, f: Arc<Frame>, policy: &OutputPolicy) {
         if self.is_closed() {
             return;
+        }
+        if self.carrier == Carrier::Shm {
+            return self.shm_write([&f.binary, &[]], policy, || f.clone());
         }
         let parts = [&f.binary[..], &[][..]];
         if let Direct::Done = self.write_direct(parts, policy, |sent| (f.clone(), sent)) {
@@ -160,6 +187,9 @@ impl Output {
     ) {
         if self.is_closed() {
             return;
+        }
+        if self.carrier == Carrier::Shm {
+            return self.shm_write([header, payload], policy, frame);
         }
         // Only the unsent tail is copied.
         let tail = |sent: usize| {
@@ -182,6 +212,103 @@ impl Output {
                 }
             }
             self.enqueue(frame(), policy);
+        }
+    }
+
+    /// Copies one message into the `shm` ring from the caller's buffers. When the ring is
+    /// full the writer waits for room up to `policy.max_wait`; after that, between
+    /// connections, or behind messages already queued, the message is queued (built by
+    /// `frame`) and the connection's task moves it to the ring when there is room.
+    fn shm_write(&self, parts: [&[u8]; 2], policy: &OutputPolicy, frame: impl FnOnce() -> Arc<Frame>) {
+        let len = parts[0].len() + parts[1].len();
+        let deadline = Instant::now() + policy.max_wait;
+        let mut st = self.shm.lock().unwrap();
+        loop {
+            if !self.queue.lock().unwrap().frames.is_empty() {
+                break;
+            }
+            let Some(o) = st.as_mut() else { break };
+            let (put, bell) = o.ring.put(&parts);
+            if bell {
+                o.ring_bell();
+            }
+            match put {
+                Put::Done => return,
+                Put::TooLarge => {
+                    let cap = o.ring.capacity();
+                    drop(st);
+                    self.too_large(len, cap);
+                    return;
+                }
+                // The connection's task drops the connection and reconnects; queue meanwhile.
+                Put::Broken => break,
+                Put::Full => {
+                    let now = Instant::now();
+                    if now >= deadline || self.is_closed() {
+                        break;
+                    }
+                    if !o.ring.wait_for_room(len) {
+                        // The reader rings when it frees room; the cap re-checks in case a
+                        // wake-up went to another writer.
+                        let wait = (deadline - now).min(Duration::from_millis(5));
+                        st = self.space.wait_timeout(st, wait).unwrap().0;
+                    }
+                }
+            }
+        }
+        drop(st);
+        // `enqueue` wakes the connection's task, which moves it on (or finds the ring broken).
+        self.enqueue(frame(), &OutputPolicy::non_blocking(policy.capacity));
+    }
+
+    /// A message larger than the ring: dropped and counted, reported once per connection.
+    fn too_large(&self, len: usize, cap: usize) {
+        self.dropped.fetch_add(1, Ordering::Relaxed);
+        if !self.warned_large.swap(true, Ordering::Relaxed) {
+            tracing::warn!(
+                to = %self.target,
+                "dropped a message of {len} bytes: it does not fit the shm ring of {cap} bytes \
+                 (raise PortOptions::shm_ring, or connect with tcp)"
+            );
+        }
+    }
+
+    /// Moves queued messages into the `shm` ring while they fit: `Ok(true)` if some are left,
+    /// `Err` if the ring's counters make no sense (the reader is broken or hostile).
+    fn drain_to_ring(&self) -> Result<bool, std::io::Error> {
+        let mut st = self.shm.lock().unwrap();
+        let Some(o) = st.as_mut() else { return Ok(false) };
+        loop {
+            // The queue stays locked from look to pop, so that a writer dropping the oldest
+            // message cannot make us pop one that is not in the ring.
+            let mut q = self.queue.lock().unwrap();
+            let Some(f) = q.frames.front() else { return Ok(false) };
+            let (put, bell) = o.ring.put(&[&f.binary]);
+            if bell {
+                o.ring_bell();
+            }
+            match put {
+                Put::Done => {}
+                Put::TooLarge => {
+                    let len = f.binary.len();
+                    drop(q);
+                    self.too_large(len, o.ring.capacity());
+                    self.queue.lock().unwrap().frames.pop_front();
+                    continue;
+                }
+                Put::Full => {
+                    let len = f.binary.len();
+                    drop(q);
+                    if o.ring.wait_for_room(len) {
+                        continue;
+                    }
+                    return Ok(true);
+                }
+                Put::Broken => {
+                    return Err(std::io::Error::new(std::io::ErrorKind::InvalidData, "the reader corrupted the ring"))
+                }
+            }
+            q.frames.pop_front();
         }
     }
 
@@ -305,8 +432,16 @@ impl Output {
     /// Makes `link` the connection that direct writes go to (binary carriers only: their
     /// frames go out as they are), numbered after the previous one. Called before the
     /// connection's task starts on it, so that no write can race the numbering.
-    fn attach(&self, link: &Link) {
-        let direct = match (link, self.carrier) {
+    fn attach(&self, link: &mut Link) {
+        if let Link::Shm(s, ring) = link {
+            use std::os::fd::AsFd;
+            let bell = s.as_fd().try_clone_to_owned().ok().map(std::net::TcpStream::from);
+            if let (Some(ring), Some(bell)) = (ring.take(), bell) {
+                *self.shm.lock().unwrap() = Some(ShmOut { ring, bell });
+            }
+            self.space.notify_all();
+        }
+        let direct = match (&*link, self.carrier) {
             (Link::Tcp(s), Carrier::Tcp | Carrier::FastTcp) => {
                 use std::os::fd::AsFd;
                 s.as_fd().try_clone_to_owned().ok().map(|fd| Arc::new(std::net::TcpStream::from(fd)))
@@ -324,7 +459,7 @@ impl Output {
         contact: Contact,
         carrier: Carrier,
     ) -> Result<Arc<Output>, PortError> {
-        let stream = handshake(&core.name, &contact, carrier).await?;
+        let mut stream = handshake(&core.name, &contact, carrier, core.opts.shm_ring).await?;
         let out = Arc::new(Output {
             sender: core.name.clone(),
             target: contact.name.clone(),
@@ -342,8 +477,12 @@ impl Output {
             closed: AtomicBool::new(false),
             dropped: core.output_dropped.clone(),
             in_flight: AtomicUsize::new(0),
+            shm: Mutex::new(None),
+            space: Condvar::new(),
+            shm_ring: core.opts.shm_ring,
+            warned_large: AtomicBool::new(false),
         });
-        out.attach(&stream);
+        out.attach(&mut stream);
         let weak_core = Arc::downgrade(core);
         let o = out.clone();
         crate::runtime::handle().spawn(async move {
@@ -353,8 +492,16 @@ impl Output {
     }
 }
 
-async fn handshake(sender: &str, contact: &Contact, carrier: Carrier) -> Result<Link, PortError> {
+async fn handshake(sender: &str, contact: &Contact, carrier: Carrier, shm_ring: usize) -> Result<Link, PortError> {
     let addr = contact.addr()?;
+    let ring = if carrier == Carrier::Shm {
+        if !super::shm::is_local(addr.ip()) {
+            return Err(PortError::Shm(format!("{} is on another host ({})", contact.name, addr.ip())));
+        }
+        Some(NewRing::create(shm_ring).map_err(|e| PortError::Shm(format!("cannot create a ring: {e}")))?)
+    } else {
+        None
+    };
     let connect = TcpStream::connect(addr);
     let mut s = tokio::time::timeout(Duration::from_secs(3), connect)
         .await
@@ -363,6 +510,9 @@ async fn handshake(sender: &str, contact: &Contact, carrier: Carrier) -> Result<
     let _ = s.set_nodelay(true);
     let mut hdr = Vec::new();
     wire::encode_header(carrier, sender, &mut hdr);
+    if let Some(r) = &ring {
+        wire::encode_shm_descriptor(r.descriptor(), &mut hdr);
+    }
     s.write_all(&hdr).await.map_err(|e| PortError::Io { context: "handshake".into(), source: e })?;
     let io = |e| PortError::Io { context: "handshake reply".into(), source: e };
     match carrier {
@@ -375,6 +525,31 @@ async fn handshake(sender: &str, contact: &Contact, carrier: Carrier) -> Result<
             if wire::parse_ya_number(&r).is_none() {
                 return Err(PortError::Protocol(format!("bad handshake reply {:02x?}", r)));
             }
+        }
+        Carrier::Shm => {
+            let mut r = [0u8; 8];
+            let got = tokio::time::timeout(Duration::from_secs(3), s.read_exact(&mut r))
+                .await
+                .map_err(|_| PortError::Timeout("shm handshake", Duration::from_secs(3)))?;
+            if got.is_err() || wire::parse_ya_number(&r).is_none() {
+                // The reader explains in a text line (ours), or does not know the carrier (YARP).
+                let mut text = r.to_vec();
+                let mut more = [0u8; 512];
+                if got.is_ok() {
+                    if let Ok(Ok(n)) = tokio::time::timeout(Duration::from_millis(500), s.read(&mut more)).await {
+                        text.extend_from_slice(&more[..n]);
+                    }
+                }
+                let text = String::from_utf8_lossy(&text);
+                let why = if text.starts_with("* Error. Protocol not found") {
+                    "it does not speak shm, yarp-lite's own carrier (a real YARP port?); use tcp".to_string()
+                } else {
+                    text.lines().next().unwrap_or("").trim_start_matches("* Error. ").to_string()
+                };
+                return Err(PortError::Shm(format!("{} refused the ring: {why}", contact.name)));
+            }
+            let ring = ring.expect("created above for shm").into_writer();
+            return Ok(Link::Shm(s, Some(ring)));
         }
         Carrier::TextAck => {
             // "Welcome <name>\r\n"
@@ -396,6 +571,8 @@ async fn handshake(sender: &str, contact: &Contact, carrier: Carrier) -> Result<
 enum Link {
     Tcp(TcpStream),
     Udp(UdpLink),
+    /// The doorbell socket, and the ring until [`Output::attach`] takes it.
+    Shm(TcpStream, Option<RingWriter>),
 }
 
 async fn read_line(s: &mut TcpStream) -> std::io::Result<String> {
@@ -419,6 +596,7 @@ async fn run(out: Arc<Output>, mut stream: Link, mut contact: Contact, core: Wea
         let r = match stream {
             Link::Tcp(s) => pump(&out, s).await,
             Link::Udp(u) => pump_udp(&out, u, &contact).await,
+            Link::Shm(s, _) => pump_shm(&out, s).await,
         };
         if out.is_closed() {
             return;
@@ -445,8 +623,8 @@ async fn run(out: Arc<Output>, mut stream: Link, mut contact: Contact, core: Wea
             };
             contact = target.clone();
             drop(c);
-            if let Ok(s) = handshake(&name, &target, out.carrier).await {
-                out.attach(&s);
+            if let Ok(mut s) = handshake(&name, &target, out.carrier, out.shm_ring).await {
+                out.attach(&mut s);
                 stream = s;
                 backoff = Duration::from_millis(50);
                 out.in_flight.store(0, Ordering::SeqCst);
@@ -485,6 +663,41 @@ async fn pump_udp(out: &Arc<Output>, link: UdpLink, contact: &Contact) -> Result
             link.send(&f.binary, &mut scratch).await?;
         }
     }
+}
+
+/// Moves queued messages into the `shm` ring as room frees, and passes the reader's wake-ups
+/// to waiting writers, until the connection fails or the output closes.
+async fn pump_shm(out: &Arc<Output>, mut s: TcpStream) -> Result<(), std::io::Error> {
+    let mut bells = [0u8; 64];
+    let result = loop {
+        if out.is_closed() {
+            // The reader delivers what is in the ring, then sees the end of the socket.
+            let _ = s.shutdown().await;
+            break Ok(());
+        }
+        let stalled = match out.drain_to_ring() {
+            Ok(s) => s,
+            Err(e) => break Err(e),
+        };
+        out.room.notify_all();
+        let ready = out.ready.notified();
+        let recheck = if stalled { Duration::from_millis(5) } else { Duration::from_millis(200) };
+        tokio::select! {
+            r = s.read(&mut bells) => match r {
+                Ok(0) => break Err(std::io::Error::new(std::io::ErrorKind::ConnectionReset, "reader closed")),
+                Ok(_) => {
+                    let _g = out.shm.lock().unwrap();
+                    out.space.notify_all();
+                }
+                Err(e) => break Err(e),
+            },
+            _ = ready => {}
+            _ = tokio::time::sleep(recheck) => {}
+        }
+    };
+    *out.shm.lock().unwrap() = None;
+    out.space.notify_all();
+    result
 }
 
 /// Moves queued frames to the socket until the connection fails or the output closes.

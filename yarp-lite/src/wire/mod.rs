@@ -45,6 +45,10 @@ pub enum Carrier {
     NameSer,
     /// A browser (`GET /...`), recognised to refuse politely.
     Http,
+    /// yarp-lite's own same-host carrier: messages go through a shared-memory ring and the
+    /// TCP connection only wakes the other side (see [`ShmDescriptor`]). Real YARP ports do not
+    /// speak it (they answer "Protocol not found"); YARP's `shmem` plugin is another protocol.
+    Shm,
 }
 
 impl Carrier {
@@ -59,6 +63,7 @@ impl Carrier {
             Carrier::TextAck => *b"CONNACK ",
             Carrier::NameSer => *b"NAME_SER",
             Carrier::Http => *b"GET /   ",
+            Carrier::Shm => SHM_MAGIC,
         }
     }
 
@@ -81,6 +86,7 @@ impl Carrier {
             b"CONNECT " => Some(Carrier::Text),
             b"CONNACK " => Some(Carrier::TextAck),
             b"NAME_SER" => Some(Carrier::NameSer),
+            &SHM_MAGIC => Some(Carrier::Shm),
             _ if b.starts_with(b"GET /") || b.starts_with(b"POST /") => Some(Carrier::Http),
             _ => None,
         }
@@ -97,6 +103,7 @@ impl Carrier {
             Carrier::Mcast => "mcast",
             Carrier::NameSer => "name_ser",
             Carrier::Http => "http",
+            Carrier::Shm => "shm",
         }
     }
 
@@ -112,13 +119,14 @@ impl Carrier {
             "mcast" => Carrier::Mcast,
             "name_ser" => Carrier::NameSer,
             "http" => Carrier::Http,
+            "shm" => Carrier::Shm,
             _ => return None,
         })
     }
 
     /// Binary framing (index + payload) rather than lines.
     pub fn is_binary(self) -> bool {
-        matches!(self, Carrier::Tcp | Carrier::FastTcp | Carrier::Udp | Carrier::Mcast)
+        matches!(self, Carrier::Tcp | Carrier::FastTcp | Carrier::Udp | Carrier::Mcast | Carrier::Shm)
     }
 
     /// The receiver acknowledges each message.
@@ -128,11 +136,11 @@ impl Carrier {
 
     /// Carriers this implementation can open as a sender (output).
     pub fn can_send(self) -> bool {
-        matches!(self, Carrier::Tcp | Carrier::FastTcp | Carrier::Text | Carrier::TextAck | Carrier::Udp)
+        matches!(self, Carrier::Tcp | Carrier::FastTcp | Carrier::Text | Carrier::TextAck | Carrier::Udp | Carrier::Shm)
     }
 
     /// The carrier list a YARP port advertises in its `offers`/`accepts` properties.
-    pub const OFFERS: &'static str = "http name_ser local tcp fast_tcp mcast udp text text_ack";
+    pub const OFFERS: &'static str = "http name_ser local tcp fast_tcp mcast udp text text_ack shm";
 }
 
 /// Errors in the connection protocol.
@@ -167,6 +175,9 @@ pub enum WireError {
     /// A text line longer than the limit.
     #[error("text line longer than {0} bytes")]
     LineTooLong(usize),
+    /// A bad `shm` ring description or ring record.
+    #[error("shm: {0}")]
+    Shm(String),
 }
 
 /// Maximum sender-name length YARP accepts in a handshake.
@@ -463,6 +474,107 @@ pub fn decode_text_bottle(buf: &[u8], limit: usize) -> Result<Option<(String, us
             return Ok(Some((text, used)));
         }
         text.push('\n');
+    }
+}
+
+/// The 8 bytes an `shm` sender opens its connection with (no YARP carrier starts so).
+pub const SHM_MAGIC: [u8; 8] = *b"SHMRING1";
+
+/// Version of the `shm` ring layout and descriptor.
+pub const SHM_VERSION: u32 = 1;
+
+/// Longest ring path an `shm` descriptor may carry.
+pub const MAX_SHM_PATH: usize = 256;
+
+/// What an `shm` sender says after its name: where its ring is. The receiver maps that file
+/// (after checking that it is a ring of this size, owned by its own user, with this token),
+/// answers like a `tcp` receiver, and from then on reads messages from the ring.
+///
+/// Wire form: `u32 version`, `u64 capacity`, 16 token bytes, `u32 path length`, path bytes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ShmDescriptor {
+    /// Bytes of the ring's data area (a multiple of 8).
+    pub capacity: u64,
+    /// Random bytes that the file's header must repeat, so that a stale or foreign file with
+    /// the same name is never taken for this connection's ring.
+    pub token: [u8; 16],
+    /// The file that holds the ring (in `/dev/shm`).
+    pub path: String,
+}
+
+/// Appends the wire form of an `shm` descriptor.
+pub fn encode_shm_descriptor(d: &ShmDescriptor, out: &mut Vec<u8>) {
+    out.extend_from_slice(&SHM_VERSION.to_le_bytes());
+    out.extend_from_slice(&d.capacity.to_le_bytes());
+    out.extend_from_slice(&d.token);
+    out.extend_from_slice(&(d.path.len() as u32).to_le_bytes());
+    out.extend_from_slice(d.path.as_bytes());
+}
+
+/// Decodes an `shm` descriptor from the start of `buf`: `Ok(Some((descriptor, consumed)))`,
+/// or `Ok(None)` if more bytes are needed. Never reads or allocates beyond
+/// [`MAX_SHM_PATH`] path bytes.
+pub fn decode_shm_descriptor(buf: &[u8]) -> Result<Option<(ShmDescriptor, usize)>, WireError> {
+    const FIXED: usize = 4 + 8 + 16 + 4;
+    if buf.len() < FIXED {
+        return Ok(None);
+    }
+    let version = u32::from_le_bytes(buf[0..4].try_into().unwrap());
+    if version != SHM_VERSION {
+        return Err(WireError::Shm(format!("ring version {version}, this side speaks {SHM_VERSION}")));
+    }
+    let capacity = u64::from_le_bytes(buf[4..12].try_into().unwrap());
+    let token: [u8; 16] = buf[12..28].try_into().unwrap();
+    let n = u32::from_le_bytes(buf[28..32].try_into().unwrap()) as usize;
+    if n == 0 || n > MAX_SHM_PATH {
+        return Err(WireError::Shm(format!("ring path of {n} bytes")));
+    }
+    if buf.len() < FIXED + n {
+        return Ok(None);
+    }
+    let path = std::str::from_utf8(&buf[FIXED..FIXED + n])
+        .map_err(|_| WireError::Shm("ring path is not UTF-8".into()))?
+        .to_string();
+    Ok(Some((ShmDescriptor { capacity, token, path }, FIXED + n)))
+}
+
+/// Bytes of an `shm` ring record's header: `u32 length`, `u32 kind`, little-endian.
+pub const RING_RECORD_HEADER: usize = 8;
+
+/// One record of an `shm` ring, as its header says. Records start at multiples of 8 and never
+/// wrap: a record that would cross the end of the ring is preceded by a pad to the end.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RingRecord {
+    /// A whole binary frame (index, command, payload) of this many bytes follows the header.
+    Frame(usize),
+    /// Skip to the start of the ring.
+    Pad,
+}
+
+/// Checks the header of the record at `pos` of a ring of `capacity` bytes: a frame must fit
+/// before the ring's end and within `limit` (the largest frame accepted).
+pub fn decode_ring_record(header: u64, pos: usize, capacity: usize, limit: usize) -> Result<RingRecord, WireError> {
+    let len = (header & 0xffff_ffff) as usize;
+    match header >> 32 {
+        1 => {
+            if len == 0 || len > limit {
+                return Err(WireError::Shm(format!("ring record of {len} bytes (limit {limit})")));
+            }
+            match pos.checked_add(RING_RECORD_HEADER + len) {
+                Some(end) if end <= capacity => Ok(RingRecord::Frame(len)),
+                _ => Err(WireError::Shm(format!("ring record of {len} bytes at {pos} crosses the end of {capacity}"))),
+            }
+        }
+        2 => Ok(RingRecord::Pad),
+        k => Err(WireError::Shm(format!("unknown ring record kind {k}"))),
+    }
+}
+
+/// The header word of a ring record (see [`decode_ring_record`]).
+pub fn encode_ring_record(record: RingRecord) -> u64 {
+    match record {
+        RingRecord::Frame(len) => (1u64 << 32) | len as u64,
+        RingRecord::Pad => 2u64 << 32,
     }
 }
 
