@@ -37,6 +37,17 @@ fn my_ring_files() -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// Checks that no ring file of this process stays linked. Tests run in parallel and another
+/// one may be in the middle of a handshake: every file seen now must be gone soon after.
+fn assert_no_ring_files_left() {
+    let seen = my_ring_files();
+    let t0 = Instant::now();
+    while seen.iter().any(|f| std::path::Path::new("/dev/shm").join(f).exists()) {
+        assert!(t0.elapsed() < Duration::from_secs(5), "ring files left behind: {seen:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 /// A message tagged with its writer and sequence number, `len` bytes of blob that say so too.
 fn tagged(writer: i32, seq: i32, len: usize) -> Bottle {
     let blob: Vec<u8> = (0..len).map(|i| (i as i32 ^ seq ^ writer) as u8).collect();
@@ -62,7 +73,7 @@ fn small_and_large_messages_from_two_threads_arrive_whole_and_in_order() {
     let w = open(&net, "/s1/w", wopts);
     let r = open(&net, "/s1/r", PortOptions { input: InputPolicy::Lossless(8), ..Default::default() });
     w.connect_to_blocking("/s1/r", Carrier::Shm).unwrap();
-    assert!(my_ring_files().is_empty(), "the ring is unlinked once both sides have it: {:?}", my_ring_files());
+    assert_no_ring_files_left();
     const N: i32 = 400;
     let writers: Vec<_> = (0..2)
         .map(|k| {
@@ -118,16 +129,26 @@ fn a_reader_that_stops_reading_never_blocks_the_writer_and_every_drop_is_counted
 }
 
 #[test]
-fn a_message_larger_than_the_ring_is_dropped_and_counted_and_the_rest_flows() {
+fn a_message_larger_than_the_ring_gets_a_bigger_ring_and_order_holds() {
     let (_ns, net) = server();
     let w = open(&net, "/s3/w", PortOptions { shm_ring: 64 * 1024, ..Default::default() });
     let r = open(&net, "/s3/r", PortOptions::default());
     w.connect_to_blocking("/s3/r", Carrier::Shm).unwrap();
-    w.write(&Bottle::new().with(Value::Blob(vec![0u8; 100_000])));
-    w.write(&Bottle::new().with("after"));
-    let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("message");
-    assert_eq!(m.bottle().unwrap().to_text(), "after");
-    assert_eq!(w.stats().output_dropped, 1);
+    for k in 0..20 {
+        w.write(&tagged(0, k, 100));
+    }
+    // 300 KB, then 3 MB: each renews the connection with a ring twice its size.
+    w.write(&tagged(0, 20, 300_000));
+    w.write(&tagged(0, 21, 10));
+    w.write(&tagged(0, 22, 3_000_000));
+    w.write(&tagged(0, 23, 10));
+    for k in 0..24 {
+        let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("message");
+        assert_eq!(check_tagged(&m.bottle().unwrap()), (0, k));
+    }
+    assert_eq!(w.stats().output_dropped, 0);
+    wait_until("one input", || r.inputs().len() == 1);
+    assert_no_ring_files_left();
 }
 
 #[test]
@@ -151,7 +172,7 @@ fn the_writer_reconnects_with_a_new_ring_when_the_reader_comes_back() {
     assert_eq!(m.bottle().unwrap().to_text(), "2");
     drop(w);
     wait_until("input gone", || r2.inputs().is_empty());
-    assert!(my_ring_files().is_empty(), "{:?}", my_ring_files());
+    assert_no_ring_files_left();
 }
 
 #[test]
@@ -188,7 +209,7 @@ fn a_peer_that_does_not_speak_shm_is_a_clear_error() {
     assert!(matches!(e, PortError::Shm(_)), "{e}");
     assert!(e.to_string().contains("does not speak shm"), "{e}");
     assert_eq!(&peer.join().unwrap(), b"SHMRING1");
-    assert!(my_ring_files().is_empty(), "{:?}", my_ring_files());
+    assert_no_ring_files_left();
 }
 
 #[test]
@@ -259,7 +280,7 @@ fn many_shm_connections_come_and_go_without_leaking_files_or_sockets() {
         drop(ws);
         wait_until("inputs gone", || r.inputs().is_empty());
     }
-    assert!(my_ring_files().is_empty(), "{:?}", my_ring_files());
+    assert_no_ring_files_left();
     wait_until("sockets closed", || fds() <= before + 4);
 }
 
@@ -318,5 +339,5 @@ fn another_process_reads_through_the_ring() {
     assert_eq!(lines[0], "1 2.5 \"a b\" (3 4)");
     assert!(lines[1].starts_with("{65 65 ") && lines[1].split(' ').count() == 3000, "blob line {}", short[1]);
     assert_eq!(lines[2], "done");
-    assert!(my_ring_files().is_empty(), "{:?}", my_ring_files());
+    assert_no_ring_files_left();
 }

@@ -128,9 +128,10 @@ pub struct PortOptions {
     /// that has to wait. Threads under a real-time policy (`SCHED_FIFO`, `SCHED_RR`) never
     /// poll: their yield would keep the I/O thread off their CPU.
     pub read_poll: Duration,
-    /// Bytes of the shared-memory ring of each `shm` output connection (default 16 MiB,
-    /// reserved when the connection opens; kept within 64 KiB..=1 GiB). A message larger than
-    /// the ring cannot go through it: it is dropped and counted.
+    /// Bytes of the shared-memory ring of each `shm` output connection at first (default
+    /// 16 MiB, reserved when the connection opens; kept within 64 KiB..=1 GiB). A message
+    /// larger than the ring waits while the connection is renewed with one twice its size;
+    /// one larger than 1 GiB is dropped and counted.
     pub shm_ring: usize,
 }
 

@@ -13,7 +13,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::Notify;
 
-use super::shm::{NewRing, Put, RingWriter};
+use super::shm::{NewRing, Put, RingWriter, MAX_RING};
 use super::udp::UdpLink;
 use super::{Core, OutputPolicy, PortError};
 use crate::name::Contact;
@@ -139,11 +139,12 @@ pub(crate) struct Output {
     dropped: Arc<AtomicU64>,
     in_flight: AtomicUsize,
     /// `shm` only: the current connection's ring (`None` between connections), the writers
-    /// waiting for room in it, the ring size to ask for, and whether an oversized message has
-    /// been reported.
+    /// waiting for room in it, the ring size to ask for, whether a message needs a bigger ring
+    /// than this one, and whether a message too large for any ring has been reported.
     shm: Mutex<Option<ShmOut>>,
     space: Condvar,
-    shm_ring: usize,
+    shm_ring: AtomicUsize,
+    renew: AtomicBool,
     warned_large: AtomicBool,
 }
 
@@ -234,10 +235,11 @@ impl Output {
             }
             match put {
                 Put::Done => return,
+                // Queued for the bigger ring that the connection's task now opens.
+                Put::TooLarge if self.grow_ring(len) => break,
                 Put::TooLarge => {
-                    let cap = o.ring.capacity();
                     drop(st);
-                    self.too_large(len, cap);
+                    self.too_large(len);
                     return;
                 }
                 // The connection's task drops the connection and reconnects; queue meanwhile.
@@ -261,14 +263,28 @@ impl Output {
         self.enqueue(frame(), &OutputPolicy::non_blocking(policy.capacity));
     }
 
-    /// A message larger than the ring: dropped and counted, reported once per connection.
-    fn too_large(&self, len: usize, cap: usize) {
+    /// Asks for a ring that holds a message of `len` bytes, and room for the next: the
+    /// connection's task renews the connection with it. False if no ring can hold it.
+    fn grow_ring(&self, len: usize) -> bool {
+        let need = wire::RING_RECORD_HEADER + len.div_ceil(8) * 8;
+        if need > MAX_RING {
+            return false;
+        }
+        let was = self.shm_ring.fetch_max(need.saturating_mul(2).min(MAX_RING), Ordering::SeqCst);
+        if !self.renew.swap(true, Ordering::SeqCst) {
+            tracing::debug!(to = %self.target, "a message of {len} bytes needs a ring larger than {was}: renewing it");
+        }
+        self.ready.notify_one();
+        true
+    }
+
+    /// A message larger than any ring: dropped and counted, reported once.
+    fn too_large(&self, len: usize) {
         self.dropped.fetch_add(1, Ordering::Relaxed);
         if !self.warned_large.swap(true, Ordering::Relaxed) {
             tracing::warn!(
                 to = %self.target,
-                "dropped a message of {len} bytes: it does not fit the shm ring of {cap} bytes \
-                 (raise PortOptions::shm_ring, or connect with tcp)"
+                "dropped a message of {len} bytes: larger than the largest shm ring ({MAX_RING} bytes); connect with tcp"
             );
         }
     }
@@ -289,10 +305,12 @@ impl Output {
             }
             match put {
                 Put::Done => {}
+                // It stays first in the queue, for the bigger ring.
+                Put::TooLarge if self.grow_ring(f.binary.len()) => return Ok(true),
                 Put::TooLarge => {
                     let len = f.binary.len();
                     drop(q);
-                    self.too_large(len, o.ring.capacity());
+                    self.too_large(len);
                     self.queue.lock().unwrap().frames.pop_front();
                     continue;
                 }
@@ -479,7 +497,8 @@ impl Output {
             in_flight: AtomicUsize::new(0),
             shm: Mutex::new(None),
             space: Condvar::new(),
-            shm_ring: core.opts.shm_ring,
+            shm_ring: AtomicUsize::new(core.opts.shm_ring),
+            renew: AtomicBool::new(false),
             warned_large: AtomicBool::new(false),
         });
         out.attach(&mut stream);
@@ -601,11 +620,18 @@ async fn run(out: Arc<Output>, mut stream: Link, mut contact: Contact, core: Wea
         if out.is_closed() {
             return;
         }
-        tracing::info!(to = %out.target, "output connection lost ({r:?}); reconnecting while {} stays registered", out.target);
+        // An `shm` connection ended on purpose, to go on with a bigger ring: no pause.
+        let mut at_once = matches!(&r, Err(e) if e.kind() == std::io::ErrorKind::Interrupted);
+        if !at_once {
+            tracing::info!(to = %out.target, "output connection lost ({r:?}); reconnecting while {} stays registered", out.target);
+        }
         // Reconnect while the target stays registered (a restarting peer comes back).
         loop {
-            tokio::time::sleep(backoff).await;
-            backoff = (backoff * 2).min(Duration::from_secs(1));
+            if !at_once {
+                tokio::time::sleep(backoff).await;
+                backoff = (backoff * 2).min(Duration::from_secs(1));
+            }
+            at_once = false;
             let Some(c) = core.upgrade() else { return };
             if out.is_closed() || c.closed.load(Ordering::Relaxed) {
                 return;
@@ -623,7 +649,8 @@ async fn run(out: Arc<Output>, mut stream: Link, mut contact: Contact, core: Wea
             };
             contact = target.clone();
             drop(c);
-            if let Ok(mut s) = handshake(&name, &target, out.carrier, out.shm_ring).await {
+            let ring = out.shm_ring.load(Ordering::SeqCst);
+            if let Ok(mut s) = handshake(&name, &target, out.carrier, ring).await {
                 out.attach(&mut s);
                 stream = s;
                 backoff = Duration::from_millis(50);
@@ -674,6 +701,21 @@ async fn pump_shm(out: &Arc<Output>, mut s: TcpStream) -> Result<(), std::io::Er
             // The reader delivers what is in the ring, then sees the end of the socket.
             let _ = s.shutdown().await;
             break Ok(());
+        }
+        if out.renew.swap(false, Ordering::SeqCst) {
+            // A message waits for a bigger ring. The reader delivers what this one holds, then
+            // closes; only then does the next connection start, so that order holds (unless the
+            // reader takes over 2 s to take them: it may be stuck, and the output must go on).
+            let _ = s.shutdown().await;
+            let drained = async {
+                while let Ok(n) = s.read(&mut bells).await {
+                    if n == 0 {
+                        break;
+                    }
+                }
+            };
+            let _ = tokio::time::timeout(Duration::from_secs(2), drained).await;
+            break Err(std::io::Error::new(std::io::ErrorKind::Interrupted, "renewing the ring"));
         }
         let stalled = match out.drain_to_ring() {
             Ok(s) => s,

@@ -328,11 +328,6 @@ pub(crate) struct RingWriter {
 }
 
 impl RingWriter {
-    /// The ring's capacity in bytes.
-    pub(crate) fn capacity(&self) -> usize {
-        self.cap
-    }
-
     /// Bytes the reader has not consumed, if its counter is sane.
     fn used(&self) -> Option<usize> {
         let tail = self.map.tail().load(Ordering::SeqCst);
