@@ -470,6 +470,10 @@ fn open_fds() -> usize {
     std::fs::read_dir("/proc/self/fd").map(|d| d.count()).unwrap_or(0)
 }
 
+fn alive_tasks() -> usize {
+    yarp_lite::runtime::handle().metrics().num_alive_tasks()
+}
+
 #[test]
 fn a_thousand_ports_and_connections_come_and_go_without_leaking() {
     let (_ns, net) = server();
@@ -478,6 +482,7 @@ fn a_thousand_ports_and_connections_come_and_go_without_leaking() {
     drop(open(&net, "/t12/warm", PortOptions::default()));
     std::thread::sleep(Duration::from_millis(300));
     let before = open_fds();
+    let tasks_before = alive_tasks();
     for round in 0..4 {
         let ports: Vec<Port> =
             (0..250).map(|i| open(&net, &format!("/t12/p{round}_{i}"), PortOptions::default())).collect();
@@ -489,6 +494,9 @@ fn a_thousand_ports_and_connections_come_and_go_without_leaking() {
         wait_until("inputs gone", || hub.stats().inputs == 0);
     }
     wait_until("sockets closed", || open_fds() <= before + 4);
+    // Every connection task ends (other tests share the runtime: allow their few). Memory is
+    // checked in `tests/leaks.rs`, which counts every allocation.
+    wait_until("tasks ended", || alive_tasks() <= tasks_before + 16);
     let nc = net.client().unwrap();
     assert_eq!(nc.list(Some("/t12/p")).unwrap().len(), 0, "every name unregistered");
 }

@@ -152,6 +152,31 @@ fn a_message_larger_than_the_ring_gets_a_bigger_ring_and_order_holds() {
 }
 
 #[test]
+fn a_writer_allowed_to_wait_loses_nothing_while_its_ring_is_renewed() {
+    let (_ns, net) = server();
+    // A short queue: the burst written during the renewal has to wait for room, not drop.
+    let wopts = PortOptions {
+        output: OutputPolicy { capacity: 2, max_wait: Duration::from_secs(5) },
+        shm_ring: 64 * 1024,
+        ..Default::default()
+    };
+    let w = open(&net, "/s10/w", wopts);
+    let r = open(&net, "/s10/r", PortOptions { input: InputPolicy::Lossless(4), ..Default::default() });
+    w.connect_to_blocking("/s10/r", Carrier::Shm).unwrap();
+    let reader = std::thread::spawn(move || {
+        for k in 0..60 {
+            let m = r.read_blocking(Some(Duration::from_secs(10))).unwrap().expect("message");
+            assert_eq!(check_tagged(&m.bottle().unwrap()), (1, k));
+        }
+    });
+    for k in 0..60 {
+        w.write(&tagged(1, k, 200_000));
+    }
+    reader.join().unwrap();
+    assert_eq!(w.stats().output_dropped, 0);
+}
+
+#[test]
 fn the_writer_reconnects_with_a_new_ring_when_the_reader_comes_back() {
     let (_ns, net) = server();
     let w = open(&net, "/s4/w", PortOptions::default());

@@ -129,9 +129,10 @@ pub struct PortOptions {
     /// poll: their yield would keep the I/O thread off their CPU.
     pub read_poll: Duration,
     /// Bytes of the shared-memory ring of each `shm` output connection at first (default
-    /// 16 MiB, reserved when the connection opens; kept within 64 KiB..=1 GiB). A message
-    /// larger than the ring waits while the connection is renewed with one twice its size;
-    /// one larger than 1 GiB is dropped and counted.
+    /// 1 MiB, reserved in memory when the connection opens; kept within 64 KiB..=1 GiB). A
+    /// message larger than the ring waits while the connection is renewed with a ring that
+    /// holds four of it; one larger than 1 GiB is dropped and counted. Set it to a few times
+    /// the largest message to skip the renewal.
     pub shm_ring: usize,
 }
 

@@ -259,18 +259,21 @@ impl Output {
             }
         }
         drop(st);
-        // `enqueue` wakes the connection's task, which moves it on (or finds the ring broken).
-        self.enqueue(frame(), &OutputPolicy::non_blocking(policy.capacity));
+        // Queued under what is left of the policy's wait; `enqueue` wakes the connection's
+        // task, which moves it on (or finds the ring broken).
+        let left = deadline.saturating_duration_since(Instant::now());
+        self.enqueue(frame(), &OutputPolicy { capacity: policy.capacity, max_wait: left });
     }
 
-    /// Asks for a ring that holds a message of `len` bytes, and room for the next: the
-    /// connection's task renews the connection with it. False if no ring can hold it.
+    /// Asks for a ring that holds four messages of `len` bytes (one being read, others being
+    /// written): the connection's task renews the connection with it. False if no ring can
+    /// hold even one.
     fn grow_ring(&self, len: usize) -> bool {
         let need = wire::RING_RECORD_HEADER + len.div_ceil(8) * 8;
         if need > MAX_RING {
             return false;
         }
-        let was = self.shm_ring.fetch_max(need.saturating_mul(2).min(MAX_RING), Ordering::SeqCst);
+        let was = self.shm_ring.fetch_max(need.saturating_mul(4).min(MAX_RING), Ordering::SeqCst);
         if !self.renew.swap(true, Ordering::SeqCst) {
             tracing::debug!(to = %self.target, "a message of {len} bytes needs a ring larger than {was}: renewing it");
         }

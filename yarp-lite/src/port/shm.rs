@@ -49,7 +49,9 @@ pub const MIN_RING: usize = 64 * 1024;
 /// Largest ring either side accepts.
 pub const MAX_RING: usize = 1 << 30;
 /// Ring size of new `shm` connections unless [`crate::PortOptions::shm_ring`] says otherwise.
-pub const DEFAULT_RING: usize = 16 << 20;
+/// Small, because it is reserved per connection; a larger message renews the connection
+/// with a ring that holds four of it.
+pub const DEFAULT_RING: usize = 1 << 20;
 
 const FILE_PREFIX: &str = "yarp-lite-shm-";
 

@@ -1,0 +1,85 @@
+//! Ports and connections that come and go give all their memory back: a global allocator
+//! counts the bytes live in the whole process (runtime threads included) between rounds.
+//! Resident memory alone cannot tell a leak from the allocator keeping freed pages.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicIsize, Ordering};
+use std::time::{Duration, Instant};
+
+use yarp_lite::name::NameServer;
+use yarp_lite::{Bottle, Carrier, Network, Port, PortOptions};
+
+struct Counting;
+static LIVE: AtomicIsize = AtomicIsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        LIVE.fetch_add(l.size() as isize, Ordering::Relaxed);
+        System.alloc(l)
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        LIVE.fetch_sub(l.size() as isize, Ordering::Relaxed);
+        System.dealloc(p, l)
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        LIVE.fetch_add(n as isize - l.size() as isize, Ordering::Relaxed);
+        System.realloc(p, l, n)
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+fn wait_until(what: &str, f: impl Fn() -> bool) {
+    let t0 = Instant::now();
+    while !f() {
+        assert!(t0.elapsed() < Duration::from_secs(20), "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// One round: `n` ports each connect to the hub with `carrier`, send one message, and go.
+fn round(net: &Network, hub: &Port, tag: &str, n: usize, carrier: Carrier) {
+    let ports: Vec<Port> = (0..n)
+        .map(|i| Port::open_with_blocking(net, &format!("/lk/{tag}_{i}"), PortOptions::default()).unwrap())
+        .collect();
+    for p in &ports {
+        p.connect_to_blocking("/lk/hub", carrier).unwrap();
+        p.write(&Bottle::new().with(1).with("x"));
+    }
+    for _ in 0..n {
+        hub.read_blocking(Some(Duration::from_secs(10))).unwrap().expect("message");
+    }
+    drop(ports);
+    wait_until("inputs gone", || hub.stats().inputs == 0);
+}
+
+#[test]
+fn ports_and_connections_that_come_and_go_leak_no_memory() {
+    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
+    let net = Network::with_name_server(ns.addr());
+    let hub = Port::open_with_blocking(
+        &net,
+        "/lk/hub",
+        PortOptions { input: yarp_lite::InputPolicy::Fifo(1000), ..Default::default() },
+    )
+    .unwrap();
+    // Warm-up rounds fill what is kept on purpose (buffer pools, runtime queues, name cache).
+    for (k, carrier) in [Carrier::Tcp, Carrier::FastTcp, Carrier::Shm].into_iter().enumerate() {
+        round(&net, &hub, &format!("warm{k}"), 100, carrier);
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let mut live = Vec::new();
+    for r in 0..6 {
+        let carrier = [Carrier::Tcp, Carrier::FastTcp, Carrier::Shm][r % 3];
+        let t = Instant::now();
+        round(&net, &hub, &format!("r{r}"), 250, carrier);
+        eprintln!("round {r} {carrier:?}: {:?}, live {}", t.elapsed(), LIVE.load(Ordering::Relaxed));
+        // Connection tasks end a little after their sockets close.
+        std::thread::sleep(Duration::from_millis(200));
+        live.push(LIVE.load(Ordering::Relaxed));
+    }
+    // 250 ports and connections a round: even 1 KiB left by each would add 250 KiB a round.
+    let growth = live[5] - live[2];
+    assert!(growth < 256 * 1024, "live heap grew by {growth} bytes over three rounds: {live:?}");
+}
