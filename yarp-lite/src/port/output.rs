@@ -709,6 +709,8 @@ async fn pump_shm(out: &Arc<Output>, mut s: TcpStream) -> Result<(), std::io::Er
             // A message waits for a bigger ring. The reader delivers what this one holds, then
             // closes; only then does the next connection start, so that order holds (unless the
             // reader takes over 2 s to take them: it may be stuck, and the output must go on).
+            // Nothing may go into this ring once the reader may have seen its end.
+            *out.shm.lock().unwrap() = None;
             let _ = s.shutdown().await;
             let drained = async {
                 while let Ok(n) = s.read(&mut bells).await {
