@@ -1,5 +1,8 @@
 //! Ports, RPC and the name server on loopback, including the faults YARP handled badly.
 
+mod common;
+use common::net::{open, server, wait_until};
+
 use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::time::{Duration, Instant};
@@ -9,24 +12,6 @@ use yarp_lite::{
     Bottle, BufferedPort, Carrier, InputPolicy, Network, OutputPolicy, Port, PortError, PortOptions, RpcClient,
     RpcServer,
 };
-
-fn server() -> (NameServer, Network) {
-    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
-    let net = Network::with_name_server(ns.addr());
-    (ns, net)
-}
-
-fn open(net: &Network, name: &str, opts: PortOptions) -> Port {
-    Port::open_with_blocking(net, name, opts).unwrap()
-}
-
-fn wait_until(what: &str, f: impl Fn() -> bool) {
-    let t0 = Instant::now();
-    while !f() {
-        assert!(t0.elapsed() < Duration::from_secs(10), "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
 
 #[test]
 fn one_writer_reaches_many_readers_on_every_carrier() {

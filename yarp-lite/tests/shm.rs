@@ -1,31 +1,16 @@
 //! The `shm` carrier: ports on one host exchanging messages through a shared-memory ring.
 
+mod common;
+use common::net::{open, server, wait_until};
+
 use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use yarp_lite::name::{NameClient, NameServer};
+use yarp_lite::name::NameClient;
 use yarp_lite::wire::{self, ShmDescriptor};
-use yarp_lite::{Bottle, Carrier, InputPolicy, Network, OutputPolicy, Port, PortError, PortOptions, Value};
-
-fn server() -> (NameServer, Network) {
-    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
-    let net = Network::with_name_server(ns.addr());
-    (ns, net)
-}
-
-fn open(net: &Network, name: &str, opts: PortOptions) -> Port {
-    Port::open_with_blocking(net, name, opts).unwrap()
-}
-
-fn wait_until(what: &str, f: impl Fn() -> bool) {
-    let t0 = Instant::now();
-    while !f() {
-        assert!(t0.elapsed() < Duration::from_secs(10), "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
+use yarp_lite::{Bottle, Carrier, InputPolicy, OutputPolicy, Port, PortError, PortOptions, Value};
 
 /// Ring files this process created that are still linked.
 fn my_ring_files() -> Vec<String> {
