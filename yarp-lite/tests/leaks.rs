@@ -6,8 +6,10 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicIsize, Ordering};
 use std::time::{Duration, Instant};
 
-use yarp_lite::name::NameServer;
 use yarp_lite::{Bottle, Carrier, Network, Port, PortOptions};
+
+mod common;
+use common::net::{server, wait_until};
 
 struct Counting;
 static LIVE: AtomicIsize = AtomicIsize::new(0);
@@ -30,14 +32,6 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
-fn wait_until(what: &str, f: impl Fn() -> bool) {
-    let t0 = Instant::now();
-    while !f() {
-        assert!(t0.elapsed() < Duration::from_secs(20), "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
 /// One round: `n` ports each connect to the hub with `carrier`, send one message, and go.
 fn round(net: &Network, hub: &Port, tag: &str, n: usize, carrier: Carrier) {
     let ports: Vec<Port> = (0..n)
@@ -56,8 +50,7 @@ fn round(net: &Network, hub: &Port, tag: &str, n: usize, carrier: Carrier) {
 
 #[test]
 fn ports_and_connections_that_come_and_go_leak_no_memory() {
-    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
-    let net = Network::with_name_server(ns.addr());
+    let (_ns, net) = server();
     let hub = Port::open_with_blocking(
         &net,
         "/lk/hub",
