@@ -660,6 +660,15 @@ fn reregister_loop(inner: Weak<NetInner>) {
                         if let Ok(c) = register(&nc, &p.name, me.port) {
                             *p.contact.lock().unwrap() = c;
                         }
+                        // The port may have closed since the look above, and the name been
+                        // missing because it unregistered itself: undo, or it stays stale.
+                        if p.closed.load(Ordering::SeqCst) {
+                            if let Ok(Some(c)) = nc.query(&p.name) {
+                                if c.port == me.port {
+                                    let _ = nc.unregister(&p.name);
+                                }
+                            }
+                        }
                     }
                     Err(_) => {} // name server down: try again next period
                 }
