@@ -72,7 +72,7 @@ impl FakeMotionControl {
             max_torque,
             pids: vec![[Pid::default(); 3]; n],
             motors: vec![MotorParams::default(); n],
-            stamp: Stamp::default(),
+            stamp: Stamp::new(0, 0.0),
         })
     }
 
@@ -102,8 +102,7 @@ impl FakeMotionControl {
             self.acc[a] = if dt > 0.0 { (self.vel[a] - old_v) / dt } else { 0.0 };
             self.pos[a] = new;
         }
-        self.stamp.count += 1;
-        self.stamp.time += dt;
+        self.stamp = self.stamp.next(self.stamp.time + dt);
     }
 
     fn axis(&self, a: usize) -> Result<usize> {

@@ -5,14 +5,10 @@
 
 use crate::error::{DeviceError, Result};
 
-/// YARP's `Stamp`: a sequence number and a time (seconds) of the data it goes with.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct Stamp {
-    /// Increments with every new sample.
-    pub count: u32,
-    /// Time of the sample (device clock: wall or simulated).
-    pub time: f64,
-}
+/// YARP's `Stamp`, the one type that ports and devices share: an `i32` count that wraps
+/// from `i32::MAX` to 0 (negative for no stamp) and the time (device clock: wall or
+/// simulated) of the data it goes with.
+pub use yarp_lite::Stamp;
 
 pub use wbi::ControlMode;
 

@@ -73,7 +73,7 @@ pub struct SimRobot {
     ft_static: Vec<Force>,
     noise: Noise,
     time: f64,
-    count: u32,
+    count: i32,
 }
 
 impl SimRobot {
@@ -276,7 +276,7 @@ impl SimRobot {
         .map_err(sim_model)?;
         self.update_imu()?;
         self.time += dt;
-        self.count = self.count.wrapping_add(1);
+        self.count = Stamp::new(self.count, self.time).next(self.time).count;
         Ok(())
     }
 

@@ -11,7 +11,7 @@ use devices::ControlMode;
 use nalgebra::DVector;
 use wbi::dynamics::{self, Data, State};
 use yarp_lite::name::NameServer;
-use yarp_lite::{BufferedPort, Carrier, InputPolicy, Network};
+use yarp_lite::{BufferedPort, Carrier, InputPolicy, Network, Port, Stamp};
 
 #[test]
 fn device_state_streams_as_a_stamped_yarp_vector_into_the_model() {
@@ -27,9 +27,9 @@ fn device_state_streams_as_a_stamped_yarp_vector_into_the_model() {
     dev.set_positions(&[0.3, -0.1, 1.0]).unwrap();
 
     let state_o: BufferedPort<Vec<f64>> =
-        BufferedPort::open_blocking(&net, "/robot/part/state:o", InputPolicy::Latest).unwrap();
+        Port::builder("/robot/part/state:o").network(&net).input(InputPolicy::Latest).buffered_blocking().unwrap();
     let state_i: BufferedPort<Vec<f64>> =
-        BufferedPort::open_blocking(&net, "/ctrl/state:i", InputPolicy::Latest).unwrap();
+        Port::builder("/ctrl/state:i").network(&net).input(InputPolicy::Latest).buffered_blocking().unwrap();
     state_o.connect_to_blocking("/ctrl/state:i", Carrier::Tcp).unwrap();
 
     let mut q = vec![0.0; 3];
@@ -37,20 +37,20 @@ fn device_state_streams_as_a_stamped_yarp_vector_into_the_model() {
     for _ in 0..10 {
         dev.advance(0.001);
         let stamp = dev.encoders(&mut q).unwrap();
-        state_o.write_stamped(&q, stamp.count as i32, stamp.time).unwrap();
+        state_o.write_stamped(&q, stamp).unwrap();
     }
     // The newest sample, with its own stamp.
     let mut got = Vec::with_capacity(3);
-    let mut last = None;
+    let mut last = Stamp::NONE;
     while let Some(s) = state_i.read_into(&mut got, Some(Duration::from_millis(500))).unwrap() {
         last = s;
-        if last.map(|(c, _)| c) == Some(10) {
+        if last.count == 10 {
             break;
         }
     }
-    let (count, time) = last.expect("a stamped state");
-    assert_eq!(count, 10);
-    assert!((time - 0.010).abs() < 1e-9);
+    assert!(last.is_valid(), "a stamped state");
+    assert_eq!(last.count, 10);
+    assert!((last.time - 0.010).abs() < 1e-9);
     assert_eq!(got, vec![0.3, -0.1, 1.0]);
     // The controller side turns it into model quantities.
     let st = State { joint_pos: DVector::from_vec(got), ..State::zeros(&model) };

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 use yarp_lite::name::NameServer;
-use yarp_lite::{Bottle, BufferedPort, Carrier, InputPolicy, Network, OutputPolicy, PortOptions, RpcClient, RpcServer};
+use yarp_lite::{Bottle, BufferedPort, Carrier, InputPolicy, Network, OutputPolicy, Port, RpcClient, Stamp};
 
 /// A joint-state message as a robot would stream it (travels as a YARP Bottle).
 #[derive(Serialize, Deserialize, Debug, Clone, PartialEq)]
@@ -24,12 +24,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let net = Network::with_name_server(ns.addr());
 
     // The writer may wait up to 1 s for room in a connection's queue: a lossless burst.
-    let out_opts =
-        PortOptions { output: OutputPolicy { capacity: 256, max_wait: Duration::from_secs(1) }, ..Default::default() };
-    let state_out: BufferedPort<JointState> =
-        yarp_lite::runtime::block_on(BufferedPort::open_with(&net, "/demo/state:o", out_opts))??;
+    let state_out: BufferedPort<JointState> = Port::builder("/demo/state:o")
+        .network(&net)
+        .output(OutputPolicy { capacity: 256, max_wait: Duration::from_secs(1) })
+        .buffered_blocking()?;
     let state_in: BufferedPort<JointState> =
-        BufferedPort::open_blocking(&net, "/demo/state:i", InputPolicy::Fifo(2000))?;
+        Port::builder("/demo/state:i").network(&net).input(InputPolicy::Fifo(2000)).buffered_blocking()?;
     state_out.connect_to_blocking("/demo/state:i", Carrier::Tcp)?;
     println!("connected /demo/state:o -> /demo/state:i (tcp, acked)");
 
@@ -37,11 +37,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let t0 = Instant::now();
     for i in 0..n {
         let s = JointState { positions: vec![i as f64 * 1e-3; 23], velocities: vec![0.0; 23], valid: true };
-        state_out.write_stamped(&s, i, t0.elapsed().as_secs_f64())?;
+        state_out.write_stamped(&s, Stamp::new(i, t0.elapsed().as_secs_f64()))?;
     }
     let mut last = JointState { positions: Vec::with_capacity(23), velocities: Vec::with_capacity(23), valid: false };
     let mut got = 0;
-    let mut last_stamp = None;
+    let mut last_stamp = Stamp::NONE;
     while got < n {
         match state_in.read_into(&mut last, Some(Duration::from_secs(5)))? {
             Some(stamp) => {
@@ -61,7 +61,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     );
     assert_eq!(last.positions[0], (n - 1) as f64 * 1e-3);
 
-    let server = RpcServer::open_blocking(&net, "/demo/rpc:i")?;
+    let server = Port::builder("/demo/rpc:i").network(&net).rpc_server_blocking()?;
     server.serve(|req| {
         let sum: f64 = req.iter().filter_map(|v| v.as_f64()).sum();
         Bottle::new().with(yarp_lite::vocab("ok")).with(sum)

@@ -1,11 +1,11 @@
 //! RPC server half of a pair: answers `[add] a b` with the sum and anything else with
 //! `[fail]`. Try it with `yarp-lite rpc /example/rpc` or real `yarp rpc /example/rpc`.
 
-use yarp_lite::{vocab, Bottle, Network, RpcServer};
+use yarp_lite::{vocab, Bottle, Network, Port};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let net = Network::from_config()?;
-    let server = RpcServer::open_blocking(&net, "/example/rpc")?;
+    let server = Port::builder("/example/rpc").network(&net).rpc_server_blocking()?;
     println!("serving on {}", server.port().contact().uri());
     while let Some(req) = server.read_blocking(None)? {
         let b = req.bottle()?;

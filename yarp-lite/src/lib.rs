@@ -29,28 +29,29 @@
 //! [`Port::write`], and never owns a runtime.
 //!
 //! ```no_run
-//! use yarp_lite::{Bottle, Network, Port, PortOptions, Carrier};
+//! use yarp_lite::{Bottle, Carrier, InputPolicy, Network, Port};
 //! let net = Network::from_config()?;               // yarp.conf, like every YARP tool
-//! let out = Port::open_with_blocking(&net, "/demo/out", PortOptions::default())?;
-//! let inp = Port::open_with_blocking(&net, "/demo/in", PortOptions::default())?;
+//! let out = Port::builder("/demo/out").network(&net).open_blocking()?;
+//! let inp = Port::builder("/demo/in").network(&net).input(InputPolicy::Fifo(10)).open_blocking()?;
 //! out.connect_to_blocking("/demo/in", Carrier::Tcp)?;
-//! out.write(&Bottle::from_text("hello 1 2.5")?);
+//! out.write(&Bottle::from_text("hello 1 2.5")?)?;
 //! let msg = inp.read_blocking(None)?.unwrap();
 //! assert_eq!(msg.bottle()?.to_text(), "hello 1 2.5");
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![warn(missing_docs)]
 
-pub mod bench;
 pub mod bottle;
 pub mod name;
 pub mod port;
 pub mod runtime;
 pub mod serde;
+pub mod stamp;
 pub mod wire;
 
 pub use bottle::{vocab, Bottle, DecodeError, Limits, Value, Vocab};
 pub use port::rpc::{RpcClient, RpcServer};
 pub use port::typed::BufferedPort;
-pub use port::{InputPolicy, Message, Network, OutputPolicy, Port, PortError, PortOptions, PortStats};
+pub use port::{InputPolicy, Message, Network, OutputPolicy, Port, PortBuilder, PortError, PortOptions, PortStats};
+pub use stamp::Stamp;
 pub use wire::Carrier;

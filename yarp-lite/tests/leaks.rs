@@ -6,7 +6,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicIsize, Ordering};
 use std::time::{Duration, Instant};
 
-use yarp_lite::{Bottle, Carrier, Network, Port, PortOptions};
+use yarp_lite::{Bottle, Carrier, Network, Port};
 
 mod common;
 use common::net::{server, wait_until};
@@ -34,12 +34,11 @@ static A: Counting = Counting;
 
 /// One round: `n` ports each connect to the hub with `carrier`, send one message, and go.
 fn round(net: &Network, hub: &Port, tag: &str, n: usize, carrier: Carrier) {
-    let ports: Vec<Port> = (0..n)
-        .map(|i| Port::open_with_blocking(net, &format!("/lk/{tag}_{i}"), PortOptions::default()).unwrap())
-        .collect();
+    let ports: Vec<Port> =
+        (0..n).map(|i| Port::builder(&format!("/lk/{tag}_{i}")).network(net).open_blocking().unwrap()).collect();
     for p in &ports {
         p.connect_to_blocking("/lk/hub", carrier).unwrap();
-        p.write(&Bottle::new().with(1).with("x"));
+        p.write(&Bottle::new().with(1).with("x")).unwrap();
     }
     for _ in 0..n {
         hub.read_blocking(Some(Duration::from_secs(10))).unwrap().expect("message");
@@ -51,12 +50,7 @@ fn round(net: &Network, hub: &Port, tag: &str, n: usize, carrier: Carrier) {
 #[test]
 fn ports_and_connections_that_come_and_go_leak_no_memory() {
     let (_ns, net) = server();
-    let hub = Port::open_with_blocking(
-        &net,
-        "/lk/hub",
-        PortOptions { input: yarp_lite::InputPolicy::Fifo(1000), ..Default::default() },
-    )
-    .unwrap();
+    let hub = Port::builder("/lk/hub").network(&net).input(yarp_lite::InputPolicy::Fifo(1000)).open_blocking().unwrap();
     // Warm-up rounds fill what is kept on purpose (buffer pools, runtime queues, name cache).
     for (k, carrier) in [Carrier::Tcp, Carrier::FastTcp, Carrier::Shm].into_iter().enumerate() {
         round(&net, &hub, &format!("warm{k}"), 100, carrier);

@@ -9,7 +9,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use yarp_lite::name::NameServer;
-use yarp_lite::{Bottle, Carrier, Network, Port, PortOptions, RpcClient, RpcServer};
+use yarp_lite::{Bottle, Carrier, Network, Port, RpcClient};
 
 fn yarp_bin() -> Option<PathBuf> {
     let cands = [std::env::var_os("YARP_BIN").map(PathBuf::from), Some(PathBuf::from("/opt/yarp-3.5/bin"))];
@@ -93,7 +93,7 @@ fn wait_registered(net: &Network, name: &str) {
 fn real_yarp_write_reaches_our_reader() {
     let bin = need_yarp!();
     let e = env("w2r");
-    let r = Port::open_with_blocking(&e.net, "/lite/r", PortOptions::default()).unwrap();
+    let r = Port::builder("/lite/r").network(&e.net).open_blocking().unwrap();
     let mut w = Kill(
         yarp(&bin, &e, &["write", "/real/w", "/lite/r"])
             .stdin(Stdio::piped())
@@ -119,14 +119,14 @@ fn our_writer_reaches_real_yarp_read() {
     let e = env("r2w");
     let rd = Kill(yarp(&bin, &e, &["read", "/real/r"]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
     wait_registered(&e.net, "/real/r");
-    let w = Port::open_with_blocking(&e.net, "/lite/w", PortOptions::default()).unwrap();
+    let w = Port::builder("/lite/w").network(&e.net).open_blocking().unwrap();
     // Our own same-host carrier is refused by a real YARP port, with an error that says so.
     let refused = w.connect_to_blocking("/real/r", Carrier::Shm).unwrap_err();
     assert!(refused.to_string().contains("does not speak shm"), "{refused}");
     w.connect_to_blocking("/real/r", Carrier::Tcp).unwrap();
     let sent = Bottle::from_text("1 2.5 hello (3 4) [ok] -7 1e-300 0.1 \"a b\"").unwrap();
-    w.write(&sent);
-    w.write(&Bottle::from_text("done").unwrap());
+    w.write(&sent).unwrap();
+    w.write(&Bottle::from_text("done").unwrap()).unwrap();
     std::thread::sleep(Duration::from_millis(500));
     drop(w);
     let mut rd = rd;
@@ -157,12 +157,12 @@ impl WaitText for Child {
 fn real_yarp_connect_and_disconnect_our_ports() {
     let bin = need_yarp!();
     let e = env("conn");
-    let w = Port::open_with_blocking(&e.net, "/lite/cw", PortOptions::default()).unwrap();
-    let r = Port::open_with_blocking(&e.net, "/lite/cr", PortOptions::default()).unwrap();
+    let w = Port::builder("/lite/cw").network(&e.net).open_blocking().unwrap();
+    let r = Port::builder("/lite/cr").network(&e.net).open_blocking().unwrap();
     for car in ["tcp", "text", "fast_tcp"] {
         let st = yarp(&bin, &e, &["connect", "/lite/cw", "/lite/cr", car]).output().unwrap();
         assert!(st.status.success(), "yarp connect {car}: {}", String::from_utf8_lossy(&st.stderr));
-        w.write(&Bottle::new().with(car));
+        w.write(&Bottle::new().with(car)).unwrap();
         let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("message");
         assert_eq!(m.bottle().unwrap().to_text(), car);
         let st = yarp(&bin, &e, &["disconnect", "/lite/cw", "/lite/cr"]).output().unwrap();
@@ -175,7 +175,7 @@ fn real_yarp_connect_and_disconnect_our_ports() {
 fn real_yarp_rpc_calls_our_server_and_we_call_real_name_listing() {
     let bin = need_yarp!();
     let e = env("rpc");
-    let s = RpcServer::open_blocking(&e.net, "/lite/rpc").unwrap();
+    let s = Port::builder("/lite/rpc").network(&e.net).rpc_server_blocking().unwrap();
     s.serve(|req| Bottle::new().with(yarp_lite::vocab("ok")).with(req.len() as i32));
     let mut c = yarp(&bin, &e, &["rpc", "/lite/rpc"])
         .stdin(Stdio::piped())
@@ -273,7 +273,7 @@ fn udp_both_ways_with_real_yarp() {
     let bin = need_yarp!();
     let e = env("udp");
     // real yarp write -> (udp, connected by real yarp connect) -> our reader
-    let r = Port::open_with_blocking(&e.net, "/lite/ur", PortOptions::default()).unwrap();
+    let r = Port::builder("/lite/ur").network(&e.net).open_blocking().unwrap();
     let mut w = Kill(
         yarp(&bin, &e, &["write", "/real/uw"])
             .stdin(Stdio::piped())
@@ -299,10 +299,10 @@ fn udp_both_ways_with_real_yarp() {
     // our writer -> udp -> real yarp read
     let rd = Kill(yarp(&bin, &e, &["read", "/real/ur"]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
     wait_registered(&e.net, "/real/ur");
-    let ow = Port::open_with_blocking(&e.net, "/lite/uw", PortOptions::default()).unwrap();
+    let ow = Port::builder("/lite/uw").network(&e.net).open_blocking().unwrap();
     ow.connect_to_blocking("/real/ur", Carrier::Udp).unwrap();
     std::thread::sleep(Duration::from_millis(200));
-    ow.write(&Bottle::from_text("from lite over udp").unwrap());
+    ow.write(&Bottle::from_text("from lite over udp").unwrap()).unwrap();
     std::thread::sleep(Duration::from_millis(500));
     drop(ow);
     let mut rd = rd;

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 use yarp_lite::name::NameServer;
-use yarp_lite::{BufferedPort, Carrier, InputPolicy, Network};
+use yarp_lite::{BufferedPort, Carrier, InputPolicy, Network, Port, Stamp};
 
 struct Counting;
 /// `NO_ALLOC_TRACE=1` prints a backtrace for each counted allocation (to find it).
@@ -75,8 +75,10 @@ fn write_and_read_without_allocating(carrier: Carrier) {
     let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
     let net = Network::with_name_server(ns.addr());
     let (wn, rn) = (format!("/na/{}/w", carrier.name()), format!("/na/{}/r", carrier.name()));
-    let w: BufferedPort<State> = BufferedPort::open_blocking(&net, &wn, InputPolicy::Latest).unwrap();
-    let r: BufferedPort<State> = BufferedPort::open_blocking(&net, &rn, InputPolicy::Fifo(1000)).unwrap();
+    let w: BufferedPort<State> =
+        Port::builder(&wn).network(&net).input(InputPolicy::Latest).buffered_blocking().unwrap();
+    let r: BufferedPort<State> =
+        Port::builder(&rn).network(&net).input(InputPolicy::Fifo(1000)).buffered_blocking().unwrap();
     w.connect_to_blocking(&rn, carrier).unwrap();
     let (warm, measured) = (300, 700);
     let reader = std::thread::spawn(move || {
@@ -85,8 +87,8 @@ fn write_and_read_without_allocating(carrier: Carrier) {
             if i == warm {
                 count(true);
             }
-            let stamp = r.read_into(&mut s, Some(Duration::from_secs(5))).unwrap().expect("message").expect("stamp");
-            assert_eq!(stamp.0 as f64, s.q[0]);
+            let stamp = r.read_into(&mut s, Some(Duration::from_secs(5))).unwrap().expect("message");
+            assert_eq!(stamp.count as f64, s.q[0]);
         }
         count(false);
         counted()
@@ -97,7 +99,7 @@ fn write_and_read_without_allocating(carrier: Carrier) {
             count(true);
         }
         s.q[0] = i as f64;
-        w.write_stamped(&s, i, 1000.0 + i as f64 * 1e-3).unwrap();
+        w.write_stamped(&s, Stamp::new(i, 1000.0 + i as f64 * 1e-3)).unwrap();
         // a 1 kHz-like pace: the point is steady state, not speed
         std::thread::sleep(Duration::from_micros(300));
     }

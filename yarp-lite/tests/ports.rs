@@ -9,8 +9,7 @@ use std::time::{Duration, Instant};
 
 use yarp_lite::name::{NameClient, NameError, NameServer};
 use yarp_lite::{
-    Bottle, BufferedPort, Carrier, InputPolicy, Network, OutputPolicy, Port, PortError, PortOptions, RpcClient,
-    RpcServer,
+    Bottle, BufferedPort, Carrier, InputPolicy, Network, OutputPolicy, Port, PortError, PortOptions, RpcClient, Stamp,
 };
 
 #[test]
@@ -24,7 +23,7 @@ fn one_writer_reaches_many_readers_on_every_carrier() {
         w.connect_to_blocking(r.name(), c).unwrap();
     }
     let b = Bottle::from_text(r#"1 2.5 "a b" (3 4) [ok] {1 2}"#).unwrap();
-    w.write(&b);
+    w.write(&b).unwrap();
     for r in &readers {
         let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("message");
         assert_eq!(m.bottle().unwrap(), b);
@@ -35,23 +34,28 @@ fn one_writer_reaches_many_readers_on_every_carrier() {
 #[test]
 fn many_writers_into_one_reader_and_envelopes_arrive_with_their_data() {
     let (_ns, net) = server();
-    let r: BufferedPort<Vec<f64>> = BufferedPort::open_blocking(&net, "/t2/r", InputPolicy::Fifo(1000)).unwrap();
-    let writers: Vec<BufferedPort<Vec<f64>>> =
-        (0..3).map(|i| BufferedPort::open_blocking(&net, &format!("/t2/w{i}"), InputPolicy::Latest).unwrap()).collect();
+    let r: BufferedPort<Vec<f64>> =
+        Port::builder("/t2/r").network(&net).input(InputPolicy::Fifo(1000)).buffered_blocking().unwrap();
+    let writers: Vec<BufferedPort<Vec<f64>>> = (0..3)
+        .map(|i| {
+            Port::builder(&format!("/t2/w{i}")).network(&net).input(InputPolicy::Latest).buffered_blocking().unwrap()
+        })
+        .collect();
     for w in &writers {
         w.connect_to_blocking("/t2/r", Carrier::Tcp).unwrap();
     }
     for k in 0..50 {
         for (i, w) in writers.iter().enumerate() {
-            w.write_stamped(&vec![i as f64, k as f64], k, 1000.0 + k as f64 * 0.001).unwrap();
+            w.write_stamped(&vec![i as f64, k as f64], Stamp::new(k, 1000.0 + k as f64 * 0.001)).unwrap();
         }
     }
     let mut v = Vec::new();
     for _ in 0..150 {
-        let stamp = r.read_into(&mut v, Some(Duration::from_secs(5))).unwrap().expect("message").expect("stamp");
+        let stamp = r.read_into(&mut v, Some(Duration::from_secs(5))).unwrap().expect("message");
+        assert!(stamp.is_valid());
         // the stamp was sent with exactly this data
-        assert_eq!(stamp.0 as f64, v[1]);
-        assert!((stamp.1 - (1000.0 + v[1] * 0.001)).abs() < 1e-9);
+        assert_eq!(stamp.count as f64, v[1]);
+        assert!((stamp.time - (1000.0 + v[1] * 0.001)).abs() < 1e-9);
     }
     assert_eq!(r.stats().input_dropped, 0);
 }
@@ -67,7 +71,7 @@ fn latest_policy_keeps_the_newest_and_counts_drops() {
     );
     w.connect_to_blocking("/t3/r", Carrier::Tcp).unwrap();
     for i in 0..200 {
-        w.write(&Bottle::new().with(i));
+        w.write(&Bottle::new().with(i)).unwrap();
     }
     wait_until("all received", || r.stats().received == 200);
     let m = r.try_read().unwrap();
@@ -87,7 +91,7 @@ fn a_reader_that_stops_reading_never_blocks_the_writer() {
     let mut worst = Duration::ZERO;
     for _ in 0..2000 {
         let t = Instant::now();
-        w.write_encoded(&big, None);
+        w.write_encoded(&big, None).unwrap();
         worst = worst.max(t.elapsed());
     }
     // A write is a non-blocking socket write or a queue push: bounded far below a control
@@ -127,14 +131,14 @@ fn direct_and_queued_writes_interleave_without_tearing_a_message() {
                 std::thread::spawn(move || {
                     for k in 0..per_thread {
                         if is_small(t, k) {
-                            w.write(&Bottle::new().with(t).with(k));
+                            w.write(&Bottle::new().with(t).with(k)).unwrap();
                         } else {
                             // ~1 MiB: 60 of them overflow the socket buffers (tens of MiB)
                             // while the reader stalls, so tails go through the queue.
                             let n = (1 << 20) + k as usize * 997;
                             let blob: Vec<u8> = (0..n).map(|i| (i as u32 ^ (k as u32 * 31 + t as u32)) as u8).collect();
                             let b = Bottle::new().with(t).with(k).with(yarp_lite::Value::Blob(blob));
-                            w.write_encoded(&b.encode(), None);
+                            w.write_encoded(&b.encode(), None).unwrap();
                         }
                     }
                 })
@@ -172,7 +176,7 @@ fn direct_and_queued_writes_interleave_without_tearing_a_message() {
 #[test]
 fn rpc_round_trip_typed_and_inline() {
     let (_ns, net) = server();
-    let s = RpcServer::open_blocking(&net, "/t5/rpc").unwrap();
+    let s = Port::builder("/t5/rpc").network(&net).rpc_server_blocking().unwrap();
     let s2 = s.clone();
     std::thread::spawn(move || {
         while let Ok(Some(m)) = s2.read_blocking(None) {
@@ -186,7 +190,7 @@ fn rpc_round_trip_typed_and_inline() {
     let r: f64 = c.call_typed(&(1.0f64, 2.0f64)).unwrap();
     assert_eq!(r, 3.0);
 
-    let fast = RpcServer::open_blocking(&net, "/t5/fast").unwrap();
+    let fast = Port::builder("/t5/fast").network(&net).rpc_server_blocking().unwrap();
     fast.serve(|req| req.clone());
     let mut c = RpcClient::connect(&net, "/t5/fast").unwrap();
     let b = Bottle::from_text("[get] [encs]").unwrap();
@@ -208,7 +212,7 @@ fn rpc_to_a_plain_reader_reports_no_reply_instead_of_hanging() {
 #[test]
 fn rpc_to_a_silent_server_times_out() {
     let (_ns, net) = server();
-    let s = RpcServer::open_blocking(&net, "/t7/rpc").unwrap(); // never reads
+    let s = Port::builder("/t7/rpc").network(&net).rpc_server_blocking().unwrap(); // never reads
     let mut c = RpcClient::connect(&net, "/t7/rpc").unwrap();
     c.set_timeout(Duration::from_millis(300));
     let t = Instant::now();
@@ -221,7 +225,7 @@ fn rpc_to_a_silent_server_times_out() {
 fn a_name_owned_by_a_live_port_is_refused_and_a_stale_one_is_cleaned() {
     let (ns, net) = server();
     let p = open(&net, "/t8/p", PortOptions::default());
-    match Port::open_with_blocking(&net, "/t8/p", PortOptions::default()) {
+    match Port::builder("/t8/p").network(&net).open_blocking() {
         Err(PortError::Name(NameError::NameInUse { name, .. })) => assert_eq!(name, "/t8/p"),
         other => panic!("expected NameInUse, got {other:?}"),
     }
@@ -333,7 +337,7 @@ fn a_reconnection_never_receives_the_tail_of_a_message_cut_by_the_old_one() {
             let mut seq = 0i32;
             while !stop.load(std::sync::atomic::Ordering::Relaxed) {
                 let blob: Vec<u8> = (0..200 * 1024i32).map(|i| (i ^ seq) as u8).collect();
-                w.write_encoded(&Bottle::new().with(seq).with(yarp_lite::Value::Blob(blob)).encode(), None);
+                w.write_encoded(&Bottle::new().with(seq).with(yarp_lite::Value::Blob(blob)).encode(), None).unwrap();
                 seq += 1;
                 std::thread::sleep(Duration::from_millis(2));
             }
@@ -420,7 +424,7 @@ fn a_peer_killed_mid_message_only_drops_its_own_connection() {
     // A good writer still gets through.
     let w = open(&net, "/t10/w", PortOptions::default());
     w.connect_to_blocking("/t10/r", Carrier::Tcp).unwrap();
-    w.write(&Bottle::new().with("ok"));
+    w.write(&Bottle::new().with("ok")).unwrap();
     let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().unwrap();
     assert_eq!(m.bottle().unwrap().to_text(), "ok");
     assert_eq!(r.stats().received, 1);
@@ -490,7 +494,7 @@ fn a_thousand_ports_and_connections_come_and_go_without_leaking() {
 fn blocking_calls_from_async_code_are_refused_not_deadlocked() {
     let (_ns, net) = server();
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
-    let r = rt.block_on(async { Port::open_with_blocking(&net, "/t13/p", PortOptions::default()) });
+    let r = rt.block_on(async { Port::builder("/t13/p").network(&net).open_blocking() });
     assert!(matches!(r, Err(PortError::BlockingInAsync(_))));
 }
 
@@ -503,8 +507,8 @@ fn udp_streams_and_disconnects_out_of_band() {
     wait_until("udp input", || r.inputs() == vec!["/t14/w".to_string()]);
     // A message larger than one datagram is cut and reassembled.
     let big = Bottle::new().with(yarp_lite::Value::Blob((0..200_000u32).map(|i| i as u8).collect()));
-    w.write(&Bottle::from_text("1 2.5 hello").unwrap());
-    w.write(&big);
+    w.write(&Bottle::from_text("1 2.5 hello").unwrap()).unwrap();
+    w.write(&big).unwrap();
     let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().unwrap();
     assert_eq!(m.bottle().unwrap().to_text(), "1 2.5 hello");
     let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().unwrap();

@@ -67,7 +67,7 @@ fn small_and_large_messages_from_two_threads_arrive_whole_and_in_order() {
                 for s in 0..N {
                     // 0.1 to 100 KiB
                     let len = 100 + (s as usize * 7919 + k * 31) % 100_000;
-                    w.write(&tagged(k as i32, s, len));
+                    w.write(&tagged(k as i32, s, len)).unwrap();
                 }
             })
         })
@@ -100,7 +100,7 @@ fn a_reader_that_stops_reading_never_blocks_the_writer_and_every_drop_is_counted
     let mut slowest = Duration::ZERO;
     for _ in 0..500 {
         let t = Instant::now();
-        w.write(&msg);
+        w.write(&msg).unwrap();
         slowest = slowest.max(t.elapsed());
     }
     assert!(slowest < Duration::from_millis(200), "a write took {slowest:?}");
@@ -120,13 +120,13 @@ fn a_message_larger_than_the_ring_gets_a_bigger_ring_and_order_holds() {
     let r = open(&net, "/s3/r", PortOptions::default());
     w.connect_to_blocking("/s3/r", Carrier::Shm).unwrap();
     for k in 0..20 {
-        w.write(&tagged(0, k, 100));
+        w.write(&tagged(0, k, 100)).unwrap();
     }
     // 300 KB, then 3 MB: each renews the connection with a ring twice its size.
-    w.write(&tagged(0, 20, 300_000));
-    w.write(&tagged(0, 21, 10));
-    w.write(&tagged(0, 22, 3_000_000));
-    w.write(&tagged(0, 23, 10));
+    w.write(&tagged(0, 20, 300_000)).unwrap();
+    w.write(&tagged(0, 21, 10)).unwrap();
+    w.write(&tagged(0, 22, 3_000_000)).unwrap();
+    w.write(&tagged(0, 23, 10)).unwrap();
     for k in 0..24 {
         let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("message");
         assert_eq!(check_tagged(&m.bottle().unwrap()), (0, k));
@@ -155,7 +155,7 @@ fn a_writer_allowed_to_wait_loses_nothing_while_its_ring_is_renewed() {
         }
     });
     for k in 0..60 {
-        w.write(&tagged(1, k, 200_000));
+        w.write(&tagged(1, k, 200_000)).unwrap();
     }
     reader.join().unwrap();
     assert_eq!(w.stats().output_dropped, 0);
@@ -167,7 +167,7 @@ fn the_writer_reconnects_with_a_new_ring_when_the_reader_comes_back() {
     let w = open(&net, "/s4/w", PortOptions::default());
     let r = open(&net, "/s4/r", PortOptions::default());
     w.connect_to_blocking("/s4/r", Carrier::Shm).unwrap();
-    w.write(&Bottle::new().with(1));
+    w.write(&Bottle::new().with(1)).unwrap();
     assert_eq!(r.read_blocking(Some(Duration::from_secs(5))).unwrap().unwrap().bottle().unwrap().to_text(), "1");
     // The reader dies but its name stays registered (a crash), then a new one takes the name.
     let nc = NameClient::new(net.client().unwrap().addr(), Duration::from_secs(2));
@@ -177,7 +177,7 @@ fn the_writer_reconnects_with_a_new_ring_when_the_reader_comes_back() {
     std::thread::sleep(Duration::from_millis(100));
     let r2 = open(&net, "/s4/r", PortOptions::default());
     wait_until("reconnection", || r2.inputs() == vec!["/s4/w".to_string()]);
-    w.write(&Bottle::new().with(2));
+    w.write(&Bottle::new().with(2)).unwrap();
     let m = r2.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("message after reconnection");
     assert_eq!(m.bottle().unwrap().to_text(), "2");
     drop(w);
@@ -193,7 +193,7 @@ fn the_admin_protocol_connects_with_shm() {
     let rt = yarp_lite::runtime::handle();
     let msg = rt.block_on(yarp_lite::port::connect(&net, "/s5/w", "/s5/r", Some(Carrier::Shm))).unwrap();
     assert_eq!(msg, "Added connection from /s5/w to shm://s5/r");
-    w.write(&Bottle::from_text("hello (1 2.5)").unwrap());
+    w.write(&Bottle::from_text("hello (1 2.5)").unwrap()).unwrap();
     let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("message");
     assert_eq!(m.bottle().unwrap().to_text(), "hello (1 2.5)");
 }
@@ -263,7 +263,7 @@ fn a_hostile_ring_description_is_refused_and_the_port_carries_on() {
     // A good writer still gets through.
     let w = open(&net, "/s7/w", PortOptions::default());
     w.connect_to_blocking("/s7/r", Carrier::Shm).unwrap();
-    w.write(&Bottle::new().with("ok"));
+    w.write(&Bottle::new().with("ok")).unwrap();
     let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("message");
     assert_eq!(m.bottle().unwrap().to_text(), "ok");
 }
@@ -280,7 +280,7 @@ fn many_shm_connections_come_and_go_without_leaking_files_or_sockets() {
                 let w =
                     open(&net, &format!("/s8/w{round}_{i}"), PortOptions { shm_ring: 64 * 1024, ..Default::default() });
                 w.connect_to_blocking("/s8/r", Carrier::Shm).unwrap();
-                w.write(&Bottle::new().with(i));
+                w.write(&Bottle::new().with(i)).unwrap();
                 w
             })
             .collect();
@@ -325,9 +325,9 @@ fn another_process_reads_through_the_ring() {
     let w = open(&net, "/s9/w", PortOptions::default());
     let connected = up && w.connect_to_blocking("/s9/r", Carrier::Shm).is_ok();
     if connected {
-        w.write(&Bottle::from_text("1 2.5 \"a b\" (3 4)").unwrap());
-        w.write(&Bottle::new().with(Value::Blob(vec![65u8; 3000])));
-        w.write(&Bottle::from_text("done").unwrap());
+        w.write(&Bottle::from_text("1 2.5 \"a b\" (3 4)").unwrap()).unwrap();
+        w.write(&Bottle::new().with(Value::Blob(vec![65u8; 3000]))).unwrap();
+        w.write(&Bottle::from_text("done").unwrap()).unwrap();
     }
     let mut out = String::new();
     let done = (0..100).any(|_| {

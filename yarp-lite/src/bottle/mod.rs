@@ -13,7 +13,7 @@ pub(crate) mod binary;
 mod text;
 
 pub use binary::{DecodeError, Limits};
-pub use text::TextError;
+pub use text::{TextBalance, TextError};
 
 use std::fmt;
 
@@ -55,7 +55,11 @@ pub struct Vocab(pub u32);
 impl Vocab {
     /// Packs the first four bytes of `s` (longer words are truncated, as YARP does).
     pub const fn new(s: &str) -> Vocab {
-        let b = s.as_bytes();
+        Vocab::from_bytes(s.as_bytes())
+    }
+
+    /// Packs the first four bytes of `b` (what YARP does with any bytes, text or not).
+    pub const fn from_bytes(b: &[u8]) -> Vocab {
         let mut v = 0u32;
         let mut i = 0;
         while i < b.len() && i < 4 {

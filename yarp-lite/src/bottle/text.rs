@@ -159,25 +159,47 @@ pub(crate) fn write_items(b: &Bottle, out: &mut String) {
     }
 }
 
-/// Balanced brackets and quotes (YARP's `isComplete`).
-pub(crate) fn is_complete(txt: &str) -> bool {
-    let (mut quoted, mut back, mut nested, mut alt) = (false, false, 0i32, 0i32);
-    for ch in txt.chars() {
-        if back {
-            back = false;
-            continue;
-        }
-        match ch {
-            '"' => quoted = !quoted,
-            '\\' => back = true,
-            '(' if !quoted => nested += 1,
-            ')' if !quoted => nested -= 1,
-            '{' if !quoted => alt += 1,
-            '}' if !quoted => alt -= 1,
-            _ => {}
+/// The bracket and quote state of a text Bottle read so far: YARP's `isComplete` as a left
+/// fold, so that text arriving in pieces is scanned once.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TextBalance {
+    quoted: bool,
+    back: bool,
+    nested: i64,
+    alt: i64,
+}
+
+impl TextBalance {
+    /// Takes in more text.
+    pub fn feed(&mut self, txt: &str) {
+        for ch in txt.chars() {
+            if self.back {
+                self.back = false;
+                continue;
+            }
+            match ch {
+                '"' => self.quoted = !self.quoted,
+                '\\' => self.back = true,
+                '(' if !self.quoted => self.nested += 1,
+                ')' if !self.quoted => self.nested -= 1,
+                '{' if !self.quoted => self.alt += 1,
+                '}' if !self.quoted => self.alt -= 1,
+                _ => {}
+            }
         }
     }
-    nested == 0 && alt == 0 && !quoted
+
+    /// Balanced brackets and closed quotes.
+    pub fn is_complete(&self) -> bool {
+        self.nested == 0 && self.alt == 0 && !self.quoted
+    }
+}
+
+/// Balanced brackets and quotes (YARP's `isComplete`).
+pub(crate) fn is_complete(txt: &str) -> bool {
+    let mut b = TextBalance::default();
+    b.feed(txt);
+    b.is_complete()
 }
 
 pub(crate) fn parse(s: &str) -> Result<Bottle, TextError> {
@@ -302,13 +324,11 @@ fn smart_value(s: &str, depth: usize) -> Result<Value, TextError> {
         return Ok(Value::Float64(strtod(s)));
     }
     match ch {
-        b'(' => Ok(Value::List(parse_depth(&s[1..s.len() - 1], depth + 1)?)),
-        b'[' => {
-            let inner = if s.len() >= 2 { &s[1..s.len() - 1] } else { "" };
-            Ok(Value::Vocab(Vocab::new(inner)))
-        }
+        b'(' => Ok(Value::List(parse_depth(between_ends(s), depth + 1)?)),
+        // Bytes, as YARP's `substr(1, len - 2)`: `[é` is the vocab of é's first byte.
+        b'[' => Ok(Value::Vocab(Vocab::from_bytes(b.get(1..b.len().saturating_sub(1)).unwrap_or(&[])))),
         b'{' => {
-            let inner = parse_depth(&s[1..s.len() - 1], depth + 1)?;
+            let inner = parse_depth(between_ends(s), depth + 1)?;
             Ok(Value::Blob(inner.iter().map(|v| v.as_i64().unwrap_or(0) as u8).collect()))
         }
         _ => {
@@ -404,7 +424,19 @@ fn strtoll(s: &str) -> i64 {
     v.clamp(i64::MIN as i128, i64::MAX as i128) as i64
 }
 
-/// C `strtod` on a token: the longest numeric prefix (so `1.5e` reads as 1.5).
+/// `s` without its first character (an ASCII bracket, so byte 1 is a character boundary)
+/// and its last character, as YARP's `substr(1, len - 2)`; empty when nothing is between.
+/// Works on characters, not bytes: a token such as `[é` must not be cut inside `é`.
+fn between_ends(s: &str) -> &str {
+    let body = s.get(1..).unwrap_or("");
+    match body.char_indices().next_back() {
+        Some((last, _)) => &body[..last],
+        None => "",
+    }
+}
+
+/// C `strtod` on a token: the longest prefix that C's grammar accepts (so `1.5e` reads as
+/// 1.5 and `0x1.8` as 1.5), found in one pass and parsed once: linear in the token.
 fn strtod(s: &str) -> f64 {
     match s {
         "inf" => return f64::INFINITY,
@@ -412,14 +444,65 @@ fn strtod(s: &str) -> f64 {
         "nan" => return f64::NAN,
         _ => {}
     }
-    let mut end = s.len();
-    while end > 0 {
-        if let Ok(x) = s[..end].parse::<f64>() {
-            return x;
+    let b = s.as_bytes();
+    let mut i = 0;
+    let neg = match b.first() {
+        Some(b'-') => {
+            i = 1;
+            true
         }
-        end -= 1;
+        Some(b'+') => {
+            i = 1;
+            false
+        }
+        _ => false,
+    };
+    let digits = |from: usize, ok: fn(&u8) -> bool| from + b[from..].iter().take_while(|c| ok(c)).count();
+    // Hexadecimal: 0x, hex digits with an optional point (the token grammar admits no `p`
+    // exponent, so none is looked for).
+    if b.len() > i + 1 && b[i] == b'0' && (b[i + 1] | 0x20) == b'x' {
+        let int_end = digits(i + 2, u8::is_ascii_hexdigit);
+        let (frac_start, frac_end) = if b.get(int_end) == Some(&b'.') {
+            (int_end + 1, digits(int_end + 1, u8::is_ascii_hexdigit))
+        } else {
+            (int_end, int_end)
+        };
+        if int_end > i + 2 || frac_end > frac_start {
+            let hex = |c: u8| (c as char).to_digit(16).unwrap_or(0) as f64;
+            let mut x = b[i + 2..int_end].iter().fold(0.0, |acc, &c| acc * 16.0 + hex(c));
+            let mut scale = 1.0 / 16.0;
+            for &c in &b[frac_start..frac_end] {
+                x += hex(c) * scale;
+                scale /= 16.0;
+            }
+            return if neg { -x } else { x };
+        }
+        // "0x" with no hex digit after it: C reads the 0 alone.
+        return if neg { -0.0 } else { 0.0 };
     }
-    0.0
+    let int_end = digits(i, u8::is_ascii_digit);
+    let mut end = int_end;
+    let mut mantissa_digits = int_end - i;
+    if b.get(end) == Some(&b'.') {
+        let frac_end = digits(end + 1, u8::is_ascii_digit);
+        mantissa_digits += frac_end - (end + 1);
+        end = frac_end;
+    }
+    if mantissa_digits == 0 {
+        return 0.0;
+    }
+    if matches!(b.get(end), Some(b'e' | b'E')) {
+        let mut j = end + 1;
+        if matches!(b.get(j), Some(b'+' | b'-')) {
+            j += 1;
+        }
+        let exp_end = digits(j, u8::is_ascii_digit);
+        if exp_end > j {
+            end = exp_end;
+        }
+    }
+    // The prefix is ASCII and matches Rust's float grammar, which is C's decimal one.
+    s[..end].parse::<f64>().unwrap_or(0.0)
 }
 
 #[cfg(test)]
@@ -455,5 +538,37 @@ mod tests {
         assert_eq!(strtoll("-0x10"), -16);
         assert_eq!(strtoll("010"), 8);
         assert_eq!(strtoll("99999999999999999999"), i64::MAX);
+    }
+
+    #[test]
+    fn floats_follow_strtod_longest_prefix() {
+        assert_eq!(strtod("1.5e"), 1.5);
+        assert_eq!(strtod("1.5e+"), 1.5);
+        assert_eq!(strtod("-2.5e-3x"), -2.5e-3);
+        assert_eq!(strtod("1.2.3"), 1.2);
+        assert_eq!(strtod(".5"), 0.5);
+        assert_eq!(strtod("5."), 5.0);
+        assert_eq!(strtod("."), 0.0);
+        assert_eq!(strtod("+-1"), 0.0);
+        assert_eq!(strtod("0x1.8"), 1.5);
+        assert_eq!(strtod("-0x.4"), -0.25);
+        assert_eq!(strtod("0x.e"), 0.875);
+        assert_eq!(strtod("0x"), 0.0);
+        assert_eq!(strtod("1e400"), f64::INFINITY);
+    }
+
+    #[test]
+    fn list_and_vocab_ends_are_cut_on_character_boundaries() {
+        assert_eq!(between_ends("[é"), "");
+        assert_eq!(between_ends("[aé"), "a");
+        assert_eq!(between_ends("(é)"), "é");
+        assert_eq!(between_ends("("), "");
+        // Tokens that end in a multi-byte character after a bracket used to panic.
+        for t in ["[é", "(a)é", "{1}é", "query [é", "[\u{10FFFF}"] {
+            let _ = parse(t);
+        }
+        assert_eq!(parse("query [é").unwrap().get(1), Some(&Value::Vocab(Vocab(0xc3))));
+        assert_eq!(parse("[ok]").unwrap().get(0), Some(&Value::Vocab(Vocab::new("ok"))));
+        assert_eq!(parse("[").unwrap().get(0), Some(&Value::Vocab(Vocab(0))));
     }
 }

@@ -368,6 +368,11 @@ impl Handler for Inner {
     fn limits(&self) -> usize {
         1 << 20
     }
+    fn text_limit(&self) -> usize {
+        // Name-server commands and replies are short; real YARP's longest (a `list` reply)
+        // goes the other way.
+        64 << 10
+    }
     fn inputs(&self) -> &input::Inputs {
         &self.inputs
     }

@@ -111,7 +111,7 @@ pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
                         .with(Value::List(Bottle::new().with("port").with(Value::Dict(vec![
                             ("is_input".into(), true.into()),
                             ("is_output".into(), true.into()),
-                            ("is_rpc".into(), Value::from(core.opts.rpc_server)),
+                            ("is_rpc".into(), Value::from(core.rpc_server)),
                             ("type".into(), Value::from("bottle")),
                         ]))))
                 } else {

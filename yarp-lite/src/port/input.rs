@@ -110,6 +110,9 @@ pub(crate) type Inputs = std::sync::Mutex<Vec<Arc<ConnState>>>;
 pub(crate) trait Handler: Send + Sync + 'static {
     fn local_port(&self) -> u16;
     fn limits(&self) -> usize;
+    /// Longest text line (or multi-line text Bottle) accepted: text carriers, the text
+    /// handshake and name-server commands.
+    fn text_limit(&self) -> usize;
     /// The live input connections.
     fn inputs(&self) -> &Inputs;
     /// Whether the endpoint is closing (new inputs are then refused).
@@ -290,8 +293,17 @@ pub(crate) async fn deliver<H: Handler>(
             Delivery::RepliedRaw => return Ok(Answer::Raw),
             Delivery::Later(rx) => {
                 flush_opt(&mut s, out).await?;
-                match rx.await {
+                // The reply comes from the application, unless the connection or its port
+                // closes first: then the connection ends, and the client learns at once that
+                // no reply is coming (its read sees the socket close).
+                let got = tokio::select! {
+                    r = rx => r,
+                    _ = conn.wait_closed() => return Ok(Answer::Closed),
+                };
+                match got {
                     Ok(b) => answer.extend_from_slice(&b),
+                    // The port is closing and dropped what it held: no reply.
+                    Err(_) if !conn.is_alive() || h.is_closed() => return Ok(Answer::Closed),
                     // The application dropped the request: an empty Bottle, so clients never hang.
                     Err(_) => Bottle::new().encode_into(answer),
                 }
@@ -465,8 +477,9 @@ async fn read_line(
     limit: usize,
     conn: Option<&ConnState>,
 ) -> Result<Option<String>, ConnError> {
+    let mut lines = wire::LineReader::new(limit);
     loop {
-        if let Some((line, n)) = wire::decode_line(buf.filled(), limit)? {
+        if let Some((line, n)) = lines.next_line(buf.filled())? {
             buf.consume(n);
             return Ok(Some(line));
         }
@@ -487,8 +500,9 @@ async fn read_line(
 
 /// Reads a text Bottle, which may continue over several lines.
 async fn read_text_bottle(s: &mut TcpStream, buf: &mut Buf, limit: usize) -> Result<Bottle, ConnError> {
+    let mut reader = wire::TextBottleReader::new(limit);
     loop {
-        if let Some((t, n)) = wire::decode_text_bottle(buf.filled(), limit)? {
+        if let Some((t, n)) = reader.next_bottle(buf.filled())? {
             buf.consume(n);
             return Bottle::from_text(&t).map_err(|e| ConnError::Text(e.to_string()));
         }
@@ -505,7 +519,7 @@ async fn text<H: Handler>(
     peer: std::net::SocketAddr,
     h: &Arc<H>,
 ) -> Result<(), ConnError> {
-    let Some(from) = read_line(s, buf, h.limits(), None).await? else {
+    let Some(from) = read_line(s, buf, h.text_limit(), None).await? else {
         return Ok(());
     };
     let from = from.trim().to_string();
@@ -523,7 +537,7 @@ async fn text_loop<H: Handler>(
     h: &Arc<H>,
     conn: &ConnState,
 ) -> Result<(), ConnError> {
-    let limit = h.limits();
+    let limit = h.text_limit();
     let acks = carrier.acks();
     let mut out = Vec::with_capacity(1024);
     let mut answer = Vec::with_capacity(1024);
@@ -592,7 +606,7 @@ async fn name_ser<H: Handler>(
     peer: std::net::SocketAddr,
 ) -> Result<(), ConnError> {
     // "NAME_SER" was the magic; the rest of the line is "VER <command>".
-    let Some(line) = read_line(s, buf, h.limits(), None).await? else {
+    let Some(line) = read_line(s, buf, h.text_limit(), None).await? else {
         return Ok(());
     };
     let line = line.strip_prefix("VER").unwrap_or(&line).trim().to_string();

@@ -24,7 +24,7 @@ use tokio::sync::{oneshot, Notify};
 
 use crate::name::{Contact, NameClient, NameError};
 use crate::wire::Carrier;
-use crate::Bottle;
+use crate::{Bottle, Stamp};
 use input::{ConnState, Delivery, Handler, Payload};
 use output::Output;
 
@@ -114,11 +114,12 @@ pub struct PortOptions {
     pub output: OutputPolicy,
     /// Largest message accepted from the network, in bytes.
     pub max_message: usize,
+    /// Longest text line accepted from the network, in bytes (default 1 MiB): a text-carrier
+    /// Bottle with all its continuation lines, the text handshake, admin commands. Enforced as
+    /// the bytes arrive, so a peer that never ends its line costs at most this much memory.
+    pub max_text: usize,
     /// Local address to listen on (default all interfaces, any free TCP port).
     pub listen: SocketAddr,
-    /// Answer `d` (reply-wanted) messages through [`Port::read`]'s [`Message::reply`]
-    /// (an RPC server) instead of ignoring the reply request (a plain reader).
-    pub rpc_server: bool,
     /// How long [`Port::read_blocking`] keeps looking at an empty queue, yielding the CPU
     /// between looks, before it sleeps (default 100 µs; zero sleeps at once). The library's
     /// I/O thread that receives the message is usually woken on the reader's CPU; a
@@ -142,11 +143,129 @@ impl Default for PortOptions {
             input: InputPolicy::Fifo(100),
             output: OutputPolicy::non_blocking(64),
             max_message: 64 << 20,
+            max_text: 1 << 20,
             listen: "0.0.0.0:0".parse().unwrap(),
-            rpc_server: false,
             read_poll: Duration::from_micros(100),
             shm_ring: shm::DEFAULT_RING,
         }
+    }
+}
+
+/// How a port is opened: its name, its network and its options, then one of the `open`
+/// methods for the kind of port wanted. Each kind opens async or blocking, the blocking
+/// twin running the async one on the library's runtime.
+///
+/// ```no_run
+/// use yarp_lite::{InputPolicy, Network, Port};
+/// let net = Network::from_config()?;
+/// let state = Port::builder("/ctrl/state:i").network(&net).input(InputPolicy::Latest).open_blocking()?;
+/// let typed = Port::builder("/ctrl/ref:o").network(&net).buffered_blocking::<Vec<f64>>()?;
+/// let rpc = Port::builder("/ctrl/rpc:i").network(&net).rpc_server_blocking()?;
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Clone, Debug)]
+#[must_use = "a builder opens nothing until one of its `open` methods is called"]
+pub struct PortBuilder {
+    name: String,
+    net: Option<Network>,
+    opts: PortOptions,
+    input_set: bool,
+}
+
+impl PortBuilder {
+    /// The network (name server) to register on; without it, the process-wide network of
+    /// `yarp.conf` ([`Network::default_network`]).
+    pub fn network(mut self, net: &Network) -> Self {
+        self.net = Some(net.clone());
+        self
+    }
+
+    /// All options at once (replaces any set before).
+    pub fn options(mut self, opts: PortOptions) -> Self {
+        self.opts = opts;
+        self.input_set = true;
+        self
+    }
+
+    /// The input queue's policy ([`PortOptions::input`]).
+    pub fn input(mut self, policy: InputPolicy) -> Self {
+        self.opts.input = policy;
+        self.input_set = true;
+        self
+    }
+
+    /// The output queues' policy ([`PortOptions::output`]).
+    pub fn output(mut self, policy: OutputPolicy) -> Self {
+        self.opts.output = policy;
+        self
+    }
+
+    /// The local address to listen on ([`PortOptions::listen`]).
+    pub fn listen(mut self, addr: SocketAddr) -> Self {
+        self.opts.listen = addr;
+        self
+    }
+
+    /// The largest message accepted ([`PortOptions::max_message`]).
+    pub fn max_message(mut self, bytes: usize) -> Self {
+        self.opts.max_message = bytes;
+        self
+    }
+
+    /// The longest text line accepted ([`PortOptions::max_text`]).
+    pub fn max_text(mut self, bytes: usize) -> Self {
+        self.opts.max_text = bytes;
+        self
+    }
+
+    fn parts(self) -> Result<(Network, String, PortOptions), PortError> {
+        let net = match self.net {
+            Some(n) => n,
+            None => Network::default_network()?,
+        };
+        Ok((net, self.name, self.opts))
+    }
+
+    /// Opens a plain [`Port`]: reads queue by the input policy, requests that want a reply
+    /// are taken as plain data.
+    pub async fn open(self) -> Result<Port, PortError> {
+        let (net, name, opts) = self.parts()?;
+        Port::open_inner(net, name, opts, false).await
+    }
+
+    /// Blocking [`PortBuilder::open`].
+    pub fn open_blocking(self) -> Result<Port, PortError> {
+        crate::runtime::block_on(self.open())?
+    }
+
+    /// Opens a [`BufferedPort<T>`](crate::BufferedPort), carrying one serde type.
+    pub async fn buffered<T: serde::Serialize + serde::de::DeserializeOwned>(
+        self,
+    ) -> Result<crate::BufferedPort<T>, PortError> {
+        Ok(crate::BufferedPort::from_port(self.open().await?))
+    }
+
+    /// Blocking [`PortBuilder::buffered`].
+    pub fn buffered_blocking<T: serde::Serialize + serde::de::DeserializeOwned>(
+        self,
+    ) -> Result<crate::BufferedPort<T>, PortError> {
+        crate::runtime::block_on(self.buffered())?
+    }
+
+    /// Opens an [`RpcServer`](crate::RpcServer): requests are answered through
+    /// [`Message::reply`] or a handler. Unless an input policy was set, requests queue
+    /// losslessly up to 1000 (a client past that waits: nothing is dropped).
+    pub async fn rpc_server(mut self) -> Result<crate::RpcServer, PortError> {
+        if !self.input_set {
+            self.opts.input = InputPolicy::Lossless(1000);
+        }
+        let (net, name, opts) = self.parts()?;
+        Ok(crate::RpcServer::from_port(Port::open_inner(net, name, opts, true).await?))
+    }
+
+    /// Blocking [`PortBuilder::rpc_server`].
+    pub fn rpc_server_blocking(self) -> Result<crate::RpcServer, PortError> {
+        crate::runtime::block_on(self.rpc_server())?
     }
 }
 
@@ -276,11 +395,10 @@ impl Message {
         crate::serde::from_bytes(self.data())
     }
 
-    /// The envelope as a YARP `Stamp` (count, time), when it is one.
-    pub fn stamp(&self) -> Option<(i32, f64)> {
-        let e = self.envelope()?;
-        let mut it = e.split_whitespace();
-        Some((it.next()?.parse().ok()?, it.next()?.parse().ok()?))
+    /// The envelope as a YARP [`Stamp`]; [`Stamp::NONE`] (count -1) when the sender attached
+    /// none, or an envelope that is not a stamp.
+    pub fn stamp(&self) -> Stamp {
+        self.envelope().and_then(Stamp::from_envelope).unwrap_or(Stamp::NONE)
     }
 
     /// True when the sender waits for a reply.
@@ -319,6 +437,9 @@ pub(crate) struct Core {
     name: String,
     contact: Mutex<Contact>,
     opts: PortOptions,
+    /// Answers `d` (reply-wanted) messages through [`Message::reply`] (an RPC server)
+    /// instead of ignoring the reply request (a plain reader).
+    rpc_server: bool,
     net: Network,
     closed: AtomicBool,
     inputs: input::Inputs,
@@ -343,6 +464,9 @@ impl Handler for Core {
     fn limits(&self) -> usize {
         self.opts.max_message
     }
+    fn text_limit(&self) -> usize {
+        self.opts.max_text.min(self.opts.max_message)
+    }
     fn inputs(&self) -> &input::Inputs {
         &self.inputs
     }
@@ -363,6 +487,11 @@ impl Handler for Core {
             return if reply { Delivery::Replied } else { Delivery::Done };
         }
         let mut q = self.queue.q.lock().unwrap();
+        if self.closed.load(Ordering::SeqCst) {
+            // Closing: nothing more is queued (a request gets no reply, which its client
+            // sees at once as the ack without one).
+            return Delivery::Done;
+        }
         let cap = match self.opts.input {
             InputPolicy::Latest => 1,
             InputPolicy::Fifo(n) | InputPolicy::Lossless(n) => n.max(1),
@@ -374,7 +503,7 @@ impl Handler for Core {
             q.pop_front();
             self.input_dropped.fetch_add(1, Ordering::Relaxed);
         }
-        let (tx, rx) = if reply && self.opts.rpc_server {
+        let (tx, rx) = if reply && self.rpc_server {
             let (tx, rx) = oneshot::channel();
             (Some(tx), Some(rx))
         } else {
@@ -422,6 +551,14 @@ impl Handler for Core {
 }
 
 impl Core {
+    fn check_open(&self) -> Result<(), PortError> {
+        if self.closed.load(Ordering::Relaxed) {
+            Err(PortError::Closed)
+        } else {
+            Ok(())
+        }
+    }
+
     fn stats(&self) -> PortStats {
         PortStats {
             written: self.written.load(Ordering::Relaxed),
@@ -521,9 +658,12 @@ impl Core {
         Ok(())
     }
 
-    fn close(&self) {
+    /// Closes the port's own side at once, without a network round trip: refuses new data,
+    /// ends every connection, drops what the queue holds. Returns false if it was closed
+    /// already.
+    fn close_local(&self) -> bool {
         if self.closed.swap(true, Ordering::SeqCst) {
-            return;
+            return false;
         }
         for o in self.outputs.lock().unwrap().drain(..) {
             o.close();
@@ -531,19 +671,45 @@ impl Core {
         for c in self.inputs.lock().unwrap().iter() {
             c.kill();
         }
+        // Drop what the queue holds: unanswered requests release their connections (which
+        // end, telling their clients), and nothing keeps buffers of a closed port.
+        let held: Vec<Message> = self.queue.q.lock().unwrap().drain(..).collect();
+        drop(held);
+        self.queue.space.notify_waiters();
         self.shutdown.notify_one();
         self.queue.cond.notify_all();
         self.queue.data.notify_waiters();
         self.net.forget(&self.name);
-        if let Some(nc) = self.net.client() {
-            // Only remove the name if it still points at us (a restarted peer may own it).
-            let me = self.contact.lock().unwrap().clone();
-            match nc.query(&self.name) {
-                Ok(Some(c)) if c.port == me.port => {
-                    let _ = nc.unregister(&self.name);
-                }
-                _ => {}
+        true
+    }
+
+    /// Removes the name from the name server if it still points at this port (a restarted
+    /// peer may own it now). Blocking: a name-server round trip, bounded by its timeout.
+    fn unregister_blocking(name: &str, me: &Contact, net: &Network) -> Result<(), NameError> {
+        let Some(nc) = net.client() else { return Ok(()) };
+        match nc.query(name)? {
+            Some(c) if c.port == me.port => nc.unregister(name),
+            _ => Ok(()),
+        }
+    }
+
+    /// The last handle went without [`Port::close`]: close now, and unregister in the
+    /// background when this thread belongs to an async runtime (a runtime worker must not
+    /// wait for the name server), inline otherwise.
+    fn close_on_drop(&self) {
+        if !self.close_local() {
+            return;
+        }
+        let (name, me, net) = (self.name.clone(), self.contact.lock().unwrap().clone(), self.net.clone());
+        let unregister = move || {
+            if let Err(e) = Core::unregister_blocking(&name, &me, &net) {
+                tracing::debug!(port = %name, "unregister on drop: {e}");
             }
+        };
+        if tokio::runtime::Handle::try_current().is_ok() {
+            drop(crate::runtime::handle().spawn_blocking(unregister));
+        } else {
+            unregister();
         }
     }
 }
@@ -699,7 +865,7 @@ struct PortHandle(Arc<Core>);
 
 impl Drop for PortHandle {
     fn drop(&mut self) {
-        self.0.close();
+        self.0.close_on_drop();
     }
 }
 
@@ -710,13 +876,16 @@ impl std::fmt::Debug for Port {
 }
 
 impl Port {
-    /// Opens a port on the default network (`yarp.conf`).
-    pub async fn open(name: &str) -> Result<Port, PortError> {
-        Port::open_with(&Network::default_network()?, name, PortOptions::default()).await
+    /// Starts opening a port named `name` (see [`PortBuilder`]): the one way to open any
+    /// kind of port, async ([`PortBuilder::open`]) or blocking ([`PortBuilder::open_blocking`]).
+    pub fn builder(name: &str) -> PortBuilder {
+        PortBuilder { name: name.to_string(), net: None, opts: PortOptions::default(), input_set: false }
     }
 
-    /// Opens a port: listens, registers the name (refused if a live port owns it).
-    pub async fn open_with(net: &Network, name: &str, opts: PortOptions) -> Result<Port, PortError> {
+    /// Listens, registers the name (refused if a live port owns it), starts accepting.
+    async fn open_inner(net: Network, name: String, opts: PortOptions, rpc_server: bool) -> Result<Port, PortError> {
+        let name = name.as_str();
+        let net = &net;
         crate::name::check_port_name(name)?;
         let listener = std::net::TcpListener::bind(opts.listen)
             .map_err(|e| PortError::Io { context: format!("listen on {}", opts.listen), source: e })?;
@@ -733,6 +902,7 @@ impl Port {
             name: name.to_string(),
             contact: Mutex::new(contact),
             opts,
+            rpc_server,
             net: net.clone(),
             closed: AtomicBool::new(false),
             inputs: Mutex::new(Vec::new()),
@@ -789,16 +959,6 @@ impl Port {
         Ok(Port { core: Arc::new(PortHandle(core)) })
     }
 
-    /// Blocking [`Port::open`].
-    pub fn open_blocking(name: &str) -> Result<Port, PortError> {
-        crate::runtime::block_on(Port::open(name))?
-    }
-
-    /// Blocking [`Port::open_with`].
-    pub fn open_with_blocking(net: &Network, name: &str, opts: PortOptions) -> Result<Port, PortError> {
-        crate::runtime::block_on(Port::open_with(net, name, opts))?
-    }
-
     /// The port's name.
     pub fn name(&self) -> &str {
         &self.core.0.name
@@ -825,22 +985,21 @@ impl Port {
     }
 
     /// Sends a Bottle to every output connection. Never blocks beyond the output policy.
-    pub fn write(&self, b: &Bottle) {
-        let r: Result<(), std::convert::Infallible> = self.core.0.write_with(None, |out| {
+    /// Fails only on a closed port; what a slow reader's queue drops is counted in
+    /// [`PortStats::output_dropped`].
+    pub fn write(&self, b: &Bottle) -> Result<(), PortError> {
+        self.core.0.check_open()?;
+        self.core.0.write_with(None, |out| {
             b.encode_into(out);
-            Ok(())
-        });
-        let _ = r;
+            Ok::<(), PortError>(())
+        })
     }
 
     /// Sends a typed message (see [`crate::serde`]), serialized straight into the frame that
     /// goes on the wire, with an optional envelope.
-    pub fn write_typed<T: serde::Serialize + ?Sized>(
-        &self,
-        v: &T,
-        envelope: Option<&str>,
-    ) -> Result<(), crate::serde::SerdeError> {
-        self.core.0.write_with(envelope, |out| crate::serde::to_bytes_into(v, out))
+    pub fn write_typed<T: serde::Serialize + ?Sized>(&self, v: &T, envelope: Option<&str>) -> Result<(), PortError> {
+        self.core.0.check_open()?;
+        self.core.0.write_with(envelope, |out| crate::serde::to_bytes_into(v, out).map_err(PortError::from))
     }
 
     /// Sends already-encoded Bottle bytes, with an optional envelope (e.g. a Stamp
@@ -848,14 +1007,15 @@ impl Port {
     /// queued get the bytes straight from `bytes` (a scatter write, no copy); only what a
     /// socket does not take is copied for the connection's task. The cheapest way to send
     /// large messages (images, blobs).
-    pub fn write_encoded(&self, bytes: &[u8], envelope: Option<&str>) {
+    pub fn write_encoded(&self, bytes: &[u8], envelope: Option<&str>) -> Result<(), PortError> {
+        self.core.0.check_open()?;
         self.core.0.write_parts(envelope, bytes);
+        Ok(())
     }
 
-    /// Sends with a YARP `Stamp` envelope (count, time in seconds).
-    pub fn write_stamped(&self, bytes: &[u8], count: i32, time: f64) {
-        let env = StampText::new(count, time);
-        self.write_encoded(bytes, Some(env.as_str()));
+    /// Sends already-encoded Bottle bytes with a YARP [`Stamp`] envelope.
+    pub fn write_stamped(&self, bytes: &[u8], stamp: Stamp) -> Result<(), PortError> {
+        self.write_encoded(bytes, Some(stamp.to_envelope().as_str()))
     }
 
     /// Waits for the next message.
@@ -953,88 +1113,32 @@ impl Port {
         self.core.0.remove_output(target)
     }
 
-    /// Closes the port now: unregisters the name and closes all connections.
-    pub fn close(&self) {
-        self.core.0.close();
-    }
-}
-
-/// A Stamp envelope's text, `"<count> <time>"` with the time as `%.15g` (how YARP prints
-/// it), formatted on the stack: stamped writes do not allocate.
-pub(crate) struct StampText {
-    buf: [u8; 96],
-    len: usize,
-}
-
-impl std::fmt::Write for StampText {
-    fn write_str(&mut self, s: &str) -> std::fmt::Result {
-        let b = s.as_bytes();
-        let end = self.len + b.len();
-        if end > self.buf.len() {
-            return Err(std::fmt::Error);
+    /// Closes the port: ends its connections at once, drops what its queue holds (requests
+    /// waiting for a reply end their connections, so their clients learn at once), then
+    /// unregisters its name. The port is closed even when this returns an error, which says
+    /// only that the name server could not be told (the name then goes at the name
+    /// server's next liveness check). Closing a closed port does nothing.
+    pub async fn close(&self) -> Result<(), PortError> {
+        let c = &self.core.0;
+        if !c.close_local() {
+            return Ok(());
         }
-        self.buf[self.len..end].copy_from_slice(b);
-        self.len = end;
+        let (name, me, net) = (c.name.clone(), c.contact.lock().unwrap().clone(), c.net.clone());
+        crate::runtime::handle()
+            .spawn_blocking(move || Core::unregister_blocking(&name, &me, &net))
+            .await
+            .map_err(|e| PortError::Protocol(e.to_string()))??;
         Ok(())
     }
-}
 
-impl StampText {
-    pub(crate) fn new(count: i32, time: f64) -> StampText {
-        use std::fmt::Write;
-        let mut t = StampText { buf: [0; 96], len: 0 };
-        let _ = write!(t, "{count} ");
-        t.push_g15(time);
-        t
+    /// Blocking [`Port::close`].
+    pub fn close_blocking(&self) -> Result<(), PortError> {
+        crate::runtime::block_on(self.close())?
     }
 
-    pub(crate) fn as_str(&self) -> &str {
-        std::str::from_utf8(&self.buf[..self.len]).unwrap_or("")
-    }
-
-    /// Drops trailing zeros (and a trailing point) of the digits written since `from`.
-    fn strip_zeros(&mut self, from: usize) {
-        if self.buf[from..self.len].contains(&b'.') {
-            while self.len > from && self.buf[self.len - 1] == b'0' {
-                self.len -= 1;
-            }
-            if self.len > from && self.buf[self.len - 1] == b'.' {
-                self.len -= 1;
-            }
-        }
-    }
-
-    /// Appends `x` as C's `%.15g`.
-    fn push_g15(&mut self, x: f64) {
-        use std::fmt::Write;
-        if !x.is_finite() {
-            let _ = write!(
-                self,
-                "{}",
-                if x.is_nan() {
-                    "nan"
-                } else if x > 0.0 {
-                    "inf"
-                } else {
-                    "-inf"
-                }
-            );
-            return;
-        }
-        let from = self.len;
-        let _ = write!(self, "{:.14e}", x);
-        let text = &self.buf[from..self.len];
-        let epos = text.iter().position(|&c| c == b'e').unwrap_or(text.len());
-        let exp: i32 = std::str::from_utf8(&text[epos + 1..]).ok().and_then(|e| e.parse().ok()).unwrap_or(0);
-        if !(-4..15).contains(&exp) {
-            self.len = from + epos;
-            self.strip_zeros(from);
-            let _ = write!(self, "e{}{:02}", if exp < 0 { '-' } else { '+' }, exp.abs());
-        } else {
-            self.len = from;
-            let _ = write!(self, "{:.*}", (14 - exp) as usize, x);
-            self.strip_zeros(from);
-        }
+    /// True once the port is closed.
+    pub fn is_closed(&self) -> bool {
+        self.core.0.closed.load(Ordering::SeqCst)
     }
 }
 
@@ -1115,18 +1219,5 @@ pub(crate) fn real_time_thread() -> bool {
     #[cfg(not(target_os = "linux"))]
     {
         false
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn envelope_times_print_with_15_digits() {
-        let g = |x: f64| super::StampText::new(7, x).as_str().to_string();
-        assert_eq!(g(0.0), "7 0");
-        assert_eq!(g(1e20), "7 1e+20");
-        assert_eq!(g(-1.25e-7), "7 -1.25e-07");
-        assert_eq!(g(1797243886.1325788), "7 1797243886.13258");
-        assert_eq!(g(1.5), "7 1.5");
     }
 }

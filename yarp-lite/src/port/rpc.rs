@@ -10,7 +10,7 @@ use std::net::TcpStream;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use super::{Message, Network, Port, PortError, PortOptions};
+use super::{Message, Network, Port, PortError};
 use crate::bottle::Limits;
 use crate::name::Contact;
 use crate::wire::{self, Carrier, Command};
@@ -270,15 +270,20 @@ pub struct RpcServer {
 }
 
 impl RpcServer {
-    /// Opens the server port.
-    pub async fn open(net: &Network, name: &str) -> Result<RpcServer, PortError> {
-        let opts = PortOptions { rpc_server: true, input: super::InputPolicy::Lossless(1000), ..Default::default() };
-        Ok(RpcServer { port: Port::open_with(net, name, opts).await? })
+    /// Wraps an open port (opened through [`Port::builder`]'s `rpc_server`).
+    pub(crate) fn from_port(port: Port) -> RpcServer {
+        RpcServer { port }
     }
 
-    /// Blocking [`RpcServer::open`].
-    pub fn open_blocking(net: &Network, name: &str) -> Result<RpcServer, PortError> {
-        crate::runtime::block_on(RpcServer::open(net, name))?
+    /// Closes the server (see [`Port::close`]): requests not yet answered end their
+    /// connections, so their clients get [`PortError::NoReply`] at once.
+    pub async fn close(&self) -> Result<(), PortError> {
+        self.port.close().await
+    }
+
+    /// Blocking [`RpcServer::close`].
+    pub fn close_blocking(&self) -> Result<(), PortError> {
+        self.port.close_blocking()
     }
 
     /// The underlying port.

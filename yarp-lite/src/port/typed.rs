@@ -6,8 +6,9 @@ use std::time::Duration;
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
-use super::{InputPolicy, Network, Port, PortError, PortOptions, PortStats};
+use super::{Port, PortError, PortStats};
 use crate::wire::Carrier;
+use crate::Stamp;
 
 /// A port carrying values of type `T` (see [`crate::serde`] for the wire mapping), with an
 /// explicit input queue policy. Writes serialize straight into recycled frames and reads can
@@ -24,20 +25,9 @@ impl<T> std::fmt::Debug for BufferedPort<T> {
 }
 
 impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
-    /// Opens a typed port with the given input policy.
-    pub async fn open(net: &Network, name: &str, input: InputPolicy) -> Result<Self, PortError> {
-        let opts = PortOptions { input, ..Default::default() };
-        Ok(BufferedPort { port: Port::open_with(net, name, opts).await?, _t: PhantomData })
-    }
-
-    /// Opens a typed port with full options.
-    pub async fn open_with(net: &Network, name: &str, opts: PortOptions) -> Result<Self, PortError> {
-        Ok(BufferedPort { port: Port::open_with(net, name, opts).await?, _t: PhantomData })
-    }
-
-    /// Blocking [`BufferedPort::open`].
-    pub fn open_blocking(net: &Network, name: &str, input: InputPolicy) -> Result<Self, PortError> {
-        crate::runtime::block_on(Self::open(net, name, input))?
+    /// Wraps an open port (opened through [`Port::builder`]'s `buffered`).
+    pub(crate) fn from_port(port: Port) -> Self {
+        BufferedPort { port, _t: PhantomData }
     }
 
     /// The underlying untyped port.
@@ -52,12 +42,12 @@ impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
 
     /// Sends a value to every output.
     pub fn write(&self, v: &T) -> Result<(), PortError> {
-        Ok(self.port.write_typed(v, None)?)
+        self.port.write_typed(v, None)
     }
 
-    /// Sends a value with a YARP `Stamp` envelope (count, time in seconds).
-    pub fn write_stamped(&self, v: &T, count: i32, time: f64) -> Result<(), PortError> {
-        Ok(self.port.write_typed(v, Some(super::StampText::new(count, time).as_str()))?)
+    /// Sends a value with a YARP [`Stamp`] envelope.
+    pub fn write_stamped(&self, v: &T, stamp: Stamp) -> Result<(), PortError> {
+        self.port.write_typed(v, Some(stamp.to_envelope().as_str()))
     }
 
     /// Waits for the next value.
@@ -67,7 +57,8 @@ impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
     }
 
     /// Waits for the next value and its envelope stamp, read together.
-    pub async fn read_stamped(&self) -> Result<(T, Option<(i32, f64)>), PortError> {
+    /// The stamp is [`Stamp::NONE`] when the sender attached none.
+    pub async fn read_stamped(&self) -> Result<(T, Stamp), PortError> {
         let m = self.port.read().await?;
         Ok((crate::serde::from_bytes(m.data())?, m.stamp()))
     }
@@ -81,8 +72,9 @@ impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
     }
 
     /// Blocking read into `place`, reusing its allocations (`Vec`s keep their capacity).
-    /// Returns the stamp if there was one; `Ok(None)` on timeout leaves `place` untouched.
-    pub fn read_into(&self, place: &mut T, timeout: Option<Duration>) -> Result<Option<Option<(i32, f64)>>, PortError> {
+    /// Returns the message's stamp ([`Stamp::NONE`] when it had none); `Ok(None)` on timeout
+    /// leaves `place` untouched.
+    pub fn read_into(&self, place: &mut T, timeout: Option<Duration>) -> Result<Option<Stamp>, PortError> {
         match self.port.read_blocking(timeout)? {
             Some(m) => {
                 crate::serde::from_bytes_in_place(m.data(), place)?;
@@ -95,6 +87,16 @@ impl<T: Serialize + DeserializeOwned> BufferedPort<T> {
     /// Connects this port's output to `target`.
     pub async fn connect_to(&self, target: &str, carrier: Carrier) -> Result<(), PortError> {
         self.port.connect_to(target, carrier).await
+    }
+
+    /// Closes the port (see [`Port::close`]).
+    pub async fn close(&self) -> Result<(), PortError> {
+        self.port.close().await
+    }
+
+    /// Blocking [`BufferedPort::close`].
+    pub fn close_blocking(&self) -> Result<(), PortError> {
+        self.port.close_blocking()
     }
 
     /// Blocking [`BufferedPort::connect_to`].

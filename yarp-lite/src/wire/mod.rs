@@ -437,43 +437,121 @@ pub fn decode_frame(buf: &[u8], limit: usize) -> Result<Option<Frame>, WireError
 }
 
 /// Reads one text line from `buf` (dropping `\r` and `\0`, as YARP does): returns the line and
-/// bytes consumed, or `None` if no complete line is there yet.
+/// bytes consumed, or `None` if no complete line is there yet. Stateless: a reader of a
+/// growing buffer should keep a [`LineReader`], which never rescans what it has seen.
 pub fn decode_line(buf: &[u8], limit: usize) -> Result<Option<(String, usize)>, WireError> {
-    match buf.iter().position(|&c| c == b'\n') {
-        Some(i) => {
-            if i > limit {
-                return Err(WireError::LineTooLong(limit));
-            }
-            let raw: Vec<u8> = buf[..i].iter().copied().filter(|&c| c != b'\r' && c != 0).collect();
-            Ok(Some((String::from_utf8_lossy(&raw).into_owned(), i + 1)))
-        }
-        None if buf.len() > limit => Err(WireError::LineTooLong(limit)),
-        None => Ok(None),
-    }
+    LineReader::new(limit).next_line(buf)
 }
 
 /// Parses a text carrier's Bottle, which may continue over lines (trailing `\`, or unbalanced
-/// brackets): returns the joined text and bytes consumed, or `None` if incomplete.
+/// brackets): returns the joined text and bytes consumed, or `None` if incomplete. Stateless;
+/// see [`TextBottleReader`] for a growing buffer.
 pub fn decode_text_bottle(buf: &[u8], limit: usize) -> Result<Option<(String, usize)>, WireError> {
-    let mut text = String::new();
-    let mut used = 0;
-    loop {
-        let Some((line, n)) = decode_line(&buf[used..], limit)? else {
-            return Ok(None);
-        };
-        used += n;
-        if used > limit {
-            return Err(WireError::LineTooLong(limit));
+    TextBottleReader::new(limit).next_bottle(buf)
+}
+
+/// Finds text lines in a buffer that grows as bytes arrive, scanning each byte once: the
+/// reader remembers how far it looked for the newline. The line limit is enforced as bytes
+/// arrive, so a peer that never sends a newline is cut off at `limit` bytes, not at the
+/// port's `max_message`.
+///
+/// Between calls the caller may append to the buffer, and must not consume from it except
+/// the bytes a returned line reports.
+#[derive(Clone, Debug)]
+pub struct LineReader {
+    scanned: usize,
+    limit: usize,
+}
+
+impl LineReader {
+    /// A reader of lines of at most `limit` bytes (terminator excluded).
+    pub fn new(limit: usize) -> LineReader {
+        LineReader { scanned: 0, limit }
+    }
+
+    /// The next complete line at the start of `buf` and the bytes it took, newline included.
+    pub fn next_line(&mut self, buf: &[u8]) -> Result<Option<(String, usize)>, WireError> {
+        let from = self.scanned.min(buf.len());
+        match buf[from..].iter().position(|&c| c == b'\n') {
+            Some(off) => {
+                let i = from + off;
+                self.scanned = 0;
+                if i > self.limit {
+                    return Err(WireError::LineTooLong(self.limit));
+                }
+                let line = &buf[..i];
+                let text = if line.iter().any(|&c| c == b'\r' || c == 0) {
+                    let raw: Vec<u8> = line.iter().copied().filter(|&c| c != b'\r' && c != 0).collect();
+                    String::from_utf8_lossy(&raw).into_owned()
+                } else {
+                    String::from_utf8_lossy(line).into_owned()
+                };
+                Ok(Some((text, i + 1)))
+            }
+            None => {
+                self.scanned = buf.len();
+                if buf.len() > self.limit {
+                    return Err(WireError::LineTooLong(self.limit));
+                }
+                Ok(None)
+            }
         }
-        if let Some(stripped) = line.strip_suffix('\\') {
-            text.push_str(stripped);
-            continue;
+    }
+}
+
+/// Assembles a text Bottle that may continue over several lines (a trailing `\`, or brackets
+/// and quotes still open), keeping what it has joined and the bracket state between calls:
+/// each byte is scanned once however the Bottle arrives. The whole Bottle, all its lines,
+/// is bounded by `limit`.
+///
+/// The same contract as [`LineReader`]: between calls the buffer may grow but keeps its
+/// start until a Bottle is returned.
+#[derive(Clone, Debug)]
+pub struct TextBottleReader {
+    lines: LineReader,
+    text: String,
+    used: usize,
+    state: crate::bottle::TextBalance,
+    limit: usize,
+}
+
+impl TextBottleReader {
+    /// A reader of text Bottles of at most `limit` bytes.
+    pub fn new(limit: usize) -> TextBottleReader {
+        TextBottleReader {
+            lines: LineReader::new(limit),
+            text: String::new(),
+            used: 0,
+            state: Default::default(),
+            limit,
         }
-        text.push_str(&line);
-        if crate::Bottle::text_is_complete(&text) {
-            return Ok(Some((text, used)));
+    }
+
+    /// The next complete text Bottle at the start of `buf` and the bytes it took.
+    pub fn next_bottle(&mut self, buf: &[u8]) -> Result<Option<(String, usize)>, WireError> {
+        loop {
+            let rest = buf.get(self.used..).unwrap_or(&[]);
+            // What is left of the limit for this line, so that the Bottle as a whole is bounded.
+            self.lines.limit = self.limit.saturating_sub(self.used);
+            let Some((line, n)) = self.lines.next_line(rest).map_err(|_| WireError::LineTooLong(self.limit))? else {
+                return Ok(None);
+            };
+            self.used += n;
+            if let Some(stripped) = line.strip_suffix('\\') {
+                self.state.feed(stripped);
+                self.text.push_str(stripped);
+                continue;
+            }
+            self.state.feed(&line);
+            self.text.push_str(&line);
+            if self.state.is_complete() {
+                let used = std::mem::take(&mut self.used);
+                self.state = Default::default();
+                return Ok(Some((std::mem::take(&mut self.text), used)));
+            }
+            self.state.feed("\n");
+            self.text.push('\n');
         }
-        text.push('\n');
     }
 }
 

@@ -14,7 +14,7 @@ pub fn server() -> (NameServer, Network) {
 
 /// Opens a port or fails the test.
 pub fn open(net: &Network, name: &str, opts: PortOptions) -> Port {
-    Port::open_with_blocking(net, name, opts).unwrap()
+    Port::builder(name).network(net).options(opts).open_blocking().unwrap()
 }
 
 /// Waits for `f` to hold, failing the test after 10 s.

@@ -9,10 +9,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::name::NameServer;
-use crate::port::{InputPolicy, Network, OutputPolicy, Port, PortError, PortOptions};
-use crate::wire::Carrier;
-use crate::{Bottle, RpcClient, RpcServer, Value};
+use yarp_lite::name::NameServer;
+use yarp_lite::port::{InputPolicy, Network, OutputPolicy, Port, PortError, PortOptions};
+use yarp_lite::wire::Carrier;
+use yarp_lite::{Bottle, RpcClient, Value};
 
 /// What to measure.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -102,7 +102,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
 
 /// Runs one benchmark.
 pub fn run(p: &Params) -> Result<Report, PortError> {
-    let ns = crate::runtime::handle()
+    let ns = yarp_lite::runtime::handle()
         .block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None))
         .map_err(|e| PortError::Io { context: "bench name server".into(), source: e })?;
     let net = Network::with_name_server(ns.addr());
@@ -137,7 +137,7 @@ fn report(p: &Params, msg: &[u8], mut lat: Vec<f64>, total: Duration, dropped: u
 
 fn bench_rpc(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, PortError> {
     let name = format!("/bench{tag}/rpc");
-    let server = RpcServer::open_blocking(net, &name)?;
+    let server = Port::builder(&name).network(net).rpc_server_blocking()?;
     server.port().set_request_handler(|req, out| out.extend_from_slice(req));
     let mut client = RpcClient::connect(net, &name)?;
     client.set_reply_poll(p.read_poll);
@@ -159,7 +159,7 @@ fn bench_rpc(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, 
     let mut r = report(p, msg, lat, total, 0);
     // Baseline: the same request bytes (index + command + Bottle) bounced over raw TCP.
     let mut framed = Vec::new();
-    crate::wire::encode_message(&crate::wire::Command::Data { reply: true, envelope: None }, msg, &mut framed);
+    yarp_lite::wire::encode_message(&yarp_lite::wire::Command::Data { reply: true, envelope: None }, msg, &mut framed);
     r.baseline_p50_us = raw_pingpong(framed.len(), msg.len() + 8, p.count)?;
     r.baseline = "raw loopback TCP ping-pong of the same request and reply bytes";
     Ok(r)
@@ -221,7 +221,7 @@ fn raw_stream(frame: usize, count: usize, acks: bool) -> Result<f64, PortError> 
             if acks {
                 ackbuf.clear();
                 for _ in before..got / frame {
-                    ackbuf.extend_from_slice(&crate::wire::ACK);
+                    ackbuf.extend_from_slice(&yarp_lite::wire::ACK);
                 }
                 s.write_all(&ackbuf)?;
             }
@@ -267,8 +267,8 @@ fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Repor
         ..Default::default()
     };
     let ropts = PortOptions { input: InputPolicy::Lossless(depth), read_poll: p.read_poll, ..Default::default() };
-    let w = Port::open_with_blocking(net, &wname, wopts)?;
-    let r = Port::open_with_blocking(net, &rname, ropts)?;
+    let w = Port::builder(&wname).network(net).options(wopts).open_blocking()?;
+    let r = Port::builder(&rname).network(net).options(ropts).open_blocking()?;
     w.connect_to_blocking(&rname, p.carrier)?;
     let warm = p.count.min(1000);
     let total_msgs = warm + p.count;
@@ -297,14 +297,14 @@ fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Repor
         })
     };
     for _ in 0..total_msgs {
-        w.write_encoded(msg, None);
+        w.write_encoded(msg, None)?;
     }
     let (t_first, t_last, n) = reader.join().map_err(|_| PortError::Protocol("reader panicked".into()))??;
     let dropped = w.stats().output_dropped + r.stats().input_dropped + (total_msgs - n) as u64;
     // The rate is of what arrived after warm-up.
     let delivered = Params { count: n.saturating_sub(warm).max(1), ..p.clone() };
     let mut rep = report(&delivered, msg, Vec::new(), t_last - t_first, dropped);
-    let frame = crate::wire::INDEX_LEN + 8 + msg.len();
+    let frame = yarp_lite::wire::INDEX_LEN + 8 + msg.len();
     rep.baseline_msgs_per_s = raw_stream(frame, p.count, p.carrier.acks())?;
     rep.baseline =
         "raw loopback TCP bandwidth for the same framed bytes (plus one 8-byte ack per message if the carrier acks), no per-message work";
@@ -313,10 +313,10 @@ fn bench_stream(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Repor
 
 fn bench_pingpong(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Report, PortError> {
     let opts = || PortOptions { read_poll: p.read_poll, ..Default::default() };
-    let a_out = Port::open_with_blocking(net, &format!("/bench{tag}/a:o"), opts())?;
-    let a_in = Port::open_with_blocking(net, &format!("/bench{tag}/a:i"), opts())?;
-    let b_out = Port::open_with_blocking(net, &format!("/bench{tag}/b:o"), opts())?;
-    let b_in = Port::open_with_blocking(net, &format!("/bench{tag}/b:i"), opts())?;
+    let a_out = Port::builder(&format!("/bench{tag}/a:o")).network(net).options(opts()).open_blocking()?;
+    let a_in = Port::builder(&format!("/bench{tag}/a:i")).network(net).options(opts()).open_blocking()?;
+    let b_out = Port::builder(&format!("/bench{tag}/b:o")).network(net).options(opts()).open_blocking()?;
+    let b_in = Port::builder(&format!("/bench{tag}/b:i")).network(net).options(opts()).open_blocking()?;
     a_out.connect_to_blocking(b_in.name(), p.carrier)?;
     b_out.connect_to_blocking(a_in.name(), p.carrier)?;
     let stop = Arc::new(AtomicBool::new(false));
@@ -325,7 +325,9 @@ fn bench_pingpong(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Rep
         std::thread::spawn(move || {
             while !stop.load(Ordering::Relaxed) {
                 if let Ok(Some(m)) = b_in.read_blocking(Some(Duration::from_millis(100))) {
-                    b_out.write_encoded(m.data(), None);
+                    if b_out.write_encoded(m.data(), None).is_err() {
+                        return;
+                    }
                 }
             }
         })
@@ -339,7 +341,7 @@ fn bench_pingpong(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Rep
             t_meas = Instant::now();
         }
         let t = Instant::now();
-        a_out.write_encoded(msg, None);
+        a_out.write_encoded(msg, None)?;
         match a_in.read_blocking(Some(Duration::from_secs(5)))? {
             Some(_) => {}
             None => return Err(PortError::Timeout("ping-pong", Duration::from_secs(5))),
@@ -352,7 +354,7 @@ fn bench_pingpong(net: &Network, p: &Params, msg: &[u8], tag: u32) -> Result<Rep
     stop.store(true, Ordering::SeqCst);
     let _ = ponger.join();
     let mut r = report(p, msg, lat, total, 0);
-    let frame = crate::wire::INDEX_LEN + 8 + msg.len();
+    let frame = yarp_lite::wire::INDEX_LEN + 8 + msg.len();
     r.baseline_p50_us = raw_pingpong(frame, frame, p.count)?;
     r.baseline = "raw loopback TCP ping-pong of the same framed bytes";
     Ok(r)

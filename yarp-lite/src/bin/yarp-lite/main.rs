@@ -4,10 +4,12 @@ use std::io::BufRead;
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
+mod bench;
+
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Parser, Subcommand};
 use yarp_lite::name::{NameClient, NameServer, NameServerConfig};
-use yarp_lite::port::{self, InputPolicy, PortOptions};
+use yarp_lite::port::{self, InputPolicy};
 use yarp_lite::{Bottle, Carrier, Network, Port, RpcClient};
 
 /// yarp-lite: a YARP-compatible middleware.
@@ -214,11 +216,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Name { cmd } => name_cmd(cmd),
         Cmd::Read { port: name, source, envelope, count, carrier: car } => {
             let net = net()?;
-            let p = Port::open_with_blocking(
-                &net,
-                &name,
-                PortOptions { input: InputPolicy::Fifo(10_000), ..Default::default() },
-            )?;
+            let p = Port::builder(&name).network(&net).input(InputPolicy::Fifo(10_000)).open_blocking()?;
             if let Some(src) = source {
                 let msg = rt.block_on(port::connect(&net, &src, &name, Some(carrier(&car)?)))?;
                 eprintln!("yarp-lite: {msg}");
@@ -247,7 +245,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Write { port: name, destinations, carrier: car } => {
             let net = net()?;
             let car = carrier(&car)?;
-            let p = Port::open_with_blocking(&net, &name, PortOptions::default())?;
+            let p = Port::builder(&name).network(&net).open_blocking()?;
             for d in &destinations {
                 p.connect_to_blocking(d, car).with_context(|| format!("cannot connect {name} to {d}"))?;
             }
@@ -261,7 +259,7 @@ fn run(cli: Cli) -> Result<()> {
                     continue;
                 }
                 match Bottle::from_text(&pending) {
-                    Ok(b) => p.write(&b),
+                    Ok(b) => p.write(&b)?,
                     Err(e) => eprintln!("yarp-lite: not sent: {e}"),
                 }
                 pending.clear();
@@ -316,17 +314,17 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Bench { mode, size, blob, carrier: car, count, read_poll_us, json } => {
             let mode = match mode.as_str() {
-                "rpc" => yarp_lite::bench::Mode::Rpc,
-                "stream" => yarp_lite::bench::Mode::Stream,
-                "pingpong" => yarp_lite::bench::Mode::PingPong,
+                "rpc" => bench::Mode::Rpc,
+                "stream" => bench::Mode::Stream,
+                "pingpong" => bench::Mode::PingPong,
                 m => bail!("unknown bench mode {m:?}: use rpc, stream or pingpong"),
             };
             let default_count = match (mode, blob && size >= 1 << 16) {
                 (_, true) => 2000,
-                (yarp_lite::bench::Mode::Stream, false) => 200_000,
+                (bench::Mode::Stream, false) => 200_000,
                 _ => 20_000,
             };
-            let p = yarp_lite::bench::Params {
+            let p = bench::Params {
                 mode,
                 size,
                 blob,
@@ -334,7 +332,7 @@ fn run(cli: Cli) -> Result<()> {
                 count: count.unwrap_or(default_count),
                 read_poll: Duration::from_micros(read_poll_us),
             };
-            let r = yarp_lite::bench::run(&p)?;
+            let r = bench::run(&p)?;
             if json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
