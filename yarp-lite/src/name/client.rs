@@ -24,8 +24,24 @@ impl Contact {
     /// Socket address of the port.
     pub fn addr(&self) -> Result<SocketAddr, NameError> {
         use std::net::ToSocketAddrs;
+        if let Ok(ip) = self.host.parse::<std::net::IpAddr>() {
+            return Ok(SocketAddr::new(ip, self.port));
+        }
         (self.host.as_str(), self.port)
             .to_socket_addrs()
+            .ok()
+            .and_then(|mut a| a.next())
+            .ok_or_else(|| NameError::BadReply(format!("unresolvable host {}", self.host)))
+    }
+
+    /// [`Contact::addr`] for async code: a host name is resolved by tokio's resolver (on
+    /// the blocking pool), never on an async worker; an IP address needs no lookup.
+    pub async fn resolve(&self) -> Result<SocketAddr, NameError> {
+        if let Ok(ip) = self.host.parse::<std::net::IpAddr>() {
+            return Ok(SocketAddr::new(ip, self.port));
+        }
+        tokio::net::lookup_host((self.host.as_str(), self.port))
+            .await
             .ok()
             .and_then(|mut a| a.next())
             .ok_or_else(|| NameError::BadReply(format!("unresolvable host {}", self.host)))

@@ -42,6 +42,8 @@ struct Inner {
     shutdown: tokio::sync::Notify,
     /// Refuse names owned by live ports (YARP would silently steal them).
     exclusive: bool,
+    /// Itself, for commands that run off the async threads.
+    me: std::sync::Weak<Inner>,
 }
 
 impl NameServer {
@@ -60,7 +62,7 @@ impl NameServer {
                     }
                 },
             );
-        let inner = Arc::new(Inner {
+        let inner = Arc::new_cyclic(|me| Inner {
             state: Mutex::new(State { entries: Vec::new(), next_mcast: 3, next_tmp: 1 }),
             host: host.clone(),
             port: local.port(),
@@ -68,6 +70,7 @@ impl NameServer {
             inputs: Mutex::new(Vec::new()),
             shutdown: tokio::sync::Notify::new(),
             exclusive: true,
+            me: me.clone(),
         });
         {
             let mut st = inner.state.lock().unwrap();
@@ -392,18 +395,23 @@ impl Handler for Inner {
             return Delivery::Replied;
         };
         let line = b.iter().map(|v| v.as_word().unwrap_or_else(|| v.to_text())).collect::<Vec<_>>().join(" ");
-        // Old-style answers are raw text even on binary connections (as yarpserver does);
-        // `bot` commands get proper Bottles.
-        match self.execute(&line, Some(conn.info.peer)) {
-            Answer::Text(t) => {
-                answer.extend_from_slice(t.as_bytes());
-                Delivery::RepliedRaw
-            }
-            Answer::Bottle(b) => {
-                b.encode_into(answer);
-                Delivery::Replied
-            }
-        }
+        let Some(me) = self.me.upgrade() else {
+            return Delivery::Done;
+        };
+        let peer = conn.info.peer;
+        // Commands may probe liveness (a registration that takes over a name, `gc`): they
+        // run on the blocking pool, never on an async worker. Old-style answers are raw text
+        // even on binary connections (as yarpserver does); `bot` commands get Bottles.
+        let (tx, rx) = tokio::sync::oneshot::channel();
+        crate::runtime::handle().spawn_blocking(move || {
+            let answer = match me.execute(&line, Some(peer)) {
+                Answer::Text(t) => (t.into_bytes(), true),
+                Answer::Bottle(b) => (b.encode(), false),
+            };
+            let _ = tx.send(answer);
+        });
+        let _ = answer;
+        Delivery::LaterAny(rx)
     }
     fn on_admin(self: Arc<Self>, cmd: Bottle) -> BoxFuture<Bottle> {
         Box::pin(async move {

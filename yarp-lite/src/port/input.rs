@@ -46,11 +46,11 @@ pub(crate) enum Delivery {
     Done,
     /// Taken; the answer (encoded Bottle bytes) has been appended to the reply buffer.
     Replied,
-    /// Taken; the answer (raw bytes, e.g. the name server's old-style text) has been appended
-    /// to the reply buffer and goes on the wire as it is.
-    RepliedRaw,
     /// Taken; the answer (encoded Bottle bytes) will come from the application.
     Later(oneshot::Receiver<Vec<u8>>),
+    /// Taken; the answer will come from a blocking task: its bytes, and whether they go on
+    /// the wire raw (true) or are an encoded Bottle (false).
+    LaterAny(oneshot::Receiver<(Vec<u8>, bool)>),
     /// The input queue is full and the policy says wait: retry after `space` is notified.
     Full(Arc<Notify>),
 }
@@ -290,7 +290,6 @@ pub(crate) async fn deliver<H: Handler>(
         match h.on_data(conn, reply, envelope, &mut data, answer) {
             Delivery::Done => return Ok(Answer::Nothing),
             Delivery::Replied => return Ok(Answer::Bottle),
-            Delivery::RepliedRaw => return Ok(Answer::Raw),
             Delivery::Later(rx) => {
                 flush_opt(&mut s, out).await?;
                 // The reply comes from the application, unless the connection or its port
@@ -308,6 +307,24 @@ pub(crate) async fn deliver<H: Handler>(
                     Err(_) => Bottle::new().encode_into(answer),
                 }
                 return Ok(Answer::Bottle);
+            }
+            Delivery::LaterAny(rx) => {
+                flush_opt(&mut s, out).await?;
+                let got = tokio::select! {
+                    r = rx => r,
+                    _ = conn.wait_closed() => return Ok(Answer::Closed),
+                };
+                return Ok(match got {
+                    Ok((b, raw)) => {
+                        answer.extend_from_slice(&b);
+                        if raw {
+                            Answer::Raw
+                        } else {
+                            Answer::Bottle
+                        }
+                    }
+                    Err(_) => Answer::Closed,
+                });
             }
             Delivery::Full(space) => {
                 flush_opt(&mut s, out).await?;

@@ -1171,7 +1171,7 @@ fn admin_result(reply: Bottle) -> Result<String, PortError> {
 /// and returns its answer.
 pub async fn admin_request(net: &Network, port: &str, cmd: &Bottle) -> Result<Bottle, PortError> {
     let contact = net.lookup(port).await?.ok_or_else(|| PortError::NoSuchPort(port.to_string()))?;
-    let addr = contact.addr()?;
+    let addr = contact.resolve().await?;
     let text = cmd.to_text();
     let fut = async move {
         use tokio::io::{AsyncReadExt, AsyncWriteExt};

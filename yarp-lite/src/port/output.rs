@@ -515,7 +515,7 @@ impl Output {
 }
 
 async fn handshake(sender: &str, contact: &Contact, carrier: Carrier, shm_ring: usize) -> Result<Link, PortError> {
-    let addr = contact.addr()?;
+    let addr = contact.resolve().await?;
     let ring = if carrier == Carrier::Shm {
         if !super::shm::is_local(addr.ip()) {
             return Err(PortError::Shm(format!("{} is on another host ({})", contact.name, addr.ip())));
@@ -578,7 +578,7 @@ async fn handshake(sender: &str, contact: &Contact, carrier: Carrier, shm_ring: 
             read_line(&mut s).await.map_err(io)?;
         }
         Carrier::Udp => {
-            let link = tokio::time::timeout(Duration::from_secs(3), UdpLink::open(s, contact))
+            let link = tokio::time::timeout(Duration::from_secs(3), UdpLink::open(s))
                 .await
                 .map_err(|_| PortError::Timeout("udp handshake", Duration::from_secs(3)))?
                 .map_err(io)?;

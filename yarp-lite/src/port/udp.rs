@@ -101,14 +101,14 @@ pub(crate) struct UdpLink {
 impl UdpLink {
     /// Finishes the handshake on `tcp` (its answer is the receiver's UDP port) and opens the
     /// datagram socket.
-    pub(crate) async fn open(mut tcp: TcpStream, contact: &Contact) -> std::io::Result<UdpLink> {
+    pub(crate) async fn open(mut tcp: TcpStream) -> std::io::Result<UdpLink> {
         let mut r = [0u8; 8];
         tcp.read_exact(&mut r).await?;
         let port = wire::parse_ya_number(&r).filter(|p| (1..=65535).contains(p)).ok_or_else(|| {
             std::io::Error::new(std::io::ErrorKind::InvalidData, format!("bad udp handshake reply {r:02x?}"))
         })?;
-        let addr =
-            contact.addr().map_err(|e| std::io::Error::new(std::io::ErrorKind::AddrNotAvailable, e.to_string()))?;
+        // The host the handshake reached: no second name lookup.
+        let addr = tcp.peer_addr()?;
         let sock = UdpSocket::bind(if addr.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).await?;
         sock.connect((addr.ip(), port as u16)).await?;
         Ok(UdpLink { sock })
@@ -133,7 +133,7 @@ impl UdpLink {
 
 /// Tells the receiving port to drop the input from `sender` (`~sender` + `q` over `text`).
 pub(crate) async fn disconnect(contact: &Contact, sender: &str) {
-    let Ok(addr) = contact.addr() else { return };
+    let Ok(addr) = contact.resolve().await else { return };
     let fut = async {
         let mut s = TcpStream::connect(addr).await?;
         s.write_all(format!("CONNECT admin\r\n~{sender}\r\nq\r\n").as_bytes()).await?;
