@@ -1,0 +1,315 @@
+//! Hostile peers and careless users: text that once panicked the parser, lines that never
+//! end, RPC servers dropped with requests unread, a name server that stops answering.
+//! Each test here failed on the code before it was written.
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use proptest::prelude::*;
+use yarp_lite::{wire, Bottle, Carrier, Network, Port, PortError, PortOptions, RpcClient};
+
+mod common;
+use common::net::{open, server, wait_until};
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 3000, .. ProptestConfig::default() })]
+
+    /// Any string, brackets and multi-byte characters included: a Bottle or a typed error.
+    #[test]
+    fn text_parser_takes_any_string(s in "[\\[\\](){}\"\\\\ a-z0-9.eE+\\-xé€😀\\n\\t,]{0,40}") {
+        if let Ok(b) = Bottle::from_text(&s) {
+            // What it printed parses again.
+            let _ = Bottle::from_text(&b.to_text());
+        }
+    }
+
+    /// Any Unicode at all.
+    #[test]
+    fn text_parser_takes_any_unicode(s in "\\PC{0,60}") {
+        let _ = Bottle::from_text(&s);
+    }
+
+    /// Any bytes, as the line readers hand them over (lossy UTF-8).
+    #[test]
+    fn text_readers_take_any_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..200)) {
+        let _ = Bottle::from_text(&String::from_utf8_lossy(&bytes));
+        let mut r = wire::TextBottleReader::new(64);
+        for n in 0..=bytes.len() {
+            match r.next_bottle(&bytes[..n]) {
+                Ok(Some((t, used))) => {
+                    prop_assert!(used <= n);
+                    // Lossy decoding turns a bad byte into a 3-byte U+FFFD.
+                    prop_assert!(t.len() <= 3 * used);
+                    let _ = Bottle::from_text(&t);
+                    break;
+                }
+                Ok(None) => {}
+                Err(_) => break,
+            }
+        }
+    }
+
+    /// Fed byte by byte, the incremental reader finds what the one-shot decoder finds.
+    #[test]
+    fn incremental_text_reader_agrees_with_one_shot(lines in proptest::collection::vec("[()a-z \"\\\\]{0,12}", 1..6)) {
+        let mut bytes = Vec::new();
+        for l in &lines {
+            bytes.extend_from_slice(l.as_bytes());
+            bytes.extend_from_slice(b"\r\n");
+        }
+        let whole = wire::decode_text_bottle(&bytes, 1 << 16);
+        let mut r = wire::TextBottleReader::new(1 << 16);
+        let mut got = Ok(None);
+        for n in 0..=bytes.len() {
+            got = r.next_bottle(&bytes[..n]);
+            if !matches!(got, Ok(None)) {
+                break;
+            }
+        }
+        prop_assert_eq!(got, whole);
+    }
+}
+
+/// The shortest time of a few runs of `f`, in seconds.
+fn best_of(runs: usize, f: impl Fn()) -> f64 {
+    (0..runs)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn text_parsing_time_grows_linearly_with_the_input() {
+    // Inputs that a quadratic parser chokes on: one huge number-like token (strtod used to
+    // try every shorter prefix), deep-ish lists, a long quoted string, many tokens.
+    let cases: [(&str, fn(usize) -> String); 5] = [
+        ("one long float token", |n| format!("1.{}e", "5".repeat(n))),
+        // Digits then many exponents: every shorter prefix fails only after the digits.
+        ("a float token whose valid prefix is short", |n| format!("{}{}", "5".repeat(n / 2), "e5".repeat(n / 4))),
+        ("a long string", |n| format!("\"{}\"", "ab".repeat(n / 2))),
+        ("many numbers", |n| "1.5 ".repeat(n / 4)),
+        ("nested lists", |n| "(1 (2 (3 (4 x)))) ".repeat(n / 18)),
+    ];
+    for (what, make) in cases {
+        let small = make(50_000);
+        let large = make(400_000);
+        let t_small = best_of(3, || {
+            let _ = Bottle::from_text(&small);
+        });
+        let t_large = best_of(3, || {
+            let _ = Bottle::from_text(&large);
+        });
+        // 8x the input: about 8x the time when linear, 64x when quadratic.
+        let ratio = t_large / t_small;
+        assert!(ratio < 16.0, "{what}: 8x the input took {ratio:.1}x the time ({t_small:.4} s -> {t_large:.4} s)");
+    }
+}
+
+#[test]
+fn a_name_server_survives_text_that_used_to_panic_it() {
+    let (ns, net) = server();
+    for hostile in ["query [é", "query (a)é", "query {1}é", "[\u{10FFFF}", "query \"é\" [é"] {
+        let mut s = TcpStream::connect(ns.addr()).unwrap();
+        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        s.write_all(format!("CONNACK /hostile\r\nd\r\n{hostile}\r\n").as_bytes()).unwrap();
+        let mut got = Vec::new();
+        let mut chunk = [0u8; 1024];
+        // A welcome and an answer (or a clean close): never a connection left hanging.
+        let t0 = Instant::now();
+        while !String::from_utf8_lossy(&got).contains("<ACK>") && t0.elapsed() < Duration::from_secs(5) {
+            match s.read(&mut chunk) {
+                Ok(0) | Err(_) => break,
+                Ok(n) => got.extend_from_slice(&chunk[..n]),
+            }
+        }
+        let got = String::from_utf8_lossy(&got);
+        assert!(got.starts_with("Welcome /hostile") && got.contains("<ACK>"), "{hostile:?}: no answer, got {got:?}");
+    }
+    // Still serving.
+    let _p = open(&net, "/hostile/after", PortOptions::default());
+    assert!(net.client().unwrap().query("/hostile/after").unwrap().is_some());
+}
+
+#[test]
+fn a_text_line_that_never_ends_is_cut_off_at_the_text_limit() {
+    let (_ns, net) = server();
+    let p = Port::builder("/hostile/lines").network(&net).max_text(4096).open_blocking().unwrap();
+    let addr = p.contact().addr().unwrap();
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    s.write_all(b"CONNACK /hostile/w\r\n").unwrap();
+    let mut welcome = [0u8; 20];
+    s.read_exact(&mut welcome[..19]).unwrap();
+    wait_until("the input", || p.stats().inputs == 1);
+    s.write_all(b"d\r\n").unwrap();
+    // Far more than the limit, with no newline: the port must hang up, not keep it all.
+    let junk = vec![b'a'; 1024];
+    let mut sent = 0;
+    let t0 = Instant::now();
+    while sent < 4 << 20 && t0.elapsed() < Duration::from_secs(10) {
+        match s.write(&junk) {
+            Ok(n) => sent += n,
+            Err(_) => break,
+        }
+    }
+    assert!(sent < 4 << 20, "the port kept reading a line of {sent} bytes");
+    wait_until("the input to go", || p.stats().inputs == 0);
+    // The port goes on working.
+    let w = open(&net, "/hostile/w2", PortOptions::default());
+    w.connect_to_blocking("/hostile/lines", Carrier::Text).unwrap();
+    w.write(&Bottle::from_text("still here").unwrap()).unwrap();
+    let m = p.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("a message");
+    assert_eq!(m.bottle().unwrap().to_text(), "still here");
+}
+
+fn open_fds() -> usize {
+    std::fs::read_dir("/proc/self/fd").map(|d| d.count()).unwrap_or(0)
+}
+
+fn alive_tasks() -> usize {
+    yarp_lite::runtime::handle().metrics().num_alive_tasks()
+}
+
+#[test]
+fn an_rpc_server_dropped_with_a_request_unread_frees_everything_and_its_client_hears_at_once() {
+    let (_ns, net) = server();
+    // Warm-up: the runtime's and name server's own sockets and tasks.
+    {
+        let s = Port::builder("/hostile/rpc_warm").network(&net).rpc_server_blocking().unwrap();
+        let mut c = RpcClient::connect(&net, "/hostile/rpc_warm").unwrap();
+        s.serve(|b| b.clone());
+        c.call(&Bottle::new().with(1)).unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let (fds0, tasks0) = (open_fds(), alive_tasks());
+    for round in 0..30 {
+        let name = format!("/hostile/rpc{round}");
+        let server = Port::builder(&name).network(&net).rpc_server_blocking().unwrap();
+        let mut client = RpcClient::connect(&net, &name).unwrap();
+        client.set_timeout(Duration::from_secs(3));
+        let call = std::thread::spawn(move || {
+            let t = Instant::now();
+            let r = client.call(&Bottle::from_text("are you there").unwrap());
+            (r, t.elapsed())
+        });
+        wait_until("the request to queue", || server.port().stats().received == 1);
+        drop(server); // never read
+        let (r, took) = call.join().unwrap();
+        assert!(matches!(r, Err(PortError::NoReply(_))), "round {round}: {r:?}");
+        assert!(took < Duration::from_secs(1), "round {round}: the client waited {took:?} for a closed server");
+    }
+    // Every connection task ended and every socket closed.
+    wait_until("tasks and sockets back to where they were", || alive_tasks() <= tasks0 && open_fds() <= fds0 + 2);
+}
+
+#[test]
+fn closing_a_port_unregisters_it_and_reports_a_name_server_that_does_not_answer() {
+    let (_ns, net) = server();
+    let p = open(&net, "/hostile/close", PortOptions::default());
+    yarp_lite::runtime::handle().block_on(async { p.close().await }).unwrap();
+    assert!(p.is_closed());
+    assert!(net.client().unwrap().query("/hostile/close").unwrap().is_none());
+    assert!(matches!(p.write(&Bottle::new().with(1)), Err(PortError::Closed)));
+    assert!(matches!(p.read_blocking(Some(Duration::from_millis(10))), Err(PortError::Closed)));
+    // A second close does nothing.
+    p.close_blocking().unwrap();
+
+    let proxy = NameProxy::start(_ns.addr());
+    let net2 = Network::with_name_server(proxy.addr);
+    let q = open(&net2, "/hostile/close2", PortOptions::default());
+    proxy.stall(true);
+    let t = Instant::now();
+    let r = q.close_blocking();
+    assert!(matches!(r, Err(PortError::Name(_))), "{r:?}");
+    assert!(q.is_closed(), "closed even though the name server was not told");
+    assert!(t.elapsed() < Duration::from_secs(4), "bounded by the name client's timeout");
+}
+
+/// A name server in front of the real one that can be made to stop answering: it accepts
+/// connections and then neither reads nor answers, as a hung or overloaded server does.
+struct NameProxy {
+    addr: SocketAddr,
+    stalled: Arc<AtomicBool>,
+    stop: Arc<AtomicBool>,
+}
+
+impl NameProxy {
+    fn start(real: SocketAddr) -> NameProxy {
+        let l = TcpListener::bind("127.0.0.1:0").unwrap();
+        l.set_nonblocking(true).unwrap();
+        let addr = l.local_addr().unwrap();
+        let stalled = Arc::new(AtomicBool::new(false));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (st, sp) = (stalled.clone(), stop.clone());
+        std::thread::spawn(move || {
+            let held: Mutex<Vec<TcpStream>> = Mutex::new(Vec::new());
+            while !sp.load(Ordering::Relaxed) {
+                let Ok((c, _)) = l.accept() else {
+                    std::thread::sleep(Duration::from_millis(2));
+                    continue;
+                };
+                c.set_nonblocking(false).unwrap();
+                if st.load(Ordering::Relaxed) {
+                    held.lock().unwrap().push(c);
+                    continue;
+                }
+                let Ok(up) = TcpStream::connect(real) else { continue };
+                let (mut a, mut b) = (c.try_clone().unwrap(), up.try_clone().unwrap());
+                std::thread::spawn(move || {
+                    let _ = std::io::copy(&mut a, &mut b);
+                    let _ = b.shutdown(std::net::Shutdown::Write);
+                });
+                let (mut a, mut b) = (up, c);
+                std::thread::spawn(move || {
+                    let _ = std::io::copy(&mut a, &mut b);
+                    let _ = b.shutdown(std::net::Shutdown::Write);
+                });
+            }
+        });
+        NameProxy { addr, stalled, stop }
+    }
+
+    fn stall(&self, on: bool) {
+        self.stalled.store(on, Ordering::Relaxed);
+    }
+}
+
+impl Drop for NameProxy {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+}
+
+#[test]
+fn a_name_server_that_stops_answering_does_not_stall_other_ports_traffic() {
+    let (ns, _) = server();
+    let proxy = NameProxy::start(ns.addr());
+    let net = Network::with_name_server(proxy.addr);
+    let w = open(&net, "/hostile/stall/w", PortOptions::default());
+    let r = open(&net, "/hostile/stall/r", PortOptions::default());
+    w.connect_to_blocking("/hostile/stall/r", Carrier::Tcp).unwrap();
+    let doomed: Vec<Port> =
+        (0..8).map(|i| open(&net, &format!("/hostile/stall/d{i}"), PortOptions::default())).collect();
+    proxy.stall(true);
+    // Ports dropped on the runtime's own threads: each would hold a worker for the name
+    // client's 2 s timeout if its drop waited for the name server.
+    for p in doomed {
+        yarp_lite::runtime::handle().spawn(async move { drop(p) });
+    }
+    // Meanwhile traffic between the live ports flows as usual.
+    for k in 0..40 {
+        w.write(&Bottle::new().with(k)).unwrap();
+        let t = Instant::now();
+        let m = r.read_blocking(Some(Duration::from_secs(1))).unwrap();
+        let m = m.unwrap_or_else(|| panic!("message {k} stalled for {:?}", t.elapsed()));
+        assert_eq!(m.bottle().unwrap().get(0).and_then(|v| v.as_i32()), Some(k));
+        assert!(t.elapsed() < Duration::from_millis(500), "message {k} took {:?}", t.elapsed());
+        std::thread::sleep(Duration::from_millis(25));
+    }
+}
