@@ -7,11 +7,15 @@ use devices::{ControlMode, DeviceConfig, DeviceError, Registry};
 use sim_device::gravity_comp::GravityCompensation;
 use sim_device::{JointConfig, SimConfig, SimError, SimRobot};
 
+#[path = "../../tests/support/skip.rs"]
+mod skip;
+use skip::skip;
+
 fn have_model() -> bool {
     if wbi::icub::find_model(None, "iCubGazeboV2_5").map(|p| p.is_file()).unwrap_or(false) {
         true
     } else {
-        eprintln!("SKIP: iCub model not found (pip install icub-models)");
+        skip("iCub model not found (pip install icub-models)");
         false
     }
 }

@@ -12,6 +12,10 @@ use wbi::dynamics::{self, Data, State};
 use wbi::spatial::Se3;
 use wbi::{Model, ModelOptions};
 
+#[path = "../../tests/support/skip.rs"]
+mod skip;
+use skip::skip;
+
 const ICUB_JOINTS: [&str; 23] = wbi::icub::THESIS_JOINTS;
 
 /// A small hand-checkable model: tilted axis, prismatic and continuous joints, merged fixed links.
@@ -182,7 +186,7 @@ fn compare(urdf: &str, joints: &[&str], frames: &[&str], n_states: usize) {
 #[test]
 fn small_model_matches_pinocchio() {
     if let Err(why) = python_ok() {
-        eprintln!("SKIP: {why}");
+        skip(&why);
         return;
     }
     let path = std::env::temp_dir().join(format!("wbi-small-{}.urdf", std::process::id()));
@@ -194,13 +198,13 @@ fn small_model_matches_pinocchio() {
 #[test]
 fn icub_matches_pinocchio_on_random_states() {
     if let Err(why) = python_ok() {
-        eprintln!("SKIP: {why}");
+        skip(&why);
         return;
     }
     let urdf = match icub_urdf() {
         Ok(p) => p,
         Err(why) => {
-            eprintln!("SKIP: {why}");
+            skip(&why);
             return;
         }
     };

@@ -13,6 +13,10 @@ use wbi::sensors::MeasureDirection;
 use wbi::spatial::{axis_angle, Force, Se3};
 use wbi::{Model, ModelOptions};
 
+#[path = "../../tests/support/skip.rs"]
+mod skip;
+use skip::skip;
+
 struct Lcg(u64);
 impl Lcg {
     fn next(&mut self) -> f64 {
@@ -26,7 +30,7 @@ impl Lcg {
 
 fn icub(base: Option<&str>) -> Option<(Model, urdf_rs::Robot)> {
     let Ok(path) = wbi::icub::find_model(None, "iCubGazeboV2_5") else {
-        eprintln!("SKIP: iCub model not found (pip install icub-models)");
+        skip("iCub model not found (pip install icub-models)");
         return None;
     };
     let m = Model::from_urdf_file(

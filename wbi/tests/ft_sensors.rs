@@ -4,10 +4,14 @@
 use wbi::sensors::MeasureDirection;
 use wbi::{Model, ModelOptions};
 
+#[path = "../../tests/support/skip.rs"]
+mod skip;
+use skip::skip;
+
 #[test]
 fn icub_has_its_six_ft_sensors_with_frames_and_sides() {
     let Ok(path) = wbi::icub::find_model(None, "iCubGazeboV2_5") else {
-        eprintln!("SKIP: iCub model not found (pip install icub-models)");
+        skip("iCub model not found (pip install icub-models)");
         return;
     };
     let m =

@@ -8,6 +8,10 @@ use wbi::dynamics::{self, Data, DynamicsError, State};
 use wbi::spatial::{axis_angle, Se3};
 use wbi::{Model, ModelError, ModelOptions};
 
+#[path = "../../tests/support/skip.rs"]
+mod skip;
+use skip::skip;
+
 const SMALL: &str = include_str!("data/small.urdf");
 
 struct Lcg(u64);
@@ -23,16 +27,11 @@ fn models() -> Vec<Model> {
         Model::from_urdf_str(SMALL, &ModelOptions::default()).unwrap(),
         Model::from_urdf_str(SMALL, &ModelOptions { fixed_base: true, ..Default::default() }).unwrap(),
     ];
-    if let Ok(out) = std::process::Command::new("python3")
-        .args(["-c", "import icub_models; print(icub_models.get_model_file('iCubGazeboV2_5'))"])
-        .output()
-    {
-        if out.status.success() {
-            let path = String::from_utf8_lossy(&out.stdout).trim().to_string();
-            v.push(Model::from_urdf_file(&path, &ModelOptions { joints: Some(&ICUB), ..Default::default() }).unwrap());
-        } else {
-            eprintln!("note: icub-models not installed; checking the small model only");
+    match wbi::icub::find_model(None, "iCubGazeboV2_5") {
+        Ok(path) => {
+            v.push(Model::from_urdf_file(&path, &ModelOptions { joints: Some(&ICUB), ..Default::default() }).unwrap())
         }
+        Err(_) => skip("icub-models not installed: the iCub part of this check (the small model is checked)"),
     }
     v
 }
@@ -271,8 +270,9 @@ fn bad_input_gives_typed_errors() {
 fn a_base_at_another_link_describes_the_same_robot() {
     let mut cases: Vec<(String, Vec<&str>, &str)> =
         vec![(SMALL.to_string(), vec!["j1", "j2", "j3"], "sole"), (SMALL.to_string(), vec!["j1", "j2", "j3"], "l2")];
-    if let Ok(p) = wbi::icub::find_model(None, "iCubGazeboV2_5") {
-        cases.push((std::fs::read_to_string(p).unwrap(), ICUB.to_vec(), "l_sole"));
+    match wbi::icub::find_model(None, "iCubGazeboV2_5") {
+        Ok(p) => cases.push((std::fs::read_to_string(p).unwrap(), ICUB.to_vec(), "l_sole")),
+        Err(_) => skip("icub-models not installed: the iCub case of this check"),
     }
     for (urdf, joints, new_base) in cases {
         let a = Model::from_urdf_str(&urdf, &ModelOptions { joints: Some(&joints), ..Default::default() }).unwrap();

@@ -11,6 +11,10 @@ use std::time::{Duration, Instant};
 use yarp_lite::name::NameServer;
 use yarp_lite::{Bottle, Carrier, Network, Port, RpcClient};
 
+#[path = "../../tests/support/skip.rs"]
+mod skip;
+use skip::skip;
+
 fn yarp_bin() -> Option<PathBuf> {
     let cands = [std::env::var_os("YARP_BIN").map(PathBuf::from), Some(PathBuf::from("/opt/yarp-3.5/bin"))];
     for c in cands.into_iter().flatten() {
@@ -28,7 +32,7 @@ macro_rules! need_yarp {
         match yarp_bin() {
             Some(b) => b,
             None => {
-                eprintln!("SKIP: no real YARP found (set YARP_BIN or run .ci/build-real-yarp.sh)");
+                skip("no real YARP found (set YARP_BIN or run .ci/build-real-yarp.sh)");
                 return;
             }
         }
@@ -209,13 +213,13 @@ fn our_ports_on_a_real_yarpserver_in_a_namespace() {
     let bin = need_yarp!();
     let ip_ok = Command::new("ip").arg("netns").arg("list").status().map(|s| s.success()).unwrap_or(false);
     if !ip_ok {
-        eprintln!("SKIP: `ip netns` unavailable (needs root and iproute2); the real yarpserver uses multicast");
+        skip("`ip netns` unavailable (needs root and iproute2); the real yarpserver uses multicast");
         return;
     }
     let ns = format!("ylt{}", std::process::id());
     let sh = |c: &str| Command::new("sh").arg("-c").arg(c).status().map(|s| s.success()).unwrap_or(false);
     if !sh(&format!("ip netns add {ns} && ip netns exec {ns} ip link set lo up && ip netns exec {ns} ip route add 224.0.0.0/4 dev lo")) {
-        eprintln!("SKIP: cannot create a network namespace here");
+        skip("cannot create a network namespace here");
         let _ = sh(&format!("ip netns del {ns}"));
         return;
     }
