@@ -88,7 +88,8 @@ fn best_of(runs: usize, f: impl Fn()) -> f64 {
 fn text_parsing_time_grows_linearly_with_the_input() {
     // Inputs that a quadratic parser chokes on: one huge number-like token (strtod used to
     // try every shorter prefix), deep-ish lists, a long quoted string, many tokens.
-    let cases: [(&str, fn(usize) -> String); 5] = [
+    type Make = fn(usize) -> String;
+    let cases: [(&str, Make); 5] = [
         ("one long float token", |n| format!("1.{}e", "5".repeat(n))),
         // Digits then many exponents: every shorter prefix fails only after the digits.
         ("a float token whose valid prefix is short", |n| format!("{}{}", "5".repeat(n / 2), "e5".repeat(n / 4))),
