@@ -263,7 +263,9 @@ fn parse_depth(line: &str, depth: usize) -> Result<Bottle, TextError> {
 /// Classifies one token as YARP's `smartAdd` does.
 fn smart_value(s: &str, depth: usize) -> Result<Value, TextError> {
     let b = s.as_bytes();
-    let ch = b[0];
+    let Some(&ch) = b.first() else {
+        return Ok(Value::String(String::new()));
+    };
     let mut number_like = true;
     let mut preamble = true;
     let mut hex_active = false;
@@ -411,9 +413,11 @@ fn strtoll(s: &str) -> i64 {
         let Some(d) = (c as char).to_digit(base) else {
             break;
         };
-        acc = acc * base as i128 + d as i128;
-        if acc > i64::MAX as i128 + 1 {
-            overflow = true;
+        // Past i64's range the value is decided (it saturates): stop accumulating, or a long
+        // run of digits overflows even an i128 (found by the fuzzer).
+        if !overflow {
+            acc = acc * base as i128 + d as i128;
+            overflow = acc > i64::MAX as i128 + 1;
         }
         i += 1;
     }
@@ -538,6 +542,9 @@ mod tests {
         assert_eq!(strtoll("-0x10"), -16);
         assert_eq!(strtoll("010"), 8);
         assert_eq!(strtoll("99999999999999999999"), i64::MAX);
+        assert_eq!(strtoll(&"9".repeat(200)), i64::MAX);
+        assert_eq!(strtoll(&format!("-{}", "7".repeat(200))), i64::MIN);
+        assert_eq!(strtoll(&format!("0x{}", "f".repeat(100))), i64::MAX);
     }
 
     #[test]
