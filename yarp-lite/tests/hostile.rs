@@ -98,17 +98,19 @@ fn text_parsing_time_grows_linearly_with_the_input() {
         ("nested lists", |n| "(1 (2 (3 (4 x)))) ".repeat(n / 18)),
     ];
     for (what, make) in cases {
-        let small = make(50_000);
-        let large = make(400_000);
-        let t_small = best_of(3, || {
+        let small = make(100_000);
+        let large = make(800_000);
+        let t_small = best_of(5, || {
             let _ = Bottle::from_text(&small);
         });
-        let t_large = best_of(3, || {
+        let t_large = best_of(5, || {
             let _ = Bottle::from_text(&large);
         });
-        // 8x the input: about 8x the time when linear, 64x when quadratic.
+        // 8x the input: 8x the time when linear, 64x when quadratic (the old strtod measured
+        // 63x). Linear code measures 8-18x here: the large input no longer fits the caches.
         let ratio = t_large / t_small;
-        assert!(ratio < 16.0, "{what}: 8x the input took {ratio:.1}x the time ({t_small:.4} s -> {t_large:.4} s)");
+        eprintln!("{what}: 8x the input, {ratio:.1}x the time");
+        assert!(ratio < 32.0, "{what}: 8x the input took {ratio:.1}x the time ({t_small:.4} s -> {t_large:.4} s)");
     }
 }
 
@@ -313,4 +315,28 @@ fn a_name_server_that_stops_answering_does_not_stall_other_ports_traffic() {
         assert!(t.elapsed() < Duration::from_millis(500), "message {k} took {:?}", t.elapsed());
         std::thread::sleep(Duration::from_millis(25));
     }
+}
+
+#[test]
+fn a_panic_inside_a_connection_task_closes_that_connection_cleanly() {
+    let (_ns, net) = server();
+    let s = Port::builder("/hostile/panics").network(&net).rpc_server_blocking().unwrap();
+    s.port().set_request_handler(|req, out| {
+        let b = Bottle::decode(req).unwrap();
+        if b.get(0).and_then(|v| v.as_str()) == Some("boom") {
+            panic!("a handler bug");
+        }
+        b.encode_into(out);
+    });
+    let mut c = RpcClient::connect(&net, "/hostile/panics").unwrap();
+    c.set_timeout(Duration::from_secs(3));
+    wait_until("the input", || s.port().stats().inputs == 1);
+    let t = Instant::now();
+    let r = c.call(&Bottle::new().with("boom"));
+    assert!(matches!(r, Err(PortError::NoReply(_))), "{r:?}");
+    assert!(t.elapsed() < Duration::from_secs(1));
+    // The input left the port's list (no ghost), and the port serves the next client.
+    wait_until("the input to go", || s.port().stats().inputs == 0 && s.port().inputs().is_empty());
+    let mut c2 = RpcClient::connect(&net, "/hostile/panics").unwrap();
+    assert_eq!(c2.call(&Bottle::new().with("fine")).unwrap().to_text(), "fine");
 }

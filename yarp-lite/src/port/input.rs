@@ -103,6 +103,34 @@ impl ConnState {
     }
 }
 
+/// An open input connection of `H`: [`Handler::on_close`] runs when it goes, however the
+/// connection's task ends (returned, dropped, or unwound by a panic), so no input is left
+/// in the port's list as a ghost.
+pub(crate) struct OpenInput<H: Handler> {
+    h: Arc<H>,
+    conn: Arc<ConnState>,
+}
+
+impl<H: Handler> OpenInput<H> {
+    /// Registers the input with the handler ([`Handler::on_open`]).
+    pub(crate) fn open(h: &Arc<H>, info: &InputInfo) -> OpenInput<H> {
+        OpenInput { h: h.clone(), conn: h.on_open(info) }
+    }
+}
+
+impl<H: Handler> std::ops::Deref for OpenInput<H> {
+    type Target = ConnState;
+    fn deref(&self) -> &ConnState {
+        &self.conn
+    }
+}
+
+impl<H: Handler> Drop for OpenInput<H> {
+    fn drop(&mut self) {
+        self.h.on_close(&self.conn);
+    }
+}
+
 /// The input connections of an endpoint.
 pub(crate) type Inputs = std::sync::Mutex<Vec<Arc<ConnState>>>;
 
@@ -369,10 +397,8 @@ async fn binary<H: Handler>(
         return super::udp::serve_input(s, info, h).await;
     }
     s.write_all(&wire::header_reply(h.local_port())).await?;
-    let conn = h.on_open(&info);
-    let r = binary_loop(&mut s, buf, carrier, h, &conn).await;
-    h.on_close(&conn);
-    r
+    let conn = OpenInput::open(h, &info);
+    binary_loop(&mut s, buf, carrier, h, &conn).await
 }
 
 async fn binary_loop<H: Handler>(
@@ -541,10 +567,8 @@ async fn text<H: Handler>(
     };
     let from = from.trim().to_string();
     s.write_all(format!("Welcome {from}\r\n").as_bytes()).await?;
-    let conn = h.on_open(&InputInfo { from, carrier, peer });
-    let r = text_loop(s, buf, carrier, h, &conn).await;
-    h.on_close(&conn);
-    r
+    let conn = OpenInput::open(h, &InputInfo { from, carrier, peer });
+    text_loop(s, buf, carrier, h, &conn).await
 }
 
 async fn text_loop<H: Handler>(

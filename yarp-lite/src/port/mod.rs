@@ -481,7 +481,10 @@ impl Handler for Core {
         data: &mut Payload<'_>,
         answer: &mut Vec<u8>,
     ) -> Delivery {
-        if let Some(h) = self.handler.lock().unwrap().clone() {
+        // Cloned out first: an `if let` on the lock itself would hold it while the handler
+        // runs, and a handler that panics would poison it for every later connection.
+        let handler = self.handler.lock().unwrap().clone();
+        if let Some(h) = handler {
             self.received.fetch_add(1, Ordering::Relaxed);
             h(data.bytes(), answer);
             return if reply { Delivery::Replied } else { Delivery::Done };

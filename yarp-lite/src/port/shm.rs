@@ -514,10 +514,8 @@ pub(crate) async fn serve_input<H: Handler>(
         }
     };
     s.write_all(&wire::header_reply(h.local_port())).await?;
-    let conn = h.on_open(&InputInfo { from, carrier: Carrier::Shm, peer });
-    let r = ring_loop(&mut s, &mut ring, h, &conn).await;
-    h.on_close(&conn);
-    r
+    let conn = super::input::OpenInput::open(h, &InputInfo { from, carrier: Carrier::Shm, peer });
+    ring_loop(&mut s, &mut ring, h, &conn).await
 }
 
 /// Delivers the ring's messages; sleeps on the doorbell when the ring is empty.

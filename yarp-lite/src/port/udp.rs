@@ -17,7 +17,7 @@ pub(crate) async fn serve_input<H: Handler>(mut tcp: TcpStream, info: InputInfo,
     let port = sock.local_addr()?.port();
     tcp.write_all(&wire::ya_number(port as i32)).await?;
     drop(tcp);
-    let conn = h.on_open(&info);
+    let conn = super::input::OpenInput::open(h, &info);
     let limit = h.limits();
     let mut d = vec![0u8; 65536];
     let mut msg: Vec<u8> = Vec::with_capacity(64 * 1024);
@@ -89,7 +89,7 @@ pub(crate) async fn serve_input<H: Handler>(mut tcp: TcpStream, info: InputInfo,
             }
         }
     };
-    h.on_close(&conn);
+    drop(conn);
     r
 }
 
