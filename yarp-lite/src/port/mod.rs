@@ -180,10 +180,11 @@ impl PortBuilder {
         self
     }
 
-    /// All options at once (replaces any set before).
+    /// All options at once (replaces any set before). Their input policy counts as chosen
+    /// (see [`PortBuilder::rpc_server`]) only when it is not the default one.
     pub fn options(mut self, opts: PortOptions) -> Self {
+        self.input_set = opts.input != PortOptions::default().input;
         self.opts = opts;
-        self.input_set = true;
         self
     }
 
@@ -253,8 +254,9 @@ impl PortBuilder {
     }
 
     /// Opens an [`RpcServer`](crate::RpcServer): requests are answered through
-    /// [`Message::reply`] or a handler. Unless an input policy was set, requests queue
-    /// losslessly up to 1000 (a client past that waits: nothing is dropped).
+    /// [`Message::reply`] or a handler. Unless an input policy was chosen, requests queue
+    /// losslessly up to 1000 (a client past that waits: nothing is dropped), never by the
+    /// plain ports' default `Fifo(100)`, which would drop requests.
     pub async fn rpc_server(mut self) -> Result<crate::RpcServer, PortError> {
         if !self.input_set {
             self.opts.input = InputPolicy::Lossless(1000);
