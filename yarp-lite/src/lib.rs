@@ -49,7 +49,7 @@ pub mod serde;
 pub mod stamp;
 pub mod wire;
 
-pub use bottle::{vocab, Bottle, DecodeError, Limits, Value, Vocab};
+pub use bottle::{vocab, BoolEncoding, Bottle, DecodeError, Limits, Value, Vocab};
 pub use port::rpc::{RpcClient, RpcServer};
 pub use port::typed::BufferedPort;
 pub use port::{InputPolicy, Message, Network, OutputPolicy, Port, PortBuilder, PortError, PortOptions, PortStats};

@@ -12,7 +12,7 @@
 //! | `i8`, `i16`, `i32`, `i64` | int8, int16, int32, int64 |
 //! | `u8`, `u16` | int32; `u32`, `u64` → int64 (a `u64` above `i64::MAX` is an error) |
 //! | `f32`, `f64` | float32, float64 (readers also accept any integer) |
-//! | `bool` | vocab `[ok]` / `[fail]`, as YARP's thrift types (readers also accept `true`/`false` vocabs and 0/1) |
+//! | `bool` | vocab `[ok]` / `[fail]`, as YARP's thrift types (readers also accept `true`/`false` vocabs and 0/1); a field marked `#[serde(with = "yarp_lite::serde::bool_int32")]` is int32 0/1 (device RPC), `bool_vocab` the `'1'`/0 vocab (see [`BoolEncoding`](crate::BoolEncoding)) |
 //! | `char`, `&str`, `String` | string |
 //! | [`Blob`] (or any `serialize_bytes`) | blob |
 //! | [`Vocab`] | vocab32 |
@@ -139,6 +139,35 @@ impl<'de> de::Deserialize<'de> for Vocab {
         }
         use de::Deserialize;
         d.deserialize_newtype_struct(VOCAB_TOKEN, V)
+    }
+}
+
+/// A `bool` field as int32 1/0, how device RPC carries flags (see
+/// [`BoolEncoding::Int32`](crate::BoolEncoding::Int32)): `#[serde(with =
+/// "yarp_lite::serde::bool_int32")]`. Reading accepts every encoding of a bool.
+pub mod bool_int32 {
+    /// Writes `b` as int32 1 or 0.
+    pub fn serialize<S: serde::Serializer>(b: &bool, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_i32(*b as i32)
+    }
+    /// Reads a bool in any of YARP's encodings.
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<bool, D::Error> {
+        <bool as serde::Deserialize>::deserialize(d)
+    }
+}
+
+/// A `bool` field as the vocab `'1'`/0 (printed `true`/`false`), how YARP's `Value(bool)`
+/// writes it (see [`BoolEncoding::Vocab`](crate::BoolEncoding::Vocab)): `#[serde(with =
+/// "yarp_lite::serde::bool_vocab")]`. Reading accepts every encoding of a bool.
+pub mod bool_vocab {
+    use crate::Vocab;
+    /// Writes `b` as the vocab `'1'` or 0.
+    pub fn serialize<S: serde::Serializer>(b: &bool, s: S) -> std::result::Result<S::Ok, S::Error> {
+        serde::Serialize::serialize(&if *b { Vocab::TRUE } else { Vocab::FALSE }, s)
+    }
+    /// Reads a bool in any of YARP's encodings.
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<bool, D::Error> {
+        <bool as serde::Deserialize>::deserialize(d)
     }
 }
 
@@ -1179,7 +1208,8 @@ impl<'de> Visitor<'de> for ValueVisitor {
         f.write_str("a Bottle value")
     }
     fn visit_bool<E: de::Error>(self, v: bool) -> std::result::Result<crate::Value, E> {
-        Ok(crate::Value::from(v))
+        // A bool from another format (JSON, say) becomes what YARP's `Value(bool)` is.
+        Ok(crate::Value::from_bool(v, crate::BoolEncoding::Vocab))
     }
     fn visit_i8<E: de::Error>(self, v: i8) -> std::result::Result<crate::Value, E> {
         Ok(crate::Value::Int8(v))

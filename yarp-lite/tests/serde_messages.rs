@@ -95,3 +95,35 @@ fn in_place_decoding_reuses_capacity() {
     assert_eq!(dst, src);
     assert_eq!(dst.as_ptr(), p, "no reallocation");
 }
+
+#[test]
+fn bools_go_on_the_wire_in_the_encoding_their_context_wants() {
+    use yarp_lite::{BoolEncoding, Value};
+    #[derive(serde::Serialize, serde::Deserialize, Debug, PartialEq)]
+    struct Flags {
+        thrift: bool,
+        #[serde(with = "yarp_lite::serde::bool_int32")]
+        device: bool,
+        #[serde(with = "yarp_lite::serde::bool_vocab")]
+        property: bool,
+    }
+    let f = Flags { thrift: true, device: true, property: false };
+    let bytes = to_bytes(&f).unwrap();
+    let b = Bottle::decode(&bytes).unwrap();
+    assert_eq!(b.get(0), Some(&Value::Vocab(vocab("ok"))));
+    assert_eq!(b.get(1), Some(&Value::Int32(1)));
+    assert_eq!(b.get(2), Some(&Value::Vocab(Vocab::FALSE)));
+    assert_eq!(b.to_text(), "[ok] 1 false");
+    assert_eq!(from_bytes::<Flags>(&bytes).unwrap(), f);
+    // Each encoding by hand, and every one reads back as a bool.
+    for enc in [BoolEncoding::Int32, BoolEncoding::OkFail, BoolEncoding::Vocab] {
+        for x in [true, false] {
+            assert_eq!(Value::from_bool(x, enc).as_bool(), Some(x), "{enc:?} {x}");
+        }
+    }
+    assert_eq!(Bottle::new().with_bool(true, BoolEncoding::Vocab).to_text(), "true");
+    assert_eq!(Bottle::new().with_bool(false, BoolEncoding::OkFail).to_text(), "[fail]");
+    assert_eq!(Bottle::new().with_bool(true, BoolEncoding::Int32).to_text(), "1");
+    assert_eq!(Value::Int32(2).as_bool(), None);
+    assert_eq!(Value::Vocab(vocab("torq")).as_bool(), None);
+}

@@ -150,6 +150,29 @@ impl Value {
         }
     }
 
+    /// `b` in the given encoding (see [`BoolEncoding`] for which context wants which).
+    pub fn from_bool(b: bool, encoding: BoolEncoding) -> Value {
+        match encoding {
+            BoolEncoding::Int32 => Value::Int32(b as i32),
+            BoolEncoding::OkFail => Value::Vocab(if b { Vocab::new("ok") } else { Vocab::new("fail") }),
+            BoolEncoding::Vocab => Value::Vocab(if b { Vocab::TRUE } else { Vocab::FALSE }),
+        }
+    }
+
+    /// The value as a `bool` in any of YARP's three encodings: an integer 0 or 1 (any width),
+    /// `[ok]`/`[fail]`, or the vocab `'1'`/0. Anything else is `None`.
+    pub fn as_bool(&self) -> Option<bool> {
+        match self {
+            Value::Vocab(v) if *v == Vocab::TRUE || *v == Vocab::new("ok") => Some(true),
+            Value::Vocab(v) if *v == Vocab::FALSE || *v == Vocab::new("fail") => Some(false),
+            _ => match self.as_i64() {
+                Some(0) => Some(false),
+                Some(1) => Some(true),
+                _ => None,
+            },
+        }
+    }
+
     /// The value as an `i64` if it is any integer type.
     pub fn as_i64(&self) -> Option<i64> {
         match *self {
@@ -230,10 +253,25 @@ impl From<&str> for Value {
     }
 }
 
-impl From<bool> for Value {
-    fn from(x: bool) -> Value {
-        Value::Vocab(if x { Vocab::TRUE } else { Vocab::FALSE })
-    }
+/// How a `bool` goes on the wire. YARP uses three conventions, each in its own context, and
+/// a peer of one context does not read the others: a Rust `bool` therefore never becomes a
+/// [`Value`] implicitly (there is no `From<bool>`); say which one with
+/// [`Value::from_bool`] or [`Bottle::with_bool`]. Readers take all three
+/// ([`Value::as_bool`]).
+///
+/// | context | encoding |
+/// |---|---|
+/// | device RPC (`controlBoard_nws_yarp` and friends: `[is]`/`[get]` replies, flags in commands) | [`BoolEncoding::Int32`] |
+/// | thrift-style services (YARP's IDL, e.g. `multipleanalogsensorsserver`'s RPC) and `serde`'s `bool` | [`BoolEncoding::OkFail`] |
+/// | hand-built Bottles and `Property` values (`Value(bool)` in YARP's C++) | [`BoolEncoding::Vocab`] |
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BoolEncoding {
+    /// int32 1 or 0.
+    Int32,
+    /// The vocabs `[ok]` and `[fail]`.
+    OkFail,
+    /// The vocab `'1'` or 0, printed `true` / `false` ([`Vocab::TRUE`], [`Vocab::FALSE`]).
+    Vocab,
 }
 
 /// A list of values: YARP's `yarp::os::Bottle`.
@@ -257,6 +295,11 @@ impl Bottle {
     pub fn push(&mut self, v: impl Into<Value>) -> &mut Self {
         self.items.push(v.into());
         self
+    }
+
+    /// Appends a `bool` in the given encoding (builder style; see [`BoolEncoding`]).
+    pub fn with_bool(self, b: bool, encoding: BoolEncoding) -> Self {
+        self.with(Value::from_bool(b, encoding))
     }
 
     /// Builder form of [`Bottle::push`].

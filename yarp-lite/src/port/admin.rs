@@ -109,9 +109,9 @@ pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
                             Bottle::new().with("process").with(Value::Dict(vec![("pid".into(), Value::Int32(pid))])),
                         ))
                         .with(Value::List(Bottle::new().with("port").with(Value::Dict(vec![
-                            ("is_input".into(), true.into()),
-                            ("is_output".into(), true.into()),
-                            ("is_rpc".into(), Value::from(core.rpc_server)),
+                            ("is_input".into(), Value::from_bool(true, crate::BoolEncoding::Vocab)),
+                            ("is_output".into(), Value::from_bool(true, crate::BoolEncoding::Vocab)),
+                            ("is_rpc".into(), Value::from_bool(core.rpc_server, crate::BoolEncoding::Vocab)),
                             ("type".into(), Value::from("bottle")),
                         ]))))
                 } else {
