@@ -340,3 +340,69 @@ fn a_panic_inside_a_connection_task_closes_that_connection_cleanly() {
     let mut c2 = RpcClient::connect(&net, "/hostile/panics").unwrap();
     assert_eq!(c2.call(&Bottle::new().with("fine")).unwrap().to_text(), "fine");
 }
+
+/// A reader that takes the connection and then never reads again: registered under `name`,
+/// it answers the handshake and lets the socket's buffers fill.
+fn stalled_reader(net: &Network, name: &str) {
+    let l = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = l.local_addr().unwrap().port();
+    net.client().unwrap().register(name, Some("tcp"), Some("127.0.0.1"), Some(port)).unwrap();
+    std::thread::spawn(move || {
+        let Ok((mut s, _)) = l.accept() else { return };
+        let mut hello = [0u8; 64];
+        let _ = s.read(&mut hello);
+        let _ = s.write_all(&wire::header_reply(port));
+        // Hold the socket unread for longer than the test runs.
+        std::thread::sleep(Duration::from_secs(20));
+        drop(s);
+    });
+}
+
+#[test]
+fn a_write_waits_at_most_max_wait_in_all_over_several_stalled_readers_and_never_blocks_another_writer() {
+    let (_ns, net) = server();
+    let max_wait = Duration::from_millis(150);
+    let w = Port::builder("/hostile/bound/w")
+        .network(&net)
+        .output(yarp_lite::OutputPolicy { capacity: 2, max_wait })
+        .open_blocking()
+        .unwrap();
+    for i in 0..4 {
+        stalled_reader(&net, &format!("/hostile/bound/r{i}"));
+    }
+    for i in 0..4 {
+        w.connect_to_blocking(&format!("/hostile/bound/r{i}"), Carrier::Tcp).unwrap();
+    }
+    let msg = vec![7u8; 1 << 20];
+    let bytes = Bottle::new().with(yarp_lite::Value::Blob(msg)).encode();
+    // Fill every socket buffer and queue: from here on each connection makes writers wait.
+    for _ in 0..12 {
+        w.write_encoded(&bytes, None).unwrap();
+    }
+    // Two writers at once on the same port.
+    let w2 = w.clone();
+    let b2 = bytes.clone();
+    let other = std::thread::spawn(move || {
+        (0..5)
+            .map(|_| {
+                let t = Instant::now();
+                w2.write_encoded(&b2, None).unwrap();
+                t.elapsed()
+            })
+            .max()
+            .unwrap()
+    });
+    let mut worst = Duration::ZERO;
+    for _ in 0..5 {
+        let t = Instant::now();
+        w.write_encoded(&bytes, None).unwrap();
+        worst = worst.max(t.elapsed());
+    }
+    let worst_other = other.join().unwrap();
+    eprintln!("worst write {worst:?} and {worst_other:?} against max_wait {max_wait:?} over 4 stalled readers");
+    // Four stalled connections used to cost up to four (or more) max_waits per write, and
+    // a second writer waited for the first one's whole write on top of its own.
+    let bound = max_wait + Duration::from_millis(100);
+    assert!(worst <= bound && worst_other <= bound, "writes took {worst:?} and {worst_other:?}");
+    assert!(w.stats().output_dropped > 0, "the stalled readers' queues dropped, and counted it");
+}

@@ -92,8 +92,10 @@ pub enum InputPolicy {
 pub struct OutputPolicy {
     /// Messages queued per connection before the policy applies.
     pub capacity: usize,
-    /// How long `write` may wait for room in the socket or the queue; after that (or at once
-    /// when zero) the oldest queued message of that connection is dropped and counted.
+    /// How long one `write` may wait in all, over all its connections, for room in their
+    /// sockets or queues; after that (or at once when zero) each connection still without
+    /// room drops its oldest queued message, counted. The wait holds no lock that another
+    /// writer, a connect or a disconnect needs.
     pub max_wait: Duration,
 }
 
@@ -445,7 +447,10 @@ pub(crate) struct Core {
     net: Network,
     closed: AtomicBool,
     inputs: input::Inputs,
-    outputs: Mutex<Vec<Arc<Output>>>,
+    /// The output connections, copy-on-write: a writer takes a snapshot (an `Arc` clone, no
+    /// allocation) and writes without holding the lock, so a writer that waits for a slow
+    /// reader never holds up another writer, a connect or a disconnect.
+    outputs: Mutex<Arc<Vec<Arc<Output>>>>,
     queue: Queue,
     handler: Mutex<Option<Arc<RequestHandler>>>,
     written: AtomicU64,
@@ -585,12 +590,13 @@ impl Core {
         }
         let contact = self.net.lookup(target).await?.ok_or_else(|| PortError::NoSuchPort(target.to_string()))?;
         let out = Output::connect(self, contact, carrier).await?;
-        self.outputs.lock().unwrap().push(out);
+        Arc::make_mut(&mut *self.outputs.lock().unwrap()).push(out);
         Ok(())
     }
 
     pub(crate) fn remove_output(&self, target: &str) -> bool {
-        let mut outs = self.outputs.lock().unwrap();
+        let mut guard = self.outputs.lock().unwrap();
+        let outs = Arc::make_mut(&mut *guard);
         let before = outs.len();
         outs.retain(|o| {
             if o.target == target {
@@ -613,17 +619,27 @@ impl Core {
         found
     }
 
-    /// Encodes one message (its payload written by `payload` straight into a recycled frame)
-    /// and queues it on every output.
+    /// The output connections now, and the instant by which this write must be done with
+    /// all of them (`None` when it may not wait at all): `max_wait` bounds the whole write,
+    /// not each connection.
+    fn write_targets(&self) -> (Arc<Vec<Arc<Output>>>, Option<Instant>) {
+        let outputs = self.outputs.lock().unwrap().clone();
+        let wait = self.opts.output.max_wait;
+        let deadline = if wait.is_zero() || outputs.is_empty() { None } else { Some(Instant::now() + wait) };
+        (outputs, deadline)
+    }
+
     /// Sends already-encoded payload bytes. Connections whose socket is free get them straight
     /// from `payload` (scatter write, no copy); the others share one queued frame.
     fn write_parts(&self, envelope: Option<&str>, payload: &[u8]) {
         self.written.fetch_add(1, Ordering::Relaxed);
-        let outputs = self.outputs.lock().unwrap();
+        let (outputs, deadline) = self.write_targets();
         if outputs.is_empty() {
             return;
         }
-        let mut header = self.header.lock().unwrap();
+        // Taken out of its lock for the whole write, so no other writer waits on it; a writer
+        // that finds it taken starts a buffer of its own.
+        let mut header = std::mem::take(&mut *self.header.lock().unwrap());
         header.clear();
         crate::wire::encode_message_header(
             &mut header,
@@ -632,7 +648,7 @@ impl Core {
         );
         let mut frame: Option<Arc<output::Frame>> = None;
         for o in outputs.iter() {
-            o.push_parts(&header, payload, &self.opts.output, || {
+            o.push_parts(&header, payload, &self.opts.output, deadline, || {
                 frame
                     .get_or_insert_with(|| {
                         let r: Result<_, std::convert::Infallible> =
@@ -648,6 +664,7 @@ impl Core {
                     .clone()
             });
         }
+        *self.header.lock().unwrap() = header;
     }
 
     fn write_with<E>(
@@ -657,8 +674,9 @@ impl Core {
     ) -> Result<(), E> {
         let frame = self.frames.lock().unwrap().encode_with(false, envelope, payload)?;
         self.written.fetch_add(1, Ordering::Relaxed);
-        for o in self.outputs.lock().unwrap().iter() {
-            o.push(frame.clone(), &self.opts.output);
+        let (outputs, deadline) = self.write_targets();
+        for o in outputs.iter() {
+            o.push(frame.clone(), &self.opts.output, deadline);
         }
         Ok(())
     }
@@ -670,7 +688,8 @@ impl Core {
         if self.closed.swap(true, Ordering::SeqCst) {
             return false;
         }
-        for o in self.outputs.lock().unwrap().drain(..) {
+        let closing = std::mem::take(&mut *self.outputs.lock().unwrap());
+        for o in closing.iter() {
             o.close();
         }
         for c in self.inputs.lock().unwrap().iter() {
@@ -911,7 +930,7 @@ impl Port {
             net: net.clone(),
             closed: AtomicBool::new(false),
             inputs: Mutex::new(Vec::new()),
-            outputs: Mutex::new(Vec::new()),
+            outputs: Mutex::new(Arc::new(Vec::new())),
             queue: Queue {
                 q: Mutex::new(VecDeque::new()),
                 cond: Condvar::new(),

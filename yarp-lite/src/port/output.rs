@@ -161,20 +161,20 @@ impl Output {
     }
 
     /// Sends an encoded frame: straight to the socket from the caller's thread when nothing is
-    /// queued before it, else through the queue under the policy. Never waits longer than
-    /// `policy.max_wait`.
-    pub(crate) fn push(&self, f: Arc<Frame>, policy: &OutputPolicy) {
+    /// queued before it, else through the queue under the policy. Never waits past
+    /// `deadline`, the end of the whole write over all connections (`None`: no waiting).
+    pub(crate) fn push(&self, f: Arc<Frame>, policy: &OutputPolicy, deadline: Option<Instant>) {
         if self.is_closed() {
             return;
         }
         if self.carrier == Carrier::Shm {
-            return self.shm_write([&f.binary, &[]], policy, || f.clone());
+            return self.shm_write([&f.binary, &[]], &until(policy, deadline), || f.clone());
         }
         let parts = [&f.binary[..], &[][..]];
-        if let Direct::Done = self.write_direct(parts, policy, |sent| (f.clone(), sent)) {
+        if let Direct::Done = self.write_direct(parts, &until(policy, deadline), |sent| (f.clone(), sent)) {
             return;
         }
-        self.enqueue(f, policy);
+        self.enqueue(f, &until(policy, deadline));
     }
 
     /// Sends `header` + `payload` (one message), writing from the caller's buffers when the
@@ -184,13 +184,14 @@ impl Output {
         header: &[u8],
         payload: &[u8],
         policy: &OutputPolicy,
+        deadline: Option<Instant>,
         frame: impl FnOnce() -> Arc<Frame>,
     ) {
         if self.is_closed() {
             return;
         }
         if self.carrier == Carrier::Shm {
-            return self.shm_write([header, payload], policy, frame);
+            return self.shm_write([header, payload], &until(policy, deadline), frame);
         }
         // Only the unsent tail is copied.
         let tail = |sent: usize| {
@@ -203,16 +204,16 @@ impl Output {
             }
             (Arc::new(Frame { binary: tail, payload_at: 0, reply: false }), 0)
         };
-        let direct = self.write_direct([header, payload], policy, tail);
+        let direct = self.write_direct([header, payload], &until(policy, deadline), tail);
         if let Direct::NotTried = direct {
             // A large message is better written late than copied: a writer allowed to wait
             // waits for the connection to go idle, then writes it directly.
-            if payload.len() >= BATCH_LIMIT && !policy.max_wait.is_zero() && self.wait_idle(policy.max_wait) {
-                if let Direct::Done = self.write_direct([header, payload], policy, tail) {
+            if payload.len() >= BATCH_LIMIT && deadline.is_some() && self.wait_idle(until(policy, deadline).max_wait) {
+                if let Direct::Done = self.write_direct([header, payload], &until(policy, deadline), tail) {
                     return;
                 }
             }
-            self.enqueue(frame(), policy);
+            self.enqueue(frame(), &until(policy, deadline));
         }
     }
 
@@ -645,7 +646,7 @@ async fn run(out: Arc<Output>, mut stream: Link, mut contact: Contact, core: Wea
                 Ok(None) => {
                     tracing::info!(to = %out.target, "target unregistered: dropping the output");
                     out.close();
-                    c.outputs.lock().unwrap().retain(|o| !Arc::ptr_eq(o, &out));
+                    Arc::make_mut(&mut *c.outputs.lock().unwrap()).retain(|o| !Arc::ptr_eq(o, &out));
                     return;
                 }
                 Err(_) => contact.clone(),
@@ -954,4 +955,14 @@ fn wait_writable(sock: &std::net::TcpStream, timeout: Duration) -> bool {
     // SAFETY: one pollfd we own, for a descriptor that `sock` keeps open.
     let r = unsafe { libc::poll(&mut pfd, 1, ms) };
     r > 0 && pfd.revents & (libc::POLLERR | libc::POLLHUP | libc::POLLNVAL) == 0
+}
+
+/// `policy` with what is left of a write's time: the whole write, over all its connections,
+/// waits at most the policy's `max_wait` (`deadline` `None`: it may not wait at all).
+fn until(policy: &OutputPolicy, deadline: Option<Instant>) -> OutputPolicy {
+    let max_wait = match deadline {
+        None => Duration::ZERO,
+        Some(d) => d.saturating_duration_since(Instant::now()),
+    };
+    OutputPolicy { capacity: policy.capacity, max_wait }
 }
