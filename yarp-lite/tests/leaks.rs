@@ -32,6 +32,9 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static A: Counting = Counting;
 
+/// The tests here count the whole process's live bytes: they take turns.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// One round: `n` ports each connect to the hub with `carrier`, send one message, and go.
 fn round(net: &Network, hub: &Port, tag: &str, n: usize, carrier: Carrier) {
     let ports: Vec<Port> =
@@ -49,6 +52,7 @@ fn round(net: &Network, hub: &Port, tag: &str, n: usize, carrier: Carrier) {
 
 #[test]
 fn ports_and_connections_that_come_and_go_leak_no_memory() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let (_ns, net) = server();
     let hub = Port::builder("/lk/hub").network(&net).input(yarp_lite::InputPolicy::Fifo(1000)).open_blocking().unwrap();
     // Warm-up rounds fill what is kept on purpose (buffer pools, runtime queues, name cache).
@@ -69,4 +73,41 @@ fn ports_and_connections_that_come_and_go_leak_no_memory() {
     // 250 ports and connections a round: even 1 KiB left by each would add 250 KiB a round.
     let growth = live[5] - live[2];
     assert!(growth < 256 * 1024, "live heap grew by {growth} bytes over three rounds: {live:?}");
+}
+
+#[test]
+fn a_large_message_reserves_memory_as_its_bytes_arrive_not_as_its_header_declares() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    use std::io::{Read, Write};
+    let (_ns, net) = server();
+    let p = Port::builder("/lk/large").network(&net).max_message(64 << 20).open_blocking().unwrap();
+    let mut conns = Vec::new();
+    let before = LIVE.load(Ordering::Relaxed);
+    // Four peers each announce a 60 MB message and send 1000 bytes of it.
+    for i in 0..4 {
+        let mut s = std::net::TcpStream::connect(p.contact().addr().unwrap()).unwrap();
+        let mut hello = Vec::new();
+        yarp_lite::wire::encode_header(Carrier::Tcp, &format!("/lk/liar{i}"), &mut hello);
+        s.write_all(&hello).unwrap();
+        let mut reply = [0u8; 8];
+        s.read_exact(&mut reply).unwrap();
+        let mut header = Vec::new();
+        yarp_lite::wire::encode_message_header(
+            &mut header,
+            |o| yarp_lite::wire::encode_data_command(false, None, o),
+            60 << 20,
+        );
+        s.write_all(&header).unwrap();
+        s.write_all(&[0u8; 1000]).unwrap();
+        conns.push(s);
+    }
+    wait_until("the inputs", || p.stats().inputs == 4);
+    std::thread::sleep(Duration::from_millis(300));
+    let grown = LIVE.load(Ordering::Relaxed) - before;
+    eprintln!("4 announced 60 MB messages hold {grown} live bytes");
+    // Each connection may hold its read buffer and one step (1 MiB) beyond what arrived;
+    // reserving what the headers declare would be 240 MB.
+    assert!(grown < 12 << 20, "{grown} bytes live for 4000 bytes received");
+    drop(conns);
+    wait_until("the inputs to go", || p.stats().inputs == 0);
 }

@@ -40,6 +40,9 @@ impl Payload<'_> {
 /// a copy.
 pub(crate) const LARGE_MESSAGE: usize = 256 * 1024;
 
+/// How much more room a large message's buffer is given at a time, beyond what has arrived.
+const LARGE_STEP: usize = 1 << 20;
+
 /// What the receiving side did with a data message.
 pub(crate) enum Delivery {
     /// Taken; nothing to answer.
@@ -477,8 +480,13 @@ async fn binary_loop<H: Handler>(
                     buf.start = 0;
                 }
                 let total = hdr + len;
-                buf.data.reserve(total.saturating_sub(buf.data.len()));
-                let rest = (total - buf.data.len()) as u64;
+                // Memory follows the bytes that arrive, not the size a peer declares: at most
+                // one more step of LARGE_STEP than what is already here (a header announcing
+                // 64 MiB and sending nothing costs 1 MiB, not 64). Vec's doubling keeps the
+                // copies linear.
+                let rest_len = total.saturating_sub(buf.data.len());
+                buf.data.reserve(rest_len.min(LARGE_STEP.max(buf.data.len())));
+                let rest = rest_len as u64;
                 let mut limited = (&mut *s).take(rest);
                 tokio::select! {
                     r = limited.read_buf(&mut buf.data) => r? > 0,

@@ -57,7 +57,8 @@ pub(crate) async fn serve_input<H: Handler>(mut tcp: TcpStream, info: InputInfo,
             continue;
         }
         msg.extend_from_slice(data);
-        expect = Some(num + 1);
+        // A packet number at i32::MAX ends the sequence instead of overflowing.
+        expect = num.checked_add(1);
         match wire::decode_frame(&msg, limit) {
             Ok(None) => continue,
             Ok(Some(f)) => {
