@@ -406,3 +406,105 @@ fn a_write_waits_at_most_max_wait_in_all_over_several_stalled_readers_and_never_
     assert!(worst <= bound && worst_other <= bound, "writes took {worst:?} and {worst_other:?}");
     assert!(w.stats().output_dropped > 0, "the stalled readers' queues dropped, and counted it");
 }
+
+#[test]
+fn a_port_refuses_connections_past_its_cap_and_says_why() {
+    let (_ns, net) = server();
+    let p = Port::builder("/hostile/cap").network(&net).max_connections(4).open_blocking().unwrap();
+    let addr = p.contact().addr().unwrap();
+    // Four sockets that connect and say nothing hold every slot (handshakes count).
+    let idle: Vec<TcpStream> = (0..4).map(|_| TcpStream::connect(addr).unwrap()).collect();
+    std::thread::sleep(Duration::from_millis(200));
+    let w = open(&net, "/hostile/cap/w", PortOptions::default());
+    match w.connect_to_blocking("/hostile/cap", Carrier::Tcp) {
+        Err(PortError::Refused { port, reason }) => {
+            assert_eq!(port, "/hostile/cap");
+            assert!(reason.contains("too many connections") && reason.contains('4'), "{reason}");
+        }
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+    match RpcClient::connect(&net, "/hostile/cap") {
+        Err(PortError::Refused { reason, .. }) => assert!(reason.contains("too many connections")),
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+    // Slots come back when their connections end.
+    drop(idle);
+    let t0 = Instant::now();
+    loop {
+        match w.connect_to_blocking("/hostile/cap", Carrier::Tcp) {
+            Ok(()) => break,
+            Err(e) => assert!(t0.elapsed() < Duration::from_secs(5), "still refused: {e}"),
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    w.write(&Bottle::new().with("in")).unwrap();
+    assert!(p.read_blocking(Some(Duration::from_secs(5))).unwrap().is_some());
+}
+
+#[test]
+fn a_name_server_bounds_its_connections_its_table_and_its_properties() {
+    use yarp_lite::name::{NameClient, NameServer, NameServerOptions};
+    let opts = NameServerOptions { max_connections: 2, max_names: 6 };
+    let ns = yarp_lite::runtime::handle()
+        .block_on(NameServer::start_with("127.0.0.1:0".parse().unwrap(), None, opts))
+        .unwrap();
+    let nc = NameClient::new(ns.addr(), Duration::from_secs(2));
+    // `/root` and `fallback` are two of the six names.
+    for i in 0..4 {
+        nc.register(&format!("/cap/n{i}"), Some("tcp"), Some("127.0.0.1"), Some(20000 + i)).unwrap();
+    }
+    let full = nc.register("/cap/n4", Some("tcp"), Some("127.0.0.1"), Some(20004));
+    assert!(format!("{full:?}").contains("table is full"), "{full:?}");
+    nc.unregister("/cap/n0").unwrap();
+    nc.register("/cap/n4", Some("tcp"), Some("127.0.0.1"), Some(20004)).unwrap();
+    // Properties per name are bounded too.
+    for k in 0..64 {
+        nc.set("/cap/n1", &format!("k{k}"), &["v"]).unwrap();
+    }
+    let too_many = nc.raw("set /cap/n1 k64 v").unwrap();
+    assert!(too_many.contains("64 properties"), "{too_many}");
+    // Two idle sockets hold both connection slots: the next command is refused, not queued.
+    let idle: Vec<TcpStream> = (0..2).map(|_| TcpStream::connect(ns.addr()).unwrap()).collect();
+    std::thread::sleep(Duration::from_millis(200));
+    let refused = nc.query("/cap/n1");
+    assert!(format!("{refused:?}").contains("too many connections"), "{refused:?}");
+    drop(idle);
+    let t0 = Instant::now();
+    while nc.query("/cap/n1").is_err() {
+        assert!(t0.elapsed() < Duration::from_secs(5), "slots never came back");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn udp_inputs_stay_however_idle_and_past_their_bound_the_longest_idle_goes() {
+    let (_ns, net) = server();
+    let r = Port::builder("/hostile/udp")
+        .network(&net)
+        .options(PortOptions { max_udp_inputs: 2, ..Default::default() })
+        .open_blocking()
+        .unwrap();
+    let ws: Vec<Port> = (0..3).map(|i| open(&net, &format!("/hostile/udp/w{i}"), PortOptions::default())).collect();
+    ws[0].connect_to_blocking("/hostile/udp", Carrier::Udp).unwrap();
+    ws[1].connect_to_blocking("/hostile/udp", Carrier::Udp).unwrap();
+    wait_until("two udp inputs", || r.stats().inputs == 2);
+    // Idle for a while: nothing ends them.
+    std::thread::sleep(Duration::from_millis(1500));
+    assert_eq!(r.stats().inputs, 2);
+    ws[0].write(&Bottle::new().with(0)).unwrap();
+    assert!(r.read_blocking(Some(Duration::from_secs(2))).unwrap().is_some());
+    std::thread::sleep(Duration::from_millis(20));
+    ws[1].write(&Bottle::new().with(1)).unwrap();
+    assert!(r.read_blocking(Some(Duration::from_secs(2))).unwrap().is_some());
+    // A third: w0 has been idle longest and is evicted.
+    ws[2].connect_to_blocking("/hostile/udp", Carrier::Udp).unwrap();
+    wait_until("w0 evicted", || {
+        let inputs = r.inputs();
+        inputs.len() == 2 && !inputs.iter().any(|i| i == "/hostile/udp/w0")
+    });
+    for (k, w) in ws.iter().enumerate().skip(1) {
+        w.write(&Bottle::new().with(k as i32)).unwrap();
+        let m = r.read_blocking(Some(Duration::from_secs(2))).unwrap().expect("a message");
+        assert_eq!(m.from.as_ref(), format!("/hostile/udp/w{k}"));
+    }
+}

@@ -94,6 +94,9 @@ pub enum NameError {
     /// Another I/O error.
     #[error("name server I/O: {0}")]
     Io(std::io::Error),
+    /// The name server refused the connection and said why (e.g. it has too many).
+    #[error("the name server refused the connection: {0}")]
+    Refused(String),
 }
 
 /// A client of the name server.
@@ -176,6 +179,9 @@ impl NameClient {
                 break;
             }
             buf.extend_from_slice(&chunk[..n]);
+        }
+        if crate::wire::is_refusal(&buf) {
+            return Err(NameError::Refused(crate::wire::refusal_reason(&buf).unwrap_or_default()));
         }
         Ok(String::from_utf8_lossy(&buf).into_owned())
     }

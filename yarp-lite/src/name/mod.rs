@@ -10,4 +10,4 @@ mod server;
 
 pub use client::{check_port_name, is_alive, parse_registrations, Contact, NameClient, NameError};
 pub use conf::{ConfError, NameServerConfig};
-pub use server::NameServer;
+pub use server::{NameServer, NameServerOptions};

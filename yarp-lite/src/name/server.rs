@@ -27,6 +27,25 @@ struct State {
     next_tmp: u32,
 }
 
+/// Most properties (`set` keys) one registration keeps.
+const MAX_PROPERTIES: usize = 64;
+
+/// The bounds of a name server: what a misbehaving or hostile client can make it hold.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct NameServerOptions {
+    /// Connections served at once (default 256; name-server connections are short, one
+    /// command each). Past it a connection gets a `* Error.` line and is closed.
+    pub max_connections: usize,
+    /// Registrations kept (default 10 000); past it `register` answers an error.
+    pub max_names: usize,
+}
+
+impl Default for NameServerOptions {
+    fn default() -> Self {
+        NameServerOptions { max_connections: 256, max_names: 10_000 }
+    }
+}
+
 /// A running name server.
 pub struct NameServer {
     addr: SocketAddr,
@@ -42,6 +61,7 @@ struct Inner {
     shutdown: tokio::sync::Notify,
     /// Refuse names owned by live ports (YARP would silently steal them).
     exclusive: bool,
+    opts: NameServerOptions,
     /// Itself, for commands that run off the async threads.
     me: std::sync::Weak<Inner>,
 }
@@ -50,6 +70,15 @@ impl NameServer {
     /// Starts a name server listening on `addr`; `host` is the address it registers itself
     /// under (what clients get for `/root`).
     pub async fn start(addr: SocketAddr, host: Option<String>) -> std::io::Result<NameServer> {
+        NameServer::start_with(addr, host, NameServerOptions::default()).await
+    }
+
+    /// [`NameServer::start`] with explicit bounds.
+    pub async fn start_with(
+        addr: SocketAddr,
+        host: Option<String>,
+        opts: NameServerOptions,
+    ) -> std::io::Result<NameServer> {
         let listener = tokio::net::TcpListener::bind(addr).await?;
         let local = listener.local_addr()?;
         let host =
@@ -70,6 +99,7 @@ impl NameServer {
             inputs: Mutex::new(Vec::new()),
             shutdown: tokio::sync::Notify::new(),
             exclusive: true,
+            opts: opts.clone(),
             me: me.clone(),
         });
         {
@@ -94,6 +124,7 @@ impl NameServer {
             });
         }
         let i2 = inner.clone();
+        let slots = input::Slots::new(opts.max_connections);
         tokio::spawn(async move {
             loop {
                 let accepted = tokio::select! {
@@ -101,9 +132,7 @@ impl NameServer {
                     _ = i2.shutdown.notified() => return,
                 };
                 match accepted {
-                    Ok((s, _)) => {
-                        tokio::spawn(input::serve(s, i2.clone()));
-                    }
+                    Ok((s, _)) => input::dispatch(s, i2.clone(), &slots, "the name server"),
                     Err(e) => {
                         tracing::warn!("name server accept: {e}");
                         tokio::time::sleep(Duration::from_millis(10)).await;
@@ -196,7 +225,7 @@ impl Inner {
                 let port_req: Option<u16> = arg(4).and_then(|p| p.parse().ok());
                 if name == "..." {
                     name = format!("/tmp/port/{}", st.next_tmp);
-                    st.next_tmp += 1;
+                    st.next_tmp = st.next_tmp.wrapping_add(1);
                 }
                 if !name.starts_with('/') {
                     return Answer::Text(format!("*** error: port names start with '/': {name}\r\n{END}"));
@@ -219,12 +248,18 @@ impl Inner {
                 }
                 let (host, port) = if carrier == "mcast" {
                     let n = st.next_mcast;
-                    st.next_mcast += 1;
+                    st.next_mcast = st.next_mcast.wrapping_add(1);
                     (format!("224.1.{}.{}", 1 + n / 255, n % 255), self.alloc_port(&st, None))
                 } else {
                     let port = port_req.unwrap_or_else(|| self.alloc_port(&st, Some(&host)));
                     (host, port)
                 };
+                if st.entries.len() >= self.opts.max_names {
+                    return Answer::Text(format!(
+                        "*** error: the name server's table is full ({} names); unregister some or raise max_names\r\n{END}",
+                        self.opts.max_names
+                    ));
+                }
                 let c = Contact { name, host, port, carrier };
                 st.entries.push(Entry { contact: c.clone(), props: BTreeMap::new() });
                 if bot {
@@ -282,6 +317,11 @@ impl Inner {
                 if cmd == "set" {
                     let mut vals: Vec<String> = w.iter().skip(3).map(|s| s.to_string()).collect();
                     vals.sort();
+                    if !e.props.contains_key(&key) && e.props.len() >= MAX_PROPERTIES {
+                        return Answer::Text(format!(
+                            "*** error: port {name} has {MAX_PROPERTIES} properties, the most a name keeps\r\n{END}"
+                        ));
+                    }
                     e.props.insert(key.clone(), vals);
                 }
                 let vals = e.props.get(&key).cloned().unwrap_or_default();

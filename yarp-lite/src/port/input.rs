@@ -76,6 +76,15 @@ pub(crate) struct ConnState {
     pub(crate) info: InputInfo,
     alive: AtomicBool,
     closed: Notify,
+    /// When data last arrived, in milliseconds since the process's first connection: which
+    /// udp input is the longest idle when one must go.
+    last_active_ms: std::sync::atomic::AtomicU64,
+}
+
+/// Milliseconds since the first call: a clock for comparing connections' last activity.
+fn now_ms() -> u64 {
+    static EPOCH: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();
+    EPOCH.get_or_init(std::time::Instant::now).elapsed().as_millis() as u64
 }
 
 impl ConnState {
@@ -85,7 +94,17 @@ impl ConnState {
             info: info.clone(),
             alive: AtomicBool::new(true),
             closed: Notify::new(),
+            last_active_ms: now_ms().into(),
         })
+    }
+
+    /// Notes that data arrived now.
+    pub(crate) fn touch(&self) {
+        self.last_active_ms.store(now_ms(), Ordering::Relaxed);
+    }
+
+    fn last_active_ms(&self) -> u64 {
+        self.last_active_ms.load(Ordering::Relaxed)
     }
 
     pub(crate) fn is_alive(&self) -> bool {
@@ -148,6 +167,13 @@ pub(crate) trait Handler: Send + Sync + 'static {
     fn inputs(&self) -> &Inputs;
     /// Whether the endpoint is closing (new inputs are then refused).
     fn is_closed(&self) -> bool;
+    /// Most udp inputs kept at once. A udp sender never says it has gone (a real
+    /// `remote_controlboard` sends its `[add]` once, and a paused simulation sends nothing
+    /// for a while), so idleness alone never ends one; past this bound the longest-idle one
+    /// is evicted for the new one.
+    fn max_udp_inputs(&self) -> usize {
+        64
+    }
     /// A new input connection: tracked until [`Handler::on_close`].
     fn on_open(&self, info: &InputInfo) -> Arc<ConnState> {
         tracing::debug!(from = %info.from, carrier = info.carrier.name(), "input connected");
@@ -155,7 +181,17 @@ pub(crate) trait Handler: Send + Sync + 'static {
         if self.is_closed() {
             c.kill();
         }
-        self.inputs().lock().unwrap().push(c.clone());
+        let mut inputs = self.inputs().lock().unwrap();
+        if info.carrier == Carrier::Udp {
+            let udp = || inputs.iter().filter(|c| c.info.carrier == Carrier::Udp && c.is_alive());
+            if udp().count() >= self.max_udp_inputs() {
+                if let Some(idle) = udp().min_by_key(|c| c.last_active_ms()) {
+                    tracing::info!(from = %idle.info.from, "too many udp inputs: evicting the longest idle");
+                    idle.kill();
+                }
+            }
+        }
+        inputs.push(c.clone());
         c
     }
     /// An input connection ended.
@@ -186,6 +222,56 @@ pub(crate) trait Handler: Send + Sync + 'static {
 }
 
 pub(crate) const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// The accepted connections of an endpoint (a port or the name server), counted against its
+/// cap: handshakes in progress count too, so a flood of idle sockets cannot exhaust it.
+pub(crate) struct Slots {
+    live: std::sync::atomic::AtomicUsize,
+    max: usize,
+}
+
+/// One taken slot, given back when the connection's task ends however it ends.
+pub(crate) struct Slot(Arc<Slots>);
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        self.0.live.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
+impl Slots {
+    pub(crate) fn new(max: usize) -> Arc<Slots> {
+        Arc::new(Slots { live: Default::default(), max: max.max(1) })
+    }
+
+    fn take(self: &Arc<Self>) -> Option<Slot> {
+        self.live.fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| (n < self.max).then_some(n + 1)).ok()?;
+        Some(Slot(self.clone()))
+    }
+}
+
+/// Serves an accepted connection on its own task if `slots` has room for it. Past the cap
+/// the peer is told why in one text line (yarp-lite senders report it as
+/// [`PortError::Refused`](crate::PortError::Refused)) and the socket closed.
+pub(crate) fn dispatch<H: Handler>(s: TcpStream, h: Arc<H>, slots: &Arc<Slots>, endpoint: &str) {
+    match slots.take() {
+        Some(slot) => {
+            tokio::spawn(async move {
+                let _slot = slot;
+                serve(s, h).await;
+            });
+        }
+        None => {
+            let line =
+                format!("{}too many connections: {endpoint} accepts at most {} at once\r\n", wire::REFUSAL, slots.max);
+            tracing::warn!(%endpoint, max = slots.max, "connection refused: too many connections");
+            tokio::spawn(async move {
+                let mut s = s;
+                let _ = tokio::time::timeout(Duration::from_secs(1), s.write_all(line.as_bytes())).await;
+            });
+        }
+    }
+}
 
 /// Serves one accepted connection until it closes. Errors end only this connection.
 pub(crate) async fn serve<H: Handler>(mut s: TcpStream, h: Arc<H>) {

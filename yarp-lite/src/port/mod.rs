@@ -67,6 +67,14 @@ pub enum PortError {
     /// A received message is not a valid Bottle.
     #[error(transparent)]
     Decode(#[from] crate::DecodeError),
+    /// The receiver refused the connection and said why (e.g. it has too many).
+    #[error("{port} refused the connection: {reason}")]
+    Refused {
+        /// The port that refused.
+        port: String,
+        /// Its reason.
+        reason: String,
+    },
     /// The peer answered something unexpected.
     #[error("protocol error: {0}")]
     Protocol(String),
@@ -120,6 +128,14 @@ pub struct PortOptions {
     /// Bottle with all its continuation lines, the text handshake, admin commands. Enforced as
     /// the bytes arrive, so a peer that never ends its line costs at most this much memory.
     pub max_text: usize,
+    /// Connections accepted at once (default 1024), handshakes in progress included; past
+    /// it a connection is refused with a text line saying why, which a yarp-lite sender
+    /// reports as [`PortError::Refused`].
+    pub max_connections: usize,
+    /// udp inputs kept at once (default 64). A udp input is never ended for being idle (a
+    /// real `remote_controlboard` sends its `[add]` once; a paused simulation sends nothing
+    /// for a while); past this bound the longest-idle one is evicted for the new one.
+    pub max_udp_inputs: usize,
     /// Local address to listen on (default all interfaces, any free TCP port).
     pub listen: SocketAddr,
     /// How long [`Port::read_blocking`] keeps looking at an empty queue, yielding the CPU
@@ -146,6 +162,8 @@ impl Default for PortOptions {
             output: OutputPolicy::non_blocking(64),
             max_message: 64 << 20,
             max_text: 1 << 20,
+            max_connections: 1024,
+            max_udp_inputs: 64,
             listen: "0.0.0.0:0".parse().unwrap(),
             read_poll: Duration::from_micros(100),
             shm_ring: shm::DEFAULT_RING,
@@ -212,6 +230,12 @@ impl PortBuilder {
     /// The largest message accepted ([`PortOptions::max_message`]).
     pub fn max_message(mut self, bytes: usize) -> Self {
         self.opts.max_message = bytes;
+        self
+    }
+
+    /// The most connections accepted at once ([`PortOptions::max_connections`]).
+    pub fn max_connections(mut self, n: usize) -> Self {
+        self.opts.max_connections = n;
         self
     }
 
@@ -473,6 +497,9 @@ impl Handler for Core {
     }
     fn text_limit(&self) -> usize {
         self.opts.max_text.min(self.opts.max_message)
+    }
+    fn max_udp_inputs(&self) -> usize {
+        self.opts.max_udp_inputs
     }
     fn inputs(&self) -> &input::Inputs {
         &self.inputs
@@ -949,6 +976,7 @@ impl Port {
             shutdown: Notify::new(),
         });
         let weak = Arc::downgrade(&core);
+        let slots = input::Slots::new(core.opts.max_connections);
         let rt = crate::runtime::handle();
         let listener = {
             let _guard = rt.enter();
@@ -969,7 +997,8 @@ impl Port {
                 match accepted {
                     Ok((s, _)) => {
                         if let Some(c) = weak.upgrade() {
-                            tokio::spawn(input::serve(s, c));
+                            let name = c.name.clone();
+                            input::dispatch(s, c, &slots, &name);
                         }
                     }
                     Err(e) => {

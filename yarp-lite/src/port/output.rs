@@ -546,7 +546,7 @@ async fn handshake(sender: &str, contact: &Contact, carrier: Carrier, shm_ring: 
                 .map_err(|_| PortError::Timeout("handshake", Duration::from_secs(3)))?
                 .map_err(io)?;
             if wire::parse_ya_number(&r).is_none() {
-                return Err(PortError::Protocol(format!("bad handshake reply {:02x?}", r)));
+                return Err(refused_or_bad(&mut s, &r, &contact.name).await);
             }
         }
         Carrier::Shm => {
@@ -965,4 +965,21 @@ fn until(policy: &OutputPolicy, deadline: Option<Instant>) -> OutputPolicy {
         Some(d) => d.saturating_duration_since(Instant::now()),
     };
     OutputPolicy { capacity: policy.capacity, max_wait }
+}
+
+/// What a handshake reply that is no YA number means: the receiver's refusal (its text line,
+/// read to its end), or a protocol error.
+async fn refused_or_bad(s: &mut TcpStream, first: &[u8; 8], port: &str) -> PortError {
+    if !wire::is_refusal(first) {
+        return PortError::Protocol(format!("bad handshake reply {first:02x?}"));
+    }
+    let mut text = first.to_vec();
+    let mut more = [0u8; 512];
+    while !text.contains(&b'\n') && text.len() < 4096 {
+        match tokio::time::timeout(Duration::from_millis(500), s.read(&mut more)).await {
+            Ok(Ok(n)) if n > 0 => text.extend_from_slice(&more[..n]),
+            _ => break,
+        }
+    }
+    PortError::Refused { port: port.to_string(), reason: wire::refusal_reason(&text).unwrap_or_default() }
 }

@@ -145,6 +145,18 @@ impl RpcClient {
         let mut r = [0u8; 8];
         s.read_exact(&mut r).map_err(io("handshake reply"))?;
         if wire::parse_ya_number(&r).is_none() {
+            if wire::is_refusal(&r) {
+                let mut text = r.to_vec();
+                let mut more = [0u8; 512];
+                while !text.contains(&b'\n') && text.len() < 4096 {
+                    match s.read(&mut more) {
+                        Ok(n) if n > 0 => text.extend_from_slice(&more[..n]),
+                        _ => break,
+                    }
+                }
+                let reason = wire::refusal_reason(&text).unwrap_or_default();
+                return Err(PortError::Refused { port: self.target.clone(), reason });
+            }
             return Err(PortError::Protocol(format!("bad handshake reply {:02x?}", r)));
         }
         self.stream = Some(s);

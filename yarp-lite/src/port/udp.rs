@@ -36,6 +36,7 @@ pub(crate) async fn serve_input<H: Handler>(mut tcp: TcpStream, info: InputInfo,
         if from.ip() != info.peer.ip() {
             continue; // only the host that made the handshake may feed this input
         }
+        conn.touch();
         let Some((num, data)) = dgram::parse(&d[..n]) else {
             expect = None; // bad CRC: the whole message is lost
             msg.clear();

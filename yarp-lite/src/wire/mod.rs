@@ -661,6 +661,26 @@ pub fn header_reply(port: u16) -> [u8; 8] {
     ya_number(port as i32)
 }
 
+/// How a receiver starts the one text line that refuses a connection instead of the
+/// handshake reply (YARP's own receivers answer an unknown carrier the same way): the reason
+/// follows, then CRLF.
+pub const REFUSAL: &str = "* Error. ";
+
+/// True when `reply` (the first bytes that came back instead of a handshake reply, 8 or
+/// more) starts a refusal line.
+pub fn is_refusal(reply: &[u8]) -> bool {
+    let n = reply.len().min(REFUSAL.len());
+    n >= 8 && reply[..n] == REFUSAL.as_bytes()[..n]
+}
+
+/// The reason of a refusal line, if `reply` (what came back instead of a handshake reply)
+/// starts with one.
+pub fn refusal_reason(reply: &[u8]) -> Option<String> {
+    let rest = reply.strip_prefix(REFUSAL.as_bytes())?;
+    let end = rest.iter().position(|&c| c == b'\r' || c == b'\n').unwrap_or(rest.len());
+    Some(String::from_utf8_lossy(&rest[..end]).into_owned())
+}
+
 /// The error text a YARP port writes to a connection whose carrier it does not know.
 pub const PROTOCOL_NOT_FOUND: &str = "* Error. Protocol not found.\r\n* Hello. You appear to be trying to communicate with a YARP Port.\r\n* The first 8 bytes sent to a YARP Port are critical for identifying the\r\n* protocol you wish to speak.\r\n* The first 8 bytes you sent were not associated with any particular protocol.\r\n* If you are a human, try typing \"CONNECT foo\" followed by a <RETURN>.\r\n* The 8 bytes \"CONNECT \" (not including the quotes) indicate that\r\n* you wish to talk the \"text\" protocol.\r\n* This message brought to you by the port you are now connected to.\r\n*** end of message\r\n";
 
