@@ -12,6 +12,15 @@ use yarp_lite::Bottle;
 const ALL: &[&str] =
     &["rw_tcp", "rw_text", "rw_mcast", "ns_rpc", "cb_rpc", "cb_stream", "cb_client_udp", "imu", "rpc_noreply"];
 
+/// Captured Bottles that our encoder may re-encode to other bytes, each with why. None is
+/// needed today: a Bottle decoded from an unspecialised list (what thrift writers send)
+/// encodes unspecialised again. An entry is (capture, stream title prefix, the reason).
+const REENCODE_EXCEPTIONS: &[(&str, &str, &str)] = &[];
+
+fn excepted(capture: &str, title: &str) -> bool {
+    REENCODE_EXCEPTIONS.iter().any(|(c, t, _)| *c == capture && title.starts_with(t))
+}
+
 struct Seen {
     messages: usize,
     bottles: usize,
@@ -20,7 +29,7 @@ struct Seen {
 
 /// Walks a binary (tcp/fast_tcp) stream: handshake, then messages; checks replies and acks
 /// in the other direction.
-fn check_binary(s: &Stream, seen: &mut Seen) {
+fn check_binary(capture: &str, s: &Stream, seen: &mut Seen) {
     let c2s = s.bytes(Dir::ToServer);
     let s2c = s.bytes(Dir::ToClient);
     let magic: [u8; 8] = c2s[..8].try_into().unwrap();
@@ -49,11 +58,15 @@ fn check_binary(s: &Stream, seen: &mut Seen) {
         let wants_reply = matches!(f.command, Command::Data { reply: true, .. } | Command::Admin);
         if !data.is_empty() {
             let b = Bottle::decode(data).unwrap_or_else(|e| panic!("{}: {e}", s.title));
-            // Our encoder reproduces YARP's bytes, except for the rare sender that split a
-            // Bottle into unspecialised form (thrift clients): then a round trip through ours
-            // must at least be stable.
+            // Our encoder reproduces YARP's bytes for every Bottle, unless allowed above.
             let again = b.encode();
             if again != data {
+                assert!(
+                    excepted(capture, &s.title),
+                    "{capture} {}: {} re-encodes to other bytes\n theirs {data:02x?}\n ours   {again:02x?}",
+                    s.title,
+                    b.to_text()
+                );
                 assert_eq!(Bottle::decode(&again).unwrap(), b, "{}: unstable re-encoding", s.title);
             } else {
                 seen.bottles += 1;
@@ -69,7 +82,12 @@ fn check_binary(s: &Stream, seen: &mut Seen) {
                 if b.encode() == raw {
                     seen.bottles += 1;
                 } else {
-                    // thrift writers send unspecialised lists; equal content is what matters
+                    assert!(
+                        excepted(capture, &s.title),
+                        "{capture} {}: reply {} re-encodes to other bytes",
+                        s.title,
+                        b.to_text()
+                    );
                     assert_eq!(Bottle::decode(&b.encode()).unwrap(), b, "{}: reply round trip", s.title);
                 }
                 rpos += n;
@@ -137,7 +155,7 @@ fn every_capture_decodes_and_reencodes_byte_for_byte() {
                 continue;
             }
             if wire::parse_ya_number(&c2s).is_some() {
-                check_binary(&s, &mut seen);
+                check_binary(name, &s, &mut seen);
             } else {
                 check_text(&s, &mut seen);
             }
@@ -145,6 +163,7 @@ fn every_capture_decodes_and_reencodes_byte_for_byte() {
     }
     assert!(seen.messages > 200, "only {} messages checked", seen.messages);
     assert!(seen.bottles > 100, "only {} Bottles byte-identical", seen.bottles);
+    eprintln!("{} messages, {} Bottles byte-identical, {} replies", seen.messages, seen.bottles, seen.replies);
     assert!(seen.replies > 20, "only {} replies", seen.replies);
 }
 
@@ -180,31 +199,8 @@ fn stream_state_vector_and_stateext_decode() {
     assert!(vectors > 0, "no state:o Vector found");
 }
 
-#[test]
-fn name_server_replies_match_our_server_line_for_line() {
-    // Our name server answers the recorded text commands with the recorded bytes (for the
-    // commands whose answers do not depend on the process: set/get/check/route/query/list).
-    let rt = yarp_lite::runtime::handle();
-    let ns = rt.block_on(yarp_lite::name::NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
-    let mut checked = 0;
-    for s in load("ns_rpc") {
-        let c2s = s.bytes(Dir::ToServer);
-        let s2c = s.bytes(Dir::ToClient);
-        if !c2s.starts_with(b"NAME_SERVER ") {
-            continue;
-        }
-        let line = String::from_utf8_lossy(&c2s["NAME_SERVER ".len()..]).trim().to_string();
-        let ours = ns.execute(&line);
-        let theirs = String::from_utf8_lossy(&s2c).to_string();
-        let cmd = line.split_whitespace().next().unwrap();
-        if ["register", "set", "get", "check", "route", "unregister"].contains(&cmd) {
-            let theirs = theirs.replace(&format!("port {}", 10000), &format!("port {}", ns.addr().port()));
-            assert_eq!(ours, theirs, "reply to {line:?}");
-            checked += 1;
-        }
-    }
-    assert!(checked >= 8, "checked {checked}");
-}
+// The name server's replies are checked byte for byte, by replaying every recorded request,
+// in `interop_strict.rs`.
 
 #[test]
 fn udp_datagrams_from_real_yarp_pass_crc_and_decode() {

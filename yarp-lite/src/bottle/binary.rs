@@ -286,7 +286,8 @@ impl Decoder<'_, '_> {
             items.push(self.value(t, depth)?);
             self.check_size()?;
         }
-        Ok(Bottle { items })
+        // An unspecialised list of items that would specialise is kept so (thrift writers).
+        Ok(Bottle { items, plain: spec == 0 })
     }
 }
 

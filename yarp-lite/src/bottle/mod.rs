@@ -275,24 +275,38 @@ pub enum BoolEncoding {
 }
 
 /// A list of values: YARP's `yarp::os::Bottle`.
-#[derive(Clone, Debug, PartialEq, Default)]
+///
+/// Equality compares the items only. A Bottle decoded from an unspecialised list (thrift
+/// writers send lists of same-typed items so) remembers it and encodes unspecialised again,
+/// byte for byte what it read, as YARP re-sends a Bottle it has read; changing its items
+/// makes it choose afresh, as YARP's does.
+#[derive(Clone, Debug, Default)]
 pub struct Bottle {
     items: Vec<Value>,
+    /// Decoded from an unspecialised list and not changed since.
+    plain: bool,
+}
+
+impl PartialEq for Bottle {
+    fn eq(&self, other: &Bottle) -> bool {
+        self.items == other.items
+    }
 }
 
 impl Bottle {
     /// An empty Bottle.
     pub fn new() -> Bottle {
-        Bottle { items: Vec::new() }
+        Bottle { items: Vec::new(), plain: false }
     }
 
     /// A Bottle holding `items`.
     pub fn from_values(items: Vec<Value>) -> Bottle {
-        Bottle { items }
+        Bottle { items, plain: false }
     }
 
     /// Appends a value.
     pub fn push(&mut self, v: impl Into<Value>) -> &mut Self {
+        self.plain = false;
         self.items.push(v.into());
         self
     }
@@ -330,6 +344,7 @@ impl Bottle {
 
     /// All items, mutably.
     pub fn items_mut(&mut self) -> &mut Vec<Value> {
+        self.plain = false;
         &mut self.items
     }
 
@@ -340,6 +355,7 @@ impl Bottle {
 
     /// Removes all items, keeping the allocation.
     pub fn clear(&mut self) {
+        self.plain = false;
         self.items.clear();
     }
 
@@ -367,9 +383,12 @@ impl Bottle {
         })
     }
 
-    /// The common primitive tag of all items (YARP's `subCoder`), or 0 when mixed, empty, or
-    /// made of lists.
+    /// The common primitive tag of all items (YARP's `subCoder`), or 0 when mixed, empty,
+    /// made of lists, or decoded from an unspecialised list and not changed since.
     pub fn specialization(&self) -> i32 {
+        if self.plain {
+            return 0;
+        }
         let mut it = self.items.iter();
         let Some(first) = it.next() else { return 0 };
         let t = first.tag();
@@ -437,7 +456,7 @@ impl fmt::Display for Bottle {
 
 impl FromIterator<Value> for Bottle {
     fn from_iter<I: IntoIterator<Item = Value>>(iter: I) -> Self {
-        Bottle { items: iter.into_iter().collect() }
+        Bottle { items: iter.into_iter().collect(), plain: false }
     }
 }
 

@@ -457,7 +457,12 @@ impl Handler for Inner {
         Box::pin(async move {
             match cmd.get(0).and_then(Value::as_word).as_deref() {
                 Some("ver") => Bottle::new().with(crate::vocab("ver")).with(1).with(2).with(3),
+                // Its input connections, as any YARP port lists them (`yarpserver` is one).
+                Some("list") if cmd.get(1).and_then(Value::as_word).as_deref() == Some("in") => {
+                    self.inputs.lock().unwrap().iter().map(|c| Value::String(c.info.from.clone())).collect()
+                }
                 Some("list") => Bottle::new(),
+                Some("help") => crate::port::admin_help(),
                 _ => Bottle::new().with(crate::vocab("fail")).with("send [help] for list of valid commands"),
             }
         })

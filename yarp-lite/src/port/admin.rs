@@ -22,6 +22,16 @@ const HELP: &[&str] = &[
     "[prop] [set] $prop $val # set a user-defined port property (prop, val)",
 ];
 
+/// The answer to `[help]`: `[many]` and one line per admin command we implement (real YARP
+/// 3.5 also lists port monitors and QoS commands, which we do not implement).
+pub(crate) fn help() -> Bottle {
+    let mut b = Bottle::new().with(vocab("many"));
+    for h in HELP {
+        b.push(*h);
+    }
+    b
+}
+
 /// Splits `car://name` into (carrier, `/name`); a plain `/name` keeps `default`.
 pub(crate) fn parse_target(s: &str, default: Option<&str>) -> (Option<String>, String) {
     if let Some((car, rest)) = s.split_once(":/") {
@@ -42,13 +52,7 @@ fn status(code: i32, msg: String) -> Bottle {
 pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
     let me = core.name.clone();
     match word(&cmd, 0).as_str() {
-        "help" => {
-            let mut b = Bottle::new().with(vocab("many"));
-            for h in HELP {
-                b.push(*h);
-            }
-            b
-        }
+        "help" => help(),
         "ver" => Bottle::new().with(vocab("ver")).with(1).with(2).with(3),
         "add" => {
             let (car, target) = parse_target(&word(&cmd, 1), cmd.get(2).and_then(Value::as_word).as_deref());

@@ -7,6 +7,7 @@
 //! connections.
 
 mod admin;
+pub(crate) use admin::help as admin_help;
 pub(crate) mod input;
 mod output;
 pub mod rpc;
