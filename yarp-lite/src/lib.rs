@@ -47,6 +47,7 @@ pub mod port;
 pub mod runtime;
 pub mod serde;
 pub mod stamp;
+mod sync;
 pub mod wire;
 
 pub use bottle::{vocab, BoolEncoding, Bottle, DecodeError, Limits, Value, Vocab};

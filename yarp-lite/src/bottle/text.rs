@@ -25,8 +25,9 @@ pub(crate) fn format_float(x: f64) -> String {
     }
     const P: i32 = 21;
     let sci = format!("{:.*e}", (P - 1) as usize, x);
-    let epos = sci.find('e').expect("exponent");
-    let exp: i32 = sci[epos + 1..].parse().expect("exponent digits");
+    // `{:e}` of a finite float always prints `<mantissa>e<exponent>`: neither can fail.
+    let epos = sci.find('e').unwrap_or(sci.len());
+    let exp: i32 = sci.get(epos + 1..).and_then(|e| e.parse().ok()).unwrap_or(0);
     let mut s = if !(-4..P).contains(&exp) {
         let mut m = sci[..epos].to_string();
         strip_zeros(&mut m);

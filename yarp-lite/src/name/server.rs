@@ -12,6 +12,7 @@ use std::time::Duration;
 
 use super::client::{is_alive, Contact};
 use crate::port::input::{self, BoxFuture, ConnState, Delivery, Handler, Payload};
+use crate::sync::Relock;
 use crate::{Bottle, Value};
 
 #[derive(Clone, Debug)]
@@ -103,7 +104,7 @@ impl NameServer {
             me: me.clone(),
         });
         {
-            let mut st = inner.state.lock().unwrap();
+            let mut st = inner.state.locked();
             st.entries.push(Entry {
                 contact: Contact {
                     name: "/root".into(),
@@ -153,7 +154,7 @@ impl NameServer {
         self.inner.closed.store(true, Ordering::SeqCst);
         // notify_one stores a permit, so the accept loop sees it even between two accepts.
         self.inner.shutdown.notify_one();
-        for c in self.inner.inputs.lock().unwrap().iter() {
+        for c in self.inner.inputs.locked().iter() {
             c.kill();
         }
     }
@@ -210,7 +211,7 @@ impl Inner {
         }
         let cmd = w.first().copied().unwrap_or("help");
         let arg = |i: usize| w.get(i).copied();
-        let mut st = self.state.lock().unwrap();
+        let mut st = self.state.locked();
         match cmd {
             "register" => {
                 let mut name = arg(1).unwrap_or("...").to_string();
@@ -236,7 +237,7 @@ impl Inner {
                     if self.exclusive && !same && old.carrier != "mcast" {
                         drop(st);
                         let alive = is_alive(&old, Duration::from_millis(300));
-                        st = self.state.lock().unwrap();
+                        st = self.state.locked();
                         if alive {
                             return Answer::Text(format!(
                                 "*** error: name {name} is in use by a live port at {}\r\n{END}",
@@ -361,7 +362,7 @@ impl Inner {
                     .filter(|c| !is_alive(c, Duration::from_millis(300)))
                     .map(|c| c.name)
                     .collect();
-                let mut st = self.state.lock().unwrap();
+                let mut st = self.state.locked();
                 st.entries.retain(|e| !dead.contains(&e.contact.name));
                 let mut s: String = dead.iter().map(|n| format!("removed {n}\r\n")).collect();
                 s.push_str("garbage collection done.\r\n");
@@ -459,7 +460,7 @@ impl Handler for Inner {
                 Some("ver") => Bottle::new().with(crate::vocab("ver")).with(1).with(2).with(3),
                 // Its input connections, as any YARP port lists them (`yarpserver` is one).
                 Some("list") if cmd.get(1).and_then(Value::as_word).as_deref() == Some("in") => {
-                    self.inputs.lock().unwrap().iter().map(|c| Value::String(c.info.from.clone())).collect()
+                    self.inputs.locked().iter().map(|c| Value::String(c.info.from.clone())).collect()
                 }
                 Some("list") => Bottle::new(),
                 Some("help") => crate::port::admin_help(),

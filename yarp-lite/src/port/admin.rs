@@ -4,6 +4,7 @@
 use std::sync::Arc;
 
 use super::Core;
+use crate::sync::Relock;
 use crate::wire::Carrier;
 use crate::{vocab, Bottle, Value};
 
@@ -80,13 +81,11 @@ pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
             let dir = word(&cmd, 1);
             let which = cmd.get(2).and_then(Value::as_word);
             match (dir.as_str(), which) {
-                ("out", None) => core.outputs.lock().unwrap().iter().map(|o| Value::String(o.target.clone())).collect(),
-                ("in", None) => {
-                    core.inputs.lock().unwrap().iter().map(|c| Value::String(c.info.from.clone())).collect()
-                }
+                ("out", None) => core.outputs.locked().iter().map(|o| Value::String(o.target.clone())).collect(),
+                ("in", None) => core.inputs.locked().iter().map(|c| Value::String(c.info.from.clone())).collect(),
                 ("out", Some(t)) => {
                     let (_, t) = parse_target(&t, None);
-                    let outs = core.outputs.lock().unwrap();
+                    let outs = core.outputs.locked();
                     match outs.iter().find(|o| o.target == t) {
                         Some(o) => detail(&me, &o.target, o.carrier.name()),
                         None => Bottle::new(),
@@ -94,7 +93,7 @@ pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
                 }
                 ("in", Some(t)) => {
                     let (_, t) = parse_target(&t, None);
-                    let inputs = core.inputs.lock().unwrap();
+                    let inputs = core.inputs.locked();
                     match inputs.iter().find(|c| c.info.from == t) {
                         Some(c) => detail(&c.info.from, &me, c.info.carrier.name()),
                         None => Bottle::new(),
@@ -126,11 +125,11 @@ pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
             _ => fail(),
         },
         "desc" => {
-            let c = core.contact.lock().unwrap().clone();
+            let c = core.contact.locked().clone();
             Bottle::new()
                 .with(format!("This is {me} at tcp://{}:{}/", c.host, c.port))
-                .with(format!("There are {} outgoing connections", core.outputs.lock().unwrap().len()))
-                .with(format!("There are {} incoming connections", core.inputs.lock().unwrap().len()))
+                .with(format!("There are {} outgoing connections", core.outputs.locked().len()))
+                .with(format!("There are {} incoming connections", core.inputs.locked().len()))
         }
         "atch" | "dtch" => Bottle::new().with(vocab("fail")).with("port monitors are not supported by yarp-lite"),
         _ => fail(),

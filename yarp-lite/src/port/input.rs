@@ -11,6 +11,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 use tokio::sync::{oneshot, Notify};
 
+use crate::sync::Relock;
 use crate::wire::{self, Carrier, Command, WireError};
 use crate::Bottle;
 
@@ -181,7 +182,7 @@ pub(crate) trait Handler: Send + Sync + 'static {
         if self.is_closed() {
             c.kill();
         }
-        let mut inputs = self.inputs().lock().unwrap();
+        let mut inputs = self.inputs().locked();
         if info.carrier == Carrier::Udp {
             let udp = || inputs.iter().filter(|c| c.info.carrier == Carrier::Udp && c.is_alive());
             if udp().count() >= self.max_udp_inputs() {
@@ -196,7 +197,7 @@ pub(crate) trait Handler: Send + Sync + 'static {
     }
     /// An input connection ended.
     fn on_close(&self, conn: &Arc<ConnState>) {
-        self.inputs().lock().unwrap().retain(|c| !Arc::ptr_eq(c, conn));
+        self.inputs().locked().retain(|c| !Arc::ptr_eq(c, conn));
     }
     /// A data message: `data` is Bottle bytes (text carriers are converted first). An
     /// immediate answer is appended to `answer`.

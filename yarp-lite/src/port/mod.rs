@@ -24,6 +24,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::{oneshot, Notify};
 
 use crate::name::{Contact, NameClient, NameError};
+use crate::sync::{Relock, Rewait};
 use crate::wire::Carrier;
 use crate::{Bottle, Stamp};
 use input::{ConnState, Delivery, Handler, Payload};
@@ -356,7 +357,7 @@ impl BufPool {
     const MAX_BYTES: usize = 64 << 20;
 
     fn take(&self) -> Vec<u8> {
-        let mut p = self.0.lock().unwrap();
+        let mut p = self.0.locked();
         match p.free.pop() {
             Some(b) => {
                 p.bytes -= b.capacity();
@@ -367,7 +368,7 @@ impl BufPool {
     }
 
     fn give(&self, mut b: Vec<u8>) {
-        let mut p = self.0.lock().unwrap();
+        let mut p = self.0.locked();
         if p.free.len() < Self::KEEP && p.bytes + b.capacity() <= Self::MAX_BYTES {
             b.clear();
             p.bytes += b.capacity();
@@ -518,13 +519,13 @@ impl Handler for Core {
     ) -> Delivery {
         // Cloned out first: an `if let` on the lock itself would hold it while the handler
         // runs, and a handler that panics would poison it for every later connection.
-        let handler = self.handler.lock().unwrap().clone();
+        let handler = self.handler.locked().clone();
         if let Some(h) = handler {
             self.received.fetch_add(1, Ordering::Relaxed);
             h(data.bytes(), answer);
             return if reply { Delivery::Replied } else { Delivery::Done };
         }
-        let mut q = self.queue.q.lock().unwrap();
+        let mut q = self.queue.q.locked();
         if self.closed.load(Ordering::SeqCst) {
             // Closing: nothing more is queued (a request gets no reply, which its client
             // sees at once as the ack without one).
@@ -603,8 +604,8 @@ impl Core {
             output_dropped: self.output_dropped.load(Ordering::Relaxed),
             received: self.received.load(Ordering::Relaxed),
             input_dropped: self.input_dropped.load(Ordering::Relaxed),
-            inputs: self.inputs.lock().unwrap().len(),
-            outputs: self.outputs.lock().unwrap().len(),
+            inputs: self.inputs.locked().len(),
+            outputs: self.outputs.locked().len(),
         }
     }
 
@@ -613,17 +614,17 @@ impl Core {
         if !carrier.can_send() {
             return Err(PortError::UnsupportedCarrier(carrier.name().into()));
         }
-        if self.outputs.lock().unwrap().iter().any(|o| o.target == target && !o.is_closed()) {
+        if self.outputs.locked().iter().any(|o| o.target == target && !o.is_closed()) {
             return Ok(());
         }
         let contact = self.net.lookup(target).await?.ok_or_else(|| PortError::NoSuchPort(target.to_string()))?;
         let out = Output::connect(self, contact, carrier).await?;
-        Arc::make_mut(&mut *self.outputs.lock().unwrap()).push(out);
+        Arc::make_mut(&mut *self.outputs.locked()).push(out);
         Ok(())
     }
 
     pub(crate) fn remove_output(&self, target: &str) -> bool {
-        let mut guard = self.outputs.lock().unwrap();
+        let mut guard = self.outputs.locked();
         let outs = Arc::make_mut(&mut *guard);
         let before = outs.len();
         outs.retain(|o| {
@@ -638,7 +639,7 @@ impl Core {
     }
 
     pub(crate) fn remove_input(&self, from: &str) -> bool {
-        let inputs = self.inputs.lock().unwrap();
+        let inputs = self.inputs.locked();
         let mut found = false;
         for c in inputs.iter().filter(|c| c.info.from == from) {
             c.kill();
@@ -651,7 +652,7 @@ impl Core {
     /// all of them (`None` when it may not wait at all): `max_wait` bounds the whole write,
     /// not each connection.
     fn write_targets(&self) -> (Arc<Vec<Arc<Output>>>, Option<Instant>) {
-        let outputs = self.outputs.lock().unwrap().clone();
+        let outputs = self.outputs.locked().clone();
         let wait = self.opts.output.max_wait;
         let deadline = if wait.is_zero() || outputs.is_empty() { None } else { Some(Instant::now() + wait) };
         (outputs, deadline)
@@ -667,7 +668,7 @@ impl Core {
         }
         // Taken out of its lock for the whole write, so no other writer waits on it; a writer
         // that finds it taken starts a buffer of its own.
-        let mut header = std::mem::take(&mut *self.header.lock().unwrap());
+        let mut header = std::mem::take(&mut *self.header.locked());
         header.clear();
         crate::wire::encode_message_header(
             &mut header,
@@ -680,7 +681,7 @@ impl Core {
                 frame
                     .get_or_insert_with(|| {
                         let r: Result<_, std::convert::Infallible> =
-                            self.frames.lock().unwrap().encode_with(false, envelope, |out| {
+                            self.frames.locked().encode_with(false, envelope, |out| {
                                 out.extend_from_slice(payload);
                                 Ok(())
                             });
@@ -692,7 +693,7 @@ impl Core {
                     .clone()
             });
         }
-        *self.header.lock().unwrap() = header;
+        *self.header.locked() = header;
     }
 
     fn write_with<E>(
@@ -700,7 +701,7 @@ impl Core {
         envelope: Option<&str>,
         payload: impl FnOnce(&mut Vec<u8>) -> Result<(), E>,
     ) -> Result<(), E> {
-        let frame = self.frames.lock().unwrap().encode_with(false, envelope, payload)?;
+        let frame = self.frames.locked().encode_with(false, envelope, payload)?;
         self.written.fetch_add(1, Ordering::Relaxed);
         let (outputs, deadline) = self.write_targets();
         for o in outputs.iter() {
@@ -716,16 +717,16 @@ impl Core {
         if self.closed.swap(true, Ordering::SeqCst) {
             return false;
         }
-        let closing = std::mem::take(&mut *self.outputs.lock().unwrap());
+        let closing = std::mem::take(&mut *self.outputs.locked());
         for o in closing.iter() {
             o.close();
         }
-        for c in self.inputs.lock().unwrap().iter() {
+        for c in self.inputs.locked().iter() {
             c.kill();
         }
         // Drop what the queue holds: unanswered requests release their connections (which
         // end, telling their clients), and nothing keeps buffers of a closed port.
-        let held: Vec<Message> = self.queue.q.lock().unwrap().drain(..).collect();
+        let held: Vec<Message> = self.queue.q.locked().drain(..).collect();
         drop(held);
         self.queue.space.notify_waiters();
         self.shutdown.notify_one();
@@ -752,7 +753,7 @@ impl Core {
         if !self.close_local() {
             return;
         }
-        let (name, me, net) = (self.name.clone(), self.contact.lock().unwrap().clone(), self.net.clone());
+        let (name, me, net) = (self.name.clone(), self.contact.locked().clone(), self.net.clone());
         let unregister = move || {
             if let Err(e) = Core::unregister_blocking(&name, &me, &net) {
                 tracing::debug!(port = %name, "unregister on drop: {e}");
@@ -801,7 +802,7 @@ impl Network {
     /// The process-wide network from `yarp.conf`, created on first use.
     pub fn default_network() -> Result<Network, NameError> {
         let cell = DEFAULT_NET.get_or_init(|| Mutex::new(None));
-        let mut g = cell.lock().unwrap();
+        let mut g = cell.locked();
         if let Some(n) = g.as_ref() {
             return Ok(n.clone());
         }
@@ -842,17 +843,20 @@ impl Network {
     }
 
     fn forget(&self, name: &str) {
-        self.inner.ports.lock().unwrap().retain(|w| w.upgrade().map(|c| c.name != name).unwrap_or(false));
+        self.inner.ports.locked().retain(|w| w.upgrade().map(|c| c.name != name).unwrap_or(false));
     }
 
     fn track(&self, core: &Arc<Core>) {
-        self.inner.ports.lock().unwrap().push(Arc::downgrade(core));
+        self.inner.ports.locked().push(Arc::downgrade(core));
         if !self.inner.watchdog.swap(true, Ordering::SeqCst) {
             let inner = Arc::downgrade(&self.inner);
-            std::thread::Builder::new()
-                .name("yarp-lite-names".into())
-                .spawn(move || reregister_loop(inner))
-                .expect("spawn name watchdog");
+            let spawned =
+                std::thread::Builder::new().name("yarp-lite-names".into()).spawn(move || reregister_loop(inner));
+            if let Err(e) = spawned {
+                // The ports work without it; only a name server restart goes unrepaired.
+                tracing::error!("cannot start the name watchdog thread: {e}");
+                self.inner.watchdog.store(false, Ordering::SeqCst);
+            }
         }
     }
 }
@@ -862,21 +866,21 @@ fn reregister_loop(inner: Weak<NetInner>) {
     loop {
         let Some(net) = inner.upgrade() else { return };
         let period = net.reregister_period;
-        let ports: Vec<Arc<Core>> = net.ports.lock().unwrap().iter().filter_map(Weak::upgrade).collect();
-        net.ports.lock().unwrap().retain(|w| w.strong_count() > 0);
+        let ports: Vec<Arc<Core>> = net.ports.locked().iter().filter_map(Weak::upgrade).collect();
+        net.ports.locked().retain(|w| w.strong_count() > 0);
         if let Some(nc) = net.client.clone() {
             drop(net);
             for p in ports {
                 if p.closed.load(Ordering::Relaxed) {
                     continue;
                 }
-                let me = p.contact.lock().unwrap().clone();
+                let me = p.contact.locked().clone();
                 match nc.query(&p.name) {
                     Ok(Some(c)) if c.port == me.port => {}
                     Ok(_) => {
                         tracing::info!(port = %p.name, "registration missing: registering again");
                         if let Ok(c) = register(&nc, &p.name, me.port) {
-                            *p.contact.lock().unwrap() = c;
+                            *p.contact.locked() = c;
                         }
                         // The port may have closed since the look above, and the name been
                         // missing because it unregistered itself: undo, or it stays stale.
@@ -1020,7 +1024,7 @@ impl Port {
 
     /// Where the port is registered.
     pub fn contact(&self) -> Contact {
-        self.core.0.contact.lock().unwrap().clone()
+        self.core.0.contact.locked().clone()
     }
 
     /// Counters (writes, reads, drops, connections).
@@ -1030,12 +1034,12 @@ impl Port {
 
     /// Names of the ports connected to this one (inputs).
     pub fn inputs(&self) -> Vec<String> {
-        self.core.0.inputs.lock().unwrap().iter().map(|c| c.info.from.clone()).collect()
+        self.core.0.inputs.locked().iter().map(|c| c.info.from.clone()).collect()
     }
 
     /// Names of the ports this one sends to (outputs).
     pub fn outputs(&self) -> Vec<String> {
-        self.core.0.outputs.lock().unwrap().iter().map(|o| o.target.clone()).collect()
+        self.core.0.outputs.locked().iter().map(|o| o.target.clone()).collect()
     }
 
     /// Sends a Bottle to every output connection. Never blocks beyond the output policy.
@@ -1077,7 +1081,7 @@ impl Port {
         let c = &self.core.0;
         loop {
             let notified = c.queue.data.notified();
-            if let Some(m) = c.queue.q.lock().unwrap().pop_front() {
+            if let Some(m) = c.queue.q.locked().pop_front() {
                 c.queue.space.notify_one();
                 return Ok(m);
             }
@@ -1099,7 +1103,7 @@ impl Port {
             // delay the I/O thread it waits for.
             poll = Duration::ZERO;
         }
-        let mut q = c.queue.q.lock().unwrap();
+        let mut q = c.queue.q.locked();
         loop {
             if let Some(m) = q.pop_front() {
                 drop(q);
@@ -1120,17 +1124,17 @@ impl Port {
                     std::thread::yield_now();
                 }
                 poll = Duration::ZERO;
-                q = c.queue.q.lock().unwrap();
+                q = c.queue.q.locked();
                 continue;
             }
             q = match deadline {
-                None => c.queue.cond.wait(q).unwrap(),
+                None => c.queue.cond.wait_relock(q),
                 Some(d) => {
                     let now = Instant::now();
                     if now >= d {
                         return Ok(None);
                     }
-                    c.queue.cond.wait_timeout(q, d - now).unwrap().0
+                    c.queue.cond.wait_timeout_relock(q, d - now).0
                 }
             };
         }
@@ -1139,7 +1143,7 @@ impl Port {
     /// Takes a message if one is queued, without waiting.
     pub fn try_read(&self) -> Option<Message> {
         let c = &self.core.0;
-        let m = c.queue.q.lock().unwrap().pop_front();
+        let m = c.queue.q.locked().pop_front();
         if m.is_some() {
             c.queue.space.notify_one();
         }
@@ -1149,7 +1153,7 @@ impl Port {
     /// Answers reply-wanted messages inline with `f(request_bytes, reply_bytes)` instead of
     /// queueing them (the lowest-latency RPC server).
     pub fn set_request_handler(&self, f: impl Fn(&[u8], &mut Vec<u8>) + Send + Sync + 'static) {
-        *self.core.0.handler.lock().unwrap() = Some(Arc::new(f));
+        *self.core.0.handler.locked() = Some(Arc::new(f));
     }
 
     /// Connects this port's output to `target` (like `yarp connect <this> <target> <carrier>`).
@@ -1177,7 +1181,7 @@ impl Port {
         if !c.close_local() {
             return Ok(());
         }
-        let (name, me, net) = (c.name.clone(), c.contact.lock().unwrap().clone(), c.net.clone());
+        let (name, me, net) = (c.name.clone(), c.contact.locked().clone(), c.net.clone());
         crate::runtime::handle()
             .spawn_blocking(move || Core::unregister_blocking(&name, &me, &net))
             .await

@@ -17,6 +17,7 @@ use super::shm::{NewRing, Put, RingWriter, MAX_RING};
 use super::udp::UdpLink;
 use super::{Core, OutputPolicy, PortError};
 use crate::name::Contact;
+use crate::sync::{Relock, Rewait};
 use crate::wire::{self, Carrier, Command};
 
 /// Messages in flight (written, not yet acked) per connection.
@@ -59,6 +60,7 @@ impl FramePool {
             Some(i) => self.frames.remove(i).unwrap(),
             None => Arc::new(Frame { binary: Vec::new(), payload_at: 0, reply: false }),
         };
+        // Unique: either new, or chosen above because no connection held it.
         let fm = Arc::get_mut(&mut f).expect("unique frame");
         fm.binary.clear();
         let encoded =
@@ -224,9 +226,9 @@ impl Output {
     fn shm_write(&self, parts: [&[u8]; 2], policy: &OutputPolicy, frame: impl FnOnce() -> Arc<Frame>) {
         let len = parts[0].len() + parts[1].len();
         let deadline = Instant::now() + policy.max_wait;
-        let mut st = self.shm.lock().unwrap();
+        let mut st = self.shm.locked();
         loop {
-            if !self.queue.lock().unwrap().frames.is_empty() {
+            if !self.queue.locked().frames.is_empty() {
                 break;
             }
             let Some(o) = st.as_mut() else { break };
@@ -254,7 +256,7 @@ impl Output {
                         // The reader rings when it frees room; the cap re-checks in case a
                         // wake-up went to another writer.
                         let wait = (deadline - now).min(Duration::from_millis(5));
-                        st = self.space.wait_timeout(st, wait).unwrap().0;
+                        st = self.space.wait_timeout_relock(st, wait).0;
                     }
                 }
             }
@@ -296,12 +298,12 @@ impl Output {
     /// Moves queued messages into the `shm` ring while they fit: `Ok(true)` if some are left,
     /// `Err` if the ring's counters make no sense (the reader is broken or hostile).
     fn drain_to_ring(&self) -> Result<bool, std::io::Error> {
-        let mut st = self.shm.lock().unwrap();
+        let mut st = self.shm.locked();
         let Some(o) = st.as_mut() else { return Ok(false) };
         loop {
             // The queue stays locked from look to pop, so that a writer dropping the oldest
             // message cannot make us pop one that is not in the ring.
-            let mut q = self.queue.lock().unwrap();
+            let mut q = self.queue.locked();
             let Some(f) = q.frames.front() else { return Ok(false) };
             let (put, bell) = o.ring.put(&[&f.binary]);
             if bell {
@@ -315,7 +317,7 @@ impl Output {
                     let len = f.binary.len();
                     drop(q);
                     self.too_large(len);
-                    self.queue.lock().unwrap().frames.pop_front();
+                    self.queue.locked().frames.pop_front();
                     continue;
                 }
                 Put::Full => {
@@ -337,7 +339,7 @@ impl Output {
     /// Waits up to `timeout` for nothing to be queued or being written; true if so.
     fn wait_idle(&self, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
-        let mut q = self.queue.lock().unwrap();
+        let mut q = self.queue.locked();
         loop {
             if self.is_closed() || q.direct.is_none() {
                 return false;
@@ -349,7 +351,7 @@ impl Output {
             if now >= deadline {
                 return false;
             }
-            q = self.room.wait_timeout(q, deadline - now).unwrap().0;
+            q = self.room.wait_timeout_relock(q, deadline - now).0;
         }
     }
 
@@ -365,7 +367,7 @@ impl Output {
         let acks = self.carrier.acks();
         let total = parts[0].len() + parts[1].len();
         let (sock, conn) = {
-            let mut q = self.queue.lock().unwrap();
+            let mut q = self.queue.locked();
             let window_full = acks && self.in_flight.load(Ordering::SeqCst) >= WINDOW;
             // Small messages in quick succession go through the queue, where the connection's
             // task coalesces them into one socket write: a syscall each would halve the rate.
@@ -417,7 +419,7 @@ impl Output {
             }
         }
         let tail = (sent < total && !failed).then(|| rest(sent));
-        let mut q = self.queue.lock().unwrap();
+        let mut q = self.queue.locked();
         q.busy = false;
         if let Some((f, at)) = tail {
             q.rest = Some((f, at, conn));
@@ -430,7 +432,7 @@ impl Output {
     /// Queues a frame under the policy; never waits longer than `policy.max_wait`.
     fn enqueue(&self, f: Arc<Frame>, policy: &OutputPolicy) {
         let cap = policy.capacity.max(1);
-        let mut q = self.queue.lock().unwrap();
+        let mut q = self.queue.locked();
         if q.frames.len() >= cap && !policy.max_wait.is_zero() {
             // Wait for room, bounded by the policy.
             let deadline = Instant::now() + policy.max_wait;
@@ -439,7 +441,7 @@ impl Output {
                 if now >= deadline {
                     break;
                 }
-                q = self.room.wait_timeout(q, deadline - now).unwrap().0;
+                q = self.room.wait_timeout_relock(q, deadline - now).0;
             }
         }
         if q.frames.len() >= cap {
@@ -459,7 +461,7 @@ impl Output {
             use std::os::fd::AsFd;
             let bell = s.as_fd().try_clone_to_owned().ok().map(std::net::TcpStream::from);
             if let (Some(ring), Some(bell)) = (ring.take(), bell) {
-                *self.shm.lock().unwrap() = Some(ShmOut { ring, bell });
+                *self.shm.locked() = Some(ShmOut { ring, bell });
             }
             self.space.notify_all();
         }
@@ -470,7 +472,7 @@ impl Output {
             }
             _ => None,
         };
-        let mut q = self.queue.lock().unwrap();
+        let mut q = self.queue.locked();
         q.conn += 1;
         q.direct = direct;
     }
@@ -646,7 +648,7 @@ async fn run(out: Arc<Output>, mut stream: Link, mut contact: Contact, core: Wea
                 Ok(None) => {
                     tracing::info!(to = %out.target, "target unregistered: dropping the output");
                     out.close();
-                    Arc::make_mut(&mut *c.outputs.lock().unwrap()).retain(|o| !Arc::ptr_eq(o, &out));
+                    Arc::make_mut(&mut *c.outputs.locked()).retain(|o| !Arc::ptr_eq(o, &out));
                     return;
                 }
                 Err(_) => contact.clone(),
@@ -676,12 +678,12 @@ async fn pump_udp(out: &Arc<Output>, link: UdpLink, contact: &Contact) -> Result
             return Ok(());
         }
         {
-            let mut q = out.queue.lock().unwrap();
+            let mut q = out.queue.locked();
             taken.extend(q.frames.drain(..));
         }
         if taken.is_empty() {
             let ready = out.ready.notified();
-            if out.queue.lock().unwrap().is_idle() && !out.is_closed() {
+            if out.queue.locked().is_idle() && !out.is_closed() {
                 tokio::select! {
                     _ = ready => {}
                     _ = tokio::time::sleep(Duration::from_millis(200)) => {}
@@ -711,7 +713,7 @@ async fn pump_shm(out: &Arc<Output>, mut s: TcpStream) -> Result<(), std::io::Er
             // closes; only then does the next connection start, so that order holds (unless the
             // reader takes over 2 s to take them: it may be stuck, and the output must go on).
             // Nothing may go into this ring once the reader may have seen its end.
-            *out.shm.lock().unwrap() = None;
+            *out.shm.locked() = None;
             let _ = s.shutdown().await;
             let drained = async {
                 while let Ok(n) = s.read(&mut bells).await {
@@ -734,7 +736,7 @@ async fn pump_shm(out: &Arc<Output>, mut s: TcpStream) -> Result<(), std::io::Er
             r = s.read(&mut bells) => match r {
                 Ok(0) => break Err(std::io::Error::new(std::io::ErrorKind::ConnectionReset, "reader closed")),
                 Ok(_) => {
-                    let _g = out.shm.lock().unwrap();
+                    let _g = out.shm.locked();
                     out.space.notify_all();
                 }
                 Err(e) => break Err(e),
@@ -743,7 +745,7 @@ async fn pump_shm(out: &Arc<Output>, mut s: TcpStream) -> Result<(), std::io::Er
             _ = tokio::time::sleep(recheck) => {}
         }
     };
-    *out.shm.lock().unwrap() = None;
+    *out.shm.locked() = None;
     out.space.notify_all();
     result
 }
@@ -752,7 +754,7 @@ async fn pump_shm(out: &Arc<Output>, mut s: TcpStream) -> Result<(), std::io::Er
 async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error> {
     let result = pump_tcp(out, stream).await;
     // No direct write may start on this socket any more (one in progress fails or finishes).
-    out.queue.lock().unwrap().direct = None;
+    out.queue.locked().direct = None;
     result
 }
 
@@ -760,7 +762,7 @@ async fn pump(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::Error
 async fn claim(out: &Output) {
     loop {
         {
-            let mut q = out.queue.lock().unwrap();
+            let mut q = out.queue.locked();
             if !q.busy {
                 q.busy = true;
                 return;
@@ -862,7 +864,7 @@ async fn pump_tcp(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::E
         let mut rest_at = 0;
         let mut rest_counted = false;
         {
-            let mut q = out.queue.lock().unwrap();
+            let mut q = out.queue.locked();
             if !q.busy {
                 if let Some((f, at, conn)) = q.rest.take() {
                     // A tail from an earlier connection would corrupt this one's framing.
@@ -886,7 +888,7 @@ async fn pump_tcp(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::E
             let ready = out.ready.notified();
             let ack = acked.notified();
             let idle = {
-                let q = out.queue.lock().unwrap();
+                let q = out.queue.locked();
                 q.busy || q.is_idle()
             };
             if idle || window == 0 {
@@ -936,7 +938,7 @@ async fn pump_tcp(out: &Arc<Output>, stream: TcpStream) -> Result<(), std::io::E
         }
         .await;
         taken.clear();
-        out.queue.lock().unwrap().busy = false;
+        out.queue.locked().busy = false;
         // Writers waiting for the connection to go idle (large direct writes) look again.
         out.room.notify_all();
         if let Err(e) = written {

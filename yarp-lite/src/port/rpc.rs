@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 use super::{Message, Network, Port, PortError};
 use crate::bottle::Limits;
 use crate::name::Contact;
+use crate::sync::Relock;
 use crate::wire::{self, Carrier, Command};
 use crate::{Bottle, DecodeError};
 
@@ -180,7 +181,9 @@ impl RpcClient {
 
     fn exchange(&mut self, reply: &mut Vec<u8>) -> Result<(), PortError> {
         let timeout = self.timeout;
-        let s = self.stream.as_mut().expect("connected");
+        let Some(s) = self.stream.as_mut() else {
+            return Err(PortError::NoReply(self.target.clone()));
+        };
         s.write_all(&self.req).map_err(|e| PortError::Io { context: "rpc write".into(), source: e })?;
         self.buf.clear();
         let deadline = Instant::now() + timeout;
@@ -258,7 +261,7 @@ impl RpcClient {
     /// Async call: runs the blocking exchange off the async threads.
     pub async fn call_async(client: Arc<Mutex<RpcClient>>, request: Bottle) -> Result<Bottle, PortError> {
         crate::runtime::handle()
-            .spawn_blocking(move || client.lock().unwrap().call(&request))
+            .spawn_blocking(move || client.locked().call(&request))
             .await
             .map_err(|e| PortError::Protocol(e.to_string()))?
     }
