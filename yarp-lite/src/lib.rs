@@ -48,6 +48,7 @@ pub mod runtime;
 pub mod serde;
 pub mod stamp;
 mod sync;
+mod transport;
 pub mod wire;
 
 pub use bottle::{vocab, BoolEncoding, Bottle, DecodeError, Limits, Value, Vocab};

@@ -11,8 +11,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use super::client::{is_alive, Contact};
-use crate::port::input::{self, BoxFuture, ConnState, Delivery, Handler, Payload};
 use crate::sync::Relock;
+use crate::transport::delivery::{self as input, BoxFuture, ConnState, Delivery, Handler, Payload};
 use crate::{Bottle, Value};
 
 #[derive(Clone, Debug)]
@@ -125,7 +125,7 @@ impl NameServer {
             });
         }
         let i2 = inner.clone();
-        let slots = input::Slots::new(opts.max_connections);
+        let slots = crate::transport::Slots::new(opts.max_connections);
         tokio::spawn(async move {
             loop {
                 let accepted = tokio::select! {
@@ -133,7 +133,7 @@ impl NameServer {
                     _ = i2.shutdown.notified() => return,
                 };
                 match accepted {
-                    Ok((s, _)) => input::dispatch(s, i2.clone(), &slots, "the name server"),
+                    Ok((s, _)) => crate::transport::dispatch(s, i2.clone(), &slots, "the name server"),
                     Err(e) => {
                         tracing::warn!("name server accept: {e}");
                         tokio::time::sleep(Duration::from_millis(10)).await;

@@ -8,12 +8,8 @@
 
 mod admin;
 pub(crate) use admin::help as admin_help;
-pub(crate) mod input;
-mod output;
 pub mod rpc;
-mod shm;
 pub mod typed;
-mod udp;
 
 use std::collections::VecDeque;
 use std::net::SocketAddr;
@@ -25,10 +21,12 @@ use tokio::sync::{oneshot, Notify};
 
 use crate::name::{Contact, NameClient, NameError};
 use crate::sync::{Relock, Rewait};
+use crate::transport::delivery::{self as input, ConnState, Delivery, Handler, Payload};
+pub use crate::transport::output::OutputPolicy;
+use crate::transport::output::{self, Output, OutputOwner};
+use crate::transport::{shm, DialError};
 use crate::wire::Carrier;
 use crate::{Bottle, Stamp};
-use input::{ConnState, Delivery, Handler, Payload};
-use output::Output;
 
 /// Errors of port operations.
 #[derive(Debug, thiserror::Error)]
@@ -95,26 +93,6 @@ pub enum InputPolicy {
     /// Keep up to this many and stop reading the sockets when full, so that writers feel
     /// back-pressure: nothing is dropped here.
     Lossless(usize),
-}
-
-/// What a writing port does when a connection cannot keep up.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct OutputPolicy {
-    /// Messages queued per connection before the policy applies.
-    pub capacity: usize,
-    /// How long one `write` may wait in all, over all its connections, for room in their
-    /// sockets or queues; after that (or at once when zero) each connection still without
-    /// room drops its oldest queued message, counted. The wait holds no lock that another
-    /// writer, a connect or a disconnect needs.
-    pub max_wait: Duration,
-}
-
-impl OutputPolicy {
-    /// Never wait: a full queue drops its oldest message (the default; a control loop's
-    /// write costs a non-blocking socket write or a queue push, whatever the readers do).
-    pub const fn non_blocking(capacity: usize) -> Self {
-        OutputPolicy { capacity, max_wait: Duration::ZERO }
-    }
 }
 
 /// Options of a port.
@@ -589,6 +567,42 @@ impl Handler for Core {
     }
 }
 
+impl OutputOwner for Core {
+    fn sender(&self) -> &str {
+        &self.name
+    }
+    fn is_closed(&self) -> bool {
+        self.closed.load(Ordering::Relaxed)
+    }
+    fn locate(&self, target: &str) -> input::BoxFuture<Result<Option<SocketAddr>, ()>> {
+        let net = self.net.clone();
+        let target = target.to_string();
+        Box::pin(async move {
+            match net.lookup(&target).await {
+                Ok(Some(c)) => c.resolve().await.map(Some).map_err(|_| ()),
+                Ok(None) => Ok(None),
+                Err(_) => Err(()),
+            }
+        })
+    }
+    fn remove(&self, out: &Arc<Output>) {
+        Arc::make_mut(&mut *self.outputs.locked()).retain(|o| !Arc::ptr_eq(o, out));
+    }
+}
+
+impl From<DialError> for PortError {
+    fn from(e: DialError) -> PortError {
+        match e {
+            DialError::Io { context, source } => PortError::Io { context, source },
+            DialError::Timeout(what, after) => PortError::Timeout(what, after),
+            DialError::Protocol(m) => PortError::Protocol(m),
+            DialError::Refused { port, reason } => PortError::Refused { port, reason },
+            DialError::Shm(m) => PortError::Shm(m),
+            DialError::CannotSend(c) => PortError::UnsupportedCarrier(c.into()),
+        }
+    }
+}
+
 impl Core {
     fn check_open(&self) -> Result<(), PortError> {
         if self.closed.load(Ordering::Relaxed) {
@@ -618,7 +632,9 @@ impl Core {
             return Ok(());
         }
         let contact = self.net.lookup(target).await?.ok_or_else(|| PortError::NoSuchPort(target.to_string()))?;
-        let out = Output::connect(self, contact, carrier).await?;
+        let addr = contact.resolve().await?;
+        let opts = output::OutputOptions { dropped: self.output_dropped.clone(), shm_ring: self.opts.shm_ring };
+        let out = Output::connect(self.clone(), &contact.name, addr, carrier, opts).await?;
         Arc::make_mut(&mut *self.outputs.locked()).push(out);
         Ok(())
     }
@@ -981,7 +997,7 @@ impl Port {
             shutdown: Notify::new(),
         });
         let weak = Arc::downgrade(&core);
-        let slots = input::Slots::new(core.opts.max_connections);
+        let slots = crate::transport::Slots::new(core.opts.max_connections);
         let rt = crate::runtime::handle();
         let listener = {
             let _guard = rt.enter();
@@ -1003,7 +1019,7 @@ impl Port {
                     Ok((s, _)) => {
                         if let Some(c) = weak.upgrade() {
                             let name = c.name.clone();
-                            input::dispatch(s, c, &slots, &name);
+                            crate::transport::dispatch(s, c, &slots, &name);
                         }
                     }
                     Err(e) => {

@@ -2,22 +2,57 @@
 //! and no replies; a sender disconnects out of band, through a `text` connection to the
 //! receiving port that says `~<sender>` then `q` (as YARP does).
 
+use std::net::SocketAddr;
 use std::sync::Arc;
+use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpStream, UdpSocket};
 
-use super::input::{deliver, Answer, ConnError, Handler, InputInfo};
-use crate::name::Contact;
-use crate::wire::{self, dgram};
+use super::buf::Buf;
+use super::delivery::{deliver, Answer, ConnError, Handler, InputInfo};
+use super::output::{Frame, Output};
+use super::{ya_answer, Dial, DialError, Link, Transport};
+use crate::sync::Relock;
+use crate::wire::{self, dgram, Carrier};
+
+/// The `udp` carrier.
+pub(crate) struct Udp;
+
+impl Transport for Udp {
+    async fn serve<H: Handler>(
+        mut s: TcpStream,
+        buf: &mut Buf,
+        carrier: Carrier,
+        peer: SocketAddr,
+        h: &Arc<H>,
+    ) -> Result<(), ConnError> {
+        let from = super::tcp::read_binary_name(&mut s, buf).await?;
+        serve_input(s, InputInfo { from, carrier, peer }, h).await
+    }
+
+    async fn answer(mut s: TcpStream, dial: Dial) -> Result<Link, DialError> {
+        // The receiver answers with the UDP port to send to, on the host the handshake reached.
+        let port = ya_answer(&mut s, &dial, "udp handshake").await?;
+        let io = |e| DialError::Io { context: "udp socket".into(), source: e };
+        let port = u16::try_from(port)
+            .ok()
+            .filter(|p| *p > 0)
+            .ok_or_else(|| DialError::Protocol(format!("bad udp port {port} from {}", dial.target)))?;
+        let addr = s.peer_addr().map_err(io)?;
+        let sock = UdpSocket::bind(if addr.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).await.map_err(io)?;
+        sock.connect((addr.ip(), port)).await.map_err(io)?;
+        Ok(Link::Udp(UdpLink { sock }))
+    }
+}
 
 /// Receives one udp input until its sender disconnects or the port closes.
-pub(crate) async fn serve_input<H: Handler>(mut tcp: TcpStream, info: InputInfo, h: &Arc<H>) -> Result<(), ConnError> {
+async fn serve_input<H: Handler>(mut tcp: TcpStream, info: InputInfo, h: &Arc<H>) -> Result<(), ConnError> {
     let sock = UdpSocket::bind(("0.0.0.0", 0)).await?;
     let port = sock.local_addr()?.port();
     tcp.write_all(&wire::ya_number(port as i32)).await?;
     drop(tcp);
-    let conn = super::input::OpenInput::open(h, &info);
+    let conn = super::delivery::OpenInput::open(h, &info);
     let limit = h.limits();
     let mut d = vec![0u8; 65536];
     let mut msg: Vec<u8> = Vec::with_capacity(64 * 1024);
@@ -73,7 +108,7 @@ pub(crate) async fn serve_input<H: Handler>(mut tcp: TcpStream, info: InputInfo,
                         &mut out,
                         false,
                         envelope.as_deref(),
-                        super::input::Payload::Slice(data),
+                        super::delivery::Payload::Slice(data),
                         &mut answer,
                     )
                     .await?;
@@ -101,21 +136,6 @@ pub(crate) struct UdpLink {
 }
 
 impl UdpLink {
-    /// Finishes the handshake on `tcp` (its answer is the receiver's UDP port) and opens the
-    /// datagram socket.
-    pub(crate) async fn open(mut tcp: TcpStream) -> std::io::Result<UdpLink> {
-        let mut r = [0u8; 8];
-        tcp.read_exact(&mut r).await?;
-        let port = wire::parse_ya_number(&r).filter(|p| (1..=65535).contains(p)).ok_or_else(|| {
-            std::io::Error::new(std::io::ErrorKind::InvalidData, format!("bad udp handshake reply {r:02x?}"))
-        })?;
-        // The host the handshake reached: no second name lookup.
-        let addr = tcp.peer_addr()?;
-        let sock = UdpSocket::bind(if addr.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).await?;
-        sock.connect((addr.ip(), port as u16)).await?;
-        Ok(UdpLink { sock })
-    }
-
     /// Sends one message (index + command + payload) as datagrams.
     pub(crate) async fn send(&self, message: &[u8], scratch: &mut Vec<u8>) -> std::io::Result<()> {
         scratch.clear();
@@ -133,9 +153,9 @@ impl UdpLink {
     }
 }
 
-/// Tells the receiving port to drop the input from `sender` (`~sender` + `q` over `text`).
-pub(crate) async fn disconnect(contact: &Contact, sender: &str) {
-    let Ok(addr) = contact.resolve().await else { return };
+/// Tells the receiving port at `addr` to drop the input from `sender` (`~sender` + `q` over
+/// `text`).
+pub(crate) async fn disconnect(addr: SocketAddr, sender: &str) {
     let fut = async {
         let mut s = TcpStream::connect(addr).await?;
         s.write_all(format!("CONNECT admin\r\n~{sender}\r\nq\r\n").as_bytes()).await?;
@@ -143,5 +163,36 @@ pub(crate) async fn disconnect(contact: &Contact, sender: &str) {
         let _ = s.read(&mut b).await; // "Welcome admin"
         Ok::<(), std::io::Error>(())
     };
-    let _ = tokio::time::timeout(std::time::Duration::from_secs(2), fut).await;
+    let _ = tokio::time::timeout(Duration::from_secs(2), fut).await;
+}
+
+/// Moves queued frames to datagrams until sending fails or the output closes; then tells
+/// the receiver, out of band, to drop this input.
+pub(crate) async fn pump(out: &Arc<Output>, link: UdpLink, addr: SocketAddr) -> Result<(), std::io::Error> {
+    let mut scratch = Vec::with_capacity(64 * 1024);
+    let mut taken: Vec<Arc<Frame>> = Vec::with_capacity(256);
+    loop {
+        if out.is_closed() {
+            disconnect(addr, &out.sender).await;
+            return Ok(());
+        }
+        {
+            let mut q = out.queue.locked();
+            taken.extend(q.frames.drain(..));
+        }
+        if taken.is_empty() {
+            let ready = out.ready.notified();
+            if out.queue.locked().is_idle() && !out.is_closed() {
+                tokio::select! {
+                    _ = ready => {}
+                    _ = tokio::time::sleep(Duration::from_millis(200)) => {}
+                }
+            }
+            continue;
+        }
+        out.room.notify_all();
+        for f in taken.drain(..) {
+            link.send(&f.binary, &mut scratch).await?;
+        }
+    }
 }
