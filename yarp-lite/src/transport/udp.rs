@@ -42,7 +42,7 @@ impl Transport for Udp {
         let addr = s.peer_addr().map_err(io)?;
         let sock = UdpSocket::bind(if addr.is_ipv4() { "0.0.0.0:0" } else { "[::]:0" }).await.map_err(io)?;
         sock.connect((addr.ip(), port)).await.map_err(io)?;
-        Ok(Link::Udp(UdpLink { sock }))
+        Ok(Link::Udp(UdpLink { sock, offsets: Vec::with_capacity(64) }))
     }
 }
 
@@ -133,20 +133,24 @@ async fn serve_input<H: Handler>(mut tcp: TcpStream, info: InputInfo, h: &Arc<H>
 /// The sending end of a udp connection.
 pub(crate) struct UdpLink {
     sock: UdpSocket,
+    /// Where each datagram of the message being sent starts in the scratch buffer, and its
+    /// length (kept between messages: no allocation per message).
+    offsets: Vec<(usize, usize)>,
 }
 
 impl UdpLink {
     /// Sends one message (index + command + payload) as datagrams.
-    pub(crate) async fn send(&self, message: &[u8], scratch: &mut Vec<u8>) -> std::io::Result<()> {
+    pub(crate) async fn send(&mut self, message: &[u8], scratch: &mut Vec<u8>) -> std::io::Result<()> {
         scratch.clear();
+        self.offsets.clear();
         // Split first (sync), then send each datagram.
-        let mut offsets = Vec::new();
+        let offsets = &mut self.offsets;
         dgram::split(message, dgram::MAX, |d| {
             offsets.push((scratch.len(), d.len()));
             scratch.extend_from_slice(d);
             Ok(())
         })?;
-        for (o, n) in offsets {
+        for &(o, n) in &self.offsets {
             self.sock.send(&scratch[o..o + n]).await?;
         }
         Ok(())
@@ -168,7 +172,7 @@ pub(crate) async fn disconnect(addr: SocketAddr, sender: &str) {
 
 /// Moves queued frames to datagrams until sending fails or the output closes; then tells
 /// the receiver, out of band, to drop this input.
-pub(crate) async fn pump(out: &Arc<Output>, link: UdpLink, addr: SocketAddr) -> Result<(), std::io::Error> {
+pub(crate) async fn pump(out: &Arc<Output>, mut link: UdpLink, addr: SocketAddr) -> Result<(), std::io::Error> {
     let mut scratch = Vec::with_capacity(64 * 1024);
     let mut taken: Vec<Arc<Frame>> = Vec::with_capacity(256);
     loop {
