@@ -111,3 +111,36 @@ fn a_large_message_reserves_memory_as_its_bytes_arrive_not_as_its_header_declare
     drop(conns);
     wait_until("the inputs to go", || p.stats().inputs == 0);
 }
+
+#[test]
+fn rpc_servers_dropped_with_requests_unread_give_back_every_byte() {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (_ns, net) = server();
+    let round = |k: usize| {
+        let name = format!("/lk/rpc{k}");
+        let server = Port::builder(&name).network(&net).rpc_server_blocking().unwrap();
+        let mut client = yarp_lite::RpcClient::connect(&net, &name).unwrap();
+        client.set_timeout(Duration::from_secs(3));
+        let call = std::thread::spawn(move || client.call(&Bottle::new().with("unread")).is_err());
+        wait_until("the request to queue", || server.port().stats().received == 1);
+        drop(server);
+        assert!(call.join().unwrap(), "the client got an error");
+    };
+    for k in 0..10 {
+        round(k); // warm-up: pools, runtime queues, the name cache
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let mut live = Vec::new();
+    for r in 0..4 {
+        for k in 0..30 {
+            round(100 + r * 30 + k);
+        }
+        std::thread::sleep(Duration::from_millis(200));
+        live.push(LIVE.load(Ordering::Relaxed));
+    }
+    eprintln!("live bytes after each 30 rounds: {live:?}");
+    // A leaked server (its Core, queue and buffers) holds tens of kilobytes: 30 a round would
+    // show as a steady climb.
+    let growth = live[3] - live[1];
+    assert!(growth < 64 * 1024, "live heap grew by {growth} bytes over 60 rounds: {live:?}");
+}

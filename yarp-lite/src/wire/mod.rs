@@ -5,6 +5,10 @@
 //! `Ok(None)` when they need more; they never allocate more than the configured message
 //! limit, and reject malformed input with a typed [`WireError`]. The async and blocking
 //! connection code both drive these functions.
+//!
+//! These codecs are public on purpose, with [`crate::bottle`] and [`crate::serde`]: device
+//! servers and clients (`devices`) speak YARP's own protocols over them, and fuzzers and
+//! capture tests drive them directly. The connection tasks that use them are private.
 
 use crate::bottle::binary::put_i32;
 
