@@ -287,6 +287,19 @@ pub struct Bottle {
     plain: bool,
 }
 
+/// The primitive tag every item shares, or 0 (the encoder's inner loop: kept apart so that
+/// it stays small enough to inline).
+#[inline]
+fn common_tag(items: &[Value]) -> i32 {
+    let Some((first, rest)) = items.split_first() else { return 0 };
+    let t = first.tag();
+    if t & tag::GROUP_MASK != 0 || !rest.iter().all(|v| v.tag() == t) {
+        0
+    } else {
+        t
+    }
+}
+
 impl PartialEq for Bottle {
     fn eq(&self, other: &Bottle) -> bool {
         self.items == other.items
@@ -385,20 +398,12 @@ impl Bottle {
 
     /// The common primitive tag of all items (YARP's `subCoder`), or 0 when mixed, empty,
     /// made of lists, or decoded from an unspecialised list and not changed since.
+    #[inline]
     pub fn specialization(&self) -> i32 {
         if self.plain {
-            return 0;
-        }
-        let mut it = self.items.iter();
-        let Some(first) = it.next() else { return 0 };
-        let t = first.tag();
-        if t & tag::GROUP_MASK != 0 {
-            return 0;
-        }
-        if it.all(|v| v.tag() == t) {
-            t
-        } else {
             0
+        } else {
+            common_tag(&self.items)
         }
     }
 
