@@ -472,12 +472,13 @@ impl Handler for Inner {
         Some(Box::pin(async move {
             // Commands that probe liveness block briefly: keep them off the async threads.
             let me = self.clone();
-            tokio::task::spawn_blocking(move || match me.execute(&line, Some(peer)) {
-                Answer::Text(t) => t,
-                Answer::Bottle(b) => b.to_text() + "\r\n",
-            })
-            .await
-            .unwrap_or_default()
+            crate::runtime::handle()
+                .spawn_blocking(move || match me.execute(&line, Some(peer)) {
+                    Answer::Text(t) => t,
+                    Answer::Bottle(b) => b.to_text() + "\r\n",
+                })
+                .await
+                .unwrap_or_default()
         }))
     }
 }

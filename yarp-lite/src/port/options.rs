@@ -153,10 +153,14 @@ impl PortBuilder {
         self
     }
 
-    fn parts(self) -> Result<(Network, String, PortOptions), PortError> {
+    async fn parts(self) -> Result<(Network, String, PortOptions), PortError> {
         let net = match self.net {
             Some(n) => n,
-            None => Network::default_network()?,
+            // Reading yarp.conf and resolving its host block: off the async workers.
+            None => crate::runtime::handle()
+                .spawn_blocking(Network::default_network)
+                .await
+                .map_err(|e| PortError::Protocol(e.to_string()))??,
         };
         Ok((net, self.name, self.opts))
     }
@@ -164,7 +168,7 @@ impl PortBuilder {
     /// Opens a plain [`Port`]: reads queue by the input policy, requests that want a reply
     /// are taken as plain data.
     pub async fn open(self) -> Result<Port, PortError> {
-        let (net, name, opts) = self.parts()?;
+        let (net, name, opts) = self.parts().await?;
         Port::open_inner(net, name, opts, false).await
     }
 
@@ -195,7 +199,7 @@ impl PortBuilder {
         if !self.input_set {
             self.opts.input = InputPolicy::Lossless(1000);
         }
-        let (net, name, opts) = self.parts()?;
+        let (net, name, opts) = self.parts().await?;
         Ok(crate::RpcServer::from_port(Port::open_inner(net, name, opts, true).await?))
     }
 

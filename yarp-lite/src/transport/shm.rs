@@ -515,7 +515,8 @@ impl Transport for Shm {
         };
         let opened = if is_local(peer.ip()) {
             // Mapping the file is a system call that may block: off the async workers.
-            tokio::task::spawn_blocking(move || open_ring(&desc))
+            crate::runtime::handle()
+                .spawn_blocking(move || open_ring(&desc))
                 .await
                 .unwrap_or_else(|e| Err(OpenError::Refused(format!("mapping failed: {e}"))))
         } else {
@@ -569,7 +570,8 @@ pub(crate) async fn prepare(target: &str, addr: SocketAddr, size: usize) -> Resu
     if !is_local(addr.ip()) {
         return Err(DialError::Shm(format!("{target} is on another host ({})", addr.ip())));
     }
-    tokio::task::spawn_blocking(move || NewRing::create(size))
+    crate::runtime::handle()
+        .spawn_blocking(move || NewRing::create(size))
         .await
         .map_err(|e| DialError::Shm(format!("cannot create a ring: {e}")))?
         .map_err(|e| DialError::Shm(format!("cannot create a ring: {e}")))
