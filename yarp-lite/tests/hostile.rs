@@ -12,7 +12,7 @@ use proptest::prelude::*;
 use yarp_lite::{wire, Bottle, Carrier, Network, Port, PortError, PortOptions, RpcClient};
 
 mod common;
-use common::net::{open, server, wait_until};
+use common::net::{alive_tasks, open, open_fds, server, wait_until};
 
 proptest! {
     #![proptest_config(ProptestConfig { cases: 3000, .. ProptestConfig::default() })]
@@ -169,14 +169,6 @@ fn a_text_line_that_never_ends_is_cut_off_at_the_text_limit() {
     w.write(&Bottle::from_text("still here").unwrap()).unwrap();
     let m = p.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("a message");
     assert_eq!(m.bottle().unwrap().to_text(), "still here");
-}
-
-fn open_fds() -> usize {
-    std::fs::read_dir("/proc/self/fd").map(|d| d.count()).unwrap_or(0)
-}
-
-fn alive_tasks() -> usize {
-    yarp_lite::runtime::handle().metrics().num_alive_tasks()
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! Ports, RPC and the name server on loopback, including the faults YARP handled badly.
 
 mod common;
-use common::net::{open, server, wait_until};
+use common::net::{alive_tasks, open, open_fds, server, wait_until};
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
@@ -453,14 +453,6 @@ fn admin_protocol_connects_lists_and_disconnects() {
     rt.block_on(yarp_lite::port::disconnect(&net, "/t11/w", "/t11/r")).unwrap();
     assert!(w.outputs().is_empty());
     assert!(rt.block_on(yarp_lite::port::disconnect(&net, "/t11/w", "/t11/r")).is_err());
-}
-
-fn open_fds() -> usize {
-    std::fs::read_dir("/proc/self/fd").map(|d| d.count()).unwrap_or(0)
-}
-
-fn alive_tasks() -> usize {
-    yarp_lite::runtime::handle().metrics().num_alive_tasks()
 }
 
 #[test]

@@ -291,6 +291,66 @@ impl Decoder<'_, '_> {
     }
 }
 
+/// The length of the top-level Bottle at the start of `bytes`, walked without building it:
+/// no allocation, linear in the bytes. Mirrors [`decode_bottle`]'s grammar and bounds
+/// (strings' UTF-8 is left to the decoder). What a reader uses to find where a reply ends.
+pub(crate) fn measure_bottle(bytes: &[u8], limits: &Limits) -> Result<usize, DecodeError> {
+    let mut c = Cursor::new(bytes);
+    let t = c.i32()?;
+    if t & tag::LIST == 0 {
+        return Err(DecodeError::NotAList { code: t });
+    }
+    skip_list(&mut c, t & tag::UNIT_MASK, 1, limits)?;
+    Ok(c.pos)
+}
+
+fn skip_list(c: &mut Cursor<'_>, spec: i32, depth: usize, limits: &Limits) -> Result<(), DecodeError> {
+    if depth > limits.max_depth {
+        return Err(DecodeError::TooDeep { limit: limits.max_depth });
+    }
+    if spec != 0 && !is_known_primitive(spec) {
+        return Err(DecodeError::UnknownTag { code: tag::LIST + spec, at: c.pos });
+    }
+    let n = c.len()?;
+    for _ in 0..n {
+        let t = if spec == 0 { c.i32()? } else { spec };
+        skip_value(c, t, depth, limits)?;
+        if c.pos > limits.max_bytes {
+            return Err(DecodeError::TooLarge { limit: limits.max_bytes });
+        }
+    }
+    Ok(())
+}
+
+fn skip_value(c: &mut Cursor<'_>, t: i32, depth: usize, limits: &Limits) -> Result<(), DecodeError> {
+    let at = c.pos;
+    match t {
+        tag::INT8 => c.take(1).map(drop),
+        tag::INT16 => c.take(2).map(drop),
+        tag::INT32 | tag::VOCAB32 | tag::FLOAT32 => c.take(4).map(drop),
+        tag::INT64 | tag::FLOAT64 => c.take(8).map(drop),
+        tag::STRING | tag::BLOB => {
+            let n = c.len()?;
+            if n > limits.max_bytes {
+                return Err(DecodeError::TooLarge { limit: limits.max_bytes });
+            }
+            c.take(n).map(drop)
+        }
+        t if t & tag::GROUP_MASK != 0 => {
+            if t & tag::DICT != 0 {
+                let inner = c.i32()?;
+                if inner & tag::LIST == 0 {
+                    return Err(DecodeError::NotAList { code: inner });
+                }
+                skip_list(c, inner & tag::UNIT_MASK, depth + 1, limits)
+            } else {
+                skip_list(c, t & tag::UNIT_MASK, depth + 1, limits)
+            }
+        }
+        code => Err(DecodeError::UnknownTag { code, at }),
+    }
+}
+
 /// Decodes a top-level Bottle (tag, count, items) from the start of `bytes`.
 pub(crate) fn decode_bottle(bytes: &[u8], limits: &Limits) -> Result<(Bottle, usize), DecodeError> {
     let mut d = Decoder { c: Cursor::new(bytes), limits };
@@ -302,4 +362,59 @@ pub(crate) fn decode_bottle(bytes: &[u8], limits: &Limits) -> Result<(Bottle, us
     let b = d.list(t & tag::UNIT_MASK, 1, 0)?;
     d.check_size()?;
     Ok((b, d.c.pos))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn arb_value() -> impl Strategy<Value = Value> {
+        let leaf = prop_oneof![
+            any::<i8>().prop_map(Value::Int8),
+            any::<i16>().prop_map(Value::Int16),
+            any::<i32>().prop_map(Value::Int32),
+            any::<i64>().prop_map(Value::Int64),
+            any::<f64>().prop_map(Value::Float64),
+            any::<u32>().prop_map(|v| Value::Vocab(Vocab(v))),
+            ".{0,8}".prop_map(Value::String),
+            proptest::collection::vec(any::<u8>(), 0..8).prop_map(Value::Blob),
+        ];
+        leaf.prop_recursive(3, 32, 6, |inner| {
+            prop_oneof![
+                proptest::collection::vec(inner.clone(), 0..6).prop_map(|v| Value::List(Bottle::from_values(v))),
+                proptest::collection::vec(("[a-z]{1,4}", inner), 0..3).prop_map(Value::Dict),
+            ]
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 2000, .. ProptestConfig::default() })]
+
+        /// The walker finds the length the decoder finds, on every prefix too.
+        #[test]
+        fn measuring_agrees_with_decoding(items in proptest::collection::vec(arb_value(), 0..8), junk in any::<u8>()) {
+            let mut bytes = Bottle::from_values(items).encode();
+            let len = bytes.len();
+            bytes.push(junk);
+            let lim = Limits::default();
+            prop_assert_eq!(measure_bottle(&bytes, &lim).unwrap(), len);
+            prop_assert_eq!(decode_bottle(&bytes, &lim).unwrap().1, len);
+            for n in [0, len / 3, len / 2, len.saturating_sub(1)] {
+                if n < len {
+                    prop_assert_eq!(measure_bottle(&bytes[..n], &lim).err(), Some(DecodeError::Incomplete));
+                }
+            }
+        }
+
+        /// On any bytes the walker never panics, and where the decoder succeeds it agrees.
+        #[test]
+        fn measuring_takes_any_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
+            let lim = Limits { max_bytes: 1 << 12, max_depth: 8 };
+            let m = measure_bottle(&bytes, &lim);
+            if let Ok((_, n)) = decode_bottle(&bytes, &lim) {
+                prop_assert_eq!(m.ok(), Some(n));
+            }
+        }
+    }
 }

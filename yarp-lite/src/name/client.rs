@@ -163,8 +163,10 @@ impl NameClient {
         let deadline = std::time::Instant::now() + self.timeout;
         let mut buf = Vec::with_capacity(256);
         let mut chunk = [0u8; 4096];
+        // Where the first line not yet looked at starts: each byte is scanned once.
+        let mut scanned = 0usize;
         loop {
-            if let Some(end) = reply_end(&buf) {
+            if let Some(end) = reply_end(&buf, &mut scanned) {
                 buf.truncate(end);
                 break;
             }
@@ -286,14 +288,15 @@ pub fn is_alive(c: &Contact, timeout: Duration) -> bool {
     }
 }
 
-fn reply_end(buf: &[u8]) -> Option<usize> {
-    let mut start = 0;
-    while let Some(i) = buf[start..].iter().position(|&c| c == b'\n') {
-        let line = &buf[start..start + i];
+/// The end of a name-server reply (just past its first line that starts with `*` or `[`),
+/// looking from `from` on; `from` moves past the complete lines already seen.
+fn reply_end(buf: &[u8], from: &mut usize) -> Option<usize> {
+    while let Some(i) = buf.get(*from..)?.iter().position(|&c| c == b'\n') {
+        let line = &buf[*from..*from + i];
         if line.first() == Some(&b'*') || line.first() == Some(&b'[') {
-            return Some(start + i + 1);
+            return Some(*from + i + 1);
         }
-        start += i + 1;
+        *from += i + 1;
     }
     None
 }

@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use super::client::{is_alive, Contact};
 use crate::sync::Relock;
-use crate::transport::delivery::{self as input, BoxFuture, ConnState, Delivery, Handler, Payload};
+use crate::transport::delivery::{self as input, BoxFuture, ConnState, Delivery, Handler, Later, Payload};
 use crate::{Bottle, Value};
 
 #[derive(Clone, Debug)]
@@ -445,14 +445,14 @@ impl Handler for Inner {
         // even on binary connections (as yarpserver does); `bot` commands get Bottles.
         let (tx, rx) = tokio::sync::oneshot::channel();
         crate::runtime::handle().spawn_blocking(move || {
-            let answer = match me.execute(&line, Some(peer)) {
-                Answer::Text(t) => (t.into_bytes(), true),
-                Answer::Bottle(b) => (b.encode(), false),
+            let later = match me.execute(&line, Some(peer)) {
+                Answer::Text(t) => Later { bytes: t.into_bytes(), raw: true },
+                Answer::Bottle(b) => Later { bytes: b.encode(), raw: false },
             };
-            let _ = tx.send(answer);
+            let _ = tx.send(later);
         });
         let _ = answer;
-        Delivery::LaterAny(rx)
+        Delivery::Later(rx)
     }
     fn on_admin(self: Arc<Self>, cmd: Bottle) -> BoxFuture<Bottle> {
         Box::pin(async move {

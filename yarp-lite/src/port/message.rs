@@ -6,6 +6,7 @@ use std::sync::{Arc, Condvar, Mutex};
 use tokio::sync::{oneshot, Notify};
 
 use crate::sync::Relock;
+use crate::transport::delivery::Later;
 use crate::{Bottle, Stamp};
 
 /// A received message: Bottle bytes, with its envelope and sender read atomically with it.
@@ -21,7 +22,7 @@ pub struct Message {
     pub(crate) has_envelope: bool,
     /// Sender port name.
     pub from: Arc<str>,
-    pub(crate) reply: Option<oneshot::Sender<Vec<u8>>>,
+    pub(crate) reply: Option<oneshot::Sender<Later>>,
     /// Where `data`'s buffer goes back when the message is dropped.
     pub(crate) pool: Option<Arc<BufPool>>,
 }
@@ -132,14 +133,14 @@ impl Message {
     /// empty Bottle so that the client never hangs.
     pub fn reply(mut self, b: &Bottle) {
         if let Some(tx) = self.reply.take() {
-            let _ = tx.send(b.encode());
+            let _ = tx.send(Later { bytes: b.encode(), raw: false });
         }
     }
 
     /// Sends an already-encoded reply.
     pub fn reply_encoded(mut self, bytes: Vec<u8>) {
         if let Some(tx) = self.reply.take() {
-            let _ = tx.send(bytes);
+            let _ = tx.send(Later { bytes, raw: false });
         }
     }
 }

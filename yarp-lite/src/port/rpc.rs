@@ -38,8 +38,9 @@ fn parse_reply(buf: &[u8], limit: usize) -> Result<Option<Parsed>, PortError> {
     }
     let tag = i32::from_le_bytes([buf[0], buf[1], buf[2], buf[3]]);
     if tag & crate::bottle::tag::LIST != 0 && tag & !0x3ff == 0 {
-        match Bottle::decode_prefix(buf, &Limits { max_bytes: limit, max_depth: 64 }) {
-            Ok((_, n)) => {
+        // Only its length is needed here: walked, not built (no allocation per call).
+        match crate::bottle::binary::measure_bottle(buf, &Limits { max_bytes: limit, max_depth: 64 }) {
+            Ok(n) => {
                 if buf.len() < n + 8 {
                     return Ok(None);
                 }
@@ -190,8 +191,16 @@ impl RpcClient {
         let mut chunk = [0u8; 16 * 1024];
         let mut poll_until =
             (!self.poll.is_zero() && !super::real_time_thread()).then(|| Instant::now() + self.poll.min(timeout));
+        // Bytes present at the last look for the reply's end. It is looked for again only when
+        // the bytes have doubled since, or end in an ack (the reply's last bytes): a large
+        // reply arriving in many reads costs linear work, not a rescan per read.
+        let mut looked = 0usize;
         loop {
-            if let Some(p) = parse_reply(&self.buf, self.limit)? {
+            let worth = looked == 0 || self.buf.len() >= 2 * looked || self.buf.ends_with(&wire::ACK);
+            if worth {
+                looked = self.buf.len().max(1);
+            }
+            if let Some(p) = if worth { parse_reply(&self.buf, self.limit)? } else { None } {
                 reply.clear();
                 return match p {
                     Parsed::Reply { reply_len, .. } => {

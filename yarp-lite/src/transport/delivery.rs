@@ -38,17 +38,23 @@ impl Payload<'_> {
     }
 }
 
+/// An answer that comes after its request was taken.
+#[derive(Debug)]
+pub(crate) struct Later {
+    /// Encoded Bottle bytes, or raw bytes that go on the wire as they are.
+    pub(crate) bytes: Vec<u8>,
+    /// `bytes` are raw (the name server's old-style text answers).
+    pub(crate) raw: bool,
+}
+
 /// What the receiving side did with a data message.
 pub(crate) enum Delivery {
     /// Taken; nothing to answer.
     Done,
     /// Taken; the answer (encoded Bottle bytes) has been appended to the reply buffer.
     Replied,
-    /// Taken; the answer (encoded Bottle bytes) will come from the application.
-    Later(oneshot::Receiver<Vec<u8>>),
-    /// Taken; the answer will come from a blocking task: its bytes, and whether they go on
-    /// the wire raw (true) or are an encoded Bottle (false).
-    LaterAny(oneshot::Receiver<(Vec<u8>, bool)>),
+    /// Taken; the answer will come later, from the application or a blocking task.
+    Later(oneshot::Receiver<Later>),
     /// The input queue is full and the policy says wait: retry after `space` is notified.
     Full(Arc<Notify>),
 }
@@ -277,38 +283,29 @@ pub(crate) async fn deliver<H: Handler>(
             Delivery::Replied => return Ok(Answer::Bottle),
             Delivery::Later(rx) => {
                 flush_opt(&mut s, out).await?;
-                // The reply comes from the application, unless the connection or its port
-                // closes first: then the connection ends, and the client learns at once that
-                // no reply is coming (its read sees the socket close).
-                let got = tokio::select! {
-                    r = rx => r,
-                    _ = conn.wait_closed() => return Ok(Answer::Closed),
-                };
-                match got {
-                    Ok(b) => answer.extend_from_slice(&b),
-                    // The port is closing and dropped what it held: no reply.
-                    Err(_) if !conn.is_alive() || h.is_closed() => return Ok(Answer::Closed),
-                    // The application dropped the request: an empty Bottle, so clients never hang.
-                    Err(_) => Bottle::new().encode_into(answer),
-                }
-                return Ok(Answer::Bottle);
-            }
-            Delivery::LaterAny(rx) => {
-                flush_opt(&mut s, out).await?;
+                // The answer comes from the application (or a blocking task), unless the
+                // connection or its port closes first: then the connection ends, and the
+                // client learns at once that no reply is coming (its read sees the close).
                 let got = tokio::select! {
                     r = rx => r,
                     _ = conn.wait_closed() => return Ok(Answer::Closed),
                 };
                 return Ok(match got {
-                    Ok((b, raw)) => {
-                        answer.extend_from_slice(&b);
+                    Ok(Later { bytes, raw }) => {
+                        answer.extend_from_slice(&bytes);
                         if raw {
                             Answer::Raw
                         } else {
                             Answer::Bottle
                         }
                     }
-                    Err(_) => Answer::Closed,
+                    // The port is closing and dropped what it held: no reply.
+                    Err(_) if !conn.is_alive() || h.is_closed() => Answer::Closed,
+                    // The application dropped the request: an empty Bottle, so clients never hang.
+                    Err(_) => {
+                        Bottle::new().encode_into(answer);
+                        Answer::Bottle
+                    }
                 });
             }
             Delivery::Full(space) => {

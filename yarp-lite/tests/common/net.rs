@@ -25,3 +25,13 @@ pub fn wait_until(what: &str, f: impl Fn() -> bool) {
         std::thread::sleep(Duration::from_millis(10));
     }
 }
+
+/// Descriptors this process has open (sockets included).
+pub fn open_fds() -> usize {
+    std::fs::read_dir("/proc/self/fd").map(|d| d.count()).unwrap_or(0)
+}
+
+/// Tasks alive on the library's runtime.
+pub fn alive_tasks() -> usize {
+    yarp_lite::runtime::handle().metrics().num_alive_tasks()
+}
