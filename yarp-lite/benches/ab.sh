@@ -17,18 +17,8 @@ fi
 cargo build -q --release -p yarp-lite --bin yarp-lite
 A=$root/target/ab/target/release/yarp-lite
 B=$root/target/release/yarp-lite
-cases=(
-  "rpc"
-  "stream"
-  "stream --carrier fast_tcp"
-  "stream --carrier udp --count 20000"
-  "pingpong"
-  "stream --blob --size 1048576"
-  "stream --blob --size 1048576 --carrier shm"
-  "stream --carrier shm"
-  "pingpong --carrier shm"
-  "rpc --blob --size 1048576 --count 500"
-)
+# shellcheck source=yarp-lite/benches/cases.sh
+source yarp-lite/benches/cases.sh
 {
   for r in $(seq "$ROUNDS"); do
     for c in "${cases[@]}"; do

@@ -9,18 +9,8 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build -q --release -p yarp-lite
 B=target/release/yarp-lite
-cases=(
-  "rpc"
-  "stream"
-  "stream --carrier fast_tcp"
-  "stream --carrier udp --count 20000"
-  "pingpong"
-  "stream --blob --size 1048576"
-  "stream --blob --size 1048576 --carrier shm"
-  "stream --carrier shm"
-  "pingpong --carrier shm"
-  "rpc --blob --size 1048576 --count 500"
-)
+# shellcheck source=yarp-lite/benches/cases.sh
+source yarp-lite/benches/cases.sh
 {
   for c in "${cases[@]}"; do
     for _ in 1 2; do

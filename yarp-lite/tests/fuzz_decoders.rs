@@ -27,6 +27,37 @@ fn arb_value() -> impl Strategy<Value = Value> {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 2000, .. ProptestConfig::default() })]
 
+    /// The walker finds the length the decoder finds, Property lists included, and every
+    /// strict prefix is incomplete.
+    #[test]
+    fn measuring_agrees_with_decoding(
+        items in proptest::collection::vec(arb_value(), 0..8),
+        dict in proptest::collection::vec(("[a-z]{1,4}", arb_value()), 0..3),
+        junk in any::<u8>(),
+    ) {
+        let mut items = items;
+        items.push(Value::Dict(dict));
+        let mut bytes = Bottle::from_values(items).encode();
+        let len = bytes.len();
+        bytes.push(junk);
+        let lim = Limits::default();
+        prop_assert_eq!(Bottle::measure_prefix(&bytes, &lim).unwrap(), len);
+        prop_assert_eq!(Bottle::decode_prefix(&bytes, &lim).unwrap().1, len);
+        for n in [0, len / 3, len / 2, len - 1] {
+            prop_assert_eq!(Bottle::measure_prefix(&bytes[..n], &lim).err(), Some(yarp_lite::DecodeError::Incomplete));
+        }
+    }
+
+    /// On any bytes the walker never panics, and where the decoder succeeds it agrees.
+    #[test]
+    fn measuring_takes_any_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
+        let lim = Limits { max_bytes: 1 << 12, max_depth: 8 };
+        let m = Bottle::measure_prefix(&bytes, &lim);
+        if let Ok((_, n)) = Bottle::decode_prefix(&bytes, &lim) {
+            prop_assert_eq!(m.ok(), Some(n));
+        }
+    }
+
     #[test]
     fn binary_round_trips(items in proptest::collection::vec(arb_value(), 0..10)) {
         let b = Bottle::from_values(items);

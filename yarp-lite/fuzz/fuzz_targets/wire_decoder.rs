@@ -17,6 +17,10 @@ fuzz_target!(|data: &[u8]| {
         let _ = yarp_lite::wire::decode_ring_record(word, pos, 1 << 20, 1 << 16);
     }
     let _ = yarp_lite::wire::decode_text_bottle(data, 1 << 16);
-    let _ = yarp_lite::Bottle::decode_prefix(data, &lim);
+    let decoded = yarp_lite::Bottle::decode_prefix(data, &lim);
+    let measured = yarp_lite::Bottle::measure_prefix(data, &lim);
+    if let Ok((_, n)) = decoded {
+        assert_eq!(measured.ok(), Some(n), "the walker and the decoder disagree on a Bottle's length");
+    }
     let _ = yarp_lite::serde::from_bytes_with_limits::<yarp_lite::Value>(data, &lim);
 });

@@ -425,6 +425,14 @@ impl Bottle {
         binary::decode_bottle(bytes, limits)
     }
 
+    /// The length of the Bottle at the start of `bytes`, found by walking it without building
+    /// it (no allocation): how a reader finds where a Bottle ends before it decodes it.
+    /// [`DecodeError::Incomplete`] means a prefix of a valid Bottle. Strings' UTF-8 is left to
+    /// the decoder.
+    pub fn measure_prefix(bytes: &[u8], limits: &Limits) -> Result<usize, DecodeError> {
+        binary::measure_bottle(bytes, limits)
+    }
+
     /// Decodes a Bottle that must fill `bytes` exactly.
     pub fn decode(bytes: &[u8]) -> Result<Bottle, DecodeError> {
         let (b, n) = binary::decode_bottle(bytes, &Limits::default())?;

@@ -39,7 +39,7 @@ fn parse_reply(buf: &[u8], limit: usize) -> Result<Option<Parsed>, PortError> {
     let tag = i32::from_le_bytes([buf[0], buf[1], buf[2], buf[3]]);
     if tag & crate::bottle::tag::LIST != 0 && tag & !0x3ff == 0 {
         // Only its length is needed here: walked, not built (no allocation per call).
-        match crate::bottle::binary::measure_bottle(buf, &Limits { max_bytes: limit, max_depth: 64 }) {
+        match Bottle::measure_prefix(buf, &Limits { max_bytes: limit, max_depth: 64 }) {
             Ok(n) => {
                 if buf.len() < n + 8 {
                     return Ok(None);
