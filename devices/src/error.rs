@@ -83,6 +83,28 @@ pub enum DeviceError {
     /// The device could not be reached.
     #[error("communication: {0}")]
     Communication(String),
+    /// The newest data from a remote device is older than allowed (it stopped streaming).
+    #[error("{what} is stale: the last message arrived {age_ms:.1} ms ago (limit {limit_ms:.1} ms)")]
+    Stale {
+        /// What is stale.
+        what: String,
+        /// Its age.
+        age_ms: f64,
+        /// The limit.
+        limit_ms: f64,
+    },
+    /// An axis is in a state our traits cannot name (a fault, calibration, current or PWM
+    /// control): see [`crate::interfaces::BoardMode`].
+    #[error("axis {axis} reports mode [{mode}], not one this interface controls")]
+    ForeignMode {
+        /// The axis.
+        axis: usize,
+        /// The vocab it reports.
+        mode: String,
+    },
+    /// A server refused the request and said why.
+    #[error("refused: {0}")]
+    Refused(String),
 }
 
 /// Result of a device call.

@@ -19,6 +19,9 @@ pub struct FakeParams {
     /// Torque limit per axis (default 50 N m).
     #[serde(default)]
     pub max_torque: Option<f64>,
+    /// The step of [`Simulation::step`] (s; default 0.001).
+    #[serde(default)]
+    pub step_size: Option<f64>,
 }
 
 /// The fake device.
@@ -37,6 +40,11 @@ pub struct FakeMotionControl {
     max_torque: f64,
     pids: Vec<[Pid; 3]>,
     motors: Vec<MotorParams>,
+    interaction: Vec<InteractionMode>,
+    impedance: Vec<ImpedanceParams>,
+    step_size: f64,
+    ticks: u64,
+    initial: Option<Box<FakeMotionControl>>,
     stamp: Stamp,
 }
 
@@ -53,6 +61,10 @@ impl FakeMotionControl {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
                 return Err(DeviceError::Config(format!("limits of axis {a} are not an interval: [{lo}, {hi}]")));
             }
+        }
+        let step_size = p.step_size.unwrap_or(0.001);
+        if !(step_size.is_finite() && step_size > 0.0) {
+            return Err(DeviceError::Config(format!("step_size = {step_size} must be positive")));
         }
         let max_torque = p.max_torque.unwrap_or(50.0);
         if !(max_torque.is_finite() && max_torque > 0.0) {
@@ -72,7 +84,16 @@ impl FakeMotionControl {
             max_torque,
             pids: vec![[Pid::default(); 3]; n],
             motors: vec![MotorParams::default(); n],
+            interaction: vec![InteractionMode::Stiff; n],
+            impedance: vec![ImpedanceParams::default(); n],
+            step_size,
+            ticks: 0,
+            initial: None,
             stamp: Stamp::new(0, 0.0),
+        })
+        .map(|mut d: FakeMotionControl| {
+            d.initial = Some(Box::new(d.clone()));
+            d
         })
     }
 
@@ -103,6 +124,7 @@ impl FakeMotionControl {
             self.pos[a] = new;
         }
         self.stamp = self.stamp.next(self.stamp.time + dt);
+        self.ticks += 1;
     }
 
     fn axis(&self, a: usize) -> Result<usize> {
@@ -256,6 +278,12 @@ impl PositionControl for FakeMotionControl {
         self.ref_vel[a] = 0.0;
         Ok(())
     }
+    fn target_position(&self, axis: usize) -> Result<f64> {
+        Ok(self.target[self.axis(axis)?])
+    }
+    fn ref_speed(&self, axis: usize) -> Result<f64> {
+        Ok(self.ref_speed[self.axis(axis)?])
+    }
 }
 
 impl PositionDirect for FakeMotionControl {
@@ -272,6 +300,9 @@ impl PositionDirect for FakeMotionControl {
         }
         self.target.copy_from_slice(positions);
         Ok(())
+    }
+    fn ref_position(&self, axis: usize) -> Result<f64> {
+        Ok(self.target[self.axis(axis)?])
     }
 }
 
@@ -292,6 +323,80 @@ impl VelocityControl for FakeMotionControl {
         }
         self.ref_vel.copy_from_slice(velocities);
         Ok(())
+    }
+    fn ref_velocity(&self, axis: usize) -> Result<f64> {
+        Ok(self.ref_vel[self.axis(axis)?])
+    }
+}
+
+impl InteractionModes for FakeMotionControl {
+    fn interaction_mode(&self, axis: usize) -> Result<InteractionMode> {
+        Ok(self.interaction[self.axis(axis)?])
+    }
+    fn set_interaction_mode(&mut self, axis: usize, mode: InteractionMode) -> Result<()> {
+        let a = self.axis(axis)?;
+        self.interaction[a] = mode;
+        Ok(())
+    }
+}
+
+impl Impedance for FakeMotionControl {
+    fn impedance(&self, axis: usize) -> Result<ImpedanceParams> {
+        Ok(self.impedance[self.axis(axis)?])
+    }
+    fn set_impedance(&mut self, axis: usize, p: ImpedanceParams) -> Result<()> {
+        let a = self.axis(axis)?;
+        check_impedance(&p, self.impedance_limits(a)?)?;
+        self.impedance[a] = p;
+        Ok(())
+    }
+    fn impedance_limits(&self, axis: usize) -> Result<((f64, f64), (f64, f64))> {
+        self.axis(axis)?;
+        Ok(((0.0, 1000.0), (0.0, 100.0)))
+    }
+}
+
+/// Refuses impedance parameters that are not finite or lie outside the limits.
+pub fn check_impedance(p: &ImpedanceParams, (k, d): ((f64, f64), (f64, f64))) -> Result<()> {
+    let ok = p.offset.is_finite()
+        && p.stiffness.is_finite()
+        && p.damping.is_finite()
+        && (k.0..=k.1).contains(&p.stiffness)
+        && (d.0..=d.1).contains(&p.damping);
+    if !ok {
+        return Err(DeviceError::InvalidValue {
+            what: "impedance",
+            reason: format!(
+                "stiffness {} must lie in [{}, {}], damping {} in [{}, {}], all finite",
+                p.stiffness, k.0, k.1, p.damping, d.0, d.1
+            ),
+        });
+    }
+    Ok(())
+}
+
+impl Simulation for FakeMotionControl {
+    fn step(&mut self) -> Result<()> {
+        self.advance(self.step_size);
+        Ok(())
+    }
+    fn time(&self) -> f64 {
+        self.stamp.time
+    }
+    fn step_size(&self) -> f64 {
+        self.step_size
+    }
+    fn ticks(&self) -> u64 {
+        self.ticks
+    }
+    fn reset(&mut self) -> Result<()> {
+        let initial = self.initial.take().ok_or_else(|| DeviceError::NotReady("no initial state".into()))?;
+        *self = (*initial).clone();
+        self.initial = Some(initial);
+        Ok(())
+    }
+    fn apply_external_wrench(&mut self, link: &str, _wrench: [f64; 6], _duration: f64) -> Result<()> {
+        Err(DeviceError::InvalidValue { what: "link", reason: format!("{link:?}: the fake device has no links") })
     }
 }
 
@@ -384,6 +489,15 @@ impl Device for FakeMotionControl {
         Some(self)
     }
     fn motor_parameters(&mut self) -> Option<&mut dyn MotorParameters> {
+        Some(self)
+    }
+    fn interaction_modes(&mut self) -> Option<&mut dyn InteractionModes> {
+        Some(self)
+    }
+    fn impedance(&mut self) -> Option<&mut dyn Impedance> {
+        Some(self)
+    }
+    fn simulation(&mut self) -> Option<&mut dyn Simulation> {
         Some(self)
     }
 }

@@ -60,12 +60,101 @@ pub fn check_finite(what: &'static str, values: &[f64]) -> Result<()> {
     }
 }
 
+pub use crate::proto::JointType;
+
+/// What a board reports an axis's control mode to be: one of the modes a client can set
+/// ([`ControlMode`]), or one of the states real boards also report (a fault, calibration,
+/// current or PWM control...). Decoding never fails: an unknown vocab is kept as it came.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum BoardMode {
+    /// A mode our traits control.
+    Control(ControlMode),
+    /// `hwfa`: hardware fault; the axis must be reset before it moves again.
+    HardwareFault,
+    /// `cfgn`: not configured yet (boards start so).
+    NotConfigured,
+    /// `cfgy`: configured, not yet in a control mode.
+    Configured,
+    /// `cal`: calibrating.
+    Calibrating,
+    /// `cald`: calibration done.
+    CalibrationDone,
+    /// `icur`: current control.
+    Current,
+    /// `ipwm`: open-loop PWM.
+    Pwm,
+    /// `mix`: mixed position and velocity.
+    Mixed,
+    /// `unkw`: the board does not know.
+    Unknown,
+    /// Any other vocab, as received.
+    Other(yarp_lite::Vocab),
+}
+
+impl BoardMode {
+    /// The vocab on the wire.
+    pub fn vocab(self) -> yarp_lite::Vocab {
+        use crate::proto::vocab as v;
+        match self {
+            BoardMode::Control(m) => yarp_lite::Vocab::new(m.vocab()),
+            BoardMode::HardwareFault => v::CM_HW_FAULT,
+            BoardMode::NotConfigured => v::CM_NOT_CONFIGURED,
+            BoardMode::Configured => v::CM_CONFIGURED,
+            BoardMode::Calibrating => v::CM_CALIBRATING,
+            BoardMode::CalibrationDone => v::CM_CALIB_DONE,
+            BoardMode::Current => v::CM_CURRENT,
+            BoardMode::Pwm => v::CM_PWM,
+            BoardMode::Mixed => v::CM_MIXED,
+            BoardMode::Unknown => v::CM_UNKNOWN,
+            BoardMode::Other(x) => x,
+        }
+    }
+
+    /// The mode a vocab names (`fidl`, force idle, reads as idle).
+    pub fn from_vocab(x: yarp_lite::Vocab) -> BoardMode {
+        use crate::proto::vocab as v;
+        if x == v::CM_FORCE_IDLE {
+            return BoardMode::Control(ControlMode::Idle);
+        }
+        if let Some(m) = ControlMode::from_vocab(&x.as_string()) {
+            return BoardMode::Control(m);
+        }
+        match x {
+            v::CM_HW_FAULT => BoardMode::HardwareFault,
+            v::CM_NOT_CONFIGURED => BoardMode::NotConfigured,
+            v::CM_CONFIGURED => BoardMode::Configured,
+            v::CM_CALIBRATING => BoardMode::Calibrating,
+            v::CM_CALIB_DONE => BoardMode::CalibrationDone,
+            v::CM_CURRENT => BoardMode::Current,
+            v::CM_PWM => BoardMode::Pwm,
+            v::CM_MIXED => BoardMode::Mixed,
+            v::CM_UNKNOWN => BoardMode::Unknown,
+            other => BoardMode::Other(other),
+        }
+    }
+
+    /// The controllable mode, if it is one.
+    pub fn control_mode(self) -> Option<ControlMode> {
+        match self {
+            BoardMode::Control(m) => Some(m),
+            _ => None,
+        }
+    }
+}
+
 /// Axes and their names.
 pub trait AxisInfo {
     /// Number of axes (joints).
     fn axes(&self) -> usize;
     /// Name of an axis.
     fn axis_name(&self, axis: usize) -> Result<&str>;
+    /// The kind of an axis (revolute unless the device says otherwise).
+    fn joint_type(&self, axis: usize) -> Result<JointType> {
+        if axis >= self.axes() {
+            return Err(DeviceError::OutOfRange { what: "axis", index: axis, count: self.axes() });
+        }
+        Ok(JointType::Revolute)
+    }
     /// The index of a named axis.
     fn axis_index(&self, name: &str) -> Result<usize> {
         (0..self.axes())
@@ -100,6 +189,16 @@ pub trait ControlModes: AxisInfo {
         }
         Ok(())
     }
+    /// What the board reports for every axis, faults and foreign modes included (never
+    /// fails on a mode [`ControlMode`] lacks). Devices that only have [`ControlMode`]s need
+    /// not override it.
+    fn board_modes(&self, out: &mut [BoardMode]) -> Result<()> {
+        check_axes("board modes", out.len(), self.axes())?;
+        for (a, o) in out.iter_mut().enumerate() {
+            *o = BoardMode::Control(self.control_mode(a)?);
+        }
+        Ok(())
+    }
 }
 
 /// Joint torque control.
@@ -126,6 +225,10 @@ pub trait PositionControl: AxisInfo {
     fn set_ref_speed(&mut self, axis: usize, speed: f64) -> Result<()>;
     /// Whether one axis has reached its target.
     fn motion_done(&self, axis: usize) -> Result<bool>;
+    /// The position target of one axis.
+    fn target_position(&self, axis: usize) -> Result<f64>;
+    /// The reference speed of one axis (rad/s).
+    fn ref_speed(&self, axis: usize) -> Result<f64>;
     /// Stops one axis where it is.
     fn stop(&mut self, axis: usize) -> Result<()>;
 }
@@ -136,6 +239,8 @@ pub trait PositionDirect: AxisInfo {
     fn set_position(&mut self, axis: usize, position: f64) -> Result<()>;
     /// Sets the position references of all axes.
     fn set_positions(&mut self, positions: &[f64]) -> Result<()>;
+    /// The position reference of one axis.
+    fn ref_position(&self, axis: usize) -> Result<f64>;
 }
 
 /// Velocity control.
@@ -144,6 +249,87 @@ pub trait VelocityControl: AxisInfo {
     fn velocity_move(&mut self, axis: usize, velocity: f64) -> Result<()>;
     /// Sets the velocity references of all axes.
     fn velocity_moves(&mut self, velocities: &[f64]) -> Result<()>;
+    /// The velocity reference of one axis.
+    fn ref_velocity(&self, axis: usize) -> Result<f64>;
+}
+
+/// How a joint reacts to the world (YARP's `IInteractionMode`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum InteractionMode {
+    /// The control mode's reference is tracked as stiffly as the firmware can.
+    #[default]
+    Stiff,
+    /// Joint impedance: in position-like modes the firmware commands the torque
+    /// `k (q_ref − q) − d q̇ + offset` through its torque loop, as iCub's boards do.
+    Compliant,
+}
+
+impl InteractionMode {
+    /// YARP's vocab (`stif`, `comp`).
+    pub fn vocab(self) -> yarp_lite::Vocab {
+        match self {
+            InteractionMode::Stiff => crate::proto::vocab::IM_STIFF,
+            InteractionMode::Compliant => crate::proto::vocab::IM_COMPLIANT,
+        }
+    }
+
+    /// The mode a vocab names.
+    pub fn from_vocab(x: yarp_lite::Vocab) -> Option<InteractionMode> {
+        match x {
+            crate::proto::vocab::IM_STIFF => Some(InteractionMode::Stiff),
+            crate::proto::vocab::IM_COMPLIANT => Some(InteractionMode::Compliant),
+            _ => None,
+        }
+    }
+}
+
+/// Interaction modes.
+pub trait InteractionModes: AxisInfo {
+    /// The interaction mode of one axis.
+    fn interaction_mode(&self, axis: usize) -> Result<InteractionMode>;
+    /// Sets it.
+    fn set_interaction_mode(&mut self, axis: usize, mode: InteractionMode) -> Result<()>;
+}
+
+/// Joint impedance parameters (SI units: N m/rad, N m s/rad, N m).
+#[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct ImpedanceParams {
+    /// Stiffness k.
+    pub stiffness: f64,
+    /// Damping d.
+    pub damping: f64,
+    /// Torque offset.
+    pub offset: f64,
+}
+
+/// Joint impedance (YARP's `IImpedanceControl`), used in [`InteractionMode::Compliant`].
+pub trait Impedance: AxisInfo {
+    /// The impedance of one axis.
+    fn impedance(&self, axis: usize) -> Result<ImpedanceParams>;
+    /// Sets it (finite, non-negative stiffness and damping).
+    fn set_impedance(&mut self, axis: usize, params: ImpedanceParams) -> Result<()>;
+    /// The allowed (min, max) stiffness and (min, max) damping.
+    fn impedance_limits(&self, axis: usize) -> Result<((f64, f64), (f64, f64))>;
+}
+
+/// A device whose time is simulated: it advances only when stepped, and its stamps carry
+/// simulated time. The host steps it in lockstep (on a client's request) or against the
+/// wall clock.
+pub trait Simulation {
+    /// Advances one step of [`Simulation::step_size`] seconds.
+    fn step(&mut self) -> Result<()>;
+    /// The simulated time (s).
+    fn time(&self) -> f64;
+    /// The step (s).
+    fn step_size(&self) -> f64;
+    /// Steps done since the start (or the last reset).
+    fn ticks(&self) -> u64;
+    /// Restores the initial state (time 0, initial pose, modes and references).
+    fn reset(&mut self) -> Result<()>;
+    /// Applies an external wrench to a link for `duration` seconds of simulated time (as
+    /// gazebo-yarp-plugins' `externalwrench`): force then torque, world axes, N and N m,
+    /// acting at the link frame's origin. Several wrenches add up.
+    fn apply_external_wrench(&mut self, link: &str, wrench: [f64; 6], duration: f64) -> Result<()>;
 }
 
 /// Joint limits.

@@ -12,6 +12,9 @@
 pub mod error;
 pub mod fake;
 pub mod interfaces;
+pub mod nwc;
+pub mod nws;
+pub mod proto;
 pub mod registry;
 
 pub use error::{DeviceError, Result};

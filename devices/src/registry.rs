@@ -59,6 +59,18 @@ pub trait Device: Send {
     fn motor_parameters(&mut self) -> Option<&mut dyn MotorParameters> {
         None
     }
+    /// Interaction modes.
+    fn interaction_modes(&mut self) -> Option<&mut dyn InteractionModes> {
+        None
+    }
+    /// Joint impedance.
+    fn impedance(&mut self) -> Option<&mut dyn Impedance> {
+        None
+    }
+    /// The simulation, for devices whose time is simulated.
+    fn simulation(&mut self) -> Option<&mut dyn Simulation> {
+        None
+    }
     /// F/T sensors.
     fn ft_sensors(&self) -> Option<&dyn SixAxisForceTorqueSensors> {
         None
@@ -102,6 +114,7 @@ impl Registry {
     pub fn new() -> Registry {
         let mut r = Registry { drivers: BTreeMap::new() };
         r.register("fake_motion_control", crate::fake::FakeMotionControl::factory);
+        r.register("remote_controlboard", crate::nwc::RemoteControlBoard::factory);
         r
     }
 

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use devices::interfaces::{MotorParams, Pid};
+use devices::interfaces::{ImpedanceParams, MotorParams, Pid};
 use serde::{Deserialize, Serialize};
 
 use crate::SimError;
@@ -118,7 +118,19 @@ pub struct JointConfig {
     /// harmonic drives are of order 0.01-0.1 kg m² (not identified here).
     #[serde(default)]
     pub armature: f64,
+    /// Joint impedance of the compliant interaction mode at start-up (N m/rad, N m s/rad,
+    /// N m); a client changes it through the impedance interface.
+    #[serde(default = "default_impedance")]
+    pub impedance: ImpedanceParams,
 }
+
+fn default_impedance() -> ImpedanceParams {
+    ImpedanceParams { stiffness: 20.0, damping: 0.5, offset: 0.0 }
+}
+
+/// The impedance a compliant joint accepts: (min, max) stiffness (N m/rad) and damping
+/// (N m s/rad). Above these the torque loop's 1 ms lag makes the joint chatter.
+pub const IMPEDANCE_LIMITS: ((f64, f64), (f64, f64)) = ((0.0, 500.0), (0.0, 20.0));
 
 impl JointConfig {
     /// iCub-like defaults by joint name: legs and torso carry the body, so their motors are
@@ -138,6 +150,7 @@ impl JointConfig {
             position_pid: Pid { kp, ki: 0.0, kd, max_int: max_torque, max_output: max_torque },
             ref_speed: 0.5,
             armature: 0.0,
+            impedance: default_impedance(),
         }
     }
 
@@ -175,6 +188,8 @@ impl JointConfig {
                 return Err(bad(what, v));
             }
         }
+        devices::fake::check_impedance(&self.impedance, IMPEDANCE_LIMITS)
+            .map_err(|e| SimError::Config(format!("joint {joint}: {e}")))?;
         self.torque_pid.validate("torque_pid").map_err(|e| SimError::Config(format!("joint {joint}: {e}")))?;
         self.position_pid.validate("position_pid").map_err(|e| SimError::Config(format!("joint {joint}: {e}")))?;
         Ok(())

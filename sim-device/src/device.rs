@@ -2,8 +2,8 @@
 //! device's JSON parameters.
 
 use devices::interfaces::{
-    AxisInfo, ControlLimits, ControlModes, Encoders, InertialSensors, MotorParameters, PidControl, PositionControl,
-    PositionDirect, SixAxisForceTorqueSensors, TorqueControl, VelocityControl,
+    AxisInfo, ControlLimits, ControlModes, Encoders, Impedance, InertialSensors, InteractionModes, MotorParameters,
+    PidControl, PositionControl, PositionDirect, Simulation, SixAxisForceTorqueSensors, TorqueControl, VelocityControl,
 };
 use devices::{Device, DeviceConfig, DeviceError, Registry};
 
@@ -66,6 +66,15 @@ impl Device for SimRobot {
         Some(self)
     }
     fn inertial_sensors(&self) -> Option<&dyn InertialSensors> {
+        Some(self)
+    }
+    fn interaction_modes(&mut self) -> Option<&mut dyn InteractionModes> {
+        Some(self)
+    }
+    fn impedance(&mut self) -> Option<&mut dyn Impedance> {
+        Some(self)
+    }
+    fn simulation(&mut self) -> Option<&mut dyn Simulation> {
         Some(self)
     }
 }

@@ -2,6 +2,7 @@
 //! the torque PI with friction compensation, position / velocity PIDs, the motor model with
 //! its voltage and torque saturations, and the friction the motor fights.
 
+use devices::interfaces::{ImpedanceParams, InteractionMode};
 use devices::ControlMode;
 
 use crate::config::JointConfig;
@@ -33,6 +34,10 @@ pub struct JointFirmware {
     pub velocity_ref: f64,
     /// Reference speed of position moves (rad/s).
     pub ref_speed: f64,
+    /// Stiff, or compliant (joint impedance through the torque loop).
+    pub interaction: InteractionMode,
+    /// The impedance used in compliant interaction.
+    pub impedance: ImpedanceParams,
     /// The setpoint the position PID tracks (rad) and its rate (rad/s).
     setpoint: f64,
     setpoint_rate: f64,
@@ -67,6 +72,8 @@ impl JointFirmware {
             position_direct_ref: q,
             velocity_ref: 0.0,
             ref_speed: config.ref_speed,
+            interaction: InteractionMode::Stiff,
+            impedance: config.impedance,
             setpoint: q,
             setpoint_rate: 0.0,
             torque_integral: 0.0,
@@ -129,13 +136,16 @@ impl JointFirmware {
         let id = self.config.identified();
         let command = match self.mode {
             ControlMode::Idle => 0.0,
-            ControlMode::Torque => {
-                let pid = &self.config.torque_pid;
-                let e = self.torque_ref - tau_est;
-                self.torque_integral = (self.torque_integral + pid.ki * e * dt).clamp(-pid.max_int, pid.max_int);
-                let u = (self.config.torque_feedforward * self.torque_ref + pid.kp * e + self.torque_integral)
-                    .clamp(-pid.max_output, pid.max_output);
-                (u + id.k_c * smooth_sign(qd, self.band) + id.k_v * qd) / id.k_tau
+            ControlMode::Torque => self.torque_loop(self.torque_ref, tau_est, qd, dt),
+            ControlMode::Position | ControlMode::PositionDirect | ControlMode::Velocity
+                if self.interaction == InteractionMode::Compliant =>
+            {
+                // Joint impedance, as iCub's boards do it: τ_d = k (q_d − q) − d q̇ + offset,
+                // tracked by the torque loop on the estimated torque.
+                self.advance_setpoint(dt);
+                let p = self.impedance;
+                let tau_d = p.stiffness * (self.setpoint - q) - p.damping * qd + p.offset;
+                self.torque_loop(tau_d, tau_est, qd, dt)
             }
             ControlMode::Position | ControlMode::PositionDirect | ControlMode::Velocity => {
                 self.advance_setpoint(dt);
@@ -159,6 +169,30 @@ impl JointFirmware {
             self.friction_slope = m.k_v;
         }
         (self.motor_torque - self.friction_explicit, self.friction_slope)
+    }
+
+    /// The torque loop of thesis §3.2.2 on the desired torque `tau_d`: PI on the error to the
+    /// estimated torque, plus the identified friction, over the identified `k_τ`.
+    fn torque_loop(&mut self, tau_d: f64, tau_est: f64, qd: f64, dt: f64) -> f64 {
+        let id = self.config.identified();
+        let pid = &self.config.torque_pid;
+        let e = tau_d - tau_est;
+        self.torque_integral = (self.torque_integral + pid.ki * e * dt).clamp(-pid.max_int, pid.max_int);
+        let u = (self.config.torque_feedforward * tau_d + pid.kp * e + self.torque_integral)
+            .clamp(-pid.max_output, pid.max_output);
+        (u + id.k_c * smooth_sign(qd, self.band) + id.k_v * qd) / id.k_tau
+    }
+
+    /// Switches interaction mode bumplessly (the loops restart from the current position).
+    pub fn set_interaction(&mut self, mode: InteractionMode, q: f64) {
+        if mode == self.interaction {
+            return;
+        }
+        self.interaction = mode;
+        self.torque_integral = 0.0;
+        self.position_integral = 0.0;
+        self.setpoint = q;
+        self.setpoint_rate = 0.0;
     }
 
     /// Completes the tick once the speed at the end of the step `qd_end` is known (it was

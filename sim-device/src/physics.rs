@@ -386,6 +386,16 @@ impl World {
         }
     }
 
+    /// Adds an external wrench on a model body for the next step (after
+    /// [`World::apply_joint_torques`], which clears forces): `force` (N) acting at the world
+    /// point `at`, plus `torque` (N m), world axes.
+    pub fn add_external_wrench(&mut self, body: usize, force: &Vector3<f64>, torque: &Vector3<f64>, at: &Vector3<f64>) {
+        if let Some(rb) = self.bodies.get(body).and_then(|&h| self.world.bodies.get_mut(h)) {
+            rb.add_force_at_point(v3(force), v3(at), true);
+            rb.add_torque(v3(torque), true);
+        }
+    }
+
     /// One physics step.
     pub fn step(&mut self) {
         self.world.step();

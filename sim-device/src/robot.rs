@@ -4,9 +4,9 @@
 use std::path::PathBuf;
 
 use devices::interfaces::{
-    check_axes, AxisInfo, ControlLimits, ControlModes, Encoders, ImuMeasure, InertialSensors, MotorParameters,
-    MotorParams, Pid, PidControl, PidKind, PositionControl, PositionDirect, SixAxisForceTorqueSensors, TorqueControl,
-    VelocityControl,
+    check_axes, AxisInfo, ControlLimits, ControlModes, Encoders, Impedance, ImpedanceParams, ImuMeasure,
+    InertialSensors, InteractionMode, InteractionModes, MotorParameters, MotorParams, Pid, PidControl, PidKind,
+    PositionControl, PositionDirect, Simulation, SixAxisForceTorqueSensors, TorqueControl, VelocityControl,
 };
 use devices::{ControlMode, ControlModeVocab, DeviceError, Stamp};
 use nalgebra::{DVector, Vector3};
@@ -72,6 +72,11 @@ pub struct SimRobot {
     zero_acc: DVector<f64>,
     ft_static: Vec<Force>,
     noise: Noise,
+    /// External wrenches: frame, world force and torque at the frame origin, end time.
+    external: Vec<(usize, Force, f64)>,
+    /// Their frames' world rotations at the start of the step.
+    external_rot: Vec<nalgebra::Matrix3<f64>>,
+    ticks: u64,
     time: f64,
     count: i32,
 }
@@ -182,6 +187,9 @@ impl SimRobot {
             still: st.clone(),
             zero_acc: DVector::zeros(model.nv()),
             ft_static: vec![Force::ZERO; ns],
+            external: Vec::with_capacity(8),
+            external_rot: Vec::with_capacity(8),
+            ticks: 0,
             time: 0.0,
             count: 0,
             st,
@@ -219,6 +227,12 @@ impl SimRobot {
             }
         }
         self.world.apply_joint_torques(&self.model, &self.tau_cmd, &self.damping);
+        self.external_rot.clear();
+        for (frame, w, _) in &self.external {
+            let x = dynamics::frame_pose(&self.model, &self.data, *frame).map_err(sim_model)?;
+            self.world.add_external_wrench(self.model.frames[*frame].body, &w.lin, &w.ang, &x.pos);
+            self.external_rot.push(x.rot);
+        }
         self.world.step();
         std::mem::swap(&mut self.prev, &mut self.st);
         self.world.read_state(&self.model, &mut self.st);
@@ -237,6 +251,12 @@ impl SimRobot {
             &mut self.contacts,
             &mut self.contact_colliders,
         );
+        // External wrenches act on the robot as contacts do: the F/T sensors and the
+        // estimator must see them (in frame axes, about the frame origin).
+        for ((frame, w, _), r) in self.external.iter().zip(&self.external_rot) {
+            self.contacts
+                .push(FrameWrench { frame: *frame, wrench: Force::new(r.transpose() * w.lin, r.transpose() * w.ang) });
+        }
         // The sensors and the estimator describe the step that just ended: the state at its
         // start with the acceleration it produced.
         ft_sensor_wrenches(&self.model, &mut self.data, &self.prev, &self.nu_dot, &self.contacts, &mut self.ft_true)
@@ -276,6 +296,10 @@ impl SimRobot {
         .map_err(sim_model)?;
         self.update_imu()?;
         self.time += dt;
+        self.ticks += 1;
+        let t = self.time;
+        // Half a step of slack: a wrench for 10 ms lasts 10 steps, whatever the rounding.
+        self.external.retain(|(_, _, end)| *end > t + 0.5 * dt);
         self.count = Stamp::new(self.count, self.time).next(self.time).count;
         Ok(())
     }
@@ -741,6 +765,14 @@ impl PositionControl for SimRobot {
         f.velocity_ref = 0.0;
         Ok(())
     }
+    fn target_position(&self, axis: usize) -> DResult<f64> {
+        self.axis(axis)?;
+        Ok(self.firmware[axis].position_target)
+    }
+    fn ref_speed(&self, axis: usize) -> DResult<f64> {
+        self.axis(axis)?;
+        Ok(self.firmware[axis].ref_speed)
+    }
 }
 
 impl PositionDirect for SimRobot {
@@ -750,6 +782,10 @@ impl PositionDirect for SimRobot {
     fn set_positions(&mut self, positions: &[f64]) -> DResult<()> {
         self.set_references(&POSITION_DIRECT_REF, positions)
     }
+    fn ref_position(&self, axis: usize) -> DResult<f64> {
+        self.axis(axis)?;
+        Ok(self.firmware[axis].position_direct_ref)
+    }
 }
 
 impl VelocityControl for SimRobot {
@@ -758,6 +794,84 @@ impl VelocityControl for SimRobot {
     }
     fn velocity_moves(&mut self, velocities: &[f64]) -> DResult<()> {
         self.set_references(&VELOCITY_REF, velocities)
+    }
+    fn ref_velocity(&self, axis: usize) -> DResult<f64> {
+        self.axis(axis)?;
+        Ok(self.firmware[axis].velocity_ref)
+    }
+}
+
+impl InteractionModes for SimRobot {
+    fn interaction_mode(&self, axis: usize) -> DResult<InteractionMode> {
+        self.axis(axis)?;
+        Ok(self.firmware[axis].interaction)
+    }
+    fn set_interaction_mode(&mut self, axis: usize, mode: InteractionMode) -> DResult<()> {
+        self.axis(axis)?;
+        let q = self.st.joint_pos[axis];
+        self.firmware[axis].set_interaction(mode, q);
+        Ok(())
+    }
+}
+
+impl Impedance for SimRobot {
+    fn impedance(&self, axis: usize) -> DResult<ImpedanceParams> {
+        self.axis(axis)?;
+        Ok(self.firmware[axis].impedance)
+    }
+    fn set_impedance(&mut self, axis: usize, params: ImpedanceParams) -> DResult<()> {
+        self.axis(axis)?;
+        devices::fake::check_impedance(&params, crate::config::IMPEDANCE_LIMITS)?;
+        self.firmware[axis].impedance = params;
+        Ok(())
+    }
+    fn impedance_limits(&self, axis: usize) -> DResult<((f64, f64), (f64, f64))> {
+        self.axis(axis)?;
+        Ok(crate::config::IMPEDANCE_LIMITS)
+    }
+}
+
+impl Simulation for SimRobot {
+    fn step(&mut self) -> DResult<()> {
+        SimRobot::step(self).map_err(|e| DeviceError::NotReady(e.to_string()))
+    }
+    fn time(&self) -> f64 {
+        self.time
+    }
+    fn step_size(&self) -> f64 {
+        self.config.dt
+    }
+    fn ticks(&self) -> u64 {
+        self.ticks
+    }
+    fn reset(&mut self) -> DResult<()> {
+        // The initial state is what the configuration builds: build it again.
+        let offsets: Vec<[f64; 6]> =
+            self.ft_offset_estimate.iter().map(|f| [f.lin.x, f.lin.y, f.lin.z, f.ang.x, f.ang.y, f.ang.z]).collect();
+        let mut fresh = SimRobot::new(self.config.clone()).map_err(|e| DeviceError::Config(e.to_string()))?;
+        // The F/T calibration is the sensors', not the episode's: it survives a reset.
+        fresh.set_ft_offset_estimates(&offsets).map_err(|e| DeviceError::Config(e.to_string()))?;
+        *self = fresh;
+        Ok(())
+    }
+    fn apply_external_wrench(&mut self, link: &str, wrench: [f64; 6], duration: f64) -> DResult<()> {
+        let frame = self.model.frame(link).ok_or_else(|| DeviceError::InvalidValue {
+            what: "link",
+            reason: format!("{link:?} is not a link or frame of the model"),
+        })?;
+        if !(wrench.iter().all(|x| x.is_finite()) && duration.is_finite() && duration >= 0.0) {
+            return Err(DeviceError::InvalidValue {
+                what: "external wrench",
+                reason: "the wrench and the duration must be finite, the duration >= 0".into(),
+            });
+        }
+        if self.external.len() >= 64 {
+            return Err(DeviceError::InvalidValue { what: "external wrench", reason: "64 are already acting".into() });
+        }
+        let f =
+            Force::new(Vector3::new(wrench[0], wrench[1], wrench[2]), Vector3::new(wrench[3], wrench[4], wrench[5]));
+        self.external.push((frame, f, self.time + duration));
+        Ok(())
     }
 }
 

@@ -123,6 +123,7 @@ impl Handler for Core {
             end,
             has_envelope: envelope.is_some(),
             from: conn.from.clone(),
+            arrived: std::time::Instant::now(),
             reply: tx,
             pool: Some(self.queue.free.clone()),
         });

@@ -22,6 +22,9 @@ pub struct Message {
     pub(crate) has_envelope: bool,
     /// Sender port name.
     pub from: Arc<str>,
+    /// When it was queued at this port (the reader may take it later: staleness is measured
+    /// from here).
+    pub arrived: std::time::Instant,
     pub(crate) reply: Option<oneshot::Sender<Later>>,
     /// Where `data`'s buffer goes back when the message is dropped.
     pub(crate) pool: Option<Arc<BufPool>>,

@@ -223,6 +223,25 @@ impl Port {
         self.write_encoded(bytes, Some(stamp.to_envelope().as_str()))
     }
 
+    /// Waits until every message written so far has been delivered on every output
+    /// connection: sent, and on acked carriers (`tcp`, the default) acknowledged by the
+    /// reader, which acks a message once it is in the reader's queue. A barrier between
+    /// connections: a message written and flushed here is queued at its reader before
+    /// anything this process sends afterwards on another connection arrives anywhere.
+    /// Carriers without acks (`udp`, `fast_tcp`, `mcast`) only guarantee the message was sent.
+    /// Fails with [`PortError::Timeout`] if that takes longer than `timeout`.
+    pub fn flush_blocking(&self, timeout: Duration) -> Result<(), PortError> {
+        self.core.0.check_open()?;
+        let deadline = Instant::now() + timeout;
+        let outputs = self.core.0.outputs.locked().clone();
+        for o in outputs.iter() {
+            if !o.wait_delivered(deadline) {
+                return Err(PortError::Timeout("flush", timeout));
+            }
+        }
+        Ok(())
+    }
+
     /// Waits for the next message.
     pub async fn read(&self) -> Result<Message, PortError> {
         let c = &self.core.0;

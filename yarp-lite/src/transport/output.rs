@@ -224,6 +224,42 @@ impl Output {
         }
     }
 
+    /// Waits until every message pushed so far has left this connection and, on carriers
+    /// with acks, has been acknowledged by the reader (so it is in the reader's queue), or
+    /// until `deadline`; true if so. A closed output, or one between connections, counts as
+    /// delivered: there is nothing left to wait for.
+    pub(crate) fn wait_delivered(&self, deadline: Instant) -> bool {
+        let acks = self.carrier.acks();
+        let settled = |q: &OutQueue| !q.busy && q.is_idle() && (!acks || self.in_flight.load(Ordering::SeqCst) == 0);
+        // Stream carriers keep their socket in `direct`; none there means no connection now.
+        let stream = matches!(self.carrier, Carrier::Tcp | Carrier::FastTcp);
+        let done = |q: &OutQueue| self.is_closed() || (stream && q.direct.is_none()) || settled(q);
+        // Look, yielding, before sleeping: an ack on loopback comes back in microseconds, and
+        // a condvar wake-up costs more than that on a VM (see `PortOptions::read_poll`).
+        let spin_until = Instant::now() + Duration::from_micros(200);
+        loop {
+            {
+                if done(&self.queue.locked()) {
+                    return true;
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return false;
+            }
+            if now < spin_until {
+                std::thread::yield_now();
+                continue;
+            }
+            let q = self.queue.locked();
+            if done(&q) {
+                return true;
+            }
+            // Acks do not signal `room`; the timeout bounds the wait for one.
+            let _ = self.room.wait_timeout_relock(q, (deadline - now).min(Duration::from_micros(500)));
+        }
+    }
+
     /// Waits up to `timeout` for nothing to be queued or being written; true if so.
     fn wait_idle(&self, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;

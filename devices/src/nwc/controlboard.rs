@@ -1,0 +1,860 @@
+//! [`RemoteControlBoard`]: our device traits over YARP 3.5's control-board protocol, for
+//! any server that speaks it (ours, or real YARP's `controlBoard_nws_yarp` in front of any
+//! device). It opens the ports `remote_controlboard` opens, with the same names:
+//! `<local>/rpc:o` → `<remote>/rpc:i`, `<local>/command:o` → `<remote>/command:i`, and asks
+//! `<remote>/stateExt:o` to send to `<local>/stateExt:i`.
+//!
+//! - Getters of measured state (encoders, torques, modes) answer from the newest `stateExt`
+//!   message; if it is older than `stale_after` (wall time since it arrived) they fail with
+//!   [`DeviceError::Stale`] rather than return old data. While the server is paused it keeps
+//!   republishing, so a paused simulation is not stale.
+//! - Streamed references (torque, velocity, position direct) go on `command:i`, one
+//!   message per call, without waiting; [`RemoteControlBoard::flush`] waits until the
+//!   server has queued them (the lockstep barrier).
+//! - Everything else is an RPC round trip.
+//!
+//! Units: radians in our traits, degrees at the wire for revolute joints.
+
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use yarp_lite::{Bottle, Carrier, InputPolicy, Network, Port, PortError, RpcClient, Stamp, Value, Vocab};
+
+use crate::error::{DeviceError, Result};
+use crate::interfaces::*;
+use crate::proto::controlboard::{field, CommandKind, JointData, StreamCommand};
+use crate::proto::vocab as v;
+use crate::proto::JointType;
+use crate::registry::{Device, DeviceConfig};
+
+/// How to reach a board.
+#[derive(Clone, Debug, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RemoteParams {
+    /// The server's prefix (`/icubSim/left_leg`).
+    pub remote: String,
+    /// Our ports' prefix (`/ctrl/left_leg`).
+    pub local: String,
+    /// Carrier of the streams (`tcp` or `udp`; default `tcp`, whose acks make
+    /// [`RemoteControlBoard::flush`] a barrier).
+    #[serde(default = "default_carrier")]
+    pub carrier: String,
+    /// Measured state older than this (s, wall time since arrival) is an error.
+    #[serde(default = "default_stale")]
+    pub stale_after: f64,
+    /// RPC timeout (s).
+    #[serde(default = "default_rpc_timeout")]
+    pub rpc_timeout: f64,
+}
+
+fn default_carrier() -> String {
+    "tcp".into()
+}
+fn default_stale() -> f64 {
+    0.1
+}
+fn default_rpc_timeout() -> f64 {
+    2.0
+}
+
+impl RemoteParams {
+    /// Parameters with the defaults.
+    pub fn new(remote: &str, local: &str) -> RemoteParams {
+        RemoteParams {
+            remote: remote.into(),
+            local: local.into(),
+            carrier: default_carrier(),
+            stale_after: default_stale(),
+            rpc_timeout: default_rpc_timeout(),
+        }
+    }
+}
+
+fn comm(context: &str) -> impl Fn(PortError) -> DeviceError + '_ {
+    move |e| DeviceError::Communication(format!("{context}: {e}"))
+}
+
+/// The newest state, decoded.
+struct Cache {
+    jd: JointData,
+    stamp: Stamp,
+    arrived: Option<Instant>,
+    /// Messages decoded, outages and restarts seen, messages that did not decode.
+    received: u64,
+    outages: u64,
+    restarts: u64,
+    bad: u64,
+    in_outage: bool,
+}
+
+/// Counters of a [`RemoteControlBoard`]'s state stream.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RemoteCounters {
+    /// Messages that arrived at `stateExt:i` (the newest is kept, older ones are replaced).
+    pub arrived: u64,
+    /// Messages decoded (one per read that found a new one).
+    pub decoded: u64,
+    /// Outages: times a getter found the state older than `stale_after` (counted once per
+    /// outage; the log says how long it lasted when the stream resumes).
+    pub outages: u64,
+    /// Times the stamp count went backwards (the server restarted or was reset).
+    pub restarts: u64,
+    /// Messages that did not decode.
+    pub bad: u64,
+}
+
+/// A remote control board.
+pub struct RemoteControlBoard {
+    params: RemoteParams,
+    net: Network,
+    rpc: Mutex<RpcClient>,
+    command: Port,
+    state: Port,
+    names: Vec<String>,
+    types: Vec<JointType>,
+    scale: Vec<f64>,
+    cache: Mutex<Cache>,
+    cmd: StreamCommand,
+    cmd_buf: Vec<u8>,
+    stale_after: Duration,
+}
+
+impl std::fmt::Debug for RemoteControlBoard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RemoteControlBoard").field("remote", &self.params.remote).finish()
+    }
+}
+
+fn is_ok(b: &Bottle) -> bool {
+    b.get(0).and_then(Value::as_vocab) == Some(v::OK)
+}
+
+fn fail_reason(b: &Bottle) -> String {
+    match b.get(1).and_then(Value::as_str) {
+        Some(s) => s.to_string(),
+        None => format!("the board answered {}", b.to_text()),
+    }
+}
+
+impl RemoteControlBoard {
+    /// Connects: opens the ports, checks the protocol version, reads the axes, their names
+    /// and types, and waits (up to the RPC timeout) for the first state message.
+    pub fn connect(net: &Network, params: RemoteParams) -> Result<RemoteControlBoard> {
+        let carrier = match params.carrier.as_str() {
+            "tcp" => Carrier::Tcp,
+            "udp" => Carrier::Udp,
+            "fast_tcp" => Carrier::FastTcp,
+            c => return Err(DeviceError::Config(format!("carrier {c:?}: use tcp, udp or fast_tcp"))),
+        };
+        for (what, x) in [("stale_after", params.stale_after), ("rpc_timeout", params.rpc_timeout)] {
+            if !(x.is_finite() && x > 0.0) {
+                return Err(DeviceError::Config(format!("{what} = {x} must be positive")));
+            }
+        }
+        let remote = params.remote.trim_end_matches('/').to_string();
+        let local = params.local.trim_end_matches('/').to_string();
+        let mut rpc = RpcClient::connect_as(net, &format!("{remote}/rpc:i"), &format!("{local}/rpc:o"))
+            .map_err(comm(&format!("{remote}/rpc:i")))?;
+        rpc.set_timeout(Duration::from_secs_f64(params.rpc_timeout));
+        let prot = rpc
+            .call(&Bottle::from_values(vec![Value::Vocab(v::GET), Value::Vocab(v::PROTOCOL)]))
+            .map_err(comm("[get] [prot]"))?;
+        match prot.get(1).and_then(Value::as_i32) {
+            Some(1) => {}
+            Some(m) => {
+                return Err(DeviceError::Communication(format!(
+                    "{remote} speaks control-board protocol {m}.x; this client speaks 1.x"
+                )))
+            }
+            None => {
+                return Err(DeviceError::Communication(format!("{remote}: [get] [prot] answered {}", prot.to_text())))
+            }
+        }
+        let axes = rpc
+            .call(&Bottle::from_values(vec![Value::Vocab(v::GET), Value::Vocab(v::AXES)]))
+            .map_err(comm("[get] [axes]"))?;
+        let n = match (axes.get(2).and_then(Value::as_i64), is_ok_last(&axes)) {
+            (Some(n), true) if n > 0 && n as usize <= crate::proto::controlboard::MAX_AXES => n as usize,
+            _ => return Err(DeviceError::Communication(format!("{remote}: [get] [axes] answered {}", axes.to_text()))),
+        };
+        let mut names = Vec::with_capacity(n);
+        let mut types = Vec::with_capacity(n);
+        for j in 0..n {
+            let r = rpc
+                .call(&Bottle::from_values(vec![
+                    Value::Vocab(v::GET),
+                    Value::Vocab(v::INFO_NAME),
+                    Value::Int32(j as i32),
+                ]))
+                .map_err(comm("[get] [name]"))?;
+            names.push(match (r.get(2).and_then(Value::as_str), is_ok_last(&r)) {
+                (Some(s), true) => s.to_string(),
+                _ => format!("axis{j}"),
+            });
+            let r = rpc
+                .call(&Bottle::from_values(vec![
+                    Value::Vocab(v::GET),
+                    Value::Vocab(v::INFO_TYPE),
+                    Value::Int32(j as i32),
+                ]))
+                .map_err(comm("[get] [type]"))?;
+            let t = r.get(2).and_then(Value::as_i64).map(|x| Vocab(x as u32)).and_then(JointType::from_vocab);
+            types.push(if is_ok_last(&r) { t.unwrap_or_default() } else { JointType::Revolute });
+        }
+        let command = Port::builder(&format!("{local}/command:o"))
+            .network(net)
+            .open_blocking()
+            .map_err(comm(&format!("{local}/command:o")))?;
+        command.connect_to_blocking(&format!("{remote}/command:i"), carrier).map_err(comm("connect command:o"))?;
+        let state = Port::builder(&format!("{local}/stateExt:i"))
+            .network(net)
+            .input(InputPolicy::Latest)
+            .open_blocking()
+            .map_err(comm(&format!("{local}/stateExt:i")))?;
+        let me = RemoteControlBoard {
+            scale: types.iter().map(|t| t.wire_scale()).collect(),
+            names,
+            types,
+            net: net.clone(),
+            rpc: Mutex::new(rpc),
+            command,
+            state,
+            cache: Mutex::new(Cache {
+                jd: JointData::with_axes(n),
+                stamp: Stamp::NONE,
+                arrived: None,
+                received: 0,
+                outages: 0,
+                restarts: 0,
+                bad: 0,
+                in_outage: false,
+            }),
+            cmd: StreamCommand { values: Vec::with_capacity(n), joints: Vec::with_capacity(n), ..Default::default() },
+            cmd_buf: Vec::with_capacity(64 + 8 * n),
+            stale_after: Duration::from_secs_f64(params.stale_after),
+            params,
+        };
+        me.subscribe(carrier)?;
+        me.wait_for_state(Duration::from_secs_f64(me.params.rpc_timeout))?;
+        Ok(me)
+    }
+
+    /// Asks the server's `stateExt:o` to send to our `stateExt:i`.
+    fn subscribe(&self, carrier: Carrier) -> Result<()> {
+        let from = format!("{}/stateExt:o", self.params.remote.trim_end_matches('/'));
+        let to = self.state.name().to_string();
+        let net = self.net.clone();
+        yarp_lite::runtime::block_on(async move { yarp_lite::port::connect(&net, &from, &to, Some(carrier)).await })
+            .map_err(|e| DeviceError::Communication(e.to_string()))?
+            .map_err(comm("connect stateExt:o"))?;
+        Ok(())
+    }
+
+    /// Waits until a state message has arrived.
+    fn wait_for_state(&self, timeout: Duration) -> Result<()> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if self.refresh_wait(Some(Duration::from_millis(20)))?.arrived.is_some() {
+                return Ok(());
+            }
+            if Instant::now() >= deadline {
+                return Err(DeviceError::NotReady(format!("no state from {} in {timeout:?}", self.params.remote)));
+            }
+        }
+    }
+
+    /// Takes the newest state message, waiting up to `wait` for one if none is queued.
+    fn refresh_wait(&self, wait: Option<Duration>) -> Result<std::sync::MutexGuard<'_, Cache>> {
+        let mut c = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+        let mut m = self.state.try_read();
+        if m.is_none() {
+            if let Some(w) = wait {
+                m = self.state.read_blocking(Some(w)).map_err(comm("stateExt:i"))?;
+            }
+        }
+        if let Some(m) = m {
+            match c.jd.decode_from(m.data()) {
+                Ok(()) if c.jd.axes() == self.names.len() => {
+                    let s = m.stamp();
+                    // Backwards by more than a wrap's worth of slack: a new server (or a reset).
+                    let back = s.count.wrapping_sub(c.stamp.count);
+                    if c.stamp.is_valid() && s.is_valid() && back < 0 {
+                        c.restarts += 1;
+                        tracing::warn!(remote = %self.params.remote, "stamp went from {} to {}: the server restarted", c.stamp.count, s.count);
+                    }
+                    let now = m.arrived;
+                    if let (true, Some(t)) = (c.in_outage, c.arrived) {
+                        c.in_outage = false;
+                        tracing::warn!(
+                            remote = %self.params.remote,
+                            "state resumed after {:.1} ms without it (stamp {} -> {})",
+                            (now - t).as_secs_f64() * 1e3, c.stamp.count, s.count
+                        );
+                    }
+                    c.stamp = s;
+                    c.arrived = Some(now);
+                    c.received += 1;
+                }
+                Ok(()) => {
+                    c.bad += 1;
+                    let got = c.jd.axes();
+                    c.jd.resize(self.names.len());
+                    return Err(DeviceError::Communication(format!(
+                        "stateExt has {got} axes, the board said {}",
+                        self.names.len()
+                    )));
+                }
+                Err(e) => {
+                    c.bad += 1;
+                    c.jd.resize(self.names.len());
+                    return Err(DeviceError::Communication(format!("stateExt: {e}")));
+                }
+            }
+        }
+        Ok(c)
+    }
+
+    /// The newest state, or a staleness error (which starts an outage, counted once).
+    fn fresh(&self) -> Result<std::sync::MutexGuard<'_, Cache>> {
+        let mut c = self.refresh_wait(None)?;
+        match c.arrived {
+            None => Err(DeviceError::NotReady(format!("no state from {} yet", self.params.remote))),
+            Some(t) if t.elapsed() > self.stale_after => {
+                if !c.in_outage {
+                    c.in_outage = true;
+                    c.outages += 1;
+                }
+                Err(DeviceError::Stale {
+                    what: format!("{}/stateExt:o", self.params.remote),
+                    age_ms: t.elapsed().as_secs_f64() * 1e3,
+                    limit_ms: self.stale_after.as_secs_f64() * 1e3,
+                })
+            }
+            Some(_) => Ok(c),
+        }
+    }
+
+    /// The stamp of the newest state.
+    pub fn stamp(&self) -> Result<Stamp> {
+        Ok(self.fresh()?.stamp)
+    }
+
+    /// Waits until the newest state's stamp count is at least `count` (modulo the
+    /// wrap from `i32::MAX` to 0): after `stepSimulationAndWait`, the state of the tick asked
+    /// for, never an older one.
+    pub fn wait_for_stamp(&self, count: i32, timeout: Duration) -> Result<Stamp> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let now = Instant::now();
+            let left = deadline.saturating_duration_since(now);
+            let c = self.refresh_wait(Some(left.min(Duration::from_millis(50))))?;
+            // Reached or passed, within half the counter's range of `count`.
+            if c.stamp.is_valid() && c.stamp.count.wrapping_sub(count) >= 0 {
+                return Ok(c.stamp);
+            }
+            if now >= deadline {
+                return Err(DeviceError::Stale {
+                    what: format!("{}/stateExt:o waiting for stamp {count}", self.params.remote),
+                    age_ms: timeout.as_secs_f64() * 1e3,
+                    limit_ms: timeout.as_secs_f64() * 1e3,
+                });
+            }
+        }
+    }
+
+    /// Waits until every streamed command sent so far is queued at the server (on `tcp`);
+    /// see the lockstep barrier in [`crate::nws::host`].
+    pub fn flush(&self, timeout: Duration) -> Result<()> {
+        self.command.flush_blocking(timeout).map_err(comm("flush command:o"))
+    }
+
+    /// What the state stream has brought.
+    pub fn counters(&self) -> RemoteCounters {
+        let c = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+        let s = self.state.stats();
+        RemoteCounters {
+            arrived: s.received,
+            decoded: c.received,
+            outages: c.outages,
+            restarts: c.restarts,
+            bad: c.bad,
+        }
+    }
+
+    /// The newest `jointData`, in wire units (degrees), with its stamp.
+    pub fn joint_data(&self) -> Result<(JointData, Stamp)> {
+        let c = self.fresh()?;
+        Ok((c.jd.clone(), c.stamp))
+    }
+
+    /// Sends one raw RPC request (for requests beyond the traits).
+    pub fn rpc(&self, req: &Bottle) -> Result<Bottle> {
+        self.rpc.lock().unwrap_or_else(|p| p.into_inner()).call(req).map_err(comm("rpc"))
+    }
+
+    /// Closes the ports.
+    pub fn close(&self) -> Result<()> {
+        self.command.close_blocking().map_err(comm("close"))?;
+        self.state.close_blocking().map_err(comm("close"))
+    }
+
+    fn axis(&self, j: usize) -> Result<usize> {
+        if j >= self.names.len() {
+            return Err(DeviceError::OutOfRange { what: "axis", index: j, count: self.names.len() });
+        }
+        Ok(j)
+    }
+
+    fn set(&self, items: Vec<Value>) -> Result<()> {
+        let mut req = vec![Value::Vocab(v::SET)];
+        req.extend(items);
+        let r = self.rpc(&Bottle::from_values(req))?;
+        if is_ok(&r) {
+            Ok(())
+        } else {
+            Err(DeviceError::Refused(fail_reason(&r)))
+        }
+    }
+
+    /// A getter's values (the items between the echo and the stamp).
+    fn get(&self, items: Vec<Value>) -> Result<Vec<Value>> {
+        let mut req = vec![Value::Vocab(v::GET)];
+        req.extend(items);
+        let r = self.rpc(&Bottle::from_values(req))?;
+        if !is_ok_last(&r) {
+            return Err(DeviceError::Refused(fail_reason(&r)));
+        }
+        let items = r.items();
+        let end = items.iter().rposition(|x| x.as_vocab() == Some(v::TIMESTAMP)).unwrap_or(items.len() - 1);
+        let start = if items.first().and_then(Value::as_vocab) == Some(v::IS) { 2 } else { 0 };
+        Ok(items[start.min(end)..end].to_vec())
+    }
+
+    fn get_f64(&self, items: Vec<Value>) -> Result<f64> {
+        self.get(items)?
+            .first()
+            .and_then(Value::as_f64)
+            .ok_or_else(|| DeviceError::Communication("expected a number in the reply".into()))
+    }
+
+    fn stream(&mut self, kind: CommandKind, joint: Option<usize>, values: &[f64]) -> Result<()> {
+        check_finite("reference", values)?;
+        self.cmd.kind = Some(kind);
+        self.cmd.joints.clear();
+        self.cmd.values.clear();
+        match joint {
+            Some(j) => {
+                self.cmd.all = false;
+                self.cmd.joints.push(j);
+                self.cmd.values.push(values[0] * self.wire_scale(kind, j));
+            }
+            None => {
+                self.cmd.all = true;
+                for (j, x) in values.iter().enumerate() {
+                    self.cmd.values.push(x * self.wire_scale(kind, j));
+                }
+            }
+        }
+        self.cmd.encode(&mut self.cmd_buf).map_err(|e| DeviceError::Communication(e.to_string()))?;
+        self.command.write_encoded(&self.cmd_buf, None).map_err(comm("command:o"))
+    }
+
+    fn wire_scale(&self, kind: CommandKind, j: usize) -> f64 {
+        match kind {
+            CommandKind::Torque => 1.0,
+            _ => self.scale[j],
+        }
+    }
+
+    fn state_into(&self, f: usize, out: &mut [f64], scaled: bool) -> Result<Stamp> {
+        check_axes("output", out.len(), self.names.len())?;
+        let c = self.fresh()?;
+        let (vals, valid) = &c.jd.floats[f];
+        if !valid {
+            return Err(DeviceError::NotImplemented("the board marks this quantity invalid"));
+        }
+        for (j, (o, x)) in out.iter_mut().zip(vals).enumerate() {
+            *o = if scaled { x / self.scale[j] } else { *x };
+        }
+        Ok(c.stamp)
+    }
+}
+
+fn is_ok_last(b: &Bottle) -> bool {
+    b.items().last().and_then(Value::as_vocab) == Some(v::OK)
+}
+
+impl AxisInfo for RemoteControlBoard {
+    fn axes(&self) -> usize {
+        self.names.len()
+    }
+    fn axis_name(&self, axis: usize) -> Result<&str> {
+        Ok(&self.names[self.axis(axis)?])
+    }
+    fn joint_type(&self, axis: usize) -> Result<JointType> {
+        Ok(self.types[self.axis(axis)?])
+    }
+}
+
+impl Encoders for RemoteControlBoard {
+    fn encoders(&self, out: &mut [f64]) -> Result<Stamp> {
+        self.state_into(field::POSITION, out, true)
+    }
+    fn encoder_speeds(&self, out: &mut [f64]) -> Result<Stamp> {
+        self.state_into(field::VELOCITY, out, true)
+    }
+    fn encoder_accelerations(&self, out: &mut [f64]) -> Result<Stamp> {
+        self.state_into(field::ACCELERATION, out, true)
+    }
+}
+
+impl ControlModes for RemoteControlBoard {
+    fn control_mode(&self, axis: usize) -> Result<ControlMode> {
+        let a = self.axis(axis)?;
+        let c = self.fresh()?;
+        let m = BoardMode::from_vocab(Vocab(c.jd.control_modes.0[a] as u32));
+        m.control_mode().ok_or(DeviceError::ForeignMode { axis: a, mode: m.vocab().as_string() })
+    }
+    fn control_modes(&self, out: &mut [ControlMode]) -> Result<()> {
+        check_axes("modes", out.len(), self.names.len())?;
+        for (a, o) in out.iter_mut().enumerate() {
+            *o = self.control_mode(a)?;
+        }
+        Ok(())
+    }
+    fn board_modes(&self, out: &mut [BoardMode]) -> Result<()> {
+        check_axes("board modes", out.len(), self.names.len())?;
+        let c = self.fresh()?;
+        for (o, &m) in out.iter_mut().zip(&c.jd.control_modes.0) {
+            *o = BoardMode::from_vocab(Vocab(m as u32));
+        }
+        Ok(())
+    }
+    fn set_control_mode(&mut self, axis: usize, mode: ControlMode) -> Result<()> {
+        let a = self.axis(axis)?;
+        self.set(vec![
+            Value::Vocab(v::ICONTROLMODE),
+            Value::Vocab(v::CM_MODE),
+            Value::Int32(a as i32),
+            Value::Vocab(Vocab::new(mode.vocab())),
+        ])
+    }
+    fn set_control_modes(&mut self, modes: &[ControlMode]) -> Result<()> {
+        check_axes("modes", modes.len(), self.names.len())?;
+        self.set(vec![
+            Value::Vocab(v::ICONTROLMODE),
+            Value::Vocab(v::CM_MODES),
+            Value::List(modes.iter().map(|m| Value::Vocab(Vocab::new(m.vocab()))).collect()),
+        ])
+    }
+}
+
+impl TorqueControl for RemoteControlBoard {
+    fn set_ref_torque(&mut self, axis: usize, torque: f64) -> Result<()> {
+        let a = self.axis(axis)?;
+        self.stream(CommandKind::Torque, Some(a), &[torque])
+    }
+    fn set_ref_torques(&mut self, torques: &[f64]) -> Result<()> {
+        check_axes("torques", torques.len(), self.names.len())?;
+        self.stream(CommandKind::Torque, None, torques)
+    }
+    fn ref_torques(&self, out: &mut [f64]) -> Result<()> {
+        check_axes("torques", out.len(), self.names.len())?;
+        let v = self.get(vec![Value::Vocab(v::TORQUE), Value::Vocab(v::REFS)])?;
+        copy_list(v.first(), out, |_, x| x)
+    }
+    fn torques(&self, out: &mut [f64]) -> Result<Stamp> {
+        self.state_into(field::TORQUE, out, false)
+    }
+    fn torque_range(&self, axis: usize) -> Result<(f64, f64)> {
+        let a = self.axis(axis)?;
+        let v = self.get(vec![Value::Vocab(v::TORQUE), Value::Vocab(v::RANGE), Value::Int32(a as i32)])?;
+        pair(&v)
+    }
+}
+
+fn pair(v: &[Value]) -> Result<(f64, f64)> {
+    match (v.first().and_then(Value::as_f64), v.get(1).and_then(Value::as_f64)) {
+        (Some(a), Some(b)) => Ok((a, b)),
+        _ => Err(DeviceError::Communication("expected two numbers in the reply".into())),
+    }
+}
+
+fn copy_list(v: Option<&Value>, out: &mut [f64], f: impl Fn(usize, f64) -> f64) -> Result<()> {
+    let l = v.and_then(Value::as_list).ok_or_else(|| DeviceError::Communication("expected a list".into()))?;
+    check_axes("reply", l.len(), out.len())?;
+    for (j, (o, x)) in out.iter_mut().zip(l.iter()).enumerate() {
+        *o = f(j, x.as_f64().ok_or_else(|| DeviceError::Communication("expected numbers".into()))?);
+    }
+    Ok(())
+}
+
+impl PositionControl for RemoteControlBoard {
+    fn position_move(&mut self, axis: usize, position: f64) -> Result<()> {
+        let a = self.axis(axis)?;
+        check_finite("position target", &[position])?;
+        self.set(vec![Value::Vocab(v::POSITION_MOVE), Value::Int32(a as i32), Value::Float64(position * self.scale[a])])
+    }
+    fn position_moves(&mut self, positions: &[f64]) -> Result<()> {
+        check_axes("positions", positions.len(), self.names.len())?;
+        check_finite("position target", positions)?;
+        let wire = positions.iter().zip(&self.scale).map(|(x, s)| Value::Float64(x * s)).collect();
+        self.set(vec![Value::Vocab(v::POSITION_MOVES), Value::List(wire)])
+    }
+    fn set_ref_speed(&mut self, axis: usize, speed: f64) -> Result<()> {
+        let a = self.axis(axis)?;
+        self.set(vec![Value::Vocab(v::REF_SPEED), Value::Int32(a as i32), Value::Float64(speed * self.scale[a])])
+    }
+    fn motion_done(&self, axis: usize) -> Result<bool> {
+        let a = self.axis(axis)?;
+        let v = self.get(vec![Value::Vocab(v::MOTION_DONE), Value::Int32(a as i32)])?;
+        v.first().and_then(Value::as_bool).ok_or_else(|| DeviceError::Communication("expected a boolean".into()))
+    }
+    fn stop(&mut self, axis: usize) -> Result<()> {
+        let a = self.axis(axis)?;
+        self.set(vec![Value::Vocab(v::STOP), Value::Int32(a as i32)])
+    }
+    fn target_position(&self, axis: usize) -> Result<f64> {
+        let a = self.axis(axis)?;
+        Ok(self.get_f64(vec![Value::Vocab(v::POSITION_MOVE), Value::Int32(a as i32)])? / self.scale[a])
+    }
+    fn ref_speed(&self, axis: usize) -> Result<f64> {
+        let a = self.axis(axis)?;
+        Ok(self.get_f64(vec![Value::Vocab(v::REF_SPEED), Value::Int32(a as i32)])? / self.scale[a])
+    }
+}
+
+impl PositionDirect for RemoteControlBoard {
+    fn set_position(&mut self, axis: usize, position: f64) -> Result<()> {
+        let a = self.axis(axis)?;
+        self.stream(CommandKind::PositionDirect, Some(a), &[position])
+    }
+    fn set_positions(&mut self, positions: &[f64]) -> Result<()> {
+        check_axes("positions", positions.len(), self.names.len())?;
+        self.stream(CommandKind::PositionDirect, None, positions)
+    }
+    fn ref_position(&self, axis: usize) -> Result<f64> {
+        let a = self.axis(axis)?;
+        Ok(self.get_f64(vec![Value::Vocab(v::POSITION_DIRECT), Value::Int32(a as i32)])? / self.scale[a])
+    }
+}
+
+impl VelocityControl for RemoteControlBoard {
+    fn velocity_move(&mut self, axis: usize, velocity: f64) -> Result<()> {
+        let a = self.axis(axis)?;
+        self.stream(CommandKind::Velocity, Some(a), &[velocity])
+    }
+    fn velocity_moves(&mut self, velocities: &[f64]) -> Result<()> {
+        check_axes("velocities", velocities.len(), self.names.len())?;
+        self.stream(CommandKind::Velocity, None, velocities)
+    }
+    fn ref_velocity(&self, axis: usize) -> Result<f64> {
+        let a = self.axis(axis)?;
+        Ok(self.get_f64(vec![Value::Vocab(v::VELOCITY_MOVE), Value::Int32(a as i32)])? / self.scale[a])
+    }
+}
+
+impl ControlLimits for RemoteControlBoard {
+    fn limits(&self, axis: usize) -> Result<(f64, f64)> {
+        let a = self.axis(axis)?;
+        let (lo, hi) = pair(&self.get(vec![Value::Vocab(v::LIMITS), Value::Int32(a as i32)])?)?;
+        Ok((lo / self.scale[a], hi / self.scale[a]))
+    }
+    fn set_limits(&mut self, axis: usize, lower: f64, upper: f64) -> Result<()> {
+        let a = self.axis(axis)?;
+        let s = self.scale[a];
+        self.set(vec![
+            Value::Vocab(v::LIMITS),
+            Value::Int32(a as i32),
+            Value::Float64(lower * s),
+            Value::Float64(upper * s),
+        ])
+    }
+    fn velocity_limit(&self, axis: usize) -> Result<f64> {
+        let a = self.axis(axis)?;
+        let (_, hi) = pair(&self.get(vec![Value::Vocab(v::VEL_LIMITS), Value::Int32(a as i32)])?)?;
+        Ok(hi / self.scale[a])
+    }
+}
+
+fn pid_vocab(kind: PidKind) -> Vocab {
+    match kind {
+        PidKind::Position => v::PIDTYPE_POSITION,
+        PidKind::Velocity => v::PIDTYPE_VELOCITY,
+        PidKind::Torque => v::PIDTYPE_TORQUE,
+    }
+}
+
+impl PidControl for RemoteControlBoard {
+    fn pid(&self, kind: PidKind, axis: usize) -> Result<Pid> {
+        let a = self.axis(axis)?;
+        let r = self.get(vec![
+            Value::Vocab(v::PID),
+            Value::Vocab(v::PID),
+            Value::Vocab(pid_vocab(kind)),
+            Value::Int32(a as i32),
+        ])?;
+        let l = r
+            .first()
+            .and_then(Value::as_list)
+            .ok_or_else(|| DeviceError::Communication("expected a PID list".into()))?;
+        let x: Vec<f64> = l.iter().filter_map(Value::as_f64).collect();
+        if x.len() < 5 {
+            return Err(DeviceError::Communication(format!("a PID has 10 fields, got {}", l.len())));
+        }
+        let s = if kind == PidKind::Torque { 1.0 } else { self.scale[a] };
+        Ok(Pid { kp: x[0] * s, kd: x[1] * s, ki: x[2] * s, max_int: x[3], max_output: x[4] })
+    }
+    fn set_pid(&mut self, kind: PidKind, axis: usize, pid: Pid) -> Result<()> {
+        let a = self.axis(axis)?;
+        pid.validate("pid")?;
+        let s = if kind == PidKind::Torque { 1.0 } else { self.scale[a] };
+        let fields = [pid.kp / s, pid.kd / s, pid.ki / s, pid.max_int, pid.max_output, 0.0, 0.0, 0.0, 0.0, 0.0];
+        self.set(vec![
+            Value::Vocab(v::PID),
+            Value::Vocab(v::PID),
+            Value::Vocab(pid_vocab(kind)),
+            Value::Int32(a as i32),
+            Value::List(fields.iter().map(|&x| Value::Float64(x)).collect()),
+        ])
+    }
+}
+
+impl MotorParameters for RemoteControlBoard {
+    fn motor_params(&self, axis: usize) -> Result<MotorParams> {
+        let a = self.axis(axis)?;
+        let r = self.get(vec![Value::Vocab(v::TORQUE), Value::Vocab(v::MOTOR_PARAMS), Value::Int32(a as i32)])?;
+        let l =
+            r.first().and_then(Value::as_list).ok_or_else(|| DeviceError::Communication("expected a list".into()))?;
+        let x: Vec<f64> = l.iter().filter_map(Value::as_f64).collect();
+        if x.len() != 4 {
+            return Err(DeviceError::Communication("motor parameters have 4 fields".into()));
+        }
+        Ok(MotorParams { k_tau: x[2], k_v: x[0] * self.scale[a], k_c: 0.0, max_command: 0.0 })
+    }
+    fn set_motor_params(&mut self, axis: usize, p: MotorParams) -> Result<()> {
+        let a = self.axis(axis)?;
+        let l = [p.k_v / self.scale[a], 0.0, p.k_tau, 0.0].iter().map(|&x| Value::Float64(x)).collect();
+        self.set(vec![Value::Vocab(v::TORQUE), Value::Vocab(v::MOTOR_PARAMS), Value::Int32(a as i32), Value::List(l)])
+    }
+}
+
+impl InteractionModes for RemoteControlBoard {
+    fn interaction_mode(&self, axis: usize) -> Result<InteractionMode> {
+        let a = self.axis(axis)?;
+        let c = self.fresh()?;
+        let x = Vocab(c.jd.interaction_modes.0[a] as u32);
+        InteractionMode::from_vocab(x).ok_or(DeviceError::ForeignMode { axis: a, mode: x.as_string() })
+    }
+    fn set_interaction_mode(&mut self, axis: usize, mode: InteractionMode) -> Result<()> {
+        let a = self.axis(axis)?;
+        self.set(vec![
+            Value::Vocab(v::INTERACTION),
+            Value::Vocab(v::IM_MODE),
+            Value::Int32(a as i32),
+            Value::Vocab(mode.vocab()),
+        ])
+    }
+}
+
+impl Impedance for RemoteControlBoard {
+    fn impedance(&self, axis: usize) -> Result<ImpedanceParams> {
+        let a = self.axis(axis)?;
+        let s = self.scale[a];
+        let kd = self.get(vec![Value::Vocab(v::IMPEDANCE), Value::Vocab(v::IMP_PARAM), Value::Int32(a as i32)])?;
+        let kd = kd.first().and_then(Value::as_list).map(|l| l.iter().filter_map(Value::as_f64).collect::<Vec<_>>());
+        let off = self.get(vec![Value::Vocab(v::IMPEDANCE), Value::Vocab(v::IMP_OFFSET), Value::Int32(a as i32)])?;
+        let off = off.first().and_then(Value::as_list).and_then(|l| l.get(0).and_then(Value::as_f64));
+        match (kd.as_deref(), off) {
+            (Some([k, d, ..]), Some(o)) => Ok(ImpedanceParams { stiffness: k * s, damping: d * s, offset: o }),
+            _ => Err(DeviceError::Communication("unexpected impedance reply".into())),
+        }
+    }
+    fn set_impedance(&mut self, axis: usize, p: ImpedanceParams) -> Result<()> {
+        let a = self.axis(axis)?;
+        let s = self.scale[a];
+        check_finite("impedance", &[p.stiffness, p.damping, p.offset])?;
+        self.set(vec![
+            Value::Vocab(v::IMPEDANCE),
+            Value::Vocab(v::IMP_PARAM),
+            Value::Int32(a as i32),
+            Value::List(Bottle::from_values(vec![Value::Float64(p.stiffness / s), Value::Float64(p.damping / s)])),
+        ])?;
+        self.set(vec![
+            Value::Vocab(v::IMPEDANCE),
+            Value::Vocab(v::IMP_OFFSET),
+            Value::Int32(a as i32),
+            Value::List(Bottle::from_values(vec![Value::Float64(p.offset)])),
+        ])
+    }
+    fn impedance_limits(&self, axis: usize) -> Result<((f64, f64), (f64, f64))> {
+        let a = self.axis(axis)?;
+        let s = self.scale[a];
+        let r = self.get(vec![Value::Vocab(v::IMPEDANCE), Value::Vocab(v::LIMITS), Value::Int32(a as i32)])?;
+        let x: Vec<f64> = r
+            .first()
+            .and_then(Value::as_list)
+            .map(|l| l.iter().filter_map(Value::as_f64).collect())
+            .unwrap_or_default();
+        match x[..] {
+            [k0, k1, d0, d1] => Ok(((k0 * s, k1 * s), (d0 * s, d1 * s))),
+            _ => Err(DeviceError::Communication("impedance limits have 4 fields".into())),
+        }
+    }
+}
+
+impl RemoteControlBoard {
+    /// The registry factory of the `remote_controlboard` driver (parameters:
+    /// [`RemoteParams`]; the name server from the environment, as YARP's tools find it).
+    pub fn factory(c: &DeviceConfig) -> Result<Box<dyn Device>> {
+        let p: RemoteParams = serde_json::from_value(c.params.clone())
+            .map_err(|e| DeviceError::Config(format!("remote_controlboard: {e}")))?;
+        let net = Network::default_network().map_err(|e| DeviceError::Communication(e.to_string()))?;
+        Ok(Box::new(RemoteControlBoard::connect(&net, p)?))
+    }
+}
+
+impl Device for RemoteControlBoard {
+    fn driver(&self) -> &str {
+        "remote_controlboard"
+    }
+    fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
+        self
+    }
+    fn axis_info(&self) -> Option<&dyn AxisInfo> {
+        Some(self)
+    }
+    fn encoders(&self) -> Option<&dyn Encoders> {
+        Some(self)
+    }
+    fn control_modes(&mut self) -> Option<&mut dyn ControlModes> {
+        Some(self)
+    }
+    fn torque_control(&mut self) -> Option<&mut dyn TorqueControl> {
+        Some(self)
+    }
+    fn position_control(&mut self) -> Option<&mut dyn PositionControl> {
+        Some(self)
+    }
+    fn position_direct(&mut self) -> Option<&mut dyn PositionDirect> {
+        Some(self)
+    }
+    fn velocity_control(&mut self) -> Option<&mut dyn VelocityControl> {
+        Some(self)
+    }
+    fn control_limits(&mut self) -> Option<&mut dyn ControlLimits> {
+        Some(self)
+    }
+    fn pid_control(&mut self) -> Option<&mut dyn PidControl> {
+        Some(self)
+    }
+    fn motor_parameters(&mut self) -> Option<&mut dyn MotorParameters> {
+        Some(self)
+    }
+    fn interaction_modes(&mut self) -> Option<&mut dyn InteractionModes> {
+        Some(self)
+    }
+    fn impedance(&mut self) -> Option<&mut dyn Impedance> {
+        Some(self)
+    }
+}

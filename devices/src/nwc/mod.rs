@@ -1,0 +1,6 @@
+//! Network wrapper clients: our device traits implemented over YARP's device protocols, for
+//! our servers and real YARP's alike.
+
+pub mod controlboard;
+
+pub use controlboard::{RemoteControlBoard, RemoteCounters, RemoteParams};

@@ -1,0 +1,1060 @@
+//! The host: one device on its clock thread, its parts served as YARP control boards, and,
+//! for a simulation, the network clock.
+//!
+//! The clock thread owns the timing. Each tick, in this order and under one short lock of
+//! the device:
+//! 1. every part's `command:i` queue is drained and applied (through the safety layer);
+//! 2. expired watchdogs put their clients' joints in the safe mode;
+//! 3. the simulation steps (a hardware device is only read);
+//! 4. every part's state is read into its `jointData`.
+//!
+//! Then, with the lock released, every part's `stateExt:o` and `state:o` and the `/clock`
+//! port are written with **one stamp** (count = tick, time = the device's time after the
+//! tick). RPC requests are answered on their own threads under the same lock, which is never
+//! held across any I/O.
+//!
+//! # Lockstep: the barrier
+//!
+//! In lockstep the simulation advances only when a client asks (`stepSimulation` or
+//! `stepSimulationAndWait` on `/clock/rpc`). A step applies the commands the server has
+//! **received** before it starts the step: those queued at the part's `command:i` when the
+//! clock thread takes the tick. A client makes this exact by flushing its command ports
+//! before it asks for the step ([`yarp_lite::Port::flush_blocking`]: on the default acked
+//! `tcp` carrier the server acks a message once it is queued), which
+//! [`crate::nwc::RemoteControlBoard::flush`] does. The reply to `stepSimulationAndWait(n)`
+//! is sent after the n-th tick's state has been written, and that state carries the stamp
+//! count of that tick, so a client that waits for that count (never an older one) reads the
+//! state of the tick it asked for. With both, two runs of the same client give the same bits.
+//! Over `udp` (no acks) the barrier holds only as far as the network delivers in order.
+//!
+//! While paused, every part's last state is written again every `republish` (default 10 ms)
+//! with its stamp unchanged, so that real clients' timeouts do not fire.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use serde::Deserialize;
+use yarp_lite::{Bottle, InputPolicy, Message, Network, Port, PortError, RpcServer, Stamp, Value};
+
+use crate::error::DeviceError;
+use crate::interfaces::*;
+use crate::proto::clock::{self as clockproto, ClockRequest};
+use crate::proto::controlboard::{field, CommandKind, JointData, StreamCommand};
+use crate::registry::Device;
+
+use super::part::{Part, PartSpec};
+use super::rpc::{self, RpcStamps};
+use super::safety::{client_of, PartSafety, SafeMode, SafetyConfig, SafetyCounters};
+
+/// How the host's time advances.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClockMode {
+    /// A simulation advances only when a client steps it (`/clock/rpc`); deterministic.
+    #[default]
+    Lockstep,
+    /// Ticks at the device's step against the wall clock (a simulation runs in real time;
+    /// a hardware device is read and published each period).
+    Realtime,
+}
+
+/// What a host serves.
+#[derive(Clone, Debug, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct HostConfig {
+    /// Port prefix: parts are served as `/<robot>/<part>/...` (`icubSim` for the simulator).
+    pub robot: String,
+    /// The parts.
+    pub parts: Vec<PartSpec>,
+    /// Lockstep or real time.
+    #[serde(default)]
+    pub clock: ClockMode,
+    /// The clock ports' name (`/clock`, as gazebo-yarp-plugins); only for simulations.
+    #[serde(default = "default_clock_port")]
+    pub clock_port: String,
+    /// The period of a hardware device's publication, and of a real-time simulation's ticks
+    /// when it has none of its own (s).
+    #[serde(default = "default_period")]
+    pub period: f64,
+    /// While paused, how often the last state is written again (s).
+    #[serde(default = "default_republish")]
+    pub republish: f64,
+    /// The safety layer.
+    #[serde(default)]
+    pub safety: SafetyConfig,
+}
+
+fn default_clock_port() -> String {
+    "/clock".into()
+}
+fn default_period() -> f64 {
+    0.001
+}
+fn default_republish() -> f64 {
+    0.01
+}
+
+/// Why a host did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum HostError {
+    /// A bad configuration.
+    #[error("configuration: {0}")]
+    Config(String),
+    /// The device refused something.
+    #[error(transparent)]
+    Device(#[from] DeviceError),
+    /// A port could not open.
+    #[error("port {name}: {source}")]
+    Port {
+        /// Which port.
+        name: String,
+        /// Why.
+        source: PortError,
+    },
+}
+
+/// What the host is doing, for status and tests.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct HostStatus {
+    /// Ticks done.
+    pub ticks: u64,
+    /// The device time (s) after the last tick.
+    pub time: f64,
+    /// True while a simulation runs freely (real time) rather than waiting for steps.
+    pub running: bool,
+    /// Per part: name and safety counters.
+    pub parts: Vec<(String, SafetyCounters)>,
+    /// Ticks that ended after their deadline (real time only).
+    pub late_ticks: u64,
+}
+
+struct PartRt {
+    part: Part,
+    safety: PartSafety,
+    jd: JointData,
+    positions: Vec<f64>,
+    cmd: StreamCommand,
+    /// Scratch for whole-device reads.
+    all: Vec<f64>,
+    modes: Vec<BoardMode>,
+}
+
+struct Slot {
+    dev: Box<dyn Device>,
+    parts: Vec<PartRt>,
+    /// The device's axes' count, for whole-device reads.
+    axes: usize,
+}
+
+#[derive(Default)]
+struct Ctl {
+    running: bool,
+    pending: u64,
+    /// Ticks requested in all, and done in all.
+    requested: u64,
+    done: u64,
+    reset: bool,
+    time_origin: f64,
+    stamp: Stamp,
+    time: f64,
+    late: u64,
+}
+
+struct Shared {
+    slot: Mutex<Slot>,
+    ctl: Mutex<Ctl>,
+    wake: Condvar,
+    ticked: Condvar,
+    stop: AtomicBool,
+    cfg: HostConfig,
+    step_size: f64,
+    start: Instant,
+    status: Option<Port>,
+}
+
+struct PartPorts {
+    rpc: RpcServer,
+    command: Port,
+    state_ext: Port,
+    state: Port,
+}
+
+/// A running host. Dropping it stops the threads and closes every port.
+pub struct Host {
+    shared: Arc<Shared>,
+    ports: Vec<PartPorts>,
+    clock: Option<Port>,
+    clock_rpc: Option<RpcServer>,
+    threads: Vec<JoinHandle<()>>,
+}
+
+fn open(net: &Network, name: &str, input: Option<InputPolicy>) -> Result<Port, HostError> {
+    let mut b = Port::builder(name).network(net);
+    if let Some(p) = input {
+        b = b.input(p);
+    }
+    b.open_blocking().map_err(|source| HostError::Port { name: name.into(), source })
+}
+
+fn rpc_server(net: &Network, name: &str) -> Result<RpcServer, HostError> {
+    Port::builder(name)
+        .network(net)
+        .rpc_server_blocking()
+        .map_err(|source| HostError::Port { name: name.into(), source })
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+impl Host {
+    /// Resolves the parts against the device, opens every port, publishes the initial state
+    /// (tick 0) and starts the clock thread. A simulation in lockstep then waits for steps.
+    pub fn start(net: &Network, mut dev: Box<dyn Device>, cfg: HostConfig) -> Result<Host, HostError> {
+        cfg.safety.validate().map_err(HostError::Config)?;
+        for (what, x) in [("period", cfg.period), ("republish", cfg.republish)] {
+            if !(x.is_finite() && x > 0.0) {
+                return Err(HostError::Config(format!("{what} = {x} must be positive")));
+            }
+        }
+        if cfg.parts.is_empty() {
+            return Err(HostError::Config("no parts to serve".into()));
+        }
+        let prefix = format!("/{}", cfg.robot.trim_matches('/'));
+        let axes = dev.axis_info().map(|i| i.axes()).ok_or(DeviceError::NotImplemented("axis info"))?;
+        let mut parts = Vec::new();
+        for spec in &cfg.parts {
+            if parts.iter().any(|p: &PartRt| p.part.name == spec.name) {
+                return Err(HostError::Config(format!("part {:?} is listed twice", spec.name)));
+            }
+            let part = Part::resolve(spec, &*dev)?;
+            let n = part.len();
+            parts.push(PartRt {
+                safety: PartSafety::new(n),
+                jd: JointData::with_axes(n),
+                positions: vec![0.0; n],
+                cmd: StreamCommand::default(),
+                all: vec![0.0; axes],
+                modes: vec![BoardMode::Unknown; axes],
+                part,
+            });
+        }
+        let (simulated, step_size, time) = match dev.simulation() {
+            Some(s) => (true, s.step_size(), s.time()),
+            None => (false, cfg.period, 0.0),
+        };
+        let mut ports = Vec::new();
+        for p in &parts {
+            let base = format!("{prefix}/{}", p.part.name);
+            ports.push(PartPorts {
+                rpc: rpc_server(net, &format!("{base}/rpc:i"))?,
+                // Commands are drained each tick; a client streaming faster than the tick
+                // rate keeps its newest 64 (drops are counted by the port).
+                command: open(net, &format!("{base}/command:i"), Some(InputPolicy::Fifo(64)))?,
+                state_ext: open(net, &format!("{base}/stateExt:o"), None)?,
+                state: open(net, &format!("{base}/state:o"), None)?,
+            });
+        }
+        let (clock, clock_rpc) = if simulated {
+            (Some(open(net, &cfg.clock_port, None)?), Some(rpc_server(net, &format!("{}/rpc", cfg.clock_port))?))
+        } else {
+            (None, None)
+        };
+        let status = Some(open(net, &format!("{prefix}/safety:o"), None)?);
+        let running = !simulated || cfg.clock == ClockMode::Realtime;
+        let shared = Arc::new(Shared {
+            slot: Mutex::new(Slot { dev, parts, axes }),
+            ctl: Mutex::new(Ctl { running, stamp: Stamp::new(0, time), time, ..Default::default() }),
+            wake: Condvar::new(),
+            ticked: Condvar::new(),
+            stop: AtomicBool::new(false),
+            step_size,
+            start: Instant::now(),
+            status,
+            cfg,
+        });
+        let mut host = Host { shared: shared.clone(), ports, clock, clock_rpc, threads: Vec::new() };
+        // Tick 0: the state before any step.
+        let mut outputs = host.outputs();
+        {
+            let mut slot = lock(&shared.slot);
+            read_state(&mut slot)?;
+            encode_all(&slot, &mut outputs);
+        }
+        write_all(&outputs, Stamp::new(0, time));
+        for (i, p) in host.ports.iter().enumerate() {
+            let rpc = p.rpc.port().clone();
+            let sh = shared.clone();
+            host.threads.push(
+                std::thread::Builder::new()
+                    .name(format!("rpc {}", i))
+                    .spawn(move || serve_part_rpc(&sh, i, &rpc))
+                    .expect("spawn"),
+            );
+        }
+        if let Some(c) = &host.clock_rpc {
+            let rpc = c.port().clone();
+            let sh = shared.clone();
+            host.threads.push(
+                std::thread::Builder::new()
+                    .name("clock rpc".into())
+                    .spawn(move || serve_clock(&sh, &rpc))
+                    .expect("spawn"),
+            );
+        }
+        let sh = shared.clone();
+        host.threads.push(
+            std::thread::Builder::new().name("clock".into()).spawn(move || clock_thread(&sh, outputs)).expect("spawn"),
+        );
+        Ok(host)
+    }
+
+    fn outputs(&self) -> Outputs {
+        Outputs {
+            parts: self
+                .ports
+                .iter()
+                .map(|p| PartOut {
+                    state_ext: p.state_ext.clone(),
+                    state: p.state.clone(),
+                    command: p.command.clone(),
+                    ext_buf: Vec::with_capacity(4096),
+                    state_buf: Vec::with_capacity(1024),
+                })
+                .collect(),
+            clock: self.clock.clone(),
+        }
+    }
+
+    /// The names of every port this host serves.
+    pub fn port_names(&self) -> Vec<String> {
+        let mut v = Vec::new();
+        for p in &self.ports {
+            for port in [p.rpc.port(), &p.command, &p.state_ext, &p.state] {
+                v.push(port.name().to_string());
+            }
+        }
+        if let (Some(c), Some(r)) = (&self.clock, &self.clock_rpc) {
+            v.push(c.name().to_string());
+            v.push(r.port().name().to_string());
+        }
+        if let Some(s) = &self.shared.status {
+            v.push(s.name().to_string());
+        }
+        v
+    }
+
+    /// What the host is doing.
+    pub fn status(&self) -> HostStatus {
+        let c = lock(&self.shared.ctl);
+        let slot = lock(&self.shared.slot);
+        HostStatus {
+            ticks: c.done,
+            time: c.time,
+            running: c.running,
+            parts: slot.parts.iter().map(|p| (p.part.name.clone(), p.safety.counters)).collect(),
+            late_ticks: c.late,
+        }
+    }
+
+    /// Runs `f` on the device under the host's lock (between ticks): for tests and for
+    /// calls beyond the served interfaces (e.g. ground truth of a simulation).
+    pub fn with_device<R>(&self, f: impl FnOnce(&mut dyn Device) -> R) -> R {
+        let mut slot = lock(&self.shared.slot);
+        f(&mut *slot.dev)
+    }
+
+    /// Asks for `n` ticks and waits until they are done (what `stepSimulationAndWait` does).
+    pub fn step_and_wait(&self, n: u64) {
+        step_and_wait(&self.shared, n);
+    }
+
+    /// Stops the clock thread and closes every port (unregistering their names).
+    pub fn stop(mut self) -> Result<(), PortError> {
+        self.shutdown()
+    }
+
+    fn shutdown(&mut self) -> Result<(), PortError> {
+        self.shared.stop.store(true, Ordering::SeqCst);
+        self.shared.wake.notify_all();
+        self.shared.ticked.notify_all();
+        let mut first_err = None;
+        let mut note = |r: Result<(), PortError>| {
+            if let Err(e) = r {
+                first_err.get_or_insert(e);
+            }
+        };
+        for p in &self.ports {
+            note(p.rpc.close_blocking());
+            note(p.command.close_blocking());
+            note(p.state_ext.close_blocking());
+            note(p.state.close_blocking());
+        }
+        if let Some(c) = &self.clock {
+            note(c.close_blocking());
+        }
+        if let Some(c) = &self.clock_rpc {
+            note(c.close_blocking());
+        }
+        if let Some(s) = &self.shared.status {
+            note(s.close_blocking());
+        }
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+        first_err.map_or(Ok(()), Err)
+    }
+}
+
+impl Drop for Host {
+    fn drop(&mut self) {
+        if !self.threads.is_empty() {
+            let _ = self.shutdown();
+        }
+    }
+}
+
+/// The clock thread's ports and the encoded state it writes (the last one is written again
+/// while paused).
+struct Outputs {
+    parts: Vec<PartOut>,
+    clock: Option<Port>,
+}
+
+struct PartOut {
+    state_ext: Port,
+    state: Port,
+    command: Port,
+    ext_buf: Vec<u8>,
+    state_buf: Vec<u8>,
+}
+
+/// The robot's clock: the simulation's time, or wall time since start for hardware.
+fn now(shared: &Shared, slot: &mut Slot) -> f64 {
+    match slot.dev.simulation() {
+        Some(s) => s.time(),
+        None => shared.start.elapsed().as_secs_f64(),
+    }
+}
+
+fn step_and_wait(shared: &Shared, n: u64) {
+    let mut c = lock(&shared.ctl);
+    c.pending += n;
+    c.requested += n;
+    let target = c.requested;
+    shared.wake.notify_all();
+    while c.done < target && !shared.stop.load(Ordering::SeqCst) {
+        c = shared.ticked.wait(c).unwrap_or_else(|p| p.into_inner());
+    }
+}
+
+fn clock_thread(shared: &Shared, mut out: Outputs) {
+    let period = Duration::from_secs_f64(shared.step_size);
+    let republish = Duration::from_secs_f64(shared.cfg.republish);
+    let mut deadline = Instant::now() + period;
+    loop {
+        if shared.stop.load(Ordering::SeqCst) {
+            return;
+        }
+        // Decide: tick, or (paused) write the last state again.
+        let (tick, reset, realtime) = {
+            let mut c = lock(&shared.ctl);
+            loop {
+                if shared.stop.load(Ordering::SeqCst) {
+                    return;
+                }
+                if c.reset {
+                    c.reset = false;
+                    break (false, true, c.running);
+                }
+                if c.running {
+                    break (true, false, true);
+                }
+                if c.pending > 0 {
+                    c.pending -= 1;
+                    break (true, false, false);
+                }
+                let (g, t) = shared.wake.wait_timeout(c, republish).unwrap_or_else(|p| p.into_inner());
+                c = g;
+                if t.timed_out() && c.pending == 0 && !c.running && !c.reset {
+                    break (false, false, false);
+                }
+            }
+        };
+        if reset {
+            let r = {
+                let mut slot = lock(&shared.slot);
+                let r = match slot.dev.simulation() {
+                    Some(s) => s.reset(),
+                    None => Ok(()),
+                };
+                for p in &mut slot.parts {
+                    p.safety = PartSafety::new(p.part.len());
+                }
+                let r = r.and_then(|_| read_state(&mut slot));
+                encode_all(&slot, &mut out);
+                r
+            };
+            if let Err(e) = r {
+                tracing::error!("resetSimulation: {e}");
+            }
+            let stamp = {
+                let mut c = lock(&shared.ctl);
+                c.time_origin = 0.0;
+                c.stamp = c.stamp.next(0.0);
+                c.time = 0.0;
+                c.stamp
+            };
+            write_all(&out, stamp);
+            continue;
+        }
+        if !tick {
+            let stamp = lock(&shared.ctl).stamp;
+            write_all(&out, stamp);
+            continue;
+        }
+        let time = match do_tick(shared, &mut out) {
+            Ok(t) => t,
+            Err(e) => {
+                tracing::error!("tick failed: {e}; the simulation is paused");
+                let mut c = lock(&shared.ctl);
+                c.running = false;
+                c.pending = 0;
+                c.done = c.requested;
+                shared.ticked.notify_all();
+                continue;
+            }
+        };
+        let stamp = {
+            let mut c = lock(&shared.ctl);
+            let t = time - c.time_origin;
+            c.stamp = c.stamp.next(t);
+            c.time = t;
+            c.stamp
+        };
+        write_all(&out, stamp);
+        {
+            let mut c = lock(&shared.ctl);
+            c.done += 1;
+            if c.running {
+                c.requested = c.requested.max(c.done);
+            }
+        }
+        shared.ticked.notify_all();
+        if realtime {
+            let now = Instant::now();
+            if now > deadline {
+                lock(&shared.ctl).late += 1;
+                // No burst to catch up: the next tick is one period from now.
+                deadline = now + period;
+            } else {
+                sleep_until(deadline);
+                deadline += period;
+            }
+        } else {
+            deadline = Instant::now() + period;
+        }
+    }
+}
+
+/// Sleeps to `deadline`, spinning its last 200 µs (a VM's timer overshoots by more).
+fn sleep_until(deadline: Instant) {
+    let spin = Duration::from_micros(200);
+    let now = Instant::now();
+    if deadline > now + spin {
+        std::thread::sleep(deadline - now - spin);
+    }
+    while Instant::now() < deadline {
+        std::hint::spin_loop();
+    }
+}
+
+/// One tick under the device lock; returns the device time after it.
+fn do_tick(shared: &Shared, out: &mut Outputs) -> Result<f64, DeviceError> {
+    let mut slot = lock(&shared.slot);
+    let t0 = now(shared, &mut slot);
+    let slot = &mut *slot;
+    for (i, o) in out.parts.iter().enumerate() {
+        while let Some(m) = o.command.try_read() {
+            apply_stream(shared, slot, i, &m, t0);
+        }
+    }
+    watchdogs(shared, slot, t0)?;
+    damping(shared, slot)?;
+    if let Some(s) = slot.dev.simulation() {
+        s.step()?;
+    }
+    read_state(slot)?;
+    encode_all(slot, out);
+    Ok(now(shared, slot))
+}
+
+fn report(shared: &Shared, event: Bottle) {
+    if let Some(s) = &shared.status {
+        let _ = s.write(&event);
+    }
+}
+
+/// Applies one streamed command from `m` to part `i`, through the safety layer.
+fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, m: &Message, now: f64) {
+    let client = client_of(&m.from).to_string();
+    let cfg = &shared.cfg.safety;
+    let rt = &mut slot.parts[i];
+    let refuse = |rt: &mut PartRt, why: String| {
+        rt.safety.counters.refused += 1;
+        // Logged at the first refusal and then every 1000th, so a bad stream cannot flood the log.
+        if rt.safety.counters.refused % 1000 == 1 {
+            tracing::warn!(part = %rt.part.name, %client, "command refused: {why} ({} so far)", rt.safety.counters.refused);
+            report(
+                shared,
+                Bottle::from_values(vec![
+                    Value::from("refused"),
+                    Value::String(rt.part.name.clone()),
+                    Value::String(client.clone()),
+                    Value::String(why),
+                ]),
+            );
+        }
+    };
+    if let Err(e) = rt.cmd.decode_from(m.data()) {
+        return refuse(rt, e.to_string());
+    }
+    if let Err(why) = rt.safety.lease_check(cfg, &client, now) {
+        return refuse(rt, why);
+    }
+    let n = rt.part.len();
+    let cmd = &rt.cmd;
+    if cmd.all && cmd.values.len() != n {
+        let why = format!("{} values for a part of {n} axes", cmd.values.len());
+        return refuse(rt, why);
+    }
+    if let Some(j) = cmd.joints.iter().find(|&&j| j >= n) {
+        let why = format!("joint {j} is out of range (the part has {n})");
+        return refuse(rt, why);
+    }
+    if cmd.values.iter().any(|x| !x.is_finite()) {
+        return refuse(rt, "a value is not finite".into());
+    }
+    let kind = cmd.kind.expect("decoded");
+    let joints: Vec<usize> = if cmd.all { (0..n).collect() } else { cmd.joints.clone() };
+    let values = std::mem::take(&mut rt.cmd.values);
+    let r = apply_values(&mut *slot.dev, &mut slot.parts[i], kind, &joints, &values);
+    let rt = &mut slot.parts[i];
+    rt.cmd.values = values;
+    match r {
+        Ok(clamped) => {
+            rt.safety.counters.commands += 1;
+            rt.safety.counters.clamped += clamped;
+            rt.safety.arm(&client, joints.iter().copied(), now);
+        }
+        Err(e) => refuse(rt, e.to_string()),
+    }
+}
+
+/// Applies wire-unit values to part axes, clamped to the device's limits; returns how many
+/// were clamped.
+fn apply_values(
+    dev: &mut dyn Device,
+    rt: &mut PartRt,
+    kind: CommandKind,
+    joints: &[usize],
+    values: &[f64],
+) -> Result<u64, DeviceError> {
+    let mut clamped = 0;
+    let mut clamp = |x: f64, lo: f64, hi: f64| {
+        let y = x.clamp(lo, hi);
+        if y != x {
+            clamped += 1;
+        }
+        y
+    };
+    match kind {
+        CommandKind::Torque => {
+            let tc = dev.torque_control().ok_or(DeviceError::NotImplemented("torque control"))?;
+            for (&j, &x) in joints.iter().zip(values) {
+                let a = rt.part.axes[j];
+                let (lo, hi) = tc.torque_range(a)?;
+                tc.set_ref_torque(a, clamp(x, lo, hi))?;
+            }
+        }
+        CommandKind::Velocity => {
+            let max: Vec<f64> = {
+                let lim = dev.control_limits();
+                match lim {
+                    Some(l) => joints.iter().map(|&j| l.velocity_limit(rt.part.axes[j])).collect::<Result<_, _>>()?,
+                    None => vec![f64::INFINITY; joints.len()],
+                }
+            };
+            let vc = dev.velocity_control().ok_or(DeviceError::NotImplemented("velocity control"))?;
+            for ((&j, &x), m) in joints.iter().zip(values).zip(max) {
+                vc.velocity_move(rt.part.axes[j], clamp(x / rt.part.scale[j], -m, m))?;
+            }
+        }
+        CommandKind::PositionDirect | CommandKind::PositionMove => {
+            let lims: Vec<(f64, f64)> = match dev.control_limits() {
+                Some(l) => joints.iter().map(|&j| l.limits(rt.part.axes[j])).collect::<Result<_, _>>()?,
+                None => vec![(f64::NEG_INFINITY, f64::INFINITY); joints.len()],
+            };
+            for ((&j, &x), (lo, hi)) in joints.iter().zip(values).zip(lims) {
+                let a = rt.part.axes[j];
+                let q = clamp(x / rt.part.scale[j], lo, hi);
+                if kind == CommandKind::PositionDirect {
+                    dev.position_direct().ok_or(DeviceError::NotImplemented("position direct"))?.set_position(a, q)?;
+                } else {
+                    dev.position_control()
+                        .ok_or(DeviceError::NotImplemented("position control"))?
+                        .position_move(a, q)?;
+                }
+            }
+        }
+    }
+    Ok(clamped)
+}
+
+fn streaming(m: ControlMode) -> bool {
+    matches!(m, ControlMode::Torque | ControlMode::Velocity | ControlMode::PositionDirect)
+}
+
+/// Puts the joints of clients whose watchdog expired in the safe mode.
+fn watchdogs(shared: &Shared, slot: &mut Slot, now: f64) -> Result<(), DeviceError> {
+    let cfg = &shared.cfg.safety;
+    for i in 0..slot.parts.len() {
+        let expired = slot.parts[i].safety.expired(cfg, now);
+        for (client, axes) in expired {
+            let mut safe = Vec::new();
+            for j in axes {
+                let a = slot.parts[i].part.axes[j];
+                let cm = slot.dev.control_modes().ok_or(DeviceError::NotImplemented("control modes"))?;
+                if !cm.control_mode(a).is_ok_and(streaming) {
+                    continue;
+                }
+                go_safe(&mut *slot.dev, cfg.safe_mode, a)?;
+                slot.parts[i].safety.tripped[j] = true;
+                safe.push(j);
+            }
+            let rt = &mut slot.parts[i];
+            if rt.safety.lease.as_ref().is_some_and(|(h, _)| *h == client) {
+                rt.safety.lease = None;
+            }
+            if safe.is_empty() {
+                continue;
+            }
+            rt.safety.counters.trips += 1;
+            tracing::warn!(
+                part = %rt.part.name, %client, t = now,
+                "watchdog: no reference for over {} s; axes {safe:?} to {:?}", cfg.watchdog_timeout, cfg.safe_mode
+            );
+            report(
+                shared,
+                Bottle::from_values(vec![
+                    Value::from("watchdog"),
+                    Value::String(rt.part.name.clone()),
+                    Value::String(client.clone()),
+                    Value::Float64(now),
+                    Value::List(safe.iter().map(|&j| Value::Int32(j as i32)).collect()),
+                ]),
+            );
+        }
+    }
+    Ok(())
+}
+
+fn go_safe(dev: &mut dyn Device, mode: SafeMode, a: usize) -> Result<(), DeviceError> {
+    let cm = dev.control_modes().ok_or(DeviceError::NotImplemented("control modes"))?;
+    match mode {
+        SafeMode::PositionHold => {
+            cm.set_control_mode(a, ControlMode::Position)?;
+            let enc = dev.encoders().ok_or(DeviceError::NotImplemented("encoders"))?;
+            let mut q = vec![0.0; enc.axes()];
+            enc.encoders(&mut q)?;
+            let (lo, hi) = match dev.control_limits() {
+                Some(l) => l.limits(a)?,
+                None => (f64::NEG_INFINITY, f64::INFINITY),
+            };
+            dev.position_control()
+                .ok_or(DeviceError::NotImplemented("position control"))?
+                .position_move(a, q[a].clamp(lo, hi))?;
+        }
+        SafeMode::Damping { .. } => {
+            cm.set_control_mode(a, ControlMode::Torque)?;
+        }
+    }
+    Ok(())
+}
+
+/// Damping safe mode: `τ = −d q̇` on every tripped axis still in torque mode.
+fn damping(shared: &Shared, slot: &mut Slot) -> Result<(), DeviceError> {
+    let SafeMode::Damping { damping } = shared.cfg.safety.safe_mode else { return Ok(()) };
+    if !slot.parts.iter().any(|p| p.safety.tripped.iter().any(|&t| t)) {
+        return Ok(());
+    }
+    let mut qd = vec![0.0; slot.axes];
+    slot.dev.encoders().ok_or(DeviceError::NotImplemented("encoders"))?.encoder_speeds(&mut qd)?;
+    for i in 0..slot.parts.len() {
+        for j in 0..slot.parts[i].part.len() {
+            if !slot.parts[i].safety.tripped[j] {
+                continue;
+            }
+            let a = slot.parts[i].part.axes[j];
+            let torque = slot.dev.control_modes().map(|c| c.control_mode(a).ok() == Some(ControlMode::Torque));
+            if torque == Some(true) {
+                if let Some(tc) = slot.dev.torque_control() {
+                    let (lo, hi) = tc.torque_range(a)?;
+                    tc.set_ref_torque(a, (-damping * qd[a]).clamp(lo, hi))?;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Reads every part's state into its `jointData` (wire units) and position vector.
+fn read_state(slot: &mut Slot) -> Result<(), DeviceError> {
+    let dev = &mut *slot.dev;
+    for rt in &mut slot.parts {
+        let n = rt.part.len();
+        let (enc, ok) = match dev.encoders() {
+            Some(e) => (Some(e), true),
+            None => (None, false),
+        };
+        for (f, read) in [(field::POSITION, 0), (field::VELOCITY, 1), (field::ACCELERATION, 2)] {
+            let valid = match enc {
+                Some(e) => match read {
+                    0 => e.encoders(&mut rt.all).is_ok(),
+                    1 => e.encoder_speeds(&mut rt.all).is_ok(),
+                    _ => e.encoder_accelerations(&mut rt.all).is_ok(),
+                },
+                None => false,
+            };
+            let (v, flag) = &mut rt.jd.floats[f];
+            for j in 0..n {
+                v[j] = if valid { rt.all[rt.part.axes[j]] * rt.part.scale[j] } else { 0.0 };
+            }
+            *flag = valid && ok;
+        }
+        for j in 0..n {
+            rt.positions[j] = rt.jd.floats[field::POSITION].0[j];
+        }
+        // Motor-side quantities: the simulated motors are rigidly geared to their joints.
+        for (m, jf) in [
+            (field::MOTOR_POSITION, field::POSITION),
+            (field::MOTOR_VELOCITY, field::VELOCITY),
+            (field::MOTOR_ACCELERATION, field::ACCELERATION),
+        ] {
+            let (src, valid) = rt.jd.floats[jf].clone();
+            rt.jd.floats[m].0.copy_from_slice(&src);
+            rt.jd.floats[m].1 = valid;
+        }
+        let torque_ok = match dev.torque_control() {
+            Some(t) => t.torques(&mut rt.all).is_ok(),
+            None => false,
+        };
+        for j in 0..n {
+            rt.jd.floats[field::TORQUE].0[j] = if torque_ok { rt.all[rt.part.axes[j]] } else { 0.0 };
+        }
+        rt.jd.floats[field::TORQUE].1 = torque_ok;
+        // No PWM or current sensing: n zeros, flagged invalid (every vector must be n long).
+        for f in [field::PWM, field::CURRENT] {
+            rt.jd.floats[f].0.iter_mut().for_each(|x| *x = 0.0);
+            rt.jd.floats[f].1 = false;
+        }
+        let modes_ok = match dev.control_modes() {
+            Some(c) => c.board_modes(&mut rt.modes).is_ok(),
+            None => false,
+        };
+        for j in 0..n {
+            rt.jd.control_modes.0[j] = if modes_ok { rt.modes[rt.part.axes[j]].vocab().0 as i32 } else { 0 };
+        }
+        rt.jd.control_modes.1 = modes_ok;
+        let mut im_ok = true;
+        for j in 0..n {
+            let m = match dev.interaction_modes() {
+                Some(im) => im.interaction_mode(rt.part.axes[j]).ok(),
+                None => Some(InteractionMode::Stiff),
+            };
+            im_ok &= m.is_some();
+            rt.jd.interaction_modes.0[j] = m.unwrap_or_default().vocab().0 as i32;
+        }
+        rt.jd.interaction_modes.1 = im_ok;
+    }
+    Ok(())
+}
+
+/// Encodes every part's state (under the device lock: a copy, no I/O).
+fn encode_all(slot: &Slot, out: &mut Outputs) {
+    for (rt, o) in slot.parts.iter().zip(&mut out.parts) {
+        rt.jd.encode(&mut o.ext_buf);
+        crate::proto::controlboard::encode_state_vector(&rt.positions, &mut o.state_buf);
+    }
+}
+
+/// Writes every part's encoded state and the clock, all with `stamp` (no lock held).
+fn write_all(out: &Outputs, stamp: Stamp) {
+    for o in &out.parts {
+        let _ = o.state_ext.write_stamped(&o.ext_buf, stamp);
+        let _ = o.state.write_stamped(&o.state_buf, stamp);
+    }
+    if let Some(c) = &out.clock {
+        let _ = c.write(&clockproto::time_message(stamp.time));
+    }
+}
+
+fn serve_part_rpc(shared: &Shared, i: usize, port: &Port) {
+    let mut stamps = RpcStamps::default();
+    loop {
+        let m = match port.read_blocking(Some(Duration::from_millis(200))) {
+            Ok(Some(m)) => m,
+            Ok(None) => {
+                if shared.stop.load(Ordering::SeqCst) {
+                    return;
+                }
+                continue;
+            }
+            Err(_) => return,
+        };
+        let reply = match m.bottle() {
+            Ok(req) => answer_part(shared, i, &req, client_of(&m.from), &mut stamps),
+            Err(e) => Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::FAIL), Value::String(e.to_string())]),
+        };
+        m.reply(&reply);
+    }
+}
+
+/// Answers one RPC request on part `i`: setters pass the lease, references arm the
+/// watchdog, mode changes clear a trip.
+fn answer_part(shared: &Shared, i: usize, req: &Bottle, client: &str, stamps: &mut RpcStamps) -> Bottle {
+    use crate::proto::vocab as v;
+    let mut guard = lock(&shared.slot);
+    let slot = &mut *guard;
+    let t = now(shared, slot);
+    let is_set = req.get(0).and_then(Value::as_vocab) == Some(v::SET);
+    if is_set {
+        if let Err(why) = slot.parts[i].safety.lease_check(&shared.cfg.safety, client, t) {
+            return Bottle::from_values(vec![Value::Vocab(v::FAIL), Value::String(why)]);
+        }
+    }
+    let reply = rpc::respond(&slot.parts[i].part, &mut *slot.dev, req, stamps);
+    let ok = reply.get(0).and_then(Value::as_vocab) == Some(v::OK);
+    if is_set && ok {
+        let what = req.get(1).and_then(Value::as_vocab).unwrap_or_default();
+        let sub = req.get(2).and_then(Value::as_vocab).unwrap_or_default();
+        let rt = &mut slot.parts[i];
+        let n = rt.part.len();
+        let axis =
+            |k: usize| req.get(k).and_then(Value::as_i64).and_then(|j| usize::try_from(j).ok()).filter(|&j| j < n);
+        if what == v::ICONTROLMODE {
+            // A mode set by a client ends a trip on those axes.
+            match sub {
+                v::CM_MODE => {
+                    if let Some(j) = axis(3) {
+                        rt.safety.tripped[j] = false;
+                    }
+                }
+                _ => rt.safety.tripped.iter_mut().for_each(|t| *t = false),
+            }
+        } else if what == v::TORQUE && sub == v::REF {
+            if let Some(j) = axis(3) {
+                rt.safety.arm(client, [j], t);
+            }
+        } else if what == v::TORQUE && sub == v::REFS || what == v::VELOCITY_MOVES {
+            rt.safety.arm(client, 0..n, t);
+        }
+    }
+    reply
+}
+
+fn serve_clock(shared: &Shared, port: &Port) {
+    loop {
+        let m = match port.read_blocking(Some(Duration::from_millis(200))) {
+            Ok(Some(m)) => m,
+            Ok(None) => {
+                if shared.stop.load(Ordering::SeqCst) {
+                    return;
+                }
+                continue;
+            }
+            Err(_) => return,
+        };
+        let reply = match m
+            .bottle()
+            .map_err(|e| e.to_string())
+            .and_then(|b| ClockRequest::parse(&b).map_err(|e| e.to_string()))
+        {
+            Ok(req) => {
+                let r = clock_request(shared, req);
+                if req.is_oneway() {
+                    clockproto::done_reply()
+                } else {
+                    r
+                }
+            }
+            Err(e) => Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::FAIL), Value::String(e)]),
+        };
+        m.reply(&reply);
+    }
+}
+
+fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
+    match req {
+        ClockRequest::Pause => {
+            let mut c = lock(&shared.ctl);
+            c.running = false;
+            c.pending = 0;
+            c.requested = c.done;
+            shared.ticked.notify_all();
+            Bottle::new()
+        }
+        ClockRequest::Continue => {
+            lock(&shared.ctl).running = true;
+            shared.wake.notify_all();
+            Bottle::new()
+        }
+        ClockRequest::Step(n) => {
+            let mut c = lock(&shared.ctl);
+            c.pending += n as u64;
+            c.requested += n as u64;
+            shared.wake.notify_all();
+            Bottle::new()
+        }
+        ClockRequest::StepAndWait(n) => {
+            step_and_wait(shared, n as u64);
+            Bottle::new()
+        }
+        ClockRequest::ResetTime => {
+            let mut c = lock(&shared.ctl);
+            c.time_origin += c.time;
+            c.time = 0.0;
+            Bottle::new()
+        }
+        ClockRequest::GetTime => Bottle::from_values(vec![Value::Float64(lock(&shared.ctl).time)]),
+        ClockRequest::GetStepSize => Bottle::from_values(vec![Value::Float64(shared.step_size)]),
+        ClockRequest::Reset => {
+            let mut c = lock(&shared.ctl);
+            c.reset = true;
+            c.pending = 0;
+            c.requested = c.done;
+            shared.wake.notify_all();
+            Bottle::new()
+        }
+        ClockRequest::Help => Bottle::from_values(vec![
+            Value::from("many"),
+            Value::List(
+                [
+                    "pauseSimulation",
+                    "continueSimulation",
+                    "stepSimulation",
+                    "stepSimulationAndWait",
+                    "resetSimulationTime",
+                    "getSimulationTime",
+                    "getStepSize",
+                    "resetSimulation",
+                ]
+                .iter()
+                .map(|s| Value::from(*s))
+                .collect(),
+            ),
+        ]),
+    }
+}

@@ -1,0 +1,609 @@
+//! The control board's vocab RPC (`/<robot>/<part>/rpc:i`), answered as YARP 3.5's
+//! `controlBoard_nws_yarp` answers it (its `RPCMessagesParser`):
+//!
+//! - a getter answers `[is] <echo> <value...> [tsta] <count> <time> [ok]`, where the echo is
+//!   the request's second item (the interface vocab for `[icmd]`, `[torq]`, `[pid]`,
+//!   `[iimp]` requests); `[intm]` getters answer without `[is] <echo>`, and
+//!   `[get] [icmd] [cmod] j` echoes the joint, as YARP's do;
+//! - a setter answers `[ok]`; any failure answers `[fail] "<reason>"` (real clients read item 0
+//!   only, and the reason helps humans at `yarp rpc`);
+//! - `[get] [prot]` answers `[prot] 1 9 0 [ok]`, without a stamp.
+//!
+//! Values are in wire units: degrees (deg/s, N m/deg...) for revolute joints. A pure
+//! function of the request and the device: no ports, no threads, testable alone.
+
+use yarp_lite::{Bottle, Stamp, Value, Vocab};
+
+use crate::error::{DeviceError, Result};
+use crate::interfaces::*;
+use crate::proto::vocab as v;
+use crate::registry::Device;
+
+use super::part::Part;
+
+/// YARP 3.5's control-board protocol version.
+pub const PROTOCOL_VERSION: (i32, i32, i32) = (1, 9, 0);
+
+/// The reply stamps' counter (their own, as YARP's; with wall time).
+#[derive(Debug, Default)]
+pub struct RpcStamps {
+    stamp: Option<Stamp>,
+}
+
+impl RpcStamps {
+    fn next(&mut self) -> Stamp {
+        let now =
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
+        let s = match self.stamp {
+            None => Stamp::new(0, now),
+            Some(s) => s.next(now),
+        };
+        self.stamp = Some(s);
+        s
+    }
+}
+
+/// A request's items, read leniently as YARP's `asInt32`/`asFloat64` do, but with errors.
+struct Req<'a>(&'a Bottle);
+
+impl<'a> Req<'a> {
+    fn vocab(&self, i: usize) -> Vocab {
+        self.0.get(i).and_then(Value::as_vocab).unwrap_or_default()
+    }
+    fn int(&self, i: usize) -> Result<i64> {
+        self.0.get(i).and_then(Value::as_i64).ok_or_else(|| bad(format!("item {i} must be an integer")))
+    }
+    fn float(&self, i: usize) -> Result<f64> {
+        self.0.get(i).and_then(Value::as_f64).ok_or_else(|| bad(format!("item {i} must be a number")))
+    }
+    fn list(&self, i: usize) -> Result<&'a Bottle> {
+        self.0.get(i).and_then(Value::as_list).ok_or_else(|| bad(format!("item {i} must be a list")))
+    }
+    fn axis(&self, part: &Part, i: usize) -> Result<usize> {
+        part.axis_from_wire(self.int(i)?)
+    }
+}
+
+fn bad(reason: String) -> DeviceError {
+    DeviceError::InvalidValue { what: "request", reason }
+}
+
+fn floats(b: &Bottle, n: usize, what: &str) -> Result<Vec<f64>> {
+    if b.len() != n {
+        return Err(bad(format!("{what} has {} entries, the part has {n} axes", b.len())));
+    }
+    b.iter().map(|x| x.as_f64().ok_or_else(|| bad(format!("{what} must hold numbers")))).collect()
+}
+
+fn group(part: &Part, req: &Req, count_at: usize) -> Result<Vec<usize>> {
+    let n = req.int(count_at)?;
+    let js = req.list(count_at + 1)?;
+    if n < 0 || js.len() != n as usize {
+        return Err(bad(format!("the group says {n} joints and lists {}", js.len())));
+    }
+    js.iter()
+        .map(|x| x.as_i64().ok_or_else(|| bad("joints must be integers".into())).and_then(|j| part.axis_from_wire(j)))
+        .collect()
+}
+
+fn float_list(xs: impl IntoIterator<Item = f64>) -> Value {
+    Value::List(xs.into_iter().map(Value::Float64).collect())
+}
+
+fn vocab_list(xs: impl IntoIterator<Item = Vocab>) -> Value {
+    Value::List(xs.into_iter().map(Value::Vocab).collect())
+}
+
+fn need<'a, T: ?Sized>(x: Option<&'a mut T>, what: &'static str) -> Result<&'a mut T> {
+    x.ok_or(DeviceError::NotImplemented(what))
+}
+
+/// What a handler produces: the values of a getter's reply, or a setter's success.
+enum Answer {
+    /// `[is] <echo> values... [tsta] c t [ok]`.
+    Get(Vec<Value>),
+    /// `values... [tsta] c t [ok]` (the interaction-mode getters).
+    GetBare(Vec<Value>),
+    /// `[ok]`.
+    Set,
+}
+
+/// Answers one request on `part` of `dev`.
+pub fn respond(part: &Part, dev: &mut dyn Device, req: &Bottle, stamps: &mut RpcStamps) -> Bottle {
+    let r = Req(req);
+    if r.vocab(0) == v::GET && r.vocab(1) == v::PROTOCOL {
+        let (a, b, c) = PROTOCOL_VERSION;
+        return Bottle::from_values(vec![
+            Value::Vocab(v::PROTOCOL),
+            Value::Int32(a),
+            Value::Int32(b),
+            Value::Int32(c),
+            Value::Vocab(v::OK),
+        ]);
+    }
+    let answer = if req.len() < 2 {
+        Err(bad("a request is [get] or [set] followed by what (e.g. [get] [axes])".into()))
+    } else {
+        match r.vocab(0) {
+            v::GET => get(part, dev, &r),
+            v::SET => set(part, dev, &r),
+            x => Err(DeviceError::InvalidValue {
+                what: "request",
+                reason: format!("[{x}]: requests start with [get] or [set]"),
+            }),
+        }
+    };
+    match answer {
+        Ok(Answer::Set) => Bottle::from_values(vec![Value::Vocab(v::OK)]),
+        Ok(a @ (Answer::Get(_) | Answer::GetBare(_))) => {
+            let (mut items, bare) = match a {
+                Answer::Get(x) => (x, false),
+                Answer::GetBare(x) => (x, true),
+                Answer::Set => unreachable!(),
+            };
+            let mut out = Vec::with_capacity(items.len() + 6);
+            if !bare {
+                out.push(Value::Vocab(v::IS));
+                out.push(req.get(1).cloned().unwrap_or(Value::Vocab(Vocab::default())));
+            }
+            out.append(&mut items);
+            let s = stamps.next();
+            out.push(Value::Vocab(v::TIMESTAMP));
+            out.push(Value::Int32(s.count));
+            out.push(Value::Float64(s.time));
+            out.push(Value::Vocab(v::OK));
+            Bottle::from_values(out)
+        }
+        Err(e) => Bottle::from_values(vec![Value::Vocab(v::FAIL), Value::String(e.to_string())]),
+    }
+}
+
+fn get(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
+    let n = part.len();
+    let what = r.vocab(1);
+    Ok(match what {
+        v::AXES => Answer::Get(vec![Value::Int32(n as i32)]),
+        v::MOTORS_NUMBER => Answer::Get(vec![Value::Int32(n as i32)]),
+        v::ENCODER | v::ENCODERS | v::ENCODER_SPEED | v::ENCODER_SPEEDS | v::ENCODER_ACC | v::ENCODER_ACCS => {
+            let enc = dev.encoders().ok_or(DeviceError::NotImplemented("encoders"))?;
+            let info = dev.axis_info().ok_or(DeviceError::NotImplemented("axis info"))?;
+            let mut all = vec![0.0; info.axes()];
+            match what {
+                v::ENCODER | v::ENCODERS => enc.encoders(&mut all)?,
+                v::ENCODER_SPEED | v::ENCODER_SPEEDS => enc.encoder_speeds(&mut all)?,
+                _ => enc.encoder_accelerations(&mut all)?,
+            };
+            let wire = |j: usize| all[part.axes[j]] * part.scale[j];
+            if matches!(what, v::ENCODER | v::ENCODER_SPEED | v::ENCODER_ACC) {
+                Answer::Get(vec![Value::Float64(wire(r.axis(part, 2)?))])
+            } else {
+                Answer::Get(vec![float_list((0..n).map(wire))])
+            }
+        }
+        v::INFO_NAME => {
+            let j = r.axis(part, 2)?;
+            Answer::Get(vec![Value::String(part.names[j].clone())])
+        }
+        v::INFO_TYPE => {
+            let j = r.axis(part, 2)?;
+            Answer::Get(vec![Value::Int32(part.types[j].vocab().0 as i32)])
+        }
+        v::ICONTROLMODE => {
+            let cm = need(dev.control_modes(), "control modes")?;
+            let mut all = vec![BoardMode::Unknown; cm.axes()];
+            cm.board_modes(&mut all)?;
+            match r.vocab(2) {
+                v::CM_MODES => Answer::Get(vec![vocab_list(part.axes.iter().map(|&a| all[a].vocab()))]),
+                v::CM_MODE => {
+                    let j = r.axis(part, 3)?;
+                    // YARP echoes the joint here, not the interface.
+                    return Ok(Answer::GetBare(vec![
+                        Value::Vocab(v::IS),
+                        Value::Int32(j as i32),
+                        Value::Vocab(all[part.axes[j]].vocab()),
+                    ]));
+                }
+                v::CM_MODE_GROUP => {
+                    let js = group(part, r, 3)?;
+                    Answer::Get(vec![vocab_list(js.iter().map(|&j| all[part.axes[j]].vocab()))])
+                }
+                x => return Err(bad(format!("[get] [icmd] [{x}] is not known"))),
+            }
+        }
+        v::TORQUE => {
+            let tc = need(dev.torque_control(), "torque control")?;
+            match r.vocab(2) {
+                v::AXES => Answer::Get(vec![Value::Int32(n as i32)]),
+                v::TRQ | v::TRQS | v::REF | v::REFS => {
+                    let mut all = vec![0.0; tc.axes()];
+                    if matches!(r.vocab(2), v::TRQ | v::TRQS) {
+                        tc.torques(&mut all)?;
+                    } else {
+                        tc.ref_torques(&mut all)?;
+                    }
+                    if matches!(r.vocab(2), v::TRQ | v::REF) {
+                        Answer::Get(vec![Value::Float64(all[part.axes[r.axis(part, 3)?]])])
+                    } else {
+                        Answer::Get(vec![float_list(part.axes.iter().map(|&a| all[a]))])
+                    }
+                }
+                v::RANGE => {
+                    let (lo, hi) = tc.torque_range(part.axes[r.axis(part, 3)?])?;
+                    Answer::Get(vec![Value::Float64(lo), Value::Float64(hi)])
+                }
+                v::RANGES => {
+                    let mut lo = Vec::with_capacity(n);
+                    let mut hi = Vec::with_capacity(n);
+                    for &a in &part.axes {
+                        let (l, h) = tc.torque_range(a)?;
+                        lo.push(l);
+                        hi.push(h);
+                    }
+                    Answer::Get(vec![float_list(lo), float_list(hi)])
+                }
+                v::MOTOR_PARAMS => {
+                    let j = r.axis(part, 3)?;
+                    let mp = need(dev.motor_parameters(), "motor parameters")?.motor_params(part.axes[j])?;
+                    // (bemf bemf_scale ktau ktau_scale): the viscous constant stands for the
+                    // back-EMF one (both multiply the joint velocity), per wire units.
+                    Answer::Get(vec![float_list([mp.k_v / part.scale[j], 0.0, mp.k_tau, 0.0])])
+                }
+                x => return Err(bad(format!("[get] [torq] [{x}] is not known"))),
+            }
+        }
+        v::POSITION_MOVE | v::POSITION_MOVES | v::POSITION_MOVE_GROUP => {
+            let pc = need(dev.position_control(), "position control")?;
+            per_axis(part, r, what, v::POSITION_MOVE, v::POSITION_MOVE_GROUP, |a| pc.target_position(a), true)?
+        }
+        v::REF_SPEED | v::REF_SPEEDS | v::REF_SPEED_GROUP => {
+            let pc = need(dev.position_control(), "position control")?;
+            per_axis(part, r, what, v::REF_SPEED, v::REF_SPEED_GROUP, |a| pc.ref_speed(a), true)?
+        }
+        v::MOTION_DONE | v::MOTION_DONES | v::MOTION_DONE_GROUP => {
+            let pc = need(dev.position_control(), "position control")?;
+            let axes: Vec<usize> = match what {
+                v::MOTION_DONE => vec![r.axis(part, 2)?],
+                v::MOTION_DONES => (0..n).collect(),
+                _ => group(part, r, 2)?,
+            };
+            let mut done = true;
+            for j in axes {
+                done &= pc.motion_done(part.axes[j])?;
+            }
+            Answer::Get(vec![Value::Int32(done as i32)])
+        }
+        v::POSITION_DIRECT | v::POSITION_DIRECTS | v::POSITION_DIRECT_GROUP => {
+            let pd = need(dev.position_direct(), "position direct")?;
+            per_axis(part, r, what, v::POSITION_DIRECT, v::POSITION_DIRECT_GROUP, |a| pd.ref_position(a), true)?
+        }
+        v::VELOCITY_MOVE | v::VELOCITY_MOVES | v::VELOCITY_MOVE_GROUP => {
+            let vc = need(dev.velocity_control(), "velocity control")?;
+            per_axis(part, r, what, v::VELOCITY_MOVE, v::VELOCITY_MOVE_GROUP, |a| vc.ref_velocity(a), true)?
+        }
+        v::LIMITS => {
+            let j = r.axis(part, 2)?;
+            let (lo, hi) = need(dev.control_limits(), "limits")?.limits(part.axes[j])?;
+            Answer::Get(vec![Value::Float64(lo * part.scale[j]), Value::Float64(hi * part.scale[j])])
+        }
+        v::VEL_LIMITS => {
+            let j = r.axis(part, 2)?;
+            let max = need(dev.control_limits(), "limits")?.velocity_limit(part.axes[j])?;
+            Answer::Get(vec![Value::Float64(0.0), Value::Float64(max * part.scale[j])])
+        }
+        v::PID => pid_get(part, dev, r)?,
+        v::INTERACTION => {
+            let im = need(dev.interaction_modes(), "interaction modes")?;
+            let js: Vec<usize> = match r.vocab(2) {
+                v::IM_MODE => vec![r.axis(part, 3)?],
+                v::IM_MODES => (0..n).collect(),
+                v::IM_MODE_GROUP => group(part, r, 3)?,
+                x => return Err(bad(format!("[get] [intm] [{x}] is not known"))),
+            };
+            let modes =
+                js.iter().map(|&j| im.interaction_mode(part.axes[j]).map(|m| m.vocab())).collect::<Result<Vec<_>>>()?;
+            if r.vocab(2) == v::IM_MODE {
+                Answer::GetBare(vec![Value::Vocab(modes[0])])
+            } else {
+                Answer::GetBare(vec![vocab_list(modes)])
+            }
+        }
+        v::IMPEDANCE => {
+            let imp = need(dev.impedance(), "impedance")?;
+            let j = r.axis(part, 3)?;
+            let a = part.axes[j];
+            let s = part.scale[j];
+            match r.vocab(2) {
+                v::IMP_PARAM => {
+                    let p = imp.impedance(a)?;
+                    Answer::Get(vec![float_list([p.stiffness / s, p.damping / s])])
+                }
+                v::IMP_OFFSET => Answer::Get(vec![float_list([imp.impedance(a)?.offset])]),
+                v::LIMITS => {
+                    let ((k0, k1), (d0, d1)) = imp.impedance_limits(a)?;
+                    Answer::Get(vec![float_list([k0 / s, k1 / s, d0 / s, d1 / s])])
+                }
+                x => return Err(bad(format!("[get] [iimp] [{x}] is not known"))),
+            }
+        }
+        x => return Err(bad(format!("[get] [{x}] is not known to this board"))),
+    })
+}
+
+/// A getter with single (`[x] j`), all (`[xs]`) and group (`[xg] n (js)`) forms.
+fn per_axis(
+    part: &Part,
+    r: &Req,
+    what: Vocab,
+    one: Vocab,
+    grp: Vocab,
+    mut f: impl FnMut(usize) -> Result<f64>,
+    scaled: bool,
+) -> Result<Answer> {
+    let scale = |j: usize| if scaled { part.scale[j] } else { 1.0 };
+    if what == one {
+        let j = r.axis(part, 2)?;
+        return Ok(Answer::Get(vec![Value::Float64(f(part.axes[j])? * scale(j))]));
+    }
+    let js: Vec<usize> = if what == grp { group(part, r, 2)? } else { (0..part.len()).collect() };
+    let xs = js.iter().map(|&j| f(part.axes[j]).map(|x| x * scale(j))).collect::<Result<Vec<_>>>()?;
+    Ok(Answer::Get(vec![float_list(xs)]))
+}
+
+fn pid_kind(x: Vocab) -> Result<PidKind> {
+    Ok(match x {
+        v::PIDTYPE_POSITION => PidKind::Position,
+        v::PIDTYPE_VELOCITY => PidKind::Velocity,
+        v::PIDTYPE_TORQUE => PidKind::Torque,
+        x => return Err(bad(format!("PID type [{x}]: this board has [pos], [vel] and [trq]"))),
+    })
+}
+
+/// Gains per wire unit of error: position and velocity loops see degrees.
+fn pid_scale(kind: PidKind, part: &Part, j: usize) -> f64 {
+    match kind {
+        PidKind::Torque => 1.0,
+        PidKind::Position | PidKind::Velocity => part.scale[j],
+    }
+}
+
+/// YARP's 10 fields, in YARP's order: kp kd ki max_int max_output offset scale
+/// stiction_up stiction_down kff.
+fn pid_to_wire(p: &Pid, s: f64) -> Value {
+    float_list([p.kp / s, p.kd / s, p.ki / s, p.max_int, p.max_output, 0.0, 0.0, 0.0, 0.0, 0.0])
+}
+
+fn pid_from_wire(b: &Bottle, s: f64) -> Result<Pid> {
+    let x = floats(b, 10, "a PID")?;
+    if x[5] != 0.0 || x[7] != 0.0 || x[8] != 0.0 || x[9] != 0.0 {
+        return Err(bad("this firmware has no PID offset, stiction or feed-forward: they must be 0".into()));
+    }
+    Ok(Pid { kp: x[0] * s, kd: x[1] * s, ki: x[2] * s, max_int: x[3], max_output: x[4] })
+}
+
+fn pid_get(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
+    let pc = need(dev.pid_control(), "PIDs")?;
+    let kind = pid_kind(r.vocab(3))?;
+    match r.vocab(2) {
+        v::PID => {
+            let j = r.axis(part, 4)?;
+            Ok(Answer::Get(vec![pid_to_wire(&pc.pid(kind, part.axes[j])?, pid_scale(kind, part, j))]))
+        }
+        v::PIDS => {
+            let mut all = Bottle::new();
+            for j in 0..part.len() {
+                all.push(pid_to_wire(&pc.pid(kind, part.axes[j])?, pid_scale(kind, part, j)));
+            }
+            Ok(Answer::Get(vec![Value::List(all)]))
+        }
+        x => Err(bad(format!("[get] [pid] [{x}] is not known"))),
+    }
+}
+
+fn set(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
+    let n = part.len();
+    let what = r.vocab(1);
+    match what {
+        v::ICONTROLMODE => {
+            let cm = need(dev.control_modes(), "control modes")?;
+            let mode = |x: Vocab| {
+                BoardMode::from_vocab(x)
+                    .control_mode()
+                    .ok_or_else(|| bad(format!("[{x}] is not a mode this board can be set to")))
+            };
+            match r.vocab(2) {
+                v::CM_MODE => {
+                    let j = r.axis(part, 3)?;
+                    cm.set_control_mode(part.axes[j], mode(r.vocab(4))?)?;
+                }
+                v::CM_MODES => {
+                    let l = r.list(3)?;
+                    if l.len() != n {
+                        return Err(bad(format!("{} modes for {n} axes", l.len())));
+                    }
+                    let modes = l.iter().map(|x| mode(x.as_vocab().unwrap_or_default())).collect::<Result<Vec<_>>>()?;
+                    for (j, m) in modes.into_iter().enumerate() {
+                        cm.set_control_mode(part.axes[j], m)?;
+                    }
+                }
+                v::CM_MODE_GROUP => {
+                    let js = group(part, r, 3)?;
+                    let l = r.list(5)?;
+                    if l.len() != js.len() {
+                        return Err(bad(format!("{} modes for {} joints", l.len(), js.len())));
+                    }
+                    let modes = l.iter().map(|x| mode(x.as_vocab().unwrap_or_default())).collect::<Result<Vec<_>>>()?;
+                    for (j, m) in js.into_iter().zip(modes) {
+                        cm.set_control_mode(part.axes[j], m)?;
+                    }
+                }
+                x => return Err(bad(format!("[set] [icmd] [{x}] is not known"))),
+            }
+        }
+        v::TORQUE => match r.vocab(2) {
+            v::REF => {
+                let j = r.axis(part, 3)?;
+                need(dev.torque_control(), "torque control")?.set_ref_torque(part.axes[j], r.float(4)?)?;
+            }
+            v::REFS => {
+                let x = floats(r.list(3)?, n, "torques")?;
+                check_finite("torque reference", &x)?;
+                let tc = need(dev.torque_control(), "torque control")?;
+                for (j, t) in x.into_iter().enumerate() {
+                    tc.set_ref_torque(part.axes[j], t)?;
+                }
+            }
+            v::TORQUE_MODE => {
+                let cm = need(dev.control_modes(), "control modes")?;
+                for &a in &part.axes {
+                    cm.set_control_mode(a, ControlMode::Torque)?;
+                }
+            }
+            v::MOTOR_PARAMS => {
+                let j = r.axis(part, 3)?;
+                let x = floats(r.list(4)?, 4, "motor parameters")?;
+                let mp = need(dev.motor_parameters(), "motor parameters")?;
+                let mut p = mp.motor_params(part.axes[j])?;
+                p.k_v = x[0] * part.scale[j];
+                p.k_tau = x[2];
+                mp.set_motor_params(part.axes[j], p)?;
+            }
+            x => return Err(bad(format!("[set] [torq] [{x}] is not known"))),
+        },
+        v::POSITION_MOVE | v::POSITION_MOVES | v::POSITION_MOVE_GROUP | v::RELATIVE_MOVE => {
+            let (js, xs) = targets(part, r, what, v::POSITION_MOVE, v::POSITION_MOVE_GROUP)?;
+            let pc = need(dev.position_control(), "position control")?;
+            for (j, x) in js.into_iter().zip(xs) {
+                let a = part.axes[j];
+                let x = if what == v::RELATIVE_MOVE { pc.target_position(a)? + x } else { x };
+                pc.position_move(a, x)?;
+            }
+        }
+        v::REF_SPEED | v::REF_SPEEDS | v::REF_SPEED_GROUP => {
+            let (js, xs) = targets(part, r, what, v::REF_SPEED, v::REF_SPEED_GROUP)?;
+            let pc = need(dev.position_control(), "position control")?;
+            for (j, x) in js.into_iter().zip(xs) {
+                pc.set_ref_speed(part.axes[j], x)?;
+            }
+        }
+        v::STOP | v::STOPS | v::STOP_GROUP => {
+            let js: Vec<usize> = match what {
+                v::STOP => vec![r.axis(part, 2)?],
+                v::STOPS => (0..n).collect(),
+                _ => group(part, r, 2)?,
+            };
+            let pc = need(dev.position_control(), "position control")?;
+            for j in js {
+                pc.stop(part.axes[j])?;
+            }
+        }
+        v::VELOCITY_MOVES => {
+            let x = floats(r.list(2)?, n, "velocities")?;
+            let vc = need(dev.velocity_control(), "velocity control")?;
+            for (j, x) in x.into_iter().enumerate() {
+                vc.velocity_move(part.axes[j], x / part.scale[j])?;
+            }
+        }
+        v::LIMITS => {
+            let j = r.axis(part, 2)?;
+            let s = part.scale[j];
+            need(dev.control_limits(), "limits")?.set_limits(part.axes[j], r.float(3)? / s, r.float(4)? / s)?;
+        }
+        v::PID => {
+            let pc = need(dev.pid_control(), "PIDs")?;
+            let kind = pid_kind(r.vocab(3))?;
+            match r.vocab(2) {
+                v::PID => {
+                    let j = r.axis(part, 4)?;
+                    pc.set_pid(kind, part.axes[j], pid_from_wire(r.list(5)?, pid_scale(kind, part, j))?)?;
+                }
+                v::PIDS => {
+                    let l = r.list(4)?;
+                    if l.len() != n {
+                        return Err(bad(format!("{} PIDs for {n} axes", l.len())));
+                    }
+                    let pids = l
+                        .iter()
+                        .enumerate()
+                        .map(|(j, x)| {
+                            let b = x.as_list().ok_or_else(|| bad("each PID is a list".into()))?;
+                            pid_from_wire(b, pid_scale(kind, part, j))
+                        })
+                        .collect::<Result<Vec<_>>>()?;
+                    for (j, p) in pids.into_iter().enumerate() {
+                        pc.set_pid(kind, part.axes[j], p)?;
+                    }
+                }
+                x => return Err(bad(format!("[set] [pid] [{x}] is not known"))),
+            }
+        }
+        v::INTERACTION => {
+            let im = need(dev.interaction_modes(), "interaction modes")?;
+            let mode =
+                |x: Vocab| InteractionMode::from_vocab(x).ok_or_else(|| bad(format!("[{x}] is not [stif] or [comp]")));
+            let (js, modes): (Vec<usize>, Vec<InteractionMode>) = match r.vocab(2) {
+                v::IM_MODE => (vec![r.axis(part, 3)?], vec![mode(r.vocab(4))?]),
+                v::IM_MODES => {
+                    let l = r.list(3)?;
+                    if l.len() != n {
+                        return Err(bad(format!("{} modes for {n} axes", l.len())));
+                    }
+                    ((0..n).collect(), l.iter().map(|x| mode(x.as_vocab().unwrap_or_default())).collect::<Result<_>>()?)
+                }
+                v::IM_MODE_GROUP => {
+                    let js = group(part, r, 3)?;
+                    let l = r.list(5)?;
+                    if l.len() != js.len() {
+                        return Err(bad(format!("{} modes for {} joints", l.len(), js.len())));
+                    }
+                    (js, l.iter().map(|x| mode(x.as_vocab().unwrap_or_default())).collect::<Result<_>>()?)
+                }
+                x => return Err(bad(format!("[set] [intm] [{x}] is not known"))),
+            };
+            for (j, m) in js.into_iter().zip(modes) {
+                im.set_interaction_mode(part.axes[j], m)?;
+            }
+        }
+        v::IMPEDANCE => {
+            let imp = need(dev.impedance(), "impedance")?;
+            let j = r.axis(part, 3)?;
+            let a = part.axes[j];
+            let s = part.scale[j];
+            let mut p = imp.impedance(a)?;
+            match r.vocab(2) {
+                v::IMP_PARAM => {
+                    let l = r.list(4)?;
+                    if l.len() < 2 {
+                        return Err(bad("impedance is (stiffness damping)".into()));
+                    }
+                    let x = floats(&Bottle::from_values(l.items()[..2].to_vec()), 2, "impedance")?;
+                    p.stiffness = x[0] * s;
+                    p.damping = x[1] * s;
+                }
+                v::IMP_OFFSET => {
+                    let l = r.list(4)?;
+                    p.offset = l.get(0).and_then(Value::as_f64).ok_or_else(|| bad("the offset is (torque)".into()))?;
+                }
+                x => return Err(bad(format!("[set] [iimp] [{x}] is not known"))),
+            }
+            imp.set_impedance(a, p)?;
+        }
+        x => return Err(bad(format!("[set] [{x}] is not known to this board"))),
+    }
+    Ok(Answer::Set)
+}
+
+/// A setter's joints and SI values, in its single (`[x] j v`), all (`[xs] (v...)`) and
+/// group (`[xg] n (j...) (v...)`) forms.
+fn targets(part: &Part, r: &Req, what: Vocab, one: Vocab, grp: Vocab) -> Result<(Vec<usize>, Vec<f64>)> {
+    let (js, wire): (Vec<usize>, Vec<f64>) = if what == one || what == v::RELATIVE_MOVE {
+        (vec![r.axis(part, 2)?], vec![r.float(3)?])
+    } else if what == grp {
+        let js = group(part, r, 2)?;
+        let xs = floats(r.list(4)?, js.len(), "values")?;
+        (js, xs)
+    } else {
+        ((0..part.len()).collect(), floats(r.list(2)?, part.len(), "values")?)
+    };
+    let si = js.iter().zip(&wire).map(|(&j, &x)| x / part.scale[j]).collect();
+    Ok((js, si))
+}
