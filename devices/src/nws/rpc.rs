@@ -2,9 +2,10 @@
 //! `controlBoard_nws_yarp` answers it (its `RPCMessagesParser`):
 //!
 //! - a getter answers `[is] <echo> <value...> [tsta] <count> <time> [ok]`, where the echo is
-//!   the request's second item (the interface vocab for `[icmd]`, `[torq]`, `[pid]`,
-//!   `[iimp]` requests); `[intm]` getters answer without `[is] <echo>`, and
-//!   `[get] [icmd] [cmod] j` echoes the joint, as YARP's do;
+//!   the request's second item (the interface vocab for `[torq]`, `[pid]` and `[iimp]`
+//!   requests), except that `[icmd]` getters echo their method (`[cmds]`, `[cmog]`) and
+//!   `[get] [icmd] [cmod] j` the joint, and `[intm]` getters answer without `[is] <echo>`,
+//!   as YARP's do;
 //! - a setter answers `[ok]`; any failure answers `[fail] "<reason>"` (real clients read item 0
 //!   only, and the reason helps humans at `yarp rpc`);
 //! - `[get] [prot]` answers `[prot] 1 9 0 [ok]`, without a stamp.
@@ -192,8 +193,10 @@ fn get(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
             let cm = need(dev.control_modes(), "control modes")?;
             let mut all = vec![BoardMode::Unknown; cm.axes()];
             cm.board_modes(&mut all)?;
+            // YARP echoes the method here (`[cmds]`, `[cmog]`), not the interface.
+            let echo = |x: Value| Answer::GetBare(vec![Value::Vocab(v::IS), Value::Vocab(r.vocab(2)), x]);
             match r.vocab(2) {
-                v::CM_MODES => Answer::Get(vec![vocab_list(part.axes.iter().map(|&a| all[a].vocab()))]),
+                v::CM_MODES => echo(vocab_list(part.axes.iter().map(|&a| all[a].vocab()))),
                 v::CM_MODE => {
                     let j = r.axis(part, 3)?;
                     // YARP echoes the joint here, not the interface.
@@ -205,7 +208,7 @@ fn get(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
                 }
                 v::CM_MODE_GROUP => {
                     let js = group(part, r, 3)?;
-                    Answer::Get(vec![vocab_list(js.iter().map(|&j| all[part.axes[j]].vocab()))])
+                    echo(vocab_list(js.iter().map(|&j| all[part.axes[j]].vocab())))
                 }
                 x => return Err(bad(format!("[get] [icmd] [{x}] is not known"))),
             }

@@ -1,0 +1,373 @@
+//! Our control-board server and client against real YARP 3.5 (`$YARP_BIN`, then
+//! `/opt/yarp-3.5/bin`; `.ci/build-real-yarp.sh` builds it), both ways:
+//! - real `yarp rpc` probes of our `rpc:i` get the replies the `cb_rpc` capture shows;
+//! - real `yarp read ... envelope` reads our `stateExt:o`;
+//! - a real `remote_controlboard` (inside a `yarpdev` relay: `controlBoard_nws_yarp` with
+//!   `remote_controlboard` as its subdevice) reads our encoders and sets torques, over tcp
+//!   and over udp;
+//! - our `RemoteControlBoard` drives a real `fakeMotionControl` behind `controlBoard_nws_yarp`.
+//!
+//! The name server is ours on 127.0.0.1 (no multicast). Each test says why it skips when
+//! real YARP is missing, and fails under `CI=true`.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use devices::fake::{FakeMotionControl, FakeParams};
+use devices::interfaces::*;
+use devices::nwc::{RemoteControlBoard, RemoteParams};
+use devices::nws::{ClockMode, Host, HostConfig, PartSpec, SafetyConfig};
+use yarp_lite::name::NameServer;
+use yarp_lite::{Bottle, Network, RpcClient, Value, Vocab};
+
+#[path = "../../tests/support/skip.rs"]
+mod skip;
+use skip::skip;
+
+const DEG: f64 = 180.0 / std::f64::consts::PI;
+
+fn yarp_bin() -> Option<PathBuf> {
+    let cands = [std::env::var_os("YARP_BIN").map(PathBuf::from), Some(PathBuf::from("/opt/yarp-3.5/bin"))];
+    cands.into_iter().flatten().find(|c| c.join("yarp").exists() && c.join("yarpdev").exists())
+}
+
+macro_rules! need_yarp {
+    () => {
+        match yarp_bin() {
+            Some(b) => b,
+            None => {
+                skip("no real YARP with yarpdev found (set YARP_BIN or run .ci/build-real-yarp.sh)");
+                return;
+            }
+        }
+    };
+}
+
+struct Env {
+    _ns: NameServer,
+    net: Network,
+    conf: PathBuf,
+}
+
+impl Drop for Env {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.conf);
+    }
+}
+
+fn env(tag: &str) -> Env {
+    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
+    let dir = std::env::temp_dir().join(format!("devices-live-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("yarp.conf"), format!("127.0.0.1 {} yarp\n", ns.addr().port())).unwrap();
+    let net = Network::with_name_server(ns.addr());
+    Env { _ns: ns, net, conf: dir }
+}
+
+fn tool(bin: &Path, e: &Env, exe: &str, args: &[&str]) -> Command {
+    let mut c = Command::new(bin.join(exe));
+    c.args(args).env("YARP_CONFIG_HOME", &e.conf).env_remove("YARP_NAMESPACE").env("YARP_COLORED_OUTPUT", "0");
+    // Where yarpdev finds its device plugins' descriptions.
+    c.env("YARP_DATA_DIRS", bin.join("../share/yarp"));
+    c
+}
+
+struct Kill(Child);
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn wait_registered(net: &Network, name: &str) {
+    let t0 = Instant::now();
+    loop {
+        if let Ok(Some(c)) = net.client().unwrap().query(name) {
+            if yarp_lite::name::is_alive(&c, Duration::from_millis(200)) {
+                return;
+            }
+        }
+        assert!(t0.elapsed() < Duration::from_secs(20), "{name} never came up");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn host(net: &Network) -> Host {
+    let dev = FakeMotionControl::new(FakeParams {
+        axes: ["j0", "j1", "j2", "j3"].iter().map(|s| s.to_string()).collect(),
+        limits: None,
+        max_torque: Some(10.0),
+        step_size: None,
+    })
+    .unwrap();
+    let cfg = HostConfig {
+        robot: "robot".into(),
+        parts: vec![PartSpec {
+            name: "part".into(),
+            axes: ["j0", "j1", "j2", "j3"].iter().map(|s| s.to_string()).collect(),
+        }],
+        clock: ClockMode::Lockstep,
+        clock_port: "/clock".into(),
+        period: 0.001,
+        republish: 0.01,
+        // The relay's client streams nothing while the test thinks: no watchdog trips.
+        safety: SafetyConfig { watchdog_timeout: 1e6, ..Default::default() },
+    };
+    Host::start(net, Box::new(dev), cfg).unwrap()
+}
+
+/// A reply with its stamp masked (`[tsta] <count> <time>` → `[tsta] N T`), as text.
+fn masked(reply: &str) -> String {
+    let mut out = Vec::new();
+    let mut it = reply.split_whitespace();
+    while let Some(w) = it.next() {
+        out.push(w.to_string());
+        if w == "[tsta]" {
+            it.next();
+            it.next();
+            out.push("N".into());
+            out.push("T".into());
+        }
+    }
+    out.join(" ")
+}
+
+#[test]
+fn real_yarp_rpc_gets_the_captured_replies_from_our_board() {
+    let bin = need_yarp!();
+    let e = env("rpc");
+    let _h = host(&e.net);
+    // The requests of the cb_rpc capture, sent by real `yarp rpc`, and what real
+    // fakeMotionControl behind controlBoard_nws_yarp answered (stamps masked). Ours differs
+    // where the devices do: `[set] [torq] [ref]` succeeds once the joint is in torque mode.
+    let script = [
+        ("[get] [prot]", "[prot] 1 9 0 [ok]"),
+        ("[get] [axes]", "[is] [axes] 4 [tsta] N T [ok]"),
+        ("[get] [enc] 0", "[is] [enc] 0.0 [tsta] N T [ok]"),
+        ("[get] [encs]", "[is] [encs] (0.0 0.0 0.0 0.0) [tsta] N T [ok]"),
+        ("[get] [icmd] [cmds]", "[is] [cmds] ([pos] [pos] [pos] [pos]) [tsta] N T [ok]"),
+        ("[set] [icmd] [cmod] 0 [torq]", "[ok]"),
+        ("[get] [icmd] [cmod] 0", "[is] 0 [torq] [tsta] N T [ok]"),
+        ("[set] [torq] [ref] 0 1.5", "[ok]"),
+        ("[get] [torq] [refs]", "[is] [torq] (1.5 0.0 0.0 0.0) [tsta] N T [ok]"),
+        ("[set] [icmd] [cmod] 1 [pos]", "[ok]"),
+        ("[set] [pos] 1 10.0", "[ok]"),
+        ("[set] [icmd] [cmod] 2 [vel]", "[ok]"),
+        ("[set] [icmd] [cmod] 3 [idl]", "[ok]"),
+        ("[get] [icmd] [cmds]", "[is] [cmds] ([torq] [pos] [vel] [idl]) [tsta] N T [ok]"),
+    ];
+    let mut c = tool(&bin, &e, "yarp", &["rpc", "/robot/part/rpc:i"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    {
+        let stdin = c.stdin.as_mut().unwrap();
+        for (req, _) in &script {
+            writeln!(stdin, "{req}").unwrap();
+        }
+    }
+    drop(c.stdin.take());
+    let out = c.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let got: Vec<String> = text.lines().filter_map(|l| l.strip_prefix("Response: ")).map(masked).collect();
+    let want: Vec<&str> = script.iter().map(|(_, r)| *r).collect();
+    assert_eq!(got, want, "yarp rpc printed {text}");
+    // The capture's own replies have this shape too.
+    let captured =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../yarp-lite/tests/captures/cb_rpc.console.txt"))
+            .unwrap();
+    let cap: Vec<String> = captured.lines().filter_map(|l| l.strip_prefix("Response: ")).map(masked).collect();
+    for (i, r) in [(0, 0), (1, 1), (2, 2), (3, 3), (4, 4), (5, 5), (6, 6)] {
+        assert_eq!(cap[i], want[r], "capture reply {i}");
+    }
+}
+
+#[test]
+fn real_yarp_read_reads_our_state_ext_with_its_envelope() {
+    let bin = need_yarp!();
+    let e = env("read");
+    let h = host(&e.net);
+    h.with_device(|d| {
+        d.control_modes().unwrap().set_control_mode(1, ControlMode::PositionDirect).unwrap();
+        d.position_direct().unwrap().set_position(1, 0.5).unwrap();
+    });
+    h.step_and_wait(2);
+    let rd = Kill(
+        tool(&bin, &e, "yarp", &["read", "/real/sr", "/robot/part/stateExt:o", "envelope"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    std::thread::sleep(Duration::from_millis(1500));
+    let mut rd = rd;
+    let _ = rd.0.kill();
+    let mut text = String::new();
+    use std::io::Read;
+    rd.0.stdout.take().unwrap().read_to_string(&mut text).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    // Envelope line, then the Bottle; republished while paused with the same stamp.
+    let i = lines.iter().position(|l| l.starts_with("2 0.002")).unwrap_or_else(|| panic!("no envelope in {text:?}"));
+    let body = lines[i + 1];
+    let b = Bottle::from_text(body).unwrap();
+    assert_eq!(b.len(), 22, "{body}");
+    let pos: Vec<f64> = b.get(0).and_then(Value::as_list).unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    assert!((pos[1] - 0.5 * DEG).abs() < 1e-9, "{pos:?}");
+    assert_eq!(
+        b.get(18).unwrap().to_text(),
+        format!("({} {} {} {})", Vocab::new("pos").0, Vocab::new("posd").0, Vocab::new("pos").0, Vocab::new("pos").0)
+    );
+    assert_eq!(b.get(19).and_then(Value::as_vocab), Some(Vocab::new("ok")));
+    // PWM and current: n entries, flagged invalid.
+    assert_eq!(b.get(14).unwrap().to_text(), "(0.0 0.0 0.0 0.0)");
+    assert_eq!(b.get(15).and_then(Value::as_vocab), Some(Vocab::new("fail")));
+}
+
+/// A real `remote_controlboard` on our server, inside a real relay server.
+fn relay_drives_our_board(carrier: &str) {
+    let bin = need_yarp!();
+    let e = env(&format!("relay-{carrier}"));
+    let h = host(&e.net);
+    h.with_device(|d| d.encoders().is_some());
+    let mut args = vec![
+        "--device",
+        "controlBoard_nws_yarp",
+        "--subdevice",
+        "remote_controlboard",
+        "--remote",
+        "/robot/part",
+        "--local",
+        "/relay/c",
+        "--name",
+        "/relay/part",
+        "--period",
+        "0.01",
+    ];
+    if carrier == "udp" {
+        args.extend(["--carrier", "udp"]);
+    }
+    let _relay = Kill(tool(&bin, &e, "yarpdev", &args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
+    wait_registered(&e.net, "/relay/part/rpc:i");
+    let mut c = RpcClient::connect(&e.net, "/relay/part/rpc:i").unwrap();
+    let call = |c: &mut RpcClient, t: &str| c.call(&Bottle::from_text(t).unwrap()).unwrap();
+    // Encoders through the real client come from our stateExt.
+    h.with_device(|d| {
+        d.control_modes().unwrap().set_control_mode(2, ControlMode::PositionDirect).unwrap();
+        d.position_direct().unwrap().set_position(2, -0.25).unwrap();
+    });
+    h.step_and_wait(1);
+    let t0 = Instant::now();
+    loop {
+        let r = call(&mut c, "[get] [encs]");
+        let x: Option<Vec<f64>> =
+            r.get(2).and_then(Value::as_list).map(|l| l.iter().filter_map(Value::as_f64).collect());
+        if let Some(x) = x.filter(|x| x.len() == 4 && (x[2] + 0.25 * DEG).abs() < 1e-9) {
+            assert_eq!(x[0], 0.0);
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "the relay never saw our encoders: {r}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Modes and a torque: the real client's setRefTorque streams `([dtq] 0) (1.5)`.
+    assert_eq!(call(&mut c, "[set] [icmd] [cmod] 0 [torq]").to_text(), "[ok]");
+    assert_eq!(call(&mut c, "[set] [torq] [ref] 0 1.5").to_text(), "[ok]");
+    let t0 = Instant::now();
+    loop {
+        h.step_and_wait(1);
+        let t = h.with_device(|d| {
+            let mut r = [0.0; 4];
+            d.torque_control().unwrap().ref_torques(&mut r).unwrap();
+            r[0]
+        });
+        if t == 1.5 {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "the streamed torque never arrived over {carrier}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // All-joint torques (`[dtqs]`) need every axis in torque mode.
+    assert_eq!(call(&mut c, "[set] [icmd] [cmds] ([torq] [torq] [torq] [torq])").to_text(), "[ok]");
+    assert_eq!(call(&mut c, "[set] [torq] [refs] (0.5 -0.5 1.0 -1.0)").to_text(), "[ok]");
+    let t0 = Instant::now();
+    loop {
+        h.step_and_wait(1);
+        let t = h.with_device(|d| {
+            let mut r = [0.0; 4];
+            d.torque_control().unwrap().ref_torques(&mut r).unwrap();
+            r
+        });
+        if t == [0.5, -0.5, 1.0, -1.0] {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "all-joint torques never arrived: {t:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(h.status().parts[0].1.refused, 0);
+}
+
+#[test]
+fn a_real_remote_controlboard_drives_our_board_over_tcp() {
+    relay_drives_our_board("tcp");
+}
+
+#[test]
+fn a_real_remote_controlboard_drives_our_board_over_udp() {
+    relay_drives_our_board("udp");
+}
+
+#[test]
+fn our_remote_board_drives_real_fake_motion_control() {
+    let bin = need_yarp!();
+    let e = env("fake");
+    let ini = e.conf.join("fakebot.ini");
+    std::fs::write(
+        &ini,
+        "device controlBoard_nws_yarp\nsubdevice fakeMotionControl\nname /fake/part\nperiod 0.01\n\
+         [GENERAL]\nJoints 4\nAxisName \"j0\" \"j1\" \"j2\" \"j3\"\n",
+    )
+    .unwrap();
+    let _dev = Kill(
+        tool(&bin, &e, "yarpdev", &["--from", ini.to_str().unwrap()])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    wait_registered(&e.net, "/fake/part/rpc:i");
+    wait_registered(&e.net, "/fake/part/stateExt:o");
+    let mut b = RemoteControlBoard::connect(&e.net, RemoteParams::new("/fake/part", "/ours/part")).unwrap();
+    assert_eq!(b.axes(), 4);
+    assert_eq!(b.axis_name(2).unwrap(), "j2");
+    let mut modes = [BoardMode::Unknown; 4];
+    b.board_modes(&mut modes).unwrap();
+    assert_eq!(modes, [BoardMode::Control(ControlMode::Position); 4]);
+    // fakeMotionControl's moves are instant: the encoders (radians here, degrees at its
+    // wire) follow at its next publication.
+    b.position_move(1, 0.2).unwrap();
+    let t0 = Instant::now();
+    let mut q = [0.0; 4];
+    loop {
+        b.encoders(&mut q).unwrap();
+        if (q[1] - 0.2).abs() < 1e-9 {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(5), "{q:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    b.set_control_mode(3, ControlMode::Torque).unwrap();
+    let t0 = Instant::now();
+    while b.control_mode(3).unwrap() != ControlMode::Torque {
+        assert!(t0.elapsed() < Duration::from_secs(5));
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // It streams PWM and currents: we decode all 22 fields.
+    let (jd, stamp) = b.joint_data().unwrap();
+    assert!(stamp.is_valid());
+    assert_eq!(jd.floats[7].0.len(), 4);
+    assert!((b.target_position(1).unwrap() - 0.2).abs() < 1e-9);
+}
