@@ -8,7 +8,7 @@ use crate::interfaces::*;
 use crate::registry::{Device, DeviceConfig};
 
 /// Parameters of `fake_motion_control`.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FakeParams {
     /// Axis names (their number is the number of axes).
@@ -22,6 +22,14 @@ pub struct FakeParams {
     /// The step of [`Simulation::step`] (s; default 0.001).
     #[serde(default)]
     pub step_size: Option<f64>,
+    /// Names of fake six-axis F/T sensors (default none). Sensor k at time t measures
+    /// `(k+1, −(k+1), 10 (k+1) + t, 0.1, 0.2, 0.3 + t)`.
+    #[serde(default)]
+    pub ft_sensors: Vec<String>,
+    /// Name of a fake IMU (default none): rpy `(0.01, 0.02, t)` rad, gyro `(0.1, 0.2, 0.3)`
+    /// rad/s, proper acceleration `(0, 0, 9.81)` m/s².
+    #[serde(default)]
+    pub imu: Option<String>,
 }
 
 /// The fake device.
@@ -40,6 +48,8 @@ pub struct FakeMotionControl {
     max_torque: f64,
     pids: Vec<[Pid; 3]>,
     motors: Vec<MotorParams>,
+    ft_names: Vec<String>,
+    imu_name: Option<String>,
     interaction: Vec<InteractionMode>,
     impedance: Vec<ImpedanceParams>,
     step_size: f64,
@@ -84,6 +94,8 @@ impl FakeMotionControl {
             max_torque,
             pids: vec![[Pid::default(); 3]; n],
             motors: vec![MotorParams::default(); n],
+            ft_names: p.ft_sensors,
+            imu_name: p.imu,
             interaction: vec![InteractionMode::Stiff; n],
             impedance: vec![ImpedanceParams::default(); n],
             step_size,
@@ -375,6 +387,49 @@ pub fn check_impedance(p: &ImpedanceParams, (k, d): ((f64, f64), (f64, f64))) ->
     Ok(())
 }
 
+impl SixAxisForceTorqueSensors for FakeMotionControl {
+    fn ft_sensor_count(&self) -> usize {
+        self.ft_names.len()
+    }
+    fn ft_sensor_name(&self, sensor: usize) -> Result<&str> {
+        self.ft_names.get(sensor).map(String::as_str).ok_or(DeviceError::OutOfRange {
+            what: "F/T sensor",
+            index: sensor,
+            count: self.ft_names.len(),
+        })
+    }
+    fn ft_sensor_frame(&self, sensor: usize) -> Result<&str> {
+        self.ft_sensor_name(sensor)
+    }
+    fn ft_measure(&self, sensor: usize, out: &mut [f64; 6]) -> Result<Stamp> {
+        self.ft_sensor_name(sensor)?;
+        let k = sensor as f64 + 1.0;
+        let t = self.stamp.time;
+        *out = [k, -k, 10.0 * k + t, 0.1, 0.2, 0.3 + t];
+        Ok(self.stamp)
+    }
+}
+
+impl InertialSensors for FakeMotionControl {
+    fn imu_count(&self) -> usize {
+        usize::from(self.imu_name.is_some())
+    }
+    fn imu_name(&self, imu: usize) -> Result<&str> {
+        match (imu, &self.imu_name) {
+            (0, Some(n)) => Ok(n),
+            _ => Err(DeviceError::OutOfRange { what: "IMU", index: imu, count: self.imu_count() }),
+        }
+    }
+    fn imu_frame(&self, imu: usize) -> Result<&str> {
+        self.imu_name(imu)
+    }
+    fn imu_measure(&self, imu: usize) -> Result<(ImuMeasure, Stamp)> {
+        self.imu_name(imu)?;
+        let m = ImuMeasure { rpy: [0.01, 0.02, self.stamp.time], gyro: [0.1, 0.2, 0.3], accel: [0.0, 0.0, 9.81] };
+        Ok((m, self.stamp))
+    }
+}
+
 impl Simulation for FakeMotionControl {
     fn step(&mut self) -> Result<()> {
         self.advance(self.step_size);
@@ -498,6 +553,12 @@ impl Device for FakeMotionControl {
         Some(self)
     }
     fn simulation(&mut self) -> Option<&mut dyn Simulation> {
+        Some(self)
+    }
+    fn ft_sensors(&self) -> Option<&dyn SixAxisForceTorqueSensors> {
+        Some(self)
+    }
+    fn inertial_sensors(&self) -> Option<&dyn InertialSensors> {
         Some(self)
     }
 }

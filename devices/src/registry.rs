@@ -115,6 +115,7 @@ impl Registry {
         let mut r = Registry { drivers: BTreeMap::new() };
         r.register("fake_motion_control", crate::fake::FakeMotionControl::factory);
         r.register("remote_controlboard", crate::nwc::RemoteControlBoard::factory);
+        r.register("multipleanalogsensorsclient", crate::nwc::RemoteSensors::factory);
         r
     }
 

@@ -17,8 +17,8 @@ use std::time::{Duration, Instant};
 
 use devices::fake::{FakeMotionControl, FakeParams};
 use devices::interfaces::*;
-use devices::nwc::{RemoteControlBoard, RemoteParams};
-use devices::nws::{ClockMode, Host, HostConfig, PartSpec, SafetyConfig};
+use devices::nwc::{RemoteControlBoard, RemoteParams, RemoteSensorParams, RemoteSensors};
+use devices::nws::{ClockMode, Host, HostConfig, PartSpec, SafetyConfig, SensorServerKind, SensorServerSpec};
 use yarp_lite::name::NameServer;
 use yarp_lite::{Bottle, Network, RpcClient, Value, Vocab};
 
@@ -100,7 +100,7 @@ fn host(net: &Network) -> Host {
         axes: ["j0", "j1", "j2", "j3"].iter().map(|s| s.to_string()).collect(),
         limits: None,
         max_torque: Some(10.0),
-        step_size: None,
+        ..Default::default()
     })
     .unwrap();
     let cfg = HostConfig {
@@ -115,6 +115,7 @@ fn host(net: &Network) -> Host {
         republish: 0.01,
         // The relay's client streams nothing while the test thinks: no watchdog trips.
         safety: SafetyConfig { watchdog_timeout: 1e6, ..Default::default() },
+        sensors: vec![],
     };
     Host::start(net, Box::new(dev), cfg).unwrap()
 }
@@ -370,4 +371,93 @@ fn our_remote_board_drives_real_fake_motion_control() {
     assert!(stamp.is_valid());
     assert_eq!(jd.floats[7].0.len(), 4);
     assert!((b.target_position(1).unwrap() - 0.2).abs() < 1e-9);
+}
+
+#[test]
+fn real_multiple_analog_sensors_client_reads_ours_and_we_read_a_real_server() {
+    let bin = need_yarp!();
+    let e = env("mas");
+    let dev = FakeMotionControl::new(FakeParams {
+        axes: vec!["j0".into()],
+        ft_sensors: vec!["l_foot_ft".into()],
+        imu: Some("head_imu".into()),
+        ..Default::default()
+    })
+    .unwrap();
+    let cfg = HostConfig {
+        robot: "robot".into(),
+        parts: vec![PartSpec { name: "part".into(), axes: vec!["j0".into()] }],
+        clock: ClockMode::Lockstep,
+        clock_port: "/clock".into(),
+        period: 0.001,
+        republish: 0.005,
+        safety: SafetyConfig::default(),
+        sensors: vec![SensorServerSpec {
+            kind: SensorServerKind::MultipleAnalog,
+            name: "/robot/sensors".into(),
+            ft: vec!["l_foot_ft".into()],
+            imu: vec!["head_imu".into()],
+        }],
+    };
+    let h = Host::start(&e.net, Box::new(dev), cfg).unwrap();
+    h.step_and_wait(3);
+    // A real server whose subdevice is the real client reading ours: what it republishes is
+    // what the real client read.
+    let _relay = Kill(
+        tool(
+            &bin,
+            &e,
+            "yarpdev",
+            &[
+                "--device",
+                "multipleanalogsensorsserver",
+                "--subdevice",
+                "multipleanalogsensorsclient",
+                "--remote",
+                "/robot/sensors",
+                "--local",
+                "/relay/masc",
+                "--name",
+                "/relay/sensors",
+                "--period",
+                "10",
+            ],
+        )
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap(),
+    );
+    wait_registered(&e.net, "/relay/sensors/measures:o");
+    wait_registered(&e.net, "/relay/sensors/rpc:o");
+    // The real server republishes every 10 ms: allow 50 ms of age.
+    let t0 = Instant::now();
+    let ours = loop {
+        match RemoteSensors::connect(
+            &e.net,
+            RemoteSensorParams { remote: "/relay/sensors".into(), local: "/ours/relayed".into(), timeout: 0.05 },
+        ) {
+            Ok(r) => break r,
+            Err(err) => {
+                assert!(t0.elapsed() < Duration::from_secs(10), "never read the real server: {err}");
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        }
+    };
+    assert_eq!(ours.ft_sensor_name(0).unwrap(), "l_foot_ft");
+    assert_eq!(ours.imu_name(0).unwrap(), "head_imu");
+    let mut w = [0.0; 6];
+    let t0 = Instant::now();
+    loop {
+        if ours.ft_measure(0, &mut w).is_ok() && w == [1.0, -1.0, 10.003, 0.1, 0.2, 0.303] {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "{w:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let (m, _) = ours.imu_measure(0).unwrap();
+    for (a, b) in m.gyro.iter().zip([0.1, 0.2, 0.3]) {
+        assert!((a - b).abs() < 1e-12, "{m:?}");
+    }
+    assert!((m.rpy[2] - 0.003).abs() < 1e-12, "{m:?}");
 }

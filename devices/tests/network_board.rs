@@ -7,8 +7,8 @@ use std::time::Duration;
 
 use devices::fake::{FakeMotionControl, FakeParams};
 use devices::interfaces::*;
-use devices::nwc::{RemoteControlBoard, RemoteParams};
-use devices::nws::{ClockMode, Host, HostConfig, PartSpec, SafeMode, SafetyConfig};
+use devices::nwc::{RemoteControlBoard, RemoteParams, RemoteSensorParams, RemoteSensors};
+use devices::nws::{ClockMode, Host, HostConfig, PartSpec, SafeMode, SafetyConfig, SensorServerKind, SensorServerSpec};
 use devices::proto::clock::ClockRequest;
 use devices::proto::controlboard::{CommandKind, StreamCommand};
 use devices::DeviceError;
@@ -29,7 +29,7 @@ fn fake(axes: &[&str]) -> Box<FakeMotionControl> {
             axes: axes.iter().map(|s| s.to_string()).collect(),
             limits: None,
             max_torque: Some(10.0),
-            step_size: None,
+            ..Default::default()
         })
         .unwrap(),
     )
@@ -48,6 +48,7 @@ fn config(safety: SafetyConfig) -> HostConfig {
         period: 0.001,
         republish: 0.01,
         safety,
+        sensors: vec![],
     }
 }
 
@@ -352,4 +353,98 @@ fn a_paused_server_republishes_with_the_same_stamp_and_a_stopped_one_goes_stale(
     std::thread::sleep(Duration::from_millis(150));
     let mut q = [0.0; 3];
     assert!(matches!(arm.encoders(&mut q), Err(DeviceError::Stale { .. })), "old data is an error");
+}
+
+#[test]
+fn sensor_servers_publish_every_tick_with_the_parts_stamp() {
+    let (_ns, net) = name_server();
+    let dev = FakeMotionControl::new(FakeParams {
+        axes: ["a", "b", "c", "d"].iter().map(|s| s.to_string()).collect(),
+        ft_sensors: vec!["l_foot_ft".into(), "r_foot_ft".into()],
+        imu: Some("head_imu".into()),
+        ..Default::default()
+    })
+    .unwrap();
+    let mut cfg = config(SafetyConfig::default());
+    cfg.sensors = vec![
+        SensorServerSpec {
+            kind: SensorServerKind::MultipleAnalog,
+            name: "/robot/feet".into(),
+            ft: vec!["r_foot_ft".into(), "l_foot_ft".into()],
+            imu: vec![],
+        },
+        SensorServerSpec {
+            kind: SensorServerKind::MultipleAnalog,
+            name: "/robot/head/inertials".into(),
+            ft: vec![],
+            imu: vec!["head_imu".into()],
+        },
+        SensorServerSpec {
+            kind: SensorServerKind::Analog,
+            name: "/robot/left_foot/analog:o".into(),
+            ft: vec!["l_foot_ft".into()],
+            imu: vec![],
+        },
+        SensorServerSpec {
+            kind: SensorServerKind::Inertial,
+            name: "/robot/inertial".into(),
+            ft: vec![],
+            imu: vec!["head_imu".into()],
+        },
+    ];
+    let host = Host::start(&net, Box::new(dev), cfg).unwrap();
+    let analog = Port::builder("/test/analog:i").network(&net).open_blocking().unwrap();
+    yarp_lite::runtime::block_on(yarp_lite::port::connect(&net, "/robot/left_foot/analog:o", "/test/analog:i", None))
+        .unwrap()
+        .unwrap();
+    let feet = RemoteSensors::connect(
+        &net,
+        RemoteSensorParams { remote: "/robot/feet".into(), local: "/test/feet".into(), timeout: 0.05 },
+    )
+    .unwrap();
+    let imu = RemoteSensors::connect(
+        &net,
+        RemoteSensorParams { remote: "/robot/head/inertials".into(), local: "/test/imu".into(), timeout: 0.05 },
+    )
+    .unwrap();
+    assert_eq!(feet.ft_sensor_count(), 2);
+    assert_eq!(feet.ft_sensor_name(0).unwrap(), "r_foot_ft");
+    assert_eq!(imu.imu_count(), 1);
+    let arm = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/arm", "/ctrl/arm")).unwrap();
+    host.step_and_wait(5);
+    let s = arm.wait_for_stamp(5, Duration::from_secs(2)).unwrap();
+    // Same tick, same stamp, on every server.
+    let t0 = std::time::Instant::now();
+    while feet.stamp().unwrap().count != 5 || imu.stamp().unwrap().count != 5 {
+        assert!(t0.elapsed() < Duration::from_secs(2));
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert_eq!(feet.stamp().unwrap(), s);
+    let mut w = [0.0; 6];
+    let st = feet.ft_measure(0, &mut w).unwrap();
+    // r_foot_ft is the device's sensor 1: k = 2.
+    assert_eq!(w, [2.0, -2.0, 20.0 + 0.005, 0.1, 0.2, 0.3 + 0.005]);
+    assert_eq!(st.time, 0.005);
+    let (m, _) = imu.imu_measure(0).unwrap();
+    for (a, b) in m.gyro.iter().zip([0.1, 0.2, 0.3]) {
+        assert!((a - b).abs() < 1e-12, "radians per second again: {m:?}");
+    }
+    assert!((m.rpy[2] - 0.005).abs() < 1e-12);
+    // The legacy ports: a stamped Vector of six, and twelve values in degrees.
+    let mut last = None;
+    while let Some(msg) = analog.read_blocking(Some(Duration::from_millis(100))).unwrap() {
+        let done = msg.stamp().count == 5;
+        last = Some(msg);
+        if done {
+            break;
+        }
+    }
+    let msg = last.unwrap();
+    let mut v = Vec::new();
+    devices::proto::controlboard::decode_state_vector(msg.data(), &mut v).unwrap();
+    assert_eq!(v, [1.0, -1.0, 10.005, 0.1, 0.2, 0.305]);
+    // Staleness: a stopped server is an error at the sensor client's timeout.
+    host.stop().unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(matches!(feet.ft_measure(0, &mut w), Err(DeviceError::Stale { .. })));
 }

@@ -20,7 +20,7 @@ fn device_state_streams_as_a_stamped_yarp_vector_into_the_model() {
     let urdf = include_str!("../../wbi/tests/data/small.urdf");
     let model = wbi::Model::from_urdf_str(urdf, &wbi::ModelOptions::default()).unwrap();
     let names: Vec<String> = model.joints.iter().map(|j| j.name.clone()).collect();
-    let mut dev = FakeMotionControl::new(FakeParams { axes: names, limits: None, max_torque: None }).unwrap();
+    let mut dev = FakeMotionControl::new(FakeParams { axes: names, ..Default::default() }).unwrap();
     for a in 0..3 {
         dev.set_control_mode(a, ControlMode::PositionDirect).unwrap();
     }

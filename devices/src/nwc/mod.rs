@@ -2,5 +2,7 @@
 //! our servers and real YARP's alike.
 
 pub mod controlboard;
+pub mod sensors;
 
 pub use controlboard::{RemoteControlBoard, RemoteCounters, RemoteParams};
+pub use sensors::{RemoteSensorParams, RemoteSensors};

@@ -27,8 +27,9 @@
 //! state of the tick it asked for. With both, two runs of the same client give the same bits.
 //! Over `udp` (no acks) the barrier holds only as far as the network delivers in order.
 //!
-//! While paused, every part's last state is written again every `republish` (default 10 ms)
-//! with its stamp unchanged, so that real clients' timeouts do not fire.
+//! While paused, every part's last state is written again every `republish`
+//! with its stamp unchanged (default every 5 ms, half the real sensor client's 10 ms
+//! timeout), so that real clients' timeouts do not fire.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
@@ -42,6 +43,7 @@ use crate::error::DeviceError;
 use crate::interfaces::*;
 use crate::proto::clock::{self as clockproto, ClockRequest};
 use crate::proto::controlboard::{field, CommandKind, JointData, StreamCommand};
+use crate::proto::sensors::{self as sensorproto, Category, Measurement, Metadata, SensorData, CATEGORIES};
 use crate::registry::Device;
 
 use super::part::{Part, PartSpec};
@@ -84,6 +86,37 @@ pub struct HostConfig {
     /// The safety layer.
     #[serde(default)]
     pub safety: SafetyConfig,
+    /// Sensor servers.
+    #[serde(default)]
+    pub sensors: Vec<SensorServerSpec>,
+}
+
+/// Which YARP sensor server a [`SensorServerSpec`] imitates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorServerKind {
+    /// `multipleanalogsensorsserver`: `<name>/measures:o` and `<name>/rpc:o`.
+    MultipleAnalog,
+    /// `analogServer`: `<name>` streams one F/T sensor's six values (legacy iCub ports).
+    Analog,
+    /// `inertial` (`ServerInertial`): `<name>` streams one IMU's 12 values.
+    Inertial,
+}
+
+/// One sensor server: the device's F/T sensors and IMUs it publishes, by name.
+#[derive(Clone, Debug, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorServerSpec {
+    /// Which server.
+    pub kind: SensorServerKind,
+    /// Its name (`/icubSim/left_foot`; for `analog` and `inertial`, the port's own name).
+    pub name: String,
+    /// F/T sensors, by the device's names.
+    #[serde(default)]
+    pub ft: Vec<String>,
+    /// IMUs, by the device's names.
+    #[serde(default)]
+    pub imu: Vec<String>,
 }
 
 fn default_clock_port() -> String {
@@ -93,7 +126,8 @@ fn default_period() -> f64 {
     0.001
 }
 fn default_republish() -> f64 {
-    0.01
+    // Half the real multipleanalogsensorsclient's 10 ms timeout.
+    0.005
 }
 
 /// Why a host did not start.
@@ -141,9 +175,17 @@ struct PartRt {
     modes: Vec<BoardMode>,
 }
 
+struct SensorRt {
+    spec: SensorServerSpec,
+    ft: Vec<usize>,
+    imu: Vec<usize>,
+    data: SensorData,
+}
+
 struct Slot {
     dev: Box<dyn Device>,
     parts: Vec<PartRt>,
+    sensors: Vec<SensorRt>,
     /// The device's axes' count, for whole-device reads.
     axes: usize,
 }
@@ -174,6 +216,11 @@ struct Shared {
     status: Option<Port>,
 }
 
+struct SensorPorts {
+    stream: Port,
+    rpc: Option<RpcServer>,
+}
+
 struct PartPorts {
     rpc: RpcServer,
     command: Port,
@@ -185,6 +232,7 @@ struct PartPorts {
 pub struct Host {
     shared: Arc<Shared>,
     ports: Vec<PartPorts>,
+    sensor_ports: Vec<SensorPorts>,
     clock: Option<Port>,
     clock_rpc: Option<RpcServer>,
     threads: Vec<JoinHandle<()>>,
@@ -241,6 +289,13 @@ impl Host {
                 part,
             });
         }
+        let mut sensors = Vec::new();
+        let mut sensor_ports = Vec::new();
+        for spec in &cfg.sensors {
+            let (rt, meta) = resolve_sensors(spec, &*dev)?;
+            sensor_ports.push(open_sensor_ports(net, spec, meta)?);
+            sensors.push(rt);
+        }
         let (simulated, step_size, time) = match dev.simulation() {
             Some(s) => (true, s.step_size(), s.time()),
             None => (false, cfg.period, 0.0),
@@ -265,7 +320,7 @@ impl Host {
         let status = Some(open(net, &format!("{prefix}/safety:o"), None)?);
         let running = !simulated || cfg.clock == ClockMode::Realtime;
         let shared = Arc::new(Shared {
-            slot: Mutex::new(Slot { dev, parts, axes }),
+            slot: Mutex::new(Slot { dev, parts, sensors, axes }),
             ctl: Mutex::new(Ctl { running, stamp: Stamp::new(0, time), time, ..Default::default() }),
             wake: Condvar::new(),
             ticked: Condvar::new(),
@@ -275,7 +330,7 @@ impl Host {
             status,
             cfg,
         });
-        let mut host = Host { shared: shared.clone(), ports, clock, clock_rpc, threads: Vec::new() };
+        let mut host = Host { shared: shared.clone(), ports, sensor_ports, clock, clock_rpc, threads: Vec::new() };
         // Tick 0: the state before any step.
         let mut outputs = host.outputs();
         {
@@ -324,6 +379,11 @@ impl Host {
                     state_buf: Vec::with_capacity(1024),
                 })
                 .collect(),
+            sensors: self
+                .sensor_ports
+                .iter()
+                .map(|p| SensorOut { port: p.stream.clone(), buf: Vec::with_capacity(1024) })
+                .collect(),
             clock: self.clock.clone(),
         }
     }
@@ -334,6 +394,12 @@ impl Host {
         for p in &self.ports {
             for port in [p.rpc.port(), &p.command, &p.state_ext, &p.state] {
                 v.push(port.name().to_string());
+            }
+        }
+        for p in &self.sensor_ports {
+            v.push(p.stream.name().to_string());
+            if let Some(r) = &p.rpc {
+                v.push(r.port().name().to_string());
             }
         }
         if let (Some(c), Some(r)) = (&self.clock, &self.clock_rpc) {
@@ -392,6 +458,12 @@ impl Host {
             note(p.state_ext.close_blocking());
             note(p.state.close_blocking());
         }
+        for p in &self.sensor_ports {
+            note(p.stream.close_blocking());
+            if let Some(r) = &p.rpc {
+                note(r.close_blocking());
+            }
+        }
         if let Some(c) = &self.clock {
             note(c.close_blocking());
         }
@@ -420,7 +492,13 @@ impl Drop for Host {
 /// while paused).
 struct Outputs {
     parts: Vec<PartOut>,
+    sensors: Vec<SensorOut>,
     clock: Option<Port>,
+}
+
+struct SensorOut {
+    port: Port,
+    buf: Vec<u8>,
 }
 
 struct PartOut {
@@ -599,7 +677,7 @@ fn report(shared: &Shared, event: Bottle) {
 
 /// Applies one streamed command from `m` to part `i`, through the safety layer.
 fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, m: &Message, now: f64) {
-    let client = client_of(&m.from).to_string();
+    let client = client_of(&m.from);
     let cfg = &shared.cfg.safety;
     let rt = &mut slot.parts[i];
     let refuse = |rt: &mut PartRt, why: String| {
@@ -612,7 +690,7 @@ fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, m: &Message, now: f6
                 Bottle::from_values(vec![
                     Value::from("refused"),
                     Value::String(rt.part.name.clone()),
-                    Value::String(client.clone()),
+                    Value::String(client.to_string()),
                     Value::String(why),
                 ]),
             );
@@ -621,7 +699,7 @@ fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, m: &Message, now: f6
     if let Err(e) = rt.cmd.decode_from(m.data()) {
         return refuse(rt, e.to_string());
     }
-    if let Err(why) = rt.safety.lease_check(cfg, &client, now) {
+    if let Err(why) = rt.safety.lease_check(cfg, client, now) {
         return refuse(rt, why);
     }
     let n = rt.part.len();
@@ -638,68 +716,64 @@ fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, m: &Message, now: f6
         return refuse(rt, "a value is not finite".into());
     }
     let kind = cmd.kind.expect("decoded");
-    let joints: Vec<usize> = if cmd.all { (0..n).collect() } else { cmd.joints.clone() };
-    let values = std::mem::take(&mut rt.cmd.values);
-    let r = apply_values(&mut *slot.dev, &mut slot.parts[i], kind, &joints, &values);
+    if rt.cmd.all {
+        // The all-joint form names every axis (no allocation: the list keeps its capacity).
+        rt.cmd.joints.clear();
+        rt.cmd.joints.extend(0..n);
+    }
+    let cmd = std::mem::take(&mut rt.cmd);
+    let r = apply_values(&mut *slot.dev, &slot.parts[i].part, kind, &cmd.joints, &cmd.values);
     let rt = &mut slot.parts[i];
-    rt.cmd.values = values;
     match r {
         Ok(clamped) => {
             rt.safety.counters.commands += 1;
             rt.safety.counters.clamped += clamped;
-            rt.safety.arm(&client, joints.iter().copied(), now);
+            rt.safety.arm(client, cmd.joints.iter().copied(), now);
         }
         Err(e) => refuse(rt, e.to_string()),
     }
+    rt.cmd = cmd;
 }
 
 /// Applies wire-unit values to part axes, clamped to the device's limits; returns how many
 /// were clamped.
 fn apply_values(
     dev: &mut dyn Device,
-    rt: &mut PartRt,
+    part: &Part,
     kind: CommandKind,
     joints: &[usize],
     values: &[f64],
 ) -> Result<u64, DeviceError> {
     let mut clamped = 0;
-    let mut clamp = |x: f64, lo: f64, hi: f64| {
+    let mut clamp = |x: f64, (lo, hi): (f64, f64)| {
         let y = x.clamp(lo, hi);
         if y != x {
             clamped += 1;
         }
         y
     };
-    match kind {
-        CommandKind::Torque => {
-            let tc = dev.torque_control().ok_or(DeviceError::NotImplemented("torque control"))?;
-            for (&j, &x) in joints.iter().zip(values) {
-                let a = rt.part.axes[j];
-                let (lo, hi) = tc.torque_range(a)?;
-                tc.set_ref_torque(a, clamp(x, lo, hi))?;
+    for (&j, &x) in joints.iter().zip(values) {
+        let a = part.axes[j];
+        match kind {
+            CommandKind::Torque => {
+                let tc = dev.torque_control().ok_or(DeviceError::NotImplemented("torque control"))?;
+                let range = tc.torque_range(a)?;
+                tc.set_ref_torque(a, clamp(x, range))?;
             }
-        }
-        CommandKind::Velocity => {
-            let max: Vec<f64> = {
-                let lim = dev.control_limits();
-                match lim {
-                    Some(l) => joints.iter().map(|&j| l.velocity_limit(rt.part.axes[j])).collect::<Result<_, _>>()?,
-                    None => vec![f64::INFINITY; joints.len()],
-                }
-            };
-            let vc = dev.velocity_control().ok_or(DeviceError::NotImplemented("velocity control"))?;
-            for ((&j, &x), m) in joints.iter().zip(values).zip(max) {
-                vc.velocity_move(rt.part.axes[j], clamp(x / rt.part.scale[j], -m, m))?;
+            CommandKind::Velocity => {
+                let m = match dev.control_limits() {
+                    Some(l) => l.velocity_limit(a)?,
+                    None => f64::INFINITY,
+                };
+                let v = clamp(x / part.scale[j], (-m, m));
+                dev.velocity_control().ok_or(DeviceError::NotImplemented("velocity control"))?.velocity_move(a, v)?;
             }
-        }
-        CommandKind::PositionDirect | CommandKind::PositionMove => {
-            let lims: Vec<(f64, f64)> = match dev.control_limits() {
-                Some(l) => joints.iter().map(|&j| l.limits(rt.part.axes[j])).collect::<Result<_, _>>()?,
-                None => vec![(f64::NEG_INFINITY, f64::INFINITY); joints.len()],
-            };
-            for ((&j, &x), (lo, hi)) in joints.iter().zip(values).zip(lims) {
-                let a = rt.part.axes[j];
-                let q = clamp(x / rt.part.scale[j], lo, hi);
+            CommandKind::PositionDirect | CommandKind::PositionMove => {
+                let lim = match dev.control_limits() {
+                    Some(l) => l.limits(a)?,
+                    None => (f64::NEG_INFINITY, f64::INFINITY),
+                };
+                let q = clamp(x / part.scale[j], lim);
                 if kind == CommandKind::PositionDirect {
                     dev.position_direct().ok_or(DeviceError::NotImplemented("position direct"))?.set_position(a, q)?;
                 } else {
@@ -810,8 +884,10 @@ fn damping(shared: &Shared, slot: &mut Slot) -> Result<(), DeviceError> {
     Ok(())
 }
 
-/// Reads every part's state into its `jointData` (wire units) and position vector.
+/// Reads every part's state into its `jointData` (wire units) and position vector, and
+/// every sensor server's measurements.
 fn read_state(slot: &mut Slot) -> Result<(), DeviceError> {
+    read_sensors(slot)?;
     let dev = &mut *slot.dev;
     for rt in &mut slot.parts {
         let n = rt.part.len();
@@ -829,8 +905,8 @@ fn read_state(slot: &mut Slot) -> Result<(), DeviceError> {
                 None => false,
             };
             let (v, flag) = &mut rt.jd.floats[f];
-            for j in 0..n {
-                v[j] = if valid { rt.all[rt.part.axes[j]] * rt.part.scale[j] } else { 0.0 };
+            for ((x, &a), s) in v.iter_mut().zip(&rt.part.axes).zip(&rt.part.scale) {
+                *x = if valid { rt.all[a] * s } else { 0.0 };
             }
             *flag = valid && ok;
         }
@@ -838,14 +914,10 @@ fn read_state(slot: &mut Slot) -> Result<(), DeviceError> {
             rt.positions[j] = rt.jd.floats[field::POSITION].0[j];
         }
         // Motor-side quantities: the simulated motors are rigidly geared to their joints.
-        for (m, jf) in [
-            (field::MOTOR_POSITION, field::POSITION),
-            (field::MOTOR_VELOCITY, field::VELOCITY),
-            (field::MOTOR_ACCELERATION, field::ACCELERATION),
-        ] {
-            let (src, valid) = rt.jd.floats[jf].clone();
-            rt.jd.floats[m].0.copy_from_slice(&src);
-            rt.jd.floats[m].1 = valid;
+        let (joint, motor) = rt.jd.floats.split_at_mut(field::MOTOR_POSITION);
+        for (m, j) in motor.iter_mut().zip(joint.iter()).take(3) {
+            m.0.copy_from_slice(&j.0);
+            m.1 = j.1;
         }
         let torque_ok = match dev.torque_control() {
             Some(t) => t.torques(&mut rt.all).is_ok(),
@@ -888,6 +960,23 @@ fn encode_all(slot: &Slot, out: &mut Outputs) {
         rt.jd.encode(&mut o.ext_buf);
         crate::proto::controlboard::encode_state_vector(&rt.positions, &mut o.state_buf);
     }
+    for (rt, o) in slot.sensors.iter().zip(&mut out.sensors) {
+        match rt.spec.kind {
+            SensorServerKind::MultipleAnalog => rt.data.encode(&mut o.buf),
+            SensorServerKind::Analog => crate::proto::controlboard::encode_state_vector(
+                &rt.data.categories[Category::ForceTorque as usize][0].values,
+                &mut o.buf,
+            ),
+            SensorServerKind::Inertial => {
+                let c = &rt.data.categories;
+                let mut v = [0.0; 12];
+                v[..3].copy_from_slice(&c[Category::Orientation as usize][0].values);
+                v[3..6].copy_from_slice(&c[Category::Accelerometers as usize][0].values);
+                v[6..9].copy_from_slice(&c[Category::Gyroscopes as usize][0].values);
+                crate::proto::controlboard::encode_state_vector(&v, &mut o.buf);
+            }
+        }
+    }
 }
 
 /// Writes every part's encoded state and the clock, all with `stamp` (no lock held).
@@ -895,6 +984,9 @@ fn write_all(out: &Outputs, stamp: Stamp) {
     for o in &out.parts {
         let _ = o.state_ext.write_stamped(&o.ext_buf, stamp);
         let _ = o.state.write_stamped(&o.state_buf, stamp);
+    }
+    for o in &out.sensors {
+        let _ = o.port.write_stamped(&o.buf, stamp);
     }
     if let Some(c) = &out.clock {
         let _ = c.write(&clockproto::time_message(stamp.time));
@@ -1057,4 +1149,126 @@ fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
             ),
         ]),
     }
+}
+
+/// Finds a sensor server's sensors on the device, and its metadata.
+fn resolve_sensors(
+    spec: &SensorServerSpec,
+    dev: &dyn Device,
+) -> Result<(SensorRt, [Vec<Metadata>; CATEGORIES]), HostError> {
+    let bad = |m: String| HostError::Config(format!("sensor server {}: {m}", spec.name));
+    let mut meta: [Vec<Metadata>; CATEGORIES] = Default::default();
+    let mut ft = Vec::new();
+    if !spec.ft.is_empty() {
+        let s = dev.ft_sensors().ok_or_else(|| bad("the device has no F/T sensors".into()))?;
+        for name in &spec.ft {
+            let i = (0..s.ft_sensor_count())
+                .find(|&i| s.ft_sensor_name(i).ok() == Some(name.as_str()))
+                .ok_or_else(|| bad(format!("no F/T sensor {name:?} on the device")))?;
+            ft.push(i);
+            let frame = s.ft_sensor_frame(i)?.to_string();
+            meta[Category::ForceTorque as usize].push(Metadata { name: name.clone(), frame, extra: String::new() });
+        }
+    }
+    let mut imu = Vec::new();
+    if !spec.imu.is_empty() {
+        let s = dev.inertial_sensors().ok_or_else(|| bad("the device has no IMU".into()))?;
+        for name in &spec.imu {
+            let i = (0..s.imu_count())
+                .find(|&i| s.imu_name(i).ok() == Some(name.as_str()))
+                .ok_or_else(|| bad(format!("no IMU {name:?} on the device")))?;
+            imu.push(i);
+            let frame = s.imu_frame(i)?.to_string();
+            for c in [Category::Gyroscopes, Category::Accelerometers, Category::Orientation] {
+                meta[c as usize].push(Metadata { name: name.clone(), frame: frame.clone(), extra: String::new() });
+            }
+        }
+    }
+    match spec.kind {
+        SensorServerKind::Analog if !(ft.len() == 1 && imu.is_empty()) => {
+            return Err(bad("an analog server publishes exactly one F/T sensor".into()))
+        }
+        SensorServerKind::Inertial if !(imu.len() == 1 && ft.is_empty()) => {
+            return Err(bad("an inertial server publishes exactly one IMU".into()))
+        }
+        SensorServerKind::MultipleAnalog if ft.is_empty() && imu.is_empty() => {
+            return Err(bad("it publishes no sensor".into()))
+        }
+        _ => {}
+    }
+    let mut data = SensorData::default();
+    for (c, m) in data.categories.iter_mut().zip(&meta) {
+        let width = |_: &Metadata| Measurement { values: Vec::with_capacity(6), time: 0.0 };
+        *c = m.iter().map(width).collect();
+    }
+    Ok((SensorRt { spec: spec.clone(), ft, imu, data }, meta))
+}
+
+fn open_sensor_ports(
+    net: &Network,
+    spec: &SensorServerSpec,
+    meta: [Vec<Metadata>; CATEGORIES],
+) -> Result<SensorPorts, HostError> {
+    match spec.kind {
+        SensorServerKind::MultipleAnalog => {
+            let base = spec.name.trim_end_matches('/');
+            let stream = open(net, &format!("{base}/measures:o"), None)?;
+            let rpc = rpc_server(net, &format!("{base}/rpc:o"))?;
+            let reply = sensorproto::metadata_reply(&meta);
+            rpc.serve(move |req| {
+                if sensorproto::is_get_metadata(req) {
+                    reply.clone()
+                } else if req.get(0).and_then(Value::as_word).as_deref() == Some("help") {
+                    Bottle::from_values(vec![
+                        Value::from("many"),
+                        Value::List(Bottle::from_values(vec![Value::from("getMetadata")])),
+                    ])
+                } else {
+                    Bottle::from_values(vec![
+                        Value::Vocab(crate::proto::vocab::FAIL),
+                        Value::String(format!("{}: this server answers getMetadata", req.to_text())),
+                    ])
+                }
+            });
+            Ok(SensorPorts { stream, rpc: Some(rpc) })
+        }
+        SensorServerKind::Analog | SensorServerKind::Inertial => {
+            Ok(SensorPorts { stream: open(net, &spec.name, None)?, rpc: None })
+        }
+    }
+}
+
+/// Reads every sensor server's measurements (wire units: degrees for angles and rates).
+fn read_sensors(slot: &mut Slot) -> Result<(), DeviceError> {
+    let dev = &*slot.dev;
+    for rt in &mut slot.sensors {
+        if !rt.ft.is_empty() {
+            let s = dev.ft_sensors().ok_or(DeviceError::NotImplemented("F/T sensors"))?;
+            for (k, &i) in rt.ft.iter().enumerate() {
+                let mut w = [0.0; 6];
+                let stamp = s.ft_measure(i, &mut w)?;
+                let m = &mut rt.data.categories[Category::ForceTorque as usize][k];
+                m.values.clear();
+                m.values.extend_from_slice(&w);
+                m.time = stamp.time;
+            }
+        }
+        if !rt.imu.is_empty() {
+            let s = dev.inertial_sensors().ok_or(DeviceError::NotImplemented("IMUs"))?;
+            for (k, &i) in rt.imu.iter().enumerate() {
+                let (m, stamp) = s.imu_measure(i)?;
+                for (c, v, scale) in [
+                    (Category::Gyroscopes, m.gyro, 180.0 / std::f64::consts::PI),
+                    (Category::Accelerometers, m.accel, 1.0),
+                    (Category::Orientation, m.rpy, 180.0 / std::f64::consts::PI),
+                ] {
+                    let x = &mut rt.data.categories[c as usize][k];
+                    x.values.clear();
+                    x.values.extend(v.iter().map(|a| a * scale));
+                    x.time = stamp.time;
+                }
+            }
+        }
+    }
+    Ok(())
 }

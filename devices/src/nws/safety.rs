@@ -121,7 +121,11 @@ impl PartSafety {
     /// Notes that `client` sent references to `axes` at `now`.
     pub(crate) fn arm(&mut self, client: &str, axes: impl IntoIterator<Item = usize>, now: f64) {
         let n = self.tripped.len();
-        let w = self.watches.entry(client.to_string()).or_insert_with(|| Watch { last: now, axes: vec![false; n] });
+        // Looked up before inserting: a known client costs no allocation.
+        if !self.watches.contains_key(client) {
+            self.watches.insert(client.to_string(), Watch { last: now, axes: vec![false; n] });
+        }
+        let w = self.watches.get_mut(client).expect("inserted above");
         w.last = now;
         for a in axes {
             if a < n {

@@ -94,11 +94,11 @@ impl ClockRequest {
             ClockRequest::Help => ("help", None),
         };
         // A plain (unspecialised) list, as `writeListHeader` writes it.
-        let mut b = Bottle::from_values(vec![Value::String(name.into())]);
+        let mut items = vec![Value::String(name.into())];
         if let Some(n) = n {
-            b.push(Value::Int32(n as i32));
+            items.push(Value::Int32(n as i32));
         }
-        b
+        Bottle::plain_from_values(items)
     }
 
     /// True for the thrift `oneway` functions (the caller does not wait for a reply).

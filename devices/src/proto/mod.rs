@@ -6,6 +6,7 @@
 
 pub mod clock;
 pub mod controlboard;
+pub mod sensors;
 pub mod vocab;
 
 use yarp_lite::Vocab;

@@ -317,6 +317,14 @@ impl Bottle {
         Bottle { items, plain: false }
     }
 
+    /// A Bottle holding `items` that encodes as a plain list, each item with its own tag,
+    /// even when they all share one type: what YARP's thrift-generated code writes
+    /// (`writeListHeader`), e.g. `multipleanalogsensorsserver`'s metadata strings. Changing
+    /// its items makes it choose again, as any Bottle does.
+    pub fn plain_from_values(items: Vec<Value>) -> Bottle {
+        Bottle { items, plain: true }
+    }
+
     /// Appends a value.
     pub fn push(&mut self, v: impl Into<Value>) -> &mut Self {
         self.plain = false;

@@ -32,7 +32,9 @@ impl Stream {
 
 /// Parses `tests/captures/<name>.hex.txt`.
 pub fn load(name: &str) -> Vec<Stream> {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/captures").join(format!("{name}.hex.txt"));
+    // From yarp-lite or from another crate of the workspace (devices reads them too).
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../yarp-lite/tests/captures").join(format!("{name}.hex.txt"));
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut out: Vec<Stream> = Vec::new();
     for line in text.lines() {

@@ -1,0 +1,241 @@
+//! [`RemoteSensors`]: F/T sensors and IMUs of any `multipleanalogsensorsserver` (ours or
+//! real YARP's), as YARP's `multipleanalogsensorsclient` reads them: metadata once by
+//! `getMetadata` on `<remote>/rpc:o`, measurements streamed from `<remote>/measures:o` to
+//! `<local>/measures:i`. A measurement older than `timeout` (since it arrived; the real
+//! client's default is 10 ms) is an error, not old data. Units: radians in our traits,
+//! degrees on the wire.
+
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use yarp_lite::{Bottle, Carrier, InputPolicy, Network, Port, PortError, RpcClient, Stamp, Value};
+
+use crate::error::{DeviceError, Result};
+use crate::interfaces::*;
+use crate::proto::sensors::{parse_metadata, Category, Metadata, SensorData, CATEGORIES};
+use crate::registry::{Device, DeviceConfig};
+
+/// How to reach a sensor server.
+#[derive(Clone, Debug, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RemoteSensorParams {
+    /// The server's prefix (`/icubSim/left_foot`).
+    pub remote: String,
+    /// Our ports' prefix.
+    pub local: String,
+    /// A measurement older than this (s, since arrival) is an error (default 0.01, as YARP's).
+    #[serde(default = "default_timeout")]
+    pub timeout: f64,
+}
+
+fn default_timeout() -> f64 {
+    0.01
+}
+
+struct Cache {
+    data: SensorData,
+    stamp: Stamp,
+    arrived: Option<Instant>,
+}
+
+/// A remote multiple-analog-sensors server.
+pub struct RemoteSensors {
+    remote: String,
+    meta: [Vec<Metadata>; CATEGORIES],
+    port: Port,
+    cache: Mutex<Cache>,
+    timeout: Duration,
+}
+
+fn comm(what: &str) -> impl Fn(PortError) -> DeviceError + '_ {
+    move |e| DeviceError::Communication(format!("{what}: {e}"))
+}
+
+impl RemoteSensors {
+    /// Connects, reads the metadata, and waits up to 2 s for the first measurement.
+    pub fn connect(net: &Network, p: RemoteSensorParams) -> Result<RemoteSensors> {
+        if !(p.timeout.is_finite() && p.timeout > 0.0) {
+            return Err(DeviceError::Config(format!("timeout = {} must be positive", p.timeout)));
+        }
+        let remote = p.remote.trim_end_matches('/').to_string();
+        let local = p.local.trim_end_matches('/').to_string();
+        let mut rpc = RpcClient::connect_as(net, &format!("{remote}/rpc:o"), &format!("{local}/rpc:i"))
+            .map_err(comm(&format!("{remote}/rpc:o")))?;
+        let reply = rpc
+            .call(&Bottle::plain_from_values(vec![Value::String("getMetadata".into())]))
+            .map_err(comm("getMetadata"))?;
+        let meta = parse_metadata(&reply).map_err(|e| DeviceError::Communication(format!("getMetadata: {e}")))?;
+        let port = Port::builder(&format!("{local}/measures:i"))
+            .network(net)
+            .input(InputPolicy::Latest)
+            .open_blocking()
+            .map_err(comm("measures:i"))?;
+        let (from, to, n) = (format!("{remote}/measures:o"), port.name().to_string(), net.clone());
+        yarp_lite::runtime::block_on(async move { yarp_lite::port::connect(&n, &from, &to, Some(Carrier::Tcp)).await })
+            .map_err(|e| DeviceError::Communication(e.to_string()))?
+            .map_err(comm("connect measures:o"))?;
+        let me = RemoteSensors {
+            remote,
+            meta,
+            port,
+            cache: Mutex::new(Cache { data: SensorData::default(), stamp: Stamp::NONE, arrived: None }),
+            timeout: Duration::from_secs_f64(p.timeout),
+        };
+        let t0 = Instant::now();
+        while me.refresh(Some(Duration::from_millis(20)))?.arrived.is_none() {
+            if t0.elapsed() > Duration::from_secs(2) {
+                return Err(DeviceError::NotReady(format!("no measurement from {}", me.remote)));
+            }
+        }
+        Ok(me)
+    }
+
+    fn refresh(&self, wait: Option<Duration>) -> Result<std::sync::MutexGuard<'_, Cache>> {
+        let mut c = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+        let mut m = self.port.try_read();
+        if m.is_none() {
+            if let Some(w) = wait {
+                m = self.port.read_blocking(Some(w)).map_err(comm("measures:i"))?;
+            }
+        }
+        if let Some(m) = m {
+            c.data.decode_from(m.data()).map_err(|e| DeviceError::Communication(format!("measures: {e}")))?;
+            for (k, (have, meta)) in c.data.categories.iter().zip(&self.meta).enumerate() {
+                if have.len() != meta.len() {
+                    return Err(DeviceError::Communication(format!(
+                        "category {k} has {} measurements and {} metadata entries",
+                        have.len(),
+                        meta.len()
+                    )));
+                }
+            }
+            c.stamp = m.stamp();
+            c.arrived = Some(m.arrived);
+        }
+        Ok(c)
+    }
+
+    fn fresh(&self) -> Result<std::sync::MutexGuard<'_, Cache>> {
+        let c = self.refresh(None)?;
+        match c.arrived {
+            Some(t) if t.elapsed() <= self.timeout => Ok(c),
+            Some(t) => Err(DeviceError::Stale {
+                what: format!("{}/measures:o", self.remote),
+                age_ms: t.elapsed().as_secs_f64() * 1e3,
+                limit_ms: self.timeout.as_secs_f64() * 1e3,
+            }),
+            None => Err(DeviceError::NotReady(format!("no measurement from {}", self.remote))),
+        }
+    }
+
+    /// The sensors of one category, as the server describes them.
+    pub fn metadata(&self, c: Category) -> &[Metadata] {
+        &self.meta[c as usize]
+    }
+
+    /// The stamp of the newest message.
+    pub fn stamp(&self) -> Result<Stamp> {
+        Ok(self.fresh()?.stamp)
+    }
+
+    /// The newest measurements, in wire units.
+    pub fn data(&self) -> Result<(SensorData, Stamp)> {
+        let c = self.fresh()?;
+        Ok((c.data.clone(), c.stamp))
+    }
+
+    /// Closes the port.
+    pub fn close(&self) -> Result<()> {
+        self.port.close_blocking().map_err(comm("close"))
+    }
+
+    fn index(&self, c: Category, i: usize, what: &'static str) -> Result<usize> {
+        let n = self.meta[c as usize].len();
+        if i >= n {
+            return Err(DeviceError::OutOfRange { what, index: i, count: n });
+        }
+        Ok(i)
+    }
+}
+
+impl SixAxisForceTorqueSensors for RemoteSensors {
+    fn ft_sensor_count(&self) -> usize {
+        self.meta[Category::ForceTorque as usize].len()
+    }
+    fn ft_sensor_name(&self, sensor: usize) -> Result<&str> {
+        let i = self.index(Category::ForceTorque, sensor, "F/T sensor")?;
+        Ok(&self.meta[Category::ForceTorque as usize][i].name)
+    }
+    fn ft_sensor_frame(&self, sensor: usize) -> Result<&str> {
+        let i = self.index(Category::ForceTorque, sensor, "F/T sensor")?;
+        Ok(&self.meta[Category::ForceTorque as usize][i].frame)
+    }
+    fn ft_measure(&self, sensor: usize, out: &mut [f64; 6]) -> Result<Stamp> {
+        let i = self.index(Category::ForceTorque, sensor, "F/T sensor")?;
+        let c = self.fresh()?;
+        let m = &c.data.categories[Category::ForceTorque as usize][i];
+        if m.values.len() != 6 {
+            return Err(DeviceError::Communication(format!("an F/T measurement has {} values", m.values.len())));
+        }
+        out.copy_from_slice(&m.values);
+        Ok(Stamp::new(c.stamp.count, m.time))
+    }
+}
+
+impl InertialSensors for RemoteSensors {
+    fn imu_count(&self) -> usize {
+        self.meta[Category::Gyroscopes as usize].len()
+    }
+    fn imu_name(&self, imu: usize) -> Result<&str> {
+        let i = self.index(Category::Gyroscopes, imu, "IMU")?;
+        Ok(&self.meta[Category::Gyroscopes as usize][i].name)
+    }
+    fn imu_frame(&self, imu: usize) -> Result<&str> {
+        let i = self.index(Category::Gyroscopes, imu, "IMU")?;
+        Ok(&self.meta[Category::Gyroscopes as usize][i].frame)
+    }
+    fn imu_measure(&self, imu: usize) -> Result<(ImuMeasure, Stamp)> {
+        let i = self.index(Category::Gyroscopes, imu, "IMU")?;
+        let c = self.fresh()?;
+        let get = |cat: Category, scale: f64| -> Result<[f64; 3]> {
+            let m = c.data.categories[cat as usize]
+                .get(i)
+                .filter(|m| m.values.len() == 3)
+                .ok_or_else(|| DeviceError::Communication(format!("no 3-vector for IMU {i} in {cat:?}")))?;
+            Ok([m.values[0] * scale, m.values[1] * scale, m.values[2] * scale])
+        };
+        let rad = std::f64::consts::PI / 180.0;
+        let m = ImuMeasure {
+            gyro: get(Category::Gyroscopes, rad)?,
+            accel: get(Category::Accelerometers, 1.0)?,
+            rpy: get(Category::Orientation, rad)?,
+        };
+        let t = c.data.categories[Category::Gyroscopes as usize][i].time;
+        Ok((m, Stamp::new(c.stamp.count, t)))
+    }
+}
+
+impl RemoteSensors {
+    /// The registry factory of the `multipleanalogsensorsclient` driver.
+    pub fn factory(c: &DeviceConfig) -> Result<Box<dyn Device>> {
+        let p: RemoteSensorParams = serde_json::from_value(c.params.clone())
+            .map_err(|e| DeviceError::Config(format!("multipleanalogsensorsclient: {e}")))?;
+        let net = Network::default_network().map_err(|e| DeviceError::Communication(e.to_string()))?;
+        Ok(Box::new(RemoteSensors::connect(&net, p)?))
+    }
+}
+
+impl Device for RemoteSensors {
+    fn driver(&self) -> &str {
+        "multipleanalogsensorsclient"
+    }
+    fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
+        self
+    }
+    fn ft_sensors(&self) -> Option<&dyn SixAxisForceTorqueSensors> {
+        (self.ft_sensor_count() > 0).then_some(self as &dyn SixAxisForceTorqueSensors)
+    }
+    fn inertial_sensors(&self) -> Option<&dyn InertialSensors> {
+        (self.imu_count() > 0).then_some(self as &dyn InertialSensors)
+    }
+}
