@@ -1,1 +1,19 @@
-//! `controllers`: see the milestone issue in ROADMAP; this crate is filled in by a later milestone.
+//! # controllers: whole-body controllers against the WBI traits
+//!
+//! Every controller implements [`Controller`] (configure → start → step(t) → stop) and sees
+//! the robot only through [`wbi::WholeBodyRobot`]: the same controller runs on the simulator
+//! in-process, on a simulator or a robot over the network, or on anything else that
+//! implements the traits. [`runner::run`] is the loop: lockstep (the robot's time advances
+//! when the loop has sent its references) or fixed-rate real time (deadline misses counted).
+//!
+//! - [`gravity_comp::GravityCompensation`]: PD + gravity and contact-force compensation,
+//!   thesis (6.11).
+//!
+//! Momentum-based balancing (ch. 6-8), adaptive (ch. 4) and prioritized optimal control
+//! (ch. 5) come with their milestones.
+#![warn(missing_docs)]
+
+pub mod gravity_comp;
+pub mod runner;
+
+pub use runner::{run, ControlError, Controller, RunStats, Timing};

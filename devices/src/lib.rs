@@ -16,6 +16,7 @@ pub mod nwc;
 pub mod nws;
 pub mod proto;
 pub mod registry;
+pub mod wholebody;
 
 pub use error::{DeviceError, Result};
 pub use interfaces::{ControlMode, ControlModeVocab, Stamp};

@@ -290,6 +290,29 @@ pub trait WholeBodySensors {
     }
 }
 
+/// A robot a controller runs on: its states and actuators, plus the three things a control
+/// loop does each tick besides computing: read one consistent snapshot, commit the references
+/// (so that they reach every part in the same tick), and, in lockstep, advance the robot's
+/// time. Implemented over devices, local or remote (`devices::wholebody`).
+pub trait WholeBodyRobot: WholeBodyStates + WholeBodyActuators {
+    /// The model the robot is described by (the controllers' model).
+    fn model(&self) -> &Model;
+    /// Reads the whole robot once; the state getters answer from this reading. Returns its time.
+    fn update(&mut self) -> Result<Option<Time>, WbiError>;
+    /// Makes the references sent since the last tick take effect together (e.g. waits until
+    /// remote servers have queued them).
+    fn commit(&mut self) -> Result<(), WbiError>;
+    /// Lockstep: advances the robot's time by `ticks` steps and returns when the state of the
+    /// last one can be read. Robots whose time runs by itself refuse.
+    fn step_clock(&mut self, _ticks: u32) -> Result<(), WbiError> {
+        Err(WbiError::NotImplemented("stepping this robot's clock"))
+    }
+    /// The robot's step (s), if its time can be stepped.
+    fn step_size(&self) -> Option<f64> {
+        None
+    }
+}
+
 /// [`Model`] with its [`Data`], as a [`WholeBodyModel`].
 #[derive(Clone, Debug)]
 pub struct RobotModel {

@@ -11,6 +11,7 @@
 #![warn(missing_docs)]
 
 pub mod dynamics;
+pub mod estimation;
 pub mod ft;
 pub mod icub;
 pub mod interface;
@@ -21,6 +22,6 @@ pub mod spatial;
 pub use dynamics::{Data, DynamicsError, State};
 pub use interface::{
     ControlMode, Estimate, JointSelector, RobotModel, SensorKind, Stamped, Time, VelocityRepresentation, WbiError,
-    WholeBodyActuators, WholeBodyModel, WholeBodySensors, WholeBodyStates,
+    WholeBodyActuators, WholeBodyModel, WholeBodyRobot, WholeBodySensors, WholeBodyStates,
 };
 pub use model::{Model, ModelError, ModelOptions};

@@ -138,6 +138,21 @@ impl RemoteSensors {
         Ok(self.fresh()?.stamp)
     }
 
+    /// Waits until the newest message's stamp count is at least `count` (wrap-aware).
+    pub fn wait_for_stamp(&self, count: i32, timeout: Duration) -> Result<Stamp> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let now = Instant::now();
+            let c = self.refresh(Some(deadline.saturating_duration_since(now).min(Duration::from_millis(50))))?;
+            if c.stamp.is_valid() && c.stamp.count.wrapping_sub(count) >= 0 {
+                return Ok(c.stamp);
+            }
+            if now >= deadline {
+                return Err(DeviceError::NotReady(format!("{} never reached stamp {count}", self.remote)));
+            }
+        }
+    }
+
     /// The newest measurements, in wire units.
     pub fn data(&self) -> Result<(SensorData, Stamp)> {
         let c = self.fresh()?;

@@ -1,0 +1,195 @@
+//! The control loop: one [`Controller`] on one [`WholeBodyRobot`].
+//!
+//! Each tick: `robot.update()` (one consistent snapshot), `controller.step(t)`,
+//! `robot.commit()` (the references reach every part in the same tick), then
+//! - [`Timing::Lockstep`]: `robot.step_clock(1)`; the robot's time moves only here, so a run
+//!   is repeatable bit for bit whatever the machine's speed;
+//! - [`Timing::Realtime`]: sleep to the next absolute deadline (`period` after the last);
+//!   a tick that ends after its deadline is counted as a miss and the next deadline is one
+//!   period from then (no burst to catch up).
+//!
+//! The loop allocates nothing per tick; [`RunStats`] reports the loop time's percentiles
+//! (from a preallocated histogram) and the misses.
+
+use std::time::{Duration, Instant};
+
+use wbi::{Time, WbiError, WholeBodyRobot};
+
+/// Why a controller or the loop stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ControlError {
+    /// The robot refused or failed.
+    #[error(transparent)]
+    Robot(#[from] WbiError),
+    /// A bad parameter.
+    #[error("configuration: {0}")]
+    Config(String),
+    /// The controller's computation failed (e.g. a singular problem).
+    #[error("{0}")]
+    Computation(String),
+}
+
+/// A whole-body controller: configured against a robot, started, stepped, stopped.
+pub trait Controller {
+    /// Reads what it needs from the robot (model, initial posture); called after one update.
+    fn configure(&mut self, robot: &mut dyn WholeBodyRobot) -> Result<(), ControlError>;
+    /// Puts the robot in the control modes it needs.
+    fn start(&mut self, robot: &mut dyn WholeBodyRobot) -> Result<(), ControlError>;
+    /// One step at robot time `t`, after the robot's update: sends references.
+    fn step(&mut self, t: Time, robot: &mut dyn WholeBodyRobot) -> Result<(), ControlError>;
+    /// Leaves the robot safe (e.g. position hold).
+    fn stop(&mut self, robot: &mut dyn WholeBodyRobot) -> Result<(), ControlError>;
+}
+
+/// How the loop keeps time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Timing {
+    /// The loop steps the robot's clock after each tick.
+    Lockstep,
+    /// Ticks every `period` seconds of wall time.
+    Realtime {
+        /// The period (s).
+        period: f64,
+    },
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct RunStats {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Robot time at the end (s).
+    pub robot_time: f64,
+    /// Wall time of the run (s).
+    pub wall_time: f64,
+    /// Ticks per wall second.
+    pub ticks_per_second: f64,
+    /// Real time: ticks that ended after their deadline.
+    pub deadline_misses: u64,
+    /// Loop time (update + step + commit + clock step), µs: median, 99th percentile, maximum.
+    pub loop_p50_us: f64,
+    /// 99th percentile.
+    pub loop_p99_us: f64,
+    /// Maximum.
+    pub loop_max_us: f64,
+}
+
+/// A histogram of loop times in 1 µs bins up to 100 ms (preallocated: no allocation per tick).
+struct Histogram {
+    bins: Vec<u32>,
+    max: Duration,
+    n: u64,
+}
+
+impl Histogram {
+    fn new() -> Self {
+        Histogram { bins: vec![0; 100_000], max: Duration::ZERO, n: 0 }
+    }
+    fn add(&mut self, d: Duration) {
+        let us = (d.as_micros() as usize).min(self.bins.len() - 1);
+        self.bins[us] += 1;
+        self.max = self.max.max(d);
+        self.n += 1;
+    }
+    fn quantile(&self, q: f64) -> f64 {
+        let target = ((self.n as f64) * q).ceil().max(1.0) as u64;
+        let mut acc = 0u64;
+        for (us, &c) in self.bins.iter().enumerate() {
+            acc += c as u64;
+            if acc >= target {
+                return us as f64;
+            }
+        }
+        self.max.as_secs_f64() * 1e6
+    }
+}
+
+/// Runs `controller` on `robot` for `duration` seconds of robot time (lockstep: `duration /
+/// step` ticks; real time: `duration / period` ticks). `on_tick(tick, t, robot)` runs after
+/// each step (for logs and checks; keep it cheap in real time). The controller is stopped
+/// at the end, or when a tick fails (that error is returned, after the stop).
+pub fn run(
+    controller: &mut dyn Controller,
+    robot: &mut dyn WholeBodyRobot,
+    timing: Timing,
+    duration: f64,
+    mut on_tick: impl FnMut(u64, Time, &mut dyn WholeBodyRobot) -> Result<(), ControlError>,
+) -> Result<RunStats, ControlError> {
+    let dt = match timing {
+        Timing::Lockstep => robot
+            .step_size()
+            .ok_or_else(|| ControlError::Config("lockstep needs a robot whose clock can be stepped".into()))?,
+        Timing::Realtime { period } if period.is_finite() && period > 0.0 => period,
+        Timing::Realtime { period } => return Err(ControlError::Config(format!("period = {period} must be positive"))),
+    };
+    if !(duration.is_finite() && duration >= 0.0) {
+        return Err(ControlError::Config(format!("duration = {duration} must be finite and >= 0")));
+    }
+    let ticks = (duration / dt).round() as u64;
+    robot.update()?;
+    controller.configure(robot)?;
+    controller.start(robot)?;
+    let mut hist = Histogram::new();
+    let mut misses = 0;
+    let start = Instant::now();
+    let period = Duration::from_secs_f64(dt);
+    let mut deadline = start + period;
+    let mut t = Time(0.0);
+    let mut result = Ok(());
+    let mut done = 0;
+    for k in 0..ticks {
+        let t0 = Instant::now();
+        let r = (|| -> Result<(), ControlError> {
+            t = robot.update()?.unwrap_or(Time(k as f64 * dt));
+            controller.step(t, robot)?;
+            robot.commit()?;
+            if timing == Timing::Lockstep {
+                robot.step_clock(1)?;
+            }
+            Ok(())
+        })();
+        hist.add(t0.elapsed());
+        if let Err(e) = r.and_then(|_| on_tick(k, t, robot)) {
+            result = Err(e);
+            break;
+        }
+        done = k + 1;
+        if let Timing::Realtime { .. } = timing {
+            let now = Instant::now();
+            if now > deadline {
+                misses += 1;
+                deadline = now + period;
+            } else {
+                sleep_until(deadline);
+                deadline += period;
+            }
+        }
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let stop = controller.stop(robot);
+    result?;
+    stop?;
+    let robot_time = robot.update().ok().flatten().map_or(t.0, |t| t.0);
+    Ok(RunStats {
+        ticks: done,
+        robot_time,
+        wall_time: wall,
+        ticks_per_second: if wall > 0.0 { done as f64 / wall } else { 0.0 },
+        deadline_misses: misses,
+        loop_p50_us: hist.quantile(0.5),
+        loop_p99_us: hist.quantile(0.99),
+        loop_max_us: hist.max.as_secs_f64() * 1e6,
+    })
+}
+
+/// Sleeps to `deadline`, spinning its last 200 µs (a VM's timer overshoots by more).
+fn sleep_until(deadline: Instant) {
+    let spin = Duration::from_micros(200);
+    let now = Instant::now();
+    if deadline > now + spin {
+        std::thread::sleep(deadline - now - spin);
+    }
+    while Instant::now() < deadline {
+        std::hint::spin_loop();
+    }
+}

@@ -1,0 +1,296 @@
+//! State estimation from joint encoders and F/T sensors, the one estimator every robot
+//! behind the Whole-Body Interface uses (local, remote or simulated):
+//!
+//! - [`BaseEstimator`]: the floating base's pose and velocity from leg kinematics. The foot in
+//!   contact is the anchor: while it stays in contact its sole is fixed in the world, so
+//!   `world_H_base = world_H_sole · (base_H_sole)⁻¹`, and the base velocity is the one that
+//!   keeps the sole still (`J_sole ν = 0`, solved for the base block). Contact is decided
+//!   from the feet's F/T sensors (vertical contact force above a threshold, with
+//!   hysteresis); when the anchor lifts off and the other foot is loaded, the other foot
+//!   becomes the anchor, at the world pose the current estimate gives it (so the estimate
+//!   is continuous across the switch).
+//! - [`static_contact_wrench`]: the wrench the environment applies beyond an F/T sensor
+//!   (e.g. the floor on a foot), from its measurement and the weight of what lies beyond it.
+//! - [`LowPass`]: the first-order filter for velocities from encoder differences.
+
+use nalgebra::{DMatrix, Matrix6, Vector6};
+
+use crate::dynamics::{self, Data, DynamicsError, State};
+use crate::interface::WbiError;
+use crate::model::Model;
+use crate::sensors::MeasureDirection;
+use crate::spatial::{Force, Motion, Se3, V3};
+
+/// The wrench the environment applies to the part of the robot beyond F/T sensor `sensor`
+/// (seen from the base), from the sensor's `measured` wrench (its frame and direction), in
+/// world coordinates about the world origin, force first. Quasi-static: the part's own
+/// acceleration is neglected and its weight is included, which for a foot standing on the
+/// floor is exact up to the foot's acceleration times its mass. `data` must hold the forward
+/// kinematics of the current state (with the base pose).
+pub fn static_contact_wrench(
+    model: &Model,
+    data: &Data,
+    sensor: usize,
+    measured: &Force,
+) -> Result<Force, DynamicsError> {
+    let s = model.ft_sensors.get(sensor).ok_or(DynamicsError::NoFrame(sensor))?;
+    let b = s.split.body;
+    let f = &model.frames[s.frame];
+    // The sensor frame in the body that holds it.
+    let sensor_in_body =
+        if f.body == b { f.placement } else { data.omi[b].inverse().compose(&data.omi[f.body]).compose(&f.placement) };
+    // What the upstream part exerts on the downstream part, in body coordinates.
+    let w = sensor_in_body.act_force(measured);
+    let p2c = match s.direction {
+        MeasureDirection::ParentToChild => w,
+        MeasureDirection::ChildToParent => Force::ZERO.sub(&w),
+    };
+    let up_on_down = if s.split.downstream_is_child { p2c } else { Force::ZERO.sub(&p2c) };
+    // Static balance of the downstream part: contact + upstream + weight = 0, where the
+    // weight is −I·a_g with a_g the gravity-cancelling acceleration (−g) in body coordinates.
+    let world_b = &data.omi[b];
+    let a_g = Motion::new(world_b.rot.transpose() * (-model.gravity), V3::zeros());
+    let mut hold = s.split.downstream_inertia.mul(&a_g);
+    // Bodies hanging beyond the sensor add their weight too.
+    for &c in &s.split.downstream_bodies {
+        let sub = subtree_weight_wrench(model, data, c);
+        hold = hold.add(&world_b.inv_act_force(&sub));
+    }
+    let contact_body = hold.sub(&up_on_down);
+    Ok(world_b.act_force(&contact_body))
+}
+
+/// The wrench (world coordinates, about the world origin) that holds body `c`'s subtree
+/// against gravity.
+fn subtree_weight_wrench(model: &Model, data: &Data, c: usize) -> Force {
+    let mut total = Force::ZERO;
+    let mut stack = vec![c];
+    while let Some(k) = stack.pop() {
+        let x = &data.omi[k];
+        let body = &model.bodies[k];
+        let a = Motion::new(x.rot.transpose() * (-model.gravity), V3::zeros());
+        total = total.add(&x.act_force(&body.inertia.mul(&a)));
+        stack.extend(model.bodies.iter().enumerate().filter(|(_, bb)| bb.parent == Some(k)).map(|(i, _)| i));
+    }
+    total
+}
+
+/// Moves a world-coordinates wrench about the world origin to world-aligned axes at `p`.
+pub fn wrench_at(w: &Force, p: &V3) -> Vector6<f64> {
+    let m = w.ang - p.cross(&w.lin);
+    Vector6::new(w.lin.x, w.lin.y, w.lin.z, m.x, m.y, m.z)
+}
+
+/// A first-order low-pass filter, `y += (1 − e^(−2π f_c Δt)) (x − y)`, for velocities from
+/// encoder differences (its time constant is 1/(2π f_c); Δt comes from the samples' stamps).
+#[derive(Clone, Debug)]
+pub struct LowPass {
+    cutoff_hz: f64,
+    y: Vec<f64>,
+    started: bool,
+}
+
+impl LowPass {
+    /// A filter of `n` channels with cutoff `cutoff_hz` (infinite: no filtering).
+    pub fn new(n: usize, cutoff_hz: f64) -> LowPass {
+        LowPass { cutoff_hz, y: vec![0.0; n], started: false }
+    }
+
+    /// Filters `x` sampled `dt` seconds after the previous sample, in place.
+    pub fn apply(&mut self, x: &mut [f64], dt: f64) {
+        let alpha = if !self.started || !self.cutoff_hz.is_finite() || dt <= 0.0 {
+            1.0
+        } else {
+            1.0 - (-2.0 * std::f64::consts::PI * self.cutoff_hz * dt).exp()
+        };
+        for (y, x) in self.y.iter_mut().zip(x.iter_mut()) {
+            *y += alpha * (*x - *y);
+            *x = *y;
+        }
+        self.started = true;
+    }
+}
+
+/// Parameters of the [`BaseEstimator`].
+#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaseEstimatorConfig {
+    /// Contact frames (sole frames), in order; the first one starts as the anchor.
+    pub feet: Vec<String>,
+    /// The F/T sensor of each foot (model sensor names), for contact detection.
+    pub foot_sensors: Vec<String>,
+    /// A foot is in contact above this vertical contact force (N)...
+    pub contact_on: f64,
+    /// ...and leaves contact below this one (N).
+    pub contact_off: f64,
+}
+
+impl Default for BaseEstimatorConfig {
+    fn default() -> Self {
+        BaseEstimatorConfig {
+            feet: vec!["l_sole".into(), "r_sole".into()],
+            foot_sensors: vec!["l_foot_ft".into(), "r_foot_ft".into()],
+            contact_on: 30.0,
+            contact_off: 15.0,
+        }
+    }
+}
+
+/// The base pose and velocity from leg kinematics with the contact foot (see the module).
+#[derive(Clone, Debug)]
+pub struct BaseEstimator {
+    feet: Vec<usize>,
+    sensors: Vec<usize>,
+    cfg: BaseEstimatorConfig,
+    anchor: usize,
+    anchor_pose: Se3,
+    contact: Vec<bool>,
+    st: State,
+    data: Data,
+    jac: DMatrix<f64>,
+    rhs: Vector6<f64>,
+    /// Contact wrenches of the last update (world-aligned at each sole, force first).
+    wrenches: Vec<Vector6<f64>>,
+    switches: u64,
+}
+
+impl BaseEstimator {
+    /// An estimator for `model` whose first foot starts in contact at `world_sole` (its world
+    /// pose, e.g. on the floor where the robot was placed).
+    pub fn new(model: &Model, cfg: BaseEstimatorConfig, world_sole: Se3) -> Result<BaseEstimator, WbiError> {
+        if cfg.feet.is_empty() || cfg.feet.len() != cfg.foot_sensors.len() {
+            return Err(WbiError::Size { what: "foot sensors", got: cfg.foot_sensors.len(), expected: cfg.feet.len() });
+        }
+        if !(cfg.contact_off.is_finite() && cfg.contact_on.is_finite() && cfg.contact_off <= cfg.contact_on) {
+            return Err(WbiError::OutOfBounds {
+                what: "contact_off".into(),
+                value: cfg.contact_off,
+                min: f64::NEG_INFINITY,
+                max: cfg.contact_on,
+            });
+        }
+        if model.base_dofs() != 6 {
+            return Err(WbiError::NotImplemented("base estimation of a fixed-base model"));
+        }
+        let feet = cfg
+            .feet
+            .iter()
+            .map(|f| model.frame(f).ok_or_else(|| WbiError::UnknownFrame(f.clone())))
+            .collect::<Result<Vec<_>, _>>()?;
+        let sensors = cfg
+            .foot_sensors
+            .iter()
+            .map(|s| {
+                model.ft_sensors.iter().position(|x| &x.name == s).ok_or_else(|| WbiError::UnknownSensor(s.clone()))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let n = feet.len();
+        Ok(BaseEstimator {
+            contact: vec![true; n],
+            wrenches: vec![Vector6::zeros(); n],
+            feet,
+            sensors,
+            anchor: 0,
+            anchor_pose: world_sole,
+            st: State::zeros(model),
+            data: Data::new(model),
+            jac: DMatrix::zeros(6, model.nv()),
+            rhs: Vector6::zeros(),
+            cfg,
+            switches: 0,
+        })
+    }
+
+    /// Updates from joint positions and velocities and the F/T sensors' measurements (one
+    /// per model sensor, their frames and directions); returns the base pose and velocity
+    /// (MIXED) in `st`'s base fields, and leaves the whole state in `st`.
+    pub fn update(
+        &mut self,
+        model: &Model,
+        q: &[f64],
+        qd: &[f64],
+        ft: &[Force],
+        st: &mut State,
+    ) -> Result<(), DynamicsError> {
+        let nb = model.base_dofs();
+        for (what, got) in [("joint positions", q.len()), ("joint velocities", qd.len())] {
+            if got != model.n_joints() {
+                return Err(DynamicsError::Size { what, got, expected: model.n_joints() });
+            }
+        }
+        if st.joint_pos.len() != model.n_joints() || st.nu.len() != model.nv() {
+            return Err(DynamicsError::Size { what: "state", got: st.nu.len(), expected: model.nv() });
+        }
+        if ft.len() != model.ft_sensors.len() {
+            return Err(DynamicsError::Size {
+                what: "F/T measurements",
+                got: ft.len(),
+                expected: model.ft_sensors.len(),
+            });
+        }
+        self.st.joint_pos.copy_from_slice(q);
+        self.st.nu.fill(0.0);
+        self.st.nu.as_mut_slice()[nb..].copy_from_slice(qd);
+        // Base pose from the anchored sole.
+        self.st.base = Se3::IDENTITY;
+        dynamics::forward_kinematics(model, &mut self.data, &self.st)?;
+        let base_sole = dynamics::frame_pose(model, &self.data, self.feet[self.anchor])?;
+        self.st.base = self.anchor_pose.compose(&base_sole.inverse());
+        dynamics::forward_kinematics(model, &mut self.data, &self.st)?;
+        // Contacts from the feet's F/T sensors, at this pose.
+        for (k, &s) in self.sensors.iter().enumerate() {
+            let w = static_contact_wrench(model, &self.data, s, &ft[s])?;
+            let sole = dynamics::frame_pose(model, &self.data, self.feet[k])?;
+            self.wrenches[k] = wrench_at(&w, &sole.pos);
+            let fz = self.wrenches[k][2];
+            self.contact[k] = if self.contact[k] { fz > self.cfg.contact_off } else { fz > self.cfg.contact_on };
+        }
+        if !self.contact[self.anchor] {
+            if let Some(k) = (0..self.feet.len()).find(|&k| self.contact[k]) {
+                // Switch anchor: the new foot stays where the estimate puts it now.
+                self.anchor_pose = dynamics::frame_pose(model, &self.data, self.feet[k])?;
+                self.anchor = k;
+                self.switches += 1;
+            }
+        }
+        // Base velocity: the anchored sole does not move, J_b ν_b = −J_j q̇.
+        dynamics::frame_jacobian(model, &mut self.data, &self.st, self.feet[self.anchor])?;
+        self.jac.copy_from(&self.data.jacobian);
+        let mut jb = Matrix6::zeros();
+        for r in 0..6 {
+            for c in 0..6 {
+                jb[(r, c)] = self.jac[(r, c)];
+            }
+            self.rhs[r] = -(0..qd.len()).map(|k| self.jac[(r, nb + k)] * qd[k]).sum::<f64>();
+        }
+        let vb = jb.lu().solve(&self.rhs).ok_or(DynamicsError::Singular("the sole Jacobian's base block"))?;
+        self.st.nu.as_mut_slice()[..6].copy_from_slice(vb.as_slice());
+        st.base = self.st.base;
+        st.joint_pos.copy_from(&self.st.joint_pos);
+        st.nu.copy_from(&self.st.nu);
+        Ok(())
+    }
+
+    /// The contact wrench of each foot at the last update: what the floor exerts on the
+    /// robot, world-aligned axes at the sole frame's origin, force first (N, N m).
+    pub fn contact_wrenches(&self) -> &[Vector6<f64>] {
+        &self.wrenches
+    }
+
+    /// Which feet are in contact.
+    pub fn contacts(&self) -> &[bool] {
+        &self.contact
+    }
+
+    /// The anchor foot (index into the configured feet) and anchor switches so far.
+    pub fn anchor(&self) -> (usize, u64) {
+        (self.anchor, self.switches)
+    }
+
+    /// Restarts with the first foot anchored at `world_sole`.
+    pub fn reset(&mut self, world_sole: Se3) {
+        self.anchor = 0;
+        self.anchor_pose = world_sole;
+        self.contact.iter_mut().for_each(|c| *c = true);
+    }
+}
