@@ -108,12 +108,12 @@ impl Histogram {
 /// step` ticks; real time: `duration / period` ticks). `on_tick(tick, t, robot)` runs after
 /// each step (for logs and checks; keep it cheap in real time). The controller is stopped
 /// at the end, or when a tick fails (that error is returned, after the stop).
-pub fn run(
+pub fn run<R: WholeBodyRobot>(
     controller: &mut dyn Controller,
-    robot: &mut dyn WholeBodyRobot,
+    robot: &mut R,
     timing: Timing,
     duration: f64,
-    mut on_tick: impl FnMut(u64, Time, &mut dyn WholeBodyRobot) -> Result<(), ControlError>,
+    mut on_tick: impl FnMut(u64, Time, &mut R) -> Result<(), ControlError>,
 ) -> Result<RunStats, ControlError> {
     let dt = match timing {
         Timing::Lockstep => robot

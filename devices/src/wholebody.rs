@@ -115,8 +115,8 @@ pub struct WholeBody {
     joints: Vec<(usize, usize)>,
     /// Per board: the WBI joint of each axis (`None` if the WBI does not use it).
     axes_of: Vec<Vec<Option<usize>>>,
-    /// Per model F/T sensor: (device among boards then sensors, sensor index).
-    ft_map: Vec<(usize, usize)>,
+    /// Per model F/T sensor: (device among boards then sensors, sensor index), if served.
+    ft_map: Vec<Option<(usize, usize)>>,
     cfg: WholeBodyConfig,
     estimator: Option<BaseEstimator>,
     truth: Option<(Se3, Vector6<f64>)>,
@@ -187,8 +187,18 @@ impl WholeBody {
                 let f = d.ft_sensors()?;
                 (0..f.ft_sensor_count()).find(|&i| f.ft_sensor_name(i).ok() == Some(s.name.as_str())).map(|i| (di, i))
             });
-            ft_map
-                .push(found.ok_or_else(|| WbiError::UnknownSensor(format!("F/T sensor {} is on no device", s.name)))?);
+            ft_map.push(found);
+        }
+        // The base estimator needs its feet's sensors; others may be absent (reported missing).
+        if let BaseSource::Estimated(c) = &cfg.base {
+            for name in &c.foot_sensors {
+                let k = model.ft_sensors.iter().position(|s| &s.name == name);
+                if k.is_none_or(|k| ft_map[k].is_none()) {
+                    return Err(WbiError::UnknownSensor(format!(
+                        "F/T sensor {name} (the base estimator needs it) is on no device"
+                    )));
+                }
+            }
         }
         let world_sole = cfg.world_sole.as_ref().map(pose_from).unwrap_or(Se3::IDENTITY);
         let estimator = match &cfg.base {
@@ -387,7 +397,7 @@ impl WholeBody {
                 }
             }
         }
-        for (s, &(di, i)) in self.ft_map.iter().enumerate() {
+        for (s, &(di, i)) in self.ft_map.iter().enumerate().filter_map(|(s, m)| m.as_ref().map(|m| (s, m))) {
             let d = if di < self.boards.len() { &self.boards[di] } else { &self.sensors[di - self.boards.len()] };
             let mut w = [0.0; 6];
             d.ft_sensors().ok_or(WbiError::NotImplemented("F/T sensors"))?.ft_measure(i, &mut w).map_err(dev_err)?;
@@ -452,7 +462,10 @@ impl WholeBodyStates for WholeBody {
         Ok(Stamped { value: Vector6::from_iterator(self.snap.state.nu.rows(0, 6).iter().copied()), time: self.time() })
     }
     fn force_torque(&mut self, sensor: usize) -> Result<Stamped<Vector6<f64>>, WbiError> {
-        let f = self.snap.ft.get(sensor).ok_or_else(|| WbiError::UnknownSensor(sensor.to_string()))?;
+        if self.ft_map.get(sensor).is_none_or(Option::is_none) {
+            return Err(WbiError::UnknownSensor(format!("F/T sensor {sensor} is not served")));
+        }
+        let f = &self.snap.ft[sensor];
         Ok(Stamped { value: Vector6::new(f.lin.x, f.lin.y, f.lin.z, f.ang.x, f.ang.y, f.ang.z), time: self.time() })
     }
 }

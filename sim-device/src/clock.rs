@@ -118,6 +118,22 @@ pub struct RealtimeSetup {
     pub refused: Vec<String>,
 }
 
+/// The real-time measures of [`RealtimeOptions`], in force on the calling thread (and, for
+/// `mlockall` and the idle-poll request, the process) until dropped: for loops other than
+/// [`run`]'s, such as a device host's clock thread.
+pub struct RealtimeScope {
+    _guard: os::RealtimeGuard,
+}
+
+impl RealtimeScope {
+    /// Applies the measures; says which were applied and which the OS refused.
+    pub fn apply(opts: &RealtimeOptions) -> (RealtimeScope, RealtimeSetup) {
+        let g = os::RealtimeGuard::apply(opts);
+        let setup = g.setup.clone();
+        (RealtimeScope { _guard: g }, setup)
+    }
+}
+
 /// Runs `robot` for `duration` seconds of simulated time. `before_step` runs before every
 /// step (a controller reading sensors and writing references, for instance).
 pub fn run(

@@ -39,6 +39,10 @@ pub struct RemoteParams {
     /// [`RemoteControlBoard::flush`] a barrier).
     #[serde(default = "default_carrier")]
     pub carrier: String,
+    /// Carrier the server sends `stateExt` with (default: the same as `carrier`; `fast_tcp`
+    /// saves an ack per message, the staleness check does not need them).
+    #[serde(default)]
+    pub state_carrier: Option<String>,
     /// Measured state older than this (s, wall time since arrival) is an error.
     #[serde(default = "default_stale")]
     pub stale_after: f64,
@@ -64,6 +68,7 @@ impl RemoteParams {
             remote: remote.into(),
             local: local.into(),
             carrier: default_carrier(),
+            state_carrier: None,
             stale_after: default_stale(),
             rpc_timeout: default_rpc_timeout(),
         }
@@ -140,12 +145,14 @@ impl RemoteControlBoard {
     /// Connects: opens the ports, checks the protocol version, reads the axes, their names
     /// and types, and waits (up to the RPC timeout) for the first state message.
     pub fn connect(net: &Network, params: RemoteParams) -> Result<RemoteControlBoard> {
-        let carrier = match params.carrier.as_str() {
-            "tcp" => Carrier::Tcp,
-            "udp" => Carrier::Udp,
-            "fast_tcp" => Carrier::FastTcp,
-            c => return Err(DeviceError::Config(format!("carrier {c:?}: use tcp, udp or fast_tcp"))),
+        let parse = |c: &str| match c {
+            "tcp" => Ok(Carrier::Tcp),
+            "udp" => Ok(Carrier::Udp),
+            "fast_tcp" => Ok(Carrier::FastTcp),
+            c => Err(DeviceError::Config(format!("carrier {c:?}: use tcp, udp or fast_tcp"))),
         };
+        let carrier = parse(&params.carrier)?;
+        let state_carrier = parse(params.state_carrier.as_deref().unwrap_or(&params.carrier))?;
         for (what, x) in [("stale_after", params.stale_after), ("rpc_timeout", params.rpc_timeout)] {
             if !(x.is_finite() && x > 0.0) {
                 return Err(DeviceError::Config(format!("{what} = {x} must be positive")));
@@ -234,7 +241,7 @@ impl RemoteControlBoard {
             stale_after: Duration::from_secs_f64(params.stale_after),
             params,
         };
-        me.subscribe(carrier)?;
+        me.subscribe(state_carrier)?;
         me.wait_for_state(Duration::from_secs_f64(me.params.rpc_timeout))?;
         Ok(me)
     }

@@ -197,7 +197,6 @@ struct Ctl {
     /// Ticks requested in all, and done in all.
     requested: u64,
     done: u64,
-    reset: bool,
     time_origin: f64,
     stamp: Stamp,
     time: f64,
@@ -206,6 +205,9 @@ struct Ctl {
 
 struct Shared {
     slot: Mutex<Slot>,
+    /// The encoded state and the ports it goes to: whoever ticks (the clock thread, or the
+    /// clock's RPC thread for `stepSimulationAndWait`) holds it for the tick and its writes.
+    out: Mutex<Option<Outputs>>,
     ctl: Mutex<Ctl>,
     wake: Condvar,
     ticked: Condvar,
@@ -235,8 +237,12 @@ pub struct Host {
     sensor_ports: Vec<SensorPorts>,
     clock: Option<Port>,
     clock_rpc: Option<RpcServer>,
+    wrench: Option<RpcServer>,
     threads: Vec<JoinHandle<()>>,
 }
+
+/// Runs first on a host's clock thread; what it returns lives as long as the thread.
+pub type ClockThreadHook = Box<dyn FnOnce() -> Box<dyn std::any::Any> + Send>;
 
 fn open(net: &Network, name: &str, input: Option<InputPolicy>) -> Result<Port, HostError> {
     let mut b = Port::builder(name).network(net);
@@ -260,7 +266,19 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 impl Host {
     /// Resolves the parts against the device, opens every port, publishes the initial state
     /// (tick 0) and starts the clock thread. A simulation in lockstep then waits for steps.
-    pub fn start(net: &Network, mut dev: Box<dyn Device>, cfg: HostConfig) -> Result<Host, HostError> {
+    pub fn start(net: &Network, dev: Box<dyn Device>, cfg: HostConfig) -> Result<Host, HostError> {
+        Host::start_with(net, dev, cfg, None)
+    }
+
+    /// [`Host::start`], running `on_clock_thread` first on the clock thread and keeping what
+    /// it returns until the thread ends: e.g. real-time scheduling for the ticks
+    /// (`sim_device::clock::RealtimeScope`).
+    pub fn start_with(
+        net: &Network,
+        mut dev: Box<dyn Device>,
+        cfg: HostConfig,
+        on_clock_thread: Option<ClockThreadHook>,
+    ) -> Result<Host, HostError> {
         cfg.safety.validate().map_err(HostError::Config)?;
         for (what, x) in [("period", cfg.period), ("republish", cfg.republish)] {
             if !(x.is_finite() && x > 0.0) {
@@ -318,9 +336,13 @@ impl Host {
             (None, None)
         };
         let status = Some(open(net, &format!("{prefix}/safety:o"), None)?);
+        // gazebo-yarp-plugins' externalwrench: `link fx fy fz tx ty tz duration`.
+        let wrench =
+            if simulated { Some(rpc_server(net, &format!("{prefix}/applyExternalWrench/rpc:i"))?) } else { None };
         let running = !simulated || cfg.clock == ClockMode::Realtime;
         let shared = Arc::new(Shared {
             slot: Mutex::new(Slot { dev, parts, sensors, axes }),
+            out: Mutex::new(None),
             ctl: Mutex::new(Ctl { running, stamp: Stamp::new(0, time), time, ..Default::default() }),
             wake: Condvar::new(),
             ticked: Condvar::new(),
@@ -330,7 +352,8 @@ impl Host {
             status,
             cfg,
         });
-        let mut host = Host { shared: shared.clone(), ports, sensor_ports, clock, clock_rpc, threads: Vec::new() };
+        let mut host =
+            Host { shared: shared.clone(), ports, sensor_ports, clock, clock_rpc, wrench, threads: Vec::new() };
         // Tick 0: the state before any step.
         let mut outputs = host.outputs();
         {
@@ -339,6 +362,7 @@ impl Host {
             encode_all(&slot, &mut outputs);
         }
         write_all(&outputs, Stamp::new(0, time));
+        *lock(&shared.out) = Some(outputs);
         for (i, p) in host.ports.iter().enumerate() {
             let rpc = p.rpc.port().clone();
             let sh = shared.clone();
@@ -359,9 +383,25 @@ impl Host {
                     .expect("spawn"),
             );
         }
+        if let Some(w) = &host.wrench {
+            let rpc = w.port().clone();
+            let sh = shared.clone();
+            host.threads.push(
+                std::thread::Builder::new()
+                    .name("wrench rpc".into())
+                    .spawn(move || serve_wrench(&sh, &rpc))
+                    .expect("spawn"),
+            );
+        }
         let sh = shared.clone();
         host.threads.push(
-            std::thread::Builder::new().name("clock".into()).spawn(move || clock_thread(&sh, outputs)).expect("spawn"),
+            std::thread::Builder::new()
+                .name("clock".into())
+                .spawn(move || {
+                    let _kept = on_clock_thread.map(|f| f());
+                    clock_thread(&sh)
+                })
+                .expect("spawn"),
         );
         Ok(host)
     }
@@ -405,6 +445,9 @@ impl Host {
         if let (Some(c), Some(r)) = (&self.clock, &self.clock_rpc) {
             v.push(c.name().to_string());
             v.push(r.port().name().to_string());
+        }
+        if let Some(w) = &self.wrench {
+            v.push(w.port().name().to_string());
         }
         if let Some(s) = &self.shared.status {
             v.push(s.name().to_string());
@@ -470,6 +513,9 @@ impl Host {
         if let Some(c) = &self.clock_rpc {
             note(c.close_blocking());
         }
+        if let Some(w) = &self.wrench {
+            note(w.close_blocking());
+        }
         if let Some(s) = &self.shared.status {
             note(s.close_blocking());
         }
@@ -528,7 +574,7 @@ fn step_and_wait(shared: &Shared, n: u64) {
     }
 }
 
-fn clock_thread(shared: &Shared, mut out: Outputs) {
+fn clock_thread(shared: &Shared) {
     let period = Duration::from_secs_f64(shared.step_size);
     let republish = Duration::from_secs_f64(shared.cfg.republish);
     let mut deadline = Instant::now() + period;
@@ -537,90 +583,37 @@ fn clock_thread(shared: &Shared, mut out: Outputs) {
             return;
         }
         // Decide: tick, or (paused) write the last state again.
-        let (tick, reset, realtime) = {
+        let (tick, realtime) = {
             let mut c = lock(&shared.ctl);
             loop {
                 if shared.stop.load(Ordering::SeqCst) {
                     return;
                 }
-                if c.reset {
-                    c.reset = false;
-                    break (false, true, c.running);
-                }
                 if c.running {
-                    break (true, false, true);
+                    break (true, true);
                 }
                 if c.pending > 0 {
                     c.pending -= 1;
-                    break (true, false, false);
+                    break (true, false);
                 }
                 let (g, t) = shared.wake.wait_timeout(c, republish).unwrap_or_else(|p| p.into_inner());
                 c = g;
-                if t.timed_out() && c.pending == 0 && !c.running && !c.reset {
-                    break (false, false, false);
+                if t.timed_out() && c.pending == 0 && !c.running {
+                    break (false, false);
                 }
             }
         };
-        if reset {
-            let r = {
-                let mut slot = lock(&shared.slot);
-                let r = match slot.dev.simulation() {
-                    Some(s) => s.reset(),
-                    None => Ok(()),
-                };
-                for p in &mut slot.parts {
-                    p.safety = PartSafety::new(p.part.len());
-                }
-                let r = r.and_then(|_| read_state(&mut slot));
-                encode_all(&slot, &mut out);
-                r
-            };
-            if let Err(e) = r {
-                tracing::error!("resetSimulation: {e}");
-            }
-            let stamp = {
-                let mut c = lock(&shared.ctl);
-                c.time_origin = 0.0;
-                c.stamp = c.stamp.next(0.0);
-                c.time = 0.0;
-                c.stamp
-            };
-            write_all(&out, stamp);
-            continue;
-        }
+        let mut guard = lock(&shared.out);
+        let Some(out) = guard.as_mut() else { return };
         if !tick {
             let stamp = lock(&shared.ctl).stamp;
-            write_all(&out, stamp);
+            write_all(out, stamp);
             continue;
         }
-        let time = match do_tick(shared, &mut out) {
-            Ok(t) => t,
-            Err(e) => {
-                tracing::error!("tick failed: {e}; the simulation is paused");
-                let mut c = lock(&shared.ctl);
-                c.running = false;
-                c.pending = 0;
-                c.done = c.requested;
-                shared.ticked.notify_all();
-                continue;
-            }
-        };
-        let stamp = {
-            let mut c = lock(&shared.ctl);
-            let t = time - c.time_origin;
-            c.stamp = c.stamp.next(t);
-            c.time = t;
-            c.stamp
-        };
-        write_all(&out, stamp);
-        {
-            let mut c = lock(&shared.ctl);
-            c.done += 1;
-            if c.running {
-                c.requested = c.requested.max(c.done);
-            }
+        if tick_and_publish(shared, out).is_err() {
+            continue;
         }
-        shared.ticked.notify_all();
+        drop(guard);
         if realtime {
             let now = Instant::now();
             if now > deadline {
@@ -635,6 +628,66 @@ fn clock_thread(shared: &Shared, mut out: Outputs) {
             deadline = Instant::now() + period;
         }
     }
+}
+
+fn reset_simulation(shared: &Shared, out: &mut Outputs) {
+    let r = {
+        let mut slot = lock(&shared.slot);
+        let r = match slot.dev.simulation() {
+            Some(s) => s.reset(),
+            None => Ok(()),
+        };
+        for p in &mut slot.parts {
+            p.safety = PartSafety::new(p.part.len());
+        }
+        let r = r.and_then(|_| read_state(&mut slot));
+        encode_all(&slot, out);
+        r
+    };
+    if let Err(e) = r {
+        tracing::error!("resetSimulation: {e}");
+    }
+    let stamp = {
+        let mut c = lock(&shared.ctl);
+        c.time_origin = 0.0;
+        c.stamp = c.stamp.next(0.0);
+        c.time = 0.0;
+        c.stamp
+    };
+    write_all(out, stamp);
+}
+
+/// One tick, its publication with the next stamp, and the count of ticks done.
+fn tick_and_publish(shared: &Shared, out: &mut Outputs) -> Result<(), DeviceError> {
+    let time = match do_tick(shared, out) {
+        Ok(t) => t,
+        Err(e) => {
+            tracing::error!("tick failed: {e}; the simulation is paused");
+            let mut c = lock(&shared.ctl);
+            c.running = false;
+            c.pending = 0;
+            c.done = c.requested;
+            shared.ticked.notify_all();
+            return Err(e);
+        }
+    };
+    let stamp = {
+        let mut c = lock(&shared.ctl);
+        let t = time - c.time_origin;
+        c.stamp = c.stamp.next(t);
+        c.time = t;
+        c.stamp
+    };
+    write_all(out, stamp);
+    {
+        let mut c = lock(&shared.ctl);
+        c.done += 1;
+        if c.running {
+            c.requested = c.requested.max(c.done);
+        }
+    }
+    shared.ticked.notify_all();
+    Ok(())
 }
 
 /// Sleeps to `deadline`, spinning its last 200 µs (a VM's timer overshoots by more).
@@ -1088,6 +1141,42 @@ fn serve_clock(shared: &Shared, port: &Port) {
     }
 }
 
+fn serve_wrench(shared: &Shared, port: &Port) {
+    loop {
+        let m = match port.read_blocking(Some(Duration::from_millis(200))) {
+            Ok(Some(m)) => m,
+            Ok(None) => {
+                if shared.stop.load(Ordering::SeqCst) {
+                    return;
+                }
+                continue;
+            }
+            Err(_) => return,
+        };
+        let fail = |why: String| Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::FAIL), Value::String(why)]);
+        let reply = match m.bottle() {
+            Err(e) => fail(e.to_string()),
+            Ok(b) => {
+                let link = b.get(0).and_then(Value::as_word);
+                let nums: Vec<f64> = b.iter().skip(1).filter_map(Value::as_f64).collect();
+                match (link, nums.len(), b.len()) {
+                    (Some(link), 7, 8) => {
+                        let w = [nums[0], nums[1], nums[2], nums[3], nums[4], nums[5]];
+                        let mut slot = lock(&shared.slot);
+                        match slot.dev.simulation().map(|s| s.apply_external_wrench(&link, w, nums[6])) {
+                            Some(Ok(())) => Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::OK)]),
+                            Some(Err(e)) => fail(e.to_string()),
+                            None => fail("not a simulation".into()),
+                        }
+                    }
+                    _ => fail("the request is: link fx fy fz tx ty tz duration (world axes, N, N m, s)".into()),
+                }
+            }
+        };
+        m.reply(&reply);
+    }
+}
+
 fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
     match req {
         ClockRequest::Pause => {
@@ -1111,7 +1200,28 @@ fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
             Bottle::new()
         }
         ClockRequest::StepAndWait(n) => {
-            step_and_wait(shared, n as u64);
+            // Paused and nothing queued: tick here, on this thread, rather than hand each
+            // tick to the clock thread and back (two thread wake-ups per tick saved).
+            let inline = {
+                let c = lock(&shared.ctl);
+                !c.running && c.pending == 0
+            };
+            if inline {
+                let mut guard = lock(&shared.out);
+                if let Some(out) = guard.as_mut() {
+                    for _ in 0..n {
+                        {
+                            let mut c = lock(&shared.ctl);
+                            c.requested += 1;
+                        }
+                        if tick_and_publish(shared, out).is_err() || shared.stop.load(Ordering::SeqCst) {
+                            break;
+                        }
+                    }
+                }
+            } else {
+                step_and_wait(shared, n as u64);
+            }
             Bottle::new()
         }
         ClockRequest::ResetTime => {
@@ -1123,11 +1233,15 @@ fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
         ClockRequest::GetTime => Bottle::from_values(vec![Value::Float64(lock(&shared.ctl).time)]),
         ClockRequest::GetStepSize => Bottle::from_values(vec![Value::Float64(shared.step_size)]),
         ClockRequest::Reset => {
-            let mut c = lock(&shared.ctl);
-            c.reset = true;
-            c.pending = 0;
-            c.requested = c.done;
-            shared.wake.notify_all();
+            {
+                let mut c = lock(&shared.ctl);
+                c.pending = 0;
+                c.requested = c.done;
+            }
+            let mut guard = lock(&shared.out);
+            if let Some(out) = guard.as_mut() {
+                reset_simulation(shared, out);
+            }
             Bottle::new()
         }
         ClockRequest::Help => Bottle::from_values(vec![

@@ -1,0 +1,306 @@
+//! `wbc`: runs whole-body controllers on a robot through the Whole-Body Interface, in-process
+//! or over the network, and the end-to-end demo.
+//!
+//! `wbc demo` starts the simulated iCub's `robot-interface` as a child process (this same
+//! executable, `wbc serve`, so that one `cargo run` builds and runs both), connects to it
+//! over TCP as any remote controller would, holds the robot up with gravity compensation in
+//! lockstep, and prints what happened and how fast; then it runs the same controller
+//! in-process for the same simulated time, as the baseline.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
+use controllers::{run, RunStats, Timing};
+use devices::nwc::{RemoteControlBoard, RemoteParams, RemoteSensorParams, RemoteSensors};
+use devices::wholebody::{WholeBody, WholeBodyConfig};
+use devices::Device;
+use nalgebra::DVector;
+use wbi::{WholeBodyRobot, WholeBodyStates};
+use yarp_lite::name::NameServer;
+use yarp_lite::Network;
+
+/// Whole-body controllers on the iCub, local or remote.
+#[derive(Parser, Debug)]
+#[command(version, about)]
+struct Args {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// The simulated iCub in a robot-interface process, held up by gravity compensation
+    /// from this process over TCP, in lockstep; prints its metrics (--json: one object).
+    Demo {
+        /// Simulated seconds.
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Skip the in-process baseline run.
+        #[arg(long)]
+        no_baseline: bool,
+    },
+    /// Gravity compensation on a robot already served (e.g. by `robot-interface --config
+    /// icub-sim.toml`), found through the name server of yarp.conf.
+    GravityComp {
+        /// The robot's port prefix.
+        #[arg(long, default_value = "/icubSim")]
+        robot: String,
+        /// Our ports' prefix.
+        #[arg(long, default_value = "/wbc")]
+        local: String,
+        /// Seconds to run (robot time).
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// Tick against the wall clock at this period (s) instead of stepping the robot's
+        /// clock (lockstep, the default).
+        #[arg(long)]
+        realtime: Option<f64>,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Serves devices from a TOML file (what `robot-interface --config FILE` does).
+    Serve {
+        /// The file.
+        #[arg(long)]
+        config: PathBuf,
+    },
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    if let Err(e) = run_cmd(Args::parse().cmd) {
+        eprintln!("wbc: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run_cmd(cmd: Cmd) -> Result<()> {
+    match cmd {
+        Cmd::Serve { config } => serve(&config),
+        Cmd::Demo { duration, json, no_baseline } => demo(duration, json, no_baseline),
+        Cmd::GravityComp { robot, local, duration, realtime, json } => {
+            let net = Network::default_network().context("finding the name server (yarp.conf)")?;
+            let mut wb = remote_icub(&net, &robot, &local)?;
+            let timing = match realtime {
+                Some(period) => Timing::Realtime { period },
+                None => {
+                    wb.use_remote_clock(&net, "/clock/rpc", &format!("{local}/clock:o"))?;
+                    Timing::Lockstep
+                }
+            };
+            let (stats, m) = hold_up(&mut wb, timing, duration)?;
+            report("remote", &stats, &m, json);
+            Ok(())
+        }
+    }
+}
+
+fn serve(config: &std::path::Path) -> Result<()> {
+    let cfg = robot_interface::InterfaceConfig::load(config)?;
+    robot_interface::catch_signals();
+    let running = robot_interface::start(&cfg)?;
+    while !robot_interface::stop_requested() {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    running.stop()?;
+    Ok(())
+}
+
+/// The iCub model the simulator and the controllers share: found, or installed with pip.
+fn ensure_model() -> Result<()> {
+    if wbi::icub::find_model(None, "iCubGazeboV2_5").map(|p| p.is_file()).unwrap_or(false) {
+        return Ok(());
+    }
+    eprintln!("wbc: the iCub model was not found; installing it with `python3 -m pip install icub-models`");
+    let st = Command::new("python3").args(["-m", "pip", "install", "-q", "icub-models"]).status();
+    match st {
+        Ok(s) if s.success() => {}
+        _ => bail!("could not install icub-models: install it (`pip install icub-models`) or set ICUB_URDF"),
+    }
+    if !wbi::icub::find_model(None, "iCubGazeboV2_5").map(|p| p.is_file()).unwrap_or(false) {
+        bail!("icub-models is installed but its iCubGazeboV2_5 URDF was not found; set ICUB_URDF");
+    }
+    Ok(())
+}
+
+const PARTS: [&str; 5] = ["torso", "left_arm", "right_arm", "left_leg", "right_leg"];
+/// The F/T servers gravity compensation needs: the feet's, for the base estimator.
+const FT_SERVERS: [&str; 2] = ["left_foot", "right_foot"];
+
+/// The WBI over the simulated iCub's parts and F/T servers, as a remote client sees them.
+fn remote_icub(net: &Network, robot: &str, local: &str) -> Result<WholeBody> {
+    let model = wbi::icub::load_model(None, None, false).context("loading the iCub model")?;
+    let mut boards: Vec<Box<dyn Device>> = Vec::new();
+    for p in PARTS {
+        let mut params = RemoteParams::new(&format!("{robot}/{p}"), &format!("{local}/{p}"));
+        params.state_carrier = Some("fast_tcp".into());
+        let b = RemoteControlBoard::connect(net, params).with_context(|| format!("connecting to {robot}/{p}"))?;
+        boards.push(Box::new(b));
+    }
+    let mut sensors: Vec<Box<dyn Device>> = Vec::new();
+    for s in FT_SERVERS {
+        // In lockstep the server republishes a paused state every 5 ms: allow 50 ms.
+        let p = RemoteSensorParams { remote: format!("{robot}/{s}"), local: format!("{local}/{s}"), timeout: 0.05 };
+        sensors.push(Box::new(RemoteSensors::connect(net, p).with_context(|| format!("connecting to {robot}/{s}"))?));
+    }
+    Ok(WholeBody::new(model, boards, sensors, WholeBodyConfig::default())?)
+}
+
+/// The WBI over the simulator in this process (the baseline).
+fn local_icub() -> Result<WholeBody> {
+    let sim = sim_device::SimRobot::new(sim_device::SimConfig::default())?;
+    let model = sim.model().clone();
+    Ok(WholeBody::new(model, vec![Box::new(sim)], vec![], WholeBodyConfig::default())?)
+}
+
+/// How well the robot was held up.
+#[derive(Debug, Default, serde::Serialize)]
+struct Metrics {
+    /// Largest distance of the estimated base from where it started (m).
+    base_drift_m: f64,
+    /// Largest |Σ f_z / (m g) − 1| of the estimated contact forces.
+    contact_force_error: f64,
+    /// Largest joint deviation from the held posture (rad).
+    posture_error_rad: f64,
+    /// Both feet in contact at the end.
+    both_feet: bool,
+}
+
+fn hold_up(wb: &mut WholeBody, timing: Timing, duration: f64) -> Result<(RunStats, Metrics)> {
+    let mg = wb.model().total_mass() * 9.81;
+    let mut c = GravityCompensation::new(GravityCompConfig::default());
+    let mut m = Metrics::default();
+    let mut base0 = None;
+    let mut q = DVector::zeros(wb.model().n_joints());
+    let stats = run(&mut c, wb, timing, duration, |k, t, robot| {
+        if t.0 < 0.5 || k % 10 != 0 {
+            return Ok(());
+        }
+        let b = robot.base_pose()?.value.pos;
+        let b0 = *base0.get_or_insert(b);
+        m.base_drift_m = m.base_drift_m.max((b - b0).norm());
+        robot.joint_positions(&mut q)?;
+        let (w, contacts) = robot.contact_wrenches();
+        let fz: f64 = w.iter().map(|w| w[2]).sum();
+        m.contact_force_error = m.contact_force_error.max((fz / mg - 1.0).abs());
+        m.both_feet = contacts.iter().all(|&c| c);
+        Ok(())
+    })?;
+    m.posture_error_rad = (&q - c.posture()).amax();
+    Ok((stats, m))
+}
+
+fn report(what: &str, s: &RunStats, m: &Metrics, json: bool) {
+    if json {
+        println!("{}", serde_json::json!({ "run": what, "stats": s, "metrics": m }));
+        return;
+    }
+    println!(
+        "{what}: {} ticks ({:.3} s simulated) in {:.2} s: {:.0} ticks/s; loop p50 {:.0} µs, p99 {:.0} µs; \
+         base drift {:.2} mm, contact force {:.2} % off m·g, posture error {:.4} rad, both feet {}",
+        s.ticks,
+        s.robot_time,
+        s.wall_time,
+        s.ticks_per_second,
+        s.loop_p50_us,
+        s.loop_p99_us,
+        m.base_drift_m * 1e3,
+        m.contact_force_error * 100.0,
+        m.posture_error_rad,
+        if m.both_feet { "down" } else { "NOT both down" }
+    );
+}
+
+struct KillOnDrop(Child);
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        // SIGTERM first: the server unregisters its ports.
+        // SAFETY: signals a child process we own (its pid is valid until we wait for it).
+        unsafe {
+            libc::kill(self.0.id() as i32, libc::SIGTERM);
+        }
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(3) {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn demo(duration: f64, json: bool, no_baseline: bool) -> Result<()> {
+    ensure_model()?;
+    // A name server of our own on loopback, for both processes.
+    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse()?, None))?;
+    let net = Network::with_name_server(ns.addr());
+    let dir = std::env::temp_dir().join(format!("wbc-demo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let cfg = dir.join("icub-sim.toml");
+    let text =
+        robot_interface::ICUB_SIM_TOML.replacen("[network]", &format!("[network]\nname_server = \"{}\"", ns.addr()), 1);
+    std::fs::write(&cfg, text)?;
+    let exe = std::env::current_exe()?;
+    let t0 = Instant::now();
+    let child = KillOnDrop(
+        Command::new(exe)
+            .args(["serve", "--config"])
+            .arg(&cfg)
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .context("starting the robot-interface process")?,
+    );
+    while net.client().and_then(|c| c.query("/clock/rpc").ok().flatten()).is_none() {
+        if t0.elapsed() > Duration::from_secs(60) {
+            bail!("the robot-interface process did not come up in 60 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let started = t0.elapsed();
+    if !json {
+        println!(
+            "robot-interface (pid {}) serves the simulated iCub on /icubSim/... (up in {:.2} s); connecting over TCP",
+            child.0.id(),
+            started.as_secs_f64()
+        );
+    }
+    let mut wb = remote_icub(&net, "/icubSim", "/wbc")?;
+    wb.use_remote_clock(&net, "/clock/rpc", "/wbc/clock:o")?;
+    let (remote, rm) = hold_up(&mut wb, Timing::Lockstep, duration)?;
+    report("over TCP, another process", &remote, &rm, json);
+    drop(wb);
+    drop(child);
+    let _ = std::fs::remove_dir_all(&dir);
+    if !no_baseline {
+        let mut local = local_icub()?;
+        let (base, bm) = hold_up(&mut local, Timing::Lockstep, duration)?;
+        report("in-process baseline", &base, &bm, json);
+        if !json {
+            println!(
+                "over TCP / in-process: {:.2} of the ticks per second",
+                remote.ticks_per_second / base.ticks_per_second.max(1e-9)
+            );
+        }
+    }
+    if rm.base_drift_m > 0.01 || !rm.both_feet {
+        bail!("the robot was not held up (base drift {:.1} mm)", rm.base_drift_m * 1e3);
+    }
+    Ok(())
+}

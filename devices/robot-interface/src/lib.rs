@@ -1,0 +1,289 @@
+//! # robot-interface: devices from a TOML file, served on the network
+//!
+//! YARP's `yarprobotinterface` for this project: it starts the devices a TOML file names, in
+//! the file's order (the simulated iCub first in `icub-sim.toml`), and serves those with a
+//! `[device.serve]` table as YARP control boards, sensor servers and (for simulations) the
+//! gazebo-yarp-plugins clock ([`devices::nws::Host`]).
+//!
+//! Why a crate of its own, nested under `devices/`: it links the drivers it ships
+//! (`sim-device`'s `sim_icub`), and `sim-device` depends on `devices`. Inside `devices` the
+//! binary would need `devices → sim-device → devices`, a cycle Cargo refuses; here the chain
+//! is `robot-interface → sim-device → devices → {yarp-lite, wbi}`.
+//!
+//! The file (see `icub-sim.toml` beside this crate's manifest):
+//!
+//! ```toml
+//! [network]                      # optional
+//! name_server = "127.0.0.1:10000"  # default: yarp.conf, as YARP's tools find it
+//! serve_name_server = false        # true: run one in this process at that address
+//!
+//! [[device]]
+//! name = "icub"
+//! driver = "sim_icub"            # or a YARP name meaning the same (see `DRIVER_ALIASES`)
+//! params = {}                    # the driver's parameters
+//!
+//! [device.serve]                 # optional: devices::nws::HostConfig
+//! robot = "icubSim"
+//! clock = "lockstep"             # or "realtime"
+//! [[device.serve.parts]]
+//! name = "torso"
+//! axes = ["torso_yaw", "torso_roll", "torso_pitch"]
+//! ```
+
+use std::net::SocketAddr;
+use std::path::Path;
+
+use devices::nws::{ClockMode, ClockThreadHook, Host, HostConfig};
+use devices::{DeviceConfig, Registry};
+use serde::Deserialize;
+use yarp_lite::name::NameServer;
+use yarp_lite::Network;
+
+/// The ready configuration of the simulated iCub.
+pub const ICUB_SIM_TOML: &str = include_str!("../icub-sim.toml");
+
+/// YARP driver names that mean what one of ours does.
+pub const DRIVER_ALIASES: &[(&str, &str)] = &[
+    ("fakeMotionControl", "fake_motion_control"),
+    ("remote_controlboard", "remote_controlboard"),
+    ("multipleanalogsensorsclient", "multipleanalogsensorsclient"),
+];
+
+/// Why the interface did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum InterfaceError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file is not a valid configuration.
+    #[error("configuration: {0}")]
+    Config(String),
+    /// A device did not start.
+    #[error("device {name:?}: {source}")]
+    Device {
+        /// Its name.
+        name: String,
+        /// Why.
+        source: devices::DeviceError,
+    },
+    /// A server did not start.
+    #[error("serving {name:?}: {source}")]
+    Serve {
+        /// The device.
+        name: String,
+        /// Why.
+        source: devices::nws::HostError,
+    },
+    /// The network (name server) is not reachable or configured.
+    #[error("network: {0}")]
+    Network(String),
+}
+
+/// The whole file.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InterfaceConfig {
+    /// Where the name server is.
+    #[serde(default)]
+    pub network: NetworkConfig,
+    /// The devices, started in this order.
+    #[serde(rename = "device", default)]
+    pub devices: Vec<DeviceEntry>,
+}
+
+/// The `[network]` table.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkConfig {
+    /// The name server's address (default: from yarp.conf).
+    pub name_server: Option<SocketAddr>,
+    /// Run a name server in this process at `name_server`.
+    #[serde(default)]
+    pub serve_name_server: bool,
+}
+
+/// Real-time measures for a served simulation's clock thread (see
+/// `sim_device::clock::RealtimeOptions`).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealtimeConfig {
+    /// `mlockall`.
+    pub lock_memory: bool,
+    /// `SCHED_FIFO` priority (0: leave the scheduler alone).
+    pub fifo_priority: i32,
+    /// Pin the clock thread to this CPU.
+    pub cpu: Option<usize>,
+    /// Keep idle CPUs polling.
+    pub poll_idle: bool,
+    /// Busy-wait this long before each deadline (µs).
+    pub spin_us: u64,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        RealtimeConfig { lock_memory: true, fifo_priority: 80, cpu: None, poll_idle: true, spin_us: 200 }
+    }
+}
+
+/// One `[[device]]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeviceEntry {
+    /// Its name.
+    pub name: String,
+    /// The driver.
+    pub driver: String,
+    /// The driver's parameters.
+    #[serde(default)]
+    pub params: toml::Table,
+    /// How to serve it, if at all.
+    pub serve: Option<HostConfig>,
+    /// Real-time measures when served with `clock = "realtime"`.
+    #[serde(default)]
+    pub realtime: RealtimeConfig,
+}
+
+impl InterfaceConfig {
+    /// Parses a configuration.
+    pub fn parse(text: &str) -> Result<InterfaceConfig, InterfaceError> {
+        let c: InterfaceConfig = toml::from_str(text).map_err(|e| InterfaceError::Config(e.to_string()))?;
+        if c.devices.is_empty() {
+            return Err(InterfaceError::Config("no [[device]] to start".into()));
+        }
+        let mut names: Vec<&str> = c.devices.iter().map(|d| d.name.as_str()).collect();
+        names.sort();
+        if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+            return Err(InterfaceError::Config(format!("two devices are named {:?}", w[0])));
+        }
+        if c.network.serve_name_server && c.network.name_server.is_none() {
+            return Err(InterfaceError::Config("serve_name_server needs name_server = \"ip:port\"".into()));
+        }
+        Ok(c)
+    }
+
+    /// Reads and parses a file.
+    pub fn load(path: &Path) -> Result<InterfaceConfig, InterfaceError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| InterfaceError::Read { path: path.display().to_string(), source })?;
+        InterfaceConfig::parse(&text)
+    }
+}
+
+/// Every driver this binary ships, under our names and YARP's.
+pub fn registry() -> Registry {
+    let mut r = Registry::new();
+    sim_device::register(&mut r);
+    r
+}
+
+/// The running devices and servers. [`Running::stop`] (or drop) closes every port.
+pub struct Running {
+    hosts: Vec<(String, Host)>,
+    _name_server: Option<NameServer>,
+    /// The network in use.
+    pub net: Network,
+}
+
+impl Running {
+    /// The names of every port served, per device.
+    pub fn ports(&self) -> Vec<(String, Vec<String>)> {
+        self.hosts.iter().map(|(n, h)| (n.clone(), h.port_names())).collect()
+    }
+
+    /// The hosts (for status).
+    pub fn hosts(&self) -> impl Iterator<Item = (&str, &Host)> {
+        self.hosts.iter().map(|(n, h)| (n.as_str(), h))
+    }
+
+    /// Stops every server in reverse order, unregistering their ports.
+    pub fn stop(mut self) -> Result<(), InterfaceError> {
+        let mut first = None;
+        while let Some((name, h)) = self.hosts.pop() {
+            if let Err(e) = h.stop() {
+                first.get_or_insert(InterfaceError::Network(format!("{name}: {e}")));
+            }
+        }
+        first.map_or(Ok(()), Err)
+    }
+}
+
+/// Starts everything `cfg` names.
+pub fn start(cfg: &InterfaceConfig) -> Result<Running, InterfaceError> {
+    let name_server = match (cfg.network.serve_name_server, cfg.network.name_server) {
+        (true, Some(addr)) => Some(
+            yarp_lite::runtime::handle()
+                .block_on(NameServer::start(addr, None))
+                .map_err(|e| InterfaceError::Network(format!("name server at {addr}: {e}")))?,
+        ),
+        _ => None,
+    };
+    let net = match (&name_server, cfg.network.name_server) {
+        (Some(ns), _) => Network::with_name_server(ns.addr()),
+        (None, Some(addr)) => Network::with_name_server(addr),
+        (None, None) => Network::default_network().map_err(|e| {
+            InterfaceError::Network(format!(
+                "{e} (start a name server, e.g. `yarp-lite server`, or set [network] name_server)"
+            ))
+        })?,
+    };
+    let registry = registry();
+    let mut hosts = Vec::new();
+    for d in &cfg.devices {
+        let driver = DRIVER_ALIASES.iter().find(|(y, _)| *y == d.driver).map_or(d.driver.as_str(), |(_, ours)| ours);
+        let params = serde_json::to_value(&d.params).map_err(|e| InterfaceError::Config(e.to_string()))?;
+        let dc = DeviceConfig { name: d.name.clone(), driver: driver.to_string(), params };
+        let dev = registry.create(&dc).map_err(|source| InterfaceError::Device { name: d.name.clone(), source })?;
+        let Some(serve) = &d.serve else {
+            tracing::warn!("device {:?} is started but not served (no [device.serve])", d.name);
+            continue;
+        };
+        let hook: Option<ClockThreadHook> = (serve.clock == ClockMode::Realtime).then(|| {
+            let rt = d.realtime.clone();
+            let name = d.name.clone();
+            Box::new(move || {
+                let opts = sim_device::clock::RealtimeOptions {
+                    lock_memory: rt.lock_memory,
+                    fifo_priority: (rt.fifo_priority > 0).then_some(rt.fifo_priority),
+                    cpu: rt.cpu,
+                    poll_idle: rt.poll_idle,
+                    spin: std::time::Duration::from_micros(rt.spin_us),
+                };
+                let (scope, setup) = sim_device::clock::RealtimeScope::apply(&opts);
+                for r in &setup.refused {
+                    tracing::warn!("{name}: real-time measure refused: {r}");
+                }
+                Box::new(scope) as Box<dyn std::any::Any>
+            }) as ClockThreadHook
+        });
+        let host = Host::start_with(&net, dev, serve.clone(), hook)
+            .map_err(|source| InterfaceError::Serve { name: d.name.clone(), source })?;
+        hosts.push((d.name.clone(), host));
+    }
+    Ok(Running { hosts, _name_server: name_server, net })
+}
+
+static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, std::sync::atomic::Ordering::SeqCst);
+}
+
+/// Makes SIGINT and SIGTERM set a flag that [`stop_requested`] reads (instead of killing the
+/// process, so that every port is unregistered on the way out).
+pub fn catch_signals() {
+    // SAFETY: installs an async-signal-safe handler (one atomic store).
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t);
+    }
+}
+
+/// Whether SIGINT or SIGTERM has arrived since [`catch_signals`].
+pub fn stop_requested() -> bool {
+    STOP.load(std::sync::atomic::Ordering::SeqCst)
+}

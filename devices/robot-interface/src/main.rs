@@ -1,0 +1,101 @@
+//! `robot-interface --config FILE`: starts the devices a TOML file names and serves them.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use robot_interface::{catch_signals, registry, start, stop_requested, InterfaceConfig, ICUB_SIM_TOML};
+
+/// Starts the devices named in a TOML file, in its order, and serves them on the network as
+/// YARP 3.5 does: control boards (controlBoard_nws_yarp's ports, vocabs and units), sensor
+/// servers (multipleanalogsensorsserver, analogServer, inertial) and, for simulations,
+/// gazebo-yarp-plugins' clock. Real YARP tools and our clients connect alike.
+#[derive(Parser, Debug)]
+#[command(
+    version,
+    about,
+    after_help = "Examples:
+  yarp-lite server &                                   # a name server (writes yarp.conf)
+  robot-interface --print-config > icub-sim.toml       # the simulated iCub's file
+  robot-interface --config icub-sim.toml               # serve /icubSim/... until Ctrl-C
+  yarp rpc /icubSim/left_leg/rpc:i                     # then: [get] [encs]
+  yarp rpc /clock/rpc                                  # then: stepSimulationAndWait 10
+
+The simulation starts paused (clock = \"lockstep\"): it advances only when a client steps
+/clock/rpc. Set clock = \"realtime\" in [device.serve] to run it at 1 kHz against the wall clock.
+SIGINT and SIGTERM stop it cleanly: every port is unregistered."
+)]
+struct Args {
+    /// The TOML file (see --print-config for a complete one).
+    #[arg(long, required_unless_present_any = ["print_config", "list_drivers"])]
+    config: Option<PathBuf>,
+    /// Print the ready configuration of the simulated iCub (icub-sim.toml) and exit.
+    #[arg(long)]
+    print_config: bool,
+    /// List the drivers this binary can start, and the YARP names it understands, and exit.
+    #[arg(long)]
+    list_drivers: bool,
+    /// Stop after this many seconds of wall time (default: until SIGINT or SIGTERM).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Print the served ports as one JSON object on stdout, once started.
+    #[arg(long)]
+    json: bool,
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    if let Err(e) = run() {
+        eprintln!("robot-interface: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
+    let args = Args::parse();
+    if args.print_config {
+        print!("{ICUB_SIM_TOML}");
+        return Ok(());
+    }
+    if args.list_drivers {
+        for d in registry().drivers() {
+            println!("{d}");
+        }
+        for (yarp, ours) in robot_interface::DRIVER_ALIASES {
+            println!("{yarp} (YARP) = {ours}");
+        }
+        return Ok(());
+    }
+    let path = args.config.expect("required by clap");
+    let cfg = InterfaceConfig::load(&path)?;
+    catch_signals();
+    let running = start(&cfg).with_context(|| format!("starting {}", path.display()))?;
+    let ports = running.ports();
+    if args.json {
+        let obj: serde_json::Map<String, serde_json::Value> =
+            ports.iter().map(|(d, p)| (d.clone(), serde_json::json!(p))).collect();
+        println!("{}", serde_json::Value::Object(obj));
+    } else {
+        for (dev, names) in &ports {
+            eprintln!("robot-interface: {dev} serves {} ports:", names.len());
+            for n in names {
+                eprintln!("  {n}");
+            }
+        }
+    }
+    eprintln!("robot-interface: running; Ctrl-C to stop");
+    let t0 = Instant::now();
+    while !stop_requested() && args.duration.is_none_or(|d| t0.elapsed().as_secs_f64() < d) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    eprintln!("robot-interface: stopping");
+    running.stop()?;
+    Ok(())
+}
