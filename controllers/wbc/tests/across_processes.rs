@@ -1,0 +1,230 @@
+//! The closed loop across processes, deterministic in lockstep (release build):
+//! - the simulated iCub served by `wbc serve` (robot-interface) in a child process, gravity
+//!   compensation here over TCP: two runs give bit-identical logs;
+//! - a controller process (`wbc gravity-comp`) killed: its joints are in the safe mode from
+//!   the first tick after the watchdog's timeout, whoever steps the clock;
+//! - a malformed command from another client is refused and counted, and the loop goes on.
+
+use std::hash::{Hash, Hasher};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
+use controllers::{run, Timing};
+use devices::interfaces::ControlModes;
+use devices::nwc::{RemoteControlBoard, RemoteParams, RemoteSensorParams, RemoteSensors};
+use devices::wholebody::{WholeBody, WholeBodyConfig};
+use devices::{ControlMode, Device};
+use nalgebra::DVector;
+use wbi::{WholeBodyRobot, WholeBodyStates};
+use yarp_lite::name::NameServer;
+use yarp_lite::{Bottle, Network, RpcClient, Value};
+
+#[path = "../../../tests/support/skip.rs"]
+mod skip;
+use skip::skip;
+
+fn have_model() -> bool {
+    if wbi::icub::find_model(None, "iCubGazeboV2_5").map(|p| p.is_file()).unwrap_or(false) {
+        true
+    } else {
+        skip("iCub model not found (pip install icub-models)");
+        false
+    }
+}
+
+struct Kill(Child);
+impl Drop for Kill {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+struct Server {
+    _child: Kill,
+    _dir: Dir,
+}
+
+struct Dir(std::path::PathBuf);
+impl Drop for Dir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// `wbc serve` with icub-sim.toml, on our name server, with `extra` appended to the TOML.
+fn serve(ns: &NameServer, tag: &str, replace: &[(&str, &str)]) -> Server {
+    let dir = std::env::temp_dir().join(format!("wbc-test-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut text =
+        robot_interface::ICUB_SIM_TOML.replacen("[network]", &format!("[network]\nname_server = \"{}\"", ns.addr()), 1);
+    for (a, b) in replace {
+        assert!(text.contains(a), "{a}");
+        text = text.replacen(a, b, 1);
+    }
+    let cfg = dir.join("icub-sim.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_wbc"))
+        .args(["serve", "--config"])
+        .arg(&cfg)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let net = Network::with_name_server(ns.addr());
+    let t0 = Instant::now();
+    while net.client().unwrap().query("/clock/rpc").ok().flatten().is_none() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "the server did not come up");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Server { _child: Kill(child), _dir: Dir(dir) }
+}
+
+fn name_server() -> (NameServer, Network) {
+    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
+    let net = Network::with_name_server(ns.addr());
+    (ns, net)
+}
+
+fn remote(net: &Network, local: &str) -> WholeBody {
+    let model = wbi::icub::load_model(None, None, false).unwrap();
+    let mut boards: Vec<Box<dyn Device>> = Vec::new();
+    for p in ["torso", "left_arm", "right_arm", "left_leg", "right_leg"] {
+        let b = RemoteControlBoard::connect(net, RemoteParams::new(&format!("/icubSim/{p}"), &format!("{local}/{p}"))).unwrap();
+        boards.push(Box::new(b));
+    }
+    let mut sensors: Vec<Box<dyn Device>> = Vec::new();
+    for s in ["left_foot", "right_foot"] {
+        let p = RemoteSensorParams { remote: format!("/icubSim/{s}"), local: format!("{local}/{s}"), timeout: 0.05 };
+        sensors.push(Box::new(RemoteSensors::connect(net, p).unwrap()));
+    }
+    let mut wb = WholeBody::new(model, boards, sensors, WholeBodyConfig::default()).unwrap();
+    wb.use_remote_clock(net, "/clock/rpc", &format!("{local}/clock:o")).unwrap();
+    wb
+}
+
+/// One lockstep run of 0.5 s; the hash of every tick's stamp, joint positions, base pose and
+/// torques, bit for bit.
+fn logged_run(tag: &str) -> (u64, u64) {
+    let (ns, net) = name_server();
+    let _server = serve(&ns, tag, &[]);
+    let mut wb = remote(&net, "/ctrl");
+    let mut c = GravityCompensation::new(GravityCompConfig::default());
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    let mut q = DVector::zeros(wb.model().n_joints());
+    let mut tau = DVector::zeros(wb.model().n_joints());
+    let stats = run(&mut c, &mut wb, Timing::Lockstep, 0.5, |_, t, robot| {
+        robot.joint_positions(&mut q)?;
+        robot.joint_torques(&mut tau)?;
+        let base = robot.base_pose()?.value;
+        t.0.to_bits().hash(&mut h);
+        for x in q.iter().chain(tau.iter()).chain(base.pos.iter()).chain(base.rot.iter()) {
+            x.to_bits().hash(&mut h);
+        }
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(stats.ticks, 500);
+    (h.finish(), stats.ticks)
+}
+
+#[test]
+fn two_lockstep_runs_across_processes_give_the_same_bits() {
+    if !have_model() {
+        return;
+    }
+    let a = logged_run("det-a");
+    let b = logged_run("det-b");
+    assert_eq!(a, b, "the logs differ");
+}
+
+#[test]
+fn a_killed_controller_process_leaves_its_joints_safe_from_the_first_tick_after_the_timeout() {
+    if !have_model() {
+        return;
+    }
+    let (ns, net) = name_server();
+    let _server = serve(&ns, "kill", &[]);
+    // The controller in its own process, stepping the clock itself.
+    let conf = std::env::temp_dir().join(format!("wbc-test-kill-conf-{}", std::process::id()));
+    std::fs::create_dir_all(&conf).unwrap();
+    std::fs::write(conf.join("yarp.conf"), format!("127.0.0.1 {} yarp\n", ns.addr().port())).unwrap();
+    let mut ctrl = Kill(
+        Command::new(env!("CARGO_BIN_EXE_wbc"))
+            .args(["gravity-comp", "--duration", "1000", "--local", "/victim"])
+            .env("YARP_CONFIG_HOME", &conf)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    // An observer of the left leg.
+    let leg = RemoteControlBoard::connect(&net, RemoteParams::new("/icubSim/left_leg", "/observer/left_leg")).unwrap();
+    let t0 = Instant::now();
+    loop {
+        if leg.stamp().is_ok_and(|s| s.count > 200) && leg.control_mode(0).ok() == Some(ControlMode::Torque) {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "the controller never took the robot");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = ctrl.0.kill();
+    let _ = ctrl.0.wait();
+    // Nobody steps: time stands, nothing trips, however long we wait.
+    std::thread::sleep(Duration::from_millis(300));
+    let last = leg.stamp().unwrap();
+    assert_eq!(leg.control_mode(0).unwrap(), ControlMode::Torque, "a paused simulation never trips the watchdog");
+    // Someone else steps: 50 ms of robot time after the controller's last reference, the
+    // joints are in position hold. The last reference was applied at the last tick's start.
+    let mut clock = RpcClient::connect_as(&net, "/clock/rpc", "/observer/clock").unwrap();
+    let step = |c: &mut RpcClient, n: u32| {
+        c.call(&devices::proto::clock::ClockRequest::StepAndWait(n).to_bottle()).unwrap();
+    };
+    step(&mut clock, 49);
+    leg.wait_for_stamp(last.count + 49, Duration::from_secs(5)).unwrap();
+    assert_eq!(leg.control_mode(0).unwrap(), ControlMode::Torque, "49 ms: not yet");
+    step(&mut clock, 2);
+    leg.wait_for_stamp(last.count + 51, Duration::from_secs(5)).unwrap();
+    let mut modes = [ControlMode::Idle; 6];
+    leg.control_modes(&mut modes).unwrap();
+    assert_eq!(modes, [ControlMode::Position; 6], "safe from the first tick after the timeout");
+    let _ = std::fs::remove_dir_all(&conf);
+}
+
+#[test]
+fn a_malformed_command_is_refused_and_the_loop_goes_on() {
+    if !have_model() {
+        return;
+    }
+    let (ns, net) = name_server();
+    let _server = serve(&ns, "bad", &[]);
+    let mut wb = remote(&net, "/ctrl");
+    let status = yarp_lite::Port::builder("/test/safety:i").network(&net).open_blocking().unwrap();
+    yarp_lite::runtime::block_on(yarp_lite::port::connect(&net, "/icubSim/safety:o", "/test/safety:i", None))
+        .unwrap()
+        .unwrap();
+    let bad = yarp_lite::Port::builder("/evil/command:o").network(&net).open_blocking().unwrap();
+    bad.connect_to_blocking("/icubSim/left_leg/command:i", yarp_lite::Carrier::Tcp).unwrap();
+    let mut c = GravityCompensation::new(GravityCompConfig::default());
+    let stats = run(&mut c, &mut wb, Timing::Lockstep, 0.3, |k, _, _| {
+        if k % 50 == 0 {
+            let _ = bad.write(&Bottle::from_text("([dtqs]) (1.0 nan)").unwrap_or_default());
+            let _ = bad.write_encoded(&[1, 2, 3], None);
+            let _ = bad.flush_blocking(Duration::from_secs(1));
+        }
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(stats.ticks, 300);
+    let z = wb.base_pose().unwrap().value.pos.z;
+    assert!(z.abs() < 1.0, "{z}");
+    // The server says so on its status port, and over RPC the board still answers.
+    let m = status.read_blocking(Some(Duration::from_secs(2))).unwrap().expect("a safety event");
+    let ev = m.bottle().unwrap();
+    assert_eq!(ev.get(0).and_then(Value::as_str), Some("refused"), "{ev}");
+    assert_eq!(ev.get(2).and_then(Value::as_str), Some("/evil"), "{ev}");
+    let mut rpc = RpcClient::connect(&net, "/icubSim/left_leg/rpc:i").unwrap();
+    let r = rpc.call(&Bottle::from_text("[get] [axes]").unwrap()).unwrap();
+    assert_eq!(r.get(2).and_then(Value::as_i32), Some(6));
+}
