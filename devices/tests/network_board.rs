@@ -448,3 +448,53 @@ fn sensor_servers_publish_every_tick_with_the_parts_stamp() {
     std::thread::sleep(Duration::from_millis(100));
     assert!(matches!(feet.ft_measure(0, &mut w), Err(DeviceError::Stale { .. })));
 }
+
+#[test]
+fn a_restarted_server_is_found_again_and_the_gap_reported() {
+    let (_ns, net) = name_server();
+    let host = Host::start(&net, fake(&["a", "b", "c", "d"]), config(SafetyConfig::default())).unwrap();
+    let mut arm = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/arm", "/ctrl/arm")).unwrap();
+    host.step_and_wait(20);
+    arm.wait_for_stamp(20, Duration::from_secs(2)).unwrap();
+    host.stop().unwrap();
+    std::thread::sleep(Duration::from_millis(150));
+    let mut q = [0.0; 3];
+    assert!(matches!(arm.encoders(&mut q), Err(DeviceError::Stale { .. })));
+    // A new server (a new process would be the same): new ports, a stamp from 0 again.
+    let host = Host::start(&net, fake(&["a", "b", "c", "d"]), config(SafetyConfig::default())).unwrap();
+    let t0 = std::time::Instant::now();
+    while arm.encoders(&mut q).is_err() {
+        assert!(t0.elapsed() < Duration::from_secs(5), "never reconnected");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let c = arm.counters();
+    assert_eq!((c.outages, c.restarts), (1, 1), "{c:?}");
+    // Commands and RPC work again too.
+    arm.set_control_mode(0, ControlMode::PositionDirect).unwrap();
+    arm.set_position(0, 0.4).unwrap();
+    arm.flush(Duration::from_secs(1)).unwrap();
+    host.step_and_wait(1);
+    arm.wait_for_stamp(1, Duration::from_secs(2)).unwrap();
+    arm.encoders(&mut q).unwrap();
+    assert!((q[0] - 0.4).abs() < 1e-12, "{q:?}");
+}
+
+#[test]
+fn a_restarted_name_server_breaks_nothing_that_is_connected() {
+    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
+    let addr = ns.addr();
+    let net = Network::with_name_server(addr);
+    let host = Host::start(&net, fake(&["a", "b", "c", "d"]), config(SafetyConfig::default())).unwrap();
+    let mut arm = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/arm", "/ctrl/arm")).unwrap();
+    drop(ns);
+    std::thread::sleep(Duration::from_millis(100));
+    let _ns2 = yarp_lite::runtime::handle().block_on(NameServer::start(addr, None)).unwrap();
+    arm.set_control_modes(&[ControlMode::Velocity; 3]).unwrap();
+    arm.velocity_moves(&[1.0, 0.0, 0.0]).unwrap();
+    arm.flush(Duration::from_secs(1)).unwrap();
+    host.step_and_wait(10);
+    arm.wait_for_stamp(10, Duration::from_secs(2)).unwrap();
+    let mut q = [0.0; 3];
+    arm.encoders(&mut q).unwrap();
+    assert!((q[0] - 0.01).abs() < 1e-9, "{q:?}");
+}

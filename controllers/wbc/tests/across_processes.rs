@@ -91,7 +91,8 @@ fn remote(net: &Network, local: &str) -> WholeBody {
     let model = wbi::icub::load_model(None, None, false).unwrap();
     let mut boards: Vec<Box<dyn Device>> = Vec::new();
     for p in ["torso", "left_arm", "right_arm", "left_leg", "right_leg"] {
-        let b = RemoteControlBoard::connect(net, RemoteParams::new(&format!("/icubSim/{p}"), &format!("{local}/{p}"))).unwrap();
+        let b = RemoteControlBoard::connect(net, RemoteParams::new(&format!("/icubSim/{p}"), &format!("{local}/{p}")))
+            .unwrap();
         boards.push(Box::new(b));
     }
     let mut sensors: Vec<Box<dyn Device>> = Vec::new();

@@ -122,6 +122,8 @@ pub struct RemoteControlBoard {
     cmd: StreamCommand,
     cmd_buf: Vec<u8>,
     stale_after: Duration,
+    carriers: (Carrier, Carrier),
+    last_retry: Mutex<Option<Instant>>,
 }
 
 impl std::fmt::Debug for RemoteControlBoard {
@@ -239,6 +241,8 @@ impl RemoteControlBoard {
             cmd: StreamCommand { values: Vec::with_capacity(n), joints: Vec::with_capacity(n), ..Default::default() },
             cmd_buf: Vec::with_capacity(64 + 8 * n),
             stale_after: Duration::from_secs_f64(params.stale_after),
+            carriers: (carrier, state_carrier),
+            last_retry: Mutex::new(None),
             params,
         };
         me.subscribe(state_carrier)?;
@@ -255,6 +259,29 @@ impl RemoteControlBoard {
             .map_err(|e| DeviceError::Communication(e.to_string()))?
             .map_err(comm("connect stateExt:o"))?;
         Ok(())
+    }
+
+    /// After an outage: connects again whatever was lost, at most every 250 ms (a restarted
+    /// server has new ports; a stopped one unregistered them, so our output to it is gone).
+    /// Best effort: what fails is tried again at the next stale read.
+    fn reconnect(&self) {
+        {
+            let mut last = self.last_retry.lock().unwrap_or_else(|p| p.into_inner());
+            if last.is_some_and(|t| t.elapsed() < Duration::from_millis(250)) {
+                return;
+            }
+            *last = Some(Instant::now());
+        }
+        let remote = self.params.remote.trim_end_matches('/');
+        if self.command.outputs().is_empty() {
+            let _ = self.command.connect_to_blocking(&format!("{remote}/command:i"), self.carriers.0);
+        }
+        let _ = self.subscribe(self.carriers.1);
+        let local = self.params.local.trim_end_matches('/');
+        if let Ok(mut c) = RpcClient::connect_as(&self.net, &format!("{remote}/rpc:i"), &format!("{local}/rpc:o")) {
+            c.set_timeout(Duration::from_secs_f64(self.params.rpc_timeout));
+            *self.rpc.lock().unwrap_or_else(|p| p.into_inner()) = c;
+        }
     }
 
     /// Waits until a state message has arrived.
@@ -331,6 +358,8 @@ impl RemoteControlBoard {
                     c.in_outage = true;
                     c.outages += 1;
                 }
+                drop(c);
+                self.reconnect();
                 Err(DeviceError::Stale {
                     what: format!("{}/stateExt:o", self.params.remote),
                     age_ms: t.elapsed().as_secs_f64() * 1e3,
@@ -394,9 +423,22 @@ impl RemoteControlBoard {
         Ok((c.jd.clone(), c.stamp))
     }
 
-    /// Sends one raw RPC request (for requests beyond the traits).
+    /// Sends one raw RPC request (for requests beyond the traits). After a failed call the
+    /// connection is made afresh (the server may have restarted elsewhere); a getter is then
+    /// tried once more, a setter is not (it may have been applied before the failure).
     pub fn rpc(&self, req: &Bottle) -> Result<Bottle> {
-        self.rpc.lock().unwrap_or_else(|p| p.into_inner()).call(req).map_err(comm("rpc"))
+        let first = self.rpc.lock().unwrap_or_else(|p| p.into_inner()).call(req);
+        match first {
+            Ok(b) => Ok(b),
+            Err(e) => {
+                *self.last_retry.lock().unwrap_or_else(|p| p.into_inner()) = None;
+                self.reconnect();
+                if req.get(0).and_then(Value::as_vocab) != Some(v::GET) {
+                    return Err(DeviceError::Communication(format!("rpc: {e}")));
+                }
+                self.rpc.lock().unwrap_or_else(|p| p.into_inner()).call(req).map_err(comm("rpc"))
+            }
+        }
     }
 
     /// Closes the ports.

@@ -40,6 +40,8 @@ struct Cache {
 
 /// A remote multiple-analog-sensors server.
 pub struct RemoteSensors {
+    net: Network,
+    last_retry: Mutex<Option<Instant>>,
     remote: String,
     meta: [Vec<Metadata>; CATEGORIES],
     port: Port,
@@ -75,6 +77,8 @@ impl RemoteSensors {
             .map_err(|e| DeviceError::Communication(e.to_string()))?
             .map_err(comm("connect measures:o"))?;
         let me = RemoteSensors {
+            net: net.clone(),
+            last_retry: Mutex::new(None),
             remote,
             meta,
             port,
@@ -115,10 +119,34 @@ impl RemoteSensors {
         Ok(c)
     }
 
+    /// After an outage, asks the server's stream again (a restarted server has new ports), at
+    /// most every 250 ms.
+    fn resubscribe(&self) {
+        let mut last = self.last_retry.lock().unwrap_or_else(|p| p.into_inner());
+        if last.is_some_and(|t| t.elapsed() < Duration::from_millis(250)) {
+            return;
+        }
+        *last = Some(Instant::now());
+        let (from, to, n) = (format!("{}/measures:o", self.remote), self.port.name().to_string(), self.net.clone());
+        let _ =
+            yarp_lite::runtime::block_on(
+                async move { yarp_lite::port::connect(&n, &from, &to, Some(Carrier::Tcp)).await },
+            );
+    }
+
     fn fresh(&self) -> Result<std::sync::MutexGuard<'_, Cache>> {
         let c = self.refresh(None)?;
         match c.arrived {
             Some(t) if t.elapsed() <= self.timeout => Ok(c),
+            Some(t) if t.elapsed() > Duration::from_millis(250) => {
+                drop(c);
+                self.resubscribe();
+                Err(DeviceError::Stale {
+                    what: format!("{}/measures:o", self.remote),
+                    age_ms: t.elapsed().as_secs_f64() * 1e3,
+                    limit_ms: self.timeout.as_secs_f64() * 1e3,
+                })
+            }
             Some(t) => Err(DeviceError::Stale {
                 what: format!("{}/measures:o", self.remote),
                 age_ms: t.elapsed().as_secs_f64() * 1e3,
