@@ -461,3 +461,90 @@ fn real_multiple_analog_sensors_client_reads_ours_and_we_read_a_real_server() {
     }
     assert!((m.rpy[2] - 0.003).abs() < 1e-12, "{m:?}");
 }
+
+/// gazebo-yarp-plugins' `ClockServer` service, as its thrift file declares it.
+const CLOCK_THRIFT: &str = "namespace yarp GazeboYarpPlugins
+service ClockServer {
+  oneway void pauseSimulation();
+  oneway void continueSimulation();
+  oneway void stepSimulation(1: i32 numberOfSteps = 1);
+  void stepSimulationAndWait(1: i32 numberOfSteps = 1);
+  void resetSimulationTime();
+  double getSimulationTime();
+  double getStepSize();
+  oneway void resetSimulation();
+}
+";
+
+const CLOCK_CLIENT: &str = r#"
+#include <cstdio>
+#include <yarp/os/Network.h>
+#include <yarp/os/RpcClient.h>
+#include <GazeboYarpPlugins/ClockServer.h>
+int main() {
+    yarp::os::Network yarp;
+    yarp::os::RpcClient port;
+    if (!port.open("/cxx/clock")) return 2;
+    if (!yarp::os::Network::connect("/cxx/clock", "/clock/rpc")) return 3;
+    GazeboYarpPlugins::ClockServer clock;
+    clock.yarp().attachAsClient(port);
+    std::printf("step %.6f\n", clock.getStepSize());
+    clock.stepSimulationAndWait(5);
+    std::printf("after5 %.6f\n", clock.getSimulationTime());
+    clock.stepSimulationAndWait(20);
+    std::printf("after25 %.6f\n", clock.getSimulationTime());
+    clock.resetSimulationTime();
+    std::printf("reset %.6f\n", clock.getSimulationTime());
+    return 0;
+}
+"#;
+
+#[test]
+fn a_real_clock_server_client_steps_our_simulation() {
+    let bin = need_yarp!();
+    let prefix = bin.join("..");
+    let gxx = Command::new("g++").arg("--version").output();
+    if gxx.is_err() {
+        skip("g++ not found: cannot build the thrift ClockServer client");
+        return;
+    }
+    let e = env("clock");
+    let h = host(&e.net);
+    let dir = e.conf.join("cxx");
+    std::fs::create_dir_all(dir.join("out")).unwrap();
+    std::fs::write(dir.join("ClockServer.thrift"), CLOCK_THRIFT).unwrap();
+    std::fs::write(dir.join("main.cpp"), CLOCK_CLIENT).unwrap();
+    let st = Command::new(bin.join("yarpidl_thrift"))
+        .args(["--gen", "yarp", "--I"])
+        .arg(&dir)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .arg(dir.join("ClockServer.thrift"))
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "yarpidl_thrift: {}", String::from_utf8_lossy(&st.stderr));
+    let inc = prefix.join("include");
+    let lib = prefix.join("lib");
+    let st = Command::new("g++")
+        .args(["-std=c++14", "-O0", "-o"])
+        .arg(dir.join("clock"))
+        .arg(dir.join("main.cpp"))
+        .arg(dir.join("out/GazeboYarpPlugins/ClockServer.cpp"))
+        .arg(format!("-I{}", dir.join("out").display()))
+        .arg(format!("-I{}", inc.display()))
+        .arg(format!("-L{}", lib.display()))
+        .arg(format!("-Wl,-rpath,{}", lib.display()))
+        .args(["-lYARP_os", "-lYARP_init"])
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "g++: {}", String::from_utf8_lossy(&st.stderr));
+    let run =
+        Command::new(dir.join("clock")).env("YARP_CONFIG_HOME", &e.conf).env_remove("YARP_NAMESPACE").output().unwrap();
+    let text = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "client failed: {text} {}", String::from_utf8_lossy(&run.stderr));
+    assert!(text.contains("step 0.001000"), "{text}");
+    assert!(text.contains("after5 0.005000"), "{text}");
+    assert!(text.contains("after25 0.025000"), "{text}");
+    assert!(text.contains("reset 0.000000"), "{text}");
+    assert_eq!(h.status().ticks, 25);
+}

@@ -72,6 +72,12 @@ enum Cmd {
         #[arg(long)]
         config: PathBuf,
     },
+    /// Runs a YARP name server (what `yarp-lite server --read` does) until SIGINT/SIGTERM.
+    NameServer {
+        /// Address to listen on and to register as /root.
+        #[arg(long, default_value = "127.0.0.1:10000")]
+        listen: std::net::SocketAddr,
+    },
 }
 
 fn main() {
@@ -91,6 +97,15 @@ fn main() {
 fn run_cmd(cmd: Cmd) -> Result<()> {
     match cmd {
         Cmd::Serve { config } => serve(&config),
+        Cmd::NameServer { listen } => {
+            let ns = yarp_lite::runtime::handle().block_on(NameServer::start(listen, None))?;
+            eprintln!("wbc: name server at {}", ns.addr());
+            robot_interface::catch_signals();
+            while !robot_interface::stop_requested() {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Ok(())
+        }
         Cmd::Demo { duration, json, no_baseline } => demo(duration, json, no_baseline),
         Cmd::GravityComp { robot, local, duration, realtime, json } => {
             let net = Network::default_network().context("finding the name server (yarp.conf)")?;
