@@ -152,15 +152,20 @@ fn ensure_model() -> Result<()> {
     Ok(())
 }
 
+/// iCub's parts, and the board of all joints that `icub-sim.toml` serves beside them.
 const PARTS: [&str; 5] = ["torso", "left_arm", "right_arm", "left_leg", "right_leg"];
+const ALL_JOINTS: [&str; 1] = ["all_joints"];
 /// The F/T servers gravity compensation needs: the feet's, for the base estimator.
 const FT_SERVERS: [&str; 2] = ["left_foot", "right_foot"];
 
-/// The WBI over the simulated iCub's parts and F/T servers, as a remote client sees them.
+/// The WBI over the simulated iCub's boards and F/T servers, as a remote client sees them:
+/// the `all_joints` board if the robot serves it, else its five parts.
 fn remote_icub(net: &Network, robot: &str, local: &str) -> Result<WholeBody> {
     let model = wbi::icub::load_model(None, None, false).context("loading the iCub model")?;
+    let all = net.client().and_then(|c| c.query(&format!("{robot}/all_joints/rpc:i")).ok().flatten()).is_some();
+    let parts: &[&str] = if all && std::env::var_os("WBC_PARTS").is_none() { &ALL_JOINTS } else { &PARTS };
     let mut boards: Vec<Box<dyn Device>> = Vec::new();
-    for p in PARTS {
+    for &p in parts {
         let mut params = RemoteParams::new(&format!("{robot}/{p}"), &format!("{local}/{p}"));
         params.state_carrier = Some("fast_tcp".into());
         let b = RemoteControlBoard::connect(net, params).with_context(|| format!("connecting to {robot}/{p}"))?;

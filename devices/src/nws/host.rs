@@ -331,7 +331,17 @@ impl Host {
             });
         }
         let (clock, clock_rpc) = if simulated {
-            (Some(open(net, &cfg.clock_port, None)?), Some(rpc_server(net, &format!("{}/rpc", cfg.clock_port))?))
+            let name = format!("{}/rpc", cfg.clock_port);
+            // A lockstep client asks for the next step a few hundred microseconds after the
+            // last reply: the RPC thread keeps looking (yielding) that long instead of sleeping,
+            // which saves a thread wake-up per tick (see `PortOptions::read_poll`).
+            let opts = yarp_lite::PortOptions { read_poll: Duration::from_millis(2), ..Default::default() };
+            let rpc = Port::builder(&name)
+                .network(net)
+                .options(opts)
+                .rpc_server_blocking()
+                .map_err(|source| HostError::Port { name: name.clone(), source })?;
+            (Some(open(net, &cfg.clock_port, None)?), Some(rpc))
         } else {
             (None, None)
         };
