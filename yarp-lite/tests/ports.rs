@@ -509,3 +509,31 @@ fn udp_streams_and_disconnects_out_of_band() {
     assert!(w.disconnect_from("/t14/r"));
     wait_until("udp input removed", || r.inputs().is_empty());
 }
+
+#[test]
+fn flush_returns_once_every_message_is_queued_at_the_readers() {
+    let (_ns, net) = server();
+    let w = open(&net, "/flush/w", PortOptions::default());
+    let r1 = open(&net, "/flush/r1", PortOptions { input: InputPolicy::Fifo(10_000), ..Default::default() });
+    let r2 = open(&net, "/flush/r2", PortOptions { input: InputPolicy::Fifo(10_000), ..Default::default() });
+    w.connect_to_blocking("/flush/r1", Carrier::Tcp).unwrap();
+    w.connect_to_blocking("/flush/r2", Carrier::Tcp).unwrap();
+    for round in 0..20 {
+        for k in 0..50 {
+            w.write(&Bottle::new().with(round * 50 + k)).unwrap();
+        }
+        w.flush_blocking(Duration::from_secs(5)).unwrap();
+        // Acked means queued: both readers hold all 50 without waiting.
+        for r in [&r1, &r2] {
+            for k in 0..50 {
+                let m = r.try_read().unwrap_or_else(|| panic!("round {round}: message {k} not queued after flush"));
+                assert_eq!(m.bottle().unwrap().get(0).and_then(|v| v.as_i32()), Some(round * 50 + k));
+            }
+        }
+    }
+    // With no output, or a closed port, it returns at once or says why.
+    let lonely = open(&net, "/flush/lonely", PortOptions::default());
+    lonely.flush_blocking(Duration::from_millis(1)).unwrap();
+    lonely.close_blocking().unwrap();
+    assert!(lonely.flush_blocking(Duration::from_millis(1)).is_err());
+}
