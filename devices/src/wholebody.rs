@@ -213,7 +213,8 @@ impl WholeBody {
             [b] => b.simulation().map(|s| s.step_size()),
             _ => None,
         };
-        let scratch = boards.iter().map(|b| vec![0.0; b.axis_info().map_or(0, |i| i.axes())]).collect();
+        // Per board: positions, velocities and torques, one after the other.
+        let scratch = boards.iter().map(|b| vec![0.0; 3 * b.axis_info().map_or(0, |i| i.axes())]).collect();
         let refs = boards.iter().map(|b| vec![0.0; b.axis_info().map_or(0, |i| i.axes())]).collect();
         let mode_scratch =
             boards.iter().map(|b| vec![BoardMode::Unknown; b.axis_info().map_or(0, |i| i.axes())]).collect();
@@ -337,25 +338,39 @@ impl WholeBody {
         }
         let mut first: Option<Stamp> = None;
         let mut consistent = true;
-        for (bi, b) in self.boards.iter().enumerate() {
-            let enc = b.encoders().ok_or(WbiError::NotImplemented("encoders"))?;
-            let buf = &mut self.scratch[bi];
-            let s = enc.encoders(buf).map_err(dev_err)?;
+        for (bi, b) in self.boards.iter_mut().enumerate() {
+            let n = self.axes_of[bi].len();
+            let (q, rest) = self.scratch[bi].split_at_mut(n);
+            let (qd, tau) = rest.split_at_mut(n);
+            let modes = &mut self.mode_scratch[bi];
+            // A remote board: everything from its one newest message. Otherwise, the traits.
+            let s = match b.as_any_mut().downcast_mut::<RemoteControlBoard>() {
+                Some(r) => r.read_consistent(q, qd, tau, modes).map_err(dev_err)?,
+                None => {
+                    let enc = b.encoders().ok_or(WbiError::NotImplemented("encoders"))?;
+                    let s = enc.encoders(q).map_err(dev_err)?;
+                    enc.encoder_speeds(qd).map_err(dev_err)?;
+                    if let Some(tc) = b.torque_control() {
+                        let _ = tc.torques(tau);
+                    }
+                    if let Some(cm) = b.control_modes() {
+                        cm.board_modes(modes).map_err(dev_err)?;
+                    }
+                    s
+                }
+            };
             match first {
                 None => first = Some(s),
                 Some(f) => consistent &= f.count == s.count,
             }
             for (a, k) in self.axes_of[bi].iter().enumerate() {
-                if let Some(k) = k {
-                    self.snap.q[*k] = buf[a];
-                }
-            }
-            if self.cfg.velocity == VelocityFilter::Device {
-                enc.encoder_speeds(buf).map_err(dev_err)?;
-                for (a, k) in self.axes_of[bi].iter().enumerate() {
-                    if let Some(k) = k {
-                        self.snap.qd[*k] = buf[a];
+                if let Some(k) = *k {
+                    self.snap.q[k] = q[a];
+                    if self.cfg.velocity == VelocityFilter::Device {
+                        self.snap.qd[k] = qd[a];
                     }
+                    self.snap.tau[k] = tau[a];
+                    self.modes[k] = modes[a].control_mode().unwrap_or(ControlMode::Idle);
                 }
             }
         }
@@ -373,28 +388,6 @@ impl WholeBody {
                 }
                 Some(_) => {}
                 None => self.prev = Some((self.snap.q.as_slice().to_vec(), stamp.time)),
-            }
-        }
-        for (bi, b) in self.boards.iter_mut().enumerate() {
-            let axes = &self.axes_of[bi];
-            let modes = &mut self.mode_scratch[bi];
-            if let Some(cm) = b.control_modes() {
-                cm.board_modes(modes).map_err(dev_err)?;
-            }
-            for (a, k) in axes.iter().enumerate() {
-                if let Some(k) = k {
-                    self.modes[*k] = modes[a].control_mode().unwrap_or(ControlMode::Idle);
-                }
-            }
-            if let Some(tc) = b.torque_control() {
-                let buf = &mut self.scratch[bi];
-                if tc.torques(buf).is_ok() {
-                    for (a, k) in axes.iter().enumerate() {
-                        if let Some(k) = k {
-                            self.snap.tau[*k] = buf[a];
-                        }
-                    }
-                }
             }
         }
         for (s, &(di, i)) in self.ft_map.iter().enumerate().filter_map(|(s, m)| m.as_ref().map(|m| (s, m))) {

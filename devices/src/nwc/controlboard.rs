@@ -417,6 +417,40 @@ impl RemoteControlBoard {
         }
     }
 
+    /// Positions, velocities (rad, rad/s), torques and modes all from the one newest message,
+    /// with its stamp: a consistent reading of the board (separate getters may each see a
+    /// newer message). Invalid quantities are left as they are.
+    pub fn read_consistent(
+        &self,
+        q: &mut [f64],
+        qd: &mut [f64],
+        tau: &mut [f64],
+        modes: &mut [BoardMode],
+    ) -> Result<Stamp> {
+        let n = self.names.len();
+        for (what, len) in
+            [("positions", q.len()), ("velocities", qd.len()), ("torques", tau.len()), ("modes", modes.len())]
+        {
+            check_axes(what, len, n)?;
+        }
+        let c = self.fresh()?;
+        let f = &c.jd.floats;
+        if !f[field::POSITION].1 {
+            return Err(DeviceError::NotImplemented("the board marks its positions invalid"));
+        }
+        for j in 0..n {
+            q[j] = f[field::POSITION].0[j] / self.scale[j];
+            if f[field::VELOCITY].1 {
+                qd[j] = f[field::VELOCITY].0[j] / self.scale[j];
+            }
+            if f[field::TORQUE].1 {
+                tau[j] = f[field::TORQUE].0[j];
+            }
+            modes[j] = BoardMode::from_vocab(Vocab(c.jd.control_modes.0[j] as u32));
+        }
+        Ok(c.stamp)
+    }
+
     /// The newest `jointData`, in wire units (degrees), with its stamp.
     pub fn joint_data(&self) -> Result<(JointData, Stamp)> {
         let c = self.fresh()?;
