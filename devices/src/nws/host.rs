@@ -216,6 +216,8 @@ struct Shared {
     step_size: f64,
     start: Instant,
     status: Option<Port>,
+    /// Safety events waiting to be written to `status`.
+    events: Mutex<Vec<Bottle>>,
 }
 
 struct SensorPorts {
@@ -360,6 +362,7 @@ impl Host {
             step_size,
             start: Instant::now(),
             status,
+            events: Mutex::new(Vec::new()),
             cfg,
         });
         let mut host =
@@ -371,7 +374,7 @@ impl Host {
             read_state(&mut slot)?;
             encode_all(&slot, &mut outputs);
         }
-        write_all(&outputs, Stamp::new(0, time));
+        write_all(&shared, &outputs, Stamp::new(0, time));
         *lock(&shared.out) = Some(outputs);
         for (i, p) in host.ports.iter().enumerate() {
             let rpc = p.rpc.port().clone();
@@ -617,7 +620,7 @@ fn clock_thread(shared: &Shared) {
         let Some(out) = guard.as_mut() else { return };
         if !tick {
             let stamp = lock(&shared.ctl).stamp;
-            write_all(out, stamp);
+            write_all(shared, out, stamp);
             continue;
         }
         if tick_and_publish(shared, out).is_err() {
@@ -664,7 +667,7 @@ fn reset_simulation(shared: &Shared, out: &mut Outputs) {
         c.time = 0.0;
         c.stamp
     };
-    write_all(out, stamp);
+    write_all(shared, out, stamp);
 }
 
 /// One tick, its publication with the next stamp, and the count of ticks done.
@@ -688,7 +691,7 @@ fn tick_and_publish(shared: &Shared, out: &mut Outputs) -> Result<(), DeviceErro
         c.time = t;
         c.stamp
     };
-    write_all(out, stamp);
+    write_all(shared, out, stamp);
     {
         let mut c = lock(&shared.ctl);
         c.done += 1;
@@ -732,9 +735,14 @@ fn do_tick(shared: &Shared, out: &mut Outputs) -> Result<f64, DeviceError> {
     Ok(now(shared, slot))
 }
 
+/// Queues a safety event; it is written after the tick, with no device lock held.
 fn report(shared: &Shared, event: Bottle) {
-    if let Some(s) = &shared.status {
-        let _ = s.write(&event);
+    if shared.status.is_some() {
+        let mut q = lock(&shared.events);
+        // A bound, should a flood of refusals outrun the writes.
+        if q.len() < 256 {
+            q.push(event);
+        }
     }
 }
 
@@ -1042,8 +1050,15 @@ fn encode_all(slot: &Slot, out: &mut Outputs) {
     }
 }
 
-/// Writes every part's encoded state and the clock, all with `stamp` (no lock held).
-fn write_all(out: &Outputs, stamp: Stamp) {
+/// Writes every part's encoded state and the clock, all with `stamp`, and the safety events
+/// of the tick (no device lock held).
+fn write_all(shared: &Shared, out: &Outputs, stamp: Stamp) {
+    if let Some(status) = &shared.status {
+        let events = std::mem::take(&mut *lock(&shared.events));
+        for e in &events {
+            let _ = status.write(e);
+        }
+    }
     for o in &out.parts {
         let _ = o.state_ext.write_stamped(&o.ext_buf, stamp);
         let _ = o.state.write_stamped(&o.state_buf, stamp);
