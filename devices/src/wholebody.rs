@@ -117,6 +117,8 @@ pub struct WholeBody {
     axes_of: Vec<Vec<Option<usize>>>,
     /// Per model F/T sensor: (device among boards then sensors, sensor index), if served.
     ft_map: Vec<Option<(usize, usize)>>,
+    /// The IMU the base estimator fuses: (device among boards then sensors, IMU index).
+    imu_map: Option<(usize, usize)>,
     cfg: WholeBodyConfig,
     estimator: Option<BaseEstimator>,
     truth: Option<(Se3, Vector6<f64>)>,
@@ -200,6 +202,16 @@ impl WholeBody {
                 }
             }
         }
+        let imu_map = match &cfg.base {
+            BaseSource::Estimated(BaseEstimatorConfig { imu: Some(f), .. }) => {
+                let found = boards.iter().chain(sensors.iter()).enumerate().find_map(|(di, d)| {
+                    let s = d.inertial_sensors()?;
+                    (0..s.imu_count()).find(|&i| s.imu_name(i).ok() == Some(f.sensor.as_str())).map(|i| (di, i))
+                });
+                Some(found.ok_or_else(|| WbiError::UnknownSensor(format!("IMU {} is on no device", f.sensor)))?)
+            }
+            _ => None,
+        };
         let world_sole = cfg.world_sole.as_ref().map(pose_from).unwrap_or(Se3::IDENTITY);
         let estimator = match &cfg.base {
             BaseSource::Estimated(c) if model.base_dofs() == 6 => {
@@ -259,6 +271,7 @@ impl WholeBody {
             joints,
             axes_of,
             ft_map,
+            imu_map,
             cfg,
         })
     }
@@ -401,8 +414,24 @@ impl WholeBody {
         self.snap.state.nu.rows_mut(nb, self.model.n_joints()).copy_from(&self.snap.qd);
         match (&mut self.estimator, &self.cfg.base) {
             (Some(e), _) => {
+                let imu = match self.imu_map {
+                    Some((di, i)) => {
+                        let d = if di < self.boards.len() {
+                            &self.boards[di]
+                        } else {
+                            &self.sensors[di - self.boards.len()]
+                        };
+                        let (m, _) = d
+                            .inertial_sensors()
+                            .ok_or(WbiError::NotImplemented("IMU"))?
+                            .imu_measure(i)
+                            .map_err(dev_err)?;
+                        Some(nalgebra::Rotation3::from_euler_angles(m.rpy[0], m.rpy[1], m.rpy[2]).into_inner())
+                    }
+                    None => None,
+                };
                 let Snapshot { q, qd, ft, state, .. } = &mut self.snap;
-                e.update(&self.model, q.as_slice(), qd.as_slice(), ft, state)?;
+                e.update_with_imu(&self.model, q.as_slice(), qd.as_slice(), ft, imu.as_ref(), state)?;
             }
             (None, BaseSource::GroundTruth) if nb == 6 => {
                 let (pose, vel) = self.truth.ok_or_else(|| WbiError::NotReady("no ground truth given".into()))?;

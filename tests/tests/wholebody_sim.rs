@@ -114,3 +114,59 @@ fn the_runner_runs_the_controller_in_lockstep_and_stops_it_safe() {
     use devices::interfaces::ControlModes;
     assert_eq!(s.control_mode(0).unwrap(), devices::ControlMode::Position);
 }
+
+/// The angle between the world's vertical seen in the estimated and in the true base axes.
+fn tilt_error(est: &nalgebra::Matrix3<f64>, truth: &nalgebra::Matrix3<f64>) -> f64 {
+    let z = nalgebra::Vector3::z();
+    (est.transpose() * z).angle(&(truth.transpose() * z))
+}
+
+#[test]
+fn the_imu_corrects_the_tilt_of_a_wrong_anchor_and_kinematics_alone_does_not() {
+    if !have_model() {
+        return;
+    }
+    let run_with = |imu: bool| -> (f64, f64) {
+        let robot = SimRobot::new(SimConfig::default()).unwrap();
+        let sole = robot.frame_pose("l_sole").unwrap();
+        // The estimator is told the left sole is rolled by 0.05 rad: a foot on a wedge it
+        // does not know about, or a wrong start pose.
+        let wrong = sole.rot * nalgebra::Rotation3::from_euler_angles(0.05, 0.0, 0.0).into_inner();
+        let q = UnitQuaternion::from_matrix(&wrong);
+        let mut est = wbi::estimation::BaseEstimatorConfig::default();
+        if imu {
+            est.imu =
+                Some(wbi::estimation::ImuFusion { sensor: "head_imu".into(), frame: "imu_frame".into(), gain: 0.005 });
+        }
+        let cfg = WholeBodyConfig {
+            base: devices::wholebody::BaseSource::Estimated(est),
+            world_sole: Some([sole.pos.x, sole.pos.y, sole.pos.z, q.w, q.i, q.j, q.k]),
+            ..Default::default()
+        };
+        let model = robot.model().clone();
+        let mut wb = WholeBody::new(model, vec![Box::new(robot)], vec![], cfg).unwrap();
+        // The robot is held still (position mode); only the estimate moves.
+        wbi::WholeBodyActuators::set_control_mode(&mut wb, wbi::JointSelector::All, wbi::ControlMode::Position)
+            .unwrap();
+        let mut first = 0.0;
+        for k in 0..1500 {
+            WholeBodyRobot::update(&mut wb).unwrap();
+            let est = wb.snapshot().state.base.rot;
+            let truth = sim(&mut wb).state().base.rot;
+            if k == 0 {
+                first = tilt_error(&est, &truth);
+            }
+            WholeBodyRobot::step_clock(&mut wb, 1).unwrap();
+        }
+        WholeBodyRobot::update(&mut wb).unwrap();
+        let est = wb.snapshot().state.base.rot;
+        let truth = sim(&mut wb).state().base.rot;
+        (first, tilt_error(&est, &truth))
+    };
+    let (k0, k1) = run_with(false);
+    let (i0, i1) = run_with(true);
+    eprintln!("tilt error: kinematics {k0:.4} -> {k1:.4} rad; with the IMU {i0:.4} -> {i1:.4} rad");
+    assert!((k0 - 0.05).abs() < 0.01 && (k1 - 0.05).abs() < 0.01, "kinematics alone keeps the error");
+    // Measured 1e-4 rad after 1.5 s at gain 0.005 (2026-12-15).
+    assert!(i1 < 2.5e-4, "the IMU removes it: {i1}");
+}

@@ -123,6 +123,25 @@ pub struct BaseEstimatorConfig {
     pub contact_on: f64,
     /// ...and leaves contact below this one (N).
     pub contact_off: f64,
+    /// The IMU whose gravity direction corrects the base's tilt (roll and pitch), if any.
+    pub imu: Option<ImuFusion>,
+}
+
+/// How the IMU corrects the kinematic estimate: a complementary filter on the base's tilt.
+/// Leg kinematics is exact as long as the anchor foot is where the estimator thinks, and
+/// tilts with it when it is not (an uneven floor, a foot that rolled, a wrong start pose);
+/// the IMU's gravity direction does not drift. Each update turns the base's estimated
+/// vertical a fraction `gain` of the way to the IMU's (yaw is left to kinematics: the IMU's
+/// yaw drifts), and the anchor foot's pose with it, so the correction persists.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuFusion {
+    /// The IMU's name on the robot (`head_imu` on the simulated iCub).
+    pub sensor: String,
+    /// The model frame the IMU measures (`imu_frame` on iCub).
+    pub frame: String,
+    /// Fraction of the tilt error corrected per update (0.002 at 1 kHz: a 0.5 s time constant).
+    pub gain: f64,
 }
 
 impl Default for BaseEstimatorConfig {
@@ -132,6 +151,7 @@ impl Default for BaseEstimatorConfig {
             foot_sensors: vec!["l_foot_ft".into(), "r_foot_ft".into()],
             contact_on: 30.0,
             contact_off: 15.0,
+            imu: None,
         }
     }
 }
@@ -152,6 +172,7 @@ pub struct BaseEstimator {
     /// Contact wrenches of the last update (world-aligned at each sole, force first).
     wrenches: Vec<Vector6<f64>>,
     switches: u64,
+    imu_frame: Option<usize>,
 }
 
 impl BaseEstimator {
@@ -184,8 +205,18 @@ impl BaseEstimator {
                 model.ft_sensors.iter().position(|x| &x.name == s).ok_or_else(|| WbiError::UnknownSensor(s.clone()))
             })
             .collect::<Result<Vec<_>, _>>()?;
+        let imu_frame = match &cfg.imu {
+            Some(f) => {
+                if !(f.gain.is_finite() && (0.0..=1.0).contains(&f.gain)) {
+                    return Err(WbiError::OutOfBounds { what: "imu gain".into(), value: f.gain, min: 0.0, max: 1.0 });
+                }
+                Some(model.frame(&f.frame).ok_or_else(|| WbiError::UnknownFrame(f.frame.clone()))?)
+            }
+            None => None,
+        };
         let n = feet.len();
         Ok(BaseEstimator {
+            imu_frame,
             contact: vec![true; n],
             wrenches: vec![Vector6::zeros(); n],
             feet,
@@ -212,6 +243,20 @@ impl BaseEstimator {
         ft: &[Force],
         st: &mut State,
     ) -> Result<(), DynamicsError> {
+        self.update_with_imu(model, q, qd, ft, None, st)
+    }
+
+    /// [`BaseEstimator::update`] with the IMU's orientation (its frame in the world, any yaw),
+    /// used when the configuration has [`ImuFusion`].
+    pub fn update_with_imu(
+        &mut self,
+        model: &Model,
+        q: &[f64],
+        qd: &[f64],
+        ft: &[Force],
+        imu: Option<&nalgebra::Matrix3<f64>>,
+        st: &mut State,
+    ) -> Result<(), DynamicsError> {
         let nb = model.base_dofs();
         for (what, got) in [("joint positions", q.len()), ("joint velocities", qd.len())] {
             if got != model.n_joints() {
@@ -236,6 +281,21 @@ impl BaseEstimator {
         dynamics::forward_kinematics(model, &mut self.data, &self.st)?;
         let base_sole = dynamics::frame_pose(model, &self.data, self.feet[self.anchor])?;
         self.st.base = self.anchor_pose.compose(&base_sole.inverse());
+        if let (Some(f), Some(r_imu), Some(fusion)) = (self.imu_frame, imu, &self.cfg.imu) {
+            // The world's vertical in base axes, by kinematics and by the IMU.
+            let base_imu = dynamics::frame_pose(model, &self.data, f)?.rot;
+            let z = V3::new(0.0, 0.0, 1.0);
+            let e_kin = self.st.base.rot.transpose() * z;
+            let e_imu = (r_imu * base_imu.transpose()).transpose() * z;
+            let axis = e_kin.cross(&e_imu);
+            let angle = axis.norm().atan2(e_kin.dot(&e_imu));
+            if axis.norm() > 1e-12 {
+                let q = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), fusion.gain * angle);
+                // R' = R Qᵀ turns the base's vertical (Rᵀ z) towards the IMU's.
+                self.st.base.rot = self.st.base.rot * q.matrix().transpose();
+                self.anchor_pose = self.st.base.compose(&base_sole);
+            }
+        }
         dynamics::forward_kinematics(model, &mut self.data, &self.st)?;
         // Contacts from the feet's F/T sensors, at this pose.
         for (k, &s) in self.sensors.iter().enumerate() {
