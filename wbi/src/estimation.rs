@@ -292,7 +292,7 @@ impl BaseEstimator {
             if axis.norm() > 1e-12 {
                 let q = nalgebra::Rotation3::from_axis_angle(&nalgebra::Unit::new_normalize(axis), fusion.gain * angle);
                 // R' = R Qᵀ turns the base's vertical (Rᵀ z) towards the IMU's.
-                self.st.base.rot = self.st.base.rot * q.matrix().transpose();
+                self.st.base.rot *= q.matrix().transpose();
                 self.anchor_pose = self.st.base.compose(&base_sole);
             }
         }
