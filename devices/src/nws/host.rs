@@ -261,6 +261,14 @@ fn rpc_server(net: &Network, name: &str) -> Result<RpcServer, HostError> {
         .map_err(|source| HostError::Port { name: name.into(), source })
 }
 
+/// Starts a named thread, or says the system would not.
+fn spawn(name: &str, f: impl FnOnce() + Send + 'static) -> Result<JoinHandle<()>, HostError> {
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(f)
+        .map_err(|e| HostError::Config(format!("cannot start the {name} thread: {e}")))
+}
+
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
@@ -379,43 +387,23 @@ impl Host {
         for (i, p) in host.ports.iter().enumerate() {
             let rpc = p.rpc.port().clone();
             let sh = shared.clone();
-            host.threads.push(
-                std::thread::Builder::new()
-                    .name(format!("rpc {}", i))
-                    .spawn(move || serve_part_rpc(&sh, i, &rpc))
-                    .expect("spawn"),
-            );
+            host.threads.push(spawn(&format!("rpc {i}"), move || serve_part_rpc(&sh, i, &rpc))?);
         }
         if let Some(c) = &host.clock_rpc {
             let rpc = c.port().clone();
             let sh = shared.clone();
-            host.threads.push(
-                std::thread::Builder::new()
-                    .name("clock rpc".into())
-                    .spawn(move || serve_clock(&sh, &rpc))
-                    .expect("spawn"),
-            );
+            host.threads.push(spawn("clock rpc", move || serve_clock(&sh, &rpc))?);
         }
         if let Some(w) = &host.wrench {
             let rpc = w.port().clone();
             let sh = shared.clone();
-            host.threads.push(
-                std::thread::Builder::new()
-                    .name("wrench rpc".into())
-                    .spawn(move || serve_wrench(&sh, &rpc))
-                    .expect("spawn"),
-            );
+            host.threads.push(spawn("wrench rpc", move || serve_wrench(&sh, &rpc))?);
         }
         let sh = shared.clone();
-        host.threads.push(
-            std::thread::Builder::new()
-                .name("clock".into())
-                .spawn(move || {
-                    let _kept = on_clock_thread.map(|f| f());
-                    clock_thread(&sh)
-                })
-                .expect("spawn"),
-        );
+        host.threads.push(spawn("clock", move || {
+            let _kept = on_clock_thread.map(|f| f());
+            clock_thread(&sh)
+        })?);
         Ok(host)
     }
 
