@@ -6,7 +6,9 @@
 //!   is repeatable bit for bit whatever the machine's speed;
 //! - [`Timing::Realtime`]: sleep to the next absolute deadline (`period` after the last);
 //!   a tick that ends after its deadline is counted as a miss and the next deadline is one
-//!   period from then (no burst to catch up).
+//!   period from then (no burst to catch up);
+//! - [`Timing::Follow`]: no clock of its own: each update waits for the robot's next state
+//!   (a real-time robot over the network, whose ticks set the pace).
 //!
 //! The loop allocates nothing per tick; [`RunStats`] reports the loop time's percentiles
 //! (from a preallocated histogram) and the misses.
@@ -49,6 +51,12 @@ pub enum Timing {
     /// Ticks every `period` seconds of wall time.
     Realtime {
         /// The period (s).
+        period: f64,
+    },
+    /// Ticks when the robot has a new state: each update waits for the robot's next tick
+    /// (a real-time robot over the network, followed tick by tick; `period` is its tick).
+    Follow {
+        /// The robot's tick (s), for the number of ticks in `duration`.
         period: f64,
     },
 }
@@ -119,8 +127,10 @@ pub fn run<R: WholeBodyRobot>(
         Timing::Lockstep => robot
             .step_size()
             .ok_or_else(|| ControlError::Config("lockstep needs a robot whose clock can be stepped".into()))?,
-        Timing::Realtime { period } if period.is_finite() && period > 0.0 => period,
-        Timing::Realtime { period } => return Err(ControlError::Config(format!("period = {period} must be positive"))),
+        Timing::Realtime { period } | Timing::Follow { period } if period.is_finite() && period > 0.0 => period,
+        Timing::Realtime { period } | Timing::Follow { period } => {
+            return Err(ControlError::Config(format!("period = {period} must be positive")))
+        }
     };
     if !(duration.is_finite() && duration >= 0.0) {
         return Err(ControlError::Config(format!("duration = {duration} must be finite and >= 0")));
@@ -140,6 +150,9 @@ pub fn run<R: WholeBodyRobot>(
     for k in 0..ticks {
         let t0 = Instant::now();
         let r = (|| -> Result<(), ControlError> {
+            if let Timing::Follow { .. } = timing {
+                robot.wait_next()?;
+            }
             t = robot.update()?.unwrap_or(Time(k as f64 * dt));
             controller.step(t, robot)?;
             robot.commit()?;

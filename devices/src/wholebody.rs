@@ -125,7 +125,11 @@ pub struct WholeBody {
     lowpass: LowPass,
     prev: Option<(Vec<f64>, f64)>,
     snap: Snapshot,
+    /// The modes the boards report (newest state).
     modes: Vec<ControlMode>,
+    /// The modes set through this interface: references are sent for these (the reported
+    /// ones lag a tick behind a mode change over the network).
+    commanded: Vec<Option<ControlMode>>,
     scratch: Vec<Vec<f64>>,
     mode_scratch: Vec<Vec<BoardMode>>,
     refs: Vec<Vec<f64>>,
@@ -255,6 +259,7 @@ impl WholeBody {
             lowpass: LowPass::new(n, cutoff),
             prev: None,
             modes: vec![ControlMode::Idle; n],
+            commanded: vec![None; n],
             scratch,
             mode_scratch,
             refs,
@@ -358,7 +363,12 @@ impl WholeBody {
             let modes = &mut self.mode_scratch[bi];
             // A remote board: everything from its one newest message. Otherwise, the traits.
             let s = match b.as_any_mut().downcast_mut::<RemoteControlBoard>() {
-                Some(r) => r.read_consistent(q, qd, tau, modes).map_err(dev_err)?,
+                Some(r) => {
+                    let s = r.read_consistent(q, qd, tau, modes).map_err(dev_err)?;
+                    // The references computed from this reading say so.
+                    r.set_command_basis(s);
+                    s
+                }
                 None => {
                     let enc = b.encoders().ok_or(WbiError::NotImplemented("encoders"))?;
                     let s = enc.encoders(q).map_err(dev_err)?;
@@ -506,7 +516,7 @@ impl WholeBodyActuators for WholeBody {
                 let &(bi, a) = self.joints.get(k).ok_or_else(|| WbiError::UnknownJoint(k.to_string()))?;
                 let cm = self.boards[bi].control_modes().ok_or(WbiError::NotImplemented("control modes"))?;
                 cm.set_control_mode(a, mode).map_err(dev_err)?;
-                self.modes[k] = mode;
+                self.commanded[k] = Some(mode);
             }
             JointSelector::All => {
                 for bi in 0..self.boards.len() {
@@ -522,7 +532,7 @@ impl WholeBodyActuators for WholeBody {
                         }
                     }
                 }
-                self.modes.iter_mut().for_each(|m| *m = mode);
+                self.commanded.iter_mut().for_each(|m| *m = Some(mode));
             }
         }
         Ok(())
@@ -533,6 +543,8 @@ impl WholeBodyActuators for WholeBody {
     }
 
     fn set_references(&mut self, joints: JointSelector, refs: &[f64]) -> Result<(), WbiError> {
+        let modes: &Vec<ControlMode> = &self.modes;
+        let mode_of = |k: usize| self.commanded[k].unwrap_or(modes[k]);
         if let Some(i) = refs.iter().position(|x| !x.is_finite()) {
             return Err(WbiError::OutOfBounds {
                 what: format!("reference {i}"),
@@ -547,7 +559,8 @@ impl WholeBodyActuators for WholeBody {
                 if refs.len() != 1 {
                     return Err(WbiError::Size { what: "references", got: refs.len(), expected: 1 });
                 }
-                send_one(&mut *self.boards[bi], a, self.modes[k], refs[0])
+                let m = mode_of(k);
+                send_one(&mut *self.boards[bi], a, m, refs[0])
             }
             JointSelector::All => {
                 if refs.len() != self.joints.len() {
@@ -555,8 +568,8 @@ impl WholeBodyActuators for WholeBody {
                 }
                 for bi in 0..self.boards.len() {
                     let axes = &self.axes_of[bi];
-                    let mode = axes.iter().flatten().map(|&k| self.modes[k]).next();
-                    let uniform = axes.iter().all(|k| k.is_some_and(|k| Some(self.modes[k]) == mode));
+                    let mode = axes.iter().flatten().map(|&k| mode_of(k)).next();
+                    let uniform = axes.iter().all(|k| k.is_some_and(|k| Some(mode_of(k)) == mode));
                     if let (true, Some(mode)) = (uniform, mode) {
                         // One message for the whole board.
                         let buf = &mut self.refs[bi];
@@ -575,7 +588,7 @@ impl WholeBodyActuators for WholeBody {
                     } else {
                         for (a, k) in axes.iter().enumerate() {
                             if let Some(k) = k {
-                                send_one(&mut *self.boards[bi], a, self.modes[*k], refs[*k])?;
+                                send_one(&mut *self.boards[bi], a, mode_of(*k), refs[*k])?;
                             }
                         }
                     }
@@ -675,5 +688,14 @@ impl WholeBodyRobot for WholeBody {
     fn step_size(&self) -> Option<f64> {
         // A remote clock's (asked when connected), else a single local simulation's.
         self.step_size.or(self.local_step)
+    }
+
+    fn wait_next(&mut self) -> Result<(), WbiError> {
+        let last = self.snap.stamp;
+        if !last.is_valid() {
+            return Err(WbiError::NotReady("no state read yet".into()));
+        }
+        self.expect = Some(last.count.wrapping_add(1));
+        Ok(())
     }
 }

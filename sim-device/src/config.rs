@@ -56,6 +56,21 @@ pub struct SimConfig {
     pub imu: ImuConfig,
     /// Seed of the (deterministic) noise generator.
     pub seed: u64,
+    /// The joints' control mode at start: idle (default; the robot falls unless something
+    /// controls it, as a real one whose boards start idle) or position, holding the initial
+    /// pose (what a server running in real time wants before its first client connects).
+    pub start_mode: StartMode,
+}
+
+/// The joints' control mode at start.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StartMode {
+    /// Motors off.
+    #[default]
+    Idle,
+    /// Position control holding the initial pose.
+    Position,
 }
 
 impl Default for SimConfig {
@@ -76,6 +91,7 @@ impl Default for SimConfig {
             ft: FtConfig::default(),
             imu: ImuConfig::default(),
             seed: 1,
+            start_mode: StartMode::Idle,
         }
     }
 }

@@ -34,7 +34,7 @@ pub mod physics;
 mod rng;
 pub mod robot;
 
-pub use config::{FtConfig, ImuConfig, JointConfig, SimConfig};
+pub use config::{FtConfig, ImuConfig, JointConfig, SimConfig, StartMode};
 pub use device::register;
 pub use robot::{Foot, SimRobot};
 

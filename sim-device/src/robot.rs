@@ -203,6 +203,12 @@ impl SimRobot {
         robot.world.read_state(&robot.model, &mut st);
         robot.st = st;
         robot.prev = robot.st.clone();
+        if robot.config.start_mode == crate::config::StartMode::Position {
+            for k in 0..robot.firmware.len() {
+                let q = robot.st.joint_pos[k];
+                robot.firmware[k].set_mode(ControlMode::Position, q);
+            }
+        }
         Ok(robot)
     }
 

@@ -311,6 +311,11 @@ pub trait WholeBodyRobot: WholeBodyStates + WholeBodyActuators {
     fn step_size(&self) -> Option<f64> {
         None
     }
+    /// Makes the next [`WholeBodyRobot::update`] wait for the robot's next state (a robot
+    /// whose time runs by itself, followed tick by tick).
+    fn wait_next(&mut self) -> Result<(), WbiError> {
+        Err(WbiError::NotImplemented("following this robot's ticks"))
+    }
 }
 
 /// [`Model`] with its [`Data`], as a [`WholeBodyModel`].

@@ -66,11 +66,23 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
-    /// Serves devices from a TOML file (what `robot-interface --config FILE` does).
+    /// Serves devices from a TOML file (what `robot-interface --config FILE` does); at the
+    /// end prints each host's status (ticks, late ticks, command lateness) as one JSON line.
     Serve {
         /// The file.
         #[arg(long)]
         config: PathBuf,
+    },
+    /// Real time over TCP: the simulated iCub at 1 kHz against the wall clock in a
+    /// robot-interface process, gravity compensation here following its ticks; reports the
+    /// server's late ticks and how many ticks late the commands were applied.
+    BenchRealtime {
+        /// Seconds.
+        #[arg(long, default_value_t = 60.0)]
+        duration: f64,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
     },
     /// Runs a YARP name server (what `yarp-lite server --read` does) until SIGINT/SIGTERM.
     NameServer {
@@ -97,6 +109,7 @@ fn main() {
 fn run_cmd(cmd: Cmd) -> Result<()> {
     match cmd {
         Cmd::Serve { config } => serve(&config),
+        Cmd::BenchRealtime { duration, json } => bench_realtime(duration, json),
         Cmd::NameServer { listen } => {
             let ns = yarp_lite::runtime::handle().block_on(NameServer::start(listen, None))?;
             eprintln!("wbc: name server at {}", ns.addr());
@@ -130,6 +143,9 @@ fn serve(config: &std::path::Path) -> Result<()> {
     let running = robot_interface::start(&cfg)?;
     while !robot_interface::stop_requested() {
         std::thread::sleep(Duration::from_millis(20));
+    }
+    for (name, h) in running.hosts() {
+        println!("{}", serde_json::json!({ "device": name, "status": h.status() }));
     }
     running.stop()?;
     Ok(())
@@ -263,6 +279,93 @@ impl Drop for KillOnDrop {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
+}
+
+/// Starts `wbc serve` on a private name server with icub-sim.toml, `edit` applied to the
+/// text; waits until its clock is registered.
+fn start_server(edit: impl Fn(String) -> String, stdout: Stdio) -> Result<(NameServer, Network, KillOnDrop, PathBuf)> {
+    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse()?, None))?;
+    let net = Network::with_name_server(ns.addr());
+    let dir = std::env::temp_dir().join(format!("wbc-{}-{}", std::process::id(), ns.addr().port()));
+    std::fs::create_dir_all(&dir)?;
+    let cfg = dir.join("icub-sim.toml");
+    let text =
+        robot_interface::ICUB_SIM_TOML.replacen("[network]", &format!("[network]\nname_server = \"{}\"", ns.addr()), 1);
+    std::fs::write(&cfg, edit(text))?;
+    let child = KillOnDrop(
+        Command::new(std::env::current_exe()?)
+            .args(["serve", "--config"])
+            .arg(&cfg)
+            .stdout(stdout)
+            .stderr(Stdio::inherit())
+            .spawn()
+            .context("starting the robot-interface process")?,
+    );
+    let t0 = Instant::now();
+    while net.client().and_then(|c| c.query("/clock/rpc").ok().flatten()).is_none() {
+        if t0.elapsed() > Duration::from_secs(60) {
+            bail!("the robot-interface process did not come up in 60 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Ok((ns, net, child, dir))
+}
+
+fn bench_realtime(duration: f64, json: bool) -> Result<()> {
+    ensure_model()?;
+    let (_ns, net, mut child, dir) =
+        start_server(|t| t.replacen("clock = \"lockstep\"", "clock = \"realtime\"", 1), Stdio::piped())?;
+    let mut wb = remote_icub(&net, "/icubSim", "/wbc")?;
+    let (stats, m) = hold_up(&mut wb, Timing::Follow { period: 0.001 }, duration)?;
+    drop(wb);
+    // SIGTERM: the server prints its status and unregisters its ports.
+    // SAFETY: signals a child process we own.
+    unsafe {
+        libc::kill(child.0.id() as i32, libc::SIGTERM);
+    }
+    let mut out = String::new();
+    use std::io::Read;
+    if let Some(mut o) = child.0.stdout.take() {
+        o.read_to_string(&mut out)?;
+    }
+    let _ = child.0.wait();
+    let _ = std::fs::remove_dir_all(&dir);
+    let status: serde_json::Value = out
+        .lines()
+        .find_map(|l| serde_json::from_str(l).ok())
+        .ok_or_else(|| anyhow::anyhow!("the server printed no status: {out:?}"))?;
+    let s = &status["status"];
+    let lat: Vec<u64> =
+        s["command_lateness"].as_array().map(|a| a.iter().filter_map(|x| x.as_u64()).collect()).unwrap_or_default();
+    let total: u64 = lat.iter().sum();
+    let quantile = |q: f64| {
+        let target = (total as f64 * q).ceil() as u64;
+        let mut acc = 0;
+        for (k, &n) in lat.iter().enumerate() {
+            acc += n;
+            if acc >= target.max(1) {
+                return k;
+            }
+        }
+        lat.len()
+    };
+    if json {
+        println!("{}", serde_json::json!({ "client": stats, "metrics": m, "server": s }));
+    } else {
+        report("real time over TCP (following the server's ticks)", &stats, &m, false);
+        println!(
+            "server: {} ticks, {} late; commands applied on time {} of {} ({:.2} %); lateness p50 {} p99 {} ticks; histogram {:?}",
+            s["ticks"],
+            s["late_ticks"],
+            lat.first().copied().unwrap_or(0),
+            total,
+            100.0 * lat.first().copied().unwrap_or(0) as f64 / total.max(1) as f64,
+            quantile(0.5),
+            quantile(0.99),
+            lat
+        );
+    }
+    Ok(())
 }
 
 fn demo(duration: f64, json: bool, no_baseline: bool) -> Result<()> {

@@ -124,6 +124,7 @@ pub struct RemoteControlBoard {
     stale_after: Duration,
     carriers: (Carrier, Carrier),
     last_retry: Mutex<Option<Instant>>,
+    basis: Stamp,
 }
 
 impl std::fmt::Debug for RemoteControlBoard {
@@ -243,6 +244,7 @@ impl RemoteControlBoard {
             stale_after: Duration::from_secs_f64(params.stale_after),
             carriers: (carrier, state_carrier),
             last_retry: Mutex::new(None),
+            basis: Stamp::NONE,
             params,
         };
         me.subscribe(state_carrier)?;
@@ -539,7 +541,19 @@ impl RemoteControlBoard {
             }
         }
         self.cmd.encode(&mut self.cmd_buf).map_err(|e| DeviceError::Communication(e.to_string()))?;
-        self.command.write_encoded(&self.cmd_buf, None).map_err(comm("command:o"))
+        if self.basis.is_valid() {
+            // Real servers ignore the envelope; ours measure how late the command is.
+            self.command.write_stamped(&self.cmd_buf, self.basis).map_err(comm("command:o"))
+        } else {
+            self.command.write_encoded(&self.cmd_buf, None).map_err(comm("command:o"))
+        }
+    }
+
+    /// Stamps the streamed commands sent from now on with the stamp of the state they are
+    /// computed from (`Stamp::NONE`: unstamped, as YARP's client sends them). Our servers
+    /// then count how many ticks late each is applied (`HostStatus::command_lateness`).
+    pub fn set_command_basis(&mut self, stamp: Stamp) {
+        self.basis = stamp;
     }
 
     fn wire_scale(&self, kind: CommandKind, j: usize) -> f64 {

@@ -150,7 +150,7 @@ pub enum HostError {
 }
 
 /// What the host is doing, for status and tests.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct HostStatus {
     /// Ticks done.
     pub ticks: u64,
@@ -162,6 +162,11 @@ pub struct HostStatus {
     pub parts: Vec<(String, SafetyCounters)>,
     /// Ticks that ended after their deadline (real time only).
     pub late_ticks: u64,
+    /// Streamed commands by lateness: `[k]` counts those applied k ticks after the tick they
+    /// were computed from could first have taken them (0: on time), the last bin k ≥ 7. Only
+    /// commands stamped with the state they were computed from (our clients stamp them; real
+    /// YARP clients do not) are counted.
+    pub command_lateness: [u64; 8],
 }
 
 struct PartRt {
@@ -201,6 +206,7 @@ struct Ctl {
     stamp: Stamp,
     time: f64,
     late: u64,
+    lateness: [u64; 8],
 }
 
 struct Shared {
@@ -466,6 +472,7 @@ impl Host {
             running: c.running,
             parts: slot.parts.iter().map(|p| (p.part.name.clone(), p.safety.counters)).collect(),
             late_ticks: c.late,
+            command_lateness: c.lateness,
         }
     }
 
@@ -660,7 +667,7 @@ fn reset_simulation(shared: &Shared, out: &mut Outputs) {
 
 /// One tick, its publication with the next stamp, and the count of ticks done.
 fn tick_and_publish(shared: &Shared, out: &mut Outputs) -> Result<(), DeviceError> {
-    let time = match do_tick(shared, out) {
+    let (time, lateness) = match do_tick(shared, out) {
         Ok(t) => t,
         Err(e) => {
             tracing::error!("tick failed: {e}; the simulation is paused");
@@ -677,6 +684,9 @@ fn tick_and_publish(shared: &Shared, out: &mut Outputs) -> Result<(), DeviceErro
         let t = time - c.time_origin;
         c.stamp = c.stamp.next(t);
         c.time = t;
+        for (a, b) in c.lateness.iter_mut().zip(lateness) {
+            *a += b;
+        }
         c.stamp
     };
     write_all(shared, out, stamp);
@@ -704,12 +714,23 @@ fn sleep_until(deadline: Instant) {
 }
 
 /// One tick under the device lock; returns the device time after it.
-fn do_tick(shared: &Shared, out: &mut Outputs) -> Result<f64, DeviceError> {
+fn do_tick(shared: &Shared, out: &mut Outputs) -> Result<(f64, [u64; 8]), DeviceError> {
+    // The newest state the clients could have computed from (read before the device lock:
+    // `status()` takes the two in the other order).
+    let published = lock(&shared.ctl).stamp.count;
+    let mut lateness = [0u64; 8];
     let mut slot = lock(&shared.slot);
     let t0 = now(shared, &mut slot);
     let slot = &mut *slot;
     for (i, o) in out.parts.iter().enumerate() {
         while let Some(m) = o.command.try_read() {
+            let s = m.stamp();
+            if s.is_valid() {
+                // Computed from tick c, it could first be applied at tick c + 1; this tick
+                // is published + 1.
+                let late = published.wrapping_sub(s.count).clamp(0, 7) as usize;
+                lateness[late] += 1;
+            }
             apply_stream(shared, slot, i, &m, t0);
         }
     }
@@ -720,7 +741,7 @@ fn do_tick(shared: &Shared, out: &mut Outputs) -> Result<f64, DeviceError> {
     }
     read_state(slot)?;
     encode_all(slot, out);
-    Ok(now(shared, slot))
+    Ok((now(shared, slot), lateness))
 }
 
 /// Queues a safety event; it is written after the tick, with no device lock held.

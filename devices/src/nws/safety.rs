@@ -81,7 +81,7 @@ pub fn client_of(sender: &str) -> &str {
 }
 
 /// Counters of one part's safety layer.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct SafetyCounters {
     /// Streamed commands applied.
     pub commands: u64,
