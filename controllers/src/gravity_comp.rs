@@ -5,11 +5,11 @@
 //!
 //! where `f` are the contact wrenches at the feet that carry the robot's weight with the
 //! least norm (`J_bᵀ f = g_b`; with this `f`, `ĝ_j − Ĵ_jᵀ f` of (6.10) reduces to
-//! `g_j − J_jᵀ f`). The base pose is the robot's estimate (`WholeBodyStates::base_pose`).
+//! `g_j − J_jᵀ f`; `wbi::dynamics::contact_gravity_torques`). The base pose is the robot's estimate (`WholeBodyStates::base_pose`).
 //! The posture `q_r` is where the robot is when the controller is configured. Nothing is
 //! allocated per step.
 
-use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
+use nalgebra::{DMatrix, DVector};
 use wbi::dynamics::{self, Data, State};
 use wbi::{ControlMode, JointSelector, Model, Time, WholeBodyRobot};
 
@@ -54,7 +54,6 @@ pub struct GravityCompensation {
     qd: DVector<f64>,
     tau: Vec<f64>,
     jc: DMatrix<f64>,
-    g: DVector<f64>,
 }
 
 impl GravityCompensation {
@@ -73,7 +72,6 @@ impl GravityCompensation {
             qd: DVector::zeros(0),
             tau: Vec::new(),
             jc: DMatrix::zeros(0, 0),
-            g: DVector::zeros(0),
         }
     }
 
@@ -125,7 +123,6 @@ impl Controller for GravityCompensation {
         self.q_ref = self.q.clone();
         self.tau = vec![0.0; n];
         self.jc = DMatrix::zeros(6 * self.feet.len(), model.nv());
-        self.g = DVector::zeros(model.nv());
         self.data = Some(Data::new(&model));
         self.st = Some(State::zeros(&model));
         self.model = Some(model);
@@ -150,40 +147,7 @@ impl Controller for GravityCompensation {
         if nb == 6 {
             st.base = robot.base_pose()?.value;
         }
-        dynamics::gravity_forces(model, data, st).map_err(comp)?;
-        self.g.copy_from(&data.tau);
-        if nb == 6 && !self.feet.is_empty() {
-            for (c, &f) in self.feet.iter().enumerate() {
-                dynamics::frame_jacobian(model, data, st, f).map_err(comp)?;
-                self.jc.view_mut((6 * c, 0), (6, model.nv())).copy_from(&data.jacobian);
-            }
-            // Least-norm wrenches with J_bᵀ f = g_b: f = J_b (J_bᵀ J_b)⁻¹ g_b; then g − Jᵀ f.
-            let mut a = Matrix6::zeros();
-            for r in 0..6 {
-                for c in 0..6 {
-                    a[(r, c)] = (0..self.jc.nrows()).map(|k| self.jc[(k, r)] * self.jc[(k, c)]).sum();
-                }
-            }
-            let gb = Vector6::from_iterator(self.g.rows(0, 6).iter().copied());
-            let lambda =
-                a.cholesky().ok_or_else(|| ControlError::Computation("singular contact Jacobian".into()))?.solve(&gb);
-            for k in 0..n {
-                let col = self.jc.column(nb + k);
-                let mut s = 0.0;
-                for r in 0..self.jc.nrows() {
-                    let mut f_r = 0.0;
-                    for c in 0..6 {
-                        f_r += self.jc[(r, c)] * lambda[c];
-                    }
-                    s += col[r] * f_r;
-                }
-                self.tau[k] = self.g[nb + k] - s;
-            }
-        } else {
-            for k in 0..n {
-                self.tau[k] = self.g[nb + k];
-            }
-        }
+        dynamics::contact_gravity_torques(model, data, st, &self.feet, &mut self.jc, &mut self.tau).map_err(comp)?;
         for k in 0..n {
             self.tau[k] -= self.kd[k] * self.qd[k] + self.kp[k] * (self.q[k] - self.q_ref[k]);
         }

@@ -6,54 +6,21 @@
 #[path = "../../yarp-lite/tests/common/captures.rs"]
 #[allow(dead_code)]
 mod captures;
-use captures::{load, Dir, Stream};
+use captures::{load, Stream};
 
 use devices::fake::{FakeMotionControl, FakeParams};
 use devices::nws::rpc::{respond, RpcStamps};
 use devices::nws::{Part, PartSpec};
 use devices::proto::controlboard::{JointData, StreamCommand};
 use devices::proto::sensors::{metadata_reply, parse_metadata, Category, SensorData};
-use yarp_lite::bottle::Limits;
-use yarp_lite::wire::{self, Command};
 use yarp_lite::{Bottle, Value, Vocab};
 
-/// Data messages a client sent on a binary stream: (envelope, payload, wants a reply).
 fn messages(s: &Stream) -> Vec<(Option<String>, Vec<u8>)> {
-    let c2s = s.bytes(Dir::ToServer);
-    let mut out = Vec::new();
-    if c2s.len() < 8 || wire::parse_ya_number(&c2s).is_none() {
-        return out;
-    }
-    let Ok(Some((_, n))) = wire::decode_binary_name(&c2s[8..]) else { return out };
-    let mut pos = 8 + n;
-    while let Ok(Some(f)) = wire::decode_frame(&c2s[pos..], 1 << 24) {
-        if let Command::Data { envelope, .. } = &f.command {
-            out.push((envelope.clone(), c2s[pos + f.data_start..pos + f.consumed].to_vec()));
-        }
-        pos += f.consumed;
-    }
-    out
+    s.messages()
 }
 
-/// The encoded replies a server sent, acks skipped.
 fn replies(s: &Stream) -> Vec<Vec<u8>> {
-    let s2c = s.bytes(Dir::ToClient);
-    let mut out = Vec::new();
-    let mut pos = 8;
-    while pos < s2c.len() {
-        if s2c[pos..].starts_with(&wire::ACK) {
-            pos += 8;
-            continue;
-        }
-        match Bottle::measure_prefix(&s2c[pos..], &Limits::default()) {
-            Ok(n) => {
-                out.push(s2c[pos..pos + n].to_vec());
-                pos += n;
-            }
-            Err(_) => break,
-        }
-    }
-    out
+    s.reply_bytes()
 }
 
 #[test]

@@ -11,7 +11,7 @@
 
 use devices::interfaces::{Encoders, TorqueControl};
 use devices::{ControlMode, DeviceError};
-use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
+use nalgebra::{DMatrix, DVector};
 use wbi::dynamics::{self, Data, State};
 use wbi::spatial::Se3;
 use wbi::Model;
@@ -30,7 +30,6 @@ pub struct GravityCompensation {
     qd: Vec<f64>,
     tau: Vec<f64>,
     jc: DMatrix<f64>,
-    g: DVector<f64>,
 }
 
 impl GravityCompensation {
@@ -69,7 +68,6 @@ impl GravityCompensation {
             qd: vec![0.0; n],
             tau: vec![0.0; n],
             jc: DMatrix::zeros(6 * feet.len(), nv),
-            g: DVector::zeros(nv),
             feet,
             world_sole,
             q_ref,
@@ -113,7 +111,6 @@ impl GravityCompensation {
         robot.encoders(&mut self.q)?;
         robot.encoder_speeds(&mut self.qd)?;
         let n = self.model.n_joints();
-        let nb = self.model.base_dofs();
         self.st.joint_pos.copy_from_slice(&self.q);
         self.st.nu.fill(0.0);
         let model_err = |e: wbi::DynamicsError| DeviceError::NotReady(e.to_string());
@@ -124,41 +121,15 @@ impl GravityCompensation {
             let base_sole = dynamics::frame_pose(&self.model, &self.data, anchor).map_err(model_err)?;
             self.st.base = self.world_sole.compose(&base_sole.inverse());
         }
-        dynamics::gravity_forces(&self.model, &mut self.data, &self.st).map_err(model_err)?;
-        self.g.copy_from(&self.data.tau);
-        if nb == 6 && !self.feet.is_empty() {
-            for (c, &f) in self.feet.iter().enumerate() {
-                dynamics::frame_jacobian(&self.model, &mut self.data, &self.st, f).map_err(model_err)?;
-                self.jc.view_mut((6 * c, 0), (6, self.model.nv())).copy_from(&self.data.jacobian);
-            }
-            // Least-norm wrenches with J_bᵀ f = g_b: f = J_b (J_bᵀ J_b)⁻¹ g_b; then g − Jᵀ f.
-            let mut a = Matrix6::zeros();
-            for r in 0..6 {
-                for c in 0..6 {
-                    a[(r, c)] = (0..self.jc.nrows()).map(|k| self.jc[(k, r)] * self.jc[(k, c)]).sum();
-                }
-            }
-            let gb = Vector6::from_iterator(self.g.rows(0, 6).iter().copied());
-            let lambda =
-                a.cholesky().ok_or_else(|| DeviceError::NotReady("singular contact Jacobian".into()))?.solve(&gb);
-            // Jᵀ f = Jᵀ J_b λ, computed column-block by block without temporaries.
-            for k in 0..n {
-                let col = self.jc.column(nb + k);
-                let mut s = 0.0;
-                for r in 0..self.jc.nrows() {
-                    let mut f_r = 0.0;
-                    for c in 0..6 {
-                        f_r += self.jc[(r, c)] * lambda[c];
-                    }
-                    s += col[r] * f_r;
-                }
-                self.tau[k] = self.g[nb + k] - s;
-            }
-        } else {
-            for k in 0..n {
-                self.tau[k] = self.g[nb + k];
-            }
-        }
+        dynamics::contact_gravity_torques(
+            &self.model,
+            &mut self.data,
+            &self.st,
+            &self.feet,
+            &mut self.jc,
+            &mut self.tau,
+        )
+        .map_err(model_err)?;
         for k in 0..n {
             self.tau[k] -= self.kd[k] * self.qd[k] + self.kp[k] * (self.q[k] - self.q_ref[k]);
         }

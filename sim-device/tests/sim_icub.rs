@@ -7,18 +7,11 @@ use devices::{ControlMode, DeviceConfig, DeviceError, Registry};
 use sim_device::gravity_comp::GravityCompensation;
 use sim_device::{JointConfig, SimConfig, SimError, SimRobot};
 
+#[path = "../../tests/support/icub.rs"]
+mod icub;
 #[path = "../../tests/support/skip.rs"]
 mod skip;
-use skip::skip;
-
-fn have_model() -> bool {
-    if wbi::icub::find_model(None, "iCubGazeboV2_5").map(|p| p.is_file()).unwrap_or(false) {
-        true
-    } else {
-        skip("iCub model not found (pip install icub-models)");
-        false
-    }
-}
+use icub::have_model;
 
 fn gravity_comp(robot: &mut SimRobot) -> GravityCompensation {
     let c = GravityCompensation::standing(robot).unwrap();

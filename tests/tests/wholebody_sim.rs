@@ -11,18 +11,11 @@ use nalgebra::UnitQuaternion;
 use sim_device::{Foot, SimConfig, SimRobot};
 use wbi::WholeBodyRobot;
 
+#[path = "../support/icub.rs"]
+mod icub;
 #[path = "../support/skip.rs"]
 mod skip;
-use skip::skip;
-
-fn have_model() -> bool {
-    if wbi::icub::find_model(None, "iCubGazeboV2_5").map(|p| p.is_file()).unwrap_or(false) {
-        true
-    } else {
-        skip("iCub model not found (pip install icub-models)");
-        false
-    }
-}
+use icub::have_model;
 
 /// The WBI over a fresh simulator, anchored where the simulator put the left sole.
 pub fn local_icub() -> WholeBody {
@@ -109,7 +102,10 @@ fn the_runner_runs_the_controller_in_lockstep_and_stops_it_safe() {
     assert_eq!((stats.ticks, ticks), (2000, 2000));
     assert!((stats.robot_time - 2.0).abs() < 1e-9, "{stats:?}");
     let s = sim(&mut wb);
-    assert!((s.state().base.pos - z0).norm() < 5e-3, "it stood");
+    let moved = (s.state().base.pos - z0).norm();
+    eprintln!("base moved {moved:e} m in 2 s");
+    // Measured 0.49 mm (2026-12-15).
+    assert!(moved < 1e-3, "it stood");
     // Stopped in position hold.
     use devices::interfaces::ControlModes;
     assert_eq!(s.control_mode(0).unwrap(), devices::ControlMode::Position);
@@ -169,4 +165,44 @@ fn the_imu_corrects_the_tilt_of_a_wrong_anchor_and_kinematics_alone_does_not() {
     assert!((k0 - 0.05).abs() < 0.01 && (k1 - 0.05).abs() < 0.01, "kinematics alone keeps the error");
     // Measured 1e-4 rad after 1.5 s at gain 0.005 (2026-12-15).
     assert!(i1 < 2.5e-4, "the IMU removes it: {i1}");
+}
+
+#[test]
+fn an_external_wrench_on_a_hand_is_seen_beyond_the_arm_ft_sensor() {
+    if !have_model() {
+        return;
+    }
+    use devices::interfaces::{ControlModes, Simulation, SixAxisForceTorqueSensors};
+    let mut s = SimRobot::new(SimConfig { start_mode: sim_device::StartMode::Position, ..Default::default() }).unwrap();
+    let model = s.model().clone();
+    let mut data = wbi::Data::new(&model);
+    let k = model.ft_sensors.iter().position(|f| f.name == "l_arm_ft").unwrap();
+    let contact = |s: &SimRobot, data: &mut wbi::Data| {
+        let mut w = [0.0; 6];
+        s.ft_measure(k, &mut w).unwrap();
+        let m = wbi::spatial::Force::new(
+            nalgebra::Vector3::new(w[0], w[1], w[2]),
+            nalgebra::Vector3::new(w[3], w[4], w[5]),
+        );
+        wbi::dynamics::forward_kinematics(&model, data, s.state()).unwrap();
+        wbi::estimation::static_contact_wrench(&model, data, k, &m).unwrap().lin
+    };
+    assert_eq!(s.control_mode(0).unwrap(), devices::ControlMode::Position);
+    for _ in 0..500 {
+        s.step().unwrap();
+    }
+    // Nothing touches the arm: what lies beyond its sensor only weighs (the forearm and the
+    // hand, bodies of their own: their weight is part of the balance).
+    let idle = contact(&s, &mut data);
+    // Pushed down for 2 s; read once the arm has settled against the push (the estimate is
+    // quasi-static).
+    Simulation::apply_external_wrench(&mut s, "l_hand", [0.0, 0.0, -10.0, 0.0, 0.0, 0.0], 2.0).unwrap();
+    for _ in 0..1500 {
+        s.step().unwrap();
+    }
+    let pushed = contact(&s, &mut data);
+    eprintln!("contact beyond l_arm_ft: idle {idle:?} N, pushed {pushed:?} N");
+    // Measured: 0.25 N idle, 0.08 N off the push (2026-12-15).
+    assert!(idle.norm() < 0.5, "{idle:?}");
+    assert!((pushed - nalgebra::Vector3::new(0.0, 0.0, -10.0)).norm() < 0.2, "{pushed:?}");
 }

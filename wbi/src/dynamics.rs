@@ -252,6 +252,61 @@ pub fn bias_forces(model: &Model, data: &mut Data, st: &State) -> Result<(), Dyn
     Ok(())
 }
 
+/// The joint torques that hold the robot still against gravity when the contact frames
+/// `contacts` carry its weight with the least-norm wrenches (thesis §6.1.2.2): with
+/// `J_bᵀ f = g_b` solved for the least-norm `f = J_b (J_bᵀ J_b)⁻¹ g_b`, `τ = g_j − J_jᵀ f`.
+/// Without contacts, or on a fixed base, `τ = g_j`. `jc` is scratch of `6 · contacts.len()`
+/// rows and `nv` columns, `tau` gets one entry per joint; nothing is allocated.
+pub fn contact_gravity_torques(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    contacts: &[usize],
+    jc: &mut DMatrix<f64>,
+    tau: &mut [f64],
+) -> Result<(), DynamicsError> {
+    let nb = model.base_dofs();
+    let n = model.n_joints();
+    check_len("torques", tau.len(), n)?;
+    if nb == 6 && !contacts.is_empty() && (jc.nrows() != 6 * contacts.len() || jc.ncols() != model.nv()) {
+        return Err(DynamicsError::Size {
+            what: "contact Jacobian scratch",
+            got: jc.nrows(),
+            expected: 6 * contacts.len(),
+        });
+    }
+    gravity_forces(model, data, st)?;
+    if nb != 6 || contacts.is_empty() {
+        tau.copy_from_slice(&data.tau.as_slice()[nb..]);
+        return Ok(());
+    }
+    // `frame_jacobian` leaves `data.tau` (the gravity torques) as it is.
+    for (c, &f) in contacts.iter().enumerate() {
+        frame_jacobian(model, data, st, f)?;
+        jc.view_mut((6 * c, 0), (6, model.nv())).copy_from(&data.jacobian);
+    }
+    let g = &data.tau;
+    let mut a = Matrix6::zeros();
+    for r in 0..6 {
+        for c in 0..6 {
+            a[(r, c)] = (0..jc.nrows()).map(|k| jc[(k, r)] * jc[(k, c)]).sum();
+        }
+    }
+    let gb = Vector6::from_iterator(g.iter().take(6).copied());
+    let lambda = a.cholesky().ok_or(DynamicsError::Singular("the contact Jacobian's base block"))?.solve(&gb);
+    // Jᵀ f = Jᵀ J_b λ, column by column, without temporaries.
+    for (k, t) in tau.iter_mut().enumerate() {
+        let col = jc.column(nb + k);
+        let mut s = 0.0;
+        for r in 0..jc.nrows() {
+            let f_r: f64 = (0..6).map(|c| jc[(r, c)] * lambda[c]).sum();
+            s += col[r] * f_r;
+        }
+        *t = g[nb + k] - s;
+    }
+    Ok(())
+}
+
 /// Gravity forces `g(q)`, MIXED, into `data.tau`.
 pub fn gravity_forces(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
     check_positions(model, st)?;

@@ -18,7 +18,6 @@ use nalgebra::{DMatrix, Matrix6, Vector6};
 use crate::dynamics::{self, Data, DynamicsError, State};
 use crate::interface::WbiError;
 use crate::model::Model;
-use crate::sensors::MeasureDirection;
 use crate::spatial::{Force, Motion, Se3, V3};
 
 /// The wrench the environment applies to the part of the robot beyond F/T sensor `sensor`
@@ -35,17 +34,10 @@ pub fn static_contact_wrench(
 ) -> Result<Force, DynamicsError> {
     let s = model.ft_sensors.get(sensor).ok_or(DynamicsError::NoFrame(sensor))?;
     let b = s.split.body;
-    let f = &model.frames[s.frame];
-    // The sensor frame in the body that holds it.
-    let sensor_in_body =
-        if f.body == b { f.placement } else { data.omi[b].inverse().compose(&data.omi[f.body]).compose(&f.placement) };
-    // What the upstream part exerts on the downstream part, in body coordinates.
-    let w = sensor_in_body.act_force(measured);
-    let p2c = match s.direction {
-        MeasureDirection::ParentToChild => w,
-        MeasureDirection::ChildToParent => Force::ZERO.sub(&w),
-    };
-    let up_on_down = if s.split.downstream_is_child { p2c } else { Force::ZERO.sub(&p2c) };
+    // What the upstream part exerts on the downstream part, in body coordinates (the map
+    // from that wrench to the measurement is its own inverse: sign changes only).
+    let up_on_down =
+        crate::ft::downstream_to_measured(s, &crate::ft::sensor_in_body(model, data, s).act_force(measured));
     // Static balance of the downstream part: contact + upstream + weight = 0, where the
     // weight is −I·a_g with a_g the gravity-cancelling acceleration (−g) in body coordinates.
     let world_b = &data.omi[b];
@@ -61,16 +53,21 @@ pub fn static_contact_wrench(
 }
 
 /// The wrench (world coordinates, about the world origin) that holds body `c`'s subtree
-/// against gravity.
+/// against gravity. Bodies are stored parents before children, so the subtree is `c` and
+/// the later bodies whose chain of parents reaches it (no allocation).
 fn subtree_weight_wrench(model: &Model, data: &Data, c: usize) -> Force {
     let mut total = Force::ZERO;
-    let mut stack = vec![c];
-    while let Some(k) = stack.pop() {
+    for (k, body) in model.bodies.iter().enumerate().skip(c) {
+        let mut a = Some(k);
+        while let Some(x) = a.filter(|&x| x > c) {
+            a = model.bodies[x].parent;
+        }
+        if a != Some(c) {
+            continue;
+        }
         let x = &data.omi[k];
-        let body = &model.bodies[k];
-        let a = Motion::new(x.rot.transpose() * (-model.gravity), V3::zeros());
-        total = total.add(&x.act_force(&body.inertia.mul(&a)));
-        stack.extend(model.bodies.iter().enumerate().filter(|(_, bb)| bb.parent == Some(k)).map(|(i, _)| i));
+        let acc = Motion::new(x.rot.transpose() * (-model.gravity), V3::zeros());
+        total = total.add(&x.act_force(&body.inertia.mul(&acc)));
     }
     total
 }

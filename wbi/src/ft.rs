@@ -28,7 +28,7 @@ pub struct FrameWrench {
 }
 
 /// Placement of sensor `s`'s measurement frame in the body that holds it (after kinematics).
-fn sensor_in_body(model: &Model, data: &Data, s: &FtSensor) -> Se3 {
+pub(crate) fn sensor_in_body(model: &Model, data: &Data, s: &FtSensor) -> Se3 {
     let f = &model.frames[s.frame];
     let b = s.split.body;
     if f.body == b {
@@ -40,7 +40,7 @@ fn sensor_in_body(model: &Model, data: &Data, s: &FtSensor) -> Se3 {
 
 /// Maps "the wrench the upstream part exerts on the downstream part" (body coordinates) to
 /// the sensor's measurement (its direction convention, its frame), and back.
-fn downstream_to_measured(s: &FtSensor, w: &Force) -> Force {
+pub(crate) fn downstream_to_measured(s: &FtSensor, w: &Force) -> Force {
     let p2c = if s.split.downstream_is_child { *w } else { Force::ZERO.sub(w) };
     match s.direction {
         MeasureDirection::ParentToChild => p2c,

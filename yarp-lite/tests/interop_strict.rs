@@ -31,43 +31,13 @@ fn printed(name: &str) -> Vec<String> {
         .collect()
 }
 
-/// The data messages a binary stream carries from client to server: (envelope, Bottle bytes).
 fn messages(s: &Stream) -> Vec<(Option<String>, Vec<u8>)> {
-    let c2s = s.bytes(Dir::ToServer);
-    let mut out = Vec::new();
-    if c2s.len() < 8 || wire::parse_ya_number(&c2s).is_none() {
-        return out;
-    }
-    let Ok(Some((_, n))) = wire::decode_binary_name(&c2s[8..]) else { return out };
-    let mut pos = 8 + n;
-    while let Ok(Some(f)) = wire::decode_frame(&c2s[pos..], 1 << 24) {
-        if let Command::Data { envelope, .. } = &f.command {
-            out.push((envelope.clone(), c2s[pos + f.data_start..pos + f.consumed].to_vec()));
-        }
-        pos += f.consumed;
-    }
-    out
+    s.messages()
 }
 
 /// The Bottles a server sent back on a binary stream, acks skipped.
 fn replies(s: &Stream) -> Vec<Bottle> {
-    let s2c = s.bytes(Dir::ToClient);
-    let mut out = Vec::new();
-    let mut pos = 8; // the header reply
-    while pos < s2c.len() {
-        if s2c[pos..].starts_with(&wire::ACK) {
-            pos += 8;
-            continue;
-        }
-        match Bottle::decode_prefix(&s2c[pos..], &Limits::default()) {
-            Ok((b, n)) => {
-                out.push(b);
-                pos += n;
-            }
-            Err(_) => break,
-        }
-    }
-    out
+    s.reply_bytes().iter().map(|b| Bottle::decode(b).expect("a Bottle")).collect()
 }
 
 #[test]

@@ -20,18 +20,11 @@ use wbi::{WholeBodyRobot, WholeBodyStates};
 use yarp_lite::name::NameServer;
 use yarp_lite::{Bottle, Network, RpcClient, Value};
 
+#[path = "../../../tests/support/icub.rs"]
+mod icub;
 #[path = "../../../tests/support/skip.rs"]
 mod skip;
-use skip::skip;
-
-fn have_model() -> bool {
-    if wbi::icub::find_model(None, "iCubGazeboV2_5").map(|p| p.is_file()).unwrap_or(false) {
-        true
-    } else {
-        skip("iCub model not found (pip install icub-models)");
-        false
-    }
-}
+use icub::have_model;
 
 struct Kill(Child);
 impl Drop for Kill {
@@ -208,7 +201,9 @@ fn a_malformed_command_is_refused_and_the_loop_goes_on() {
     let bad = yarp_lite::Port::builder("/evil/command:o").network(&net).open_blocking().unwrap();
     bad.connect_to_blocking("/icubSim/left_leg/command:i", yarp_lite::Carrier::Tcp).unwrap();
     let mut c = GravityCompensation::new(GravityCompConfig::default());
-    let stats = run(&mut c, &mut wb, Timing::Lockstep, 0.3, |k, _, _| {
+    let mut z0 = None;
+    let stats = run(&mut c, &mut wb, Timing::Lockstep, 0.3, |k, _, robot| {
+        z0.get_or_insert(robot.base_pose()?.value.pos.z);
         if k % 50 == 0 {
             let _ = bad.write(&Bottle::from_text("([dtqs]) (1.0 nan)").unwrap_or_default());
             let _ = bad.write_encoded(&[1, 2, 3], None);
@@ -218,8 +213,10 @@ fn a_malformed_command_is_refused_and_the_loop_goes_on() {
     })
     .unwrap();
     assert_eq!(stats.ticks, 300);
-    let z = wb.base_pose().unwrap().value.pos.z;
-    assert!(z.abs() < 1.0, "{z}");
+    // The robot stood through it: its estimated base height moved 8 µm in 0.3 s (measured
+    // 2026-12-15).
+    let dz = (wb.base_pose().unwrap().value.pos.z - z0.unwrap()).abs();
+    assert!(dz < 2e-5, "the base moved {dz} m");
     // The server says so on its status port, and over RPC the board still answers.
     let m = status.read_blocking(Some(Duration::from_secs(2))).unwrap().expect("a safety event");
     let ev = m.bottle().unwrap();

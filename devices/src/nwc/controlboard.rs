@@ -18,7 +18,7 @@
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use yarp_lite::{Bottle, Carrier, InputPolicy, Network, Port, PortError, RpcClient, Stamp, Value, Vocab};
+use yarp_lite::{Bottle, Carrier, InputPolicy, Network, Port, RpcClient, Stamp, Value, Vocab};
 
 use crate::error::{DeviceError, Result};
 use crate::interfaces::*;
@@ -26,6 +26,8 @@ use crate::proto::controlboard::{field, CommandKind, JointData, StreamCommand};
 use crate::proto::vocab as v;
 use crate::proto::JointType;
 use crate::registry::{Device, DeviceConfig};
+
+use super::comm;
 
 /// How to reach a board.
 #[derive(Clone, Debug, serde::Deserialize, serde::Serialize)]
@@ -73,10 +75,6 @@ impl RemoteParams {
             rpc_timeout: default_rpc_timeout(),
         }
     }
-}
-
-fn comm(context: &str) -> impl Fn(PortError) -> DeviceError + '_ {
-    move |e| DeviceError::Communication(format!("{context}: {e}"))
 }
 
 /// The newest state, decoded.
@@ -255,12 +253,7 @@ impl RemoteControlBoard {
     /// Asks the server's `stateExt:o` to send to our `stateExt:i`.
     fn subscribe(&self, carrier: Carrier) -> Result<()> {
         let from = format!("{}/stateExt:o", self.params.remote.trim_end_matches('/'));
-        let to = self.state.name().to_string();
-        let net = self.net.clone();
-        yarp_lite::runtime::block_on(async move { yarp_lite::port::connect(&net, &from, &to, Some(carrier)).await })
-            .map_err(|e| DeviceError::Communication(e.to_string()))?
-            .map_err(comm("connect stateExt:o"))?;
-        Ok(())
+        super::subscribe(&self.net, &from, self.state.name(), carrier)
     }
 
     /// After an outage: connects again whatever was lost, at most every 250 ms (a restarted
@@ -904,9 +897,7 @@ impl RemoteControlBoard {
     /// The registry factory of the `remote_controlboard` driver (parameters:
     /// [`RemoteParams`]; the name server from the environment, as YARP's tools find it).
     pub fn factory(c: &DeviceConfig) -> Result<Box<dyn Device>> {
-        let p: RemoteParams = serde_json::from_value(c.params.clone())
-            .map_err(|e| DeviceError::Config(format!("remote_controlboard: {e}")))?;
-        let net = Network::default_network().map_err(|e| DeviceError::Communication(e.to_string()))?;
+        let (p, net) = super::factory_setup::<RemoteParams>(c, "remote_controlboard")?;
         Ok(Box::new(RemoteControlBoard::connect(&net, p)?))
     }
 }

@@ -8,12 +8,14 @@
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use yarp_lite::{Bottle, Carrier, InputPolicy, Network, Port, PortError, RpcClient, Stamp, Value};
+use yarp_lite::{Bottle, Carrier, InputPolicy, Network, Port, RpcClient, Stamp, Value};
 
 use crate::error::{DeviceError, Result};
 use crate::interfaces::*;
 use crate::proto::sensors::{parse_metadata, Category, Metadata, SensorData, CATEGORIES};
 use crate::registry::{Device, DeviceConfig};
+
+use super::comm;
 
 /// How to reach a sensor server.
 #[derive(Clone, Debug, serde::Deserialize, serde::Serialize)]
@@ -49,10 +51,6 @@ pub struct RemoteSensors {
     timeout: Duration,
 }
 
-fn comm(what: &str) -> impl Fn(PortError) -> DeviceError + '_ {
-    move |e| DeviceError::Communication(format!("{what}: {e}"))
-}
-
 impl RemoteSensors {
     /// Connects, reads the metadata, and waits up to 2 s for the first measurement.
     pub fn connect(net: &Network, p: RemoteSensorParams) -> Result<RemoteSensors> {
@@ -72,10 +70,7 @@ impl RemoteSensors {
             .input(InputPolicy::Latest)
             .open_blocking()
             .map_err(comm("measures:i"))?;
-        let (from, to, n) = (format!("{remote}/measures:o"), port.name().to_string(), net.clone());
-        yarp_lite::runtime::block_on(async move { yarp_lite::port::connect(&n, &from, &to, Some(Carrier::Tcp)).await })
-            .map_err(|e| DeviceError::Communication(e.to_string()))?
-            .map_err(comm("connect measures:o"))?;
+        super::subscribe(net, &format!("{remote}/measures:o"), port.name(), Carrier::Tcp)?;
         let me = RemoteSensors {
             net: net.clone(),
             last_retry: Mutex::new(None),
@@ -127,11 +122,8 @@ impl RemoteSensors {
             return;
         }
         *last = Some(Instant::now());
-        let (from, to, n) = (format!("{}/measures:o", self.remote), self.port.name().to_string(), self.net.clone());
-        let _ =
-            yarp_lite::runtime::block_on(
-                async move { yarp_lite::port::connect(&n, &from, &to, Some(Carrier::Tcp)).await },
-            );
+        // Best effort: what fails is tried again at the next stale read.
+        let _ = super::subscribe(&self.net, &format!("{}/measures:o", self.remote), self.port.name(), Carrier::Tcp);
     }
 
     fn fresh(&self) -> Result<std::sync::MutexGuard<'_, Cache>> {
@@ -261,9 +253,7 @@ impl InertialSensors for RemoteSensors {
 impl RemoteSensors {
     /// The registry factory of the `multipleanalogsensorsclient` driver.
     pub fn factory(c: &DeviceConfig) -> Result<Box<dyn Device>> {
-        let p: RemoteSensorParams = serde_json::from_value(c.params.clone())
-            .map_err(|e| DeviceError::Config(format!("multipleanalogsensorsclient: {e}")))?;
-        let net = Network::default_network().map_err(|e| DeviceError::Communication(e.to_string()))?;
+        let (p, net) = super::factory_setup::<RemoteSensorParams>(c, "multipleanalogsensorsclient")?;
         Ok(Box::new(RemoteSensors::connect(&net, p)?))
     }
 }

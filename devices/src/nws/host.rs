@@ -1080,25 +1080,32 @@ fn write_all(shared: &Shared, out: &Outputs, stamp: Stamp) {
     }
 }
 
-fn serve_part_rpc(shared: &Shared, i: usize, port: &Port) {
-    let mut stamps = RpcStamps::default();
+/// The `[fail] "<why>"` reply.
+fn fail(why: String) -> Bottle {
+    Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::FAIL), Value::String(why)])
+}
+
+/// Answers the requests of an RPC port on this thread with `answer(request, sender)`, until
+/// the host stops or the port closes; an undecodable request gets `[fail]`.
+fn serve_requests(shared: &Shared, port: &Port, mut answer: impl FnMut(&Bottle, &str) -> Bottle) {
     loop {
         let m = match port.read_blocking(Some(Duration::from_millis(200))) {
             Ok(Some(m)) => m,
-            Ok(None) => {
-                if shared.stop.load(Ordering::SeqCst) {
-                    return;
-                }
-                continue;
-            }
+            Ok(None) if shared.stop.load(Ordering::SeqCst) => return,
+            Ok(None) => continue,
             Err(_) => return,
         };
         let reply = match m.bottle() {
-            Ok(req) => answer_part(shared, i, &req, client_of(&m.from), &mut stamps),
-            Err(e) => Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::FAIL), Value::String(e.to_string())]),
+            Ok(req) => answer(&req, &m.from),
+            Err(e) => fail(e.to_string()),
         };
         m.reply(&reply);
     }
+}
+
+fn serve_part_rpc(shared: &Shared, i: usize, port: &Port) {
+    let mut stamps = RpcStamps::default();
+    serve_requests(shared, port, |req, from| answer_part(shared, i, req, client_of(from), &mut stamps));
 }
 
 /// Answers one RPC request on part `i`: setters pass the lease, references arm the
@@ -1111,7 +1118,7 @@ fn answer_part(shared: &Shared, i: usize, req: &Bottle, client: &str, stamps: &m
     let is_set = req.get(0).and_then(Value::as_vocab) == Some(v::SET);
     if is_set {
         if let Err(why) = slot.parts[i].safety.lease_check(&shared.cfg.safety, client, t) {
-            return Bottle::from_values(vec![Value::Vocab(v::FAIL), Value::String(why)]);
+            return fail(why);
         }
     }
     let reply = rpc::respond(&slot.parts[i].part, &mut *slot.dev, req, stamps);
@@ -1145,70 +1152,36 @@ fn answer_part(shared: &Shared, i: usize, req: &Bottle, client: &str, stamps: &m
 }
 
 fn serve_clock(shared: &Shared, port: &Port) {
-    loop {
-        let m = match port.read_blocking(Some(Duration::from_millis(200))) {
-            Ok(Some(m)) => m,
-            Ok(None) => {
-                if shared.stop.load(Ordering::SeqCst) {
-                    return;
-                }
-                continue;
+    serve_requests(shared, port, |req, _| match ClockRequest::parse(req) {
+        Ok(r) => {
+            let reply = clock_request(shared, r);
+            if r.is_oneway() {
+                clockproto::done_reply()
+            } else {
+                reply
             }
-            Err(_) => return,
-        };
-        let reply = match m
-            .bottle()
-            .map_err(|e| e.to_string())
-            .and_then(|b| ClockRequest::parse(&b).map_err(|e| e.to_string()))
-        {
-            Ok(req) => {
-                let r = clock_request(shared, req);
-                if req.is_oneway() {
-                    clockproto::done_reply()
-                } else {
-                    r
-                }
-            }
-            Err(e) => Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::FAIL), Value::String(e)]),
-        };
-        m.reply(&reply);
-    }
+        }
+        Err(e) => fail(e.to_string()),
+    });
 }
 
 fn serve_wrench(shared: &Shared, port: &Port) {
-    loop {
-        let m = match port.read_blocking(Some(Duration::from_millis(200))) {
-            Ok(Some(m)) => m,
-            Ok(None) => {
-                if shared.stop.load(Ordering::SeqCst) {
-                    return;
-                }
-                continue;
-            }
-            Err(_) => return,
-        };
-        let fail = |why: String| Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::FAIL), Value::String(why)]);
-        let reply = match m.bottle() {
-            Err(e) => fail(e.to_string()),
-            Ok(b) => {
-                let link = b.get(0).and_then(Value::as_word);
-                let nums: Vec<f64> = b.iter().skip(1).filter_map(Value::as_f64).collect();
-                match (link, nums.len(), b.len()) {
-                    (Some(link), 7, 8) => {
-                        let w = [nums[0], nums[1], nums[2], nums[3], nums[4], nums[5]];
-                        let mut slot = lock(&shared.slot);
-                        match slot.dev.simulation().map(|s| s.apply_external_wrench(&link, w, nums[6])) {
-                            Some(Ok(())) => Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::OK)]),
-                            Some(Err(e)) => fail(e.to_string()),
-                            None => fail("not a simulation".into()),
-                        }
-                    }
-                    _ => fail("the request is: link fx fy fz tx ty tz duration (world axes, N, N m, s)".into()),
+    serve_requests(shared, port, |b, _| {
+        let link = b.get(0).and_then(Value::as_word);
+        let nums: Vec<f64> = b.iter().skip(1).filter_map(Value::as_f64).collect();
+        match (link, nums.len(), b.len()) {
+            (Some(link), 7, 8) => {
+                let w = [nums[0], nums[1], nums[2], nums[3], nums[4], nums[5]];
+                let mut slot = lock(&shared.slot);
+                match slot.dev.simulation().map(|s| s.apply_external_wrench(&link, w, nums[6])) {
+                    Some(Ok(())) => Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::OK)]),
+                    Some(Err(e)) => fail(e.to_string()),
+                    None => fail("not a simulation".into()),
                 }
             }
-        };
-        m.reply(&reply);
-    }
+            _ => fail("the request is: link fx fy fz tx ty tz duration (world axes, N, N m, s)".into()),
+        }
+    });
 }
 
 fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
@@ -1372,10 +1345,7 @@ fn open_sensor_ports(
                         Value::List(Bottle::from_values(vec![Value::from("getMetadata")])),
                     ])
                 } else {
-                    Bottle::from_values(vec![
-                        Value::Vocab(crate::proto::vocab::FAIL),
-                        Value::String(format!("{}: this server answers getMetadata", req.to_text())),
-                    ])
+                    fail(format!("{}: this server answers getMetadata", req.to_text()))
                 }
             });
             Ok(SensorPorts { stream, rpc: Some(rpc) })

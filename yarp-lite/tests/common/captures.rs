@@ -63,3 +63,46 @@ pub fn load(name: &str) -> Vec<Stream> {
     }
     out
 }
+
+impl Stream {
+    /// The data messages the client sent on a binary stream: (envelope, Bottle bytes).
+    pub fn messages(&self) -> Vec<(Option<String>, Vec<u8>)> {
+        use yarp_lite::wire::{self, Command};
+        let c2s = self.bytes(Dir::ToServer);
+        let mut out = Vec::new();
+        if c2s.len() < 8 || wire::parse_ya_number(&c2s).is_none() {
+            return out;
+        }
+        let Ok(Some((_, n))) = wire::decode_binary_name(&c2s[8..]) else { return out };
+        let mut pos = 8 + n;
+        while let Ok(Some(f)) = wire::decode_frame(&c2s[pos..], 1 << 24) {
+            if let Command::Data { envelope, .. } = &f.command {
+                out.push((envelope.clone(), c2s[pos + f.data_start..pos + f.consumed].to_vec()));
+            }
+            pos += f.consumed;
+        }
+        out
+    }
+
+    /// The encoded Bottles the server sent back on a binary stream, acks skipped.
+    pub fn reply_bytes(&self) -> Vec<Vec<u8>> {
+        use yarp_lite::wire;
+        let s2c = self.bytes(Dir::ToClient);
+        let mut out = Vec::new();
+        let mut pos = 8; // the header reply
+        while pos < s2c.len() {
+            if s2c[pos..].starts_with(&wire::ACK) {
+                pos += 8;
+                continue;
+            }
+            match yarp_lite::Bottle::measure_prefix(&s2c[pos..], &yarp_lite::bottle::Limits::default()) {
+                Ok(n) => {
+                    out.push(s2c[pos..pos + n].to_vec());
+                    pos += n;
+                }
+                Err(_) => break,
+            }
+        }
+        out
+    }
+}
