@@ -2,8 +2,9 @@
 //!
 //! Each tick: `robot.update()` (one consistent snapshot), `controller.step(t)`,
 //! `robot.commit()` (the references reach every part in the same tick), then
-//! - [`Timing::Lockstep`]: `robot.step_clock(1)`; the robot's time moves only here, so a run
-//!   is repeatable bit for bit whatever the machine's speed;
+//! - [`Timing::Lockstep`]: `robot.step_clock(1)`, both in one `robot.commit_and_step(1)`
+//!   (one round trip for a remote robot); the robot's time moves only here, so a run is
+//!   repeatable bit for bit whatever the machine's speed;
 //! - [`Timing::Realtime`]: sleep to the next absolute deadline (`period` after the last);
 //!   a tick that ends after its deadline is counted as a miss and the next deadline is one
 //!   period from then (no burst to catch up);
@@ -155,9 +156,10 @@ pub fn run<R: WholeBodyRobot>(
             }
             t = robot.update()?.unwrap_or(Time(k as f64 * dt));
             controller.step(t, robot)?;
-            robot.commit()?;
             if timing == Timing::Lockstep {
-                robot.step_clock(1)?;
+                robot.commit_and_step(1)?;
+            } else {
+                robot.commit()?;
             }
             Ok(())
         })();

@@ -60,6 +60,9 @@ impl Device for Timed {
     fn driver(&self) -> &str {
         "timed"
     }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
     fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
         self
     }

@@ -513,6 +513,9 @@ impl Device for FakeMotionControl {
     fn driver(&self) -> &str {
         "fake_motion_control"
     }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
     fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
         self
     }

@@ -17,6 +17,8 @@ use crate::interfaces::*;
 pub trait Device: Send {
     /// The driver's name (e.g. `fake_motion_control`).
     fn driver(&self) -> &str;
+    /// The concrete driver, read-only (downcast with `downcast_ref`).
+    fn as_any(&self) -> &dyn std::any::Any;
     /// The concrete driver, for calls beyond the interfaces (downcast with `downcast_mut`).
     fn as_any_mut(&mut self) -> &mut dyn std::any::Any;
     /// Axis names and count.

@@ -37,6 +37,7 @@ use crate::error::DeviceError;
 use crate::interfaces::*;
 use crate::nwc::{RemoteControlBoard, RemoteSensors};
 use crate::proto::clock::ClockRequest;
+use crate::proto::lockstep;
 use crate::registry::Device;
 
 /// Where the base state comes from.
@@ -87,6 +88,44 @@ impl Default for WholeBodyConfig {
     }
 }
 
+/// How a lockstep step over the network makes its barrier (see `crate::nws::host` and
+/// [`crate::proto::lockstep`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Barrier {
+    /// One `stepWithCommands` exchange per step, carrying the commands and returning the
+    /// state, when the server has it (ours does); else [`Barrier::Streams`].
+    #[default]
+    Exchange,
+    /// YARP's standard ports only: stream the commands, flush them, `stepSimulationAndWait`,
+    /// then wait for the stepped tick's state on the state streams. What any ClockServer
+    /// and control-board server (gazebo-yarp-plugins) supports.
+    Streams,
+}
+
+/// A board or sensor server whose state a `stepWithCommands` reply carries.
+#[derive(Clone, Copy, Debug)]
+enum StateOf {
+    Board(usize),
+    Sensor(usize),
+}
+
+/// The reusable buffers of the `stepWithCommands` exchange.
+struct Exchange {
+    req: Vec<u8>,
+    reply: Vec<u8>,
+    spans: lockstep::ReplySpans,
+    /// What each state of the reply goes to, and that port's name.
+    states: Vec<(StateOf, String)>,
+    /// When the last reply came.
+    last: std::time::Instant,
+}
+
+/// An exchange's state older than this is refreshed (`stepWithCommands 0`) by the next
+/// update: with the streams detached nothing else renews it, and another client may have
+/// stepped the clock meanwhile.
+const EXCHANGE_REFRESH: Duration = Duration::from_millis(20);
+
 /// One consistent reading of the whole robot.
 #[derive(Clone, Debug)]
 pub struct Snapshot {
@@ -134,6 +173,7 @@ pub struct WholeBody {
     mode_scratch: Vec<Vec<BoardMode>>,
     refs: Vec<Vec<f64>>,
     clock: Option<yarp_lite::RpcClient>,
+    exchange: Option<Exchange>,
     step_size: Option<f64>,
     local_step: Option<f64>,
     /// The stamp count the next update must reach (after a step of a remote clock).
@@ -264,6 +304,7 @@ impl WholeBody {
             mode_scratch,
             refs,
             clock: None,
+            exchange: None,
             step_size: None,
             local_step,
             expect: None,
@@ -283,14 +324,161 @@ impl WholeBody {
 
     /// Steps a remote simulation's clock (gazebo-yarp-plugins' `ClockServer` at
     /// `clock_rpc`, e.g. `/clock/rpc`) in [`WholeBodyRobot::step_clock`]; asks it its step.
+    /// Uses the one-round-trip [`Barrier::Exchange`] when the server has it.
     pub fn use_remote_clock(&mut self, net: &yarp_lite::Network, clock_rpc: &str, local: &str) -> Result<(), WbiError> {
+        self.use_remote_clock_with(net, clock_rpc, local, Barrier::Exchange)
+    }
+
+    /// [`WholeBody::use_remote_clock`] with the barrier chosen.
+    pub fn use_remote_clock_with(
+        &mut self,
+        net: &yarp_lite::Network,
+        clock_rpc: &str,
+        local: &str,
+        barrier: Barrier,
+    ) -> Result<(), WbiError> {
         let mut c = yarp_lite::RpcClient::connect_as(net, clock_rpc, local)
             .map_err(|e| WbiError::Communication(e.to_string()))?;
+        // A step's reply comes after the server's tick (a few hundred µs of physics): looking
+        // for it that long, yielding, saves the wake-up a sleeping read would need.
+        c.set_reply_poll(Duration::from_millis(2));
         let r = c.call(&ClockRequest::GetStepSize.to_bottle()).map_err(|e| WbiError::Communication(e.to_string()))?;
         let dt = r.get(0).and_then(yarp_lite::Value::as_f64).filter(|d| d.is_finite() && *d > 0.0);
         self.step_size = Some(dt.ok_or_else(|| WbiError::Communication(format!("getStepSize answered {r}")))?);
         self.clock = Some(c);
+        self.set_barrier(barrier)
+    }
+
+    /// Switches the barrier of the remote clock's steps. [`Barrier::Exchange`] asks the
+    /// server once (`stepWithCommands 0`): if it answers, the boards keep their streamed
+    /// commands for the exchanges and the state streams are detached (the replies carry the
+    /// state); if not, the streams stay and the barrier is [`Barrier::Streams`].
+    pub fn set_barrier(&mut self, barrier: Barrier) -> Result<(), WbiError> {
+        let mut states = Vec::new();
+        for (bi, b) in self.boards.iter().enumerate() {
+            if let Some(r) = b.as_any().downcast_ref::<RemoteControlBoard>() {
+                states.push((StateOf::Board(bi), r.state_source().to_string()));
+            }
+        }
+        for (si, b) in self.sensors.iter().enumerate() {
+            if let Some(r) = b.as_any().downcast_ref::<RemoteSensors>() {
+                states.push((StateOf::Sensor(si), r.state_source().to_string()));
+            }
+        }
+        if barrier == Barrier::Streams || self.clock.is_none() || states.is_empty() {
+            if self.exchange.take().is_some() {
+                tracing::warn!("the state streams stay detached after an exchange barrier; reconnect to get them back");
+                for b in &mut self.boards {
+                    if let Some(r) = b.as_any_mut().downcast_mut::<RemoteControlBoard>() {
+                        r.defer_commands(false).map_err(dev_err)?;
+                    }
+                }
+            }
+            return Ok(());
+        }
+        let mut x = Exchange {
+            req: Vec::with_capacity(4096),
+            reply: Vec::with_capacity(16 << 10),
+            spans: lockstep::ReplySpans::default(),
+            states,
+            last: std::time::Instant::now(),
+        };
+        lockstep::encode_request(&mut x.req, 0, std::iter::empty(), x.states.iter().map(|(_, n)| n.as_str()));
+        let clock = self.clock.as_mut().expect("checked");
+        clock.call_encoded(&x.req, &mut x.reply).map_err(|e| WbiError::Communication(e.to_string()))?;
+        match lockstep::decode_reply(&x.reply, &mut x.spans) {
+            Ok(lockstep::Reply::Done) => {}
+            Ok(lockstep::Reply::Refused(why)) => {
+                tracing::info!("the clock has no stepWithCommands ({why}): stepping with the standard barrier");
+                return Ok(());
+            }
+            Err(e) => return Err(WbiError::Communication(format!("stepWithCommands: {e}"))),
+        }
+        for b in &mut self.boards {
+            if let Some(r) = b.as_any_mut().downcast_mut::<RemoteControlBoard>() {
+                r.defer_commands(true).map_err(dev_err)?;
+                r.detach_state_stream().map_err(dev_err)?;
+            }
+        }
+        for b in &mut self.sensors {
+            if let Some(r) = b.as_any_mut().downcast_mut::<RemoteSensors>() {
+                r.detach_stream().map_err(dev_err)?;
+            }
+        }
+        self.exchange = Some(x);
+        self.accept_exchange_states()
+    }
+
+    /// The barrier in use.
+    pub fn barrier(&self) -> Barrier {
+        if self.exchange.is_some() {
+            Barrier::Exchange
+        } else {
+            Barrier::Streams
+        }
+    }
+
+    /// Hands the states of the last exchange's reply to their boards and sensor servers.
+    fn accept_exchange_states(&mut self) -> Result<(), WbiError> {
+        let Some(x) = &self.exchange else { return Ok(()) };
+        if x.spans.states.len() != x.states.len() {
+            return Err(WbiError::Communication(format!(
+                "stepWithCommands returned {} states for {} ports",
+                x.spans.states.len(),
+                x.states.len()
+            )));
+        }
+        let stamp = Stamp::new(x.spans.count, x.spans.time);
+        for ((to, _), r) in x.states.iter().zip(&x.spans.states) {
+            let bytes = &x.reply[r.clone()];
+            match *to {
+                StateOf::Board(bi) => {
+                    let b = self.boards[bi].as_any().downcast_ref::<RemoteControlBoard>().expect("a remote board");
+                    b.accept_state(bytes, stamp).map_err(dev_err)?;
+                }
+                StateOf::Sensor(si) => {
+                    let s = self.sensors[si].as_any().downcast_ref::<RemoteSensors>().expect("a remote sensor");
+                    s.accept_measurement(bytes, stamp).map_err(dev_err)?;
+                }
+            }
+        }
         Ok(())
+    }
+
+    /// One `stepWithCommands` exchange: every board's kept commands, `ticks` steps, and the
+    /// last tick's state into the boards and sensor servers.
+    fn exchange_step(&mut self, ticks: u32) -> Result<(), WbiError> {
+        let (Some(x), Some(clock)) = (&mut self.exchange, &mut self.clock) else {
+            return Err(WbiError::NotReady("no exchange barrier".into()));
+        };
+        let remotes = || {
+            self.boards.iter().filter_map(|b| b.as_any().downcast_ref::<RemoteControlBoard>()).flat_map(|r| {
+                r.deferred().map(move |(bytes, stamp)| (r.command_target(), r.command_sender(), stamp.count, bytes))
+            })
+        };
+        let n = remotes().count();
+        lockstep::encode_request(
+            &mut x.req,
+            ticks,
+            ExactLen(remotes(), n),
+            x.states.iter().map(|(_, name)| name.as_str()),
+        );
+        clock.call_encoded(&x.req, &mut x.reply).map_err(|e| WbiError::Communication(e.to_string()))?;
+        match lockstep::decode_reply(&x.reply, &mut x.spans) {
+            Ok(lockstep::Reply::Done) => {}
+            Ok(lockstep::Reply::Refused(why)) => {
+                return Err(WbiError::Communication(format!("stepWithCommands: {why}")))
+            }
+            Err(e) => return Err(WbiError::Communication(format!("stepWithCommands: {e}"))),
+        }
+        for b in &mut self.boards {
+            if let Some(r) = b.as_any_mut().downcast_mut::<RemoteControlBoard>() {
+                r.clear_deferred();
+            }
+        }
+        self.expect = None;
+        x.last = std::time::Instant::now();
+        self.accept_exchange_states()
     }
 
     /// The last snapshot.
@@ -351,6 +539,9 @@ impl WholeBody {
     /// a step of a remote clock it first waits until every remote board and sensor server has
     /// published the tick stepped to (never an older one).
     pub fn update(&mut self) -> Result<&Snapshot, WbiError> {
+        if self.exchange.as_ref().is_some_and(|x| x.last.elapsed() > EXCHANGE_REFRESH) {
+            self.exchange_step(0)?;
+        }
         if let Some(count) = self.expect.take() {
             self.wait_for_tick(count, self.timeout)?;
         }
@@ -501,6 +692,23 @@ impl WholeBodyStates for WholeBody {
         Ok(Stamped { value: Vector6::new(f.lin.x, f.lin.y, f.lin.z, f.ang.x, f.ang.y, f.ang.z), time: self.time() })
     }
 }
+
+/// An iterator of known length (the request's header needs the count first).
+struct ExactLen<I>(I, usize);
+
+impl<I: Iterator> Iterator for ExactLen<I> {
+    type Item = I::Item;
+    fn next(&mut self) -> Option<I::Item> {
+        let x = self.0.next()?;
+        self.1 = self.1.saturating_sub(1);
+        Some(x)
+    }
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        (self.1, Some(self.1))
+    }
+}
+
+impl<I: Iterator> ExactSizeIterator for ExactLen<I> {}
 
 fn check(out: &DVector<f64>, n: usize, what: &'static str) -> Result<(), WbiError> {
     if out.len() != n {
@@ -655,14 +863,36 @@ impl WholeBodyRobot for WholeBody {
         Ok(self.time())
     }
 
+    /// Remote boards: the references reach the servers' queues (with the exchange barrier,
+    /// the kept ones are streamed first).
     fn commit(&mut self) -> Result<(), WbiError> {
+        if self.exchange.is_some() {
+            for b in &mut self.boards {
+                if let Some(r) = b.as_any_mut().downcast_mut::<RemoteControlBoard>() {
+                    r.send_deferred().map_err(dev_err)?;
+                }
+            }
+        }
         let t = self.timeout;
         self.flush(t)
     }
 
-    /// A remote clock: `stepSimulationAndWait(ticks)`, then the next update waits for that
-    /// tick's state. A single local simulation: steps it.
+    /// With the exchange barrier: one `stepWithCommands` carrying the references and
+    /// bringing back the stepped tick's state. Otherwise commit, then step.
+    fn commit_and_step(&mut self, ticks: u32) -> Result<(), WbiError> {
+        if self.exchange.is_some() {
+            return self.exchange_step(ticks);
+        }
+        self.commit()?;
+        self.step_clock(ticks)
+    }
+
+    /// A remote clock: `stepSimulationAndWait(ticks)` (or an exchange without commands),
+    /// then the next update waits for that tick's state. A single local simulation: steps it.
     fn step_clock(&mut self, ticks: u32) -> Result<(), WbiError> {
+        if self.exchange.is_some() {
+            return self.exchange_step(ticks);
+        }
         if let Some(c) = &mut self.clock {
             c.call(&ClockRequest::StepAndWait(ticks).to_bottle())
                 .map_err(|e| WbiError::Communication(e.to_string()))?;
@@ -691,6 +921,11 @@ impl WholeBodyRobot for WholeBody {
     }
 
     fn wait_next(&mut self) -> Result<(), WbiError> {
+        if self.exchange.is_some() {
+            return Err(WbiError::NotReady(
+                "the exchange barrier detaches the state streams (lockstep only): following a robot in real time needs Barrier::Streams".into(),
+            ));
+        }
         let last = self.snap.stamp;
         if !last.is_valid() {
             return Err(WbiError::NotReady("no state read yet".into()));

@@ -29,6 +29,9 @@ impl Device for SimRobot {
     fn driver(&self) -> &str {
         "sim_icub"
     }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
     fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
         self
     }

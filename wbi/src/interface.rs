@@ -307,6 +307,12 @@ pub trait WholeBodyRobot: WholeBodyStates + WholeBodyActuators {
     fn step_clock(&mut self, _ticks: u32) -> Result<(), WbiError> {
         Err(WbiError::NotImplemented("stepping this robot's clock"))
     }
+    /// Lockstep: [`WholeBodyRobot::commit`] then [`WholeBodyRobot::step_clock`], as one
+    /// operation when the robot can do both at once (a remote robot in one round trip).
+    fn commit_and_step(&mut self, ticks: u32) -> Result<(), WbiError> {
+        self.commit()?;
+        self.step_clock(ticks)
+    }
     /// The robot's step (s), if its time can be stepped.
     fn step_size(&self) -> Option<f64> {
         None

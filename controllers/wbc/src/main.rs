@@ -16,7 +16,7 @@ use clap::{Parser, Subcommand};
 use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
 use controllers::{run, RunStats, Timing};
 use devices::nwc::{RemoteControlBoard, RemoteParams, RemoteSensorParams, RemoteSensors};
-use devices::wholebody::{WholeBody, WholeBodyConfig};
+use devices::wholebody::{Barrier, WholeBody, WholeBodyConfig};
 use devices::Device;
 use nalgebra::DVector;
 use wbi::{WholeBodyRobot, WholeBodyStates};
@@ -45,6 +45,10 @@ enum Cmd {
         /// Skip the in-process baseline run.
         #[arg(long)]
         no_baseline: bool,
+        /// The lockstep barrier: `exchange` (one stepWithCommands round trip per tick) or
+        /// `streams` (YARP's standard ports: stream, flush, stepSimulationAndWait, read).
+        #[arg(long, default_value = "exchange", value_parser = parse_barrier)]
+        barrier: Barrier,
     },
     /// Gravity compensation on a robot already served (e.g. by `robot-interface --config
     /// icub-sim.toml`), found through the name server of yarp.conf.
@@ -62,6 +66,10 @@ enum Cmd {
         /// clock (lockstep, the default).
         #[arg(long)]
         realtime: Option<f64>,
+        /// The lockstep barrier: `exchange` (falls back to `streams` on a server without
+        /// stepWithCommands) or `streams`.
+        #[arg(long, default_value = "exchange", value_parser = parse_barrier)]
+        barrier: Barrier,
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
@@ -84,12 +92,36 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// The lockstep loop over TCP against the in-process one, interleaved: gravity
+    /// compensation on two robot-interface processes (one stepped with the stepWithCommands
+    /// exchange, one with YARP's standard streams barrier) and on the simulator in this
+    /// process, `ticks` ticks on each in turn, `rounds` times; prints ticks per second and
+    /// each round's ratios to the in-process loop, then their medians.
+    BenchLockstep {
+        /// Rounds.
+        #[arg(long, default_value_t = 10)]
+        rounds: usize,
+        /// Ticks per robot per round.
+        #[arg(long, default_value_t = 500)]
+        ticks: u64,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Runs a YARP name server (what `yarp-lite server --read` does) until SIGINT/SIGTERM.
     NameServer {
         /// Address to listen on and to register as /root.
         #[arg(long, default_value = "127.0.0.1:10000")]
         listen: std::net::SocketAddr,
     },
+}
+
+fn parse_barrier(s: &str) -> Result<Barrier, String> {
+    match s {
+        "exchange" => Ok(Barrier::Exchange),
+        "streams" => Ok(Barrier::Streams),
+        _ => Err(format!("{s:?}: use exchange or streams")),
+    }
 }
 
 fn main() {
@@ -110,6 +142,7 @@ fn run_cmd(cmd: Cmd) -> Result<()> {
     match cmd {
         Cmd::Serve { config } => serve(&config),
         Cmd::BenchRealtime { duration, json } => bench_realtime(duration, json),
+        Cmd::BenchLockstep { rounds, ticks, json } => bench_lockstep(rounds, ticks, json),
         Cmd::NameServer { listen } => {
             let ns = yarp_lite::runtime::handle().block_on(NameServer::start(listen, None))?;
             eprintln!("wbc: name server at {}", ns.addr());
@@ -119,14 +152,14 @@ fn run_cmd(cmd: Cmd) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Demo { duration, json, no_baseline } => demo(duration, json, no_baseline),
-        Cmd::GravityComp { robot, local, duration, realtime, json } => {
+        Cmd::Demo { duration, json, no_baseline, barrier } => demo(duration, json, no_baseline, barrier),
+        Cmd::GravityComp { robot, local, duration, realtime, json, barrier } => {
             let net = Network::default_network().context("finding the name server (yarp.conf)")?;
             let mut wb = remote_icub(&net, &robot, &local)?;
             let timing = match realtime {
                 Some(period) => Timing::Realtime { period },
                 None => {
-                    wb.use_remote_clock(&net, "/clock/rpc", &format!("{local}/clock:o"))?;
+                    wb.use_remote_clock_with(&net, "/clock/rpc", &format!("{local}/clock:o"), barrier)?;
                     Timing::Lockstep
                 }
             };
@@ -311,6 +344,95 @@ fn start_server(edit: impl Fn(String) -> String, stdout: Stdio) -> Result<(NameS
     Ok((ns, net, child, dir))
 }
 
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+fn bench_lockstep(rounds: usize, ticks: u64, json: bool) -> Result<()> {
+    ensure_model()?;
+    if rounds == 0 || ticks == 0 {
+        bail!("rounds and ticks must be positive");
+    }
+    let (_ns1, net1, _child1, dir1) = start_server(|t| t, Stdio::null())?;
+    let (_ns2, net2, _child2, dir2) = start_server(|t| t, Stdio::null())?;
+    let mut exchange = remote_icub(&net1, "/icubSim", "/wbc")?;
+    exchange.use_remote_clock_with(&net1, "/clock/rpc", "/wbc/clock:o", Barrier::Exchange)?;
+    if exchange.barrier() != Barrier::Exchange {
+        bail!("the server did not take stepWithCommands");
+    }
+    let mut streams = remote_icub(&net2, "/icubSim", "/wbc")?;
+    streams.use_remote_clock_with(&net2, "/clock/rpc", "/wbc/clock:o", Barrier::Streams)?;
+    let mut local = local_icub()?;
+    let dt = local.step_size().context("the simulator's step")?;
+    let mut ctrl = GravityCompensation::new(GravityCompConfig::default());
+    // [robot][round]: ticks per second, loop p50 (µs).
+    let mut tps = [vec![], vec![], vec![]];
+    let mut p50 = [vec![], vec![], vec![]];
+    for r in 0..=rounds {
+        for (k, robot) in [&mut exchange, &mut streams, &mut local].into_iter().enumerate() {
+            let s = run(&mut ctrl, robot, Timing::Lockstep, ticks as f64 * dt, |_, _, _| Ok(()))?;
+            // Round 0 warms up (caches, connections, the controller's first solve).
+            if r > 0 {
+                tps[k].push(s.ticks_per_second);
+                p50[k].push(s.loop_p50_us);
+            }
+        }
+    }
+    let ratio = |k: usize| -> Vec<f64> { tps[k].iter().zip(&tps[2]).map(|(a, b)| a / b).collect() };
+    let (rx, rs) = (ratio(0), ratio(1));
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "rounds": rounds, "ticks": ticks,
+                "ticks_per_second": { "exchange": tps[0], "streams": tps[1], "in_process": tps[2] },
+                "loop_p50_us": { "exchange": p50[0], "streams": p50[1], "in_process": p50[2] },
+                "ratio_exchange": rx, "ratio_streams": rs,
+                "median_ratio_exchange": median(&rx), "median_ratio_streams": median(&rs),
+            })
+        );
+    } else {
+        println!("| round | exchange ticks/s (p50 µs) | streams ticks/s (p50 µs) | in-process ticks/s (p50 µs) | exchange / in-process | streams / in-process |");
+        println!("|---|---|---|---|---|---|");
+        for i in 0..rounds {
+            println!(
+                "| {} | {:.0} ({:.0}) | {:.0} ({:.0}) | {:.0} ({:.0}) | {:.2} | {:.2} |",
+                i + 1,
+                tps[0][i],
+                p50[0][i],
+                tps[1][i],
+                p50[1][i],
+                tps[2][i],
+                p50[2][i],
+                rx[i],
+                rs[i]
+            );
+        }
+        println!(
+            "| median | {:.0} ({:.0}) | {:.0} ({:.0}) | {:.0} ({:.0}) | {:.2} | {:.2} |",
+            median(&tps[0]),
+            median(&p50[0]),
+            median(&tps[1]),
+            median(&p50[1]),
+            median(&tps[2]),
+            median(&p50[2]),
+            median(&rx),
+            median(&rs)
+        );
+    }
+    drop((exchange, streams));
+    for d in [dir1, dir2] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+    Ok(())
+}
+
 fn bench_realtime(duration: f64, json: bool) -> Result<()> {
     ensure_model()?;
     let (_ns, net, mut child, dir) =
@@ -368,7 +490,7 @@ fn bench_realtime(duration: f64, json: bool) -> Result<()> {
     Ok(())
 }
 
-fn demo(duration: f64, json: bool, no_baseline: bool) -> Result<()> {
+fn demo(duration: f64, json: bool, no_baseline: bool, barrier: Barrier) -> Result<()> {
     ensure_model()?;
     // A name server of our own on loopback, for both processes.
     let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse()?, None))?;
@@ -405,9 +527,13 @@ fn demo(duration: f64, json: bool, no_baseline: bool) -> Result<()> {
         );
     }
     let mut wb = remote_icub(&net, "/icubSim", "/wbc")?;
-    wb.use_remote_clock(&net, "/clock/rpc", "/wbc/clock:o")?;
+    wb.use_remote_clock_with(&net, "/clock/rpc", "/wbc/clock:o", barrier)?;
+    let what = match wb.barrier() {
+        Barrier::Exchange => "over TCP, another process (stepWithCommands barrier)",
+        Barrier::Streams => "over TCP, another process (standard streams barrier)",
+    };
     let (remote, rm) = hold_up(&mut wb, Timing::Lockstep, duration)?;
-    report("over TCP, another process", &remote, &rm, json);
+    report(what, &remote, &rm, json);
     drop(wb);
     drop(child);
     let _ = std::fs::remove_dir_all(&dir);

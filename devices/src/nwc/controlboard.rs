@@ -123,6 +123,19 @@ pub struct RemoteControlBoard {
     carriers: (Carrier, Carrier),
     last_retry: Mutex<Option<Instant>>,
     basis: Stamp,
+    /// `<remote>/command:i` and `<remote>/stateExt:o`.
+    remote_ports: (String, String),
+    /// Streamed commands kept for a `stepWithCommands` exchange instead of being written.
+    deferred: Option<Deferred>,
+    /// True once the state stream is no longer subscribed (states come in exchanges).
+    detached: bool,
+}
+
+/// Encoded streamed commands, one after another, with the stamp each was computed from.
+#[derive(Default)]
+struct Deferred {
+    buf: Vec<u8>,
+    spans: Vec<(std::ops::Range<usize>, Stamp)>,
 }
 
 impl std::fmt::Debug for RemoteControlBoard {
@@ -243,6 +256,9 @@ impl RemoteControlBoard {
             carriers: (carrier, state_carrier),
             last_retry: Mutex::new(None),
             basis: Stamp::NONE,
+            remote_ports: (format!("{remote}/command:i"), format!("{remote}/stateExt:o")),
+            deferred: None,
+            detached: false,
             params,
         };
         me.subscribe(state_carrier)?;
@@ -271,7 +287,9 @@ impl RemoteControlBoard {
         if self.command.outputs().is_empty() {
             let _ = self.command.connect_to_blocking(&format!("{remote}/command:i"), self.carriers.0);
         }
-        let _ = self.subscribe(self.carriers.1);
+        if !self.detached {
+            let _ = self.subscribe(self.carriers.1);
+        }
         let local = self.params.local.trim_end_matches('/');
         if let Ok(mut c) = RpcClient::connect_as(&self.net, &format!("{remote}/rpc:i"), &format!("{local}/rpc:o")) {
             c.set_timeout(Duration::from_secs_f64(self.params.rpc_timeout));
@@ -302,45 +320,50 @@ impl RemoteControlBoard {
             }
         }
         if let Some(m) = m {
-            match c.jd.decode_from(m.data()) {
-                Ok(()) if c.jd.axes() == self.names.len() => {
-                    let s = m.stamp();
-                    // Backwards by more than a wrap's worth of slack: a new server (or a reset).
-                    let back = s.count.wrapping_sub(c.stamp.count);
-                    if c.stamp.is_valid() && s.is_valid() && back < 0 {
-                        c.restarts += 1;
-                        tracing::warn!(remote = %self.params.remote, "stamp went from {} to {}: the server restarted", c.stamp.count, s.count);
-                    }
-                    let now = m.arrived;
-                    if let (true, Some(t)) = (c.in_outage, c.arrived) {
-                        c.in_outage = false;
-                        tracing::warn!(
-                            remote = %self.params.remote,
-                            "state resumed after {:.1} ms without it (stamp {} -> {})",
-                            (now - t).as_secs_f64() * 1e3, c.stamp.count, s.count
-                        );
-                    }
-                    c.stamp = s;
-                    c.arrived = Some(now);
-                    c.received += 1;
-                }
-                Ok(()) => {
-                    c.bad += 1;
-                    let got = c.jd.axes();
-                    c.jd.resize(self.names.len());
-                    return Err(DeviceError::Communication(format!(
-                        "stateExt has {got} axes, the board said {}",
-                        self.names.len()
-                    )));
-                }
-                Err(e) => {
-                    c.bad += 1;
-                    c.jd.resize(self.names.len());
-                    return Err(DeviceError::Communication(format!("stateExt: {e}")));
-                }
-            }
+            self.take_state(&mut c, m.data(), m.stamp(), m.arrived)?;
         }
         Ok(c)
+    }
+
+    /// Takes one state message (its `jointData` bytes, stamp and arrival) into the cache.
+    fn take_state(&self, c: &mut Cache, data: &[u8], s: Stamp, arrived: Instant) -> Result<()> {
+        match c.jd.decode_from(data) {
+            Ok(()) if c.jd.axes() == self.names.len() => {
+                // Backwards by more than a wrap's worth of slack: a new server (or a reset).
+                let back = s.count.wrapping_sub(c.stamp.count);
+                if c.stamp.is_valid() && s.is_valid() && back < 0 {
+                    c.restarts += 1;
+                    tracing::warn!(remote = %self.params.remote, "stamp went from {} to {}: the server restarted", c.stamp.count, s.count);
+                }
+                let now = arrived;
+                if let (true, Some(t)) = (c.in_outage, c.arrived) {
+                    c.in_outage = false;
+                    tracing::warn!(
+                        remote = %self.params.remote,
+                        "state resumed after {:.1} ms without it (stamp {} -> {})",
+                        (now - t).as_secs_f64() * 1e3, c.stamp.count, s.count
+                    );
+                }
+                c.stamp = s;
+                c.arrived = Some(now);
+                c.received += 1;
+            }
+            Ok(()) => {
+                c.bad += 1;
+                let got = c.jd.axes();
+                c.jd.resize(self.names.len());
+                return Err(DeviceError::Communication(format!(
+                    "stateExt has {got} axes, the board said {}",
+                    self.names.len()
+                )));
+            }
+            Err(e) => {
+                c.bad += 1;
+                c.jd.resize(self.names.len());
+                return Err(DeviceError::Communication(format!("stateExt: {e}")));
+            }
+        }
+        Ok(())
     }
 
     /// The newest state, or a staleness error (which starts an outage, counted once).
@@ -534,6 +557,12 @@ impl RemoteControlBoard {
             }
         }
         self.cmd.encode(&mut self.cmd_buf).map_err(|e| DeviceError::Communication(e.to_string()))?;
+        if let Some(d) = &mut self.deferred {
+            let start = d.buf.len();
+            d.buf.extend_from_slice(&self.cmd_buf);
+            d.spans.push((start..d.buf.len(), self.basis));
+            return Ok(());
+        }
         if self.basis.is_valid() {
             // Real servers ignore the envelope; ours measure how late the command is.
             self.command.write_stamped(&self.cmd_buf, self.basis).map_err(comm("command:o"))
@@ -547,6 +576,96 @@ impl RemoteControlBoard {
     /// then count how many ticks late each is applied (`HostStatus::command_lateness`).
     pub fn set_command_basis(&mut self, stamp: Stamp) {
         self.basis = stamp;
+    }
+
+    /// Keeps the streamed commands (torque, velocity and position-direct references) for a
+    /// `stepWithCommands` exchange ([`crate::proto::lockstep`]) instead of writing them to
+    /// `command:o`; [`RemoteControlBoard::send_deferred`] writes them the standard way.
+    /// Turning it off writes what is kept.
+    pub fn defer_commands(&mut self, on: bool) -> Result<()> {
+        match (on, self.deferred.is_some()) {
+            (true, false) => {
+                self.deferred = Some(Deferred {
+                    buf: Vec::with_capacity(4 * self.cmd_buf.capacity()),
+                    spans: Vec::with_capacity(8),
+                })
+            }
+            (false, true) => {
+                self.send_deferred()?;
+                self.deferred = None;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// The commands kept since the last [`RemoteControlBoard::clear_deferred`]: each one's
+    /// encoded Bottle and the stamp it was computed from, in the order they were set.
+    pub fn deferred(&self) -> impl ExactSizeIterator<Item = (&[u8], Stamp)> + '_ {
+        let d = self.deferred.as_ref();
+        let spans = d.map_or(&[][..], |d| &d.spans[..]);
+        spans.iter().map(move |(r, s)| (&d.expect("spans come from it").buf[r.clone()], *s))
+    }
+
+    /// Forgets the kept commands (once an exchange has carried them).
+    pub fn clear_deferred(&mut self) {
+        if let Some(d) = &mut self.deferred {
+            d.buf.clear();
+            d.spans.clear();
+        }
+    }
+
+    /// Writes the kept commands to `command:o`, as they would have gone without deferral.
+    pub fn send_deferred(&mut self) -> Result<()> {
+        let Some(d) = &self.deferred else { return Ok(()) };
+        for (r, stamp) in &d.spans {
+            let bytes = &d.buf[r.clone()];
+            if stamp.is_valid() {
+                self.command.write_stamped(bytes, *stamp).map_err(comm("command:o"))?;
+            } else {
+                self.command.write_encoded(bytes, None).map_err(comm("command:o"))?;
+            }
+        }
+        self.clear_deferred();
+        Ok(())
+    }
+
+    /// The server's `command:i`, where this board's streamed commands go.
+    pub fn command_target(&self) -> &str {
+        &self.remote_ports.0
+    }
+
+    /// The name the commands come from (our `command:o`): the server's watchdog and lease
+    /// know the client by it.
+    pub fn command_sender(&self) -> &str {
+        self.command.name()
+    }
+
+    /// The server's `stateExt:o`.
+    pub fn state_source(&self) -> &str {
+        &self.remote_ports.1
+    }
+
+    /// Takes a state message that came another way than the stream (a `stepWithCommands`
+    /// reply): the `jointData` bytes as `stateExt:o` publishes them, and their stamp. It
+    /// counts as arrived now.
+    pub fn accept_state(&self, bytes: &[u8], stamp: Stamp) -> Result<()> {
+        let mut c = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+        self.take_state(&mut c, bytes, stamp, Instant::now())
+    }
+
+    /// Stops the state stream (states then come only through
+    /// [`RemoteControlBoard::accept_state`]): the server's `stateExt:o` is disconnected from
+    /// our `stateExt:i`, and is not asked again after an outage.
+    pub fn detach_state_stream(&mut self) -> Result<()> {
+        self.detached = true;
+        let (net, from, to) = (self.net.clone(), self.remote_ports.1.clone(), self.state.name().to_string());
+        yarp_lite::runtime::block_on(async move { yarp_lite::port::disconnect(&net, &from, &to).await })
+            .map_err(|e| DeviceError::Communication(e.to_string()))?
+            .map_err(comm("disconnect stateExt:o"))?;
+        // What the stream brought before the disconnect is older than what comes next.
+        while self.state.try_read().is_some() {}
+        Ok(())
     }
 
     fn wire_scale(&self, kind: CommandKind, j: usize) -> f64 {
@@ -905,6 +1024,9 @@ impl RemoteControlBoard {
 impl Device for RemoteControlBoard {
     fn driver(&self) -> &str {
         "remote_controlboard"
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
     }
     fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
         self

@@ -49,6 +49,9 @@ pub struct RemoteSensors {
     port: Port,
     cache: Mutex<Cache>,
     timeout: Duration,
+    /// `<remote>/measures:o`.
+    source: String,
+    detached: bool,
 }
 
 impl RemoteSensors {
@@ -72,6 +75,7 @@ impl RemoteSensors {
             .map_err(comm("measures:i"))?;
         super::subscribe(net, &format!("{remote}/measures:o"), port.name(), Carrier::Tcp)?;
         let me = RemoteSensors {
+            source: format!("{remote}/measures:o"),
             net: net.clone(),
             last_retry: Mutex::new(None),
             remote,
@@ -79,6 +83,7 @@ impl RemoteSensors {
             port,
             cache: Mutex::new(Cache { data: SensorData::default(), stamp: Stamp::NONE, arrived: None }),
             timeout: Duration::from_secs_f64(p.timeout),
+            detached: false,
         };
         let t0 = Instant::now();
         while me.refresh(Some(Duration::from_millis(20)))?.arrived.is_none() {
@@ -98,25 +103,58 @@ impl RemoteSensors {
             }
         }
         if let Some(m) = m {
-            c.data.decode_from(m.data()).map_err(|e| DeviceError::Communication(format!("measures: {e}")))?;
-            for (k, (have, meta)) in c.data.categories.iter().zip(&self.meta).enumerate() {
-                if have.len() != meta.len() {
-                    return Err(DeviceError::Communication(format!(
-                        "category {k} has {} measurements and {} metadata entries",
-                        have.len(),
-                        meta.len()
-                    )));
-                }
-            }
-            c.stamp = m.stamp();
-            c.arrived = Some(m.arrived);
+            self.take(&mut c, m.data(), m.stamp(), m.arrived)?;
         }
         Ok(c)
+    }
+
+    fn take(&self, c: &mut Cache, data: &[u8], stamp: Stamp, arrived: Instant) -> Result<()> {
+        c.data.decode_from(data).map_err(|e| DeviceError::Communication(format!("measures: {e}")))?;
+        for (k, (have, meta)) in c.data.categories.iter().zip(&self.meta).enumerate() {
+            if have.len() != meta.len() {
+                return Err(DeviceError::Communication(format!(
+                    "category {k} has {} measurements and {} metadata entries",
+                    have.len(),
+                    meta.len()
+                )));
+            }
+        }
+        c.stamp = stamp;
+        c.arrived = Some(arrived);
+        Ok(())
+    }
+
+    /// The server's `measures:o`.
+    pub fn state_source(&self) -> &str {
+        &self.source
+    }
+
+    /// Takes a measurement that came another way than the stream (a `stepWithCommands`
+    /// reply): the bytes as `measures:o` publishes them, and their stamp. It counts as
+    /// arrived now.
+    pub fn accept_measurement(&self, bytes: &[u8], stamp: Stamp) -> Result<()> {
+        let mut c = self.cache.lock().unwrap_or_else(|p| p.into_inner());
+        self.take(&mut c, bytes, stamp, Instant::now())
+    }
+
+    /// Stops the stream (measurements then come only through
+    /// [`RemoteSensors::accept_measurement`]), and does not ask for it again after an outage.
+    pub fn detach_stream(&mut self) -> Result<()> {
+        self.detached = true;
+        let (net, from, to) = (self.net.clone(), self.source.clone(), self.port.name().to_string());
+        yarp_lite::runtime::block_on(async move { yarp_lite::port::disconnect(&net, &from, &to).await })
+            .map_err(|e| DeviceError::Communication(e.to_string()))?
+            .map_err(comm("disconnect measures:o"))?;
+        while self.port.try_read().is_some() {}
+        Ok(())
     }
 
     /// After an outage, asks the server's stream again (a restarted server has new ports), at
     /// most every 250 ms.
     fn resubscribe(&self) {
+        if self.detached {
+            return;
+        }
         let mut last = self.last_retry.lock().unwrap_or_else(|p| p.into_inner());
         if last.is_some_and(|t| t.elapsed() < Duration::from_millis(250)) {
             return;
@@ -261,6 +299,9 @@ impl RemoteSensors {
 impl Device for RemoteSensors {
     fn driver(&self) -> &str {
         "multipleanalogsensorsclient"
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
     }
     fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
         self

@@ -43,6 +43,7 @@ use crate::error::DeviceError;
 use crate::interfaces::*;
 use crate::proto::clock::{self as clockproto, ClockRequest};
 use crate::proto::controlboard::{field, CommandKind, JointData, StreamCommand};
+use crate::proto::lockstep;
 use crate::proto::sensors::{self as sensorproto, Category, Measurement, Metadata, SensorData, CATEGORIES};
 use crate::registry::Device;
 
@@ -397,6 +398,25 @@ impl Host {
         }
         if let Some(c) = &host.clock_rpc {
             let rpc = c.port().clone();
+            // A `stepWithCommands` of a few ticks is answered on the connection's task: the
+            // hand-offs to this host's RPC thread and back would cost the lockstep tick two
+            // thread wake-ups (~20 µs here). Longer ones, and every other request, go to the
+            // RPC thread, so the I/O runtime is never held for long.
+            let sh = shared.clone();
+            let scratch = Mutex::new(CombinedScratch::default());
+            rpc.set_request_filter(move |req, reply| {
+                if !lockstep::is_request(req) {
+                    return false;
+                }
+                let mut s = lock(&scratch);
+                match lockstep::decode_request(req, &mut s.req) {
+                    Ok(()) if s.req.ticks <= INLINE_TICKS => {
+                        step_with_commands(&sh, req, &mut s, reply);
+                        true
+                    }
+                    _ => false,
+                }
+            });
             let sh = shared.clone();
             host.threads.push(spawn("clock rpc", move || serve_clock(&sh, &rpc))?);
         }
@@ -618,7 +638,7 @@ fn clock_thread(shared: &Shared) {
             write_all(shared, out, stamp);
             continue;
         }
-        if tick_and_publish(shared, out).is_err() {
+        if tick_and_publish(shared, out, None).is_err() {
             continue;
         }
         drop(guard);
@@ -666,8 +686,8 @@ fn reset_simulation(shared: &Shared, out: &mut Outputs) {
 }
 
 /// One tick, its publication with the next stamp, and the count of ticks done.
-fn tick_and_publish(shared: &Shared, out: &mut Outputs) -> Result<(), DeviceError> {
-    let (time, lateness) = match do_tick(shared, out) {
+fn tick_and_publish(shared: &Shared, out: &mut Outputs, extra: Option<Extra<'_>>) -> Result<(), DeviceError> {
+    let (time, lateness) = match do_tick(shared, out, extra) {
         Ok(t) => t,
         Err(e) => {
             tracing::error!("tick failed: {e}; the simulation is paused");
@@ -713,8 +733,28 @@ fn sleep_until(deadline: Instant) {
     }
 }
 
-/// One tick under the device lock; returns the device time after it.
-fn do_tick(shared: &Shared, out: &mut Outputs) -> Result<(f64, [u64; 8]), DeviceError> {
+/// Commands carried by a `stepWithCommands` request, for its first tick.
+#[derive(Clone, Copy)]
+struct Extra<'a> {
+    bytes: &'a [u8],
+    req: &'a lockstep::Request,
+    /// The part of each command.
+    parts: &'a [usize],
+}
+
+impl Extra<'_> {
+    fn apply(&self, shared: &Shared, slot: &mut Slot, now: f64, mut lateness: impl FnMut(Stamp)) {
+        for (c, &i) in self.req.commands.iter().zip(self.parts) {
+            lateness(Stamp::new(c.basis, 0.0));
+            let client = client_of(lockstep::text(self.bytes, &c.sender));
+            apply_stream(shared, slot, i, &self.bytes[c.data.clone()], client, now);
+        }
+    }
+}
+
+/// One tick under the device lock; returns the device time after it. `extra`'s commands are
+/// applied after those queued on the parts' `command:i` (they were sent after them).
+fn do_tick(shared: &Shared, out: &mut Outputs, extra: Option<Extra<'_>>) -> Result<(f64, [u64; 8]), DeviceError> {
     // The newest state the clients could have computed from (read before the device lock:
     // `status()` takes the two in the other order).
     let published = lock(&shared.ctl).stamp.count;
@@ -722,17 +762,22 @@ fn do_tick(shared: &Shared, out: &mut Outputs) -> Result<(f64, [u64; 8]), Device
     let mut slot = lock(&shared.slot);
     let t0 = now(shared, &mut slot);
     let slot = &mut *slot;
+    let mut count = |s: Stamp| {
+        if s.is_valid() {
+            // Computed from tick c, it could first be applied at tick c + 1; this tick is
+            // published + 1.
+            let late = published.wrapping_sub(s.count).clamp(0, 7) as usize;
+            lateness[late] += 1;
+        }
+    };
     for (i, o) in out.parts.iter().enumerate() {
         while let Some(m) = o.command.try_read() {
-            let s = m.stamp();
-            if s.is_valid() {
-                // Computed from tick c, it could first be applied at tick c + 1; this tick
-                // is published + 1.
-                let late = published.wrapping_sub(s.count).clamp(0, 7) as usize;
-                lateness[late] += 1;
-            }
-            apply_stream(shared, slot, i, &m, t0);
+            count(m.stamp());
+            apply_stream(shared, slot, i, m.data(), client_of(&m.from), t0);
         }
+    }
+    if let Some(x) = extra {
+        x.apply(shared, slot, t0, count);
     }
     watchdogs(shared, slot, t0)?;
     damping(shared, slot)?;
@@ -755,9 +800,9 @@ fn report(shared: &Shared, event: Bottle) {
     }
 }
 
-/// Applies one streamed command from `m` to part `i`, through the safety layer.
-fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, m: &Message, now: f64) {
-    let client = client_of(&m.from);
+/// Applies one streamed command (its encoded Bottle `data`, from `client`) to part `i`,
+/// through the safety layer.
+fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, data: &[u8], client: &str, now: f64) {
     let cfg = &shared.cfg.safety;
     let rt = &mut slot.parts[i];
     let refuse = |rt: &mut PartRt, why: String| {
@@ -776,7 +821,7 @@ fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, m: &Message, now: f6
             );
         }
     };
-    if let Err(e) = rt.cmd.decode_from(m.data()) {
+    if let Err(e) = rt.cmd.decode_from(data) {
         return refuse(rt, e.to_string());
     }
     if let Err(why) = rt.safety.lease_check(cfg, client, now) {
@@ -1068,12 +1113,15 @@ fn write_all(shared: &Shared, out: &Outputs, stamp: Stamp) {
             let _ = status.write(e);
         }
     }
+    // One envelope for the tick (formatting it per port costs more than the writes).
+    let env = stamp.to_envelope();
+    let env = Some(env.as_str());
     for o in &out.parts {
-        let _ = o.state_ext.write_stamped(&o.ext_buf, stamp);
-        let _ = o.state.write_stamped(&o.state_buf, stamp);
+        let _ = o.state_ext.write_encoded(&o.ext_buf, env);
+        let _ = o.state.write_encoded(&o.state_buf, env);
     }
     for o in &out.sensors {
-        let _ = o.port.write_stamped(&o.buf, stamp);
+        let _ = o.port.write_encoded(&o.buf, env);
     }
     if let Some(c) = &out.clock {
         let _ = c.write(&clockproto::time_message(stamp.time));
@@ -1088,18 +1136,25 @@ fn fail(why: String) -> Bottle {
 /// Answers the requests of an RPC port on this thread with `answer(request, sender)`, until
 /// the host stops or the port closes; an undecodable request gets `[fail]`.
 fn serve_requests(shared: &Shared, port: &Port, mut answer: impl FnMut(&Bottle, &str) -> Bottle) {
-    loop {
-        let m = match port.read_blocking(Some(Duration::from_millis(200))) {
-            Ok(Some(m)) => m,
-            Ok(None) if shared.stop.load(Ordering::SeqCst) => return,
-            Ok(None) => continue,
-            Err(_) => return,
-        };
+    serve_messages(shared, port, |m| {
         let reply = match m.bottle() {
             Ok(req) => answer(&req, &m.from),
             Err(e) => fail(e.to_string()),
         };
         m.reply(&reply);
+    })
+}
+
+/// Hands each message of an RPC port to `f` (which replies), until the host stops or the
+/// port closes.
+fn serve_messages(shared: &Shared, port: &Port, mut f: impl FnMut(Message)) {
+    loop {
+        match port.read_blocking(Some(Duration::from_millis(200))) {
+            Ok(Some(m)) => f(m),
+            Ok(None) if shared.stop.load(Ordering::SeqCst) => return,
+            Ok(None) => continue,
+            Err(_) => return,
+        }
     }
 }
 
@@ -1152,17 +1207,124 @@ fn answer_part(shared: &Shared, i: usize, req: &Bottle, client: &str, stamps: &m
 }
 
 fn serve_clock(shared: &Shared, port: &Port) {
-    serve_requests(shared, port, |req, _| match ClockRequest::parse(req) {
-        Ok(r) => {
-            let reply = clock_request(shared, r);
-            if r.is_oneway() {
-                clockproto::done_reply()
-            } else {
-                reply
-            }
+    let mut scratch = CombinedScratch::default();
+    let mut reply = Vec::with_capacity(16 << 10);
+    serve_messages(shared, port, |m| {
+        if lockstep::is_request(m.data()) {
+            step_with_commands(shared, m.data(), &mut scratch, &mut reply);
+            // The reply's buffer goes to the connection; this one keeps its capacity.
+            m.reply_encoded(reply.clone());
+            return;
         }
-        Err(e) => fail(e.to_string()),
+        let r = match m
+            .bottle()
+            .map_err(|e| e.to_string())
+            .and_then(|b| ClockRequest::parse(&b).map_err(|e| e.to_string()))
+        {
+            Ok(r) => {
+                let reply = clock_request(shared, r);
+                if r.is_oneway() {
+                    clockproto::done_reply()
+                } else {
+                    reply
+                }
+            }
+            Err(e) => fail(e),
+        };
+        m.reply(&r);
     });
+}
+
+/// The most ticks a `stepWithCommands` is answered with on the I/O runtime (~2 ms of physics).
+const INLINE_TICKS: u32 = 10;
+
+/// Where a `stepWithCommands` reply's state comes from.
+#[derive(Clone, Copy)]
+enum StateSource {
+    StateExt(usize),
+    State(usize),
+    Sensor(usize),
+}
+
+/// The clock RPC thread's reusable lists for `stepWithCommands`.
+#[derive(Default)]
+struct CombinedScratch {
+    req: lockstep::Request,
+    parts: Vec<usize>,
+    states: Vec<StateSource>,
+}
+
+/// `stepWithCommands` (see [`crate::proto::lockstep`]): the commands applied at the first
+/// tick, `n` ticks inline on this thread, and the reply with the last tick's state.
+fn step_with_commands(shared: &Shared, bytes: &[u8], s: &mut CombinedScratch, reply: &mut Vec<u8>) {
+    if let Err(e) = lockstep::decode_request(bytes, &mut s.req) {
+        return lockstep::encode_refusal(reply, &e.to_string());
+    }
+    let mut guard = lock(&shared.out);
+    let Some(out) = guard.as_mut() else {
+        return lockstep::encode_refusal(reply, "the host is stopping");
+    };
+    s.parts.clear();
+    for c in &s.req.commands {
+        let name = lockstep::text(bytes, &c.port);
+        match out.parts.iter().position(|p| p.command.name() == name) {
+            Some(i) => s.parts.push(i),
+            None => return lockstep::encode_refusal(reply, &format!("no part here takes commands at {name}")),
+        }
+    }
+    s.states.clear();
+    for r in &s.req.states {
+        let name = lockstep::text(bytes, r);
+        let found = out.parts.iter().enumerate().find_map(|(i, p)| {
+            if p.state_ext.name() == name {
+                Some(StateSource::StateExt(i))
+            } else if p.state.name() == name {
+                Some(StateSource::State(i))
+            } else {
+                None
+            }
+        });
+        let found = found.or_else(|| out.sensors.iter().position(|o| o.port.name() == name).map(StateSource::Sensor));
+        match found {
+            Some(f) => s.states.push(f),
+            None => return lockstep::encode_refusal(reply, &format!("no state port here is called {name}")),
+        }
+    }
+    {
+        let c = lock(&shared.ctl);
+        if c.running || c.pending > 0 {
+            return lockstep::encode_refusal(
+                reply,
+                "the simulation is running or has steps queued: stepWithCommands needs it paused",
+            );
+        }
+    }
+    let extra = Extra { bytes, req: &s.req, parts: &s.parts };
+    if s.req.ticks == 0 {
+        // Applied now, they take effect at the next tick, as if queued on command:i.
+        let mut slot = lock(&shared.slot);
+        let t = now(shared, &mut slot);
+        extra.apply(shared, &mut slot, t, |_| {});
+    }
+    for k in 0..s.req.ticks {
+        lock(&shared.ctl).requested += 1;
+        if let Err(e) = tick_and_publish(shared, out, (k == 0).then_some(extra)) {
+            return lockstep::encode_refusal(reply, &format!("the tick failed: {e}"));
+        }
+        if shared.stop.load(Ordering::SeqCst) {
+            return lockstep::encode_refusal(reply, "the host is stopping");
+        }
+    }
+    let stamp = lock(&shared.ctl).stamp;
+    lockstep::begin_reply(reply, stamp.count, stamp.time, s.states.len());
+    for src in &s.states {
+        let b = match *src {
+            StateSource::StateExt(i) => &out.parts[i].ext_buf,
+            StateSource::State(i) => &out.parts[i].state_buf,
+            StateSource::Sensor(j) => &out.sensors[j].buf,
+        };
+        lockstep::push_state(reply, b);
+    }
 }
 
 fn serve_wrench(shared: &Shared, port: &Port) {
@@ -1221,7 +1383,7 @@ fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
                             let mut c = lock(&shared.ctl);
                             c.requested += 1;
                         }
-                        if tick_and_publish(shared, out).is_err() || shared.stop.load(Ordering::SeqCst) {
+                        if tick_and_publish(shared, out, None).is_err() || shared.stop.load(Ordering::SeqCst) {
                             break;
                         }
                     }

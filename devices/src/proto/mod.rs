@@ -6,6 +6,7 @@
 
 pub mod clock;
 pub mod controlboard;
+pub mod lockstep;
 pub mod sensors;
 pub mod vocab;
 

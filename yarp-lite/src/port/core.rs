@@ -17,8 +17,10 @@ use crate::transport::output::{self, Output, OutputOwner};
 use crate::wire::Carrier;
 use crate::Bottle;
 
-/// A callback that answers requests inline on the connection task (fastest RPC path).
-pub type RequestHandler = dyn Fn(&[u8], &mut Vec<u8>) + Send + Sync;
+/// A callback that answers requests inline on the connection task (fastest RPC path): given
+/// the request's bytes, it writes the reply's and returns true, or returns false to have the
+/// message queued for the port's readers as if there were no handler.
+pub type RequestHandler = dyn Fn(&[u8], &mut Vec<u8>) -> bool + Send + Sync;
 
 pub(crate) struct Core {
     pub(crate) name: String,
@@ -78,9 +80,11 @@ impl Handler for Core {
         // runs, and a handler that panics would poison it for every later connection.
         let handler = self.handler.locked().clone();
         if let Some(h) = handler {
-            self.received.fetch_add(1, Ordering::Relaxed);
-            h(data.bytes(), answer);
-            return if reply { Delivery::Replied } else { Delivery::Done };
+            if h(data.bytes(), answer) {
+                self.received.fetch_add(1, Ordering::Relaxed);
+                return if reply { Delivery::Replied } else { Delivery::Done };
+            }
+            answer.clear();
         }
         let mut q = self.queue.q.locked();
         if self.closed.load(Ordering::SeqCst) {

@@ -319,6 +319,18 @@ impl Port {
     /// Answers reply-wanted messages inline with `f(request_bytes, reply_bytes)` instead of
     /// queueing them (the lowest-latency RPC server).
     pub fn set_request_handler(&self, f: impl Fn(&[u8], &mut Vec<u8>) + Send + Sync + 'static) {
+        *self.core.0.handler.locked() = Some(Arc::new(move |req: &[u8], out: &mut Vec<u8>| {
+            f(req, out);
+            true
+        }));
+    }
+
+    /// Answers inline the requests `f(request_bytes, reply_bytes)` takes (it returns true),
+    /// and queues the others for [`Port::read_blocking`] and the like (it returns false, its
+    /// reply bytes discarded): e.g. short requests answered on the connection task, long ones
+    /// on a thread of the server's own. `f` runs on the I/O runtime, so it must not block
+    /// for long.
+    pub fn set_request_filter(&self, f: impl Fn(&[u8], &mut Vec<u8>) -> bool + Send + Sync + 'static) {
         *self.core.0.handler.locked() = Some(Arc::new(f));
     }
 
