@@ -4,6 +4,7 @@
 
 use devices::proto::clock::ClockRequest;
 use devices::proto::controlboard::{decode_state_vector, CommandKind, JointData, StreamCommand};
+use devices::proto::lockstep::{self, Reply, ReplySpans, Request};
 use devices::proto::sensors::{parse_metadata, Measurement, SensorData};
 use proptest::prelude::*;
 use yarp_lite::Bottle;
@@ -30,6 +31,9 @@ proptest! {
         let _ = StreamCommand::default().decode_from(&bytes);
         let _ = SensorData::default().decode_from(&bytes);
         let _ = decode_state_vector(&bytes, &mut Vec::new());
+        let _ = lockstep::is_request(&bytes);
+        let _ = lockstep::decode_request(&bytes, &mut Request::default());
+        let _ = lockstep::decode_reply(&bytes, &mut ReplySpans::default());
         if let Ok(b) = Bottle::decode(&bytes) {
             let _ = ClockRequest::parse(&b);
             let _ = parse_metadata(&b);
@@ -90,6 +94,67 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 500, ..ProptestConfig::default() })]
+
+    #[test]
+    fn step_exchanges_round_trip_and_damage_is_refused_or_harmless(
+        ticks in 0u32..1000,
+        cmds in proptest::collection::vec(("/[a-z/:]{1,30}", "/[a-z/:]{1,30}", -1i32..100, proptest::collection::vec(any::<u8>(), 0..64)), 0..4),
+        states in proptest::collection::vec("/[a-z/:]{1,30}", 0..4),
+        at in any::<prop::sample::Index>(),
+        byte in any::<u8>(),
+    ) {
+        let mut bytes = Vec::new();
+        lockstep::encode_request(
+            &mut bytes,
+            ticks,
+            cmds.iter().map(|(p, s, b, d)| (p.as_str(), s.as_str(), *b, d.as_slice())),
+            states.iter().map(String::as_str),
+        );
+        prop_assert!(lockstep::is_request(&bytes));
+        let mut req = Request::default();
+        lockstep::decode_request(&bytes, &mut req).unwrap();
+        prop_assert_eq!(req.ticks, ticks);
+        prop_assert_eq!(req.commands.len(), cmds.len());
+        for (c, (p, s, b, d)) in req.commands.iter().zip(&cmds) {
+            prop_assert_eq!(lockstep::text(&bytes, &c.port), p.as_str());
+            prop_assert_eq!(lockstep::text(&bytes, &c.sender), s.as_str());
+            prop_assert_eq!(c.basis, *b);
+            prop_assert_eq!(&bytes[c.data.clone()], d.as_slice());
+        }
+        let got: Vec<&str> = req.states.iter().map(|r| lockstep::text(&bytes, r)).collect();
+        prop_assert_eq!(got, states.iter().map(String::as_str).collect::<Vec<_>>());
+        // Every cut is refused; one changed byte is refused or decodes within the bytes.
+        for cut in [0, bytes.len() / 2, bytes.len() - 1] {
+            prop_assert!(lockstep::decode_request(&bytes[..cut], &mut req).is_err());
+        }
+        let mut bad = bytes.clone();
+        let i = at.index(bad.len());
+        bad[i] ^= byte | 1;
+        if lockstep::decode_request(&bad, &mut req).is_ok() {
+            for c in &req.commands {
+                prop_assert!(c.data.end <= bad.len() && c.port.end <= bad.len());
+            }
+        }
+        // The reply.
+        let mut reply = Vec::new();
+        lockstep::begin_reply(&mut reply, ticks as i32, ticks as f64 * 1e-3, cmds.len());
+        for (_, _, _, d) in &cmds {
+            lockstep::push_state(&mut reply, d);
+        }
+        let mut spans = ReplySpans::default();
+        prop_assert_eq!(lockstep::decode_reply(&reply, &mut spans).unwrap(), Reply::Done);
+        prop_assert_eq!(spans.count, ticks as i32);
+        for (r, (_, _, _, d)) in spans.states.iter().zip(&cmds) {
+            prop_assert_eq!(&reply[r.clone()], d.as_slice());
+        }
+        for cut in [reply.len() / 2, reply.len() - 1] {
+            prop_assert!(!matches!(lockstep::decode_reply(&reply[..cut], &mut spans), Ok(Reply::Done)));
+        }
+    }
+}
+
 #[test]
 fn a_huge_declared_length_is_refused_without_allocating_it() {
     // A list of 22 whose first vector claims 2^31-1 float64s.
@@ -99,4 +164,11 @@ fn a_huge_declared_length_is_refused_without_allocating_it() {
     let mut b = vec![0x00, 0x01, 0, 0, 10, 0, 0, 0, 0x00, 0x01, 0, 0];
     b.extend_from_slice(&i32::MAX.to_le_bytes());
     assert!(SensorData::default().decode_from(&b).is_err());
+    // A stepWithCommands whose state count claims 2^31-1.
+    let mut r = Vec::new();
+    lockstep::encode_request(&mut r, 1, std::iter::empty(), std::iter::empty());
+    let m_at = r.len() - 8; // the tagged int32 of the state count, the last item
+    let mut huge = r[..m_at + 4].to_vec();
+    huge.extend_from_slice(&i32::MAX.to_le_bytes());
+    assert!(lockstep::decode_request(&huge, &mut Request::default()).is_err());
 }

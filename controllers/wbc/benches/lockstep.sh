@@ -1,23 +1,14 @@
 #!/usr/bin/env bash
-# The lockstep closed loop over TCP against the same run's in-process loop:
-# `wbc demo --json` rounds (gravity compensation on the simulated iCub; robot-interface in a
-# child process, the controller here over loopback TCP; then the same controller with the
-# simulator in-process), as a markdown table of ticks per second and their ratio.
-# Usage: bash controllers/wbc/benches/lockstep.sh [rounds] [simulated seconds]
+# The lockstep closed loop over TCP against the same run's in-process loop, interleaved:
+# `wbc bench-lockstep` runs gravity compensation on the simulated iCub in two robot-interface
+# child processes (one stepped with the stepWithCommands exchange, one with YARP's standard
+# streams barrier) and in-process, `ticks` ticks on each in turn, `rounds` times (this VM's
+# speed drifts by tens of per cent within a minute: only same-moment ratios mean anything),
+# and prints a markdown table of ticks per second, loop medians and the ratios.
+# Usage: bash controllers/wbc/benches/lockstep.sh [rounds] [ticks per robot per round]
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
-rounds=${1:-3}
-secs=${2:-3}
+rounds=${1:-10}
+ticks=${2:-500}
 cargo build -q --release -p wbc
-echo "| round | over TCP, ticks/s | loop p50 / p99 µs | in-process, ticks/s | loop p50 / p99 µs | TCP / in-process |"
-echo "|---|---|---|---|---|---|"
-for r in $(seq 1 "$rounds"); do
-  ./target/release/wbc demo --duration "$secs" --json | python3 -c '
-import json, sys
-runs = [json.loads(l) for l in sys.stdin if l.strip()]
-tcp, local = runs[0]["stats"], runs[1]["stats"]
-print("| %s | %.0f | %.0f / %.0f | %.0f | %.0f / %.0f | %.2f |" % (sys.argv[1],
-  tcp["ticks_per_second"], tcp["loop_p50_us"], tcp["loop_p99_us"],
-  local["ticks_per_second"], local["loop_p50_us"], local["loop_p99_us"],
-  tcp["ticks_per_second"] / local["ticks_per_second"]))' "$r"
-done
+./target/release/wbc bench-lockstep --rounds "$rounds" --ticks "$ticks"

@@ -13,7 +13,7 @@ use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
 use controllers::{run, Timing};
 use devices::interfaces::ControlModes;
 use devices::nwc::{RemoteControlBoard, RemoteParams, RemoteSensorParams, RemoteSensors};
-use devices::wholebody::{WholeBody, WholeBodyConfig};
+use devices::wholebody::{Barrier, WholeBody, WholeBodyConfig};
 use devices::{ControlMode, Device};
 use nalgebra::DVector;
 use wbi::{WholeBodyRobot, WholeBodyStates};
@@ -81,6 +81,10 @@ fn name_server() -> (NameServer, Network) {
 }
 
 fn remote(net: &Network, local: &str) -> WholeBody {
+    remote_with(net, local, Barrier::Exchange)
+}
+
+fn remote_with(net: &Network, local: &str, barrier: Barrier) -> WholeBody {
     let model = wbi::icub::load_model(None, None, false).unwrap();
     let mut boards: Vec<Box<dyn Device>> = Vec::new();
     for p in ["torso", "left_arm", "right_arm", "left_leg", "right_leg"] {
@@ -94,16 +98,17 @@ fn remote(net: &Network, local: &str) -> WholeBody {
         sensors.push(Box::new(RemoteSensors::connect(net, p).unwrap()));
     }
     let mut wb = WholeBody::new(model, boards, sensors, WholeBodyConfig::default()).unwrap();
-    wb.use_remote_clock(net, "/clock/rpc", &format!("{local}/clock:o")).unwrap();
+    wb.use_remote_clock_with(net, "/clock/rpc", &format!("{local}/clock:o"), barrier).unwrap();
+    assert_eq!(wb.barrier(), barrier, "our server has the exchange");
     wb
 }
 
 /// One lockstep run of 0.5 s; the hash of every tick's stamp, joint positions, base pose and
 /// torques, bit for bit.
-fn logged_run(tag: &str) -> (u64, u64) {
+fn logged_run(tag: &str, barrier: Barrier) -> (u64, u64) {
     let (ns, net) = name_server();
     let _server = serve(&ns, tag, &[]);
-    let mut wb = remote(&net, "/ctrl");
+    let mut wb = remote_with(&net, "/ctrl", barrier);
     let mut c = GravityCompensation::new(GravityCompConfig::default());
     let mut h = std::collections::hash_map::DefaultHasher::new();
     let mut q = DVector::zeros(wb.model().n_joints());
@@ -124,13 +129,16 @@ fn logged_run(tag: &str) -> (u64, u64) {
 }
 
 #[test]
-fn two_lockstep_runs_across_processes_give_the_same_bits() {
+fn lockstep_runs_across_processes_give_the_same_bits_with_either_barrier() {
     if !have_model() {
         return;
     }
-    let a = logged_run("det-a");
-    let b = logged_run("det-b");
+    let a = logged_run("det-a", Barrier::Exchange);
+    let b = logged_run("det-b", Barrier::Exchange);
     assert_eq!(a, b, "the logs differ");
+    // The standard barrier (YARP's ports only) steps the same ticks with the same commands.
+    let c = logged_run("det-c", Barrier::Streams);
+    assert_eq!(a, c, "the exchange and the standard barrier differ");
 }
 
 #[test]

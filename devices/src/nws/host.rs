@@ -1316,6 +1316,9 @@ fn step_with_commands(shared: &Shared, bytes: &[u8], s: &mut CombinedScratch, re
         }
     }
     let stamp = lock(&shared.ctl).stamp;
+    // The stamp exactly as the ports' envelopes carry it (time to 15 significant digits, as
+    // YARP writes it), so that what a client reads does not depend on the barrier.
+    let stamp = Stamp::from_envelope(stamp.to_envelope().as_str()).unwrap_or(stamp);
     lockstep::begin_reply(reply, stamp.count, stamp.time, s.states.len());
     for src in &s.states {
         let b = match *src {
