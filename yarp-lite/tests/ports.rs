@@ -195,6 +195,25 @@ fn rpc_round_trip_typed_and_inline() {
     let mut c = RpcClient::connect(&net, "/t5/fast").unwrap();
     let b = Bottle::from_text("[get] [encs]").unwrap();
     assert_eq!(c.call(&b).unwrap(), b);
+    // A filter answers what it takes on the connection task and queues the rest.
+    let mixed = Port::builder("/t5/mixed").network(&net).rpc_server_blocking().unwrap();
+    mixed.port().set_request_filter(|req, out| {
+        let take = Bottle::decode(req).is_ok_and(|b| b.get(0).and_then(|v| v.as_i64()) == Some(1));
+        if take {
+            Bottle::new().with("inline").encode_into(out);
+        }
+        take
+    });
+    let m2 = mixed.port().clone();
+    std::thread::spawn(move || {
+        while let Ok(Some(m)) = m2.read_blocking(None) {
+            m.reply(&Bottle::new().with("queued"));
+        }
+    });
+    let mut c = RpcClient::connect(&net, "/t5/mixed").unwrap();
+    assert_eq!(c.call(&Bottle::new().with(1)).unwrap().to_text(), "inline");
+    assert_eq!(c.call(&Bottle::new().with(2)).unwrap().to_text(), "queued");
+    assert_eq!(c.call(&Bottle::new().with(1)).unwrap().to_text(), "inline");
 }
 
 #[test]
@@ -536,4 +555,87 @@ fn flush_returns_once_every_message_is_queued_at_the_readers() {
     lonely.flush_blocking(Duration::from_millis(1)).unwrap();
     lonely.close_blocking().unwrap();
     assert!(lonely.flush_blocking(Duration::from_millis(1)).is_err());
+}
+
+/// Threads of this process named `name`.
+fn threads_named(name: &str) -> usize {
+    std::fs::read_dir("/proc/self/task")
+        .map(|d| {
+            d.filter_map(|t| std::fs::read_to_string(t.ok()?.path().join("comm")).ok())
+                .filter(|c| c.trim() == name)
+                .count()
+        })
+        .unwrap_or(0)
+}
+
+#[test]
+fn inputs_on_their_own_threads_serve_filtered_queued_streamed_and_admin_messages() {
+    let (_ns, net) = server();
+    let before = threads_named("yarp-lite input");
+    let opts = PortOptions { input_threads: true, read_poll: Duration::from_millis(1), ..Default::default() };
+    let s = Port::builder("/t20/rpc").network(&net).options(opts).rpc_server_blocking().unwrap();
+    // Requests starting with "inline" are answered on the connection's thread; the others
+    // are queued for the reader below.
+    s.port().set_request_filter(|req, out| {
+        let b = Bottle::decode(req).unwrap_or_default();
+        if b.get(0).and_then(|v| v.as_str()) != Some("inline") {
+            return false;
+        }
+        Bottle::new().with("filtered").with(b.len() as i32).encode_into(out);
+        true
+    });
+    let reader = s.port().clone();
+    let queued = std::thread::spawn(move || {
+        let mut plain = Vec::new();
+        while let Ok(Some(m)) = reader.read_blocking(None) {
+            let b = m.bottle().unwrap();
+            if m.wants_reply() {
+                m.reply(&Bottle::new().with("queued").with(b.to_text()));
+            } else {
+                plain.push(b.to_text());
+            }
+        }
+        plain
+    });
+    let mut c = RpcClient::connect(&net, "/t20/rpc").unwrap();
+    for k in 0..200 {
+        let r = c.call(&Bottle::from_text(&format!("inline {k} x")).unwrap()).unwrap();
+        assert_eq!(r.to_text(), "filtered 3");
+        let r = c.call(&Bottle::from_text(&format!("other {k}")).unwrap()).unwrap();
+        assert_eq!(r.to_text(), format!(r#"queued "other {k}""#));
+    }
+    assert_eq!(threads_named("yarp-lite input"), before + 1, "one thread for the one connection");
+    // A streaming writer, and the admin protocol, reach the same port.
+    let w = open(&net, "/t20/w", PortOptions::default());
+    w.connect_to_blocking("/t20/rpc", Carrier::Tcp).unwrap();
+    w.write(&Bottle::from_text("streamed 1").unwrap()).unwrap();
+    w.flush_blocking(Duration::from_secs(5)).unwrap();
+    let ver = yarp_lite::runtime::handle()
+        .block_on(yarp_lite::port::admin_request(&net, "/t20/rpc", &Bottle::from_text("[ver]").unwrap()))
+        .unwrap();
+    assert_eq!(ver.to_text(), "[ver] 1 2 3");
+    // A peer that sends garbage after its handshake loses only its own connection.
+    {
+        let mut raw = TcpStream::connect(s.port().contact().addr().unwrap()).unwrap();
+        let mut hdr = Vec::new();
+        yarp_lite::wire::encode_header(Carrier::Tcp, "/evil", &mut hdr);
+        raw.write_all(&hdr).unwrap();
+        let mut reply = [0u8; 8];
+        raw.read_exact(&mut reply).unwrap();
+        raw.write_all(&[0xff; 64]).unwrap();
+        let mut b = [0u8; 16];
+        raw.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        assert!(matches!(raw.read(&mut b), Ok(0) | Err(_)), "closed by the port");
+    }
+    assert_eq!(c.call(&Bottle::from_text("inline again").unwrap()).unwrap().to_text(), "filtered 2");
+    // Closing the port ends every input thread; a client's next call fails at once.
+    drop(w);
+    s.close_blocking().unwrap();
+    let plain = queued.join().unwrap();
+    assert_eq!(plain, vec!["streamed 1".to_string()]);
+    c.set_timeout(Duration::from_secs(5));
+    let t = Instant::now();
+    assert!(c.call(&Bottle::from_text("inline late").unwrap()).is_err());
+    assert!(t.elapsed() < Duration::from_secs(2), "{:?}", t.elapsed());
+    wait_until("input threads gone", || threads_named("yarp-lite input") == before);
 }

@@ -352,7 +352,13 @@ impl Host {
             // A lockstep client asks for the next step a few hundred microseconds after the
             // last reply: the RPC thread keeps looking (yielding) that long instead of sleeping,
             // which saves a thread wake-up per tick (see `PortOptions::read_poll`).
-            let opts = yarp_lite::PortOptions { read_poll: Duration::from_millis(2), ..Default::default() };
+            // Each client's connection has a thread of its own that reads its socket directly
+            // (no runtime thread to wake per request), and `stepWithCommands` ticks there.
+            let opts = yarp_lite::PortOptions {
+                read_poll: Duration::from_millis(2),
+                input_threads: true,
+                ..Default::default()
+            };
             let rpc = Port::builder(&name)
                 .network(net)
                 .options(opts)
@@ -398,10 +404,11 @@ impl Host {
         }
         if let Some(c) = &host.clock_rpc {
             let rpc = c.port().clone();
-            // A `stepWithCommands` of a few ticks is answered on the connection's task: the
-            // hand-offs to this host's RPC thread and back would cost the lockstep tick two
-            // thread wake-ups (~20 µs here). Longer ones, and every other request, go to the
-            // RPC thread, so the I/O runtime is never held for long.
+            // A `stepWithCommands` of a few ticks is answered on the connection's own input
+            // thread: the hand-offs to this host's RPC thread and back would cost the lockstep
+            // tick two thread wake-ups. Longer ones, and every other request, go to the RPC
+            // thread (a connection served by the I/O runtime, e.g. a text one, is never held
+            // long).
             let sh = shared.clone();
             let scratch = Mutex::new(CombinedScratch::default());
             rpc.set_request_filter(move |req, reply| {

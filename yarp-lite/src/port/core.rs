@@ -62,6 +62,9 @@ impl Handler for Core {
     fn max_udp_inputs(&self) -> usize {
         self.opts.max_udp_inputs
     }
+    fn input_thread(&self) -> Option<std::time::Duration> {
+        self.opts.input_threads.then_some(self.opts.read_poll)
+    }
     fn inputs(&self) -> &input::Inputs {
         &self.inputs
     }

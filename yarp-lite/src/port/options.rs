@@ -57,6 +57,14 @@ pub struct PortOptions {
     /// holds four of it; one larger than 1 GiB is dropped and counted. Set it to a few times
     /// the largest message to skip the renewal.
     pub shm_ring: usize,
+    /// Serve each `tcp` / `fast_tcp` input connection on a thread of its own, with blocking
+    /// reads that look for the next message (yielding) for `read_poll` first, instead of on
+    /// the library's I/O runtime (default false). For RPC servers whose requests are
+    /// latency-critical and whose handlers compute (a lockstep simulation's step): a request
+    /// then needs no wake-up of a runtime thread (~20 µs a request here), and a request
+    /// filter ([`crate::Port::set_request_filter`]) may compute without holding one. A thread per
+    /// connection: for ports with few peers.
+    pub input_threads: bool,
 }
 
 impl Default for PortOptions {
@@ -71,6 +79,7 @@ impl Default for PortOptions {
             listen: "0.0.0.0:0".parse().unwrap(),
             read_poll: Duration::from_micros(100),
             shm_ring: shm::DEFAULT_RING,
+            input_threads: false,
         }
     }
 }

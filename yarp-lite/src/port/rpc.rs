@@ -336,7 +336,7 @@ impl RpcServer {
 }
 
 /// One non-blocking read: `None` if nothing is there yet.
-fn try_read(s: &TcpStream, buf: &mut [u8]) -> Option<std::io::Result<usize>> {
+pub(crate) fn try_read(s: &TcpStream, buf: &mut [u8]) -> Option<std::io::Result<usize>> {
     use std::os::fd::AsRawFd;
     // SAFETY: reads into a buffer we own, from a descriptor `s` keeps open.
     let n = unsafe { libc::recv(s.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len(), libc::MSG_DONTWAIT) };

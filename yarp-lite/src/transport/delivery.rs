@@ -175,6 +175,11 @@ pub(crate) trait Handler: Send + Sync + 'static {
     fn max_udp_inputs(&self) -> usize {
         64
     }
+    /// Serve `tcp` / `fast_tcp` inputs on threads of their own, polling this long before a
+    /// blocking read ([`super::threaded`]); `None`: on the I/O runtime.
+    fn input_thread(&self) -> Option<Duration> {
+        None
+    }
     /// A new input connection: tracked until [`Handler::on_close`].
     fn on_open(&self, info: &InputInfo) -> Arc<ConnState> {
         tracing::debug!(from = %info.from, carrier = info.carrier.name(), "input connected");

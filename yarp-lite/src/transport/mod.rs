@@ -23,6 +23,7 @@ pub(crate) mod output;
 pub(crate) mod shm;
 pub(crate) mod tcp;
 pub(crate) mod text;
+pub(crate) mod threaded;
 pub(crate) mod udp;
 
 use std::future::Future;

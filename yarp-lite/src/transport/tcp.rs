@@ -49,6 +49,10 @@ impl Transport for Tcp {
         let info = InputInfo { from, carrier, peer };
         s.write_all(&wire::header_reply(h.local_port())).await?;
         let conn = OpenInput::open(h, &info);
+        if let Some(poll) = h.input_thread() {
+            let rest = std::mem::replace(buf, Buf::new());
+            return super::threaded::serve(s, rest, carrier, h.clone(), conn, poll).await;
+        }
         binary_loop(&mut s, buf, carrier, h, &conn).await
     }
 
