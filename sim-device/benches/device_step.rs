@@ -1,20 +1,36 @@
 //! Steps per second of the simulated iCub standing under PD + gravity compensation: the full
 //! device (firmware, physics, F/T sensors, torque estimation, IMU, controller) against the
-//! plain rapier step of the same world in the same run. A plain harness (not criterion): a
-//! step is ~0.2 ms and the interesting figure is the sustained rate over seconds.
+//! plain rapier step of the same world in the same run. The controller is
+//! `controllers::gravity_comp::GravityCompensation` through the Whole-Body Interface over the
+//! simulator (update, step, commit), as `icub-sim` runs it. A plain harness (not criterion):
+//! a step is ~0.2 ms and the interesting figure is the sustained rate over seconds.
 //!
 //! `cargo bench -p sim-device --bench device_step` (add `-- --json` for one JSON line).
 
 use std::time::Instant;
 
-use sim_device::gravity_comp::GravityCompensation;
+use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
+use controllers::Controller;
+use devices::wholebody::WholeBody;
+use sim_device::whole_body::{sim_of, whole_body};
 use sim_device::{SimConfig, SimRobot};
+use wbi::WholeBodyRobot;
 
-fn standing(config: SimConfig) -> (SimRobot, GravityCompensation) {
-    let mut robot = SimRobot::new(config).expect("the iCub model (pip install icub-models)");
-    let c = GravityCompensation::standing(&robot).unwrap();
-    c.start(&mut robot).unwrap();
-    (robot, c)
+fn standing(config: SimConfig) -> (WholeBody, GravityCompensation) {
+    let robot = SimRobot::new(config).expect("the iCub model (pip install icub-models)");
+    let mut wb = whole_body(robot).unwrap();
+    let mut c = GravityCompensation::new(GravityCompConfig::default());
+    WholeBodyRobot::update(&mut wb).unwrap();
+    c.configure(&mut wb).unwrap();
+    c.start(&mut wb).unwrap();
+    (wb, c)
+}
+
+/// One tick: read, control, send, step.
+fn tick(wb: &mut WholeBody, c: &mut GravityCompensation) {
+    let t = WholeBodyRobot::update(wb).unwrap().unwrap_or_default();
+    c.step(t, wb).unwrap();
+    wb.commit_and_step(1).unwrap();
 }
 
 fn main() {
@@ -32,22 +48,21 @@ fn main() {
     };
     let mut rows = Vec::new();
     for (name, mesh) in [("floor contacts of the soles only", false), ("sole boxes + link hulls (default)", true)] {
-        let (mut robot, mut c) = standing(SimConfig { mesh_collisions: mesh, ..Default::default() });
+        let (mut wb, mut c) = standing(SimConfig { mesh_collisions: mesh, ..Default::default() });
         for _ in 0..500 {
-            c.step(&mut robot).unwrap();
-            robot.step().unwrap();
+            tick(&mut wb, &mut c);
         }
         let mut full = Vec::new();
         for _ in 0..rounds {
             let t = Instant::now();
             for _ in 0..steps {
-                c.step(&mut robot).unwrap();
-                robot.step().unwrap();
+                tick(&mut wb, &mut c);
             }
             full.push(steps as f64 / t.elapsed().as_secs_f64());
         }
         // The same world stepped by rapier alone (torques left as they were), after the
         // device rounds so that they measure the standing robot.
+        let robot = sim_of(&mut wb).unwrap();
         let mut plain = Vec::new();
         for _ in 0..rounds {
             let t = Instant::now();

@@ -134,18 +134,31 @@ impl RealtimeScope {
     }
 }
 
-/// Runs `robot` for `duration` seconds of simulated time. `before_step` runs before every
-/// step (a controller reading sensors and writing references, for instance).
-pub fn run(
-    robot: &mut SimRobot,
+/// What [`run`] steps: the simulator itself, or something that holds one (the Whole-Body
+/// Interface over it, `crate::whole_body`).
+pub trait HoldsSim {
+    /// The simulator.
+    fn sim(&mut self) -> Result<&mut SimRobot, SimError>;
+}
+
+impl HoldsSim for SimRobot {
+    fn sim(&mut self) -> Result<&mut SimRobot, SimError> {
+        Ok(self)
+    }
+}
+
+/// Runs `robot`'s simulator for `duration` seconds of simulated time. `before_step` runs
+/// before every step (a controller reading sensors and writing references, for instance).
+pub fn run<R: HoldsSim>(
+    robot: &mut R,
     mode: ClockMode,
     duration: f64,
-    mut before_step: impl FnMut(&mut SimRobot) -> Result<(), SimError>,
+    mut before_step: impl FnMut(&mut R) -> Result<(), SimError>,
 ) -> Result<RunStats, SimError> {
     if !(duration.is_finite() && duration >= 0.0) {
         return Err(SimError::Config(format!("duration {duration} must be finite and ≥ 0")));
     }
-    let dt = robot.dt();
+    let dt = robot.sim()?.dt();
     let steps = (duration / dt).round() as u64;
     let period = Duration::from_secs_f64(dt);
     let mut stats = RunStats::default();
@@ -165,7 +178,7 @@ pub fn run(
         let t0 = Instant::now();
         let cpu0 = guard.as_ref().and_then(|_| os::thread_cpu_time());
         before_step(robot)?;
-        robot.step()?;
+        robot.sim()?.step()?;
         let now = Instant::now();
         let work = now - t0;
         histogram.record(work);

@@ -29,10 +29,10 @@ pub mod clock;
 pub mod config;
 pub mod device;
 pub mod firmware;
-pub mod gravity_comp;
 pub mod physics;
 mod rng;
 pub mod robot;
+pub mod whole_body;
 
 pub use config::{FtConfig, ImuConfig, JointConfig, SimConfig, StartMode};
 pub use device::register;
@@ -50,4 +50,7 @@ pub enum SimError {
     /// The simulation produced non-finite values.
     #[error("the simulation diverged at t = {0} s")]
     Diverged(f64),
+    /// A controller, or the Whole-Body Interface it runs through, failed.
+    #[error("control: {0}")]
+    Control(String),
 }

@@ -2,10 +2,14 @@
 //! gravity compensation, determinism, the rag-doll fall, a torque step through the firmware,
 //! and bad configurations and references.
 
+use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
+use controllers::Controller;
 use devices::interfaces::{ControlModes, SixAxisForceTorqueSensors, TorqueControl};
+use devices::wholebody::WholeBody;
 use devices::{ControlMode, DeviceConfig, DeviceError, Registry};
-use sim_device::gravity_comp::GravityCompensation;
+use sim_device::whole_body::{sim_of, whole_body};
 use sim_device::{JointConfig, SimConfig, SimError, SimRobot};
+use wbi::WholeBodyRobot;
 
 #[path = "../../tests/support/icub.rs"]
 mod icub;
@@ -13,10 +17,21 @@ mod icub;
 mod skip;
 use icub::have_model;
 
-fn gravity_comp(robot: &mut SimRobot) -> GravityCompensation {
-    let c = GravityCompensation::standing(robot).unwrap();
-    c.start(robot).unwrap();
-    c
+/// The simulator behind the WBI, held by `controllers`' gravity compensation.
+fn gravity_comp(robot: SimRobot) -> (WholeBody, GravityCompensation) {
+    let mut wb = whole_body(robot).unwrap();
+    let mut c = GravityCompensation::new(GravityCompConfig::default());
+    WholeBodyRobot::update(&mut wb).unwrap();
+    c.configure(&mut wb).unwrap();
+    c.start(&mut wb).unwrap();
+    (wb, c)
+}
+
+/// One tick: read, control, send, step.
+fn tick(wb: &mut WholeBody, c: &mut GravityCompensation) {
+    let t = WholeBodyRobot::update(wb).unwrap().unwrap_or_default();
+    c.step(t, wb).unwrap();
+    wb.commit_and_step(1).unwrap();
 }
 
 #[test]
@@ -24,15 +39,14 @@ fn stands_ten_seconds_under_gravity_compensation() {
     if !have_model() {
         return;
     }
-    let mut robot = SimRobot::new(SimConfig::default()).unwrap();
-    let mut c = gravity_comp(&mut robot);
-    let model = robot.model().clone();
+    let (mut wb, mut c) = gravity_comp(SimRobot::new(SimConfig::default()).unwrap());
+    let model = wb.model().clone();
     let mg = model.total_mass() * 9.81;
     let (mut drift, mut fz_err, mut ft_err, mut tau_err) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
     let mut base0 = None;
     for _ in 0..10_000 {
-        c.step(&mut robot).unwrap();
-        robot.step().unwrap();
+        tick(&mut wb, &mut c);
+        let robot = sim_of(&mut wb).unwrap();
         if robot.time() < 1.0 {
             continue;
         }
@@ -49,6 +63,7 @@ fn stands_ten_seconds_under_gravity_compensation() {
     assert!(ft_err < 1.0, "F/T force error {ft_err} N");
     assert!(tau_err < 0.5, "torque estimate error {tau_err} N m");
     // Both feet carry about half the weight.
+    let robot = sim_of(&mut wb).unwrap();
     let l = robot.foot_wrench(sim_device::Foot::Left)[2];
     let r = robot.foot_wrench(sim_device::Foot::Right)[2];
     assert!((l + r - mg).abs() < 0.01 * mg && l > 0.3 * mg && r > 0.3 * mg, "feet {l} N, {r} N");
@@ -60,12 +75,11 @@ fn lockstep_runs_are_bit_identical() {
         return;
     }
     let run = || {
-        let mut robot = SimRobot::new(SimConfig::default()).unwrap();
-        let mut c = gravity_comp(&mut robot);
+        let (mut wb, mut c) = gravity_comp(SimRobot::new(SimConfig::default()).unwrap());
         for _ in 0..500 {
-            c.step(&mut robot).unwrap();
-            robot.step().unwrap();
+            tick(&mut wb, &mut c);
         }
+        let robot = sim_of(&mut wb).unwrap();
         let st = robot.state();
         let mut bits: Vec<u64> = st.joint_pos.iter().chain(st.nu.iter()).map(|v| v.to_bits()).collect();
         bits.extend(st.base.pos.iter().map(|v| v.to_bits()));

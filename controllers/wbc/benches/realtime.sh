@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Real time, same minute: what the machine allows (icub-sim --probe-stalls), the simulator
-# alone at 1 kHz (icub-sim --realtime, with its own gravity compensation), and the simulator
+# alone at 1 kHz (icub-sim --realtime: the same gravity compensation through the WBI in-process), and the simulator
 # served by robot-interface at 1 kHz with gravity compensation over TCP in another process
 # following its ticks (wbc bench-realtime): late ticks of each, and how many ticks late the
 # commands over TCP were applied.

@@ -1,14 +1,17 @@
 //! `icub-sim`: runs the simulated iCub standing on both feet, idle or under PD + gravity
-//! compensation, and reports how well it stands and how fast it runs.
+//! compensation, and reports how well it stands and how fast it runs. The controller is
+//! `controllers::gravity_comp::GravityCompensation`, driven through the Whole-Body Interface
+//! over the simulator (`sim_device::whole_body`), as it drives a robot over the network.
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, ValueEnum};
-use devices::interfaces::ControlModes;
-use devices::ControlMode;
+use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
+use controllers::Controller as _;
 use sim_device::clock::{self, ClockMode, RealtimeOptions};
-use sim_device::gravity_comp::GravityCompensation;
-use sim_device::{Foot, SimConfig, SimRobot};
+use sim_device::whole_body::{sim_of, whole_body};
+use sim_device::{Foot, SimConfig, SimError, SimRobot};
 use std::time::Duration;
+use wbi::{ControlMode, JointSelector, WholeBodyActuators, WholeBodyRobot};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum Controller {
@@ -109,24 +112,27 @@ fn run() -> Result<()> {
     if args.urdf.is_some() {
         config.urdf = args.urdf.clone();
     }
-    let mut robot = SimRobot::new(config).context("building the simulator")?;
+    let robot = SimRobot::new(config).context("building the simulator")?;
     let mode = if args.realtime { ClockMode::Realtime(rt) } else { ClockMode::Lockstep };
     let model = robot.model().clone();
-    let n = model.n_joints();
     let mg = model.total_mass() * model.gravity.norm();
     let mut base0 = robot.state().base.pos;
     let start_height = base0.z;
     let settle = 1.0_f64.min(args.duration / 2.0);
+    let mut wb = whole_body(robot)?;
 
     let mut controller = None;
     match args.controller {
-        Controller::Idle => robot.set_control_modes(&vec![ControlMode::Idle; n])?,
+        Controller::Idle => wb.set_control_mode(JointSelector::All, ControlMode::Idle)?,
         Controller::GravityComp => {
-            let c = GravityCompensation::standing(&robot)?;
-            c.start(&mut robot)?;
+            let mut c = GravityCompensation::new(GravityCompConfig::default());
+            wb.update()?;
+            c.configure(&mut wb)?;
+            c.start(&mut wb)?;
             controller = Some(c);
         }
     }
+    let control = |e: &dyn std::fmt::Display| SimError::Control(e.to_string());
 
     // What the run measures after settling.
     let mut max_ft_err: f64 = 0.0;
@@ -136,10 +142,13 @@ fn run() -> Result<()> {
     let mut max_fz_err: f64 = 0.0;
     let mut max_drift: f64 = 0.0;
     let mut lowest_base: f64 = f64::INFINITY;
-    let stats = clock::run(&mut robot, mode, args.duration, |r| {
+    let stats = clock::run(&mut wb, mode, args.duration, |wb| {
         if let Some(c) = controller.as_mut() {
-            c.step(r).map_err(|e| sim_device::SimError::Config(e.to_string()))?;
+            let t = WholeBodyRobot::update(wb).map_err(|e| control(&e))?.unwrap_or_default();
+            c.step(t, wb).map_err(|e| control(&e))?;
+            wb.commit().map_err(|e| control(&e))?;
         }
+        let r = sim_of(wb)?;
         if r.time() >= settle {
             let st = r.state();
             if fz_n == 0 {
@@ -159,6 +168,7 @@ fn run() -> Result<()> {
         }
         Ok(())
     })?;
+    let robot = sim_of(&mut wb)?;
     let fz_ratio = if fz_n > 0 { fz_sum / fz_n as f64 / mg } else { 0.0 };
     let base = robot.state().base.pos;
     let lf = robot.foot_wrench(Foot::Left);
