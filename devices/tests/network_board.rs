@@ -498,3 +498,74 @@ fn a_restarted_name_server_breaks_nothing_that_is_connected() {
     arm.encoders(&mut q).unwrap();
     assert!((q[0] - 0.01).abs() < 1e-9, "{q:?}");
 }
+
+/// `config` plus a part `all` of every device axis, overlapping `arm` and `head`.
+fn overlapping(safety: SafetyConfig) -> HostConfig {
+    let mut cfg = config(safety);
+    cfg.parts.push(PartSpec { name: "all".into(), axes: ["a", "b", "c", "d"].iter().map(|s| s.to_string()).collect() });
+    cfg
+}
+
+#[test]
+fn parts_that_share_axes_share_their_leases() {
+    let (_ns, net) = name_server();
+    let host =
+        Host::start(&net, fake(&["a", "b", "c", "d"]), overlapping(SafetyConfig { lease: true, ..Default::default() }))
+            .unwrap();
+    let mut whole = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/all", "/one/all")).unwrap();
+    let mut arm = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/arm", "/two/arm")).unwrap();
+    whole.set_control_modes(&[ControlMode::Torque; 4]).unwrap();
+    match arm.set_control_modes(&[ControlMode::Idle; 3]) {
+        Err(DeviceError::Refused(why)) => assert!(why.contains("leased by /one/all through all"), "{why}"),
+        other => panic!("{other:?}"),
+    }
+    // Streamed through the other part: refused and counted on it.
+    arm.set_ref_torques(&[5.0, 5.0, 5.0]).unwrap();
+    arm.flush(Duration::from_secs(1)).unwrap();
+    host.step_and_wait(1);
+    whole.wait_for_stamp(1, Duration::from_secs(2)).unwrap();
+    let mut t = [0.0; 4];
+    whole.torques(&mut t).unwrap();
+    assert_eq!(t, [0.0; 4]);
+    assert_eq!(host.status().parts[0].1.refused, 1, "{:?}", host.status());
+    // The head shares axis d with `all` too; once the holder has been silent for the lease
+    // timeout (and its watchdog has tripped), another client takes over.
+    let mut head = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/head", "/two/head")).unwrap();
+    assert!(head.set_control_mode(0, ControlMode::Torque).is_err());
+    host.step_and_wait(1001);
+    head.wait_for_stamp(1002, Duration::from_secs(2)).unwrap();
+    head.set_control_mode(0, ControlMode::Torque).unwrap();
+}
+
+#[test]
+fn a_trip_through_one_part_is_cleared_by_a_mode_set_through_another() {
+    let (_ns, net) = name_server();
+    let safety =
+        SafetyConfig { watchdog_timeout: 0.002, safe_mode: SafeMode::Damping { damping: 2.0 }, ..Default::default() };
+    let host = Host::start(&net, fake(&["a", "b", "c", "d"]), overlapping(safety)).unwrap();
+    let mut whole = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/all", "/one/all")).unwrap();
+    whole.set_control_modes(&[ControlMode::Torque; 4]).unwrap();
+    whole.set_ref_torques(&[0.5; 4]).unwrap();
+    whole.flush(Duration::from_secs(1)).unwrap();
+    host.step_and_wait(10);
+    // Tripped: damping holds every axis (τ = −d q̇ = 0 on the fake device).
+    whole.wait_for_stamp(10, Duration::from_secs(2)).unwrap();
+    let mut t = [0.0; 4];
+    whole.torques(&mut t).unwrap();
+    assert_eq!(t, [0.0; 4]);
+    assert_eq!(host.status().parts[2].1.trips, 1);
+    // Another controller takes the arm through its own part: its mode set ends the trip on
+    // those axes, so damping no longer overrides its torques; the head's axis stays tripped.
+    let mut arm = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/arm", "/two/arm")).unwrap();
+    arm.set_control_modes(&[ControlMode::Torque; 3]).unwrap();
+    arm.set_ref_torques(&[1.5, 1.5, 1.5]).unwrap();
+    arm.flush(Duration::from_secs(1)).unwrap();
+    host.step_and_wait(1);
+    arm.wait_for_stamp(11, Duration::from_secs(2)).unwrap();
+    let mut ta = [0.0; 3];
+    arm.torques(&mut ta).unwrap();
+    assert_eq!(ta, [1.5; 3]);
+    whole.wait_for_stamp(11, Duration::from_secs(2)).unwrap();
+    whole.torques(&mut t).unwrap();
+    assert_eq!(t, [1.5, 1.5, 1.5, 0.0], "device order a b c d; d is the head's, still damped");
+}

@@ -192,8 +192,39 @@ struct Slot {
     dev: Box<dyn Device>,
     parts: Vec<PartRt>,
     sensors: Vec<SensorRt>,
-    /// The device's axes' count, for whole-device reads.
-    axes: usize,
+    /// Device axes in the safe mode since a watchdog trip (until a client sets their mode
+    /// through any part that serves them).
+    tripped: Vec<bool>,
+    /// Per part, the parts that share a device axis with it (itself included): their leases
+    /// exclude each other.
+    overlaps: Vec<Vec<usize>>,
+    /// Scratch for the damping safe mode's velocities.
+    qd: Vec<f64>,
+}
+
+impl Slot {
+    /// Whether `client` may command part `i` now: no other client holds a fresh lease on it
+    /// or on a part sharing its axes. Takes (or renews) the lease on `i`.
+    fn lease_check(&mut self, cfg: &SafetyConfig, i: usize, client: &str, now: f64) -> Result<(), String> {
+        if !cfg.lease {
+            return Ok(());
+        }
+        for &k in &self.overlaps[i] {
+            if let Some(holder) = self.parts[k].safety.leased_by_other(cfg, client, now) {
+                let via = if k == i {
+                    String::new()
+                } else {
+                    format!(" through {}, which shares its axes", self.parts[k].part.name)
+                };
+                return Err(format!(
+                    "the part is leased by {holder}{via} (a lease lapses {:.3} s after its holder's last reference)",
+                    cfg.lease_timeout
+                ));
+            }
+        }
+        self.parts[i].safety.take_lease(client, now);
+        Ok(())
+    }
 }
 
 #[derive(Default)]
@@ -373,8 +404,12 @@ impl Host {
         let wrench =
             if simulated { Some(rpc_server(net, &format!("{prefix}/applyExternalWrench/rpc:i"))?) } else { None };
         let running = !simulated || cfg.clock == ClockMode::Realtime;
+        let overlaps = parts
+            .iter()
+            .map(|p| (0..parts.len()).filter(|&k| parts[k].part.axes.iter().any(|a| p.part.axes.contains(a))).collect())
+            .collect();
         let shared = Arc::new(Shared {
-            slot: Mutex::new(Slot { dev, parts, sensors, axes }),
+            slot: Mutex::new(Slot { dev, parts, sensors, tripped: vec![false; axes], overlaps, qd: vec![0.0; axes] }),
             out: Mutex::new(None),
             ctl: Mutex::new(Ctl { running, stamp: Stamp::new(0, time), time, ..Default::default() }),
             wake: Condvar::new(),
@@ -675,6 +710,7 @@ fn reset_simulation(shared: &Shared, out: &mut Outputs) {
         for p in &mut slot.parts {
             p.safety = PartSafety::new(p.part.len());
         }
+        slot.tripped.fill(false);
         let r = r.and_then(|_| read_state(&mut slot));
         encode_all(&slot, out);
         r
@@ -831,9 +867,10 @@ fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, data: &[u8], client:
     if let Err(e) = rt.cmd.decode_from(data) {
         return refuse(rt, e.to_string());
     }
-    if let Err(why) = rt.safety.lease_check(cfg, client, now) {
-        return refuse(rt, why);
+    if let Err(why) = slot.lease_check(cfg, i, client, now) {
+        return refuse(&mut slot.parts[i], why);
     }
+    let rt = &mut slot.parts[i];
     let n = rt.part.len();
     let cmd = &rt.cmd;
     if cmd.all && cmd.values.len() != n {
@@ -937,7 +974,7 @@ fn watchdogs(shared: &Shared, slot: &mut Slot, now: f64) -> Result<(), DeviceErr
                     continue;
                 }
                 go_safe(&mut *slot.dev, cfg.safe_mode, a)?;
-                slot.parts[i].safety.tripped[j] = true;
+                slot.tripped[a] = true;
                 safe.push(j);
             }
             let rt = &mut slot.parts[i];
@@ -993,23 +1030,17 @@ fn go_safe(dev: &mut dyn Device, mode: SafeMode, a: usize) -> Result<(), DeviceE
 /// Damping safe mode: `τ = −d q̇` on every tripped axis still in torque mode.
 fn damping(shared: &Shared, slot: &mut Slot) -> Result<(), DeviceError> {
     let SafeMode::Damping { damping } = shared.cfg.safety.safe_mode else { return Ok(()) };
-    if !slot.parts.iter().any(|p| p.safety.tripped.iter().any(|&t| t)) {
+    if !slot.tripped.iter().any(|&t| t) {
         return Ok(());
     }
-    let mut qd = vec![0.0; slot.axes];
-    slot.dev.encoders().ok_or(DeviceError::NotImplemented("encoders"))?.encoder_speeds(&mut qd)?;
-    for i in 0..slot.parts.len() {
-        for j in 0..slot.parts[i].part.len() {
-            if !slot.parts[i].safety.tripped[j] {
-                continue;
-            }
-            let a = slot.parts[i].part.axes[j];
-            let torque = slot.dev.control_modes().map(|c| c.control_mode(a).ok() == Some(ControlMode::Torque));
-            if torque == Some(true) {
-                if let Some(tc) = slot.dev.torque_control() {
-                    let (lo, hi) = tc.torque_range(a)?;
-                    tc.set_ref_torque(a, (-damping * qd[a]).clamp(lo, hi))?;
-                }
+    let Slot { dev, tripped, qd, .. } = slot;
+    dev.encoders().ok_or(DeviceError::NotImplemented("encoders"))?.encoder_speeds(qd)?;
+    for a in (0..tripped.len()).filter(|&a| tripped[a]) {
+        let torque = dev.control_modes().map(|c| c.control_mode(a).ok() == Some(ControlMode::Torque));
+        if torque == Some(true) {
+            if let Some(tc) = dev.torque_control() {
+                let (lo, hi) = tc.torque_range(a)?;
+                tc.set_ref_torque(a, (-damping * qd[a]).clamp(lo, hi))?;
             }
         }
     }
@@ -1179,7 +1210,7 @@ fn answer_part(shared: &Shared, i: usize, req: &Bottle, client: &str, stamps: &m
     let t = now(shared, slot);
     let is_set = req.get(0).and_then(Value::as_vocab) == Some(v::SET);
     if is_set {
-        if let Err(why) = slot.parts[i].safety.lease_check(&shared.cfg.safety, client, t) {
+        if let Err(why) = slot.lease_check(&shared.cfg.safety, i, client, t) {
             return fail(why);
         }
     }
@@ -1197,10 +1228,14 @@ fn answer_part(shared: &Shared, i: usize, req: &Bottle, client: &str, stamps: &m
             match sub {
                 v::CM_MODE => {
                     if let Some(j) = axis(3) {
-                        rt.safety.tripped[j] = false;
+                        slot.tripped[rt.part.axes[j]] = false;
                     }
                 }
-                _ => rt.safety.tripped.iter_mut().for_each(|t| *t = false),
+                _ => {
+                    for &a in &rt.part.axes {
+                        slot.tripped[a] = false;
+                    }
+                }
             }
         } else if what == v::TORQUE && sub == v::REF {
             if let Some(j) = axis(3) {

@@ -9,13 +9,15 @@
 //!   timeout, whoever steps), its axes still in torque, velocity or position-direct mode go
 //!   to the safe mode: position hold, or damping (torque mode, `τ = −d q̇` every tick). The
 //!   event is logged and published on the status port. A tripped axis stays safe until a
-//!   client sets its control mode again.
+//!   client sets its control mode again, through any part that serves it (trips belong to
+//!   the device's axes, not to the part they were commanded through).
 //! - **Limits.** Streamed references are clamped to the device's torque range, velocity limit
 //!   and position limits (counted); RPC references outside them fail with the reason.
 //! - **Non-finite references** are refused whole, counted and reported: a stream cannot answer.
 //! - **Lease (optional).** The first client to send a reference to a part holds it; another
 //!   client's references and setters are refused with a clear error until the holder has
-//!   sent nothing for `lease_timeout`.
+//!   sent nothing for `lease_timeout`. Parts that share axes (`all_joints` and `left_leg`)
+//!   share their leases: a client holding one is refused on the other to everyone else.
 
 use std::collections::BTreeMap;
 
@@ -106,8 +108,8 @@ pub(crate) struct Watch {
 #[derive(Clone, Debug, Default)]
 pub(crate) struct PartSafety {
     pub(crate) watches: BTreeMap<String, Watch>,
-    /// Axes in the safe mode since a trip (until a client sets their mode).
-    pub(crate) tripped: Vec<bool>,
+    /// The part's axis count.
+    axes: usize,
     /// The lease holder and the time of its last reference.
     pub(crate) lease: Option<(String, f64)>,
     pub(crate) counters: SafetyCounters,
@@ -115,12 +117,12 @@ pub(crate) struct PartSafety {
 
 impl PartSafety {
     pub(crate) fn new(axes: usize) -> Self {
-        PartSafety { tripped: vec![false; axes], ..Default::default() }
+        PartSafety { axes, ..Default::default() }
     }
 
     /// Notes that `client` sent references to `axes` at `now`.
     pub(crate) fn arm(&mut self, client: &str, axes: impl IntoIterator<Item = usize>, now: f64) {
-        let n = self.tripped.len();
+        let n = self.axes;
         // Looked up before inserting: a known client costs no allocation.
         if !self.watches.contains_key(client) {
             self.watches.insert(client.to_string(), Watch { last: now, axes: vec![false; n] });
@@ -139,20 +141,19 @@ impl PartSafety {
         }
     }
 
-    /// Whether `client` may command the part now; takes the lease if it is free.
-    pub(crate) fn lease_check(&mut self, cfg: &SafetyConfig, client: &str, now: f64) -> Result<(), String> {
-        if !cfg.lease {
-            return Ok(());
-        }
+    /// Another client than `client` holding this part's lease at `now`, if any.
+    pub(crate) fn leased_by_other(&self, cfg: &SafetyConfig, client: &str, now: f64) -> Option<&str> {
         match &self.lease {
-            Some((holder, t)) if holder != client && now - *t <= cfg.lease_timeout + 1e-9 => Err(format!(
-                "the part is leased by {holder} (its lease lapses {:.3} s after its last reference)",
-                cfg.lease_timeout
-            )),
-            _ => {
-                self.lease = Some((client.to_string(), now));
-                Ok(())
-            }
+            Some((holder, t)) if holder != client && now - *t <= cfg.lease_timeout + 1e-9 => Some(holder),
+            _ => None,
+        }
+    }
+
+    /// Takes (or renews) the lease for `client`.
+    pub(crate) fn take_lease(&mut self, client: &str, now: f64) {
+        match &mut self.lease {
+            Some((holder, t)) if holder == client => *t = now,
+            _ => self.lease = Some((client.to_string(), now)),
         }
     }
 
