@@ -569,3 +569,37 @@ fn a_trip_through_one_part_is_cleared_by_a_mode_set_through_another() {
     whole.torques(&mut t).unwrap();
     assert_eq!(t, [1.5, 1.5, 1.5, 0.0], "device order a b c d; d is the head's, still damped");
 }
+
+#[test]
+fn a_controller_that_hands_over_no_longer_trips_the_axes_another_drives() {
+    let (_ns, net) = name_server();
+    let safety = SafetyConfig { watchdog_timeout: 0.005, ..Default::default() };
+    let host = Host::start(&net, fake(&["a", "b", "c", "d"]), overlapping(safety)).unwrap();
+    // The first controller drives every axis through `all`, then goes silent.
+    let mut one = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/all", "/one/all")).unwrap();
+    one.set_control_modes(&[ControlMode::Torque; 4]).unwrap();
+    one.set_ref_torques(&[0.5; 4]).unwrap();
+    one.flush(Duration::from_secs(1)).unwrap();
+    host.step_and_wait(1);
+    // The second takes the arm's axes through the arm, and keeps streaming.
+    let mut two = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/arm", "/two/arm")).unwrap();
+    two.set_control_modes(&[ControlMode::Torque; 3]).unwrap();
+    for k in 0..20 {
+        two.set_ref_torques(&[1.0, 1.0, 1.0]).unwrap();
+        two.flush(Duration::from_secs(1)).unwrap();
+        host.step_and_wait(1);
+        two.wait_for_stamp(k + 2, Duration::from_secs(2)).unwrap();
+    }
+    // The first one's silence tripped only the axis it still had (the head's d).
+    let mut modes = [ControlMode::Idle; 4];
+    one.control_modes(&mut modes).unwrap();
+    assert_eq!(modes, [ControlMode::Torque, ControlMode::Torque, ControlMode::Torque, ControlMode::Position]);
+    let st = host.status();
+    assert_eq!((st.parts[0].1.trips, st.parts[2].1.trips), (0, 1), "{st:?}");
+    // A mode set alone makes its client answerable: silent, its axes trip too.
+    let mut head = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/head", "/three/head")).unwrap();
+    head.set_control_mode(0, ControlMode::Torque).unwrap();
+    host.step_and_wait(10);
+    head.wait_for_stamp(31, Duration::from_secs(2)).unwrap();
+    assert_eq!(head.control_mode(0).unwrap(), ControlMode::Position);
+}

@@ -108,6 +108,19 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// The lockstep loop of `benches/yarp_stack.sh` on our stack, against a server already
+    /// running (found through yarp.conf): each tick read the `all_joints` encoders of the
+    /// tick stepped to, stream position-direct references holding the initial posture, step
+    /// one tick; the same work as the real-YARP client of that script. Prints one JSON line.
+    BenchStack {
+        /// Ticks.
+        #[arg(long, default_value_t = 1000)]
+        ticks: u64,
+        /// `exchange` (stepWithCommands) or `streams` (stream, flush, stepSimulationAndWait,
+        /// wait for the tick's state).
+        #[arg(long, default_value = "streams", value_parser = parse_barrier)]
+        barrier: Barrier,
+    },
     /// Runs a YARP name server (what `yarp-lite server --read` does) until SIGINT/SIGTERM.
     NameServer {
         /// Address to listen on and to register as /root.
@@ -143,6 +156,7 @@ fn run_cmd(cmd: Cmd) -> Result<()> {
         Cmd::Serve { config } => serve(&config),
         Cmd::BenchRealtime { duration, json } => bench_realtime(duration, json),
         Cmd::BenchLockstep { rounds, ticks, json } => bench_lockstep(rounds, ticks, json),
+        Cmd::BenchStack { ticks, barrier } => bench_stack(ticks, barrier),
         Cmd::NameServer { listen } => {
             let ns = yarp_lite::runtime::handle().block_on(NameServer::start(listen, None))?;
             eprintln!("wbc: name server at {}", ns.addr());
@@ -352,6 +366,80 @@ fn median(v: &[f64]) -> f64 {
         n if n % 2 == 1 => v[n / 2],
         n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
     }
+}
+
+fn bench_stack(ticks: u64, barrier: Barrier) -> Result<()> {
+    use devices::interfaces::{AxisInfo, ControlModes, Encoders, PositionDirect};
+    use devices::proto::clock::ClockRequest;
+    use devices::proto::lockstep::{self, Reply, ReplySpans};
+    let net = Network::default_network().context("finding the name server (yarp.conf)")?;
+    let mut params = RemoteParams::new("/icubSim/all_joints", "/wbcstack/all_joints");
+    params.state_carrier = Some("fast_tcp".into());
+    let mut b = RemoteControlBoard::connect(&net, params)?;
+    let mut clock = yarp_lite::RpcClient::connect_as(&net, "/clock/rpc", "/wbcstack/clock:o")?;
+    clock.set_reply_poll(Duration::from_millis(2));
+    let n = b.axes();
+    let mut q0 = vec![0.0; n];
+    let mut q = vec![0.0; n];
+    Encoders::encoders(&b, &mut q0)?;
+    b.set_control_modes(&vec![devices::ControlMode::PositionDirect; n])?;
+    let (mut req, mut reply, mut spans) = (Vec::new(), Vec::new(), ReplySpans::default());
+    let (target, sender, source) =
+        (b.command_target().to_string(), b.command_sender().to_string(), b.state_source().to_string());
+    if barrier == Barrier::Exchange {
+        b.defer_commands(true)?;
+        b.detach_state_stream()?;
+    }
+    let mut step = |b: &mut RemoteControlBoard| -> Result<()> {
+        match barrier {
+            Barrier::Exchange => {
+                let cmds: Vec<(&[u8], yarp_lite::Stamp)> = b.deferred().collect();
+                lockstep::encode_request(
+                    &mut req,
+                    1,
+                    cmds.iter().map(|(d, s)| (target.as_str(), sender.as_str(), s.count, *d)),
+                    [source.as_str()].into_iter(),
+                );
+                clock.call_encoded(&req, &mut reply)?;
+                match lockstep::decode_reply(&reply, &mut spans)? {
+                    Reply::Done => {}
+                    Reply::Refused(why) => bail!("stepWithCommands: {why}"),
+                }
+                b.clear_deferred();
+                b.accept_state(&reply[spans.states[0].clone()], yarp_lite::Stamp::new(spans.count, spans.time))?;
+            }
+            Barrier::Streams => {
+                b.flush(Duration::from_secs(5))?;
+                let last = b.stamp()?;
+                clock.call(&ClockRequest::StepAndWait(1).to_bottle())?;
+                b.wait_for_stamp(last.count.wrapping_add(1), Duration::from_secs(5))?;
+            }
+        }
+        Ok(())
+    };
+    step(&mut b)?;
+    let mut loop_us = Vec::with_capacity(ticks as usize);
+    let start = Instant::now();
+    for _ in 0..ticks {
+        let t0 = Instant::now();
+        Encoders::encoders(&b, &mut q)?;
+        b.set_positions(&q0)?;
+        step(&mut b)?;
+        loop_us.push(t0.elapsed().as_secs_f64() * 1e6);
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let what = match barrier {
+        Barrier::Exchange => "ours (RemoteControlBoard, stepWithCommands)",
+        Barrier::Streams => "ours (RemoteControlBoard, standard barrier)",
+    };
+    println!(
+        "{}",
+        serde_json::json!({
+            "stack": what, "ticks": ticks, "ticks_per_second": ticks as f64 / wall, "loop_p50_us": median(&loop_us),
+        })
+    );
+    b.close()?;
+    Ok(())
 }
 
 fn bench_lockstep(rounds: usize, ticks: u64, json: bool) -> Result<()> {

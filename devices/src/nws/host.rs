@@ -203,6 +203,22 @@ struct Slot {
 }
 
 impl Slot {
+    /// Notes that `client` sent references to part `i`'s `axes` at `now`: arms its watchdog
+    /// there, and takes those device axes off other clients' watches, through every part
+    /// that serves them.
+    fn arm(&mut self, i: usize, client: &str, axes: impl IntoIterator<Item = usize> + Clone, now: f64) {
+        self.parts[i].safety.arm(client, axes.clone(), now);
+        for j in axes {
+            let Some(&a) = self.parts[i].part.axes.get(j) else { continue };
+            for &k in &self.overlaps[i] {
+                let rt = &mut self.parts[k];
+                if let Some(jk) = rt.part.axes.iter().position(|&x| x == a) {
+                    rt.safety.hand_over(client, jk);
+                }
+            }
+        }
+    }
+
     /// Whether `client` may command part `i` now: no other client holds a fresh lease on it
     /// or on a part sharing its axes. Takes (or renews) the lease on `i`.
     fn lease_check(&mut self, cfg: &SafetyConfig, i: usize, client: &str, now: f64) -> Result<(), String> {
@@ -892,16 +908,16 @@ fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, data: &[u8], client:
     }
     let cmd = std::mem::take(&mut rt.cmd);
     let r = apply_values(&mut *slot.dev, &slot.parts[i].part, kind, &cmd.joints, &cmd.values);
-    let rt = &mut slot.parts[i];
     match r {
         Ok(clamped) => {
+            let rt = &mut slot.parts[i];
             rt.safety.counters.commands += 1;
             rt.safety.counters.clamped += clamped;
-            rt.safety.arm(client, cmd.joints.iter().copied(), now);
+            slot.arm(i, client, cmd.joints.iter().copied(), now);
         }
-        Err(e) => refuse(rt, e.to_string()),
+        Err(e) => refuse(&mut slot.parts[i], e.to_string()),
     }
-    rt.cmd = cmd;
+    slot.parts[i].cmd = cmd;
 }
 
 /// Applies wire-unit values to part axes, clamped to the device's limits; returns how many
@@ -1219,30 +1235,37 @@ fn answer_part(shared: &Shared, i: usize, req: &Bottle, client: &str, stamps: &m
     if is_set && ok {
         let what = req.get(1).and_then(Value::as_vocab).unwrap_or_default();
         let sub = req.get(2).and_then(Value::as_vocab).unwrap_or_default();
-        let rt = &mut slot.parts[i];
-        let n = rt.part.len();
+        let n = slot.parts[i].part.len();
         let axis =
             |k: usize| req.get(k).and_then(Value::as_i64).and_then(|j| usize::try_from(j).ok()).filter(|&j| j < n);
         if what == v::ICONTROLMODE {
-            // A mode set by a client ends a trip on those axes.
-            match sub {
-                v::CM_MODE => {
-                    if let Some(j) = axis(3) {
-                        slot.tripped[rt.part.axes[j]] = false;
-                    }
-                }
-                _ => {
-                    for &a in &rt.part.axes {
-                        slot.tripped[a] = false;
-                    }
-                }
+            // A mode set ends a trip on those axes, and makes the client answerable for them:
+            // its watchdog now covers them (a client that puts an axis in a streaming mode
+            // must stream to it), and no earlier client's silence trips them any more.
+            let axes: Vec<usize> = match sub {
+                v::CM_MODE => axis(3).into_iter().collect(),
+                v::CM_MODE_GROUP => match req.get(4).and_then(Value::as_list) {
+                    Some(l) => l
+                        .iter()
+                        .filter_map(Value::as_i64)
+                        .filter_map(|j| usize::try_from(j).ok())
+                        .filter(|&j| j < n)
+                        .collect(),
+                    None => Vec::new(),
+                },
+                _ => (0..n).collect(),
+            };
+            for &j in &axes {
+                let a = slot.parts[i].part.axes[j];
+                slot.tripped[a] = false;
             }
+            slot.arm(i, client, axes.iter().copied(), t);
         } else if what == v::TORQUE && sub == v::REF {
             if let Some(j) = axis(3) {
-                rt.safety.arm(client, [j], t);
+                slot.arm(i, client, [j], t);
             }
         } else if what == v::TORQUE && sub == v::REFS || what == v::VELOCITY_MOVES {
-            rt.safety.arm(client, 0..n, t);
+            slot.arm(i, client, 0..n, t);
         }
     }
     reply

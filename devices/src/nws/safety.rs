@@ -2,8 +2,11 @@
 //!
 //! - **Watchdog per client.** A client is the sender's port name without its last component
 //!   (`/ctrl/command:o` and `/ctrl/rpc:o` are both `/ctrl`, as `remote_controlboard` names
-//!   its ports). Every reference it sends (streamed or by RPC) re-arms its watchdog on the
-//!   axes it touched. When no reference has come for longer than the timeout, measured on
+//!   its ports). Every reference it sends (streamed or by RPC), and every control mode it
+//!   sets, re-arms its watchdog on the axes it touched, and takes those axes off every other
+//!   client's watchdog (through every part that serves them): the client that commanded an
+//!   axis last answers for it, so a controller that has handed over, or gone, no longer
+//!   trips the axes another now drives. When no reference has come for longer than the timeout, measured on
 //!   the robot's clock (simulated time for a simulation, so a paused or single-stepped
 //!   simulation never trips it and a client that has gone trips at the first step after its
 //!   timeout, whoever steps), its axes still in torque, velocity or position-direct mode go
@@ -118,6 +121,19 @@ pub(crate) struct PartSafety {
 impl PartSafety {
     pub(crate) fn new(axes: usize) -> Self {
         PartSafety { axes, ..Default::default() }
+    }
+
+    /// Takes part axis `a` off every client's watch but `client`'s: the client that commands
+    /// an axis last is the one whose silence puts it in the safe mode (a controller that has
+    /// handed over, or gone, no longer trips the axes another one now drives).
+    pub(crate) fn hand_over(&mut self, client: &str, a: usize) {
+        for (c, w) in self.watches.iter_mut() {
+            if c != client {
+                if let Some(x) = w.axes.get_mut(a) {
+                    *x = false;
+                }
+            }
+        }
     }
 
     /// Notes that `client` sent references to `axes` at `now`.
