@@ -91,6 +91,10 @@ enum Cmd {
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
+        /// Serve the simulator in real time with no controller connected (the server's own
+        /// late ticks, for comparison).
+        #[arg(long)]
+        server_only: bool,
     },
     /// The lockstep loop over TCP against the in-process one, interleaved: gravity
     /// compensation on two robot-interface processes (one stepped with the stepWithCommands
@@ -154,7 +158,7 @@ fn main() {
 fn run_cmd(cmd: Cmd) -> Result<()> {
     match cmd {
         Cmd::Serve { config } => serve(&config),
-        Cmd::BenchRealtime { duration, json } => bench_realtime(duration, json),
+        Cmd::BenchRealtime { duration, json, server_only } => bench_realtime(duration, json, server_only),
         Cmd::BenchLockstep { rounds, ticks, json } => bench_lockstep(rounds, ticks, json),
         Cmd::BenchStack { ticks, barrier } => bench_stack(ticks, barrier),
         Cmd::NameServer { listen } => {
@@ -521,13 +525,17 @@ fn bench_lockstep(rounds: usize, ticks: u64, json: bool) -> Result<()> {
     Ok(())
 }
 
-fn bench_realtime(duration: f64, json: bool) -> Result<()> {
+fn bench_realtime(duration: f64, json: bool, server_only: bool) -> Result<()> {
     ensure_model()?;
     let (_ns, net, mut child, dir) =
         start_server(|t| t.replacen("clock = \"lockstep\"", "clock = \"realtime\"", 1), Stdio::piped())?;
-    let mut wb = remote_icub(&net, "/icubSim", "/wbc")?;
-    let (stats, m) = hold_up(&mut wb, Timing::Follow { period: 0.001 }, duration)?;
-    drop(wb);
+    let run = if server_only {
+        std::thread::sleep(Duration::from_secs_f64(duration));
+        None
+    } else {
+        let mut wb = remote_icub(&net, "/icubSim", "/wbc")?;
+        Some(hold_up(&mut wb, Timing::Follow { period: 0.001 }, duration)?)
+    };
     // SIGTERM: the server prints its status and unregisters its ports.
     // SAFETY: signals a child process we own.
     unsafe {
@@ -560,20 +568,26 @@ fn bench_realtime(duration: f64, json: bool) -> Result<()> {
         lat.len()
     };
     if json {
-        println!("{}", serde_json::json!({ "client": stats, "metrics": m, "server": s }));
+        match &run {
+            Some((stats, m)) => println!("{}", serde_json::json!({ "client": stats, "metrics": m, "server": s })),
+            None => println!("{}", serde_json::json!({ "server": s })),
+        }
     } else {
-        report("real time over TCP (following the server's ticks)", &stats, &m, false);
-        println!(
-            "server: {} ticks, {} late; commands applied on time {} of {} ({:.2} %); lateness p50 {} p99 {} ticks; histogram {:?}",
-            s["ticks"],
-            s["late_ticks"],
-            lat.first().copied().unwrap_or(0),
-            total,
-            100.0 * lat.first().copied().unwrap_or(0) as f64 / total.max(1) as f64,
-            quantile(0.5),
-            quantile(0.99),
-            lat
-        );
+        if let Some((stats, m)) = &run {
+            report("real time over TCP (following the server's ticks)", stats, m, false);
+        }
+        println!("server: {} ticks, {} late ({} of them stalls)", s["ticks"], s["late_ticks"], s["late_stalls"]);
+        if total > 0 {
+            println!(
+                "commands applied on time {} of {} ({:.2} %); lateness p50 {} p99 {} ticks; histogram {:?}",
+                lat.first().copied().unwrap_or(0),
+                total,
+                100.0 * lat.first().copied().unwrap_or(0) as f64 / total as f64,
+                quantile(0.5),
+                quantile(0.99),
+                lat
+            );
+        }
     }
     Ok(())
 }

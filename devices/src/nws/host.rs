@@ -163,6 +163,9 @@ pub struct HostStatus {
     pub parts: Vec<(String, SafetyCounters)>,
     /// Ticks that ended after their deadline (real time only).
     pub late_ticks: u64,
+    /// Of those, the ticks that used less than a period of the clock thread's CPU time: the
+    /// thread was kept off the CPU (a stall of the machine, or a wait), not slowed by its work.
+    pub late_stalls: u64,
     /// Streamed commands by lateness: `[k]` counts those applied k ticks after the tick they
     /// were computed from could first have taken them (0: on time), the last bin k ≥ 7. Only
     /// commands stamped with the state they were computed from (our clients stamp them; real
@@ -254,6 +257,7 @@ struct Ctl {
     stamp: Stamp,
     time: f64,
     late: u64,
+    late_stalls: u64,
     lateness: [u64; 8],
 }
 
@@ -550,6 +554,7 @@ impl Host {
             running: c.running,
             parts: slot.parts.iter().map(|p| (p.part.name.clone(), p.safety.counters)).collect(),
             late_ticks: c.late,
+            late_stalls: c.late_stalls,
             command_lateness: c.lateness,
         }
     }
@@ -696,6 +701,7 @@ fn clock_thread(shared: &Shared) {
             write_all(shared, out, stamp);
             continue;
         }
+        let cpu0 = if realtime { thread_cpu_time() } else { None };
         if tick_and_publish(shared, out, None).is_err() {
             continue;
         }
@@ -703,7 +709,16 @@ fn clock_thread(shared: &Shared) {
         if realtime {
             let now = Instant::now();
             if now > deadline {
-                lock(&shared.ctl).late += 1;
+                let mut c = lock(&shared.ctl);
+                c.late += 1;
+                // Late, yet the tick used less than a period of this thread's CPU: it was kept
+                // off the CPU (the machine's stall, or a lock), not slowed by its own work.
+                if let (Some(a), Some(b)) = (cpu0, thread_cpu_time()) {
+                    if b.saturating_sub(a) < period {
+                        c.late_stalls += 1;
+                    }
+                }
+                drop(c);
                 // No burst to catch up: the next tick is one period from now.
                 deadline = now + period;
             } else {
@@ -778,6 +793,19 @@ fn tick_and_publish(shared: &Shared, out: &mut Outputs, extra: Option<Extra<'_>>
     }
     shared.ticked.notify_all();
     Ok(())
+}
+
+/// CPU time the calling thread has used.
+fn thread_cpu_time() -> Option<Duration> {
+    #[cfg(target_os = "linux")]
+    {
+        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+        // SAFETY: writes one timespec we own.
+        if unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0 {
+            return Some(Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32));
+        }
+    }
+    None
 }
 
 /// Sleeps to `deadline`, spinning its last 200 µs (a VM's timer overshoots by more).
