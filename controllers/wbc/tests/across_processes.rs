@@ -234,3 +234,73 @@ fn a_malformed_command_is_refused_and_the_loop_goes_on() {
     let r = rpc.call(&Bottle::from_text("[get] [axes]").unwrap()).unwrap();
     assert_eq!(r.get(2).and_then(Value::as_i32), Some(6));
 }
+
+#[test]
+fn in_real_time_a_killed_controller_s_joints_are_safe_one_watchdog_timeout_after_its_last_reference() {
+    if !have_model() {
+        return;
+    }
+    let (ns, net) = name_server();
+    let _server = serve(&ns, "kill-rt", &[("clock = \"lockstep\"", "clock = \"realtime\"")]);
+    let safety = yarp_lite::Port::builder("/observer/safety:i").network(&net).open_blocking().unwrap();
+    yarp_lite::runtime::block_on(yarp_lite::port::connect(&net, "/icubSim/safety:o", "/observer/safety:i", None))
+        .unwrap()
+        .unwrap();
+    let conf = std::env::temp_dir().join(format!("wbc-test-kill-rt-conf-{}", std::process::id()));
+    std::fs::create_dir_all(&conf).unwrap();
+    std::fs::write(conf.join("yarp.conf"), format!("127.0.0.1 {} yarp\n", ns.addr().port())).unwrap();
+    // The controller at 1 kHz against the wall clock, in its own process.
+    let mut ctrl = Kill(
+        Command::new(env!("CARGO_BIN_EXE_wbc"))
+            .args(["gravity-comp", "--duration", "1000", "--local", "/victim", "--realtime", "0.001"])
+            .env("YARP_CONFIG_HOME", &conf)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let leg = RemoteControlBoard::connect(&net, RemoteParams::new("/icubSim/left_leg", "/observer/leg2")).unwrap();
+    let t0 = Instant::now();
+    while leg.control_mode(0).ok() != Some(ControlMode::Torque) {
+        assert!(t0.elapsed() < Duration::from_secs(60), "the controller never took the robot");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    while safety.try_read().is_some() {}
+    let killed = Instant::now();
+    let _ = ctrl.0.kill();
+    let _ = ctrl.0.wait();
+    // The trip event: (watchdog part client time (axes) last).
+    let deadline = Instant::now() + Duration::from_secs(5);
+    let (event, seen) = loop {
+        let m = safety.read_blocking(Some(Duration::from_millis(500))).unwrap();
+        if let Some(b) = m.and_then(|m| m.bottle().ok()) {
+            if b.get(0).and_then(Value::as_str) == Some("watchdog")
+                && b.get(2).and_then(Value::as_str) == Some("/victim/all_joints")
+            {
+                break (b, killed.elapsed());
+            }
+        }
+        assert!(Instant::now() < deadline, "no watchdog event within 5 s of the kill");
+    };
+    let tripped = event.get(3).and_then(Value::as_f64).unwrap();
+    let last = event.get(5).and_then(Value::as_f64).unwrap();
+    let robot_delay = tripped - last;
+    eprintln!(
+        "trip {:.1} ms of robot time after the last reference; event {:.1} ms of wall time after the kill",
+        robot_delay * 1e3,
+        seen.as_secs_f64() * 1e3
+    );
+    // The first tick past the 50 ms timeout (1 ms ticks).
+    assert!(robot_delay > 0.050 && robot_delay < 0.0515, "{robot_delay}");
+    // The kill came at most a tick or so after the last reference; late ticks of this VM
+    // stretch the wall time a little.
+    assert!(seen > Duration::from_millis(45) && seen < Duration::from_millis(100), "{seen:?}");
+    // The event goes out before the state of its tick: read a later tick's state.
+    let now = leg.stamp().unwrap().count;
+    leg.wait_for_stamp(now + 2, Duration::from_secs(2)).unwrap();
+    let mut modes = [ControlMode::Idle; 6];
+    leg.control_modes(&mut modes).unwrap();
+    assert_eq!(modes, [ControlMode::Position; 6]);
+    let _ = std::fs::remove_dir_all(&conf);
+}

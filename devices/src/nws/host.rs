@@ -1009,7 +1009,7 @@ fn watchdogs(shared: &Shared, slot: &mut Slot, now: f64) -> Result<(), DeviceErr
     let cfg = &shared.cfg.safety;
     for i in 0..slot.parts.len() {
         let expired = slot.parts[i].safety.expired(cfg, now);
-        for (client, axes) in expired {
+        for (client, axes, last) in expired {
             let mut safe = Vec::new();
             for j in axes {
                 let a = slot.parts[i].part.axes[j];
@@ -1041,6 +1041,7 @@ fn watchdogs(shared: &Shared, slot: &mut Slot, now: f64) -> Result<(), DeviceErr
                     Value::String(client.clone()),
                     Value::Float64(now),
                     Value::List(safe.iter().map(|&j| Value::Int32(j as i32)).collect()),
+                    Value::Float64(last),
                 ]),
             );
         }

@@ -173,13 +173,14 @@ impl PartSafety {
         }
     }
 
-    /// The clients whose watchdog has expired at `now`, removed, with their axes.
-    pub(crate) fn expired(&mut self, cfg: &SafetyConfig, now: f64) -> Vec<(String, Vec<usize>)> {
+    /// The clients whose watchdog has expired at `now`, removed, with their axes and the
+    /// robot time of their last reference.
+    pub(crate) fn expired(&mut self, cfg: &SafetyConfig, now: f64) -> Vec<(String, Vec<usize>, f64)> {
         let mut out = Vec::new();
         self.watches.retain(|c, w| {
             // A nanosecond of slack: robot times are sums of float steps.
             if now - w.last > cfg.watchdog_timeout + 1e-9 {
-                out.push((c.clone(), w.axes.iter().enumerate().filter(|(_, &x)| x).map(|(a, _)| a).collect()));
+                out.push((c.clone(), w.axes.iter().enumerate().filter(|(_, &x)| x).map(|(a, _)| a).collect(), w.last));
                 false
             } else {
                 true
