@@ -354,6 +354,9 @@ impl WholeBody {
     /// commands for the exchanges and the state streams are detached (the replies carry the
     /// state); if not, the streams stay and the barrier is [`Barrier::Streams`].
     pub fn set_barrier(&mut self, barrier: Barrier) -> Result<(), WbiError> {
+        if barrier == Barrier::Exchange && self.exchange.is_some() {
+            return Ok(());
+        }
         let mut states = Vec::new();
         for (bi, b) in self.boards.iter().enumerate() {
             if let Some(r) = b.as_any().downcast_ref::<RemoteControlBoard>() {
@@ -367,10 +370,16 @@ impl WholeBody {
         }
         if barrier == Barrier::Streams || self.clock.is_none() || states.is_empty() {
             if self.exchange.take().is_some() {
-                tracing::warn!("the state streams stay detached after an exchange barrier; reconnect to get them back");
+                // Back to the streams: the kept commands go out, the state streams come back.
                 for b in &mut self.boards {
                     if let Some(r) = b.as_any_mut().downcast_mut::<RemoteControlBoard>() {
                         r.defer_commands(false).map_err(dev_err)?;
+                        r.attach_state_stream().map_err(dev_err)?;
+                    }
+                }
+                for b in &mut self.sensors {
+                    if let Some(r) = b.as_any_mut().downcast_mut::<RemoteSensors>() {
+                        r.attach_stream().map_err(dev_err)?;
                     }
                 }
             }

@@ -106,26 +106,39 @@ fn remote_with(net: &Network, local: &str, barrier: Barrier) -> WholeBody {
 /// One lockstep run of 0.5 s; the hash of every tick's stamp, joint positions, base pose and
 /// torques, bit for bit.
 fn logged_run(tag: &str, barrier: Barrier) -> (u64, u64) {
+    logged_runs(tag, &[(barrier, 0.5)])
+}
+
+/// Lockstep runs of gravity compensation one after the other on one server, the barrier
+/// switched between them; the hash of every tick's stamp, joint positions, base pose and
+/// torques, bit for bit, and the ticks.
+fn logged_runs(tag: &str, parts: &[(Barrier, f64)]) -> (u64, u64) {
     let (ns, net) = name_server();
     let _server = serve(&ns, tag, &[]);
-    let mut wb = remote_with(&net, "/ctrl", barrier);
+    let mut wb = remote_with(&net, "/ctrl", parts[0].0);
     let mut c = GravityCompensation::new(GravityCompConfig::default());
     let mut h = std::collections::hash_map::DefaultHasher::new();
     let mut q = DVector::zeros(wb.model().n_joints());
     let mut tau = DVector::zeros(wb.model().n_joints());
-    let stats = run(&mut c, &mut wb, Timing::Lockstep, 0.5, |_, t, robot| {
-        robot.joint_positions(&mut q)?;
-        robot.joint_torques(&mut tau)?;
-        let base = robot.base_pose()?.value;
-        t.0.to_bits().hash(&mut h);
-        for x in q.iter().chain(tau.iter()).chain(base.pos.iter()).chain(base.rot.iter()) {
-            x.to_bits().hash(&mut h);
-        }
-        Ok(())
-    })
-    .unwrap();
-    assert_eq!(stats.ticks, 500);
-    (h.finish(), stats.ticks)
+    let mut ticks = 0;
+    for &(barrier, secs) in parts {
+        wb.set_barrier(barrier).unwrap();
+        assert_eq!(wb.barrier(), barrier);
+        let stats = run(&mut c, &mut wb, Timing::Lockstep, secs, |_, t, robot| {
+            robot.joint_positions(&mut q)?;
+            robot.joint_torques(&mut tau)?;
+            let base = robot.base_pose()?.value;
+            t.0.to_bits().hash(&mut h);
+            for x in q.iter().chain(tau.iter()).chain(base.pos.iter()).chain(base.rot.iter()) {
+                x.to_bits().hash(&mut h);
+            }
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(stats.ticks, (secs * 1000.0).round() as u64);
+        ticks += stats.ticks;
+    }
+    (h.finish(), ticks)
 }
 
 #[test]
@@ -139,6 +152,11 @@ fn lockstep_runs_across_processes_give_the_same_bits_with_either_barrier() {
     // The standard barrier (YARP's ports only) steps the same ticks with the same commands.
     let c = logged_run("det-c", Barrier::Streams);
     assert_eq!(a, c, "the exchange and the standard barrier differ");
+    // Switching barriers in the middle of a run, either way round, changes nothing either.
+    let d = logged_runs("det-d", &[(Barrier::Exchange, 0.25), (Barrier::Streams, 0.25)]);
+    let e = logged_runs("det-e", &[(Barrier::Streams, 0.25), (Barrier::Exchange, 0.25)]);
+    assert_eq!(d.1, 500);
+    assert_eq!(d, e, "switching the barrier changed the run");
 }
 
 #[test]

@@ -658,6 +658,9 @@ impl RemoteControlBoard {
     /// [`RemoteControlBoard::accept_state`]): the server's `stateExt:o` is disconnected from
     /// our `stateExt:i`, and is not asked again after an outage.
     pub fn detach_state_stream(&mut self) -> Result<()> {
+        if self.detached {
+            return Ok(());
+        }
         self.detached = true;
         let (net, from, to) = (self.net.clone(), self.remote_ports.1.clone(), self.state.name().to_string());
         yarp_lite::runtime::block_on(async move { yarp_lite::port::disconnect(&net, &from, &to).await })
@@ -666,6 +669,15 @@ impl RemoteControlBoard {
         // What the stream brought before the disconnect is older than what comes next.
         while self.state.try_read().is_some() {}
         Ok(())
+    }
+
+    /// Subscribes to the state stream again after [`RemoteControlBoard::detach_state_stream`].
+    pub fn attach_state_stream(&mut self) -> Result<()> {
+        if !self.detached {
+            return Ok(());
+        }
+        self.detached = false;
+        self.subscribe(self.carriers.1)
     }
 
     fn wire_scale(&self, kind: CommandKind, j: usize) -> f64 {

@@ -140,6 +140,9 @@ impl RemoteSensors {
     /// Stops the stream (measurements then come only through
     /// [`RemoteSensors::accept_measurement`]), and does not ask for it again after an outage.
     pub fn detach_stream(&mut self) -> Result<()> {
+        if self.detached {
+            return Ok(());
+        }
         self.detached = true;
         let (net, from, to) = (self.net.clone(), self.source.clone(), self.port.name().to_string());
         yarp_lite::runtime::block_on(async move { yarp_lite::port::disconnect(&net, &from, &to).await })
@@ -147,6 +150,15 @@ impl RemoteSensors {
             .map_err(comm("disconnect measures:o"))?;
         while self.port.try_read().is_some() {}
         Ok(())
+    }
+
+    /// Subscribes to the stream again after [`RemoteSensors::detach_stream`].
+    pub fn attach_stream(&mut self) -> Result<()> {
+        if !self.detached {
+            return Ok(());
+        }
+        self.detached = false;
+        super::subscribe(&self.net, &self.source, self.port.name(), Carrier::Tcp)
     }
 
     /// After an outage, asks the server's stream again (a restarted server has new ports), at
