@@ -28,8 +28,9 @@ secs = float(sys.argv[2])
 by = {}
 for r in rows:
     by.setdefault(r["round"], {}).update({k: v for k, v in r.items() if k != "round"})
-print("| round | machine stalls > 1 ms | icub-sim --realtime: late (stalls) of steps | robot-interface alone: late (stalls) of ticks | robot-interface + TCP controller: late (stalls) of ticks | commands on time / 1 late / ≥ 2 late |")
-print("|---|---|---|---|---|---|")
+print("| round | machine stalls > 1 ms | icub-sim --realtime: late (stalls) of steps | robot-interface alone: late (stalls) of ticks | robot-interface + TCP controller: late (stalls) of ticks | commands on time / 1 late / ≥ 2 late | server's own work per tick with TCP, mean / max µs |")
+print("|---|---|---|---|---|---|---|")
+omax, omean = 0.0, []
 keys = ["probe", "sim", "sim_stalls", "sim_steps", "alone", "alone_stalls", "alone_ticks", "tcp", "tcp_stalls", "tcp_ticks", "on_time", "one", "more"]
 tot = dict.fromkeys(keys, 0)
 for k in sorted(by):
@@ -42,6 +43,8 @@ for k in sorted(by):
         tot[x] += row[x]
     fmt = lambda r: (f'| {{}} | {r["probe"]} | {r["sim"]} ({r["sim_stalls"]}) of {r["sim_steps"]} | {r["alone"]} ({r["alone_stalls"]}) of {r["alone_ticks"]} '
                      f'| {r["tcp"]} ({r["tcp_stalls"]}) of {r["tcp_ticks"]} | {r["on_time"]} / {r["one"]} / {r["more"]} |')
-    print(fmt(row).format(k))
-print(fmt(tot).format("all") + f' {100 * tot["on_time"] / max(tot["on_time"] + tot["one"] + tot["more"], 1):.2f} % on time')
+    print(fmt(row).format(k) + f' {t["overhead_mean_us"]:.1f} / {t["overhead_max_us"]:.0f} |')
+    omax = max(omax, t["overhead_max_us"])
+    omean.append(t["overhead_mean_us"])
+print(fmt(tot).format("all") + f' {100 * tot["on_time"] / max(tot["on_time"] + tot["one"] + tot["more"], 1):.2f} % on time | {sum(omean) / len(omean):.1f} / {omax:.0f} |')
 PY

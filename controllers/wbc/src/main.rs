@@ -576,7 +576,14 @@ fn bench_realtime(duration: f64, json: bool, server_only: bool) -> Result<()> {
         if let Some((stats, m)) = &run {
             report("real time over TCP (following the server's ticks)", stats, m, false);
         }
-        println!("server: {} ticks, {} late ({} of them stalls)", s["ticks"], s["late_ticks"], s["late_stalls"]);
+        println!(
+            "server: {} ticks, {} late ({} of them stalls); its own work per tick outside the physics: mean {:.1} µs, max {:.1} µs",
+            s["ticks"],
+            s["late_ticks"],
+            s["late_stalls"],
+            s["overhead_mean_us"].as_f64().unwrap_or(f64::NAN),
+            s["overhead_max_us"].as_f64().unwrap_or(f64::NAN)
+        );
         if total > 0 {
             println!(
                 "commands applied on time {} of {} ({:.2} %); lateness p50 {} p99 {} ticks; histogram {:?}",

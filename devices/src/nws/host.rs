@@ -166,6 +166,12 @@ pub struct HostStatus {
     /// Of those, the ticks that used less than a period of the clock thread's CPU time: the
     /// thread was kept off the CPU (a stall of the machine, or a wait), not slowed by its work.
     pub late_stalls: u64,
+    /// Real time: per tick, the clock thread's CPU time outside the device's step (draining
+    /// the commands, the safety layer, reading and encoding the state, writing it to every
+    /// port): the network layer's own work in the tick's budget. Mean (µs).
+    pub overhead_mean_us: f64,
+    /// Its maximum (µs).
+    pub overhead_max_us: f64,
     /// Streamed commands by lateness: `[k]` counts those applied k ticks after the tick they
     /// were computed from could first have taken them (0: on time), the last bin k ≥ 7. Only
     /// commands stamped with the state they were computed from (our clients stamp them; real
@@ -259,6 +265,9 @@ struct Ctl {
     late: u64,
     late_stalls: u64,
     lateness: [u64; 8],
+    overhead_sum: Duration,
+    overhead_max: Duration,
+    overhead_n: u64,
 }
 
 struct Shared {
@@ -555,6 +564,8 @@ impl Host {
             parts: slot.parts.iter().map(|p| (p.part.name.clone(), p.safety.counters)).collect(),
             late_ticks: c.late,
             late_stalls: c.late_stalls,
+            overhead_mean_us: c.overhead_sum.as_secs_f64() * 1e6 / c.overhead_n.max(1) as f64,
+            overhead_max_us: c.overhead_max.as_secs_f64() * 1e6,
             command_lateness: c.lateness,
         }
     }
@@ -702,7 +713,7 @@ fn clock_thread(shared: &Shared) {
             continue;
         }
         let cpu0 = if realtime { thread_cpu_time() } else { None };
-        if tick_and_publish(shared, out, None).is_err() {
+        if tick_and_publish(shared, out, None, realtime).is_err() {
             continue;
         }
         drop(guard);
@@ -760,8 +771,16 @@ fn reset_simulation(shared: &Shared, out: &mut Outputs) {
 }
 
 /// One tick, its publication with the next stamp, and the count of ticks done.
-fn tick_and_publish(shared: &Shared, out: &mut Outputs, extra: Option<Extra<'_>>) -> Result<(), DeviceError> {
-    let (time, lateness) = match do_tick(shared, out, extra) {
+/// With `measure` (real time), the clock thread's CPU time outside the device's step is
+/// added to the host's overhead figures.
+fn tick_and_publish(
+    shared: &Shared,
+    out: &mut Outputs,
+    extra: Option<Extra<'_>>,
+    measure: bool,
+) -> Result<(), DeviceError> {
+    let cpu0 = if measure { thread_cpu_time() } else { None };
+    let (time, lateness, step_cpu) = match do_tick(shared, out, extra, measure) {
         Ok(t) => t,
         Err(e) => {
             tracing::error!("tick failed: {e}; the simulation is paused");
@@ -784,11 +803,20 @@ fn tick_and_publish(shared: &Shared, out: &mut Outputs, extra: Option<Extra<'_>>
         c.stamp
     };
     write_all(shared, out, stamp);
+    let overhead = match (cpu0, thread_cpu_time(), step_cpu) {
+        (Some(a), Some(b), Some(step)) => Some(b.saturating_sub(a).saturating_sub(step)),
+        _ => None,
+    };
     {
         let mut c = lock(&shared.ctl);
         c.done += 1;
         if c.running {
             c.requested = c.requested.max(c.done);
+        }
+        if let Some(o) = overhead {
+            c.overhead_sum += o;
+            c.overhead_max = c.overhead_max.max(o);
+            c.overhead_n += 1;
         }
     }
     shared.ticked.notify_all();
@@ -841,7 +869,13 @@ impl Extra<'_> {
 
 /// One tick under the device lock; returns the device time after it. `extra`'s commands are
 /// applied after those queued on the parts' `command:i` (they were sent after them).
-fn do_tick(shared: &Shared, out: &mut Outputs, extra: Option<Extra<'_>>) -> Result<(f64, [u64; 8]), DeviceError> {
+/// With `measure`, also the CPU time of the device's step.
+fn do_tick(
+    shared: &Shared,
+    out: &mut Outputs,
+    extra: Option<Extra<'_>>,
+    measure: bool,
+) -> Result<(f64, [u64; 8], Option<Duration>), DeviceError> {
     // The newest state the clients could have computed from (read before the device lock:
     // `status()` takes the two in the other order).
     let published = lock(&shared.ctl).stamp.count;
@@ -868,12 +902,14 @@ fn do_tick(shared: &Shared, out: &mut Outputs, extra: Option<Extra<'_>>) -> Resu
     }
     watchdogs(shared, slot, t0)?;
     damping(shared, slot)?;
+    let s0 = if measure { thread_cpu_time() } else { None };
     if let Some(s) = slot.dev.simulation() {
         s.step()?;
     }
+    let step_cpu = s0.zip(thread_cpu_time()).map(|(a, b)| b.saturating_sub(a));
     read_state(slot)?;
     encode_all(slot, out);
-    Ok((now(shared, slot), lateness))
+    Ok((now(shared, slot), lateness, step_cpu))
 }
 
 /// Queues a safety event; it is written after the tick, with no device lock held.
@@ -1402,7 +1438,7 @@ fn step_with_commands(shared: &Shared, bytes: &[u8], s: &mut CombinedScratch, re
     }
     for k in 0..s.req.ticks {
         lock(&shared.ctl).requested += 1;
-        if let Err(e) = tick_and_publish(shared, out, (k == 0).then_some(extra)) {
+        if let Err(e) = tick_and_publish(shared, out, (k == 0).then_some(extra), false) {
             return lockstep::encode_refusal(reply, &format!("the tick failed: {e}"));
         }
         if shared.stop.load(Ordering::SeqCst) {
@@ -1480,7 +1516,7 @@ fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
                             let mut c = lock(&shared.ctl);
                             c.requested += 1;
                         }
-                        if tick_and_publish(shared, out, None).is_err() || shared.stop.load(Ordering::SeqCst) {
+                        if tick_and_publish(shared, out, None, false).is_err() || shared.stop.load(Ordering::SeqCst) {
                             break;
                         }
                     }
