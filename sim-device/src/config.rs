@@ -120,7 +120,9 @@ pub struct JointConfig {
     pub friction_band: f64,
     /// Torque PI (kd unused), in N m per N m of error; output clamp in N m.
     pub torque_pid: Pid,
-    /// Torque feedforward gain k_ff (0 is the thesis's law; iCub's firmware uses 1).
+    /// Torque feedforward gain k_ff: 1 (the default) as iCub's firmware, 0 for the thesis's
+    /// law as printed in §3.2.2 (PI on the torque error alone, the reference reached only as
+    /// the integral winds up).
     pub torque_feedforward: f64,
     /// Position PID (N m/rad, N m s/rad), used in position, position-direct and velocity modes.
     pub position_pid: Pid,
@@ -162,7 +164,7 @@ impl JointConfig {
             max_torque,
             friction_band: 0.05,
             torque_pid: Pid { kp: 0.2, ki: 300.0, kd: 0.0, max_int: max_torque, max_output: max_torque },
-            torque_feedforward: 0.0,
+            torque_feedforward: 1.0,
             position_pid: Pid { kp, ki: 0.0, kd, max_int: max_torque, max_output: max_torque },
             ref_speed: 0.5,
             armature: 0.0,

@@ -54,6 +54,9 @@ pub struct JointFirmware {
     friction_explicit: f64,
     /// The friction's slope this step (N m s/rad), integrated implicitly by the physics.
     friction_slope: f64,
+    /// The estimated torque and the speed of the last tick: where a loop switched on starts.
+    last_tau_est: f64,
+    last_qd: f64,
 }
 
 impl JointFirmware {
@@ -83,10 +86,16 @@ impl JointFirmware {
             joint_torque: 0.0,
             friction_explicit: 0.0,
             friction_slope: 0.0,
+            last_tau_est: 0.0,
+            last_qd: 0.0,
         }
     }
 
-    /// Changes mode, starting the new loop bumplessly from the current position.
+    /// Changes mode, starting the new loop bumplessly: position loops from the current
+    /// position; the torque loop with its reference at the torque the joint is estimated to
+    /// exert and its integral set so that the motor command does not jump (the joint keeps
+    /// its torque until a new reference comes, instead of dipping while the integral winds
+    /// up).
     pub fn set_mode(&mut self, mode: ControlMode, q: f64) {
         if mode == self.mode {
             return;
@@ -99,6 +108,21 @@ impl JointFirmware {
         self.position_target = q;
         self.position_direct_ref = q;
         self.velocity_ref = 0.0;
+        if mode == ControlMode::Torque {
+            self.torque_ref = self.last_tau_est;
+            self.start_torque_loop(self.torque_ref);
+        }
+    }
+
+    /// Sets the torque integral so that the loop's first command, for the desired torque
+    /// `tau_d`, equals the last command (at the last tick's estimated torque and speed).
+    fn start_torque_loop(&mut self, tau_d: f64) {
+        let id = self.config.identified();
+        let pid = &self.config.torque_pid;
+        let friction = id.k_c * smooth_sign(self.last_qd, self.band) + id.k_v * self.last_qd;
+        let e = tau_d - self.last_tau_est;
+        let i0 = self.command * id.k_tau - self.config.torque_feedforward * tau_d - pid.kp * e - friction;
+        self.torque_integral = i0.clamp(-pid.max_int, pid.max_int);
     }
 
     /// The motor command of the last tick (V).
@@ -133,6 +157,8 @@ impl JointFirmware {
     /// otherwise); the firmware's own terms, computed from the sampled speed, are explicit as
     /// on the real, digital, controller.
     pub fn tick(&mut self, q: f64, qd: f64, tau_est: f64, dt: f64) -> (f64, f64) {
+        self.last_tau_est = tau_est;
+        self.last_qd = qd;
         let id = self.config.identified();
         let command = match self.mode {
             ControlMode::Idle => 0.0,
@@ -183,7 +209,8 @@ impl JointFirmware {
         (u + id.k_c * smooth_sign(qd, self.band) + id.k_v * qd) / id.k_tau
     }
 
-    /// Switches interaction mode bumplessly (the loops restart from the current position).
+    /// Switches interaction mode bumplessly: the loops restart from the current position,
+    /// and the torque loop of the compliant mode from the last command.
     pub fn set_interaction(&mut self, mode: InteractionMode, q: f64) {
         if mode == self.interaction {
             return;
@@ -193,6 +220,13 @@ impl JointFirmware {
         self.position_integral = 0.0;
         self.setpoint = q;
         self.setpoint_rate = 0.0;
+        let position_like =
+            matches!(self.mode, ControlMode::Position | ControlMode::PositionDirect | ControlMode::Velocity);
+        if mode == InteractionMode::Compliant && position_like {
+            // The impedance's torque at the current position, as the first tick computes it.
+            let p = self.impedance;
+            self.start_torque_loop(-p.damping * self.last_qd + p.offset);
+        }
     }
 
     /// Completes the tick once the speed at the end of the step `qd_end` is known (it was

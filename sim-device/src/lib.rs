@@ -5,7 +5,7 @@
 //! the controllers use, and runs, every millisecond and in this order:
 //!
 //! 1. the joint firmware of thesis §3.2.2 ([`firmware`]): in torque mode
-//!    `V = PI(τ_d − τ̂) + (k_c/k_τ) sign(θ̇) + (k_v/k_τ) θ̇` on the torque *estimated* from the
+//!    `V = [k_ff τ_d + PI(τ_d − τ̂)]/k_τ + (k_c/k_τ) sign(θ̇) + (k_v/k_τ) θ̇` on the torque *estimated* from the
 //!    F/T sensors, position and velocity PIDs otherwise, the motor model with its voltage and
 //!    torque saturations, and the Coulomb and viscous friction the motor fights;
 //! 2. one physics step, the joint torques applied exactly (as opposite body torques about each

@@ -163,8 +163,65 @@ fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
     let rise = rise.unwrap_or_else(|| panic!("never reached 90 %: {trace:?}"));
     let last = *trace.last().unwrap();
     eprintln!("rise time (to 90 %) {:.1} ms, final error {:.4} N m", rise * 1e3, last - target);
-    assert!(rise < 0.03, "rise time {rise} s");
-    assert!((last - target).abs() < 0.01, "steady-state error {} N m", last - target);
+    // With the feedforward (iCub's firmware, the default) the step is through in a tick.
+    assert!(rise <= 0.002 + 1e-9, "rise time {rise} s");
+    assert!((last - target).abs() < 0.002, "steady-state error {} N m", last - target);
+}
+
+/// The elbow's 90 % rise time (s) for a +0.5 N m step with torque feedforward `k_ff`.
+fn elbow_rise_time(k_ff: f64) -> f64 {
+    let mut elbow = JointConfig::default_for("l_elbow");
+    elbow.torque_feedforward = k_ff;
+    let (mut robot, e) = elbow_in_torque_mode(elbow);
+    let before = robot.true_joint_torques()[e];
+    robot.set_ref_torque(e, before + 0.5).unwrap();
+    for k in 1..=100 {
+        robot.step().unwrap();
+        if robot.true_joint_torques()[e] >= before + 0.45 {
+            return k as f64 * robot.dt();
+        }
+    }
+    f64::INFINITY
+}
+
+#[test]
+fn the_thesis_s_law_without_feedforward_lags_the_reference() {
+    if !have_model() {
+        return;
+    }
+    // §3.2.2 as printed: PI on the error alone, the reference reached as the integral winds up.
+    let (with, without) = (elbow_rise_time(1.0), elbow_rise_time(0.0));
+    eprintln!("rise time with feedforward {:.1} ms, without {:.1} ms", with * 1e3, without * 1e3);
+    assert!(with <= 0.002 + 1e-9, "{with}");
+    assert!(without > 0.004 && without < 0.016, "{without}");
+}
+
+#[test]
+fn switching_a_loaded_joint_into_torque_mode_keeps_its_torque() {
+    if !have_model() {
+        return;
+    }
+    // The elbow held in position under its arm's weight, then switched to torque mode with
+    // no new reference: the firmware starts the torque loop where the joint is.
+    let mut config = SimConfig { fixed_base: true, ..Default::default() };
+    config.joint_params.insert("l_elbow".into(), JointConfig::default_for("l_elbow"));
+    let mut robot = SimRobot::new(config).unwrap();
+    let n = devices::interfaces::AxisInfo::axes(&robot);
+    let e = robot.model().joint("l_elbow").unwrap();
+    robot.set_control_modes(&vec![ControlMode::Position; n]).unwrap();
+    for _ in 0..300 {
+        robot.step().unwrap();
+    }
+    let hold = robot.true_joint_torques()[e];
+    assert!(hold.abs() > 0.3, "the elbow carries a load: {hold} N m");
+    robot.set_control_mode(e, ControlMode::Torque).unwrap();
+    let mut worst: f64 = 0.0;
+    for _ in 0..50 {
+        robot.step().unwrap();
+        worst = worst.max((robot.true_joint_torques()[e] - hold).abs());
+    }
+    eprintln!("hold {hold:.3} N m; largest change over 50 ms after the switch {worst:.4} N m");
+    assert!(worst < 0.02 * hold.abs(), "the torque jumped by {worst} N m");
 }
 
 #[test]

@@ -217,20 +217,31 @@ fn a_malformed_command_is_refused_and_the_loop_goes_on() {
     if !have_model() {
         return;
     }
+    // The same 0.3 s of gravity compensation with and without a hostile writer on the left
+    // leg's command port: refused whole, its commands change nothing, to the bit.
+    let clean = malformed_run("clean", false);
+    let hostile = malformed_run("bad", true);
+    assert_eq!(clean, hostile, "the refused commands changed the run");
+}
+
+/// The bits of the base pose and the joint positions after 0.3 s, with `evil` sending
+/// malformed and non-finite commands every 50 ticks (then also checks the server's refusal
+/// events and that its board still answers).
+fn malformed_run(tag: &str, evil: bool) -> Vec<u64> {
     let (ns, net) = name_server();
-    let _server = serve(&ns, "bad", &[]);
+    let _server = serve(&ns, tag, &[]);
     let mut wb = remote(&net, "/ctrl");
     let status = yarp_lite::Port::builder("/test/safety:i").network(&net).open_blocking().unwrap();
     yarp_lite::runtime::block_on(yarp_lite::port::connect(&net, "/icubSim/safety:o", "/test/safety:i", None))
         .unwrap()
         .unwrap();
     let bad = yarp_lite::Port::builder("/evil/command:o").network(&net).open_blocking().unwrap();
-    bad.connect_to_blocking("/icubSim/left_leg/command:i", yarp_lite::Carrier::Tcp).unwrap();
+    if evil {
+        bad.connect_to_blocking("/icubSim/left_leg/command:i", yarp_lite::Carrier::Tcp).unwrap();
+    }
     let mut c = GravityCompensation::new(GravityCompConfig::default());
-    let mut z0 = None;
-    let stats = run(&mut c, &mut wb, Timing::Lockstep, 0.3, |k, _, robot| {
-        z0.get_or_insert(robot.base_pose()?.value.pos.z);
-        if k % 50 == 0 {
+    let stats = run(&mut c, &mut wb, Timing::Lockstep, 0.3, |k, _, _| {
+        if evil && k % 50 == 0 {
             let _ = bad.write(&Bottle::from_text("([dtqs]) (1.0 nan)").unwrap_or_default());
             let _ = bad.write_encoded(&[1, 2, 3], None);
             let _ = bad.flush_blocking(Duration::from_secs(1));
@@ -239,18 +250,21 @@ fn a_malformed_command_is_refused_and_the_loop_goes_on() {
     })
     .unwrap();
     assert_eq!(stats.ticks, 300);
-    // The robot stood through it: its estimated base height moved 8 µm in 0.3 s (measured
-    // 2026-12-15).
-    let dz = (wb.base_pose().unwrap().value.pos.z - z0.unwrap()).abs();
-    assert!(dz < 2e-5, "the base moved {dz} m");
-    // The server says so on its status port, and over RPC the board still answers.
-    let m = status.read_blocking(Some(Duration::from_secs(2))).unwrap().expect("a safety event");
-    let ev = m.bottle().unwrap();
-    assert_eq!(ev.get(0).and_then(Value::as_str), Some("refused"), "{ev}");
-    assert_eq!(ev.get(2).and_then(Value::as_str), Some("/evil"), "{ev}");
-    let mut rpc = RpcClient::connect(&net, "/icubSim/left_leg/rpc:i").unwrap();
-    let r = rpc.call(&Bottle::from_text("[get] [axes]").unwrap()).unwrap();
-    assert_eq!(r.get(2).and_then(Value::as_i32), Some(6));
+    let base = wb.base_pose().unwrap().value;
+    let mut q = DVector::zeros(wb.model().n_joints());
+    wb.joint_positions(&mut q).unwrap();
+    let bits = base.pos.iter().chain(base.rot.iter()).chain(q.iter()).map(|x| x.to_bits()).collect();
+    if evil {
+        // The server says so on its status port, and over RPC the board still answers.
+        let m = status.read_blocking(Some(Duration::from_secs(2))).unwrap().expect("a safety event");
+        let ev = m.bottle().unwrap();
+        assert_eq!(ev.get(0).and_then(Value::as_str), Some("refused"), "{ev}");
+        assert_eq!(ev.get(2).and_then(Value::as_str), Some("/evil"), "{ev}");
+        let mut rpc = RpcClient::connect(&net, "/icubSim/left_leg/rpc:i").unwrap();
+        let r = rpc.call(&Bottle::from_text("[get] [axes]").unwrap()).unwrap();
+        assert_eq!(r.get(2).and_then(Value::as_i32), Some(6));
+    }
+    bits
 }
 
 #[test]
