@@ -345,6 +345,21 @@ pub(crate) fn rnea_forward(
     f_ext: Option<&[Force]>,
     gravity: bool,
 ) {
+    motion_forward(model, data, st, nu_dot, f_ext, gravity, true);
+}
+
+/// The forward pass of body poses, twists and accelerations into `data` (`v`, `a`, the
+/// placements), and with `wrenches` each body's own wrench into `data.f`; without, `data.f`
+/// and `data.tau` are left alone.
+fn motion_forward(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    nu_dot: Option<&DVector<f64>>,
+    f_ext: Option<&[Force]>,
+    gravity: bool,
+    wrenches: bool,
+) {
     fk_positions(model, data, st);
     let r = st.base.rot;
     let rt = r.transpose();
@@ -361,10 +376,12 @@ pub(crate) fn rnea_forward(
     }
     data.v[0] = v0;
     data.a[0] = a0;
-    let i0 = &model.bodies[0].inertia;
-    data.f[0] = i0.mul(&a0).add(&v0.cross_force(&i0.mul(&v0)));
-    if let Some(fe) = f_ext {
-        data.f[0] = data.f[0].sub(&fe[0]);
+    if wrenches {
+        let i0 = &model.bodies[0].inertia;
+        data.f[0] = i0.mul(&a0).add(&v0.cross_force(&i0.mul(&v0)));
+        if let Some(fe) = f_ext {
+            data.f[0] = data.f[0].sub(&fe[0]);
+        }
     }
     for i in 1..model.bodies.len() {
         let b = &model.bodies[i];
@@ -379,6 +396,9 @@ pub(crate) fn rnea_forward(
         }
         data.v[i] = v;
         data.a[i] = a;
+        if !wrenches {
+            continue;
+        }
         let inertia = &b.inertia;
         let mut f = inertia.mul(&a).add(&v.cross_force(&inertia.mul(&v)));
         if let Some(fe) = f_ext {
@@ -557,7 +577,8 @@ pub fn frame_jacobian(model: &Model, data: &mut Data, st: &State, frame: usize) 
 }
 
 /// `J̇ ν` of a frame, MIXED: the frame's origin acceleration and angular acceleration (world)
-/// when ν̇ = 0. Runs its own velocity sweep.
+/// when ν̇ = 0. Runs its own velocity sweep (twists and accelerations only: `data.f` and
+/// `data.tau` keep what an earlier RNEA left there).
 pub fn frame_bias_acceleration(
     model: &Model,
     data: &mut Data,
@@ -567,7 +588,8 @@ pub fn frame_bias_acceleration(
     check(model, st)?;
     let f = model.frames.get(frame).ok_or(DynamicsError::NoFrame(frame))?;
     let (body, xf) = (f.body, f.placement);
-    rnea_inner(model, data, st, None, None, false);
+    // Twists and accelerations only: the wrenches and torques of `data` are left alone.
+    motion_forward(model, data, st, None, None, false, false);
     let vf = xf.inv_act_motion(&data.v[body]);
     let af = xf.inv_act_motion(&data.a[body]);
     let of = data.omi[body].compose(&xf);
@@ -627,7 +649,8 @@ fn to_motion(v: &Vector6<f64>) -> Motion {
 /// Articulated-body algorithm: the generalized acceleration ν̇ (MIXED) produced by the
 /// generalized forces `tau` (MIXED: base wrench, world-aligned at the base origin, then joint
 /// torques), into `data.nu_dot`. For a floating base with a zero base wrench this is the
-/// free-floating forward dynamics.
+/// free-floating forward dynamics. A model with nothing to accelerate (a singular
+/// articulated inertia at the base, or at a joint) is [`DynamicsError::Singular`].
 pub fn aba(model: &Model, data: &mut Data, st: &State, tau: &DVector<f64>) -> Result<(), DynamicsError> {
     check(model, st)?;
     check_len("tau", tau.len(), model.nv())?;
@@ -664,6 +687,10 @@ pub fn aba(model: &Model, data: &mut Data, st: &State, tau: &DVector<f64>) -> Re
         let s = m6(&data.s[i]);
         let u = data.ia[i] * s;
         let d = s.dot(&u);
+        if !(d > 0.0 && d.is_finite()) {
+            // A joint moving nothing with inertia (a massless subtree, no rotor).
+            return Err(DynamicsError::Singular("a joint's articulated inertia"));
+        }
         let tau_i = b.v_index.map(|vi| tau[vi]).unwrap_or(0.0);
         let uu = tau_i - s.dot(&data.pa[i]);
         data.u[i] = u;
@@ -683,10 +710,16 @@ pub fn aba(model: &Model, data: &mut Data, st: &State, tau: &DVector<f64>) -> Re
         let fa = rt * V3::new(tau[3], tau[4], tau[5]);
         let fb = Vector6::new(fl.x, fl.y, fl.z, fa.x, fa.y, fa.z);
         let rhs = fb - data.pa[0];
+        // The articulated inertia of the whole robot at its base is symmetric positive
+        // definite for any physical model; a degenerate one (a massless model) is an error,
+        // not an acceleration of zero.
         let a = data.ia[0]
             .cholesky()
             .map(|c| c.solve(&rhs))
-            .unwrap_or_else(|| data.ia[0].lu().solve(&rhs).unwrap_or(Vector6::zeros()));
+            .ok_or(DynamicsError::Singular("the articulated inertia at the base"))?;
+        if a.iter().any(|x| !x.is_finite()) {
+            return Err(DynamicsError::Singular("the articulated inertia at the base"));
+        }
         to_motion(&a)
     } else {
         Motion::ZERO

@@ -322,3 +322,38 @@ fn a_base_at_another_link_describes_the_same_robot() {
         }
     }
 }
+
+#[test]
+fn aba_on_a_degenerate_model_is_an_error_not_zeros() {
+    // Two massless links: nothing to accelerate, the base's articulated inertia is zero.
+    let massless = r#"<robot name="m"><link name="a"/><link name="b"/>
+      <joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>
+      <limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"#;
+    let m = Model::from_urdf_str(massless, &ModelOptions::default()).unwrap();
+    let mut d = Data::new(&m);
+    let st = State::zeros(&m);
+    let r = dynamics::aba(&m, &mut d, &st, &DVector::zeros(m.nv()));
+    assert!(matches!(r, Err(DynamicsError::Singular(_))), "{r:?}");
+    // Fixed to the world, the one joint moves nothing either.
+    let fixed = Model::from_urdf_str(massless, &ModelOptions { fixed_base: true, ..Default::default() }).unwrap();
+    let mut d = Data::new(&fixed);
+    let r = dynamics::aba(&fixed, &mut d, &State::zeros(&fixed), &DVector::zeros(fixed.nv()));
+    assert!(matches!(r, Err(DynamicsError::Singular(_))), "{r:?}");
+}
+
+#[test]
+fn the_bias_acceleration_leaves_the_wrenches_and_torques_alone() {
+    let mut r = Lcg(7);
+    for m in models() {
+        let mut d = Data::new(&m);
+        let st = random_state(&m, &mut r);
+        let nd = DVector::from_fn(m.nv(), |_, _| r.next());
+        dynamics::rnea(&m, &mut d, &st, &nd, None).unwrap();
+        let (tau, f) = (d.tau.clone(), d.f.clone());
+        let frame = m.frames.len() - 1;
+        let a = dynamics::frame_bias_acceleration(&m, &mut d, &st, frame).unwrap();
+        assert!(a.lin.iter().chain(a.ang.iter()).all(|x| x.is_finite()));
+        assert_eq!(d.tau, tau, "data.tau changed");
+        assert!(d.f.iter().zip(&f).all(|(a, b)| a.lin == b.lin && a.ang == b.ang), "data.f changed");
+    }
+}
