@@ -342,7 +342,8 @@ impl RobotModel {
         let data = Data::new(&model);
         let mixed = State::zeros(&model);
         let forces = vec![Force::ZERO; model.bodies.len()];
-        let acc = DVector::zeros(model.nv());
+        let nv = model.nv();
+        let acc = DVector::zeros(nv);
         RobotModel { model, data, rep: VelocityRepresentation::Mixed, mixed, forces, acc }
     }
 
@@ -402,11 +403,34 @@ impl RobotModel {
         }
     }
 
-    /// out ← out · B on the base columns (Jacobians).
-    fn columns_to_rep(&self, b: &Matrix6<f64>, out: &mut DMatrix<f64>) {
-        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
-            let cols = out.columns(0, 6) * b;
-            out.columns_mut(0, 6).copy_from(&cols);
+    /// out ← out · B on the base columns (Jacobians, the mass matrix), row by row through a
+    /// stack buffer (a 6 × 6 product: no allocation, no scratch).
+    fn columns_to_rep(floating: bool, rep: VelocityRepresentation, b: &Matrix6<f64>, out: &mut DMatrix<f64>) {
+        if floating && rep != VelocityRepresentation::Mixed {
+            for r in 0..out.nrows() {
+                let mut row = [0.0; 6];
+                for (c, x) in row.iter_mut().enumerate() {
+                    *x = (0..6).map(|k| out[(r, k)] * b[(k, c)]).sum();
+                }
+                for (c, x) in row.into_iter().enumerate() {
+                    out[(r, c)] = x;
+                }
+            }
+        }
+    }
+
+    /// out ← Bᵀ out on the base rows (the mass matrix), column by column.
+    fn rows_to_rep(floating: bool, rep: VelocityRepresentation, b: &Matrix6<f64>, out: &mut DMatrix<f64>) {
+        if floating && rep != VelocityRepresentation::Mixed {
+            for c in 0..out.ncols() {
+                let mut col = [0.0; 6];
+                for (r, x) in col.iter_mut().enumerate() {
+                    *x = (0..6).map(|k| b[(k, r)] * out[(k, c)]).sum();
+                }
+                for (r, x) in col.into_iter().enumerate() {
+                    out[(r, c)] = x;
+                }
+            }
         }
     }
 
@@ -464,7 +488,7 @@ impl WholeBodyModel for RobotModel {
         dynamics::frame_jacobian(&self.model, &mut self.data, &self.mixed, frame)?;
         out.copy_from(&self.data.jacobian);
         let (b, _) = self.base_map(st);
-        self.columns_to_rep(&b, out);
+        Self::columns_to_rep(self.model.floating, self.rep, &b, out);
         Ok(())
     }
     fn frame_bias_acceleration(&mut self, st: &State, frame: usize) -> Result<Vector6<f64>, WbiError> {
@@ -477,7 +501,7 @@ impl WholeBodyModel for RobotModel {
             // J̇_rep ν_rep = J̇ν (MIXED) + J_mixed Ḃ ν_rep on the base columns
             dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
             dynamics::frame_jacobian(&self.model, &mut self.data, &self.mixed, frame)?;
-            r += self.data.jacobian.columns(0, 6) * bdot;
+            r += self.data.jacobian.fixed_columns::<6>(0).fixed_rows::<6>(0) * bdot;
         }
         Ok(r)
     }
@@ -488,11 +512,8 @@ impl WholeBodyModel for RobotModel {
         out.copy_from(&self.data.mass_matrix);
         let (b, _) = self.base_map(st);
         // M_rep = Bᵀ M B on the base rows and columns
-        self.columns_to_rep(&b, out);
-        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
-            let rows = b.transpose() * out.rows(0, 6);
-            out.rows_mut(0, 6).copy_from(&rows);
-        }
+        Self::columns_to_rep(self.model.floating, self.rep, &b, out);
+        Self::rows_to_rep(self.model.floating, self.rep, &b, out);
         Ok(())
     }
     fn bias_forces(&mut self, st: &State, out: &mut DVector<f64>) -> Result<(), WbiError> {
@@ -503,7 +524,10 @@ impl WholeBodyModel for RobotModel {
         if self.model.floating && self.rep != VelocityRepresentation::Mixed {
             // h_rep = Bᵀ (h + M Ḃν)
             dynamics::crba(&self.model, &mut self.data, &self.mixed)?;
-            *out += self.data.mass_matrix.columns(0, 6) * bdot;
+            let m = &self.data.mass_matrix;
+            for (i, o) in out.iter_mut().enumerate() {
+                *o += (0..6).map(|k| m[(i, k)] * bdot[k]).sum::<f64>();
+            }
             self.forces_to_rep(&b, out);
         }
         Ok(())
@@ -562,15 +586,18 @@ impl WholeBodyModel for RobotModel {
         dynamics::com_and_jacobian(&self.model, &mut self.data, &self.mixed)?;
         out.copy_from(&self.data.com_jacobian);
         let (b, _) = self.base_map(st);
-        self.columns_to_rep(&b, out);
+        Self::columns_to_rep(self.model.floating, self.rep, &b, out);
         Ok(())
     }
     fn centroidal_momentum(&mut self, st: &State) -> Result<Vector6<f64>, WbiError> {
         // Momentum is a physical quantity: compute it in MIXED, whatever the representation.
         self.load_mixed(st)?;
         dynamics::centroidal_momentum_matrix(&self.model, &mut self.data, &self.mixed)?;
-        let h = &self.data.cmm * &self.mixed.nu;
-        Ok(Vector6::from_fn(|r, _| h[r]))
+        let mut h = Vector6::zeros();
+        for (c, x) in self.mixed.nu.iter().enumerate() {
+            h += self.data.cmm.fixed_rows::<6>(0).column(c) * *x;
+        }
+        Ok(h)
     }
     fn ft_sensor_names(&self) -> Vec<&str> {
         self.model.ft_sensors.iter().map(|s| s.name.as_str()).collect()
@@ -584,7 +611,7 @@ impl WholeBodyModel for RobotModel {
         dynamics::centroidal_momentum_matrix(&self.model, &mut self.data, &self.mixed)?;
         out.copy_from(&self.data.cmm);
         let (b, _) = self.base_map(st);
-        self.columns_to_rep(&b, out);
+        Self::columns_to_rep(self.model.floating, self.rep, &b, out);
         Ok(())
     }
 }

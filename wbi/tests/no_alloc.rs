@@ -65,3 +65,45 @@ fn algorithms_do_not_allocate() {
     let allocating: Vec<_> = calls.iter().filter(|(_, n)| *n > 0).collect();
     assert!(allocating.is_empty(), "allocations per call: {allocating:?}");
 }
+
+#[test]
+fn the_model_interface_does_not_allocate_in_any_representation() {
+    use nalgebra::DMatrix;
+    use wbi::interface::{RobotModel, VelocityRepresentation, WholeBodyModel};
+    let model = Model::from_urdf_str(include_str!("data/small.urdf"), &ModelOptions::default()).unwrap();
+    let nv = model.nv();
+    let frame = model.frame("sole").unwrap();
+    let mut rm = RobotModel::new(model);
+    let st = State {
+        base: Se3::new(axis_angle(&Vector3::new(0.3, 0.5, 0.8).normalize(), 0.7), Vector3::new(0.1, -0.2, 0.6)),
+        joint_pos: DVector::from_fn(nv - 6, |i, _| 0.3 * i as f64 - 0.5),
+        nu: DVector::from_fn(nv, |i, _| 0.2 * i as f64 - 0.5),
+    };
+    let acc = DVector::from_fn(nv, |i, _| 0.1 * i as f64);
+    let wrenches = [(frame, nalgebra::Vector6::new(1.0, 2.0, 3.0, 0.1, 0.2, 0.3))];
+    let (mut j, mut m, mut v, mut jc, mut cmm) = (
+        DMatrix::zeros(6, nv),
+        DMatrix::zeros(nv, nv),
+        DVector::zeros(nv),
+        DMatrix::zeros(3, nv),
+        DMatrix::zeros(6, nv),
+    );
+    for rep in [VelocityRepresentation::Mixed, VelocityRepresentation::BodyFixed, VelocityRepresentation::Inertial] {
+        rm.set_velocity_representation(rep);
+        let calls: Vec<(&str, u64)> = vec![
+            ("frame_pose", count(|| rm.frame_pose(&st, frame).unwrap()).1),
+            ("frame_jacobian", count(|| rm.frame_jacobian(&st, frame, &mut j).unwrap()).1),
+            ("frame_bias_acceleration", count(|| rm.frame_bias_acceleration(&st, frame).unwrap()).1),
+            ("mass_matrix", count(|| rm.mass_matrix(&st, &mut m).unwrap()).1),
+            ("bias_forces", count(|| rm.bias_forces(&st, &mut v).unwrap()).1),
+            ("gravity_forces", count(|| rm.gravity_forces(&st, &mut v).unwrap()).1),
+            ("inverse_dynamics", count(|| rm.inverse_dynamics(&st, &acc, &wrenches, &mut v).unwrap()).1),
+            ("com", count(|| rm.com(&st).unwrap()).1),
+            ("com_jacobian", count(|| rm.com_jacobian(&st, &mut jc).unwrap()).1),
+            ("centroidal_momentum_matrix", count(|| rm.centroidal_momentum_matrix(&st, &mut cmm).unwrap()).1),
+            ("centroidal_momentum", count(|| rm.centroidal_momentum(&st).unwrap()).1),
+        ];
+        let allocating: Vec<_> = calls.iter().filter(|(_, n)| *n > 0).collect();
+        assert!(allocating.is_empty(), "{rep:?}: allocations per call: {allocating:?}");
+    }
+}
