@@ -407,7 +407,13 @@ impl Host {
                 state: open(net, &format!("{base}/state:o"), None)?,
             });
         }
+        let status = Some(open(net, &format!("{prefix}/safety:o"), None)?);
+        // gazebo-yarp-plugins' externalwrench: `link fx fy fz tx ty tz duration`.
+        let wrench =
+            if simulated { Some(rpc_server(net, &format!("{prefix}/applyExternalWrench/rpc:i"))?) } else { None };
+        // The clock's RPC last: a client that finds it registered finds every other port.
         let (clock, clock_rpc) = if simulated {
+            let stream = open(net, &cfg.clock_port, None)?;
             let name = format!("{}/rpc", cfg.clock_port);
             // A lockstep client asks for the next step a few hundred microseconds after the
             // last reply: the RPC thread keeps looking (yielding) that long instead of sleeping,
@@ -424,14 +430,10 @@ impl Host {
                 .options(opts)
                 .rpc_server_blocking()
                 .map_err(|source| HostError::Port { name: name.clone(), source })?;
-            (Some(open(net, &cfg.clock_port, None)?), Some(rpc))
+            (Some(stream), Some(rpc))
         } else {
             (None, None)
         };
-        let status = Some(open(net, &format!("{prefix}/safety:o"), None)?);
-        // gazebo-yarp-plugins' externalwrench: `link fx fy fz tx ty tz duration`.
-        let wrench =
-            if simulated { Some(rpc_server(net, &format!("{prefix}/applyExternalWrench/rpc:i"))?) } else { None };
         let running = !simulated || cfg.clock == ClockMode::Realtime;
         let overlaps = parts
             .iter()
