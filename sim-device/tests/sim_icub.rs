@@ -58,10 +58,11 @@ fn stands_ten_seconds_under_gravity_compensation() {
         ft_err = ft_err.max(robot.static_ft_force_error().unwrap());
     }
     eprintln!("drift {drift:e} m, contact force error {fz_err:e}, F/T error {ft_err} N, torque error {tau_err} N m");
-    assert!(drift < 1e-3, "base drift {drift} m");
-    assert!(fz_err < 5e-3, "vertical contact force off by {fz_err}");
-    assert!(ft_err < 1.0, "F/T force error {ft_err} N");
-    assert!(tau_err < 0.5, "torque estimate error {tau_err} N m");
+    // Within 2× of what was measured (2026-12-15): 0.25 mm, 0.13 %, 0.26 N, 0.051 N m.
+    assert!(drift < 5e-4, "base drift {drift} m");
+    assert!(fz_err < 2.6e-3, "vertical contact force off by {fz_err}");
+    assert!(ft_err < 0.5, "F/T force error {ft_err} N");
+    assert!(tau_err < 0.1, "torque estimate error {tau_err} N m");
     // Both feet carry about half the weight.
     let robot = sim_of(&mut wb).unwrap();
     let l = robot.foot_wrench(sim_device::Foot::Left)[2];

@@ -1,6 +1,7 @@
 //! wbi against Pinocchio (PyPI `pin`), on many random states of the 23-DoF floating-base iCub
 //! (iCubGazeboV2_5 from PyPI `icub-models`) and of a small model with a tilted axis, a
-//! prismatic joint and merged fixed links. All quantities MIXED, to 1e-9 relative. Skips,
+//! prismatic joint and merged fixed links. All quantities MIXED, to 1e-13 relative (round-off:
+//! the worst measured is 5e-15, on J̇ν). Skips,
 //! saying why, when Python, `pin` or `icub-models` are missing.
 
 use std::io::Write;
@@ -121,8 +122,9 @@ fn compare(urdf: &str, joints: &[&str], frames: &[&str], n_states: usize) {
         "states": states.iter().zip(&accs).zip(&taus).map(|((s, a), t)| state_json(s, a, t)).collect::<Vec<_>>(),
     });
     let reference = reference(&req);
-    let tol = 1e-9;
-    assert!((model.total_mass() - reference["total_mass"].as_f64().unwrap()).abs() < 1e-9, "total mass");
+    let tol = 1e-13;
+    let mass = reference["total_mass"].as_f64().unwrap();
+    assert!((model.total_mass() - mass).abs() < 1e-13 * mass, "total mass");
     let mut worst = std::collections::BTreeMap::<&str, f64>::new();
     let mut note = |k: &'static str, e: f64| {
         let w = worst.entry(k).or_insert(0.0);

@@ -168,10 +168,12 @@ fn momentum_is_consistent_with_the_com() {
             for k in 0..3 {
                 assert!((hg[k] - mass * vcom[k]).abs() < 1e-10 * (1.0 + hg[k].abs()), "linear momentum = m v_com");
             }
-            // the CMM is the top rows of T⁻ᵀ M (momentum = M̄_b ν̄_b), i.e. kinetic energy splits
+            // König: the kinetic energy is that of the whole mass at the CoM velocity plus the
+            // (non-negative) energy of the motion about the CoM.
             dynamics::crba(&m, &mut d, &st).unwrap();
             let ke = 0.5 * st.nu.dot(&(&d.mass_matrix * &st.nu));
-            assert!(ke > 0.0);
+            let translation = 0.5 * mass * vcom.norm_squared();
+            assert!(ke >= translation * (1.0 - 1e-12), "{}: KE {ke} < ½ m |v_G|² {translation}", m.name);
         }
     }
 }
