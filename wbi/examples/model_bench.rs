@@ -1,5 +1,7 @@
 //! Median time per call of each algorithm on a model (default: the 23-DoF floating-base
-//! iCub), as one JSON object name → µs with `--json`:
+//! iCub), as one JSON object name → µs with `--json`. `jacobian_with_fk` includes the forward
+//! kinematics (like Pinocchio's `computeFrameJacobian`); `jacobian` is the Jacobian alone on
+//! kinematics already computed:
 //!
 //! `cargo run --release -p wbi --example model_bench -- [--urdf FILE] [--json]`
 
@@ -73,6 +75,17 @@ fn run(args: Args) -> Result<()> {
             }
         }),
     ));
+    // As Pinocchio's computeFrameJacobian does: the kinematics, then the Jacobian (ours
+    // updates the whole tree, Pinocchio's only the frame's chain).
+    res.push((
+        "jacobian_with_fk",
+        median_us(|| {
+            dynamics::forward_kinematics(&model, &mut d, &st).unwrap();
+            dynamics::frame_jacobian(&model, &mut d, &st, frame).unwrap();
+        }),
+    ));
+    // The Jacobian alone, on kinematics already computed (what a controller that updates
+    // the state once per tick pays per frame).
     dynamics::forward_kinematics(&model, &mut d, &st)?;
     res.push(("jacobian", median_us(|| dynamics::frame_jacobian(&model, &mut d, &st, frame).unwrap())));
     res.push(("com_jacobian", median_us(|| dynamics::com_and_jacobian(&model, &mut d, &st).unwrap())));
