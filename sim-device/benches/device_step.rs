@@ -9,28 +9,18 @@
 
 use std::time::Instant;
 
-use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
-use controllers::Controller;
+use controllers::gravity_comp::GravityCompensation;
 use devices::wholebody::WholeBody;
-use sim_device::whole_body::{sim_of, whole_body};
+use sim_device::whole_body::{self, gravity_compensated, sim_of};
 use sim_device::{SimConfig, SimRobot};
-use wbi::WholeBodyRobot;
 
 fn standing(config: SimConfig) -> (WholeBody, GravityCompensation) {
-    let robot = SimRobot::new(config).expect("the iCub model (pip install icub-models)");
-    let mut wb = whole_body(robot).unwrap();
-    let mut c = GravityCompensation::new(GravityCompConfig::default());
-    WholeBodyRobot::update(&mut wb).unwrap();
-    c.configure(&mut wb).unwrap();
-    c.start(&mut wb).unwrap();
-    (wb, c)
+    gravity_compensated(SimRobot::new(config).expect("the iCub model (pip install icub-models)")).unwrap()
 }
 
 /// One tick: read, control, send, step.
 fn tick(wb: &mut WholeBody, c: &mut GravityCompensation) {
-    let t = WholeBodyRobot::update(wb).unwrap().unwrap_or_default();
-    c.step(t, wb).unwrap();
-    wb.commit_and_step(1).unwrap();
+    whole_body::tick(wb, c).unwrap();
 }
 
 fn main() {

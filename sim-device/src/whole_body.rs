@@ -3,8 +3,11 @@
 //! `devices::wholebody::WholeBody` a remote robot is driven through, so a controller written
 //! against the WBI traits is exercised on the simulator exactly as it will be on a robot).
 
+use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
+use controllers::Controller;
 use devices::wholebody::{WholeBody, WholeBodyConfig};
 use wbi::spatial::Se3;
+use wbi::WholeBodyRobot;
 
 use crate::{SimError, SimRobot};
 
@@ -27,6 +30,32 @@ pub fn sim_of(wb: &mut WholeBody) -> Result<&mut SimRobot, SimError> {
         .first_mut()
         .and_then(|b| b.as_any_mut().downcast_mut::<SimRobot>())
         .ok_or_else(|| SimError::Config("this Whole-Body Interface holds no simulator".into()))
+}
+
+/// [`whole_body`] over `robot`, held by `controllers`' gravity compensation with its default
+/// gains: configured on the current posture and started (every joint in torque mode).
+pub fn gravity_compensated(robot: SimRobot) -> Result<(WholeBody, GravityCompensation), SimError> {
+    let mut wb = whole_body(robot)?;
+    let mut c = GravityCompensation::new(GravityCompConfig::default());
+    let control = |e: &dyn std::fmt::Display| SimError::Control(e.to_string());
+    WholeBodyRobot::update(&mut wb).map_err(|e| control(&e))?;
+    c.configure(&mut wb).map_err(|e| control(&e))?;
+    c.start(&mut wb).map_err(|e| control(&e))?;
+    Ok((wb, c))
+}
+
+/// One control tick of `c` on `wb` without stepping: read, compute, send the references.
+pub fn control(wb: &mut WholeBody, c: &mut dyn Controller) -> Result<(), SimError> {
+    let err = |e: &dyn std::fmt::Display| SimError::Control(e.to_string());
+    let t = WholeBodyRobot::update(wb).map_err(|e| err(&e))?.unwrap_or_default();
+    c.step(t, wb).map_err(|e| err(&e))?;
+    wb.commit().map_err(|e| err(&e))
+}
+
+/// One lockstep tick: [`control`], then one step of the simulator.
+pub fn tick(wb: &mut WholeBody, c: &mut dyn Controller) -> Result<(), SimError> {
+    control(wb, c)?;
+    sim_of(wb)?.step()
 }
 
 /// A pose as `[x y z qw qx qy qz]`.

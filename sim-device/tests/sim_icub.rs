@@ -2,14 +2,13 @@
 //! gravity compensation, determinism, the rag-doll fall, a torque step through the firmware,
 //! and bad configurations and references.
 
-use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
-use controllers::Controller;
+use controllers::gravity_comp::GravityCompensation;
 use devices::interfaces::{ControlModes, SixAxisForceTorqueSensors, TorqueControl};
 use devices::wholebody::WholeBody;
 use devices::{ControlMode, DeviceConfig, DeviceError, Registry};
-use sim_device::whole_body::{sim_of, whole_body};
+use sim_device::whole_body::{self, gravity_compensated, sim_of};
 use sim_device::{JointConfig, SimConfig, SimError, SimRobot};
-use wbi::WholeBodyRobot;
+use wbi::WholeBodyRobot as _;
 
 #[path = "../../tests/support/icub.rs"]
 mod icub;
@@ -19,19 +18,12 @@ use icub::have_model;
 
 /// The simulator behind the WBI, held by `controllers`' gravity compensation.
 fn gravity_comp(robot: SimRobot) -> (WholeBody, GravityCompensation) {
-    let mut wb = whole_body(robot).unwrap();
-    let mut c = GravityCompensation::new(GravityCompConfig::default());
-    WholeBodyRobot::update(&mut wb).unwrap();
-    c.configure(&mut wb).unwrap();
-    c.start(&mut wb).unwrap();
-    (wb, c)
+    gravity_compensated(robot).unwrap()
 }
 
 /// One tick: read, control, send, step.
 fn tick(wb: &mut WholeBody, c: &mut GravityCompensation) {
-    let t = WholeBodyRobot::update(wb).unwrap().unwrap_or_default();
-    c.step(t, wb).unwrap();
-    wb.commit_and_step(1).unwrap();
+    whole_body::tick(wb, c).unwrap();
 }
 
 #[test]

@@ -397,11 +397,10 @@ fn bench_stack(ticks: u64, barrier: Barrier) -> Result<()> {
     let mut step = |b: &mut RemoteControlBoard| -> Result<()> {
         match barrier {
             Barrier::Exchange => {
-                let cmds: Vec<(&[u8], yarp_lite::Stamp)> = b.deferred().collect();
                 lockstep::encode_request(
                     &mut req,
                     1,
-                    cmds.iter().map(|(d, s)| (target.as_str(), sender.as_str(), s.count, *d)),
+                    b.deferred().map(|(d, s)| (target.as_str(), sender.as_str(), s.count, d)),
                     [source.as_str()].into_iter(),
                 );
                 clock.call_encoded(&req, &mut reply)?;

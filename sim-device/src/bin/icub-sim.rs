@@ -5,13 +5,11 @@
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, ValueEnum};
-use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
-use controllers::Controller as _;
 use sim_device::clock::{self, ClockMode, RealtimeOptions};
-use sim_device::whole_body::{sim_of, whole_body};
-use sim_device::{Foot, SimConfig, SimError, SimRobot};
+use sim_device::whole_body::{control, gravity_compensated, sim_of, whole_body};
+use sim_device::{Foot, SimConfig, SimRobot};
 use std::time::Duration;
-use wbi::{ControlMode, JointSelector, WholeBodyActuators, WholeBodyRobot};
+use wbi::{ControlMode, JointSelector, WholeBodyActuators};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum Controller {
@@ -119,20 +117,17 @@ fn run() -> Result<()> {
     let mut base0 = robot.state().base.pos;
     let start_height = base0.z;
     let settle = 1.0_f64.min(args.duration / 2.0);
-    let mut wb = whole_body(robot)?;
-
-    let mut controller = None;
-    match args.controller {
-        Controller::Idle => wb.set_control_mode(JointSelector::All, ControlMode::Idle)?,
-        Controller::GravityComp => {
-            let mut c = GravityCompensation::new(GravityCompConfig::default());
-            wb.update()?;
-            c.configure(&mut wb)?;
-            c.start(&mut wb)?;
-            controller = Some(c);
+    let (mut wb, mut controller) = match args.controller {
+        Controller::Idle => {
+            let mut wb = whole_body(robot)?;
+            wb.set_control_mode(JointSelector::All, ControlMode::Idle)?;
+            (wb, None)
         }
-    }
-    let control = |e: &dyn std::fmt::Display| SimError::Control(e.to_string());
+        Controller::GravityComp => {
+            let (wb, c) = gravity_compensated(robot)?;
+            (wb, Some(c))
+        }
+    };
 
     // What the run measures after settling.
     let mut max_ft_err: f64 = 0.0;
@@ -144,9 +139,7 @@ fn run() -> Result<()> {
     let mut lowest_base: f64 = f64::INFINITY;
     let stats = clock::run(&mut wb, mode, args.duration, |wb| {
         if let Some(c) = controller.as_mut() {
-            let t = WholeBodyRobot::update(wb).map_err(|e| control(&e))?.unwrap_or_default();
-            c.step(t, wb).map_err(|e| control(&e))?;
-            wb.commit().map_err(|e| control(&e))?;
+            control(wb, c)?;
         }
         let r = sim_of(wb)?;
         if r.time() >= settle {

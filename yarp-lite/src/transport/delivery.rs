@@ -268,6 +268,27 @@ pub(crate) enum Answer {
     Closed,
 }
 
+/// What a request answered later (`None`: its sender was dropped) leaves in `answer`.
+pub(crate) fn later_answer<H: Handler>(got: Option<Later>, h: &H, conn: &ConnState, answer: &mut Vec<u8>) -> Answer {
+    match got {
+        Some(Later { bytes, raw }) => {
+            answer.extend_from_slice(&bytes);
+            if raw {
+                Answer::Raw
+            } else {
+                Answer::Bottle
+            }
+        }
+        // The port is closing and dropped what it held: no reply.
+        None if !conn.is_alive() || h.is_closed() => Answer::Closed,
+        // The application dropped the request: an empty Bottle, so clients never hang.
+        None => {
+            Bottle::new().encode_into(answer);
+            Answer::Bottle
+        }
+    }
+}
+
 /// Hands a data message to the handler, waiting (after flushing `out`) while its queue is
 /// full or its reply is pending. The answer is left in `answer`.
 #[allow(clippy::too_many_arguments)]
@@ -295,23 +316,7 @@ pub(crate) async fn deliver<H: Handler>(
                     r = rx => r,
                     _ = conn.wait_closed() => return Ok(Answer::Closed),
                 };
-                return Ok(match got {
-                    Ok(Later { bytes, raw }) => {
-                        answer.extend_from_slice(&bytes);
-                        if raw {
-                            Answer::Raw
-                        } else {
-                            Answer::Bottle
-                        }
-                    }
-                    // The port is closing and dropped what it held: no reply.
-                    Err(_) if !conn.is_alive() || h.is_closed() => Answer::Closed,
-                    // The application dropped the request: an empty Bottle, so clients never hang.
-                    Err(_) => {
-                        Bottle::new().encode_into(answer);
-                        Answer::Bottle
-                    }
-                });
+                return Ok(later_answer(got.ok(), h.as_ref(), conn, answer));
             }
             Delivery::Full(space) => {
                 flush_opt(&mut s, out).await?;

@@ -11,7 +11,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use super::buf::Buf;
-use super::delivery::{Answer, ConnError, ConnState, Delivery, Handler, Later, OpenInput, Payload};
+use super::delivery::{later_answer, Answer, ConnError, ConnState, Delivery, Handler, OpenInput, Payload};
 use crate::wire::{self, Carrier, Command};
 use crate::Bottle;
 
@@ -183,21 +183,7 @@ fn deliver<H: Handler>(
             Delivery::Replied => return Ok(Answer::Bottle),
             Delivery::Later(rx) => {
                 flush(s, out)?;
-                return Ok(match rx.blocking_recv() {
-                    Ok(Later { bytes, raw }) => {
-                        answer.extend_from_slice(&bytes);
-                        if raw {
-                            Answer::Raw
-                        } else {
-                            Answer::Bottle
-                        }
-                    }
-                    Err(_) if !conn.is_alive() || h.is_closed() => Answer::Closed,
-                    Err(_) => {
-                        Bottle::new().encode_into(answer);
-                        Answer::Bottle
-                    }
-                });
+                return Ok(later_answer(rx.blocking_recv().ok(), h.as_ref(), conn, answer));
             }
             Delivery::Full(_) => {
                 flush(s, out)?;
