@@ -32,10 +32,12 @@ fn bench(c: &mut Criterion) {
     c.bench_function("fk_all", |b| {
         b.iter(|| {
             dynamics::forward_kinematics(&model, &mut d, black_box(&st)).unwrap();
-            for f in 0..model.frames.len() {
-                black_box(dynamics::frame_pose(&model, &d, f).unwrap());
-            }
+            dynamics::frame_placements(&model, &mut d);
+            black_box(&d.omf);
         })
+    });
+    c.bench_function("jacobian_with_fk", |b| {
+        b.iter(|| dynamics::frame_jacobian_with_kinematics(&model, &mut d, black_box(&st), sole).unwrap())
     });
     dynamics::forward_kinematics(&model, &mut d, &st).unwrap();
     c.bench_function("jacobian", |b| {

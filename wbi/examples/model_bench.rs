@@ -70,19 +70,15 @@ fn run(args: Args) -> Result<()> {
         "fk_all",
         median_us(|| {
             dynamics::forward_kinematics(&model, &mut d, &st).unwrap();
-            for f in 0..model.frames.len() {
-                std::hint::black_box(dynamics::frame_pose(&model, &d, f).unwrap());
-            }
+            dynamics::frame_placements(&model, &mut d);
+            std::hint::black_box(&d.omf);
         }),
     ));
-    // As Pinocchio's computeFrameJacobian does: the kinematics, then the Jacobian (ours
-    // updates the whole tree, Pinocchio's only the frame's chain).
+    // As Pinocchio's computeFrameJacobian does: the kinematics of the frame's chain, then
+    // the Jacobian.
     res.push((
         "jacobian_with_fk",
-        median_us(|| {
-            dynamics::forward_kinematics(&model, &mut d, &st).unwrap();
-            dynamics::frame_jacobian(&model, &mut d, &st, frame).unwrap();
-        }),
+        median_us(|| dynamics::frame_jacobian_with_kinematics(&model, &mut d, &st, frame).unwrap()),
     ));
     // The Jacobian alone, on kinematics already computed (what a controller that updates
     // the state once per tick pays per frame).

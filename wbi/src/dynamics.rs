@@ -11,7 +11,7 @@
 use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 
 use crate::model::{JointKind, Model};
-use crate::spatial::{axis_angle, skew, Force, Inertia, Motion, Se3, M3, V3};
+use crate::spatial::{skew, Force, Motion, OriginInertia, Se3, M3, V3};
 
 /// The robot's configuration and velocity, MIXED: what every algorithm reads.
 #[derive(Clone, Debug, PartialEq)]
@@ -67,14 +67,22 @@ pub struct Data {
     pub limi: Vec<Se3>,
     /// World placement of each body.
     pub omi: Vec<Se3>,
+    /// World placement of each frame, from the last [`frame_placements`].
+    pub omf: Vec<Se3>,
     /// Body twists, body coordinates.
     pub v: Vec<Motion>,
     /// Body spatial accelerations, body coordinates.
     pub a: Vec<Motion>,
     /// Body wrenches of the last RNEA, body coordinates.
     pub f: Vec<Force>,
-    /// Composite inertias of the subtrees, body coordinates.
-    pub ic: Vec<Inertia>,
+    /// Composite inertias of the subtrees, in the base-centred world-aligned frame (origin at
+    /// the base origin, world axes: the frame of MIXED base velocities).
+    pub yc: Vec<OriginInertia>,
+    /// Each body's joint motion subspace in that frame (zero for the base): the MIXED
+    /// Jacobian column of the base origin.
+    pub(crate) js: Vec<Motion>,
+    /// Bodies from a frame's body up to the root (chain-only kinematics), one slot per body.
+    chain: Vec<usize>,
     /// Motion subspace of each body's joint, body coordinates (zero for the base).
     pub(crate) s: Vec<Motion>,
     /// External wrenches per body (F/T sensor algorithms).
@@ -133,10 +141,13 @@ impl Data {
             cut,
             limi: vec![Se3::IDENTITY; nb],
             omi: vec![Se3::IDENTITY; nb],
+            omf: vec![Se3::IDENTITY; model.frames.len()],
             v: vec![Motion::ZERO; nb],
             a: vec![Motion::ZERO; nb],
             f: vec![Force::ZERO; nb],
-            ic: vec![Inertia::ZERO; nb],
+            yc: vec![OriginInertia::ZERO; nb],
+            js: vec![Motion::ZERO; nb],
+            chain: vec![0; nb],
             s,
             tau: DVector::zeros(nv),
             mass_matrix: DMatrix::zeros(nv, nv),
@@ -196,18 +207,54 @@ fn fk_positions(model: &Model, data: &mut Data, st: &State) {
     // A fixed base is placed at `st.base` too (usually the identity).
     data.omi[0] = st.base;
     for i in 1..model.bodies.len() {
-        let b = &model.bodies[i];
-        let k = b.joint.expect("non-base bodies have joints");
-        let j = &model.joints[k];
-        let q = st.joint_pos[k];
-        let motion = match j.kind {
-            JointKind::Revolute => Se3::new(axis_angle(&j.axis, q), V3::zeros()),
-            JointKind::Prismatic => Se3::new(M3::identity(), j.axis * q),
-        };
-        data.limi[i] = b.placement.compose(&motion);
-        let p = b.parent.expect("non-base bodies have parents");
-        data.omi[i] = data.omi[p].compose(&data.limi[i]);
+        fk_body(model, data, st, i);
     }
+}
+
+/// Places body `i` (its parent placed already).
+#[inline]
+fn fk_body(model: &Model, data: &mut Data, st: &State, i: usize) {
+    let b = &model.bodies[i];
+    let k = b.joint.expect("non-base bodies have joints");
+    let j = &model.joints[k];
+    let q = st.joint_pos[k];
+    data.limi[i] = match j.kind {
+        JointKind::Revolute => Se3::new(rotated(&b.placement.rot, &j.axis, q), b.placement.pos),
+        JointKind::Prismatic => Se3::new(b.placement.rot, b.placement.pos + b.placement.rot * (j.axis * q)),
+    };
+    let p = b.parent.expect("non-base bodies have parents");
+    data.omi[i] = data.omi[p].compose(&data.limi[i]);
+}
+
+/// `p · R(axis, q)`: a placement's rotation followed by the joint's. A joint about a
+/// coordinate axis (most of a humanoid's) mixes two columns of `p` (12 products); others
+/// take Rodrigues' formula and a full product.
+#[inline]
+fn rotated(p: &M3, axis: &V3, q: f64) -> M3 {
+    let (s, c) = q.sin_cos();
+    let mix = |a: usize, b: usize, s: f64| {
+        // columns a, b of p · [c −s; s c] in the (a, b) plane
+        let (pa, pb) = (p.column(a).into_owned(), p.column(b).into_owned());
+        (pa * c + pb * s, pb * c - pa * s)
+    };
+    let mut r = *p;
+    if axis.y == 0.0 && axis.z == 0.0 && axis.x.abs() == 1.0 {
+        let (ca, cb) = mix(1, 2, s * axis.x);
+        r.set_column(1, &ca);
+        r.set_column(2, &cb);
+    } else if axis.x == 0.0 && axis.z == 0.0 && axis.y.abs() == 1.0 {
+        let (ca, cb) = mix(2, 0, s * axis.y);
+        r.set_column(2, &ca);
+        r.set_column(0, &cb);
+    } else if axis.x == 0.0 && axis.y == 0.0 && axis.z.abs() == 1.0 {
+        let (ca, cb) = mix(0, 1, s * axis.z);
+        r.set_column(0, &ca);
+        r.set_column(1, &cb);
+    } else {
+        let k = skew(axis);
+        r = p * (M3::identity() + k * s + k * k * (1.0 - c));
+    }
+    r
 }
 
 /// Base twist in body coordinates from the MIXED base velocity.
@@ -311,6 +358,12 @@ pub fn contact_gravity_torques(
 pub fn gravity_forces(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
     check_positions(model, st)?;
     fk_positions(model, data, st);
+    gravity_on_kinematics(model, data, st);
+    Ok(())
+}
+
+/// [`gravity_forces`] on the placements already in `data`.
+pub(crate) fn gravity_on_kinematics(model: &Model, data: &mut Data, st: &State) {
     let g_body = st.base.rot.transpose() * model.gravity;
     data.a[0] = Motion::new(-g_body, V3::zeros());
     data.f[0] = model.bodies[0].inertia.mul(&data.a[0]);
@@ -320,7 +373,6 @@ pub fn gravity_forces(model: &Model, data: &mut Data, st: &State) -> Result<(), 
         data.f[i] = model.bodies[i].inertia.mul(&data.a[i]);
     }
     backward_tau(model, data, st);
-    Ok(())
 }
 
 pub(crate) fn rnea_inner(
@@ -332,6 +384,19 @@ pub(crate) fn rnea_inner(
     gravity: bool,
 ) {
     rnea_forward(model, data, st, nu_dot, f_ext, gravity);
+    backward_tau(model, data, st);
+}
+
+/// [`rnea_inner`] on the placements already in `data`.
+pub(crate) fn rnea_on_kinematics(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    nu_dot: Option<&DVector<f64>>,
+    f_ext: Option<&[Force]>,
+    gravity: bool,
+) {
+    motion_sweep(model, data, st, nu_dot, f_ext, gravity, true);
     backward_tau(model, data, st);
 }
 
@@ -361,6 +426,19 @@ fn motion_forward(
     wrenches: bool,
 ) {
     fk_positions(model, data, st);
+    motion_sweep(model, data, st, nu_dot, f_ext, gravity, wrenches);
+}
+
+/// [`motion_forward`] on the placements already in `data`.
+pub(crate) fn motion_sweep(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    nu_dot: Option<&DVector<f64>>,
+    f_ext: Option<&[Force]>,
+    gravity: bool,
+    wrenches: bool,
+) {
     let r = st.base.rot;
     let rt = r.transpose();
     let v0 = base_twist(model, st);
@@ -430,77 +508,103 @@ fn backward_tau(model: &Model, data: &mut Data, st: &State) {
     }
 }
 
-/// Composite inertias of all subtrees (body coordinates), after positions are known.
-fn composite_inertias(model: &Model, data: &mut Data) {
+/// Composite inertias of all subtrees and the joint motion subspaces, in the base-centred
+/// world-aligned frame, from the body placements of the last kinematics. With `full = false`
+/// only masses and first moments (what the centre of mass needs).
+pub(crate) fn centred_composites(model: &Model, data: &mut Data, st: &State, full: bool) {
+    let pb = st.base.pos;
     for i in 0..model.bodies.len() {
-        data.ic[i] = model.bodies[i].inertia;
+        let o = &data.omi[i];
+        let centred = Se3::new(o.rot, o.pos - pb);
+        let inertia = &model.bodies[i].inertia;
+        data.yc[i] = if full {
+            OriginInertia::from_inertia(inertia, &centred)
+        } else {
+            OriginInertia { mass: inertia.mass, h: centred.apply(&inertia.com) * inertia.mass, rot: M3::zeros() }
+        };
+        if let Some(k) = model.bodies[i].joint {
+            let j = &model.joints[k];
+            let a = o.rot * j.axis;
+            data.js[i] = match j.kind {
+                JointKind::Revolute => Motion::new(centred.pos.cross(&a), a),
+                JointKind::Prismatic => Motion::new(a, V3::zeros()),
+            };
+        }
     }
     for i in (1..model.bodies.len()).rev() {
         let p = model.bodies[i].parent.unwrap();
-        let c = data.ic[i].transformed(&data.limi[i]);
-        data.ic[p] = data.ic[p].add(&c);
+        let c = data.yc[i];
+        data.yc[p].add_assign(&c);
     }
 }
 
 /// Composite rigid-body algorithm: the mass matrix `M(q)`, MIXED, into `data.mass_matrix`.
+/// Runs in the base-centred world-aligned frame: each subtree's momentum for its joint's
+/// unit velocity is one product, and every entry above it one dot product.
 pub fn crba(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
     check_positions(model, st)?;
     fk_positions(model, data, st);
-    composite_inertias(model, data);
-    let r = st.base.rot;
-    let nb = model.floating as usize * 6;
+    centred_composites(model, data, st, true);
+    crba_from_composites(model, data);
+    Ok(())
+}
+
+/// [`crba`] from the composites of [`centred_composites`] (`full`) already in `data`.
+pub(crate) fn crba_from_composites(model: &Model, data: &mut Data) {
+    let m = &mut data.mass_matrix;
     for i in 1..model.bodies.len() {
         let Some(vi) = model.bodies[i].v_index else {
             continue;
         };
-        let mut f = data.ic[i].mul(&data.s[i]);
-        data.mass_matrix[(vi, vi)] = data.s[i].dot(&f);
-        let mut j = i;
+        let f = data.yc[i].mul(&data.js[i]);
+        m[(vi, vi)] = data.js[i].dot(&f);
+        let mut j = model.bodies[i].parent.unwrap();
         while let Some(p) = model.bodies[j].parent {
-            f = data.limi[j].act_force(&f);
-            j = p;
             if let Some(vj) = model.bodies[j].v_index {
-                let m = data.s[j].dot(&f);
-                data.mass_matrix[(vj, vi)] = m;
-                data.mass_matrix[(vi, vj)] = m;
+                let x = data.js[j].dot(&f);
+                m[(vj, vi)] = x;
+                m[(vi, vj)] = x;
             }
+            j = p;
         }
         if model.floating {
-            // j is the base: MIXED rows are the world-aligned wrench.
-            let fl = r * f.lin;
-            let fa = r * f.ang;
+            // MIXED base rows: the subtree's momentum, about the base origin, world axes.
             for k in 0..3 {
-                data.mass_matrix[(k, vi)] = fl[k];
-                data.mass_matrix[(vi, k)] = fl[k];
-                data.mass_matrix[(3 + k, vi)] = fa[k];
-                data.mass_matrix[(vi, 3 + k)] = fa[k];
+                m[(k, vi)] = f.lin[k];
+                m[(vi, k)] = f.lin[k];
+                m[(3 + k, vi)] = f.ang[k];
+                m[(vi, 3 + k)] = f.ang[k];
             }
         }
     }
-    if nb == 6 {
+    if model.floating {
         // The base block: the whole robot's inertia about the base origin, world axes.
-        let world_aligned = data.ic[0].transformed(&Se3::new(r, V3::zeros()));
-        let m6 = world_aligned.matrix();
+        let m6 = data.yc[0].matrix();
         for a in 0..6 {
             for b in 0..6 {
-                data.mass_matrix[(a, b)] = m6[(a, b)];
+                m[(a, b)] = m6[(a, b)];
             }
         }
     }
-    Ok(())
 }
 
 /// Centre of mass (world) and its MIXED Jacobian, into `data.com` and `data.com_jacobian`.
 pub fn com_and_jacobian(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
     check_positions(model, st)?;
     fk_positions(model, data, st);
-    composite_inertias(model, data);
-    let total = data.ic[0].mass;
-    let com = data.omi[0].apply(&data.ic[0].com);
-    data.com = com;
+    centred_composites(model, data, st, false);
+    com_from_composites(model, data, st);
+    Ok(())
+}
+
+/// [`com_and_jacobian`] from the composites of [`centred_composites`] already in `data`.
+pub(crate) fn com_from_composites(model: &Model, data: &mut Data, st: &State) {
+    let total = data.yc[0].mass;
+    let g = data.yc[0].com();
+    data.com = st.base.pos + g;
     let j = &mut data.com_jacobian;
     if model.floating {
-        let d = skew(&(com - st.base.pos));
+        let d = skew(&g);
         for r in 0..3 {
             for c in 0..3 {
                 j[(r, c)] = if r == c { 1.0 } else { 0.0 };
@@ -512,25 +616,31 @@ pub fn com_and_jacobian(model: &Model, data: &mut Data, st: &State) -> Result<()
         let Some(vi) = model.bodies[i].v_index else {
             continue;
         };
-        let k = model.bodies[i].joint.unwrap();
-        let o = &data.omi[i];
-        let axis = o.rot * model.joints[k].axis;
-        let share = data.ic[i].mass / total;
-        let col = match model.joints[k].kind {
-            JointKind::Revolute => axis.cross(&(o.apply(&data.ic[i].com) - o.pos)) * share,
-            JointKind::Prismatic => axis * share,
-        };
+        // The subtree's linear momentum for a unit joint velocity, over the total mass.
+        let s = &data.js[i];
+        let y = &data.yc[i];
+        let col = (s.lin * y.mass - y.h.cross(&s.ang)) / total;
         for r in 0..3 {
             j[(r, vi)] = col[r];
         }
     }
-    Ok(())
 }
 
 /// World pose of a frame (after any position-updating call, e.g. [`forward_kinematics`]).
 pub fn frame_pose(model: &Model, data: &Data, frame: usize) -> Result<Se3, DynamicsError> {
     let f = model.frames.get(frame).ok_or(DynamicsError::NoFrame(frame))?;
     Ok(data.omi[f.body].compose(&f.placement))
+}
+
+/// World placements of every frame into `data.omf`, from the body placements of the last
+/// kinematics (e.g. [`forward_kinematics`]).
+pub fn frame_placements(model: &Model, data: &mut Data) {
+    let id = M3::identity();
+    for (f, out) in model.frames.iter().zip(data.omf.iter_mut()) {
+        let o = &data.omi[f.body];
+        // A link fixed without rotation (many are) is a translation: skip the 3×3 product.
+        *out = if f.placement.rot == id { Se3::new(o.rot, o.apply(&f.placement.pos)) } else { o.compose(&f.placement) };
+    }
 }
 
 /// The MIXED Jacobian of a frame (linear velocity of its origin and angular velocity, both in
@@ -540,7 +650,7 @@ pub fn frame_jacobian(model: &Model, data: &mut Data, st: &State, frame: usize) 
     let f = model.frames.get(frame).ok_or(DynamicsError::NoFrame(frame))?;
     let of = data.omi[f.body].compose(&f.placement);
     let jac = &mut data.jacobian;
-    jac.fill(0.0);
+    jac.as_mut_slice().fill(0.0);
     if model.floating {
         let d = skew(&(of.pos - st.base.pos));
         for r in 0..3 {
@@ -576,6 +686,33 @@ pub fn frame_jacobian(model: &Model, data: &mut Data, st: &State, frame: usize) 
     Ok(())
 }
 
+/// [`frame_jacobian`] with its own kinematics, of the frame's chain only (the bodies from the
+/// base to the frame's): what Pinocchio's `computeFrameJacobian` does. The placements of the
+/// other bodies in `data` are left as they were.
+pub fn frame_jacobian_with_kinematics(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    frame: usize,
+) -> Result<(), DynamicsError> {
+    check_positions(model, st)?;
+    let f = model.frames.get(frame).ok_or(DynamicsError::NoFrame(frame))?;
+    // Parents come before children, so a chain has fewer bodies than the model.
+    let mut len = 0;
+    let mut b = f.body;
+    while let Some(p) = model.bodies[b].parent {
+        data.chain[len] = b;
+        len += 1;
+        b = p;
+    }
+    data.omi[0] = st.base;
+    for c in (0..len).rev() {
+        let i = data.chain[c];
+        fk_body(model, data, st, i);
+    }
+    frame_jacobian(model, data, st, frame)
+}
+
 /// `J̇ ν` of a frame, MIXED: the frame's origin acceleration and angular acceleration (world)
 /// when ν̇ = 0. Runs its own velocity sweep (twists and accelerations only: `data.f` and
 /// `data.tau` keep what an earlier RNEA left there).
@@ -590,11 +727,17 @@ pub fn frame_bias_acceleration(
     let (body, xf) = (f.body, f.placement);
     // Twists and accelerations only: the wrenches and torques of `data` are left alone.
     motion_forward(model, data, st, None, None, false, false);
+    Ok(frame_bias_from_sweep(model, data, body, &xf))
+}
+
+/// `J̇ ν` of the frame at `xf` on `body`, from twists and accelerations of a sweep with ν̇ = 0
+/// and no gravity in `data`.
+pub(crate) fn frame_bias_from_sweep(_model: &Model, data: &Data, body: usize, xf: &Se3) -> Motion {
     let vf = xf.inv_act_motion(&data.v[body]);
     let af = xf.inv_act_motion(&data.a[body]);
-    let of = data.omi[body].compose(&xf);
+    let of = data.omi[body].compose(xf);
     let lin = of.rot * (af.lin + vf.ang.cross(&vf.lin));
-    Ok(Motion::new(lin, of.rot * af.ang))
+    Motion::new(lin, of.rot * af.ang)
 }
 
 /// Centroidal momentum matrix (momentum about the CoM, world axes, linear first), MIXED, into
@@ -602,36 +745,40 @@ pub fn frame_bias_acceleration(
 pub fn centroidal_momentum_matrix(model: &Model, data: &mut Data, st: &State) -> Result<(), DynamicsError> {
     check_positions(model, st)?;
     fk_positions(model, data, st);
-    composite_inertias(model, data);
-    let com = data.omi[0].apply(&data.ic[0].com);
-    data.com = com;
-    // gXi: body i seen from the centroidal frame (origin at the CoM, world axes).
-    let to_g = |o: &Se3| Se3::new(o.rot, o.pos - com);
+    centred_composites(model, data, st, true);
+    cmm_from_composites(model, data, st);
+    Ok(())
+}
+
+/// [`centroidal_momentum_matrix`] from the composites of [`centred_composites`] (`full`)
+/// already in `data`.
+pub(crate) fn cmm_from_composites(model: &Model, data: &mut Data, st: &State) {
+    let g = data.yc[0].com();
+    data.com = st.base.pos + g;
+    // Momentum about the base origin, moved to the CoM: the torque part loses g × f.
+    let put = |cmm: &mut DMatrix<f64>, c: usize, f: &Force| {
+        let ang = f.ang - g.cross(&f.lin);
+        for r in 0..3 {
+            cmm[(r, c)] = f.lin[r];
+            cmm[(3 + r, c)] = ang[r];
+        }
+    };
     for i in 1..model.bodies.len() {
         let Some(vi) = model.bodies[i].v_index else {
             continue;
         };
-        let h = to_g(&data.omi[i]).act_force(&data.ic[i].mul(&data.s[i]));
-        for r in 0..3 {
-            data.cmm[(r, vi)] = h.lin[r];
-            data.cmm[(3 + r, vi)] = h.ang[r];
-        }
+        let f = data.yc[i].mul(&data.js[i]);
+        put(&mut data.cmm, vi, &f);
     }
     if model.floating {
-        let g0 = to_g(&data.omi[0]);
-        let rt = st.base.rot.transpose();
         for c in 0..6 {
             let mut u = V3::zeros();
             u[c % 3] = 1.0;
-            let twist = if c < 3 { Motion::new(rt * u, V3::zeros()) } else { Motion::new(V3::zeros(), rt * u) };
-            let h = g0.act_force(&data.ic[0].mul(&twist));
-            for r in 0..3 {
-                data.cmm[(r, c)] = h.lin[r];
-                data.cmm[(3 + r, c)] = h.ang[r];
-            }
+            let twist = if c < 3 { Motion::new(u, V3::zeros()) } else { Motion::new(V3::zeros(), u) };
+            let f = data.yc[0].mul(&twist);
+            put(&mut data.cmm, c, &f);
         }
     }
-    Ok(())
 }
 
 fn m6(m: &Motion) -> Vector6<f64> {
@@ -755,7 +902,7 @@ pub fn change_of_variables(model: &Model, data: &mut Data, st: &State) -> Result
     crba(model, data, st)?;
     com_and_jacobian(model, data, st)?;
     let nv = model.nv();
-    data.transform.fill(0.0);
+    data.transform.as_mut_slice().fill(0.0);
     for k in 0..nv {
         data.transform[(k, k)] = 1.0;
     }

@@ -171,6 +171,10 @@ pub enum WbiError {
 
 /// The model quantities of (2.14), in an explicit velocity representation. Results are
 /// written into caller buffers (no allocation per call).
+///
+/// A control tick sets the state once ([`WholeBodyModel::set_state`]); every query then
+/// answers for that state, and an implementation computes each quantity at most once per
+/// state (the forward kinematics once, the mass matrix at its first query, and so on).
 pub trait WholeBodyModel {
     /// Joint names, in generalized-coordinate order.
     fn joint_names(&self) -> Vec<&str>;
@@ -184,39 +188,42 @@ pub trait WholeBodyModel {
     fn nv(&self) -> usize;
     /// Total mass.
     fn total_mass(&self) -> f64;
-    /// The representation used by every call below.
+    /// The representation of the state's base velocity and of every quantity below.
     fn velocity_representation(&self) -> VelocityRepresentation;
-    /// Changes the representation.
+    /// Changes the representation. The state set before is forgotten (its base velocity was
+    /// in the old one): set it again before the next query.
     fn set_velocity_representation(&mut self, rep: VelocityRepresentation);
+    /// Sets the state the queries below are about (base velocity in the current
+    /// representation). Sizes are checked and non-finite values refused here.
+    fn set_state(&mut self, st: &State) -> Result<(), WbiError>;
     /// World pose of a frame.
-    fn frame_pose(&mut self, st: &State, frame: usize) -> Result<Se3, WbiError>;
+    fn frame_pose(&mut self, frame: usize) -> Result<Se3, WbiError>;
     /// Frame Jacobian (6 × nv): frame velocity (origin velocity, angular velocity, world) = J ν.
-    fn frame_jacobian(&mut self, st: &State, frame: usize, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
+    fn frame_jacobian(&mut self, frame: usize, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
     /// `J̇ ν` of a frame (6).
-    fn frame_bias_acceleration(&mut self, st: &State, frame: usize) -> Result<Vector6<f64>, WbiError>;
+    fn frame_bias_acceleration(&mut self, frame: usize) -> Result<Vector6<f64>, WbiError>;
     /// Mass matrix (nv × nv).
-    fn mass_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
+    fn mass_matrix(&mut self, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
     /// Bias forces h(q, ν) (nv).
-    fn bias_forces(&mut self, st: &State, out: &mut DVector<f64>) -> Result<(), WbiError>;
+    fn bias_forces(&mut self, out: &mut DVector<f64>) -> Result<(), WbiError>;
     /// Gravity forces g(q) (nv).
-    fn gravity_forces(&mut self, st: &State, out: &mut DVector<f64>) -> Result<(), WbiError>;
+    fn gravity_forces(&mut self, out: &mut DVector<f64>) -> Result<(), WbiError>;
     /// Inverse dynamics: generalized forces for acceleration `nu_dot`, with external wrenches
     /// on frames (each world-aligned at the frame origin, force first).
     fn inverse_dynamics(
         &mut self,
-        st: &State,
         nu_dot: &DVector<f64>,
         wrenches: &[(usize, Vector6<f64>)],
         out: &mut DVector<f64>,
     ) -> Result<(), WbiError>;
     /// Centre of mass (world).
-    fn com(&mut self, st: &State) -> Result<V3, WbiError>;
+    fn com(&mut self) -> Result<V3, WbiError>;
     /// CoM Jacobian (3 × nv).
-    fn com_jacobian(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
+    fn com_jacobian(&mut self, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
     /// Centroidal momentum matrix (6 × nv): momentum about the CoM, world axes, linear first.
-    fn centroidal_momentum_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
+    fn centroidal_momentum_matrix(&mut self, out: &mut DMatrix<f64>) -> Result<(), WbiError>;
     /// Centroidal momentum `A_G ν` (6): linear momentum, then angular momentum about the CoM.
-    fn centroidal_momentum(&mut self, st: &State) -> Result<Vector6<f64>, WbiError>;
+    fn centroidal_momentum(&mut self) -> Result<Vector6<f64>, WbiError>;
     /// Names of the six-axis F/T sensors the model declares, in index order.
     fn ft_sensor_names(&self) -> Vec<&str>;
     /// The frame index in which an F/T sensor's wrench is expressed.
@@ -324,27 +331,86 @@ pub trait WholeBodyRobot: WholeBodyStates + WholeBodyActuators {
     }
 }
 
-/// [`Model`] with its [`Data`], as a [`WholeBodyModel`].
+/// What [`RobotModel`] has computed for its current state.
+#[derive(Clone, Copy, Debug, Default)]
+struct Computed {
+    /// A state is set (its kinematics are in `data`).
+    state: bool,
+    /// Composite inertias and motion subspaces (`data.yc`, `data.js`).
+    composites: bool,
+    /// `data.mass_matrix` (MIXED).
+    mass_matrix: bool,
+    /// `data.com`, `data.com_jacobian`.
+    com: bool,
+    /// `data.cmm`.
+    cmm: bool,
+    /// `bias` (MIXED).
+    bias: bool,
+    /// `gravity` (MIXED).
+    gravity: bool,
+    /// `data.v`, `data.a` hold the sweep with ν̇ = 0 and no gravity (for J̇ν).
+    sweep: bool,
+}
+
+/// [`Model`] with its [`Data`], as a [`WholeBodyModel`]: each quantity is computed at most
+/// once per [`WholeBodyModel::set_state`], in MIXED, and converted to the representation
+/// asked for.
 #[derive(Clone, Debug)]
 pub struct RobotModel {
-    /// The model.
-    pub model: Model,
+    model: Model,
     data: Data,
     rep: VelocityRepresentation,
     mixed: State,
+    /// ν_mixed = B ν_rep on the base block, and Ḃ ν_rep, for the current state.
+    b: Matrix6<f64>,
+    bdot: Vector6<f64>,
+    done: Computed,
+    bias: DVector<f64>,
+    gravity: DVector<f64>,
     forces: Vec<Force>,
     acc: DVector<f64>,
 }
 
 impl RobotModel {
-    /// Wraps a model; MIXED representation.
+    /// Wraps a model; MIXED representation, no state yet.
     pub fn new(model: Model) -> RobotModel {
         let data = Data::new(&model);
         let mixed = State::zeros(&model);
         let forces = vec![Force::ZERO; model.bodies.len()];
         let nv = model.nv();
-        let acc = DVector::zeros(nv);
-        RobotModel { model, data, rep: VelocityRepresentation::Mixed, mixed, forces, acc }
+        RobotModel {
+            data,
+            rep: VelocityRepresentation::Mixed,
+            mixed,
+            b: Matrix6::identity(),
+            bdot: Vector6::zeros(),
+            done: Computed::default(),
+            bias: DVector::zeros(nv),
+            gravity: DVector::zeros(nv),
+            forces,
+            acc: DVector::zeros(nv),
+            model,
+        }
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The current state, MIXED (its base velocity converted from the representation it was
+    /// set in).
+    pub fn state_mixed(&self) -> Result<&State, WbiError> {
+        self.need_state()?;
+        Ok(&self.mixed)
+    }
+
+    fn need_state(&self) -> Result<(), WbiError> {
+        if self.done.state {
+            Ok(())
+        } else {
+            Err(WbiError::NotReady("no state: call set_state first".into()))
+        }
     }
 
     /// The base block B of ν_mixed = B ν_rep, and Ḃ ν_rep (for the bias terms).
@@ -376,37 +442,23 @@ impl RobotModel {
         (b, bdot)
     }
 
-    /// The state with its base velocity converted to MIXED.
-    fn load_mixed(&mut self, st: &State) -> Result<(), WbiError> {
-        if st.nu.len() != self.model.nv() {
-            return Err(WbiError::Size { what: "nu", got: st.nu.len(), expected: self.model.nv() });
-        }
-        if st.joint_pos.len() != self.model.n_joints() {
-            return Err(WbiError::Size { what: "joint_pos", got: st.joint_pos.len(), expected: self.model.n_joints() });
-        }
-        self.mixed.base = st.base;
-        self.mixed.joint_pos.copy_from(&st.joint_pos);
-        self.mixed.nu.copy_from(&st.nu);
-        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
-            let (b, _) = self.base_map(st);
-            let nb = b * st.nu.fixed_rows::<6>(0);
-            self.mixed.nu.fixed_rows_mut::<6>(0).copy_from(&nb);
-        }
-        Ok(())
+    fn converts(&self) -> bool {
+        self.model.floating && self.rep != VelocityRepresentation::Mixed
     }
 
     /// out ← Bᵀ out on the base rows (generalized forces).
-    fn forces_to_rep(&self, b: &Matrix6<f64>, out: &mut DVector<f64>) {
-        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
-            let t = b.transpose() * out.fixed_rows::<6>(0);
+    fn forces_to_rep(&self, out: &mut DVector<f64>) {
+        if self.converts() {
+            let t = self.b.transpose() * out.fixed_rows::<6>(0);
             out.fixed_rows_mut::<6>(0).copy_from(&t);
         }
     }
 
     /// out ← out · B on the base columns (Jacobians, the mass matrix), row by row through a
     /// stack buffer (a 6 × 6 product: no allocation, no scratch).
-    fn columns_to_rep(floating: bool, rep: VelocityRepresentation, b: &Matrix6<f64>, out: &mut DMatrix<f64>) {
-        if floating && rep != VelocityRepresentation::Mixed {
+    fn columns_to_rep(&self, out: &mut DMatrix<f64>) {
+        if self.converts() {
+            let b = &self.b;
             for r in 0..out.nrows() {
                 let mut row = [0.0; 6];
                 for (c, x) in row.iter_mut().enumerate() {
@@ -420,8 +472,9 @@ impl RobotModel {
     }
 
     /// out ← Bᵀ out on the base rows (the mass matrix), column by column.
-    fn rows_to_rep(floating: bool, rep: VelocityRepresentation, b: &Matrix6<f64>, out: &mut DMatrix<f64>) {
-        if floating && rep != VelocityRepresentation::Mixed {
+    fn rows_to_rep(&self, out: &mut DMatrix<f64>) {
+        if self.converts() {
+            let b = &self.b;
             for c in 0..out.ncols() {
                 let mut col = [0.0; 6];
                 for (r, x) in col.iter_mut().enumerate() {
@@ -440,11 +493,50 @@ impl RobotModel {
         }
         Ok(())
     }
+
+    fn composites(&mut self) {
+        if !self.done.composites {
+            dynamics::centred_composites(&self.model, &mut self.data, &self.mixed, true);
+            self.done.composites = true;
+        }
+    }
+
+    /// The MIXED mass matrix of the current state in `data.mass_matrix`.
+    fn mixed_mass_matrix(&mut self) {
+        if !self.done.mass_matrix {
+            self.composites();
+            dynamics::crba_from_composites(&self.model, &mut self.data);
+            self.done.mass_matrix = true;
+        }
+    }
+
+    fn mixed_com(&mut self) {
+        if !self.done.com {
+            self.composites();
+            dynamics::com_from_composites(&self.model, &mut self.data, &self.mixed);
+            self.done.com = true;
+        }
+    }
+
+    fn mixed_cmm(&mut self) {
+        if !self.done.cmm {
+            self.composites();
+            dynamics::cmm_from_composites(&self.model, &mut self.data, &self.mixed);
+            self.done.cmm = true;
+        }
+    }
 }
 
 fn check_out(what: &'static str, m: &DMatrix<f64>, rows: usize, cols: usize) -> Result<(), WbiError> {
     if m.nrows() != rows || m.ncols() != cols {
         return Err(WbiError::Size { what, got: m.nrows() * m.ncols(), expected: rows * cols });
+    }
+    Ok(())
+}
+
+fn check_vec(what: &'static str, v: &DVector<f64>, len: usize) -> Result<(), WbiError> {
+    if v.len() != len {
+        return Err(WbiError::Size { what, got: v.len(), expected: len });
     }
     Ok(())
 }
@@ -472,96 +564,126 @@ impl WholeBodyModel for RobotModel {
         self.rep
     }
     fn set_velocity_representation(&mut self, rep: VelocityRepresentation) {
-        self.rep = rep;
+        if rep != self.rep {
+            self.rep = rep;
+            self.done = Computed::default();
+        }
     }
-    fn frame_pose(&mut self, st: &State, frame: usize) -> Result<Se3, WbiError> {
-        self.check_frame(frame)?;
-        self.load_mixed(st)?;
+    fn set_state(&mut self, st: &State) -> Result<(), WbiError> {
+        self.done = Computed::default();
+        check_vec("nu", &st.nu, self.model.nv())?;
+        check_vec("joint_pos", &st.joint_pos, self.model.n_joints())?;
+        let (b, bdot) = self.base_map(st);
+        self.b = b;
+        self.bdot = bdot;
+        self.mixed.base = st.base;
+        self.mixed.joint_pos.copy_from(&st.joint_pos);
+        self.mixed.nu.copy_from(&st.nu);
+        if self.converts() {
+            let nb = b * st.nu.fixed_rows::<6>(0);
+            self.mixed.nu.fixed_rows_mut::<6>(0).copy_from(&nb);
+        }
+        // Checks finiteness, then the one forward kinematics of this state.
         dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
-        Ok(dynamics::frame_pose(&self.model, &self.data, frame)?)
-    }
-    fn frame_jacobian(&mut self, st: &State, frame: usize, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
-        self.check_frame(frame)?;
-        check_out("jacobian", out, 6, self.model.nv())?;
-        self.load_mixed(st)?;
-        dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
-        dynamics::frame_jacobian(&self.model, &mut self.data, &self.mixed, frame)?;
-        out.copy_from(&self.data.jacobian);
-        let (b, _) = self.base_map(st);
-        Self::columns_to_rep(self.model.floating, self.rep, &b, out);
+        self.done.state = true;
         Ok(())
     }
-    fn frame_bias_acceleration(&mut self, st: &State, frame: usize) -> Result<Vector6<f64>, WbiError> {
+    fn frame_pose(&mut self, frame: usize) -> Result<Se3, WbiError> {
+        self.need_state()?;
         self.check_frame(frame)?;
-        self.load_mixed(st)?;
-        let a = dynamics::frame_bias_acceleration(&self.model, &mut self.data, &self.mixed, frame)?;
+        Ok(dynamics::frame_pose(&self.model, &self.data, frame)?)
+    }
+    fn frame_jacobian(&mut self, frame: usize, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
+        self.need_state()?;
+        self.check_frame(frame)?;
+        check_out("jacobian", out, 6, self.model.nv())?;
+        dynamics::frame_jacobian(&self.model, &mut self.data, &self.mixed, frame)?;
+        out.copy_from(&self.data.jacobian);
+        self.columns_to_rep(out);
+        Ok(())
+    }
+    fn frame_bias_acceleration(&mut self, frame: usize) -> Result<Vector6<f64>, WbiError> {
+        self.need_state()?;
+        self.check_frame(frame)?;
+        if !self.done.sweep {
+            // Twists and accelerations only: the wrenches and torques of `data` stay.
+            dynamics::motion_sweep(&self.model, &mut self.data, &self.mixed, None, None, false, false);
+            self.done.sweep = true;
+        }
+        let fr = &self.model.frames[frame];
+        let a = dynamics::frame_bias_from_sweep(&self.model, &self.data, fr.body, &fr.placement);
         let mut r = Vector6::new(a.lin.x, a.lin.y, a.lin.z, a.ang.x, a.ang.y, a.ang.z);
-        let (_, bdot) = self.base_map(st);
-        if bdot != Vector6::zeros() {
+        if self.converts() {
             // J̇_rep ν_rep = J̇ν (MIXED) + J_mixed Ḃ ν_rep on the base columns
-            dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
             dynamics::frame_jacobian(&self.model, &mut self.data, &self.mixed, frame)?;
-            r += self.data.jacobian.fixed_columns::<6>(0).fixed_rows::<6>(0) * bdot;
+            r += self.data.jacobian.fixed_columns::<6>(0).fixed_rows::<6>(0) * self.bdot;
         }
         Ok(r)
     }
-    fn mass_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
+    fn mass_matrix(&mut self, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
+        self.need_state()?;
         check_out("mass matrix", out, self.model.nv(), self.model.nv())?;
-        self.load_mixed(st)?;
-        dynamics::crba(&self.model, &mut self.data, &self.mixed)?;
+        self.mixed_mass_matrix();
         out.copy_from(&self.data.mass_matrix);
-        let (b, _) = self.base_map(st);
         // M_rep = Bᵀ M B on the base rows and columns
-        Self::columns_to_rep(self.model.floating, self.rep, &b, out);
-        Self::rows_to_rep(self.model.floating, self.rep, &b, out);
+        self.columns_to_rep(out);
+        self.rows_to_rep(out);
         Ok(())
     }
-    fn bias_forces(&mut self, st: &State, out: &mut DVector<f64>) -> Result<(), WbiError> {
-        self.load_mixed(st)?;
-        let (b, bdot) = self.base_map(st);
-        dynamics::bias_forces(&self.model, &mut self.data, &self.mixed)?;
-        out.copy_from(&self.data.tau);
-        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
+    fn bias_forces(&mut self, out: &mut DVector<f64>) -> Result<(), WbiError> {
+        self.need_state()?;
+        check_vec("bias forces", out, self.model.nv())?;
+        if !self.done.bias {
+            dynamics::rnea_on_kinematics(&self.model, &mut self.data, &self.mixed, None, None, true);
+            self.done.sweep = false;
+            self.bias.copy_from(&self.data.tau);
+            self.done.bias = true;
+        }
+        out.copy_from(&self.bias);
+        if self.converts() {
             // h_rep = Bᵀ (h + M Ḃν)
-            dynamics::crba(&self.model, &mut self.data, &self.mixed)?;
+            self.mixed_mass_matrix();
             let m = &self.data.mass_matrix;
             for (i, o) in out.iter_mut().enumerate() {
-                *o += (0..6).map(|k| m[(i, k)] * bdot[k]).sum::<f64>();
+                *o += (0..6).map(|k| m[(i, k)] * self.bdot[k]).sum::<f64>();
             }
-            self.forces_to_rep(&b, out);
+            self.forces_to_rep(out);
         }
         Ok(())
     }
-    fn gravity_forces(&mut self, st: &State, out: &mut DVector<f64>) -> Result<(), WbiError> {
-        self.load_mixed(st)?;
-        dynamics::gravity_forces(&self.model, &mut self.data, &self.mixed)?;
-        out.copy_from(&self.data.tau);
-        let (b, _) = self.base_map(st);
-        self.forces_to_rep(&b, out);
+    fn gravity_forces(&mut self, out: &mut DVector<f64>) -> Result<(), WbiError> {
+        self.need_state()?;
+        check_vec("gravity forces", out, self.model.nv())?;
+        if !self.done.gravity {
+            dynamics::gravity_on_kinematics(&self.model, &mut self.data, &self.mixed);
+            self.done.sweep = false;
+            self.gravity.copy_from(&self.data.tau);
+            self.done.gravity = true;
+        }
+        out.copy_from(&self.gravity);
+        self.forces_to_rep(out);
         Ok(())
     }
     fn inverse_dynamics(
         &mut self,
-        st: &State,
         nu_dot: &DVector<f64>,
         wrenches: &[(usize, Vector6<f64>)],
         out: &mut DVector<f64>,
     ) -> Result<(), WbiError> {
-        self.load_mixed(st)?;
-        if nu_dot.len() != self.model.nv() {
-            return Err(WbiError::Size { what: "nu_dot", got: nu_dot.len(), expected: self.model.nv() });
-        }
-        let (b, bdot) = self.base_map(st);
+        self.need_state()?;
+        check_vec("nu_dot", nu_dot, self.model.nv())?;
+        check_vec("inverse dynamics", out, self.model.nv())?;
+        dynamics::check_finite("nu_dot", nu_dot.as_slice())?;
         // ν̇_mixed = B ν̇_rep + Ḃ ν_rep
         self.acc.copy_from(nu_dot);
-        if self.model.floating && self.rep != VelocityRepresentation::Mixed {
-            let ab = b * nu_dot.fixed_rows::<6>(0) + bdot;
+        if self.converts() {
+            let ab = self.b * nu_dot.fixed_rows::<6>(0) + self.bdot;
             self.acc.fixed_rows_mut::<6>(0).copy_from(&ab);
         }
-        dynamics::forward_kinematics(&self.model, &mut self.data, &self.mixed)?;
         self.forces.iter_mut().for_each(|f| *f = Force::ZERO);
         for (frame, w) in wrenches {
             self.check_frame(*frame)?;
+            dynamics::check_finite("external wrench", w.as_slice())?;
             let fr = &self.model.frames[*frame];
             let of = self.data.omi[fr.body].compose(&fr.placement);
             // world-aligned at the frame origin → body coordinates
@@ -570,29 +692,29 @@ impl WholeBodyModel for RobotModel {
             let f_body = self.data.omi[fr.body].inv_act_force(&f_world_origin);
             self.forces[fr.body] = self.forces[fr.body].add(&f_body);
         }
-        dynamics::rnea(&self.model, &mut self.data, &self.mixed, &self.acc, Some(&self.forces))?;
+        dynamics::rnea_on_kinematics(&self.model, &mut self.data, &self.mixed, Some(&self.acc), Some(&self.forces), true);
+        self.done.sweep = false;
         out.copy_from(&self.data.tau);
-        self.forces_to_rep(&b, out);
+        self.forces_to_rep(out);
         Ok(())
     }
-    fn com(&mut self, st: &State) -> Result<V3, WbiError> {
-        self.load_mixed(st)?;
-        dynamics::com_and_jacobian(&self.model, &mut self.data, &self.mixed)?;
+    fn com(&mut self) -> Result<V3, WbiError> {
+        self.need_state()?;
+        self.mixed_com();
         Ok(self.data.com)
     }
-    fn com_jacobian(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
+    fn com_jacobian(&mut self, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
+        self.need_state()?;
         check_out("CoM Jacobian", out, 3, self.model.nv())?;
-        self.load_mixed(st)?;
-        dynamics::com_and_jacobian(&self.model, &mut self.data, &self.mixed)?;
+        self.mixed_com();
         out.copy_from(&self.data.com_jacobian);
-        let (b, _) = self.base_map(st);
-        Self::columns_to_rep(self.model.floating, self.rep, &b, out);
+        self.columns_to_rep(out);
         Ok(())
     }
-    fn centroidal_momentum(&mut self, st: &State) -> Result<Vector6<f64>, WbiError> {
-        // Momentum is a physical quantity: compute it in MIXED, whatever the representation.
-        self.load_mixed(st)?;
-        dynamics::centroidal_momentum_matrix(&self.model, &mut self.data, &self.mixed)?;
+    fn centroidal_momentum(&mut self) -> Result<Vector6<f64>, WbiError> {
+        // Momentum is a physical quantity: the same in every representation.
+        self.need_state()?;
+        self.mixed_cmm();
         let mut h = Vector6::zeros();
         for (c, x) in self.mixed.nu.iter().enumerate() {
             h += self.data.cmm.fixed_rows::<6>(0).column(c) * *x;
@@ -605,13 +727,12 @@ impl WholeBodyModel for RobotModel {
     fn ft_sensor_frame(&self, sensor: usize) -> Result<usize, WbiError> {
         self.model.ft_sensors.get(sensor).map(|s| s.frame).ok_or_else(|| WbiError::UnknownSensor(format!("#{sensor}")))
     }
-    fn centroidal_momentum_matrix(&mut self, st: &State, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
+    fn centroidal_momentum_matrix(&mut self, out: &mut DMatrix<f64>) -> Result<(), WbiError> {
+        self.need_state()?;
         check_out("centroidal momentum matrix", out, 6, self.model.nv())?;
-        self.load_mixed(st)?;
-        dynamics::centroidal_momentum_matrix(&self.model, &mut self.data, &self.mixed)?;
+        self.mixed_cmm();
         out.copy_from(&self.data.cmm);
-        let (b, _) = self.base_map(st);
-        Self::columns_to_rep(self.model.floating, self.rep, &b, out);
+        self.columns_to_rep(out);
         Ok(())
     }
 }

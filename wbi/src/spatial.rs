@@ -270,6 +270,77 @@ impl Inertia {
     }
 }
 
+/// A rigid-body inertia in additive form about a frame's origin, in that frame's axes: mass
+/// `m`, first moment `h = m c` and rotational inertia `I_O` about the origin. Sums of bodies
+/// are sums of the parts (no parallel-axis terms), which makes composite inertias cheap; the
+/// algorithms use it in the base-centred, world-aligned frame, where lengths stay the robot's
+/// size (a world-origin frame would lose digits to |c|² far from the origin).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct OriginInertia {
+    /// Mass (kg).
+    pub mass: f64,
+    /// First moment of mass `m c` about the origin (kg m).
+    pub h: V3,
+    /// Rotational inertia about the origin (kg m²).
+    pub rot: M3,
+}
+
+impl OriginInertia {
+    /// No mass.
+    pub const ZERO: OriginInertia =
+        OriginInertia { mass: 0.0, h: V3::new(0.0, 0.0, 0.0), rot: M3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) };
+
+    /// The inertia `i` (given in frame `b`) seen from frame `a`, given `aXb`.
+    #[inline]
+    pub fn from_inertia(i: &Inertia, x: &Se3) -> OriginInertia {
+        let c = x.apply(&i.com);
+        let r = &x.rot;
+        let ic = r * i.rot * r.transpose();
+        // I_O = I_C + m (|c|² 1 − c cᵀ)
+        let mut rot = ic - c * c.transpose() * i.mass;
+        let cc = c.norm_squared() * i.mass;
+        rot[(0, 0)] += cc;
+        rot[(1, 1)] += cc;
+        rot[(2, 2)] += cc;
+        OriginInertia { mass: i.mass, h: c * i.mass, rot }
+    }
+
+    /// Adds `o` (given in the same frame) in place.
+    #[inline]
+    pub fn add_assign(&mut self, o: &OriginInertia) {
+        self.mass += o.mass;
+        self.h += o.h;
+        self.rot += o.rot;
+    }
+
+    /// Momentum `I v` about the origin of a body moving with twist `v` (at the origin).
+    #[inline]
+    pub fn mul(&self, v: &Motion) -> Force {
+        Force { lin: v.lin * self.mass - self.h.cross(&v.ang), ang: self.rot * v.ang + self.h.cross(&v.lin) }
+    }
+
+    /// The centre of mass (origin-relative); the origin for no mass.
+    #[inline]
+    pub fn com(&self) -> V3 {
+        if self.mass > 0.0 {
+            self.h / self.mass
+        } else {
+            V3::zeros()
+        }
+    }
+
+    /// The 6×6 matrix (linear first).
+    pub fn matrix(&self) -> nalgebra::Matrix6<f64> {
+        let mut m = nalgebra::Matrix6::zeros();
+        let s = skew(&self.h);
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&(M3::identity() * self.mass));
+        m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-s));
+        m.fixed_view_mut::<3, 3>(3, 0).copy_from(&s);
+        m.fixed_view_mut::<3, 3>(3, 3).copy_from(&self.rot);
+        m
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -305,5 +376,29 @@ mod tests {
         let lhs = i.transformed(&x).mul(&x.act_motion(&v));
         let rhs = x.act_force(&i.mul(&v));
         assert!((lhs.lin - rhs.lin).norm() < 1e-13 && (lhs.ang - rhs.ang).norm() < 1e-13);
+    }
+
+    #[test]
+    fn origin_inertia_agrees_with_the_centroidal_form_and_adds() {
+        let a = Inertia {
+            mass: 2.0,
+            com: V3::new(0.1, -0.2, 0.05),
+            rot: M3::new(0.3, 0.01, 0.0, 0.01, 0.2, 0.02, 0.0, 0.02, 0.1),
+        };
+        let b = Inertia { mass: 0.5, com: V3::new(-0.3, 0.1, 0.2), rot: M3::from_diagonal(&V3::new(0.01, 0.02, 0.03)) };
+        let x = Se3::from_xyz_rpy([0.1, 0.2, 0.3], [0.3, 0.2, 0.1]);
+        let v = Motion::new(V3::new(0.5, -1.0, 2.0), V3::new(0.3, 0.1, -0.7));
+        let oa = OriginInertia::from_inertia(&a, &x);
+        // the same momentum as the centroidal form moved to frame a
+        let want = a.transformed(&x).mul(&v);
+        let got = oa.mul(&v);
+        assert!((got.lin - want.lin).norm() < 1e-14 && (got.ang - want.ang).norm() < 1e-14);
+        assert!((oa.matrix() - a.transformed(&x).matrix()).norm() < 1e-14);
+        // sums are sums of the parts, as the parallel-axis sum of the centroidal form
+        let mut sum = oa;
+        sum.add_assign(&OriginInertia::from_inertia(&b, &x));
+        let both = a.add(&b).transformed(&x);
+        assert!((sum.matrix() - both.matrix()).norm() < 1e-14);
+        assert!((sum.com() - both.com).norm() < 1e-15);
     }
 }

@@ -173,6 +173,19 @@ fn compare(urdf: &str, joints: &[&str], frames: &[&str], n_states: usize) {
             let j: Vec<f64> =
                 (0..6).flat_map(|r| (0..model.nv()).map(move |c| (r, c))).map(|(r, c)| data.jacobian[(r, c)]).collect();
             note("frame J", rel_err(&j, &flat(&fr["J"])));
+            // The same Jacobian from the frame's chain alone, on placements of another state.
+            let mut chain_only = Data::new(&model);
+            dynamics::frame_jacobian_with_kinematics(&model, &mut chain_only, st, fid).unwrap();
+            let j: Vec<f64> = (0..6)
+                .flat_map(|r| (0..model.nv()).map(move |c| (r, c)))
+                .map(|(r, c)| chain_only.jacobian[(r, c)])
+                .collect();
+            note("frame J, chain-only kinematics", rel_err(&j, &flat(&fr["J"])));
+            // Every frame's placement at once, as the one-by-one pose.
+            dynamics::frame_placements(&model, &mut data);
+            let all = data.omf[fid];
+            note("frame placements", rel_err(all.pos.as_slice(), &flat(&fr["pos"])));
+            note("frame placements", rel_err(all.rot.transpose().as_slice(), &rot));
             let jd = dynamics::frame_bias_acceleration(&model, &mut data, st, fid).unwrap();
             let jdv = [jd.lin.x, jd.lin.y, jd.lin.z, jd.ang.x, jd.ang.y, jd.ang.z];
             note("Jdot nu", rel_err(&jdv, &flat(&fr["jdotnu"])));

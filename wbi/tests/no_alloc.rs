@@ -52,6 +52,11 @@ fn algorithms_do_not_allocate() {
         ("forward_kinematics", count(|| dynamics::forward_kinematics(&model, &mut d, &st).unwrap()).1),
         ("frame_pose", count(|| dynamics::frame_pose(&model, &d, frame).unwrap()).1),
         ("frame_jacobian", count(|| dynamics::frame_jacobian(&model, &mut d, &st, frame).unwrap()).1),
+        ("frame_placements", count(|| dynamics::frame_placements(&model, &mut d)).1),
+        (
+            "frame_jacobian_with_kinematics",
+            count(|| dynamics::frame_jacobian_with_kinematics(&model, &mut d, &st, frame).unwrap()).1,
+        ),
         ("frame_bias_acceleration", count(|| dynamics::frame_bias_acceleration(&model, &mut d, &st, frame).unwrap()).1),
         ("rnea", count(|| dynamics::rnea(&model, &mut d, &st, &acc, None).unwrap()).1),
         ("bias_forces", count(|| dynamics::bias_forces(&model, &mut d, &st).unwrap()).1),
@@ -90,19 +95,23 @@ fn the_model_interface_does_not_allocate_in_any_representation() {
     );
     for rep in [VelocityRepresentation::Mixed, VelocityRepresentation::BodyFixed, VelocityRepresentation::Inertial] {
         rm.set_velocity_representation(rep);
-        let calls: Vec<(&str, u64)> = vec![
-            ("frame_pose", count(|| rm.frame_pose(&st, frame).unwrap()).1),
-            ("frame_jacobian", count(|| rm.frame_jacobian(&st, frame, &mut j).unwrap()).1),
-            ("frame_bias_acceleration", count(|| rm.frame_bias_acceleration(&st, frame).unwrap()).1),
-            ("mass_matrix", count(|| rm.mass_matrix(&st, &mut m).unwrap()).1),
-            ("bias_forces", count(|| rm.bias_forces(&st, &mut v).unwrap()).1),
-            ("gravity_forces", count(|| rm.gravity_forces(&st, &mut v).unwrap()).1),
-            ("inverse_dynamics", count(|| rm.inverse_dynamics(&st, &acc, &wrenches, &mut v).unwrap()).1),
-            ("com", count(|| rm.com(&st).unwrap()).1),
-            ("com_jacobian", count(|| rm.com_jacobian(&st, &mut jc).unwrap()).1),
-            ("centroidal_momentum_matrix", count(|| rm.centroidal_momentum_matrix(&st, &mut cmm).unwrap()).1),
-            ("centroidal_momentum", count(|| rm.centroidal_momentum(&st).unwrap()).1),
-        ];
+        // Twice per state: the first call computes, the second answers from what is kept.
+        let mut calls: Vec<(&str, u64)> = vec![("set_state", count(|| rm.set_state(&st).unwrap()).1)];
+        for _ in 0..2 {
+            calls.extend([
+                ("frame_pose", count(|| rm.frame_pose(frame).unwrap()).1),
+                ("frame_jacobian", count(|| rm.frame_jacobian(frame, &mut j).unwrap()).1),
+                ("frame_bias_acceleration", count(|| rm.frame_bias_acceleration(frame).unwrap()).1),
+                ("mass_matrix", count(|| rm.mass_matrix(&mut m).unwrap()).1),
+                ("bias_forces", count(|| rm.bias_forces(&mut v).unwrap()).1),
+                ("gravity_forces", count(|| rm.gravity_forces(&mut v).unwrap()).1),
+                ("inverse_dynamics", count(|| rm.inverse_dynamics(&acc, &wrenches, &mut v).unwrap()).1),
+                ("com", count(|| rm.com().unwrap()).1),
+                ("com_jacobian", count(|| rm.com_jacobian(&mut jc).unwrap()).1),
+                ("centroidal_momentum_matrix", count(|| rm.centroidal_momentum_matrix(&mut cmm).unwrap()).1),
+                ("centroidal_momentum", count(|| rm.centroidal_momentum().unwrap()).1),
+            ]);
+        }
         let allocating: Vec<_> = calls.iter().filter(|(_, n)| *n > 0).collect();
         assert!(allocating.is_empty(), "{rep:?}: allocations per call: {allocating:?}");
     }
