@@ -58,6 +58,15 @@ pub enum DynamicsError {
     /// A matrix that must be invertible is not.
     #[error("{0} is singular")]
     Singular(&'static str),
+    /// Two unknown external wrenches were placed in the same subtree between F/T sensors, where
+    /// the sensors determine only one.
+    #[error("frames {first} and {second} lie in the same subtree between F/T sensors: one unknown wrench per subtree")]
+    SameSubtree {
+        /// The first frame.
+        first: usize,
+        /// The second frame.
+        second: usize,
+    },
 }
 
 /// Work buffers and results, allocated once per model (as Pinocchio's `Data`).

@@ -98,7 +98,7 @@ pub fn ft_sensor_wrenches(
 /// Joint torques estimated from measured F/T wrenches (`measured`, one per sensor, in the
 /// sensors' frames and conventions, offsets already removed), for the motion (`st`,
 /// `nu_dot`), assuming no external wrench acts upstream of the sensors. Written to
-/// `tau` (one per joint).
+/// `tau` (one per joint). [`estimate_joint_torques`] with no known and no unknown wrench.
 pub fn joint_torques_from_ft(
     model: &Model,
     data: &mut Data,
@@ -107,24 +107,97 @@ pub fn joint_torques_from_ft(
     measured: &[Force],
     tau: &mut DVector<f64>,
 ) -> Result<(), DynamicsError> {
+    estimate_joint_torques(model, data, st, nu_dot, measured, &[], &[], tau, &mut [])
+}
+
+/// Which subtree between F/T sensors a frame lies in: `None` for the base's, `Some(k)` for the
+/// part downstream of sensor `k`; with the body that subtree hangs from (the base, or the
+/// body holding sensor `k`).
+pub fn subtree_of_frame(model: &Model, frame: usize) -> Option<(Option<usize>, usize)> {
+    let f = model.frames.get(frame)?;
+    for (k, s) in model.ft_sensors.iter().enumerate() {
+        if s.split.downstream_frames.contains(&frame) {
+            return Some((Some(k), s.split.body));
+        }
+    }
+    let mut x = f.body;
+    loop {
+        for (k, s) in model.ft_sensors.iter().enumerate() {
+            if s.split.downstream_bodies.contains(&x) {
+                return Some((Some(k), s.split.body));
+            }
+        }
+        match model.bodies[x].parent {
+            Some(p) => x = p,
+            None => return Some((None, 0)),
+        }
+    }
+}
+
+/// Joint torques from measured F/T wrenches, as iCub's whole-body estimator computes them
+/// (thesis §3.1.1), with external wrenches that act between the sensors:
+///
+/// - `known`: wrenches known to act (e.g. a commanded push), in their frames;
+/// - `unknown`: at most one frame per subtree between sensors where an unknown wrench may act
+///   (a push on the chest, a hand on a thigh). The sensors bounding the subtree and its own
+///   motion determine that wrench (six equations, six unknowns); it is written to
+///   `unknown_out` (one per frame, in the frame's coordinates about its origin) and its effect
+///   taken out of the torques of the joints between it and the subtree's root.
+///
+/// Without them, a wrench acting between sensors corrupts the torques of the joints whose side
+/// away from the base it acts on. Only the body a frame is on matters, not where on it: a wrench
+/// is moved along a rigid body exactly. `measured`, `st` and `nu_dot` are as for
+/// [`joint_torques_from_ft`]; nothing is allocated.
+#[allow(clippy::too_many_arguments)]
+pub fn estimate_joint_torques(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    nu_dot: &DVector<f64>,
+    measured: &[Force],
+    known: &[FrameWrench],
+    unknown: &[usize],
+    tau: &mut DVector<f64>,
+    unknown_out: &mut [Force],
+) -> Result<(), DynamicsError> {
     check(model, st)?;
     check_len("nu_dot", nu_dot.len(), model.nv())?;
     check_finite("nu_dot", nu_dot.as_slice())?;
     check_len("measured wrenches", measured.len(), model.ft_sensors.len())?;
     check_len("tau", tau.len(), model.n_joints())?;
+    check_len("unknown wrenches", unknown_out.len(), unknown.len())?;
     for m in measured {
         check_finite("measured wrench", m.lin.as_slice())?;
         check_finite("measured wrench", m.ang.as_slice())?;
     }
+    for e in known {
+        if e.frame >= model.frames.len() {
+            return Err(DynamicsError::NoFrame(e.frame));
+        }
+        check_finite("known external wrench", e.wrench.lin.as_slice())?;
+        check_finite("known external wrench", e.wrench.ang.as_slice())?;
+    }
+    for (i, &f) in unknown.iter().enumerate() {
+        let (sub, _) = subtree_of_frame(model, f).ok_or(DynamicsError::NoFrame(f))?;
+        if let Some(&g) = unknown[..i].iter().find(|&&g| subtree_of_frame(model, g).map(|x| x.0) == Some(sub)) {
+            return Err(DynamicsError::SameSubtree { first: g, second: f });
+        }
+    }
     // Every body's motion and own Newton-Euler wrench, not yet accumulated.
     rnea_forward(model, data, st, Some(nu_dot), None, true);
+    // Known wrenches: on the body, unless on a sensor's downstream part (whose balance the
+    // measurement replaces; see the residuals below).
+    for e in known {
+        let fr = &model.frames[e.frame];
+        if !model.ft_sensors.iter().any(|s| s.split.downstream_frames.contains(&e.frame)) {
+            data.f[fr.body] = data.f[fr.body].sub(&fr.placement.act_force(&e.wrench));
+        }
+    }
     for (s, m) in model.ft_sensors.iter().zip(measured) {
         // The holding body keeps its upstream part and pushes the downstream part with the
         // measured wrench (the measurement's map is an involution: apply it again to invert).
         let b = s.split.body;
-        let (v, a) = (data.v[b], data.a[b]);
-        let inertia = &s.split.downstream_inertia;
-        let down = inertia.mul(&a).add(&v.cross_force(&inertia.mul(&v)));
+        let down = downstream_own_wrench(data, s);
         let w = downstream_to_measured(s, &sensor_in_body(model, data, s).act_force(m));
         data.f[b] = data.f[b].sub(&down).add(&w);
     }
@@ -140,5 +213,46 @@ pub fn joint_torques_from_ft(
             data.f[p] = data.f[p].add(&fp);
         }
     }
+    for (&frame, out) in unknown.iter().zip(unknown_out.iter_mut()) {
+        let (sub, root) = subtree_of_frame(model, frame).expect("checked above");
+        // What the subtree's motion needs beyond the sensors' wrenches and the known ones, in
+        // the root body's coordinates: the unknown wrench.
+        let residual = match sub {
+            None => data.f[0],
+            Some(k) => {
+                let s = &model.ft_sensors[k];
+                let mut r = downstream_own_wrench(data, s)
+                    .sub(&downstream_to_measured(s, &sensor_in_body(model, data, s).act_force(&measured[k])));
+                for e in known.iter().filter(|e| s.split.downstream_frames.contains(&e.frame)) {
+                    r = r.sub(&model.frames[e.frame].placement.act_force(&e.wrench));
+                }
+                for &c in &s.split.downstream_bodies {
+                    r = r.add(&data.limi[c].act_force(&data.f[c]));
+                }
+                r
+            }
+        };
+        let world = data.omi[root].act_force(&residual);
+        // The joints between the frame and the root carried it in the pass above.
+        let mut x = model.frames[frame].body;
+        while x != root {
+            let b = &model.bodies[x];
+            if let Some(vi) = b.v_index {
+                tau[vi - base_dofs] -= data.s[x].dot(&data.omi[x].inv_act_force(&world));
+            }
+            x = b.parent.expect("the root is an ancestor");
+        }
+        let fr = &model.frames[frame];
+        *out = data.omi[fr.body].compose(&fr.placement).inv_act_force(&world);
+    }
     Ok(())
+}
+
+/// The own Newton-Euler wrench of sensor `s`'s downstream links merged into its body
+/// (after [`rnea_forward`]), in the body's coordinates.
+fn downstream_own_wrench(data: &Data, s: &FtSensor) -> Force {
+    let b = s.split.body;
+    let (v, a) = (data.v[b], data.a[b]);
+    let inertia = &s.split.downstream_inertia;
+    inertia.mul(&a).add(&v.cross_force(&inertia.mul(&v)))
 }

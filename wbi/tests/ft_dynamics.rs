@@ -8,7 +8,7 @@
 
 use nalgebra::{DVector, Vector3};
 use wbi::dynamics::{self, Data, DynamicsError, State};
-use wbi::ft::{ft_sensor_wrenches, joint_torques_from_ft, FrameWrench};
+use wbi::ft::{estimate_joint_torques, ft_sensor_wrenches, joint_torques_from_ft, subtree_of_frame, FrameWrench};
 use wbi::sensors::MeasureDirection;
 use wbi::spatial::{axis_angle, Force, Se3};
 use wbi::{Model, ModelOptions};
@@ -125,6 +125,84 @@ fn check_estimate_matches_inverse_dynamics(m: &Model, seed: u64) {
 fn torques_from_sensor_wrenches_equal_inverse_dynamics_with_the_unseen_contacts() {
     let Some((m, _)) = icub(None) else { return };
     check_estimate_matches_inverse_dynamics(&m, 11);
+}
+
+#[test]
+fn pushes_between_the_sensors_are_estimated_per_subtree_and_leave_the_torques_exact() {
+    // A push on the chest (the base's subtree) and one on the left thigh (between the left leg
+    // and foot sensors), with both feet on the floor: the sensors see them only through the
+    // motion's balance. Declared as unknown wrenches (one frame per subtree) they are recovered
+    // and the torques are those of inverse dynamics; declared known, the same; ignored, the
+    // joints on whose far side they act (torso, left hip yaw) are wrong.
+    let Some((m, _)) = icub(None) else { return };
+    let mut d = Data::new(&m);
+    let mut r = Lcg(5);
+    let f = |n: &str| m.frame(n).unwrap_or_else(|| panic!("frame {n}"));
+    let (chest, thigh, lsole, rsole) = (f("chest"), f("l_upper_leg"), f("l_sole"), f("r_sole"));
+    assert_eq!(subtree_of_frame(&m, chest).unwrap().0, None, "the chest is in the base's subtree");
+    let leg = m.ft_sensors.iter().position(|s| s.name == "l_leg_ft").unwrap();
+    assert_eq!(subtree_of_frame(&m, thigh).unwrap().0, Some(leg), "the thigh is beyond the left leg sensor");
+    let (mut worst_tau, mut worst_w, mut ignored): (f64, f64, f64) = (0.0, 0.0, 0.0);
+    for _ in 0..20 {
+        let st = random_state(&m, &mut r);
+        let mut nu_dot = DVector::from_fn(m.nv(), |_, _| r.next() * 3.0);
+        let acting = [
+            FrameWrench { frame: chest, wrench: Force::new(r.v3(60.0), r.v3(5.0)) },
+            FrameWrench { frame: thigh, wrench: Force::new(r.v3(40.0), r.v3(3.0)) },
+            FrameWrench { frame: lsole, wrench: Force::new(r.v3(150.0), r.v3(10.0)) },
+            FrameWrench { frame: rsole, wrench: Force::new(r.v3(150.0), r.v3(10.0)) },
+        ];
+        let mut measured = vec![Force::ZERO; m.ft_sensors.len()];
+        ft_sensor_wrenches(&m, &mut d, &st, &nu_dot, &acting, &mut measured).unwrap();
+        dynamics::forward_kinematics(&m, &mut d, &st).unwrap();
+        let mut fext = vec![Force::ZERO; m.bodies.len()];
+        for c in &acting {
+            let fr = &m.frames[c.frame];
+            fext[fr.body] = fext[fr.body].add(&fr.placement.act_force(&c.wrench));
+        }
+        // A motion the wrenches and some joint torques can produce: nothing pushes the free
+        // base, so its acceleration solves M_bb ν̇_b = −(the base rows at ν̇_b = 0).
+        nu_dot.rows_mut(0, 6).fill(0.0);
+        dynamics::rnea(&m, &mut d, &st, &nu_dot, Some(&fext)).unwrap();
+        let base_rows = d.tau.rows(0, 6).into_owned();
+        dynamics::crba(&m, &mut d, &st).unwrap();
+        let mbb = d.mass_matrix.fixed_view::<6, 6>(0, 0).into_owned();
+        let ab = mbb.cholesky().unwrap().solve(&(-base_rows));
+        nu_dot.rows_mut(0, 6).copy_from(&ab);
+        dynamics::rnea(&m, &mut d, &st, &nu_dot, Some(&fext)).unwrap();
+        assert!(d.tau.rows(0, 6).amax() < 1e-9, "the free base needs no wrench");
+        let truth = d.tau.rows(6, m.n_joints()).into_owned();
+        ft_sensor_wrenches(&m, &mut d, &st, &nu_dot, &acting, &mut measured).unwrap();
+        let scale = truth.amax().max(1.0);
+        let mut est = DVector::zeros(m.n_joints());
+        let frames = [chest, thigh, lsole, rsole];
+        let mut found = [Force::ZERO; 4];
+        estimate_joint_torques(&m, &mut d, &st, &nu_dot, &measured, &[], &frames, &mut est, &mut found).unwrap();
+        worst_tau = worst_tau.max((&est - &truth).amax() / scale);
+        for (w, a) in found.iter().zip(&acting) {
+            let e = (w.lin - a.wrench.lin).norm().max((w.ang - a.wrench.ang).norm());
+            worst_w = worst_w.max(e / a.wrench.lin.norm());
+        }
+        // The pushes known instead: the same torques.
+        estimate_joint_torques(&m, &mut d, &st, &nu_dot, &measured, &acting[..2], &[], &mut est, &mut []).unwrap();
+        worst_tau = worst_tau.max((&est - &truth).amax() / scale);
+        joint_torques_from_ft(&m, &mut d, &st, &nu_dot, &measured, &mut est).unwrap();
+        ignored = ignored.max((&est - &truth).amax() / scale);
+    }
+    eprintln!("worst relative errors: torques {worst_tau:e}, wrenches {worst_w:e}; ignoring the pushes {ignored:e}");
+    assert!(worst_tau < 1e-13, "torques: worst relative error {worst_tau:e}");
+    assert!(worst_w < 1e-13, "estimated wrenches: worst relative error {worst_w:e}");
+    assert!(ignored > 0.1, "ignoring the pushes must show: {ignored:e}");
+    // One unknown per subtree: two in the base's is refused.
+    let st = State::zeros(&m);
+    let zero = DVector::zeros(m.nv());
+    let mut est = DVector::zeros(m.n_joints());
+    let two = [chest, f("root_link")];
+    let mut out = [Force::ZERO; 2];
+    assert!(matches!(
+        estimate_joint_torques(&m, &mut d, &st, &zero, &vec![Force::ZERO; 6], &[], &two, &mut est, &mut out),
+        Err(DynamicsError::SameSubtree { .. })
+    ));
 }
 
 #[test]
