@@ -60,6 +60,126 @@ pub struct SimConfig {
     /// controls it, as a real one whose boards start idle) or position, holding the initial
     /// pose (what a server running in real time wants before its first client connects).
     pub start_mode: StartMode,
+    /// How the joint torques the firmware closes its loop on are estimated (default: from
+    /// what the robot senses, with an estimation model a few percent off).
+    pub estimator: EstimatorConfig,
+    /// `idealized` overrides, in one switch, everything that makes the simulator unlike the
+    /// thesis's simulations: no joint friction, the exact estimator, no sensor noise, the exact
+    /// model (default `realistic`: the configuration as given).
+    pub profile: Profile,
+}
+
+/// The simulator's fidelity profile.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Profile {
+    /// The configuration as given.
+    #[default]
+    Realistic,
+    /// No joint friction (Coulomb, viscous, stiction), the exact estimator, no F/T, IMU or
+    /// encoder noise, the exact model: the conditions of the thesis's simulations (its §8.1
+    /// zero-dynamics divergence was shown without friction, which would mask it).
+    Idealized,
+}
+
+/// Where the estimated joint torques come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EstimatorSource {
+    /// What iCub senses (default): quantized encoders differentiated through low-pass
+    /// filters, the IMU, the F/T sensors, and the base from the IMU and the leg in contact
+    /// (`wbi::estimation`), with the nominal model (the URDF) while the simulated robot is the
+    /// URDF with `model_error`.
+    #[default]
+    Sensed,
+    /// The simulator's own state and acceleration with the true model and every external
+    /// wrench known: torques exact up to the F/T noise (an oracle, for comparison).
+    Exact,
+}
+
+/// The joint-torque estimator and what it senses.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    /// Sensed (default) or exact.
+    pub source: EstimatorSource,
+    /// Joint encoder counts per revolution: the encoders report positions rounded to
+    /// 2π / counts. Default 4096, iCub's 12-bit AEA absolute joint encoders (1.53 mrad);
+    /// 0 reports exact positions.
+    pub encoder_counts_per_rev: f64,
+    /// Motor encoder counts per joint revolution, for the joint velocities and accelerations:
+    /// iCub's motors carry incremental encoders behind 100:1 harmonic drives, far finer than
+    /// the joint encoders. Default 204800 (512 lines, ×4 quadrature, ×100); 0: exact.
+    pub motor_encoder_counts_per_rev: f64,
+    /// Cutoff (Hz) of the first-order low-pass through which joint velocities come from
+    /// motor-encoder differences. Default 100: our choice, iCub's firmware estimator is not
+    /// documented in our sources. Controllers damp with these velocities: at 20-30 Hz the lag
+    /// made gravity compensation's PD unstable on the standing robot, at 50 Hz and above it
+    /// held.
+    pub velocity_cutoff_hz: f64,
+    /// Cutoff (Hz) of the low-pass through which joint accelerations come from differences of
+    /// the filtered velocities. Default 10: the motor encoders' rounding, differentiated twice,
+    /// is ~10 rad/s² of noise at 1 kHz; at 100 Hz it doubled the torque error of standing.
+    pub acceleration_cutoff_hz: f64,
+    /// Cutoff (Hz) of the low-pass on the gyroscope's derivative (the base's angular
+    /// acceleration). Default 10.
+    pub gyro_derivative_cutoff_hz: f64,
+    /// How the simulated robot differs from the model the estimator and the controllers use.
+    pub model_error: ModelErrorConfig,
+    /// Whether the estimator is told of the wrenches applied through the external-wrench port
+    /// (default false: a push it must find through the F/T sensors).
+    pub known_external: bool,
+    /// Frames where an unknown external wrench may act, at most one per subtree between F/T
+    /// sensors (iCub's estimator assumes one contact per subtree). Default: the chest (the
+    /// base's subtree), both thighs (between the leg and foot sensors), both hands (beyond the
+    /// arm sensors) and both soles (beyond the foot sensors).
+    pub contact_frames: Vec<String>,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            source: EstimatorSource::Sensed,
+            encoder_counts_per_rev: 4096.0,
+            motor_encoder_counts_per_rev: 204800.0,
+            velocity_cutoff_hz: 100.0,
+            acceleration_cutoff_hz: 10.0,
+            gyro_derivative_cutoff_hz: 10.0,
+            model_error: ModelErrorConfig::default(),
+            known_external: false,
+            contact_frames: ["chest", "l_upper_leg", "r_upper_leg", "l_hand", "r_hand", "l_sole", "r_sole"]
+                .map(String::from)
+                .to_vec(),
+        }
+    }
+}
+
+/// Seeded per-link errors: the simulated robot is the URDF with each body's mass and
+/// rotational inertia scaled by `1 + u` (u uniform in ±`mass`, ±`inertia`) and its centre of
+/// mass moved by up to ±`com` metres on each axis. The estimator and the controllers keep the
+/// URDF, as on a robot whose identified model is that far off.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelErrorConfig {
+    /// Relative mass error bound. Default 0.05.
+    pub mass: f64,
+    /// Centre-of-mass error bound per axis (m). Default 0.005.
+    pub com: f64,
+    /// Relative rotational-inertia error bound. Default 0.05.
+    pub inertia: f64,
+    /// Seed of the errors (independent of the noise's).
+    pub seed: u64,
+}
+
+impl Default for ModelErrorConfig {
+    fn default() -> Self {
+        ModelErrorConfig { mass: 0.05, com: 0.005, inertia: 0.05, seed: 7 }
+    }
+}
+
+impl ModelErrorConfig {
+    /// No error: the simulated robot is the URDF.
+    pub const NONE: ModelErrorConfig = ModelErrorConfig { mass: 0.0, com: 0.0, inertia: 0.0, seed: 0 };
 }
 
 /// The joints' control mode at start.
@@ -92,6 +212,8 @@ impl Default for SimConfig {
             imu: ImuConfig::default(),
             seed: 1,
             start_mode: StartMode::Idle,
+            estimator: EstimatorConfig::default(),
+            profile: Profile::Realistic,
         }
     }
 }
@@ -313,6 +435,52 @@ impl SimConfig {
         if ft.offset.iter().any(|v| !v.is_finite()) {
             return Err(SimError::Config("F/T offset is not finite".into()));
         }
+        let e = &self.estimator;
+        for (what, v) in [
+            ("encoder_counts_per_rev", e.encoder_counts_per_rev),
+            ("motor_encoder_counts_per_rev", e.motor_encoder_counts_per_rev),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(SimError::Config(format!("{what} = {v} must be finite, ≥ 0 (0: exact)")));
+            }
+        }
+        for (what, v) in [
+            ("velocity_cutoff_hz", e.velocity_cutoff_hz),
+            ("acceleration_cutoff_hz", e.acceleration_cutoff_hz),
+            ("gyro_derivative_cutoff_hz", e.gyro_derivative_cutoff_hz),
+        ] {
+            if v.is_nan() || v <= 0.0 {
+                return Err(SimError::Config(format!("{what} = {v} must be > 0 (infinite: no filtering)")));
+            }
+        }
+        let me = &e.model_error;
+        for (what, v, max) in [("mass", me.mass, 0.5), ("com", me.com, 0.05), ("inertia", me.inertia, 0.5)] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(SimError::Config(format!("model_error.{what} = {v} must be in [0, {max}]")));
+            }
+        }
         Ok(())
+    }
+
+    /// The configuration with [`Profile::Idealized`] applied (unchanged for `realistic`).
+    pub fn with_profile(&self) -> SimConfig {
+        let mut c = self.clone();
+        if c.profile == Profile::Idealized {
+            c.ft.force_noise = 0.0;
+            c.ft.torque_noise = 0.0;
+            c.imu.gyro_noise = 0.0;
+            c.imu.accel_noise = 0.0;
+            c.estimator.source = EstimatorSource::Exact;
+            c.estimator.encoder_counts_per_rev = 0.0;
+            c.estimator.motor_encoder_counts_per_rev = 0.0;
+            c.estimator.model_error = ModelErrorConfig::NONE;
+            for j in &c.joints {
+                let p = c.joint_params.entry(j.clone()).or_insert_with(|| JointConfig::default_for(j));
+                p.motor.k_c = 0.0;
+                p.motor.k_v = 0.0;
+                p.identified = None;
+            }
+        }
+        c
     }
 }

@@ -28,13 +28,16 @@
 pub mod clock;
 pub mod config;
 pub mod device;
+pub mod estimator;
 pub mod firmware;
 pub mod physics;
 mod rng;
 pub mod robot;
 pub mod whole_body;
 
-pub use config::{FtConfig, ImuConfig, JointConfig, SimConfig, StartMode};
+pub use config::{
+    EstimatorConfig, EstimatorSource, FtConfig, ImuConfig, JointConfig, ModelErrorConfig, Profile, SimConfig, StartMode,
+};
 pub use device::register;
 pub use robot::{Foot, SimRobot};
 

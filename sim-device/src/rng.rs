@@ -27,6 +27,11 @@ impl Noise {
         ((self.next_u64() >> 11) + 1) as f64 / (1u64 << 53) as f64
     }
 
+    /// Uniform in [−1, 1].
+    pub fn symmetric(&mut self) -> f64 {
+        2.0 * self.uniform() - 1.0
+    }
+
     /// A standard normal sample.
     pub fn gaussian(&mut self) -> f64 {
         if let Some(s) = self.spare.take() {

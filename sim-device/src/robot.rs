@@ -11,11 +11,12 @@ use devices::interfaces::{
 use devices::{ControlMode, ControlModeVocab, DeviceError, Stamp};
 use nalgebra::{DVector, Vector3};
 use wbi::dynamics::{self, Data, State};
-use wbi::ft::{ft_sensor_wrenches, joint_torques_from_ft, FrameWrench};
+use wbi::ft::{estimate_joint_torques, ft_sensor_wrenches, FrameWrench};
 use wbi::spatial::{Force, Se3};
 use wbi::{Model, ModelOptions};
 
-use crate::config::{JointConfig, SimConfig};
+use crate::config::{EstimatorSource, JointConfig, SimConfig};
+use crate::estimator::{perturbed, ImuReading, SensedEstimator};
 use crate::firmware::JointFirmware;
 use crate::physics::{Collisions, World, WorldOptions};
 use crate::rng::Noise;
@@ -38,8 +39,15 @@ pub enum Foot {
 /// The simulated iCub (or any URDF robot): advance it with [`SimRobot::step`].
 pub struct SimRobot {
     config: SimConfig,
-    model: Model,
+    /// The simulated robot: the URDF with the configured model errors (its truth).
+    truth: Model,
+    /// The URDF as given: what the estimator and the robot's users describe it with.
+    nominal: Model,
     data: Data,
+    /// The sensed estimator (`None`: the exact one).
+    estimator: Option<SensedEstimator>,
+    /// The external-wrench port's wrenches of the last step, in their frames.
+    known: Vec<FrameWrench>,
     world: World,
     firmware: Vec<JointFirmware>,
     /// State after the last step, and before it.
@@ -85,6 +93,7 @@ impl SimRobot {
     /// Builds the robot from a configuration.
     pub fn new(config: SimConfig) -> Result<SimRobot, SimError> {
         config.validate()?;
+        let config = config.with_profile();
         let path: PathBuf = wbi::icub::find_model(config.urdf.as_deref(), "iCubGazeboV2_5")
             .map_err(|e| SimError::Model(e.to_string()))?;
         if !path.is_file() {
@@ -104,11 +113,12 @@ impl SimRobot {
         }
         let locked: Vec<(&str, f64)> =
             initial.iter().filter(|(k, _)| !joints.contains(&k.as_str())).map(|(k, v)| (k.as_str(), *v)).collect();
-        let model = Model::from_urdf_file(
+        let nominal = Model::from_urdf_file(
             &path,
             &ModelOptions { joints: Some(&joints), locked: &locked, ..Default::default() },
         )
         .map_err(|e| SimError::Model(e.to_string()))?;
+        let model = perturbed(&nominal, &config.estimator.model_error);
         let mut data = Data::new(&model);
         let mut st = State::zeros(&model);
         for (k, j) in model.joints.iter().enumerate() {
@@ -158,6 +168,18 @@ impl SimRobot {
             world.colliders.iter().enumerate().filter(|(_, c)| c.link == link).map(|(i, _)| i).collect()
         };
         let foot_colliders = [colliders_of("l_foot"), colliders_of("r_foot")];
+        let estimator = match config.estimator.source {
+            EstimatorSource::Exact => None,
+            EstimatorSource::Sensed => {
+                // The world is where the left sole starts, as a robot's estimator is started.
+                dynamics::forward_kinematics(&model, &mut data, &st).map_err(sim_model)?;
+                let f =
+                    model.frame("l_sole").ok_or_else(|| SimError::Model("the sensed estimator needs l_sole".into()))?;
+                let sole = dynamics::frame_pose(&model, &data, f).map_err(sim_model)?;
+                let fixed = config.fixed_base.then_some(st.base);
+                Some(SensedEstimator::new(&nominal, &config.estimator, sole, fixed, st.joint_pos.as_slice())?)
+            }
+        };
         let n = model.n_joints();
         let ns = model.ft_sensors.len();
         let nc = world.colliders.len();
@@ -194,13 +216,16 @@ impl SimRobot {
             count: 0,
             st,
             config,
-            model,
+            truth: model,
+            nominal,
+            estimator,
+            known: Vec::with_capacity(64),
             data,
             world,
             firmware,
         };
         let mut st = robot.st.clone();
-        robot.world.read_state(&robot.model, &mut st);
+        robot.world.read_state(&robot.truth, &mut st);
         robot.st = st;
         robot.prev = robot.st.clone();
         if robot.config.start_mode == crate::config::StartMode::Position {
@@ -215,33 +240,33 @@ impl SimRobot {
     /// Advances the simulation by one period: firmware, physics, sensors, estimation.
     pub fn step(&mut self) -> Result<(), SimError> {
         let dt = self.config.dt;
-        let nb = self.model.base_dofs();
+        let nb = self.truth.base_dofs();
         for (k, f) in self.firmware.iter_mut().enumerate() {
             (self.tau_cmd[k], self.damping[k]) = f.tick(self.st.joint_pos[k], self.st.nu[nb + k], self.tau_est[k], dt);
         }
         // Where the colliders and centres of mass are at the start of the step.
-        dynamics::forward_kinematics(&self.model, &mut self.data, &self.st).map_err(sim_model)?;
+        dynamics::forward_kinematics(&self.truth, &mut self.data, &self.st).map_err(sim_model)?;
         for (i, c) in self.world.colliders.iter().enumerate() {
-            self.collider_poses[i] = dynamics::frame_pose(&self.model, &self.data, c.frame).map_err(sim_model)?;
+            self.collider_poses[i] = dynamics::frame_pose(&self.truth, &self.data, c.frame).map_err(sim_model)?;
         }
-        for (i, b) in self.model.bodies.iter().enumerate() {
+        for (i, b) in self.truth.bodies.iter().enumerate() {
             self.body_coms[i] = self.data.omi[i].apply(&b.inertia.com);
         }
         for (pose, frame) in self.sole_poses.iter_mut().zip(self.sole_frames) {
             if let Some(f) = frame {
-                *pose = dynamics::frame_pose(&self.model, &self.data, f).map_err(sim_model)?;
+                *pose = dynamics::frame_pose(&self.truth, &self.data, f).map_err(sim_model)?;
             }
         }
-        self.world.apply_joint_torques(&self.model, &self.tau_cmd, &self.damping);
+        self.world.apply_joint_torques(&self.truth, &self.tau_cmd, &self.damping);
         self.external_rot.clear();
         for (frame, w, _) in &self.external {
-            let x = dynamics::frame_pose(&self.model, &self.data, *frame).map_err(sim_model)?;
-            self.world.add_external_wrench(self.model.frames[*frame].body, &w.lin, &w.ang, &x.pos);
+            let x = dynamics::frame_pose(&self.truth, &self.data, *frame).map_err(sim_model)?;
+            self.world.add_external_wrench(self.truth.frames[*frame].body, &w.lin, &w.ang, &x.pos);
             self.external_rot.push(x.rot);
         }
         self.world.step();
         std::mem::swap(&mut self.prev, &mut self.st);
-        self.world.read_state(&self.model, &mut self.st);
+        self.world.read_state(&self.truth, &mut self.st);
         for (k, f) in self.firmware.iter_mut().enumerate() {
             self.tau_true[k] = f.finish(self.prev.nu[nb + k], self.st.nu[nb + k], dt);
         }
@@ -265,13 +290,13 @@ impl SimRobot {
         }
         // The sensors and the estimator describe the step that just ended: the state at its
         // start with the acceleration it produced.
-        ft_sensor_wrenches(&self.model, &mut self.data, &self.prev, &self.nu_dot, &self.contacts, &mut self.ft_true)
+        ft_sensor_wrenches(&self.truth, &mut self.data, &self.prev, &self.nu_dot, &self.contacts, &mut self.ft_true)
             .map_err(sim_model)?;
         // End stops: rapier's limit constraints push on a joint but leave no impulse to read.
         // Near a limit the torque through the joint is what inverse dynamics of the step's
         // motion and contacts says (the RNEA that just ran, in `data.tau`); elsewhere the
         // firmware's own account stands, and stays an independent check of the physics.
-        for (k, j) in self.model.joints.iter().enumerate() {
+        for (k, j) in self.truth.joints.iter().enumerate() {
             let (lo, hi) = j.limits;
             let near = |q: f64| q <= lo + END_STOP_MARGIN || q >= hi - END_STOP_MARGIN;
             self.end_stop[k] = if near(self.prev.joint_pos[k]) || near(self.st.joint_pos[k]) {
@@ -291,16 +316,41 @@ impl SimRobot {
             self.ft_meas[k] = m;
             self.ft_corrected[k] = m.sub(&self.ft_offset_estimate[k]);
         }
-        joint_torques_from_ft(
-            &self.model,
-            &mut self.data,
-            &self.prev,
-            &self.nu_dot,
-            &self.ft_corrected,
-            &mut self.tau_est,
-        )
-        .map_err(sim_model)?;
         self.update_imu()?;
+        self.known.clear();
+        let pushes = self.contacts.len() - self.external.len();
+        self.known.extend_from_slice(&self.contacts[pushes..]);
+        match &mut self.estimator {
+            // The oracle: the true motion, the true model, every push known.
+            None => estimate_joint_torques(
+                &self.truth,
+                &mut self.data,
+                &self.prev,
+                &self.nu_dot,
+                &self.ft_corrected,
+                &self.known,
+                &[],
+                &mut self.tau_est,
+                &mut [],
+            )
+            .map_err(sim_model)?,
+            Some(e) => {
+                let imu = ImuReading {
+                    rpy: self.imu.rpy,
+                    gyro: Vector3::from(self.imu.gyro),
+                    accel: Vector3::from(self.imu.accel),
+                };
+                e.update(
+                    &self.nominal,
+                    dt,
+                    self.st.joint_pos.as_slice(),
+                    &imu,
+                    &self.ft_corrected,
+                    &self.known,
+                    &mut self.tau_est,
+                )?;
+            }
+        }
         self.time += dt;
         self.ticks += 1;
         let t = self.time;
@@ -312,15 +362,16 @@ impl SimRobot {
 
     fn update_imu(&mut self) -> Result<(), SimError> {
         let Some(f) = self.imu_frame else { return Ok(()) };
-        let m = &self.model;
-        // Body poses are those of `prev`: the estimator's Newton-Euler pass just set them.
+        let m = &self.truth;
+        // Read at the end of the step, as the encoders are: the angular velocity there and the
+        // step's acceleration (semi-implicit Euler: the velocity it produced).
+        let bias = dynamics::frame_bias_acceleration(m, &mut self.data, &self.st, f).map_err(sim_model)?;
         let x = dynamics::frame_pose(m, &self.data, f).map_err(sim_model)?;
-        dynamics::frame_jacobian(m, &mut self.data, &self.prev, f).map_err(sim_model)?;
+        dynamics::frame_jacobian(m, &mut self.data, &self.st, f).map_err(sim_model)?;
         let j = &self.data.jacobian;
         let row = |r: usize, x: &DVector<f64>| (0..x.len()).map(|c| j[(r, c)] * x[c]).sum::<f64>();
-        let w = Vector3::new(row(3, &self.prev.nu), row(4, &self.prev.nu), row(5, &self.prev.nu));
+        let w = Vector3::new(row(3, &self.st.nu), row(4, &self.st.nu), row(5, &self.st.nu));
         let a = Vector3::new(row(0, &self.nu_dot), row(1, &self.nu_dot), row(2, &self.nu_dot));
-        let bias = dynamics::frame_bias_acceleration(m, &mut self.data, &self.prev, f).map_err(sim_model)?;
         let rt = x.rot.transpose();
         let w = rt * w;
         let acc = rt * (a + bias.lin - m.gravity);
@@ -345,9 +396,20 @@ impl SimRobot {
         self.config.dt
     }
 
-    /// The model the simulator is built from (the same one controllers can use).
+    /// The robot's model as its users have it, the URDF: what the estimator and controllers
+    /// use. The simulated robot differs from it by the configured model errors.
     pub fn model(&self) -> &Model {
-        &self.model
+        &self.nominal
+    }
+
+    /// The simulated robot's own model: the URDF with the model errors (ground truth).
+    pub fn true_model(&self) -> &Model {
+        &self.truth
+    }
+
+    /// The sensed estimator, when the configuration selects it.
+    pub fn estimator(&self) -> Option<&SensedEstimator> {
+        self.estimator.as_ref()
     }
 
     /// The configuration.
@@ -401,7 +463,7 @@ impl SimRobot {
         self.still.joint_pos.copy_from(&self.st.joint_pos);
         self.still.nu.fill(0.0);
         ft_sensor_wrenches(
-            &self.model,
+            &self.truth,
             &mut self.data,
             &self.still,
             &self.zero_acc,
@@ -429,10 +491,10 @@ impl SimRobot {
             if let Some(c) = self.contacts.first() {
                 return Err(SimError::Config(format!(
                     "F/T calibration needs the robot off the ground, but {} touches the floor (hang it: fixed_base)",
-                    self.model.frames[c.frame].name
+                    self.truth.frames[c.frame].name
                 )));
             }
-            ft_sensor_wrenches(&self.model, &mut self.data, &self.prev, &self.nu_dot, &[], &mut self.ft_static)
+            ft_sensor_wrenches(&self.truth, &mut self.data, &self.prev, &self.nu_dot, &[], &mut self.ft_static)
                 .map_err(sim_model)?;
             for (k, acc) in sum.iter_mut().enumerate() {
                 let d = self.ft_meas[k].sub(&self.ft_static[k]);
@@ -496,10 +558,10 @@ impl SimRobot {
 
     /// World pose of a model frame in the current state.
     pub fn frame_pose(&self, name: &str) -> Option<Se3> {
-        let f = self.model.frame(name)?;
+        let f = self.truth.frame(name)?;
         let mut data = self.data.clone();
-        dynamics::forward_kinematics(&self.model, &mut data, &self.st).ok()?;
-        dynamics::frame_pose(&self.model, &data, f).ok()
+        dynamics::forward_kinematics(&self.truth, &mut data, &self.st).ok()?;
+        dynamics::frame_pose(&self.truth, &data, f).ok()
     }
 
     /// Direct access to the physics world (for checks and extensions).
@@ -610,26 +672,37 @@ impl AxisInfo for SimRobot {
     }
     fn axis_name(&self, axis: usize) -> DResult<&str> {
         self.axis(axis)?;
-        Ok(&self.model.joints[axis].name)
+        Ok(&self.truth.joints[axis].name)
     }
 }
 
 impl Encoders for SimRobot {
+    // With the sensed estimator the encoders report what it reads: positions at the encoders'
+    // resolution, filtered velocities and accelerations (as a robot's control boards do).
     fn encoders(&self, out: &mut [f64]) -> DResult<Stamp> {
         check_axes("encoders", out.len(), self.axes())?;
-        out.copy_from_slice(self.st.joint_pos.as_slice());
+        match &self.estimator {
+            Some(e) => out.copy_from_slice(e.encoders()),
+            None => out.copy_from_slice(self.st.joint_pos.as_slice()),
+        }
         Ok(self.stamp())
     }
     fn encoder_speeds(&self, out: &mut [f64]) -> DResult<Stamp> {
         check_axes("encoder speeds", out.len(), self.axes())?;
-        let nb = self.model.base_dofs();
-        out.copy_from_slice(&self.st.nu.as_slice()[nb..]);
+        let nb = self.truth.base_dofs();
+        match &self.estimator {
+            Some(e) => out.copy_from_slice(e.velocities()),
+            None => out.copy_from_slice(&self.st.nu.as_slice()[nb..]),
+        }
         Ok(self.stamp())
     }
     fn encoder_accelerations(&self, out: &mut [f64]) -> DResult<Stamp> {
         check_axes("encoder accelerations", out.len(), self.axes())?;
-        let nb = self.model.base_dofs();
-        out.copy_from_slice(&self.nu_dot.as_slice()[nb..]);
+        let nb = self.truth.base_dofs();
+        match &self.estimator {
+            Some(e) => out.copy_from_slice(e.accelerations()),
+            None => out.copy_from_slice(&self.nu_dot.as_slice()[nb..]),
+        }
         Ok(self.stamp())
     }
 }
@@ -861,7 +934,7 @@ impl Simulation for SimRobot {
         Ok(())
     }
     fn apply_external_wrench(&mut self, link: &str, wrench: [f64; 6], duration: f64) -> DResult<()> {
-        let frame = self.model.frame(link).ok_or_else(|| DeviceError::InvalidValue {
+        let frame = self.truth.frame(link).ok_or_else(|| DeviceError::InvalidValue {
             what: "link",
             reason: format!("{link:?} is not a link or frame of the model"),
         })?;
@@ -889,7 +962,7 @@ impl ControlLimits for SimRobot {
     fn set_limits(&mut self, axis: usize, lower: f64, upper: f64) -> DResult<()> {
         self.axis(axis)?;
         // Software limits may only narrow the mechanical ones the physics enforces.
-        let (lo, hi) = self.model.joints[axis].limits;
+        let (lo, hi) = self.truth.joints[axis].limits;
         if !(lower.is_finite() && upper.is_finite() && lower < upper && lower >= lo && upper <= hi) {
             return Err(DeviceError::InvalidValue {
                 what: "joint limits",
@@ -901,7 +974,7 @@ impl ControlLimits for SimRobot {
     }
     fn velocity_limit(&self, axis: usize) -> DResult<f64> {
         self.axis(axis)?;
-        Ok(self.model.joints[axis].velocity_limit)
+        Ok(self.truth.joints[axis].velocity_limit)
     }
 }
 
@@ -935,7 +1008,7 @@ impl MotorParameters for SimRobot {
         self.axis(axis)?;
         let mut c = self.firmware[axis].config;
         c.identified = Some(params);
-        c.validate(&self.model.joints[axis].name)
+        c.validate(&self.truth.joints[axis].name)
             .map_err(|e| DeviceError::InvalidValue { what: "motor parameters", reason: e.to_string() })?;
         // These are the firmware's (identified) constants; the motor itself does not change.
         self.firmware[axis].config = c;
@@ -948,18 +1021,18 @@ impl SixAxisForceTorqueSensors for SimRobot {
         self.ft_meas.len()
     }
     fn ft_sensor_name(&self, sensor: usize) -> DResult<&str> {
-        self.model.ft_sensors.get(sensor).map(|s| s.name.as_str()).ok_or(DeviceError::OutOfRange {
+        self.truth.ft_sensors.get(sensor).map(|s| s.name.as_str()).ok_or(DeviceError::OutOfRange {
             what: "F/T sensor",
             index: sensor,
-            count: self.model.ft_sensors.len(),
+            count: self.truth.ft_sensors.len(),
         })
     }
     fn ft_sensor_frame(&self, sensor: usize) -> DResult<&str> {
-        self.model
+        self.truth
             .ft_sensors
             .get(sensor)
-            .map(|s| self.model.frames[s.frame].name.as_str())
-            .ok_or(DeviceError::OutOfRange { what: "F/T sensor", index: sensor, count: self.model.ft_sensors.len() })
+            .map(|s| self.truth.frames[s.frame].name.as_str())
+            .ok_or(DeviceError::OutOfRange { what: "F/T sensor", index: sensor, count: self.truth.ft_sensors.len() })
     }
     fn ft_measure(&self, sensor: usize, out: &mut [f64; 6]) -> DResult<Stamp> {
         let m = self.ft_meas.get(sensor).ok_or(DeviceError::OutOfRange {

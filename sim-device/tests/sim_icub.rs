@@ -7,8 +7,7 @@ use devices::interfaces::{ControlModes, SixAxisForceTorqueSensors, TorqueControl
 use devices::wholebody::WholeBody;
 use devices::{ControlMode, DeviceConfig, DeviceError, Registry};
 use sim_device::whole_body::{self, gravity_compensated, sim_of};
-use sim_device::{JointConfig, SimConfig, SimError, SimRobot};
-use wbi::WholeBodyRobot as _;
+use sim_device::{EstimatorConfig, EstimatorSource, JointConfig, ModelErrorConfig, SimConfig, SimError, SimRobot};
 
 #[path = "../../tests/support/icub.rs"]
 mod icub;
@@ -26,41 +25,140 @@ fn tick(wb: &mut WholeBody, c: &mut GravityCompensation) {
     whole_body::tick(wb, c).unwrap();
 }
 
-#[test]
-fn stands_ten_seconds_under_gravity_compensation() {
-    if !have_model() {
-        return;
-    }
-    let (mut wb, mut c) = gravity_comp(SimRobot::new(SimConfig::default()).unwrap());
-    let model = wb.model().clone();
-    let mg = model.total_mass() * 9.81;
-    let (mut drift, mut fz_err, mut ft_err, mut tau_err) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+/// What standing 10 s under gravity compensation measured (after the first second).
+struct Standing {
+    /// The feet sensors' vertical force (world axes, time-averaged) against the weight above
+    /// them (relative): a static balance independent of the sensors' model.
+    ft_balance: f64,
+    drift: f64,
+    /// Vertical contact force against the true m·g: averaged over time, and the worst tick.
+    fz_mean_err: f64,
+    fz_worst_err: f64,
+    ft_err: f64,
+    tau_rms: f64,
+    tau_worst: f64,
+    feet: (f64, f64, f64),
+}
+
+fn stand_ten_seconds(config: SimConfig) -> Standing {
+    let (mut wb, mut c) = gravity_comp(SimRobot::new(config).unwrap());
+    // The robot's true weight (the URDF's differs by the model error).
+    let mg = sim_of(&mut wb).unwrap().true_model().total_mass() * 9.81;
+    let (mut drift, mut fz_sum, mut fz_worst, mut ft_err) = (0.0f64, 0.0, 0.0f64, 0.0f64);
+    let (mut tau2, mut tau_worst, mut n) = (0.0, 0.0f64, 0usize);
     let mut base0 = None;
+    let (mut lsum, mut rsum, mut nfeet) = (0.0, 0.0, 0usize);
+    // The feet's sensors carry everything above them: the robot's weight less the feet beyond
+    // the sensors (masses of the simulated robot, not the model the estimator uses).
+    let (feet_ft, above) = {
+        let robot = sim_of(&mut wb).unwrap();
+        let m = robot.true_model();
+        let idx: Vec<usize> = ["l_foot_ft", "r_foot_ft"]
+            .iter()
+            .map(|n| m.ft_sensors.iter().position(|s| &s.name == n).unwrap())
+            .collect();
+        let beyond: f64 = idx.iter().map(|&k| m.ft_sensors[k].split.downstream_inertia.mass).sum();
+        assert!(idx.iter().all(|&k| m.ft_sensors[k].split.downstream_bodies.is_empty()));
+        (idx, (m.total_mass() - beyond) * 9.81)
+    };
+    let mut ft_vertical = 0.0;
     for _ in 0..10_000 {
         tick(&mut wb, &mut c);
         let robot = sim_of(&mut wb).unwrap();
         if robot.time() < 1.0 {
             continue;
         }
+        if robot.time() >= 9.0 {
+            lsum += robot.foot_wrench(sim_device::Foot::Left)[2];
+            rsum += robot.foot_wrench(sim_device::Foot::Right)[2];
+            nfeet += 1;
+        }
         let st = robot.state();
         let b0 = *base0.get_or_insert(st.base.pos);
         drift = drift.max((st.base.pos - b0).norm());
-        fz_err = fz_err.max((robot.total_contact_force_z() / mg - 1.0).abs());
-        tau_err = tau_err.max((robot.estimated_joint_torques() - robot.true_joint_torques()).amax());
+        let fz = robot.total_contact_force_z() / mg - 1.0;
+        fz_sum += fz;
+        fz_worst = fz_worst.max(fz.abs());
+        let e = robot.estimated_joint_torques() - robot.true_joint_torques();
+        tau2 += e.norm_squared() / e.len() as f64;
+        tau_worst = tau_worst.max(e.amax());
         ft_err = ft_err.max(robot.static_ft_force_error().unwrap());
+        for &k in &feet_ft {
+            let mut w = [0.0; 6];
+            robot.ft_measure(k, &mut w).unwrap();
+            let frame = robot.ft_sensor_frame(k).unwrap().to_string();
+            let r = robot.frame_pose(&frame).unwrap().rot;
+            ft_vertical += (r * nalgebra::Vector3::new(w[0], w[1], w[2])).z;
+        }
+        n += 1;
     }
-    eprintln!("drift {drift:e} m, contact force error {fz_err:e}, F/T error {ft_err} N, torque error {tau_err} N m");
-    // Within 2× of what was measured (2026-12-15): 0.25 mm, 0.13 %, 0.26 N, 0.051 N m.
-    assert!(drift < 5e-4, "base drift {drift} m");
-    assert!(fz_err < 2.6e-3, "vertical contact force off by {fz_err}");
-    assert!(ft_err < 0.5, "F/T force error {ft_err} N");
-    assert!(tau_err < 0.1, "torque estimate error {tau_err} N m");
-    // Both feet carry about half the weight.
-    let robot = sim_of(&mut wb).unwrap();
-    let l = robot.foot_wrench(sim_device::Foot::Left)[2];
-    let r = robot.foot_wrench(sim_device::Foot::Right)[2];
-    assert!((l + r - mg).abs() < 0.01 * mg && l > 0.3 * mg && r > 0.3 * mg, "feet {l} N, {r} N");
+    // Each foot's vertical force, averaged over the last second.
+    let (l, r) = (lsum / nfeet as f64, rsum / nfeet as f64);
+    let ft_balance = ((ft_vertical / n as f64).abs() - above).abs() / above;
+    let s = Standing {
+        ft_balance,
+        drift,
+        fz_mean_err: (fz_sum / n as f64).abs(),
+        fz_worst_err: fz_worst,
+        ft_err,
+        tau_rms: (tau2 / n as f64).sqrt(),
+        tau_worst,
+        feet: (l, r, mg),
+    };
+    eprintln!(
+        "drift {:.2e} m, contact force error mean {:.2e} worst {:.2e}, F/T error {:.3} N, feet F/T against the weight above {:.2e}, torque error rms {:.4} worst {:.4} N m, feet {l:.1} + {r:.1} N of {mg:.1}",
+        s.drift, s.fz_mean_err, s.fz_worst_err, s.ft_err, s.ft_balance, s.tau_rms, s.tau_worst
+    );
+    s
 }
+
+fn both_feet_carry_half(s: &Standing) {
+    let (l, r, mg) = s.feet;
+    assert!((l + r - mg).abs() < 0.005 * mg && l > 0.3 * mg && r > 0.3 * mg, "feet {l} N, {r} N");
+}
+
+#[test]
+fn stands_ten_seconds_with_the_exact_estimator() {
+    if !have_model() {
+        return;
+    }
+    // The oracle: the firmware closes its loop on the true motion's torques (the physics'
+    // precision, apart from the estimator).
+    let mut config = SimConfig::default();
+    config.estimator.source = EstimatorSource::Exact;
+    config.estimator.model_error = ModelErrorConfig::NONE;
+    let s = stand_ten_seconds(config);
+    // Within 2× of what was measured (2026-12-15): 0.25 mm, 0.13 % worst, 9.4e-7 mean,
+    // 0.26 N, 0.051 N m.
+    assert!(s.drift < 5e-4, "base drift {} m", s.drift);
+    assert!(s.fz_mean_err < 1.9e-6, "mean vertical contact force off by {}", s.fz_mean_err);
+    assert!(s.fz_worst_err < 2.6e-3, "vertical contact force off by {}", s.fz_worst_err);
+    assert!(s.ft_err < 0.5, "F/T force error {} N", s.ft_err);
+    assert!(s.ft_balance < 4.4e-6, "the feet sensors carry {} off the weight above them", s.ft_balance);
+    assert!(s.tau_worst < 0.1, "torque estimate error {} N m", s.tau_worst);
+    both_feet_carry_half(&s);
+}
+
+#[test]
+fn stands_ten_seconds_with_the_sensed_estimator_and_a_5_percent_model_error() {
+    if !have_model() {
+        return;
+    }
+    // The default: encoders, IMU and F/T sensors, the URDF's model for a robot 5 % off.
+    let s = stand_ten_seconds(SimConfig::default());
+    // Within 2× of what was measured (2026-12-15).
+    assert!(s.drift < MEASURED_SENSED.0 * 2.0, "base drift {} m", s.drift);
+    assert!(s.fz_mean_err < MEASURED_SENSED.1 * 2.0, "mean vertical contact force off by {}", s.fz_mean_err);
+    assert!(s.ft_err < MEASURED_SENSED.2 * 2.0, "F/T force error {} N", s.ft_err);
+    assert!(s.ft_balance < 4.9e-6, "the feet sensors carry {} off the weight above them", s.ft_balance);
+    assert!(s.tau_rms < MEASURED_SENSED.3 * 2.0, "torque estimate error rms {} N m", s.tau_rms);
+    assert!(s.tau_worst < MEASURED_SENSED.4 * 2.0, "torque estimate error worst {} N m", s.tau_worst);
+    both_feet_carry_half(&s);
+}
+
+/// Standing with the sensed estimator, measured 2026-12-15: drift (m), mean contact force
+/// error, F/T error (N), torque error RMS and worst (N m).
+const MEASURED_SENSED: (f64, f64, f64, f64, f64) = (2.86e-3, 3.6e-6, 2.76, 0.044, 0.40);
 
 #[test]
 fn lockstep_runs_are_bit_identical() {
@@ -107,7 +205,12 @@ fn idle_joints_fall_like_a_rag_doll_without_blowing_up() {
 /// except the left elbow, handed to the torque loop with the torque it was getting and let
 /// settle. Returns the robot and the elbow's axis.
 fn elbow_in_torque_mode(elbow: JointConfig) -> (SimRobot, usize) {
-    let mut config = SimConfig { fixed_base: true, ..Default::default() };
+    elbow_in_torque_mode_with(elbow, EstimatorConfig::default())
+}
+
+/// [`elbow_in_torque_mode`] with an estimator of one's choice.
+fn elbow_in_torque_mode_with(elbow: JointConfig, estimator: EstimatorConfig) -> (SimRobot, usize) {
+    let mut config = SimConfig { fixed_base: true, estimator, ..Default::default() };
     config.joint_params.insert("l_elbow".into(), elbow);
     let mut robot = SimRobot::new(config).unwrap();
     let n = devices::interfaces::AxisInfo::axes(&robot);
@@ -125,20 +228,16 @@ fn elbow_in_torque_mode(elbow: JointConfig) -> (SimRobot, usize) {
     (robot, e)
 }
 
-#[test]
-fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
-    if !have_model() {
-        return;
-    }
-    // The firmware's friction constants are 30 % off, so only the PI removes the error. Step
-    // the settled elbow's reference by +0.5 N m.
+/// A +0.5 N m step of the settled elbow's reference, the firmware's friction constants 30 %
+/// off (only the PI removes the error): the 90 % rise time (s) and the error after 100 ms.
+fn elbow_step(estimator: EstimatorConfig) -> (f64, f64) {
     let mut elbow = JointConfig::default_for("l_elbow");
     elbow.identified = Some(devices::interfaces::MotorParams {
         k_c: elbow.motor.k_c * 0.7,
         k_v: elbow.motor.k_v * 1.3,
         ..elbow.motor
     });
-    let (mut robot, e) = elbow_in_torque_mode(elbow);
+    let (mut robot, e) = elbow_in_torque_mode_with(elbow, estimator);
     let before = robot.true_joint_torques()[e];
     let target = before + 0.5;
     robot.set_ref_torque(e, target).unwrap();
@@ -155,10 +254,29 @@ fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
     }
     let rise = rise.unwrap_or_else(|| panic!("never reached 90 %: {trace:?}"));
     let last = *trace.last().unwrap();
-    eprintln!("rise time (to 90 %) {:.1} ms, final error {:.4} N m", rise * 1e3, last - target);
-    // With the feedforward (iCub's firmware, the default) the step is through in a tick.
-    assert!(rise <= 0.002 + 1e-9, "rise time {rise} s");
-    assert!((last - target).abs() < 0.002, "steady-state error {} N m", last - target);
+    (rise, last - target)
+}
+
+#[test]
+fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
+    if !have_model() {
+        return;
+    }
+    let exact =
+        EstimatorConfig { source: EstimatorSource::Exact, model_error: ModelErrorConfig::NONE, ..Default::default() };
+    for (name, est, tol) in [
+        // The oracle: the loop's own precision.
+        ("exact", exact, 0.002),
+        // The default: the forearm's motion from the motor encoders through their filters,
+        // the URDF's model of a robot 5 % off. Measured 2026-12-15: −0.0024 N m.
+        ("sensed, 5 % model error", EstimatorConfig::default(), 0.005),
+    ] {
+        let (rise, err) = elbow_step(est);
+        eprintln!("{name}: rise time (to 90 %) {:.1} ms, error after 100 ms {err:.4} N m", rise * 1e3);
+        // With the feedforward (iCub's firmware, the default) the step is through in a tick.
+        assert!(rise <= 0.002 + 1e-9, "{name}: rise time {rise} s");
+        assert!(err.abs() < tol, "{name}: steady-state error {err} N m");
+    }
 }
 
 /// The elbow's 90 % rise time (s) for a +0.5 N m step with torque feedforward `k_ff`.
@@ -228,10 +346,16 @@ fn rotor_inertia_takes_its_share_and_the_ft_estimate_sees_the_link_torque() {
     // must be that torque (motor minus friction minus armature·θ̈), or the two would differ
     // by armature·θ̈ while the joint accelerates. The torque loop, closed on the link torque,
     // makes the motor supply the rotor's share on top.
+    // The oracle estimator: the check is of the ground truth's definition, to round-off.
     let run = |armature: f64| {
         let mut elbow = JointConfig::default_for("l_elbow");
         elbow.armature = armature;
-        let (mut robot, e) = elbow_in_torque_mode(elbow);
+        let exact = EstimatorConfig {
+            source: EstimatorSource::Exact,
+            model_error: ModelErrorConfig::NONE,
+            ..Default::default()
+        };
+        let (mut robot, e) = elbow_in_torque_mode_with(elbow, exact);
         let nb = robot.model().base_dofs();
         let target = robot.true_joint_torques()[e] + 1.0;
         robot.set_ref_torque(e, target).unwrap();
@@ -276,7 +400,10 @@ fn ft_offsets_are_calibrated_on_the_pole_and_refused_on_the_floor() {
         return;
     }
     let offset = [1.5, -0.8, 2.0, 0.05, -0.03, 0.02];
-    let mut config = SimConfig { fixed_base: true, ..Default::default() };
+    // The oracle estimator: what is checked is the calibration, to the sensors' noise.
+    let exact =
+        EstimatorConfig { source: EstimatorSource::Exact, model_error: ModelErrorConfig::NONE, ..Default::default() };
+    let mut config = SimConfig { fixed_base: true, estimator: exact, ..Default::default() };
     config.ft.offset = offset;
     let mut robot = SimRobot::new(config.clone()).unwrap();
     let n = devices::interfaces::AxisInfo::axes(&robot);
@@ -313,22 +440,54 @@ fn end_stops_are_part_of_the_ground_truth_torque() {
     if !have_model() {
         return;
     }
-    // Hanging on the pole with every joint idle, limbs swing down onto their end stops. The
-    // F/T estimate sees what the stops push (as on the robot); so must the ground truth.
+    // Hanging on the pole with every joint idle, limbs swing down onto their end stops and
+    // rest there (5 s to settle). An idle joint's motor gives nothing, so what holds a resting limb up is its
+    // stop: averaged over the last second (rapier's limit constraint chatters from step to
+    // step), the ground-truth torque of a joint on its stop must be the static gravity torque
+    // of its posture (computed apart, from the simulated robot's masses at the mean posture),
+    // and so must the F/T estimate's.
     let mut robot = SimRobot::new(SimConfig { fixed_base: true, ..Default::default() }).unwrap();
     let n = devices::interfaces::AxisInfo::axes(&robot);
     robot.set_control_modes(&vec![ControlMode::Idle; n]).unwrap();
-    let (mut worst, mut stop) = (0.0f64, 0.0f64);
-    for k in 0..3000 {
+    let (mut truth, mut est, mut stop, mut q) =
+        (vec![0.0; n], vec![0.0; n], vec![0.0f64; n], nalgebra::DVector::zeros(n));
+    let mut samples = 0.0;
+    for k in 0..6000 {
         robot.step().unwrap();
-        if k >= 2000 {
-            worst = worst.max((robot.estimated_joint_torques() - robot.true_joint_torques()).amax());
-            stop = stop.max(robot.end_stop_torques().amax());
+        if k >= 5000 {
+            for j in 0..n {
+                truth[j] += robot.true_joint_torques()[j];
+                est[j] += robot.estimated_joint_torques()[j];
+                stop[j] = stop[j].max(robot.end_stop_torques()[j].abs());
+            }
+            q += &robot.state().joint_pos;
+            samples += 1.0;
         }
     }
-    eprintln!("resting on the stops: end-stop torque up to {stop:.3} N m, estimate − truth {worst:.4} N m");
-    assert!(stop > 0.1, "some joint rests on its stop: {stop} N m");
-    assert!(worst < 0.5, "estimate and ground truth agree on the stops: {worst} N m");
+    let m = robot.true_model().clone();
+    let mut st = wbi::dynamics::State::zeros(&m);
+    st.base = robot.state().base;
+    st.joint_pos = q / samples;
+    let mut d = wbi::dynamics::Data::new(&m);
+    wbi::dynamics::gravity_forces(&m, &mut d, &st).unwrap();
+    let (mut worst_truth, mut worst_est, mut on_stops) = (0.0f64, 0.0f64, 0);
+    for j in 0..n {
+        if stop[j] < 0.1 {
+            continue;
+        }
+        on_stops += 1;
+        let g = d.tau[m.base_dofs() + j];
+        worst_truth = worst_truth.max((truth[j] / samples - g).abs());
+        worst_est = worst_est.max((est[j] / samples - g).abs());
+    }
+    eprintln!(
+        "{on_stops} joints on their stops: mean truth − static gravity torque {worst_truth:.4} N m, mean estimate − it {worst_est:.4} N m"
+    );
+    // Within 2× of what was measured (2026-12-15, 8 joints): 0.0014 N m, and 0.48 N m for the
+    // estimate (its model is 5 % off; torso roll's is the worst).
+    assert!(on_stops >= 4, "limbs rest on their stops: {on_stops} joints");
+    assert!(worst_truth < 0.003, "the ground truth carries the stops' push: {worst_truth} N m");
+    assert!(worst_est < 1.0, "the estimate sees the stops' push: {worst_est} N m");
 }
 
 #[test]
@@ -431,4 +590,95 @@ fn real_time_never_runs_ahead_of_the_wall_clock_and_restores_the_thread() {
 fn sched_policy() -> i32 {
     // SAFETY: a query of the calling thread.
     unsafe { libc::sched_getscheduler(0) }
+}
+
+#[test]
+fn the_simulated_robot_is_its_urdf_with_seeded_errors() {
+    if !have_model() {
+        return;
+    }
+    let a = SimRobot::new(SimConfig::default()).unwrap();
+    let (nominal, truth) = (a.model(), a.true_model());
+    let bound = ModelErrorConfig::default();
+    let (mut worst_mass, mut worst_com, mut changed) = (0.0f64, 0.0f64, 0);
+    for (n, t) in nominal.bodies.iter().zip(&truth.bodies) {
+        let dm = (t.inertia.mass / n.inertia.mass - 1.0).abs();
+        worst_mass = worst_mass.max(dm);
+        worst_com = worst_com.max((t.inertia.com - n.inertia.com).amax());
+        changed += (dm > 1e-3) as usize;
+    }
+    eprintln!(
+        "{changed} of {} bodies' masses off by more than 0.1 %; worst {worst_mass:.4}, CoM {worst_com:.4} m; total {:.3} kg against {:.3}",
+        nominal.bodies.len(),
+        truth.total_mass(),
+        nominal.total_mass()
+    );
+    assert!(worst_mass <= bound.mass && worst_com <= bound.com);
+    assert!(changed > nominal.bodies.len() / 2, "most bodies are off");
+    // Seeded: the same robot again; another seed, another robot; none, the URDF.
+    let b = SimRobot::new(SimConfig::default()).unwrap();
+    assert_eq!(b.true_model().bodies, truth.bodies);
+    let mut other = SimConfig::default();
+    other.estimator.model_error.seed = 8;
+    assert_ne!(SimRobot::new(other).unwrap().true_model().bodies, truth.bodies);
+    let mut none = SimConfig::default();
+    none.estimator.model_error = ModelErrorConfig::NONE;
+    let c = SimRobot::new(none).unwrap();
+    assert_eq!(c.true_model().bodies, c.model().bodies);
+}
+
+#[test]
+fn the_idealized_profile_is_frictionless_noiseless_and_exact() {
+    if !have_model() {
+        return;
+    }
+    // One switch: the thesis's simulation conditions.
+    let config = SimConfig { profile: sim_device::Profile::Idealized, ..Default::default() };
+    let (mut wb, mut c) = gravity_comp(SimRobot::new(config).unwrap());
+    let robot = sim_of(&mut wb).unwrap();
+    assert!(robot.estimator().is_none(), "the exact estimator");
+    assert_eq!(robot.true_model().bodies, robot.model().bodies, "the exact model");
+    let cfg = robot.config().clone();
+    assert_eq!((cfg.ft.force_noise, cfg.ft.torque_noise, cfg.imu.gyro_noise, cfg.imu.accel_noise), (0.0, 0.0, 0.0, 0.0));
+    for j in &cfg.joints {
+        let p = cfg.joint_params[j];
+        assert_eq!((p.motor.k_c, p.motor.k_v, p.identified()), (0.0, 0.0, p.motor), "{j} has no friction");
+    }
+    let mut worst: f64 = 0.0;
+    for _ in 0..2000 {
+        tick(&mut wb, &mut c);
+        let r = sim_of(&mut wb).unwrap();
+        worst = worst.max((r.estimated_joint_torques() - r.true_joint_torques()).amax());
+    }
+    eprintln!("idealized: estimate − truth up to {worst:e} N m");
+    // No noise, no model error: what is left is the physics' own consistency (the Newton-Euler
+    // balance of rapier's step against its joint's account, one solver iteration). Measured
+    // 3.8e-3 N m (2026-12-15); with the F/T noise of the default it is 0.05 N m.
+    assert!(worst < 7.6e-3, "{worst}");
+}
+
+#[test]
+fn bad_estimator_configurations_are_clear_errors() {
+    if !have_model() {
+        return;
+    }
+    let err = |f: &dyn Fn(&mut SimConfig)| {
+        let mut c = SimConfig::default();
+        f(&mut c);
+        SimRobot::new(c).err().expect("must fail").to_string()
+    };
+    let e = err(&|c| c.estimator.contact_frames = vec!["chest".into(), "root_link".into()]);
+    assert!(e.contains("same subtree"), "{e}");
+    let e = err(&|c| c.estimator.contact_frames = vec!["no_such_frame".into()]);
+    assert!(e.contains("no_such_frame"), "{e}");
+    let e = err(&|c| c.estimator.velocity_cutoff_hz = 0.0);
+    assert!(e.contains("velocity_cutoff_hz"), "{e}");
+    let e = err(&|c| c.estimator.model_error.mass = 0.9);
+    assert!(e.contains("model_error.mass"), "{e}");
+    let e = err(&|c| c.estimator.encoder_counts_per_rev = f64::NAN);
+    assert!(e.contains("encoder_counts_per_rev"), "{e}");
+    // Unknown fields in JSON are refused.
+    assert!(SimConfig::from_json(r#"{"estimator": {"sorce": "exact"}}"#).is_err());
+    let c = SimConfig::from_json(r#"{"estimator": {"source": "exact"}, "profile": "idealized"}"#).unwrap();
+    assert_eq!((c.estimator.source, c.profile), (EstimatorSource::Exact, sim_device::Profile::Idealized));
 }

@@ -76,12 +76,15 @@ fn gravity_compensation_through_the_wbi_holds_the_simulated_icub_and_the_estimat
         }
     }
     eprintln!("base: position error {pos_err:e} m, rotation {rot_err:e}, velocity {vel_err:e}; contact force error {wrench_err} N; drift {drift:e} m");
-    assert!(drift < 1e-3, "the robot moved {drift} m");
-    // Measured: 0.33 mm, 4.0e-4, 2.0e-4 and 0.24 N (2026-12-15); bounds at about 2×.
-    assert!(pos_err < 7e-4, "estimated base position off by {pos_err} m");
-    assert!(rot_err < 1e-3, "estimated base rotation off by {rot_err}");
-    assert!(vel_err < 5e-4, "estimated base velocity off by {vel_err}");
-    assert!(wrench_err < 0.5, "contact force from the foot F/T off by {wrench_err} N");
+    // Measured with the simulator's default, sensed estimator (12-bit joint encoders, filtered
+    // motor-encoder velocities, a robot 5 % off its URDF; 2026-12-15): drift 3.0 mm, base
+    // 1.15 mm, 2.4e-3, 3.1e-2 m/s, contact force 0.69 N. With the exact one they were
+    // 0.33 mm, 4.0e-4, 2.0e-4 and 0.24 N. Bounds at about 2×.
+    assert!(drift < 6e-3, "the robot moved {drift} m");
+    assert!(pos_err < 2.3e-3, "estimated base position off by {pos_err} m");
+    assert!(rot_err < 4.8e-3, "estimated base rotation off by {rot_err}");
+    assert!(vel_err < 6.2e-2, "estimated base velocity off by {vel_err}");
+    assert!(wrench_err < 1.4, "contact force from the foot F/T off by {wrench_err} N");
     assert!(wb.estimator().unwrap().contacts().iter().all(|&c| c), "both feet in contact");
 }
 
@@ -104,8 +107,9 @@ fn the_runner_runs_the_controller_in_lockstep_and_stops_it_safe() {
     let s = sim(&mut wb);
     let moved = (s.state().base.pos - z0).norm();
     eprintln!("base moved {moved:e} m in 2 s");
-    // Measured 0.49 mm (2026-12-15).
-    assert!(moved < 1e-3, "it stood");
+    // Measured 2.8 mm with the default, sensed estimator (0.49 mm with the exact one;
+    // 2026-12-15).
+    assert!(moved < 5.7e-3, "it stood: moved {moved} m");
     // Stopped in position hold.
     use devices::interfaces::ControlModes;
     assert_eq!(s.control_mode(0).unwrap(), devices::ControlMode::Position);
@@ -163,8 +167,9 @@ fn the_imu_corrects_the_tilt_of_a_wrong_anchor_and_kinematics_alone_does_not() {
     let (i0, i1) = run_with(true);
     eprintln!("tilt error: kinematics {k0:.4} -> {k1:.4} rad; with the IMU {i0:.4} -> {i1:.4} rad");
     assert!((k0 - 0.05).abs() < 0.01 && (k1 - 0.05).abs() < 0.01, "kinematics alone keeps the error");
-    // Measured 1e-4 rad after 1.5 s at gain 0.005 (2026-12-15).
-    assert!(i1 < 2.5e-4, "the IMU removes it: {i1}");
+    // Measured 1.1e-3 rad after 1.5 s at gain 0.005, what the 12-bit joint encoders' 1.5 mrad
+    // allow the kinematics (1e-4 with exact encoders; 2026-12-15).
+    assert!(i1 < 2.2e-3, "the IMU removes it: {i1}");
 }
 
 #[test]
@@ -174,7 +179,9 @@ fn an_external_wrench_on_a_hand_is_seen_beyond_the_arm_ft_sensor() {
     }
     use devices::interfaces::{ControlModes, Simulation, SixAxisForceTorqueSensors};
     let mut s = SimRobot::new(SimConfig { start_mode: sim_device::StartMode::Position, ..Default::default() }).unwrap();
-    let model = s.model().clone();
+    // The simulated robot's own masses: what is checked is the sensor and the balance, not the
+    // URDF's 5 % model error (which would add ~0.4 N here).
+    let model = s.true_model().clone();
     let mut data = wbi::Data::new(&model);
     let k = model.ft_sensors.iter().position(|f| f.name == "l_arm_ft").unwrap();
     let contact = |s: &SimRobot, data: &mut wbi::Data| {
@@ -202,7 +209,7 @@ fn an_external_wrench_on_a_hand_is_seen_beyond_the_arm_ft_sensor() {
     }
     let pushed = contact(&s, &mut data);
     eprintln!("contact beyond l_arm_ft: idle {idle:?} N, pushed {pushed:?} N");
-    // Measured: 0.25 N idle, 0.08 N off the push (2026-12-15).
+    // Measured: 0.25 N idle, 0.09 N off the push (2026-12-15).
     assert!(idle.norm() < 0.5, "{idle:?}");
     assert!((pushed - nalgebra::Vector3::new(0.0, 0.0, -10.0)).norm() < 0.2, "{pushed:?}");
 }

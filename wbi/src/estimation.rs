@@ -351,3 +351,52 @@ impl BaseEstimator {
         self.contact.iter_mut().for_each(|c| *c = true);
     }
 }
+
+/// The base acceleration from an IMU, as iCub's estimator takes the floating base's motion from
+/// it. Its inputs are the state (base pose and velocity as estimated, joints from encoders),
+/// the joint accelerations, and the IMU's readings in its own frame:
+/// - `gyro_dot`: the gyroscope's derivative (rad/s², filtered);
+/// - `accel`: the accelerometer's proper acceleration `Rᵀ (p̈ − g)` (m/s²).
+///
+/// The base acceleration is returned MIXED: ṗ̈_B and ω̇_B, world axes. The rigid chain from the
+/// base to the IMU gives it:
+/// - `ω̇_B = ω̇_I − (J_ω,s s̈ + (J̇ν)_ω)`;
+/// - `p̈_B = p̈_I + S(p_I − p_B) ω̇_B − (J_v,s s̈ + (J̇ν)_v)`, with `p̈_I = R accel + g`.
+///
+/// Gravity enters through the accelerometer. So the torques estimated from this acceleration
+/// depend on the base's orientation only through the IMU's own (the world's vertical
+/// cancels), and a drifting yaw changes nothing. `data` gets this state's kinematics.
+#[allow(clippy::too_many_arguments)]
+pub fn imu_base_acceleration(
+    model: &Model,
+    data: &mut Data,
+    st: &State,
+    joint_acc: &[f64],
+    imu_frame: usize,
+    gyro_dot: &V3,
+    accel: &V3,
+) -> Result<Vector6<f64>, DynamicsError> {
+    let nb = model.base_dofs();
+    if nb != 6 {
+        return Err(DynamicsError::Size {
+            what: "base DoFs (the IMU gives a floating base's motion)",
+            got: nb,
+            expected: 6,
+        });
+    }
+    dynamics::check_len("joint accelerations", joint_acc.len(), model.n_joints())?;
+    dynamics::check_finite("joint accelerations", joint_acc)?;
+    dynamics::check_finite("gyroscope derivative", gyro_dot.as_slice())?;
+    dynamics::check_finite("accelerometer", accel.as_slice())?;
+    let jdnu = dynamics::frame_bias_acceleration(model, data, st, imu_frame)?;
+    dynamics::frame_jacobian(model, data, st, imu_frame)?;
+    let x = dynamics::frame_pose(model, data, imu_frame)?;
+    let j = &data.jacobian;
+    let joints = |r: usize| (0..joint_acc.len()).map(|k| j[(r, nb + k)] * joint_acc[k]).sum::<f64>();
+    let lin_j = V3::new(joints(0), joints(1), joints(2)) + jdnu.lin;
+    let ang_j = V3::new(joints(3), joints(4), joints(5)) + jdnu.ang;
+    let w_dot = x.rot * gyro_dot - ang_j;
+    let p_ddot_imu = x.rot * accel + model.gravity;
+    let p_ddot = p_ddot_imu + (x.pos - st.base.pos).cross(&w_dot) - lin_j;
+    Ok(Vector6::new(p_ddot.x, p_ddot.y, p_ddot.z, w_dot.x, w_dot.y, w_dot.z))
+}

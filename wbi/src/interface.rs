@@ -692,7 +692,14 @@ impl WholeBodyModel for RobotModel {
             let f_body = self.data.omi[fr.body].inv_act_force(&f_world_origin);
             self.forces[fr.body] = self.forces[fr.body].add(&f_body);
         }
-        dynamics::rnea_on_kinematics(&self.model, &mut self.data, &self.mixed, Some(&self.acc), Some(&self.forces), true);
+        dynamics::rnea_on_kinematics(
+            &self.model,
+            &mut self.data,
+            &self.mixed,
+            Some(&self.acc),
+            Some(&self.forces),
+            true,
+        );
         self.done.sweep = false;
         out.copy_from(&self.data.tau);
         self.forces_to_rep(out);

@@ -287,8 +287,11 @@ pub struct OriginInertia {
 
 impl OriginInertia {
     /// No mass.
-    pub const ZERO: OriginInertia =
-        OriginInertia { mass: 0.0, h: V3::new(0.0, 0.0, 0.0), rot: M3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) };
+    pub const ZERO: OriginInertia = OriginInertia {
+        mass: 0.0,
+        h: V3::new(0.0, 0.0, 0.0),
+        rot: M3::new(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+    };
 
     /// The inertia `i` (given in frame `b`) seen from frame `a`, given `aXb`.
     #[inline]

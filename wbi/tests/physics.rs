@@ -359,3 +359,40 @@ fn the_bias_acceleration_leaves_the_wrenches_and_torques_alone() {
         assert!(d.f.iter().zip(&f).all(|(a, b)| a.lin == b.lin && a.ang == b.ang), "data.f changed");
     }
 }
+
+#[test]
+fn the_base_acceleration_from_an_imu_is_the_one_that_moved_it() {
+    // The readings an IMU on a link makes for a motion (gyro derivative and proper
+    // acceleration, its own frame), with the joint accelerations, give back the base's.
+    for m in models().into_iter().filter(|m| m.floating) {
+        let mut d = Data::new(&m);
+        let mut r = Lcg(23);
+        let imu = m.frame("imu_frame").or_else(|| m.frame("l3")).unwrap();
+        let mut worst: f64 = 0.0;
+        for _ in 0..20 {
+            let st = State {
+                base: Se3::new(
+                    axis_angle(&Vector3::new(r.next(), r.next(), r.next()).normalize(), r.next() * 3.0),
+                    Vector3::new(r.next(), r.next(), r.next()),
+                ),
+                joint_pos: DVector::from_fn(m.n_joints(), |_, _| r.next()),
+                nu: DVector::from_fn(m.nv(), |_, _| r.next() * 2.0),
+            };
+            let nu_dot = DVector::from_fn(m.nv(), |_, _| r.next() * 3.0);
+            // Truth: the IMU frame's acceleration J ν̇ + J̇ν, in its own axes.
+            let jd = dynamics::frame_bias_acceleration(&m, &mut d, &st, imu).unwrap();
+            dynamics::frame_jacobian(&m, &mut d, &st, imu).unwrap();
+            let a = &d.jacobian * &nu_dot;
+            let x = dynamics::frame_pose(&m, &d, imu).unwrap();
+            let p_ddot = Vector3::new(a[0], a[1], a[2]) + jd.lin;
+            let w_dot = Vector3::new(a[3], a[4], a[5]) + jd.ang;
+            let accel = x.rot.transpose() * (p_ddot - m.gravity);
+            let gyro_dot = x.rot.transpose() * w_dot;
+            let joints = &nu_dot.as_slice()[6..];
+            let base = wbi::estimation::imu_base_acceleration(&m, &mut d, &st, joints, imu, &gyro_dot, &accel).unwrap();
+            let truth = nu_dot.rows(0, 6);
+            worst = worst.max((base - truth).amax() / truth.amax());
+        }
+        assert!(worst < 1e-13, "{}: worst relative error {worst:e}", m.name);
+    }
+}

@@ -110,8 +110,9 @@ fn name_server_robot_interface_and_controller_on_three_hosts() {
     let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text}"));
     assert_eq!(v["stats"]["ticks"], 2000, "{v}");
     let drift = v["metrics"]["base_drift_m"].as_f64().unwrap();
-    // 0.74 mm measured over loopback in the same configuration.
-    assert!(drift < 1.5e-3, "{v}");
+    // 3.1 mm measured here with the simulator's default, sensed estimator (0.74 mm with the
+    // exact one; 2026-12-15).
+    assert!(drift < 6.1e-3, "{v}");
     assert_eq!(v["metrics"]["both_feet"], true, "{v}");
     let _ = std::fs::remove_dir_all(&dir);
 }
