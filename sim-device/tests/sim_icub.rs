@@ -639,7 +639,10 @@ fn the_idealized_profile_is_frictionless_noiseless_and_exact() {
     assert!(robot.estimator().is_none(), "the exact estimator");
     assert_eq!(robot.true_model().bodies, robot.model().bodies, "the exact model");
     let cfg = robot.config().clone();
-    assert_eq!((cfg.ft.force_noise, cfg.ft.torque_noise, cfg.imu.gyro_noise, cfg.imu.accel_noise), (0.0, 0.0, 0.0, 0.0));
+    assert_eq!(
+        (cfg.ft.force_noise, cfg.ft.torque_noise, cfg.imu.gyro_noise, cfg.imu.accel_noise),
+        (0.0, 0.0, 0.0, 0.0)
+    );
     for j in &cfg.joints {
         let p = cfg.joint_params[j];
         assert_eq!((p.motor.k_c, p.motor.k_v, p.identified()), (0.0, 0.0, p.motor), "{j} has no friction");

@@ -177,10 +177,21 @@ pub fn estimate_joint_torques(
         check_finite("known external wrench", e.wrench.lin.as_slice())?;
         check_finite("known external wrench", e.wrench.ang.as_slice())?;
     }
+    // Each frame's subtree, found once (a model has one subtree more than it has sensors, so
+    // more unknowns than that cannot all be in different ones).
+    const MAX_UNKNOWN: usize = 16;
+    if unknown.len() > MAX_UNKNOWN.min(model.ft_sensors.len() + 1) {
+        return Err(DynamicsError::Size {
+            what: "unknown wrenches (one per subtree between F/T sensors at most)",
+            got: unknown.len(),
+            expected: MAX_UNKNOWN.min(model.ft_sensors.len() + 1),
+        });
+    }
+    let mut subtrees = [(None, 0usize); MAX_UNKNOWN];
     for (i, &f) in unknown.iter().enumerate() {
-        let (sub, _) = subtree_of_frame(model, f).ok_or(DynamicsError::NoFrame(f))?;
-        if let Some(&g) = unknown[..i].iter().find(|&&g| subtree_of_frame(model, g).map(|x| x.0) == Some(sub)) {
-            return Err(DynamicsError::SameSubtree { first: g, second: f });
+        subtrees[i] = subtree_of_frame(model, f).ok_or(DynamicsError::NoFrame(f))?;
+        if let Some(j) = (0..i).find(|&j| subtrees[j].0 == subtrees[i].0) {
+            return Err(DynamicsError::SameSubtree { first: unknown[j], second: f });
         }
     }
     // Every body's motion and own Newton-Euler wrench, not yet accumulated.
@@ -213,8 +224,7 @@ pub fn estimate_joint_torques(
             data.f[p] = data.f[p].add(&fp);
         }
     }
-    for (&frame, out) in unknown.iter().zip(unknown_out.iter_mut()) {
-        let (sub, root) = subtree_of_frame(model, frame).expect("checked above");
+    for ((&frame, out), &(sub, root)) in unknown.iter().zip(unknown_out.iter_mut()).zip(&subtrees) {
         // What the subtree's motion needs beyond the sensors' wrenches and the known ones, in
         // the root body's coordinates: the unknown wrench.
         let residual = match sub {
