@@ -685,3 +685,57 @@ fn bad_estimator_configurations_are_clear_errors() {
     let c = SimConfig::from_json(r#"{"estimator": {"source": "exact"}, "profile": "idealized"}"#).unwrap();
     assert_eq!((c.estimator.source, c.profile), (EstimatorSource::Exact, sim_device::Profile::Idealized));
 }
+
+/// RMS estimate errors (N m) of the joints whose names contain `joints`, over [from, to) s,
+/// standing under gravity compensation with a push of `push` (link, wrench, at, for).
+fn push_rms(config: SimConfig, push: Option<(&str, [f64; 6], f64, f64)>, joints: &str, from: f64, to: f64) -> f64 {
+    use devices::interfaces::Simulation;
+    let (mut wb, mut c) = gravity_comp(SimRobot::new(config).unwrap());
+    let (mut sum2, mut n) = (0.0, 0usize);
+    while sim_of(&mut wb).unwrap().time() < to {
+        let r = sim_of(&mut wb).unwrap();
+        if let Some((link, w, at, dur)) = push {
+            if (r.time() - at).abs() < 0.5e-3 {
+                r.apply_external_wrench(link, w, dur).unwrap();
+            }
+        }
+        tick(&mut wb, &mut c);
+        let r = sim_of(&mut wb).unwrap();
+        if r.time() >= from {
+            let e = r.estimated_joint_torques() - r.true_joint_torques();
+            for (j, x) in r.model().joints.iter().zip(e.iter()) {
+                if j.name.contains(joints) {
+                    sum2 += x * x;
+                    n += 1;
+                }
+            }
+        }
+    }
+    (sum2 / n as f64).sqrt()
+}
+
+#[test]
+fn pushes_on_the_chest_and_a_thigh_leave_the_torque_estimates_as_accurate_as_standing() {
+    if !have_model() {
+        return;
+    }
+    // 10 N for 0.3 s, measured from 50 ms in (the sensed estimator, 5 % model error): the
+    // unknown wrench of the pushed subtree is found through its F/T sensors, so the joints it
+    // acts beyond keep standing's accuracy. Told nothing of the subtrees (contacts at the soles
+    // only), the torso is off by several times more.
+    let chest = Some(("chest", [10.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1.0, 0.3));
+    let thigh = Some(("l_upper_leg", [10.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1.0, 0.3));
+    let standing_torso = push_rms(SimConfig::default(), None, "torso", 1.05, 1.3);
+    let standing_hip = push_rms(SimConfig::default(), None, "l_hip", 1.05, 1.3);
+    let pushed_torso = push_rms(SimConfig::default(), chest, "torso", 1.05, 1.3);
+    let pushed_hip = push_rms(SimConfig::default(), thigh, "l_hip", 1.05, 1.3);
+    let mut soles = SimConfig::default();
+    soles.estimator.contact_frames = vec!["l_sole".into(), "r_sole".into()];
+    let blind_torso = push_rms(soles, chest, "torso", 1.05, 1.3);
+    eprintln!(
+        "torso rms: standing {standing_torso:.4}, chest pushed {pushed_torso:.4}, blind to it {blind_torso:.4}; left hip rms: standing {standing_hip:.4}, thigh pushed {pushed_hip:.4} N m"
+    );
+    assert!(pushed_torso < 1.5 * standing_torso + 0.01, "chest push: {pushed_torso} against {standing_torso} N m");
+    assert!(pushed_hip < 1.5 * standing_hip + 0.01, "thigh push: {pushed_hip} against {standing_hip} N m");
+    assert!(blind_torso > 3.0 * pushed_torso, "a blind estimator: {blind_torso} against {pushed_torso} N m");
+}
