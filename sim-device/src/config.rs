@@ -258,10 +258,26 @@ pub struct JointConfig {
     /// harmonic drives are of order 0.01-0.1 kg m² (not identified here).
     #[serde(default)]
     pub armature: f64,
+    /// Stiction: a breakaway friction above the Coulomb one at rest, decaying to it with speed
+    /// (Stribeck). Off by default: our sources give no figure for iCub's joints. The firmware
+    /// does not know of it (it compensates the Coulomb and viscous friction only).
+    #[serde(default)]
+    pub stiction: Option<Stiction>,
     /// Joint impedance of the compliant interaction mode at start-up (N m/rad, N m s/rad,
     /// N m); a client changes it through the impedance interface.
     #[serde(default = "default_impedance")]
     pub impedance: ImpedanceParams,
+}
+
+/// Stribeck friction: the Coulomb friction's magnitude at speed `v` is
+/// `k_c + (breakaway − k_c) exp(−(v / stribeck_velocity)²)`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stiction {
+    /// Friction at rest (N m), at least the Coulomb friction `k_c`.
+    pub breakaway: f64,
+    /// Speed (rad/s) over which the friction decays from the breakaway to the Coulomb value.
+    pub stribeck_velocity: f64,
 }
 
 fn default_impedance() -> ImpedanceParams {
@@ -290,6 +306,7 @@ impl JointConfig {
             position_pid: Pid { kp, ki: 0.0, kd, max_int: max_torque, max_output: max_torque },
             ref_speed: 0.5,
             armature: 0.0,
+            stiction: None,
             impedance: default_impedance(),
         }
     }
@@ -326,6 +343,14 @@ impl JointConfig {
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(what, v));
+            }
+        }
+        if let Some(st) = &self.stiction {
+            if !(st.breakaway.is_finite() && st.breakaway >= self.motor.k_c) {
+                return Err(bad("stiction.breakaway (must be ≥ motor.k_c)", st.breakaway));
+            }
+            if !(st.stribeck_velocity.is_finite() && st.stribeck_velocity > 0.0) {
+                return Err(bad("stiction.stribeck_velocity", st.stribeck_velocity));
             }
         }
         devices::fake::check_impedance(&self.impedance, IMPEDANCE_LIMITS)
@@ -479,6 +504,7 @@ impl SimConfig {
                 p.motor.k_c = 0.0;
                 p.motor.k_v = 0.0;
                 p.identified = None;
+                p.stiction = None;
             }
         }
         c

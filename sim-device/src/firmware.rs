@@ -64,7 +64,8 @@ impl JointFirmware {
     /// of the mass matrix) widens the friction band where an explicit step of `dt` would
     /// make the friction's slope unstable (slope ≤ inertia / (4 dt)).
     pub fn new(config: JointConfig, limits: (f64, f64), q: f64, inertia: f64, dt: f64) -> JointFirmware {
-        let band = config.friction_band.max(4.0 * config.motor.k_c * dt / inertia.max(1e-9));
+        let at_rest = config.stiction.map_or(config.motor.k_c, |s| s.breakaway.max(config.motor.k_c));
+        let band = config.friction_band.max(4.0 * at_rest * dt / inertia.max(1e-9));
         JointFirmware {
             config,
             band,
@@ -147,7 +148,17 @@ impl JointFirmware {
 
     /// The friction the joint really has at speed `qd` (N m, opposing motion when positive).
     pub fn friction(&self, qd: f64) -> f64 {
-        self.config.motor.k_c * smooth_sign(qd, self.band) + self.config.motor.k_v * qd
+        self.coulomb(qd) * smooth_sign(qd, self.band) + self.config.motor.k_v * qd
+    }
+
+    /// The Coulomb friction's magnitude at speed `qd`: `k_c`, or with stiction the Stribeck
+    /// curve from the breakaway friction at rest.
+    fn coulomb(&self, qd: f64) -> f64 {
+        let k_c = self.config.motor.k_c;
+        match self.config.stiction {
+            None => k_c,
+            Some(s) => k_c + (s.breakaway - k_c) * (-(qd / s.stribeck_velocity).powi(2)).exp(),
+        }
     }
 
     /// One firmware tick: from the measured position `q`, speed `qd` and estimated torque
@@ -186,12 +197,13 @@ impl JointFirmware {
         let m = &self.config.motor;
         self.command = command.clamp(-m.max_command, m.max_command);
         self.motor_torque = (m.k_tau * self.command).clamp(-self.config.max_torque, self.config.max_torque);
-        // Inside the band the Coulomb friction is a slope; outside, a constant.
+        // Inside the band the Coulomb friction is a slope (at its value at rest: the breakaway
+        // friction with stiction); outside, a constant.
         if qd.abs() < self.band {
             self.friction_explicit = 0.0;
-            self.friction_slope = m.k_c / self.band + m.k_v;
+            self.friction_slope = self.coulomb(0.0) / self.band + m.k_v;
         } else {
-            self.friction_explicit = m.k_c * qd.signum();
+            self.friction_explicit = self.coulomb(qd) * qd.signum();
             self.friction_slope = m.k_v;
         }
         (self.motor_torque - self.friction_explicit, self.friction_slope)
@@ -296,6 +308,27 @@ mod tests {
         let (t0, slope) = f.tick(0.0, 0.001, 5.0, 0.001);
         assert_eq!(t0, 0.0);
         assert!((f.finish(0.002, 0.002, 1e-3) + slope * 0.002).abs() < 1e-15);
+    }
+
+    #[test]
+    fn stiction_holds_harder_at_rest_and_decays_to_coulomb_with_speed() {
+        let mut c = JointConfig::default_for("l_knee");
+        let k_c = c.motor.k_c;
+        c.stiction = Some(crate::config::Stiction { breakaway: 2.5 * k_c, stribeck_velocity: 1.0 });
+        let mut f = JointFirmware::new(c, (-2.0, 0.1), 0.0, 1.0, 0.001);
+        // Just outside the band: the breakaway friction; fast: Coulomb and viscous.
+        let slow = f.band * 1.01;
+        assert!((f.friction(slow) - c.motor.k_v * slow - 2.5 * k_c).abs() < 0.01 * k_c);
+        assert!((f.friction(6.0) - k_c - 6.0 * c.motor.k_v).abs() < 1e-12);
+        // Idle and moving fast, the joint gets −(Coulomb + viscous), as without stiction...
+        f.tick(0.0, 6.0, 0.0, 0.001);
+        assert!((f.finish(6.0, 6.0, 1e-3) + k_c + 6.0 * c.motor.k_v).abs() < 1e-12);
+        // ...and at rest the band's slope is the breakaway friction's.
+        let (_, slope) = f.tick(0.0, 0.0, 0.0, 0.001);
+        assert!((slope - (2.5 * k_c / f.band + c.motor.k_v)).abs() < 1e-9);
+        // A breakaway below the Coulomb friction is refused.
+        c.stiction = Some(crate::config::Stiction { breakaway: 0.5 * k_c, stribeck_velocity: 0.1 });
+        assert!(c.validate("l_knee").is_err());
     }
 
     #[test]

@@ -646,6 +646,7 @@ fn the_idealized_profile_is_frictionless_noiseless_and_exact() {
     for j in &cfg.joints {
         let p = cfg.joint_params[j];
         assert_eq!((p.motor.k_c, p.motor.k_v, p.identified()), (0.0, 0.0, p.motor), "{j} has no friction");
+        assert!(p.stiction.is_none(), "{j} has no stiction");
     }
     let mut worst: f64 = 0.0;
     for _ in 0..2000 {
