@@ -456,10 +456,21 @@ fn a_name_server_bounds_its_connections_its_table_and_its_properties() {
     let too_many = nc.raw("set /cap/n1 k64 v").unwrap();
     assert!(too_many.contains("64 properties"), "{too_many}");
     // Two idle sockets hold both connection slots: the next command is refused, not queued.
+    // The server counts a socket once it has accepted it, which on a loaded machine can take
+    // longer than any fixed sleep: ask until it refuses (a server that queued instead would
+    // time the query out, which is not this refusal).
     let idle: Vec<TcpStream> = (0..2).map(|_| TcpStream::connect(ns.addr()).unwrap()).collect();
-    std::thread::sleep(Duration::from_millis(200));
-    let refused = nc.query("/cap/n1");
-    assert!(format!("{refused:?}").contains("too many connections"), "{refused:?}");
+    let t0 = Instant::now();
+    loop {
+        match nc.query("/cap/n1") {
+            Ok(_) => assert!(t0.elapsed() < Duration::from_secs(5), "never refused with both slots held"),
+            Err(e) => {
+                assert!(format!("{e:?}").contains("too many connections"), "{e:?}");
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
     drop(idle);
     let t0 = Instant::now();
     while nc.query("/cap/n1").is_err() {
