@@ -8,11 +8,14 @@
 //!
 //! - [`gravity_comp::GravityCompensation`]: PD + gravity and contact-force compensation,
 //!   thesis (6.11).
+//! - [`contact`]: the feet's contact patches and the inequalities on their wrenches
+//!   (thesis §2.4), for the balancing controllers.
 //!
 //! Momentum-based balancing (ch. 6-8), adaptive (ch. 4) and prioritized optimal control
 //! (ch. 5) come with their milestones.
 #![warn(missing_docs)]
 
+pub mod contact;
 pub mod gravity_comp;
 pub mod runner;
 

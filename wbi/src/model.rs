@@ -138,6 +138,18 @@ pub struct FtSplit {
     pub downstream_frames: Vec<usize>,
 }
 
+/// A box-shaped collision element of a URDF link (iCub's soles are such boxes: the contact
+/// patches of the balancing controllers lie on their bottom faces).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CollisionBox {
+    /// The frame of its link ([`Model::frames`]).
+    pub frame: usize,
+    /// The box's centre and axes in that frame.
+    pub placement: Se3,
+    /// Its edge lengths along its own axes (m).
+    pub size: V3,
+}
+
 /// An immutable floating-base (or fixed-base) kinematic tree.
 #[derive(Clone, Debug)]
 pub struct Model {
@@ -157,6 +169,8 @@ pub struct Model {
     pub gravity: V3,
     /// Whether the base floats (6 velocity DoFs) or is fixed to the world.
     pub floating: bool,
+    /// The URDF's box collision elements, by link frame (other shapes are not kept).
+    pub collision_boxes: Vec<CollisionBox>,
     frame_index: HashMap<String, usize>,
     joint_index: HashMap<String, usize>,
 }
@@ -446,8 +460,25 @@ impl Model {
                 split,
             });
         }
-        let frame_index = frames.iter().enumerate().map(|(i, f)| (f.name.clone(), i)).collect();
+        let frame_index: HashMap<String, usize> = frames.iter().enumerate().map(|(i, f)| (f.name.clone(), i)).collect();
         let joint_index = joints.iter().enumerate().map(|(i, j)| (j.name.clone(), i)).collect();
+        let mut collision_boxes = Vec::new();
+        for l in &robot.links {
+            let Some(&frame) = frame_index.get(l.name.as_str()) else { continue };
+            for c in &l.collision {
+                if let urdf_rs::Geometry::Box { size } = &c.geometry {
+                    let size = V3::new(size.0[0], size.0[1], size.0[2]);
+                    if size.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+                        return Err(ModelError::Invalid(format!("link {} has a box of size {size:?}", l.name)));
+                    }
+                    collision_boxes.push(CollisionBox {
+                        frame,
+                        placement: Se3::from_xyz_rpy(c.origin.xyz.0, c.origin.rpy.0),
+                        size,
+                    });
+                }
+            }
+        }
         Ok(Model {
             name: robot.name.clone(),
             bodies,
@@ -456,6 +487,7 @@ impl Model {
             ft_sensors,
             gravity: V3::new(0.0, 0.0, -9.81),
             floating: !opts.fixed_base,
+            collision_boxes,
             frame_index,
             joint_index,
         })
