@@ -10,6 +10,8 @@
 //!   thesis (6.11).
 //! - [`contact`]: the feet's contact patches and the inequalities on their wrenches
 //!   (thesis §2.4), for the balancing controllers.
+//! - [`wrench_qp::WrenchQp`]: the contact wrenches of a desired momentum rate, from a
+//!   persistent clarabel QP updated in place each tick (thesis §6.1.2).
 //!
 //! Momentum-based balancing (ch. 6-8), adaptive (ch. 4) and prioritized optimal control
 //! (ch. 5) come with their milestones.
@@ -18,5 +20,6 @@
 pub mod contact;
 pub mod gravity_comp;
 pub mod runner;
+pub mod wrench_qp;
 
 pub use runner::{run, ControlError, Controller, RunStats, Timing};
