@@ -12,11 +12,14 @@
 //!   (thesis §2.4), for the balancing controllers.
 //! - [`wrench_qp::WrenchQp`]: the contact wrenches of a desired momentum rate, from a
 //!   persistent clarabel QP updated in place each tick (thesis §6.1.2).
+//! - [`balancing::MomentumBalancing`]: momentum-based balancing on the feet (thesis ch. 6:
+//!   (6.5), the wrench QP, the torques of (6.17) with the postural task).
 //!
 //! Momentum-based balancing (ch. 6-8), adaptive (ch. 4) and prioritized optimal control
 //! (ch. 5) come with their milestones.
 #![warn(missing_docs)]
 
+pub mod balancing;
 pub mod contact;
 pub mod gravity_comp;
 pub mod runner;

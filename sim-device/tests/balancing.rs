@@ -1,0 +1,74 @@
+//! Momentum-based balancing (controllers::balancing, thesis ch. 6) on the simulated iCub, with
+//! the exact estimator and the simulator's base (what the controller gets with perfect
+//! sensing): standing, and the two-feet CoM sinusoid of §8.1.2 (y, 0.05 m, 0.3 Hz). With the
+//! default, sensed estimator the controller is not tuned yet (M5).
+
+use controllers::balancing::{BalancingConfig, MomentumBalancing, Postural};
+use controllers::Controller;
+use devices::wholebody::{BaseSource, WholeBody, WholeBodyConfig};
+use sim_device::whole_body::{sim_of, whole_body_with};
+use sim_device::{EstimatorSource, ModelErrorConfig, SimConfig, SimRobot};
+use wbi::WholeBodyRobot;
+
+#[path = "../../tests/support/icub.rs"]
+mod icub;
+#[path = "../../tests/support/skip.rs"]
+mod skip;
+
+fn feed(wb: &mut WholeBody) {
+    let st = sim_of(wb).unwrap().state().clone();
+    wb.set_ground_truth(st.base, nalgebra::Vector6::from_column_slice(&st.nu.as_slice()[..6]));
+}
+
+/// CoM tracking RMS and worst (m), and the largest posture error (rad), over `seconds`.
+fn run(cfg: BalancingConfig, seconds: f64) -> (f64, f64, f64) {
+    let mut sim = SimConfig::default();
+    sim.estimator.source = EstimatorSource::Exact;
+    sim.estimator.model_error = ModelErrorConfig::NONE;
+    let base = WholeBodyConfig { base: BaseSource::GroundTruth, ..Default::default() };
+    let mut wb = whole_body_with(SimRobot::new(sim).unwrap(), base).unwrap();
+    let mut c = MomentumBalancing::new(cfg);
+    feed(&mut wb);
+    WholeBodyRobot::update(&mut wb).unwrap();
+    c.configure(&mut wb).unwrap();
+    c.start(&mut wb).unwrap();
+    let (mut sum2, mut worst, mut posture, mut n) = (0.0, 0.0f64, 0.0f64, 0usize);
+    for _ in 0..(seconds * 1000.0) as usize {
+        feed(&mut wb);
+        let t = WholeBodyRobot::update(&mut wb).unwrap().unwrap();
+        c.step(t, &mut wb).unwrap();
+        wb.commit().unwrap();
+        sim_of(&mut wb).unwrap().step().unwrap();
+        let s = c.status();
+        let e = (s.com - s.com_ref).norm();
+        sum2 += e * e;
+        worst = worst.max(e);
+        posture = posture.max(s.posture_error);
+        n += 1;
+        assert!(s.relaxed.is_none(), "the QP met every demand");
+    }
+    assert!(sim_of(&mut wb).unwrap().state().base.pos.z > 0.6, "it stood");
+    ((sum2 / n as f64).sqrt(), worst, posture)
+}
+
+#[test]
+fn balances_standing_and_tracks_the_com_sinusoid_with_perfect_sensing() {
+    if !icub::have_model() {
+        return;
+    }
+    let (rms, worst, posture) = run(BalancingConfig::default(), 3.0);
+    eprintln!(
+        "standing, Lemma 8.1's gains: CoM rms {rms:.2e} worst {worst:.2e} m, posture error up to {posture:.4} rad"
+    );
+    // Measured 2026-12-15: worst 2e-4 m, posture 0.011 rad.
+    assert!(worst < 4e-4 && posture < 0.023, "{worst} {posture}");
+    let plain = BalancingConfig { postural: Postural::Plain, ..Default::default() };
+    let (_, worst, posture) = run(plain, 3.0);
+    eprintln!("standing, plain gains: CoM worst {worst:.2e} m, posture error up to {posture:.4} rad");
+    assert!(worst < 4e-4 && posture < 0.04, "{worst} {posture}");
+    let sinusoid = BalancingConfig { com_amplitude: [0.0, 0.05, 0.0], com_frequency: 0.3, ..Default::default() };
+    let (rms, worst, posture) = run(sinusoid, 4.0);
+    eprintln!("CoM sinusoid: rms {rms:.2e} worst {worst:.2e} m, posture error up to {posture:.3} rad");
+    // Measured 2026-12-15: rms 1.8 mm, worst 4.9 mm.
+    assert!(rms < 3.6e-3 && worst < 9.8e-3, "{rms} {worst}");
+}
