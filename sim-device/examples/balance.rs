@@ -1,6 +1,16 @@
 //! Momentum-based balancing on the simulated iCub, in-process, in lockstep: the two-feet CoM
 //! sinusoid (y, 0.05 m, 0.3 Hz by default). Prints the CoM tracking error and how the robot
-//! stood.   `cargo run --release -p sim-device --example balance -- [--seconds S] [--amplitude A] [--idealized] [--plain]`
+//! stood. A diagnostic bench for M5's tuning:
+//!
+//! `cargo run --release -p sim-device --example balance -- [--seconds S] [--amplitude A]
+//! [--plain] [--idealized] [--exact] [--truth] [--sticky] [--settle S] [--debug] [--feet]`
+//!
+//! - `--plain`: the plain postural gains instead of Lemma 8.1's;
+//! - `--idealized`: the simulator's idealized profile; `--exact`: its exact estimator;
+//! - `--truth`: the simulator's base instead of the base estimator's; `--sticky`: the base
+//!   estimator never lets a foot leave contact;
+//! - `--settle S`: gravity compensation for S seconds first;
+//! - `--debug`: the base estimate's errors; `--feet`: the true sole speeds.
 use controllers::balancing::{BalancingConfig, MomentumBalancing};
 use controllers::Controller;
 use sim_device::whole_body::{sim_of, whole_body};
@@ -29,6 +39,18 @@ fn main() {
             ..Default::default()
         };
         sim_device::whole_body::whole_body_with(SimRobot::new(sim).unwrap(), cfg).unwrap()
+    } else if std::env::args().any(|a| a == "--sticky") {
+        // Both feet stay in contact for the base estimator (no anchor switches).
+        let robot = SimRobot::new(sim).unwrap();
+        let sole = robot.frame_pose("l_sole").unwrap();
+        let q = nalgebra::UnitQuaternion::from_matrix(&sole.rot);
+        let est = wbi::estimation::BaseEstimatorConfig { contact_on: -1e9, contact_off: -1e9, ..Default::default() };
+        let cfg = devices::wholebody::WholeBodyConfig {
+            base: devices::wholebody::BaseSource::Estimated(est),
+            world_sole: Some([sole.pos.x, sole.pos.y, sole.pos.z, q.w, q.i, q.j, q.k]),
+            ..Default::default()
+        };
+        sim_device::whole_body::whole_body_with(robot, cfg).unwrap()
     } else {
         whole_body(SimRobot::new(sim).unwrap()).unwrap()
     };
@@ -44,6 +66,21 @@ fn main() {
             wb.set_ground_truth(st.base, nalgebra::Vector6::from_column_slice(&st.nu.as_slice()[..6]));
         }
     };
+    if let Some(settle) = arg("--settle") {
+        // Gravity compensation first, until the contacts have settled.
+        let mut gc = controllers::gravity_comp::GravityCompensation::new(Default::default());
+        feed(&mut wb);
+        WholeBodyRobot::update(&mut wb).unwrap();
+        gc.configure(&mut wb).unwrap();
+        gc.start(&mut wb).unwrap();
+        for _ in 0..(settle * 1000.0) as usize {
+            feed(&mut wb);
+            let t = WholeBodyRobot::update(&mut wb).unwrap().unwrap_or_default();
+            gc.step(t, &mut wb).unwrap();
+            wb.commit().unwrap();
+            sim_of(&mut wb).unwrap().step().unwrap();
+        }
+    }
     feed(&mut wb);
     WholeBodyRobot::update(&mut wb).unwrap();
     c.configure(&mut wb).unwrap();
@@ -65,6 +102,35 @@ fn main() {
         worst = worst.max(e);
         n += 1;
         relaxed += s.relaxed.is_some() as usize;
+        if std::env::args().any(|a| a == "--debug") && (k % 50 == 0 || k < 10) {
+            let est = wb.snapshot().state.clone();
+            let tr = sim_of(&mut wb).unwrap().state().clone();
+            let anchor = wb.estimator().map(|e| (e.anchor(), e.contacts().to_vec()));
+            println!(
+                "  t={:.3} base pos err {:.2e} vel err lin {:.2e} ang {:.2e} |v| {:.3} anchor {:?} tau max {:.1}",
+                k as f64 / 1000.0,
+                (est.base.pos - tr.base.pos).norm(),
+                (est.nu.rows(0, 3) - tr.nu.rows(0, 3)).norm(),
+                (est.nu.rows(3, 3) - tr.nu.rows(3, 3)).norm(),
+                tr.nu.rows(0, 6).norm(),
+                anchor,
+                c.torques().iter().fold(0.0f64, |m, x| m.max(x.abs()))
+            );
+        }
+        if std::env::args().any(|a| a == "--feet") && k % 100 == 0 {
+            // The true sole velocities: what leg odometry assumes zero.
+            let r = sim_of(&mut wb).unwrap();
+            let m = r.true_model().clone();
+            let st = r.state().clone();
+            let mut d = wbi::Data::new(&m);
+            wbi::dynamics::forward_kinematics(&m, &mut d, &st).unwrap();
+            let mut v = Vec::new();
+            for sole in ["l_sole", "r_sole"] {
+                wbi::dynamics::frame_jacobian(&m, &mut d, &st, m.frame(sole).unwrap()).unwrap();
+                v.push((&d.jacobian * &st.nu).norm());
+            }
+            println!("  t={:.2} sole speeds {:.3e} {:.3e}", k as f64 / 1000.0, v[0], v[1]);
+        }
         let r = sim_of(&mut wb).unwrap();
         if k % 1000 == 0 {
             println!(
