@@ -176,6 +176,11 @@ impl MomentumBalancing {
         &self.status
     }
 
+    /// The contact wrenches of the last step (each in its patch's contact frame, force first).
+    pub fn wrenches(&self) -> &[Vector6<f64>] {
+        self.work.as_ref().map(|w| w.qp.wrenches()).unwrap_or(&[])
+    }
+
     /// The torques of the last step.
     pub fn torques(&self) -> &[f64] {
         self.work.as_ref().map(|w| w.tau_out.as_slice()).unwrap_or(&[])

@@ -55,6 +55,10 @@ fn main() {
         whole_body(SimRobot::new(sim).unwrap()).unwrap()
     };
     let mut cfg = BalancingConfig { com_amplitude: [0.0, amp, 0.0], com_frequency: 0.3, ..Default::default() };
+    if let Some(k) = arg("--kbar") {
+        cfg.kbar_p = k;
+        cfg.kbar_d = 2.0 * k.sqrt();
+    }
     if std::env::args().any(|a| a == "--plain") {
         cfg.postural = controllers::balancing::Postural::Plain;
     }
@@ -87,6 +91,7 @@ fn main() {
     c.start(&mut wb).unwrap();
     let (mut sum2, mut worst, mut n, mut relaxed) = (0.0, 0.0f64, 0usize, 0usize);
     let steps = (seconds * 1000.0) as usize;
+    let q0 = sim_of(&mut wb).unwrap().state().joint_pos.clone();
     for k in 0..steps {
         feed(&mut wb);
         let t = WholeBodyRobot::update(&mut wb).unwrap().unwrap_or_default();
@@ -117,7 +122,7 @@ fn main() {
                 c.torques().iter().fold(0.0f64, |m, x| m.max(x.abs()))
             );
         }
-        if std::env::args().any(|a| a == "--feet") && k % 100 == 0 {
+        if std::env::args().any(|a| a == "--feet") && (k % 100 == 0 || (1380..1400).contains(&k)) {
             // The true sole velocities: what leg odometry assumes zero.
             let r = sim_of(&mut wb).unwrap();
             let m = r.true_model().clone();
@@ -130,6 +135,28 @@ fn main() {
                 v.push((&d.jacobian * &st.nu).norm());
             }
             println!("  t={:.2} sole speeds {:.3e} {:.3e}", k as f64 / 1000.0, v[0], v[1]);
+            for (i, f) in c.wrenches().iter().enumerate() {
+                let cop = controllers::contact::centre_of_pressure(f);
+                println!(
+                    "     desired {i}: Fz {:.1} |Ft|/Fz {:.2} CoP {:?} tz/Fz {:.4}",
+                    f[2],
+                    (f[0] * f[0] + f[1] * f[1]).sqrt() / f[2],
+                    cop.map(|(x, y)| (format!("{x:.4}"), format!("{y:.4}"))),
+                    f[5] / f[2]
+                );
+            }
+            let lw = r.foot_wrench(sim_device::Foot::Left);
+            println!("     actual left (world, about the sole): {:.1?}", lw);
+        }
+        if std::env::args().any(|a| a == "--joints") && k % 250 == 0 {
+            let q = sim_of(&mut wb).unwrap().state().joint_pos.clone();
+            let names: Vec<String> = sim_of(&mut wb).unwrap().model().joints.iter().map(|j| j.name.clone()).collect();
+            let q0 = &q0;
+            let big: Vec<String> = (0..q.len())
+                .filter(|&i| (q[i] - q0[i]).abs() > 0.05)
+                .map(|i| format!("{} {:+.2}", names[i], q[i] - q0[i]))
+                .collect();
+            println!("  t={:.2} joints off by > 0.05 rad: {}", k as f64 / 1000.0, big.join(", "));
         }
         let r = sim_of(&mut wb).unwrap();
         if k % 1000 == 0 {
