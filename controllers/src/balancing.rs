@@ -393,7 +393,7 @@ impl Controller for MomentumBalancing {
             com,
             com_ref: x_r,
             momentum: hmom,
-            posture_error: (&w.q - &w.q_ref).norm(),
+            posture_error: w.q.iter().zip(w.q_ref.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt(),
             relaxed: match status {
                 WrenchStatus::Solved => None,
                 WrenchStatus::Relaxed { residual } => Some(residual),
