@@ -43,7 +43,9 @@ pub struct BalancingConfig {
     pub k_angular: f64,
     /// Postural K_p of legs and torso (N m/rad), and of the arms.
     pub kp_legs: f64,
-    /// Postural K_p of the arms (N m/rad).
+    /// Postural K_p of the arms (N m/rad). Stiffer than gravity compensation's: the arms must
+    /// resist the momentum task's minimum-norm torques (at 10 N m/rad the left shoulder swung
+    /// by more than a radian during the CoM sinusoid).
     pub kp_arms: f64,
     /// Postural K_d = K_p × this (s).
     pub kd_over_kp: f64,
@@ -51,8 +53,9 @@ pub struct BalancingConfig {
     pub force_weight: f64,
     /// Weight of the contact torques.
     pub torque_weight: f64,
-    /// The postural task's gains: the plain ones of (6.12), whose zero dynamics are unstable
-    /// (§8.1), or Lemma 8.1's (the default).
+    /// The postural task's gains: the plain ones of (6.12) (the default for now), whose zero
+    /// dynamics the thesis shows unstable (§8.1), or Lemma 8.1's, which are not yet tuned to
+    /// hold the simulated robot (docs/controllers.md).
     pub postural: Postural,
     /// Lemma 8.1: K_i^h on the angular momentum (1/s²), `∫ L_G dt` fed back (> 0).
     pub k_angular_integral: f64,
@@ -75,11 +78,11 @@ impl Default for BalancingConfig {
             k_com_velocity: 14.0,
             k_angular: 2.0,
             kp_legs: 30.0,
-            kp_arms: 10.0,
+            kp_arms: 50.0,
             kd_over_kp: 1.0 / 40.0,
             force_weight: 1.0,
             torque_weight: 100.0,
-            postural: Postural::Lemma81,
+            postural: Postural::Plain,
             k_angular_integral: 5.0,
             kbar_p: 100.0,
             kbar_d: 20.0,
@@ -94,11 +97,11 @@ impl Default for BalancingConfig {
 #[serde(rename_all = "snake_case")]
 pub enum Postural {
     /// (6.12): `−K_d q̇ − K_p (q − q_r)` with diagonal gains, and no angular integral.
+    #[default]
     Plain,
     /// Lemma 8.1: `K_p = K̄_p N_Λ M_j`, `K_d = K̄_d N_Λ M_j`, and `K_i^h > 0` on the angular
     /// momentum. The lemma is for one contact and a zero momentum reference; on two feet the
     /// same gains are used with the stacked contacts' `N_Λ`.
-    #[default]
     Lemma81,
 }
 

@@ -3,9 +3,10 @@
 //! stood. A diagnostic bench for M5's tuning:
 //!
 //! `cargo run --release -p sim-device --example balance -- [--seconds S] [--amplitude A]
-//! [--plain] [--idealized] [--exact] [--truth] [--sticky] [--settle S] [--debug] [--feet]`
+//! [--lemma] [--kbar K] [--idealized] [--exact] [--truth] [--sticky] [--settle S] [--debug] [--feet]
+//! [--joints] [--kp-arms K] [--kp-legs K] [--k-angular K]`
 //!
-//! - `--plain`: the plain postural gains instead of Lemma 8.1's;
+//! - `--lemma`: Lemma 8.1's postural gains instead of the plain ones (`--kbar`: its K̄_p);
 //! - `--idealized`: the simulator's idealized profile; `--exact`: its exact estimator;
 //! - `--truth`: the simulator's base instead of the base estimator's; `--sticky`: the base
 //!   estimator never lets a foot leave contact;
@@ -55,12 +56,21 @@ fn main() {
         whole_body(SimRobot::new(sim).unwrap()).unwrap()
     };
     let mut cfg = BalancingConfig { com_amplitude: [0.0, amp, 0.0], com_frequency: 0.3, ..Default::default() };
+    if let Some(k) = arg("--kp-arms") {
+        cfg.kp_arms = k;
+    }
+    if let Some(k) = arg("--kp-legs") {
+        cfg.kp_legs = k;
+    }
+    if let Some(k) = arg("--k-angular") {
+        cfg.k_angular = k;
+    }
+    if std::env::args().any(|a| a == "--lemma") {
+        cfg.postural = controllers::balancing::Postural::Lemma81;
+    }
     if let Some(k) = arg("--kbar") {
         cfg.kbar_p = k;
         cfg.kbar_d = 2.0 * k.sqrt();
-    }
-    if std::env::args().any(|a| a == "--plain") {
-        cfg.postural = controllers::balancing::Postural::Plain;
     }
     let mut c = MomentumBalancing::new(cfg);
     let truth = std::env::args().any(|a| a == "--truth");
