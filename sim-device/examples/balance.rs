@@ -4,12 +4,13 @@
 //!
 //! `cargo run --release -p sim-device --example balance -- [--seconds S] [--amplitude A]
 //! [--lemma] [--kbar K] [--idealized] [--exact] [--truth] [--sticky] [--settle S] [--debug] [--feet]
-//! [--joints] [--kp-arms K] [--kp-legs K] [--k-angular K]`
+//! [--joints] [--kp-arms K] [--kp-legs K] [--k-angular K] [--imu GAIN]`
 //!
 //! - `--lemma`: Lemma 8.1's postural gains instead of the plain ones (`--kbar`: its K̄_p);
 //! - `--idealized`: the simulator's idealized profile; `--exact`: its exact estimator;
 //! - `--truth`: the simulator's base instead of the base estimator's; `--sticky`: the base
 //!   estimator never lets a foot leave contact;
+//! - `--imu GAIN`: the base estimator corrects its tilt with the IMU at this gain;
 //! - `--settle S`: gravity compensation for S seconds first;
 //! - `--debug`: the base estimate's errors; `--feet`: the true sole speeds.
 use controllers::balancing::{BalancingConfig, MomentumBalancing};
@@ -40,6 +41,21 @@ fn main() {
             ..Default::default()
         };
         sim_device::whole_body::whole_body_with(SimRobot::new(sim).unwrap(), cfg).unwrap()
+    } else if let Some(gain) = arg("--imu") {
+        // The base estimator with the IMU's tilt correction at this gain.
+        let robot = SimRobot::new(sim).unwrap();
+        let sole = robot.frame_pose("l_sole").unwrap();
+        let q = nalgebra::UnitQuaternion::from_matrix(&sole.rot);
+        let est = wbi::estimation::BaseEstimatorConfig {
+            imu: Some(wbi::estimation::ImuFusion { sensor: "head_imu".into(), frame: "imu_frame".into(), gain }),
+            ..Default::default()
+        };
+        let cfg = devices::wholebody::WholeBodyConfig {
+            base: devices::wholebody::BaseSource::Estimated(est),
+            world_sole: Some([sole.pos.x, sole.pos.y, sole.pos.z, q.w, q.i, q.j, q.k]),
+            ..Default::default()
+        };
+        sim_device::whole_body::whole_body_with(robot, cfg).unwrap()
     } else if std::env::args().any(|a| a == "--sticky") {
         // Both feet stay in contact for the base estimator (no anchor switches).
         let robot = SimRobot::new(sim).unwrap();
