@@ -53,13 +53,12 @@ def demand(k):
     return np.array([0.0, y, 0.5]), np.array([0.0, 2.0 * y, MG, 5.0 * y, 1.0, 0.0])
 
 
-# A dense pattern for the equality block (its values change), so that updates keep it.
+# The equality block's pattern is dense (its values change, zeros included), so that OSQP's
+# value updates keep the pattern; the entries are listed in column-major (CSC) order.
 com, rate = demand(0)
 a_dense = np.vstack([x_matrix(com), G])
 mask = np.vstack([np.ones((6, 12)), G != 0])
-a = sp.csc_matrix(np.where(mask, a_dense + 0.0, 0.0))
-# Keep explicit zeros: build from the mask's pattern.
-ri, ci = np.nonzero(mask.T)  # column-major order
+ri, ci = np.nonzero(mask.T)
 order = np.lexsort((ci, ri))
 cols, rws = ri[order], ci[order]
 a = sp.csc_matrix((a_dense[rws, cols], (rws, cols)), shape=(28, 12))
