@@ -74,3 +74,56 @@ fn balances_standing_and_tracks_the_com_sinusoid_with_perfect_sensing() {
     assert!(rms < 2.0 * MEASURED.4 && worst < 2.0 * MEASURED.5, "{rms} {worst}");
     assert!(posture < 2.0 * MEASURED.6, "{posture}");
 }
+
+#[test]
+fn a_com_reference_outside_the_feet_is_relaxed_and_bad_gains_are_named() {
+    if !icub::have_model() {
+        return;
+    }
+    // 0.3 m sideways: the CoM cannot follow within the support polygon. The QP relaxes to
+    // the nearest physical wrenches (the status says how much of the demand it leaves), and
+    // every torque sent is finite, whatever the robot then does.
+    let mut sim = SimConfig::default();
+    sim.estimator.source = EstimatorSource::Exact;
+    sim.estimator.model_error = ModelErrorConfig::NONE;
+    let base = WholeBodyConfig { base: BaseSource::GroundTruth, ..Default::default() };
+    let mut wb = whole_body_with(SimRobot::new(sim).unwrap(), base).unwrap();
+    let cfg = BalancingConfig { com_amplitude: [0.0, 0.3, 0.0], com_frequency: 0.5, ..Default::default() };
+    let mut c = MomentumBalancing::new(cfg);
+    feed(&mut wb);
+    WholeBodyRobot::update(&mut wb).unwrap();
+    c.configure(&mut wb).unwrap();
+    c.start(&mut wb).unwrap();
+    let mut relaxed = 0;
+    for _ in 0..600 {
+        feed(&mut wb);
+        let t = WholeBodyRobot::update(&mut wb).unwrap().unwrap();
+        match c.step(t, &mut wb) {
+            Ok(()) => {
+                assert!(c.torques().iter().all(|v| v.is_finite()));
+                if let Some(r) = c.status().relaxed {
+                    assert!(r.is_finite() && r > 0.0);
+                    relaxed += 1;
+                }
+            }
+            // A numerical failure is an error and nothing is sent: also defined.
+            Err(e) => {
+                eprintln!("stopped: {e}");
+                break;
+            }
+        }
+        wb.commit().unwrap();
+        sim_of(&mut wb).unwrap().step().unwrap();
+    }
+    eprintln!("relaxed on {relaxed} ticks of 600");
+    assert!(relaxed > 0, "the demand outran the feet");
+    // Bad gains: errors that name the key.
+    for (cfg, key) in [
+        (BalancingConfig { k_com_position: f64::NAN, ..Default::default() }, "k_com_position"),
+        (BalancingConfig { torque_weight: 0.0, ..Default::default() }, "torque_weight"),
+        (BalancingConfig { feet: vec!["no_sole".into()], ..Default::default() }, "no_sole"),
+    ] {
+        let e = MomentumBalancing::new(cfg).configure(&mut wb).err().expect("refused").to_string();
+        assert!(e.contains(key), "{e}");
+    }
+}
