@@ -123,7 +123,7 @@ fn a_com_reference_outside_the_feet_is_relaxed_and_bad_gains_are_named() {
         (BalancingConfig { torque_weight: 0.0, ..Default::default() }, "torque_weight"),
         (BalancingConfig { feet: vec!["no_sole".into()], ..Default::default() }, "no_sole"),
     ] {
-        let e = MomentumBalancing::new(cfg).configure(&mut wb).err().expect("refused").to_string();
+        let e = MomentumBalancing::new(cfg).configure(&mut wb).expect_err("refused").to_string();
         assert!(e.contains(key), "{e}");
     }
 }
