@@ -143,7 +143,8 @@ struct Work {
     f: DVector<f64>,
     jtf: DVector<f64>,
     rhs: DVector<f64>,
-    tmp6: DVector<f64>,
+    /// Scratch of max(nv, 6 n_c).
+    scratch: DVector<f64>,
     phi: DVector<f64>,
     tau: DVector<f64>,
     tau_out: Vec<f64>,
@@ -316,7 +317,7 @@ impl Controller for MomentumBalancing {
             f: DVector::zeros(nc),
             jtf: DVector::zeros(nv),
             rhs: DVector::zeros(nc),
-            tmp6: DVector::zeros(nv.max(nc)),
+            scratch: DVector::zeros(nv.max(nc)),
             phi: DVector::zeros(n),
             tau: DVector::zeros(n),
             tau_out: vec![0.0; n],
@@ -418,11 +419,11 @@ impl Controller for MomentumBalancing {
         cholesky(&mut w.l, nv)?;
         for i in 0..nc {
             for r in 0..nv {
-                w.tmp6[r] = w.jc[(i, r)];
+                w.scratch[r] = w.jc[(i, r)];
             }
-            chol_solve(&w.l, nv, &mut w.tmp6.as_mut_slice()[..nv]);
+            chol_solve(&w.l, nv, &mut w.scratch.as_mut_slice()[..nv]);
             for r in 0..nv {
-                w.y[(r, i)] = w.tmp6[r];
+                w.y[(r, i)] = w.scratch[r];
             }
         }
         for i in 0..nc {
@@ -471,10 +472,10 @@ impl Controller for MomentumBalancing {
             Postural::Lemma81 => {
                 // −N_Λ M_j (K̄_d q̇ + K̄_p (q − q_r)).
                 for k in 0..n {
-                    w.tmp6[k] = c.kbar_d * w.qd[k] + c.kbar_p * (w.q[k] - w.q_ref[k]);
+                    w.scratch[k] = c.kbar_d * w.qd[k] + c.kbar_p * (w.q[k] - w.q_ref[k]);
                 }
                 for i in 0..n {
-                    w.post[i] = (0..n).map(|k| w.m[(6 + i, 6 + k)] * w.tmp6[k]).sum();
+                    w.post[i] = (0..n).map(|k| w.m[(6 + i, 6 + k)] * w.scratch[k]).sum();
                 }
                 w.rhs.gemv(1.0, &w.lam, &w.post, 0.0);
                 chol_solve(&w.s, nc, w.rhs.as_mut_slice());

@@ -2,32 +2,13 @@
 //! updates allocate nothing, and clarabel 0.11's solve makes one allocation per call of its
 //! own (its timing bookkeeping, measured 2026-12-15). The bound keeps it at that.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use controllers::contact::{ContactPatch, Friction};
 use controllers::wrench_qp::{ContactPose, WrenchQp};
 use nalgebra::{Matrix3, Vector3, Vector6};
 use wbi::spatial::Se3;
 
-struct Counting;
-thread_local! {
-    static ON: Cell<bool> = const { Cell::new(false) };
-    static N: Cell<u64> = const { Cell::new(0) };
-}
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ON.with(|c| c.get()) {
-            N.with(|n| n.set(n.get() + 1));
-        }
-        System.alloc(l)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-}
-#[global_allocator]
-static A: Counting = Counting;
+#[path = "../../tests/support/counting_alloc.rs"]
+mod counting_alloc;
 
 #[test]
 fn allocations_per_solve() {
@@ -43,10 +24,8 @@ fn allocations_per_solve() {
     ];
     let rate = Vector6::new(0.0, 0.0, 320.0, 1.0, 0.0, 0.0);
     qp.solve(&poses, &Vector3::new(0.0, 0.0, 0.5), &rate).unwrap();
-    ON.with(|c| c.set(true));
-    qp.solve(&poses, &Vector3::new(0.0, 0.01, 0.5), &rate).unwrap();
-    ON.with(|c| c.set(false));
-    let n = N.with(|n| n.get());
+    let (r, n) = counting_alloc::count(|| qp.solve(&poses, &Vector3::new(0.0, 0.01, 0.5), &rate));
+    r.unwrap();
     eprintln!("allocations in one persistent solve: {n}");
     assert!(n <= 1, "{n} allocations per solve");
 }

@@ -31,8 +31,7 @@ fn main() {
         sim.profile = sim_device::Profile::Idealized;
     }
     if std::env::args().any(|a| a == "--exact") {
-        sim.estimator.source = sim_device::EstimatorSource::Exact;
-        sim.estimator.model_error = sim_device::ModelErrorConfig::NONE;
+        sim.estimator = sim_device::EstimatorConfig::exact();
     }
     let mut wb = if std::env::args().any(|a| a == "--truth") {
         // The base from the simulator (fed before each update below).

@@ -10,7 +10,7 @@
 //! `cargo run --release -p sim-device --example estimator_report`
 use devices::interfaces::Simulation;
 use sim_device::whole_body::{gravity_compensated, sim_of, tick};
-use sim_device::{EstimatorSource, ModelErrorConfig, SimConfig, SimRobot};
+use sim_device::{EstimatorConfig, ModelErrorConfig, SimConfig, SimRobot};
 
 struct Phase {
     name: &'static str,
@@ -27,10 +27,7 @@ struct Phase {
 
 fn main() {
     let mut cases: Vec<(&str, SimConfig)> = Vec::new();
-    let mut exact = SimConfig::default();
-    exact.estimator.source = EstimatorSource::Exact;
-    exact.estimator.model_error = ModelErrorConfig::NONE;
-    cases.push(("exact (the oracle)", exact));
+    cases.push(("exact (the oracle)", SimConfig { estimator: EstimatorConfig::exact(), ..Default::default() }));
     let mut c = SimConfig::default();
     c.estimator.model_error = ModelErrorConfig::NONE;
     cases.push(("sensed, exact model", c));

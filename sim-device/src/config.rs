@@ -154,6 +154,13 @@ impl Default for EstimatorConfig {
     }
 }
 
+impl EstimatorConfig {
+    /// The oracle: the exact estimator on a simulated robot that is exactly its URDF.
+    pub fn exact() -> EstimatorConfig {
+        EstimatorConfig { source: EstimatorSource::Exact, model_error: ModelErrorConfig::NONE, ..Default::default() }
+    }
+}
+
 /// Seeded per-link errors: the simulated robot is the URDF with each body's mass and
 /// rotational inertia scaled by `1 + u` (u uniform in ±`mass`, ±`inertia`) and its centre of
 /// mass moved by up to ±`com` metres on each axis. The estimator and the controllers keep the

@@ -7,7 +7,7 @@ use controllers::balancing::{BalancingConfig, MomentumBalancing, Postural};
 use controllers::Controller;
 use devices::wholebody::{BaseSource, WholeBody, WholeBodyConfig};
 use sim_device::whole_body::{sim_of, whole_body_with};
-use sim_device::{EstimatorSource, ModelErrorConfig, SimConfig, SimRobot};
+use sim_device::{EstimatorConfig, SimConfig, SimRobot};
 use wbi::WholeBodyRobot;
 
 #[path = "../../tests/support/icub.rs"]
@@ -22,9 +22,7 @@ fn feed(wb: &mut WholeBody) {
 
 /// CoM tracking RMS and worst (m), and the largest posture error (rad), over `seconds`.
 fn run(cfg: BalancingConfig, seconds: f64) -> (f64, f64, f64) {
-    let mut sim = SimConfig::default();
-    sim.estimator.source = EstimatorSource::Exact;
-    sim.estimator.model_error = ModelErrorConfig::NONE;
+    let sim = SimConfig { estimator: EstimatorConfig::exact(), ..Default::default() };
     let base = WholeBodyConfig { base: BaseSource::GroundTruth, ..Default::default() };
     let mut wb = whole_body_with(SimRobot::new(sim).unwrap(), base).unwrap();
     let mut c = MomentumBalancing::new(cfg);
@@ -83,9 +81,7 @@ fn a_com_reference_outside_the_feet_is_relaxed_and_bad_gains_are_named() {
     // 0.3 m sideways: the CoM cannot follow within the support polygon. The QP relaxes to
     // the nearest physical wrenches (the status says how much of the demand it leaves), and
     // every torque sent is finite, whatever the robot then does.
-    let mut sim = SimConfig::default();
-    sim.estimator.source = EstimatorSource::Exact;
-    sim.estimator.model_error = ModelErrorConfig::NONE;
+    let sim = SimConfig { estimator: EstimatorConfig::exact(), ..Default::default() };
     let base = WholeBodyConfig { base: BaseSource::GroundTruth, ..Default::default() };
     let mut wb = whole_body_with(SimRobot::new(sim).unwrap(), base).unwrap();
     let cfg = BalancingConfig { com_amplitude: [0.0, 0.3, 0.0], com_frequency: 0.5, ..Default::default() };

@@ -124,10 +124,7 @@ fn stands_ten_seconds_with_the_exact_estimator() {
     }
     // The oracle: the firmware closes its loop on the true motion's torques (the physics'
     // precision, apart from the estimator).
-    let mut config = SimConfig::default();
-    config.estimator.source = EstimatorSource::Exact;
-    config.estimator.model_error = ModelErrorConfig::NONE;
-    let s = stand_ten_seconds(config);
+    let s = stand_ten_seconds(SimConfig { estimator: EstimatorConfig::exact(), ..Default::default() });
     // Within 2× of what was measured (2026-12-15): 0.25 mm, 0.13 % worst, 9.4e-7 mean,
     // 0.26 N, 0.051 N m.
     assert!(s.drift < 5e-4, "base drift {} m", s.drift);
@@ -208,8 +205,9 @@ fn elbow_in_torque_mode(elbow: JointConfig) -> (SimRobot, usize) {
     elbow_in_torque_mode_with(elbow, EstimatorConfig::default())
 }
 
-/// [`elbow_in_torque_mode`] with an estimator of one's choice.
-fn elbow_in_torque_mode_with(elbow: JointConfig, estimator: EstimatorConfig) -> (SimRobot, usize) {
+/// The robot on the pole with every joint holding its posture in position mode for 300 ms:
+/// the robot, the left elbow's axis and the torque it carries.
+fn elbow_held_in_position(elbow: JointConfig, estimator: EstimatorConfig) -> (SimRobot, usize, f64) {
     let mut config = SimConfig { fixed_base: true, estimator, ..Default::default() };
     config.joint_params.insert("l_elbow".into(), elbow);
     let mut robot = SimRobot::new(config).unwrap();
@@ -220,6 +218,12 @@ fn elbow_in_torque_mode_with(elbow: JointConfig, estimator: EstimatorConfig) -> 
         robot.step().unwrap();
     }
     let hold = robot.true_joint_torques()[e];
+    (robot, e, hold)
+}
+
+/// [`elbow_in_torque_mode`] with an estimator of one's choice.
+fn elbow_in_torque_mode_with(elbow: JointConfig, estimator: EstimatorConfig) -> (SimRobot, usize) {
+    let (mut robot, e, hold) = elbow_held_in_position(elbow, estimator);
     robot.set_control_mode(e, ControlMode::Torque).unwrap();
     for _ in 0..300 {
         robot.set_ref_torque(e, hold).unwrap();
@@ -262,11 +266,9 @@ fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
     if !have_model() {
         return;
     }
-    let exact =
-        EstimatorConfig { source: EstimatorSource::Exact, model_error: ModelErrorConfig::NONE, ..Default::default() };
     for (name, est, tol) in [
         // The oracle: the loop's own precision.
-        ("exact", exact, 0.002),
+        ("exact", EstimatorConfig::exact(), 0.002),
         // The default: the forearm's motion from the motor encoders through their filters,
         // the URDF's model of a robot 5 % off. Measured 2026-12-15: −0.0024 N m.
         ("sensed, 5 % model error", EstimatorConfig::default(), 0.005),
@@ -314,16 +316,7 @@ fn switching_a_loaded_joint_into_torque_mode_keeps_its_torque() {
     }
     // The elbow held in position under its arm's weight, then switched to torque mode with
     // no new reference: the firmware starts the torque loop where the joint is.
-    let mut config = SimConfig { fixed_base: true, ..Default::default() };
-    config.joint_params.insert("l_elbow".into(), JointConfig::default_for("l_elbow"));
-    let mut robot = SimRobot::new(config).unwrap();
-    let n = devices::interfaces::AxisInfo::axes(&robot);
-    let e = robot.model().joint("l_elbow").unwrap();
-    robot.set_control_modes(&vec![ControlMode::Position; n]).unwrap();
-    for _ in 0..300 {
-        robot.step().unwrap();
-    }
-    let hold = robot.true_joint_torques()[e];
+    let (mut robot, e, hold) = elbow_held_in_position(JointConfig::default_for("l_elbow"), EstimatorConfig::default());
     assert!(hold.abs() > 0.3, "the elbow carries a load: {hold} N m");
     robot.set_control_mode(e, ControlMode::Torque).unwrap();
     let mut worst: f64 = 0.0;
@@ -350,12 +343,7 @@ fn rotor_inertia_takes_its_share_and_the_ft_estimate_sees_the_link_torque() {
     let run = |armature: f64| {
         let mut elbow = JointConfig::default_for("l_elbow");
         elbow.armature = armature;
-        let exact = EstimatorConfig {
-            source: EstimatorSource::Exact,
-            model_error: ModelErrorConfig::NONE,
-            ..Default::default()
-        };
-        let (mut robot, e) = elbow_in_torque_mode_with(elbow, exact);
+        let (mut robot, e) = elbow_in_torque_mode_with(elbow, EstimatorConfig::exact());
         let nb = robot.model().base_dofs();
         let target = robot.true_joint_torques()[e] + 1.0;
         robot.set_ref_torque(e, target).unwrap();
@@ -401,9 +389,7 @@ fn ft_offsets_are_calibrated_on_the_pole_and_refused_on_the_floor() {
     }
     let offset = [1.5, -0.8, 2.0, 0.05, -0.03, 0.02];
     // The oracle estimator: what is checked is the calibration, to the sensors' noise.
-    let exact =
-        EstimatorConfig { source: EstimatorSource::Exact, model_error: ModelErrorConfig::NONE, ..Default::default() };
-    let mut config = SimConfig { fixed_base: true, estimator: exact, ..Default::default() };
+    let mut config = SimConfig { fixed_base: true, estimator: EstimatorConfig::exact(), ..Default::default() };
     config.ft.offset = offset;
     let mut robot = SimRobot::new(config.clone()).unwrap();
     let n = devices::interfaces::AxisInfo::axes(&robot);

@@ -2,18 +2,18 @@
 """Pinocchio (PyPI `pin`) per-call medians on the same 23-DoF floating-base iCub, for the
 same-run baseline of docs/benchmarks.md. Python adds about 0.5 µs per call (shared/design).
 Prints one JSON object name -> µs.   python3 wbi/benches/pinocchio_timings.py"""
-import json, time
+import json
+import os
+import sys
+import time
+
 import numpy as np
 import pinocchio as pin
-import icub_models
 
-JOINTS = ["torso_pitch", "torso_roll", "torso_yaw", "l_shoulder_pitch", "l_shoulder_roll", "l_shoulder_yaw", "l_elbow",
-          "r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow", "l_hip_pitch", "l_hip_roll", "l_hip_yaw",
-          "l_knee", "l_ankle_pitch", "l_ankle_roll", "r_hip_pitch", "r_hip_roll", "r_hip_yaw", "r_knee", "r_ankle_pitch",
-          "r_ankle_roll"]
-full = pin.buildModelFromUrdf(icub_models.get_model_file("iCubGazeboV2_5"), pin.JointModelFreeFlyer())
-lock = [j for j in range(1, full.njoints) if full.names[j] not in JOINTS and full.joints[j].nv == 1]
-m = pin.buildReducedModel(full, lock, pin.neutral(full))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from pinocchio_model import reduced_model  # noqa: E402  (the model of pinocchio_model.py)
+
+m = reduced_model()
 d = m.createData()
 q = pin.randomConfiguration(m, -np.ones(m.nq), np.ones(m.nq)) if False else pin.neutral(m)
 q[7:] = np.linspace(-1, 1, m.nq - 7)

@@ -392,8 +392,8 @@ pub(crate) fn rnea_inner(
     f_ext: Option<&[Force]>,
     gravity: bool,
 ) {
-    rnea_forward(model, data, st, nu_dot, f_ext, gravity);
-    backward_tau(model, data, st);
+    fk_positions(model, data, st);
+    rnea_on_kinematics(model, data, st, nu_dot, f_ext, gravity);
 }
 
 /// [`rnea_inner`] on the placements already in `data`.
@@ -736,12 +736,12 @@ pub fn frame_bias_acceleration(
     let (body, xf) = (f.body, f.placement);
     // Twists and accelerations only: the wrenches and torques of `data` are left alone.
     motion_forward(model, data, st, None, None, false, false);
-    Ok(frame_bias_from_sweep(model, data, body, &xf))
+    Ok(frame_bias_from_sweep(data, body, &xf))
 }
 
 /// `J̇ ν` of the frame at `xf` on `body`, from twists and accelerations of a sweep with ν̇ = 0
 /// and no gravity in `data`.
-pub(crate) fn frame_bias_from_sweep(_model: &Model, data: &Data, body: usize, xf: &Se3) -> Motion {
+pub(crate) fn frame_bias_from_sweep(data: &Data, body: usize, xf: &Se3) -> Motion {
     let vf = xf.inv_act_motion(&data.v[body]);
     let af = xf.inv_act_motion(&data.a[body]);
     let of = data.omi[body].compose(xf);

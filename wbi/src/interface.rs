@@ -611,7 +611,7 @@ impl WholeBodyModel for RobotModel {
             self.done.sweep = true;
         }
         let fr = &self.model.frames[frame];
-        let a = dynamics::frame_bias_from_sweep(&self.model, &self.data, fr.body, &fr.placement);
+        let a = dynamics::frame_bias_from_sweep(&self.data, fr.body, &fr.placement);
         let mut r = Vector6::new(a.lin.x, a.lin.y, a.lin.z, a.ang.x, a.ang.y, a.ang.z);
         if self.converts() {
             // J̇_rep ν_rep = J̇ν (MIXED) + J_mixed Ḃ ν_rep on the base columns

@@ -11,11 +11,12 @@ use std::process::{Command, Stdio};
 
 use nalgebra::{DVector, Vector3};
 use serde_json::{json, Value};
-use wbi::dynamics::{self, Data, State};
+use wbi::dynamics::{Data, State};
 use wbi::ft::{ft_sensor_wrenches, FrameWrench};
 use wbi::spatial::{axis_angle, Force, Se3};
 use wbi::{Model, ModelOptions};
 
+mod common;
 #[path = "../../tests/support/skip.rs"]
 mod skip;
 use skip::skip;
@@ -80,19 +81,8 @@ fn ft_sensor_wrenches_agree_with_idyntree() {
         let contacts: Vec<FrameWrench> =
             feet.iter().map(|&f| FrameWrench { frame: f, wrench: Force::new(r.v3(150.0), r.v3(10.0)) }).collect();
         // The free base's acceleration that these wrenches and some joint torques produce.
-        dynamics::forward_kinematics(&m, &mut d, &st).unwrap();
-        let mut fext = vec![Force::ZERO; m.bodies.len()];
-        for c in &contacts {
-            let fr = &m.frames[c.frame];
-            fext[fr.body] = fext[fr.body].add(&fr.placement.act_force(&c.wrench));
-        }
-        nu_dot.rows_mut(0, 6).fill(0.0);
-        dynamics::rnea(&m, &mut d, &st, &nu_dot, Some(&fext)).unwrap();
-        let base_rows = d.tau.rows(0, 6).into_owned();
-        dynamics::crba(&m, &mut d, &st).unwrap();
-        let mbb = d.mass_matrix.fixed_view::<6, 6>(0, 0).into_owned();
-        let ab = mbb.cholesky().unwrap().solve(&(-base_rows));
-        nu_dot.rows_mut(0, 6).copy_from(&ab);
+        let fext = common::body_wrenches(&m, &contacts);
+        common::free_base_acceleration(&m, &mut d, &st, &fext, &mut nu_dot);
         let mut w = vec![Force::ZERO; m.ft_sensors.len()];
         ft_sensor_wrenches(&m, &mut d, &st, &nu_dot, &contacts, &mut w).unwrap();
         ours.push(w);

@@ -13,6 +13,7 @@ use wbi::sensors::MeasureDirection;
 use wbi::spatial::{axis_angle, Force, Se3};
 use wbi::{Model, ModelOptions};
 
+mod common;
 #[path = "../../tests/support/skip.rs"]
 mod skip;
 use skip::skip;
@@ -107,12 +108,7 @@ fn check_estimate_matches_inverse_dynamics(m: &Model, seed: u64) {
         let mut est = DVector::zeros(m.n_joints());
         joint_torques_from_ft(m, &mut d, &st, &nu_dot, &measured, &mut est).unwrap();
         // Inverse dynamics with the contacts, as body wrenches.
-        dynamics::forward_kinematics(m, &mut d, &st).unwrap();
-        let mut fext = vec![Force::ZERO; m.bodies.len()];
-        for c in &contacts {
-            let fr = &m.frames[c.frame];
-            fext[fr.body] = fext[fr.body].add(&fr.placement.act_force(&c.wrench));
-        }
+        let fext = common::body_wrenches(m, &contacts);
         dynamics::rnea(m, &mut d, &st, &nu_dot, Some(&fext)).unwrap();
         let truth = d.tau.rows(m.base_dofs(), m.n_joints()).into_owned();
         let scale = truth.amax().max(1.0);
@@ -152,26 +148,13 @@ fn pushes_between_the_sensors_are_estimated_per_subtree_and_leave_the_torques_ex
             FrameWrench { frame: lsole, wrench: Force::new(r.v3(150.0), r.v3(10.0)) },
             FrameWrench { frame: rsole, wrench: Force::new(r.v3(150.0), r.v3(10.0)) },
         ];
-        let mut measured = vec![Force::ZERO; m.ft_sensors.len()];
-        ft_sensor_wrenches(&m, &mut d, &st, &nu_dot, &acting, &mut measured).unwrap();
-        dynamics::forward_kinematics(&m, &mut d, &st).unwrap();
-        let mut fext = vec![Force::ZERO; m.bodies.len()];
-        for c in &acting {
-            let fr = &m.frames[c.frame];
-            fext[fr.body] = fext[fr.body].add(&fr.placement.act_force(&c.wrench));
-        }
-        // A motion the wrenches and some joint torques can produce: nothing pushes the free
-        // base, so its acceleration solves M_bb ν̇_b = −(the base rows at ν̇_b = 0).
-        nu_dot.rows_mut(0, 6).fill(0.0);
-        dynamics::rnea(&m, &mut d, &st, &nu_dot, Some(&fext)).unwrap();
-        let base_rows = d.tau.rows(0, 6).into_owned();
-        dynamics::crba(&m, &mut d, &st).unwrap();
-        let mbb = d.mass_matrix.fixed_view::<6, 6>(0, 0).into_owned();
-        let ab = mbb.cholesky().unwrap().solve(&(-base_rows));
-        nu_dot.rows_mut(0, 6).copy_from(&ab);
+        // A motion the wrenches and some joint torques can produce.
+        let fext = common::body_wrenches(&m, &acting);
+        common::free_base_acceleration(&m, &mut d, &st, &fext, &mut nu_dot);
         dynamics::rnea(&m, &mut d, &st, &nu_dot, Some(&fext)).unwrap();
         assert!(d.tau.rows(0, 6).amax() < 1e-9, "the free base needs no wrench");
         let truth = d.tau.rows(6, m.n_joints()).into_owned();
+        let mut measured = vec![Force::ZERO; m.ft_sensors.len()];
         ft_sensor_wrenches(&m, &mut d, &st, &nu_dot, &acting, &mut measured).unwrap();
         let scale = truth.amax().max(1.0);
         let mut est = DVector::zeros(m.n_joints());

@@ -1,40 +1,14 @@
 //! No algorithm call allocates: every buffer lives in `Data`. A counting allocator counts
 //! the allocations of this test's thread between the calls' start and end.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use nalgebra::{DVector, Vector3};
 use wbi::dynamics::{self, Data, State};
 use wbi::spatial::{axis_angle, Se3};
 use wbi::{Model, ModelOptions};
 
-struct Counting;
-thread_local! {
-    static ON: Cell<bool> = const { Cell::new(false) };
-    static N: Cell<u64> = const { Cell::new(0) };
-}
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ON.with(|c| c.get()) {
-            N.with(|n| n.set(n.get() + 1));
-        }
-        System.alloc(l)
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        System.dealloc(p, l)
-    }
-}
-#[global_allocator]
-static A: Counting = Counting;
-
-fn count<R>(f: impl FnOnce() -> R) -> (R, u64) {
-    let before = N.with(|n| n.get());
-    ON.with(|c| c.set(true));
-    let r = f();
-    ON.with(|c| c.set(false));
-    (r, N.with(|n| n.get()) - before)
-}
+#[path = "../../tests/support/counting_alloc.rs"]
+mod counting_alloc;
+use counting_alloc::count;
 
 #[test]
 fn algorithms_do_not_allocate() {
