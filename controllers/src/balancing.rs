@@ -24,10 +24,21 @@ use wbi::dynamics::State;
 use wbi::{ControlMode, JointSelector, RobotModel, Time, WholeBodyModel, WholeBodyRobot};
 
 use crate::contact::{ContactPatch, Friction};
+use crate::linalg::{chol_solve, cholesky};
 use crate::runner::{ControlError, Controller};
-use crate::wrench_qp::{ContactPose, WrenchQp, WrenchStatus};
+use crate::wrench_qp::{ContactPose, Objective, WrenchQp, WrenchStatus};
 
 /// Gains, contacts and the CoM reference.
+///
+/// The thesis's two postural choices are combinations of two settings:
+/// - **the plain gains** ((6.6) and (6.12), whose zero dynamics §8.1 shows unstable):
+///   `k_angular_integral = 0` and `postural = "diagonal"`;
+/// - **Lemma 8.1's**: `k_angular_integral > 0` ((8.2a)) and `postural = "projected"`
+///   ((8.2b)-(8.2c)).
+///
+/// The default is the angular integral of (8.2a) with the diagonal postural gains: on the
+/// simulated robot, 5 % off its model and controlled at 100 Hz, it is the one that holds
+/// (docs/controllers.md gives the measurements of all three).
 #[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BalancingConfig {
@@ -35,38 +46,61 @@ pub struct BalancingConfig {
     pub feet: Vec<String>,
     /// Friction of the contacts (the simulator's floor friction should match `mu`).
     pub friction: Friction,
+    /// How far inside the feet's edges the CoPs must stay (m): the patches' rectangles are
+    /// shrunk by this much, against model and torque errors.
+    pub cop_margin: f64,
     /// K_i of the CoM position (1/s²).
     pub k_com_position: f64,
     /// K_p of the CoM velocity (1/s).
     pub k_com_velocity: f64,
     /// K_ω of the angular momentum (1/s).
     pub k_angular: f64,
-    /// Postural K_p of legs and torso (N m/rad), and of the arms.
+    /// K_i^h of the angular momentum's integral (1/s²), `∫ L_G dt` fed back: 0 is (6.6)'s
+    /// choice; Lemma 8.1 needs it > 0 (8.2a).
+    pub k_angular_integral: f64,
+    /// How `∫ L_G dt` is obtained: integrated, or (8.5)'s approximation.
+    pub angular_integral: AngularIntegral,
+    /// The postural task's gains: diagonal (6.12), or Lemma 8.1's projected ones.
+    pub postural: Postural,
+    /// Diagonal postural K_p of legs and torso (N m/rad).
     pub kp_legs: f64,
-    /// Postural K_p of the arms (N m/rad). Stiffer than gravity compensation's: the arms must
-    /// resist the momentum task's minimum-norm torques (at 10 N m/rad the left shoulder swung
-    /// by more than a radian during the CoM sinusoid).
+    /// Diagonal postural K_p of the arms (N m/rad). Stiffer than gravity compensation's: the
+    /// arms must resist the momentum task's minimum-norm torques (at 10 N m/rad the left
+    /// shoulder swung by more than a radian during the CoM sinusoid).
     pub kp_arms: f64,
-    /// Postural K_d = K_p × this (s).
+    /// Diagonal postural K_d = K_p × this (s). At 100 Hz the band that held the simulated
+    /// robot over 16 seeds is about 0.035-0.05: at 0.025 light feet rocked on 2 of 16, at
+    /// 0.07 the arms' damping goes unstable in discrete time (K_d dt / I near 2).
     pub kd_over_kp: f64,
+    /// Lemma 8.1: K̄_p (1/s²) of `K_p = K̄_p N_Λ M̄_j`.
+    pub kbar_p: f64,
+    /// Lemma 8.1: K̄_d (1/s) of `K_d = K̄_d N_Λ M̄_j`.
+    pub kbar_d: f64,
+    /// Which of the wrenches that meet the momentum rate (ch. 7).
+    pub force_choice: ForceChoice,
+    /// Whether the wrenches obey the contact inequalities (friction, CoP, normal force); without
+    /// them they come in closed form, as (6.16) and (6.24).
+    pub inequalities: bool,
     /// QP weights per contact variable: force (1/N²) and torque (1/(N m)²).
     pub force_weight: f64,
     /// Weight of the contact torques.
     pub torque_weight: f64,
-    /// The postural task's gains: the plain ones of (6.12) (the default for now), whose zero
-    /// dynamics the thesis shows unstable (§8.1), or Lemma 8.1's, which are not yet tuned to
-    /// hold the simulated robot (docs/controllers.md).
-    pub postural: Postural,
-    /// Lemma 8.1: K_i^h on the angular momentum (1/s²), `∫ L_G dt` fed back (> 0).
-    pub k_angular_integral: f64,
-    /// Lemma 8.1: K̄_p (1/s²) of `K_p = K̄_p N_Λ M_j`.
-    pub kbar_p: f64,
-    /// Lemma 8.1: K̄_d (1/s) of `K_d = K̄_d N_Λ M_j`.
-    pub kbar_d: f64,
+    /// Scale each contact's torque weights by `(m g / n_c / f_z)²`, its last normal force
+    /// `f_z` (at least `min_normal`): the cost of a contact torque becomes that of its CoP's
+    /// displacement, so a lightly loaded foot keeps its CoP near the centre and the loaded
+    /// one takes the moments. Without it the least weighted norm splits the torques evenly,
+    /// driving the light foot's CoP to its edge (thesis ch. 7's sensitivity).
+    pub cop_weighting: bool,
+    /// Minimum torque norm: the weighted wrench norm added with this factor, so that the
+    /// problem stays strictly convex.
+    pub torque_norm_regularization: f64,
     /// CoM reference: a sinusoid about the initial CoM, amplitude (m) per world axis.
     pub com_amplitude: [f64; 3],
     /// Its frequency (Hz).
     pub com_frequency: f64,
+    /// The sinusoid's amplitude rises from zero over this time (s), smoothly (a quintic), so
+    /// that the reference starts at rest instead of with a step in velocity.
+    pub com_ramp: f64,
 }
 
 impl Default for BalancingConfig {
@@ -74,21 +108,41 @@ impl Default for BalancingConfig {
         BalancingConfig {
             feet: vec!["l_sole".into(), "r_sole".into()],
             friction: Friction { mu: 1.0, torsional: 0.01, min_normal: 5.0 },
+            cop_margin: 0.01,
             k_com_position: 50.0,
             k_com_velocity: 14.0,
-            k_angular: 2.0,
+            // 2 √K_i^h: the angular loop critically damped.
+            k_angular: 9.0,
+            k_angular_integral: 20.0,
+            angular_integral: AngularIntegral::Integrated,
+            postural: Postural::Diagonal,
             kp_legs: 30.0,
             kp_arms: 50.0,
-            kd_over_kp: 1.0 / 40.0,
-            force_weight: 1.0,
-            torque_weight: 100.0,
-            postural: Postural::Plain,
-            k_angular_integral: 5.0,
+            kd_over_kp: 0.04,
             kbar_p: 100.0,
             kbar_d: 20.0,
+            force_choice: ForceChoice::MinWrenchNorm,
+            inequalities: true,
+            force_weight: 1.0,
+            torque_weight: 100.0,
+            cop_weighting: true,
+            torque_norm_regularization: 1e-3,
             com_amplitude: [0.0; 3],
             com_frequency: 0.0,
+            com_ramp: 1.0,
         }
+    }
+}
+
+impl BalancingConfig {
+    /// The thesis's plain gains: no angular integral, diagonal postural gains.
+    pub fn plain() -> BalancingConfig {
+        BalancingConfig { k_angular_integral: 0.0, k_angular: 2.0, postural: Postural::Diagonal, ..Default::default() }
+    }
+
+    /// Lemma 8.1's gains: the angular integral and the projected postural gains.
+    pub fn lemma81() -> BalancingConfig {
+        BalancingConfig { postural: Postural::Projected, ..Default::default() }
     }
 }
 
@@ -96,13 +150,36 @@ impl Default for BalancingConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Postural {
-    /// (6.12): `−K_d q̇ − K_p (q − q_r)` with diagonal gains, and no angular integral.
+    /// (6.12): `−K_d q̇ − K_p (q − q_r)` with diagonal gains.
     #[default]
-    Plain,
-    /// Lemma 8.1: `K_p = K̄_p N_Λ M_j`, `K_d = K̄_d N_Λ M_j`, and `K_i^h > 0` on the angular
-    /// momentum. The lemma is for one contact and a zero momentum reference; on two feet the
-    /// same gains are used with the stacked contacts' `N_Λ`.
-    Lemma81,
+    Diagonal,
+    /// Lemma 8.1 (8.2b)-(8.2c): `K_p = K̄_p N_Λ M̄_j`, `K_d = K̄_d N_Λ M̄_j`, with `M̄_j` the joint
+    /// block of Lemma 7.1's decoupled mass matrix, `M_jj − M_jb M_b⁻¹ M_bj`. The lemma is for
+    /// one contact; on two feet `N_Λ` is the projector of both feet's stacked constraints.
+    Projected,
+}
+
+/// How the angular momentum's integral is obtained.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AngularIntegral {
+    /// Summed tick by tick.
+    #[default]
+    Integrated,
+    /// (8.5): `∫ H dt ≈ J̄_G(q_r) (q − q_r)`, with `J̄_G` the momentum's joint map under the
+    /// first foot's constraint at the reference posture: no integration of measurement noise.
+    Approximated,
+}
+
+/// Which contact wrenches, of all those meeting the momentum rate (ch. 7).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ForceChoice {
+    /// The least weighted wrench norm ((6.16) with γ = 0).
+    #[default]
+    MinWrenchNorm,
+    /// The least joint-torque norm ((6.24)): the torques of (6.17) are affine in the wrenches.
+    MinTorqueNorm,
 }
 
 /// What the last step computed.
@@ -112,6 +189,8 @@ pub struct BalancingStatus {
     pub com: Vector3<f64>,
     /// The CoM reference.
     pub com_ref: Vector3<f64>,
+    /// Its velocity: the momentum reference is `(m ẋ_r, 0)`.
+    pub com_ref_velocity: Vector3<f64>,
     /// The centroidal momentum (linear, angular about the CoM).
     pub momentum: Vector6<f64>,
     /// Whether the QP met the demand, or how much it left.
@@ -136,16 +215,27 @@ struct Work {
     jc: DMatrix<f64>,
     jk: DMatrix<f64>,
     jdnu: DVector<f64>,
-    /// M⁻¹ Jᵀ (nv × 6n_c), Λ (6n_c × n), Λ Λᵀ factor, and vectors.
+    /// M⁻¹ Jᵀ (nv × 6n_c), Λ = J M⁻¹ B (6n_c × n), the factor of S = Λ Λᵀ.
     y: DMatrix<f64>,
     lam: DMatrix<f64>,
     s: DMatrix<f64>,
+    /// The stacked sole wrenches (world-aligned, about the sole origins).
     f: DVector<f64>,
-    jtf: DVector<f64>,
     rhs: DVector<f64>,
     /// Scratch of max(nv, 6 n_c).
     scratch: DVector<f64>,
     phi: DVector<f64>,
+    /// The torques are `τ = A f + b` (n × 6n_c and n), f the stacked sole wrenches.
+    a: DMatrix<f64>,
+    b: DVector<f64>,
+    /// A with the wrenches in the patches' contact frames (what the QP solves for), and the
+    /// minimum-torque objective AᵀA, Aᵀb.
+    a_contact: DMatrix<f64>,
+    hessian: DMatrix<f64>,
+    linear: DVector<f64>,
+    /// M_b⁻¹ [M_bj  J_bᵀ] (6 × (n + 6n_c)), and M̄_j (n × n) for the projected gains.
+    mb_inv: DMatrix<f64>,
+    mbar_j: DMatrix<f64>,
     tau: DVector<f64>,
     tau_out: Vec<f64>,
     poses: Vec<ContactPose>,
@@ -157,7 +247,8 @@ struct Work {
     last_t: Option<f64>,
     /// `∫ L_G dt`.
     angular_integral: Vector3<f64>,
-    /// M_j (K̄_d q̇ + K̄_p (q − q_r)), Lemma 8.1's postural term before its projection.
+    /// (8.5): the angular rows of J̄_G at the reference posture (3 × n).
+    jg_bar: DMatrix<f64>,
     post: DVector<f64>,
     mass: f64,
 }
@@ -175,6 +266,11 @@ impl MomentumBalancing {
         MomentumBalancing { cfg, work: None, status: BalancingStatus::default() }
     }
 
+    /// Its configuration.
+    pub fn config(&self) -> &BalancingConfig {
+        &self.cfg
+    }
+
     /// What the last step computed.
     pub fn status(&self) -> &BalancingStatus {
         &self.status
@@ -185,9 +281,24 @@ impl MomentumBalancing {
         self.work.as_ref().map(|w| w.qp.wrenches()).unwrap_or(&[])
     }
 
+    /// The contact patches (after the CoP margin), in the order of [`MomentumBalancing::wrenches`].
+    pub fn patches(&self) -> &[ContactPatch] {
+        self.work.as_ref().map(|w| w.patches.as_slice()).unwrap_or(&[])
+    }
+
+    /// The contact frames' world poses at the last step, in the order of the patches.
+    pub fn contact_poses(&self) -> &[ContactPose] {
+        self.work.as_ref().map(|w| w.poses.as_slice()).unwrap_or(&[])
+    }
+
     /// The torques of the last step.
     pub fn torques(&self) -> &[f64] {
         self.work.as_ref().map(|w| w.tau_out.as_slice()).unwrap_or(&[])
+    }
+
+    /// The reference posture `q_r`.
+    pub fn posture(&self) -> Option<&DVector<f64>> {
+        self.work.as_ref().map(|w| &w.q_ref)
     }
 }
 
@@ -195,51 +306,48 @@ fn comp(e: impl std::fmt::Display) -> ControlError {
     ControlError::Computation(e.to_string())
 }
 
-/// In-place Cholesky of the leading `n × n` block of `a` into its lower triangle.
-fn cholesky(a: &mut DMatrix<f64>, n: usize) -> Result<(), ControlError> {
-    for j in 0..n {
-        let mut d = a[(j, j)];
-        for k in 0..j {
-            d -= a[(j, k)] * a[(j, k)];
-        }
-        if !(d > 0.0 && d.is_finite()) {
-            return Err(ControlError::Computation("a matrix that must be positive definite is not".into()));
-        }
-        let d = d.sqrt();
-        a[(j, j)] = d;
-        for i in j + 1..n {
-            let mut s = a[(i, j)];
-            for k in 0..j {
-                s -= a[(i, k)] * a[(j, k)];
-            }
-            a[(i, j)] = s / d;
+/// The quintic envelope `10u³ − 15u⁴ + 6u⁵`, `u = s / duration`, and its first two time
+/// derivatives: from 0 to 1 with zero velocity and acceleration at both ends.
+fn ramp(s: f64, duration: f64) -> (f64, f64, f64) {
+    if duration <= 0.0 || s >= duration {
+        return (1.0, 0.0, 0.0);
+    }
+    let u = (s / duration).max(0.0);
+    let e = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u);
+    let de = 30.0 * u * u * (1.0 - u) * (1.0 - u) / duration;
+    let dde = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / (duration * duration);
+    (e, de, dde)
+}
+
+/// `M̄_j = M_jj − M_jb M_b⁻¹ M_bj`, the joint block of Lemma 7.1's block-diagonal mass matrix
+/// (equivalently, the inverse of the joint block of `M⁻¹`), into `out` (n × n); `mb_inv_mbj`
+/// (6 × ≥ n) receives `M_b⁻¹ M_bj`.
+pub fn decoupled_joint_mass(
+    m: &DMatrix<f64>,
+    mb_inv_mbj: &mut DMatrix<f64>,
+    out: &mut DMatrix<f64>,
+) -> Result<(), ControlError> {
+    let n = m.nrows() - 6;
+    let mb = m.fixed_view::<6, 6>(0, 0).into_owned();
+    let chol = mb.cholesky().ok_or_else(|| comp("the base block of M is not positive definite"))?;
+    for k in 0..n {
+        let col = chol.solve(&m.fixed_view::<6, 1>(0, 6 + k).into_owned());
+        mb_inv_mbj.fixed_view_mut::<6, 1>(0, k).copy_from(&col);
+    }
+    for i in 0..n {
+        for k in 0..=i {
+            let v = m[(6 + i, 6 + k)] - (0..6).map(|r| m[(r, 6 + i)] * mb_inv_mbj[(r, k)]).sum::<f64>();
+            out[(i, k)] = v;
+            out[(k, i)] = v;
         }
     }
     Ok(())
 }
 
-/// Solves `L Lᵀ x = b` in place, `L` the leading `n × n` lower triangle of `l`.
-fn chol_solve(l: &DMatrix<f64>, n: usize, b: &mut [f64]) {
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[(i, k)] * b[k];
-        }
-        b[i] = s / l[(i, i)];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= l[(k, i)] * b[k];
-        }
-        b[i] = s / l[(i, i)];
-    }
-}
-
 impl Controller for MomentumBalancing {
     fn configure(&mut self, robot: &mut dyn WholeBodyRobot) -> Result<(), ControlError> {
         let c = &self.cfg;
-        c.friction.validate().map_err(|e| ControlError::Config(e.to_string()))?;
+        c.friction.validate().map_err(|e| ControlError::Config(format!("friction: {e}")))?;
         for (what, v) in [
             ("k_com_position", c.k_com_position),
             ("k_com_velocity", c.k_com_velocity),
@@ -251,12 +359,18 @@ impl Controller for MomentumBalancing {
             ("k_angular_integral", c.k_angular_integral),
             ("kbar_p", c.kbar_p),
             ("kbar_d", c.kbar_d),
+            ("cop_margin", c.cop_margin),
+            ("com_ramp", c.com_ramp),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(ControlError::Config(format!("{what} = {v} must be finite and >= 0")));
             }
         }
-        for (what, v) in [("force_weight", c.force_weight), ("torque_weight", c.torque_weight)] {
+        for (what, v) in [
+            ("force_weight", c.force_weight),
+            ("torque_weight", c.torque_weight),
+            ("torque_norm_regularization", c.torque_norm_regularization),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ControlError::Config(format!("{what} = {v} must be finite and > 0")));
             }
@@ -269,14 +383,14 @@ impl Controller for MomentumBalancing {
             return Err(ControlError::Config("momentum-based balancing needs a floating base".into()));
         }
         if c.feet.is_empty() {
-            return Err(ControlError::Config("no feet in contact".into()));
+            return Err(ControlError::Config("feet: no foot in contact".into()));
         }
         let patches = c
             .feet
             .iter()
-            .map(|f| ContactPatch::from_sole_box(&model, f))
+            .map(|f| ContactPatch::from_sole_box(&model, f).and_then(|p| p.shrunk(c.cop_margin)))
             .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| ControlError::Config(e.to_string()))?;
+            .map_err(|e| ControlError::Config(format!("feet / cop_margin: {e}")))?;
         let sole_frames: Vec<usize> = patches.iter().map(|p| p.frame).collect();
         let weights =
             [c.force_weight, c.force_weight, c.force_weight, c.torque_weight, c.torque_weight, c.torque_weight];
@@ -315,10 +429,16 @@ impl Controller for MomentumBalancing {
             lam: DMatrix::zeros(nc, n),
             s: DMatrix::zeros(nc, nc),
             f: DVector::zeros(nc),
-            jtf: DVector::zeros(nv),
             rhs: DVector::zeros(nc),
             scratch: DVector::zeros(nv.max(nc)),
             phi: DVector::zeros(n),
+            a: DMatrix::zeros(n, nc),
+            b: DVector::zeros(n),
+            a_contact: DMatrix::zeros(n, nc),
+            hessian: DMatrix::zeros(nc, nc),
+            linear: DVector::zeros(nc),
+            mb_inv: DMatrix::zeros(6, n + nc),
+            mbar_j: DMatrix::zeros(n, n),
             tau: DVector::zeros(n),
             tau_out: vec![0.0; n],
             poses: vec![ContactPose { rot: nalgebra::Matrix3::identity(), pos: Vector3::zeros() }; patches.len()],
@@ -329,12 +449,16 @@ impl Controller for MomentumBalancing {
             t0: None,
             last_t: None,
             angular_integral: Vector3::zeros(),
+            jg_bar: DMatrix::zeros(3, n),
             post: DVector::zeros(n),
             mass,
         };
         // The CoM reference is centred where the robot is now.
         read_state(&mut work, robot)?;
         work.com0 = work.rm.com()?;
+        if c.angular_integral == AngularIntegral::Approximated {
+            reduced_momentum_map(&mut work)?;
+        }
         self.work = Some(Box::new(work));
         Ok(())
     }
@@ -373,7 +497,11 @@ impl Controller for MomentumBalancing {
         let s = t.0 - t0;
         let amp = Vector3::from(c.com_amplitude);
         let (x_r, xd_r, xdd_r) = if om > 0.0 {
-            (w.com0 + amp * (om * s).sin(), amp * (om * (om * s).cos()), -amp * (om * om * (om * s).sin()))
+            // e(s) A sin(ω s), e the ramp's envelope.
+            let (e, de, dde) = ramp(s, c.com_ramp);
+            let (sn, cs) = (om * s).sin_cos();
+            let (y, dy, ddy) = (sn, om * cs, -om * om * sn);
+            (w.com0 + amp * (e * y), amp * (de * y + e * dy), amp * (dde * y + 2.0 * de * dy + e * ddy))
         } else {
             (w.com0, Vector3::zeros(), Vector3::zeros())
         };
@@ -383,40 +511,23 @@ impl Controller for MomentumBalancing {
         let dt = w.last_t.map(|l| (t.0 - l).max(0.0)).unwrap_or(0.0);
         w.last_t = Some(t.0);
         let l_g = hmom.fixed_rows::<3>(3).into_owned();
-        let mut ang = -l_g * c.k_angular;
-        if c.postural == Postural::Lemma81 {
-            w.angular_integral += l_g * dt;
-            ang -= w.angular_integral * c.k_angular_integral;
+        match c.angular_integral {
+            AngularIntegral::Integrated => w.angular_integral += l_g * dt,
+            AngularIntegral::Approximated => {
+                for r in 0..3 {
+                    w.angular_integral[r] = (0..n).map(|k| w.jg_bar[(r, k)] * (w.q[k] - w.q_ref[k])).sum();
+                }
+            }
         }
+        let ang = -l_g * c.k_angular - w.angular_integral * c.k_angular_integral;
         let g = w.rm.model().gravity;
         // The contacts must produce Ḣ^d − m g.
         let rate = Vector6::new(lin.x - m * g.x, lin.y - m * g.y, lin.z - m * g.z, ang.x, ang.y, ang.z);
-        // 2. The contact wrenches.
-        let status = w.qp.solve(&w.poses, &com, &rate).map_err(comp)?;
-        self.status = BalancingStatus {
-            com,
-            com_ref: x_r,
-            momentum: hmom,
-            posture_error: w.q.iter().zip(w.q_ref.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt(),
-            relaxed: match status {
-                WrenchStatus::Solved => None,
-                WrenchStatus::Relaxed { residual } => Some(residual),
-            },
-        };
-        // At each sole frame: world-aligned, about its origin.
-        for k in 0..w.sole_frames.len() {
-            let fk = w.qp.wrenches()[k];
-            let p = &w.poses[k];
-            let force = p.rot * fk.fixed_rows::<3>(0);
-            let torque = p.rot * fk.fixed_rows::<3>(3);
-            let x = w.rm.frame_pose(w.sole_frames[k])?;
-            let moment = torque + (p.pos - x.pos).cross(&force);
-            w.f.rows_mut(6 * k, 3).copy_from(&force);
-            w.f.rows_mut(6 * k + 3, 3).copy_from(&moment);
-        }
-        // 3. The torques (6.17). M = L Lᵀ; Y = M⁻¹ Jᵀ; Λ = Yᵀ B.
+
+        // 2. The torques of (6.17) as an affine function of the sole wrenches, τ = A f + b.
+        // M = L Lᵀ; Y = M⁻¹ Jᵀ; Λ = J M⁻¹ B = (Y's joint rows)ᵀ; S = Λ Λᵀ.
         w.l.copy_from(&w.m);
-        cholesky(&mut w.l, nv)?;
+        cholesky(&mut w.l, nv).map_err(comp)?;
         for i in 0..nc {
             for r in 0..nv {
                 w.scratch[r] = w.jc[(i, r)];
@@ -431,16 +542,6 @@ impl Controller for MomentumBalancing {
                 w.lam[(i, k)] = w.y[(6 + k, i)];
             }
         }
-        // h − Jᵀ f, and the right-hand side J M⁻¹ (h − Jᵀ f) − J̇ν = Yᵀ (h − Jᵀ f) − J̇ν.
-        w.jtf.gemv_tr(1.0, &w.jc, &w.f, 0.0);
-        for i in 0..nc {
-            let mut acc = -w.jdnu[i];
-            for r in 0..nv {
-                acc += w.y[(r, i)] * (w.h[r] - w.jtf[r]);
-            }
-            w.rhs[i] = acc;
-        }
-        // S = Λ Λᵀ = L_s L_sᵀ; Λ† z = Λᵀ S⁻¹ z.
         for i in 0..nc {
             for j in 0..=i {
                 let v: f64 = (0..n).map(|k| w.lam[(i, k)] * w.lam[(j, k)]).sum();
@@ -448,34 +549,45 @@ impl Controller for MomentumBalancing {
                 w.s[(j, i)] = v;
             }
         }
-        cholesky(&mut w.s, nc)?;
-        chol_solve(&w.s, nc, w.rhs.as_mut_slice());
-        w.tau.gemv_tr(1.0, &w.lam, &w.rhs, 0.0);
-        // The postural task (6.12): φ = ĝ_j − Ĵ_jᵀ f − K_d q̇ − K_p (q − q_r), with
-        // ĝ_j − Ĵ_jᵀ f = (g_j − J_jᵀ f) − M_bjᵀ M_b⁻¹ (g_b − J_bᵀ f).
-        let mut gb = [0.0; 6];
-        for (r, v) in gb.iter_mut().enumerate() {
-            *v = w.g[r] - w.jtf[r];
+        cholesky(&mut w.s, nc).map_err(comp)?;
+        // b: (6.17) at f = 0. Λ† [J M⁻¹ h − J̇ν] = Λᵀ S⁻¹ [Yᵀ h − J̇ν].
+        for i in 0..nc {
+            w.rhs[i] = (0..nv).map(|r| w.y[(r, i)] * w.h[r]).sum::<f64>() - w.jdnu[i];
         }
+        chol_solve(&w.s, nc, w.rhs.as_mut_slice());
+        w.b.gemv_tr(1.0, &w.lam, &w.rhs, 0.0);
+        // M_b⁻¹ [M_bj  J_bᵀ]: the decoupling of Lemma 7.1, for ĝ_j, Ĵ_j and M̄_j.
         let mb = w.m.fixed_view::<6, 6>(0, 0).into_owned();
-        let mb_inv_gb = mb.cholesky().ok_or_else(|| comp("the base block of M is singular"))?.solve(&Vector6::from(gb));
+        let mb_chol = mb.cholesky().ok_or_else(|| comp("the base block of M is not positive definite"))?;
+        for k in 0..n + nc {
+            let col = if k < n {
+                w.m.fixed_view::<6, 1>(0, 6 + k).into_owned()
+            } else {
+                w.jc.fixed_view::<1, 6>(k - n, 0).transpose()
+            };
+            w.mb_inv.fixed_view_mut::<6, 1>(0, k).copy_from(&mb_chol.solve(&col));
+        }
+        // φ(0) = ĝ_j − postural feedback, ĝ_j = g_j − M_jb M_b⁻¹ g_b (zero up to round-off:
+        // gravity acts on the CoM only, (7.11c), but the model's g is used as it is).
+        let gb = mb_chol.solve(&w.g.fixed_rows::<6>(0).into_owned());
         for k in 0..n {
-            let mbj_t: f64 = (0..6).map(|r| w.m[(r, 6 + k)] * mb_inv_gb[r]).sum();
-            w.phi[k] = w.g[6 + k] - w.jtf[6 + k] - mbj_t;
+            let mbj_t: f64 = (0..6).map(|r| w.m[(r, 6 + k)] * gb[r]).sum();
+            w.phi[k] = w.g[6 + k] - mbj_t;
         }
         match c.postural {
-            Postural::Plain => {
+            Postural::Diagonal => {
                 for k in 0..n {
                     w.phi[k] -= w.kd[k] * w.qd[k] + w.kp[k] * (w.q[k] - w.q_ref[k]);
                 }
             }
-            Postural::Lemma81 => {
-                // −N_Λ M_j (K̄_d q̇ + K̄_p (q − q_r)).
+            Postural::Projected => {
+                // −N_Λ M̄_j (K̄_d q̇ + K̄_p (q − q_r)).
+                decoupled_joint_mass(&w.m, &mut w.mb_inv, &mut w.mbar_j)?;
                 for k in 0..n {
                     w.scratch[k] = c.kbar_d * w.qd[k] + c.kbar_p * (w.q[k] - w.q_ref[k]);
                 }
                 for i in 0..n {
-                    w.post[i] = (0..n).map(|k| w.m[(6 + i, 6 + k)] * w.scratch[k]).sum();
+                    w.post[i] = (0..n).map(|k| w.mbar_j[(i, k)] * w.scratch[k]).sum();
                 }
                 w.rhs.gemv(1.0, &w.lam, &w.post, 0.0);
                 chol_solve(&w.s, nc, w.rhs.as_mut_slice());
@@ -483,11 +595,92 @@ impl Controller for MomentumBalancing {
                 w.phi.gemv_tr(1.0, &w.lam, &w.rhs, 1.0);
             }
         }
-        // N_Λ φ = φ − Λᵀ S⁻¹ Λ φ.
+        // b += N_Λ φ(0) = φ − Λᵀ S⁻¹ Λ φ.
         w.rhs.gemv(1.0, &w.lam, &w.phi, 0.0);
         chol_solve(&w.s, nc, w.rhs.as_mut_slice());
-        w.tau += &w.phi;
-        w.tau.gemv_tr(-1.0, &w.lam, &w.rhs, 1.0);
+        w.b += &w.phi;
+        w.b.gemv_tr(-1.0, &w.lam, &w.rhs, 1.0);
+        // A = −Λᵀ S⁻¹ (J M⁻¹ Jᵀ) − N_Λ Ĵ_jᵀ, Ĵ_jᵀ = J_jᵀ − M_jb M_b⁻¹ J_bᵀ. Column by column.
+        for col in 0..nc {
+            // J M⁻¹ Jᵀ's column: J y_col.
+            for i in 0..nc {
+                w.rhs[i] = (0..nv).map(|r| w.jc[(i, r)] * w.y[(r, col)]).sum();
+            }
+            chol_solve(&w.s, nc, w.rhs.as_mut_slice());
+            // Ĵ_jᵀ's column into phi (reused as scratch).
+            for k in 0..n {
+                w.phi[k] = w.jc[(col, 6 + k)] - (0..6).map(|r| w.m[(r, 6 + k)] * w.mb_inv[(r, n + col)]).sum::<f64>();
+            }
+            for k in 0..n {
+                w.a[(k, col)] = -(0..nc).map(|i| w.lam[(i, k)] * w.rhs[i]).sum::<f64>() - w.phi[k];
+            }
+            // + Λᵀ S⁻¹ Λ Ĵ_jᵀ's column (the N_Λ projection's second half).
+            for i in 0..nc {
+                w.rhs[i] = (0..n).map(|k| w.lam[(i, k)] * w.phi[k]).sum();
+            }
+            chol_solve(&w.s, nc, w.rhs.as_mut_slice());
+            for k in 0..n {
+                w.a[(k, col)] += (0..nc).map(|i| w.lam[(i, k)] * w.rhs[i]).sum::<f64>();
+            }
+        }
+        // The wrenches the QP solves for are in the patches' frames: f_sole = T f_contact with
+        // T = [R 0; S(p_c − p_sole) R  R] per contact.
+        for k in 0..w.sole_frames.len() {
+            let p = w.poses[k];
+            let x = w.rm.frame_pose(w.sole_frames[k])?;
+            let sr = wbi::spatial::skew(&(p.pos - x.pos)) * p.rot;
+            for row in 0..n {
+                for j in 0..3 {
+                    let (mut force, mut torque) = (0.0, 0.0);
+                    for i in 0..3 {
+                        force += w.a[(row, 6 * k + i)] * p.rot[(i, j)] + w.a[(row, 6 * k + 3 + i)] * sr[(i, j)];
+                        torque += w.a[(row, 6 * k + 3 + i)] * p.rot[(i, j)];
+                    }
+                    w.a_contact[(row, 6 * k + j)] = force;
+                    w.a_contact[(row, 6 * k + 3 + j)] = torque;
+                }
+            }
+        }
+        // 3. The contact wrenches.
+        if c.cop_weighting {
+            let nominal = m * g.norm() / w.patches.len() as f64;
+            for k in 0..w.patches.len() {
+                let fz = w.qp.wrenches()[k][2].max(c.friction.min_normal).max(1.0);
+                let s = (nominal / fz).powi(2);
+                let (fw, tw) = (c.force_weight, c.torque_weight * s);
+                w.qp.set_weights(k, [fw, fw, fw, tw, tw, tw]).map_err(comp)?;
+            }
+        }
+        let objective = match c.force_choice {
+            ForceChoice::MinWrenchNorm => Objective::MinWrenchNorm,
+            ForceChoice::MinTorqueNorm => {
+                w.hessian.gemm_tr(1.0, &w.a_contact, &w.a_contact, 0.0);
+                w.linear.gemv_tr(1.0, &w.a_contact, &w.b, 0.0);
+                Objective::Quadratic {
+                    hessian: &w.hessian,
+                    linear: &w.linear,
+                    regularization: c.torque_norm_regularization,
+                }
+            }
+        };
+        let status = w.qp.solve_with(&w.poses, &com, &rate, &objective, c.inequalities).map_err(comp)?;
+        self.status = BalancingStatus {
+            com,
+            com_ref: x_r,
+            com_ref_velocity: xd_r,
+            momentum: hmom,
+            posture_error: w.q.iter().zip(w.q_ref.iter()).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt(),
+            relaxed: match status {
+                WrenchStatus::Solved => None,
+                WrenchStatus::Relaxed { residual } => Some(residual),
+            },
+        };
+        // 4. τ = A_contact f + b.
+        for k in 0..w.sole_frames.len() {
+            w.f.rows_mut(6 * k, 6).copy_from(&w.qp.wrenches()[k]);
+        }
+        w.tau.copy_from(&w.b);
+        w.tau.gemv(1.0, &w.a_contact, &w.f, 1.0);
         if w.tau.iter().any(|v| !v.is_finite()) {
             return Err(comp("non-finite torques (nothing sent)"));
         }
@@ -500,6 +693,25 @@ impl Controller for MomentumBalancing {
         robot.set_control_mode(JointSelector::All, ControlMode::Position)?;
         Ok(())
     }
+}
+
+/// (8.5)'s map at the reference posture: with the first foot fixed, the base velocity is
+/// `−J_b⁻¹ J_j q̇`, so `H = (A_j − A_b J_b⁻¹ J_j) q̇ = J̄_G q̇`; its angular rows into `jg_bar`.
+/// Runs once, at configure (it allocates).
+fn reduced_momentum_map(w: &mut Work) -> Result<(), ControlError> {
+    let model = w.rm.model();
+    let (nv, n) = (model.nv(), model.n_joints());
+    let mut cmm = DMatrix::zeros(6, nv);
+    w.rm.centroidal_momentum_matrix(&mut cmm)?;
+    let mut j = DMatrix::zeros(6, nv);
+    w.rm.frame_jacobian(w.sole_frames[0], &mut j)?;
+    let jb = j.fixed_view::<6, 6>(0, 0).into_owned();
+    let jb_inv = jb.try_inverse().ok_or_else(|| comp("the foot Jacobian's base block is singular"))?;
+    let jj = j.columns(6, n).into_owned();
+    let base = -(jb_inv * jj);
+    let jg = cmm.columns(6, n) + cmm.fixed_columns::<6>(0) * base;
+    w.jg_bar.copy_from(&jg.rows(3, 3));
+    Ok(())
 }
 
 /// The robot's state into the model.

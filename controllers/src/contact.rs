@@ -120,6 +120,24 @@ impl ContactPatch {
         Ok(ContactPatch { frame, placement, x, y })
     }
 
+    /// The same patch with every edge moved `margin` metres inwards: a CoP bound that keeps
+    /// the centre of pressure that far from the real edges, against model and torque errors
+    /// (a CoP planned on the edge leaves nothing before the foot rolls).
+    pub fn shrunk(&self, margin: f64) -> Result<ContactPatch, ContactError> {
+        if !(margin.is_finite() && margin >= 0.0) {
+            return Err(ContactError::Invalid { what: "CoP margin", value: margin, why: "finite and ≥ 0" });
+        }
+        let (x, y) = ((self.x.0 - margin, self.x.1 - margin), (self.y.0 - margin, self.y.1 - margin));
+        if x.0 < 0.0 || x.1 < 0.0 || y.0 < 0.0 || y.1 < 0.0 {
+            return Err(ContactError::Invalid {
+                what: "CoP margin",
+                value: margin,
+                why: "larger than the distance from the contact origin to an edge of the patch",
+            });
+        }
+        ContactPatch::new(self.frame, self.placement, x, y)
+    }
+
     /// The contact frame's world pose, given the world pose of the frame it is fixed to.
     pub fn world_pose(&self, frame_pose: &Se3) -> Se3 {
         frame_pose.compose(&self.placement)

@@ -22,6 +22,7 @@
 pub mod balancing;
 pub mod contact;
 pub mod gravity_comp;
+pub mod linalg;
 pub mod runner;
 pub mod wrench_qp;
 

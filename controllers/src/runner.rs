@@ -4,7 +4,9 @@
 //! `robot.commit()` (the references reach every part in the same tick), then
 //! - [`Timing::Lockstep`]: `robot.step_clock(1)`, both in one `robot.commit_and_step(1)`
 //!   (one round trip for a remote robot); the robot's time moves only here, so a run is
-//!   repeatable bit for bit whatever the machine's speed;
+//!   repeatable bit for bit whatever the machine's speed. [`Timing::LockstepEvery`] steps
+//!   `ticks` robot steps per control step: the thesis's 100 Hz controller over the 1 kHz
+//!   firmware is `LockstepEvery { ticks: 10 }`, the references held in between;
 //! - [`Timing::Realtime`]: sleep to the next absolute deadline (`period` after the last);
 //!   a tick that ends after its deadline is counted as a miss and the next deadline is one
 //!   period from then (no burst to catch up);
@@ -47,8 +49,17 @@ pub trait Controller {
 /// How the loop keeps time.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Timing {
-    /// The loop steps the robot's clock after each tick.
+    /// The loop steps the robot's clock by one robot step after each tick.
     Lockstep,
+    /// The loop steps the robot's clock by `ticks` robot steps after each tick (the robot
+    /// holds the references meanwhile): a controller slower than the robot's firmware.
+    LockstepEvery {
+        /// Robot steps per control step (≥ 1).
+        ticks: u32,
+        /// Robot steps the references take to arrive (`< ticks`): the robot runs this many
+        /// steps on the previous references first, as behind a network one tick late.
+        delay: u32,
+    },
     /// Ticks every `period` seconds of wall time.
     Realtime {
         /// The period (s).
@@ -124,10 +135,23 @@ pub fn run<R: WholeBodyRobot>(
     duration: f64,
     mut on_tick: impl FnMut(u64, Time, &mut R) -> Result<(), ControlError>,
 ) -> Result<RunStats, ControlError> {
+    let (lockstep_ticks, delay) = match timing {
+        Timing::Lockstep => (Some(1), 0),
+        Timing::LockstepEvery { ticks, delay } if ticks == 0 || delay >= ticks => {
+            return Err(ControlError::Config(format!(
+                "lockstep ticks = {ticks} must be at least 1 and more than the delay {delay}"
+            )))
+        }
+        Timing::LockstepEvery { ticks, delay } => (Some(ticks), delay),
+        _ => (None, 0),
+    };
     let dt = match timing {
-        Timing::Lockstep => robot
-            .step_size()
-            .ok_or_else(|| ControlError::Config("lockstep needs a robot whose clock can be stepped".into()))?,
+        Timing::Lockstep | Timing::LockstepEvery { .. } => {
+            robot
+                .step_size()
+                .ok_or_else(|| ControlError::Config("lockstep needs a robot whose clock can be stepped".into()))?
+                * lockstep_ticks.unwrap_or(1) as f64
+        }
         Timing::Realtime { period } | Timing::Follow { period } if period.is_finite() && period > 0.0 => period,
         Timing::Realtime { period } | Timing::Follow { period } => {
             return Err(ControlError::Config(format!("period = {period} must be positive")))
@@ -156,8 +180,11 @@ pub fn run<R: WholeBodyRobot>(
             }
             t = robot.update()?.unwrap_or(Time(k as f64 * dt));
             controller.step(t, robot)?;
-            if timing == Timing::Lockstep {
-                robot.commit_and_step(1)?;
+            if let Some(n) = lockstep_ticks {
+                if delay > 0 {
+                    robot.step_clock(delay)?;
+                }
+                robot.commit_and_step(n - delay)?;
             } else {
                 robot.commit()?;
             }

@@ -9,6 +9,12 @@
 //! robot's pose. The clarabel solver is built once and updated in place each tick, with no new
 //! set-up: clarabel has no warm start, but its data update skips the set-up's symbolic work.
 //!
+//! **The objective** is the least weighted wrench norm by default; [`Objective::Quadratic`]
+//! replaces it by any convex quadratic of the wrenches, e.g. the least joint-torque norm of
+//! ch. 7 when the torques are affine in the wrenches. **Without the inequalities**
+//! ([`WrenchQp::solve_with`]), the equality-constrained problem is solved in closed form (the
+//! analytic solutions (6.16) and (6.24) of the thesis), with no solver.
+//!
 //! **An infeasible demand** (e.g. a CoM reference beyond the support polygon) cannot be met with
 //! physical wrenches. The QP then answers a second, always feasible problem, solved by a
 //! second persistent solver: the physical wrenches nearest the demand,
@@ -18,10 +24,29 @@
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-use nalgebra::{Matrix3, Vector3, Vector6};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector6};
 use wbi::spatial::skew;
 
 use crate::contact::{constraint_rows, ContactPatch, Friction, ROWS_PER_CONTACT};
+use crate::linalg::{chol_solve, cholesky};
+
+/// What a solve minimizes, besides meeting the momentum rate.
+#[derive(Clone, Copy, Debug)]
+pub enum Objective<'a> {
+    /// `½ fᵀ W f`, W the weights given at construction: the least weighted wrench norm.
+    MinWrenchNorm,
+    /// `½ fᵀ Q f + cᵀ f + ½ ε fᵀ W f`, `Q` symmetric positive semi-definite (6n × 6n) and
+    /// `ε > 0` keeping the problem strictly convex. For torques affine in the wrenches,
+    /// `τ = A f + b`, `Q = AᵀA` and `c = Aᵀb` give the least joint-torque norm (thesis ch. 7).
+    Quadratic {
+        /// `Q`.
+        hessian: &'a DMatrix<f64>,
+        /// `c`.
+        linear: &'a DVector<f64>,
+        /// `ε`.
+        regularization: f64,
+    },
+}
 
 /// How the last solve went.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -67,6 +92,16 @@ pub struct WrenchQp {
     rho: f64,
     hard: DefaultSolver<f64>,
     soft: DefaultSolver<f64>,
+    /// The hard problem's P (upper triangle, column order) and q.
+    p_hard: Vec<f64>,
+    q_hard: Vec<f64>,
+    /// Closed-form buffers: P (6n × 6n) and its factor, P⁻¹ Xᵀ (6n × 6), X P⁻¹ Xᵀ (6 × 6),
+    /// and vectors.
+    p_dense: DMatrix<f64>,
+    p_inv_xt: DMatrix<f64>,
+    s6: DMatrix<f64>,
+    v: Vec<f64>,
+    lam: Vec<f64>,
     /// The constraint matrices' values in clarabel's column order, and where each contact's
     /// X_k entries sit in them (the rest, the inequalities, never change).
     a_values: Vec<f64>,
@@ -153,8 +188,8 @@ impl WrenchQp {
         let soft_matrix = CscMatrix::new(m_ineq, nv, soft_colptr, soft_rowval, soft_a);
         let mut b = vec![0.0; 6 + m_ineq];
         b[6..].copy_from_slice(&h);
-        // P = W (hard); W + ρ XᵀX, dense upper triangle (soft).
-        let p_hard = CscMatrix::new(nv, nv, (0..=nv).collect(), (0..nv).collect(), weights.clone());
+        // P = W to start with, a dense upper triangle for both (a quadratic objective fills it;
+        // the soft one adds ρ XᵀX).
         let (mut pc, mut pr, mut p_soft) = (vec![0], Vec::new(), Vec::new());
         for (c, w) in weights.iter().enumerate() {
             for r in 0..=c {
@@ -164,6 +199,7 @@ impl WrenchQp {
             pc.push(p_soft.len());
         }
         let p_soft_matrix = CscMatrix::new(nv, nv, pc, pr, p_soft.clone());
+        let p_hard = p_soft_matrix.clone();
         let q = vec![0.0; nv];
         let setup = |e: clarabel::solver::SolverError| WrenchQpError::Setup(e.to_string());
         let hard = DefaultSolver::new(
@@ -186,10 +222,17 @@ impl WrenchQp {
         .map_err(setup)?;
         Ok(WrenchQp {
             n,
-            weights,
             rho,
             hard,
             soft,
+            p_hard: p_soft.clone(),
+            q_hard: q.clone(),
+            p_dense: DMatrix::zeros(nv, nv),
+            p_inv_xt: DMatrix::zeros(nv, 6),
+            s6: DMatrix::zeros(6, 6),
+            v: vec![0.0; nv],
+            lam: vec![0.0; 6],
+            weights,
             a_values,
             eq_index,
             b,
@@ -205,6 +248,19 @@ impl WrenchQp {
         self.n
     }
 
+    /// Replaces contact `k`'s six weights (force, then torque; each finite and > 0) for the
+    /// next solves.
+    pub fn set_weights(&mut self, k: usize, weights: [f64; 6]) -> Result<(), WrenchQpError> {
+        if k >= self.n {
+            return Err(WrenchQpError::Setup(format!("contact {k} of {}", self.n)));
+        }
+        if weights.iter().any(|w| !(w.is_finite() && *w > 0.0)) {
+            return Err(WrenchQpError::Setup(format!("weights {weights:?} must be finite and > 0")));
+        }
+        self.weights[6 * k..6 * k + 6].copy_from_slice(&weights);
+        Ok(())
+    }
+
     /// Solves for the contacts at `poses` (one per patch, in order), the CoM at `com` (world),
     /// and the demand `rate` = `Ḣ^d − m g`: the momentum rate the contacts must produce (linear
     /// then angular about the CoM, world axes). The wrenches are then in
@@ -214,6 +270,20 @@ impl WrenchQp {
         poses: &[ContactPose],
         com: &Vector3<f64>,
         rate: &Vector6<f64>,
+    ) -> Result<WrenchStatus, WrenchQpError> {
+        self.solve_with(poses, com, rate, &Objective::MinWrenchNorm, true)
+    }
+
+    /// [`WrenchQp::solve`] with another objective, and with or without the inequalities
+    /// (friction, CoP, normal force). Without them the problem always has a solution, found
+    /// in closed form.
+    pub fn solve_with(
+        &mut self,
+        poses: &[ContactPose],
+        com: &Vector3<f64>,
+        rate: &Vector6<f64>,
+        objective: &Objective,
+        inequalities: bool,
     ) -> Result<WrenchStatus, WrenchQpError> {
         if poses.len() != self.n {
             return Err(WrenchQpError::Setup(format!("{} contact poses for {} contacts", poses.len(), self.n)));
@@ -239,6 +309,40 @@ impl WrenchQp {
                 }
             }
         }
+        // The objective's P (upper triangle, column order) and q.
+        let scale = match *objective {
+            Objective::MinWrenchNorm => 1.0,
+            Objective::Quadratic { hessian, linear, regularization } => {
+                if hessian.shape() != (nv, nv) || linear.len() != nv {
+                    return Err(WrenchQpError::Setup(format!("the objective must be {nv} × {nv} and {nv}")));
+                }
+                if !(regularization.is_finite() && regularization > 0.0) {
+                    return Err(WrenchQpError::Setup(format!("regularization {regularization} must be > 0")));
+                }
+                if hessian.iter().chain(linear.iter()).any(|v| !v.is_finite()) {
+                    return Err(WrenchQpError::NotFinite("objective"));
+                }
+                regularization
+            }
+        };
+        let mut idx = 0;
+        for c in 0..nv {
+            for r in 0..=c {
+                let q = match objective {
+                    Objective::Quadratic { hessian, .. } => 0.5 * (hessian[(r, c)] + hessian[(c, r)]),
+                    Objective::MinWrenchNorm => 0.0,
+                };
+                self.p_hard[idx] = q + if r == c { scale * self.weights[c] } else { 0.0 };
+                idx += 1;
+            }
+            self.q_hard[c] = match objective {
+                Objective::Quadratic { linear, .. } => linear[c],
+                Objective::MinWrenchNorm => 0.0,
+            };
+        }
+        if !inequalities {
+            return self.solve_closed_form(rate);
+        }
         for c in 0..nv {
             for r in 0..6 {
                 self.a_values[self.eq_index[6 * c + r]] = self.x[r * nv + c];
@@ -246,6 +350,8 @@ impl WrenchQp {
         }
         self.b[..6].copy_from_slice(rate.as_slice());
         let fail = |_| WrenchQpError::Setup("clarabel refused a data update".into());
+        self.hard.update_P(&self.p_hard).map_err(fail)?;
+        self.hard.update_q(&self.q_hard).map_err(fail)?;
         self.hard.update_A(&self.a_values).map_err(fail)?;
         self.hard.update_b(&self.b).map_err(fail)?;
         self.hard.solve();
@@ -258,15 +364,15 @@ impl WrenchQp {
                 return Ok(WrenchStatus::Solved);
             }
         }
-        // The relaxation: P = W + ρ XᵀX, q = −ρ Xᵀ b.
+        // The relaxation: P + ρ XᵀX, q − ρ Xᵀ b.
         let mut idx = 0;
         for c in 0..nv {
             for r in 0..=c {
                 let xtx: f64 = (0..6).map(|i| self.x[i * nv + r] * self.x[i * nv + c]).sum();
-                self.p_soft[idx] = self.rho * xtx + if r == c { self.weights[c] } else { 0.0 };
+                self.p_soft[idx] = self.rho * xtx + self.p_hard[idx];
                 idx += 1;
             }
-            self.q_soft[c] = -self.rho * (0..6).map(|i| self.x[i * nv + c] * rate[i]).sum::<f64>();
+            self.q_soft[c] = self.q_hard[c] - self.rho * (0..6).map(|i| self.x[i * nv + c] * rate[i]).sum::<f64>();
         }
         self.soft.update_P(&self.p_soft).map_err(fail)?;
         self.soft.update_q(&self.q_soft).map_err(fail)?;
@@ -286,6 +392,52 @@ impl WrenchQp {
             residual += (xf - rate[r]).powi(2);
         }
         Ok(WrenchStatus::Relaxed { residual: residual.sqrt() })
+    }
+
+    /// `min ½ fᵀ P f + qᵀ f` subject to `X f = rate` only: `f = P⁻¹ (Xᵀ λ − q)` with
+    /// `X P⁻¹ Xᵀ λ = rate + X P⁻¹ q` (P from `p_hard`, q from `q_hard`).
+    fn solve_closed_form(&mut self, rate: &Vector6<f64>) -> Result<WrenchStatus, WrenchQpError> {
+        let nv = 6 * self.n;
+        let mut idx = 0;
+        for c in 0..nv {
+            for r in 0..=c {
+                self.p_dense[(r, c)] = self.p_hard[idx];
+                self.p_dense[(c, r)] = self.p_hard[idx];
+                idx += 1;
+            }
+        }
+        let singular = |_| WrenchQpError::Setup("the objective is not positive definite".into());
+        cholesky(&mut self.p_dense, nv).map_err(singular)?;
+        for i in 0..6 {
+            for c in 0..nv {
+                self.v[c] = self.x[i * nv + c];
+            }
+            chol_solve(&self.p_dense, nv, &mut self.v);
+            for c in 0..nv {
+                self.p_inv_xt[(c, i)] = self.v[c];
+            }
+        }
+        self.v.copy_from_slice(&self.q_hard);
+        chol_solve(&self.p_dense, nv, &mut self.v);
+        for i in 0..6 {
+            for j in 0..6 {
+                self.s6[(i, j)] = (0..nv).map(|c| self.x[i * nv + c] * self.p_inv_xt[(c, j)]).sum();
+            }
+            self.lam[i] = rate[i] + (0..nv).map(|c| self.x[i * nv + c] * self.v[c]).sum::<f64>();
+        }
+        cholesky(&mut self.s6, 6)
+            .map_err(|_| WrenchQpError::Setup("the contacts cannot produce every momentum rate".into()))?;
+        chol_solve(&self.s6, 6, &mut self.lam);
+        for k in 0..self.n {
+            for r in 0..6 {
+                let c = 6 * k + r;
+                self.out[k][r] = (0..6).map(|i| self.p_inv_xt[(c, i)] * self.lam[i]).sum::<f64>() - self.v[c];
+            }
+        }
+        if self.out.iter().any(|f| f.iter().any(|v| !v.is_finite())) {
+            return Err(WrenchQpError::NotFinite("closed-form wrenches"));
+        }
+        Ok(WrenchStatus::Solved)
     }
 
     /// The wrenches of the last solve, one per contact, in the contact frames.

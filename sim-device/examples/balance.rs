@@ -33,6 +33,12 @@ fn main() {
     if std::env::args().any(|a| a == "--exact") {
         sim.estimator = sim_device::EstimatorConfig::exact();
     }
+    if std::env::args().any(|a| a == "--no-model-error") {
+        sim.estimator.model_error = sim_device::ModelErrorConfig::NONE;
+    }
+    if std::env::args().any(|a| a == "--exact-source") {
+        sim.estimator.source = sim_device::EstimatorSource::Exact;
+    }
     let mut wb = if std::env::args().any(|a| a == "--truth") {
         // The base from the simulator (fed before each update below).
         let cfg = devices::wholebody::WholeBodyConfig {
@@ -77,15 +83,36 @@ fn main() {
     if let Some(k) = arg("--kp-legs") {
         cfg.kp_legs = k;
     }
+    if let Some(k) = arg("--torque-weight") {
+        cfg.torque_weight = k;
+    }
+    if let Some(k) = arg("--ki-angular") {
+        cfg.k_angular_integral = k;
+    }
     if let Some(k) = arg("--k-angular") {
         cfg.k_angular = k;
     }
     if std::env::args().any(|a| a == "--lemma") {
-        cfg.postural = controllers::balancing::Postural::Lemma81;
+        cfg.postural = controllers::balancing::Postural::Projected;
+    }
+    if std::env::args().any(|a| a == "--min-torque") {
+        cfg.force_choice = controllers::balancing::ForceChoice::MinTorqueNorm;
+    }
+    if std::env::args().any(|a| a == "--approx") {
+        cfg.angular_integral = controllers::balancing::AngularIntegral::Approximated;
+    }
+    if std::env::args().any(|a| a == "--no-ineq") {
+        cfg.inequalities = false;
+    }
+    if let Some(k) = arg("--cop-margin") {
+        cfg.cop_margin = k;
     }
     if let Some(k) = arg("--kbar") {
         cfg.kbar_p = k;
         cfg.kbar_d = 2.0 * k.sqrt();
+    }
+    if let Some(k) = arg("--kbar-d") {
+        cfg.kbar_d = k;
     }
     let mut c = MomentumBalancing::new(cfg);
     let truth = std::env::args().any(|a| a == "--truth");
@@ -117,14 +144,17 @@ fn main() {
     let (mut sum2, mut worst, mut n, mut relaxed) = (0.0, 0.0f64, 0usize, 0usize);
     let steps = (seconds * 1000.0) as usize;
     let q0 = sim_of(&mut wb).unwrap().state().joint_pos.clone();
+    let period = arg("--period-ms").unwrap_or(1.0) as usize;
     for k in 0..steps {
-        feed(&mut wb);
-        let t = WholeBodyRobot::update(&mut wb).unwrap().unwrap_or_default();
-        if let Err(e) = c.step(t, &mut wb) {
-            println!("step {k}: {e}");
-            break;
+        if k % period == 0 {
+            feed(&mut wb);
+            let t = WholeBodyRobot::update(&mut wb).unwrap().unwrap_or_default();
+            if let Err(e) = c.step(t, &mut wb) {
+                println!("step {k}: {e}");
+                break;
+            }
+            wb.commit().unwrap();
         }
-        wb.commit().unwrap();
         sim_of(&mut wb).unwrap().step().unwrap();
         let s = c.status();
         let e = (s.com - s.com_ref).norm();
@@ -159,7 +189,16 @@ fn main() {
                 wbi::dynamics::frame_jacobian(&m, &mut d, &st, m.frame(sole).unwrap()).unwrap();
                 v.push((&d.jacobian * &st.nu).norm());
             }
-            println!("  t={:.2} sole speeds {:.3e} {:.3e}", k as f64 / 1000.0, v[0], v[1]);
+            let pl = r.frame_pose("l_sole").unwrap();
+            let pr = r.frame_pose("r_sole").unwrap();
+            println!(
+                "  t={:.2} sole speeds {:.3e} {:.3e} l_sole {:.4?} r_sole {:.4?}",
+                k as f64 / 1000.0,
+                v[0],
+                v[1],
+                pl.pos.as_slice(),
+                pr.pos.as_slice()
+            );
             for (i, f) in c.wrenches().iter().enumerate() {
                 let cop = controllers::contact::centre_of_pressure(f);
                 println!(

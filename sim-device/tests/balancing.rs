@@ -1,14 +1,19 @@
-//! Momentum-based balancing (controllers::balancing, thesis ch. 6) on the simulated iCub, with
-//! the exact estimator and the simulator's base (what the controller gets with perfect
-//! sensing): standing, and the two-feet CoM sinusoid of §8.1.2 (y, 0.05 m, 0.3 Hz). With the
-//! default, sensed estimator the controller is not tuned yet (M5).
+//! Momentum-based balancing (controllers::balancing, thesis ch. 6-8) on the simulated iCub:
+//! - the torques produce the chosen contact wrenches under the rigid-contact constraint, for
+//!   every force choice, checked with the model's own forward dynamics;
+//! - the two-feet CoM sinusoid of §8.1.2 (y, 0.05 m, 0.3 Hz) at 100 Hz over the 1 kHz
+//!   firmware, with what the robot senses (the default estimator), a robot 5 % off the
+//!   controller's model, and the base from leg kinematics: checked against the simulator's
+//!   ground truth (the CoM, the feet);
+//! - an infeasible reference is relaxed with finite torques; bad gains are named.
 
-use controllers::balancing::{BalancingConfig, MomentumBalancing, Postural};
+use controllers::balancing::{BalancingConfig, ForceChoice, MomentumBalancing};
 use controllers::Controller;
 use devices::wholebody::{BaseSource, WholeBody, WholeBodyConfig};
+use nalgebra::{DMatrix, DVector, Vector6};
 use sim_device::whole_body::{sim_of, whole_body_with};
 use sim_device::{EstimatorConfig, SimConfig, SimRobot};
-use wbi::WholeBodyRobot;
+use wbi::{RobotModel, WholeBodyModel, WholeBodyRobot, WholeBodyStates};
 
 #[path = "../../tests/support/icub.rs"]
 mod icub;
@@ -17,60 +22,166 @@ mod skip;
 
 fn feed(wb: &mut WholeBody) {
     let st = sim_of(wb).unwrap().state().clone();
-    wb.set_ground_truth(st.base, nalgebra::Vector6::from_column_slice(&st.nu.as_slice()[..6]));
+    wb.set_ground_truth(st.base, Vector6::from_column_slice(&st.nu.as_slice()[..6]));
 }
 
-/// CoM tracking RMS and worst (m), and the largest posture error (rad), over `seconds`.
-fn run(cfg: BalancingConfig, seconds: f64) -> (f64, f64, f64) {
+/// The robot as the controller sees it, with perfect sensing: exact estimator, true base.
+fn perfect() -> WholeBody {
     let sim = SimConfig { estimator: EstimatorConfig::exact(), ..Default::default() };
     let base = WholeBodyConfig { base: BaseSource::GroundTruth, ..Default::default() };
-    let mut wb = whole_body_with(SimRobot::new(sim).unwrap(), base).unwrap();
-    let mut c = MomentumBalancing::new(cfg);
-    feed(&mut wb);
-    WholeBodyRobot::update(&mut wb).unwrap();
-    c.configure(&mut wb).unwrap();
-    c.start(&mut wb).unwrap();
-    let (mut sum2, mut worst, mut posture, mut n) = (0.0, 0.0f64, 0.0f64, 0usize);
-    for _ in 0..(seconds * 1000.0) as usize {
-        feed(&mut wb);
-        let t = WholeBodyRobot::update(&mut wb).unwrap().unwrap();
-        c.step(t, &mut wb).unwrap();
-        wb.commit().unwrap();
-        sim_of(&mut wb).unwrap().step().unwrap();
-        let s = c.status();
-        let e = (s.com - s.com_ref).norm();
-        sum2 += e * e;
-        worst = worst.max(e);
-        posture = posture.max(s.posture_error);
-        n += 1;
-        assert!(s.relaxed.is_none(), "the QP met every demand");
-    }
-    assert!(sim_of(&mut wb).unwrap().state().base.pos.z > 0.6, "it stood");
-    ((sum2 / n as f64).sqrt(), worst, posture)
+    whole_body_with(SimRobot::new(sim).unwrap(), base).unwrap()
 }
 
-/// Measured 2026-12-15: standing with the plain gains, CoM worst (m) and posture (rad); with
-/// Lemma 8.1's; the sinusoid's CoM rms and worst (m) and posture (rad).
-const MEASURED: (f64, f64, f64, f64, f64, f64, f64) = (1.8e-4, 0.021, 1.8e-4, 0.021, 1.0e-3, 4.9e-3, 0.68);
+/// `max_k ‖J_k ν̇ + J̇_k ν‖` (m/s², rad/s²) with `M ν̇ + h = Bτ + Σ J_kᵀ f_k`, the sole wrenches
+/// `f_k` world-aligned at the sole origins, from the controller's last step; and `‖τ‖`.
+fn contact_acceleration(c: &MomentumBalancing, wb: &mut WholeBody) -> (f64, f64) {
+    let model = wb.model().clone();
+    let mut rm = RobotModel::new(model.clone());
+    let nv = model.nv();
+    let n = model.n_joints();
+    let mut st = wbi::dynamics::State::zeros(&model);
+    st.base = wb.base_pose().unwrap().value;
+    let mut q = DVector::zeros(n);
+    let mut qd = DVector::zeros(n);
+    wb.joint_positions(&mut q).unwrap();
+    wb.joint_velocities(&mut qd).unwrap();
+    st.joint_pos.copy_from(&q);
+    st.nu.rows_mut(0, 6).copy_from(&wb.base_velocity().unwrap().value);
+    st.nu.rows_mut(6, n).copy_from(&qd);
+    rm.set_state(&st).unwrap();
+    let mut m = DMatrix::zeros(nv, nv);
+    let mut h = DVector::zeros(nv);
+    rm.mass_matrix(&mut m).unwrap();
+    rm.bias_forces(&mut h).unwrap();
+    let mut rhs = -h;
+    for (k, tau) in c.torques().iter().enumerate() {
+        rhs[6 + k] += tau;
+    }
+    let mut jacs = Vec::new();
+    for ((patch, f), pose) in c.patches().iter().zip(c.wrenches()).zip(c.contact_poses()) {
+        let mut j = DMatrix::zeros(6, nv);
+        rm.frame_jacobian(patch.frame, &mut j).unwrap();
+        let sole = rm.frame_pose(patch.frame).unwrap();
+        let force = pose.rot * f.fixed_rows::<3>(0);
+        let moment = pose.rot * f.fixed_rows::<3>(3) + (pose.pos - sole.pos).cross(&force);
+        let fw = Vector6::new(force.x, force.y, force.z, moment.x, moment.y, moment.z);
+        rhs += j.transpose() * fw;
+        jacs.push((j, rm.frame_bias_acceleration(patch.frame).unwrap()));
+    }
+    let nu_dot = m.cholesky().unwrap().solve(&rhs);
+    let worst = jacs.iter().map(|(j, jd)| (j * &nu_dot + jd).norm()).fold(0.0, f64::max);
+    (worst, c.torques().iter().map(|t| t * t).sum::<f64>().sqrt())
+}
 
 #[test]
-fn balances_standing_and_tracks_the_com_sinusoid_with_perfect_sensing() {
+fn the_torques_produce_the_chosen_wrenches_under_rigid_contacts() {
     if !icub::have_model() {
         return;
     }
-    let (rms, worst, posture) = run(BalancingConfig::default(), 3.0);
-    eprintln!("standing, plain gains: CoM rms {rms:.2e} worst {worst:.2e} m, posture error up to {posture:.4} rad");
-    assert!(worst < 2.0 * MEASURED.0 && posture < 2.0 * MEASURED.1, "{worst} {posture}");
-    let lemma = BalancingConfig { postural: Postural::Lemma81, ..Default::default() };
-    let (_, worst, posture) = run(lemma, 3.0);
-    eprintln!("standing, Lemma 8.1's gains: CoM worst {worst:.2e} m, posture error up to {posture:.4} rad");
-    assert!(worst < 2.0 * MEASURED.2 && posture < 2.0 * MEASURED.3, "{worst} {posture}");
-    let sinusoid = BalancingConfig { com_amplitude: [0.0, 0.05, 0.0], com_frequency: 0.3, ..Default::default() };
-    let (rms, worst, posture) = run(sinusoid, 6.0);
-    eprintln!("CoM sinusoid: rms {rms:.2e} worst {worst:.2e} m, posture error up to {posture:.3} rad");
-    // The posture moves with the CoM (legs and torso) and comes back: bounded.
-    assert!(rms < 2.0 * MEASURED.4 && worst < 2.0 * MEASURED.5, "{rms} {worst}");
-    assert!(posture < 2.0 * MEASURED.6, "{posture}");
+    // Moving (a few ticks into the sinusoid) so that velocity terms count.
+    let mut norms = Vec::new();
+    for (choice, ineq) in [
+        (ForceChoice::MinWrenchNorm, true),
+        (ForceChoice::MinWrenchNorm, false),
+        (ForceChoice::MinTorqueNorm, true),
+        (ForceChoice::MinTorqueNorm, false),
+    ] {
+        let mut wb = perfect();
+        let cfg = BalancingConfig {
+            force_choice: choice,
+            inequalities: ineq,
+            com_amplitude: [0.0, 0.05, 0.0],
+            com_frequency: 0.3,
+            com_ramp: 0.0,
+            ..Default::default()
+        };
+        let mut c = MomentumBalancing::new(cfg);
+        feed(&mut wb);
+        WholeBodyRobot::update(&mut wb).unwrap();
+        c.configure(&mut wb).unwrap();
+        c.start(&mut wb).unwrap();
+        let mut worst = 0.0f64;
+        let mut norm = 0.0;
+        for _ in 0..30 {
+            feed(&mut wb);
+            let t = WholeBodyRobot::update(&mut wb).unwrap().unwrap();
+            c.step(t, &mut wb).unwrap();
+            let (a, tn) = contact_acceleration(&c, &mut wb);
+            worst = worst.max(a);
+            norm = tn;
+            wb.commit().unwrap();
+            sim_of(&mut wb).unwrap().step().unwrap();
+        }
+        eprintln!("{choice:?}, inequalities {ineq}: contact acceleration up to {worst:.1e}, ‖τ‖ {norm:.2} N m");
+        // Measured ≤ 3e-12: the torque map is exact up to round-off.
+        assert!(worst < 1e-9, "{choice:?} {ineq}: {worst}");
+        norms.push(norm);
+    }
+    // The least torque norm has less torque than the least wrench norm, with or without
+    // the inequalities.
+    assert!(norms[2] < norms[0] && norms[3] < norms[1], "{norms:?}");
+}
+
+/// Measured 2026-12-15 (`cargo test --release -p sim-device --test balancing -- --nocapture`):
+/// CoM RMS and worst (m), the soles' largest slide (m), the closest true CoP to an edge (m).
+const SINUSOID: (f64, f64, f64, f64) = (1.1e-3, 1.8e-3, 3.7e-4, 7.5e-3);
+
+#[test]
+fn balances_the_com_sinusoid_with_sensed_state_a_wrong_model_and_an_estimated_base() {
+    if !icub::have_model() {
+        return;
+    }
+    // Everything default: sensed estimator on a robot 5 % off its URDF, the base from leg
+    // kinematics, the WBI's world at the left sole.
+    let robot = SimRobot::new(SimConfig::default()).unwrap();
+    let mut wb = whole_body_with(robot, WholeBodyConfig::default()).unwrap();
+    let cfg = BalancingConfig { com_amplitude: [0.0, 0.05, 0.0], com_frequency: 0.3, ..Default::default() };
+    let mut c = MomentumBalancing::new(cfg);
+    let (mut sum2, mut n, mut worst, mut slip, mut margin) = (0.0, 0usize, 0.0f64, 0.0f64, f64::INFINITY);
+    WholeBodyRobot::update(&mut wb).unwrap();
+    c.configure(&mut wb).unwrap();
+    c.start(&mut wb).unwrap();
+    let mut start = None;
+    // 100 Hz over the 1 kHz firmware, in lockstep (what `Timing::LockstepEvery { ticks: 10 }`
+    // does, written out to read the controller's status each tick).
+    for _ in 0..1000 {
+        let t = WholeBodyRobot::update(&mut wb).unwrap().unwrap();
+        c.step(t, &mut wb).unwrap();
+        wb.commit_and_step(10).unwrap();
+        let s = c.status();
+        let e = (s.com - s.com_ref).norm();
+        sum2 += e * e;
+        n += 1;
+        worst = worst.max(e);
+        let sim = sim_of(&mut wb).unwrap();
+        let soles = [sim.frame_pose("l_sole").unwrap(), sim.frame_pose("r_sole").unwrap()];
+        let s0 = *start.get_or_insert(soles);
+        for k in 0..2 {
+            slip = slip.max((soles[k].pos - s0[k].pos).norm());
+        }
+        // The true CoPs against the real soles (their faces 10.5 mm below the sole frames).
+        for (k, foot) in [sim_device::Foot::Left, sim_device::Foot::Right].into_iter().enumerate() {
+            let w = sim.foot_wrench(foot);
+            let r = soles[k].rot.transpose();
+            let f = r * nalgebra::Vector3::new(w[0], w[1], w[2]);
+            let mo = r * nalgebra::Vector3::new(w[3], w[4], w[5]);
+            if f.z > 20.0 {
+                let zc = -0.0105;
+                let (x, y) = ((zc * f.x - mo.y) / f.z, (mo.x + zc * f.y) / f.z);
+                let (ylo, yhi) = if k == 0 { (-0.031, 0.041) } else { (-0.041, 0.031) };
+                margin = margin.min((x + 0.0535).min(0.1065 - x).min(y - ylo).min(yhi - y));
+            }
+        }
+    }
+    let rms = (sum2 / n as f64).sqrt();
+    eprintln!(
+        "10 s at 100 Hz: CoM RMS {rms:.2e} m, worst {worst:.2e} m; soles slid {slip:.2e} m; closest true CoP {margin:.2e} m from an edge"
+    );
+    let sim = sim_of(&mut wb).unwrap();
+    assert!(sim.state().base.pos.z > 0.6, "it stood");
+    assert!(rms < 2.0 * SINUSOID.0 && worst < 2.0 * SINUSOID.1, "{rms} {worst}");
+    assert!(slip < 2.0 * SINUSOID.2, "{slip}");
+    assert!(margin > SINUSOID.3 / 2.0, "{margin}");
 }
 
 #[test]
@@ -81,9 +192,7 @@ fn a_com_reference_outside_the_feet_is_relaxed_and_bad_gains_are_named() {
     // 0.3 m sideways: the CoM cannot follow within the support polygon. The QP relaxes to
     // the nearest physical wrenches (the status says how much of the demand it leaves), and
     // every torque sent is finite, whatever the robot then does.
-    let sim = SimConfig { estimator: EstimatorConfig::exact(), ..Default::default() };
-    let base = WholeBodyConfig { base: BaseSource::GroundTruth, ..Default::default() };
-    let mut wb = whole_body_with(SimRobot::new(sim).unwrap(), base).unwrap();
+    let mut wb = perfect();
     let cfg = BalancingConfig { com_amplitude: [0.0, 0.3, 0.0], com_frequency: 0.5, ..Default::default() };
     let mut c = MomentumBalancing::new(cfg);
     feed(&mut wb);
@@ -118,6 +227,8 @@ fn a_com_reference_outside_the_feet_is_relaxed_and_bad_gains_are_named() {
         (BalancingConfig { k_com_position: f64::NAN, ..Default::default() }, "k_com_position"),
         (BalancingConfig { torque_weight: 0.0, ..Default::default() }, "torque_weight"),
         (BalancingConfig { feet: vec!["no_sole".into()], ..Default::default() }, "no_sole"),
+        (BalancingConfig { cop_margin: 0.5, ..Default::default() }, "cop_margin"),
+        (BalancingConfig { torque_norm_regularization: -1.0, ..Default::default() }, "torque_norm_regularization"),
     ] {
         let e = MomentumBalancing::new(cfg).configure(&mut wb).expect_err("refused").to_string();
         assert!(e.contains(key), "{e}");

@@ -122,6 +122,13 @@ pub struct BaseEstimatorConfig {
     pub contact_off: f64,
     /// The IMU whose gravity direction corrects the base's tilt (roll and pitch), if any.
     pub imu: Option<ImuFusion>,
+    /// The anchor moves to another foot in contact when it carries this many times the
+    /// anchor's normal force (≥ 1; infinite: only when the anchor leaves contact). A lightly
+    /// loaded foot rocks and slides on its contact where a loaded one does not.
+    pub anchor_switch_ratio: f64,
+    /// The base velocity from every foot in contact, each weighted by its normal force
+    /// (least squares of `J_b ν_b = −J_j q̇` over the feet), instead of the anchor alone.
+    pub velocity_from_all_feet: bool,
 }
 
 /// How the IMU corrects the kinematic estimate: a complementary filter on the base's tilt.
@@ -149,6 +156,8 @@ impl Default for BaseEstimatorConfig {
             contact_on: 30.0,
             contact_off: 15.0,
             imu: None,
+            anchor_switch_ratio: 1.5,
+            velocity_from_all_feet: false,
         }
     }
 }
@@ -185,6 +194,14 @@ impl BaseEstimator {
                 value: cfg.contact_off,
                 min: f64::NEG_INFINITY,
                 max: cfg.contact_on,
+            });
+        }
+        if cfg.anchor_switch_ratio.is_nan() || cfg.anchor_switch_ratio < 1.0 {
+            return Err(WbiError::OutOfBounds {
+                what: "anchor_switch_ratio".into(),
+                value: cfg.anchor_switch_ratio,
+                min: 1.0,
+                max: f64::INFINITY,
             });
         }
         if model.base_dofs() != 6 {
@@ -302,25 +319,53 @@ impl BaseEstimator {
             let fz = self.wrenches[k][2];
             self.contact[k] = if self.contact[k] { fz > self.cfg.contact_off } else { fz > self.cfg.contact_on };
         }
-        if !self.contact[self.anchor] {
-            if let Some(k) = (0..self.feet.len()).find(|&k| self.contact[k]) {
-                // Switch anchor: the new foot stays where the estimate puts it now.
-                self.anchor_pose = dynamics::frame_pose(model, &self.data, self.feet[k])?;
-                self.anchor = k;
-                self.switches += 1;
+        // The most loaded foot in contact, and whether it should take the anchor.
+        let fz = |k: usize| self.wrenches[k][2];
+        let heaviest = (0..self.feet.len()).filter(|&k| self.contact[k]).max_by(|&a, &b| fz(a).total_cmp(&fz(b)));
+        let switch_to = match heaviest {
+            Some(k) if !self.contact[self.anchor] => Some(k),
+            Some(k) if k != self.anchor && fz(k) > self.cfg.anchor_switch_ratio * fz(self.anchor).max(0.0) => Some(k),
+            _ => None,
+        };
+        if let Some(k) = switch_to {
+            // Switch anchor: the new foot stays where the estimate puts it now.
+            self.anchor_pose = dynamics::frame_pose(model, &self.data, self.feet[k])?;
+            self.anchor = k;
+            self.switches += 1;
+        }
+        // Base velocity: the soles in contact do not move, J_b ν_b = −J_j q̇ for each; the
+        // anchor alone, or all of them weighted by their normal force.
+        let total: f64 = (0..self.feet.len()).filter(|&k| self.contact[k]).map(|k| fz(k).max(0.0)).sum();
+        let mut normal = Matrix6::zeros();
+        let mut rhs = Vector6::zeros();
+        for k in 0..self.feet.len() {
+            let w = if !self.cfg.velocity_from_all_feet || total <= 0.0 {
+                if k == self.anchor {
+                    1.0
+                } else {
+                    continue;
+                }
+            } else if self.contact[k] {
+                fz(k).max(0.0) / total
+            } else {
+                continue;
+            };
+            if w <= 0.0 {
+                continue;
+            }
+            dynamics::frame_jacobian(model, &mut self.data, &self.st, self.feet[k])?;
+            self.jac.copy_from(&self.data.jacobian);
+            for r in 0..6 {
+                self.rhs[r] = -(0..qd.len()).map(|c| self.jac[(r, nb + c)] * qd[c]).sum::<f64>();
+            }
+            for i in 0..6 {
+                for j in 0..6 {
+                    normal[(i, j)] += w * (0..6).map(|r| self.jac[(r, i)] * self.jac[(r, j)]).sum::<f64>();
+                }
+                rhs[i] += w * (0..6).map(|r| self.jac[(r, i)] * self.rhs[r]).sum::<f64>();
             }
         }
-        // Base velocity: the anchored sole does not move, J_b ν_b = −J_j q̇.
-        dynamics::frame_jacobian(model, &mut self.data, &self.st, self.feet[self.anchor])?;
-        self.jac.copy_from(&self.data.jacobian);
-        let mut jb = Matrix6::zeros();
-        for r in 0..6 {
-            for c in 0..6 {
-                jb[(r, c)] = self.jac[(r, c)];
-            }
-            self.rhs[r] = -(0..qd.len()).map(|k| self.jac[(r, nb + k)] * qd[k]).sum::<f64>();
-        }
-        let vb = jb.lu().solve(&self.rhs).ok_or(DynamicsError::Singular("the sole Jacobian's base block"))?;
+        let vb = normal.lu().solve(&rhs).ok_or(DynamicsError::Singular("the sole Jacobians' base blocks"))?;
         self.st.nu.as_mut_slice()[..6].copy_from_slice(vb.as_slice());
         st.base = self.st.base;
         st.joint_pos.copy_from(&self.st.joint_pos);

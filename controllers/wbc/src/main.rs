@@ -1,11 +1,19 @@
 //! `wbc`: runs whole-body controllers on a robot through the Whole-Body Interface, in-process
 //! or over the network, and the end-to-end demo.
 //!
-//! `wbc demo` starts the simulated iCub's `robot-interface` as a child process (this same
-//! executable, `wbc serve`, so that one `cargo run` builds and runs both), connects to it
-//! over TCP as any remote controller would, holds the robot up with gravity compensation in
-//! lockstep, and prints what happened and how fast; then it runs the same controller
-//! in-process for the same simulated time, as the baseline.
+//! `wbc demo` starts a name server, the simulated iCub's `robot-interface` as a child
+//! process (this same executable, `wbc serve`, so that one `cargo run` builds and runs both)
+//! and balances the robot from this process over TCP as any remote controller would:
+//! momentum-based balancing at 100 Hz over the 1 kHz firmware, in lockstep, on the two-feet
+//! CoM sinusoid of thesis §8.1.2. It prints metrics while it runs and at the end, writes the
+//! log and the plots, then runs the same controller in-process (where the simulator's ground
+//! truth is at hand: the feet's slip, the true CoPs) as the baseline.
+//!
+//! `wbc scenario NAME` runs one of the thesis's scenarios (`scenarios`).
+
+mod balance;
+mod four_bar;
+mod scenarios;
 
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -13,12 +21,14 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
+use controllers::balancing::BalancingConfig;
 use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
 use controllers::{run, RunStats, Timing};
 use devices::nwc::{RemoteControlBoard, RemoteParams, RemoteSensorParams, RemoteSensors};
 use devices::wholebody::{Barrier, WholeBody, WholeBodyConfig};
 use devices::Device;
 use nalgebra::DVector;
+use sim_device::{SimConfig, SimRobot};
 use wbi::{WholeBodyRobot, WholeBodyStates};
 use yarp_lite::name::NameServer;
 use yarp_lite::Network;
@@ -33,13 +43,14 @@ struct Args {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
-    /// The simulated iCub in a robot-interface process, held up by gravity compensation
-    /// from this process over TCP, in lockstep; prints its metrics (--json: one object).
+    /// The simulated iCub in a robot-interface process, balanced from this process over TCP
+    /// in lockstep (momentum-based balancing at 100 Hz, the two-feet CoM sinusoid); prints its
+    /// metrics, writes the log and plots (--json: one object per run).
     Demo {
         /// Simulated seconds.
         #[arg(long, default_value_t = 10.0)]
         duration: f64,
-        /// Print one JSON object.
+        /// Print one JSON object per run.
         #[arg(long)]
         json: bool,
         /// Skip the in-process baseline run.
@@ -49,6 +60,44 @@ enum Cmd {
         /// `streams` (YARP's standard ports: stream, flush, stepSimulationAndWait, read).
         #[arg(long, default_value = "exchange", value_parser = parse_barrier)]
         barrier: Barrier,
+        /// The balancing gains: `integral` (the angular integral of Lemma 8.1 with diagonal
+        /// postural gains, the default), `lemma81` (with the projected postural gains too) or
+        /// `plain` (the thesis's §8.1 divergence probe).
+        #[arg(long, value_enum, default_value_t = Gains::Integral)]
+        gains: Gains,
+        /// A TOML file of `controllers::balancing::BalancingConfig` (replaces --gains).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Where the log (CSV), the plots (SVG) and the metrics (JSON) go.
+        #[arg(long, default_value = "wbc-out/demo")]
+        out: PathBuf,
+        /// Gravity compensation instead (the M4 demo).
+        #[arg(long)]
+        gravity_comp: bool,
+    },
+    /// One of the thesis's scenarios, in-process in lockstep: two-feet-sinusoid,
+    /// zero-dynamics-unstable, zero-dynamics-stable, force-choice, one-foot, push-recovery,
+    /// four-bar (or `all`). Prints the thesis's claims beside our numbers.
+    Scenario {
+        /// The scenario.
+        name: String,
+        /// The variant.
+        #[arg(long, value_enum, default_value_t = scenarios::Variant::ModelError)]
+        variant: scenarios::Variant,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// Where the logs, plots and metrics go.
+        #[arg(long, default_value = "wbc-out")]
+        out: PathBuf,
+        /// A TOML file of `controllers::balancing::BalancingConfig` replacing the default
+        /// controller of two-feet-sinusoid and push-recovery.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The seed of the simulated robot's model error and of its sensor noise (default:
+        /// the simulator's, 7 and 1).
+        #[arg(long)]
+        seed: Option<u64>,
     },
     /// Gravity compensation on a robot already served (e.g. by `robot-interface --config
     /// icub-sim.toml`), found through the name server of yarp.conf.
@@ -133,6 +182,17 @@ enum Cmd {
     },
 }
 
+/// The demo's gain presets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Gains {
+    /// The angular integral with diagonal postural gains (`BalancingConfig::default()`).
+    Integral,
+    /// Lemma 8.1's gains (`BalancingConfig::lemma81()`).
+    Lemma81,
+    /// The plain gains (`BalancingConfig::plain()`).
+    Plain,
+}
+
 fn parse_barrier(s: &str) -> Result<Barrier, String> {
     match s {
         "exchange" => Ok(Barrier::Exchange),
@@ -170,7 +230,38 @@ fn run_cmd(cmd: Cmd) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Demo { duration, json, no_baseline, barrier } => demo(duration, json, no_baseline, barrier),
+        Cmd::Demo { duration, json, no_baseline, barrier, gravity_comp, gains, config, out } => {
+            if gravity_comp {
+                demo(duration, json, no_baseline, barrier)
+            } else {
+                let cfg = match config {
+                    Some(path) => load_balancing_config(&path)?,
+                    None => match gains {
+                        Gains::Integral => BalancingConfig::default(),
+                        Gains::Lemma81 => BalancingConfig::lemma81(),
+                        Gains::Plain => BalancingConfig::plain(),
+                    },
+                };
+                balance_demo(duration, json, no_baseline, barrier, scenarios::sinusoid(cfg), &out)
+            }
+        }
+        Cmd::Scenario { name, variant, json, out, config, seed } => {
+            let base = config.as_deref().map(load_balancing_config).transpose()?;
+            let names: Vec<&str> = if name == "all" { scenarios::NAMES.to_vec() } else { vec![name.as_str()] };
+            let mut failed = Vec::new();
+            for n in names {
+                let ctx = scenarios::Ctx { variant, out: &out, base: base.as_ref(), seed };
+                let r = scenarios::run_scenario(n, &ctx)?;
+                print_report(&r, json);
+                if r.claims.iter().any(|c| !c.holds) {
+                    failed.push(n.to_string());
+                }
+            }
+            if !failed.is_empty() && !json {
+                println!("claims not reproduced in: {}", failed.join(", "));
+            }
+            Ok(())
+        }
         Cmd::GravityComp { robot, local, duration, realtime, json, barrier } => {
             let net = Network::default_network().context("finding the name server (yarp.conf)")?;
             let mut wb = remote_icub(&net, &robot, &local)?;
@@ -598,9 +689,30 @@ fn bench_realtime(duration: f64, json: bool, server_only: bool) -> Result<()> {
     Ok(())
 }
 
-fn demo(duration: f64, json: bool, no_baseline: bool, barrier: Barrier) -> Result<()> {
-    ensure_model()?;
-    // A name server of our own on loopback, for both processes.
+/// A balancing configuration from TOML; an unknown or ill-typed key is an error naming it.
+fn load_balancing_config(path: &std::path::Path) -> Result<BalancingConfig> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    toml::from_str(&text).with_context(|| format!("{}", path.display()))
+}
+
+fn print_report(r: &scenarios::Report, json: bool) {
+    if json {
+        println!("{}", serde_json::to_string(r).unwrap_or_default());
+        return;
+    }
+    println!("== {} ({}), commit {}", r.scenario, scenarios::variant_name(r.variant), r.commit);
+    for c in &r.claims {
+        println!("  [{}] thesis: {}", if c.holds { "agrees" } else { "DIFFERS" }, c.thesis);
+        println!("           ours:   {}", c.ours);
+    }
+    for o in &r.outputs {
+        println!("  wrote {o}");
+    }
+}
+
+/// Starts a name server of our own on loopback and the simulated iCub's robot-interface in
+/// a child process; returns when its clock is served.
+fn start_icub_sim(json: bool) -> Result<(NameServer, Network, KillOnDrop, PathBuf)> {
     let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse()?, None))?;
     let net = Network::with_name_server(ns.addr());
     let dir = std::env::temp_dir().join(format!("wbc-demo-{}", std::process::id()));
@@ -626,14 +738,138 @@ fn demo(duration: f64, json: bool, no_baseline: bool, barrier: Barrier) -> Resul
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    let started = t0.elapsed();
     if !json {
         println!(
             "robot-interface (pid {}) serves the simulated iCub on /icubSim/... (up in {:.2} s); connecting over TCP",
             child.0.id(),
-            started.as_secs_f64()
+            t0.elapsed().as_secs_f64()
         );
     }
+    Ok((ns, net, child, dir))
+}
+
+fn print_balance(what: &str, s: &RunStats, m: &balance::Metrics, json: bool, extra: serde_json::Value) {
+    if json {
+        println!("{}", serde_json::json!({ "run": what, "stats": s, "metrics": m, "extra": extra }));
+        return;
+    }
+    println!(
+        "{what}: {} control ticks ({:.2} s simulated) in {:.2} s wall; loop p50 {:.0} µs, p99 {:.0} µs",
+        s.ticks, s.robot_time, s.wall_time, s.loop_p50_us, s.loop_p99_us
+    );
+    println!(
+        "  CoM tracking RMS {:.2} mm (worst {:.2}); closest desired CoP {:.1} mm from an edge (measured {:.1}{}); \
+         worst ‖H − H_r‖ {:.3}; ‖q − q_r‖ up to {:.3} rad (trend {:+.4} rad/s); max |τ| {:.1} N m; QP relaxed on {} ticks; {}",
+        m.com_rms * 1e3,
+        m.com_worst * 1e3,
+        m.cop_margin_desired * 1e3,
+        m.cop_margin_measured * 1e3,
+        m.cop_margin_true.map(|v| format!(", true {:.1}", v * 1e3)).unwrap_or_default(),
+        m.momentum_error_worst,
+        m.posture_worst,
+        m.posture_growth,
+        m.torque_max,
+        m.relaxed_ticks,
+        if m.upright { "stood" } else { "did NOT stand" }
+    );
+    if let (Some(s), Some(l)) = (m.foot_slip, m.foot_lift) {
+        println!("  ground truth: the soles slid {:.2} mm and rose {:.2} mm at most", s * 1e3, l * 1e3);
+    }
+}
+
+/// The main demo: momentum-based balancing over TCP, then in-process.
+fn balance_demo(
+    duration: f64,
+    json: bool,
+    no_baseline: bool,
+    barrier: Barrier,
+    cfg: BalancingConfig,
+    out: &std::path::Path,
+) -> Result<()> {
+    ensure_model()?;
+    let sim = scenarios::with_friction(SimConfig::default(), &cfg);
+    let spec = |name: &str, progress: bool| balance::RunSpec {
+        name: name.into(),
+        config: cfg.clone(),
+        duration,
+        ticks: 10,
+        delay: 0,
+        pushes: &[],
+        meta: serde_json::json!({ "seed": sim.estimator.model_error.seed, "sim": sim }),
+        progress,
+    };
+    let (ns, net, child, dir) = start_icub_sim(json)?;
+    let mut wb = remote_icub(&net, "/icubSim", "/wbc")?;
+    wb.use_remote_clock_with(&net, "/clock/rpc", "/wbc/clock:o", barrier)?;
+    if !json {
+        println!(
+            "balancing at 100 Hz over the 1 kHz firmware, two-feet CoM sinusoid (y, {:.2} m, {} Hz), {} s in lockstep:",
+            cfg.com_amplitude[1], cfg.com_frequency, duration
+        );
+    }
+    let (stats, log, err) = balance::run_balancing(&mut wb, &spec("demo-over-tcp", !json), false)?;
+    let model = wb.model().clone();
+    drop(wb);
+    drop(child);
+    drop(ns);
+    let _ = std::fs::remove_dir_all(&dir);
+    let patches = balance::patches_of(&model, &cfg.feet)?;
+    let m = balance::metrics(&log, &patches, err.is_none() && stats.robot_time + 0.05 >= duration);
+    let files = balance::write_outputs(out, &log, &m, &model)?;
+    print_balance(
+        "over TCP, another process",
+        &stats,
+        &m,
+        json,
+        serde_json::json!({ "outputs": files, "error": err, "commit": balance::COMMIT }),
+    );
+    if let Some(e) = &err {
+        eprintln!("wbc: the run over TCP stopped: {e}");
+    }
+    let mut upright = m.upright;
+    if !no_baseline {
+        let mut local =
+            sim_device::whole_body::whole_body_with(SimRobot::new(sim.clone())?, WholeBodyConfig::default())?;
+        let (bstats, blog, berr) = balance::run_balancing(&mut local, &spec("demo-in-process", false), true)?;
+        let bm = balance::metrics(&blog, &patches, berr.is_none());
+        let bfiles = balance::write_outputs(out, &blog, &bm, &model)?;
+        // Lockstep runs are deterministic, and both see the robot through the same WBI: the
+        // two should agree.
+        let same =
+            log.samples.len() == blog.samples.len()
+                && log.samples.iter().zip(&blog.samples).all(|(a, b)| {
+                    a.com == b.com && a.posture_error == b.posture_error && a.torque_norm == b.torque_norm
+                });
+        print_balance(
+            "in-process baseline (with the simulator's ground truth)",
+            &bstats,
+            &bm,
+            json,
+            serde_json::json!({ "outputs": bfiles, "identical_to_tcp": same }),
+        );
+        if !json {
+            println!(
+                "over TCP / in-process: {:.2} of the control ticks per second; the two runs' logs are {}",
+                stats.ticks_per_second / bstats.ticks_per_second.max(1e-9),
+                if same { "bit-identical" } else { "different" }
+            );
+        }
+        upright &= bm.upright;
+    }
+    if !json {
+        for f in &files {
+            println!("wrote {}", f.display());
+        }
+    }
+    if !upright {
+        bail!("the robot did not stand through the run");
+    }
+    Ok(())
+}
+
+fn demo(duration: f64, json: bool, no_baseline: bool, barrier: Barrier) -> Result<()> {
+    ensure_model()?;
+    let (_ns, net, child, dir) = start_icub_sim(json)?;
     let mut wb = remote_icub(&net, "/icubSim", "/wbc")?;
     wb.use_remote_clock_with(&net, "/clock/rpc", "/wbc/clock:o", barrier)?;
     let what = match wb.barrier() {

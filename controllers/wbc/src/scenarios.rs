@@ -1,0 +1,445 @@
+//! The thesis's balancing scenarios (`wbc scenario NAME`), each printing the thesis's claim
+//! beside our number. Each runs in-process in lockstep on the simulated iCub (deterministic:
+//! CI checks the metrics against stored values), and in three variants: `model-error` (the
+//! default: the simulated robot is its URDF with seeded 5 % errors, so the controller's model
+//! is wrong), `noise` (the same with ten times the F/T sensors' and the IMU's noise) and
+//! `delay` (the same with the torques reaching the robot one robot tick, 1 ms, late).
+
+use anyhow::{bail, Result};
+use controllers::balancing::{BalancingConfig, ForceChoice};
+use devices::wholebody::{WholeBody, WholeBodyConfig};
+use sim_device::{SimConfig, SimRobot};
+use wbi::WholeBodyRobot;
+
+use crate::balance::{self, metrics, patches_of, Metrics, Push, RunSpec};
+
+/// The scenarios, by name.
+pub const NAMES: [&str; 7] = [
+    "two-feet-sinusoid",
+    "zero-dynamics-unstable",
+    "zero-dynamics-stable",
+    "force-choice",
+    "one-foot",
+    "push-recovery",
+    "four-bar",
+];
+
+/// A scenario's variant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    /// The simulated robot 5 % off the controller's model (seeded): the default.
+    ModelError,
+    /// `model-error` with ten times the sensors' noise.
+    Noise,
+    /// `model-error` with the torques arriving one robot tick (1 ms) late.
+    Delay,
+}
+
+/// What every scenario run shares: the variant, where outputs go, the controller
+/// configuration replacing the default, and the seeds.
+pub struct Ctx<'a> {
+    /// The variant.
+    pub variant: Variant,
+    /// The output directory.
+    pub out: &'a std::path::Path,
+    /// Replaces the default controller configuration (two-feet-sinusoid, push-recovery).
+    pub base: Option<&'a BalancingConfig>,
+    /// Replaces the model error's and the noise's seeds.
+    pub seed: Option<u64>,
+}
+
+impl Ctx<'_> {
+    fn sim(&self, idealized: bool) -> SimConfig {
+        let mut c = sim_config(self.variant, idealized);
+        if let Some(s) = self.seed {
+            c.seed = s;
+            c.estimator.model_error.seed = s;
+        }
+        c
+    }
+}
+
+/// The simulator for a variant (`idealized`: the F1 idealized profile, for the zero-dynamics
+/// probes, where friction would mask the effect).
+pub fn sim_config(variant: Variant, idealized: bool) -> SimConfig {
+    let mut c = SimConfig::default();
+    if idealized {
+        c.profile = sim_device::Profile::Idealized;
+    }
+    if variant == Variant::Noise {
+        c.ft.force_noise *= 10.0;
+        c.ft.torque_noise *= 10.0;
+        c.imu.gyro_noise *= 10.0;
+        c.imu.accel_noise *= 10.0;
+    }
+    c
+}
+
+/// The friction the simulator's floor and the QP share (one value: the controller's μ).
+pub fn with_friction(mut sim: SimConfig, cfg: &BalancingConfig) -> SimConfig {
+    sim.floor_friction = cfg.friction.mu;
+    sim
+}
+
+/// One in-process run: the robot, the controller, the log and its metrics.
+pub struct Outcome {
+    /// Its metrics.
+    pub metrics: Metrics,
+    /// Its log.
+    pub log: balance::Log,
+    /// The model (for the outputs).
+    pub model: wbi::Model,
+}
+
+/// Runs `cfg` on a fresh simulated robot in-process.
+pub fn run_in_process(
+    name: &str,
+    variant: Variant,
+    cfg: BalancingConfig,
+    sim: SimConfig,
+    duration: f64,
+    pushes: &[Push],
+) -> Result<Outcome> {
+    let sim = with_friction(sim, &cfg);
+    let seed = sim.estimator.model_error.seed;
+    let robot = SimRobot::new(sim.clone())?;
+    // The WBI's world is the left sole's frame at the start (x forward, y to the robot's
+    // left, z up), as for a remote client: the same run in-process and over TCP.
+    let mut wb: WholeBody = sim_device::whole_body::whole_body_with(robot, WholeBodyConfig::default())?;
+    let spec = RunSpec {
+        name: format!("{name} ({})", variant_name(variant)),
+        config: cfg.clone(),
+        duration,
+        ticks: 10,
+        delay: if variant == Variant::Delay { 1 } else { 0 },
+        pushes,
+        meta: serde_json::json!({ "seed": seed, "variant": variant, "sim": sim, "pushes": pushes }),
+        progress: false,
+    };
+    let (_, log, err) = balance::run_balancing(&mut wb, &spec, true)?;
+    let model = wb.model().clone();
+    let patches = patches_of(&model, &cfg.feet)?;
+    let mut m = metrics(&log, &patches, err.is_none());
+    if let Some(e) = err {
+        m.upright = false;
+        eprintln!("wbc: {} stopped: {e}", spec.name);
+    }
+    Ok(Outcome { metrics: m, log, model })
+}
+
+/// The variant's name.
+pub fn variant_name(v: Variant) -> &'static str {
+    match v {
+        Variant::ModelError => "model-error",
+        Variant::Noise => "noise",
+        Variant::Delay => "delay",
+    }
+}
+
+/// The two-feet CoM sinusoid of §8.1.2: y, 0.05 m, 0.3 Hz.
+pub fn sinusoid(cfg: BalancingConfig) -> BalancingConfig {
+    BalancingConfig { com_amplitude: [0.0, 0.05, 0.0], com_frequency: 0.3, ..cfg }
+}
+
+/// A claim of the thesis beside our number.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Claim {
+    /// What the thesis says.
+    pub thesis: String,
+    /// What we measured.
+    pub ours: String,
+    /// Whether ours agrees.
+    pub holds: bool,
+}
+
+/// A scenario's report.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Report {
+    /// The scenario.
+    pub scenario: String,
+    /// The variant.
+    pub variant: Variant,
+    /// The commit.
+    pub commit: &'static str,
+    /// Named numbers (the metrics CI compares with stored values).
+    pub numbers: serde_json::Map<String, serde_json::Value>,
+    /// The claims.
+    pub claims: Vec<Claim>,
+    /// Files written.
+    pub outputs: Vec<String>,
+}
+
+impl Report {
+    fn new(scenario: &str, variant: Variant) -> Report {
+        Report {
+            scenario: scenario.into(),
+            variant,
+            commit: balance::COMMIT,
+            numbers: Default::default(),
+            claims: Vec::new(),
+            outputs: Vec::new(),
+        }
+    }
+    fn num(&mut self, key: &str, v: f64) {
+        self.numbers.insert(key.into(), serde_json::json!(v));
+    }
+    fn claim(&mut self, thesis: impl Into<String>, ours: impl Into<String>, holds: bool) {
+        self.claims.push(Claim { thesis: thesis.into(), ours: ours.into(), holds });
+    }
+    fn write(&mut self, out: &std::path::Path, o: &Outcome) -> Result<()> {
+        for p in balance::write_outputs(out, &o.log, &o.metrics, &o.model)? {
+            self.outputs.push(p.display().to_string());
+        }
+        Ok(())
+    }
+}
+
+fn mm(v: f64) -> String {
+    format!("{:.2} mm", v * 1e3)
+}
+
+/// Runs one scenario; outputs go to `out`. `base` replaces the default controller
+/// configuration of the scenarios that use it (two-feet-sinusoid, push-recovery); its CoM
+/// reference is kept if it sets one.
+pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
+    let (variant, out) = (ctx.variant, ctx.out);
+    let mut r = Report::new(name, variant);
+    let default = ctx.base.cloned().unwrap_or_default();
+    match name {
+        "two-feet-sinusoid" => {
+            let cfg = if default.com_frequency > 0.0 { default.clone() } else { sinusoid(default.clone()) };
+            let o = run_in_process(name, variant, cfg, ctx.sim(false), 10.0, &[])?;
+            let m = &o.metrics;
+            r.num("com_rms", m.com_rms);
+            r.num("com_worst", m.com_worst);
+            r.num("cop_margin_true", m.cop_margin_true.unwrap_or(f64::NAN));
+            r.num("momentum_error_worst", m.momentum_error_worst);
+            r.num("foot_slip", m.foot_slip.unwrap_or(f64::NAN));
+            r.num("foot_lift", m.foot_lift.unwrap_or(f64::NAN));
+            r.num("posture_worst", m.posture_worst);
+            r.claim(
+                "the CoM tracks the sinusoid (Fig. 8.5's run: no divergence)",
+                format!("CoM RMS error {}, worst {}", mm(m.com_rms), mm(m.com_worst)),
+                m.upright && m.com_rms < 0.005,
+            );
+            r.claim(
+                "the CoPs stay inside the feet",
+                format!(
+                    "closest true CoP {} from an edge (desired {})",
+                    mm(m.cop_margin_true.unwrap_or(f64::NAN)),
+                    mm(m.cop_margin_desired)
+                ),
+                m.cop_margin_true.unwrap_or(-1.0) > 0.0,
+            );
+            r.claim(
+                "the momentum error stays bounded",
+                format!("worst ‖H − H_r‖ {:.3}, last second RMS {:.3}", m.momentum_error_worst, m.momentum_error_final),
+                m.upright,
+            );
+            r.claim(
+                "no foot slips or lifts",
+                format!(
+                    "soles slid {} and rose {} at most",
+                    mm(m.foot_slip.unwrap_or(f64::NAN)),
+                    mm(m.foot_lift.unwrap_or(f64::NAN))
+                ),
+                m.foot_slip.unwrap_or(1.0) < 0.002 && m.foot_lift.unwrap_or(1.0) < 0.002,
+            );
+            r.write(out, &o)?;
+        }
+        "zero-dynamics-unstable" | "zero-dynamics-stable" => {
+            // Two feet, idealized simulator, the sinusoid, 20 s; the plain gains against
+            // Lemma 8.1's (and our default, the angular integral with diagonal gains).
+            let runs: Vec<(&str, BalancingConfig)> = if name == "zero-dynamics-unstable" {
+                vec![("plain", BalancingConfig::plain())]
+            } else {
+                vec![("lemma81", BalancingConfig::lemma81()), ("integral", BalancingConfig::default())]
+            };
+            for (label, cfg) in runs {
+                let o = run_in_process(&format!("{name} {label}"), variant, sinusoid(cfg), ctx.sim(true), 20.0, &[])?;
+                let m = &o.metrics;
+                r.num(&format!("{label}_posture_growth"), m.posture_growth);
+                r.num(&format!("{label}_posture_worst"), m.posture_worst);
+                r.num(&format!("{label}_momentum_error_final"), m.momentum_error_final);
+                r.num(&format!("{label}_upright_time"), m.upright_time);
+                r.num(&format!("{label}_upright"), m.upright as u8 as f64);
+                let (thesis, holds) = if label == "plain" {
+                    (
+                        "with K_i^h = 0 on the angular momentum the joint-error norm grows while the momentum error goes to zero (Figs. 8.1-8.3)",
+                        m.posture_growth > 0.0,
+                    )
+                } else {
+                    (
+                        "with Lemma 8.1's gains the joint-error norm stays bounded (Figs. 8.4-8.5)",
+                        m.upright && m.posture_growth.abs() < 0.02,
+                    )
+                };
+                r.claim(
+                    format!("{label}: {thesis}"),
+                    format!(
+                        "‖q − q_r‖ grows at {:.4} rad/s (worst {:.3} rad) over {:.1} s; momentum error RMS over that time's last second {:.3}; {}",
+                        m.posture_growth,
+                        m.posture_worst,
+                        m.upright_time,
+                        m.momentum_error_final,
+                        if m.upright { "stood 20 s".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }
+                    ),
+                    holds,
+                );
+                r.write(out, &o)?;
+            }
+        }
+        "force-choice" => force_choice(&mut r, ctx)?,
+        "push-recovery" => push_recovery(&mut r, ctx, &default)?,
+        "four-bar" => crate::four_bar::report(&mut r.numbers, &mut r.claims),
+        "one-foot" => bail!("one-foot: not built yet (contact switching, ch. 9)"),
+        other => bail!("no scenario {other}; the scenarios: {}", NAMES.join(", ")),
+    }
+    Ok(r)
+}
+
+/// §7.4: a quasi-static CoM shift to the left foot under the three force choices.
+fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
+    let (variant, out) = (ctx.variant, ctx.out);
+    // The WBI's world is the left sole's frame, the CoM starts 0.07 m to its right: shift the
+    // CoM 0.05 m towards the left foot (+y), a quarter period of a 0.05 Hz sinusoid (5 s).
+    // The thesis's choices as printed: the least wrench norm with unit weights (6.16), no CoP
+    // weighting.
+    let shift = |fc: ForceChoice, ineq: bool| BalancingConfig {
+        force_choice: fc,
+        inequalities: ineq,
+        cop_weighting: false,
+        torque_weight: 1.0,
+        com_amplitude: [0.0, 0.05, 0.0],
+        com_frequency: 0.05,
+        com_ramp: 0.0,
+        ..Default::default()
+    };
+    let mut sens = Vec::new();
+    for (label, cfg) in [
+        ("min-wrench", shift(ForceChoice::MinWrenchNorm, true)),
+        ("min-torque-unconstrained", shift(ForceChoice::MinTorqueNorm, false)),
+        ("min-torque-qp", shift(ForceChoice::MinTorqueNorm, true)),
+    ] {
+        let cfg_margin = cfg.cop_margin;
+        let o = run_in_process(&format!("force-choice {label}"), variant, cfg, ctx.sim(false), 5.0, &[])?;
+        // The right foot's CoP (y, contact frame) against the CoM's y: the regression slope,
+        // over the ticks where the CoP is off its bounds (on a bound the QP, not the choice,
+        // sets it).
+        let patch = o.log.feet.get(1).and_then(|_| patches_of(&o.model, &o.log.feet).ok()).map(|p| p[1].clone());
+        let bound = |c: (f64, f64)| match &patch {
+            Some(p) => {
+                let m = cfg_margin;
+                (c.1 - (-p.y.0 + m)).abs() < 5e-4 || (c.1 - (p.y.1 - m)).abs() < 5e-4
+            }
+            None => false,
+        };
+        let (mut x, mut y, mut fl, mut fr, mut saturated) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), 0usize);
+        for s in &o.log.samples {
+            if let (Some(fs), Some(fl0)) = (s.feet.get(1), s.feet.first()) {
+                if let Some(c) = fs.cop {
+                    if bound(c) {
+                        saturated += 1;
+                    } else {
+                        x.push(s.com[1]);
+                        y.push(c.1);
+                    }
+                }
+                fl.push(fl0.fz);
+                fr.push(fs.fz);
+            }
+        }
+        let slope = balance::slope(&x, &y);
+        r.num(&format!("{label}_cop_saturated_ticks"), saturated as f64);
+        let m = &o.metrics;
+        r.num(&format!("{label}_cop_sensitivity"), slope);
+        r.num(&format!("{label}_fz_left_end"), *fl.last().unwrap_or(&f64::NAN));
+        r.num(&format!("{label}_fz_right_end"), *fr.last().unwrap_or(&f64::NAN));
+        r.num(&format!("{label}_cop_margin_desired"), m.cop_margin_desired);
+        r.num(&format!("{label}_upright"), m.upright as u8 as f64);
+        r.claim(
+            format!("{label}: per-foot vertical forces and CoPs"),
+            format!(
+                "at the end f_z left {:.1} N, right {:.1} N; right CoP moves {:.3} m per m of CoM (on {} ticks off its bounds, {} on them); closest desired CoP {} from an edge; {}",
+                fl.last().unwrap_or(&f64::NAN),
+                fr.last().unwrap_or(&f64::NAN),
+                slope,
+                x.len(),
+                saturated,
+                if m.cop_margin_desired < -0.1 { "beyond the foot".to_string() } else { mm(m.cop_margin_desired) },
+                if m.upright { "stood".to_string() } else { format!("fell at {:.2} s", m.time) }
+            ),
+            true,
+        );
+        sens.push((slope, m.cop_margin_desired));
+        r.write(out, &o)?;
+    }
+    r.claim(
+        "(i) minimum wrench norm has the greater CoP sensitivity",
+        format!("|sensitivity| (i) {:.3} vs (iii) {:.3}", sens[0].0.abs(), sens[2].0.abs()),
+        sens[0].0.abs() > sens[2].0.abs(),
+    );
+    r.claim(
+        "(ii) minimum torque norm without constraints reaches the foot's edge; (iii) does not",
+        format!(
+            "closest desired CoP to an edge: (ii) {}, (iii) {}",
+            if sens[1].1 < -0.1 { "beyond the foot".to_string() } else { mm(sens[1].1) },
+            mm(sens[2].1)
+        ),
+        sens[1].1 <= 0.0 && sens[2].1 > 0.0,
+    );
+    Ok(())
+}
+
+/// Pushes of 0.1 s at the chest, forward and sideways, of growing size, on two feet: the
+/// largest survived upright with the feet unmoved.
+fn push_recovery(r: &mut Report, ctx: &Ctx, cfg: &BalancingConfig) -> Result<()> {
+    let (variant, out) = (ctx.variant, ctx.out);
+    for (dir, axis) in [("forward", 0usize), ("sideways", 1usize)] {
+        let mut survived = 0.0;
+        let mut last_ok = None;
+        let mut step = 20.0;
+        let mut f = 20.0;
+        // Grow by 20 N until a failure, then refine by 5 N.
+        loop {
+            let mut force = [0.0; 3];
+            // iCub's root frame has x backwards: forward is −x.
+            force[axis] = if axis == 0 { -f } else { f };
+            let push = [Push { at: 1.0, force, duration: 0.1 }];
+            let o = run_in_process(
+                &format!("push-recovery {dir} {f:.0} N"),
+                variant,
+                cfg.clone(),
+                ctx.sim(false),
+                3.0,
+                &push,
+            )?;
+            let m = &o.metrics;
+            let ok = m.upright && m.foot_slip.unwrap_or(1.0) < 0.005 && m.foot_lift.unwrap_or(1.0) < 0.005;
+            if ok {
+                survived = f;
+                last_ok = Some(o);
+                f += step;
+            } else if step > 5.0 {
+                f -= step - 5.0;
+                step = 5.0;
+            } else {
+                break;
+            }
+            if f > 400.0 {
+                break;
+            }
+        }
+        r.num(&format!("{dir}_largest_push_n"), survived);
+        r.claim(
+            format!("{dir} pushes of 0.1 s at the chest, two feet: the largest survived upright, feet unmoved"),
+            format!("{survived:.0} N ({:.1} N s)", survived * 0.1),
+            survived > 0.0,
+        );
+        if let Some(o) = last_ok {
+            r.write(out, &o)?;
+        }
+    }
+    Ok(())
+}
