@@ -81,8 +81,12 @@ pub struct BalancingConfig {
     /// Whether the wrenches obey the contact inequalities (friction, CoP, normal force); without
     /// them they come in closed form, as (6.16) and (6.24).
     pub inequalities: bool,
-    /// QP weights per contact variable: force (1/N²) and torque (1/(N m)²).
+    /// QP weights per contact variable: tangential force (1/N²) and torque (1/(N m)²).
     pub force_weight: f64,
+    /// Weight of the normal force (1/N²). Below the tangential one it lets the QP move the
+    /// vertical load between the feet as statics asks, rather than keep it even and move the
+    /// CoPs instead.
+    pub normal_force_weight: f64,
     /// Weight of the contact torques.
     pub torque_weight: f64,
     /// Scale each contact's torque weights by `(m g / n_c / f_z)²`, its last normal force
@@ -101,6 +105,70 @@ pub struct BalancingConfig {
     /// The sinusoid's amplitude rises from zero over this time (s), smoothly (a quintic), so
     /// that the reference starts at rest instead of with a step in velocity.
     pub com_ramp: f64,
+    /// A smooth shift of the CoM reference towards a foot (added to the sinusoid).
+    pub com_shift: Option<ComShift>,
+    /// A foot leaving contact (thesis ch. 9): its load transferred away, then dropped from
+    /// the contact set.
+    pub foot_lift: Option<FootLift>,
+    /// Moves of the postural reference, joint by joint (e.g. lifting the free leg, moving
+    /// the arms).
+    pub posture_moves: Vec<JointMove>,
+}
+
+/// The CoM reference moved, from its start, `fraction` of the way to above a foot's patch
+/// centre (horizontally), along a quintic from `start` over `duration` seconds.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ComShift {
+    /// The foot (one of `feet`).
+    pub foot: String,
+    /// Start (s after the controller's first step).
+    pub start: f64,
+    /// Duration (s, > 0).
+    pub duration: f64,
+    /// Fraction of the way (1: above the patch centre).
+    pub fraction: f64,
+}
+
+/// A foot leaving contact: from `start`, over `transfer` seconds, its wrench's weights in the
+/// QP rise smoothly (by `1 / (1 − e)²`, `e` a quintic from 0 to 1) and its minimum normal
+/// force falls to zero, so the QP moves its load to the other feet; then the foot leaves the
+/// contact set, and the postural task may lift it.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FootLift {
+    /// The foot (one of `feet`, not the only one).
+    pub foot: String,
+    /// Start (s after the controller's first step).
+    pub start: f64,
+    /// Duration of the load transfer (s, > 0).
+    pub transfer: f64,
+}
+
+/// A joint's postural reference moved from its start value by `offset` (rad) along a
+/// quintic from `start` over `duration`, plus a sinusoid of `amplitude` (rad) and
+/// `frequency` (Hz) that rises with the same quintic.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct JointMove {
+    /// The joint's name.
+    pub joint: String,
+    /// Start (s after the controller's first step).
+    pub start: f64,
+    /// Duration of the move (s, > 0).
+    pub duration: f64,
+    /// Offset (rad).
+    pub offset: f64,
+    /// Sinusoid amplitude (rad).
+    pub amplitude: f64,
+    /// Sinusoid frequency (Hz).
+    pub frequency: f64,
+}
+
+impl Default for JointMove {
+    fn default() -> Self {
+        JointMove { joint: String::new(), start: 0.0, duration: 1.0, offset: 0.0, amplitude: 0.0, frequency: 0.0 }
+    }
 }
 
 impl Default for BalancingConfig {
@@ -124,12 +192,16 @@ impl Default for BalancingConfig {
             force_choice: ForceChoice::MinWrenchNorm,
             inequalities: true,
             force_weight: 1.0,
+            normal_force_weight: 1.0,
             torque_weight: 100.0,
             cop_weighting: true,
             torque_norm_regularization: 1e-3,
             com_amplitude: [0.0; 3],
             com_frequency: 0.0,
             com_ramp: 1.0,
+            com_shift: None,
+            foot_lift: None,
+            posture_moves: Vec::new(),
         }
     }
 }
@@ -199,49 +271,117 @@ pub struct BalancingStatus {
     pub posture_error: f64,
 }
 
+/// The buffers of one set of contacts (allocated at configure; `n_c` its contacts).
+struct ContactSet {
+    /// Indices into the configured feet.
+    members: Vec<usize>,
+    sole_frames: Vec<usize>,
+    patches: Vec<ContactPatch>,
+    poses: Vec<ContactPose>,
+    qp: WrenchQp,
+    /// The stacked sole Jacobians (6n_c × nv) and J̇ν.
+    jc: DMatrix<f64>,
+    jdnu: DVector<f64>,
+    /// M⁻¹ Jᵀ (nv × 6n_c), Λ = J M⁻¹ B (6n_c × n), the factor of S = Λ Λᵀ.
+    y: DMatrix<f64>,
+    lam: DMatrix<f64>,
+    s: DMatrix<f64>,
+    /// The wrenches in the patches' frames, stacked, and a scratch of 6n_c.
+    f: DVector<f64>,
+    rhs: DVector<f64>,
+    /// The torques are `τ = A f + b`, f the stacked sole wrenches (n × 6n_c); A with the
+    /// wrenches in the patches' frames (what the QP solves for); the least-torque objective
+    /// AᵀA, Aᵀb.
+    a: DMatrix<f64>,
+    a_contact: DMatrix<f64>,
+    hessian: DMatrix<f64>,
+    linear: DVector<f64>,
+    /// M_b⁻¹ [M_bj  J_bᵀ] (6 × (n + 6n_c)).
+    mb_inv: DMatrix<f64>,
+    /// Ĵ_jᵀ (n × 6n_c), Jᵀ (nv × 6n_c) and a 6n_c × 6n_c scratch.
+    jhat_t: DMatrix<f64>,
+    jc_t: DMatrix<f64>,
+    w_nc: DMatrix<f64>,
+}
+
+impl ContactSet {
+    fn new(
+        members: Vec<usize>,
+        all: &[ContactPatch],
+        c: &BalancingConfig,
+        nv: usize,
+        n: usize,
+    ) -> Result<ContactSet, ControlError> {
+        let patches: Vec<ContactPatch> = members.iter().map(|&k| all[k].clone()).collect();
+        let weights =
+            [c.force_weight, c.force_weight, c.normal_force_weight, c.torque_weight, c.torque_weight, c.torque_weight];
+        let mut qp =
+            WrenchQp::new(&patches, &c.friction, weights, 1e4).map_err(|e| ControlError::Config(e.to_string()))?;
+        if c.force_choice == ForceChoice::MinTorqueNorm {
+            qp = qp.with_quadratic_objective().map_err(|e| ControlError::Config(e.to_string()))?;
+        }
+        let nc = 6 * patches.len();
+        Ok(ContactSet {
+            sole_frames: patches.iter().map(|p| p.frame).collect(),
+            poses: vec![ContactPose { rot: nalgebra::Matrix3::identity(), pos: Vector3::zeros() }; patches.len()],
+            patches,
+            members,
+            qp,
+            jc: DMatrix::zeros(nc, nv),
+            jdnu: DVector::zeros(nc),
+            y: DMatrix::zeros(nv, nc),
+            lam: DMatrix::zeros(nc, n),
+            s: DMatrix::zeros(nc, nc),
+            f: DVector::zeros(nc),
+            rhs: DVector::zeros(nc),
+            a: DMatrix::zeros(n, nc),
+            a_contact: DMatrix::zeros(n, nc),
+            hessian: DMatrix::zeros(nc, nc),
+            linear: DVector::zeros(nc),
+            mb_inv: DMatrix::zeros(6, n + nc),
+            jhat_t: DMatrix::zeros(n, nc),
+            jc_t: DMatrix::zeros(nv, nc),
+            w_nc: DMatrix::zeros(nc, nc),
+        })
+    }
+}
+
+/// A [`JointMove`] resolved to its joint's index.
+struct Move {
+    joint: usize,
+    cfg: JointMove,
+}
+
 /// The buffers of one step (allocated at configure).
 struct Work {
     rm: RobotModel,
     st: State,
     q: DVector<f64>,
     qd: DVector<f64>,
+    /// The postural reference now, and at the start.
     q_ref: DVector<f64>,
+    q0: DVector<f64>,
     kp: DVector<f64>,
     kd: DVector<f64>,
     m: DMatrix<f64>,
     l: DMatrix<f64>,
     h: DVector<f64>,
     g: DVector<f64>,
-    jc: DMatrix<f64>,
     jk: DMatrix<f64>,
-    jdnu: DVector<f64>,
-    /// M⁻¹ Jᵀ (nv × 6n_c), Λ = J M⁻¹ B (6n_c × n), the factor of S = Λ Λᵀ.
-    y: DMatrix<f64>,
-    lam: DMatrix<f64>,
-    s: DMatrix<f64>,
-    /// The stacked sole wrenches (world-aligned, about the sole origins).
-    f: DVector<f64>,
-    rhs: DVector<f64>,
     /// Scratch of max(nv, 6 n_c).
     scratch: DVector<f64>,
     phi: DVector<f64>,
-    /// The torques are `τ = A f + b` (n × 6n_c and n), f the stacked sole wrenches.
-    a: DMatrix<f64>,
     b: DVector<f64>,
-    /// A with the wrenches in the patches' contact frames (what the QP solves for), and the
-    /// minimum-torque objective AᵀA, Aᵀb.
-    a_contact: DMatrix<f64>,
-    hessian: DMatrix<f64>,
-    linear: DVector<f64>,
-    /// M_b⁻¹ [M_bj  J_bᵀ] (6 × (n + 6n_c)), and M̄_j (n × n) for the projected gains.
-    mb_inv: DMatrix<f64>,
-    mbar_j: DMatrix<f64>,
     tau: DVector<f64>,
     tau_out: Vec<f64>,
-    poses: Vec<ContactPose>,
-    sole_frames: Vec<usize>,
-    patches: Vec<ContactPatch>,
-    qp: WrenchQp,
+    /// The contact sets: all feet, and (with a foot lift) the others; the one in use.
+    sets: Vec<ContactSet>,
+    active: usize,
+    /// The lifted foot's index in `sets[0]`, and the transfer's progress (0 to 1).
+    lift: Option<(usize, f64)>,
+    /// The CoM shift's horizontal displacement (world) at full shift.
+    com_shift: Vector3<f64>,
+    moves: Vec<Move>,
     com0: Vector3<f64>,
     t0: Option<f64>,
     last_t: Option<f64>,
@@ -250,6 +390,7 @@ struct Work {
     /// (8.5): the angular rows of J̄_G at the reference posture (3 × n).
     jg_bar: DMatrix<f64>,
     post: DVector<f64>,
+    mbar_j: DMatrix<f64>,
     mass: f64,
 }
 
@@ -276,19 +417,25 @@ impl MomentumBalancing {
         &self.status
     }
 
-    /// The contact wrenches of the last step (each in its patch's contact frame, force first).
+    /// The contact wrenches of the last step (each in its patch's contact frame, force
+    /// first), for the feet in contact ([`MomentumBalancing::contact_feet`]).
     pub fn wrenches(&self) -> &[Vector6<f64>] {
-        self.work.as_ref().map(|w| w.qp.wrenches()).unwrap_or(&[])
+        self.work.as_ref().map(|w| w.sets[w.active].qp.wrenches()).unwrap_or(&[])
     }
 
     /// The contact patches (after the CoP margin), in the order of [`MomentumBalancing::wrenches`].
     pub fn patches(&self) -> &[ContactPatch] {
-        self.work.as_ref().map(|w| w.patches.as_slice()).unwrap_or(&[])
+        self.work.as_ref().map(|w| w.sets[w.active].patches.as_slice()).unwrap_or(&[])
+    }
+
+    /// The feet in contact now, as indices into the configured `feet`.
+    pub fn contact_feet(&self) -> &[usize] {
+        self.work.as_ref().map(|w| w.sets[w.active].members.as_slice()).unwrap_or(&[])
     }
 
     /// The contact frames' world poses at the last step, in the order of the patches.
     pub fn contact_poses(&self) -> &[ContactPose] {
-        self.work.as_ref().map(|w| w.poses.as_slice()).unwrap_or(&[])
+        self.work.as_ref().map(|w| w.sets[w.active].poses.as_slice()).unwrap_or(&[])
     }
 
     /// The torques of the last step.
@@ -368,6 +515,7 @@ impl Controller for MomentumBalancing {
         }
         for (what, v) in [
             ("force_weight", c.force_weight),
+            ("normal_force_weight", c.normal_force_weight),
             ("torque_weight", c.torque_weight),
             ("torque_norm_regularization", c.torque_norm_regularization),
         ] {
@@ -391,13 +539,50 @@ impl Controller for MomentumBalancing {
             .map(|f| ContactPatch::from_sole_box(&model, f).and_then(|p| p.shrunk(c.cop_margin)))
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| ControlError::Config(format!("feet / cop_margin: {e}")))?;
-        let sole_frames: Vec<usize> = patches.iter().map(|p| p.frame).collect();
-        let weights =
-            [c.force_weight, c.force_weight, c.force_weight, c.torque_weight, c.torque_weight, c.torque_weight];
-        let qp = WrenchQp::new(&patches, &c.friction, weights, 1e4).map_err(|e| ControlError::Config(e.to_string()))?;
+        let foot_index = |what: &str, foot: &str| {
+            c.feet
+                .iter()
+                .position(|f| f == foot)
+                .ok_or_else(|| ControlError::Config(format!("{what}.foot = {foot} is not one of feet {:?}", c.feet)))
+        };
         let n = model.n_joints();
         let nv = model.nv();
-        let nc = 6 * patches.len();
+        let mut sets = vec![ContactSet::new((0..patches.len()).collect(), &patches, c, nv, n)?];
+        let mut lift = None;
+        if let Some(fl) = &c.foot_lift {
+            let k = foot_index("foot_lift", &fl.foot)?;
+            if patches.len() < 2 {
+                return Err(ControlError::Config("foot_lift: the only foot in contact cannot leave it".into()));
+            }
+            for (what, v) in [("foot_lift.start", fl.start), ("foot_lift.transfer", fl.transfer)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(ControlError::Config(format!("{what} = {v} must be finite and >= 0")));
+                }
+            }
+            sets.push(ContactSet::new((0..patches.len()).filter(|&j| j != k).collect(), &patches, c, nv, n)?);
+            lift = Some((k, 0.0));
+        }
+        let mut moves = Vec::with_capacity(c.posture_moves.len());
+        for (i, mv) in c.posture_moves.iter().enumerate() {
+            let joint = model
+                .joints
+                .iter()
+                .position(|j| j.name == mv.joint)
+                .ok_or_else(|| ControlError::Config(format!("posture_moves[{i}].joint = {} is not a joint", mv.joint)))?;
+            for (what, v) in [
+                ("start", mv.start),
+                ("duration", mv.duration),
+                ("offset", mv.offset),
+                ("amplitude", mv.amplitude),
+                ("frequency", mv.frequency),
+            ] {
+                if !v.is_finite() || (what != "offset" && what != "amplitude" && v < 0.0) {
+                    return Err(ControlError::Config(format!("posture_moves[{i}].{what} = {v} must be finite (and >= 0)")));
+                }
+            }
+            moves.push(Move { joint, cfg: mv.clone() });
+        }
+        let nc_max = sets[0].jc.nrows();
         let mut q = DVector::zeros(n);
         robot.joint_positions(&mut q)?;
         let kp = DVector::from_fn(n, |k, _| {
@@ -415,6 +600,7 @@ impl Controller for MomentumBalancing {
             rm: RobotModel::new(model),
             qd: DVector::zeros(n),
             q_ref: q.clone(),
+            q0: q.clone(),
             q,
             kp,
             kd,
@@ -422,40 +608,42 @@ impl Controller for MomentumBalancing {
             l: DMatrix::zeros(nv, nv),
             h: DVector::zeros(nv),
             g: DVector::zeros(nv),
-            jc: DMatrix::zeros(nc, nv),
             jk: DMatrix::zeros(6, nv),
-            jdnu: DVector::zeros(nc),
-            y: DMatrix::zeros(nv, nc),
-            lam: DMatrix::zeros(nc, n),
-            s: DMatrix::zeros(nc, nc),
-            f: DVector::zeros(nc),
-            rhs: DVector::zeros(nc),
-            scratch: DVector::zeros(nv.max(nc)),
+            scratch: DVector::zeros(nv.max(nc_max)),
             phi: DVector::zeros(n),
-            a: DMatrix::zeros(n, nc),
             b: DVector::zeros(n),
-            a_contact: DMatrix::zeros(n, nc),
-            hessian: DMatrix::zeros(nc, nc),
-            linear: DVector::zeros(nc),
-            mb_inv: DMatrix::zeros(6, n + nc),
-            mbar_j: DMatrix::zeros(n, n),
             tau: DVector::zeros(n),
             tau_out: vec![0.0; n],
-            poses: vec![ContactPose { rot: nalgebra::Matrix3::identity(), pos: Vector3::zeros() }; patches.len()],
-            sole_frames,
-            patches,
-            qp,
+            sets,
+            active: 0,
+            lift,
+            com_shift: Vector3::zeros(),
+            moves,
             com0: Vector3::zeros(),
             t0: None,
             last_t: None,
             angular_integral: Vector3::zeros(),
             jg_bar: DMatrix::zeros(3, n),
             post: DVector::zeros(n),
+            mbar_j: DMatrix::zeros(n, n),
             mass,
         };
         // The CoM reference is centred where the robot is now.
         read_state(&mut work, robot)?;
         work.com0 = work.rm.com()?;
+        if let Some(sh) = &c.com_shift {
+            let k = foot_index("com_shift", &sh.foot)?;
+            if !(sh.start.is_finite() && sh.start >= 0.0 && sh.duration.is_finite() && sh.fraction.is_finite()) {
+                return Err(ControlError::Config("com_shift: start, duration and fraction must be finite".into()));
+            }
+            let p = &work.sets[0].patches[k];
+            let x = work.rm.frame_pose(p.frame)?;
+            let cp = p.world_pose(&x);
+            // The rectangle's centre in the contact frame, then in the world.
+            let centre = cp.pos + cp.rot * Vector3::new((p.x.1 - p.x.0) / 2.0, (p.y.1 - p.y.0) / 2.0, 0.0);
+            let d = (centre - work.com0) * sh.fraction;
+            work.com_shift = Vector3::new(d.x, d.y, 0.0);
+        }
         if c.angular_integral == AngularIntegral::Approximated {
             reduced_momentum_map(&mut work)?;
         }
@@ -474,29 +662,51 @@ impl Controller for MomentumBalancing {
             return Err(ControlError::Config("step before configure".into()));
         };
         read_state(w, robot)?;
+        let t0 = *w.t0.get_or_insert(t.0);
+        let s = t.0 - t0;
+        // The contact schedule: a foot's load transferred away, then the foot dropped.
+        if let (Some(fl), Some((k, progress))) = (&c.foot_lift, w.lift.as_mut()) {
+            if s >= fl.start + fl.transfer {
+                w.active = 1;
+            } else if s >= fl.start {
+                let (e, _, _) = ramp(s - fl.start, fl.transfer);
+                *progress = e;
+                w.sets[0].qp.set_min_normal(*k, c.friction.min_normal * (1.0 - e)).map_err(comp)?;
+            }
+        }
+        // The postural reference.
+        w.q_ref.copy_from(&w.q0);
+        for mv in &w.moves {
+            let u = s - mv.cfg.start;
+            if u > 0.0 {
+                let (e, _, _) = ramp(u, mv.cfg.duration);
+                let wave = (std::f64::consts::TAU * mv.cfg.frequency * u).sin();
+                w.q_ref[mv.joint] += e * (mv.cfg.offset + mv.cfg.amplitude * wave);
+            }
+        }
         let nv = w.m.nrows();
         let n = w.q.len();
-        let nc = w.jc.nrows();
         w.rm.mass_matrix(&mut w.m)?;
         w.rm.bias_forces(&mut w.h)?;
         w.rm.gravity_forces(&mut w.g)?;
-        for (k, &sole) in w.sole_frames.iter().enumerate() {
+        let set = &mut w.sets[w.active];
+        let nc = set.jc.nrows();
+        for (k, &sole) in set.sole_frames.iter().enumerate() {
             w.rm.frame_jacobian(sole, &mut w.jk)?;
-            w.jc.view_mut((6 * k, 0), (6, nv)).copy_from(&w.jk);
+            set.jc.view_mut((6 * k, 0), (6, nv)).copy_from(&w.jk);
             let jd = w.rm.frame_bias_acceleration(sole)?;
-            w.jdnu.rows_mut(6 * k, 6).copy_from(&jd);
+            set.jdnu.rows_mut(6 * k, 6).copy_from(&jd);
             let x = w.rm.frame_pose(sole)?;
-            let cp = w.patches[k].world_pose(&x);
-            w.poses[k] = ContactPose { rot: cp.rot, pos: cp.pos };
+            let cp = set.patches[k].world_pose(&x);
+            set.poses[k] = ContactPose { rot: cp.rot, pos: cp.pos };
         }
         let com = w.rm.com()?;
         let hmom = w.rm.centroidal_momentum()?;
-        // 1. The desired momentum rate (6.5)-(6.6), on a CoM sinusoid about the start.
-        let t0 = *w.t0.get_or_insert(t.0);
+        // 1. The desired momentum rate (6.5)-(6.6), on a CoM sinusoid about the start (and a
+        // shift towards a foot).
         let om = std::f64::consts::TAU * c.com_frequency;
-        let s = t.0 - t0;
         let amp = Vector3::from(c.com_amplitude);
-        let (x_r, xd_r, xdd_r) = if om > 0.0 {
+        let (mut x_r, mut xd_r, mut xdd_r) = if om > 0.0 {
             // e(s) A sin(ω s), e the ramp's envelope.
             let (e, de, dde) = ramp(s, c.com_ramp);
             let (sn, cs) = (om * s).sin_cos();
@@ -505,6 +715,14 @@ impl Controller for MomentumBalancing {
         } else {
             (w.com0, Vector3::zeros(), Vector3::zeros())
         };
+        if let Some(sh) = &c.com_shift {
+            if s > sh.start {
+                let (e, de, dde) = ramp(s - sh.start, sh.duration);
+                x_r += w.com_shift * e;
+                xd_r += w.com_shift * de;
+                xdd_r += w.com_shift * dde;
+            }
+        }
         let m = w.mass;
         let v_g = hmom.fixed_rows::<3>(0) / m;
         let lin = (xdd_r - (com - x_r) * c.k_com_position - (v_g - xd_r) * c.k_com_velocity) * m;
@@ -530,32 +748,21 @@ impl Controller for MomentumBalancing {
         cholesky(&mut w.l, nv).map_err(comp)?;
         for i in 0..nc {
             for r in 0..nv {
-                w.scratch[r] = w.jc[(i, r)];
+                w.scratch[r] = set.jc[(i, r)];
             }
             chol_solve(&w.l, nv, &mut w.scratch.as_mut_slice()[..nv]);
             for r in 0..nv {
-                w.y[(r, i)] = w.scratch[r];
+                set.y[(r, i)] = w.scratch[r];
             }
         }
-        for i in 0..nc {
-            for k in 0..n {
-                w.lam[(i, k)] = w.y[(6 + k, i)];
-            }
-        }
-        for i in 0..nc {
-            for j in 0..=i {
-                let v: f64 = (0..n).map(|k| w.lam[(i, k)] * w.lam[(j, k)]).sum();
-                w.s[(i, j)] = v;
-                w.s[(j, i)] = v;
-            }
-        }
-        cholesky(&mut w.s, nc).map_err(comp)?;
+        set.lam.tr_copy_from(&set.y.rows(6, n));
+        set.s.gemm_tr(1.0, &set.y.rows(6, n), &set.y.rows(6, n), 0.0);
+        cholesky(&mut set.s, nc).map_err(comp)?;
         // b: (6.17) at f = 0. Λ† [J M⁻¹ h − J̇ν] = Λᵀ S⁻¹ [Yᵀ h − J̇ν].
-        for i in 0..nc {
-            w.rhs[i] = (0..nv).map(|r| w.y[(r, i)] * w.h[r]).sum::<f64>() - w.jdnu[i];
-        }
-        chol_solve(&w.s, nc, w.rhs.as_mut_slice());
-        w.b.gemv_tr(1.0, &w.lam, &w.rhs, 0.0);
+        set.rhs.copy_from(&set.jdnu);
+        set.rhs.gemv_tr(1.0, &set.y, &w.h, -1.0);
+        chol_solve(&set.s, nc, set.rhs.as_mut_slice());
+        w.b.gemv_tr(1.0, &set.lam, &set.rhs, 0.0);
         // M_b⁻¹ [M_bj  J_bᵀ]: the decoupling of Lemma 7.1, for ĝ_j, Ĵ_j and M̄_j.
         let mb = w.m.fixed_view::<6, 6>(0, 0).into_owned();
         let mb_chol = mb.cholesky().ok_or_else(|| comp("the base block of M is not positive definite"))?;
@@ -563,9 +770,9 @@ impl Controller for MomentumBalancing {
             let col = if k < n {
                 w.m.fixed_view::<6, 1>(0, 6 + k).into_owned()
             } else {
-                w.jc.fixed_view::<1, 6>(k - n, 0).transpose()
+                set.jc.fixed_view::<1, 6>(k - n, 0).transpose()
             };
-            w.mb_inv.fixed_view_mut::<6, 1>(0, k).copy_from(&mb_chol.solve(&col));
+            set.mb_inv.fixed_view_mut::<6, 1>(0, k).copy_from(&mb_chol.solve(&col));
         }
         // φ(0) = ĝ_j − postural feedback, ĝ_j = g_j − M_jb M_b⁻¹ g_b (zero up to round-off:
         // gravity acts on the CoM only, (7.11c), but the model's g is used as it is).
@@ -582,88 +789,92 @@ impl Controller for MomentumBalancing {
             }
             Postural::Projected => {
                 // −N_Λ M̄_j (K̄_d q̇ + K̄_p (q − q_r)).
-                decoupled_joint_mass(&w.m, &mut w.mb_inv, &mut w.mbar_j)?;
+                decoupled_joint_mass(&w.m, &mut set.mb_inv, &mut w.mbar_j)?;
                 for k in 0..n {
                     w.scratch[k] = c.kbar_d * w.qd[k] + c.kbar_p * (w.q[k] - w.q_ref[k]);
                 }
                 for i in 0..n {
                     w.post[i] = (0..n).map(|k| w.mbar_j[(i, k)] * w.scratch[k]).sum();
                 }
-                w.rhs.gemv(1.0, &w.lam, &w.post, 0.0);
-                chol_solve(&w.s, nc, w.rhs.as_mut_slice());
+                set.rhs.gemv(1.0, &set.lam, &w.post, 0.0);
+                chol_solve(&set.s, nc, set.rhs.as_mut_slice());
                 w.phi -= &w.post;
-                w.phi.gemv_tr(1.0, &w.lam, &w.rhs, 1.0);
+                w.phi.gemv_tr(1.0, &set.lam, &set.rhs, 1.0);
             }
         }
         // b += N_Λ φ(0) = φ − Λᵀ S⁻¹ Λ φ.
-        w.rhs.gemv(1.0, &w.lam, &w.phi, 0.0);
-        chol_solve(&w.s, nc, w.rhs.as_mut_slice());
+        set.rhs.gemv(1.0, &set.lam, &w.phi, 0.0);
+        chol_solve(&set.s, nc, set.rhs.as_mut_slice());
         w.b += &w.phi;
-        w.b.gemv_tr(-1.0, &w.lam, &w.rhs, 1.0);
-        // A = −Λᵀ S⁻¹ (J M⁻¹ Jᵀ) − N_Λ Ĵ_jᵀ, Ĵ_jᵀ = J_jᵀ − M_jb M_b⁻¹ J_bᵀ. Column by column.
+        w.b.gemv_tr(-1.0, &set.lam, &set.rhs, 1.0);
+        // A = −Λᵀ S⁻¹ (J M⁻¹ Jᵀ) − N_Λ Ĵ_jᵀ with Ĵ_jᵀ = J_jᵀ − M_jb M_b⁻¹ J_bᵀ and
+        // N_Λ = 1 − Λᵀ S⁻¹ Λ, i.e. A = Λᵀ S⁻¹ (Λ Ĵ_jᵀ − J M⁻¹ Jᵀ) − Ĵ_jᵀ.
+        set.jhat_t.tr_copy_from(&set.jc.columns(6, n));
+        set.jhat_t.gemm_tr(-1.0, &w.m.view((0, 6), (6, n)), &set.mb_inv.columns(n, nc), 1.0);
+        // (gemm_tr, not gemm: nalgebra's gemm packs through a heap buffer at these sizes.)
+        set.w_nc.gemm_tr(1.0, &set.y.rows(6, n), &set.jhat_t, 0.0);
+        set.jc_t.tr_copy_from(&set.jc);
+        set.w_nc.gemm_tr(-1.0, &set.jc_t, &set.y, 1.0);
         for col in 0..nc {
-            // J M⁻¹ Jᵀ's column: J y_col.
-            for i in 0..nc {
-                w.rhs[i] = (0..nv).map(|r| w.jc[(i, r)] * w.y[(r, col)]).sum();
-            }
-            chol_solve(&w.s, nc, w.rhs.as_mut_slice());
-            // Ĵ_jᵀ's column into phi (reused as scratch).
-            for k in 0..n {
-                w.phi[k] = w.jc[(col, 6 + k)] - (0..6).map(|r| w.m[(r, 6 + k)] * w.mb_inv[(r, n + col)]).sum::<f64>();
-            }
-            for k in 0..n {
-                w.a[(k, col)] = -(0..nc).map(|i| w.lam[(i, k)] * w.rhs[i]).sum::<f64>() - w.phi[k];
-            }
-            // + Λᵀ S⁻¹ Λ Ĵ_jᵀ's column (the N_Λ projection's second half).
-            for i in 0..nc {
-                w.rhs[i] = (0..n).map(|k| w.lam[(i, k)] * w.phi[k]).sum();
-            }
-            chol_solve(&w.s, nc, w.rhs.as_mut_slice());
-            for k in 0..n {
-                w.a[(k, col)] += (0..nc).map(|i| w.lam[(i, k)] * w.rhs[i]).sum::<f64>();
-            }
+            chol_solve(&set.s, nc, set.w_nc.column_mut(col).as_mut_slice());
         }
+        set.a.copy_from(&set.jhat_t);
+        set.a.gemm_tr(1.0, &set.lam, &set.w_nc, -1.0);
         // The wrenches the QP solves for are in the patches' frames: f_sole = T f_contact with
         // T = [R 0; S(p_c − p_sole) R  R] per contact.
-        for k in 0..w.sole_frames.len() {
-            let p = w.poses[k];
-            let x = w.rm.frame_pose(w.sole_frames[k])?;
+        for k in 0..set.sole_frames.len() {
+            let p = set.poses[k];
+            let x = w.rm.frame_pose(set.sole_frames[k])?;
             let sr = wbi::spatial::skew(&(p.pos - x.pos)) * p.rot;
             for row in 0..n {
                 for j in 0..3 {
                     let (mut force, mut torque) = (0.0, 0.0);
                     for i in 0..3 {
-                        force += w.a[(row, 6 * k + i)] * p.rot[(i, j)] + w.a[(row, 6 * k + 3 + i)] * sr[(i, j)];
-                        torque += w.a[(row, 6 * k + 3 + i)] * p.rot[(i, j)];
+                        force += set.a[(row, 6 * k + i)] * p.rot[(i, j)] + set.a[(row, 6 * k + 3 + i)] * sr[(i, j)];
+                        torque += set.a[(row, 6 * k + 3 + i)] * p.rot[(i, j)];
                     }
-                    w.a_contact[(row, 6 * k + j)] = force;
-                    w.a_contact[(row, 6 * k + 3 + j)] = torque;
+                    set.a_contact[(row, 6 * k + j)] = force;
+                    set.a_contact[(row, 6 * k + 3 + j)] = torque;
                 }
             }
         }
-        // 3. The contact wrenches.
-        if c.cop_weighting {
-            let nominal = m * g.norm() / w.patches.len() as f64;
-            for k in 0..w.patches.len() {
-                let fz = w.qp.wrenches()[k][2].max(c.friction.min_normal).max(1.0);
-                let s = (nominal / fz).powi(2);
-                let (fw, tw) = (c.force_weight, c.torque_weight * s);
-                w.qp.set_weights(k, [fw, fw, fw, tw, tw, tw]).map_err(comp)?;
+        // 3. The contact wrenches. The weights: CoP-weighted torques, and a foot being
+        // unloaded made expensive.
+        let transfer = match w.lift {
+            Some((k, e)) if w.active == 0 && e > 0.0 => Some((k, 1.0 / (1.0 - e).max(1e-3).powi(2))),
+            _ => None,
+        };
+        if c.cop_weighting || transfer.is_some() {
+            let nominal = m * g.norm() / set.patches.len() as f64;
+            for k in 0..set.patches.len() {
+                let cop = if c.cop_weighting {
+                    let fz = set.qp.wrenches()[k][2].max(c.friction.min_normal).max(1.0);
+                    (nominal / fz).powi(2)
+                } else {
+                    1.0
+                };
+                let leaving = match transfer {
+                    Some((j, scale)) if j == k => scale,
+                    _ => 1.0,
+                };
+                let (fw, fn_, tw) =
+                    (c.force_weight * leaving, c.normal_force_weight * leaving, c.torque_weight * cop * leaving);
+                set.qp.set_weights(k, [fw, fw, fn_, tw, tw, tw]).map_err(comp)?;
             }
         }
         let objective = match c.force_choice {
             ForceChoice::MinWrenchNorm => Objective::MinWrenchNorm,
             ForceChoice::MinTorqueNorm => {
-                w.hessian.gemm_tr(1.0, &w.a_contact, &w.a_contact, 0.0);
-                w.linear.gemv_tr(1.0, &w.a_contact, &w.b, 0.0);
+                set.hessian.gemm_tr(1.0, &set.a_contact, &set.a_contact, 0.0);
+                set.linear.gemv_tr(1.0, &set.a_contact, &w.b, 0.0);
                 Objective::Quadratic {
-                    hessian: &w.hessian,
-                    linear: &w.linear,
+                    hessian: &set.hessian,
+                    linear: &set.linear,
                     regularization: c.torque_norm_regularization,
                 }
             }
         };
-        let status = w.qp.solve_with(&w.poses, &com, &rate, &objective, c.inequalities).map_err(comp)?;
+        let status = set.qp.solve_with(&set.poses, &com, &rate, &objective, c.inequalities).map_err(comp)?;
         self.status = BalancingStatus {
             com,
             com_ref: x_r,
@@ -676,11 +887,11 @@ impl Controller for MomentumBalancing {
             },
         };
         // 4. τ = A_contact f + b.
-        for k in 0..w.sole_frames.len() {
-            w.f.rows_mut(6 * k, 6).copy_from(&w.qp.wrenches()[k]);
+        for k in 0..set.sole_frames.len() {
+            set.f.rows_mut(6 * k, 6).copy_from(&set.qp.wrenches()[k]);
         }
         w.tau.copy_from(&w.b);
-        w.tau.gemv(1.0, &w.a_contact, &w.f, 1.0);
+        w.tau.gemv(1.0, &set.a_contact, &set.f, 1.0);
         if w.tau.iter().any(|v| !v.is_finite()) {
             return Err(comp("non-finite torques (nothing sent)"));
         }
@@ -704,7 +915,7 @@ fn reduced_momentum_map(w: &mut Work) -> Result<(), ControlError> {
     let mut cmm = DMatrix::zeros(6, nv);
     w.rm.centroidal_momentum_matrix(&mut cmm)?;
     let mut j = DMatrix::zeros(6, nv);
-    w.rm.frame_jacobian(w.sole_frames[0], &mut j)?;
+    w.rm.frame_jacobian(w.sets[0].sole_frames[0], &mut j)?;
     let jb = j.fixed_view::<6, 6>(0, 0).into_owned();
     let jb_inv = jb.try_inverse().ok_or_else(|| comp("the foot Jacobian's base block is singular"))?;
     let jj = j.columns(6, n).into_owned();

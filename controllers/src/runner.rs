@@ -179,11 +179,13 @@ pub fn run<R: WholeBodyRobot>(
                 robot.wait_next()?;
             }
             t = robot.update()?.unwrap_or(Time(k as f64 * dt));
+            if delay > 0 {
+                // The robot runs on the previous references while this tick's are "in
+                // flight"; the controller still sees the state of the update above.
+                robot.step_clock(delay)?;
+            }
             controller.step(t, robot)?;
             if let Some(n) = lockstep_ticks {
-                if delay > 0 {
-                    robot.step_clock(delay)?;
-                }
                 robot.commit_and_step(n - delay)?;
             } else {
                 robot.commit()?;

@@ -90,8 +90,16 @@ pub struct WrenchQp {
     weights: Vec<f64>,
     /// Weight ρ of the momentum-rate error in the relaxed problem.
     rho: f64,
+    /// The QP with a diagonal P (the least weighted wrench norm), and, when built for one
+    /// ([`WrenchQp::with_quadratic_objective`]), the same with a dense P.
     hard: DefaultSolver<f64>,
+    hard_dense: Option<DefaultSolver<f64>>,
     soft: DefaultSolver<f64>,
+    /// The diagonal problem's P.
+    p_diag: Vec<f64>,
+    /// The constraint matrix and cones, kept to build the dense solver.
+    a_matrix: CscMatrix<f64>,
+    m_ineq: usize,
     /// The hard problem's P (upper triangle, column order) and q.
     p_hard: Vec<f64>,
     q_hard: Vec<f64>,
@@ -107,6 +115,8 @@ pub struct WrenchQp {
     a_values: Vec<f64>,
     eq_index: Vec<usize>,
     b: Vec<f64>,
+    /// The relaxed problem's right-hand side (the inequalities' `h`).
+    h_soft: Vec<f64>,
     /// The relaxed problem's P = W + ρ XᵀX (upper triangle, column order) and q = −ρ Xᵀ b.
     p_soft: Vec<f64>,
     q_soft: Vec<f64>,
@@ -122,6 +132,11 @@ fn settings() -> DefaultSettings<f64> {
         presolve_enable: false,
         input_sparse_dropzeros: false,
         max_iter: 100,
+        // 1e-7 rather than 1e-8: wrenches to about a micronewton per newton, and one or two
+        // interior-point iterations fewer.
+        tol_gap_abs: 1e-7,
+        tol_gap_rel: 1e-7,
+        tol_feas: 1e-7,
         ..Default::default()
     }
 }
@@ -199,7 +214,7 @@ impl WrenchQp {
             pc.push(p_soft.len());
         }
         let p_soft_matrix = CscMatrix::new(nv, nv, pc, pr, p_soft.clone());
-        let p_hard = p_soft_matrix.clone();
+        let p_hard = CscMatrix::new(nv, nv, (0..=nv).collect(), (0..nv).collect(), weights.clone());
         let q = vec![0.0; nv];
         let setup = |e: clarabel::solver::SolverError| WrenchQpError::Setup(e.to_string());
         let hard = DefaultSolver::new(
@@ -224,7 +239,11 @@ impl WrenchQp {
             n,
             rho,
             hard,
+            hard_dense: None,
             soft,
+            p_diag: weights.clone(),
+            a_matrix: a,
+            m_ineq,
             p_hard: p_soft.clone(),
             q_hard: q.clone(),
             p_dense: DMatrix::zeros(nv, nv),
@@ -236,6 +255,7 @@ impl WrenchQp {
             a_values,
             eq_index,
             b,
+            h_soft: h.clone(),
             p_soft,
             q_soft: q,
             x: vec![0.0; 6 * nv],
@@ -243,9 +263,44 @@ impl WrenchQp {
         })
     }
 
+    /// Builds the solver [`Objective::Quadratic`] needs (a dense P: slower than the least
+    /// wrench norm's diagonal one, so built only on request).
+    pub fn with_quadratic_objective(mut self) -> Result<WrenchQp, WrenchQpError> {
+        let nv = 6 * self.n;
+        let (mut pc, mut pr) = (vec![0], Vec::new());
+        for c in 0..nv {
+            for r in 0..=c {
+                pr.push(r);
+            }
+            pc.push(pr.len());
+        }
+        let p = CscMatrix::new(nv, nv, pc, pr, self.p_hard.clone());
+        let cones = [SupportedConeT::ZeroConeT(6), SupportedConeT::NonnegativeConeT(self.m_ineq)];
+        let solver = DefaultSolver::new(&p, &self.q_hard, &self.a_matrix, &self.b, &cones, settings())
+            .map_err(|e| WrenchQpError::Setup(e.to_string()))?;
+        self.hard_dense = Some(solver);
+        Ok(self)
+    }
+
     /// Number of contacts.
     pub fn contacts(&self) -> usize {
         self.n
+    }
+
+    /// Sets contact `k`'s smallest normal force (N, finite, ≥ 0) for the next solves (the
+    /// default: the friction's `min_normal`): lowered to zero, with the contact's weights
+    /// raised, as a foot's load is transferred away before it leaves contact.
+    pub fn set_min_normal(&mut self, k: usize, min: f64) -> Result<(), WrenchQpError> {
+        if k >= self.n {
+            return Err(WrenchQpError::Setup(format!("contact {k} of {}", self.n)));
+        }
+        if !(min.is_finite() && min >= 0.0) {
+            return Err(WrenchQpError::Setup(format!("minimum normal force {min}")));
+        }
+        let row = ROWS_PER_CONTACT * k + 10;
+        self.h_soft[row] = -min;
+        self.b[6 + row] = -min;
+        Ok(())
     }
 
     /// Replaces contact `k`'s six weights (force, then torque; each finite and > 0) for the
@@ -350,15 +405,34 @@ impl WrenchQp {
         }
         self.b[..6].copy_from_slice(rate.as_slice());
         let fail = |_| WrenchQpError::Setup("clarabel refused a data update".into());
-        self.hard.update_P(&self.p_hard).map_err(fail)?;
-        self.hard.update_q(&self.q_hard).map_err(fail)?;
-        self.hard.update_A(&self.a_values).map_err(fail)?;
-        self.hard.update_b(&self.b).map_err(fail)?;
-        self.hard.solve();
-        let hard_status = self.hard.solution.status;
+        let hard = match objective {
+            Objective::MinWrenchNorm => {
+                // Only when the weights changed: a data update costs the solver a new
+                // equilibration of the problem.
+                if self.p_diag != self.weights {
+                    self.p_diag.copy_from_slice(&self.weights);
+                    self.hard.update_P(&self.p_diag).map_err(fail)?;
+                }
+                &mut self.hard
+            }
+            Objective::Quadratic { .. } => {
+                let Some(h) = self.hard_dense.as_mut() else {
+                    return Err(WrenchQpError::Setup(
+                        "a quadratic objective needs WrenchQp::with_quadratic_objective".into(),
+                    ));
+                };
+                h.update_P(&self.p_hard).map_err(fail)?;
+                h.update_q(&self.q_hard).map_err(fail)?;
+                h
+            }
+        };
+        hard.update_A(&self.a_values).map_err(fail)?;
+        hard.update_b(&self.b).map_err(fail)?;
+        hard.solve();
+        let hard_status = hard.solution.status;
         if matches!(hard_status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
             for k in 0..self.n {
-                self.out[k] = Vector6::from_column_slice(&self.hard.solution.x[6 * k..6 * k + 6]);
+                self.out[k] = Vector6::from_column_slice(&hard.solution.x[6 * k..6 * k + 6]);
             }
             if self.out.iter().all(|f| f.iter().all(|v| v.is_finite())) {
                 return Ok(WrenchStatus::Solved);
@@ -376,6 +450,7 @@ impl WrenchQp {
         }
         self.soft.update_P(&self.p_soft).map_err(fail)?;
         self.soft.update_q(&self.q_soft).map_err(fail)?;
+        self.soft.update_b(&self.h_soft).map_err(fail)?;
         self.soft.solve();
         let soft_status = self.soft.solution.status;
         if !matches!(soft_status, SolverStatus::Solved | SolverStatus::AlmostSolved)

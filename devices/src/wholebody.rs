@@ -943,3 +943,43 @@ impl WholeBodyRobot for WholeBody {
         Ok(())
     }
 }
+
+/// The iCub's control-board parts, as its robot-interface serves them (`/ROBOT/PART/...`).
+pub const ICUB_PARTS: [&str; 5] = ["torso", "left_arm", "right_arm", "left_leg", "right_leg"];
+/// The F/T servers the base estimator needs: the feet's.
+pub const ICUB_FOOT_FT: [&str; 2] = ["left_foot", "right_foot"];
+
+/// The Whole-Body Interface over a remote iCub, as any remote controller builds it: the
+/// robot's control boards and its feet's F/T servers, under the robot's port prefix `robot`
+/// (e.g. `/icubSim`) with ours under `local` (e.g. `/wbc`), found through `net`'s name server.
+/// The `all_joints` board is used when the robot serves it (one state stream for the whole
+/// body), else its five parts. The state streams use the `fast_tcp` carrier.
+pub fn remote_icub(
+    net: &yarp_lite::Network,
+    model: Model,
+    robot: &str,
+    local: &str,
+    cfg: WholeBodyConfig,
+) -> Result<WholeBody, WbiError> {
+    let comm = |what: String| move |e: DeviceError| WbiError::Communication(format!("{what}: {e}"));
+    let all = net.client().and_then(|c| c.query(&format!("{robot}/all_joints/rpc:i")).ok().flatten()).is_some();
+    let parts: &[&str] = if all { &["all_joints"] } else { &ICUB_PARTS };
+    let mut boards: Vec<Box<dyn Device>> = Vec::new();
+    for &p in parts {
+        let mut params = crate::nwc::RemoteParams::new(&format!("{robot}/{p}"), &format!("{local}/{p}"));
+        params.state_carrier = Some("fast_tcp".into());
+        let b = RemoteControlBoard::connect(net, params).map_err(comm(format!("connecting to {robot}/{p}")))?;
+        boards.push(Box::new(b));
+    }
+    let mut sensors: Vec<Box<dyn Device>> = Vec::new();
+    for s in ICUB_FOOT_FT {
+        // In lockstep the server republishes a paused state every 5 ms: allow 50 ms.
+        let p = crate::nwc::RemoteSensorParams {
+            remote: format!("{robot}/{s}"),
+            local: format!("{local}/{s}"),
+            timeout: 0.05,
+        };
+        sensors.push(Box::new(RemoteSensors::connect(net, p).map_err(comm(format!("connecting to {robot}/{s}")))?));
+    }
+    WholeBody::new(model, boards, sensors, cfg)
+}

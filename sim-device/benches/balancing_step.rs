@@ -1,7 +1,8 @@
 //! One step of momentum-based balancing on the 23-DoF iCub: the model update, the wrench QP,
 //! the torques of (6.17) and the references sent, with the state read through the WBI timed
-//! apart. It runs on the simulator in-process in lockstep, standing;
-//! neither the robot's own step nor the commit is timed. A plain harness: 9 rounds of 500
+//! apart. It runs on the simulator in-process in lockstep, on the two-feet CoM sinusoid at
+//! 100 Hz (the demo's run; `--min-torque`: the least torque norm); neither the robot's own
+//! steps nor the commit are timed. A plain harness: 9 rounds of 500
 //! ticks after one of warm-up, the median of the rounds' means, with the allocations per step
 //! counted. The M5 target is a median of at most 100 µs with no allocation.
 //!
@@ -37,9 +38,10 @@ fn main() {
         return;
     }
     let mut wb = whole_body(SimRobot::new(SimConfig::default()).unwrap()).unwrap();
-    // Standing: with the default, sensed estimator the balancer does not hold the sinusoid yet
-    // (docs/controllers.md); the step's work is the same.
-    let cfg = BalancingConfig::default();
+    let mut cfg = BalancingConfig { com_amplitude: [0.0, 0.05, 0.0], com_frequency: 0.3, ..Default::default() };
+    if std::env::args().any(|a| a == "--min-torque") {
+        cfg.force_choice = controllers::balancing::ForceChoice::MinTorqueNorm;
+    }
     let mut ctl = MomentumBalancing::new(cfg);
     WholeBodyRobot::update(&mut wb).unwrap();
     ctl.configure(&mut wb).unwrap();
@@ -61,8 +63,7 @@ fn main() {
             ctl.step(t, &mut wb).unwrap();
             a_sum += ALLOCS.load(Ordering::Relaxed) - a0;
             let t2 = Instant::now();
-            wb.commit().unwrap();
-            sim_of(&mut wb).unwrap().step().unwrap();
+            wb.commit_and_step(10).unwrap();
             r_sum += (t1 - t0).as_secs_f64() * 1e6;
             s_sum += (t2 - t1).as_secs_f64() * 1e6;
         }
@@ -73,6 +74,7 @@ fn main() {
             allocs.push(a_sum as f64 / 500.0);
         }
     }
+    assert!(sim_of(&mut wb).unwrap().state().base.pos.z > 0.6, "the robot fell during the bench");
     println!(
         "controller step: median {:.1} µs (the WBI's read before it {:.1} µs), {:.2} allocations per step; QP relaxed: {}",
         median(step_us),

@@ -134,21 +134,22 @@ impl Controller for Logged {
         }
         let tau = self.inner.torques();
         let measured = self.measured.borrow();
-        let feet = self
+        // One entry per configured foot; those out of contact stay empty.
+        let mut feet = vec![FootSample::default(); self.inner.config().feet.len()];
+        for (((&k, p), f), pose) in self
             .inner
-            .patches()
+            .contact_feet()
             .iter()
+            .zip(self.inner.patches())
             .zip(self.inner.wrenches())
             .zip(self.inner.contact_poses())
-            .enumerate()
-            .map(|(k, ((p, f), pose))| {
-                let (fz_measured, cop_measured) = match measured.get(k) {
-                    Some(w) => ((pose.rot.transpose() * w.fixed_rows::<3>(0)).z, cop_of_sole_wrench(p, pose, w)),
-                    None => (0.0, None),
-                };
-                FootSample { fz: f[2], cop: centre_of_pressure(f), fz_measured, cop_measured, ..Default::default() }
-            })
-            .collect();
+        {
+            let (fz_measured, cop_measured) = match measured.get(k) {
+                Some(w) => ((pose.rot.transpose() * w.fixed_rows::<3>(0)).z, cop_of_sole_wrench(p, pose, w)),
+                None => (0.0, None),
+            };
+            feet[k] = FootSample { fz: f[2], cop: centre_of_pressure(f), fz_measured, cop_measured, ..Default::default() };
+        }
         self.log.borrow_mut().samples.push(Sample {
             t: t.0,
             com: s.com.into(),

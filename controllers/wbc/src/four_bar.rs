@@ -161,13 +161,23 @@ pub fn report(numbers: &mut serde_json::Map<String, serde_json::Value>, claims: 
     // Where the thesis's CoP for the least torque norm diverges: 10 d = 6 l cos ξ.
     let thesis_pole = (std::f64::consts::FRAC_PI_2 - (10.0 * D / (6.0 * L)).acos()).to_degrees();
     numbers.insert("thesis_cop_pole_deg".into(), serde_json::json!(thesis_pole));
-    // The CoP curves against the thesis's closed form, ξ within ±10° of vertical.
-    let worst_cop_diff = (-10..=10)
+    // The CoP curves against the thesis's closed form, ξ within ±15° of vertical. Our ξ
+    // runs the other way round and our feet are the thesis's mirrored: its σ_R(ξ) is our
+    // −σ_R(π − ξ) (point-symmetric about the vertical). As printed the two differ beyond the
+    // common slope at π/2.
+    let worst_as_printed = (-15..=15)
         .map(|k| {
             let x = xi + (k as f64).to_radians();
             (cop_right(x, true) - thesis_cop_torque(x)).abs()
         })
         .fold(0.0, f64::max);
+    let worst_cop_diff = (-15..=15)
+        .map(|k| {
+            let x = xi + (k as f64).to_radians();
+            (cop_right(x, true) + thesis_cop_torque(std::f64::consts::PI - x)).abs()
+        })
+        .fold(0.0, f64::max);
+    numbers.insert("cop_min_torque_vs_thesis_as_printed_max_abs".into(), serde_json::json!(worst_as_printed));
     numbers.insert("cop_min_torque_vs_thesis_max_abs".into(), serde_json::json!(worst_cop_diff));
     let f_eq = wrenches(xi, false).0;
     let mg = G * 2.5 * M_LEG;
@@ -198,8 +208,11 @@ pub fn report(numbers: &mut serde_json::Map<String, serde_json::Value>, claims: 
     });
     claims.push(Claim {
         thesis: "(7.23) with (7.22): the least-torque CoP curve".into(),
-        ours: format!("ours and the closed form differ by at most {worst_cop_diff:.2e} m within ±10°"),
-        holds: worst_cop_diff < 1e-3,
+        ours: format!(
+            "within ±15° ours is the closed form mirrored (ξ → π − ξ, σ → −σ: the feet's and ξ's conventions \
+             differ) to {worst_cop_diff:.1e} m; compared as printed they differ by up to {worst_as_printed:.3} m"
+        ),
+        holds: worst_cop_diff < 1e-4,
     });
 }
 

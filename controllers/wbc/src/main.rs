@@ -310,32 +310,25 @@ fn ensure_model() -> Result<()> {
     Ok(())
 }
 
-/// iCub's parts, and the board of all joints that `icub-sim.toml` serves beside them.
-const PARTS: [&str; 5] = ["torso", "left_arm", "right_arm", "left_leg", "right_leg"];
-const ALL_JOINTS: [&str; 1] = ["all_joints"];
-/// The F/T servers gravity compensation needs: the feet's, for the base estimator.
-const FT_SERVERS: [&str; 2] = ["left_foot", "right_foot"];
-
-/// The WBI over the simulated iCub's boards and F/T servers, as a remote client sees them:
-/// the `all_joints` board if the robot serves it, else its five parts.
+/// The WBI over the simulated iCub's boards and F/T servers, as a remote client sees them
+/// (`WBC_PARTS` set: the five parts even where `all_joints` is served).
 fn remote_icub(net: &Network, robot: &str, local: &str) -> Result<WholeBody> {
     let model = wbi::icub::load_model(None, None, false).context("loading the iCub model")?;
-    let all = net.client().and_then(|c| c.query(&format!("{robot}/all_joints/rpc:i")).ok().flatten()).is_some();
-    let parts: &[&str] = if all && std::env::var_os("WBC_PARTS").is_none() { &ALL_JOINTS } else { &PARTS };
-    let mut boards: Vec<Box<dyn Device>> = Vec::new();
-    for &p in parts {
-        let mut params = RemoteParams::new(&format!("{robot}/{p}"), &format!("{local}/{p}"));
-        params.state_carrier = Some("fast_tcp".into());
-        let b = RemoteControlBoard::connect(net, params).with_context(|| format!("connecting to {robot}/{p}"))?;
-        boards.push(Box::new(b));
+    if std::env::var_os("WBC_PARTS").is_some() {
+        let mut boards: Vec<Box<dyn Device>> = Vec::new();
+        for p in devices::wholebody::ICUB_PARTS {
+            let mut params = RemoteParams::new(&format!("{robot}/{p}"), &format!("{local}/{p}"));
+            params.state_carrier = Some("fast_tcp".into());
+            boards.push(Box::new(RemoteControlBoard::connect(net, params).with_context(|| format!("{robot}/{p}"))?));
+        }
+        let mut sensors: Vec<Box<dyn Device>> = Vec::new();
+        for s in devices::wholebody::ICUB_FOOT_FT {
+            let p = RemoteSensorParams { remote: format!("{robot}/{s}"), local: format!("{local}/{s}"), timeout: 0.05 };
+            sensors.push(Box::new(RemoteSensors::connect(net, p).with_context(|| format!("{robot}/{s}"))?));
+        }
+        return Ok(WholeBody::new(model, boards, sensors, WholeBodyConfig::default())?);
     }
-    let mut sensors: Vec<Box<dyn Device>> = Vec::new();
-    for s in FT_SERVERS {
-        // In lockstep the server republishes a paused state every 5 ms: allow 50 ms.
-        let p = RemoteSensorParams { remote: format!("{robot}/{s}"), local: format!("{local}/{s}"), timeout: 0.05 };
-        sensors.push(Box::new(RemoteSensors::connect(net, p).with_context(|| format!("connecting to {robot}/{s}"))?));
-    }
-    Ok(WholeBody::new(model, boards, sensors, WholeBodyConfig::default())?)
+    Ok(devices::wholebody::remote_icub(net, model, robot, local, WholeBodyConfig::default())?)
 }
 
 /// The WBI over the simulator in this process (the baseline).

@@ -293,7 +293,7 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
         "force-choice" => force_choice(&mut r, ctx)?,
         "push-recovery" => push_recovery(&mut r, ctx, &default)?,
         "four-bar" => crate::four_bar::report(&mut r.numbers, &mut r.claims),
-        "one-foot" => bail!("one-foot: not built yet (contact switching, ch. 9)"),
+        "one-foot" => one_foot(&mut r, ctx, &default)?,
         other => bail!("no scenario {other}; the scenarios: {}", NAMES.join(", ")),
     }
     Ok(r)
@@ -389,6 +389,97 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
         ),
         sens[1].1 <= 0.0 && sens[2].1 > 0.0,
     );
+    Ok(())
+}
+
+/// Balancing on the left foot (ch. 9): the CoM shifts above the left sole (0.5-5 s); from
+/// 3.5 s, with the CoM most of the way, the right foot's remaining load goes to the left
+/// (its normal force's bounds fall to zero by 5 s) and the right foot leaves the contact
+/// set; the right leg bends to lift it (5.2-6.2 s), then the arms swing (from 7 s).
+pub fn one_foot_config(base: BalancingConfig) -> BalancingConfig {
+    use controllers::balancing::{ComShift, FootLift, JointMove};
+    let mv = |joint: &str, start: f64, offset: f64, amplitude: f64, frequency: f64| JointMove {
+        joint: joint.into(),
+        start,
+        duration: 1.0,
+        offset,
+        amplitude,
+        frequency,
+    };
+    BalancingConfig {
+        com_shift: Some(ComShift { foot: "l_sole".into(), start: 0.5, duration: 4.5, fraction: 1.0 }),
+        foot_lift: Some(FootLift { foot: "r_sole".into(), start: 3.5, transfer: 1.5 }),
+        posture_moves: vec![
+            // Hip forward, knee bent, ankle keeping the sole level: the foot rises.
+            mv("r_hip_pitch", 5.2, 0.25, 0.0, 0.0),
+            mv("r_knee", 5.2, -0.5, 0.0, 0.0),
+            mv("r_ankle_pitch", 5.2, -0.25, 0.0, 0.0),
+            mv("l_shoulder_pitch", 7.0, 0.0, 0.35, 0.4),
+            mv("r_shoulder_pitch", 7.0, 0.0, -0.35, 0.4),
+            mv("l_elbow", 7.0, 0.0, 0.3, 0.4),
+            mv("r_elbow", 7.0, 0.0, 0.3, 0.4),
+        ],
+        com_amplitude: [0.0; 3],
+        com_frequency: 0.0,
+        ..base
+    }
+}
+
+fn one_foot(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
+    let cfg = one_foot_config(base.clone());
+    let o = run_in_process("one-foot", ctx.variant, cfg, ctx.sim(false), 12.0, &[])?;
+    let m = &o.metrics;
+    let s = &o.log.samples;
+    // The stance (left) foot over the run; the right foot's rise at the end; the left
+    // foot's desired normal force across the switch (the largest tick-to-tick jump).
+    let stance = |f: fn(&balance::FootSample) -> Option<f64>| s.iter().filter_map(|x| f(x.feet.first()?)).fold(0.0f64, f64::max);
+    let slip = stance(|f| f.slip);
+    let lift = stance(|f| f.lift);
+    let rise = s.last().and_then(|x| x.feet.get(1)?.lift).unwrap_or(f64::NAN);
+    let jump = s
+        .windows(2)
+        .filter(|p| p[0].t > 3.4 && p[1].t < 5.3)
+        .filter_map(|p| Some((p[1].feet.first()?.fz - p[0].feet.first()?.fz).abs()))
+        .fold(0.0f64, f64::max);
+    let right_at_switch = s.iter().filter(|x| x.t < 5.0).last().and_then(|x| Some(x.feet.get(1)?.fz)).unwrap_or(f64::NAN);
+    let patches = patches_of(&o.model, &o.log.feet)?;
+    let margin = s
+        .iter()
+        .filter(|x| x.t > 5.0)
+        .filter_map(|x| {
+            let f = x.feet.first()?;
+            f.cop_true.filter(|_| f.fz_true.unwrap_or(0.0) > 20.0).map(|c| balance::edge_distance(&patches[0], c))
+        })
+        .fold(f64::INFINITY, f64::min);
+    r.num("com_rms", m.com_rms);
+    r.num("stance_slip", slip);
+    r.num("stance_lift", lift);
+    r.num("swing_rise", rise);
+    r.num("switch_force_jump", jump);
+    r.num("right_fz_at_switch", right_at_switch);
+    r.num("stance_cop_margin_true", margin);
+    r.num("upright", m.upright as u8 as f64);
+    r.claim(
+        "ch. 9: the weight shifts to one foot and the contact switches with a smooth load transfer",
+        format!(
+            "the right foot's planned load was {right_at_switch:.2} N when it left the contact set; the left foot's planned load jumped by at most {jump:.1} N per tick across the switch"
+        ),
+        right_at_switch < 6.0 && jump < 20.0,
+    );
+    r.claim(
+        "ch. 9: the robot balances on one foot while the arms move",
+        format!(
+            "the right sole rose {} by the end; the left sole slid {} and rose {}; its true CoP stayed {} from an edge; CoM RMS error {}; {}",
+            mm(rise),
+            mm(slip),
+            mm(lift),
+            mm(margin),
+            mm(m.com_rms),
+            if m.upright { "stood 12 s".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }
+        ),
+        m.upright && rise > 0.01 && slip < 0.005 && lift < 0.005,
+    );
+    r.write(ctx.out, &o)?;
     Ok(())
 }
 
