@@ -28,7 +28,8 @@ impl Controller for JointImpedance {
         let model = robot.model().clone();
         (self.q0, self.qd) = (DVector::zeros(model.n_joints()), DVector::zeros(model.n_joints()));
         robot.joint_positions(&mut self.q0)?;
-        (self.st, self.g, self.tau) = (wbi::dynamics::State::zeros(&model), DVector::zeros(model.nv()), vec![0.0; model.n_joints()]);
+        (self.st, self.g, self.tau) =
+            (wbi::dynamics::State::zeros(&model), DVector::zeros(model.nv()), vec![0.0; model.n_joints()]);
         self.model = Some(RobotModel::new(model));
         Ok(())
     }
@@ -45,7 +46,8 @@ impl Controller for JointImpedance {
         m.gravity_forces(&mut self.g)?;
         let nb = self.g.len() - n;
         for k in 0..n {
-            self.tau[k] = self.g[nb + k] - self.stiffness * (self.st.joint_pos[k] - self.q0[k]) - self.damping * self.qd[k];
+            self.tau[k] =
+                self.g[nb + k] - self.stiffness * (self.st.joint_pos[k] - self.q0[k]) - self.damping * self.qd[k];
         }
         Ok(robot.set_references(JointSelector::All, &self.tau)?)
     }

@@ -564,11 +564,9 @@ impl Controller for MomentumBalancing {
         }
         let mut moves = Vec::with_capacity(c.posture_moves.len());
         for (i, mv) in c.posture_moves.iter().enumerate() {
-            let joint = model
-                .joints
-                .iter()
-                .position(|j| j.name == mv.joint)
-                .ok_or_else(|| ControlError::Config(format!("posture_moves[{i}].joint = {} is not a joint", mv.joint)))?;
+            let joint = model.joints.iter().position(|j| j.name == mv.joint).ok_or_else(|| {
+                ControlError::Config(format!("posture_moves[{i}].joint = {} is not a joint", mv.joint))
+            })?;
             for (what, v) in [
                 ("start", mv.start),
                 ("duration", mv.duration),
@@ -577,7 +575,9 @@ impl Controller for MomentumBalancing {
                 ("frequency", mv.frequency),
             ] {
                 if !v.is_finite() || (what != "offset" && what != "amplitude" && v < 0.0) {
-                    return Err(ControlError::Config(format!("posture_moves[{i}].{what} = {v} must be finite (and >= 0)")));
+                    return Err(ControlError::Config(format!(
+                        "posture_moves[{i}].{what} = {v} must be finite (and >= 0)"
+                    )));
                 }
             }
             moves.push(Move { joint, cfg: mv.clone() });

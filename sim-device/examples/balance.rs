@@ -3,10 +3,17 @@
 //! stood. A diagnostic bench for M5's tuning:
 //!
 //! `cargo run --release -p sim-device --example balance -- [--seconds S] [--amplitude A]
-//! [--lemma] [--kbar K] [--idealized] [--exact] [--truth] [--sticky] [--settle S] [--debug] [--feet]
+//! [--period-ms P] [--lemma] [--kbar K] [--kbar-d K] [--min-torque] [--no-ineq] [--approx]
+//! [--cop-margin M] [--torque-weight W] [--ki-angular K] [--idealized] [--exact]
+//! [--exact-source] [--no-model-error] [--truth] [--sticky] [--settle S] [--debug] [--feet]
 //! [--joints] [--kp-arms K] [--kp-legs K] [--k-angular K] [--imu GAIN]`
 //!
-//! - `--lemma`: Lemma 8.1's postural gains instead of the plain ones (`--kbar`: its K̄_p);
+//! `wbc scenario` and `wbc demo` are the supported runs; this is the tuning bench.
+//! - `--period-ms P`: the controller every P simulator steps (10: 100 Hz);
+//! - `--lemma`: Lemma 8.1's projected postural gains (`--kbar`, `--kbar-d`: K̄_p, K̄_d);
+//! - `--min-torque`, `--no-ineq`, `--approx`: the least torque norm, no inequalities, (8.5);
+//! - `--exact-source`, `--no-model-error`: the exact torque estimator, or the robot exactly
+//!   its URDF, each alone;
 //! - `--idealized`: the simulator's idealized profile; `--exact`: its exact estimator;
 //! - `--truth`: the simulator's base instead of the base estimator's; `--sticky`: the base
 //!   estimator never lets a foot leave contact;

@@ -148,7 +148,8 @@ impl Controller for Logged {
                 Some(w) => ((pose.rot.transpose() * w.fixed_rows::<3>(0)).z, cop_of_sole_wrench(p, pose, w)),
                 None => (0.0, None),
             };
-            feet[k] = FootSample { fz: f[2], cop: centre_of_pressure(f), fz_measured, cop_measured, ..Default::default() };
+            feet[k] =
+                FootSample { fz: f[2], cop: centre_of_pressure(f), fz_measured, cop_measured, ..Default::default() };
         }
         self.log.borrow_mut().samples.push(Sample {
             t: t.0,

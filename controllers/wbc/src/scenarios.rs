@@ -432,7 +432,8 @@ fn one_foot(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
     let s = &o.log.samples;
     // The stance (left) foot over the run; the right foot's rise at the end; the left
     // foot's desired normal force across the switch (the largest tick-to-tick jump).
-    let stance = |f: fn(&balance::FootSample) -> Option<f64>| s.iter().filter_map(|x| f(x.feet.first()?)).fold(0.0f64, f64::max);
+    let stance =
+        |f: fn(&balance::FootSample) -> Option<f64>| s.iter().filter_map(|x| f(x.feet.first()?)).fold(0.0f64, f64::max);
     let slip = stance(|f| f.slip);
     let lift = stance(|f| f.lift);
     let rise = s.last().and_then(|x| x.feet.get(1)?.lift).unwrap_or(f64::NAN);
@@ -441,7 +442,8 @@ fn one_foot(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
         .filter(|p| p[0].t > 3.4 && p[1].t < 5.3)
         .filter_map(|p| Some((p[1].feet.first()?.fz - p[0].feet.first()?.fz).abs()))
         .fold(0.0f64, f64::max);
-    let right_at_switch = s.iter().filter(|x| x.t < 5.0).last().and_then(|x| Some(x.feet.get(1)?.fz)).unwrap_or(f64::NAN);
+    let right_at_switch =
+        s.iter().rev().find(|x| x.t < 5.0).and_then(|x| Some(x.feet.get(1)?.fz)).unwrap_or(f64::NAN);
     let patches = patches_of(&o.model, &o.log.feet)?;
     let margin = s
         .iter()

@@ -41,7 +41,8 @@ fn the_scenarios_reproduce_their_stored_metrics() {
                 got => failures.push(format!("{run} {key}: {got:?}, stored {v} ± {tol:.3e}")),
             }
         }
-        let holds: Vec<bool> = report["claims"].as_array().expect("claims").iter().map(|c| c["holds"] == true).collect();
+        let holds: Vec<bool> =
+            report["claims"].as_array().expect("claims").iter().map(|c| c["holds"] == true).collect();
         let want: Vec<bool> = entry["claims_holding"].as_array().unwrap().iter().map(|b| b == true).collect();
         if holds != want {
             failures.push(format!("{run}: claims holding {holds:?}, stored {want:?}"));
@@ -49,7 +50,10 @@ fn the_scenarios_reproduce_their_stored_metrics() {
         eprintln!("{run}: {}", report["numbers"]);
     }
     // The outputs of every run: a CSV, an SVG and a JSON, each with its commit and seed.
-    let svgs = std::fs::read_dir(&out).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "svg")).count();
+    let svgs = std::fs::read_dir(&out)
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "svg"))
+        .count();
     let _ = std::fs::remove_dir_all(&out);
     assert!(svgs >= 10, "{svgs} plots written");
     assert!(failures.is_empty(), "{}", failures.join("\n"));
