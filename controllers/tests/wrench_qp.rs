@@ -3,7 +3,7 @@
 //! relaxed to the nearest physical wrenches, never NaN.
 
 use controllers::contact::{constraint_rows, ContactPatch, Friction, ROWS_PER_CONTACT};
-use controllers::wrench_qp::{ContactPose, WrenchQp, WrenchStatus};
+use controllers::wrench_qp::{ContactPose, Objective, WrenchQp, WrenchStatus};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector6};
 use wbi::spatial::{axis_angle, skew, Se3};
 
@@ -163,4 +163,78 @@ fn bad_input_is_an_error_not_nan() {
     assert!(WrenchQp::new(&[], &FRICTION, WEIGHTS, 1e4).is_err());
     assert!(WrenchQp::new(&feet(), &FRICTION, [0.0; 6], 1e4).is_err());
     assert!(WrenchQp::new(&feet(), &Friction { mu: -1.0, ..FRICTION }, WEIGHTS, 1e4).is_err());
+}
+
+/// A deterministic pseudo-random number in [−1, 1).
+fn lcg(s: &mut u64) -> f64 {
+    *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    ((*s >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+}
+
+#[test]
+fn a_quadratic_objective_is_optimal_in_closed_form_and_in_the_qp() {
+    // τ = A f + b with a random A (23 × 12) and b, as the balancing controller's least
+    // torque norm: Q = AᵀA, c = Aᵀb, ε = 1e-3.
+    let mut seed = 7u64;
+    let a = DMatrix::from_fn(23, 12, |_, _| 0.3 * lcg(&mut seed));
+    let b = DVector::from_fn(23, |_, _| 5.0 * lcg(&mut seed));
+    let (q, c) = (a.transpose() * &a, a.transpose() * &b);
+    let eps = 1e-3;
+    let objective = Objective::Quadratic { hessian: &q, linear: &c, regularization: eps };
+    let p = poses(Matrix3::identity());
+    let com = Vector3::new(0.0, 0.0, 0.5);
+    let rate = Vector6::new(2.0, -1.0, MG, 0.5, -0.3, 0.1);
+    let mut qp = WrenchQp::new(&feet(), &FRICTION, WEIGHTS, 1e4).unwrap();
+    // Without the dense solver a quadratic objective is refused, with the inequalities.
+    assert!(qp.solve_with(&p, &com, &rate, &objective, true).is_err());
+    let mut qp = qp.with_quadratic_objective().unwrap();
+    // Closed form: X f = rate, and the gradient (Q + εW) f + c is in range(Xᵀ).
+    assert_eq!(qp.solve_with(&p, &com, &rate, &objective, false).unwrap(), WrenchStatus::Solved);
+    let f = stacked(&qp);
+    let (x, _) = check(&qp, &p, &com);
+    assert!((&x * &f - DVector::from_column_slice(rate.as_slice())).norm() < 1e-9 * MG, "{}", &x * &f);
+    let w = DMatrix::from_diagonal(&DVector::from_fn(12, |i, _| eps * WEIGHTS[i % 6]));
+    let grad = (&q + &w) * &f + &c;
+    let lam = (&x * x.transpose()).cholesky().unwrap().solve(&(&x * &grad));
+    let off = &grad - x.transpose() * lam;
+    assert!(off.norm() < 1e-9 * grad.norm().max(1.0), "KKT residual {}", off.norm());
+    // Its cost is below that of the least wrench norm's wrenches, which meet the same rate.
+    let cost = |f: &DVector<f64>| 0.5 * f.dot(&((&q + &w) * f)) + c.dot(f);
+    let mut plain = WrenchQp::new(&feet(), &FRICTION, WEIGHTS, 1e4).unwrap();
+    plain.solve_with(&p, &com, &rate, &Objective::MinWrenchNorm, false).unwrap();
+    assert!(cost(&f) < cost(&stacked(&plain)), "{} {}", cost(&f), cost(&stacked(&plain)));
+    // The QP with the inequalities: feasible (within the feet), at most the closed form's
+    // cost plus what the constraints take; here measured equal when none is active.
+    let status = qp.solve_with(&p, &com, &rate, &objective, true).unwrap();
+    assert_eq!(status, WrenchStatus::Solved);
+    let fq = stacked(&qp);
+    let (_, worst) = check(&qp, &p, &com);
+    assert!(worst < 1e-6 * MG, "an inequality violated by {worst}");
+    assert!(cost(&fq) >= cost(&f) - 1e-6 * cost(&f).abs(), "{} {}", cost(&fq), cost(&f));
+}
+
+#[test]
+fn per_contact_weights_and_normal_bounds_move_the_load() {
+    // The CoM 5 cm towards foot 0 (at y = 0.07): statics loads foot 0 more.
+    let p = poses(Matrix3::identity());
+    let com = Vector3::new(0.0, 0.05, 0.5);
+    let rate = Vector6::new(0.0, 0.0, MG, 0.0, 0.0, 0.0);
+    let friction = Friction { min_normal: 20.0, ..FRICTION };
+    let mut qp = WrenchQp::new(&feet(), &friction, WEIGHTS, 1e4).unwrap();
+    qp.solve(&p, &com, &rate).unwrap();
+    let even = qp.wrenches()[1][2];
+    // Foot 1 made a hundred times dearer: its load goes to foot 0, down to its minimum.
+    qp.set_weights(1, WEIGHTS.map(|w| 100.0 * w)).unwrap();
+    qp.solve(&p, &com, &rate).unwrap();
+    let dear = qp.wrenches()[1][2];
+    eprintln!("foot 1's load: {even:.1} N, dearer {dear:.1} N");
+    assert!(dear < 0.5 * even && dear >= 20.0 - 1e-3, "{even} {dear}");
+    // The minimum lowered: less still.
+    qp.set_min_normal(1, 0.0).unwrap();
+    qp.solve(&p, &com, &rate).unwrap();
+    assert!(qp.wrenches()[1][2] < dear, "{}", qp.wrenches()[1][2]);
+    // Bad values are refused.
+    assert!(qp.set_weights(2, WEIGHTS).is_err());
+    assert!(qp.set_weights(0, [1.0, 1.0, 0.0, 1.0, 1.0, 1.0]).is_err());
+    assert!(qp.set_min_normal(0, f64::NAN).is_err());
 }

@@ -442,8 +442,7 @@ fn one_foot(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
         .filter(|p| p[0].t > 3.4 && p[1].t < 5.3)
         .filter_map(|p| Some((p[1].feet.first()?.fz - p[0].feet.first()?.fz).abs()))
         .fold(0.0f64, f64::max);
-    let right_at_switch =
-        s.iter().rev().find(|x| x.t < 5.0).and_then(|x| Some(x.feet.get(1)?.fz)).unwrap_or(f64::NAN);
+    let right_at_switch = s.iter().rev().find(|x| x.t < 5.0).and_then(|x| Some(x.feet.get(1)?.fz)).unwrap_or(f64::NAN);
     let patches = patches_of(&o.model, &o.log.feet)?;
     let margin = s
         .iter()
