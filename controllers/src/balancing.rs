@@ -21,6 +21,7 @@
 
 use nalgebra::{DMatrix, DVector, Vector3, Vector6};
 use wbi::dynamics::State;
+use wbi::spatial::Se3;
 use wbi::{ControlMode, JointSelector, RobotModel, Time, WholeBodyModel, WholeBodyRobot};
 
 use crate::contact::{ContactPatch, Friction};
@@ -90,7 +91,7 @@ pub struct BalancingConfig {
     /// Weight of the contact torques.
     pub torque_weight: f64,
     /// Scale each contact's torque weights by `(m g / n_c / f_z)²`, its last normal force
-    /// `f_z` (at least `min_normal`): the cost of a contact torque becomes that of its CoP's
+    /// `f_z` (at least a quarter of `m g / n_c`, so at most 16 times): the cost of a contact torque becomes that of its CoP's
     /// displacement, so a lightly loaded foot keeps its CoP near the centre and the loaded
     /// one takes the moments. Without it the least weighted norm splits the torques evenly,
     /// driving the light foot's CoP to its edge (thesis ch. 7's sensitivity).
@@ -128,6 +129,16 @@ pub struct ComShift {
     pub duration: f64,
     /// Fraction of the way (1: above the patch centre).
     pub fraction: f64,
+    /// Move the postural reference with it, to the posture (from inverse kinematics at
+    /// configure) that puts the CoM there with both feet where they are, nearest the start:
+    /// the posture then follows the CoM instead of pulling it back (§6.1.2.3's Cartesian tasks
+    /// mapped to joint references).
+    #[serde(default = "yes")]
+    pub with_posture: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// A foot leaving contact: from `start`, over `transfer` seconds, its wrench's weights in the
@@ -379,8 +390,10 @@ struct Work {
     active: usize,
     /// The lifted foot's index in `sets[0]`, and the transfer's progress (0 to 1).
     lift: Option<(usize, f64)>,
-    /// The CoM shift's horizontal displacement (world) at full shift.
+    /// The CoM shift's horizontal displacement (world) at full shift, and the postural
+    /// reference's at full shift.
     com_shift: Vector3<f64>,
+    shift_posture: DVector<f64>,
     moves: Vec<Move>,
     com0: Vector3<f64>,
     t0: Option<f64>,
@@ -618,6 +631,7 @@ impl Controller for MomentumBalancing {
             active: 0,
             lift,
             com_shift: Vector3::zeros(),
+            shift_posture: DVector::zeros(n),
             moves,
             com0: Vector3::zeros(),
             t0: None,
@@ -643,6 +657,11 @@ impl Controller for MomentumBalancing {
             let centre = cp.pos + cp.rot * Vector3::new((p.x.1 - p.x.0) / 2.0, (p.y.1 - p.y.0) / 2.0, 0.0);
             let d = (centre - work.com0) * sh.fraction;
             work.com_shift = Vector3::new(d.x, d.y, 0.0);
+            if sh.with_posture {
+                let target = work.com0 + work.com_shift;
+                let q = posture_for_com(&mut work, &target)?;
+                work.shift_posture = q - &work.q0;
+            }
         }
         if c.angular_integral == AngularIntegral::Approximated {
             reduced_momentum_map(&mut work)?;
@@ -718,6 +737,7 @@ impl Controller for MomentumBalancing {
         if let Some(sh) = &c.com_shift {
             if s > sh.start {
                 let (e, de, dde) = ramp(s - sh.start, sh.duration);
+                w.q_ref.axpy(e, &w.shift_posture, 1.0);
                 x_r += w.com_shift * e;
                 xd_r += w.com_shift * de;
                 xdd_r += w.com_shift * dde;
@@ -848,7 +868,9 @@ impl Controller for MomentumBalancing {
             let nominal = m * g.norm() / set.patches.len() as f64;
             for k in 0..set.patches.len() {
                 let cop = if c.cop_weighting {
-                    let fz = set.qp.wrenches()[k][2].max(c.friction.min_normal).max(1.0);
+                    // At most 16 times: the weights follow the last solution, and a foot
+                    // near zero load would otherwise flip them from tick to tick.
+                    let fz = set.qp.wrenches()[k][2].max(0.25 * nominal);
                     (nominal / fz).powi(2)
                 } else {
                     1.0
@@ -923,6 +945,70 @@ fn reduced_momentum_map(w: &mut Work) -> Result<(), ControlError> {
     let jg = cmm.columns(6, n) + cmm.fixed_columns::<6>(0) * base;
     w.jg_bar.copy_from(&jg.rows(3, 3));
     Ok(())
+}
+
+/// The posture (joint positions) with both of the first contact set's feet at their current
+/// poses and the CoM at `target`, nearest the current posture:
+/// Gauss-Newton on the base pose and the joints, each step the least-norm correction of the
+/// task errors plus a pull towards the current joints in what the tasks leave free. Runs at
+/// configure (it allocates); leaves the model at the current state again.
+fn posture_for_com(w: &mut Work, target: &Vector3<f64>) -> Result<DVector<f64>, ControlError> {
+    let model = w.rm.model().clone();
+    let (nv, n) = (model.nv(), model.n_joints());
+    let soles = w.sets[0].sole_frames.clone();
+    let start = w.st.clone();
+    let goals: Vec<Se3> = soles.iter().map(|&f| w.rm.frame_pose(f)).collect::<Result<_, _>>()?;
+    let mut st = start.clone();
+    st.nu.fill(0.0);
+    // The CoM's three coordinates: its height too stays the reference's.
+    let rows = 6 * soles.len() + 3;
+    let (mut a, mut e) = (DMatrix::zeros(rows, nv), DVector::zeros(rows));
+    let (mut jf, mut jc) = (DMatrix::zeros(6, nv), DMatrix::zeros(3, nv));
+    let mut converged = false;
+    for _ in 0..400 {
+        w.rm.set_state(&st)?;
+        for (k, (&f, goal)) in soles.iter().zip(&goals).enumerate() {
+            let x = w.rm.frame_pose(f)?;
+            w.rm.frame_jacobian(f, &mut jf)?;
+            a.view_mut((6 * k, 0), (6, nv)).copy_from(&jf);
+            let rot = nalgebra::Rotation3::from_matrix_unchecked(x.rot * goal.rot.transpose()).scaled_axis();
+            e.fixed_rows_mut::<3>(6 * k).copy_from(&(x.pos - goal.pos));
+            e.fixed_rows_mut::<3>(6 * k + 3).copy_from(&rot);
+        }
+        let com = w.rm.com()?;
+        w.rm.com_jacobian(&mut jc)?;
+        a.view_mut((rows - 3, 0), (3, nv)).copy_from(&jc);
+        e.fixed_rows_mut::<3>(rows - 3).copy_from(&(com - target));
+        // A micrometre (and microradian): the pull's steps leave ~1e-7 of the feet's error.
+        if e.norm() < 1e-6 {
+            converged = true;
+            break;
+        }
+        // Δν = d + Aᵀ (A Aᵀ)⁻¹ (−e − A d), d pulling the joints back towards the start.
+        let mut d = DVector::zeros(nv);
+        for k in 0..n {
+            d[6 + k] = -0.1 * (st.joint_pos[k] - start.joint_pos[k]);
+        }
+        let aat = &a * a.transpose() + DMatrix::identity(rows, rows) * 1e-12;
+        let lam = aat.cholesky().ok_or_else(|| comp("the posture's tasks are singular"))?.solve(&(-&e - &a * &d));
+        let mut dnu = d + a.transpose() * lam;
+        // Steps of at most 0.05 (m, rad): the linearization holds.
+        let norm = dnu.norm();
+        if norm > 0.05 {
+            dnu *= 0.05 / norm;
+        }
+        st.base.pos += dnu.fixed_rows::<3>(0);
+        let dr = nalgebra::Rotation3::from_scaled_axis(dnu.fixed_rows::<3>(3).into_owned());
+        st.base.rot = dr.matrix() * st.base.rot;
+        for k in 0..n {
+            st.joint_pos[k] += dnu[6 + k];
+        }
+    }
+    w.rm.set_state(&start)?;
+    if !converged {
+        return Err(ControlError::Config("com_shift: no posture puts the CoM there with the feet kept".into()));
+    }
+    Ok(st.joint_pos)
 }
 
 /// The robot's state into the model.

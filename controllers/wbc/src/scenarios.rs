@@ -407,7 +407,13 @@ pub fn one_foot_config(base: BalancingConfig) -> BalancingConfig {
         frequency,
     };
     BalancingConfig {
-        com_shift: Some(ComShift { foot: "l_sole".into(), start: 0.5, duration: 4.5, fraction: 1.0 }),
+        com_shift: Some(ComShift {
+            foot: "l_sole".into(),
+            start: 0.5,
+            duration: 4.5,
+            fraction: 1.0,
+            with_posture: true,
+        }),
         foot_lift: Some(FootLift { foot: "r_sole".into(), start: 3.5, transfer: 1.5 }),
         posture_moves: vec![
             // Hip forward, knee bent, ankle keeping the sole level: the foot rises.
