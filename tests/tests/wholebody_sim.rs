@@ -213,3 +213,37 @@ fn an_external_wrench_on_a_hand_is_seen_beyond_the_arm_ft_sensor() {
     assert!(idle.norm() < 0.5, "{idle:?}");
     assert!((pushed - nalgebra::Vector3::new(0.0, 0.0, -10.0)).norm() < 0.2, "{pushed:?}");
 }
+
+#[test]
+fn the_base_estimator_anchors_on_the_loaded_foot() {
+    if !have_model() {
+        return;
+    }
+    use controllers::balancing::{BalancingConfig, ComShift, MomentumBalancing};
+    use devices::wholebody::BaseSource;
+    use wbi::estimation::BaseEstimatorConfig;
+    // The balancer moves 60 % of the way over the right foot, which then carries most of the
+    // weight: the anchor moves to it, unless switching waits for the left foot to lift.
+    for (ratio, anchor) in [(1.5, 1usize), (f64::INFINITY, 0)] {
+        let robot = SimRobot::new(SimConfig::default()).unwrap();
+        let sole = robot.frame_pose("l_sole").unwrap();
+        let q = UnitQuaternion::from_matrix(&sole.rot);
+        let cfg = WholeBodyConfig {
+            base: BaseSource::Estimated(BaseEstimatorConfig { anchor_switch_ratio: ratio, ..Default::default() }),
+            world_sole: Some([sole.pos.x, sole.pos.y, sole.pos.z, q.w, q.i, q.j, q.k]),
+            ..Default::default()
+        };
+        let model = robot.model().clone();
+        let mut wb = WholeBody::new(model, vec![Box::new(robot)], vec![], cfg).unwrap();
+        let shift = ComShift { foot: "r_sole".into(), start: 0.2, duration: 1.5, fraction: 0.6, with_posture: true };
+        let mut c = MomentumBalancing::new(BalancingConfig { com_shift: Some(shift), ..Default::default() });
+        run(&mut c, &mut wb, Timing::LockstepEvery { ticks: 10, delay: 0 }, 2.5, |_, _, _| Ok(())).unwrap();
+        let (got, switches) = wb.estimator().unwrap().anchor();
+        WholeBodyRobot::update(&mut wb).unwrap();
+        let est = wb.snapshot().state.base.pos;
+        let truth = sim(&mut wb).state().base.pos;
+        eprintln!("ratio {ratio}: anchor {got} after {switches} switches; base error {:.2e} m", (est - truth).norm());
+        assert_eq!(got, anchor, "ratio {ratio}");
+        assert!(sim(&mut wb).state().base.pos.z > 0.6, "it stood");
+    }
+}
