@@ -4,9 +4,9 @@
 //! `cargo bench -p controllers --bench wrench_qp`.
 
 use controllers::contact::{ContactPatch, Friction};
-use controllers::wrench_qp::{ContactPose, WrenchQp};
+use controllers::wrench_qp::{ContactPose, Objective, WrenchQp};
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use nalgebra::{Matrix3, Vector3, Vector6};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector6};
 use wbi::spatial::Se3;
 
 fn bench(c: &mut Criterion) {
@@ -30,6 +30,21 @@ fn bench(c: &mut Criterion) {
             let y = 0.03 * ((k % 100) as f64 / 50.0 - 1.0);
             let rate = Vector6::new(0.0, 2.0 * y, mg, 5.0 * y, 1.0, 0.0);
             qp.solve(&poses, &Vector3::new(0.0, y, 0.5), black_box(&rate)).unwrap()
+        })
+    });
+    // The least torque norm's objective (Q = AᵀA, c = Aᵀb for a 23 × 12 map A), through the
+    // dense-P solver: what `force_choice = "min_torque_norm"` pays.
+    let a = DMatrix::from_fn(23, 12, |i, j| 0.3 * (((i * 12 + j) as f64 * 0.7).sin()));
+    let bv = DVector::from_fn(23, |i, _| 5.0 * ((i as f64) * 1.3).cos());
+    let (hess, lin) = (a.transpose() * &a, a.transpose() * &bv);
+    let mut dense = WrenchQp::new(&feet, &friction, weights, 1e4).unwrap().with_quadratic_objective().unwrap();
+    c.bench_function("wrench_qp_persistent_solve_quadratic", |b| {
+        b.iter(|| {
+            k = k.wrapping_add(1);
+            let y = 0.03 * ((k % 100) as f64 / 50.0 - 1.0);
+            let rate = Vector6::new(0.0, 2.0 * y, mg, 5.0 * y, 1.0, 0.0);
+            let objective = Objective::Quadratic { hessian: &hess, linear: &lin, regularization: 1e-3 };
+            dense.solve_with(&poses, &Vector3::new(0.0, y, 0.5), black_box(&rate), &objective, true).unwrap()
         })
     });
     c.bench_function("wrench_qp_setup_and_solve", |b| {

@@ -60,7 +60,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let seconds: f64 = std::env::args().nth(1).map(|s| s.parse()).transpose()?.unwrap_or(5.0);
     let net = yarp_lite::Network::default_network()?;
     let model = wbi::icub::load_model(None, None, false)?;
-    let mut robot = devices::wholebody::remote_icub(&net, model, "/icubSim", "/impedance", Default::default())?;
+    let mut robot = devices::wholebody::remote_icub(&net, model, "/icubSim", "/impedance", None, Default::default())?;
     robot.use_remote_clock(&net, "/clock/rpc", "/impedance/clock:o")?;
     let mut c = JointImpedance {
         stiffness: 30.0,

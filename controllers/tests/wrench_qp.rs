@@ -192,25 +192,28 @@ fn a_quadratic_objective_is_optimal_in_closed_form_and_in_the_qp() {
     assert_eq!(qp.solve_with(&p, &com, &rate, &objective, false).unwrap(), WrenchStatus::Solved);
     let f = stacked(&qp);
     let (x, _) = check(&qp, &p, &com);
-    assert!((&x * &f - DVector::from_column_slice(rate.as_slice())).norm() < 1e-9 * MG, "{}", &x * &f);
+    // Measured 1.4e-13 N (rate) and 2.0e-14 (KKT, of a gradient of 137).
+    let rate_residual = (&x * &f - DVector::from_column_slice(rate.as_slice())).norm();
+    assert!(rate_residual < 3e-13, "{rate_residual}");
     let w = DMatrix::from_diagonal(&DVector::from_fn(12, |i, _| eps * WEIGHTS[i % 6]));
     let grad = (&q + &w) * &f + &c;
     let lam = (&x * x.transpose()).cholesky().unwrap().solve(&(&x * &grad));
     let off = &grad - x.transpose() * lam;
-    assert!(off.norm() < 1e-9 * grad.norm().max(1.0), "KKT residual {}", off.norm());
+    assert!(off.norm() < 4e-14, "KKT residual {}", off.norm());
     // Its cost is below that of the least wrench norm's wrenches, which meet the same rate.
     let cost = |f: &DVector<f64>| 0.5 * f.dot(&((&q + &w) * f)) + c.dot(f);
     let mut plain = WrenchQp::new(&feet(), &FRICTION, WEIGHTS, 1e4).unwrap();
     plain.solve_with(&p, &com, &rate, &Objective::MinWrenchNorm, false).unwrap();
     assert!(cost(&f) < cost(&stacked(&plain)), "{} {}", cost(&f), cost(&stacked(&plain)));
-    // The QP with the inequalities: feasible (within the feet), at most the closed form's
-    // cost plus what the constraints take; here measured equal when none is active.
+    // The QP with the inequalities: feasible (within the feet), and dearer than the closed
+    // form, whose wrenches break some of them here (measured: the worst row at −2.3e-6, the
+    // cost 15406 against 14447).
     let status = qp.solve_with(&p, &com, &rate, &objective, true).unwrap();
     assert_eq!(status, WrenchStatus::Solved);
     let fq = stacked(&qp);
     let (_, worst) = check(&qp, &p, &com);
-    assert!(worst < 1e-6 * MG, "an inequality violated by {worst}");
-    assert!(cost(&fq) >= cost(&f) - 1e-6 * cost(&f).abs(), "{} {}", cost(&fq), cost(&f));
+    assert!(worst < 1e-9 * MG, "an inequality violated by {worst}");
+    assert!(cost(&fq) > cost(&f), "{} {}", cost(&fq), cost(&f));
 }
 
 #[test]

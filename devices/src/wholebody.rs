@@ -952,18 +952,25 @@ pub const ICUB_FOOT_FT: [&str; 2] = ["left_foot", "right_foot"];
 /// The Whole-Body Interface over a remote iCub, as any remote controller builds it: the
 /// robot's control boards and its feet's F/T servers, under the robot's port prefix `robot`
 /// (e.g. `/icubSim`) with ours under `local` (e.g. `/wbc`), found through `net`'s name server.
-/// The `all_joints` board is used when the robot serves it (one state stream for the whole
-/// body), else its five parts. The state streams use the `fast_tcp` carrier.
+/// `parts` names the boards; by default (`None`) the `all_joints` board when the robot serves
+/// it (one state stream for the whole body), else [`ICUB_PARTS`]. The state streams use the
+/// `fast_tcp` carrier.
 pub fn remote_icub(
     net: &yarp_lite::Network,
     model: Model,
     robot: &str,
     local: &str,
+    parts: Option<&[&str]>,
     cfg: WholeBodyConfig,
 ) -> Result<WholeBody, WbiError> {
     let comm = |what: String| move |e: DeviceError| WbiError::Communication(format!("{what}: {e}"));
-    let all = net.client().and_then(|c| c.query(&format!("{robot}/all_joints/rpc:i")).ok().flatten()).is_some();
-    let parts: &[&str] = if all { &["all_joints"] } else { &ICUB_PARTS };
+    let parts: &[&str] = match parts {
+        Some(p) => p,
+        None if net.client().and_then(|c| c.query(&format!("{robot}/all_joints/rpc:i")).ok().flatten()).is_some() => {
+            &["all_joints"]
+        }
+        None => &ICUB_PARTS,
+    };
     let mut boards: Vec<Box<dyn Device>> = Vec::new();
     for &p in parts {
         let mut params = crate::nwc::RemoteParams::new(&format!("{robot}/{p}"), &format!("{local}/{p}"));

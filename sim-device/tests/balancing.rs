@@ -113,8 +113,8 @@ fn the_torques_produce_the_chosen_wrenches_under_rigid_contacts() {
             sim_of(&mut wb).unwrap().step().unwrap();
         }
         eprintln!("{choice:?}, inequalities {ineq}: contact acceleration up to {worst:.1e}, ‖τ‖ {norm:.2} N m");
-        // Measured ≤ 3e-12: the torque map is exact up to round-off.
-        assert!(worst < 1e-9, "{choice:?} {ineq}: {worst}");
+        // Measured 2.4e-12 to 3.1e-12: the torque map is exact up to round-off.
+        assert!(worst < 6e-12, "{choice:?} {ineq}: {worst}");
         norms.push(norm);
     }
     // The least torque norm has less torque than the least wrench norm, with or without

@@ -35,7 +35,7 @@ pub struct FootSample {
     pub fz_true: Option<f64>,
     /// The true CoP.
     pub cop_true: Option<(f64, f64)>,
-    /// How far the sole has slid (m) and lifted (m) from where it started (truth).
+    /// How far the sole has slid horizontally from where it started (m; truth).
     pub slip: Option<f64>,
     /// How far the sole frame's origin has risen from where it started (m; truth).
     pub lift: Option<f64>,

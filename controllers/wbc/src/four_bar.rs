@@ -184,12 +184,13 @@ pub fn report(numbers: &mut serde_json::Map<String, serde_json::Value>, claims: 
     claims.push(Claim {
         thesis: format!("§7.3.3: η_R(π/2) = {:.4} m/rad under the least wrench norm", tw),
         ours: format!("{ew:.4} m/rad (our model, differenced)"),
-        holds: (ew - tw).abs() < 0.02 * tw.abs(),
+        // Measured to 2e-8 relative (the differences' round-off).
+        holds: (ew - tw).abs() < 1e-6 * tw.abs(),
     });
     claims.push(Claim {
         thesis: format!("§7.3.3: η_R(π/2) = {:.4} m/rad under the least torque norm, about half", tt),
         ours: format!("{et:.4} m/rad; ratio to the least wrench norm's {:.3}", et / ew),
-        holds: (et - tt).abs() < 0.02 * tt.abs(),
+        holds: (et - tt).abs() < 1e-6 * tt.abs(),
     });
     claims.push(Claim {
         thesis: format!(
@@ -199,12 +200,13 @@ pub fn report(numbers: &mut serde_json::Map<String, serde_json::Value>, claims: 
             Some(z) => format!("±{z:.2}° from the vertical"),
             None => "no zero within 50°".into(),
         },
-        holds: zero.is_some_and(|z| (z - 18.0).abs() < 3.0),
+        // The thesis reads ~18° off its plot; the closed form's pole is the exact figure.
+        holds: zero.is_some_and(|z| (z - thesis_pole).abs() < 1e-6),
     });
     claims.push(Claim {
         thesis: "§7.3.2.1: the least wrench norm keeps each vertical force near m g / 2".into(),
         ours: format!("at π/2: f_y = {:.4} and {:.4} of m g", f_eq[1] / mg, f_eq[4] / mg),
-        holds: (f_eq[1] / mg - 0.5).abs() < 0.01,
+        holds: (f_eq[1] / mg - 0.5).abs() < 1e-9,
     });
     claims.push(Claim {
         thesis: "(7.23) with (7.22): the least-torque CoP curve".into(),
@@ -212,7 +214,8 @@ pub fn report(numbers: &mut serde_json::Map<String, serde_json::Value>, claims: 
             "within ±15° ours is the closed form mirrored (ξ → π − ξ, σ → −σ: the feet's and ξ's conventions \
              differ) to {worst_cop_diff:.1e} m; compared as printed they differ by up to {worst_as_printed:.3} m"
         ),
-        holds: worst_cop_diff < 1e-4,
+        // Measured 8e-10 m.
+        holds: worst_cop_diff < 2e-9,
     });
 }
 

@@ -24,9 +24,8 @@ use clap::{Parser, Subcommand};
 use controllers::balancing::BalancingConfig;
 use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
 use controllers::{run, RunStats, Timing};
-use devices::nwc::{RemoteControlBoard, RemoteParams, RemoteSensorParams, RemoteSensors};
+use devices::nwc::{RemoteControlBoard, RemoteParams};
 use devices::wholebody::{Barrier, WholeBody, WholeBodyConfig};
-use devices::Device;
 use nalgebra::DVector;
 use sim_device::{SimConfig, SimRobot};
 use wbi::{WholeBodyRobot, WholeBodyStates};
@@ -314,21 +313,8 @@ fn ensure_model() -> Result<()> {
 /// (`WBC_PARTS` set: the five parts even where `all_joints` is served).
 fn remote_icub(net: &Network, robot: &str, local: &str) -> Result<WholeBody> {
     let model = wbi::icub::load_model(None, None, false).context("loading the iCub model")?;
-    if std::env::var_os("WBC_PARTS").is_some() {
-        let mut boards: Vec<Box<dyn Device>> = Vec::new();
-        for p in devices::wholebody::ICUB_PARTS {
-            let mut params = RemoteParams::new(&format!("{robot}/{p}"), &format!("{local}/{p}"));
-            params.state_carrier = Some("fast_tcp".into());
-            boards.push(Box::new(RemoteControlBoard::connect(net, params).with_context(|| format!("{robot}/{p}"))?));
-        }
-        let mut sensors: Vec<Box<dyn Device>> = Vec::new();
-        for s in devices::wholebody::ICUB_FOOT_FT {
-            let p = RemoteSensorParams { remote: format!("{robot}/{s}"), local: format!("{local}/{s}"), timeout: 0.05 };
-            sensors.push(Box::new(RemoteSensors::connect(net, p).with_context(|| format!("{robot}/{s}"))?));
-        }
-        return Ok(WholeBody::new(model, boards, sensors, WholeBodyConfig::default())?);
-    }
-    Ok(devices::wholebody::remote_icub(net, model, robot, local, WholeBodyConfig::default())?)
+    let parts = std::env::var_os("WBC_PARTS").map(|_| &devices::wholebody::ICUB_PARTS[..]);
+    Ok(devices::wholebody::remote_icub(net, model, robot, local, parts, WholeBodyConfig::default())?)
 }
 
 /// The WBI over the simulator in this process (the baseline).

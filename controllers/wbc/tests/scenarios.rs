@@ -85,8 +85,8 @@ fn the_demo_balances_over_tcp_and_writes_its_outputs() {
         assert!(m["com_rms"].as_f64().unwrap() < 2.0 * DEMO_COM_RMS, "{r}");
         assert!(m["cop_margin_desired"].as_f64().unwrap() > 0.0, "{r}");
     }
-    // In-process, the simulator's truth: the soles stayed put.
-    assert!(runs[1]["metrics"]["foot_slip"].as_f64().unwrap() < 2e-3, "{}", runs[1]);
+    // In-process, the simulator's truth: the soles stayed put (measured 0.27 mm over 5 s).
+    assert!(runs[1]["metrics"]["foot_slip"].as_f64().unwrap() < 5.4e-4, "{}", runs[1]);
     for f in ["demo-over-tcp.csv", "demo-over-tcp.svg", "demo-over-tcp.json", "demo-in-process.svg"] {
         let p = out.join(f);
         let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
