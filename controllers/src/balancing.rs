@@ -106,6 +106,10 @@ pub struct BalancingConfig {
     /// The sinusoid's amplitude rises from zero over this time (s), smoothly (a quintic), so
     /// that the reference starts at rest instead of with a step in velocity.
     pub com_ramp: f64,
+    /// When the sinusoid starts (s from the first step; e.g. after a foot has lifted).
+    pub com_start: f64,
+    /// The pseudo-inverse of (6.17)-(6.18) and its null-space projector.
+    pub projector: Projector,
     /// A smooth shift of the CoM reference towards a foot (added to the sinusoid).
     pub com_shift: Option<ComShift>,
     /// A foot leaving contact (thesis ch. 9): its load transferred away, then dropped from
@@ -114,6 +118,27 @@ pub struct BalancingConfig {
     /// Moves of the postural reference, joint by joint (e.g. lifting the free leg, moving
     /// the arms).
     pub posture_moves: Vec<JointMove>,
+    /// Hand (or any frame's) position tasks through inverse kinematics feeding the postural
+    /// reference (§6.1.2.3).
+    pub hand_tasks: Vec<HandTask>,
+}
+
+/// A frame's origin moved by `offset` (m, world) from where it is at configure, along a
+/// quintic from `start` over `duration`: at configure, inverse kinematics finds the posture
+/// nearest the start with the feet where they are, the CoM at its start and the frame at the
+/// target; the postural reference then moves to it (Lemma 8.1 with `q_r` set by a Cartesian
+/// task, as §6.1.2.3 does). Tasks add: each one's posture change is found alone.
+#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandTask {
+    /// The frame (e.g. `r_hand`).
+    pub frame: String,
+    /// Start (s after the controller's first step).
+    pub start: f64,
+    /// Duration (s, > 0).
+    pub duration: f64,
+    /// The displacement of the frame's origin (m, world).
+    pub offset: [f64; 3],
 }
 
 /// The CoM reference moved, from its start, `fraction` of the way to above a foot's patch
@@ -189,12 +214,14 @@ impl Default for BalancingConfig {
             friction: Friction { mu: 1.0, torsional: 0.01, min_normal: 5.0 },
             cop_margin: 0.01,
             k_com_position: 50.0,
-            k_com_velocity: 14.0,
+            // Under critical damping (14): at 100 Hz on one foot, 14 makes the planned CoP
+            // flip between the foot's edges tick to tick.
+            k_com_velocity: 7.0,
             // 2 √K_i^h: the angular loop critically damped.
             k_angular: 9.0,
             k_angular_integral: 20.0,
             angular_integral: AngularIntegral::Integrated,
-            postural: Postural::Diagonal,
+            postural: Postural::Projected,
             kp_legs: 30.0,
             kp_arms: 50.0,
             kd_over_kp: 0.04,
@@ -210,9 +237,12 @@ impl Default for BalancingConfig {
             com_amplitude: [0.0; 3],
             com_frequency: 0.0,
             com_ramp: 1.0,
+            com_start: 0.0,
+            projector: Projector::Inertia,
             com_shift: None,
             foot_lift: None,
             posture_moves: Vec::new(),
+            hand_tasks: Vec::new(),
         }
     }
 }
@@ -220,12 +250,26 @@ impl Default for BalancingConfig {
 impl BalancingConfig {
     /// The thesis's plain gains: no angular integral, diagonal postural gains.
     pub fn plain() -> BalancingConfig {
-        BalancingConfig { k_angular_integral: 0.0, k_angular: 2.0, postural: Postural::Diagonal, ..Default::default() }
+        BalancingConfig {
+            k_angular_integral: 0.0,
+            k_angular: 2.0,
+            postural: Postural::Diagonal,
+            projector: Projector::MinimumNorm,
+            ..Default::default()
+        }
     }
 
-    /// Lemma 8.1's gains: the angular integral and the projected postural gains.
+    /// Lemma 8.1's gains, the default: the angular integral and the projected postural gains,
+    /// with the inertia-weighted projector (with the least-norm one they do not hold the
+    /// 5 %-wrong robot: see [`Projector::Inertia`]).
     pub fn lemma81() -> BalancingConfig {
-        BalancingConfig { postural: Postural::Projected, ..Default::default() }
+        BalancingConfig { postural: Postural::Projected, projector: Projector::Inertia, ..Default::default() }
+    }
+
+    /// The angular integral (8.2a) with the diagonal postural gains (6.12) and the thesis's
+    /// least-norm projector: Lemma 8.1's first half only.
+    pub fn integral() -> BalancingConfig {
+        BalancingConfig { postural: Postural::Diagonal, projector: Projector::MinimumNorm, ..Default::default() }
     }
 }
 
@@ -234,12 +278,27 @@ impl BalancingConfig {
 #[serde(rename_all = "snake_case")]
 pub enum Postural {
     /// (6.12): `−K_d q̇ − K_p (q − q_r)` with diagonal gains.
-    #[default]
     Diagonal,
     /// Lemma 8.1 (8.2b)-(8.2c): `K_p = K̄_p N_Λ M̄_j`, `K_d = K̄_d N_Λ M̄_j`, with `M̄_j` the joint
     /// block of Lemma 7.1's decoupled mass matrix, `M_jj − M_jb M_b⁻¹ M_bj`. The lemma is for
     /// one contact; on two feet `N_Λ` is the projector of both feet's stacked constraints.
+    #[default]
     Projected,
+}
+
+/// The pseudo-inverse `Λ†` of `Λ = J M⁻¹ B` in (6.17), and with it the projector
+/// `N_Λ = 1 − Λ† Λ` of the postural torque (any right inverse meets the contact constraint).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Projector {
+    /// The thesis's least-norm `Λ† = Λᵀ (Λ Λᵀ)⁻¹`: `N_Λ` is orthogonal.
+    MinimumNorm,
+    /// The least `τᵀ M̄_j⁻¹ τ` (dynamically consistent) `Λ† = M̄_j Λᵀ (Λ M̄_j Λᵀ)⁻¹`. Then
+    /// `N_Λ M̄_j = M̄_j − Ĵ_jᵀ (Ĵ_j M̄_j⁻¹ Ĵ_jᵀ)⁻¹ Ĵ_j` is the constrained joint inertia, symmetric,
+    /// and Lemma 8.1's gains leave to the momentum task the joint directions contact forces
+    /// move (`M̄_j⁻¹ Ĵ_jᵀ`) rather than `M̄_j⁻² Ĵ_jᵀ`, which the light arms dominate.
+    #[default]
+    Inertia,
 }
 
 /// How the angular momentum's integral is obtained.
@@ -296,6 +355,8 @@ struct ContactSet {
     /// M⁻¹ Jᵀ (nv × 6n_c), Λ = J M⁻¹ B (6n_c × n), the factor of S = Λ Λᵀ.
     y: DMatrix<f64>,
     lam: DMatrix<f64>,
+    /// L of the pseudo-inverse `Λ† = Lᵀ S⁻¹`, stored transposed like Λ (6n_c × n).
+    lt: DMatrix<f64>,
     s: DMatrix<f64>,
     /// The wrenches in the patches' frames, stacked, and a scratch of 6n_c.
     f: DVector<f64>,
@@ -306,6 +367,8 @@ struct ContactSet {
     a: DMatrix<f64>,
     a_contact: DMatrix<f64>,
     hessian: DMatrix<f64>,
+    /// The planned normal forces, low-passed, for the CoP weighting (NaN: none yet).
+    fz_filtered: Vec<f64>,
     linear: DVector<f64>,
     /// M_b⁻¹ [M_bj  J_bᵀ] (6 × (n + 6n_c)).
     mb_inv: DMatrix<f64>,
@@ -342,12 +405,14 @@ impl ContactSet {
             jdnu: DVector::zeros(nc),
             y: DMatrix::zeros(nv, nc),
             lam: DMatrix::zeros(nc, n),
+            lt: DMatrix::zeros(nc, n),
             s: DMatrix::zeros(nc, nc),
             f: DVector::zeros(nc),
             rhs: DVector::zeros(nc),
             a: DMatrix::zeros(n, nc),
             a_contact: DMatrix::zeros(n, nc),
             hessian: DMatrix::zeros(nc, nc),
+            fz_filtered: vec![f64::NAN; nc / 6],
             linear: DVector::zeros(nc),
             mb_inv: DMatrix::zeros(6, n + nc),
             jhat_t: DMatrix::zeros(n, nc),
@@ -372,6 +437,8 @@ struct Work {
     /// The postural reference now, and at the start.
     q_ref: DVector<f64>,
     q0: DVector<f64>,
+    /// The postural reference's rate.
+    qd_ref: DVector<f64>,
     kp: DVector<f64>,
     kd: DVector<f64>,
     m: DMatrix<f64>,
@@ -395,6 +462,11 @@ struct Work {
     com_shift: Vector3<f64>,
     shift_posture: DVector<f64>,
     moves: Vec<Move>,
+    /// When the contact set switched (s), and `q − q_r` then.
+    switched_at: Option<f64>,
+    switch_offset: DVector<f64>,
+    /// The hand tasks: start, duration and the posture change at their end.
+    hands: Vec<(f64, f64, DVector<f64>)>,
     com0: Vector3<f64>,
     t0: Option<f64>,
     last_t: Option<f64>,
@@ -403,7 +475,7 @@ struct Work {
     /// (8.5): the angular rows of J̄_G at the reference posture (3 × n).
     jg_bar: DMatrix<f64>,
     post: DVector<f64>,
-    mbar_j: DMatrix<f64>,
+    post_d: DVector<f64>,
     mass: f64,
 }
 
@@ -462,6 +534,14 @@ impl MomentumBalancing {
     }
 }
 
+/// A configuration error's message under the key it is about.
+fn under_key(key: &str, e: ControlError) -> ControlError {
+    match e {
+        ControlError::Config(m) => ControlError::Config(format!("{key}: {m}")),
+        other => ControlError::Config(format!("{key}: {other}")),
+    }
+}
+
 fn comp(e: impl std::fmt::Display) -> ControlError {
     ControlError::Computation(e.to_string())
 }
@@ -477,6 +557,27 @@ fn ramp(s: f64, duration: f64) -> (f64, f64, f64) {
     let de = 30.0 * u * u * (1.0 - u) * (1.0 - u) / duration;
     let dde = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / (duration * duration);
     (e, de, dde)
+}
+
+/// `out = M̄_j x = M_jj x − M_jbᵀ (M_b⁻¹ M_bj) x`, `mb_inv`'s first n columns holding
+/// `M_b⁻¹ M_bj`: two matrix-vector products, without forming `M̄_j`.
+fn mbar_times(m: &DMatrix<f64>, mb_inv: &DMatrix<f64>, x: &nalgebra::DVectorView<f64>, out: &mut DVector<f64>) {
+    let n = out.len();
+    let mut y = Vector6::zeros();
+    for r in 0..6 {
+        y[r] = (0..n).map(|k| mb_inv[(r, k)] * x[k]).sum();
+    }
+    out.gemv(1.0, &m.view((6, 6), (n, n)), x, 0.0);
+    out.gemv_tr(-1.0, &m.view((0, 6), (6, n)), &y, 1.0);
+}
+
+/// `x ← N_Λ x = x − Lᵀ S⁻¹ Λ x`, the projection onto the null space of the set's
+/// `Λ = J M⁻¹ B` along the range of the chosen pseudo-inverse ([`Projector`]).
+fn project_nullspace(set: &mut ContactSet, x: &mut DVector<f64>) {
+    let nc = set.jc.nrows();
+    set.rhs.gemv(1.0, &set.lam, x, 0.0);
+    chol_solve(&set.s, nc, set.rhs.as_mut_slice());
+    x.gemv_tr(-1.0, &set.lt, &set.rhs, 1.0);
 }
 
 /// `M̄_j = M_jj − M_jb M_b⁻¹ M_bj`, the joint block of Lemma 7.1's block-diagonal mass matrix
@@ -521,6 +622,7 @@ impl Controller for MomentumBalancing {
             ("kbar_d", c.kbar_d),
             ("cop_margin", c.cop_margin),
             ("com_ramp", c.com_ramp),
+            ("com_start", c.com_start),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(ControlError::Config(format!("{what} = {v} must be finite and >= 0")));
@@ -614,6 +716,7 @@ impl Controller for MomentumBalancing {
             qd: DVector::zeros(n),
             q_ref: q.clone(),
             q0: q.clone(),
+            qd_ref: DVector::zeros(n),
             q,
             kp,
             kd,
@@ -633,13 +736,16 @@ impl Controller for MomentumBalancing {
             com_shift: Vector3::zeros(),
             shift_posture: DVector::zeros(n),
             moves,
+            hands: Vec::new(),
+            switched_at: None,
+            switch_offset: DVector::zeros(n),
             com0: Vector3::zeros(),
             t0: None,
             last_t: None,
             angular_integral: Vector3::zeros(),
             jg_bar: DMatrix::zeros(3, n),
             post: DVector::zeros(n),
-            mbar_j: DMatrix::zeros(n, n),
+            post_d: DVector::zeros(n),
             mass,
         };
         // The CoM reference is centred where the robot is now.
@@ -659,9 +765,42 @@ impl Controller for MomentumBalancing {
             work.com_shift = Vector3::new(d.x, d.y, 0.0);
             if sh.with_posture {
                 let target = work.com0 + work.com_shift;
-                let q = posture_for_com(&mut work, &target)?;
+                let from = work.st.clone();
+                let q = posture_for(&mut work, &target, &from, &[]).map_err(|e| under_key("com_shift", e))?.joint_pos;
                 work.shift_posture = q - &work.q0;
             }
+        }
+        // The hand tasks in order of start, each solved from the posture the earlier ones
+        // reach, holding their targets: the posture changes then add up exactly.
+        let mut order: Vec<usize> = (0..c.hand_tasks.len()).collect();
+        order.sort_by(|&a, &b| c.hand_tasks[a].start.total_cmp(&c.hand_tasks[b].start));
+        let mut held: Vec<(usize, Vector3<f64>)> = Vec::new();
+        let mut from = work.st.clone();
+        for i in order {
+            let task = &c.hand_tasks[i];
+            let what = format!("hand_tasks[{i}]");
+            let frame = work
+                .rm
+                .model()
+                .frame(&task.frame)
+                .ok_or_else(|| ControlError::Config(format!("{what}.frame = {} is not a frame", task.frame)))?;
+            if !(task.start.is_finite()
+                && task.start >= 0.0
+                && task.duration.is_finite()
+                && task.duration > 0.0
+                && task.offset.iter().all(|v| v.is_finite()))
+            {
+                return Err(ControlError::Config(format!(
+                    "{what}: start must be finite and >= 0, duration > 0, offset finite"
+                )));
+            }
+            let target = work.rm.frame_pose(frame)?.pos + Vector3::from(task.offset);
+            held.retain(|(f, _)| *f != frame);
+            held.push((frame, target));
+            let com = work.com0;
+            let next = posture_for(&mut work, &com, &from, &held).map_err(|e| under_key(&what, e))?;
+            work.hands.push((task.start, task.duration, &next.joint_pos - &from.joint_pos));
+            from = next;
         }
         if c.angular_integral == AngularIntegral::Approximated {
             reduced_momentum_map(&mut work)?;
@@ -686,6 +825,9 @@ impl Controller for MomentumBalancing {
         // The contact schedule: a foot's load transferred away, then the foot dropped.
         if let (Some(fl), Some((k, progress))) = (&c.foot_lift, w.lift.as_mut()) {
             if s >= fl.start + fl.transfer {
+                if w.active == 0 {
+                    w.switched_at = Some(s);
+                }
                 w.active = 1;
             } else if s >= fl.start {
                 let (e, _, _) = ramp(s - fl.start, fl.transfer);
@@ -695,12 +837,22 @@ impl Controller for MomentumBalancing {
         }
         // The postural reference.
         w.q_ref.copy_from(&w.q0);
+        w.qd_ref.fill(0.0);
         for mv in &w.moves {
             let u = s - mv.cfg.start;
             if u > 0.0 {
-                let (e, _, _) = ramp(u, mv.cfg.duration);
-                let wave = (std::f64::consts::TAU * mv.cfg.frequency * u).sin();
+                let (e, de, _) = ramp(u, mv.cfg.duration);
+                let om = std::f64::consts::TAU * mv.cfg.frequency;
+                let (wave, dwave) = ((om * u).sin(), om * (om * u).cos());
                 w.q_ref[mv.joint] += e * (mv.cfg.offset + mv.cfg.amplitude * wave);
+                w.qd_ref[mv.joint] += de * (mv.cfg.offset + mv.cfg.amplitude * wave) + e * mv.cfg.amplitude * dwave;
+            }
+        }
+        for (start, duration, dq) in &w.hands {
+            if s > *start {
+                let (e, de, _) = ramp(s - start, *duration);
+                w.q_ref.axpy(e, dq, 1.0);
+                w.qd_ref.axpy(de, dq, 1.0);
             }
         }
         let nv = w.m.nrows();
@@ -725,10 +877,11 @@ impl Controller for MomentumBalancing {
         // shift towards a foot).
         let om = std::f64::consts::TAU * c.com_frequency;
         let amp = Vector3::from(c.com_amplitude);
-        let (mut x_r, mut xd_r, mut xdd_r) = if om > 0.0 {
-            // e(s) A sin(ω s), e the ramp's envelope.
-            let (e, de, dde) = ramp(s, c.com_ramp);
-            let (sn, cs) = (om * s).sin_cos();
+        let u = s - c.com_start;
+        let (mut x_r, mut xd_r, mut xdd_r) = if om > 0.0 && u > 0.0 {
+            // e(u) A sin(ω u), e the ramp's envelope, u the time since the sinusoid's start.
+            let (e, de, dde) = ramp(u, c.com_ramp);
+            let (sn, cs) = (om * u).sin_cos();
             let (y, dy, ddy) = (sn, om * cs, -om * om * sn);
             (w.com0 + amp * (e * y), amp * (de * y + e * dy), amp * (dde * y + 2.0 * de * dy + e * ddy))
         } else {
@@ -738,10 +891,23 @@ impl Controller for MomentumBalancing {
             if s > sh.start {
                 let (e, de, dde) = ramp(s - sh.start, sh.duration);
                 w.q_ref.axpy(e, &w.shift_posture, 1.0);
+                w.qd_ref.axpy(de, &w.shift_posture, 1.0);
                 x_r += w.com_shift * e;
                 xd_r += w.com_shift * de;
                 xdd_r += w.com_shift * dde;
             }
+        }
+        // A bumpless switch: the joints the contacts held (the leaving leg, with model error
+        // not where q_r says) would jump towards q_r when their new postural stiffness comes
+        // in. The offset q − q_r at the switch fades out over a second instead.
+        if let Some(t_switch) = w.switched_at {
+            if t_switch == s {
+                w.switch_offset.copy_from(&w.q);
+                w.switch_offset -= &w.q_ref;
+            }
+            let (e, de, _) = ramp(s - t_switch, 1.0);
+            w.q_ref.axpy(1.0 - e, &w.switch_offset, 1.0);
+            w.qd_ref.axpy(-de, &w.switch_offset, 1.0);
         }
         let m = w.mass;
         let v_g = hmom.fixed_rows::<3>(0) / m;
@@ -776,13 +942,6 @@ impl Controller for MomentumBalancing {
             }
         }
         set.lam.tr_copy_from(&set.y.rows(6, n));
-        set.s.gemm_tr(1.0, &set.y.rows(6, n), &set.y.rows(6, n), 0.0);
-        cholesky(&mut set.s, nc).map_err(comp)?;
-        // b: (6.17) at f = 0. Λ† [J M⁻¹ h − J̇ν] = Λᵀ S⁻¹ [Yᵀ h − J̇ν].
-        set.rhs.copy_from(&set.jdnu);
-        set.rhs.gemv_tr(1.0, &set.y, &w.h, -1.0);
-        chol_solve(&set.s, nc, set.rhs.as_mut_slice());
-        w.b.gemv_tr(1.0, &set.lam, &set.rhs, 0.0);
         // M_b⁻¹ [M_bj  J_bᵀ]: the decoupling of Lemma 7.1, for ĝ_j, Ĵ_j and M̄_j.
         let mb = w.m.fixed_view::<6, 6>(0, 0).into_owned();
         let mb_chol = mb.cholesky().ok_or_else(|| comp("the base block of M is not positive definite"))?;
@@ -794,6 +953,27 @@ impl Controller for MomentumBalancing {
             };
             set.mb_inv.fixed_view_mut::<6, 1>(0, k).copy_from(&mb_chol.solve(&col));
         }
+        // Ĵ_jᵀ = J_jᵀ − M_jb M_b⁻¹ J_bᵀ.
+        set.jhat_t.tr_copy_from(&set.jc.columns(6, n));
+        set.jhat_t.gemm_tr(-1.0, &w.m.view((0, 6), (6, n)), &set.mb_inv.columns(n, nc), 1.0);
+        // The pseudo-inverse Λ† = Lᵀ S⁻¹ with S = Λ Lᵀ: the least-norm one (L = Λ), or the
+        // least M̄_j⁻¹-weighted one (L = Λ M̄_j = Ĵ_j, S = Ĵ_j M̄_j⁻¹ Ĵ_jᵀ).
+        match c.projector {
+            Projector::MinimumNorm => {
+                set.lt.copy_from(&set.lam);
+                set.s.gemm_tr(1.0, &set.y.rows(6, n), &set.y.rows(6, n), 0.0);
+            }
+            Projector::Inertia => {
+                set.lt.tr_copy_from(&set.jhat_t);
+                set.s.gemm_tr(1.0, &set.y.rows(6, n), &set.jhat_t, 0.0);
+            }
+        }
+        cholesky(&mut set.s, nc).map_err(comp)?;
+        // b: (6.17) at f = 0. Λ† [J M⁻¹ h − J̇ν] = Lᵀ S⁻¹ [Yᵀ h − J̇ν].
+        set.rhs.copy_from(&set.jdnu);
+        set.rhs.gemv_tr(1.0, &set.y, &w.h, -1.0);
+        chol_solve(&set.s, nc, set.rhs.as_mut_slice());
+        w.b.gemv_tr(1.0, &set.lt, &set.rhs, 0.0);
         // φ(0) = ĝ_j − postural feedback, ĝ_j = g_j − M_jb M_b⁻¹ g_b (zero up to round-off:
         // gravity acts on the CoM only, (7.11c), but the model's g is used as it is).
         let gb = mb_chol.solve(&w.g.fixed_rows::<6>(0).into_owned());
@@ -804,33 +984,36 @@ impl Controller for MomentumBalancing {
         match c.postural {
             Postural::Diagonal => {
                 for k in 0..n {
-                    w.phi[k] -= w.kd[k] * w.qd[k] + w.kp[k] * (w.q[k] - w.q_ref[k]);
+                    w.phi[k] -= w.kd[k] * (w.qd[k] - w.qd_ref[k]) + w.kp[k] * (w.q[k] - w.q_ref[k]);
                 }
             }
             Postural::Projected => {
-                // −N_Λ M̄_j (K̄_d q̇ + K̄_p (q − q_r)).
-                decoupled_joint_mass(&w.m, &mut set.mb_inv, &mut w.mbar_j)?;
+                // φ −= N_Λ v, v = K̄_p N_Λ M̄_j (q − q_r) + K̄_d N_Λ M̄_j (q̇ − q̇_r).
+                // M̄_j x = M_jj x − M_jbᵀ (M_b⁻¹ M_bj x), with M_b⁻¹ M_bj already in mb_inv.
                 for k in 0..n {
-                    w.scratch[k] = c.kbar_d * w.qd[k] + c.kbar_p * (w.q[k] - w.q_ref[k]);
+                    w.scratch[k] = w.q[k] - w.q_ref[k];
                 }
-                for i in 0..n {
-                    w.post[i] = (0..n).map(|k| w.mbar_j[(i, k)] * w.scratch[k]).sum();
+                mbar_times(&w.m, &set.mb_inv, &w.scratch.rows(0, n), &mut w.post);
+                project_nullspace(set, &mut w.post);
+                for k in 0..n {
+                    w.scratch[k] = w.qd[k] - w.qd_ref[k];
                 }
-                set.rhs.gemv(1.0, &set.lam, &w.post, 0.0);
-                chol_solve(&set.s, nc, set.rhs.as_mut_slice());
+                mbar_times(&w.m, &set.mb_inv, &w.scratch.rows(0, n), &mut w.post_d);
+                project_nullspace(set, &mut w.post_d);
+                for k in 0..n {
+                    w.post[k] = c.kbar_p * w.post[k] + c.kbar_d * w.post_d[k];
+                }
+                project_nullspace(set, &mut w.post);
                 w.phi -= &w.post;
-                w.phi.gemv_tr(1.0, &set.lam, &set.rhs, 1.0);
             }
         }
-        // b += N_Λ φ(0) = φ − Λᵀ S⁻¹ Λ φ.
+        // b += N_Λ φ(0) = φ − Lᵀ S⁻¹ Λ φ.
         set.rhs.gemv(1.0, &set.lam, &w.phi, 0.0);
         chol_solve(&set.s, nc, set.rhs.as_mut_slice());
         w.b += &w.phi;
-        w.b.gemv_tr(-1.0, &set.lam, &set.rhs, 1.0);
-        // A = −Λᵀ S⁻¹ (J M⁻¹ Jᵀ) − N_Λ Ĵ_jᵀ with Ĵ_jᵀ = J_jᵀ − M_jb M_b⁻¹ J_bᵀ and
-        // N_Λ = 1 − Λᵀ S⁻¹ Λ, i.e. A = Λᵀ S⁻¹ (Λ Ĵ_jᵀ − J M⁻¹ Jᵀ) − Ĵ_jᵀ.
-        set.jhat_t.tr_copy_from(&set.jc.columns(6, n));
-        set.jhat_t.gemm_tr(-1.0, &w.m.view((0, 6), (6, n)), &set.mb_inv.columns(n, nc), 1.0);
+        w.b.gemv_tr(-1.0, &set.lt, &set.rhs, 1.0);
+        // A = −Λ† (J M⁻¹ Jᵀ) − N_Λ Ĵ_jᵀ with N_Λ = 1 − Lᵀ S⁻¹ Λ,
+        // i.e. A = Lᵀ S⁻¹ (Λ Ĵ_jᵀ − J M⁻¹ Jᵀ) − Ĵ_jᵀ.
         // (gemm_tr, not gemm: nalgebra's gemm packs through a heap buffer at these sizes.)
         set.w_nc.gemm_tr(1.0, &set.y.rows(6, n), &set.jhat_t, 0.0);
         set.jc_t.tr_copy_from(&set.jc);
@@ -839,7 +1022,7 @@ impl Controller for MomentumBalancing {
             chol_solve(&set.s, nc, set.w_nc.column_mut(col).as_mut_slice());
         }
         set.a.copy_from(&set.jhat_t);
-        set.a.gemm_tr(1.0, &set.lam, &set.w_nc, -1.0);
+        set.a.gemm_tr(1.0, &set.lt, &set.w_nc, -1.0);
         // The wrenches the QP solves for are in the patches' frames: f_sole = T f_contact with
         // T = [R 0; S(p_c − p_sole) R  R] per contact.
         for k in 0..set.sole_frames.len() {
@@ -870,7 +1053,12 @@ impl Controller for MomentumBalancing {
                 let cop = if c.cop_weighting {
                     // At most 16 times: the weights follow the last solution, and a foot
                     // near zero load would otherwise flip them from tick to tick.
-                    let fz = set.qp.wrenches()[k][2].max(0.25 * nominal);
+                    // Low-passed (a fifth of the way per tick): weights following the last
+                    // solution alone make a two-tick cycle of the loads.
+                    let last = set.qp.wrenches()[k][2];
+                    let fz_f = &mut set.fz_filtered[k];
+                    *fz_f = if fz_f.is_nan() { last } else { *fz_f + 0.2 * (last - *fz_f) };
+                    let fz = fz_f.max(0.25 * nominal);
                     (nominal / fz).powi(2)
                 } else {
                     1.0
@@ -947,21 +1135,29 @@ fn reduced_momentum_map(w: &mut Work) -> Result<(), ControlError> {
     Ok(())
 }
 
-/// The posture (joint positions) with both of the first contact set's feet at their current
-/// poses and the CoM at `target`, nearest the current posture:
+/// The posture (base and joints) with the first contact set's feet at their current poses,
+/// the CoM at `target` and frames' origins at points, nearest the posture `from`:
 /// Gauss-Newton on the base pose and the joints, each step the least-norm correction of the
 /// task errors plus a pull towards the current joints in what the tasks leave free. Runs at
 /// configure (it allocates); leaves the model at the current state again.
-fn posture_for_com(w: &mut Work, target: &Vector3<f64>) -> Result<DVector<f64>, ControlError> {
+fn posture_for(
+    w: &mut Work,
+    target: &Vector3<f64>,
+    from: &State,
+    hands: &[(usize, Vector3<f64>)],
+) -> Result<State, ControlError> {
     let model = w.rm.model().clone();
     let (nv, n) = (model.nv(), model.n_joints());
     let soles = w.sets[0].sole_frames.clone();
-    let start = w.st.clone();
+    let now = w.st.clone();
+    w.rm.set_state(&now)?;
     let goals: Vec<Se3> = soles.iter().map(|&f| w.rm.frame_pose(f)).collect::<Result<_, _>>()?;
+    let start = from.clone();
     let mut st = start.clone();
     st.nu.fill(0.0);
-    // The CoM's three coordinates: its height too stays the reference's.
-    let rows = 6 * soles.len() + 3;
+    // The CoM's three coordinates (its height too stays the reference's), then the hand's.
+    let feet_rows = 6 * soles.len();
+    let rows = feet_rows + 3 + 3 * hands.len();
     let (mut a, mut e) = (DMatrix::zeros(rows, nv), DVector::zeros(rows));
     let (mut jf, mut jc) = (DMatrix::zeros(6, nv), DMatrix::zeros(3, nv));
     let mut converged = false;
@@ -977,8 +1173,13 @@ fn posture_for_com(w: &mut Work, target: &Vector3<f64>) -> Result<DVector<f64>, 
         }
         let com = w.rm.com()?;
         w.rm.com_jacobian(&mut jc)?;
-        a.view_mut((rows - 3, 0), (3, nv)).copy_from(&jc);
-        e.fixed_rows_mut::<3>(rows - 3).copy_from(&(com - target));
+        a.view_mut((feet_rows, 0), (3, nv)).copy_from(&jc);
+        e.fixed_rows_mut::<3>(feet_rows).copy_from(&(com - target));
+        for (k, &(frame, goal)) in hands.iter().enumerate() {
+            w.rm.frame_jacobian(frame, &mut jf)?;
+            a.view_mut((feet_rows + 3 + 3 * k, 0), (3, nv)).copy_from(&jf.rows(0, 3));
+            e.fixed_rows_mut::<3>(feet_rows + 3 + 3 * k).copy_from(&(w.rm.frame_pose(frame)?.pos - goal));
+        }
         // A micrometre (and microradian): the pull's steps leave ~1e-7 of the feet's error.
         if e.norm() < 1e-6 {
             converged = true;
@@ -1004,11 +1205,13 @@ fn posture_for_com(w: &mut Work, target: &Vector3<f64>) -> Result<DVector<f64>, 
             st.joint_pos[k] += dnu[6 + k];
         }
     }
-    w.rm.set_state(&start)?;
+    w.rm.set_state(&now)?;
     if !converged {
-        return Err(ControlError::Config("com_shift: no posture puts the CoM there with the feet kept".into()));
+        return Err(ControlError::Config(
+            "no posture meets the task with the feet kept and the CoM at its reference".into(),
+        ));
     }
-    Ok(st.joint_pos)
+    Ok(st)
 }
 
 /// The robot's state into the model.

@@ -3,14 +3,15 @@
 //! stood. A diagnostic bench for M5's tuning:
 //!
 //! `cargo run --release -p sim-device --example balance -- [--seconds S] [--amplitude A]
-//! [--period-ms P] [--lemma] [--kbar K] [--kbar-d K] [--min-torque] [--no-ineq] [--approx]
+//! [--period-ms P] [--diagonal] [--min-norm] [--kbar K] [--kbar-d K] [--min-torque] [--no-ineq] [--approx]
 //! [--cop-margin M] [--torque-weight W] [--ki-angular K] [--idealized] [--exact]
 //! [--exact-source] [--no-model-error] [--truth] [--sticky] [--settle S] [--debug] [--feet]
 //! [--joints] [--kp-arms K] [--kp-legs K] [--k-angular K] [--imu GAIN]`
 //!
 //! `wbc scenario` and `wbc demo` are the supported runs; this is the tuning bench.
 //! - `--period-ms P`: the controller every P simulator steps (10: 100 Hz);
-//! - `--lemma`: Lemma 8.1's projected postural gains (`--kbar`, `--kbar-d`: K̄_p, K̄_d);
+//! - the default gains are Lemma 8.1's (`--kbar`, `--kbar-d`: K̄_p, K̄_d); `--diagonal`: the
+//!   diagonal postural gains instead; `--min-norm`: the least-norm projector;
 //! - `--min-torque`, `--no-ineq`, `--approx`: the least torque norm, no inequalities, (8.5);
 //! - `--exact-source`, `--no-model-error`: the exact torque estimator, or the robot exactly
 //!   its URDF, each alone;
@@ -99,8 +100,11 @@ fn main() {
     if let Some(k) = arg("--k-angular") {
         cfg.k_angular = k;
     }
-    if std::env::args().any(|a| a == "--lemma") {
-        cfg.postural = controllers::balancing::Postural::Projected;
+    if std::env::args().any(|a| a == "--diagonal") {
+        cfg.postural = controllers::balancing::Postural::Diagonal;
+    }
+    if std::env::args().any(|a| a == "--min-norm") {
+        cfg.projector = controllers::balancing::Projector::MinimumNorm;
     }
     if std::env::args().any(|a| a == "--min-torque") {
         cfg.force_choice = controllers::balancing::ForceChoice::MinTorqueNorm;

@@ -7,7 +7,7 @@
 //!   ground truth (the CoM, the feet);
 //! - an infeasible reference is relaxed with finite torques; bad gains are named.
 
-use controllers::balancing::{BalancingConfig, ForceChoice, MomentumBalancing};
+use controllers::balancing::{BalancingConfig, ForceChoice, MomentumBalancing, Projector};
 use controllers::Controller;
 use devices::wholebody::{BaseSource, WholeBody, WholeBodyConfig};
 use nalgebra::{DMatrix, DVector, Vector6};
@@ -79,52 +79,58 @@ fn the_torques_produce_the_chosen_wrenches_under_rigid_contacts() {
         return;
     }
     // Moving (a few ticks into the sinusoid) so that velocity terms count.
-    let mut norms = Vec::new();
-    for (choice, ineq) in [
-        (ForceChoice::MinWrenchNorm, true),
-        (ForceChoice::MinWrenchNorm, false),
-        (ForceChoice::MinTorqueNorm, true),
-        (ForceChoice::MinTorqueNorm, false),
-    ] {
-        let mut wb = perfect();
-        let cfg = BalancingConfig {
-            force_choice: choice,
-            inequalities: ineq,
-            com_amplitude: [0.0, 0.05, 0.0],
-            com_frequency: 0.3,
-            com_ramp: 0.0,
-            ..Default::default()
-        };
-        let mut c = MomentumBalancing::new(cfg);
-        feed(&mut wb);
-        WholeBodyRobot::update(&mut wb).unwrap();
-        c.configure(&mut wb).unwrap();
-        c.start(&mut wb).unwrap();
-        let mut worst = 0.0f64;
-        let mut norm = 0.0;
-        for _ in 0..30 {
+    // Both pseudo-inverses of (6.17): any right inverse of Λ meets the constraint.
+    for projector in [Projector::MinimumNorm, Projector::Inertia] {
+        let mut norms = Vec::new();
+        for (choice, ineq) in [
+            (ForceChoice::MinWrenchNorm, true),
+            (ForceChoice::MinWrenchNorm, false),
+            (ForceChoice::MinTorqueNorm, true),
+            (ForceChoice::MinTorqueNorm, false),
+        ] {
+            let mut wb = perfect();
+            let cfg = BalancingConfig {
+                force_choice: choice,
+                inequalities: ineq,
+                projector,
+                com_amplitude: [0.0, 0.05, 0.0],
+                com_frequency: 0.3,
+                com_ramp: 0.0,
+                ..Default::default()
+            };
+            let mut c = MomentumBalancing::new(cfg);
             feed(&mut wb);
-            let t = WholeBodyRobot::update(&mut wb).unwrap().unwrap();
-            c.step(t, &mut wb).unwrap();
-            let (a, tn) = contact_acceleration(&c, &mut wb);
-            worst = worst.max(a);
-            norm = tn;
-            wb.commit().unwrap();
-            sim_of(&mut wb).unwrap().step().unwrap();
+            WholeBodyRobot::update(&mut wb).unwrap();
+            c.configure(&mut wb).unwrap();
+            c.start(&mut wb).unwrap();
+            let mut worst = 0.0f64;
+            let mut norm = 0.0;
+            for _ in 0..30 {
+                feed(&mut wb);
+                let t = WholeBodyRobot::update(&mut wb).unwrap().unwrap();
+                c.step(t, &mut wb).unwrap();
+                let (a, tn) = contact_acceleration(&c, &mut wb);
+                worst = worst.max(a);
+                norm = tn;
+                wb.commit().unwrap();
+                sim_of(&mut wb).unwrap().step().unwrap();
+            }
+            eprintln!(
+            "{projector:?}, {choice:?}, inequalities {ineq}: contact acceleration up to {worst:.1e}, ‖τ‖ {norm:.2} N m"
+        );
+            // Measured 2.4e-12 to 3.1e-12: the torque map is exact up to round-off.
+            assert!(worst < 6e-12, "{projector:?} {choice:?} {ineq}: {worst}");
+            norms.push(norm);
         }
-        eprintln!("{choice:?}, inequalities {ineq}: contact acceleration up to {worst:.1e}, ‖τ‖ {norm:.2} N m");
-        // Measured 2.4e-12 to 3.1e-12: the torque map is exact up to round-off.
-        assert!(worst < 6e-12, "{choice:?} {ineq}: {worst}");
-        norms.push(norm);
+        // The least torque norm has less torque than the least wrench norm, with or without
+        // the inequalities.
+        assert!(norms[2] < norms[0] && norms[3] < norms[1], "{projector:?}: {norms:?}");
     }
-    // The least torque norm has less torque than the least wrench norm, with or without
-    // the inequalities.
-    assert!(norms[2] < norms[0] && norms[3] < norms[1], "{norms:?}");
 }
 
 /// Measured 2026-12-15 (`cargo test --release -p sim-device --test balancing -- --nocapture`):
 /// CoM RMS and worst (m), the soles' largest slide (m), the closest true CoP to an edge (m).
-const SINUSOID: (f64, f64, f64, f64) = (1.1e-3, 1.8e-3, 3.7e-4, 7.5e-3);
+const SINUSOID: (f64, f64, f64, f64) = (1.3e-3, 2.4e-3, 3.8e-4, 8.7e-3);
 
 #[test]
 fn balances_the_com_sinusoid_with_sensed_state_a_wrong_model_and_an_estimated_base() {
@@ -229,6 +235,42 @@ fn a_com_reference_outside_the_feet_is_relaxed_and_bad_gains_are_named() {
         (BalancingConfig { feet: vec!["no_sole".into()], ..Default::default() }, "no_sole"),
         (BalancingConfig { cop_margin: 0.5, ..Default::default() }, "cop_margin"),
         (BalancingConfig { torque_norm_regularization: -1.0, ..Default::default() }, "torque_norm_regularization"),
+        (
+            BalancingConfig {
+                hand_tasks: vec![controllers::balancing::HandTask {
+                    frame: "no_hand".into(),
+                    start: 1.0,
+                    duration: 1.0,
+                    offset: [0.0; 3],
+                }],
+                ..Default::default()
+            },
+            "hand_tasks[0].frame",
+        ),
+        (
+            BalancingConfig {
+                hand_tasks: vec![controllers::balancing::HandTask {
+                    frame: "r_hand".into(),
+                    start: 1.0,
+                    duration: 0.0,
+                    offset: [0.0; 3],
+                }],
+                ..Default::default()
+            },
+            "hand_tasks[0]",
+        ),
+        (
+            BalancingConfig {
+                hand_tasks: vec![controllers::balancing::HandTask {
+                    frame: "r_hand".into(),
+                    start: 1.0,
+                    duration: 1.0,
+                    offset: [2.0, 0.0, 0.0],
+                }],
+                ..Default::default()
+            },
+            "hand_tasks[0]: no posture",
+        ),
     ] {
         let e = MomentumBalancing::new(cfg).configure(&mut wb).expect_err("refused").to_string();
         assert!(e.contains(key), "{e}");

@@ -195,6 +195,9 @@ pub struct RunSpec<'a> {
     pub delay: u32,
     /// Pushes on the chest (in-process only).
     pub pushes: &'a [Push],
+    /// Where the pushes go when the simulator is not in this process: its
+    /// `applyExternalWrench` RPC port.
+    pub push_via: Option<&'a std::cell::RefCell<yarp_lite::RpcClient>>,
     /// What else to record in the outputs (seed, simulator configuration...).
     pub meta: serde_json::Value,
     /// Print a line of metrics each simulated second.
@@ -270,6 +273,24 @@ pub fn run_balancing(wb: &mut WholeBody, spec: &RunSpec, truth: bool) -> Result<
                 m.extend_from_slice(w);
             }
             if !truth {
+                if let Some(port) = spec.push_via {
+                    for (k, p) in spec.pushes.iter().enumerate() {
+                        if !pushed[k] && t.0 + 1e-9 >= p.at {
+                            pushed[k] = true;
+                            // At the chest link's origin, world axes: link fx fy fz tx ty tz duration.
+                            let mut b = yarp_lite::Bottle::new();
+                            b.push(yarp_lite::Value::String("chest".into()));
+                            for v in [p.force[0], p.force[1], p.force[2], 0.0, 0.0, 0.0, p.duration] {
+                                b.push(yarp_lite::Value::Float64(v));
+                            }
+                            let reply =
+                                port.borrow_mut().call(&b).map_err(|e| ControlError::Computation(e.to_string()))?;
+                            if reply.get(0).and_then(yarp_lite::Value::as_vocab) != Some(devices::proto::vocab::OK) {
+                                return Err(ControlError::Computation(format!("applyExternalWrench answered {reply}")));
+                            }
+                        }
+                    }
+                }
                 return Ok(());
             }
             let sim = sim_device::whole_body::sim_of(robot).map_err(|e| ControlError::Computation(e.to_string()))?;
@@ -311,6 +332,12 @@ pub fn run_balancing(wb: &mut WholeBody, spec: &RunSpec, truth: bool) -> Result<
     };
     drop(c);
     let mut log = Rc::try_unwrap(log).map_err(|_| anyhow::anyhow!("log still shared"))?.into_inner();
+    if !truth {
+        // Without the simulator's base: fallen when the CoM (as the controller estimates it)
+        // has dropped 0.1 m below where it started.
+        let z0 = log.samples.first().map(|x| x.com[2]);
+        fallen = z0.and_then(|z0| log.samples.iter().find(|x| x.com[2] < z0 - 0.1).map(|x| x.t));
+    }
     if let Some(t) = fallen {
         log.meta["fell_at"] = serde_json::json!(t);
     }

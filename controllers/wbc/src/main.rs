@@ -59,10 +59,10 @@ enum Cmd {
         /// `streams` (YARP's standard ports: stream, flush, stepSimulationAndWait, read).
         #[arg(long, default_value = "exchange", value_parser = parse_barrier)]
         barrier: Barrier,
-        /// The balancing gains: `integral` (the angular integral of Lemma 8.1 with diagonal
-        /// postural gains, the default), `lemma81` (with the projected postural gains too) or
-        /// `plain` (the thesis's §8.1 divergence probe).
-        #[arg(long, value_enum, default_value_t = Gains::Integral)]
+        /// The balancing gains: `lemma81` (Lemma 8.1's: the angular integral and the projected
+        /// postural gains, the default), `integral` (the angular integral with diagonal
+        /// postural gains) or `plain` (neither: the §8.1.2 divergence probe).
+        #[arg(long, value_enum, default_value_t = Gains::Lemma81)]
         gains: Gains,
         /// A TOML file of `controllers::balancing::BalancingConfig` (replaces --gains).
         #[arg(long)]
@@ -97,6 +97,13 @@ enum Cmd {
         /// the simulator's, 7 and 1).
         #[arg(long)]
         seed: Option<u64>,
+        /// Against a robot-interface already running (found through the name server of
+        /// yarp.conf), resetting its simulation before each run, instead of in-process.
+        #[arg(long)]
+        remote: bool,
+        /// The remote robot's port prefix.
+        #[arg(long, default_value = "/icubSim")]
+        robot: String,
     },
     /// Gravity compensation on a robot already served (e.g. by `robot-interface --config
     /// icub-sim.toml`), found through the name server of yarp.conf.
@@ -184,10 +191,10 @@ enum Cmd {
 /// The demo's gain presets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 enum Gains {
-    /// The angular integral with diagonal postural gains (`BalancingConfig::default()`).
-    Integral,
-    /// Lemma 8.1's gains (`BalancingConfig::lemma81()`).
+    /// Lemma 8.1's gains (`BalancingConfig::lemma81()`, the default).
     Lemma81,
+    /// The angular integral with diagonal postural gains (`BalancingConfig::integral()`).
+    Integral,
     /// The plain gains (`BalancingConfig::plain()`).
     Plain,
 }
@@ -236,7 +243,7 @@ fn run_cmd(cmd: Cmd) -> Result<()> {
                 let cfg = match config {
                     Some(path) => load_balancing_config(&path)?,
                     None => match gains {
-                        Gains::Integral => BalancingConfig::default(),
+                        Gains::Integral => BalancingConfig::integral(),
                         Gains::Lemma81 => BalancingConfig::lemma81(),
                         Gains::Plain => BalancingConfig::plain(),
                     },
@@ -244,12 +251,24 @@ fn run_cmd(cmd: Cmd) -> Result<()> {
                 balance_demo(duration, json, no_baseline, barrier, scenarios::sinusoid(cfg), &out)
             }
         }
-        Cmd::Scenario { name, variant, json, out, config, seed } => {
+        Cmd::Scenario { name, variant, json, out, config, seed, remote, robot } => {
             let base = config.as_deref().map(load_balancing_config).transpose()?;
+            ensure_model()?;
+            let remote = if remote {
+                let net = Network::default_network().context("finding the name server (yarp.conf)")?;
+                if variant != scenarios::Variant::Delay || seed.is_some() {
+                    eprintln!(
+                        "wbc: remote: the server's simulator runs as configured there (its model error, noise, seed)"
+                    );
+                }
+                Some(scenarios::Remote { net, robot, local: "/wbc".into(), runs: Default::default() })
+            } else {
+                None
+            };
             let names: Vec<&str> = if name == "all" { scenarios::NAMES.to_vec() } else { vec![name.as_str()] };
             let mut failed = Vec::new();
             for n in names {
-                let ctx = scenarios::Ctx { variant, out: &out, base: base.as_ref(), seed };
+                let ctx = scenarios::Ctx { variant, out: &out, base: base.as_ref(), seed, remote: remote.as_ref() };
                 let r = scenarios::run_scenario(n, &ctx)?;
                 print_report(&r, json);
                 if r.claims.iter().any(|c| !c.holds) {
@@ -774,6 +793,7 @@ fn balance_demo(
         ticks: 10,
         delay: 0,
         pushes: &[],
+        push_via: None,
         meta: serde_json::json!({ "seed": sim.estimator.model_error.seed, "sim": sim }),
         progress,
     };

@@ -14,13 +14,14 @@ use wbi::WholeBodyRobot;
 use crate::balance::{self, metrics, patches_of, Metrics, Push, RunSpec};
 
 /// The scenarios, by name.
-pub const NAMES: [&str; 7] = [
+pub const NAMES: [&str; 8] = [
     "two-feet-sinusoid",
     "zero-dynamics-unstable",
     "zero-dynamics-stable",
     "force-choice",
     "one-foot",
     "push-recovery",
+    "hand-reach",
     "four-bar",
 ];
 
@@ -47,6 +48,53 @@ pub struct Ctx<'a> {
     pub base: Option<&'a BalancingConfig>,
     /// Replaces the model error's and the noise's seeds.
     pub seed: Option<u64>,
+    /// Run against this robot-interface instead of in-process.
+    pub remote: Option<&'a Remote>,
+}
+
+/// A robot-interface already running (e.g. `robot-interface --config icub-sim.toml`), found
+/// through a name server: each run resets its simulation (`/clock/rpc resetSimulation`),
+/// connects with fresh port names, balances in lockstep over `/clock/rpc` and pushes through
+/// `ROBOT/applyExternalWrench/rpc:i`. The simulator is the server's as configured there: the
+/// variants' model error and noise, the idealized profile and `--seed` are not ours to set
+/// (the `delay` variant's late torques are), and there is no ground truth (slip, lift and the
+/// true CoPs are not measured).
+pub struct Remote {
+    /// The network (its name server).
+    pub net: yarp_lite::Network,
+    /// The robot's port prefix (`/icubSim`).
+    pub robot: String,
+    /// Our ports' prefix (`/wbc`); each run adds `/runN`.
+    pub local: String,
+    /// Runs so far (for fresh port names).
+    pub runs: std::cell::Cell<usize>,
+}
+
+impl Remote {
+    /// Resets the served simulation and connects a whole-body client to it in lockstep.
+    pub fn connect(&self) -> Result<(WholeBody, String)> {
+        use devices::proto::clock::ClockRequest;
+        let k = self.runs.get();
+        self.runs.set(k + 1);
+        let local = format!("{}/run{k}", self.local);
+        let mut clock = yarp_lite::RpcClient::connect_as(&self.net, "/clock/rpc", &format!("{local}/reset"))?;
+        let reply = clock.call(&ClockRequest::Reset.to_bottle())?;
+        // The clock server answers nothing (YARP shows it as [done]) or [fail].
+        if reply.get(0).and_then(yarp_lite::Value::as_vocab) == Some(devices::proto::vocab::FAIL) {
+            bail!("/clock/rpc resetSimulation answered {reply}");
+        }
+        drop(clock);
+        let model = wbi::icub::load_model(None, None, false)?;
+        let mut wb =
+            devices::wholebody::remote_icub(&self.net, model, &self.robot, &local, None, WholeBodyConfig::default())?;
+        wb.use_remote_clock_with(
+            &self.net,
+            "/clock/rpc",
+            &format!("{local}/clock:o"),
+            devices::wholebody::Barrier::Exchange,
+        )?;
+        Ok((wb, local))
+    }
 }
 
 impl Ctx<'_> {
@@ -90,6 +138,49 @@ pub struct Outcome {
     pub log: balance::Log,
     /// The model (for the outputs).
     pub model: wbi::Model,
+    /// The robot as the run left it.
+    pub robot: WholeBody,
+}
+
+/// Runs `cfg` on a fresh robot: in-process on `sim`, or against `ctx.remote` after a reset.
+pub fn run(
+    ctx: &Ctx,
+    name: &str,
+    cfg: BalancingConfig,
+    sim: SimConfig,
+    duration: f64,
+    pushes: &[Push],
+) -> Result<Outcome> {
+    let Some(remote) = ctx.remote else {
+        return run_in_process(name, ctx.variant, cfg, sim, duration, pushes);
+    };
+    let (mut wb, local) = remote.connect()?;
+    let pusher = if pushes.is_empty() {
+        None
+    } else {
+        let port = format!("{}/applyExternalWrench/rpc:i", remote.robot);
+        Some(std::cell::RefCell::new(yarp_lite::RpcClient::connect_as(&remote.net, &port, &format!("{local}/push"))?))
+    };
+    let spec = RunSpec {
+        name: format!("{name} (remote {})", remote.robot),
+        config: cfg.clone(),
+        duration,
+        ticks: 10,
+        delay: if ctx.variant == Variant::Delay { 1 } else { 0 },
+        pushes,
+        push_via: pusher.as_ref(),
+        meta: serde_json::json!({ "remote": remote.robot, "variant": ctx.variant, "pushes": pushes }),
+        progress: false,
+    };
+    let (stats, log, err) = balance::run_balancing(&mut wb, &spec, false)?;
+    let model = wb.model().clone();
+    let patches = patches_of(&model, &cfg.feet)?;
+    let mut m = metrics(&log, &patches, err.is_none() && stats.robot_time + 0.05 >= duration);
+    if let Some(e) = err {
+        m.upright = false;
+        eprintln!("wbc: {} stopped: {e}", spec.name);
+    }
+    Ok(Outcome { metrics: m, log, model, robot: wb })
 }
 
 /// Runs `cfg` on a fresh simulated robot in-process.
@@ -114,6 +205,7 @@ pub fn run_in_process(
         ticks: 10,
         delay: if variant == Variant::Delay { 1 } else { 0 },
         pushes,
+        push_via: None,
         meta: serde_json::json!({ "seed": seed, "variant": variant, "sim": sim, "pushes": pushes }),
         progress: false,
     };
@@ -125,7 +217,7 @@ pub fn run_in_process(
         m.upright = false;
         eprintln!("wbc: {} stopped: {e}", spec.name);
     }
-    Ok(Outcome { metrics: m, log, model })
+    Ok(Outcome { metrics: m, log, model, robot: wb })
 }
 
 /// The variant's name.
@@ -209,7 +301,7 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
     match name {
         "two-feet-sinusoid" => {
             let cfg = if default.com_frequency > 0.0 { default.clone() } else { sinusoid(default.clone()) };
-            let o = run_in_process(name, variant, cfg, ctx.sim(false), 10.0, &[])?;
+            let o = run(ctx, name, cfg, ctx.sim(false), 10.0, &[])?;
             let m = &o.metrics;
             r.num("com_rms", m.com_rms);
             r.num("com_worst", m.com_worst);
@@ -226,74 +318,99 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
             r.claim(
                 "the CoPs stay inside the feet",
                 format!(
-                    "closest true CoP {} from an edge (desired {})",
-                    mm(m.cop_margin_true.unwrap_or(f64::NAN)),
+                    "closest {} CoP {} from an edge (desired {})",
+                    if m.cop_margin_true.is_some() { "true" } else { "measured" },
+                    mm(m.cop_margin_true.unwrap_or(m.cop_margin_measured)),
                     mm(m.cop_margin_desired)
                 ),
-                m.cop_margin_true.unwrap_or(-1.0) > 0.0,
+                m.cop_margin_true.unwrap_or(m.cop_margin_measured) > 0.0,
             );
             r.claim(
                 "the momentum error stays bounded",
                 format!("worst ‖H − H_r‖ {:.3}, last second RMS {:.3}", m.momentum_error_worst, m.momentum_error_final),
                 m.upright,
             );
-            r.claim(
-                "no foot slips or lifts",
-                format!(
-                    "soles slid {} and rose {} at most",
-                    mm(m.foot_slip.unwrap_or(f64::NAN)),
-                    mm(m.foot_lift.unwrap_or(f64::NAN))
-                ),
-                m.foot_slip.unwrap_or(1.0) < 0.002 && m.foot_lift.unwrap_or(1.0) < 0.002,
-            );
+            // Slip and lift need the simulator's ground truth: not over the network.
+            if m.foot_slip.is_some() {
+                r.claim(
+                    "no foot slips or lifts",
+                    format!(
+                        "soles slid {} and rose {} at most",
+                        mm(m.foot_slip.unwrap_or(f64::NAN)),
+                        mm(m.foot_lift.unwrap_or(f64::NAN))
+                    ),
+                    m.foot_slip.unwrap_or(1.0) < 0.002 && m.foot_lift.unwrap_or(1.0) < 0.002,
+                );
+            }
             r.write(out, &o)?;
         }
         "zero-dynamics-unstable" | "zero-dynamics-stable" => {
-            // Two feet, idealized simulator, the sinusoid, 20 s; the plain gains against
-            // Lemma 8.1's (and our default, the angular integral with diagonal gains).
+            // The idealized simulator, 20 s of the y sinusoid at 0.3 Hz: on two feet (0.05 m,
+            // from the start), and on the left foot (0.015 m, from 7 s, after the right foot
+            // has lifted: a single foot's CoP cannot carry 0.05 m); the plain gains against
+            // Lemma 8.1's (and the angular integral with diagonal gains).
             let runs: Vec<(&str, BalancingConfig)> = if name == "zero-dynamics-unstable" {
                 vec![("plain", BalancingConfig::plain())]
             } else {
-                vec![("lemma81", BalancingConfig::lemma81()), ("integral", BalancingConfig::default())]
+                vec![("lemma81", BalancingConfig::lemma81()), ("integral", BalancingConfig::integral())]
             };
-            for (label, cfg) in runs {
-                let o = run_in_process(&format!("{name} {label}"), variant, sinusoid(cfg), ctx.sim(true), 20.0, &[])?;
-                let m = &o.metrics;
-                r.num(&format!("{label}_posture_growth"), m.posture_growth);
-                r.num(&format!("{label}_posture_worst"), m.posture_worst);
-                r.num(&format!("{label}_momentum_error_final"), m.momentum_error_final);
-                r.num(&format!("{label}_upright_time"), m.upright_time);
-                r.num(&format!("{label}_upright"), m.upright as u8 as f64);
-                let (thesis, holds) = if label == "plain" {
-                    (
-                        "with K_i^h = 0 on the angular momentum the joint-error norm grows while the momentum error goes to zero (Figs. 8.1-8.3)",
-                        m.posture_growth > 0.0,
-                    )
-                } else {
-                    (
-                        "with Lemma 8.1's gains the joint-error norm stays bounded (Figs. 8.4-8.5)",
-                        m.upright && m.posture_growth.abs() < 0.02,
-                    )
-                };
-                r.claim(
-                    format!("{label}: {thesis}"),
-                    format!(
-                        "‖q − q_r‖ grows at {:.4} rad/s (worst {:.3} rad) over {:.1} s; momentum error RMS over that time's last second {:.3}; {}",
-                        m.posture_growth,
-                        m.posture_worst,
-                        m.upright_time,
-                        m.momentum_error_final,
-                        if m.upright { "stood 20 s".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }
-                    ),
-                    holds,
-                );
-                r.write(out, &o)?;
+            for (support, prefix) in [("two feet", ""), ("one foot", "one_foot_")] {
+                for (label, cfg) in &runs {
+                    let cfg = if prefix.is_empty() {
+                        sinusoid(cfg.clone())
+                    } else {
+                        let mut c = one_foot_config(cfg.clone());
+                        c.posture_moves.retain(|m| {
+                            m.joint.starts_with("r_hip")
+                                || m.joint.starts_with("r_knee")
+                                || m.joint.starts_with("r_ankle")
+                        });
+                        BalancingConfig { com_amplitude: [0.0, 0.015, 0.0], com_frequency: 0.3, com_start: 7.0, ..c }
+                    };
+                    let title = format!("{name} {support} {label}");
+                    let o = run(ctx, &title, cfg, ctx.sim(true), 20.0, &[])?;
+                    let m = &o.metrics;
+                    let key = |k: &str| format!("{prefix}{label}_{k}");
+                    r.num(&key("posture_growth"), m.posture_growth);
+                    r.num(&key("posture_worst"), m.posture_worst);
+                    r.num(&key("momentum_error_final"), m.momentum_error_final);
+                    r.num(&key("upright_time"), m.upright_time);
+                    r.num(&key("upright"), m.upright as u8 as f64);
+                    let (thesis, holds) = if *label == "plain" {
+                        (
+                            "with K_i^h = 0 on the angular momentum the joint-error norm grows while the momentum error goes to zero (Figs. 8.1-8.3)",
+                            m.posture_growth > 0.0,
+                        )
+                    } else if *label == "lemma81" {
+                        (
+                            "with Lemma 8.1's gains the joint-error norm stays bounded (Figs. 8.4-8.5)",
+                            m.upright && m.posture_growth.abs() < 0.02,
+                        )
+                    } else {
+                        // Not the thesis's: half the lemma, reported beside it.
+                        ("(not a claim of the thesis) the angular integral (8.2a) with diagonal postural gains", true)
+                    };
+                    r.claim(
+                        format!("{support}, {label}: {thesis}"),
+                        format!(
+                            "‖q − q_r‖ grows at {:.4} rad/s (worst {:.3} rad) over {:.1} s; momentum error RMS over that time's last second {:.3}; {}",
+                            m.posture_growth,
+                            m.posture_worst,
+                            m.upright_time,
+                            m.momentum_error_final,
+                            if m.upright { "stood 20 s".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }
+                        ),
+                        holds,
+                    );
+                    r.write(out, &o)?;
+                }
             }
         }
         "force-choice" => force_choice(&mut r, ctx)?,
         "push-recovery" => push_recovery(&mut r, ctx, &default)?,
         "four-bar" => crate::four_bar::report(&mut r.numbers, &mut r.claims),
         "one-foot" => one_foot(&mut r, ctx, &default)?,
+        "hand-reach" => hand_reach(&mut r, ctx, &default)?,
         other => bail!("no scenario {other}; the scenarios: {}", NAMES.join(", ")),
     }
     Ok(r)
@@ -301,7 +418,7 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
 
 /// §7.4: a quasi-static CoM shift to the left foot under the three force choices.
 fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
-    let (variant, out) = (ctx.variant, ctx.out);
+    let out = ctx.out;
     // The WBI's world is the left sole's frame, the CoM starts 0.07 m to its right: shift the
     // CoM 0.05 m towards the left foot (+y), a quarter period of a 0.05 Hz sinusoid (5 s).
     // The thesis's choices as printed: the least wrench norm with unit weights (6.16), no CoP
@@ -323,7 +440,7 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
         ("min-torque-qp", shift(ForceChoice::MinTorqueNorm, true)),
     ] {
         let cfg_margin = cfg.cop_margin;
-        let o = run_in_process(&format!("force-choice {label}"), variant, cfg, ctx.sim(false), 5.0, &[])?;
+        let o = run(ctx, &format!("force-choice {label}"), cfg, ctx.sim(false), 5.0, &[])?;
         // The right foot's CoP (y, contact frame) against the CoM's y: the regression slope,
         // over the ticks where the CoP is off its bounds (on a bound the QP, not the choice,
         // sets it).
@@ -417,9 +534,9 @@ pub fn one_foot_config(base: BalancingConfig) -> BalancingConfig {
         foot_lift: Some(FootLift { foot: "r_sole".into(), start: 3.5, transfer: 1.5 }),
         posture_moves: vec![
             // Hip forward, knee bent, ankle keeping the sole level: the foot rises.
-            mv("r_hip_pitch", 5.2, 0.25, 0.0, 0.0),
-            mv("r_knee", 5.2, -0.5, 0.0, 0.0),
-            mv("r_ankle_pitch", 5.2, -0.25, 0.0, 0.0),
+            mv("r_hip_pitch", 5.2, 0.4, 0.0, 0.0),
+            mv("r_knee", 5.2, -0.8, 0.0, 0.0),
+            mv("r_ankle_pitch", 5.2, -0.4, 0.0, 0.0),
             mv("l_shoulder_pitch", 7.0, 0.0, 0.35, 0.4),
             mv("r_shoulder_pitch", 7.0, 0.0, -0.35, 0.4),
             mv("l_elbow", 7.0, 0.0, 0.3, 0.4),
@@ -433,15 +550,18 @@ pub fn one_foot_config(base: BalancingConfig) -> BalancingConfig {
 
 fn one_foot(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
     let cfg = one_foot_config(base.clone());
-    let o = run_in_process("one-foot", ctx.variant, cfg, ctx.sim(false), 12.0, &[])?;
+    let o = run(ctx, "one-foot", cfg, ctx.sim(false), 12.0, &[])?;
     let m = &o.metrics;
     let s = &o.log.samples;
     // The stance (left) foot over the run; the right foot's rise at the end; the left
     // foot's desired normal force across the switch (the largest tick-to-tick jump).
     let stance =
-        |f: fn(&balance::FootSample) -> Option<f64>| s.iter().filter_map(|x| f(x.feet.first()?)).fold(0.0f64, f64::max);
-    let slip = stance(|f| f.slip);
-    let lift = stance(|f| f.lift);
+        // NaN where nothing was measured (no ground truth over the network).
+        |f: fn(&balance::FootSample) -> Option<f64>| {
+            s.iter().filter_map(|x| f(x.feet.first()?)).fold(None, |a: Option<f64>, v| Some(a.map_or(v, |a| a.max(v))))
+        };
+    let slip = stance(|f| f.slip).unwrap_or(f64::NAN);
+    let lift = stance(|f| f.lift).unwrap_or(f64::NAN);
     let rise = s.last().and_then(|x| x.feet.get(1)?.lift).unwrap_or(f64::NAN);
     let jump = s
         .windows(2)
@@ -475,68 +595,192 @@ fn one_foot(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
     );
     r.claim(
         "ch. 9: the robot balances on one foot while the arms move",
-        format!(
-            "the right sole rose {} by the end; the left sole slid {} and rose {}; its true CoP stayed {} from an edge; CoM RMS error {}; {}",
-            mm(rise),
-            mm(slip),
-            mm(lift),
-            mm(margin),
-            mm(m.com_rms),
-            if m.upright { "stood 12 s".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }
-        ),
-        m.upright && rise > 0.01 && slip < 0.005 && lift < 0.005,
+        {
+            let stood =
+                if m.upright { "stood 12 s".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) };
+            if ctx.remote.is_some() {
+                format!("CoM RMS error {}; {stood} (over the network: no ground truth for the soles)", mm(m.com_rms))
+            } else {
+                format!(
+                    "the right sole rose {} by the end; the left sole slid {} and rose {}; its true CoP stayed {} from an edge; CoM RMS error {}; {stood}",
+                    mm(rise),
+                    mm(slip),
+                    mm(lift),
+                    mm(margin),
+                    mm(m.com_rms),
+                )
+            }
+        },
+        m.upright && (ctx.remote.is_some() || (rise > 0.01 && slip < 0.005 && lift < 0.005)),
     );
     r.write(ctx.out, &o)?;
+    Ok(())
+}
+
+/// §6.1.2.3: hand tasks through inverse kinematics feeding the postural reference, on two
+/// feet: the right hand 8 cm forward and 8 cm up, the left 5 cm forward and 5 cm up, from 1 s
+/// over 2 s; where the hands are at 6 s (the WBI's world and estimated state: what the
+/// controller sees, so the model error of the variant is not counted against the hands).
+fn hand_reach(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
+    use controllers::balancing::{AngularIntegral, HandTask};
+    use wbi::WholeBodyModel;
+    let tasks = [("r_hand", [0.08, 0.0, 0.08]), ("l_hand", [0.05, 0.0, 0.05])];
+    let hands = |wb: &WholeBody| -> Result<Vec<nalgebra::Vector3<f64>>> {
+        let mut rm = wbi::RobotModel::new(wb.model().clone());
+        rm.set_state(&wb.snapshot().state)?;
+        tasks
+            .iter()
+            .map(|(f, _)| {
+                let frame = wb.model().frame(f).ok_or_else(|| anyhow::anyhow!("no frame {f}"))?;
+                Ok(rm.frame_pose(frame)?.pos)
+            })
+            .collect()
+    };
+    // With the momentum integral summed, the reach's own angular momentum stays in ∫L_G and
+    // the controller moves the posture off q_r to cancel it; (8.5)'s approximation measures
+    // it from q − q_r instead. Both are reported; the claim is (8.5)'s.
+    for (label, integral) in
+        [("approximated", AngularIntegral::Approximated), ("integrated", AngularIntegral::Integrated)]
+    {
+        let cfg = BalancingConfig {
+            hand_tasks: tasks
+                .iter()
+                .map(|(frame, offset)| HandTask {
+                    frame: frame.to_string(),
+                    start: 1.0,
+                    duration: 2.0,
+                    offset: *offset,
+                })
+                .collect(),
+            angular_integral: integral,
+            com_amplitude: [0.0; 3],
+            com_frequency: 0.0,
+            ..base.clone()
+        };
+        // Where the hands start: the same (deterministic) robot before the run.
+        let mut fresh: WholeBody = match ctx.remote {
+            Some(remote) => remote.connect()?.0,
+            None => {
+                let sim = with_friction(ctx.sim(false), &cfg);
+                sim_device::whole_body::whole_body_with(SimRobot::new(sim)?, WholeBodyConfig::default())?
+            }
+        };
+        WholeBodyRobot::update(&mut fresh)?;
+        let start = hands(&fresh)?;
+        drop(fresh);
+        let o = run(ctx, &format!("hand-reach {label}"), cfg, ctx.sim(false), 6.0, &[])?;
+        let end = hands(&o.robot)?;
+        let m = &o.metrics;
+        let (mut worst, mut text) = (0.0f64, Vec::new());
+        for (k, (name, offset)) in tasks.iter().enumerate() {
+            let target = start[k] + nalgebra::Vector3::from(*offset);
+            let err = (end[k] - target).norm();
+            worst = worst.max(err);
+            r.num(&format!("{label}_{name}_error"), err);
+            r.num(&format!("{label}_{name}_moved"), (end[k] - start[k]).norm());
+            text.push(format!(
+                "{name} {:.1} cm from its target ({:.1} cm away at the start)",
+                err * 100.0,
+                (target - start[k]).norm() * 100.0
+            ));
+        }
+        r.num(&format!("{label}_com_rms"), m.com_rms);
+        r.num(&format!("{label}_foot_slip"), m.foot_slip.unwrap_or(f64::NAN));
+        r.num(&format!("{label}_upright"), m.upright as u8 as f64);
+        let thesis = if integral == AngularIntegral::Approximated {
+            "§6.1.2.3: hand tasks through inverse kinematics feeding the postural references, while balancing ((8.5)'s momentum integral)"
+        } else {
+            "(not a claim of the thesis) the same with the momentum integral summed"
+        };
+        r.claim(
+            thesis,
+            format!(
+                "at 6 s: {}; CoM RMS error {}; soles slid {}; {}",
+                text.join(", "),
+                mm(m.com_rms),
+                m.foot_slip.map(mm).unwrap_or_else(|| "(not measured over the network)".into()),
+                if m.upright { "stood".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }
+            ),
+            integral == AngularIntegral::Integrated
+                || (m.upright && worst < 0.01 && m.foot_slip.is_none_or(|v| v < 0.002)),
+        );
+        r.write(ctx.out, &o)?;
+    }
     Ok(())
 }
 
 /// Pushes of 0.1 s at the chest, forward and sideways, of growing size, on two feet: the
 /// largest survived upright with the feet unmoved.
 fn push_recovery(r: &mut Report, ctx: &Ctx, cfg: &BalancingConfig) -> Result<()> {
-    let (variant, out) = (ctx.variant, ctx.out);
-    for (dir, axis) in [("forward", 0usize), ("sideways", 1usize)] {
-        let mut survived = 0.0;
-        let mut last_ok = None;
-        let mut step = 20.0;
-        let mut f = 20.0;
-        // Grow by 20 N until a failure, then refine by 5 N.
-        loop {
-            let mut force = [0.0; 3];
-            // iCub's root frame has x backwards: forward is −x.
-            force[axis] = if axis == 0 { -f } else { f };
-            let push = [Push { at: 1.0, force, duration: 0.1 }];
-            let o = run_in_process(
-                &format!("push-recovery {dir} {f:.0} N"),
-                variant,
-                cfg.clone(),
-                ctx.sim(false),
-                3.0,
-                &push,
-            )?;
-            let m = &o.metrics;
-            let ok = m.upright && m.foot_slip.unwrap_or(1.0) < 0.005 && m.foot_lift.unwrap_or(1.0) < 0.005;
-            if ok {
-                survived = f;
-                last_ok = Some(o);
-                f += step;
-            } else if step > 5.0 {
-                f -= step - 5.0;
-                step = 5.0;
-            } else {
-                break;
+    let out = ctx.out;
+    // On two feet, pushed at 1 s of 3; on the left foot (the one-foot scenario's shift and
+    // lift, arms still), pushed at 8 s of 10, when the right foot has been up for 1.8 s.
+    let mut one_foot = one_foot_config(cfg.clone());
+    one_foot.posture_moves.retain(|m| !m.joint.contains("shoulder") && !m.joint.contains("elbow"));
+    let supports = [("two feet", "", cfg.clone(), 1.0, 3.0), ("one foot", "one_foot_", one_foot, 8.0, 10.0)];
+    for (support, prefix, cfg, at, duration) in supports {
+        for (dir, axis) in [("forward", 0usize), ("sideways", 1usize)] {
+            let mut survived = 0.0;
+            let mut last_ok = None;
+            let mut step = 20.0;
+            let mut f = 20.0;
+            // Grow by 20 N until a failure, then refine by 5 N.
+            loop {
+                let mut force = [0.0; 3];
+                // iCub's root frame has x backwards: forward is −x.
+                force[axis] = if axis == 0 { -f } else { f };
+                let push = [Push { at, force, duration: 0.1 }];
+                let o = run(
+                    ctx,
+                    &format!("push-recovery {support} {dir} {f:.0} N"),
+                    cfg.clone(),
+                    ctx.sim(false),
+                    duration,
+                    &push,
+                )?;
+                let m = &o.metrics;
+                // The feet in contact unmoved: both, or the stance (left) foot.
+                let unmoved = if ctx.remote.is_some() {
+                    // No ground truth over the network: upright is what is judged.
+                    true
+                } else if prefix.is_empty() {
+                    m.foot_slip.unwrap_or(1.0) < 0.005 && m.foot_lift.unwrap_or(1.0) < 0.005
+                } else {
+                    o.log.samples.iter().all(|x| {
+                        x.feet.first().is_some_and(|f| f.slip.unwrap_or(1.0) < 0.005 && f.lift.unwrap_or(1.0) < 0.005)
+                    })
+                };
+                if m.upright && unmoved {
+                    survived = f;
+                    last_ok = Some(o);
+                    f += step;
+                } else if step > 5.0 {
+                    f -= step - 5.0;
+                    step = 5.0;
+                } else {
+                    break;
+                }
+                if f > 400.0 {
+                    break;
+                }
             }
-            if f > 400.0 {
-                break;
+            r.num(&format!("{prefix}{dir}_largest_push_n"), survived);
+            r.claim(
+                format!("{dir} pushes of 0.1 s at the chest, {support}: the largest survived upright, feet unmoved"),
+                format!(
+                    "{survived:.0} N ({:.1} N s){}",
+                    survived * 0.1,
+                    if ctx.remote.is_some() {
+                        " (over the network: upright judged from the estimated CoM, the feet not measured)"
+                    } else {
+                        ""
+                    }
+                ),
+                survived > 0.0,
+            );
+            if let Some(o) = last_ok {
+                r.write(out, &o)?;
             }
-        }
-        r.num(&format!("{dir}_largest_push_n"), survived);
-        r.claim(
-            format!("{dir} pushes of 0.1 s at the chest, two feet: the largest survived upright, feet unmoved"),
-            format!("{survived:.0} N ({:.1} N s)", survived * 0.1),
-            survived > 0.0,
-        );
-        if let Some(o) = last_ok {
-            r.write(out, &o)?;
         }
     }
     Ok(())

@@ -336,3 +336,45 @@ fn in_real_time_a_killed_controller_s_joints_are_safe_one_watchdog_timeout_after
     assert_eq!(modes, [ControlMode::Position; 6]);
     let _ = std::fs::remove_dir_all(&conf);
 }
+
+/// Measured 2026-12-15: the one-foot scenario's CoM RMS against a served robot, 1.37 mm.
+const REMOTE_ONE_FOOT_COM_RMS: f64 = 1.4e-3;
+
+#[test]
+fn a_scenario_runs_against_a_served_robot_reset_before_each_run() {
+    if !have_model() {
+        return;
+    }
+    let (ns, _net) = name_server();
+    let _server = serve(&ns, "scenario", &[]);
+    let conf = std::env::temp_dir().join(format!("wbc-test-scenario-conf-{}", std::process::id()));
+    std::fs::create_dir_all(&conf).unwrap();
+    std::fs::write(conf.join("yarp.conf"), format!("127.0.0.1 {} yarp\n", ns.addr().port())).unwrap();
+    let out = conf.join("out");
+    let run = || {
+        let res = Command::new(env!("CARGO_BIN_EXE_wbc"))
+            .args(["scenario", "one-foot", "--remote", "--json", "--out"])
+            .arg(&out)
+            .env("YARP_CONFIG_HOME", &conf)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&res.stdout).to_string();
+        assert!(res.status.success(), "{text}\n{}", String::from_utf8_lossy(&res.stderr));
+        let r: serde_json::Value = serde_json::from_str(text.lines().last().unwrap_or("")).unwrap();
+        eprintln!("{}", r["numbers"]);
+        r
+    };
+    // Twice: the second run starts from the reset robot, not from where the first left it
+    // (on one foot, the right leg up).
+    let runs = [run(), run()];
+    assert_eq!(runs[0]["numbers"], runs[1]["numbers"], "lockstep from the same reset state: the same run");
+    for r in runs {
+        assert!(r["claims"].as_array().unwrap().iter().all(|c| c["holds"] == true), "{r}");
+        assert_eq!(r["numbers"]["upright"], 1.0, "{r}");
+        let rms = r["numbers"]["com_rms"].as_f64().unwrap();
+        assert!(rms < 2.0 * REMOTE_ONE_FOOT_COM_RMS, "{rms}");
+        // The controller's own logs name the robot it ran on.
+        assert!(r["outputs"].as_array().is_some_and(|o| !o.is_empty()), "{r}");
+    }
+    let _ = std::fs::remove_dir_all(&conf);
+}

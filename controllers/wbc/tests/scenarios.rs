@@ -59,8 +59,9 @@ fn the_scenarios_reproduce_their_stored_metrics() {
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
 
-/// Measured 2026-12-15 (`wbc demo --json`): the CoM tracking RMS over TCP and in-process (m).
-const DEMO_COM_RMS: f64 = 1.1e-3;
+/// Measured 2026-12-15 (`wbc demo --duration 5 --json`, Lemma 8.1's gains): the CoM tracking
+/// RMS over TCP and in-process (m), 1.27 and 1.35 mm.
+const DEMO_COM_RMS: f64 = 1.4e-3;
 
 #[test]
 fn the_demo_balances_over_tcp_and_writes_its_outputs() {
