@@ -108,12 +108,21 @@ pub struct Logged {
     pub inner: MomentumBalancing,
     log: Rc<RefCell<Log>>,
     measured: Rc<RefCell<Vec<Vector6<f64>>>>,
+    /// At this time (s), a new controller with this configuration takes over, configured
+    /// on the robot as it is then (its references start there).
+    handover: Option<(f64, BalancingConfig)>,
 }
 
 impl Logged {
     /// Wraps a controller.
     pub fn new(inner: MomentumBalancing, log: Rc<RefCell<Log>>, measured: Rc<RefCell<Vec<Vector6<f64>>>>) -> Logged {
-        Logged { inner, log, measured }
+        Logged { inner, log, measured, handover: None }
+    }
+
+    /// From `at` (s, the run's time), `cfg` takes over (see [`RunSpec::handover`]).
+    pub fn with_handover(mut self, handover: Option<(f64, BalancingConfig)>) -> Logged {
+        self.handover = handover;
+        self
     }
 }
 
@@ -125,6 +134,13 @@ impl Controller for Logged {
         self.inner.start(robot)
     }
     fn step(&mut self, t: Time, robot: &mut dyn WholeBodyRobot) -> Result<(), ControlError> {
+        if self.handover.as_ref().is_some_and(|(at, _)| t.0 + 1e-9 >= *at) {
+            if let Some((_, cfg)) = self.handover.take() {
+                self.inner = MomentumBalancing::new(cfg);
+                self.inner.configure(robot)?;
+                self.inner.start(robot)?;
+            }
+        }
         self.inner.step(t, robot)?;
         let s = self.inner.status();
         let mass = robot.model().total_mass();
@@ -198,6 +214,9 @@ pub struct RunSpec<'a> {
     /// Where the pushes go when the simulator is not in this process: its
     /// `applyExternalWrench` RPC port.
     pub push_via: Option<&'a std::cell::RefCell<yarp_lite::RpcClient>>,
+    /// A second controller taking over at a time (s), configured on the robot as it is then
+    /// (e.g. the plain gains once on one foot).
+    pub handover: Option<(f64, BalancingConfig)>,
     /// What else to record in the outputs (seed, simulator configuration...).
     pub meta: serde_json::Value,
     /// Print a line of metrics each simulated second.
@@ -245,7 +264,8 @@ pub fn run_balancing(wb: &mut WholeBody, spec: &RunSpec, truth: bool) -> Result<
         samples: Vec::with_capacity((spec.duration * 1000.0 / spec.ticks as f64) as usize + 2),
     }));
     let measured = Rc::new(RefCell::new(Vec::new()));
-    let mut c = Logged::new(MomentumBalancing::new(spec.config.clone()), log.clone(), measured.clone());
+    let mut c = Logged::new(MomentumBalancing::new(spec.config.clone()), log.clone(), measured.clone())
+        .with_handover(spec.handover.clone());
     let patches = real_patches(wb.model(), &feet)?;
     let mut start: Vec<Option<Se3>> = vec![None; feet.len()];
     let mut fallen = None;

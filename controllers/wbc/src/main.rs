@@ -794,6 +794,7 @@ fn balance_demo(
         delay: 0,
         pushes: &[],
         push_via: None,
+        handover: None,
         meta: serde_json::json!({ "seed": sim.estimator.model_error.seed, "sim": sim }),
         progress,
     };

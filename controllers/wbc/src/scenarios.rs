@@ -25,6 +25,9 @@ pub const NAMES: [&str; 8] = [
     "four-bar",
 ];
 
+/// When the gains under test take over on one foot in the zero-dynamics probes (s).
+const ONE_FOOT_HANDOVER: f64 = 7.0;
+
 /// A scenario's variant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -151,8 +154,21 @@ pub fn run(
     duration: f64,
     pushes: &[Push],
 ) -> Result<Outcome> {
+    run_full(ctx, name, cfg, None, sim, duration, pushes)
+}
+
+/// [`run`] with a second controller taking over at a time ([`RunSpec::handover`]).
+pub fn run_full(
+    ctx: &Ctx,
+    name: &str,
+    cfg: BalancingConfig,
+    handover: Option<(f64, BalancingConfig)>,
+    sim: SimConfig,
+    duration: f64,
+    pushes: &[Push],
+) -> Result<Outcome> {
     let Some(remote) = ctx.remote else {
-        return run_in_process(name, ctx.variant, cfg, sim, duration, pushes);
+        return run_in_process(name, ctx.variant, cfg, handover, sim, duration, pushes);
     };
     let (mut wb, local) = remote.connect()?;
     let pusher = if pushes.is_empty() {
@@ -169,6 +185,7 @@ pub fn run(
         delay: if ctx.variant == Variant::Delay { 1 } else { 0 },
         pushes,
         push_via: pusher.as_ref(),
+        handover,
         meta: serde_json::json!({ "remote": remote.robot, "variant": ctx.variant, "pushes": pushes }),
         progress: false,
     };
@@ -183,11 +200,12 @@ pub fn run(
     Ok(Outcome { metrics: m, log, model, robot: wb })
 }
 
-/// Runs `cfg` on a fresh simulated robot in-process.
-pub fn run_in_process(
+/// Runs `cfg` on a fresh simulated robot in-process (and `handover`'s from its time).
+fn run_in_process(
     name: &str,
     variant: Variant,
     cfg: BalancingConfig,
+    handover: Option<(f64, BalancingConfig)>,
     sim: SimConfig,
     duration: f64,
     pushes: &[Push],
@@ -206,7 +224,8 @@ pub fn run_in_process(
         delay: if variant == Variant::Delay { 1 } else { 0 },
         pushes,
         push_via: None,
-        meta: serde_json::json!({ "seed": seed, "variant": variant, "sim": sim, "pushes": pushes }),
+        handover: handover.clone(),
+        meta: serde_json::json!({ "seed": seed, "variant": variant, "sim": sim, "pushes": pushes, "handover": handover }),
         progress: false,
     };
     let (_, log, err) = balance::run_balancing(&mut wb, &spec, true)?;
@@ -356,35 +375,58 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
             };
             for (support, prefix) in [("two feet", ""), ("one foot", "one_foot_")] {
                 for (label, cfg) in &runs {
-                    let cfg = if prefix.is_empty() {
-                        sinusoid(cfg.clone())
-                    } else {
-                        let mut c = one_foot_config(cfg.clone());
-                        c.posture_moves.retain(|m| {
-                            m.joint.starts_with("r_hip")
-                                || m.joint.starts_with("r_knee")
-                                || m.joint.starts_with("r_ankle")
-                        });
-                        BalancingConfig { com_amplitude: [0.0, 0.015, 0.0], com_frequency: 0.3, com_start: 7.0, ..c }
-                    };
                     let title = format!("{name} {support} {label}");
-                    let o = run(ctx, &title, cfg, ctx.sim(true), 20.0, &[])?;
+                    let (o, growth, worst) = if prefix.is_empty() {
+                        let o = run(ctx, &title, sinusoid(cfg.clone()), ctx.sim(true), 20.0, &[])?;
+                        let (g, w) = (o.metrics.posture_growth, o.metrics.posture_worst);
+                        (o, g, w)
+                    } else {
+                        // Onto the left foot under Lemma 8.1's gains (the one-foot scenario's
+                        // shift and lift, arms still); at 7 s the gains under test take over
+                        // on one foot, their references where the robot is, and run the
+                        // sinusoid (0.015 m: a single foot's CoP cannot carry 0.05 m).
+                        let mut onto = one_foot_config(BalancingConfig::lemma81());
+                        onto.posture_moves.retain(|m| !m.joint.contains("shoulder") && !m.joint.contains("elbow"));
+                        let on_one = BalancingConfig {
+                            foot_lift: Some(controllers::balancing::FootLift {
+                                foot: "r_sole".into(),
+                                start: 0.0,
+                                transfer: 0.0,
+                            }),
+                            com_amplitude: [0.0, 0.015, 0.0],
+                            com_frequency: 0.3,
+                            ..cfg.clone()
+                        };
+                        let handover = Some((ONE_FOOT_HANDOVER, on_one));
+                        let o = run_full(ctx, &title, onto, handover, ctx.sim(true), 20.0, &[])?;
+                        // The growth under the gains under test only.
+                        let (t, p): (Vec<f64>, Vec<f64>) = o
+                            .log
+                            .samples
+                            .iter()
+                            .filter(|x| x.t >= ONE_FOOT_HANDOVER && x.t <= o.metrics.upright_time)
+                            .map(|x| (x.t, x.posture_error))
+                            .unzip();
+                        let g = balance::slope(&t, &p);
+                        let w = p.iter().copied().fold(0.0, f64::max);
+                        (o, g, w)
+                    };
                     let m = &o.metrics;
                     let key = |k: &str| format!("{prefix}{label}_{k}");
-                    r.num(&key("posture_growth"), m.posture_growth);
-                    r.num(&key("posture_worst"), m.posture_worst);
+                    r.num(&key("posture_growth"), growth);
+                    r.num(&key("posture_worst"), worst);
                     r.num(&key("momentum_error_final"), m.momentum_error_final);
                     r.num(&key("upright_time"), m.upright_time);
                     r.num(&key("upright"), m.upright as u8 as f64);
                     let (thesis, holds) = if *label == "plain" {
                         (
                             "with K_i^h = 0 on the angular momentum the joint-error norm grows while the momentum error goes to zero (Figs. 8.1-8.3)",
-                            m.posture_growth > 0.0,
+                            growth > 0.0,
                         )
                     } else if *label == "lemma81" {
                         (
                             "with Lemma 8.1's gains the joint-error norm stays bounded (Figs. 8.4-8.5)",
-                            m.upright && m.posture_growth.abs() < 0.02,
+                            m.upright && growth.abs() < 0.02,
                         )
                     } else {
                         // Not the thesis's: half the lemma, reported beside it.
@@ -393,9 +435,10 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
                     r.claim(
                         format!("{support}, {label}: {thesis}"),
                         format!(
-                            "‖q − q_r‖ grows at {:.4} rad/s (worst {:.3} rad) over {:.1} s; momentum error RMS over that time's last second {:.3}; {}",
-                            m.posture_growth,
-                            m.posture_worst,
+                            "‖q − q_r‖ grows at {:.4} rad/s (worst {:.3} rad) from {:.0} to {:.1} s; momentum error RMS over that time's last second {:.3}; {}",
+                            growth,
+                            worst,
+                            if prefix.is_empty() { 0.0 } else { ONE_FOOT_HANDOVER },
                             m.upright_time,
                             m.momentum_error_final,
                             if m.upright { "stood 20 s".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }

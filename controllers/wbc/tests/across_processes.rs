@@ -378,3 +378,58 @@ fn a_scenario_runs_against_a_served_robot_reset_before_each_run() {
     }
     let _ = std::fs::remove_dir_all(&conf);
 }
+
+/// The robot-interface process killed under a running controller: the run ends with an
+/// error, within seconds, in lockstep (the balancer) and in real time against a real-time
+/// server (gravity compensation: no hang on a dead socket, no control on stale state); the
+/// runner stops the controller. The robot's own watchdog is the tests above.
+#[test]
+fn a_lost_robot_stops_the_controller_with_an_error() {
+    if !have_model() {
+        return;
+    }
+    for (tag, realtime) in [("lost-lockstep", false), ("lost-realtime", true)] {
+        let (ns, net) = name_server();
+        let server = if realtime {
+            serve(&ns, tag, &[("clock = \"lockstep\"", "clock = \"realtime\"")])
+        } else {
+            serve(&ns, tag, &[])
+        };
+        let (tx, rx) = std::sync::mpsc::channel();
+        let local = format!("/{tag}");
+        std::thread::spawn(move || {
+            let mut server = Some(server);
+            let mut wb = if realtime {
+                let model = wbi::icub::load_model(None, None, false).unwrap();
+                devices::wholebody::remote_icub(&net, model, "/icubSim", &local, None, WholeBodyConfig::default())
+                    .unwrap()
+            } else {
+                remote(&net, &local)
+            };
+            let mut balancing =
+                controllers::balancing::MomentumBalancing::new(controllers::balancing::BalancingConfig::default());
+            let mut gravity = GravityCompensation::new(GravityCompConfig::default());
+            let (c, timing): (&mut dyn controllers::Controller, _) = if realtime {
+                (&mut gravity, Timing::Realtime { period: 0.002 })
+            } else {
+                (&mut balancing, Timing::LockstepEvery { ticks: 10, delay: 0 })
+            };
+            let mut killed_at = None;
+            let r = run(c, &mut wb, timing, 30.0, |_, t, _| {
+                if t.0 >= 0.3 && server.is_some() {
+                    server.take();
+                    killed_at = Some(Instant::now());
+                }
+                Ok(())
+            });
+            tx.send((r.map(|s| s.ticks).map_err(|e| e.to_string()), killed_at.map(|k| k.elapsed()))).unwrap();
+        });
+        let (r, after) = rx.recv_timeout(Duration::from_secs(60)).expect("the run ended");
+        eprintln!("{tag}: {r:?}, {after:?} after the kill");
+        let e = r.expect_err("the run fails");
+        assert!(!e.is_empty());
+        // Measured 0.6 ms (lockstep: the clock's RPC fails) and 47 ms (real time: the sensors'
+        // 50 ms staleness limit): within twice that limit.
+        assert!(after.expect("the server was killed") < Duration::from_millis(100), "{after:?}");
+    }
+}
