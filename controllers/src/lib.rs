@@ -19,6 +19,7 @@
 //! (ch. 5) come with their milestones.
 #![warn(missing_docs)]
 
+pub mod adaptive;
 pub mod balancing;
 pub mod contact;
 pub mod gravity_comp;

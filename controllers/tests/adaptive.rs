@@ -1,0 +1,276 @@
+//! Collocated adaptive control (thesis ch. 4) on the 2R arm of §4.3, against an independent
+//! Lagrangian model of the same arm (built from the physical parameters, Coriolis from the
+//! Christoffel symbols of a finite-differenced mass matrix, gravity from the potential's
+//! finite-differenced gradient), integrated with RK4 at 1 ms.
+
+use controllers::adaptive::{AdaptiveError, AdaptiveGains, CollocatedAdaptive, Regressor, TwoLink};
+use nalgebra::{DMatrix, Matrix2, Vector2};
+
+/// Table 4.1.
+struct Arm {
+    m: [f64; 2],
+    l: [f64; 2],
+    i: [f64; 2],
+    a: [f64; 2],
+    fv: [f64; 2],
+    g: f64,
+}
+
+const TABLE_4_1: Arm =
+    Arm { m: [2.0, 2.0], l: [0.75, 0.75], i: [0.2528, 0.2528], a: [1.5, 1.5], fv: [1.0, 1.0], g: 9.81 };
+
+impl Arm {
+    fn mass(&self, q: &Vector2<f64>) -> Matrix2<f64> {
+        let [m1, m2] = self.m;
+        let [l1, l2] = self.l;
+        let [i1, i2] = self.i;
+        let a1 = self.a[0];
+        let c2 = q[1].cos();
+        let m22 = i2 + m2 * l2 * l2;
+        let m12 = m22 + m2 * a1 * l2 * c2;
+        let m11 = i1 + m1 * l1 * l1 + i2 + m2 * (a1 * a1 + l2 * l2 + 2.0 * a1 * l2 * c2);
+        Matrix2::new(m11, m12, m12, m22)
+    }
+    fn potential(&self, q: &Vector2<f64>) -> f64 {
+        let [m1, m2] = self.m;
+        let [l1, l2] = self.l;
+        self.g * (m1 * l1 * q[0].sin() + m2 * (self.a[0] * q[0].sin() + l2 * (q[0] + q[1]).sin()))
+    }
+    fn gravity(&self, q: &Vector2<f64>) -> Vector2<f64> {
+        let h = 1e-6;
+        Vector2::from_fn(|i, _| {
+            let mut p = *q;
+            p[i] += h;
+            let mut n = *q;
+            n[i] -= h;
+            (self.potential(&p) - self.potential(&n)) / (2.0 * h)
+        })
+    }
+    /// C(q, q̇) from the Christoffel symbols: C_ij = Σ_k ½ (∂_k M_ij + ∂_j M_ik − ∂_i M_jk) q̇_k.
+    fn coriolis(&self, q: &Vector2<f64>, qd: &Vector2<f64>) -> Matrix2<f64> {
+        let h = 1e-6;
+        let dm: Vec<Matrix2<f64>> = (0..2)
+            .map(|k| {
+                let mut p = *q;
+                p[k] += h;
+                let mut n = *q;
+                n[k] -= h;
+                (self.mass(&p) - self.mass(&n)) / (2.0 * h)
+            })
+            .collect();
+        Matrix2::from_fn(|i, j| {
+            (0..2).map(|k| 0.5 * (dm[k][(i, j)] + dm[j][(i, k)] - dm[i][(j, k)]) * qd[k]).sum::<f64>()
+        })
+    }
+    /// `M ξ̇ + C(q, q̇) ξ + g + F ξ`.
+    fn inverse(&self, q: &Vector2<f64>, qd: &Vector2<f64>, xi: &Vector2<f64>, xid: &Vector2<f64>) -> Vector2<f64> {
+        self.mass(q) * xid
+            + self.coriolis(q, qd) * xi
+            + self.gravity(q)
+            + Vector2::new(self.fv[0] * xi[0], self.fv[1] * xi[1])
+    }
+    fn forward(&self, q: &Vector2<f64>, qd: &Vector2<f64>, tau: &Vector2<f64>) -> Vector2<f64> {
+        let rhs = tau - self.inverse(q, qd, qd, &Vector2::zeros());
+        self.mass(q).try_inverse().unwrap() * rhs
+    }
+    /// One RK4 step of length `dt` with the torques held.
+    fn rk4(&self, q: &mut Vector2<f64>, qd: &mut Vector2<f64>, tau: &Vector2<f64>, dt: f64) {
+        let f = |q: &Vector2<f64>, v: &Vector2<f64>| (*v, self.forward(q, v, tau));
+        let (k1q, k1v) = f(q, qd);
+        let (k2q, k2v) = f(&(*q + k1q * (dt / 2.0)), &(*qd + k1v * (dt / 2.0)));
+        let (k3q, k3v) = f(&(*q + k2q * (dt / 2.0)), &(*qd + k2v * (dt / 2.0)));
+        let (k4q, k4v) = f(&(*q + k3q * dt), &(*qd + k3v * dt));
+        *q += (k1q + k2q * 2.0 + k3q * 2.0 + k4q) * (dt / 6.0);
+        *qd += (k1v + k2v * 2.0 + k3v * 2.0 + k4v) * (dt / 6.0);
+    }
+    fn base_parameters(&self) -> [f64; 8] {
+        TwoLink { a: self.a, g: self.g }.base_parameters(self.m, self.l, self.i, self.fv)
+    }
+}
+
+/// A deterministic sequence in [−1, 1) (no RNG dependency).
+fn wave(k: usize) -> f64 {
+    ((k as f64 * 12.9898).sin() * 43758.5453).fract()
+}
+
+#[test]
+fn the_regressor_is_the_lagrangian_dynamics_linear_in_the_base_parameters() {
+    let arm = TABLE_4_1;
+    let sys = TwoLink { a: arm.a, g: arm.g };
+    let pi = nalgebra::DVector::from_column_slice(&arm.base_parameters());
+    // (4.20)'s values as printed for Table 4.1.
+    let printed = [2.0, -1.5, 1.3778, 2.0, -1.5, 1.3778, 1.0, 1.0];
+    for (a, b) in pi.iter().zip(printed) {
+        assert!((a - b).abs() < 1e-12, "{pi}");
+    }
+    let mut y = DMatrix::zeros(2, 8);
+    let mut worst = 0.0f64;
+    for t in 0..200 {
+        let v: Vec<f64> = (0..8).map(|i| 3.0 * wave(8 * t + i)).collect();
+        let (q, qd, xi, xid) =
+            (Vector2::new(v[0], v[1]), Vector2::new(v[2], v[3]), Vector2::new(v[4], v[5]), Vector2::new(v[6], v[7]));
+        sys.regressor(q.as_slice(), qd.as_slice(), xi.as_slice(), xid.as_slice(), &mut y);
+        let ours = &y * &pi;
+        let lagrange = arm.inverse(&q, &qd, &xi, &xid);
+        worst = worst.max((ours[0] - lagrange[0]).abs()).max((ours[1] - lagrange[1]).abs());
+    }
+    eprintln!("|Y π − (M ξ̇ + C ξ + g + F ξ)| up to {worst:.2e} N m");
+    // Measured 1.05e-8: the finite differences' error in the independent model.
+    assert!(worst < 2.1e-8, "{worst}");
+}
+
+/// A closed-loop run: the arm from rest at q = 0, the controller at 10 kHz, torques
+/// saturated at `saturation`; returns each tick's (t, e, V, det M̂_n, η).
+fn closed_loop(
+    passive: usize,
+    gains: AdaptiveGains,
+    pi0: [f64; 8],
+    saturation: f64,
+    seconds: f64,
+) -> Vec<(f64, Vec<f64>, f64, f64, f64)> {
+    let arm = TABLE_4_1;
+    let sys = TwoLink { a: arm.a, g: arm.g };
+    let pi = nalgebra::DVector::from_column_slice(&arm.base_parameters());
+    let gamma_inv = gains.gamma.clone().try_inverse().unwrap();
+    let (l1, l2, kk) = (gains.lambda1.clone(), gains.lambda2.clone(), gains.k.clone());
+    let mut c = CollocatedAdaptive::new(sys, passive, gains, &pi0, &[0.0, 0.0]).unwrap();
+    let (mut q, mut qd) = (Vector2::zeros(), Vector2::zeros());
+    // 10 kHz. At 1 kHz the laws' explicit Euler goes unstable for Γ = 1₈ on this arm: Lemma
+    // 4.1's V rose from 55 to 105 between 1.2 and 1.4 s and the run diverged (measured).
+    let dt: f64 = 1e-4;
+    let m = 2 - passive;
+    let mut out = Vec::new();
+    for k in 0..(seconds / dt) as usize {
+        let t = k as f64 * dt;
+        let w = std::f64::consts::PI;
+        // r(t) = π/2 (1 + sin πt) on each collocated joint.
+        let (r, rd, rdd) =
+            (w / 2.0 * (1.0 + (w * t).sin()), w * w / 2.0 * (w * t).cos(), -w * w * w / 2.0 * (w * t).sin());
+        // The Lyapunov function (A.1) before the step: ξ̃_c = ξ_c − ṙ.
+        let e: Vec<f64> = (0..m).map(|j| q[passive + j] - r).collect();
+        let s = qd - Vector2::from_column_slice(c.xi().as_slice());
+        let pt = c.parameters() - &pi;
+        let mut v = 0.5 * (s.transpose() * arm.mass(&q) * s)[0] + 0.5 * pt.dot(&(&gamma_inv * &pt));
+        for j in 0..m {
+            let xt = c.xi()[passive + j] - rd + l1[j] * e[j];
+            v += kk[j] * l1[j] * e[j] * e[j] + l1[j] * kk[j] / l2[j] * xt * xt;
+        }
+        let tau = match c.step(q.as_slice(), qd.as_slice(), &vec![r; m], &vec![rd; m], &vec![rdd; m], dt) {
+            Ok(t) => t.clone(),
+            Err(e) => {
+                eprintln!("stopped at {t:.3} s: {e}");
+                break;
+            }
+        };
+        let st = c.status().clone();
+        out.push((t, e, v, st.det_mn, st.eta));
+        let mut full = Vector2::zeros();
+        for j in 0..m {
+            full[passive + j] = tau[j].clamp(-saturation, saturation);
+        }
+        arm.rk4(&mut q, &mut qd, &full, dt);
+    }
+    out
+}
+
+/// §4.3.1's gains: Λ₁ = Λ₂ = K = 1₂ "as printed", read as identities of the sizes the laws
+/// need (m for Λ₁, Λ₂, K; k for K_n, not printed there, 1 as in §4.3.2), Γ = 1₈.
+fn gains(m: usize, k: usize, eps: Option<f64>) -> AdaptiveGains {
+    AdaptiveGains {
+        lambda1: vec![1.0; m],
+        lambda2: vec![1.0; m],
+        k: vec![1.0; m],
+        k_n: vec![1.0; k],
+        gamma: DMatrix::identity(8, 8),
+        epsilon: eps,
+    }
+}
+
+/// §4.3.1's π̂(0).
+const PI0: [f64; 8] = [1.8, -1.0, 0.8, 2.6, -2.0, 1.7, 0.9, 1.1];
+
+#[test]
+fn slotine_li_tracks_with_a_non_increasing_lyapunov_function() {
+    // Lemma 4.1: both joints actuated, no saturation.
+    let run = closed_loop(0, gains(2, 0, None), PI0, f64::INFINITY, 30.0);
+    let rise = run.windows(2).map(|w| w[1].2 - w[0].2).fold(f64::NEG_INFINITY, f64::max);
+    let v0 = run[0].2;
+    let late: f64 = run.iter().filter(|x| x.0 > 25.0).map(|x| x.1.iter().map(|e| e * e).sum::<f64>()).sum::<f64>();
+    let n = run.iter().filter(|x| x.0 > 25.0).count() as f64;
+    let rms = (late / n).sqrt();
+    eprintln!(
+        "V(0) {v0:.3}, V(30) {:.3e}, largest rise per tick {rise:.2e}, e RMS over 25-30 s {rms:.2e}",
+        run.last().unwrap().2
+    );
+    // Measured: the largest rise 5.4e-7 (the integration's, V(0) = 90), e RMS 3.7e-4 rad.
+    assert!(rise < 1.1e-6, "{rise}");
+    assert!(rms < 7.4e-4, "{rms}");
+}
+
+#[test]
+fn the_collocated_law_keeps_its_lyapunov_function_non_increasing() {
+    // Theorem 4.1: the hip passive, no saturation, the plain adaptation (4.11).
+    let run = closed_loop(1, gains(1, 1, None), PI0, f64::INFINITY, 30.0);
+    assert!(run.len() >= 299_999, "stopped at {:.3} s", run.last().unwrap().0);
+    let rise = run.windows(2).map(|w| w[1].2 - w[0].2).fold(f64::NEG_INFINITY, f64::max);
+    let late: Vec<f64> = run.iter().filter(|x| x.0 > 25.0).map(|x| x.1[0] * x.1[0]).collect();
+    let rms = (late.iter().sum::<f64>() / late.len() as f64).sqrt();
+    eprintln!(
+        "V(0) {:.3}, V(30) {:.3e}, largest rise per tick {rise:.2e}, e RMS over 25-30 s {rms:.2e}",
+        run[0].2,
+        run.last().unwrap().2
+    );
+    // Measured: the largest rise 9.6e-8 (V(0) = 45), e RMS 1.2e-3 rad.
+    assert!(rise < 2e-7, "{rise}");
+    assert!(rms < 2.4e-3, "{rms}");
+}
+
+#[test]
+fn the_desingularized_adaptation_keeps_det_mn_above_epsilon() {
+    // §4.3.1 as printed: ε = 1.5, the input saturated at 73 N m.
+    let eps = 1.5;
+    let run = closed_loop(1, gains(1, 1, Some(eps)), PI0, 73.0, 30.0);
+    assert!(run.len() >= 299_999, "stopped at {:.3} s", run.last().unwrap().0);
+    let lowest = run.iter().map(|x| x.3).fold(f64::INFINITY, f64::min);
+    let active = run.iter().filter(|x| x.4 != 0.0).count();
+    let late: Vec<f64> = run.iter().filter(|x| x.0 > 25.0).map(|x| x.1[0].abs()).collect();
+    eprintln!(
+        "det M̂_n ≥ {lowest:.4} (ε {eps}), η active on {active} ticks, |e| over 25-30 s up to {:.3e}",
+        late.iter().copied().fold(0.0, f64::max)
+    );
+    // Measured 1.5001: the switch looked at one step ahead holds the floor.
+    assert!(lowest >= eps * (1.0 - 1e-4), "{lowest}");
+}
+
+#[test]
+fn bad_input_is_a_typed_error() {
+    let sys = TwoLink::thesis();
+    let g = gains(1, 1, Some(1.5));
+    assert!(matches!(
+        CollocatedAdaptive::new(sys.clone(), 2, g.clone(), &PI0, &[0.0, 0.0]),
+        Err(AdaptiveError::Config(_))
+    ));
+    assert!(matches!(
+        CollocatedAdaptive::new(sys.clone(), 1, g.clone(), &PI0[..7], &[0.0, 0.0]),
+        Err(AdaptiveError::Dimension { what: "pi_hat", .. })
+    ));
+    let mut bad_gamma = g.clone();
+    bad_gamma.gamma[(0, 0)] = -1.0;
+    assert!(matches!(
+        CollocatedAdaptive::new(sys.clone(), 1, bad_gamma, &PI0, &[0.0, 0.0]),
+        Err(AdaptiveError::Config(_))
+    ));
+    // π̂ = 0: M̂_n = 0, (4.10b) undefined.
+    let mut c = CollocatedAdaptive::new(sys.clone(), 1, g.clone(), &[0.0; 8], &[0.0, 0.0]).unwrap();
+    assert!(matches!(
+        c.step(&[0.0, 0.0], &[0.0, 0.0], &[0.0], &[0.0], &[0.0], 1e-3),
+        Err(AdaptiveError::SingularInertia { .. })
+    ));
+    let mut c = CollocatedAdaptive::new(sys, 1, g, &PI0, &[0.0, 0.0]).unwrap();
+    assert!(matches!(
+        c.step(&[f64::NAN, 0.0], &[0.0, 0.0], &[0.0], &[0.0], &[0.0], 1e-3),
+        Err(AdaptiveError::NotFinite("q"))
+    ));
+    assert!(matches!(c.step(&[0.0], &[0.0, 0.0], &[0.0], &[0.0], &[0.0], 1e-3), Err(AdaptiveError::Dimension { .. })));
+    assert!(matches!(c.step(&[0.0, 0.0], &[0.0, 0.0], &[0.0], &[0.0], &[0.0], 0.0), Err(AdaptiveError::Config(_))));
+}
