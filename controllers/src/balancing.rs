@@ -127,7 +127,8 @@ pub struct BalancingConfig {
 /// quintic from `start` over `duration`: at configure, inverse kinematics finds the posture
 /// nearest the start with the feet where they are, the CoM at its start and the frame at the
 /// target; the postural reference then moves to it (Lemma 8.1 with `q_r` set by a Cartesian
-/// task, as §6.1.2.3 does). Tasks add: each one's posture change is found alone.
+/// task, as §6.1.2.3 does). Several tasks: in order of start, each solved from the posture
+/// the earlier ones reach while holding their targets.
 #[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct HandTask {
@@ -248,7 +249,8 @@ impl Default for BalancingConfig {
 }
 
 impl BalancingConfig {
-    /// The thesis's plain gains: no angular integral, diagonal postural gains.
+    /// The thesis's plain gains (6.6): no angular integral, diagonal postural gains, the
+    /// least-norm projector (the §8.1 divergence probe).
     pub fn plain() -> BalancingConfig {
         BalancingConfig {
             k_angular_integral: 0.0,
@@ -277,7 +279,7 @@ impl BalancingConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Postural {
-    /// (6.12): `−K_d q̇ − K_p (q − q_r)` with diagonal gains.
+    /// (6.12): `−K_d (q̇ − q̇_r) − K_p (q − q_r)` with diagonal gains.
     Diagonal,
     /// Lemma 8.1 (8.2b)-(8.2c): `K_p = K̄_p N_Λ M̄_j`, `K_d = K̄_d N_Λ M̄_j`, with `M̄_j` the joint
     /// block of Lemma 7.1's decoupled mass matrix, `M_jj − M_jb M_b⁻¹ M_bj`. The lemma is for
@@ -352,7 +354,7 @@ struct ContactSet {
     /// The stacked sole Jacobians (6n_c × nv) and J̇ν.
     jc: DMatrix<f64>,
     jdnu: DVector<f64>,
-    /// M⁻¹ Jᵀ (nv × 6n_c), Λ = J M⁻¹ B (6n_c × n), the factor of S = Λ Λᵀ.
+    /// M⁻¹ Jᵀ (nv × 6n_c), Λ = J M⁻¹ B (6n_c × n), the factor of S = Λ Lᵀ.
     y: DMatrix<f64>,
     lam: DMatrix<f64>,
     /// L of the pseudo-inverse `Λ† = Lᵀ S⁻¹`, stored transposed like Λ (6n_c × n).
@@ -1053,8 +1055,8 @@ impl Controller for MomentumBalancing {
                 let cop = if c.cop_weighting {
                     // At most 16 times: the weights follow the last solution, and a foot
                     // near zero load would otherwise flip them from tick to tick.
-                    // Low-passed (a fifth of the way per tick): weights following the last
-                    // solution alone make a two-tick cycle of the loads.
+                    // Low-passed (a fifth of the way per tick): the weights do not follow a
+                    // single tick's solution.
                     let last = set.qp.wrenches()[k][2];
                     let fz_f = &mut set.fz_filtered[k];
                     *fz_f = if fz_f.is_nan() { last } else { *fz_f + 0.2 * (last - *fz_f) };
