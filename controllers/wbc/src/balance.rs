@@ -394,7 +394,8 @@ pub struct Metrics {
     pub torque_max: f64,
     /// Ticks where the QP was relaxed.
     pub relaxed_ticks: usize,
-    /// The largest slide and lift of a sole from where it started (m; in-process).
+    /// The largest slide and lift of a sole in the contact set from where it started (m;
+    /// in-process).
     pub foot_slip: Option<f64>,
     /// Lift.
     pub foot_lift: Option<f64>,
@@ -436,6 +437,10 @@ pub fn metrics(log: &Log, patches: &[ContactPatch], completed: bool) -> Metrics 
     for x in s {
         for (k, f) in x.feet.iter().enumerate() {
             let Some(p) = patches.get(k) else { continue };
+            // A foot out of the contact set (lifted) is not judged.
+            if f.cop.is_none() && f.fz == 0.0 {
+                continue;
+            }
             if let Some(c) = f.cop {
                 dd = dd.min(edge_distance(p, c));
             }

@@ -64,7 +64,9 @@ enum Cmd {
         /// postural gains) or `plain` (neither: the §8.1.2 divergence probe).
         #[arg(long, value_enum, default_value_t = Gains::Lemma81)]
         gains: Gains,
-        /// A TOML file of `controllers::balancing::BalancingConfig` (replaces --gains).
+        /// A TOML file of `controllers::balancing::BalancingConfig`, run as it is: its gains,
+        /// CoM reference, contact switch and moves (replaces --gains and the sinusoid; e.g.
+        /// `controllers/wbc/configs/one-foot.toml` with `--duration 12`).
         #[arg(long)]
         config: Option<PathBuf>,
         /// Where the log (CSV), the plots (SVG) and the metrics (JSON) go.
@@ -240,15 +242,17 @@ fn run_cmd(cmd: Cmd) -> Result<()> {
             if gravity_comp {
                 demo(duration, json, no_baseline, barrier)
             } else {
+                // A config file runs as it is (its CoM reference and moves too); a preset on
+                // the §8.1.2 sinusoid.
                 let cfg = match config {
                     Some(path) => load_balancing_config(&path)?,
-                    None => match gains {
+                    None => scenarios::sinusoid(match gains {
                         Gains::Integral => BalancingConfig::integral(),
                         Gains::Lemma81 => BalancingConfig::lemma81(),
                         Gains::Plain => BalancingConfig::plain(),
-                    },
+                    }),
                 };
-                balance_demo(duration, json, no_baseline, barrier, scenarios::sinusoid(cfg), &out)
+                balance_demo(duration, json, no_baseline, barrier, cfg, &out)
             }
         }
         Cmd::Scenario { name, variant, json, out, config, seed, remote, robot } => {
@@ -802,10 +806,17 @@ fn balance_demo(
     let mut wb = remote_icub(&net, "/icubSim", "/wbc")?;
     wb.use_remote_clock_with(&net, "/clock/rpc", "/wbc/clock:o", barrier)?;
     if !json {
-        println!(
-            "balancing at 100 Hz over the 1 kHz firmware, two-feet CoM sinusoid (y, {:.2} m, {} Hz), {} s in lockstep:",
-            cfg.com_amplitude[1], cfg.com_frequency, duration
-        );
+        let what = if cfg.foot_lift.is_some() || cfg.com_shift.is_some() || !cfg.hand_tasks.is_empty() {
+            "the configured shift, contact switch and moves".to_string()
+        } else {
+            format!(
+                "{} CoM sinusoid (y, {:.2} m, {} Hz)",
+                if cfg.feet.len() > 1 { "two-feet" } else { "one-foot" },
+                cfg.com_amplitude[1],
+                cfg.com_frequency
+            )
+        };
+        println!("balancing at 100 Hz over the 1 kHz firmware, {what}, {duration} s in lockstep:");
     }
     let (stats, log, err) = balance::run_balancing(&mut wb, &spec("demo-over-tcp", !json), false)?;
     let model = wb.model().clone();

@@ -828,3 +828,26 @@ fn push_recovery(r: &mut Report, ctx: &Ctx, cfg: &BalancingConfig) -> Result<()>
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The scenarios' controller configurations as TOML files (`controllers/wbc/configs/`),
+    /// for `wbc demo --config` and for users: each file equals what its scenario runs.
+    #[test]
+    fn the_config_files_are_the_scenarios_configurations() {
+        let files = [
+            (
+                "two-feet-sinusoid.toml",
+                include_str!("../configs/two-feet-sinusoid.toml"),
+                sinusoid(BalancingConfig::default()),
+            ),
+            ("one-foot.toml", include_str!("../configs/one-foot.toml"), one_foot_config(BalancingConfig::default())),
+        ];
+        for (name, text, want) in files {
+            let got: BalancingConfig = toml::from_str(text).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(got, want, "{name}: regenerate it with `toml::to_string` of the scenario's configuration");
+        }
+    }
+}
