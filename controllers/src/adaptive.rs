@@ -203,6 +203,7 @@ pub struct CollocatedAdaptive<R: Regressor> {
     gdelta: DVector<f64>,
     tau: DVector<f64>,
     status: AdaptiveStatus,
+    feedforward: bool,
 }
 
 /// Lemma 4.1: [`CollocatedAdaptive`] with every joint actuated.
@@ -274,9 +275,17 @@ impl<R: Regressor> CollocatedAdaptive<R> {
             delta: DVector::zeros(p),
             gdelta: DVector::zeros(p),
             tau: DVector::zeros(m),
+            feedforward: true,
             status: AdaptiveStatus { error: DVector::zeros(m), sliding: DVector::zeros(n), det_mn: 1.0, eta: 0.0 },
             sys,
         })
+    }
+
+    /// Fig. 4.3's PID-like law: (4.10a) without its feedforward, `τ̄ = −K s_c` (`Y_c π̂ ≡ 0`);
+    /// ξ and π̂ evolve as before.
+    pub fn without_feedforward(mut self) -> Self {
+        self.feedforward = false;
+        self
     }
 
     /// The system.
@@ -370,7 +379,11 @@ impl<R: Regressor> CollocatedAdaptive<R> {
         // The full regressor at (ξ, ξ̇), the torques (4.10a) and Yᵀ s.
         self.sys.regressor(q, qd, self.xi.as_slice(), self.xid.as_slice(), &mut self.y);
         for j in 0..m {
-            let yc_pi: f64 = (0..self.pi_hat.len()).map(|c| self.y[(k + j, c)] * self.pi_hat[c]).sum();
+            let yc_pi: f64 = if self.feedforward {
+                (0..self.pi_hat.len()).map(|c| self.y[(k + j, c)] * self.pi_hat[c]).sum()
+            } else {
+                0.0
+            };
             self.tau[j] = yc_pi - self.gains.k[j] * self.status.sliding[k + j];
         }
         self.ys.gemv_tr(1.0, &self.y, &self.status.sliding, 0.0);

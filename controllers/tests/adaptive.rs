@@ -128,12 +128,26 @@ fn closed_loop(
     saturation: f64,
     seconds: f64,
 ) -> Vec<(f64, Vec<f64>, f64, f64, f64)> {
+    closed_loop_with(passive, gains, pi0, saturation, seconds, true)
+}
+
+fn closed_loop_with(
+    passive: usize,
+    gains: AdaptiveGains,
+    pi0: [f64; 8],
+    saturation: f64,
+    seconds: f64,
+    feedforward: bool,
+) -> Vec<(f64, Vec<f64>, f64, f64, f64)> {
     let arm = TABLE_4_1;
     let sys = TwoLink { a: arm.a, g: arm.g };
     let pi = nalgebra::DVector::from_column_slice(&arm.base_parameters());
     let gamma_inv = gains.gamma.clone().try_inverse().unwrap();
     let (l1, l2, kk) = (gains.lambda1.clone(), gains.lambda2.clone(), gains.k.clone());
     let mut c = CollocatedAdaptive::new(sys, passive, gains, &pi0, &[0.0, 0.0]).unwrap();
+    if !feedforward {
+        c = c.without_feedforward();
+    }
     let (mut q, mut qd) = (Vector2::zeros(), Vector2::zeros());
     // 10 kHz. At 1 kHz the laws' explicit Euler goes unstable for Γ = 1₈ on this arm: Lemma
     // 4.1's V rose from 55 to 105 between 1.2 and 1.4 s and the run diverged (measured).
@@ -223,6 +237,34 @@ fn the_collocated_law_keeps_its_lyapunov_function_non_increasing() {
     // Measured: the largest rise 9.6e-8 (V(0) = 45), e RMS 1.2e-3 rad.
     assert!(rise < 2e-7, "{rise}");
     assert!(rms < 2.4e-3, "{rms}");
+}
+
+/// |e| statistics of a run: RMS over 25-30 s and the largest after 2 s.
+fn error_stats(run: &[(f64, Vec<f64>, f64, f64, f64)]) -> (f64, f64) {
+    let late: Vec<f64> = run.iter().filter(|x| x.0 > 25.0).map(|x| x.1[0] * x.1[0]).collect();
+    let rms = (late.iter().sum::<f64>() / late.len().max(1) as f64).sqrt();
+    let peak = run.iter().filter(|x| x.0 > 2.0).map(|x| x.1[0].abs()).fold(0.0, f64::max);
+    (rms, peak)
+}
+
+#[test]
+fn without_its_feedforward_the_law_tracks_worse() {
+    // Fig. 4.3's first comparison, unsaturated: the PID-like law (Y_c π̂ ≡ 0) against
+    // (4.10)-(4.17), both desingularized as printed (ε = 1.5).
+    let runs: Vec<_> = [true, false]
+        .iter()
+        .map(|&ff| closed_loop_with(1, gains(1, 1, Some(1.5)), PI0, f64::INFINITY, 30.0, ff))
+        .collect();
+    for r in &runs {
+        assert!(r.len() >= 299_999, "stopped at {:.3} s", r.last().unwrap().0);
+    }
+    let (with, without) = (error_stats(&runs[0]), error_stats(&runs[1]));
+    eprintln!(
+        "e RMS over 25-30 s / largest |e| after 2 s: with the feedforward {:.3e} / {:.3}, without {:.3e} / {:.3}",
+        with.0, with.1, without.0, without.1
+    );
+    // Measured: RMS 1.2e-3 against 0.82 rad, peaks 2.3 against 3.1 rad.
+    assert!(without.0 > 300.0 * with.0 && without.1 > 1.2 * with.1, "{with:?} {without:?}");
 }
 
 #[test]
