@@ -6,7 +6,8 @@
 //! A system enters through [`Regressor`]: `Y(q, q̇, ξ, ξ̇) π = M(q, π) ξ̇ + C(q, q̇, π) ξ + g(q, π)`
 //! (plus any term linear in π and ξ, e.g. viscous friction `F ξ`), Property 4.1. The
 //! controller keeps `ξ` and `π̂` and integrates their laws with explicit Euler at the step it
-//! is called with; every buffer is allocated at construction.
+//! is called with; every buffer is allocated at construction (a step allocates nothing with
+//! up to three passive joints, where nalgebra inverts M̂_n in closed form).
 
 use nalgebra::{DMatrix, DVector};
 use thiserror::Error;

@@ -582,31 +582,6 @@ fn project_nullspace(set: &mut ContactSet, x: &mut DVector<f64>) {
     x.gemv_tr(-1.0, &set.lt, &set.rhs, 1.0);
 }
 
-/// `M̄_j = M_jj − M_jb M_b⁻¹ M_bj`, the joint block of Lemma 7.1's block-diagonal mass matrix
-/// (equivalently, the inverse of the joint block of `M⁻¹`), into `out` (n × n); `mb_inv_mbj`
-/// (6 × ≥ n) receives `M_b⁻¹ M_bj`.
-pub fn decoupled_joint_mass(
-    m: &DMatrix<f64>,
-    mb_inv_mbj: &mut DMatrix<f64>,
-    out: &mut DMatrix<f64>,
-) -> Result<(), ControlError> {
-    let n = m.nrows() - 6;
-    let mb = m.fixed_view::<6, 6>(0, 0).into_owned();
-    let chol = mb.cholesky().ok_or_else(|| comp("the base block of M is not positive definite"))?;
-    for k in 0..n {
-        let col = chol.solve(&m.fixed_view::<6, 1>(0, 6 + k).into_owned());
-        mb_inv_mbj.fixed_view_mut::<6, 1>(0, k).copy_from(&col);
-    }
-    for i in 0..n {
-        for k in 0..=i {
-            let v = m[(6 + i, 6 + k)] - (0..6).map(|r| m[(r, 6 + i)] * mb_inv_mbj[(r, k)]).sum::<f64>();
-            out[(i, k)] = v;
-            out[(k, i)] = v;
-        }
-    }
-    Ok(())
-}
-
 impl Controller for MomentumBalancing {
     fn configure(&mut self, robot: &mut dyn WholeBodyRobot) -> Result<(), ControlError> {
         let c = &self.cfg;

@@ -228,49 +228,20 @@ fn a_com_reference_outside_the_feet_is_relaxed_and_bad_gains_are_named() {
     }
     eprintln!("relaxed on {relaxed} ticks of 600");
     assert!(relaxed > 0, "the demand outran the feet");
-    // Bad gains: errors that name the key.
+    // Bad gains and tasks: errors that name the key.
+    let hand = |frame: &str, duration: f64, offset: [f64; 3]| BalancingConfig {
+        hand_tasks: vec![controllers::balancing::HandTask { frame: frame.into(), start: 1.0, duration, offset }],
+        ..Default::default()
+    };
     for (cfg, key) in [
         (BalancingConfig { k_com_position: f64::NAN, ..Default::default() }, "k_com_position"),
         (BalancingConfig { torque_weight: 0.0, ..Default::default() }, "torque_weight"),
         (BalancingConfig { feet: vec!["no_sole".into()], ..Default::default() }, "no_sole"),
         (BalancingConfig { cop_margin: 0.5, ..Default::default() }, "cop_margin"),
         (BalancingConfig { torque_norm_regularization: -1.0, ..Default::default() }, "torque_norm_regularization"),
-        (
-            BalancingConfig {
-                hand_tasks: vec![controllers::balancing::HandTask {
-                    frame: "no_hand".into(),
-                    start: 1.0,
-                    duration: 1.0,
-                    offset: [0.0; 3],
-                }],
-                ..Default::default()
-            },
-            "hand_tasks[0].frame",
-        ),
-        (
-            BalancingConfig {
-                hand_tasks: vec![controllers::balancing::HandTask {
-                    frame: "r_hand".into(),
-                    start: 1.0,
-                    duration: 0.0,
-                    offset: [0.0; 3],
-                }],
-                ..Default::default()
-            },
-            "hand_tasks[0]",
-        ),
-        (
-            BalancingConfig {
-                hand_tasks: vec![controllers::balancing::HandTask {
-                    frame: "r_hand".into(),
-                    start: 1.0,
-                    duration: 1.0,
-                    offset: [2.0, 0.0, 0.0],
-                }],
-                ..Default::default()
-            },
-            "hand_tasks[0]: no posture",
-        ),
+        (hand("no_hand", 1.0, [0.0; 3]), "hand_tasks[0].frame"),
+        (hand("r_hand", 0.0, [0.0; 3]), "hand_tasks[0]"),
+        (hand("r_hand", 1.0, [2.0, 0.0, 0.0]), "hand_tasks[0]: no posture"),
     ] {
         let e = MomentumBalancing::new(cfg).configure(&mut wb).expect_err("refused").to_string();
         assert!(e.contains(key), "{e}");

@@ -87,9 +87,7 @@ impl Remote {
             bail!("/clock/rpc resetSimulation answered {reply}");
         }
         drop(clock);
-        let model = wbi::icub::load_model(None, None, false)?;
-        let mut wb =
-            devices::wholebody::remote_icub(&self.net, model, &self.robot, &local, None, WholeBodyConfig::default())?;
+        let mut wb = crate::remote_icub(&self.net, &self.robot, &local)?;
         wb.use_remote_clock_with(
             &self.net,
             "/clock/rpc",
@@ -167,71 +165,51 @@ pub fn run_full(
     duration: f64,
     pushes: &[Push],
 ) -> Result<Outcome> {
-    let Some(remote) = ctx.remote else {
-        return run_in_process(name, ctx.variant, cfg, handover, sim, duration, pushes);
-    };
-    let (mut wb, local) = remote.connect()?;
-    let pusher = if pushes.is_empty() {
-        None
-    } else {
-        let port = format!("{}/applyExternalWrench/rpc:i", remote.robot);
-        Some(std::cell::RefCell::new(yarp_lite::RpcClient::connect_as(&remote.net, &port, &format!("{local}/push"))?))
+    let variant = ctx.variant;
+    // The robot, how the run is named and recorded, where pushes go, and whether the
+    // simulator's ground truth is at hand.
+    let (mut wb, name, meta, pusher, truth) = match ctx.remote {
+        Some(remote) => {
+            let (wb, local) = remote.connect()?;
+            let pusher = if pushes.is_empty() {
+                None
+            } else {
+                let port = format!("{}/applyExternalWrench/rpc:i", remote.robot);
+                let client = yarp_lite::RpcClient::connect_as(&remote.net, &port, &format!("{local}/push"))?;
+                Some(std::cell::RefCell::new(client))
+            };
+            let meta = serde_json::json!({ "remote": remote.robot, "variant": variant, "pushes": pushes, "handover": handover });
+            (wb, format!("{name} (remote {})", remote.robot), meta, pusher, false)
+        }
+        None => {
+            let sim = with_friction(sim, &cfg);
+            let seed = sim.estimator.model_error.seed;
+            let robot = SimRobot::new(sim.clone())?;
+            // The WBI's world is the left sole's frame at the start (x forward, y to the
+            // robot's left, z up), as for a remote client: the same run in-process and over TCP.
+            let wb = sim_device::whole_body::whole_body_with(robot, WholeBodyConfig::default())?;
+            let meta = serde_json::json!({ "seed": seed, "variant": variant, "sim": sim, "pushes": pushes, "handover": handover });
+            (wb, format!("{name} ({})", variant_name(variant)), meta, None, true)
+        }
     };
     let spec = RunSpec {
-        name: format!("{name} (remote {})", remote.robot),
-        config: cfg.clone(),
-        duration,
-        ticks: 10,
-        delay: if ctx.variant == Variant::Delay { 1 } else { 0 },
-        pushes,
-        push_via: pusher.as_ref(),
-        handover,
-        meta: serde_json::json!({ "remote": remote.robot, "variant": ctx.variant, "pushes": pushes }),
-        progress: false,
-    };
-    let (stats, log, err) = balance::run_balancing(&mut wb, &spec, false)?;
-    let model = wb.model().clone();
-    let patches = patches_of(&model, &cfg.feet)?;
-    let mut m = metrics(&log, &patches, err.is_none() && stats.robot_time + 0.05 >= duration);
-    if let Some(e) = err {
-        m.upright = false;
-        eprintln!("wbc: {} stopped: {e}", spec.name);
-    }
-    Ok(Outcome { metrics: m, log, model, robot: wb })
-}
-
-/// Runs `cfg` on a fresh simulated robot in-process (and `handover`'s from its time).
-fn run_in_process(
-    name: &str,
-    variant: Variant,
-    cfg: BalancingConfig,
-    handover: Option<(f64, BalancingConfig)>,
-    sim: SimConfig,
-    duration: f64,
-    pushes: &[Push],
-) -> Result<Outcome> {
-    let sim = with_friction(sim, &cfg);
-    let seed = sim.estimator.model_error.seed;
-    let robot = SimRobot::new(sim.clone())?;
-    // The WBI's world is the left sole's frame at the start (x forward, y to the robot's
-    // left, z up), as for a remote client: the same run in-process and over TCP.
-    let mut wb: WholeBody = sim_device::whole_body::whole_body_with(robot, WholeBodyConfig::default())?;
-    let spec = RunSpec {
-        name: format!("{name} ({})", variant_name(variant)),
+        name,
         config: cfg.clone(),
         duration,
         ticks: 10,
         delay: if variant == Variant::Delay { 1 } else { 0 },
         pushes,
-        push_via: None,
-        handover: handover.clone(),
-        meta: serde_json::json!({ "seed": seed, "variant": variant, "sim": sim, "pushes": pushes, "handover": handover }),
+        push_via: pusher.as_ref(),
+        handover,
+        meta,
         progress: false,
     };
-    let (_, log, err) = balance::run_balancing(&mut wb, &spec, true)?;
+    let (stats, log, err) = balance::run_balancing(&mut wb, &spec, truth)?;
     let model = wb.model().clone();
     let patches = patches_of(&model, &cfg.feet)?;
-    let mut m = metrics(&log, &patches, err.is_none());
+    // Over the network a run can also end early without an error of ours (the server's).
+    let completed = err.is_none() && (truth || stats.robot_time + 0.05 >= duration);
+    let mut m = metrics(&log, &patches, completed);
     if let Some(e) = err {
         m.upright = false;
         eprintln!("wbc: {} stopped: {e}", spec.name);

@@ -74,6 +74,15 @@ fn serve(ns: &NameServer, tag: &str, replace: &[(&str, &str)]) -> Server {
     Server { _child: Kill(child), _dir: Dir(dir) }
 }
 
+/// A YARP configuration directory (for `YARP_CONFIG_HOME`) whose yarp.conf names `ns`;
+/// removed on drop.
+fn yarp_conf(ns: &NameServer, tag: &str) -> Dir {
+    let conf = std::env::temp_dir().join(format!("wbc-test-{tag}-conf-{}", std::process::id()));
+    std::fs::create_dir_all(&conf).unwrap();
+    std::fs::write(conf.join("yarp.conf"), format!("127.0.0.1 {} yarp\n", ns.addr().port())).unwrap();
+    Dir(conf)
+}
+
 fn name_server() -> (NameServer, Network) {
     let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
     let net = Network::with_name_server(ns.addr());
@@ -167,13 +176,11 @@ fn a_killed_controller_process_leaves_its_joints_safe_from_the_first_tick_after_
     let (ns, net) = name_server();
     let _server = serve(&ns, "kill", &[]);
     // The controller in its own process, stepping the clock itself.
-    let conf = std::env::temp_dir().join(format!("wbc-test-kill-conf-{}", std::process::id()));
-    std::fs::create_dir_all(&conf).unwrap();
-    std::fs::write(conf.join("yarp.conf"), format!("127.0.0.1 {} yarp\n", ns.addr().port())).unwrap();
+    let conf = yarp_conf(&ns, "kill");
     let mut ctrl = Kill(
         Command::new(env!("CARGO_BIN_EXE_wbc"))
             .args(["gravity-comp", "--duration", "1000", "--local", "/victim"])
-            .env("YARP_CONFIG_HOME", &conf)
+            .env("YARP_CONFIG_HOME", &conf.0)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -209,7 +216,6 @@ fn a_killed_controller_process_leaves_its_joints_safe_from_the_first_tick_after_
     let mut modes = [ControlMode::Idle; 6];
     leg.control_modes(&mut modes).unwrap();
     assert_eq!(modes, [ControlMode::Position; 6], "safe from the first tick after the timeout");
-    let _ = std::fs::remove_dir_all(&conf);
 }
 
 #[test]
@@ -278,14 +284,12 @@ fn in_real_time_a_killed_controller_s_joints_are_safe_one_watchdog_timeout_after
     yarp_lite::runtime::block_on(yarp_lite::port::connect(&net, "/icubSim/safety:o", "/observer/safety:i", None))
         .unwrap()
         .unwrap();
-    let conf = std::env::temp_dir().join(format!("wbc-test-kill-rt-conf-{}", std::process::id()));
-    std::fs::create_dir_all(&conf).unwrap();
-    std::fs::write(conf.join("yarp.conf"), format!("127.0.0.1 {} yarp\n", ns.addr().port())).unwrap();
+    let conf = yarp_conf(&ns, "kill-rt");
     // The controller at 1 kHz against the wall clock, in its own process.
     let mut ctrl = Kill(
         Command::new(env!("CARGO_BIN_EXE_wbc"))
             .args(["gravity-comp", "--duration", "1000", "--local", "/victim", "--realtime", "0.001"])
-            .env("YARP_CONFIG_HOME", &conf)
+            .env("YARP_CONFIG_HOME", &conf.0)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -334,7 +338,6 @@ fn in_real_time_a_killed_controller_s_joints_are_safe_one_watchdog_timeout_after
     let mut modes = [ControlMode::Idle; 6];
     leg.control_modes(&mut modes).unwrap();
     assert_eq!(modes, [ControlMode::Position; 6]);
-    let _ = std::fs::remove_dir_all(&conf);
 }
 
 /// Measured 2026-12-15: the one-foot scenario's CoM RMS against a served robot, 1.37 mm.
@@ -347,15 +350,13 @@ fn a_scenario_runs_against_a_served_robot_reset_before_each_run() {
     }
     let (ns, _net) = name_server();
     let _server = serve(&ns, "scenario", &[]);
-    let conf = std::env::temp_dir().join(format!("wbc-test-scenario-conf-{}", std::process::id()));
-    std::fs::create_dir_all(&conf).unwrap();
-    std::fs::write(conf.join("yarp.conf"), format!("127.0.0.1 {} yarp\n", ns.addr().port())).unwrap();
-    let out = conf.join("out");
+    let conf = yarp_conf(&ns, "scenario");
+    let out = conf.0.join("out");
     let run = || {
         let res = Command::new(env!("CARGO_BIN_EXE_wbc"))
             .args(["scenario", "one-foot", "--remote", "--json", "--out"])
             .arg(&out)
-            .env("YARP_CONFIG_HOME", &conf)
+            .env("YARP_CONFIG_HOME", &conf.0)
             .output()
             .unwrap();
         let text = String::from_utf8_lossy(&res.stdout).to_string();
@@ -376,13 +377,12 @@ fn a_scenario_runs_against_a_served_robot_reset_before_each_run() {
         // The controller's own logs name the robot it ran on.
         assert!(r["outputs"].as_array().is_some_and(|o| !o.is_empty()), "{r}");
     }
-    let _ = std::fs::remove_dir_all(&conf);
 }
 
 /// The robot-interface process killed under a running controller: the run ends with an
-/// error, within seconds, in lockstep (the balancer) and in real time against a real-time
-/// server (gravity compensation: no hang on a dead socket, no control on stale state); the
-/// runner stops the controller. The robot's own watchdog is the tests above.
+/// error: at the next tick in lockstep (the balancer), and within the sensors' staleness
+/// limit in real time against a real-time server (gravity compensation). No hang on a dead
+/// socket, no control on stale state; the runner stops the controller. The robot's own watchdog is the tests above.
 #[test]
 fn a_lost_robot_stops_the_controller_with_an_error() {
     if !have_model() {
@@ -414,22 +414,32 @@ fn a_lost_robot_stops_the_controller_with_an_error() {
             } else {
                 (&mut balancing, Timing::LockstepEvery { ticks: 10, delay: 0 })
             };
-            let mut killed_at = None;
+            // When the server was killed, and the ticks the controller ran after it.
+            let (mut killed_at, mut ticks_after) = (None, 0u32);
             let r = run(c, &mut wb, timing, 30.0, |_, t, _| {
-                if t.0 >= 0.3 && server.is_some() {
+                if killed_at.is_some() {
+                    ticks_after += 1;
+                } else if t.0 >= 0.3 {
                     server.take();
                     killed_at = Some(Instant::now());
                 }
                 Ok(())
             });
-            tx.send((r.map(|s| s.ticks).map_err(|e| e.to_string()), killed_at.map(|k| k.elapsed()))).unwrap();
+            let after = killed_at.map(|k| k.elapsed());
+            tx.send((r.map(|s| s.ticks).map_err(|e| e.to_string()), after, ticks_after)).unwrap();
         });
-        let (r, after) = rx.recv_timeout(Duration::from_secs(60)).expect("the run ended");
-        eprintln!("{tag}: {r:?}, {after:?} after the kill");
+        let (r, after, ticks_after) = rx.recv_timeout(Duration::from_secs(60)).expect("the run ended");
+        eprintln!("{tag}: {r:?}, {after:?} and {ticks_after} ticks after the kill");
         let e = r.expect_err("the run fails");
         assert!(!e.is_empty());
-        // Measured 0.6 ms (lockstep: the clock's RPC fails) and 47 ms (real time: the sensors'
-        // 50 ms staleness limit): within twice that limit.
-        assert!(after.expect("the server was killed") < Duration::from_millis(100), "{after:?}");
+        assert!(after.is_some(), "the server was killed");
+        if realtime {
+            // The sensors' 50 ms staleness limit at 2 ms a tick: at most 25 ticks, and the one
+            // that sees it (measured 21; a slower loop runs fewer).
+            assert!(ticks_after <= 26, "{ticks_after}");
+        } else {
+            // The next step's clock RPC fails: no tick after the kill.
+            assert_eq!(ticks_after, 0);
+        }
     }
 }
