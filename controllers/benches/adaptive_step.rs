@@ -1,6 +1,6 @@
 //! One step of the collocated adaptive controller (Theorem 4.1) on the 2R arm of thesis §4.3:
 //! the plain adaptation (4.11), and the desingularized one (4.17) with its switch active
-//! (the log-determinant's rate and δ computed every call). `cargo bench -p controllers
+//! (δ and the next step's det(M̂_n) computed every call). `cargo bench -p controllers
 //! --bench adaptive_step`.
 
 use controllers::adaptive::{AdaptiveGains, CollocatedAdaptive, TwoLink};

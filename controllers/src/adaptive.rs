@@ -195,6 +195,9 @@ pub struct CollocatedAdaptive<R: Regressor> {
     mn_h: DMatrix<f64>,
     dmn: DMatrix<f64>,
     ymn: Vec<DMatrix<f64>>,
+    ymn_next: Vec<DMatrix<f64>>,
+    mn_a: DMatrix<f64>,
+    mn_b: DMatrix<f64>,
     zeros: DVector<f64>,
     unit: DVector<f64>,
     qh: DVector<f64>,
@@ -205,6 +208,7 @@ pub struct CollocatedAdaptive<R: Regressor> {
     tau: DVector<f64>,
     status: AdaptiveStatus,
     feedforward: bool,
+    reached_eps: bool,
 }
 
 /// Lemma 4.1: [`CollocatedAdaptive`] with every joint actuated.
@@ -268,6 +272,9 @@ impl<R: Regressor> CollocatedAdaptive<R> {
             mn_h: DMatrix::zeros(passive, passive),
             dmn: DMatrix::zeros(passive, passive),
             ymn: (0..passive).map(|_| DMatrix::zeros(passive, p)).collect(),
+            ymn_next: (0..passive).map(|_| DMatrix::zeros(passive, p)).collect(),
+            mn_a: DMatrix::zeros(passive, passive),
+            mn_b: DMatrix::zeros(passive, passive),
             zeros: DVector::zeros(n),
             unit: DVector::zeros(n),
             qh: DVector::zeros(n),
@@ -277,6 +284,7 @@ impl<R: Regressor> CollocatedAdaptive<R> {
             gdelta: DVector::zeros(p),
             tau: DVector::zeros(m),
             feedforward: true,
+            reached_eps: false,
             status: AdaptiveStatus { error: DVector::zeros(m), sliding: DVector::zeros(n), det_mn: 1.0, eta: 0.0 },
             sys,
         })
@@ -389,27 +397,15 @@ impl<R: Regressor> CollocatedAdaptive<R> {
         }
         self.ys.gemv_tr(1.0, &self.y, &self.status.sliding, 0.0);
         self.gys.gemv(1.0, &self.gains.gamma, &self.ys, 0.0);
-        // The adaptation (4.11), desingularized by (4.17)-(4.19) when det(M̂_n) is at ε and
-        // would fall under the plain law.
+        // The adaptation (4.11), desingularized by (4.17)-(4.19). (4.18a) holds det(M̂_n)'s
+        // rate at zero when it is at ε and falling; in discrete time that is a condition on
+        // the next step: the step is predicted (q' = q + dt q̇, π' the plain law's update) and,
+        // where det M̂_n(q', π') would fall under min(ε, det now), η is the multiplier of δ
+        // that puts it there (exact for one passive joint, where M̂_n is linear in π;
+        // Newton's method on η otherwise).
         self.status.eta = 0.0;
         if let (Some(eps), true) = (self.gains.epsilon, k > 0) {
-            // (4.18a)'s switch, looked at one step ahead: at or under ε, or about to cross it
-            // within this step (to first order), the log-determinant's rate is held at zero.
-            let trace = self.log_det_rate(q, qd);
-            if trace < 0.0 && self.status.det_mn * (1.0 + trace * dt) <= eps {
-                // δ (4.18b) = Σ_i Y_Mn(e_i)ᵀ M̂_n⁻¹ e_i, the gradient of log det(M̂_n) in π.
-                self.delta.fill(0.0);
-                for i in 0..k {
-                    for c in 0..self.delta.len() {
-                        self.delta[c] += (0..k).map(|r| self.ymn[i][(r, c)] * self.mn_inv[(r, i)]).sum::<f64>();
-                    }
-                }
-                self.gdelta.gemv(1.0, &self.gains.gamma, &self.delta, 0.0);
-                let dgd = self.delta.dot(&self.gdelta);
-                if dgd > 0.0 && dgd.is_finite() {
-                    self.status.eta = -trace / dgd;
-                }
-            }
+            self.status.eta = self.desingularize(q, qd, eps, dt);
         }
         // Nothing is integrated from a non-finite law: the state stays as it was.
         if self.tau.iter().chain(self.xid.iter()).chain(self.gys.iter()).any(|v| !v.is_finite())
@@ -426,47 +422,269 @@ impl<R: Regressor> CollocatedAdaptive<R> {
         Ok(&self.tau)
     }
 
-    /// tr(M̂_n⁻¹ γ) of (4.18a): d/dt log det(M̂_n) under the plain adaptation, with
-    /// `∂_q(Y_Mn π̂) q̇` by a central difference along q̇ (relative step 1e-6).
-    fn log_det_rate(&mut self, q: &[f64], qd: &[f64]) -> f64 {
+    /// η of (4.18a) for this step (0 when inactive): see `step`. Uses `ymn` (the column maps
+    /// at q) and `mn_inv` from the step; `gys` holds `Γ Yᵀ s`.
+    fn desingularize(&mut self, q: &[f64], qd: &[f64], eps: f64, dt: f64) -> f64 {
         let k = self.k;
-        let mut trace = 0.0;
-        // The adaptation's part: Y_Mn(e_i) (−Γ Yᵀ s), column i of γ.
+        let p = self.pi_hat.len();
+        // δ (4.18b) = Σ_i Y_Mn(e_i)ᵀ M̂_n⁻¹ e_i, the gradient of log det(M̂_n) in π, at (q, π̂).
+        self.delta.fill(0.0);
+        for i in 0..k {
+            for c in 0..p {
+                self.delta[c] += (0..k).map(|r| self.ymn[i][(r, c)] * self.mn_inv[(r, i)]).sum::<f64>();
+            }
+        }
+        self.gdelta.gemv(1.0, &self.gains.gamma, &self.delta, 0.0);
+        let dgd = self.delta.dot(&self.gdelta);
+        if !(dgd > 0.0 && dgd.is_finite()) {
+            return 0.0;
+        }
+        // The next step's configuration and the plain law's π̂ (in `ys`, free after `gys`).
+        for i in 0..q.len() {
+            self.qh[i] = q[i] + dt * qd[i];
+        }
+        for c in 0..p {
+            self.ys[c] = self.pi_hat[c] - dt * self.gys[c];
+        }
+        mn_from_regressor(
+            &self.sys,
+            self.qh.as_slice(),
+            &self.pi_hat,
+            &mut self.y,
+            &mut self.y0,
+            &mut self.unit,
+            &self.zeros,
+            &mut self.dmn,
+            Some(&mut self.ymn_next),
+        );
+        // M̂_n(q', π' + dt η Γδ) = A + η B: M̂_n is linear in π, through the column maps at q'.
         for i in 0..k {
             for r in 0..k {
-                let v: f64 = (0..self.gys.len()).map(|c| self.ymn[i][(r, c)] * -self.gys[c]).sum();
-                trace += self.mn_inv[(i, r)] * v;
+                let (mut a, mut b) = (0.0, 0.0);
+                for c in 0..p {
+                    a += self.ymn_next[i][(r, c)] * self.ys[c];
+                    b += self.ymn_next[i][(r, c)] * dt * self.gdelta[c];
+                }
+                self.mn_a[(r, i)] = a;
+                self.mn_b[(r, i)] = b;
             }
         }
-        let speed = qd.iter().map(|v| v * v).sum::<f64>().sqrt();
-        if speed > 0.0 {
-            let h = 1e-6 / speed;
-            self.dmn.fill(0.0);
-            for sign in [1.0, -1.0] {
-                for i in 0..q.len() {
-                    self.qh[i] = q[i] + sign * h * qd[i];
-                }
-                mn_from_regressor(
-                    &self.sys,
-                    self.qh.as_slice(),
-                    &self.pi_hat,
-                    &mut self.y,
-                    &mut self.y0,
-                    &mut self.unit,
-                    &self.zeros,
-                    &mut self.mn_h,
-                    None,
-                );
-                for (d, v) in self.dmn.iter_mut().zip(self.mn_h.iter()) {
-                    *d += sign / (2.0 * h) * v;
-                }
+        // Once det(M̂_n) has reached ε the floor is ε itself, so that the prediction's O(dt²)
+        // misses do not accumulate; before, det(M̂_n) is only kept from falling.
+        self.reached_eps |= self.status.det_mn >= eps;
+        let target = if self.reached_eps { eps } else { eps.min(self.status.det_mn) };
+        let plain = self.mn_a.determinant();
+        if plain >= target {
+            return 0.0;
+        }
+        // det(A + η B) is a polynomial of degree k in η; Newton from η = 0 with its derivative
+        // det(A + η B) tr((A + η B)⁻¹ B) (one step when k = 1, where it is linear).
+        let mut eta = 0.0f64;
+        let mut value = plain;
+        for _ in 0..30 {
+            self.mn_h.zip_zip_apply(&self.mn_a, &self.mn_b, |h, a, b| *h = a + eta * b);
+            if !self.mn_h.try_inverse_mut() {
+                break;
             }
-            for i in 0..k {
-                for r in 0..k {
-                    trace += self.mn_inv[(i, r)] * self.dmn[(r, i)];
-                }
+            let trace: f64 = (0..k).map(|i| (0..k).map(|r| self.mn_h[(i, r)] * self.mn_b[(r, i)]).sum::<f64>()).sum();
+            let slope = value * trace;
+            if !(slope > 0.0 && slope.is_finite()) {
+                break;
+            }
+            eta += (target - value) / slope;
+            self.mn_h.zip_zip_apply(&self.mn_a, &self.mn_b, |h, a, b| *h = a + eta * b);
+            value = self.mn_h.determinant();
+            if (value - target).abs() <= 1e-12 * target.abs().max(1.0) {
+                break;
             }
         }
-        trace
+        if eta.is_finite() && eta > 0.0 {
+            eta
+        } else {
+            0.0
+        }
+    }
+}
+
+/// The law (4.7), "basically that of [29]": Lemma 4.1 applied to the collocated joints alone,
+/// with the non-collocated acceleration `q̈_n` fed back (measured or estimated, e.g. by a
+/// [`DerivativeFilter`] on `q̇_n`). `ξ = (q̇_n, ξ_c)`, `ξ̇ = (q̈_n, ξ̇_c)` with `ξ̇_c` of (4.3b),
+/// `τ̄ = Y_c π̂ − K s_c` and `π̂˙ = −Γ Y_cᵀ s_c`. The thesis's causality caveat holds: `q̈_n`
+/// depends on τ̄, so an estimate from past samples is all a controller can use.
+pub struct AccelerationFeedback<R: Regressor> {
+    sys: R,
+    k: usize,
+    gains: AdaptiveGains,
+    xi_c: DVector<f64>,
+    pi_hat: DVector<f64>,
+    xi: DVector<f64>,
+    xid: DVector<f64>,
+    y: DMatrix<f64>,
+    s_c: DVector<f64>,
+    ys: DVector<f64>,
+    gys: DVector<f64>,
+    tau: DVector<f64>,
+}
+
+impl<R: Regressor> AccelerationFeedback<R> {
+    /// The law on `sys` with its first `passive` joints unactuated (`k_n` and `epsilon` of
+    /// `gains` are not used); `ξ_c(0) = xi_c0`.
+    pub fn new(
+        sys: R,
+        passive: usize,
+        gains: AdaptiveGains,
+        pi_hat: &[f64],
+        xi_c0: &[f64],
+    ) -> Result<Self, AdaptiveError> {
+        let (n, p) = (sys.dofs(), sys.params());
+        // The same checks as the collocated law's (with a placeholder K_n: unused here).
+        let check = AdaptiveGains { k_n: vec![1.0; passive.min(n)], epsilon: None, ..gains.clone() };
+        let xi0 = vec![0.0; n];
+        CollocatedAdaptive::new(&sys, passive, check, pi_hat, &xi0)?;
+        let m = n - passive;
+        if xi_c0.len() != m {
+            return Err(AdaptiveError::Dimension { what: "xi_c0", got: xi_c0.len(), want: m });
+        }
+        Ok(AccelerationFeedback {
+            k: passive,
+            gains,
+            xi_c: DVector::from_column_slice(xi_c0),
+            pi_hat: DVector::from_column_slice(pi_hat),
+            xi: DVector::zeros(n),
+            xid: DVector::zeros(n),
+            y: DMatrix::zeros(n, p),
+            s_c: DVector::zeros(m),
+            ys: DVector::zeros(p),
+            gys: DVector::zeros(p),
+            tau: DVector::zeros(m),
+            sys,
+        })
+    }
+
+    /// The estimated base parameters π̂.
+    pub fn parameters(&self) -> &DVector<f64> {
+        &self.pi_hat
+    }
+
+    /// The collocated sliding variable `s_c = q̇_c − ξ_c` of the last step.
+    pub fn sliding(&self) -> &DVector<f64> {
+        &self.s_c
+    }
+
+    /// One step at `q, q̇` with the non-collocated acceleration `qdd_n` (k), against `r, ṙ, r̈`
+    /// (m), then `ξ_c` and π̂ integrated over `dt` (explicit Euler). Returns τ̄ (m).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(
+        &mut self,
+        q: &[f64],
+        qd: &[f64],
+        qdd_n: &[f64],
+        r: &[f64],
+        rd: &[f64],
+        rdd: &[f64],
+        dt: f64,
+    ) -> Result<&DVector<f64>, AdaptiveError> {
+        let n = self.sys.dofs();
+        let (k, m) = (self.k, n - self.k);
+        for (what, v, want) in
+            [("q", q, n), ("qd", qd, n), ("qdd_n", qdd_n, k), ("r", r, m), ("rd", rd, m), ("rdd", rdd, m)]
+        {
+            if v.len() != want {
+                return Err(AdaptiveError::Dimension { what, got: v.len(), want });
+            }
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(AdaptiveError::NotFinite(what));
+            }
+        }
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(AdaptiveError::Config(format!("dt = {dt} must be finite and > 0")));
+        }
+        for i in 0..k {
+            self.xi[i] = qd[i];
+            self.xid[i] = qdd_n[i];
+        }
+        for j in 0..m {
+            let e = q[k + j] - r[j];
+            let de = qd[k + j] - rd[j];
+            self.xi[k + j] = self.xi_c[j];
+            self.xid[k + j] = rdd[j] - self.gains.lambda1[j] * de - self.gains.lambda2[j] * e;
+            self.s_c[j] = qd[k + j] - self.xi_c[j];
+        }
+        self.sys.regressor(q, qd, self.xi.as_slice(), self.xid.as_slice(), &mut self.y);
+        let p = self.pi_hat.len();
+        self.ys.fill(0.0);
+        for j in 0..m {
+            let yc_pi: f64 = (0..p).map(|c| self.y[(k + j, c)] * self.pi_hat[c]).sum();
+            self.tau[j] = yc_pi - self.gains.k[j] * self.s_c[j];
+            for c in 0..p {
+                self.ys[c] += self.y[(k + j, c)] * self.s_c[j];
+            }
+        }
+        self.gys.gemv(1.0, &self.gains.gamma, &self.ys, 0.0);
+        if self.tau.iter().chain(self.gys.iter()).any(|v| !v.is_finite()) {
+            return Err(AdaptiveError::NotFinite("the control law's output"));
+        }
+        self.pi_hat.axpy(-dt, &self.gys, 1.0);
+        for j in 0..m {
+            self.xi_c[j] += dt * self.xid[k + j];
+        }
+        Ok(&self.tau)
+    }
+}
+
+/// The derivative filter `s / (T s + 1)`: a first-order low-pass of time constant `T` on the
+/// derivative (cut-off `1 / (2π T)` Hz), discretized exactly for a signal held over each
+/// sample. Fig. 4.3 prints `T = 2π f` with `f = 10 Hz` (a 62.8 s constant); a 10 Hz cut-off
+/// is `T = 1 / (2π f)` (15.9 ms).
+#[derive(Clone, Debug)]
+pub struct DerivativeFilter {
+    time_constant: f64,
+    state: Vec<f64>,
+    out: Vec<f64>,
+    started: bool,
+}
+
+impl DerivativeFilter {
+    /// A filter of `n` channels with time constant `time_constant` (s, finite, > 0).
+    pub fn new(n: usize, time_constant: f64) -> Result<DerivativeFilter, AdaptiveError> {
+        if !(time_constant.is_finite() && time_constant > 0.0) {
+            return Err(AdaptiveError::Config(format!("time constant {time_constant} must be finite and > 0")));
+        }
+        Ok(DerivativeFilter { time_constant, state: vec![0.0; n], out: vec![0.0; n], started: false })
+    }
+
+    /// The filter's time constant T.
+    pub fn time_constant(&self) -> f64 {
+        self.time_constant
+    }
+
+    /// Feeds the sample `x` taken `dt` after the previous one; returns the derivative's
+    /// estimate `(x − z̄) / T`, `z` the low-passed signal and `z̄` its mean over the step
+    /// (which centres the held sample: the plain `z` lags by half a step). `z` starts at the
+    /// first sample, so a constant signal has a zero derivative from the start.
+    pub fn update(&mut self, x: &[f64], dt: f64) -> &[f64] {
+        if !self.started {
+            self.state.copy_from_slice(x);
+            self.started = true;
+        }
+        let a = 1.0 - (-dt / self.time_constant).exp();
+        for ((z, o), &v) in self.state.iter_mut().zip(self.out.iter_mut()).zip(x) {
+            let before = *z;
+            *z += a * (v - *z);
+            *o = (v - 0.5 * (before + *z)) / self.time_constant;
+        }
+        &self.out
+    }
+}
+
+impl<R: Regressor> Regressor for &R {
+    fn dofs(&self) -> usize {
+        (**self).dofs()
+    }
+    fn params(&self) -> usize {
+        (**self).params()
+    }
+    fn regressor(&self, q: &[f64], qd: &[f64], xi: &[f64], xid: &[f64], out: &mut DMatrix<f64>) {
+        (**self).regressor(q, qd, xi, xid, out)
     }
 }

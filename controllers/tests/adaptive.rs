@@ -3,7 +3,9 @@
 //! Christoffel symbols of a finite-differenced mass matrix, gravity from the potential's
 //! finite-differenced gradient), integrated with RK4 at 1 ms.
 
-use controllers::adaptive::{AdaptiveError, AdaptiveGains, CollocatedAdaptive, Regressor, TwoLink};
+use controllers::adaptive::{
+    AccelerationFeedback, AdaptiveError, AdaptiveGains, CollocatedAdaptive, DerivativeFilter, Regressor, TwoLink,
+};
 use nalgebra::{DMatrix, Matrix2, Vector2};
 
 /// Table 4.1.
@@ -315,4 +317,114 @@ fn bad_input_is_a_typed_error() {
     ));
     assert!(matches!(c.step(&[0.0], &[0.0, 0.0], &[0.0], &[0.0], &[0.0], 1e-3), Err(AdaptiveError::Dimension { .. })));
     assert!(matches!(c.step(&[0.0, 0.0], &[0.0, 0.0], &[0.0], &[0.0], &[0.0], 0.0), Err(AdaptiveError::Config(_))));
+}
+
+/// The law (4.7) on the unsaturated arm with `q̈_n` from the hip's velocity: measured (the
+/// plant's acceleration over the previous tick, what a causal controller can have) or
+/// estimated by the derivative filter. Returns (e RMS over 25-30 s, max |e|) in rad, or the
+/// tick at which the law's output stopped being finite.
+fn acceleration_feedback_run(time_constant: Option<f64>) -> Result<(f64, f64), usize> {
+    let arm = TABLE_4_1;
+    let sys = TwoLink { a: arm.a, g: arm.g };
+    let mut c = AccelerationFeedback::new(sys, 1, gains(1, 1, None), &PI0, &[0.0]).unwrap();
+    let mut filter = time_constant.map(|t| DerivativeFilter::new(1, t).unwrap());
+    let (mut q, mut qd) = (Vector2::zeros(), Vector2::<f64>::zeros());
+    let dt: f64 = 1e-4;
+    let w = std::f64::consts::PI;
+    let (mut last_acc, mut sum, mut n, mut peak) = (0.0, 0.0, 0, 0.0f64);
+    for k in 0..300_000 {
+        let t = k as f64 * dt;
+        let (r, rd, rdd) =
+            (w / 2.0 * (1.0 + (w * t).sin()), w * w / 2.0 * (w * t).cos(), -w * w * w / 2.0 * (w * t).sin());
+        let qdd_n = match filter.as_mut() {
+            Some(f) => f.update(&[qd[0]], dt)[0],
+            None => last_acc,
+        };
+        let tau = match c.step(q.as_slice(), qd.as_slice(), &[qdd_n], &[r], &[rd], &[rdd], dt) {
+            Ok(t) => t[0],
+            Err(_) => return Err(k),
+        };
+        let e = q[1] - r;
+        peak = peak.max(e.abs());
+        if t > 25.0 {
+            sum += e * e;
+            n += 1;
+        }
+        let before = qd[0];
+        arm.rk4(&mut q, &mut qd, &Vector2::new(0.0, tau), dt);
+        last_acc = (qd[0] - before) / dt;
+    }
+    Ok(((sum / n as f64).sqrt(), peak))
+}
+
+#[test]
+fn the_law_4_7_needs_its_acceleration_filtered() {
+    // The thesis's causality caveat, in discrete time: fed the previous tick's q̈_n, (4.7)
+    // closes the loop τ̄ → q̈_n → τ̄ with the gain g = −M_nc² / (M_n M_c − M_nc²) (the
+    // feedforward's M̂_cn q̈_n through the plant's (M⁻¹)_nc, π̂ ≈ π). On Table 4.1's arm at
+    // q₂ = 0, |g| > 1: the loop diverges within ticks, whatever the step.
+    let m = TABLE_4_1.mass(&Vector2::zeros());
+    let g = -m[(0, 1)].powi(2) / (m[(0, 0)] * m[(1, 1)] - m[(0, 1)].powi(2));
+    assert!(g < -1.0, "{g}");
+    let measured = acceleration_feedback_run(None);
+    // Through s/(T s + 1) the loop is T ẏ = (g − 1) y: stable, and the law tracks.
+    let cutoff = acceleration_feedback_run(Some(1.0 / (2.0 * std::f64::consts::PI * 10.0)));
+    eprintln!(
+        "(4.7) unsaturated: loop gain {g:.2}; the previous tick's q̈_n: {measured:?}; the 10 Hz filter: {cutoff:?}"
+    );
+    // Measured: non-finite at tick 9.
+    assert!(matches!(measured, Err(k) if k < 20), "{measured:?}");
+    // Measured: e RMS 1.08e-3 rad over 25-30 s, peak 3.67 rad (the first second's).
+    let (rms, peak) = cutoff.expect("the filtered law runs");
+    assert!(rms < 2.2e-3 && peak < 4.0, "{rms} {peak}");
+}
+
+#[test]
+fn the_derivative_filter_has_the_first_order_frequency_response() {
+    // x = sin ωt through s/(T s + 1): in steady state ẋ's estimate has the gain
+    // 1/√(1 + (ωT)²) and the lag atan(ωT) against ω cos ωt.
+    let (w, t_c, dt) = (2.0 * std::f64::consts::PI * 3.0, 1.0 / (2.0 * std::f64::consts::PI * 10.0), 1e-5);
+    let mut f = DerivativeFilter::new(1, t_c).unwrap();
+    let (gain, lag) = (1.0 / (1.0 + (w * t_c).powi(2)).sqrt(), (w * t_c).atan());
+    let mut worst = 0.0f64;
+    for k in 0..200_000 {
+        let t = k as f64 * dt;
+        let y = f.update(&[(w * t).sin()], dt)[0];
+        if t > 1.0 {
+            let want = gain * w * (w * t - lag).cos();
+            worst = worst.max((y - want).abs() / w);
+        }
+    }
+    eprintln!("|estimate − first-order response| / ω up to {worst:.2e}");
+    // Measured 3.3e-8 (3.0e-4 without the step's mean of z, which lags by half a step).
+    assert!(worst < 6.6e-8, "{worst}");
+    // A constant signal has a zero derivative from its first sample on.
+    let mut f = DerivativeFilter::new(2, 62.8).unwrap();
+    assert_eq!(f.update(&[1.0, -2.0], 1e-3), &[0.0, 0.0]);
+    assert_eq!(f.update(&[1.0, -2.0], 1e-3), &[0.0, 0.0]);
+}
+
+#[test]
+fn bad_input_to_the_law_4_7_and_the_filter_is_a_typed_error() {
+    let sys = TwoLink::thesis();
+    assert!(matches!(DerivativeFilter::new(1, 0.0), Err(AdaptiveError::Config(_))));
+    assert!(matches!(DerivativeFilter::new(1, f64::NAN), Err(AdaptiveError::Config(_))));
+    assert!(matches!(
+        AccelerationFeedback::new(sys.clone(), 1, gains(1, 1, None), &PI0, &[0.0, 0.0]),
+        Err(AdaptiveError::Dimension { what: "xi_c0", .. })
+    ));
+    let mut bad = gains(1, 1, None);
+    bad.k[0] = -1.0;
+    assert!(matches!(AccelerationFeedback::new(sys.clone(), 1, bad, &PI0, &[0.0]), Err(AdaptiveError::Config(_))));
+    let mut c = AccelerationFeedback::new(sys, 1, gains(1, 1, None), &PI0, &[0.0]).unwrap();
+    assert!(matches!(
+        c.step(&[0.0, 0.0], &[0.0, 0.0], &[f64::INFINITY], &[0.0], &[0.0], &[0.0], 1e-3),
+        Err(AdaptiveError::NotFinite("qdd_n"))
+    ));
+    assert!(matches!(
+        c.step(&[0.0, 0.0], &[0.0, 0.0], &[], &[0.0], &[0.0], &[0.0], 1e-3),
+        Err(AdaptiveError::Dimension { what: "qdd_n", .. })
+    ));
+    // A rejected step leaves π̂ as it was.
+    assert_eq!(c.parameters().as_slice(), &PI0);
 }

@@ -66,6 +66,9 @@ pub struct Joint {
     pub velocity_limit: f64,
     /// Effort limit.
     pub effort_limit: f64,
+    /// URDF `<dynamics damping>`: viscous friction (N m s/rad or N s/m), 0 if not given.
+    /// The dynamics algorithms leave it out; a simulator or a regressor adds `−damping · q̇`.
+    pub damping: f64,
     /// The body this joint moves.
     pub body: usize,
 }
@@ -363,6 +366,7 @@ impl Model {
                             limits,
                             velocity_limit: j.limit.velocity,
                             effort_limit: j.limit.effort,
+                            damping: j.dynamics.as_ref().map_or(0.0, |d| d.damping),
                             body: nb,
                         });
                         frames.push(Frame { name: next.to_string(), body: nb, placement: next_in_body });

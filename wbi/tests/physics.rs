@@ -396,3 +396,13 @@ fn the_base_acceleration_from_an_imu_is_the_one_that_moved_it() {
         assert!(worst < 1e-13, "{}: worst relative error {worst:e}", m.name);
     }
 }
+
+#[test]
+fn joint_damping_is_read_from_the_urdf() {
+    let urdf = r#"<robot name="r"><link name="a"/><link name="b"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link><link name="c"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+        <joint name="j1" type="continuous"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/><dynamics damping="0.7" friction="0.1"/></joint>
+        <joint name="j2" type="continuous"><parent link="b"/><child link="c"/><axis xyz="0 0 1"/></joint></robot>"#;
+    let m = Model::from_urdf_str(urdf, &ModelOptions { fixed_base: true, ..Default::default() }).unwrap();
+    assert_eq!(m.joints[m.joint("j1").unwrap()].damping, 0.7);
+    assert_eq!(m.joints[m.joint("j2").unwrap()].damping, 0.0);
+}

@@ -11,6 +11,7 @@
 //!
 //! `wbc scenario NAME` runs one of the thesis's scenarios (`scenarios`).
 
+mod adaptive;
 mod balance;
 mod four_bar;
 mod scenarios;
@@ -106,6 +107,24 @@ enum Cmd {
         /// The remote robot's port prefix.
         #[arg(long, default_value = "/icubSim")]
         robot: String,
+    },
+    /// Thesis §4.3's simulations of collocated adaptive control, with the laws as written:
+    /// fig4.2 (and its variants: -unsaturated, -hanging, -1khz), fig4.3-pid,
+    /// fig4.3-law4.7-printed, fig4.3-law4.7-cutoff, sec4.3.2 (the iCub leg), or `all` (the
+    /// default). Prints the thesis's claims beside our numbers; writes CSV, SVG and JSON.
+    Adaptive {
+        /// The run, or `all`.
+        #[arg(default_value = "all")]
+        name: String,
+        /// Print one JSON object per run.
+        #[arg(long)]
+        json: bool,
+        /// Where the logs, plots and metrics go.
+        #[arg(long, default_value = "wbc-out/adaptive")]
+        out: PathBuf,
+        /// Simulated seconds instead of the thesis's (20 s for §4.3.1, 80 s for §4.3.2).
+        #[arg(long)]
+        duration: Option<f64>,
     },
     /// Gravity compensation on a robot already served (e.g. by `robot-interface --config
     /// icub-sim.toml`), found through the name server of yarp.conf.
@@ -281,6 +300,33 @@ fn run_cmd(cmd: Cmd) -> Result<()> {
             }
             if !failed.is_empty() && !json {
                 println!("claims not reproduced in: {}", failed.join(", "));
+            }
+            Ok(())
+        }
+        Cmd::Adaptive { name, json, out, duration } => {
+            let names: Vec<&str> = if name == "all" { adaptive::RUNS.to_vec() } else { vec![name.as_str()] };
+            if let Some(bad) = names.iter().find(|n| !adaptive::RUNS.contains(n)) {
+                bail!("no run {bad:?}: use one of {} or all", adaptive::RUNS.join(", "));
+            }
+            let urdf = if names.contains(&"sec4.3.2") {
+                ensure_model()?;
+                Some(wbi::icub::find_model(None, "iCubGazeboV2_5")?)
+            } else {
+                None
+            };
+            for r in adaptive::run_all(&names, &out, duration, urdf.as_deref())? {
+                if json {
+                    println!("{}", serde_json::to_string(&r)?);
+                    continue;
+                }
+                println!("== {}: {}", r.run, r.reading);
+                for c in &r.claims {
+                    println!("  [{}] thesis: {}", if c.holds { "agrees" } else { "DIFFERS" }, c.thesis);
+                    println!("           ours:   {}", c.ours);
+                }
+                for o in &r.outputs {
+                    println!("  wrote {o}");
+                }
             }
             Ok(())
         }
