@@ -15,8 +15,10 @@
 //! - [`balancing::MomentumBalancing`]: momentum-based balancing on the feet (thesis ch. 6:
 //!   (6.5), the wrench QP, the torques of (6.17) with the postural task).
 //!
-//! Momentum-based balancing (ch. 6-8), adaptive (ch. 4) and prioritized optimal control
-//! (ch. 5) come with their milestones.
+//! - [`adaptive`]: collocated adaptive control (thesis ch. 4: Lemma 4.1, Theorem 4.1,
+//!   Proposition 4.1, the law (4.7)) for any system behind a regressor.
+//! - [`optimal`]: prioritized optimal control (thesis ch. 5: POC by constraint elimination,
+//!   HDDP) over any discrete dynamics, with a fixed-base `wbi` model as one.
 #![warn(missing_docs)]
 
 pub mod adaptive;
@@ -24,6 +26,7 @@ pub mod balancing;
 pub mod contact;
 pub mod gravity_comp;
 pub mod linalg;
+pub mod optimal;
 pub mod runner;
 pub mod wrench_qp;
 

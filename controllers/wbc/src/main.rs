@@ -14,6 +14,7 @@
 mod adaptive;
 mod balance;
 mod four_bar;
+mod poc;
 mod scenarios;
 
 use std::path::PathBuf;
@@ -125,6 +126,29 @@ enum Cmd {
         /// Simulated seconds instead of the thesis's (20 s for §4.3.1, 80 s for §4.3.2).
         #[arg(long)]
         duration: Option<f64>,
+    },
+    /// Thesis §5.5 on the iCub's upper body (torso 3 + arms 4 + 4, fixed base): Table 5.2
+    /// (weighted against prioritized optimal control), Table 5.3 (POC against HDDP on Tests
+    /// 1-3) and the cost of an iteration against N, the thesis's numbers beside ours.
+    Poc {
+        /// Print one JSON object per table.
+        #[arg(long)]
+        json: bool,
+        /// Table 5.3's trials per test (the thesis: 100; POC takes up to a minute a solve).
+        #[arg(long, default_value_t = 10)]
+        trials: usize,
+        /// The seed of Table 5.3's target perturbations.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Which tables: any of 5.2, 5.3, cost, comma-separated.
+        #[arg(long, default_value = "5.2,5.3,cost")]
+        tables: String,
+        /// The horizons of the cost table.
+        #[arg(long, default_value = "25,50,100,200", value_delimiter = ',')]
+        horizons: Vec<usize>,
+        /// Table 5.3's POC solves stop after this many iterations.
+        #[arg(long, default_value_t = 200)]
+        poc_iterations: usize,
     },
     /// Gravity compensation on a robot already served (e.g. by `robot-interface --config
     /// icub-sim.toml`), found through the name server of yarp.conf.
@@ -326,6 +350,42 @@ fn run_cmd(cmd: Cmd) -> Result<()> {
                 }
                 for o in &r.outputs {
                     println!("  wrote {o}");
+                }
+            }
+            Ok(())
+        }
+        Cmd::Poc { json, trials, seed, tables, horizons, poc_iterations } => {
+            ensure_model()?;
+            let urdf = wbi::icub::find_model(None, "iCubGazeboV2_5")?;
+            let prob = poc::problem(&urdf)?;
+            let wanted: Vec<&str> = tables.split(',').map(str::trim).filter(|t| !t.is_empty()).collect();
+            if let Some(bad) = wanted.iter().find(|t| !["5.2", "5.3", "cost"].contains(t)) {
+                bail!("no table {bad:?}: use 5.2, 5.3 or cost");
+            }
+            if trials == 0 || poc_iterations == 0 || horizons.is_empty() || horizons.contains(&0) {
+                bail!("--trials, --poc-iterations and every horizon must be at least 1");
+            }
+            for t in wanted {
+                let section = match t {
+                    "5.2" => poc::table_5_2(&prob)?,
+                    "5.3" => poc::table_5_3(&prob, trials, seed, poc_iterations)?,
+                    _ => poc::cost_vs_n(&prob, &horizons)?,
+                };
+                if json {
+                    println!("{}", serde_json::to_string(&section)?);
+                    continue;
+                }
+                println!("== Table {}", section.table);
+                for n in &section.notes {
+                    println!("  ({n})");
+                }
+                for r in &section.rows {
+                    println!("  ours:   {r}");
+                }
+                println!("  thesis: {}", section.thesis);
+                for c in &section.claims {
+                    println!("  [{}] thesis: {}", if c.holds { "agrees" } else { "DIFFERS" }, c.thesis);
+                    println!("           ours:   {}", c.ours);
                 }
             }
             Ok(())
