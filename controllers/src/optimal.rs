@@ -15,8 +15,8 @@
 //! out, as iLQR does.
 //!
 //! The dynamics come in through [`Dynamics`]; [`RobotDynamics`] is a fixed-base `wbi` model
-//! integrated by explicit Euler, with its derivatives from the model (∂q̈/∂τ = M⁻¹ by CRBA
-//! and Cholesky, the RNEA's partials by central differences). [`finite_differences`] gives
+//! integrated by explicit Euler, with its derivatives from the model (∂q̈/∂τ = M⁻¹ by CRBA,
+//! the RNEA's partials by one-sided differences). [`finite_differences`] gives
 //! any dynamics' derivatives.
 
 use nalgebra::{DMatrix, DVector};
@@ -220,10 +220,11 @@ pub struct SolveReport {
     pub rollouts: usize,
     /// Wall time (s).
     pub seconds: f64,
-    /// Of which, for HDDP, or within `time_backward`, for POC: the dynamics' derivatives (s).
+    /// The time spent in the dynamics' derivatives (s).
     pub time_derivatives: f64,
-    /// The backward passes (HDDP), or Γ, the cascade of linear solves and their trial
-    /// rollouts (POC), derivatives included (s).
+    /// HDDP: the backward passes (s; the derivatives and the line search apart). POC: the
+    /// solver steps, i.e. Γ, the cascade of solves and their trial rollouts (derivatives
+    /// included).
     pub time_backward: f64,
 }
 
@@ -322,8 +323,8 @@ pub struct HddpOptions {
     pub lambda0: f64,
     /// μ₀: the damping of the pseudo-inverses.
     pub mu0: f64,
-    /// The factor λ and μ are multiplied by after an iteration that improved nothing, and
-    /// divided by (per task) after one that improved the task.
+    /// The factor a task's λ and μ are divided by after an iteration that improved it, and
+    /// multiplied by after one that did not.
     pub reg_factor: f64,
     /// λ's ceiling: above it the solve ends as stalled.
     pub lambda_max: f64,
