@@ -384,6 +384,21 @@ pub fn hddp<D: Dynamics + ?Sized>(
     opts: &HddpOptions,
 ) -> Result<Solution, OcError> {
     check_problem(d, x0, u0, tasks, &opts.stop)?;
+    let in_range = |v: f64, lo: f64, hi: f64| v.is_finite() && v > lo && v < hi;
+    if !(in_range(opts.lambda0, 0.0, f64::MAX)
+        && in_range(opts.mu0, 0.0, f64::MAX)
+        && in_range(opts.reg_factor, 1.0, f64::MAX)
+        && in_range(opts.lambda_max, opts.lambda0, f64::INFINITY)
+        && in_range(opts.pinv_tol, 0.0, 1.0)
+        && in_range(opts.line_search_ratio, 0.0, 1.0)
+        && opts.line_search_warm.is_finite()
+        && opts.line_search_warm >= 1.0
+        && opts.line_search_trials > 0
+        && opts.priority_slack.is_finite()
+        && opts.priority_slack >= 0.0)
+    {
+        return Err(OcError::Config(format!("HDDP options out of range: {opts:?}")));
+    }
     let (n, m, nn, kk) = (d.nx(), d.nu(), u0.len(), tasks.len());
     let t_start = std::time::Instant::now();
     let pmax = tasks.iter().filter_map(|t| t.residual.as_ref().map(|r| r.dim())).max().unwrap_or(0);
@@ -422,9 +437,10 @@ pub fn hddp<D: Dynamics + ?Sized>(
         backward(tasks, &xs, &us, &fx, &fu, &lambda, &mu, opts.pinv_tol, &mut ff, &mut gains, &mut w)?;
         report.time_derivatives += (t1 - t0).as_secs_f64();
         report.time_backward += t1.elapsed().as_secs_f64();
-        // The lexicographic line search (§5.3.5): task by task, ν_k from 1 down until task
-        // k improves and no task above it rises. A task that meets the absolute criterion
-        // may rise while it stays under half of it.
+        // The lexicographic line search (§5.3.5): task by task, ν_k from its start (1, or
+        // `line_search_warm` × its last accepted ν) down until task k improves and no task
+        // above it rises. A task that meets the absolute criterion may rise while it stays
+        // under half of it.
         let mut nu = vec![0.0; kk];
         let mut g_ref = g.clone();
         let mut improved = vec![false; kk];
@@ -896,8 +912,19 @@ pub fn poc<D: Dynamics + ?Sized>(
     opts: &PocOptions,
 ) -> Result<Solution, OcError> {
     check_problem(d, x0, u0, tasks, &opts.stop)?;
-    if !(opts.factor > 1.0 && opts.s0 > 0.0 && opts.r0 > 0.0) {
-        return Err(OcError::Config("POC needs s0 > 0, r0 > 0 and a factor > 1".into()));
+    let ok = opts.factor.is_finite()
+        && opts.factor > 1.0
+        && opts.s0.is_finite()
+        && opts.s0 > 0.0
+        && opts.r0.is_finite()
+        && opts.r0 > 0.0
+        && opts.epsilon.is_finite()
+        && opts.epsilon >= 0.0
+        && opts.pinv_tol > 0.0
+        && opts.pinv_tol < 1.0
+        && opts.max_trials > 0;
+    if !ok {
+        return Err(OcError::Config(format!("POC options out of range: {opts:?}")));
     }
     let (n, m, nn, kk) = (d.nx(), d.nu(), u0.len(), tasks.len());
     let mn = m * nn;

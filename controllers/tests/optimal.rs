@@ -186,6 +186,18 @@ fn bad_input_is_a_typed_error_or_a_safe_fallback() {
         poc(&mut d(), &x0, &u0, &mut t, &PocOptions { factor: 1.0, ..Default::default() }),
         Err(OcError::Config(_))
     ));
+    for bad in [
+        HddpOptions { reg_factor: 1.0, ..Default::default() },
+        HddpOptions { lambda0: f64::NAN, ..Default::default() },
+        HddpOptions { line_search_ratio: 1.0, ..Default::default() },
+        HddpOptions { line_search_trials: 0, ..Default::default() },
+    ] {
+        assert!(matches!(hddp(&mut d(), &x0, &u0, &mut t, &bad), Err(OcError::Config(_))), "{bad:?}");
+    }
+    assert!(matches!(
+        poc(&mut d(), &x0, &u0, &mut t, &PocOptions { epsilon: f64::NAN, ..Default::default() }),
+        Err(OcError::Config(_))
+    ));
     // An initial guess whose trajectory is not finite.
     let mut fragile = Fragile { inner: d(), limit: 1.0 };
     let big = vec![DVector::from_vec(vec![5.0, 0.0]); 10];
