@@ -40,6 +40,23 @@ pub enum AdaptiveError {
     NotFinite(&'static str),
 }
 
+/// A step's inputs: each (name, values, length wanted) of the right length and finite, and
+/// `dt` finite and > 0.
+fn check_inputs(inputs: &[(&'static str, &[f64], usize)], dt: f64) -> Result<(), AdaptiveError> {
+    for &(what, v, want) in inputs {
+        if v.len() != want {
+            return Err(AdaptiveError::Dimension { what, got: v.len(), want });
+        }
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(AdaptiveError::NotFinite(what));
+        }
+    }
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(AdaptiveError::Config(format!("dt = {dt} must be finite and > 0")));
+    }
+    Ok(())
+}
+
 /// A mechanical system linear in its base parameters (Property 4.1).
 pub trait Regressor {
     /// Degrees of freedom `n`.
@@ -330,17 +347,7 @@ impl<R: Regressor> CollocatedAdaptive<R> {
     ) -> Result<&DVector<f64>, AdaptiveError> {
         let n = self.sys.dofs();
         let (k, m) = (self.k, n - self.k);
-        for (what, v, want) in [("q", q, n), ("qd", qd, n), ("r", r, m), ("rd", rd, m), ("rdd", rdd, m)] {
-            if v.len() != want {
-                return Err(AdaptiveError::Dimension { what, got: v.len(), want });
-            }
-            if v.iter().any(|x| !x.is_finite()) {
-                return Err(AdaptiveError::NotFinite(what));
-            }
-        }
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(AdaptiveError::Config(format!("dt = {dt} must be finite and > 0")));
-        }
+        check_inputs(&[("q", q, n), ("qd", qd, n), ("r", r, m), ("rd", rd, m), ("rdd", rdd, m)], dt)?;
         // The collocated part of ξ̇ (4.3b) / (4.10b).
         for j in 0..m {
             let e = q[k + j] - r[j];
@@ -586,19 +593,10 @@ impl<R: Regressor> AccelerationFeedback<R> {
     ) -> Result<&DVector<f64>, AdaptiveError> {
         let n = self.sys.dofs();
         let (k, m) = (self.k, n - self.k);
-        for (what, v, want) in
-            [("q", q, n), ("qd", qd, n), ("qdd_n", qdd_n, k), ("r", r, m), ("rd", rd, m), ("rdd", rdd, m)]
-        {
-            if v.len() != want {
-                return Err(AdaptiveError::Dimension { what, got: v.len(), want });
-            }
-            if v.iter().any(|x| !x.is_finite()) {
-                return Err(AdaptiveError::NotFinite(what));
-            }
-        }
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(AdaptiveError::Config(format!("dt = {dt} must be finite and > 0")));
-        }
+        check_inputs(
+            &[("q", q, n), ("qd", qd, n), ("qdd_n", qdd_n, k), ("r", r, m), ("rd", rd, m), ("rdd", rdd, m)],
+            dt,
+        )?;
         for i in 0..k {
             self.xi[i] = qd[i];
             self.xid[i] = qdd_n[i];

@@ -314,6 +314,40 @@ fn check_problem<D: Dynamics + ?Sized>(
     Ok(())
 }
 
+/// What both solvers start from: the initial guess's trajectory and costs, the residuals'
+/// scratch.
+struct Start {
+    pmax: usize,
+    scratch: (Vec<f64>, DMatrix<f64>),
+    us: Vec<DVector<f64>>,
+    xs: Vec<DVector<f64>>,
+    g: Vec<f64>,
+    report: SolveReport,
+}
+
+/// Rolls the initial guess out (a trajectory that is not finite is [`OcError::Diverged`])
+/// and costs it.
+fn start<D: Dynamics + ?Sized>(
+    d: &mut D,
+    x0: &DVector<f64>,
+    u0: &[DVector<f64>],
+    tasks: &mut [Task],
+) -> Result<Start, OcError> {
+    let n = d.nx();
+    let pmax = tasks.iter().filter_map(|t| t.residual.as_ref().map(|r| r.dim())).max().unwrap_or(0);
+    let mut scratch = (vec![0.0; pmax], DMatrix::zeros(pmax, n));
+    let us: Vec<DVector<f64>> = u0.to_vec();
+    let mut xs: Vec<DVector<f64>> = vec![DVector::zeros(n); u0.len() + 1];
+    rollout(d, x0, &us, &mut xs)?;
+    if let Some(step) = xs.iter().position(|x| x.iter().any(|v| !v.is_finite())) {
+        return Err(OcError::Diverged { step });
+    }
+    let mut g = vec![0.0; tasks.len()];
+    task_costs(tasks, &xs, &us, &mut scratch, &mut g)?;
+    let report = SolveReport { initial_costs: g.clone(), rollouts: 1, ..Default::default() };
+    Ok(Start { pmax, scratch, us, xs, g, report })
+}
+
 /// HDDP's parameters (§5.3.4-5.3.5; the thesis does not give their values: ours).
 #[derive(Clone, Debug, PartialEq)]
 pub struct HddpOptions {
@@ -401,17 +435,7 @@ pub fn hddp<D: Dynamics + ?Sized>(
     }
     let (n, m, nn, kk) = (d.nx(), d.nu(), u0.len(), tasks.len());
     let t_start = std::time::Instant::now();
-    let pmax = tasks.iter().filter_map(|t| t.residual.as_ref().map(|r| r.dim())).max().unwrap_or(0);
-    let mut scratch = (vec![0.0; pmax], DMatrix::zeros(pmax, n));
-    let mut us: Vec<DVector<f64>> = u0.to_vec();
-    let mut xs: Vec<DVector<f64>> = vec![DVector::zeros(n); nn + 1];
-    rollout(d, x0, &us, &mut xs)?;
-    if let Some(step) = xs.iter().position(|x| x.iter().any(|v| !v.is_finite())) {
-        return Err(OcError::Diverged { step });
-    }
-    let mut g = vec![0.0; kk];
-    task_costs(tasks, &xs, &us, &mut scratch, &mut g)?;
-    let mut report = SolveReport { initial_costs: g.clone(), rollouts: 1, ..Default::default() };
+    let Start { pmax, mut scratch, mut us, mut xs, mut g, mut report } = start(d, x0, u0, tasks)?;
     let mut lambda = vec![opts.lambda0; kk];
     let mut mu = vec![opts.mu0; kk];
     // Work buffers.
@@ -789,12 +813,12 @@ fn range_basis(
     if !(top > 0.0 && top.is_finite()) {
         return 0;
     }
-    let mut used = [false; 64];
+    // A pivot taken is marked by a −∞ diagonal: no flags to allocate.
     let mut rank = 0;
-    for k in 0..m.min(64) {
+    for k in 0..m {
         let (mut p, mut best) = (usize::MAX, 0.0);
         for j in 0..m {
-            if !used[j] && diag[j] > best {
+            if diag[j] > best {
                 best = diag[j];
                 p = j;
             }
@@ -802,7 +826,7 @@ fn range_basis(
         if p == usize::MAX || best <= tol * top {
             break;
         }
-        used[p] = true;
+        diag[p] = f64::NEG_INFINITY;
         let s = best.sqrt();
         for i in 0..m {
             let mut v = a[(i, p)];
@@ -812,7 +836,7 @@ fn range_basis(
             l[(i, k)] = v / s;
         }
         for i in 0..m {
-            if !used[i] {
+            if diag[i].is_finite() {
                 diag[i] -= l[(i, k)] * l[(i, k)];
             }
         }
@@ -929,17 +953,7 @@ pub fn poc<D: Dynamics + ?Sized>(
     let (n, m, nn, kk) = (d.nx(), d.nu(), u0.len(), tasks.len());
     let mn = m * nn;
     let t_start = std::time::Instant::now();
-    let pmax = tasks.iter().filter_map(|t| t.residual.as_ref().map(|r| r.dim())).max().unwrap_or(0);
-    let mut scratch = (vec![0.0; pmax], DMatrix::zeros(pmax, n));
-    let mut us: Vec<DVector<f64>> = u0.to_vec();
-    let mut xs: Vec<DVector<f64>> = vec![DVector::zeros(n); nn + 1];
-    rollout(d, x0, &us, &mut xs)?;
-    if let Some(step) = xs.iter().position(|x| x.iter().any(|v| !v.is_finite())) {
-        return Err(OcError::Diverged { step });
-    }
-    let mut g = vec![0.0; kk];
-    task_costs(tasks, &xs, &us, &mut scratch, &mut g)?;
-    let mut report = SolveReport { initial_costs: g.clone(), rollouts: 1, ..Default::default() };
+    let Start { pmax: _, mut scratch, mut us, mut xs, mut g, mut report } = start(d, x0, u0, tasks)?;
     let mut s_pen = vec![opts.s0; kk];
     let mut r_pen = vec![opts.r0; kk];
     let mut fx = DMatrix::zeros(n, n);
@@ -1350,20 +1364,9 @@ impl Residual for FrameReach {
     }
 }
 
-/// The iCub's upper body of §5.5 (torso 3 + arms 4 + 4, fixed base), in this joint order.
-pub const UPPER_BODY: [&str; 11] = [
-    "torso_pitch",
-    "torso_roll",
-    "torso_yaw",
-    "l_shoulder_pitch",
-    "l_shoulder_roll",
-    "l_shoulder_yaw",
-    "l_elbow",
-    "r_shoulder_pitch",
-    "r_shoulder_roll",
-    "r_shoulder_yaw",
-    "r_elbow",
-];
+/// The iCub's upper body of §5.5 (torso 3 + arms 4 + 4, fixed base), in this joint order:
+/// the first eleven of the thesis's joints.
+pub const UPPER_BODY: &[&str] = wbi::icub::THESIS_JOINTS.split_at(11).0;
 
 /// The frames of §5.5.2's tasks, in priority order: the left hand, the right hand, the top
 /// of the torso (the neck's base).

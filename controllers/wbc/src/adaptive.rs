@@ -926,38 +926,8 @@ fn plot(path: &Path, r: &RunResult, spec: &RunSpec, caption: &str) -> Result<()>
                   ylabel: &str,
                   lines: Vec<(String, Vec<(f64, f64)>)>|
      -> Result<()> {
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for (_, l) in &lines {
-            for &(_, y) in l {
-                if y.is_finite() {
-                    lo = lo.min(y);
-                    hi = hi.max(y);
-                }
-            }
-        }
-        if !(lo.is_finite() && hi.is_finite()) {
-            (lo, hi) = (0.0, 1.0);
-        }
-        let pad = ((hi - lo) * 0.05).max(1e-9);
-        let mut chart = ChartBuilder::on(area)
-            .caption(title, ("sans-serif", 16))
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..t_max, (lo - pad)..(hi + pad))?;
-        chart.configure_mesh().x_desc("t (s)").y_desc(ylabel).draw()?;
-        let many = lines.len() > 1;
-        for (i, (name, l)) in lines.into_iter().enumerate() {
-            let c = colors[i % colors.len()];
-            let drawn = chart.draw_series(LineSeries::new(l, c.stroke_width(1)))?;
-            if many {
-                drawn.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], c));
-            }
-        }
-        if many {
-            chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
-        }
-        Ok(())
+        let legend = lines.len() > 1;
+        crate::balance::time_series_panel(area, title, ylabel, (0.0, t_max), lines, &colors, legend)
     };
     series(&panels[0], "a) tracking error e", "deg", vec![("e".into(), s.iter().map(|x| (x.t, x.e * deg)).collect())])?;
     let pis = (0..8).map(|i| (format!("π̂{}", i + 1), s.iter().map(|x| (x.t, x.pi_hat[i])).collect())).collect();

@@ -568,38 +568,7 @@ pub fn plot_svg(path: &Path, log: &Log, patches: &[ContactPatch], caption: &str)
                   title: &str,
                   ylabel: &str,
                   lines: Vec<(String, Vec<(f64, f64)>)>|
-     -> Result<()> {
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for (_, l) in &lines {
-            for &(_, y) in l {
-                if y.is_finite() {
-                    lo = lo.min(y);
-                    hi = hi.max(y);
-                }
-            }
-        }
-        if !(lo.is_finite() && hi.is_finite()) {
-            lo = 0.0;
-            hi = 1.0;
-        }
-        let pad = ((hi - lo) * 0.05).max(1e-9);
-        let mut chart = ChartBuilder::on(area)
-            .caption(title, ("sans-serif", 16))
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(60)
-            .build_cartesian_2d(t0..t_max, (lo - pad)..(hi + pad))?;
-        chart.configure_mesh().x_desc("t (s)").y_desc(ylabel).draw()?;
-        for (i, (name, l)) in lines.into_iter().enumerate() {
-            let c = colors[i % colors.len()];
-            chart
-                .draw_series(LineSeries::new(l, c.stroke_width(1)))?
-                .label(name)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], c));
-        }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
-        Ok(())
-    };
+     -> Result<()> { time_series_panel(area, title, ylabel, (t0, t_max), lines, &colors, true) };
     // 1. CoM tracking (the axis that moves most).
     let axis = (0..3)
         .max_by(|&a, &b| {
@@ -699,6 +668,51 @@ pub fn plot_svg(path: &Path, log: &Log, patches: &[ContactPatch], caption: &str)
     }
     series(&panels[5], "contact forces (normal)", "N", forces)?;
     root.present()?;
+    Ok(())
+}
+
+/// One panel of lines against time on `area`, its y range from the finite values (5 %
+/// margin), each line in `colors` in turn, with a legend if `legend`.
+pub fn time_series_panel(
+    area: &plotters::drawing::DrawingArea<plotters::prelude::SVGBackend, plotters::coord::Shift>,
+    title: &str,
+    ylabel: &str,
+    t_range: (f64, f64),
+    lines: Vec<(String, Vec<(f64, f64)>)>,
+    colors: &[plotters::style::RGBColor],
+    legend: bool,
+) -> Result<()> {
+    use plotters::prelude::*;
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (_, l) in &lines {
+        for &(_, y) in l {
+            if y.is_finite() {
+                lo = lo.min(y);
+                hi = hi.max(y);
+            }
+        }
+    }
+    if !(lo.is_finite() && hi.is_finite()) {
+        (lo, hi) = (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-9);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 16))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(t_range.0..t_range.1, (lo - pad)..(hi + pad))?;
+    chart.configure_mesh().x_desc("t (s)").y_desc(ylabel).draw()?;
+    for (i, (name, l)) in lines.into_iter().enumerate() {
+        let c = colors[i % colors.len()];
+        let drawn = chart.draw_series(LineSeries::new(l, c.stroke_width(1)))?;
+        if legend {
+            drawn.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 15, y)], c));
+        }
+    }
+    if legend {
+        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    }
     Ok(())
 }
 

@@ -50,7 +50,7 @@ impl Rng {
 pub fn problem(urdf: &std::path::Path) -> Result<UpperBodyProblem> {
     let model = wbi::Model::from_urdf_file(
         urdf,
-        &wbi::ModelOptions { joints: Some(&UPPER_BODY), fixed_base: true, ..Default::default() },
+        &wbi::ModelOptions { joints: Some(UPPER_BODY), fixed_base: true, ..Default::default() },
     )?;
     UpperBodyProblem::new(model).context("the upper-body problem")
 }
