@@ -1,10 +1,12 @@
 //! HDDP (thesis Alg. 4) on §5.5's Test 1, the iCub's upper body (11 DoF, fixed base, the
 //! official URDF), N = 50, explicit Euler at 20 ms, the thesis's tolerances (1e-8 m², 1e-4):
 //! one whole solve from the gravity-compensation guess per sample. Prints the solve's
-//! iterations and time per iteration once. `cargo bench -p controllers --bench hddp`; needs
-//! `pip install icub-models` (or ICUB_URDF).
+//! iterations and time per iteration once, then how the time per iteration grows from
+//! N = 25 to N = 50 (§5.4: linearly in N), from solves capped at 40 iterations, the two
+//! horizons interleaved over 5 rounds, the median ratio. `cargo bench -p controllers --bench
+//! hddp`; needs `pip install icub-models` (or ICUB_URDF).
 
-use controllers::optimal::{hddp, HddpOptions, UpperBodyProblem, UpperBodyTest, UPPER_BODY};
+use controllers::optimal::{hddp, HddpOptions, StopCriteria, UpperBodyProblem, UpperBodyTest, UPPER_BODY};
 use criterion::{criterion_group, criterion_main, Criterion};
 
 fn bench(c: &mut Criterion) {
@@ -32,6 +34,7 @@ fn bench(c: &mut Criterion) {
         r.costs,
         r.converged
     );
+    per_iteration_against_n(&prob);
     let mut group = c.benchmark_group("hddp");
     group.sample_size(10);
     group.bench_function("test1_n50_solve", |b| {
@@ -41,6 +44,36 @@ fn bench(c: &mut Criterion) {
         })
     });
     group.finish();
+}
+
+/// HDDP's time per iteration at N = 25 and N = 50 (dt = 20 ms, Test 1), interleaved.
+fn per_iteration_against_n(prob: &UpperBodyProblem) {
+    let opts = HddpOptions { stop: StopCriteria { max_iterations: 40, ..StopCriteria::fine() }, ..Default::default() };
+    let ms_per_iteration = |n: usize| {
+        let mut d = prob.dynamics(0.02).unwrap();
+        let (x0, u0) = prob.initial_guess(&mut d, n).unwrap();
+        let mut tasks = prob.tasks(UpperBodyTest::Test1, &[], UpperBodyProblem::EFFORT).unwrap();
+        let r = hddp(&mut d, &x0, &u0, &mut tasks, &opts).unwrap().report;
+        r.seconds / r.iterations as f64 * 1e3
+    };
+    let (mut ratios, mut at25, mut at50) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..5 {
+        let (a, b) = (ms_per_iteration(25), ms_per_iteration(50));
+        ratios.push(b / a);
+        at25.push(a);
+        at50.push(b);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    eprintln!(
+        "hddp per iteration: N = 25 {:.2} ms, N = 50 {:.2} ms (medians of 5 interleaved rounds); N = 50 / N = 25: median {:.2} (rounds {:?})",
+        median(&mut at25),
+        median(&mut at50),
+        median(&mut ratios.clone()),
+        ratios.iter().map(|r| (r * 100.0).round() / 100.0).collect::<Vec<_>>()
+    );
 }
 
 criterion_group!(benches, bench);

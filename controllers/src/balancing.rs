@@ -261,16 +261,16 @@ impl BalancingConfig {
         }
     }
 
-    /// Lemma 8.1's gains, the default: the angular integral and the projected postural gains,
-    /// with the inertia-weighted projector (with the least-norm one they do not hold the
-    /// 5 %-wrong robot: see [`Projector::Inertia`]).
-    pub fn lemma81() -> BalancingConfig {
+    /// Lemma 8.1's gains, the default: the angular integral (8.2a) and the projected postural
+    /// gains (8.2b)-(8.2c), with the inertia-weighted projector (with the least-norm one they
+    /// do not hold the 5 %-wrong robot: see [`Projector::Inertia`]).
+    pub fn integral_projected() -> BalancingConfig {
         BalancingConfig { postural: Postural::Projected, projector: Projector::Inertia, ..Default::default() }
     }
 
     /// The angular integral (8.2a) with the diagonal postural gains (6.12) and the thesis's
     /// least-norm projector: Lemma 8.1's first half only.
-    pub fn integral() -> BalancingConfig {
+    pub fn integral_diagonal() -> BalancingConfig {
         BalancingConfig { postural: Postural::Diagonal, projector: Projector::MinimumNorm, ..Default::default() }
     }
 }

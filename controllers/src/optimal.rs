@@ -193,11 +193,11 @@ pub struct StopCriteria {
 
 impl StopCriteria {
     /// Table 5.1: 1e-6 and 1e-2.
-    pub fn table_5_1() -> StopCriteria {
+    pub fn coarse() -> StopCriteria {
         StopCriteria { abs_tol: 1e-6, rel_tol: 1e-2, max_iterations: 500 }
     }
     /// §5.5.5 (Table 5.3): 1e-8 m² and 1e-4.
-    pub fn table_5_3() -> StopCriteria {
+    pub fn fine() -> StopCriteria {
         StopCriteria { abs_tol: 1e-8, rel_tol: 1e-4, max_iterations: 2000 }
     }
 }
@@ -380,7 +380,7 @@ pub struct HddpOptions {
 impl Default for HddpOptions {
     fn default() -> Self {
         HddpOptions {
-            stop: StopCriteria::table_5_3(),
+            stop: StopCriteria::fine(),
             lambda0: 1e-6,
             mu0: 1e-9,
             reg_factor: 10.0,
@@ -910,7 +910,7 @@ pub struct PocOptions {
 impl Default for PocOptions {
     fn default() -> Self {
         PocOptions {
-            stop: StopCriteria::table_5_1(),
+            stop: StopCriteria::coarse(),
             s0: 1.0,
             r0: 1e-2,
             factor: 1.5,

@@ -7,6 +7,8 @@
 //!   repeatable bit for bit whatever the machine's speed. [`Timing::LockstepEvery`] steps
 //!   `ticks` robot steps per control step: the thesis's 100 Hz controller over the 1 kHz
 //!   firmware is `LockstepEvery { ticks: 10 }`, the references held in between;
+//! - [`Timing::Paced`]: lockstep, each tick started at an absolute deadline one control
+//!   period of wall time after the last: a simulator in this process run in real time;
 //! - [`Timing::Realtime`]: sleep to the next absolute deadline (`period` after the last);
 //!   a tick that ends after its deadline is counted as a miss and the next deadline is one
 //!   period from then (no burst to catch up);
@@ -14,11 +16,18 @@
 //!   (a real-time robot over the network, whose ticks set the pace).
 //!
 //! The loop allocates nothing per tick; [`RunStats`] reports the loop time's percentiles
-//! (from a preallocated histogram) and the misses.
+//! (from a preallocated histogram), the deadline misses and which of them were stalls of the
+//! machine. The OS's real-time measures (memory lock, `SCHED_FIFO`) are the caller's to
+//! take around the run (`devices::realtime` for a robot's clock thread).
 
 use std::time::{Duration, Instant};
 
+use wbi::time::{sleep_until, thread_cpu_time};
 use wbi::{Time, WbiError, WholeBodyRobot};
+
+/// How long before each deadline the paced loops stop sleeping and spin: a VM's timer
+/// overshoots by more than this.
+pub const SPIN: Duration = Duration::from_micros(200);
 
 /// Why a controller or the loop stopped.
 #[derive(Debug, thiserror::Error)]
@@ -60,6 +69,13 @@ pub enum Timing {
         /// steps on the previous references first, as behind a network one tick late.
         delay: u32,
     },
+    /// [`Timing::LockstepEvery`] with no delay, each tick started at an absolute deadline
+    /// `ticks` robot steps of wall time after the last: a simulator in this process run in
+    /// real time (1 kHz for `ticks = 1`). Misses are counted as in [`Timing::Realtime`].
+    Paced {
+        /// Robot steps per control step (≥ 1).
+        ticks: u32,
+    },
     /// Ticks every `period` seconds of wall time.
     Realtime {
         /// The period (s).
@@ -74,7 +90,7 @@ pub enum Timing {
 }
 
 /// What a run did.
-#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunStats {
     /// Ticks run.
     pub ticks: u64,
@@ -86,12 +102,32 @@ pub struct RunStats {
     pub ticks_per_second: f64,
     /// Real time: ticks that ended after their deadline.
     pub deadline_misses: u64,
-    /// Loop time (update + step + commit + clock step), µs: median, 99th percentile, maximum.
+    /// Of those, the ticks whose work used less of this thread's CPU time than a period: the
+    /// thread was kept off the CPU (a stall of the machine), not slowed by its own work.
+    /// `deadline_misses − deadline_stalls` are the ticks whose computation did not fit.
+    pub deadline_stalls: u64,
+    /// Real time: the latest a tick ended past its deadline (µs; 0 if none was late).
+    pub max_lateness_us: f64,
+    /// Loop time (update + step + commit + clock step), µs, to 1 µs: median, 99th and 99.9th
+    /// percentiles, maximum.
     pub loop_p50_us: f64,
     /// 99th percentile.
     pub loop_p99_us: f64,
+    /// 99.9th percentile.
+    pub loop_p999_us: f64,
     /// Maximum.
     pub loop_max_us: f64,
+}
+
+impl RunStats {
+    /// Robot time per wall time.
+    pub fn real_time_factor(&self) -> f64 {
+        if self.wall_time > 0.0 {
+            self.robot_time / self.wall_time
+        } else {
+            f64::INFINITY
+        }
+    }
 }
 
 /// A histogram of loop times in 1 µs bins up to 100 ms (preallocated: no allocation per tick).
@@ -125,10 +161,20 @@ impl Histogram {
 }
 
 /// Runs `controller` on `robot` for `duration` seconds of robot time (lockstep: `duration /
-/// step` ticks; real time: `duration / period` ticks). `on_tick(tick, t, robot)` runs after
-/// each step (for logs and checks; keep it cheap in real time). The controller is stopped
-/// at the end, or when a tick fails (that error is returned, after the stop).
+/// step` ticks; real time: `duration / period` ticks): configured, started, stepped each
+/// tick, stopped at the end or when a tick fails (that error is returned, after the stop).
 pub fn run<R: WholeBodyRobot>(
+    controller: &mut dyn Controller,
+    robot: &mut R,
+    timing: Timing,
+    duration: f64,
+) -> Result<RunStats, ControlError> {
+    run_with(controller, robot, timing, duration, |_, _, _| Ok(()))
+}
+
+/// [`run`], with `on_tick(tick, t, robot)` called after each tick (for logs and checks; keep
+/// it cheap in real time). An error it returns ends the run like a failed tick.
+pub fn run_with<R: WholeBodyRobot>(
     controller: &mut dyn Controller,
     robot: &mut R,
     timing: Timing,
@@ -143,10 +189,13 @@ pub fn run<R: WholeBodyRobot>(
             )))
         }
         Timing::LockstepEvery { ticks, delay } => (Some(ticks), delay),
+        Timing::Paced { ticks: 0 } => return Err(ControlError::Config("paced ticks = 0 must be at least 1".into())),
+        Timing::Paced { ticks } => (Some(ticks), 0),
         _ => (None, 0),
     };
+    let paced = matches!(timing, Timing::Realtime { .. } | Timing::Paced { .. });
     let dt = match timing {
-        Timing::Lockstep | Timing::LockstepEvery { .. } => {
+        Timing::Lockstep | Timing::LockstepEvery { .. } | Timing::Paced { .. } => {
             robot
                 .step_size()
                 .ok_or_else(|| ControlError::Config("lockstep needs a robot whose clock can be stepped".into()))?
@@ -165,7 +214,7 @@ pub fn run<R: WholeBodyRobot>(
     controller.configure(robot)?;
     controller.start(robot)?;
     let mut hist = Histogram::new();
-    let mut misses = 0;
+    let (mut misses, mut stalls, mut lateness) = (0, 0, Duration::ZERO);
     let start = Instant::now();
     let period = Duration::from_secs_f64(dt);
     let mut deadline = start + period;
@@ -174,6 +223,7 @@ pub fn run<R: WholeBodyRobot>(
     let mut done = 0;
     for k in 0..ticks {
         let t0 = Instant::now();
+        let cpu0 = if paced { thread_cpu_time() } else { None };
         let r = (|| -> Result<(), ControlError> {
             if let Timing::Follow { .. } = timing {
                 robot.wait_next()?;
@@ -198,13 +248,20 @@ pub fn run<R: WholeBodyRobot>(
             break;
         }
         done = k + 1;
-        if let Timing::Realtime { .. } = timing {
+        if paced {
             let now = Instant::now();
             if now > deadline {
                 misses += 1;
+                lateness = lateness.max(now - deadline);
+                if let (Some(a), Some(b)) = (cpu0, thread_cpu_time()) {
+                    if b.saturating_sub(a) < period {
+                        stalls += 1;
+                    }
+                }
+                // No burst to catch up: the next deadline is one period from now.
                 deadline = now + period;
             } else {
-                sleep_until(deadline);
+                sleep_until(deadline, SPIN);
                 deadline += period;
             }
         }
@@ -220,20 +277,11 @@ pub fn run<R: WholeBodyRobot>(
         wall_time: wall,
         ticks_per_second: if wall > 0.0 { done as f64 / wall } else { 0.0 },
         deadline_misses: misses,
+        deadline_stalls: stalls,
+        max_lateness_us: lateness.as_secs_f64() * 1e6,
         loop_p50_us: hist.quantile(0.5),
         loop_p99_us: hist.quantile(0.99),
+        loop_p999_us: hist.quantile(0.999),
         loop_max_us: hist.max.as_secs_f64() * 1e6,
     })
-}
-
-/// Sleeps to `deadline`, spinning its last 200 µs (a VM's timer overshoots by more).
-fn sleep_until(deadline: Instant) {
-    let spin = Duration::from_micros(200);
-    let now = Instant::now();
-    if deadline > now + spin {
-        std::thread::sleep(deadline - now - spin);
-    }
-    while Instant::now() < deadline {
-        std::hint::spin_loop();
-    }
 }

@@ -4,16 +4,10 @@
 use controllers::contact::ContactPatch;
 use wbi::dynamics::{self, Data, State};
 
-#[path = "../../tests/support/icub.rs"]
-mod icub;
-#[path = "../../tests/support/skip.rs"]
-mod skip;
-
 #[test]
+#[ignore = "needs icub-models"]
 fn the_soles_patches_are_the_bottom_faces_of_their_boxes() {
-    if !icub::have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     let model = wbi::icub::load_model(None, None, false).unwrap();
     // l_foot's box: centre (0.03, -0.005, 0.014), 0.16 x 0.072 x 0.001 m, in a frame the sole
     // frame sees at (0.0035, 0, 0.004) turned by π about x.

@@ -8,21 +8,15 @@ use controllers::optimal::{
 };
 use nalgebra::{DMatrix, DVector};
 
-#[path = "../../tests/support/icub.rs"]
-mod icub;
-#[path = "../../tests/support/skip.rs"]
-mod skip;
-
 /// A deterministic sequence in [−1, 1).
 fn wave(k: usize) -> f64 {
     ((k as f64 * 12.9898).sin() * 43758.5453).fract()
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn the_robot_derivatives_agree_with_finite_differences_of_the_step() {
-    if !icub::have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     let model = wbi::icub::load_model(None, Some(&UPPER_BODY.join(",")), true).unwrap();
     let mut d = RobotDynamics::new(model, 0.02).unwrap();
     let (mut fx, mut fu) = (DMatrix::zeros(22, 22), DMatrix::zeros(22, 11));
@@ -212,7 +206,7 @@ fn bad_input_is_a_typed_error_or_a_safe_fallback() {
     assert!(h.report.costs.iter().all(|c| c.is_finite()) && h.report.costs[0] < 0.5, "{:?}", h.report);
     assert!(h.report.stalled || h.report.converged, "{:?}", h.report);
     let mut t = linear_hierarchy();
-    let strict = PocOptions { stop: StopCriteria::table_5_3(), ..Default::default() };
+    let strict = PocOptions { stop: StopCriteria::fine(), ..Default::default() };
     let p = poc(&mut Fragile { inner: d(), limit: 2.0 }, &x0, &u0, &mut t, &strict).unwrap();
     eprintln!("POC on the fragile point mass: {:?}", p.report);
     assert!(p.report.costs.iter().all(|c| c.is_finite()) && p.report.costs[0] < 0.27, "{:?}", p.report);
@@ -246,10 +240,9 @@ fn bad_input_is_a_typed_error_or_a_safe_fallback() {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn the_upper_body_targets_are_each_reachable_and_jointly_not() {
-    if !icub::have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     let model = wbi::icub::load_model(None, Some(&UPPER_BODY.join(",")), true).unwrap();
     let prob = UpperBodyProblem::new(model).unwrap();
     // Each target is the frame's position in a configuration of its own (so each task alone

@@ -7,8 +7,8 @@ use controllers::wrench_qp::{ContactPose, WrenchQp};
 use nalgebra::{Matrix3, Vector3, Vector6};
 use wbi::spatial::Se3;
 
-#[path = "../../tests/support/counting_alloc.rs"]
-mod counting_alloc;
+#[global_allocator]
+static ALLOC: test_support::alloc::Counting = test_support::alloc::Counting;
 
 #[test]
 fn allocations_per_solve() {
@@ -24,7 +24,7 @@ fn allocations_per_solve() {
     ];
     let rate = Vector6::new(0.0, 0.0, 320.0, 1.0, 0.0, 0.0);
     qp.solve(&poses, &Vector3::new(0.0, 0.0, 0.5), &rate).unwrap();
-    let (r, n) = counting_alloc::count(|| qp.solve(&poses, &Vector3::new(0.0, 0.01, 0.5), &rate));
+    let (r, n) = test_support::alloc::count(|| qp.solve(&poses, &Vector3::new(0.0, 0.01, 0.5), &rate));
     r.unwrap();
     eprintln!("allocations in one persistent solve: {n}");
     assert!(n <= 1, "{n} allocations per solve");

@@ -19,7 +19,7 @@ use devices::fake::{FakeMotionControl, FakeParams};
 use devices::interfaces::*;
 use devices::nwc::{RemoteControlBoard, RemoteParams};
 use devices::nws::{ClockMode, Host, HostConfig, PartSpec, SafetyConfig};
-use devices::registry::Device;
+use devices::Device;
 use yarp_lite::name::NameServer;
 use yarp_lite::Network;
 
@@ -103,6 +103,7 @@ fn ours(seconds: f64) -> (f64, f64, usize) {
         ends: ends.clone(),
     };
     let cfg = HostConfig {
+        realtime: devices::realtime::RealtimeOptions::none(),
         robot: "bench".into(),
         parts: vec![PartSpec { name: "part".into(), axes }],
         clock: ClockMode::Realtime,

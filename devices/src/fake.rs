@@ -3,9 +3,9 @@
 
 use serde::Deserialize;
 
+use crate::device::{Device, DeviceConfig};
 use crate::error::{DeviceError, Result};
 use crate::interfaces::*;
-use crate::registry::{Device, DeviceConfig};
 
 /// Parameters of `fake_motion_control`.
 #[derive(Clone, Debug, Default, Deserialize)]
@@ -509,59 +509,24 @@ impl MotorParameters for FakeMotionControl {
     }
 }
 
-impl Device for FakeMotionControl {
-    fn driver(&self) -> &str {
-        "fake_motion_control"
-    }
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
-    }
-    fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
-        self
-    }
-    fn axis_info(&self) -> Option<&dyn AxisInfo> {
-        Some(self)
-    }
-    fn encoders(&self) -> Option<&dyn Encoders> {
-        Some(self)
-    }
-    fn control_modes(&mut self) -> Option<&mut dyn ControlModes> {
-        Some(self)
-    }
-    fn torque_control(&mut self) -> Option<&mut dyn TorqueControl> {
-        Some(self)
-    }
-    fn position_control(&mut self) -> Option<&mut dyn PositionControl> {
-        Some(self)
-    }
-    fn position_direct(&mut self) -> Option<&mut dyn PositionDirect> {
-        Some(self)
-    }
-    fn velocity_control(&mut self) -> Option<&mut dyn VelocityControl> {
-        Some(self)
-    }
-    fn control_limits(&mut self) -> Option<&mut dyn ControlLimits> {
-        Some(self)
-    }
-    fn pid_control(&mut self) -> Option<&mut dyn PidControl> {
-        Some(self)
-    }
-    fn motor_parameters(&mut self) -> Option<&mut dyn MotorParameters> {
-        Some(self)
-    }
-    fn interaction_modes(&mut self) -> Option<&mut dyn InteractionModes> {
-        Some(self)
-    }
-    fn impedance(&mut self) -> Option<&mut dyn Impedance> {
-        Some(self)
-    }
-    fn simulation(&mut self) -> Option<&mut dyn Simulation> {
-        Some(self)
-    }
-    fn ft_sensors(&self) -> Option<&dyn SixAxisForceTorqueSensors> {
-        Some(self)
-    }
-    fn inertial_sensors(&self) -> Option<&dyn InertialSensors> {
-        Some(self)
-    }
-}
+crate::impl_device!(
+    FakeMotionControl,
+    "fake_motion_control",
+    [
+        axis_info,
+        encoders,
+        control_modes,
+        torque_control,
+        position_control,
+        position_direct,
+        velocity_control,
+        control_limits,
+        pid_control,
+        motor_parameters,
+        interaction_modes,
+        impedance,
+        simulation,
+        ft_sensors,
+        inertial_sensors
+    ]
+);

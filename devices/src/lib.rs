@@ -9,15 +9,21 @@
 //! `remote_controlboard` layout) come with milestone M4.
 #![warn(missing_docs)]
 
+pub mod device;
 pub mod error;
 pub mod fake;
 pub mod interfaces;
 pub mod nwc;
 pub mod nws;
 pub mod proto;
+pub mod realtime;
 pub mod registry;
-pub mod wholebody;
+pub mod whole_body;
 
+pub use device::{Device, DeviceConfig};
 pub use error::{DeviceError, Result};
 pub use interfaces::{ControlMode, ControlModeVocab, Stamp};
-pub use registry::{Device, DeviceConfig, Registry};
+pub use registry::Registry;
+/// How a client finds a robot: the name server (`Network::default_network()` reads
+/// `yarp.conf`, as YARP's tools do).
+pub use yarp_lite::Network;

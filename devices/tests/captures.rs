@@ -3,10 +3,7 @@
 //! again gives the same bytes, and our server's replies to the captured requests are the
 //! captured replies byte for byte once the stamp (a counter and wall time) is substituted.
 
-#[path = "../../yarp-lite/tests/common/captures.rs"]
-#[allow(dead_code)]
-mod captures;
-use captures::{load, Stream};
+use test_support::captures::{load, Dir, Stream};
 
 use devices::fake::{FakeMotionControl, FakeParams};
 use devices::nws::rpc::{respond, RpcStamps};
@@ -16,11 +13,12 @@ use devices::proto::sensors::{metadata_reply, parse_metadata, Category, SensorDa
 use yarp_lite::{Bottle, Value, Vocab};
 
 fn messages(s: &Stream) -> Vec<(Option<String>, Vec<u8>)> {
-    s.messages()
+    let c2s = s.bytes(Dir::ToServer);
+    yarp_lite::wire::recorded_client_messages(&c2s).into_iter().map(|(e, b)| (e, b.to_vec())).collect()
 }
 
 fn replies(s: &Stream) -> Vec<Vec<u8>> {
-    s.reply_bytes()
+    yarp_lite::wire::recorded_server_replies(&s.bytes(Dir::ToClient)).into_iter().map(<[u8]>::to_vec).collect()
 }
 
 #[test]

@@ -7,92 +7,59 @@
 //!   and over udp;
 //! - our `RemoteControlBoard` drives a real `fakeMotionControl` behind `controlBoard_nws_yarp`.
 //!
-//! The name server is ours on 127.0.0.1 (no multicast). Each test says why it skips when
-//! real YARP is missing, and fails under `CI=true`.
+//! The name server is ours on 127.0.0.1 (no multicast). Every test is ignored unless run with
+//! `--include-ignored`, and then fails if real YARP is missing.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use devices::fake::{FakeMotionControl, FakeParams};
 use devices::interfaces::*;
 use devices::nwc::{RemoteControlBoard, RemoteParams, RemoteSensorParams, RemoteSensors};
 use devices::nws::{ClockMode, Host, HostConfig, PartSpec, SafetyConfig, SensorServerKind, SensorServerSpec};
+use test_support::process::ChildGuard;
+use test_support::yarp_tools::YarpTools;
 use yarp_lite::name::NameServer;
 use yarp_lite::{Bottle, Network, RpcClient, Value, Vocab};
 
-#[path = "../../tests/support/skip.rs"]
-mod skip;
-use skip::skip;
-
 const DEG: f64 = 180.0 / std::f64::consts::PI;
 
-fn yarp_bin() -> Option<PathBuf> {
-    let cands = [std::env::var_os("YARP_BIN").map(PathBuf::from), Some(PathBuf::from("/opt/yarp-3.5/bin"))];
-    cands.into_iter().flatten().find(|c| c.join("yarp").exists() && c.join("yarpdev").exists())
-}
-
-macro_rules! need_yarp {
-    () => {
-        match yarp_bin() {
-            Some(b) => b,
-            None => {
-                skip("no real YARP with yarpdev found (set YARP_BIN or run .ci/build-real-yarp.sh)");
-                return;
-            }
-        }
-    };
-}
-
+/// Our name server plus real YARP's tools (`yarp`, `yarpdev`) pointed at it.
 struct Env {
     _ns: NameServer,
     net: Network,
-    conf: PathBuf,
+    tools: YarpTools,
 }
 
-impl Drop for Env {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.conf);
+impl Env {
+    /// Its configuration directory (`YARP_CONFIG_HOME`).
+    fn conf(&self) -> &Path {
+        self.tools.config_home()
     }
+
+    /// A real YARP tool on this environment's name server.
+    fn tool(&self, exe: &str, args: &[&str]) -> Command {
+        self.tools.command(exe, args)
+    }
+
+    /// Waits until real YARP's name server client sees `name` registered and listening.
+    fn wait_registered(&self, name: &str) {
+        self.tools.wait_registered(name, Duration::from_secs(20));
+    }
+}
+
+/// A real YARP build with its device server (the test fails saying how to build one).
+fn yarp_bin() -> PathBuf {
+    test_support::refs::require_real_yarp(&["yarp", "yarpdev"])
 }
 
 fn env(tag: &str) -> Env {
     let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
-    let dir = std::env::temp_dir().join(format!("devices-live-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("yarp.conf"), format!("127.0.0.1 {} yarp\n", ns.addr().port())).unwrap();
     let net = Network::with_name_server(ns.addr());
-    Env { _ns: ns, net, conf: dir }
-}
-
-fn tool(bin: &Path, e: &Env, exe: &str, args: &[&str]) -> Command {
-    let mut c = Command::new(bin.join(exe));
-    c.args(args).env("YARP_CONFIG_HOME", &e.conf).env_remove("YARP_NAMESPACE").env("YARP_COLORED_OUTPUT", "0");
-    // Where yarpdev finds its device plugins' descriptions.
-    c.env("YARP_DATA_DIRS", bin.join("../share/yarp"));
-    c
-}
-
-struct Kill(Child);
-impl Drop for Kill {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn wait_registered(net: &Network, name: &str) {
-    let t0 = Instant::now();
-    loop {
-        if let Ok(Some(c)) = net.client().unwrap().query(name) {
-            if yarp_lite::name::is_alive(&c, Duration::from_millis(200)) {
-                return;
-            }
-        }
-        assert!(t0.elapsed() < Duration::from_secs(20), "{name} never came up");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let tools = YarpTools::new(yarp_bin(), ns.addr(), &format!("devices-live-{tag}"));
+    Env { _ns: ns, net, tools }
 }
 
 fn host(net: &Network) -> Host {
@@ -104,6 +71,7 @@ fn host(net: &Network) -> Host {
     })
     .unwrap();
     let cfg = HostConfig {
+        realtime: devices::realtime::RealtimeOptions::none(),
         robot: "robot".into(),
         parts: vec![PartSpec {
             name: "part".into(),
@@ -137,8 +105,8 @@ fn masked(reply: &str) -> String {
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5"]
 fn real_yarp_rpc_gets_the_captured_replies_from_our_board() {
-    let bin = need_yarp!();
     let e = env("rpc");
     let _h = host(&e.net);
     // The requests of the cb_rpc capture, sent by real `yarp rpc`, and what real
@@ -160,7 +128,8 @@ fn real_yarp_rpc_gets_the_captured_replies_from_our_board() {
         ("[set] [icmd] [cmod] 3 [idl]", "[ok]"),
         ("[get] [icmd] [cmds]", "[is] [cmds] ([torq] [pos] [vel] [idl]) [tsta] N T [ok]"),
     ];
-    let mut c = tool(&bin, &e, "yarp", &["rpc", "/robot/part/rpc:i"])
+    let mut c = e
+        .tool("yarp", &["rpc", "/robot/part/rpc:i"])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -189,8 +158,8 @@ fn real_yarp_rpc_gets_the_captured_replies_from_our_board() {
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5"]
 fn real_yarp_read_reads_our_state_ext_with_its_envelope() {
-    let bin = need_yarp!();
     let e = env("read");
     let h = host(&e.net);
     h.with_device(|d| {
@@ -198,8 +167,8 @@ fn real_yarp_read_reads_our_state_ext_with_its_envelope() {
         d.position_direct().unwrap().set_position(1, 0.5).unwrap();
     });
     h.step_and_wait(2);
-    let rd = Kill(
-        tool(&bin, &e, "yarp", &["read", "/real/sr", "/robot/part/stateExt:o", "envelope"])
+    let rd = ChildGuard(
+        e.tool("yarp", &["read", "/real/sr", "/robot/part/stateExt:o", "envelope"])
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
@@ -231,7 +200,6 @@ fn real_yarp_read_reads_our_state_ext_with_its_envelope() {
 
 /// A real `remote_controlboard` on our server, inside a real relay server.
 fn relay_drives_our_board(carrier: &str) {
-    let bin = need_yarp!();
     let e = env(&format!("relay-{carrier}"));
     let h = host(&e.net);
     h.with_device(|d| d.encoders().is_some());
@@ -252,8 +220,8 @@ fn relay_drives_our_board(carrier: &str) {
     if carrier == "udp" {
         args.extend(["--carrier", "udp"]);
     }
-    let _relay = Kill(tool(&bin, &e, "yarpdev", &args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
-    wait_registered(&e.net, "/relay/part/rpc:i");
+    let _relay = ChildGuard(e.tool("yarpdev", &args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
+    e.wait_registered("/relay/part/rpc:i");
     let mut c = RpcClient::connect(&e.net, "/relay/part/rpc:i").unwrap();
     let call = |c: &mut RpcClient, t: &str| c.call(&Bottle::from_text(t).unwrap()).unwrap();
     // Encoders through the real client come from our stateExt.
@@ -312,35 +280,37 @@ fn relay_drives_our_board(carrier: &str) {
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5"]
 fn a_real_remote_controlboard_drives_our_board_over_tcp() {
     relay_drives_our_board("tcp");
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5"]
 fn a_real_remote_controlboard_drives_our_board_over_udp() {
     relay_drives_our_board("udp");
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5"]
 fn our_remote_board_drives_real_fake_motion_control() {
-    let bin = need_yarp!();
     let e = env("fake");
-    let ini = e.conf.join("fakebot.ini");
+    let ini = e.conf().join("fakebot.ini");
     std::fs::write(
         &ini,
         "device controlBoard_nws_yarp\nsubdevice fakeMotionControl\nname /fake/part\nperiod 0.01\n\
          [GENERAL]\nJoints 4\nAxisName \"j0\" \"j1\" \"j2\" \"j3\"\n",
     )
     .unwrap();
-    let _dev = Kill(
-        tool(&bin, &e, "yarpdev", &["--from", ini.to_str().unwrap()])
+    let _dev = ChildGuard(
+        e.tool("yarpdev", &["--from", ini.to_str().unwrap()])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
             .unwrap(),
     );
-    wait_registered(&e.net, "/fake/part/rpc:i");
-    wait_registered(&e.net, "/fake/part/stateExt:o");
+    e.wait_registered("/fake/part/rpc:i");
+    e.wait_registered("/fake/part/stateExt:o");
     let mut b = RemoteControlBoard::connect(&e.net, RemoteParams::new("/fake/part", "/ours/part")).unwrap();
     assert_eq!(b.axes(), 4);
     assert_eq!(b.axis_name(2).unwrap(), "j2");
@@ -374,8 +344,8 @@ fn our_remote_board_drives_real_fake_motion_control() {
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5"]
 fn real_multiple_analog_sensors_client_reads_ours_and_we_read_a_real_server() {
-    let bin = need_yarp!();
     let e = env("mas");
     let dev = FakeMotionControl::new(FakeParams {
         axes: vec!["j0".into()],
@@ -385,6 +355,7 @@ fn real_multiple_analog_sensors_client_reads_ours_and_we_read_a_real_server() {
     })
     .unwrap();
     let cfg = HostConfig {
+        realtime: devices::realtime::RealtimeOptions::none(),
         robot: "robot".into(),
         parts: vec![PartSpec { name: "part".into(), axes: vec!["j0".into()] }],
         clock: ClockMode::Lockstep,
@@ -403,10 +374,8 @@ fn real_multiple_analog_sensors_client_reads_ours_and_we_read_a_real_server() {
     h.step_and_wait(3);
     // A real server whose subdevice is the real client reading ours: what it republishes is
     // what the real client read.
-    let _relay = Kill(
-        tool(
-            &bin,
-            &e,
+    let _relay = ChildGuard(
+        e.tool(
             "yarpdev",
             &[
                 "--device",
@@ -428,8 +397,8 @@ fn real_multiple_analog_sensors_client_reads_ours_and_we_read_a_real_server() {
         .spawn()
         .unwrap(),
     );
-    wait_registered(&e.net, "/relay/sensors/measures:o");
-    wait_registered(&e.net, "/relay/sensors/rpc:o");
+    e.wait_registered("/relay/sensors/measures:o");
+    e.wait_registered("/relay/sensors/rpc:o");
     // The real server republishes every 10 ms: allow 50 ms of age.
     let t0 = Instant::now();
     let ours = loop {
@@ -500,17 +469,14 @@ int main() {
 "#;
 
 #[test]
+#[ignore = "needs real YARP 3.5 and g++"]
 fn a_real_clock_server_client_steps_our_simulation() {
-    let bin = need_yarp!();
-    let prefix = bin.join("..");
-    let gxx = Command::new("g++").arg("--version").output();
-    if gxx.is_err() {
-        skip("g++ not found: cannot build the thrift ClockServer client");
-        return;
-    }
+    test_support::refs::require_gxx();
     let e = env("clock");
+    let bin = e.tools.bin().to_path_buf();
+    let prefix = bin.join("..");
     let h = host(&e.net);
-    let dir = e.conf.join("cxx");
+    let dir = e.conf().join("cxx");
     std::fs::create_dir_all(dir.join("out")).unwrap();
     std::fs::write(dir.join("ClockServer.thrift"), CLOCK_THRIFT).unwrap();
     std::fs::write(dir.join("main.cpp"), CLOCK_CLIENT).unwrap();
@@ -538,8 +504,11 @@ fn a_real_clock_server_client_steps_our_simulation() {
         .output()
         .unwrap();
     assert!(st.status.success(), "g++: {}", String::from_utf8_lossy(&st.stderr));
-    let run =
-        Command::new(dir.join("clock")).env("YARP_CONFIG_HOME", &e.conf).env_remove("YARP_NAMESPACE").output().unwrap();
+    let run = Command::new(dir.join("clock"))
+        .env("YARP_CONFIG_HOME", e.conf())
+        .env_remove("YARP_NAMESPACE")
+        .output()
+        .unwrap();
     let text = String::from_utf8_lossy(&run.stdout);
     assert!(run.status.success(), "client failed: {text} {}", String::from_utf8_lossy(&run.stderr));
     assert!(text.contains("step 0.001000"), "{text}");

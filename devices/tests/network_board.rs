@@ -37,6 +37,7 @@ fn fake(axes: &[&str]) -> Box<FakeMotionControl> {
 
 fn config(safety: SafetyConfig) -> HostConfig {
     HostConfig {
+        realtime: devices::realtime::RealtimeOptions::none(),
         robot: "robot".into(),
         // The part's axis order differs from the device's.
         parts: vec![

@@ -30,6 +30,7 @@ fn host(net: &Network, safety: SafetyConfig) -> Host {
     })
     .unwrap();
     let cfg = HostConfig {
+        realtime: devices::realtime::RealtimeOptions::none(),
         robot: "robot".into(),
         parts: vec![PartSpec { name: "arm".into(), axes: vec!["c".into(), "a".into(), "b".into()] }],
         clock: ClockMode::Lockstep,

@@ -1,26 +1,61 @@
-//! Steps per second of the simulated iCub standing under PD + gravity compensation: the full
-//! device (firmware, physics, F/T sensors, torque estimation, IMU, controller) against the
-//! plain rapier step of the same world in the same run. The controller is
-//! `controllers::gravity_comp::GravityCompensation` through the Whole-Body Interface over the
-//! simulator (update, step, commit), as `icub-sim` runs it. A plain harness (not criterion):
-//! a step is ~0.2 ms and the interesting figure is the sustained rate over seconds.
+//! Steps per second of the simulated iCub standing, the device alone: firmware, physics, F/T
+//! sensors, torque estimation and IMU every step, against the plain rapier step of the same
+//! world in the same run. No controller runs: the firmware holds the posture by itself, in
+//! its joint-impedance mode (position-direct references at the initial posture, compliant
+//! interaction, and as the torque offset the static gravity torques `g_j − J_jᵀ f` of that
+//! posture from `wbi`), so every
+//! step runs the torque loop on the F/T-estimated torques as under a torque controller. The
+//! same robot under a controller through the WBI is `wbc`'s `closed_loop_step` bench.
+//! A plain harness (not criterion): a step is ~0.2 ms and the interesting figure is the
+//! sustained rate over seconds.
 //!
 //! `cargo bench -p sim-device --bench device_step` (add `-- --json` for one JSON line).
 
 use std::time::Instant;
 
-use controllers::gravity_comp::GravityCompensation;
-use devices::wholebody::WholeBody;
-use sim_device::whole_body::{self, gravity_compensated, sim_of};
+use devices::interfaces::{
+    ControlModes, Encoders, Impedance, ImpedanceParams, InteractionMode, InteractionModes, PositionDirect, Simulation,
+};
+use devices::ControlMode;
+use nalgebra::DMatrix;
 use sim_device::{SimConfig, SimRobot};
 
-fn standing(config: SimConfig) -> (WholeBody, GravityCompensation) {
-    gravity_compensated(SimRobot::new(config).expect("the iCub model (pip install icub-models)")).unwrap()
+/// The joints' impedance stiffness (N m/rad; the damping is a 40th of it, in s). The
+/// offset is constant, so the stiffness alone must hold the robot up against the gravity
+/// torque a tilt adds (about m g h ≈ 160 N m/rad at the ankles): 300 on legs and torso,
+/// where gravity compensation, whose gravity term follows the posture, needs 60; 10 on the
+/// arms, as there.
+fn stiffness(joint: &str) -> f64 {
+    if ["shoulder", "elbow", "wrist"].iter().any(|p| joint.contains(p)) {
+        10.0
+    } else {
+        300.0
+    }
 }
 
-/// One tick: read, control, send, step.
-fn tick(wb: &mut WholeBody, c: &mut GravityCompensation) {
-    whole_body::tick(wb, c).unwrap();
+/// The robot holding its initial posture through its firmware's joint impedance.
+fn standing(config: SimConfig) -> SimRobot {
+    let mut robot = SimRobot::new(config).expect("the iCub model (pip install icub-models)");
+    let model = robot.model().clone();
+    let n = model.n_joints();
+    let feet: Vec<usize> = ["l_sole", "r_sole"].iter().map(|f| model.frame(f).expect("a sole frame")).collect();
+    let mut data = wbi::Data::new(&model);
+    let mut jc = DMatrix::zeros(6 * feet.len(), model.nv());
+    let mut tau = vec![0.0; n];
+    let mut st = robot.state().clone();
+    st.nu.fill(0.0);
+    wbi::dynamics::contact_gravity_torques(&model, &mut data, &st, &feet, &mut jc, &mut tau).unwrap();
+    let mut q0 = vec![0.0; n];
+    Encoders::encoders(&robot, &mut q0).unwrap();
+    for (k, joint) in model.joints.iter().enumerate() {
+        let k_p = stiffness(&joint.name);
+        let z = ImpedanceParams { stiffness: k_p, damping: k_p / 40.0, offset: tau[k] };
+        Impedance::set_impedance(&mut robot, k, z).unwrap();
+        robot.set_interaction_mode(k, InteractionMode::Compliant).unwrap();
+    }
+    robot.set_control_modes(&vec![ControlMode::PositionDirect; n]).unwrap();
+    robot.set_positions(&q0).unwrap();
+    robot
 }
 
 fn main() {
@@ -38,21 +73,24 @@ fn main() {
     };
     let mut rows = Vec::new();
     for (name, mesh) in [("floor contacts of the soles only", false), ("sole boxes + link hulls (default)", true)] {
-        let (mut wb, mut c) = standing(SimConfig { mesh_collisions: mesh, ..Default::default() });
+        let mut robot = standing(SimConfig { mesh_collisions: mesh, ..Default::default() });
+        let z0 = robot.state().base.pos.z;
         for _ in 0..500 {
-            tick(&mut wb, &mut c);
+            Simulation::step(&mut robot).unwrap();
         }
         let mut full = Vec::new();
         for _ in 0..rounds {
             let t = Instant::now();
             for _ in 0..steps {
-                tick(&mut wb, &mut c);
+                Simulation::step(&mut robot).unwrap();
             }
             full.push(steps as f64 / t.elapsed().as_secs_f64());
         }
+        let z = robot.state().base.pos.z;
+        // Standing moves the base by a fraction of a millimetre; a fall, by tens of centimetres.
+        assert!((z - z0).abs() < 0.02, "the robot did not stand through the bench: base from {z0:.3} to {z:.3} m");
         // The same world stepped by rapier alone (torques left as they were), after the
         // device rounds so that they measure the standing robot.
-        let robot = sim_of(&mut wb).unwrap();
         let mut plain = Vec::new();
         for _ in 0..rounds {
             let t = Instant::now();
@@ -70,7 +108,7 @@ fn main() {
             .collect();
         println!("{}", serde_json::Value::Array(v));
     } else {
-        println!("| case | full device (steps/s, RTF at 1 kHz) | plain rapier step (steps/s) | device / rapier |");
+        println!("| case | the device alone (steps/s, RTF at 1 kHz) | plain rapier step (steps/s) | device / rapier |");
         println!("|---|---|---|---|");
         for (n, f, p) in rows {
             println!("| {n} | {f:.0} ({:.2}×) | {p:.0} | {:.2} |", f / 1000.0, f / p);

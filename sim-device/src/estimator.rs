@@ -17,27 +17,16 @@
 //! All of it runs on the *nominal* model, the URDF: the simulated robot is the URDF with
 //! seeded errors ([`crate::config::ModelErrorConfig`]). Nothing allocates per update.
 
-use nalgebra::{DVector, Matrix3, Vector3};
+use nalgebra::{DVector, Vector3};
 use wbi::dynamics::{Data, State};
 use wbi::estimation::{BaseEstimator, BaseEstimatorConfig, ImuFusion, LowPass};
 use wbi::ft::{estimate_joint_torques, FrameWrench};
-use wbi::spatial::{rpy_to_rot, Force, Se3};
-use wbi::Model;
+use wbi::spatial::{Force, Se3};
+use wbi::{ImuReading, Model};
 
 use crate::config::{EstimatorConfig, ModelErrorConfig};
 use crate::rng::Noise;
 use crate::SimError;
-
-/// What the IMU read in the last step, in its own frame.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct ImuReading {
-    /// Roll, pitch, yaw of its orientation (rad).
-    pub rpy: [f64; 3],
-    /// Angular velocity (rad/s).
-    pub gyro: Vector3<f64>,
-    /// Proper acceleration (m/s²).
-    pub accel: Vector3<f64>,
-}
 
 /// The estimator of a [`crate::SimRobot`] in [`crate::config::EstimatorSource::Sensed`] mode.
 pub struct SensedEstimator {
@@ -184,10 +173,10 @@ impl SensedEstimator {
         }
         self.acceleration.apply(&mut self.qdd, dt);
         for a in 0..3 {
-            self.gyro_dot[a] = if self.started { (imu.gyro[a] - self.gyro_prev[a]) / dt } else { 0.0 };
+            self.gyro_dot[a] = if self.started { (imu.angular_velocity[a] - self.gyro_prev[a]) / dt } else { 0.0 };
         }
         self.gyro_rate.apply(&mut self.gyro_dot, dt);
-        self.gyro_prev = imu.gyro;
+        self.gyro_prev = imu.angular_velocity;
         self.qm_prev.copy_from_slice(&self.qm);
         self.qd_prev.copy_from_slice(&self.qd);
         self.started = true;
@@ -201,9 +190,8 @@ impl SensedEstimator {
                 self.st.nu.as_mut_slice()[nb..].copy_from_slice(&self.qd);
             }
             None => {
-                let r_imu: Matrix3<f64> = rpy_to_rot(imu.rpy);
                 self.base
-                    .update_with_imu(model, &self.q, &self.qd, ft, Some(&r_imu), &mut self.st)
+                    .update_with_imu(model, &self.q, &self.qd, ft, Some(&imu.orientation), &mut self.st)
                     .map_err(dynamics)?;
             }
         }
@@ -217,7 +205,7 @@ impl SensedEstimator {
                 &self.qdd,
                 self.imu_frame,
                 &Vector3::from(self.gyro_dot),
-                &imu.accel,
+                &imu.linear_acceleration,
             )
             .map_err(dynamics)?;
             self.nu_dot.as_mut_slice()[..nb].copy_from_slice(base_acc.as_slice());

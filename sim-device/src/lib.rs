@@ -17,7 +17,9 @@
 //!    the firmware closes its loop on at the next tick, as on the real robot.
 //!
 //! Nothing in the loop depends on the wall clock: same configuration and commands, same
-//! bits. [`clock`] runs it in lockstep or against the wall clock at 1 kHz.
+//! bits. Whoever steps it keeps the time: a `devices::nws::Host` serving it (in lockstep or
+//! at 1 kHz against the wall clock), or a controller's loop in the same process through the
+//! Whole-Body Interface ([`whole_body`]).
 //!
 //! [`SimRobot`] implements the `devices` traits (encoders, control modes, torque, position,
 //! position-direct and velocity control, limits, PIDs, motor parameters, F/T sensors, IMU), so
@@ -25,7 +27,6 @@
 //! [`devices::Registry`].
 #![warn(missing_docs)]
 
-pub mod clock;
 pub mod config;
 pub mod device;
 pub mod estimator;
@@ -53,7 +54,4 @@ pub enum SimError {
     /// The simulation produced non-finite values.
     #[error("the simulation diverged at t = {0} s")]
     Diverged(f64),
-    /// A controller, or the Whole-Body Interface it runs through, failed.
-    #[error("control: {0}")]
-    Control(String),
 }

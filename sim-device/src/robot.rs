@@ -16,7 +16,7 @@ use wbi::spatial::{Force, Se3};
 use wbi::{Model, ModelOptions};
 
 use crate::config::{EstimatorSource, JointConfig, SimConfig};
-use crate::estimator::{perturbed, ImuReading, SensedEstimator};
+use crate::estimator::{perturbed, SensedEstimator};
 use crate::firmware::JointFirmware;
 use crate::physics::{Collisions, World, WorldOptions};
 use crate::rng::Noise;
@@ -335,10 +335,10 @@ impl SimRobot {
             )
             .map_err(sim_model)?,
             Some(e) => {
-                let imu = ImuReading {
-                    rpy: self.imu.rpy,
-                    gyro: Vector3::from(self.imu.gyro),
-                    accel: Vector3::from(self.imu.accel),
+                let imu = wbi::ImuReading {
+                    orientation: wbi::spatial::rpy_to_rot(self.imu.rpy),
+                    angular_velocity: Vector3::from(self.imu.gyro),
+                    linear_acceleration: Vector3::from(self.imu.accel),
                 };
                 e.update(
                     &self.nominal,

@@ -1,190 +1,17 @@
-//! The simulated iCub end to end (release build: `cargo test --release`): standing under PD +
-//! gravity compensation, determinism, the rag-doll fall, a torque step through the firmware,
-//! and bad configurations and references.
+//! The simulated iCub alone, driven through its device interfaces (release build: `cargo
+//! test --release`): the rag-doll fall, a torque step through the firmware, F/T offsets,
+//! end stops, the robot as its URDF with seeded errors, and bad configurations and
+//! references. Standing under a controller (gravity compensation through the WBI) is the
+//! integration tests' `sim_standing.rs`: this crate runs no controller.
 
-use controllers::gravity_comp::GravityCompensation;
-use devices::interfaces::{ControlModes, SixAxisForceTorqueSensors, TorqueControl};
-use devices::wholebody::WholeBody;
+use devices::interfaces::{ControlModes, TorqueControl};
 use devices::{ControlMode, DeviceConfig, DeviceError, Registry};
-use sim_device::whole_body::{self, gravity_compensated, sim_of};
 use sim_device::{EstimatorConfig, EstimatorSource, JointConfig, ModelErrorConfig, SimConfig, SimError, SimRobot};
 
-#[path = "../../tests/support/icub.rs"]
-mod icub;
-#[path = "../../tests/support/skip.rs"]
-mod skip;
-use icub::have_model;
-
-/// The simulator behind the WBI, held by `controllers`' gravity compensation.
-fn gravity_comp(robot: SimRobot) -> (WholeBody, GravityCompensation) {
-    gravity_compensated(robot).unwrap()
-}
-
-/// One tick: read, control, send, step.
-fn tick(wb: &mut WholeBody, c: &mut GravityCompensation) {
-    whole_body::tick(wb, c).unwrap();
-}
-
-/// What standing 10 s under gravity compensation measured (after the first second).
-struct Standing {
-    /// The feet sensors' vertical force (world axes, time-averaged) against the weight above
-    /// them (relative): a static balance independent of the sensors' model.
-    ft_balance: f64,
-    drift: f64,
-    /// Vertical contact force against the true m·g: averaged over time, and the worst tick.
-    fz_mean_err: f64,
-    fz_worst_err: f64,
-    ft_err: f64,
-    tau_rms: f64,
-    tau_worst: f64,
-    feet: (f64, f64, f64),
-}
-
-fn stand_ten_seconds(config: SimConfig) -> Standing {
-    let (mut wb, mut c) = gravity_comp(SimRobot::new(config).unwrap());
-    // The robot's true weight (the URDF's differs by the model error).
-    let mg = sim_of(&mut wb).unwrap().true_model().total_mass() * 9.81;
-    let (mut drift, mut fz_sum, mut fz_worst, mut ft_err) = (0.0f64, 0.0, 0.0f64, 0.0f64);
-    let (mut tau2, mut tau_worst, mut n) = (0.0, 0.0f64, 0usize);
-    let mut base0 = None;
-    let (mut lsum, mut rsum, mut nfeet) = (0.0, 0.0, 0usize);
-    // The feet's sensors carry everything above them: the robot's weight less the feet beyond
-    // the sensors (masses of the simulated robot, not the model the estimator uses).
-    let (feet_ft, above) = {
-        let robot = sim_of(&mut wb).unwrap();
-        let m = robot.true_model();
-        let idx: Vec<usize> = ["l_foot_ft", "r_foot_ft"]
-            .iter()
-            .map(|n| m.ft_sensors.iter().position(|s| &s.name == n).unwrap())
-            .collect();
-        let beyond: f64 = idx.iter().map(|&k| m.ft_sensors[k].split.downstream_inertia.mass).sum();
-        assert!(idx.iter().all(|&k| m.ft_sensors[k].split.downstream_bodies.is_empty()));
-        (idx, (m.total_mass() - beyond) * 9.81)
-    };
-    let mut ft_vertical = 0.0;
-    for _ in 0..10_000 {
-        tick(&mut wb, &mut c);
-        let robot = sim_of(&mut wb).unwrap();
-        if robot.time() < 1.0 {
-            continue;
-        }
-        if robot.time() >= 9.0 {
-            lsum += robot.foot_wrench(sim_device::Foot::Left)[2];
-            rsum += robot.foot_wrench(sim_device::Foot::Right)[2];
-            nfeet += 1;
-        }
-        let st = robot.state();
-        let b0 = *base0.get_or_insert(st.base.pos);
-        drift = drift.max((st.base.pos - b0).norm());
-        let fz = robot.total_contact_force_z() / mg - 1.0;
-        fz_sum += fz;
-        fz_worst = fz_worst.max(fz.abs());
-        let e = robot.estimated_joint_torques() - robot.true_joint_torques();
-        tau2 += e.norm_squared() / e.len() as f64;
-        tau_worst = tau_worst.max(e.amax());
-        ft_err = ft_err.max(robot.static_ft_force_error().unwrap());
-        for &k in &feet_ft {
-            let mut w = [0.0; 6];
-            robot.ft_measure(k, &mut w).unwrap();
-            let frame = robot.ft_sensor_frame(k).unwrap().to_string();
-            let r = robot.frame_pose(&frame).unwrap().rot;
-            ft_vertical += (r * nalgebra::Vector3::new(w[0], w[1], w[2])).z;
-        }
-        n += 1;
-    }
-    // Each foot's vertical force, averaged over the last second.
-    let (l, r) = (lsum / nfeet as f64, rsum / nfeet as f64);
-    let ft_balance = ((ft_vertical / n as f64).abs() - above).abs() / above;
-    let s = Standing {
-        ft_balance,
-        drift,
-        fz_mean_err: (fz_sum / n as f64).abs(),
-        fz_worst_err: fz_worst,
-        ft_err,
-        tau_rms: (tau2 / n as f64).sqrt(),
-        tau_worst,
-        feet: (l, r, mg),
-    };
-    eprintln!(
-        "drift {:.2e} m, contact force error mean {:.2e} worst {:.2e}, F/T error {:.3} N, feet F/T against the weight above {:.2e}, torque error rms {:.4} worst {:.4} N m, feet {l:.1} + {r:.1} N of {mg:.1}",
-        s.drift, s.fz_mean_err, s.fz_worst_err, s.ft_err, s.ft_balance, s.tau_rms, s.tau_worst
-    );
-    s
-}
-
-fn both_feet_carry_half(s: &Standing) {
-    let (l, r, mg) = s.feet;
-    assert!((l + r - mg).abs() < 0.005 * mg && l > 0.3 * mg && r > 0.3 * mg, "feet {l} N, {r} N");
-}
-
 #[test]
-fn stands_ten_seconds_with_the_exact_estimator() {
-    if !have_model() {
-        return;
-    }
-    // The oracle: the firmware closes its loop on the true motion's torques (the physics'
-    // precision, apart from the estimator).
-    let s = stand_ten_seconds(SimConfig { estimator: EstimatorConfig::exact(), ..Default::default() });
-    // Within 2× of what was measured (2026-12-15): 0.25 mm, 0.13 % worst, 9.4e-7 mean,
-    // 0.26 N, 0.051 N m.
-    assert!(s.drift < 5e-4, "base drift {} m", s.drift);
-    assert!(s.fz_mean_err < 1.9e-6, "mean vertical contact force off by {}", s.fz_mean_err);
-    assert!(s.fz_worst_err < 2.6e-3, "vertical contact force off by {}", s.fz_worst_err);
-    assert!(s.ft_err < 0.5, "F/T force error {} N", s.ft_err);
-    assert!(s.ft_balance < 4.4e-6, "the feet sensors carry {} off the weight above them", s.ft_balance);
-    assert!(s.tau_worst < 0.1, "torque estimate error {} N m", s.tau_worst);
-    both_feet_carry_half(&s);
-}
-
-#[test]
-fn stands_ten_seconds_with_the_sensed_estimator_and_a_5_percent_model_error() {
-    if !have_model() {
-        return;
-    }
-    // The default: encoders, IMU and F/T sensors, the URDF's model for a robot 5 % off.
-    let s = stand_ten_seconds(SimConfig::default());
-    // Within 2× of what was measured (2026-12-15).
-    assert!(s.drift < MEASURED_SENSED.0 * 2.0, "base drift {} m", s.drift);
-    assert!(s.fz_mean_err < MEASURED_SENSED.1 * 2.0, "mean vertical contact force off by {}", s.fz_mean_err);
-    assert!(s.ft_err < MEASURED_SENSED.2 * 2.0, "F/T force error {} N", s.ft_err);
-    assert!(s.ft_balance < 4.9e-6, "the feet sensors carry {} off the weight above them", s.ft_balance);
-    assert!(s.tau_rms < MEASURED_SENSED.3 * 2.0, "torque estimate error rms {} N m", s.tau_rms);
-    assert!(s.tau_worst < MEASURED_SENSED.4 * 2.0, "torque estimate error worst {} N m", s.tau_worst);
-    both_feet_carry_half(&s);
-}
-
-/// Standing with the sensed estimator, measured 2026-12-15: drift (m), mean contact force
-/// error, F/T error (N), torque error RMS and worst (N m).
-const MEASURED_SENSED: (f64, f64, f64, f64, f64) = (2.86e-3, 3.6e-6, 2.76, 0.044, 0.40);
-
-#[test]
-fn lockstep_runs_are_bit_identical() {
-    if !have_model() {
-        return;
-    }
-    let run = || {
-        let (mut wb, mut c) = gravity_comp(SimRobot::new(SimConfig::default()).unwrap());
-        for _ in 0..500 {
-            tick(&mut wb, &mut c);
-        }
-        let robot = sim_of(&mut wb).unwrap();
-        let st = robot.state();
-        let mut bits: Vec<u64> = st.joint_pos.iter().chain(st.nu.iter()).map(|v| v.to_bits()).collect();
-        bits.extend(st.base.pos.iter().map(|v| v.to_bits()));
-        bits.extend(robot.estimated_joint_torques().iter().map(|v| v.to_bits()));
-        let mut m = [0.0; 6];
-        robot.ft_measure(0, &mut m).unwrap();
-        bits.extend(m.iter().map(|v| v.to_bits()));
-        bits
-    };
-    assert_eq!(run(), run());
-}
-
-#[test]
+#[ignore = "needs icub-models"]
 fn idle_joints_fall_like_a_rag_doll_without_blowing_up() {
-    if !have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     let mut robot = SimRobot::new(SimConfig::default()).unwrap();
     let n = devices::interfaces::AxisInfo::axes(&robot);
     robot.set_control_modes(&vec![ControlMode::Idle; n]).unwrap();
@@ -262,10 +89,9 @@ fn elbow_step(estimator: EstimatorConfig) -> (f64, f64) {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
-    if !have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     for (name, est, tol) in [
         // The oracle: the loop's own precision.
         ("exact", EstimatorConfig::exact(), 0.002),
@@ -298,10 +124,9 @@ fn elbow_rise_time(k_ff: f64) -> f64 {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn the_thesis_s_law_without_feedforward_lags_the_reference() {
-    if !have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     // §3.2.2 as printed: PI on the error alone, the reference reached as the integral winds up.
     let (with, without) = (elbow_rise_time(1.0), elbow_rise_time(0.0));
     eprintln!("rise time with feedforward {:.1} ms, without {:.1} ms", with * 1e3, without * 1e3);
@@ -310,10 +135,9 @@ fn the_thesis_s_law_without_feedforward_lags_the_reference() {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn switching_a_loaded_joint_into_torque_mode_keeps_its_torque() {
-    if !have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     // The elbow held in position under its arm's weight, then switched to torque mode with
     // no new reference: the firmware starts the torque loop where the joint is.
     let (mut robot, e, hold) = elbow_held_in_position(JointConfig::default_for("l_elbow"), EstimatorConfig::default());
@@ -329,10 +153,9 @@ fn switching_a_loaded_joint_into_torque_mode_keeps_its_torque() {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn rotor_inertia_takes_its_share_and_the_ft_estimate_sees_the_link_torque() {
-    if !have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     // The same elbow torque step with and without 0.05 kg m² of reflected rotor inertia. The
     // elbow's estimate is the Newton-Euler balance of the forearm from its measured motion
     // (no sensor lies beyond it), so it is the torque that reached the link; the ground truth
@@ -383,10 +206,9 @@ fn rotor_inertia_takes_its_share_and_the_ft_estimate_sees_the_link_torque() {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn ft_offsets_are_calibrated_on_the_pole_and_refused_on_the_floor() {
-    if !have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     let offset = [1.5, -0.8, 2.0, 0.05, -0.03, 0.02];
     // The oracle estimator: what is checked is the calibration, to the sensors' noise.
     let mut config = SimConfig { fixed_base: true, estimator: EstimatorConfig::exact(), ..Default::default() };
@@ -422,10 +244,9 @@ fn ft_offsets_are_calibrated_on_the_pole_and_refused_on_the_floor() {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn end_stops_are_part_of_the_ground_truth_torque() {
-    if !have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     // Hanging on the pole with every joint idle, limbs swing down onto their end stops and
     // rest there (5 s to settle). An idle joint's motor gives nothing, so what holds a resting limb up is its
     // stop: averaged over the last second (rapier's limit constraint chatters from step to
@@ -477,10 +298,9 @@ fn end_stops_are_part_of_the_ground_truth_torque() {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn bad_configurations_and_references_are_clear_errors() {
-    if !have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     let err = |c: SimConfig| SimRobot::new(c).err().expect("must fail");
     let e = err(SimConfig { joints: vec!["no_such_joint".into()], ..Default::default() });
     assert!(e.to_string().contains("no_such_joint"), "{e}");
@@ -519,10 +339,9 @@ fn bad_configurations_and_references_are_clear_errors() {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn the_registry_creates_the_simulator_from_json() {
-    if !have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     let mut reg = Registry::new();
     sim_device::register(&mut reg);
     let cfg: DeviceConfig =
@@ -541,48 +360,9 @@ fn the_registry_creates_the_simulator_from_json() {
 }
 
 #[test]
-fn real_time_never_runs_ahead_of_the_wall_clock_and_restores_the_thread() {
-    if !have_model() {
-        return;
-    }
-    use sim_device::clock::{run, ClockMode, RealtimeOptions};
-    let mut robot = SimRobot::new(SimConfig::default()).unwrap();
-    let policy_before = sched_policy();
-    let mut ticks = 0u64;
-    let stats = run(&mut robot, ClockMode::Realtime(RealtimeOptions::default()), 0.3, |_| {
-        ticks += 1;
-        Ok(())
-    })
-    .unwrap();
-    assert_eq!(stats.steps, 300);
-    assert_eq!(ticks, 300, "the callback runs once per tick");
-    assert!((robot.time() - 0.3).abs() < 1e-9, "simulated clock: {}", robot.time());
-    // Ticks start at absolute deadlines, so 300 of them cannot take less than 299 periods.
-    assert!(stats.wall_time >= 0.299, "ran ahead of the wall clock: {} s", stats.wall_time);
-    assert!(stats.stalls <= stats.overruns);
-    assert!(stats.p50_step <= stats.p99_step && stats.p99_step <= stats.p999_step);
-    assert!(stats.p50_step > 0.0 && stats.max_step > 0.0);
-    let measures = stats.setup.applied.len() + stats.setup.refused.len();
-    assert_eq!(measures, 3, "mlockall, SCHED_FIFO and poll idle each applied or refused: {:?}", stats.setup);
-    assert_eq!(sched_policy(), policy_before, "the scheduler is restored after the run");
-
-    // Lockstep takes no OS measures and counts no overruns.
-    let stats = run(&mut robot, ClockMode::Lockstep, 0.05, |_| Ok(())).unwrap();
-    assert_eq!((stats.steps, stats.overruns), (50, 0));
-    assert!(stats.setup.applied.is_empty() && stats.setup.refused.is_empty());
-}
-
-/// The calling thread's scheduling policy.
-fn sched_policy() -> i32 {
-    // SAFETY: a query of the calling thread.
-    unsafe { libc::sched_getscheduler(0) }
-}
-
-#[test]
+#[ignore = "needs icub-models"]
 fn the_simulated_robot_is_its_urdf_with_seeded_errors() {
-    if !have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     let a = SimRobot::new(SimConfig::default()).unwrap();
     let (nominal, truth) = (a.model(), a.true_model());
     let bound = ModelErrorConfig::default();
@@ -614,44 +394,9 @@ fn the_simulated_robot_is_its_urdf_with_seeded_errors() {
 }
 
 #[test]
-fn the_idealized_profile_is_frictionless_noiseless_and_exact() {
-    if !have_model() {
-        return;
-    }
-    // One switch: the thesis's simulation conditions.
-    let config = SimConfig { profile: sim_device::Profile::Idealized, ..Default::default() };
-    let (mut wb, mut c) = gravity_comp(SimRobot::new(config).unwrap());
-    let robot = sim_of(&mut wb).unwrap();
-    assert!(robot.estimator().is_none(), "the exact estimator");
-    assert_eq!(robot.true_model().bodies, robot.model().bodies, "the exact model");
-    let cfg = robot.config().clone();
-    assert_eq!(
-        (cfg.ft.force_noise, cfg.ft.torque_noise, cfg.imu.gyro_noise, cfg.imu.accel_noise),
-        (0.0, 0.0, 0.0, 0.0)
-    );
-    for j in &cfg.joints {
-        let p = cfg.joint_params[j];
-        assert_eq!((p.motor.k_c, p.motor.k_v, p.identified()), (0.0, 0.0, p.motor), "{j} has no friction");
-        assert!(p.stiction.is_none(), "{j} has no stiction");
-    }
-    let mut worst: f64 = 0.0;
-    for _ in 0..2000 {
-        tick(&mut wb, &mut c);
-        let r = sim_of(&mut wb).unwrap();
-        worst = worst.max((r.estimated_joint_torques() - r.true_joint_torques()).amax());
-    }
-    eprintln!("idealized: estimate − truth up to {worst:e} N m");
-    // No noise, no model error: what is left is the physics' own consistency (the Newton-Euler
-    // balance of rapier's step against its joint's account, one solver iteration). Measured
-    // 3.8e-3 N m (2026-12-15); with the F/T noise of the default it is 0.05 N m.
-    assert!(worst < 7.6e-3, "{worst}");
-}
-
-#[test]
+#[ignore = "needs icub-models"]
 fn bad_estimator_configurations_are_clear_errors() {
-    if !have_model() {
-        return;
-    }
+    test_support::refs::require_icub_model();
     let err = |f: &dyn Fn(&mut SimConfig)| {
         let mut c = SimConfig::default();
         f(&mut c);
@@ -671,58 +416,4 @@ fn bad_estimator_configurations_are_clear_errors() {
     assert!(SimConfig::from_json(r#"{"estimator": {"sorce": "exact"}}"#).is_err());
     let c = SimConfig::from_json(r#"{"estimator": {"source": "exact"}, "profile": "idealized"}"#).unwrap();
     assert_eq!((c.estimator.source, c.profile), (EstimatorSource::Exact, sim_device::Profile::Idealized));
-}
-
-/// RMS estimate errors (N m) of the joints whose names contain `joints`, over [from, to) s,
-/// standing under gravity compensation with a push of `push` (link, wrench, at, for).
-fn push_rms(config: SimConfig, push: Option<(&str, [f64; 6], f64, f64)>, joints: &str, from: f64, to: f64) -> f64 {
-    use devices::interfaces::Simulation;
-    let (mut wb, mut c) = gravity_comp(SimRobot::new(config).unwrap());
-    let (mut sum2, mut n) = (0.0, 0usize);
-    while sim_of(&mut wb).unwrap().time() < to {
-        let r = sim_of(&mut wb).unwrap();
-        if let Some((link, w, at, dur)) = push {
-            if (r.time() - at).abs() < 0.5e-3 {
-                r.apply_external_wrench(link, w, dur).unwrap();
-            }
-        }
-        tick(&mut wb, &mut c);
-        let r = sim_of(&mut wb).unwrap();
-        if r.time() >= from {
-            let e = r.estimated_joint_torques() - r.true_joint_torques();
-            for (j, x) in r.model().joints.iter().zip(e.iter()) {
-                if j.name.contains(joints) {
-                    sum2 += x * x;
-                    n += 1;
-                }
-            }
-        }
-    }
-    (sum2 / n as f64).sqrt()
-}
-
-#[test]
-fn pushes_on_the_chest_and_a_thigh_leave_the_torque_estimates_as_accurate_as_standing() {
-    if !have_model() {
-        return;
-    }
-    // 10 N for 0.3 s, measured from 50 ms in (the sensed estimator, 5 % model error): the
-    // unknown wrench of the pushed subtree is found through its F/T sensors, so the joints it
-    // acts beyond keep standing's accuracy. Told nothing of the subtrees (contacts at the soles
-    // only), the torso is off by several times more.
-    let chest = Some(("chest", [10.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1.0, 0.3));
-    let thigh = Some(("l_upper_leg", [10.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1.0, 0.3));
-    let standing_torso = push_rms(SimConfig::default(), None, "torso", 1.05, 1.3);
-    let standing_hip = push_rms(SimConfig::default(), None, "l_hip", 1.05, 1.3);
-    let pushed_torso = push_rms(SimConfig::default(), chest, "torso", 1.05, 1.3);
-    let pushed_hip = push_rms(SimConfig::default(), thigh, "l_hip", 1.05, 1.3);
-    let mut soles = SimConfig::default();
-    soles.estimator.contact_frames = vec!["l_sole".into(), "r_sole".into()];
-    let blind_torso = push_rms(soles, chest, "torso", 1.05, 1.3);
-    eprintln!(
-        "torso rms: standing {standing_torso:.4}, chest pushed {pushed_torso:.4}, blind to it {blind_torso:.4}; left hip rms: standing {standing_hip:.4}, thigh pushed {pushed_hip:.4} N m"
-    );
-    assert!(pushed_torso < 1.5 * standing_torso + 0.01, "chest push: {pushed_torso} against {standing_torso} N m");
-    assert!(pushed_hip < 1.5 * standing_hip + 0.01, "thigh push: {pushed_hip} against {standing_hip} N m");
-    assert!(blind_torso > 3.0 * pushed_torso, "a blind estimator: {blind_torso} against {pushed_torso} N m");
 }

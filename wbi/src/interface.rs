@@ -17,10 +17,7 @@ use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 use crate::dynamics::{self, Data, DynamicsError, State};
 use crate::model::{Model, ModelError};
 use crate::spatial::{skew, Force, Se3, V3};
-
-/// Seconds on the robot's clock (wall or simulated).
-#[derive(Clone, Copy, Debug, PartialEq, PartialOrd, Default)]
-pub struct Time(pub f64);
+use crate::time::Time;
 
 /// A value with the time it refers to (`None` when the source gives none).
 #[derive(Clone, Debug, PartialEq)]
@@ -300,7 +297,7 @@ pub trait WholeBodySensors {
 /// A robot a controller runs on: its states and actuators, plus the three things a control
 /// loop does each tick besides computing: read one consistent snapshot, commit the references
 /// (so that they reach every part in the same tick), and, in lockstep, advance the robot's
-/// time. Implemented over devices, local or remote (`devices::wholebody`).
+/// time. Implemented over devices, local or remote (`devices::whole_body`).
 pub trait WholeBodyRobot: WholeBodyStates + WholeBodyActuators {
     /// The model the robot is described by (the controllers' model).
     fn model(&self) -> &Model;

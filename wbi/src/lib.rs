@@ -18,10 +18,12 @@ pub mod interface;
 pub mod model;
 pub mod sensors;
 pub mod spatial;
+pub mod time;
 
 pub use dynamics::{Data, DynamicsError, State};
 pub use interface::{
-    ControlMode, Estimate, JointSelector, RobotModel, SensorKind, Stamped, Time, VelocityRepresentation, WbiError,
-    WholeBodyActuators, WholeBodyModel, WholeBodyRobot, WholeBodySensors, WholeBodyStates,
+    ControlMode, Estimate, ImuReading, JointSelector, RobotModel, SensorKind, Stamped, VelocityRepresentation,
+    WbiError, WholeBodyActuators, WholeBodyModel, WholeBodyRobot, WholeBodySensors, WholeBodyStates,
 };
 pub use model::{Model, ModelError, ModelOptions};
+pub use time::Time;

@@ -17,9 +17,6 @@ use wbi::spatial::{axis_angle, Force, Se3};
 use wbi::{Model, ModelOptions};
 
 mod common;
-#[path = "../../tests/support/skip.rs"]
-mod skip;
-use skip::skip;
 
 struct Lcg(u64);
 impl Lcg {
@@ -32,15 +29,10 @@ impl Lcg {
     }
 }
 
-fn references() -> Result<String, String> {
-    let out = Command::new("python3")
-        .args(["-c", "import idyntree.bindings, icub_models; print(icub_models.get_model_file('iCubGazeboV2_5'))"])
-        .output()
-        .map_err(|e| format!("no python3: {e}"))?;
-    if !out.status.success() {
-        return Err("python modules `idyntree` (PyPI `idyntree`) and `icub_models` not importable".into());
-    }
-    Ok(String::from_utf8_lossy(&out.stdout).trim().to_string())
+/// The iCub URDF, with iDynTree importable (each panics saying what is missing).
+fn references() -> std::path::PathBuf {
+    test_support::refs::require_idyntree();
+    test_support::refs::require_icub_model()
 }
 
 fn idyntree(req: &Value) -> Value {
@@ -53,11 +45,9 @@ fn idyntree(req: &Value) -> Value {
 }
 
 #[test]
+#[ignore = "needs idyntree and icub-models"]
 fn ft_sensor_wrenches_agree_with_idyntree() {
-    let urdf = match references() {
-        Ok(u) => u,
-        Err(e) => return skip(&e),
-    };
+    let urdf = references();
     let joints = wbi::icub::THESIS_JOINTS;
     let m = Model::from_urdf_file(&urdf, &ModelOptions { joints: Some(&joints), ..Default::default() }).unwrap();
     let mut d = Data::new(&m);

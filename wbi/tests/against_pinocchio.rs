@@ -1,8 +1,8 @@
 //! wbi against Pinocchio (PyPI `pin`), on many random states of the 23-DoF floating-base iCub
 //! (iCubGazeboV2_5 from PyPI `icub-models`) and of a small model with a tilted axis, a
 //! prismatic joint and merged fixed links. All quantities MIXED, to 1e-13 relative (round-off:
-//! the worst measured is 5e-15, on J̇ν). Skips,
-//! saying why, when Python, `pin` or `icub-models` are missing.
+//! the worst measured is 5e-15, on J̇ν). Ignored unless run with `--include-ignored`: they
+//! need `pin` (and `icub-models`).
 
 use std::io::Write;
 use std::process::{Command, Stdio};
@@ -12,10 +12,6 @@ use serde_json::{json, Value};
 use wbi::dynamics::{self, Data, State};
 use wbi::spatial::Se3;
 use wbi::{Model, ModelOptions};
-
-#[path = "../../tests/support/skip.rs"]
-mod skip;
-use skip::skip;
 
 const ICUB_JOINTS: [&str; 23] = wbi::icub::THESIS_JOINTS;
 
@@ -29,31 +25,6 @@ impl Lcg {
         self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     }
-}
-
-fn python_ok() -> Result<(), String> {
-    let out = Command::new("python3")
-        .args(["-c", "import pinocchio, numpy"])
-        .output()
-        .map_err(|e| format!("no python3: {e}"))?;
-    if !out.status.success() {
-        return Err("python module `pinocchio` (PyPI `pin`) not importable".into());
-    }
-    Ok(())
-}
-
-fn icub_urdf() -> Result<String, String> {
-    if let Ok(p) = std::env::var("ICUB_URDF") {
-        return Ok(p);
-    }
-    let out = Command::new("python3")
-        .args(["-c", "import icub_models; print(icub_models.get_model_file('iCubGazeboV2_5'))"])
-        .output()
-        .map_err(|e| e.to_string())?;
-    if !out.status.success() {
-        return Err("python module `icub_models` (PyPI `icub-models`) not importable".into());
-    }
-    Ok(String::from_utf8_lossy(&out.stdout).trim().to_string())
 }
 
 fn reference(req: &Value) -> Value {
@@ -199,11 +170,9 @@ fn compare(urdf: &str, joints: &[&str], frames: &[&str], n_states: usize) {
 }
 
 #[test]
+#[ignore = "needs pin"]
 fn small_model_matches_pinocchio() {
-    if let Err(why) = python_ok() {
-        skip(&why);
-        return;
-    }
+    test_support::refs::require_pinocchio();
     let path = std::env::temp_dir().join(format!("wbi-small-{}.urdf", std::process::id()));
     std::fs::write(&path, SMALL).unwrap();
     compare(path.to_str().unwrap(), &["j1", "j2", "j3"], &["base", "l1", "l1_tip", "l2", "l3", "sole"], 50);
@@ -211,20 +180,12 @@ fn small_model_matches_pinocchio() {
 }
 
 #[test]
+#[ignore = "needs pin and icub-models"]
 fn icub_matches_pinocchio_on_random_states() {
-    if let Err(why) = python_ok() {
-        skip(&why);
-        return;
-    }
-    let urdf = match icub_urdf() {
-        Ok(p) => p,
-        Err(why) => {
-            skip(&why);
-            return;
-        }
-    };
+    test_support::refs::require_pinocchio();
+    let urdf = test_support::refs::require_icub_model();
     compare(
-        &urdf,
+        urdf.to_str().expect("a UTF-8 path"),
         &ICUB_JOINTS,
         &[
             "l_sole",

@@ -14,9 +14,6 @@ use wbi::spatial::{axis_angle, Force, Se3};
 use wbi::{Model, ModelOptions};
 
 mod common;
-#[path = "../../tests/support/skip.rs"]
-mod skip;
-use skip::skip;
 
 struct Lcg(u64);
 impl Lcg {
@@ -29,17 +26,14 @@ impl Lcg {
     }
 }
 
-fn icub(base: Option<&str>) -> Option<(Model, urdf_rs::Robot)> {
-    let Ok(path) = wbi::icub::find_model(None, "iCubGazeboV2_5") else {
-        skip("iCub model not found (pip install icub-models)");
-        return None;
-    };
+fn icub(base: Option<&str>) -> (Model, urdf_rs::Robot) {
+    let path = test_support::refs::require_icub_model();
     let m = Model::from_urdf_file(
         &path,
         &ModelOptions { base, joints: Some(&wbi::icub::THESIS_JOINTS), ..Default::default() },
     )
     .unwrap();
-    Some((m, urdf_rs::read_file(&path).unwrap()))
+    (m, urdf_rs::read_file(&path).unwrap())
 }
 
 fn random_state(m: &Model, r: &mut Lcg) -> State {
@@ -52,8 +46,9 @@ fn random_state(m: &Model, r: &mut Lcg) -> State {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn standing_still_each_sensor_carries_the_weight_beyond_it_and_the_contact() {
-    let Some((m, urdf)) = icub(None) else { return };
+    let (m, urdf) = icub(None);
     let mut d = Data::new(&m);
     let mut r = Lcg(7);
     for _ in 0..5 {
@@ -118,19 +113,21 @@ fn check_estimate_matches_inverse_dynamics(m: &Model, seed: u64) {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn torques_from_sensor_wrenches_equal_inverse_dynamics_with_the_unseen_contacts() {
-    let Some((m, _)) = icub(None) else { return };
+    let (m, _) = icub(None);
     check_estimate_matches_inverse_dynamics(&m, 11);
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn pushes_between_the_sensors_are_estimated_per_subtree_and_leave_the_torques_exact() {
     // A push on the chest (the base's subtree) and one on the left thigh (between the left leg
     // and foot sensors), with both feet on the floor: the sensors see them only through the
     // motion's balance. Declared as unknown wrenches (one frame per subtree) they are recovered
     // and the torques are those of inverse dynamics; declared known, the same; ignored, the
     // joints on whose far side they act (torso, left hip yaw) are wrong.
-    let Some((m, _)) = icub(None) else { return };
+    let (m, _) = icub(None);
     let mut d = Data::new(&m);
     let mut r = Lcg(5);
     let f = |n: &str| m.frame(n).unwrap_or_else(|| panic!("frame {n}"));
@@ -189,8 +186,9 @@ fn pushes_between_the_sensors_are_estimated_per_subtree_and_leave_the_torques_ex
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn a_model_rerooted_beyond_a_sensor_splits_it_the_other_way() {
-    let Some((m, _)) = icub(Some("l_sole")) else { return };
+    let (m, _) = icub(Some("l_sole"));
     let foot = m.ft_sensors.iter().find(|s| s.name == "l_foot_ft").unwrap();
     assert!(!foot.split.downstream_is_child, "seen from the left sole, the leg lies beyond the foot sensor");
     let arm = m.ft_sensors.iter().find(|s| s.name == "l_arm_ft").unwrap();
@@ -217,7 +215,7 @@ fn a_model_rerooted_beyond_a_sensor_splits_it_the_other_way() {
         assert!((&est - &truth).amax() < 1e-9 * truth.amax().max(1.0));
     }
     // And the sensor readings do not depend on which link is the base.
-    let (m0, _) = icub(None).unwrap();
+    let (m0, _) = icub(None);
     let mut d0 = Data::new(&m0);
     let st0 = State { base: Se3::IDENTITY, ..State::zeros(&m0) };
     let zero0 = DVector::zeros(m0.nv());
@@ -241,8 +239,9 @@ fn a_model_rerooted_beyond_a_sensor_splits_it_the_other_way() {
 }
 
 #[test]
+#[ignore = "needs icub-models"]
 fn bad_input_is_a_typed_error() {
-    let Some((m, _)) = icub(None) else { return };
+    let (m, _) = icub(None);
     let mut d = Data::new(&m);
     let st = State::zeros(&m);
     let zero = DVector::zeros(m.nv());

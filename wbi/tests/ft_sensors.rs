@@ -4,16 +4,10 @@
 use wbi::sensors::MeasureDirection;
 use wbi::{Model, ModelOptions};
 
-#[path = "../../tests/support/skip.rs"]
-mod skip;
-use skip::skip;
-
 #[test]
+#[ignore = "needs icub-models"]
 fn icub_has_its_six_ft_sensors_with_frames_and_sides() {
-    let Ok(path) = wbi::icub::find_model(None, "iCubGazeboV2_5") else {
-        skip("iCub model not found (pip install icub-models)");
-        return;
-    };
+    let path = test_support::refs::require_icub_model();
     let m =
         Model::from_urdf_file(&path, &ModelOptions { joints: Some(&wbi::icub::THESIS_JOINTS), ..Default::default() })
             .unwrap();

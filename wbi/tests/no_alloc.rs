@@ -6,9 +6,10 @@ use wbi::dynamics::{self, Data, State};
 use wbi::spatial::{axis_angle, Se3};
 use wbi::{Model, ModelOptions};
 
-#[path = "../../tests/support/counting_alloc.rs"]
-mod counting_alloc;
-use counting_alloc::count;
+use test_support::alloc::count;
+
+#[global_allocator]
+static ALLOC: test_support::alloc::Counting = test_support::alloc::Counting;
 
 #[test]
 fn algorithms_do_not_allocate() {

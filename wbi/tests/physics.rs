@@ -8,10 +8,6 @@ use wbi::dynamics::{self, Data, DynamicsError, State};
 use wbi::spatial::{axis_angle, Se3};
 use wbi::{Model, ModelError, ModelOptions};
 
-#[path = "../../tests/support/skip.rs"]
-mod skip;
-use skip::skip;
-
 const SMALL: &str = include_str!("data/small.urdf");
 
 struct Lcg(u64);
@@ -22,19 +18,43 @@ impl Lcg {
     }
 }
 
-fn models() -> Vec<Model> {
-    let mut v = vec![
+/// The small model, with a floating and with a fixed base.
+fn small_models() -> Vec<Model> {
+    vec![
         Model::from_urdf_str(SMALL, &ModelOptions::default()).unwrap(),
         Model::from_urdf_str(SMALL, &ModelOptions { fixed_base: true, ..Default::default() }).unwrap(),
-    ];
-    match wbi::icub::find_model(None, "iCubGazeboV2_5") {
-        Ok(path) => {
-            v.push(Model::from_urdf_file(&path, &ModelOptions { joints: Some(&ICUB), ..Default::default() }).unwrap())
-        }
-        Err(_) => skip("icub-models not installed: the iCub part of this check (the small model is checked)"),
-    }
-    v
+    ]
 }
+
+/// The 23-DoF iCub (needs icub-models).
+fn icub_models() -> Vec<Model> {
+    let path = test_support::refs::require_icub_model();
+    vec![Model::from_urdf_file(&path, &ModelOptions { joints: Some(&ICUB), ..Default::default() }).unwrap()]
+}
+
+/// Each check over a list of models runs as two tests: `small_model::NAME` on the small
+/// model everywhere, `icub::NAME` on the iCub where icub-models is installed.
+macro_rules! on_every_model {
+    ($($check:ident),* $(,)?) => {
+        mod small_model {
+            $( #[test] fn $check() { super::$check(super::small_models()) } )*
+        }
+        mod icub {
+            $( #[test] #[ignore = "needs icub-models"] fn $check() { super::$check(super::icub_models()) } )*
+        }
+    };
+}
+
+on_every_model!(
+    mass_matrix_is_symmetric_positive_definite,
+    energy_balance_mdot_minus_2c_is_skew_along_nu,
+    jacobians_and_jdot_nu_equal_finite_differences,
+    momentum_is_consistent_with_the_com,
+    aba_inverts_rnea,
+    change_of_variables_block_diagonalizes_the_mass_matrix,
+    the_bias_acceleration_leaves_the_wrenches_and_torques_alone,
+    the_base_acceleration_from_an_imu_is_the_one_that_moved_it,
+);
 
 const ICUB: [&str; 23] = wbi::icub::THESIS_JOINTS;
 
@@ -62,9 +82,8 @@ fn advance(m: &Model, st: &State, h: f64) -> State {
     s
 }
 
-#[test]
-fn mass_matrix_is_symmetric_positive_definite() {
-    for m in models() {
+fn mass_matrix_is_symmetric_positive_definite(models: Vec<Model>) {
+    for m in models {
         let mut d = Data::new(&m);
         let mut r = Lcg(1);
         for _ in 0..20 {
@@ -77,9 +96,8 @@ fn mass_matrix_is_symmetric_positive_definite() {
     }
 }
 
-#[test]
-fn energy_balance_mdot_minus_2c_is_skew_along_nu() {
-    for m in models() {
+fn energy_balance_mdot_minus_2c_is_skew_along_nu(models: Vec<Model>) {
+    for m in models {
         let mut d = Data::new(&m);
         let mut r = Lcg(2);
         for _ in 0..10 {
@@ -106,9 +124,8 @@ fn log_so3(r: &nalgebra::Matrix3<f64>) -> Vector3<f64> {
     Vector3::new(r[(2, 1)] - r[(1, 2)], r[(0, 2)] - r[(2, 0)], r[(1, 0)] - r[(0, 1)]) / 2.0
 }
 
-#[test]
-fn jacobians_and_jdot_nu_equal_finite_differences() {
-    for m in models() {
+fn jacobians_and_jdot_nu_equal_finite_differences(models: Vec<Model>) {
+    for m in models {
         let mut d = Data::new(&m);
         let mut r = Lcg(3);
         for fid in 0..m.frames.len() {
@@ -153,9 +170,8 @@ fn jacobians_and_jdot_nu_equal_finite_differences() {
     }
 }
 
-#[test]
-fn momentum_is_consistent_with_the_com() {
-    for m in models().into_iter().filter(|m| m.floating) {
+fn momentum_is_consistent_with_the_com(models: Vec<Model>) {
+    for m in models.into_iter().filter(|m| m.floating) {
         let mut d = Data::new(&m);
         let mut r = Lcg(4);
         for _ in 0..10 {
@@ -178,9 +194,8 @@ fn momentum_is_consistent_with_the_com() {
     }
 }
 
-#[test]
-fn aba_inverts_rnea() {
-    for m in models() {
+fn aba_inverts_rnea(models: Vec<Model>) {
+    for m in models {
         let mut d = Data::new(&m);
         let mut r = Lcg(5);
         for _ in 0..20 {
@@ -200,9 +215,8 @@ fn aba_inverts_rnea() {
     }
 }
 
-#[test]
-fn change_of_variables_block_diagonalizes_the_mass_matrix() {
-    for m in models().into_iter().filter(|m| m.floating) {
+fn change_of_variables_block_diagonalizes_the_mass_matrix(models: Vec<Model>) {
+    for m in models.into_iter().filter(|m| m.floating) {
         let mut d = Data::new(&m);
         let mut r = Lcg(6);
         for _ in 0..10 {
@@ -270,17 +284,25 @@ fn bad_input_gives_typed_errors() {
 /// agree, and the same motion has the same kinetic energy.
 #[test]
 fn a_base_at_another_link_describes_the_same_robot() {
-    let mut cases: Vec<(String, Vec<&str>, &str)> =
-        vec![(SMALL.to_string(), vec!["j1", "j2", "j3"], "sole"), (SMALL.to_string(), vec!["j1", "j2", "j3"], "l2")];
-    match wbi::icub::find_model(None, "iCubGazeboV2_5") {
-        Ok(p) => cases.push((std::fs::read_to_string(p).unwrap(), ICUB.to_vec(), "l_sole")),
-        Err(_) => skip("icub-models not installed: the iCub case of this check"),
-    }
+    let small = vec!["j1", "j2", "j3"];
+    rerooted_is_the_same_robot(&[(SMALL.to_string(), small.clone(), "sole"), (SMALL.to_string(), small, "l2")]);
+}
+
+/// [`a_base_at_another_link_describes_the_same_robot`] on the iCub, re-rooted at its left sole.
+#[test]
+#[ignore = "needs icub-models"]
+fn a_base_at_another_link_describes_the_same_icub() {
+    let urdf = std::fs::read_to_string(test_support::refs::require_icub_model()).unwrap();
+    rerooted_is_the_same_robot(&[(urdf, ICUB.to_vec(), "l_sole")]);
+}
+
+fn rerooted_is_the_same_robot(cases: &[(String, Vec<&str>, &str)]) {
     for (urdf, joints, new_base) in cases {
-        let a = Model::from_urdf_str(&urdf, &ModelOptions { joints: Some(&joints), ..Default::default() }).unwrap();
+        let (joints, new_base) = (joints.as_slice(), *new_base);
+        let a = Model::from_urdf_str(urdf, &ModelOptions { joints: Some(joints), ..Default::default() }).unwrap();
         let b = Model::from_urdf_str(
-            &urdf,
-            &ModelOptions { base: Some(new_base), joints: Some(&joints), ..Default::default() },
+            urdf,
+            &ModelOptions { base: Some(new_base), joints: Some(joints), ..Default::default() },
         )
         .unwrap();
         assert!((a.total_mass() - b.total_mass()).abs() < 1e-12);
@@ -343,10 +365,9 @@ fn aba_on_a_degenerate_model_is_an_error_not_zeros() {
     assert!(matches!(r, Err(DynamicsError::Singular(_))), "{r:?}");
 }
 
-#[test]
-fn the_bias_acceleration_leaves_the_wrenches_and_torques_alone() {
+fn the_bias_acceleration_leaves_the_wrenches_and_torques_alone(models: Vec<Model>) {
     let mut r = Lcg(7);
-    for m in models() {
+    for m in models {
         let mut d = Data::new(&m);
         let st = random_state(&m, &mut r);
         let nd = DVector::from_fn(m.nv(), |_, _| r.next());
@@ -360,11 +381,10 @@ fn the_bias_acceleration_leaves_the_wrenches_and_torques_alone() {
     }
 }
 
-#[test]
-fn the_base_acceleration_from_an_imu_is_the_one_that_moved_it() {
+fn the_base_acceleration_from_an_imu_is_the_one_that_moved_it(models: Vec<Model>) {
     // The readings an IMU on a link makes for a motion (gyro derivative and proper
     // acceleration, its own frame), with the joint accelerations, give back the base's.
-    for m in models().into_iter().filter(|m| m.floating) {
+    for m in models.into_iter().filter(|m| m.floating) {
         let mut d = Data::new(&m);
         let mut r = Lcg(23);
         let imu = m.frame("imu_frame").or_else(|| m.frame("l3")).unwrap();

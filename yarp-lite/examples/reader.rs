@@ -3,7 +3,7 @@
 use yarp_lite::{Network, Port};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let net = Network::from_config()?;
+    let net = Network::default_network()?;
     let port = Port::builder("/example/reader").network(&net).open_blocking()?;
     println!("listening on {}", port.contact().uri());
     while let Some(m) = port.read_blocking(None)? {

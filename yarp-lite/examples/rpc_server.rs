@@ -4,7 +4,7 @@
 use yarp_lite::{vocab, Bottle, Network, Port};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let net = Network::from_config()?;
+    let net = Network::default_network()?;
     let server = Port::builder("/example/rpc").network(&net).rpc_server_blocking()?;
     println!("serving on {}", server.port().contact().uri());
     while let Some(req) = server.read_blocking(None)? {

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 use yarp_lite::{Bottle, Carrier, Network, Port};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let net = Network::from_config()?;
+    let net = Network::default_network()?;
     let port = Port::builder("/example/writer").network(&net).open_blocking()?;
     port.connect_to_blocking("/example/reader", Carrier::Tcp)?;
     let t0 = Instant::now();

@@ -30,7 +30,7 @@
 //!
 //! ```no_run
 //! use yarp_lite::{Bottle, Carrier, InputPolicy, Network, Port};
-//! let net = Network::from_config()?;               // yarp.conf, like every YARP tool
+//! let net = Network::default_network()?;               // yarp.conf, like every YARP tool
 //! let out = Port::builder("/demo/out").network(&net).open_blocking()?;
 //! let inp = Port::builder("/demo/in").network(&net).input(InputPolicy::Fifo(10)).open_blocking()?;
 //! out.connect_to_blocking("/demo/in", Carrier::Tcp)?;

@@ -3,8 +3,7 @@
 //! decoded and re-encoded to the identical bytes, replies and acks are recognised; text
 //! streams are parsed line by line.
 
-mod common;
-use common::captures::{load, Dir, Stream};
+use test_support::captures::{load, Dir, Stream};
 use yarp_lite::bottle::Limits;
 use yarp_lite::wire::{self, Carrier, Command};
 use yarp_lite::Bottle;

@@ -91,6 +91,15 @@ proptest! {
         let _ = wire::decode_binary_name(&bytes);
         let _ = wire::decode_command(&bytes);
         let _ = wire::decode_text_bottle(&bytes, 4096);
+        // The recorded-traffic readers, on bytes after a valid header and on bytes alone.
+        let mut stream = wire::ya_number(7).to_vec();
+        stream.extend_from_slice(&bytes);
+        for b in [&bytes[..], &stream[..]] {
+            let total: usize = wire::recorded_client_messages(b).iter().map(|(_, p)| p.len()).sum();
+            prop_assert!(total <= b.len());
+            let total: usize = wire::recorded_server_replies(b).iter().map(|p| p.len()).sum();
+            prop_assert!(total <= b.len());
+        }
         if let Ok(Some((d, n))) = wire::decode_shm_descriptor(&bytes) {
             prop_assert!(n <= bytes.len() && d.path.len() <= wire::MAX_SHM_PATH);
         }

@@ -9,9 +9,8 @@ use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::time::Duration;
 
-mod common;
-use common::captures::{load, Dir, Stream};
 use serde::{Deserialize, Serialize};
+use test_support::captures::{load, Dir, Stream};
 use yarp_lite::bottle::Limits;
 use yarp_lite::wire::{self, Command};
 use yarp_lite::{Bottle, Vocab};
@@ -32,12 +31,14 @@ fn printed(name: &str) -> Vec<String> {
 }
 
 fn messages(s: &Stream) -> Vec<(Option<String>, Vec<u8>)> {
-    s.messages()
+    let c2s = s.bytes(Dir::ToServer);
+    yarp_lite::wire::recorded_client_messages(&c2s).into_iter().map(|(e, b)| (e, b.to_vec())).collect()
 }
 
 /// The Bottles a server sent back on a binary stream, acks skipped.
 fn replies(s: &Stream) -> Vec<Bottle> {
-    s.reply_bytes().iter().map(|b| Bottle::decode(b).expect("a Bottle")).collect()
+    let s2c = s.bytes(Dir::ToClient);
+    yarp_lite::wire::recorded_server_replies(&s2c).iter().map(|b| Bottle::decode(b).expect("a Bottle")).collect()
 }
 
 #[test]

@@ -1,6 +1,6 @@
-//! Live interop with a real YARP 3.5 build, when one is found (`$YARP_BIN`, then
-//! `/opt/yarp-3.5/bin`, then `PATH`; `.ci/build-real-yarp.sh` builds one). Each test prints
-//! why it skips otherwise. The name server is ours (`yarp-lite server` in-process, loopback
+//! Live interop with a real YARP 3.5 build (`$YARP_BIN`, then `/opt/yarp-3.5/bin`, then
+//! `PATH`; `.ci/build-real-yarp.sh` builds one). Every test is ignored unless run with
+//! `--include-ignored`, and then fails if there is none. The name server is ours (`yarp-lite server` in-process, loopback
 //! only), so no multicast is involved; the real `yarpserver` test runs in a network namespace.
 
 use std::io::Write;
@@ -8,98 +8,49 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use test_support::process::ChildGuard;
+use test_support::yarp_tools::YarpTools;
 use yarp_lite::name::NameServer;
 use yarp_lite::{Bottle, Carrier, Network, Port, RpcClient};
 
-#[path = "../../tests/support/skip.rs"]
-mod skip;
-use skip::skip;
-
-fn yarp_bin() -> Option<PathBuf> {
-    let cands = [std::env::var_os("YARP_BIN").map(PathBuf::from), Some(PathBuf::from("/opt/yarp-3.5/bin"))];
-    for c in cands.into_iter().flatten() {
-        if c.join("yarp").exists() {
-            return Some(c);
-        }
-    }
-    let out = Command::new("sh").arg("-c").arg("command -v yarp").output().ok()?;
-    let p = PathBuf::from(String::from_utf8_lossy(&out.stdout).trim());
-    p.parent().filter(|_| out.status.success()).map(|d| d.to_path_buf())
-}
-
-macro_rules! need_yarp {
-    () => {
-        match yarp_bin() {
-            Some(b) => b,
-            None => {
-                skip("no real YARP found (set YARP_BIN or run .ci/build-real-yarp.sh)");
-                return;
-            }
-        }
-    };
-}
-
-/// Our name server plus a private YARP_CONFIG_HOME pointing real YARP tools at it.
+/// Our name server plus real YARP's tools pointed at it.
 struct Env {
     _ns: NameServer,
     net: Network,
-    conf: tempdir::Dir,
+    tools: YarpTools,
 }
 
-mod tempdir {
-    pub struct Dir(pub std::path::PathBuf);
-    impl Drop for Dir {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
+impl Env {
+    /// `yarp args...` on this environment's name server.
+    fn yarp(&self, args: &[&str]) -> Command {
+        self.tools.command("yarp", args)
     }
+
+    /// Waits until real YARP's name server client sees `name` registered and listening.
+    fn wait_registered(&self, name: &str) {
+        self.tools.wait_registered(name, Duration::from_secs(10));
+    }
+}
+
+/// A real YARP build's tools (the test fails saying how to build one when there is none).
+fn yarp_bin() -> PathBuf {
+    test_support::refs::require_real_yarp(&["yarp", "yarpserver"])
 }
 
 fn env(tag: &str) -> Env {
     let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
-    let dir = std::env::temp_dir().join(format!("yarp-lite-live-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("yarp.conf"), format!("127.0.0.1 {} yarp\n", ns.addr().port())).unwrap();
     let net = Network::with_name_server(ns.addr());
-    Env { _ns: ns, net, conf: tempdir::Dir(dir) }
-}
-
-fn yarp(bin: &std::path::Path, e: &Env, args: &[&str]) -> Command {
-    let mut c = Command::new(bin.join("yarp"));
-    c.args(args).env("YARP_CONFIG_HOME", &e.conf.0).env_remove("YARP_NAMESPACE").env("YARP_COLORED_OUTPUT", "0");
-    c
-}
-
-struct Kill(Child);
-impl Drop for Kill {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Waits until `name` is registered and its port accepts connections (real YARP registers
-/// the name before it listens).
-fn wait_registered(net: &Network, name: &str) {
-    let t0 = Instant::now();
-    loop {
-        if let Ok(Some(c)) = net.client().unwrap().query(name) {
-            if yarp_lite::name::is_alive(&c, Duration::from_millis(200)) {
-                return;
-            }
-        }
-        assert!(t0.elapsed() < Duration::from_secs(10), "{name} never came up");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let tools = YarpTools::new(yarp_bin(), ns.addr(), &format!("yarp-lite-live-{tag}"));
+    Env { _ns: ns, net, tools }
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5"]
 fn real_yarp_write_reaches_our_reader() {
-    let bin = need_yarp!();
     let e = env("w2r");
     let r = Port::builder("/lite/r").network(&e.net).open_blocking().unwrap();
-    let mut w = Kill(
-        yarp(&bin, &e, &["write", "/real/w", "/lite/r"])
+    let mut w = ChildGuard(
+        e.yarp(&["write", "/real/w", "/lite/r"])
             .stdin(Stdio::piped())
             .stdout(Stdio::null())
             .stderr(Stdio::null())
@@ -118,11 +69,11 @@ fn real_yarp_write_reaches_our_reader() {
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5"]
 fn our_writer_reaches_real_yarp_read() {
-    let bin = need_yarp!();
     let e = env("r2w");
-    let rd = Kill(yarp(&bin, &e, &["read", "/real/r"]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
-    wait_registered(&e.net, "/real/r");
+    let rd = ChildGuard(e.yarp(&["read", "/real/r"]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
+    e.wait_registered("/real/r");
     let w = Port::builder("/lite/w").network(&e.net).open_blocking().unwrap();
     // Our own same-host carrier is refused by a real YARP port, with an error that says so.
     let refused = w.connect_to_blocking("/real/r", Carrier::Shm).unwrap_err();
@@ -158,30 +109,31 @@ impl WaitText for Child {
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5"]
 fn real_yarp_connect_and_disconnect_our_ports() {
-    let bin = need_yarp!();
     let e = env("conn");
     let w = Port::builder("/lite/cw").network(&e.net).open_blocking().unwrap();
     let r = Port::builder("/lite/cr").network(&e.net).open_blocking().unwrap();
     for car in ["tcp", "text", "fast_tcp"] {
-        let st = yarp(&bin, &e, &["connect", "/lite/cw", "/lite/cr", car]).output().unwrap();
+        let st = e.yarp(&["connect", "/lite/cw", "/lite/cr", car]).output().unwrap();
         assert!(st.status.success(), "yarp connect {car}: {}", String::from_utf8_lossy(&st.stderr));
         w.write(&Bottle::new().with(car)).unwrap();
         let m = r.read_blocking(Some(Duration::from_secs(5))).unwrap().expect("message");
         assert_eq!(m.bottle().unwrap().to_text(), car);
-        let st = yarp(&bin, &e, &["disconnect", "/lite/cw", "/lite/cr"]).output().unwrap();
+        let st = e.yarp(&["disconnect", "/lite/cw", "/lite/cr"]).output().unwrap();
         assert!(st.status.success(), "yarp disconnect: {}", String::from_utf8_lossy(&st.stderr));
         assert!(w.outputs().is_empty());
     }
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5"]
 fn real_yarp_rpc_calls_our_server_and_we_call_real_name_listing() {
-    let bin = need_yarp!();
     let e = env("rpc");
     let s = Port::builder("/lite/rpc").network(&e.net).rpc_server_blocking().unwrap();
     s.serve(|req| Bottle::new().with(yarp_lite::vocab("ok")).with(req.len() as i32));
-    let mut c = yarp(&bin, &e, &["rpc", "/lite/rpc"])
+    let mut c = e
+        .yarp(&["rpc", "/lite/rpc"])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -192,13 +144,13 @@ fn real_yarp_rpc_calls_our_server_and_we_call_real_name_listing() {
     let out = c.wait_with_output_text();
     assert!(out.contains("Response: [ok] 3"), "yarp rpc printed {out:?}");
 
-    let list = yarp(&bin, &e, &["name", "list"]).output().unwrap();
+    let list = e.yarp(&["name", "list"]).output().unwrap();
     let text = String::from_utf8_lossy(&list.stdout);
     assert!(text.contains("registration name /lite/rpc ip 127.0.0.1"), "yarp name list printed {text:?}");
     // and our RPC client reads a real YARP port's admin answers
     let _rd =
-        Kill(yarp(&bin, &e, &["read", "/real/target"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
-    wait_registered(&e.net, "/real/target");
+        ChildGuard(e.yarp(&["read", "/real/target"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
+    e.wait_registered("/real/target");
     let ver = yarp_lite::runtime::handle()
         .block_on(yarp_lite::port::admin_request(&e.net, "/real/target", &Bottle::from_text("[ver]").unwrap()))
         .unwrap();
@@ -209,38 +161,27 @@ fn real_yarp_rpc_calls_our_server_and_we_call_real_name_listing() {
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5 and network namespaces (root, iproute2)"]
 fn our_ports_on_a_real_yarpserver_in_a_namespace() {
-    let bin = need_yarp!();
-    let ip_ok = Command::new("ip").arg("netns").arg("list").status().map(|s| s.success()).unwrap_or(false);
-    if !ip_ok {
-        skip("`ip netns` unavailable (needs root and iproute2); the real yarpserver uses multicast");
-        return;
-    }
-    let ns = format!("ylt{}", std::process::id());
-    let sh = |c: &str| Command::new("sh").arg("-c").arg(c).status().map(|s| s.success()).unwrap_or(false);
-    if !sh(&format!("ip netns add {ns} && ip netns exec {ns} ip link set lo up && ip netns exec {ns} ip route add 224.0.0.0/4 dev lo")) {
-        skip("cannot create a network namespace here");
-        let _ = sh(&format!("ip netns del {ns}"));
-        return;
-    }
-    struct Ns(String);
-    impl Drop for Ns {
-        fn drop(&mut self) {
-            let _ = Command::new("ip").args(["netns", "del", &self.0]).status();
-        }
-    }
-    let _guard = Ns(ns.clone());
-    let dir = std::env::temp_dir().join(format!("yarp-lite-netns-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    // The real yarpserver finds itself through multicast: in a namespace of its own, with a
+    // multicast route on its loopback.
+    let bin = yarp_bin();
+    test_support::refs::require_netns();
+    let ns = test_support::netns::Namespace::create(&format!("ylt{}", std::process::id()))
+        .and_then(|ns| ns.run(&format!("ip -n {} route add 224.0.0.0/4 dev lo", ns.0)).map(|_| ns))
+        .unwrap_or_else(|e| panic!("making the namespace: {e}"));
+    let conf = test_support::process::TempDir::new("yarp-lite-netns");
+    let dir = conf.path();
     std::fs::write(dir.join("yarp.conf"), "127.0.0.1 10000 yarp\n").unwrap();
     let lite = PathBuf::from(env!("CARGO_BIN_EXE_yarp-lite"));
     let run_in = |prog: &std::path::Path, args: &[&str]| {
-        let mut c = Command::new("ip");
-        c.args(["netns", "exec", &ns]).arg(prog).args(args).env("YARP_CONFIG_HOME", &dir);
+        let mut c = ns.command(prog);
+        c.args(args).env("YARP_CONFIG_HOME", dir);
         c
     };
-    let _server =
-        Kill(run_in(&bin.join("yarpserver"), &["--read"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap());
+    let _server = ChildGuard(
+        run_in(&bin.join("yarpserver"), &["--read"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap(),
+    );
     std::thread::sleep(Duration::from_millis(1500));
     // our reader registers on the real yarpserver; a real writer finds it and sends
     let mut rd = run_in(&lite, &["read", "/lite/r", "--count", "1"])
@@ -249,7 +190,7 @@ fn our_ports_on_a_real_yarpserver_in_a_namespace() {
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_millis(700));
-    let mut w = Kill(
+    let mut w = ChildGuard(
         run_in(&bin.join("yarp"), &["write", "/real/w", "/lite/r"])
             .stdin(Stdio::piped())
             .stdout(Stdio::null())
@@ -269,31 +210,30 @@ fn our_ports_on_a_real_yarpserver_in_a_namespace() {
     let list = run_in(&lite, &["name", "list"]).output().unwrap();
     let text = String::from_utf8_lossy(&list.stdout);
     assert!(text.contains("registration name /real/w"), "our `name list` against yarpserver: {text:?}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
+#[ignore = "needs real YARP 3.5"]
 fn udp_both_ways_with_real_yarp() {
-    let bin = need_yarp!();
     let e = env("udp");
     // real yarp write -> (udp, connected by real yarp connect) -> our reader
     let r = Port::builder("/lite/ur").network(&e.net).open_blocking().unwrap();
-    let mut w = Kill(
-        yarp(&bin, &e, &["write", "/real/uw"])
+    let mut w = ChildGuard(
+        e.yarp(&["write", "/real/uw"])
             .stdin(Stdio::piped())
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
             .unwrap(),
     );
-    wait_registered(&e.net, "/real/uw");
-    let st = yarp(&bin, &e, &["connect", "/real/uw", "/lite/ur", "udp"]).output().unwrap();
+    e.wait_registered("/real/uw");
+    let st = e.yarp(&["connect", "/real/uw", "/lite/ur", "udp"]).output().unwrap();
     assert!(st.status.success(), "yarp connect udp: {}", String::from_utf8_lossy(&st.stderr));
     writeln!(w.0.stdin.as_mut().unwrap(), "over udp 1 2.5").unwrap();
     let m = r.read_blocking(Some(Duration::from_secs(10))).unwrap().expect("udp message from yarp write");
     assert_eq!(m.bottle().unwrap().to_text(), "over udp 1 2.5");
     // real disconnect tells our input out of band
-    let st = yarp(&bin, &e, &["disconnect", "/real/uw", "/lite/ur"]).output().unwrap();
+    let st = e.yarp(&["disconnect", "/real/uw", "/lite/ur"]).output().unwrap();
     assert!(st.status.success(), "yarp disconnect udp: {}", String::from_utf8_lossy(&st.stderr));
     let t0 = Instant::now();
     while !r.inputs().is_empty() {
@@ -301,8 +241,8 @@ fn udp_both_ways_with_real_yarp() {
         std::thread::sleep(Duration::from_millis(20));
     }
     // our writer -> udp -> real yarp read
-    let rd = Kill(yarp(&bin, &e, &["read", "/real/ur"]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
-    wait_registered(&e.net, "/real/ur");
+    let rd = ChildGuard(e.yarp(&["read", "/real/ur"]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap());
+    e.wait_registered("/real/ur");
     let ow = Port::builder("/lite/uw").network(&e.net).open_blocking().unwrap();
     ow.connect_to_blocking("/real/ur", Carrier::Udp).unwrap();
     std::thread::sleep(Duration::from_millis(200));

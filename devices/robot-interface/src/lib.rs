@@ -33,11 +33,10 @@
 use std::net::SocketAddr;
 use std::path::Path;
 
-use devices::nws::{ClockMode, ClockThreadHook, Host, HostConfig};
-use devices::{DeviceConfig, Registry};
+use devices::nws::{Host, HostConfig, HostStatus};
+use devices::{DeviceConfig, Network, Registry};
 use serde::Deserialize;
 use yarp_lite::name::NameServer;
-use yarp_lite::Network;
 
 /// The ready configuration of the simulated iCub.
 pub const ICUB_SIM_TOML: &str = include_str!("../icub-sim.toml");
@@ -107,29 +106,6 @@ pub struct NetworkConfig {
     pub serve_name_server: bool,
 }
 
-/// Real-time measures for a served simulation's clock thread (see
-/// `sim_device::clock::RealtimeOptions`).
-#[derive(Clone, Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RealtimeConfig {
-    /// `mlockall`.
-    pub lock_memory: bool,
-    /// `SCHED_FIFO` priority (0: leave the scheduler alone).
-    pub fifo_priority: i32,
-    /// Pin the clock thread to this CPU.
-    pub cpu: Option<usize>,
-    /// Keep idle CPUs polling.
-    pub poll_idle: bool,
-    /// Busy-wait this long before each deadline (µs).
-    pub spin_us: u64,
-}
-
-impl Default for RealtimeConfig {
-    fn default() -> Self {
-        RealtimeConfig { lock_memory: true, fifo_priority: 80, cpu: None, poll_idle: true, spin_us: 200 }
-    }
-}
-
 /// One `[[device]]`.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -141,11 +117,9 @@ pub struct DeviceEntry {
     /// The driver's parameters.
     #[serde(default)]
     pub params: toml::Table,
-    /// How to serve it, if at all.
+    /// How to serve it, if at all (`[device.serve.realtime]`: the clock thread's real-time
+    /// measures with `clock = "realtime"`).
     pub serve: Option<HostConfig>,
-    /// Real-time measures when served with `clock = "realtime"`.
-    #[serde(default)]
-    pub realtime: RealtimeConfig,
 }
 
 impl InterfaceConfig {
@@ -216,8 +190,7 @@ impl Running {
 pub fn start(cfg: &InterfaceConfig) -> Result<Running, InterfaceError> {
     let name_server = match (cfg.network.serve_name_server, cfg.network.name_server) {
         (true, Some(addr)) => Some(
-            yarp_lite::runtime::handle()
-                .block_on(NameServer::start(addr, None))
+            NameServer::start_blocking(addr, None)
                 .map_err(|e| InterfaceError::Network(format!("name server at {addr}: {e}")))?,
         ),
         _ => None,
@@ -242,29 +215,29 @@ pub fn start(cfg: &InterfaceConfig) -> Result<Running, InterfaceError> {
             tracing::warn!("device {:?} is started but not served (no [device.serve])", d.name);
             continue;
         };
-        let hook: Option<ClockThreadHook> = (serve.clock == ClockMode::Realtime).then(|| {
-            let rt = d.realtime.clone();
-            let name = d.name.clone();
-            Box::new(move || {
-                let opts = sim_device::clock::RealtimeOptions {
-                    lock_memory: rt.lock_memory,
-                    fifo_priority: (rt.fifo_priority > 0).then_some(rt.fifo_priority),
-                    cpu: rt.cpu,
-                    poll_idle: rt.poll_idle,
-                    spin: std::time::Duration::from_micros(rt.spin_us),
-                };
-                let (scope, setup) = sim_device::clock::RealtimeScope::apply(&opts);
-                for r in &setup.refused {
-                    tracing::warn!("{name}: real-time measure refused: {r}");
-                }
-                Box::new(scope) as Box<dyn std::any::Any>
-            }) as ClockThreadHook
-        });
-        let host = Host::start_with(&net, dev, serve.clone(), hook)
+        let host = Host::start(&net, dev, serve.clone())
             .map_err(|source| InterfaceError::Serve { name: d.name.clone(), source })?;
         hosts.push((d.name.clone(), host));
     }
     Ok(Running { hosts, _name_server: name_server, net })
+}
+
+/// Starts everything `cfg` names, calls `started` with what runs, serves until `stop` says so
+/// (polled every 20 ms), then stops every server and returns each host's last status: what
+/// `robot-interface --config` and `wbc serve` do.
+pub fn serve(
+    cfg: &InterfaceConfig,
+    started: impl FnOnce(&Running),
+    mut stop: impl FnMut() -> bool,
+) -> Result<Vec<(String, HostStatus)>, InterfaceError> {
+    let running = start(cfg)?;
+    started(&running);
+    while !stop() {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let statuses = running.hosts().map(|(n, h)| (n.to_string(), h.status())).collect();
+    running.stop()?;
+    Ok(statuses)
 }
 
 static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use robot_interface::{catch_signals, registry, start, stop_requested, InterfaceConfig, ICUB_SIM_TOML};
+use robot_interface::{catch_signals, registry, serve, stop_requested, InterfaceConfig, ICUB_SIM_TOML};
 
 /// Starts the devices named in a TOML file, in its order, and serves them on the network as
 /// YARP 3.5 does: control boards (controlBoard_nws_yarp's ports, vocabs and units), sensor
@@ -28,7 +28,7 @@ SIGINT and SIGTERM stop it cleanly: every port is unregistered."
 )]
 struct Args {
     /// The TOML file (see --print-config for a complete one).
-    #[arg(long, required_unless_present_any = ["print_config", "list_drivers"])]
+    #[arg(long, required_unless_present_any = ["print_config", "list_drivers", "probe_stalls"])]
     config: Option<PathBuf>,
     /// Print the ready configuration of the simulated iCub (icub-sim.toml) and exit.
     #[arg(long)]
@@ -42,6 +42,11 @@ struct Args {
     /// Print the served ports as one JSON object on stdout, once started.
     #[arg(long)]
     json: bool,
+    /// Instead of serving, spin for this many seconds reading the clock, under the default
+    /// real-time measures (memory lock, idle polling), and report how often the machine took
+    /// the CPU away for over 0.5 and 1 ms: the late ticks no real-time loop can avoid here.
+    #[arg(long, value_name = "SECONDS", conflicts_with = "config")]
+    probe_stalls: Option<f64>,
 }
 
 fn main() {
@@ -64,6 +69,24 @@ fn run() -> Result<()> {
         print!("{ICUB_SIM_TOML}");
         return Ok(());
     }
+    if let Some(secs) = args.probe_stalls {
+        if !(secs.is_finite() && secs > 0.0) {
+            anyhow::bail!("--probe-stalls must be a positive number of seconds");
+        }
+        let opts = devices::realtime::RealtimeOptions::default();
+        let (p, setup) = devices::realtime::probe_stalls(Duration::from_secs_f64(secs), Some(&opts));
+        let json = serde_json::json!({
+            "probe_s": p.duration,
+            "stalls_over_500us": p.over_500us,
+            "stalls_over_1ms": p.over_1ms,
+            "stalls_over_1ms_per_minute": p.over_1ms as f64 * 60.0 / p.duration,
+            "longest_stall_us": p.longest * 1e6,
+            "realtime_applied": setup.applied,
+            "realtime_refused": setup.refused,
+        });
+        println!("{}", if args.json { json.to_string() } else { serde_json::to_string_pretty(&json)? });
+        return Ok(());
+    }
     if args.list_drivers {
         for d in registry().drivers() {
             println!("{d}");
@@ -76,26 +99,26 @@ fn run() -> Result<()> {
     let path = args.config.expect("required by clap");
     let cfg = InterfaceConfig::load(&path)?;
     catch_signals();
-    let running = start(&cfg).with_context(|| format!("starting {}", path.display()))?;
-    let ports = running.ports();
-    if args.json {
-        let obj: serde_json::Map<String, serde_json::Value> =
-            ports.iter().map(|(d, p)| (d.clone(), serde_json::json!(p))).collect();
-        println!("{}", serde_json::Value::Object(obj));
-    } else {
-        for (dev, names) in &ports {
-            eprintln!("robot-interface: {dev} serves {} ports:", names.len());
-            for n in names {
-                eprintln!("  {n}");
+    let t0 = Instant::now();
+    let json = args.json;
+    let started = |running: &robot_interface::Running| {
+        let ports = running.ports();
+        if json {
+            let obj: serde_json::Map<String, serde_json::Value> =
+                ports.iter().map(|(d, p)| (d.clone(), serde_json::json!(p))).collect();
+            println!("{}", serde_json::Value::Object(obj));
+        } else {
+            for (dev, names) in &ports {
+                eprintln!("robot-interface: {dev} serves {} ports:", names.len());
+                for n in names {
+                    eprintln!("  {n}");
+                }
             }
         }
-    }
-    eprintln!("robot-interface: running; Ctrl-C to stop");
-    let t0 = Instant::now();
-    while !stop_requested() && args.duration.is_none_or(|d| t0.elapsed().as_secs_f64() < d) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    eprintln!("robot-interface: stopping");
-    running.stop()?;
+        eprintln!("robot-interface: running; Ctrl-C to stop");
+    };
+    let stop = || stop_requested() || args.duration.is_some_and(|d| t0.elapsed().as_secs_f64() >= d);
+    serve(&cfg, started, stop).with_context(|| format!("serving {}", path.display()))?;
+    eprintln!("robot-interface: stopped");
     Ok(())
 }

@@ -20,12 +20,12 @@ use std::time::{Duration, Instant};
 
 use yarp_lite::{Bottle, Carrier, InputPolicy, Network, Port, RpcClient, Stamp, Value, Vocab};
 
+use crate::device::{Device, DeviceConfig};
 use crate::error::{DeviceError, Result};
 use crate::interfaces::*;
 use crate::proto::controlboard::{field, CommandKind, JointData, StreamCommand};
 use crate::proto::vocab as v;
 use crate::proto::JointType;
-use crate::registry::{Device, DeviceConfig};
 
 use super::comm;
 
@@ -1033,50 +1033,21 @@ impl RemoteControlBoard {
     }
 }
 
-impl Device for RemoteControlBoard {
-    fn driver(&self) -> &str {
-        "remote_controlboard"
-    }
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
-    }
-    fn as_any_mut(&mut self) -> &mut dyn std::any::Any {
-        self
-    }
-    fn axis_info(&self) -> Option<&dyn AxisInfo> {
-        Some(self)
-    }
-    fn encoders(&self) -> Option<&dyn Encoders> {
-        Some(self)
-    }
-    fn control_modes(&mut self) -> Option<&mut dyn ControlModes> {
-        Some(self)
-    }
-    fn torque_control(&mut self) -> Option<&mut dyn TorqueControl> {
-        Some(self)
-    }
-    fn position_control(&mut self) -> Option<&mut dyn PositionControl> {
-        Some(self)
-    }
-    fn position_direct(&mut self) -> Option<&mut dyn PositionDirect> {
-        Some(self)
-    }
-    fn velocity_control(&mut self) -> Option<&mut dyn VelocityControl> {
-        Some(self)
-    }
-    fn control_limits(&mut self) -> Option<&mut dyn ControlLimits> {
-        Some(self)
-    }
-    fn pid_control(&mut self) -> Option<&mut dyn PidControl> {
-        Some(self)
-    }
-    fn motor_parameters(&mut self) -> Option<&mut dyn MotorParameters> {
-        Some(self)
-    }
-    fn interaction_modes(&mut self) -> Option<&mut dyn InteractionModes> {
-        Some(self)
-    }
-    fn impedance(&mut self) -> Option<&mut dyn Impedance> {
-        Some(self)
-    }
-}
+crate::impl_device!(
+    RemoteControlBoard,
+    "remote_controlboard",
+    [
+        axis_info,
+        encoders,
+        control_modes,
+        torque_control,
+        position_control,
+        position_direct,
+        velocity_control,
+        control_limits,
+        pid_control,
+        motor_parameters,
+        interaction_modes,
+        impedance
+    ]
+);

@@ -1,13 +1,29 @@
-//! Network wrapper clients: our device traits implemented over YARP's device protocols, for
-//! our servers and real YARP's alike.
+//! Network wrapper clients: a client for each thing a robot serves, over YARP's device
+//! protocols, for our servers and real YARP's alike:
+//! - [`RemoteControlBoard`]: a control board (`remote_controlboard`), behind our device traits;
+//! - [`RemoteSensors`]: a sensor server (`multipleanalogsensorsclient`);
+//! - [`RemoteClock`]: a simulation's clock (gazebo-yarp-plugins' `ClockServer`, and our
+//!   `stepWithCommands` exchange);
+//! - [`RemoteWrench`]: a simulation's external wrenches (`externalwrench`);
+//! - [`SafetyEvents`]: the safety layer's events.
+//!
+//! A client finds the robot through a [`Network`] (`Network::default_network()` reads
+//! `yarp.conf` as YARP's tools do).
 
+pub mod clock;
 pub mod controlboard;
+pub mod safety;
 pub mod sensors;
+pub mod wrench;
 
+pub use clock::RemoteClock;
 pub use controlboard::{RemoteControlBoard, RemoteCounters, RemoteParams};
+pub use safety::SafetyEvents;
 pub use sensors::{RemoteSensorParams, RemoteSensors};
+pub use wrench::RemoteWrench;
+pub use yarp_lite::Network;
 
-use yarp_lite::{Carrier, Network, PortError};
+use yarp_lite::{Carrier, PortError};
 
 use crate::error::{DeviceError, Result};
 
@@ -30,7 +46,7 @@ pub(crate) fn subscribe(net: &Network, from: &str, to: &str, carrier: Carrier) -
 /// A driver's parameters from its configuration, and the network of the environment's
 /// name server (as YARP's tools find it): what every network client's factory needs.
 pub(crate) fn factory_setup<T: serde::de::DeserializeOwned>(
-    c: &crate::registry::DeviceConfig,
+    c: &crate::device::DeviceConfig,
     driver: &str,
 ) -> Result<(T, Network)> {
     let p = serde_json::from_value(c.params.clone()).map_err(|e| DeviceError::Config(format!("{driver}: {e}")))?;

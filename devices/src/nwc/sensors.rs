@@ -10,10 +10,10 @@ use std::time::{Duration, Instant};
 
 use yarp_lite::{Bottle, Carrier, InputPolicy, Network, Port, RpcClient, Stamp, Value};
 
+use crate::device::{Device, DeviceConfig};
 use crate::error::{DeviceError, Result};
 use crate::interfaces::*;
 use crate::proto::sensors::{parse_metadata, Category, Metadata, SensorData, CATEGORIES};
-use crate::registry::{Device, DeviceConfig};
 
 use super::comm;
 

@@ -39,13 +39,16 @@ use std::time::{Duration, Instant};
 use serde::Deserialize;
 use yarp_lite::{Bottle, InputPolicy, Message, Network, Port, PortError, RpcServer, Stamp, Value};
 
+use crate::device::Device;
 use crate::error::DeviceError;
 use crate::interfaces::*;
 use crate::proto::clock::{self as clockproto, ClockRequest};
 use crate::proto::controlboard::{field, CommandKind, JointData, StreamCommand};
 use crate::proto::lockstep;
+use crate::proto::safety::SafetyEvent;
 use crate::proto::sensors::{self as sensorproto, Category, Measurement, Metadata, SensorData, CATEGORIES};
-use crate::registry::Device;
+use crate::realtime::{RealtimeOptions, RealtimeScope, RealtimeSetup};
+use wbi::time::{sleep_until, thread_cpu_time};
 
 use super::part::{Part, PartSpec};
 use super::rpc::{self, RpcStamps};
@@ -90,6 +93,12 @@ pub struct HostConfig {
     /// Sensor servers.
     #[serde(default)]
     pub sensors: Vec<SensorServerSpec>,
+    /// With `clock = "realtime"`, the OS measures the clock thread takes for its ticks
+    /// (memory lock, `SCHED_FIFO`, CPU pin, idle polling) and the spin before each deadline;
+    /// `[device.serve.realtime]` in robot-interface's file. Refused measures are logged and
+    /// reported in [`HostStatus::realtime`].
+    #[serde(default)]
+    pub realtime: RealtimeOptions,
 }
 
 /// Which YARP sensor server a [`SensorServerSpec`] imitates.
@@ -177,6 +186,8 @@ pub struct HostStatus {
     /// commands stamped with the state they were computed from (our clients stamp them; real
     /// YARP clients do not) are counted.
     pub command_lateness: [u64; 8],
+    /// The real-time measures in force on the clock thread, and those the OS refused.
+    pub realtime: RealtimeSetup,
 }
 
 struct PartRt {
@@ -268,6 +279,7 @@ struct Ctl {
     overhead_sum: Duration,
     overhead_max: Duration,
     overhead_n: u64,
+    realtime: RealtimeSetup,
 }
 
 struct Shared {
@@ -310,9 +322,6 @@ pub struct Host {
     threads: Vec<JoinHandle<()>>,
 }
 
-/// Runs first on a host's clock thread; what it returns lives as long as the thread.
-pub type ClockThreadHook = Box<dyn FnOnce() -> Box<dyn std::any::Any> + Send>;
-
 fn open(net: &Network, name: &str, input: Option<InputPolicy>) -> Result<Port, HostError> {
     let mut b = Port::builder(name).network(net);
     if let Some(p) = input {
@@ -343,20 +352,11 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 impl Host {
     /// Resolves the parts against the device, opens every port, publishes the initial state
     /// (tick 0) and starts the clock thread. A simulation in lockstep then waits for steps.
-    pub fn start(net: &Network, dev: Box<dyn Device>, cfg: HostConfig) -> Result<Host, HostError> {
-        Host::start_with(net, dev, cfg, None)
-    }
-
-    /// [`Host::start`], running `on_clock_thread` first on the clock thread and keeping what
-    /// it returns until the thread ends: e.g. real-time scheduling for the ticks
-    /// (`sim_device::clock::RealtimeScope`).
-    pub fn start_with(
-        net: &Network,
-        mut dev: Box<dyn Device>,
-        cfg: HostConfig,
-        on_clock_thread: Option<ClockThreadHook>,
-    ) -> Result<Host, HostError> {
+    /// With `clock = "realtime"` the clock thread first takes the measures of
+    /// [`HostConfig::realtime`].
+    pub fn start(net: &Network, mut dev: Box<dyn Device>, cfg: HostConfig) -> Result<Host, HostError> {
         cfg.safety.validate().map_err(HostError::Config)?;
+        cfg.realtime.validate().map_err(HostError::Config)?;
         for (what, x) in [("period", cfg.period), ("republish", cfg.republish)] {
             if !(x.is_finite() && x > 0.0) {
                 return Err(HostError::Config(format!("{what} = {x} must be positive")));
@@ -500,7 +500,15 @@ impl Host {
         }
         let sh = shared.clone();
         host.threads.push(spawn("clock", move || {
-            let _kept = on_clock_thread.map(|f| f());
+            // Undone when the thread ends.
+            let _scope = (sh.cfg.clock == ClockMode::Realtime).then(|| {
+                let (scope, setup) = RealtimeScope::apply(&sh.cfg.realtime);
+                for r in &setup.refused {
+                    tracing::warn!("{}: real-time measure refused: {r}", sh.cfg.robot);
+                }
+                lock(&sh.ctl).realtime = setup;
+                scope
+            });
             clock_thread(&sh)
         })?);
         Ok(host)
@@ -569,6 +577,7 @@ impl Host {
             overhead_mean_us: c.overhead_sum.as_secs_f64() * 1e6 / c.overhead_n.max(1) as f64,
             overhead_max_us: c.overhead_max.as_secs_f64() * 1e6,
             command_lateness: c.lateness,
+            realtime: c.realtime.clone(),
         }
     }
 
@@ -735,7 +744,7 @@ fn clock_thread(shared: &Shared) {
                 // No burst to catch up: the next tick is one period from now.
                 deadline = now + period;
             } else {
-                sleep_until(deadline);
+                sleep_until(deadline, shared.cfg.realtime.spin());
                 deadline += period;
             }
         } else {
@@ -825,31 +834,6 @@ fn tick_and_publish(
     Ok(())
 }
 
-/// CPU time the calling thread has used.
-fn thread_cpu_time() -> Option<Duration> {
-    #[cfg(target_os = "linux")]
-    {
-        let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-        // SAFETY: writes one timespec we own.
-        if unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0 {
-            return Some(Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32));
-        }
-    }
-    None
-}
-
-/// Sleeps to `deadline`, spinning its last 200 µs (a VM's timer overshoots by more).
-fn sleep_until(deadline: Instant) {
-    let spin = Duration::from_micros(200);
-    let now = Instant::now();
-    if deadline > now + spin {
-        std::thread::sleep(deadline - now - spin);
-    }
-    while Instant::now() < deadline {
-        std::hint::spin_loop();
-    }
-}
-
 /// Commands carried by a `stepWithCommands` request, for its first tick.
 #[derive(Clone, Copy)]
 struct Extra<'a> {
@@ -935,15 +919,8 @@ fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, data: &[u8], client:
         // Logged at the first refusal and then every 1000th, so a bad stream cannot flood the log.
         if rt.safety.counters.refused % 1000 == 1 {
             tracing::warn!(part = %rt.part.name, %client, "command refused: {why} ({} so far)", rt.safety.counters.refused);
-            report(
-                shared,
-                Bottle::from_values(vec![
-                    Value::from("refused"),
-                    Value::String(rt.part.name.clone()),
-                    Value::String(client.to_string()),
-                    Value::String(why),
-                ]),
-            );
+            let event = SafetyEvent::Refused { part: rt.part.name.clone(), client: client.to_string(), reason: why };
+            report(shared, event.to_bottle());
         }
     };
     if let Err(e) = rt.cmd.decode_from(data) {
@@ -1071,17 +1048,14 @@ fn watchdogs(shared: &Shared, slot: &mut Slot, now: f64) -> Result<(), DeviceErr
                 part = %rt.part.name, %client, t = now,
                 "watchdog: no reference for over {} s; axes {safe:?} to {:?}", cfg.watchdog_timeout, cfg.safe_mode
             );
-            report(
-                shared,
-                Bottle::from_values(vec![
-                    Value::from("watchdog"),
-                    Value::String(rt.part.name.clone()),
-                    Value::String(client.clone()),
-                    Value::Float64(now),
-                    Value::List(safe.iter().map(|&j| Value::Int32(j as i32)).collect()),
-                    Value::Float64(last),
-                ]),
-            );
+            let event = SafetyEvent::Watchdog {
+                part: rt.part.name.clone(),
+                client: client.clone(),
+                time: now,
+                axes: safe,
+                last,
+            };
+            report(shared, event.to_bottle());
         }
     }
     Ok(())

@@ -7,8 +7,6 @@ pub mod part;
 pub mod rpc;
 pub mod safety;
 
-pub use host::{
-    ClockMode, ClockThreadHook, Host, HostConfig, HostError, HostStatus, SensorServerKind, SensorServerSpec,
-};
+pub use host::{ClockMode, Host, HostConfig, HostError, HostStatus, SensorServerKind, SensorServerSpec};
 pub use part::{Part, PartSpec};
 pub use safety::{SafeMode, SafetyConfig, SafetyCounters};

@@ -2,9 +2,9 @@
 //! device's axes, with the unit conversion between our traits (radians) and YARP's wire
 //! (degrees for revolute joints).
 
+use crate::device::Device;
 use crate::error::{DeviceError, Result};
 use crate::interfaces::JointType;
-use crate::registry::Device;
 
 /// What a configuration names: the part and its device axes, by name, in part order.
 #[derive(Clone, Debug, PartialEq, Eq, serde::Deserialize, serde::Serialize)]

@@ -15,10 +15,10 @@
 
 use yarp_lite::{Bottle, Stamp, Value, Vocab};
 
+use crate::device::Device;
 use crate::error::{DeviceError, Result};
 use crate::interfaces::*;
 use crate::proto::vocab as v;
-use crate::registry::Device;
 
 use super::part::Part;
 

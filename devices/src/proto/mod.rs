@@ -1,12 +1,14 @@
 //! YARP 3.5's device protocols as pure encoders and decoders, with no ports or threads: the
-//! control board's vocab RPC and its streams ([`controlboard`]), the gazebo-yarp-plugins
-//! clock ([`clock`]). Every decoder is bounded (no allocation sized by an unchecked length)
+//! control board's vocab RPC and its streams ([`controlboard`]), the sensor servers'
+//! messages ([`sensors`]), the gazebo-yarp-plugins clock ([`clock`]) and our one-round-trip
+//! lockstep exchange on it ([`lockstep`]), the safety layer's events ([`safety`]). Every decoder is bounded (no allocation sized by an unchecked length)
 //! and returns a typed [`ProtoError`]. Facts: `shared/design/yarp-devices.md` and the
 //! captures `cb_rpc`, `cb_stream`, `cb_client_udp`.
 
 pub mod clock;
 pub mod controlboard;
 pub mod lockstep;
+pub mod safety;
 pub mod sensors;
 pub mod vocab;
 

@@ -74,6 +74,14 @@ impl NameServer {
         NameServer::start_with(addr, host, NameServerOptions::default()).await
     }
 
+    /// [`NameServer::start`] from a plain thread (not from inside an async task): for a
+    /// program that runs a name server beside its ports, or a test's private one on
+    /// `127.0.0.1:0`.
+    pub fn start_blocking(addr: SocketAddr, host: Option<String>) -> std::io::Result<NameServer> {
+        crate::runtime::block_on(NameServer::start(addr, host))
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::WouldBlock, e))?
+    }
+
     /// [`NameServer::start`] with explicit bounds.
     pub async fn start_with(
         addr: SocketAddr,

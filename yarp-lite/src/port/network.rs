@@ -39,19 +39,18 @@ impl Network {
         Network::from_client(Some(NameClient::new(addr, Duration::from_secs(2))))
     }
 
-    /// A network with the name server of `yarp.conf` (see [`crate::name::NameServerConfig`]).
-    pub fn from_config() -> Result<Network, NameError> {
-        Ok(Network::from_client(Some(NameClient::from_config()?)))
-    }
-
-    /// The process-wide network from `yarp.conf`, created on first use.
+    /// The process-wide network of the name server `yarp.conf` names (see
+    /// [`crate::name::NameServerConfig`]), as every YARP tool finds it: read on first use,
+    /// then shared by every caller in the process (one name-watchdog thread for all its
+    /// ports). A test or a program with a name server of its own uses
+    /// [`Network::with_name_server`].
     pub fn default_network() -> Result<Network, NameError> {
         let cell = DEFAULT_NET.get_or_init(|| Mutex::new(None));
         let mut g = cell.locked();
         if let Some(n) = g.as_ref() {
             return Ok(n.clone());
         }
-        let n = Network::from_config()?;
+        let n = Network::from_client(Some(NameClient::from_config()?));
         *g = Some(n.clone());
         Ok(n)
     }
@@ -65,6 +64,11 @@ impl Network {
                 reregister_period: Duration::from_millis(1000),
             }),
         }
+    }
+
+    /// The name server's address.
+    pub fn name_server(&self) -> Option<SocketAddr> {
+        self.inner.client.as_ref().map(|c| c.addr())
     }
 
     /// The name server client.

@@ -90,7 +90,7 @@ impl Default for PortOptions {
 ///
 /// ```no_run
 /// use yarp_lite::{InputPolicy, Network, Port};
-/// let net = Network::from_config()?;
+/// let net = Network::default_network()?;
 /// let state = Port::builder("/ctrl/state:i").network(&net).input(InputPolicy::Latest).open_blocking()?;
 /// let typed = Port::builder("/ctrl/ref:o").network(&net).buffered_blocking::<Vec<f64>>()?;
 /// let rpc = Port::builder("/ctrl/rpc:i").network(&net).rpc_server_blocking()?;

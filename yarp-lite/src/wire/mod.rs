@@ -660,6 +660,48 @@ pub fn encode_ring_record(record: RingRecord) -> u64 {
     }
 }
 
+/// The data messages a client sent on a binary (`tcp`, `fast_tcp`) connection, read from
+/// the connection's first byte (its header): `(envelope, payload)` per data frame, admin
+/// frames skipped. For reading recorded traffic: it stops at the first incomplete or
+/// malformed frame (frames over 16 MiB count as malformed).
+pub fn recorded_client_messages(c2s: &[u8]) -> Vec<(Option<String>, &[u8])> {
+    let mut out = Vec::new();
+    if c2s.len() < 8 || parse_ya_number(c2s).is_none() {
+        return out;
+    }
+    let Ok(Some((_, n))) = decode_binary_name(&c2s[8..]) else { return out };
+    let mut pos = 8 + n;
+    while let Ok(Some(f)) = decode_frame(&c2s[pos..], 1 << 24) {
+        if let Command::Data { envelope, .. } = &f.command {
+            out.push((envelope.clone(), &c2s[pos + f.data_start..pos + f.consumed]));
+        }
+        pos += f.consumed;
+    }
+    out
+}
+
+/// The encoded Bottles a server sent back on a binary connection (the header reply and the
+/// acks skipped), read from the connection's first byte; stops at the first bytes that are
+/// not a Bottle within the default limits.
+pub fn recorded_server_replies(s2c: &[u8]) -> Vec<&[u8]> {
+    let mut out = Vec::new();
+    let mut pos = 8;
+    while pos < s2c.len() {
+        if s2c[pos..].starts_with(&ACK) {
+            pos += 8;
+            continue;
+        }
+        match crate::bottle::Bottle::measure_prefix(&s2c[pos..], &crate::bottle::Limits::default()) {
+            Ok(n) => {
+                out.push(&s2c[pos..pos + n]);
+                pos += n;
+            }
+            Err(_) => break,
+        }
+    }
+    out
+}
+
 /// What `tcp`/`fast_tcp` receivers answer to the handshake: their own port number.
 pub fn header_reply(port: u16) -> [u8; 8] {
     ya_number(port as i32)

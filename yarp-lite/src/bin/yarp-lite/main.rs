@@ -184,7 +184,7 @@ fn carrier(s: &str) -> Result<Carrier> {
 }
 
 fn net() -> Result<Network> {
-    Network::from_config().context("cannot find the name server")
+    Network::default_network().context("cannot find the name server")
 }
 
 fn run(cli: Cli) -> Result<()> {

@@ -1,0 +1,165 @@
+//! The safety layer's events on `/<robot>/safety:o`, one Bottle each:
+//!
+//! ```text
+//! (refused  part client reason)                   a streamed command refused whole
+//! (watchdog part client time (axes...) last)      a client's axes put in the safe mode
+//! ```
+//!
+//! `time` is the robot time of the trip and `last` that of the client's last reference (s);
+//! `axes` are indices into the part.
+
+use yarp_lite::{Bottle, Value};
+
+use super::ProtoError;
+
+/// Most axes one watchdog event lists.
+pub const MAX_AXES: usize = 1024;
+
+/// One safety event.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SafetyEvent {
+    /// A streamed command refused whole (malformed, non-finite, out of range, leased away).
+    Refused {
+        /// The part it was sent to.
+        part: String,
+        /// The client (its port name without the last component).
+        client: String,
+        /// Why.
+        reason: String,
+    },
+    /// A client's axes put in the safe mode after its watchdog expired.
+    Watchdog {
+        /// The part.
+        part: String,
+        /// The client.
+        client: String,
+        /// Robot time of the trip (s).
+        time: f64,
+        /// The part's axes put in the safe mode.
+        axes: Vec<usize>,
+        /// Robot time of the client's last reference (s).
+        last: f64,
+    },
+}
+
+impl SafetyEvent {
+    /// The event's Bottle.
+    pub fn to_bottle(&self) -> Bottle {
+        match self {
+            SafetyEvent::Refused { part, client, reason } => Bottle::from_values(vec![
+                Value::from("refused"),
+                Value::String(part.clone()),
+                Value::String(client.clone()),
+                Value::String(reason.clone()),
+            ]),
+            SafetyEvent::Watchdog { part, client, time, axes, last } => Bottle::from_values(vec![
+                Value::from("watchdog"),
+                Value::String(part.clone()),
+                Value::String(client.clone()),
+                Value::Float64(*time),
+                Value::List(axes.iter().map(|&j| Value::Int32(j as i32)).collect()),
+                Value::Float64(*last),
+            ]),
+        }
+    }
+
+    /// Decodes an event.
+    pub fn parse(b: &Bottle) -> Result<SafetyEvent, ProtoError> {
+        let text = |k: usize, what: &'static str| -> Result<String, ProtoError> {
+            b.get(k).and_then(Value::as_str).map(str::to_string).ok_or_else(|| ProtoError::Layout {
+                what,
+                expected: "a string",
+                found: b.get(k).map_or("nothing".into(), Value::to_text),
+            })
+        };
+        let number = |k: usize, what: &'static str| -> Result<f64, ProtoError> {
+            b.get(k).and_then(Value::as_f64).ok_or_else(|| ProtoError::Layout {
+                what,
+                expected: "a number",
+                found: b.get(k).map_or("nothing".into(), Value::to_text),
+            })
+        };
+        match b.get(0).and_then(Value::as_str) {
+            Some("refused") if b.len() == 4 => Ok(SafetyEvent::Refused {
+                part: text(1, "part")?,
+                client: text(2, "client")?,
+                reason: text(3, "reason")?,
+            }),
+            Some("watchdog") if b.len() == 6 => {
+                let list = match b.get(4) {
+                    Some(Value::List(l)) => l,
+                    other => {
+                        return Err(ProtoError::Layout {
+                            what: "axes",
+                            expected: "a list",
+                            found: other.map_or("nothing".into(), Value::to_text),
+                        })
+                    }
+                };
+                if list.len() > MAX_AXES {
+                    return Err(ProtoError::TooLong { what: "axes", got: list.len(), limit: MAX_AXES });
+                }
+                let axes = list
+                    .iter()
+                    .map(|v| v.as_i64().filter(|&a| (0..MAX_AXES as i64).contains(&a)).map(|a| a as usize))
+                    .collect::<Option<Vec<_>>>()
+                    .ok_or_else(|| ProtoError::Layout {
+                        what: "axes",
+                        expected: "axis indices",
+                        found: list.to_text(),
+                    })?;
+                Ok(SafetyEvent::Watchdog {
+                    part: text(1, "part")?,
+                    client: text(2, "client")?,
+                    time: number(3, "time")?,
+                    axes,
+                    last: number(5, "last")?,
+                })
+            }
+            _ => Err(ProtoError::Layout {
+                what: "safety event",
+                expected: "(refused part client reason) or (watchdog part client time (axes) last)",
+                found: b.to_text(),
+            }),
+        }
+    }
+
+    /// The part the event is about.
+    pub fn part(&self) -> &str {
+        match self {
+            SafetyEvent::Refused { part, .. } | SafetyEvent::Watchdog { part, .. } => part,
+        }
+    }
+
+    /// The client the event is about.
+    pub fn client(&self) -> &str {
+        match self {
+            SafetyEvent::Refused { client, .. } | SafetyEvent::Watchdog { client, .. } => client,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn events_round_trip_and_bad_ones_are_named() {
+        for e in [
+            SafetyEvent::Refused { part: "left_leg".into(), client: "/ctrl".into(), reason: "NaN at axis 2".into() },
+            SafetyEvent::Watchdog {
+                part: "all_joints".into(),
+                client: "/c".into(),
+                time: 1.25,
+                axes: vec![0, 3],
+                last: 1.2,
+            },
+        ] {
+            assert_eq!(SafetyEvent::parse(&e.to_bottle()).unwrap(), e);
+        }
+        for bad in ["(refused a b)", "(watchdog p c 1.0 (0 -1) 0.5)", "(watchdog p c x (0) 0.5)", "(hello)", "()"] {
+            let b = Bottle::from_text(bad).unwrap();
+            assert!(SafetyEvent::parse(&b).is_err(), "{bad}");
+        }
+    }
+}
