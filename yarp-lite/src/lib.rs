@@ -43,6 +43,7 @@
 
 pub mod bottle;
 pub mod name;
+mod os;
 pub mod port;
 pub mod runtime;
 pub mod serde;

@@ -12,11 +12,13 @@
 //!   uses multicast; several hosts on one machine).
 //! - [`alloc`]: a global allocator that counts the calling thread's allocations.
 //! - [`captures`]: the recorded real-YARP traffic, parsed.
+//! - [`modules`]: a crate's module graph from its sources, and its cycles.
 //!
 //! It depends on none of the workspace's crates, so that it can check them all.
 
 pub mod alloc;
 pub mod captures;
+pub mod modules;
 pub mod netns;
 pub mod process;
 pub mod refs;

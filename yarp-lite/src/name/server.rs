@@ -471,7 +471,7 @@ impl Handler for Inner {
                     self.inputs.locked().iter().map(|c| Value::String(c.info.from.clone())).collect()
                 }
                 Some("list") => Bottle::new(),
-                Some("help") => crate::port::admin_help(),
+                Some("help") => crate::wire::admin_help(),
                 _ => Bottle::new().with(crate::vocab("fail")).with("send [help] for list of valid commands"),
             }
         })

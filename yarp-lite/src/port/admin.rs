@@ -3,35 +3,10 @@
 
 use std::sync::Arc;
 
-use super::Core;
+use super::core::Core;
 use crate::sync::Relock;
 use crate::wire::Carrier;
 use crate::{vocab, Bottle, Value};
-
-const HELP: &[&str] = &[
-    "[help]                  # give this help",
-    "[ver]                   # report protocol version information",
-    "[add] $portname         # add an output connection",
-    "[add] $portname $car    # add an output with a given protocol",
-    "[del] $portname         # remove an input or output connection",
-    "[list] [in]             # list input connections",
-    "[list] [out]            # list output connections",
-    "[list] [in]  $portname  # give details for input",
-    "[list] [out] $portname  # give details for output",
-    "[prop] [get]            # get all user-defined port properties",
-    "[prop] [get] $prop      # get a user-defined port property (prop, val)",
-    "[prop] [set] $prop $val # set a user-defined port property (prop, val)",
-];
-
-/// The answer to `[help]`: `[many]` and one line per admin command we implement (real YARP
-/// 3.5 also lists port monitors and QoS commands, which we do not implement).
-pub(crate) fn help() -> Bottle {
-    let mut b = Bottle::new().with(vocab("many"));
-    for h in HELP {
-        b.push(*h);
-    }
-    b
-}
 
 /// Splits `car://name` into (carrier, `/name`); a plain `/name` keeps `default`.
 pub(crate) fn parse_target(s: &str, default: Option<&str>) -> (Option<String>, String) {
@@ -53,7 +28,7 @@ fn status(code: i32, msg: String) -> Bottle {
 pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
     let me = core.name.clone();
     match word(&cmd, 0).as_str() {
-        "help" => help(),
+        "help" => crate::wire::admin_help(),
         "ver" => Bottle::new().with(vocab("ver")).with(1).with(2).with(3),
         "add" => {
             let (car, target) = parse_target(&word(&cmd, 1), cmd.get(2).and_then(Value::as_word).as_deref());

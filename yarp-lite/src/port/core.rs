@@ -6,21 +6,39 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 use std::time::Instant;
-use tokio::sync::{oneshot, Notify};
+use tokio::sync::Notify;
 
 use super::message::{Message, Queue};
-use super::{admin, InputPolicy, Network, PortError, PortOptions, PortStats};
+use super::network::{Network, Registered};
+use super::options::PortOptions;
+use super::PortError;
 use crate::name::{Contact, NameError};
 use crate::sync::Relock;
-use crate::transport::delivery::{self as input, ConnState, Delivery, Handler, Payload};
+use crate::transport::delivery as input;
 use crate::transport::output::{self, Output, OutputOwner};
 use crate::wire::Carrier;
-use crate::Bottle;
 
 /// A callback that answers requests inline on the connection task (fastest RPC path): given
 /// the request's bytes, it writes the reply's and returns true, or returns false to have the
 /// message queued for the port's readers as if there were no handler.
 pub type RequestHandler = dyn Fn(&[u8], &mut Vec<u8>) -> bool + Send + Sync;
+
+/// Counters of a port; every dropped message is counted here.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PortStats {
+    /// Messages written (once per `write`, whatever the number of connections).
+    pub written: u64,
+    /// Messages dropped from output queues (slow or dead readers).
+    pub output_dropped: u64,
+    /// Messages received.
+    pub received: u64,
+    /// Messages dropped from the input queue (policy `Latest` or `Fifo` overflow).
+    pub input_dropped: u64,
+    /// Open input connections.
+    pub inputs: usize,
+    /// Output connections.
+    pub outputs: usize,
+}
 
 pub(crate) struct Core {
     pub(crate) name: String,
@@ -49,108 +67,19 @@ pub(crate) struct Core {
     pub(crate) shutdown: Notify,
 }
 
-impl Handler for Core {
-    fn local_port(&self) -> u16 {
-        self.local_port
+impl Registered for Core {
+    fn name(&self) -> &str {
+        &self.name
     }
-    fn limits(&self) -> usize {
-        self.opts.max_message
+    fn contact(&self) -> Contact {
+        self.contact.locked().clone()
     }
-    fn text_limit(&self) -> usize {
-        self.opts.max_text.min(self.opts.max_message)
-    }
-    fn max_udp_inputs(&self) -> usize {
-        self.opts.max_udp_inputs
-    }
-    fn input_thread(&self) -> Option<std::time::Duration> {
-        self.opts.input_threads.then_some(self.opts.read_poll)
-    }
-    fn inputs(&self) -> &input::Inputs {
-        &self.inputs
+    fn set_contact(&self, c: Contact) {
+        *self.contact.locked() = c;
     }
     fn is_closed(&self) -> bool {
+        // SeqCst: the watchdog's look after re-registering must see a close that raced it.
         self.closed.load(Ordering::SeqCst)
-    }
-    fn on_data(
-        &self,
-        conn: &ConnState,
-        reply: bool,
-        envelope: Option<&str>,
-        data: &mut Payload<'_>,
-        answer: &mut Vec<u8>,
-    ) -> Delivery {
-        // Cloned out first: an `if let` on the lock itself would hold it while the handler
-        // runs, and a handler that panics would poison it for every later connection.
-        let handler = self.handler.locked().clone();
-        if let Some(h) = handler {
-            if h(data.bytes(), answer) {
-                self.received.fetch_add(1, Ordering::Relaxed);
-                return if reply { Delivery::Replied } else { Delivery::Done };
-            }
-            answer.clear();
-        }
-        let mut q = self.queue.q.locked();
-        if self.closed.load(Ordering::SeqCst) {
-            // Closing: nothing more is queued (a request gets no reply, which its client
-            // sees at once as the ack without one).
-            return Delivery::Done;
-        }
-        let cap = match self.opts.input {
-            InputPolicy::Latest => 1,
-            InputPolicy::Fifo(n) | InputPolicy::Lossless(n) => n.max(1),
-        };
-        if q.len() >= cap {
-            if let InputPolicy::Lossless(_) = self.opts.input {
-                return Delivery::Full(self.queue.space.clone());
-            }
-            q.pop_front();
-            self.input_dropped.fetch_add(1, Ordering::Relaxed);
-        }
-        let (tx, rx) = if reply && self.rpc_server {
-            let (tx, rx) = oneshot::channel();
-            (Some(tx), Some(rx))
-        } else {
-            (None, None)
-        };
-        let (mut buf, start) = match std::mem::replace(data, Payload::Slice(&[])) {
-            Payload::Owned(b, start) => (b, start),
-            Payload::Slice(d) => {
-                let mut b = self.queue.free.take();
-                b.extend_from_slice(d);
-                (b, 0)
-            }
-        };
-        let end = buf.len();
-        if let Some(e) = envelope {
-            buf.extend_from_slice(e.as_bytes());
-        }
-        q.push_back(Message {
-            buf,
-            start,
-            end,
-            has_envelope: envelope.is_some(),
-            from: conn.from.clone(),
-            arrived: std::time::Instant::now(),
-            reply: tx,
-            pool: Some(self.queue.free.clone()),
-        });
-        self.received.fetch_add(1, Ordering::Relaxed);
-        drop(q);
-        self.queue.cond.notify_one();
-        self.queue.data.notify_one();
-        match rx {
-            Some(rx) => Delivery::Later(rx),
-            None => Delivery::Done,
-        }
-    }
-    fn remove_input(&self, from: &str) {
-        Core::remove_input(self, from);
-    }
-    fn take_buffer(&self) -> Vec<u8> {
-        self.queue.free.take()
-    }
-    fn on_admin(self: Arc<Self>, cmd: Bottle) -> input::BoxFuture<Bottle> {
-        Box::pin(async move { admin::handle(&self, cmd).await })
     }
 }
 
@@ -208,7 +137,7 @@ impl Core {
         let contact = self.net.lookup(target).await?.ok_or_else(|| PortError::NoSuchPort(target.to_string()))?;
         let addr = contact.resolve().await?;
         let opts = output::OutputOptions { dropped: self.output_dropped.clone(), shm_ring: self.opts.shm_ring };
-        let out = Output::connect(self.clone(), &contact.name, addr, carrier, opts).await?;
+        let out = crate::transport::connection::connect(self.clone(), &contact.name, addr, carrier, opts).await?;
         Arc::make_mut(&mut *self.outputs.locked()).push(out);
         Ok(())
     }

@@ -6,7 +6,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
-use super::core::Core;
 use super::PortError;
 use crate::name::{Contact, NameClient, NameError};
 use crate::sync::Relock;
@@ -20,7 +19,7 @@ pub struct Network {
 
 pub(crate) struct NetInner {
     pub(crate) client: Option<NameClient>,
-    pub(crate) ports: Mutex<Vec<Weak<Core>>>,
+    pub(crate) ports: Mutex<Vec<Weak<dyn Registered>>>,
     pub(crate) watchdog: AtomicBool,
     pub(crate) reregister_period: Duration,
 }
@@ -29,6 +28,18 @@ impl std::fmt::Debug for Network {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Network").field("name_server", &self.inner.client.as_ref().map(|c| c.addr())).finish()
     }
+}
+
+/// A port as the name watchdog sees it: its name, where it listens, whether it is closing.
+pub(crate) trait Registered: Send + Sync {
+    /// The port's name.
+    fn name(&self) -> &str;
+    /// Its registration as it holds it.
+    fn contact(&self) -> Contact;
+    /// Records a new registration.
+    fn set_contact(&self, c: Contact);
+    /// Whether it is closing (or closed).
+    fn is_closed(&self) -> bool;
 }
 
 static DEFAULT_NET: std::sync::OnceLock<Mutex<Option<Network>>> = std::sync::OnceLock::new();
@@ -92,11 +103,15 @@ impl Network {
     }
 
     pub(crate) fn forget(&self, name: &str) {
-        self.inner.ports.locked().retain(|w| w.upgrade().map(|c| c.name != name).unwrap_or(false));
+        self.inner.ports.locked().retain(|w| w.upgrade().map(|c| c.name() != name).unwrap_or(false));
     }
 
-    pub(crate) fn track(&self, core: &Arc<Core>) {
-        self.inner.ports.locked().push(Arc::downgrade(core));
+    /// Keeps `port` registered while it lives: the watchdog registers it again when the name
+    /// server forgets it.
+    pub(crate) fn track<R: Registered + 'static>(&self, port: &Arc<R>) {
+        let weak: Weak<R> = Arc::downgrade(port);
+        let weak: Weak<dyn Registered> = weak;
+        self.inner.ports.locked().push(weak);
         if !self.inner.watchdog.swap(true, Ordering::SeqCst) {
             let inner = Arc::downgrade(&self.inner);
             let spawned =
@@ -115,28 +130,28 @@ fn reregister_loop(inner: Weak<NetInner>) {
     loop {
         let Some(net) = inner.upgrade() else { return };
         let period = net.reregister_period;
-        let ports: Vec<Arc<Core>> = net.ports.locked().iter().filter_map(Weak::upgrade).collect();
+        let ports: Vec<Arc<dyn Registered>> = net.ports.locked().iter().filter_map(Weak::upgrade).collect();
         net.ports.locked().retain(|w| w.strong_count() > 0);
         if let Some(nc) = net.client.clone() {
             drop(net);
             for p in ports {
-                if p.closed.load(Ordering::Relaxed) {
+                if p.is_closed() {
                     continue;
                 }
-                let me = p.contact.locked().clone();
-                match nc.query(&p.name) {
+                let me = p.contact();
+                match nc.query(p.name()) {
                     Ok(Some(c)) if c.port == me.port => {}
                     Ok(_) => {
-                        tracing::info!(port = %p.name, "registration missing: registering again");
-                        if let Ok(c) = register(&nc, &p.name, me.port) {
-                            *p.contact.locked() = c;
+                        tracing::info!(port = %p.name(), "registration missing: registering again");
+                        if let Ok(c) = register(&nc, p.name(), me.port) {
+                            p.set_contact(c);
                         }
                         // The port may have closed since the look above, and the name been
                         // missing because it unregistered itself: undo, or it stays stale.
-                        if p.closed.load(Ordering::SeqCst) {
-                            if let Ok(Some(c)) = nc.query(&p.name) {
+                        if p.is_closed() {
+                            if let Ok(Some(c)) = nc.query(p.name()) {
                                 if c.port == me.port {
-                                    let _ = nc.unregister(&p.name);
+                                    let _ = nc.unregister(p.name());
                                 }
                             }
                         }

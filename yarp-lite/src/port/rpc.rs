@@ -190,7 +190,7 @@ impl RpcClient {
         let deadline = Instant::now() + timeout;
         let mut chunk = [0u8; 16 * 1024];
         let mut poll_until =
-            (!self.poll.is_zero() && !super::real_time_thread()).then(|| Instant::now() + self.poll.min(timeout));
+            (!self.poll.is_zero() && !crate::os::real_time_thread()).then(|| Instant::now() + self.poll.min(timeout));
         // Bytes present at the last look for the reply's end. It is looked for again only when
         // the bytes have doubled since, or end in an ack (the reply's last bytes): a large
         // reply arriving in many reads costs linear work, not a rescan per read.
@@ -222,7 +222,7 @@ impl RpcClient {
                 // Look for the reply, yielding between looks, before sleeping in `read`: the
                 // server's I/O thread, woken on this CPU, then runs here (see
                 // `PortOptions::read_poll`).
-                match try_read(s, &mut chunk) {
+                match crate::os::try_read(s, &mut chunk) {
                     Some(Ok(0)) => return Err(PortError::NoReply(self.target.clone())),
                     Some(Ok(n)) => {
                         self.buf.extend_from_slice(&chunk[..n]);
@@ -332,21 +332,6 @@ impl RpcServer {
             Ok(b) => f(&b).encode_into(out),
             Err(e) => Bottle::new().with(crate::vocab("fail")).with(e.to_string()).encode_into(out),
         });
-    }
-}
-
-/// One non-blocking read: `None` if nothing is there yet.
-pub(crate) fn try_read(s: &TcpStream, buf: &mut [u8]) -> Option<std::io::Result<usize>> {
-    use std::os::fd::AsRawFd;
-    // SAFETY: reads into a buffer we own, from a descriptor `s` keeps open.
-    let n = unsafe { libc::recv(s.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len(), libc::MSG_DONTWAIT) };
-    if n >= 0 {
-        return Some(Ok(n as usize));
-    }
-    let e = std::io::Error::last_os_error();
-    match e.kind() {
-        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::Interrupted => None,
-        _ => Some(Err(e)),
     }
 }
 

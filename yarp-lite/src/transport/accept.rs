@@ -10,7 +10,8 @@ use tokio::net::TcpStream;
 
 use super::buf::Buf;
 use super::delivery::Handler;
-use super::{name_ser, shm, tcp, text, udp, Transport, HANDSHAKE_TIMEOUT};
+use super::link::{Transport, HANDSHAKE_TIMEOUT};
+use super::{name_ser, shm, tcp, text, udp};
 use crate::wire::{self, Carrier};
 
 /// The accepted connections of an endpoint (a port or the name server), counted against its

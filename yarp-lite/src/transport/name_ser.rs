@@ -10,8 +10,8 @@ use tokio::net::TcpStream;
 
 use super::buf::Buf;
 use super::delivery::{ConnError, Handler};
+use super::link::{Dial, DialError, Link, Transport};
 use super::text::read_line;
-use super::{Dial, DialError, Link, Transport};
 use crate::wire::Carrier;
 
 /// `NAME_SER` connections (receive only).

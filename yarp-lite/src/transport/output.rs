@@ -7,7 +7,7 @@
 use std::collections::VecDeque;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::sync::{Arc, Condvar, Mutex, Weak};
+use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use std::io::Write;
@@ -15,8 +15,8 @@ use std::io::Write;
 use tokio::sync::Notify;
 
 use super::delivery::BoxFuture;
-use super::shm::ShmOut;
-use super::{DialError, Link};
+use super::link::Link;
+use super::ring::ShmOut;
 use crate::sync::{Relock, Rewait};
 use crate::wire::{self, Carrier};
 
@@ -380,7 +380,7 @@ impl Output {
     /// Makes `link` the connection that direct writes go to (binary carriers only: their
     /// frames go out as they are), numbered after the previous one. Called before the
     /// connection's task starts on it, so that no write can race the numbering.
-    fn attach(&self, link: &mut Link) {
+    pub(super) fn attach(&self, link: &mut Link) {
         if let Link::Shm(s, ring) = link {
             use std::os::fd::AsFd;
             let bell = s.as_fd().try_clone_to_owned().ok().map(std::net::TcpStream::from);
@@ -399,48 +399,6 @@ impl Output {
         let mut q = self.queue.locked();
         q.conn += 1;
         q.direct = direct;
-    }
-
-    /// Connects to `target` at `addr` with `carrier` and starts the connection's task,
-    /// which reconnects through `owner` when the connection breaks.
-    pub(crate) async fn connect(
-        owner: Arc<dyn OutputOwner>,
-        target: &str,
-        addr: SocketAddr,
-        carrier: Carrier,
-        opts: OutputOptions,
-    ) -> Result<Arc<Output>, DialError> {
-        let mut link = super::dial(owner.sender(), target, addr, carrier, opts.shm_ring).await?;
-        let out = Arc::new(Output {
-            sender: owner.sender().to_string(),
-            target: target.to_string(),
-            carrier,
-            queue: Mutex::new(OutQueue {
-                frames: VecDeque::new(),
-                rest: None,
-                busy: false,
-                direct: None,
-                conn: 0,
-                last_direct: None,
-            }),
-            ready: Notify::new(),
-            room: Condvar::new(),
-            closed: AtomicBool::new(false),
-            dropped: opts.dropped,
-            in_flight: AtomicUsize::new(0),
-            shm: Mutex::new(None),
-            space: Condvar::new(),
-            shm_ring: AtomicUsize::new(opts.shm_ring),
-            renew: AtomicBool::new(false),
-            warned_large: AtomicBool::new(false),
-        });
-        out.attach(&mut link);
-        let o = out.clone();
-        let owner = Arc::downgrade(&owner);
-        crate::runtime::handle().spawn(async move {
-            run(o, link, addr, owner).await;
-        });
-        Ok(out)
     }
 }
 
@@ -465,57 +423,6 @@ pub(crate) struct OutputOptions {
     pub(crate) dropped: Arc<AtomicU64>,
     /// Bytes of the first `shm` ring.
     pub(crate) shm_ring: usize,
-}
-
-/// The connection's task: pumps the queue over the link of its carrier, and reconnects while
-/// the target stays registered (a restarting peer comes back).
-async fn run(out: Arc<Output>, mut link: Link, mut addr: SocketAddr, owner: Weak<dyn OutputOwner>) {
-    let mut backoff = Duration::from_millis(50);
-    loop {
-        let r = match link {
-            Link::Tcp(s) => super::tcp::pump(&out, s).await,
-            Link::Udp(u) => super::udp::pump(&out, u, addr).await,
-            Link::Shm(s, _) => super::shm::pump(&out, s).await,
-        };
-        if out.is_closed() {
-            return;
-        }
-        // An `shm` connection ended on purpose, to go on with a bigger ring: no pause.
-        let mut at_once = matches!(&r, Err(e) if e.kind() == std::io::ErrorKind::Interrupted);
-        if !at_once {
-            tracing::info!(to = %out.target, "output connection lost ({r:?}); reconnecting while {} stays registered", out.target);
-        }
-        loop {
-            if !at_once {
-                tokio::time::sleep(backoff).await;
-                backoff = (backoff * 2).min(Duration::from_secs(1));
-            }
-            at_once = false;
-            let Some(port) = owner.upgrade() else { return };
-            if out.is_closed() || port.is_closed() {
-                return;
-            }
-            match port.locate(&out.target).await {
-                Ok(Some(a)) => addr = a,
-                Ok(None) => {
-                    tracing::info!(to = %out.target, "target unregistered: dropping the output");
-                    out.close();
-                    port.remove(&out);
-                    return;
-                }
-                Err(()) => {} // the name server cannot tell: try where it was
-            }
-            drop(port);
-            let ring = out.shm_ring.load(Ordering::SeqCst);
-            if let Ok(mut l) = super::dial(&out.sender, &out.target, addr, out.carrier, ring).await {
-                out.attach(&mut l);
-                link = l;
-                backoff = Duration::from_millis(50);
-                out.in_flight.store(0, Ordering::SeqCst);
-                break;
-            }
-        }
-    }
 }
 
 /// Waits until `sock` can take more bytes, at most `timeout`; false on timeout or error.

@@ -15,8 +15,8 @@ use tokio::sync::Notify;
 
 use super::buf::{Buf, LARGE_MESSAGE, LARGE_STEP};
 use super::delivery::{deliver, flush, Answer, ConnError, ConnState, Handler, InputInfo, OpenInput, Payload};
+use super::link::{ya_answer, Dial, DialError, Link, Transport, HANDSHAKE_TIMEOUT};
 use super::output::{Frame, Output, BATCH_LIMIT, WINDOW};
-use super::{ya_answer, Dial, DialError, Link, Transport, HANDSHAKE_TIMEOUT};
 use crate::sync::Relock;
 use crate::wire::{self, Carrier, Command};
 use crate::Bottle;

@@ -10,7 +10,7 @@ use tokio::net::TcpStream;
 
 use super::buf::Buf;
 use super::delivery::{deliver, flush, Answer, ConnError, ConnState, Handler, InputInfo, OpenInput, Payload};
-use super::{Dial, DialError, Link, Transport, HANDSHAKE_TIMEOUT};
+use super::link::{Dial, DialError, Link, Transport, HANDSHAKE_TIMEOUT};
 use crate::wire::{self, Carrier, Command};
 use crate::Bottle;
 

@@ -121,10 +121,10 @@ fn read_more<H: Handler>(
     conn: &ConnState,
     poll: Duration,
 ) -> Result<More, ConnError> {
-    if !poll.is_zero() && !crate::port::real_time_thread() {
+    if !poll.is_zero() && !crate::os::real_time_thread() {
         let until = Instant::now() + poll;
         loop {
-            match crate::port::rpc::try_read(s, chunk) {
+            match crate::os::try_read(s, chunk) {
                 Some(Ok(0)) => return Ok(More::End),
                 Some(Ok(n)) => {
                     buf.data.extend_from_slice(&chunk[..n]);

@@ -11,8 +11,8 @@ use tokio::net::{TcpStream, UdpSocket};
 
 use super::buf::Buf;
 use super::delivery::{deliver, Answer, ConnError, Handler, InputInfo};
+use super::link::{ya_answer, Dial, DialError, Link, Transport, UdpLink};
 use super::output::{Frame, Output};
-use super::{ya_answer, Dial, DialError, Link, Transport};
 use crate::sync::Relock;
 use crate::wire::{self, dgram, Carrier};
 
@@ -128,14 +128,6 @@ async fn serve_input<H: Handler>(mut tcp: TcpStream, info: InputInfo, h: &Arc<H>
     };
     drop(conn);
     r
-}
-
-/// The sending end of a udp connection.
-pub(crate) struct UdpLink {
-    sock: UdpSocket,
-    /// Where each datagram of the message being sent starts in the scratch buffer, and its
-    /// length (kept between messages: no allocation per message).
-    offsets: Vec<(usize, usize)>,
 }
 
 impl UdpLink {

@@ -844,3 +844,28 @@ pub mod dgram {
         }
     }
 }
+
+const ADMIN_HELP: &[&str] = &[
+    "[help]                  # give this help",
+    "[ver]                   # report protocol version information",
+    "[add] $portname         # add an output connection",
+    "[add] $portname $car    # add an output with a given protocol",
+    "[del] $portname         # remove an input or output connection",
+    "[list] [in]             # list input connections",
+    "[list] [out]            # list output connections",
+    "[list] [in]  $portname  # give details for input",
+    "[list] [out] $portname  # give details for output",
+    "[prop] [get]            # get all user-defined port properties",
+    "[prop] [get] $prop      # get a user-defined port property (prop, val)",
+    "[prop] [set] $prop $val # set a user-defined port property (prop, val)",
+];
+
+/// The answer of a port (and of a name server) to the admin command `[help]`: `[many]` and one line per admin command we implement (real YARP
+/// 3.5 also lists port monitors and QoS commands, which we do not implement).
+pub fn admin_help() -> crate::Bottle {
+    let mut b = crate::Bottle::new().with(crate::vocab("many"));
+    for h in ADMIN_HELP {
+        b.push(*h);
+    }
+    b
+}
