@@ -154,3 +154,31 @@ fn no_crate_has_an_import_cycle() {
     assert!(modules > 100, "the sources were read: {modules} modules");
     assert!(report.is_empty(), "import cycles:\n{}", report.join("\n"));
 }
+
+#[test]
+fn no_library_file_is_over_a_thousand_lines() {
+    // A file of more is split by concern, or says in its first comment why it is one.
+    let mut long = Vec::new();
+    let mut files = 0;
+    for (name, (dir, _)) in workspace() {
+        let mut stack = vec![dir.join("src")];
+        while let Some(d) = stack.pop() {
+            let Ok(entries) = std::fs::read_dir(&d) else { continue };
+            for e in entries {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    stack.push(p);
+                } else if p.extension().is_some_and(|x| x == "rs") {
+                    files += 1;
+                    let text = std::fs::read_to_string(&p).unwrap();
+                    let first = text.lines().next().unwrap_or("");
+                    if text.lines().count() > 1000 && !first.contains("one concern") {
+                        long.push(format!("{name}: {} ({} lines)", p.display(), text.lines().count()));
+                    }
+                }
+            }
+        }
+    }
+    assert!(files > 100, "{files} files read");
+    assert!(long.is_empty(), "over 1000 lines:\n{}", long.join("\n"));
+}
