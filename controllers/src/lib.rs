@@ -30,4 +30,4 @@ pub mod optimal;
 pub mod runner;
 pub mod wrench_qp;
 
-pub use runner::{run, run_with, ControlError, Controller, RunStats, Timing};
+pub use runner::{run, run_with, ControlError, Controller, RunStats, Timing, SPIN};

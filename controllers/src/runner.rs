@@ -75,6 +75,9 @@ pub enum Timing {
     Paced {
         /// Robot steps per control step (≥ 1).
         ticks: u32,
+        /// How long before each deadline the loop stops sleeping and spins ([`SPIN`] is what
+        /// the other paced loops use).
+        spin: Duration,
     },
     /// Ticks every `period` seconds of wall time.
     Realtime {
@@ -189,11 +192,17 @@ pub fn run_with<R: WholeBodyRobot>(
             )))
         }
         Timing::LockstepEvery { ticks, delay } => (Some(ticks), delay),
-        Timing::Paced { ticks: 0 } => return Err(ControlError::Config("paced ticks = 0 must be at least 1".into())),
-        Timing::Paced { ticks } => (Some(ticks), 0),
+        Timing::Paced { ticks: 0, .. } => {
+            return Err(ControlError::Config("paced ticks = 0 must be at least 1".into()))
+        }
+        Timing::Paced { ticks, .. } => (Some(ticks), 0),
         _ => (None, 0),
     };
     let paced = matches!(timing, Timing::Realtime { .. } | Timing::Paced { .. });
+    let spin = match timing {
+        Timing::Paced { spin, .. } => spin,
+        _ => SPIN,
+    };
     let dt = match timing {
         Timing::Lockstep | Timing::LockstepEvery { .. } | Timing::Paced { .. } => {
             robot
@@ -261,7 +270,7 @@ pub fn run_with<R: WholeBodyRobot>(
                 // No burst to catch up: the next deadline is one period from now.
                 deadline = now + period;
             } else {
-                sleep_until(deadline, SPIN);
+                sleep_until(deadline, spin);
                 deadline += period;
             }
         }

@@ -156,7 +156,7 @@ fn lockstep_every_n_ticks_holds_the_references_and_a_delay_runs_first_on_the_old
 #[test]
 fn paced_runs_at_the_robots_step_of_wall_time_and_never_ahead_of_it() {
     let (mut r, mut c) = (Counter::new(), Zero::default());
-    let s = run(&mut c, &mut r, Timing::Paced { ticks: 2 }, 0.06).unwrap();
+    let s = run(&mut c, &mut r, Timing::Paced { ticks: 2, spin: controllers::SPIN }, 0.06).unwrap();
     assert_eq!((s.ticks, r.ticks), (30, 60));
     // 30 ticks start at absolute deadlines 2 ms apart: they cannot take less than 29 periods.
     assert!(s.wall_time >= 0.058, "ran ahead of the wall clock: {} s", s.wall_time);
@@ -190,7 +190,7 @@ fn bad_timings_and_durations_are_refused_before_anything_runs() {
     for (timing, what) in [
         (Timing::LockstepEvery { ticks: 0, delay: 0 }, "ticks"),
         (Timing::LockstepEvery { ticks: 5, delay: 5 }, "delay"),
-        (Timing::Paced { ticks: 0 }, "paced"),
+        (Timing::Paced { ticks: 0, spin: controllers::SPIN }, "paced"),
         (Timing::Realtime { period: 0.0 }, "period"),
         (Timing::Follow { period: f64::NAN }, "period"),
     ] {

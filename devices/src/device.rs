@@ -99,8 +99,27 @@ pub type Factory = fn(&DeviceConfig) -> Result<Box<dyn Device>>;
 /// Implements [`Device`] for a type that implements the listed interfaces on itself: its
 /// driver name, `as_any`, and one accessor per interface returning the device.
 ///
-/// ```ignore
-/// devices::impl_device!(MyBoard, "my_board", [axis_info, encoders, control_modes, torque_control]);
+/// ```
+/// use devices::interfaces::AxisInfo;
+///
+/// /// A one-axis board that can only name its axis.
+/// struct MyBoard;
+///
+/// impl AxisInfo for MyBoard {
+///     fn axes(&self) -> usize {
+///         1
+///     }
+///     fn axis_name(&self, _axis: usize) -> devices::Result<&str> {
+///         Ok("elbow")
+///     }
+/// }
+///
+/// devices::impl_device!(MyBoard, "my_board", [axis_info]);
+///
+/// let board: Box<dyn devices::Device> = Box::new(MyBoard);
+/// assert_eq!(board.driver(), "my_board");
+/// assert_eq!(board.axis_info().unwrap().axis_name(0).unwrap(), "elbow");
+/// assert!(board.encoders().is_none());
 /// ```
 ///
 /// The accessors: `axis_info`, `encoders`, `control_modes`, `torque_control`,

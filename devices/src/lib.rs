@@ -1,12 +1,14 @@
 //! # devices: device interfaces and drivers
 //!
 //! The local interfaces of robot devices ([`interfaces`]), modelled on YARP's device
-//! interfaces but with typed errors ([`DeviceError`]) and checked slice lengths; a
-//! [`Registry`] that creates devices by driver name from a serde configuration; and
-//! `fake_motion_control`, an ideal n-axis device ([`fake::FakeMotionControl`]).
-//!
-//! The network servers and remote clients (YARP's `controlBoard_nws_yarp` /
-//! `remote_controlboard` layout) come with milestone M4.
+//! interfaces but with typed errors ([`DeviceError`]) and checked slice lengths; the
+//! [`Device`] trait and a [`Registry`] that creates devices by driver name from a serde
+//! configuration; `fake_motion_control`, an ideal n-axis device ([`fake::FakeMotionControl`]);
+//! the network servers ([`nws`]: YARP's `controlBoard_nws_yarp`, `multipleanalogsensorsserver`
+//! and gazebo-yarp-plugins' clock, with the safety layer) and clients ([`nwc`]:
+//! `remote_controlboard`, `multipleanalogsensorsclient`, the clock, external wrenches, safety
+//! events), their wire messages ([`proto`]), the real-time set-up of a clock thread
+//! ([`realtime`]), and the Whole-Body Interface over any set of devices ([`whole_body`]).
 #![warn(missing_docs)]
 
 pub mod device;

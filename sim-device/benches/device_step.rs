@@ -11,14 +11,13 @@
 //!
 //! `cargo bench -p sim-device --bench device_step` (add `-- --json` for one JSON line).
 
-use std::time::Instant;
-
 use devices::interfaces::{
     ControlModes, Encoders, Impedance, ImpedanceParams, InteractionMode, InteractionModes, PositionDirect, Simulation,
 };
 use devices::ControlMode;
 use nalgebra::DMatrix;
 use sim_device::{SimConfig, SimRobot};
+use test_support::rates::{calls_per_second, print_rates, RateRow};
 
 /// The joints' impedance stiffness (N m/rad; the damping is a 40th of it, in s). The
 /// offset is constant, so the stiffness alone must hold the robot up against the gravity
@@ -64,13 +63,8 @@ fn main() {
         eprintln!("SKIP: iCub model not found (pip install icub-models)");
         return;
     }
-    // Rounds of a few thousand steps, median reported: this VM's speed wanders by ±20 % over
-    // seconds, and a single long run averages a slow patch into the figure.
+    // Rounds of a few thousand steps, the median kept (test_support::rates).
     let (rounds, steps) = (7, 1500);
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     let mut rows = Vec::new();
     for (name, mesh) in [("floor contacts of the soles only", false), ("sole boxes + link hulls (default)", true)] {
         let mut robot = standing(SimConfig { mesh_collisions: mesh, ..Default::default() });
@@ -78,40 +72,14 @@ fn main() {
         for _ in 0..500 {
             Simulation::step(&mut robot).unwrap();
         }
-        let mut full = Vec::new();
-        for _ in 0..rounds {
-            let t = Instant::now();
-            for _ in 0..steps {
-                Simulation::step(&mut robot).unwrap();
-            }
-            full.push(steps as f64 / t.elapsed().as_secs_f64());
-        }
+        let rate = calls_per_second(rounds, steps, || Simulation::step(&mut robot).unwrap());
         let z = robot.state().base.pos.z;
         // Standing moves the base by a fraction of a millimetre; a fall, by tens of centimetres.
         assert!((z - z0).abs() < 0.02, "the robot did not stand through the bench: base from {z0:.3} to {z:.3} m");
         // The same world stepped by rapier alone (torques left as they were), after the
         // device rounds so that they measure the standing robot.
-        let mut plain = Vec::new();
-        for _ in 0..rounds {
-            let t = Instant::now();
-            for _ in 0..steps / 5 {
-                robot.world_mut().step();
-            }
-            plain.push((steps / 5) as f64 / t.elapsed().as_secs_f64());
-        }
-        rows.push((name, median(full), median(plain)));
+        let baseline = calls_per_second(rounds, steps / 5, || robot.world_mut().step());
+        rows.push(RateRow { case: name.into(), rate, baseline });
     }
-    if json {
-        let v: Vec<_> = rows
-            .iter()
-            .map(|(n, f, p)| serde_json::json!({"case": n, "device_steps_per_s": f, "rapier_steps_per_s": p, "device_real_time_factor": f / 1000.0}))
-            .collect();
-        println!("{}", serde_json::Value::Array(v));
-    } else {
-        println!("| case | the device alone (steps/s, RTF at 1 kHz) | plain rapier step (steps/s) | device / rapier |");
-        println!("|---|---|---|---|");
-        for (n, f, p) in rows {
-            println!("| {n} | {f:.0} ({:.2}×) | {p:.0} | {:.2} |", f / 1000.0, f / p);
-        }
-    }
+    print_rates("the device alone", "plain rapier step", "device", &rows, json);
 }

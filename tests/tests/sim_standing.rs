@@ -193,7 +193,7 @@ fn real_time_never_runs_ahead_of_the_wall_clock_and_restores_the_thread() {
     let (scope, setup) = RealtimeScope::apply(&RealtimeOptions::default());
     let mut ticks = 0u64;
     let mut c = GravityCompensation::new(GravityCompConfig::default());
-    let stats = run_with(&mut c, &mut wb, Timing::Paced { ticks: 1 }, 0.3, |_, _, _| {
+    let stats = run_with(&mut c, &mut wb, Timing::Paced { ticks: 1, spin: controllers::SPIN }, 0.3, |_, _, _| {
         ticks += 1;
         Ok(())
     })

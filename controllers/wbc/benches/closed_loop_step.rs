@@ -7,13 +7,12 @@
 //!
 //! `cargo bench -p wbc --bench closed_loop_step` (add `-- --json` for one JSON line).
 
-use std::time::Instant;
-
 use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
 use controllers::Controller;
 use devices::whole_body::WholeBody;
 use sim_device::whole_body::{sim_of, whole_body};
 use sim_device::{SimConfig, SimRobot};
+use test_support::rates::{calls_per_second, print_rates, RateRow};
 use wbi::WholeBodyRobot;
 
 /// The WBI over the simulator, held by gravity compensation (configured and started).
@@ -40,51 +39,24 @@ fn main() {
         eprintln!("SKIP: iCub model not found (pip install icub-models)");
         return;
     }
-    // Rounds of a few thousand steps, median reported: this VM's speed wanders by ±20 % over
-    // seconds, and a single long run averages a slow patch into the figure.
+    // Rounds of a few thousand steps, the median kept (test_support::rates).
     let (rounds, steps) = (7, 1500);
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     let mut rows = Vec::new();
     for (name, mesh) in [("floor contacts of the soles only", false), ("sole boxes + link hulls (default)", true)] {
         let (mut wb, mut c) = standing(SimConfig { mesh_collisions: mesh, ..Default::default() });
+        let z0 = sim_of(&mut wb).unwrap().state().base.pos.z;
         for _ in 0..500 {
             tick(&mut wb, &mut c);
         }
-        let mut full = Vec::new();
-        for _ in 0..rounds {
-            let t = Instant::now();
-            for _ in 0..steps {
-                tick(&mut wb, &mut c);
-            }
-            full.push(steps as f64 / t.elapsed().as_secs_f64());
-        }
-        // The same world stepped by rapier alone (torques left as they were), after the
-        // device rounds so that they measure the standing robot.
+        let rate = calls_per_second(rounds, steps, || tick(&mut wb, &mut c));
         let robot = sim_of(&mut wb).unwrap();
-        let mut plain = Vec::new();
-        for _ in 0..rounds {
-            let t = Instant::now();
-            for _ in 0..steps / 5 {
-                robot.world_mut().step();
-            }
-            plain.push((steps / 5) as f64 / t.elapsed().as_secs_f64());
-        }
-        rows.push((name, median(full), median(plain)));
+        let z = robot.state().base.pos.z;
+        // Standing moves the base by a fraction of a millimetre; a fall, by tens of centimetres.
+        assert!((z - z0).abs() < 0.02, "the robot did not stand through the bench: base from {z0:.3} to {z:.3} m");
+        // The same world stepped by rapier alone (torques left as they were), after the
+        // closed-loop rounds so that they measure the standing robot.
+        let baseline = calls_per_second(rounds, steps / 5, || robot.world_mut().step());
+        rows.push(RateRow { case: name.into(), rate, baseline });
     }
-    if json {
-        let v: Vec<_> = rows
-            .iter()
-            .map(|(n, f, p)| serde_json::json!({"case": n, "closed_loop_steps_per_s": f, "rapier_steps_per_s": p, "closed_loop_real_time_factor": f / 1000.0}))
-            .collect();
-        println!("{}", serde_json::Value::Array(v));
-    } else {
-        println!("| case | closed loop (steps/s, RTF at 1 kHz) | plain rapier step (steps/s) | device / rapier |");
-        println!("|---|---|---|---|");
-        for (n, f, p) in rows {
-            println!("| {n} | {f:.0} ({:.2}×) | {p:.0} | {:.2} |", f / 1000.0, f / p);
-        }
-    }
+    print_rates("closed loop", "plain rapier step", "closed_loop", &rows, json);
 }

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Real time, interleaved: `rounds` rounds of, one after the other, what the machine allows
-# (icub-sim --probe-stalls), the simulator alone at 1 kHz (icub-sim --realtime: the same
-# gravity compensation through the WBI in-process), robot-interface serving it at 1 kHz with
+# (robot-interface --probe-stalls), the simulator alone at 1 kHz (wbc sim --realtime: the
+# same gravity compensation through the WBI in-process), robot-interface serving it at 1 kHz with
 # no client (wbc bench-realtime --server-only), and with gravity compensation over TCP in
 # another process following its ticks (wbc bench-realtime), `secs` seconds each. A late tick
 # whose own CPU time was under a period is a stall (the thread was kept off the CPU). This VM's stalls come and go by the
@@ -12,12 +12,12 @@ set -euo pipefail
 cd "$(dirname "$0")/../../.."
 rounds=${1:-6}
 secs=${2:-10}
-cargo build -q --release -p sim-device -p wbc
+cargo build -q --release -p robot-interface -p wbc
 out=$(mktemp)
 trap 'rm -f "$out"' EXIT
 for r in $(seq 1 "$rounds"); do
-  echo "{\"round\": $r, \"probe\": $(./target/release/icub-sim --probe-stalls "$secs" --json)}" >> "$out"
-  echo "{\"round\": $r, \"sim\": $(./target/release/icub-sim --realtime --duration "$secs" --json)}" >> "$out"
+  echo "{\"round\": $r, \"probe\": $(./target/release/robot-interface --probe-stalls "$secs" --json)}" >> "$out"
+  echo "{\"round\": $r, \"sim\": $(./target/release/wbc sim --realtime --duration "$secs" --json)}" >> "$out"
   echo "{\"round\": $r, \"alone\": $(./target/release/wbc bench-realtime --duration "$secs" --server-only --json)}" >> "$out"
   echo "{\"round\": $r, \"tcp\": $(./target/release/wbc bench-realtime --duration "$secs" --json)}" >> "$out"
 done
@@ -28,7 +28,7 @@ secs = float(sys.argv[2])
 by = {}
 for r in rows:
     by.setdefault(r["round"], {}).update({k: v for k, v in r.items() if k != "round"})
-print("| round | machine stalls > 1 ms | icub-sim --realtime: late (stalls) of steps | robot-interface alone: late (stalls) of ticks | robot-interface + TCP controller: late (stalls) of ticks | commands on time / 1 late / ≥ 2 late | server's own work per tick with TCP, mean / max µs |")
+print("| round | machine stalls > 1 ms | wbc sim --realtime: late (stalls) of steps | robot-interface alone: late (stalls) of ticks | robot-interface + TCP controller: late (stalls) of ticks | commands on time / 1 late / ≥ 2 late | server's own work per tick with TCP, mean / max µs |")
 print("|---|---|---|---|---|---|---|")
 omax, omean = 0.0, []
 keys = ["probe", "sim", "sim_stalls", "sim_steps", "alone", "alone_stalls", "alone_ticks", "tcp", "tcp_stalls", "tcp_ticks", "on_time", "one", "more"]
@@ -36,7 +36,7 @@ tot = dict.fromkeys(keys, 0)
 for k in sorted(by):
     p, s, a, t = by[k]["probe"], by[k]["sim"], by[k]["alone"]["server"], by[k]["tcp"]["server"]
     lat = t["command_lateness"]
-    row = dict(zip(keys, [p["stalls_over_1ms"], s["firmware_overruns"], s["overrun_stalls"], s["steps"],
+    row = dict(zip(keys, [p["stalls_over_1ms"], s["stats"]["deadline_misses"], s["stats"]["deadline_stalls"], s["stats"]["ticks"],
                           a["late_ticks"], a["late_stalls"], a["ticks"], t["late_ticks"], t["late_stalls"], t["ticks"],
                           lat[0], lat[1], sum(lat[2:])]))
     for x in keys:

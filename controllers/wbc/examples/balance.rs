@@ -1,6 +1,6 @@
 //! Momentum-based balancing on the simulated iCub, in-process, in lockstep: the two-feet CoM
 //! sinusoid (y, 0.05 m, 0.3 Hz by default). Prints the CoM tracking error and how the robot
-//! stood. A diagnostic bench for M5's tuning:
+//! stood. A diagnostic bench for tuning the balancer:
 //!
 //! `cargo run --release -p wbc --example balance -- [--seconds S] [--amplitude A]
 //! [--period-ms P] [--diagonal] [--min-norm] [--kbar K] [--kbar-d K] [--min-torque] [--no-ineq] [--approx]

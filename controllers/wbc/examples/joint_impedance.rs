@@ -1,8 +1,10 @@
-//! A new controller in a page: joint impedance about the posture the robot starts in, plus
-//! gravity compensation, `τ = g_j(q) − K (q − q₀) − D q̇` (thesis Fig. 3.3). It sees the
-//! robot through the WBI traits only, so the same controller runs on the simulated iCub in
-//! this process (the default) and on a robot served over the network (`--remote`: a
-//! `robot-interface` found through yarp.conf's name server, stepped in lockstep):
+//! A new controller in a page: joint impedance about the posture the robot starts in, with
+//! gravity and contact-force compensation, `τ = g_j(q) − J_jᵀ f − K (q − q₀) − D q̇` (thesis
+//! (6.11)), where `f` are the least-norm wrenches at the soles that carry the robot's weight.
+//! It sees the robot through the WBI traits only, so the same controller runs on the
+//! simulated iCub in this process (the default) and on a robot served over the network
+//! (`--remote`: a `robot-interface` found through yarp.conf's name server, stepped in
+//! lockstep):
 //!
 //! ```sh
 //! cargo run --release -p wbc --example joint_impedance -- 5              # simulated seconds
@@ -10,36 +12,47 @@
 //! cargo run --release -p wbc --example joint_impedance -- 5 --remote
 //! ```
 use controllers::{run, ControlError, Controller, Timing};
-use nalgebra::DVector;
-use wbi::dynamics::State;
-use wbi::{ControlMode, JointSelector, Model, RobotModel, Time, WholeBodyModel, WholeBodyRobot};
+use nalgebra::{DMatrix, DVector};
+use wbi::dynamics::{contact_gravity_torques, Data, State};
+use wbi::{ControlMode, JointSelector, Model, Time, WholeBodyRobot};
 
 /// The controller: its gains, and every buffer a step needs, sized for the robot's model.
 struct JointImpedance {
     stiffness: f64,
     damping: f64,
-    model: RobotModel,
+    model: Model,
+    data: Data,
     state: State,
-    gravity: DVector<f64>,
+    /// The contact frames that carry the weight.
+    feet: [usize; 2],
+    /// Scratch: the feet's stacked Jacobians.
+    jacobians: DMatrix<f64>,
     q0: DVector<f64>,
     qd: DVector<f64>,
     tau: Vec<f64>,
+    /// The largest |q − q₀| seen (rad): how well the posture was held.
+    worst: f64,
 }
 
 impl JointImpedance {
-    /// Stiffness (N m/rad) and damping (N m s/rad) on every joint of `model`.
-    fn new(model: &Model, stiffness: f64, damping: f64) -> JointImpedance {
+    /// Stiffness (N m/rad) and damping (N m s/rad) on every joint of `model`, standing on
+    /// its soles.
+    fn new(model: &Model, stiffness: f64, damping: f64) -> anyhow::Result<JointImpedance> {
+        let foot = |name| model.frame(name).ok_or_else(|| anyhow::anyhow!("the model has no frame {name}"));
         let n = model.n_joints();
-        JointImpedance {
+        Ok(JointImpedance {
             stiffness,
             damping,
-            model: RobotModel::new(model.clone()),
+            model: model.clone(),
+            data: Data::new(model),
             state: State::zeros(model),
-            gravity: DVector::zeros(model.nv()),
+            feet: [foot("l_sole")?, foot("r_sole")?],
+            jacobians: DMatrix::zeros(12, model.nv()),
             q0: DVector::zeros(n),
             qd: DVector::zeros(n),
             tau: vec![0.0; n],
-        }
+            worst: 0.0,
+        })
     }
 }
 
@@ -56,13 +69,20 @@ impl Controller for JointImpedance {
         robot.joint_positions(&mut self.state.joint_pos)?;
         robot.joint_velocities(&mut self.qd)?;
         self.state.base = robot.base_pose()?.value;
-        self.model.set_state(&self.state)?;
-        self.model.gravity_forces(&mut self.gravity)?;
-        // The gravity vector's joint rows follow its base rows.
-        let base = self.gravity.len() - self.tau.len();
+        // τ = g_j − J_jᵀ f, the torques that hold this posture still on the two feet.
+        contact_gravity_torques(
+            &self.model,
+            &mut self.data,
+            &self.state,
+            &self.feet,
+            &mut self.jacobians,
+            &mut self.tau,
+        )
+        .map_err(|e| ControlError::Computation(e.to_string()))?;
         for k in 0..self.tau.len() {
-            let spring = self.stiffness * (self.state.joint_pos[k] - self.q0[k]);
-            self.tau[k] = self.gravity[base + k] - spring - self.damping * self.qd[k];
+            let error = self.state.joint_pos[k] - self.q0[k];
+            self.worst = self.worst.max(error.abs());
+            self.tau[k] -= self.stiffness * error + self.damping * self.qd[k];
         }
         Ok(robot.set_references(JointSelector::All, &self.tau)?)
     }
@@ -85,10 +105,13 @@ fn main() -> anyhow::Result<()> {
     } else {
         wbc::robots::local_icub(sim_device::SimConfig::default())?
     };
-    let mut c = JointImpedance::new(robot.model(), 30.0, 1.0);
+    let mut c = JointImpedance::new(robot.model(), 30.0, 1.0)?;
     // 100 Hz over the robot's 1 kHz firmware, in lockstep: the robot's time moves only when
     // the loop steps it.
     let stats = run(&mut c, &mut robot, Timing::LockstepEvery { ticks: 10, delay: 0 }, seconds)?;
-    println!("{} ticks at 100 Hz; loop p50 {:.0} µs", stats.ticks, stats.loop_p50_us);
+    println!(
+        "{} ticks at 100 Hz, {:.1} s of robot time; the joints stayed within {:.4} rad of the start posture; loop p50 {:.0} µs",
+        stats.ticks, stats.robot_time, c.worst, stats.loop_p50_us
+    );
     Ok(())
 }

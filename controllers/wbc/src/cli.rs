@@ -138,6 +138,9 @@ pub enum Cmd {
         /// Real time: let idle CPUs halt (no /dev/cpu_dma_latency request).
         #[arg(long)]
         no_poll_idle: bool,
+        /// Real time: busy-wait this many microseconds before each deadline instead of sleeping.
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
+        spin_us: u64,
         /// A `sim_device::SimConfig` as JSON (default: the built-in iCub).
         #[arg(long)]
         config: Option<PathBuf>,

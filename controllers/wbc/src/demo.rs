@@ -59,8 +59,9 @@ pub struct DemoReport {
     pub over_tcp: DemoRun,
     /// In this process, with the simulator's ground truth.
     pub in_process: Option<DemoRun>,
-    /// Whether the two runs' logs are bit-identical (lockstep runs are deterministic, and both
-    /// see the robot through the same WBI).
+    /// Whether the two runs' logs are bit-identical. Each is deterministic, but they need not
+    /// agree with each other: over TCP the feet's F/T readings differ from the in-process ones
+    /// on some ticks, and the runs part after a fraction of a second.
     pub identical: Option<bool>,
     /// The commit.
     pub commit: &'static str,

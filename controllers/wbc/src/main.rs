@@ -64,7 +64,19 @@ fn run(cmd: Cmd) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Sim { duration, controller, realtime, rt_priority, cpu, no_mlock, no_poll_idle, config, urdf, json } => {
+        Cmd::Sim {
+            duration,
+            controller,
+            realtime,
+            rt_priority,
+            cpu,
+            no_mlock,
+            no_poll_idle,
+            spin_us,
+            config,
+            urdf,
+            json,
+        } => {
             let mut cfg = match &config {
                 Some(p) => sim_device::SimConfig::from_json(
                     &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
@@ -79,7 +91,7 @@ fn run(cmd: Cmd) -> Result<()> {
                 fifo_priority: rt_priority,
                 cpu,
                 poll_idle: !no_poll_idle,
-                ..Default::default()
+                spin_us,
             };
             let drive = match controller {
                 SimDrive::Idle => sim::Drive::Idle,

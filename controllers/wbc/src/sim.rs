@@ -134,7 +134,10 @@ pub fn run_sim(spec: &SimRun) -> Result<SimReport> {
         truth.ft_worst = truth.ft_worst.max(ft);
         Ok(())
     };
-    let timing = if spec.realtime.is_some() { Timing::Paced { ticks: 1 } } else { Timing::Lockstep };
+    let timing = match &spec.realtime {
+        Some(rt) => Timing::Paced { ticks: 1, spin: rt.spin() },
+        None => Timing::Lockstep,
+    };
     // The measures hold for the run on this thread, and are undone when the scope drops.
     let scope = spec.realtime.map(|o| RealtimeScope::apply(&o));
     let (stats, held) = match spec.drive {

@@ -1,9 +1,16 @@
 //! A global allocator that counts the calling thread's allocations inside [`count`], for
 //! the tests that check that a hot path allocates nothing. A test binary installs it with
 //!
-//! ```ignore
+//! ```
 //! #[global_allocator]
 //! static ALLOC: test_support::alloc::Counting = test_support::alloc::Counting;
+//!
+//! fn main() {
+//!     let (sum, allocations) = test_support::alloc::count(|| vec![1u64, 2, 3].iter().sum::<u64>());
+//!     assert_eq!((sum, allocations), (6, 1));
+//!     let (_, none) = test_support::alloc::count(|| 1 + 2);
+//!     assert_eq!(none, 0);
+//! }
 //! ```
 
 use std::alloc::{GlobalAlloc, Layout, System};

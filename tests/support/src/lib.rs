@@ -13,6 +13,7 @@
 //! - [`alloc`]: a global allocator that counts the calling thread's allocations.
 //! - [`captures`]: the recorded real-YARP traffic, parsed.
 //! - [`modules`]: a crate's module graph from its sources, and its cycles.
+//! - [`rates`]: the plain harness of the step benchmarks (rates in rounds, the median kept).
 //!
 //! It depends on none of the workspace's crates, so that it can check them all.
 
@@ -21,5 +22,6 @@ pub mod captures;
 pub mod modules;
 pub mod netns;
 pub mod process;
+pub mod rates;
 pub mod refs;
 pub mod yarp_tools;

@@ -106,7 +106,7 @@ impl Ctx<'_> {
     }
 }
 
-/// The simulator for a variant (`idealized`: the F1 idealized profile, for the zero-dynamics
+/// The simulator for a variant (`idealized`: the simulator's idealized profile, for the zero-dynamics
 /// probes, where friction would mask the effect).
 pub fn sim_config(variant: Variant, idealized: bool) -> SimConfig {
     let mut c = SimConfig::default();
@@ -336,8 +336,8 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
                 vec![("plain", BalancingConfig::plain())]
             } else {
                 vec![
-                    ("lemma81", BalancingConfig::integral_projected()),
-                    ("integral", BalancingConfig::integral_diagonal()),
+                    ("integral_projected", BalancingConfig::integral_projected()),
+                    ("integral_diagonal", BalancingConfig::integral_diagonal()),
                 ]
             };
             for (support, prefix) in [("two feet", ""), ("one foot", "one_foot_")] {
@@ -390,7 +390,7 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
                             "with K_i^h = 0 on the angular momentum the joint-error norm grows while the momentum error goes to zero (Figs. 8.1-8.3)",
                             growth > 0.0,
                         )
-                    } else if *label == "lemma81" {
+                    } else if *label == "integral_projected" {
                         (
                             "with Lemma 8.1's gains the joint-error norm stays bounded (Figs. 8.4-8.5)",
                             m.upright && growth.abs() < 0.02,
