@@ -1,6 +1,7 @@
 //! Prioritized optimal control (thesis ch. 5): the robot dynamics' derivatives against
-//! finite differences of the whole step, both solvers against the closed-form solution of a
-//! linear hierarchy, and bad input.
+//! finite differences of the whole step, both solvers against the closed-form lexicographic
+//! optimum of linear hierarchies (several horizons, time steps and dimensions, and a first
+//! level only the last step can meet), and bad input.
 
 use controllers::optimal::{
     finite_differences, hddp, poc, Dynamics, HddpOptions, OcError, PocOptions, Residual, RobotDynamics, StopCriteria,
@@ -35,29 +36,43 @@ fn the_robot_derivatives_agree_with_finite_differences_of_the_step() {
     assert!(worst.0 < 3e-7 && worst.1 < 9e-10, "{worst:?}");
 }
 
-/// A planar point mass: x = (p, v) ∈ R⁴, u = acceleration ∈ R², explicit Euler; its
-/// derivatives by the default finite differences.
+/// A point mass in `dim` dimensions: x = (p, v) (and, with `keep_last`, the last control
+/// applied), u = acceleration, explicit Euler; its derivatives by the default finite
+/// differences.
 struct PointMass {
     dt: f64,
+    dim: usize,
+    keep_last: bool,
+}
+
+impl PointMass {
+    /// The planar point mass.
+    fn planar(dt: f64) -> PointMass {
+        PointMass { dt, dim: 2, keep_last: false }
+    }
 }
 
 impl Dynamics for PointMass {
     fn nx(&self) -> usize {
-        4
+        self.dim * if self.keep_last { 3 } else { 2 }
     }
     fn nu(&self) -> usize {
-        2
+        self.dim
     }
     fn step(&mut self, x: &[f64], u: &[f64], next: &mut [f64]) -> Result<(), OcError> {
-        for a in 0..2 {
-            next[a] = x[a] + self.dt * x[2 + a];
-            next[2 + a] = x[2 + a] + self.dt * u[a];
+        let d = self.dim;
+        for a in 0..d {
+            next[a] = x[a] + self.dt * x[d + a];
+            next[d + a] = x[d + a] + self.dt * u[a];
+            if self.keep_last {
+                next[2 * d + a] = u[a];
+            }
         }
         Ok(())
     }
 }
 
-/// `S p_N − t`, S a selection of the position's coordinates.
+/// `S x_N − t`, S a selection of the final state's coordinates.
 struct Position {
     rows: Vec<usize>,
     target: Vec<f64>,
@@ -86,54 +101,201 @@ fn linear_hierarchy() -> Vec<Task> {
     ]
 }
 
-/// The lexicographic optimum in closed form: p(N) = (1, 2), task 2's cost (1 − (−1))² = 4,
-/// and the least control energy that reaches p(N) from rest, `½ bᵀ (G Gᵀ)⁻¹ b`, G the map
-/// from the controls to p(N).
-fn closed_form(n: usize, dt: f64) -> f64 {
-    // p_N = Σ_i dt² (N − 1 − i) u_i under explicit Euler from rest.
+/// A hierarchy of final-state selections (rows, targets), then an effort of weight `w`.
+struct Hierarchy {
+    name: &'static str,
+    dim: usize,
+    keep_last: bool,
+    levels: Vec<(Vec<usize>, Vec<f64>)>,
+    w: f64,
+}
+
+impl Hierarchy {
+    fn tasks(&self) -> Vec<Task> {
+        let mut t: Vec<Task> = self
+            .levels
+            .iter()
+            .enumerate()
+            .map(|(k, (rows, target))| {
+                Task::reach(
+                    &format!("level {}", k + 1),
+                    Box::new(Position { rows: rows.clone(), target: target.clone() }),
+                )
+            })
+            .collect();
+        t.push(Task::effort("effort", self.w));
+        t
+    }
+
+    /// The lexicographic optimum of (5.3) in closed form, for the dynamics from rest: x_N =
+    /// Φ U is linear in the stacked controls U, so each level is a least-squares problem
+    /// over the affine set the levels above leave, `U = U* + P y` (P the projector onto
+    /// their common null space), and the effort is the least-norm point of the last set.
+    /// Returns each level's cost ‖S_k x_N − t_k‖² and the effort's ½ w ‖U‖².
+    fn closed_form(&self, n: usize, dt: f64) -> Vec<f64> {
+        let mut d = PointMass { dt, dim: self.dim, keep_last: self.keep_last };
+        let (nx, nu) = (d.nx(), d.nu());
+        // Φ's columns: the final state from a unit control at one step, from rest.
+        let mut phi = DMatrix::zeros(nx, n * nu);
+        for c in 0..n * nu {
+            let mut x = vec![0.0; nx];
+            let mut next = vec![0.0; nx];
+            for i in 0..n {
+                let u: Vec<f64> = (0..nu).map(|a| if i * nu + a == c { 1.0 } else { 0.0 }).collect();
+                d.step(&x, &u, &mut next).unwrap();
+                std::mem::swap(&mut x, &mut next);
+            }
+            phi.set_column(c, &DVector::from_vec(x));
+        }
+        let pinv = |m: &DMatrix<f64>| {
+            let svd = m.clone().svd(true, true);
+            let top = svd.singular_values.max();
+            svd.pseudo_inverse(1e-12 * top.max(f64::MIN_POSITIVE)).unwrap()
+        };
+        let mut u = DVector::zeros(n * nu);
+        let mut free = DMatrix::identity(n * nu, n * nu);
+        let selection = |(rows, target): &(Vec<usize>, Vec<f64>)| {
+            let a = DMatrix::from_fn(rows.len(), n * nu, |r, c| phi[(rows[r], c)]);
+            (a, DVector::from_column_slice(target))
+        };
+        for level in &self.levels {
+            let (a, b) = selection(level);
+            let ap = &a * &free;
+            let step = pinv(&ap);
+            u += &free * (&step * (&b - &a * &u));
+            free -= &step * &ap;
+        }
+        u -= &free * &u;
+        let mut costs: Vec<f64> = self
+            .levels
+            .iter()
+            .map(|l| {
+                let (a, b) = selection(l);
+                (&a * &u - b).norm_squared()
+            })
+            .collect();
+        costs.push(0.5 * self.w * u.norm_squared());
+        costs
+    }
+}
+
+/// The hierarchies both solvers are held to: the planar conflict (p_x(N) = 1 above
+/// p(N) = (−1, 2)), a compatible line (position, then velocity), a conflict in space
+/// (x and y above a target in x, y and z at rest), and a first level only the last step's
+/// control can meet (the last control applied, a state of its own, above a position).
+fn hierarchies() -> Vec<Hierarchy> {
+    vec![
+        Hierarchy {
+            name: "planar conflict",
+            dim: 2,
+            keep_last: false,
+            levels: vec![(vec![0], vec![1.0]), (vec![0, 1], vec![-1.0, 2.0])],
+            w: 1.0,
+        },
+        Hierarchy {
+            name: "line, position then velocity",
+            dim: 1,
+            keep_last: false,
+            levels: vec![(vec![0], vec![1.0]), (vec![1], vec![-0.5])],
+            w: 0.1,
+        },
+        Hierarchy {
+            name: "space, conflict at rest",
+            dim: 3,
+            keep_last: false,
+            levels: vec![(vec![0, 1], vec![1.0, -1.0]), (vec![0, 1, 2, 3, 4, 5], vec![0.0, 0.0, 2.0, 0.0, 0.0, 0.0])],
+            w: 2.0,
+        },
+        Hierarchy {
+            name: "level 1 met only at the last step",
+            dim: 2,
+            keep_last: true,
+            levels: vec![(vec![4, 5], vec![0.5, -0.3]), (vec![0, 1], vec![1.0, 1.0])],
+            w: 1.0,
+        },
+    ]
+}
+
+#[test]
+fn both_solvers_reach_the_closed_form_lexicographic_optimum_of_linear_hierarchies() {
+    let stop = StopCriteria { abs_tol: 1e-14, rel_tol: 1e-12, max_iterations: 500 };
+    let close = |got: f64, want: f64| (got - want).abs() <= 1e-6 * want.abs().max(1e-6);
+    let mut cases = 0;
+    for h in hierarchies() {
+        let grid: &[(usize, f64)] = if h.name == "planar conflict" {
+            &[(5, 0.1), (20, 0.05), (20, 0.1), (20, 0.2), (40, 0.1)]
+        } else {
+            &[(10, 0.1), (25, 0.05)]
+        };
+        for &(n, dt) in grid {
+            let want = h.closed_form(n, dt);
+            let x0 = DVector::zeros(if h.keep_last { 3 * h.dim } else { 2 * h.dim });
+            let u0 = vec![DVector::zeros(h.dim); n];
+            let mut d = PointMass { dt, dim: h.dim, keep_last: h.keep_last };
+            let hd = hddp(&mut d, &x0, &u0, &mut h.tasks(), &HddpOptions { stop: stop.clone(), ..Default::default() })
+                .unwrap()
+                .report;
+            let po = poc(&mut d, &x0, &u0, &mut h.tasks(), &PocOptions { stop: stop.clone(), ..Default::default() })
+                .unwrap()
+                .report;
+            for (solver, r) in [("HDDP", &hd), ("POC", &po)] {
+                eprintln!(
+                    "{} N = {n} dt = {dt} {solver}: costs {:?}, closed form {:?}, {} iterations",
+                    h.name, r.costs, want, r.iterations
+                );
+                let ok = r.costs.iter().zip(&want).all(|(&g, &w)| close(g, w));
+                assert!(ok, "{} N = {n} dt = {dt} {solver}: {:?} against the closed form {want:?}", h.name, r.costs);
+            }
+            cases += 1;
+        }
+    }
+    assert_eq!(cases, 11);
+}
+
+#[test]
+fn without_the_range_floor_hddp_misses_the_optimum() {
+    // The opposite case: the relative range test alone (`range_floor = 0`) takes a reaching
+    // task's round-off value function for a direction at every step before the one that
+    // meets it, so the task claims those steps from the effort, which is then left to one
+    // impulse. The closed-form check above fails on it by orders of magnitude.
+    let (n, dt) = (20, 0.1);
+    let h = &hierarchies()[0];
+    let want = h.closed_form(n, dt)[2];
+    let stop = StopCriteria { abs_tol: 1e-14, rel_tol: 1e-12, max_iterations: 500 };
+    let effort = |range_floor: f64| {
+        let opts = HddpOptions { stop: stop.clone(), range_floor, ..Default::default() };
+        let r =
+            hddp(&mut PointMass::planar(dt), &DVector::zeros(4), &vec![DVector::zeros(2); n], &mut h.tasks(), &opts);
+        r.unwrap().report.costs[2]
+    };
+    let (floored, relative_only) = (effort(HddpOptions::default().range_floor), effort(0.0));
+    eprintln!("effort: {floored} with the floor, {relative_only} without; closed form {want}");
+    assert!((floored - want).abs() < 1e-6 * want, "{floored}");
+    assert!(relative_only > 100.0 * want, "{relative_only}");
+}
+
+#[test]
+fn the_closed_form_is_the_lexicographic_optimum_and_not_the_weighted_one() {
+    // The reference itself, checked: on the planar conflict from rest, p(N) = (1, 2) exactly
+    // (level 1 met, level 2 at (1 − (−1))² = 4), and the effort is the least control energy
+    // that reaches it, ½ bᵀ (G Gᵀ)⁻¹ b with G the map from the controls to p(N).
+    let (n, dt) = (20, 0.1);
+    let h = &hierarchies()[0];
+    let c = h.closed_form(n, dt);
     let mut g = DMatrix::zeros(2, 2 * n);
     for i in 0..n {
         for a in 0..2 {
+            // p_N = Σ_i dt² (N − 1 − i) u_i under explicit Euler from rest.
             g[(a, 2 * i + a)] = dt * dt * (n - 1 - i) as f64;
         }
     }
     let b = DVector::from_vec(vec![1.0, 2.0]);
-    let gram = &g * g.transpose();
-    0.5 * b.dot(&(gram.try_inverse().unwrap() * &b))
-}
-
-#[test]
-fn both_solvers_reach_the_closed_form_lexicographic_optimum_of_a_linear_hierarchy() {
-    let (n, dt) = (20, 0.1);
-    let want_effort = closed_form(n, dt);
-    let x0 = DVector::zeros(4);
-    let u0 = vec![DVector::zeros(2); n];
-    let stop = StopCriteria { abs_tol: 1e-12, rel_tol: 1e-9, max_iterations: 200 };
-    let mut tasks = linear_hierarchy();
-    let h =
-        hddp(&mut PointMass { dt }, &x0, &u0, &mut tasks, &HddpOptions { stop: stop.clone(), ..Default::default() })
-            .unwrap();
-    let mut tasks = linear_hierarchy();
-    let p = poc(&mut PointMass { dt }, &x0, &u0, &mut tasks, &PocOptions { stop, ..Default::default() }).unwrap();
-    for (name, r) in [("HDDP", &h.report), ("POC", &p.report)] {
-        eprintln!("{name}: costs {:?} (closed form [0, 4, {want_effort:.6}]), {} iterations", r.costs, r.iterations);
-        // Task 1 met, task 2 at its constrained optimum; the effort at its closed form.
-        assert!(r.costs[0] < 1e-12, "{name} {:?}", r.costs);
-        assert!((r.costs[1] - 4.0).abs() < 1e-6, "{name} {:?}", r.costs);
-        assert!(r.costs.iter().all(|c| c.is_finite()));
-    }
-    // POC's cascade works on the whole trajectory: its effort is the lexicographic optimum
-    // (measured: to 1e-12 relative).
-    let rel = |c: f64| (c - want_effort).abs() / want_effort;
-    assert!(rel(p.report.costs[2]) < 1e-9, "{}", rel(p.report.costs[2]));
-    // HDDP's null spaces are per time step: a reaching task's value function vanishes once a
-    // step can meet it, so the first task takes u_x at step N − 2 (the last that moves
-    // p(N) under explicit Euler), the second u_y there, and nothing is left at that step for
-    // the effort to share out. The result is the one-impulse solution, u_{N−2} = (1, 2)/dt²,
-    // effort ½ · 5 / dt⁴ = 25000 (measured 24952: the other steps' small share), where (5.3)'s
-    // optimum is 10.12.
-    let deadbeat = 0.5 * 5.0 / dt.powi(4);
-    assert!((h.report.costs[2] - deadbeat).abs() < 0.01 * deadbeat, "{}", h.report.costs[2]);
+    let energy = 0.5 * b.dot(&((&g * g.transpose()).try_inverse().unwrap() * &b));
+    assert!(c[0] < 1e-20 && (c[1] - 4.0).abs() < 1e-12, "{c:?}");
+    assert!((c[2] - energy).abs() < 1e-9 * energy, "{} against {energy}", c[2]);
+    // What a solver that took the impulse at the last step that moves p(N) (u_{N−2}) would
+    // pay, ½ · 5 / dt⁴: far from the optimum, so the test above tells the two apart.
+    assert!(0.5 * 5.0 / dt.powi(4) > 1000.0 * c[2]);
 }
 
 /// A point mass whose step is not finite once |u| exceeds `limit`: a diverging trial.
@@ -160,7 +322,7 @@ impl Dynamics for Fragile {
 
 #[test]
 fn bad_input_is_a_typed_error_or_a_safe_fallback() {
-    let d = || PointMass { dt: 0.1 };
+    let d = || PointMass::planar(0.1);
     let x0 = DVector::zeros(4);
     let u0 = vec![DVector::zeros(2); 10];
     let opts = HddpOptions::default();
@@ -197,10 +359,7 @@ fn bad_input_is_a_typed_error_or_a_safe_fallback() {
     let big = vec![DVector::from_vec(vec![5.0, 0.0]); 10];
     assert!(matches!(hddp(&mut fragile, &x0, &big, &mut t, &opts), Err(OcError::Diverged { step: 1 })));
     // Trials that diverge are rejected by the line search and the penalties: both solvers
-    // finish with finite costs and task 1 improved, but neither meets it. HDDP's one-impulse
-    // step (|u| = 100, above) diverges at every scale it tries, so it stalls (measured
-    // 1 → 0.41); POC's penalties rise until its steps stay under the limit, and its relative
-    // criterion stops it (measured 1 → 0.134 in 21 iterations).
+    // finish with finite costs and task 1 improved.
     let mut t = linear_hierarchy();
     let h = hddp(&mut Fragile { inner: d(), limit: 2.0 }, &x0, &u0, &mut t, &opts).unwrap();
     assert!(h.report.costs.iter().all(|c| c.is_finite()) && h.report.costs[0] < 0.5, "{:?}", h.report);

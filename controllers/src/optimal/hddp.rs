@@ -26,6 +26,14 @@ pub struct HddpOptions {
     /// The pseudo-inverse tolerance: singular values under `pinv_tol × σ_max` are zero
     /// (Table 5.1: 1e-5).
     pub pinv_tol: f64,
+    /// The scale-aware floor of a task's range at a step: a direction is the task's only if
+    /// its curvature is also above `range_floor ×` the task's largest curvature at any step
+    /// of the pass so far (the largest diagonal entry of its own, unrestricted Q_uu). A
+    /// reaching task that a later step meets has a value function that vanishes before that
+    /// step, up to round-off (1e-14 of its scale and less); the relative test alone would
+    /// take that round-off for a direction, and the task would claim every early step from
+    /// the levels below it (§5.3's null spaces N_i are those of Q_uu, (5.16)).
+    pub range_floor: f64,
     /// The line search's step ratio (ν ← ν · ratio).
     pub line_search_ratio: f64,
     /// Trials per task in the line search before its ν is set to 0.
@@ -47,6 +55,7 @@ impl Default for HddpOptions {
             reg_factor: 10.0,
             lambda_max: 1e8,
             pinv_tol: 1e-5,
+            range_floor: 1e-10,
             line_search_ratio: 0.5,
             line_search_trials: 8,
             line_search_warm: 4.0,
@@ -71,6 +80,8 @@ pub fn hddp<D: Dynamics + ?Sized>(
         && in_range(opts.reg_factor, 1.0, f64::MAX)
         && in_range(opts.lambda_max, opts.lambda0, f64::INFINITY)
         && in_range(opts.pinv_tol, 0.0, 1.0)
+        && opts.range_floor.is_finite()
+        && (0.0..1.0).contains(&opts.range_floor)
         && in_range(opts.line_search_ratio, 0.0, 1.0)
         && opts.line_search_warm.is_finite()
         && opts.line_search_warm >= 1.0
@@ -105,7 +116,8 @@ pub fn hddp<D: Dynamics + ?Sized>(
             }
         }
         let t1 = std::time::Instant::now();
-        backward(tasks, &xs, &us, &fx, &fu, &lambda, &mu, opts.pinv_tol, &mut ff, &mut gains, &mut w)?;
+        let tolerances = RangeTolerances { relative: opts.pinv_tol, floor: opts.range_floor };
+        backward(tasks, &xs, &us, &fx, &fu, &lambda, &mu, tolerances, &mut ff, &mut gains, &mut w)?;
         report.time_derivatives += (t1 - t0).as_secs_f64();
         report.time_backward += t1.elapsed().as_secs_f64();
         // The lexicographic line search (§5.3.5): task by task, ν_k from its start (1, or
@@ -262,8 +274,19 @@ struct BackwardWork {
     chol: DMatrix<f64>,
     basis: DMatrix<f64>,
     diag: DVector<f64>,
+    /// Per task: its largest curvature (diagonal entry of Q_uu) over the pass's steps so far.
+    scale: Vec<f64>,
     // Per task at this step: Q's kept for the value update.
     q_keep: Vec<QModel>,
+}
+
+/// How a task's range at a step is decided (see [`HddpOptions::range_floor`]).
+#[derive(Clone, Copy, Debug)]
+struct RangeTolerances {
+    /// Against the restricted model's own largest diagonal entry.
+    relative: f64,
+    /// Against the task's largest curvature over the pass.
+    floor: f64,
 }
 
 impl BackwardWork {
@@ -300,6 +323,7 @@ impl BackwardWork {
             chol: DMatrix::zeros(m, m),
             basis: DMatrix::zeros(m, m),
             diag: DVector::zeros(m),
+            scale: vec![0.0; kk],
             q_keep: (0..kk)
                 .map(|_| {
                     (
@@ -328,13 +352,14 @@ fn backward(
     fu: &[DMatrix<f64>],
     lambda: &[f64],
     mu: &[f64],
-    pinv_tol: f64,
+    tol: RangeTolerances,
     ff: &mut [Vec<DVector<f64>>],
     gains: &mut [DMatrix<f64>],
     w: &mut BackwardWork,
 ) -> Result<(), OcError> {
     let nn = us.len();
     let m = us[0].len();
+    w.scale.fill(0.0);
     // V_N: the final costs' Gauss-Newton models.
     for (k, t) in tasks.iter_mut().enumerate() {
         w.vx[k].fill(0.0);
@@ -384,10 +409,14 @@ fn backward(
             w.mat_mn.copy_from(&w.qux_reg);
             w.mat_mn.gemm(-1.0, &w.quu_reg, &w.kbar, 1.0);
             w.qbar_ux.gemm(1.0, &w.nbar, &w.mat_mn, 0.0);
-            // The task's directions: the range of the plain N̄ Q_uu N̄ (pinv_tol).
+            // The task's directions: the range of the plain N̄ Q_uu N̄, above both the relative
+            // tolerance and the floor tied to the task's own scale.
+            let curvature = (0..m).map(|j| w.quu[(j, j)]).fold(0.0f64, f64::max);
+            w.scale[k] = w.scale[k].max(curvature);
             w.mat_mm.gemm(1.0, &w.quu, &w.nbar, 0.0);
             w.plain.gemm(1.0, &w.nbar, &w.mat_mm, 0.0);
-            let rank = range_basis(&w.plain, pinv_tol, &mut w.chol, &mut w.basis, &mut w.diag);
+            let floor = tol.floor * w.scale[k];
+            let rank = range_basis(&w.plain, tol.relative, floor, &mut w.chol, &mut w.basis, &mut w.diag);
             if rank > 0 {
                 let basis = w.basis.columns(0, rank);
                 // The regularized model restricted to those directions, its damped inverse.
@@ -439,12 +468,13 @@ fn backward(
 
 /// An orthonormal basis of the range of the symmetric positive semi-definite `a` into the
 /// first columns of `basis`; returns its dimension. Cholesky with diagonal pivoting stops at
-/// the first pivot under `tol ×` the largest diagonal entry (rank-revealing for these
-/// matrices, and far cheaper than an eigen-decomposition); the factor's columns, which span
-/// the range, are then orthonormalized (modified Gram-Schmidt, twice).
+/// the first pivot under `tol ×` the largest diagonal entry or under `floor` (rank-revealing
+/// for these matrices, and far cheaper than an eigen-decomposition); the factor's columns,
+/// which span the range, are then orthonormalized (modified Gram-Schmidt, twice).
 fn range_basis(
     a: &DMatrix<f64>,
     tol: f64,
+    floor: f64,
     l: &mut DMatrix<f64>,
     basis: &mut DMatrix<f64>,
     diag: &mut DVector<f64>,
@@ -454,7 +484,7 @@ fn range_basis(
         diag[j] = a[(j, j)];
     }
     let top = diag.iter().copied().fold(0.0f64, f64::max);
-    if !(top > 0.0 && top.is_finite()) {
+    if !(top > 0.0 && top.is_finite() && top > floor) {
         return 0;
     }
     // A pivot taken is marked by a −∞ diagonal: no flags to allocate.
@@ -467,7 +497,7 @@ fn range_basis(
                 p = j;
             }
         }
-        if p == usize::MAX || best <= tol * top {
+        if p == usize::MAX || best <= tol * top || best <= floor {
             break;
         }
         diag[p] = f64::NEG_INFINITY;
