@@ -8,6 +8,7 @@
 
 use controllers::optimal::{hddp, HddpOptions, StopCriteria, UpperBodyProblem, UpperBodyTest, UPPER_BODY};
 use criterion::{criterion_group, criterion_main, Criterion};
+use test_support::rates::median;
 
 fn bench(c: &mut Criterion) {
     let model = match wbi::icub::load_model(None, Some(&UPPER_BODY.join(",")), true) {
@@ -63,15 +64,11 @@ fn per_iteration_against_n(prob: &UpperBodyProblem) {
         at25.push(a);
         at50.push(b);
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     eprintln!(
         "hddp per iteration: N = 25 {:.2} ms, N = 50 {:.2} ms (medians of 5 interleaved rounds); N = 50 / N = 25: median {:.2} (rounds {:?})",
-        median(&mut at25),
-        median(&mut at50),
-        median(&mut ratios.clone()),
+        median(at25),
+        median(at50),
+        median(ratios.clone()),
         ratios.iter().map(|r| (r * 100.0).round() / 100.0).collect::<Vec<_>>()
     );
 }

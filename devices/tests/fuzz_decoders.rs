@@ -5,6 +5,7 @@
 use devices::proto::clock::ClockRequest;
 use devices::proto::controlboard::{decode_state_vector, CommandKind, JointData, StreamCommand};
 use devices::proto::lockstep::{self, Reply, ReplySpans, Request};
+use devices::proto::safety::SafetyEvent;
 use devices::proto::sensors::{parse_metadata, Measurement, SensorData};
 use proptest::prelude::*;
 use yarp_lite::Bottle;
@@ -37,6 +38,7 @@ proptest! {
         if let Ok(b) = Bottle::decode(&bytes) {
             let _ = ClockRequest::parse(&b);
             let _ = parse_metadata(&b);
+            let _ = SafetyEvent::parse(&b);
         }
     }
 
@@ -75,6 +77,29 @@ proptest! {
         let mut back = StreamCommand::default();
         back.decode_from(&bytes).unwrap();
         prop_assert_eq!(back, c);
+    }
+
+    #[test]
+    fn safety_events_round_trip_and_damage_is_refused_or_harmless(
+        part in "[a-z_]{1,12}", client in "/[a-z/]{0,20}", reason in ".{0,40}",
+        axes in proptest::collection::vec(0usize..64, 0..30), time in 0f64..1e6, watchdog in any::<bool>(),
+        cut in any::<prop::sample::Index>(), flip in any::<prop::sample::Index>(), byte in any::<u8>(),
+    ) {
+        let e = if watchdog {
+            SafetyEvent::Watchdog { part, client, time, axes, last: time / 2.0 }
+        } else {
+            SafetyEvent::Refused { part, client, reason }
+        };
+        let bytes = e.to_bottle().encode();
+        prop_assert_eq!(SafetyEvent::parse(&Bottle::decode(&bytes).unwrap()).unwrap(), e);
+        let c = cut.index(bytes.len());
+        prop_assert!(Bottle::decode(&bytes[..c]).map_or(true, |b| SafetyEvent::parse(&b).is_err()));
+        let mut damaged = bytes.clone();
+        let i = flip.index(damaged.len());
+        damaged[i] = byte;
+        if let Ok(b) = Bottle::decode(&damaged) {
+            let _ = SafetyEvent::parse(&b);
+        }
     }
 
     #[test]

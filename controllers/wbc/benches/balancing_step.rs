@@ -14,6 +14,7 @@ use controllers::balancing::{BalancingConfig, MomentumBalancing};
 use controllers::Controller;
 use sim_device::whole_body::{sim_of, whole_body};
 use sim_device::{SimConfig, SimRobot};
+use test_support::rates::median;
 use wbi::WholeBodyRobot;
 
 #[global_allocator]
@@ -35,10 +36,6 @@ fn main() {
     ctl.start(&mut wb).unwrap();
     // Stepped in lockstep; only the controller's step (and the WBI's read before it, second
     // figure) is timed, call by call.
-    let median = |mut v: Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
     let (mut step_us, mut read_us, mut allocs) = (Vec::new(), Vec::new(), Vec::new());
     for round in 0..10 {
         let (mut s_sum, mut r_sum, mut a_sum) = (0.0, 0.0, 0u64);

@@ -36,7 +36,7 @@ pub fn hold_up_with(
     duration: f64,
     mut each_tick: impl FnMut(u64, Time, &mut WholeBody) -> Result<(), ControlError>,
 ) -> Result<(RunStats, HoldUp)> {
-    let mg = wb.model().total_mass() * 9.81;
+    let mg = wb.model().total_mass() * wb.model().gravity.norm();
     let mut c = GravityCompensation::new(GravityCompConfig::default());
     let mut m = HoldUp::default();
     let mut base0 = None;
