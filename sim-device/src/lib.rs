@@ -21,12 +21,16 @@
 //! at 1 kHz against the wall clock), or a controller's loop in the same process through the
 //! Whole-Body Interface ([`whole_body`]).
 //!
+//! [`bolted::BoltedFoot`] is the other simulator: the robot with one foot bolted to the
+//! ground, its constrained dynamics integrated exactly in minimum coordinates (thesis §8.1.1.1).
+//!
 //! [`SimRobot`] implements the `devices` traits (encoders, control modes, torque, position,
 //! position-direct and velocity control, limits, PIDs, motor parameters, F/T sensors, IMU), so
 //! code written against them drives it; [`register`] adds the `sim_icub` driver to a
 //! [`devices::Registry`].
 #![warn(missing_docs)]
 
+pub mod bolted;
 pub mod config;
 pub mod device;
 pub mod estimator;

@@ -589,7 +589,7 @@ fn sim_model(e: wbi::DynamicsError) -> SimError {
 
 /// Solves each leg's ankle pitch and roll so that its sole is level (Newton's method on the
 /// sole's z axis), when the model has iCub's sole frames and ankle joints.
-fn level_feet(model: &Model, data: &mut Data, st: &mut State) -> Result<(), SimError> {
+pub fn level_feet(model: &Model, data: &mut Data, st: &mut State) -> Result<(), SimError> {
     for side in ["l", "r"] {
         let (Some(sole), Some(jp), Some(jr)) = (
             model.frame(&format!("{side}_sole")),

@@ -43,6 +43,11 @@ pub struct BalancingConfig {
     /// arms must resist the momentum task's minimum-norm torques (at 10 N m/rad the left
     /// shoulder swung by more than a radian during the CoM sinusoid).
     pub kp_arms: f64,
+    /// Diagonal postural K_p of the joints named here (N m/rad), in place of `kp_legs` and
+    /// `kp_arms` (e.g. the diagonal of Lemma 8.1's gains, to compare the two postural tasks
+    /// at equal diagonal stiffness).
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub kp_joints: std::collections::BTreeMap<String, f64>,
     /// Diagonal postural K_d = K_p × this (s). At 100 Hz the band that held the simulated
     /// robot over 16 seeds is about 0.035-0.05: at 0.025 light feet rocked on 2 of 16, at
     /// 0.07 the arms' damping goes unstable in discrete time (K_d dt / I near 2).
@@ -199,6 +204,7 @@ impl Default for BalancingConfig {
             postural: Postural::Projected,
             kp_legs: 30.0,
             kp_arms: 50.0,
+            kp_joints: Default::default(),
             kd_over_kp: 0.04,
             kbar_p: 100.0,
             kbar_d: 20.0,

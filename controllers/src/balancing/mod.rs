@@ -107,6 +107,9 @@ impl Controller for MomentumBalancing {
         let moves = steps::posture_moves(c, &model)?;
         let mut q = DVector::zeros(model.n_joints());
         robot.joint_positions(&mut q)?;
+        if let Some(j) = c.kp_joints.keys().find(|j| model.joint(j).is_none()) {
+            return Err(ControlError::Config(format!("kp_joints: the model has no joint {j}")));
+        }
         let gains = steps::diagonal_gains(c, &model);
         let mut w = steps::work(model, q, gains, sets, lift, moves);
         // The CoM reference is centred where the robot is now.

@@ -50,6 +50,9 @@ pub(super) fn check_gains(c: &BalancingConfig) -> Result<(), ControlError> {
     if c.com_amplitude.iter().any(|a| !a.is_finite()) {
         return Err(ControlError::Config("com_amplitude must be finite".into()));
     }
+    if let Some((j, v)) = c.kp_joints.iter().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
+        return Err(ControlError::Config(format!("kp_joints.{j} = {v} must be finite and >= 0")));
+    }
     Ok(())
 }
 
@@ -129,7 +132,9 @@ pub(super) fn posture_moves(c: &BalancingConfig, model: &Model) -> Result<Vec<Mo
 pub(super) fn diagonal_gains(c: &BalancingConfig, model: &Model) -> (DVector<f64>, DVector<f64>) {
     let kp = DVector::from_fn(model.n_joints(), |k, _| {
         let name = &model.joints[k].name;
-        if name.contains("shoulder") || name.contains("elbow") || name.contains("wrist") {
+        if let Some(&v) = c.kp_joints.get(name) {
+            v
+        } else if name.contains("shoulder") || name.contains("elbow") || name.contains("wrist") {
             c.kp_arms
         } else {
             c.kp_legs

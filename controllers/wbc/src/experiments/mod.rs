@@ -8,6 +8,7 @@
 
 pub mod adaptive;
 pub mod balance;
+pub mod bolted;
 pub mod four_bar;
 pub mod poc;
 pub mod scenarios;

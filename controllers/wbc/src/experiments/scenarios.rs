@@ -18,8 +18,9 @@ use crate::report::metrics::{edge_distance, real_patches, slope};
 use crate::report::{metrics, FootSample, Log, Metrics, Report};
 
 /// The scenarios, by name.
-pub const NAMES: [&str; 8] = [
+pub const NAMES: [&str; 9] = [
     "two-feet-sinusoid",
+    "zero-dynamics-bolted",
     "zero-dynamics-unstable",
     "zero-dynamics-stable",
     "force-choice",
@@ -416,6 +417,11 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
                 }
             }
         }
+        "zero-dynamics-bolted" => {
+            // The thesis's exact set-up: no model error, noise or delay to vary.
+            r.variant = "exact (the variants do not apply)".into();
+            zero_dynamics_bolted(&mut r, 20.0)?
+        }
         "force-choice" => force_choice(&mut r, ctx)?,
         "push-recovery" => push_recovery(&mut r, ctx, &default)?,
         "four-bar" => super::four_bar::report(&mut r.numbers, &mut r.claims),
@@ -424,6 +430,85 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
         other => bail!("no scenario {other}; the scenarios: {}", NAMES.join(", ")),
     }
     Ok(r)
+}
+
+/// §8.1.1.1's custom set-up, the left foot bolted: the three gain sets of
+/// [`super::bolted`] run `duration` s of the CoM sinusoid at the controller's period and at
+/// twice it, and their closed loops are linearized at the equilibrium (8.2).
+fn zero_dynamics_bolted(r: &mut Report, duration: f64) -> Result<()> {
+    use super::bolted::{self, Setup, GAIN_SETS};
+    let setup = Setup::icub()?;
+    let coarse_setup = Setup { control_ticks: 2 * setup.control_ticks, ..Setup::icub()? };
+    let period = |s: &Setup| s.control_ticks as f64 * s.plant.tick * 1e3;
+    for set in GAIN_SETS {
+        let cfg = bolted::gains(&setup, set)?;
+        let run = bolted::run(&setup, set, cfg.clone(), duration)?;
+        let coarse = bolted::run(&coarse_setup, set, cfg.clone(), duration)?;
+        let lin = bolted::linearize(&setup, set, cfg)?;
+        let key = |k: &str| format!("{set}_{k}");
+        r.num(&key("momentum_error_final"), run.momentum_error_final);
+        r.num(&key("momentum_error_final_coarse"), coarse.momentum_error_final);
+        r.num(&key("posture_growth_last_half"), run.posture_growth_last_half);
+        r.num(&key("posture_worst"), run.posture_worst);
+        r.num(&key("max_real_eigenvalue"), lin.max_real);
+        let who = match set {
+            "plain" => "plain gains (8.1), K_i^h = 0, diagonal K_p = diag(K̄_p N_τ M̄_j)",
+            "lemma_least_norm" => "Lemma 8.1 with the least-norm N_τ",
+            _ => "(ours, not the thesis's) Lemma 8.1's gains with the inertia-weighted N_Λ",
+        };
+        let figure = if set == "plain" { "Fig. 8.1" } else { "§8.3" };
+        r.claim(
+            format!("bolted foot, {who}: the momentum error goes to zero ({figure})"),
+            format!(
+                "RMS over the last 2 s {:.2e} at {:.0} ms, {:.2e} at {:.0} ms (ratio {:.2}; zero in the continuous limit when ≤ {})",
+                run.momentum_error_final,
+                period(&setup),
+                coarse.momentum_error_final,
+                period(&coarse_setup),
+                run.momentum_error_final / coarse.momentum_error_final,
+                bolted::MOMENTUM_PERIOD_RATIO
+            ),
+            bolted::momentum_vanishes(&run, &coarse),
+        );
+        let growth = format!(
+            "‖q_j − q_j^d‖ grows at {:.2e} rad/s over the last half ({:.2e} over the first), worst {:.3} rad, over {duration:.0} s",
+            run.posture_growth_last_half, run.posture_growth_first_half, run.posture_worst
+        );
+        if set == "plain" {
+            r.claim(
+                format!("bolted foot, {who}: ‖q_j − q_j^d‖ keeps growing (Fig. 8.2)"),
+                format!("{growth} (growing: above {:.0e})", bolted::GROWTH),
+                bolted::keeps_growing(&run),
+            );
+        } else {
+            r.claim(
+                format!("bolted foot, {who}: ‖q_j − q_j^d‖ stays bounded (Fig. 8.4)"),
+                format!("{growth} (bounded: within ±{:.0e})", bolted::GROWTH),
+                bolted::stays_bounded(&run),
+            );
+        }
+        let eig = format!(
+            "largest real part {:.2e} ± {:.0e} (1/s); leading {}; ‖q̈‖ at the equilibrium {:.0e}",
+            lin.max_real,
+            lin.accuracy,
+            lin.leading.iter().take(4).map(|(re, im)| format!("{re:.3}{im:+.3}i")).collect::<Vec<_>>().join(", "),
+            lin.residual
+        );
+        if set == "plain" {
+            r.claim(
+                format!("bolted foot, {who}: the equilibrium (8.2) is not asymptotically stable (§8.1)"),
+                format!("{eig} (stable: all below −{:.0e})", bolted::STABILITY_MARGIN),
+                !bolted::asymptotically_stable(&lin),
+            );
+        } else {
+            r.claim(
+                format!("bolted foot, {who}: the equilibrium (8.2) is asymptotically stable (Lemma 8.1, App. A.5)"),
+                format!("{eig} (stable: all below −{:.0e})", bolted::STABILITY_MARGIN),
+                bolted::asymptotically_stable(&lin),
+            );
+        }
+    }
+    Ok(())
 }
 
 /// §7.4: a quasi-static CoM shift to the left foot under the three force choices.
