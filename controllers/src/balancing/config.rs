@@ -229,16 +229,11 @@ impl Default for BalancingConfig {
 }
 
 impl BalancingConfig {
-    /// The thesis's plain gains (6.6): no angular integral, diagonal postural gains, the
-    /// least-norm projector (the §8.1 divergence probe).
+    /// The thesis's plain gains (6.6): no angular integral (K_i^h = 0) and the diagonal
+    /// postural gains (6.12); everything else the default's (K_ω, the projector), so that
+    /// against [`BalancingConfig::integral_diagonal`] only K_i^h differs.
     pub fn plain() -> BalancingConfig {
-        BalancingConfig {
-            k_angular_integral: 0.0,
-            k_angular: 2.0,
-            postural: Postural::Diagonal,
-            projector: Projector::MinimumNorm,
-            ..Default::default()
-        }
+        BalancingConfig { k_angular_integral: 0.0, postural: Postural::Diagonal, ..Default::default() }
     }
 
     /// Lemma 8.1's gains, the default: the angular integral (8.2a) and the projected postural
@@ -248,10 +243,11 @@ impl BalancingConfig {
         BalancingConfig { postural: Postural::Projected, projector: Projector::Inertia, ..Default::default() }
     }
 
-    /// The angular integral (8.2a) with the diagonal postural gains (6.12) and the thesis's
-    /// least-norm projector: Lemma 8.1's first half only.
+    /// The angular integral (8.2a) with the diagonal postural gains (6.12): Lemma 8.1's first
+    /// half only. Against [`BalancingConfig::integral_projected`] only the postural gains
+    /// differ.
     pub fn integral_diagonal() -> BalancingConfig {
-        BalancingConfig { postural: Postural::Diagonal, projector: Projector::MinimumNorm, ..Default::default() }
+        BalancingConfig { postural: Postural::Diagonal, ..Default::default() }
     }
 }
 

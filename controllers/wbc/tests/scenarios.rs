@@ -29,6 +29,7 @@ fn the_scenarios_reproduce_their_stored_metrics() {
     let stored: serde_json::Value = serde_json::from_str(STORED).expect("the stored metrics parse");
     let out = test_support::process::TempDir::new("wbc-scenarios");
     let mut failures = Vec::new();
+    let mut reports = std::collections::BTreeMap::new();
     for (run, entry) in stored.as_object().expect("an object") {
         let (name, v) = run.split_once('/').expect("NAME/VARIANT");
         let ctx = Ctx { variant: variant(v), out: out.path(), base: None, seed: None, remote: None };
@@ -47,7 +48,19 @@ fn the_scenarios_reproduce_their_stored_metrics() {
             failures.push(format!("{run}: claims holding {holds:?}, stored {want:?}"));
         }
         eprintln!("{run}: {:?}", report.numbers);
+        reports.insert(run.clone(), report);
     }
+    // The growth criterion of the zero-dynamics claims decides both ways on one foot: the
+    // plain gains grow past it, Lemma 8.1's do not (the same criterion, the runs differing
+    // in K_i^h and the postural gains only).
+    let growth = |run: &str, key: &str| reports.get(run).map(|r| r.number(key));
+    let plain = growth("zero-dynamics-unstable/model-error", "one_foot_plain_posture_growth_last_half");
+    let lemma = growth("zero-dynamics-stable/model-error", "one_foot_integral_projected_posture_growth_last_half");
+    let limit = wbc::experiments::bolted::GROWTH;
+    assert!(
+        plain.is_some_and(|g| g > limit) && lemma.is_some_and(|g| g.abs() <= limit),
+        "plain {plain:?}, lemma {lemma:?}"
+    );
     // The outputs of every run: a CSV, an SVG and a JSON, each with its commit and seed.
     let svgs = std::fs::read_dir(out.path())
         .unwrap()

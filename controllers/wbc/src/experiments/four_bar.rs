@@ -16,7 +16,7 @@
 
 use nalgebra::{DMatrix, DVector, Vector2};
 
-use crate::report::Claim;
+use crate::report::{CheckedAgainst, Claim};
 
 const L: f64 = 1.0;
 const D: f64 = 0.2;
@@ -186,11 +186,13 @@ pub fn report(numbers: &mut serde_json::Map<String, serde_json::Value>, claims: 
         ours: format!("{ew:.4} m/rad (our model, differenced)"),
         // Measured to 2e-8 relative (the differences' round-off).
         holds: (ew - tw).abs() < 1e-6 * tw.abs(),
+        against: CheckedAgainst::ClosedForm,
     });
     claims.push(Claim {
         thesis: format!("§7.3.3: η_R(π/2) = {:.4} m/rad under the least torque norm, about half", tt),
         ours: format!("{et:.4} m/rad; ratio to the least wrench norm's {:.3}", et / ew),
         holds: (et - tt).abs() < 1e-6 * tt.abs(),
+        against: CheckedAgainst::ClosedForm,
     });
     claims.push(Claim {
         thesis: format!(
@@ -202,11 +204,13 @@ pub fn report(numbers: &mut serde_json::Map<String, serde_json::Value>, claims: 
         },
         // The thesis reads ~18° off its plot; the closed form's pole is the exact figure.
         holds: zero.is_some_and(|z| (z - thesis_pole).abs() < 1e-6),
+        against: CheckedAgainst::ClosedForm,
     });
     claims.push(Claim {
         thesis: "§7.3.2.1: the least wrench norm keeps each vertical force near m g / 2".into(),
         ours: format!("at π/2: f_y = {:.4} and {:.4} of m g", f_eq[1] / mg, f_eq[4] / mg),
         holds: (f_eq[1] / mg - 0.5).abs() < 1e-9,
+        against: CheckedAgainst::ClosedForm,
     });
     claims.push(Claim {
         thesis: "(7.23) with (7.22): the least-torque CoP curve".into(),
@@ -216,6 +220,7 @@ pub fn report(numbers: &mut serde_json::Map<String, serde_json::Value>, claims: 
         ),
         // Measured 8e-10 m.
         holds: worst_cop_diff < 2e-9,
+        against: CheckedAgainst::ClosedForm,
     });
 }
 

@@ -10,7 +10,7 @@ use controllers::optimal::{
     hddp, poc, HddpOptions, PocOptions, SolveReport, StopCriteria, Task, UpperBodyProblem, UpperBodyTest, UPPER_BODY,
 };
 
-use crate::report::Claim;
+use crate::report::{CheckedAgainst, Claim};
 
 /// §5.5.2: explicit Euler at 20 ms over N = 50 steps.
 pub const DT: f64 = 0.02;
@@ -259,6 +259,7 @@ pub fn table_5_2(prob: &UpperBodyProblem) -> Result<Section<WeightedRow>> {
         thesis: "By increasing w, the error of the primary task got lower".into(),
         ours: format!("task 1 errors {:.3e}, {:.3e}, {:.3e} m for w = 1e2, 1e3, 1e4", t1[0], t1[1], t1[2]),
         holds: t1[0] > t1[1] && t1[1] > t1[2],
+        against: CheckedAgainst::ThesisResult,
     });
     let lower_rest = results.iter().all(|r| e[1] <= r.0[1] && e[2] <= r.0[2]);
     claims.push(Claim {
@@ -269,6 +270,7 @@ pub fn table_5_2(prob: &UpperBodyProblem) -> Result<Section<WeightedRow>> {
             results.iter().map(|r| fmt(&r.0)).collect::<Vec<_>>().join(" / ")
         ),
         holds: e[0] < 1e-3 && lower_rest,
+        against: CheckedAgainst::ThesisResult,
     });
     let fewer = results.iter().all(|r| report.iterations <= r.1);
     claims.push(Claim {
@@ -279,6 +281,7 @@ pub fn table_5_2(prob: &UpperBodyProblem) -> Result<Section<WeightedRow>> {
             results.iter().map(|r| r.1.to_string()).collect::<Vec<_>>().join(", ")
         ),
         holds: fewer,
+        against: CheckedAgainst::ThesisResult,
     });
     Ok(Section {
         table: "5.2".into(),
@@ -384,6 +387,7 @@ pub fn table_5_3(
         thesis: "HDDP reaches slightly better final errors than POC in all three tests".into(),
         ours: format!("mean final costs (m²): {}", better.join("; ")),
         holds: hddp_better,
+        against: CheckedAgainst::ThesisResult,
     });
     let faster = summary.iter().all(|(_, a)| a[1].2 < a[0].2);
     claims.push(Claim {
@@ -399,6 +403,7 @@ pub fn table_5_3(
             .collect::<Vec<_>>()
             .join("; "),
         holds: faster,
+        against: CheckedAgainst::ThesisResult,
     });
     let t3 = &summary[2].1;
     claims.push(Claim {
@@ -406,6 +411,7 @@ pub fn table_5_3(
             .into(),
         ours: format!("task 2: POC {:.2e} m², HDDP {:.2e} m²", reach(&t3[0], 1), reach(&t3[1], 1)),
         holds: reach(&t3[0], 1) > 10.0 * reach(&t3[1], 1) && reach(&t3[1], 1) < 1e-6,
+        against: CheckedAgainst::ThesisResult,
     });
     Ok(Section {
         table: "5.3".into(),
@@ -469,6 +475,7 @@ pub fn cost_vs_n(prob: &UpperBodyProblem, horizons: &[usize]) -> Result<Section<
             thesis: "§5.4: HDDP's iteration is linear in N".into(),
             ours: format!("log-log slope {eh:.2} over N = {horizons:?}"),
             holds: (0.7..=1.4).contains(&eh),
+            against: CheckedAgainst::ThesisResult,
         },
         Claim {
             thesis: "§5.4: POC's iteration is cubic in N".into(),
@@ -476,6 +483,7 @@ pub fn cost_vs_n(prob: &UpperBodyProblem, horizons: &[usize]) -> Result<Section<
                 "log-log slope {ep:.2} of the time per penalty trial (a solve and a rollout; horizons with 10 trials or more) over N = {horizons:?}"
             ),
             holds: (2.2..=3.5).contains(&ep),
+            against: CheckedAgainst::ThesisResult,
         },
     ];
     Ok(Section {

@@ -244,6 +244,7 @@ pub fn print_report(r: &Report, json: bool) {
     }
     println!("== {} ({}), commit {}", r.scenario, r.variant, r.commit);
     crate::report::claim::print_claims(&r.claims);
+    crate::report::claim::print_info(&r.info);
     for o in &r.outputs {
         println!("  wrote {o}");
     }
@@ -309,10 +310,17 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
                 ),
                 m.cop_margin_true.unwrap_or(m.cop_margin_measured) > 0.0,
             );
+            r.num("momentum_error_growth", m.momentum_error_growth);
             r.claim(
                 "the momentum error stays bounded",
-                format!("worst ‖H − H_r‖ {:.3}, last second RMS {:.3}", m.momentum_error_worst, m.momentum_error_final),
-                m.upright,
+                format!(
+                    "worst ‖H − H_r‖ {:.3}, last second RMS {:.3}; RMS over the last quarter {:.2} × the second quarter's (bounded: ≤ {})",
+                    m.momentum_error_worst,
+                    m.momentum_error_final,
+                    m.momentum_error_growth,
+                    crate::report::metrics::MOMENTUM_BOUNDED_RATIO
+                ),
+                m.momentum_error_growth <= crate::report::metrics::MOMENTUM_BOUNDED_RATIO,
             );
             // Slip and lift need the simulator's ground truth: not over the network.
             if m.foot_slip.is_some() {
@@ -331,8 +339,10 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
         "zero-dynamics-unstable" | "zero-dynamics-stable" => {
             // The idealized simulator, 20 s of the y sinusoid at 0.3 Hz: on two feet (0.05 m,
             // from the start), and on the left foot (0.015 m, from 7 s, after the right foot
-            // has lifted: a single foot's CoP cannot carry 0.05 m); the plain gains against
-            // Lemma 8.1's (and the angular integral with diagonal gains).
+            // has lifted: a single foot's CoP cannot carry 0.05 m). The presets differ only
+            // in the gains under test: plain against the angular integral in K_i^h, that
+            // against Lemma 8.1's in the postural gains (K_ω, the projector, the CoM gains
+            // equal).
             let runs: Vec<(&str, BalancingConfig)> = if name == "zero-dynamics-unstable" {
                 vec![("plain", BalancingConfig::plain())]
             } else {
@@ -341,13 +351,15 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
                     ("integral_diagonal", BalancingConfig::integral_diagonal()),
                 ]
             };
+            r.info(
+                "what the runs differ in",
+                "plain: K_i^h = 0 and the diagonal postural gains (6.12); integral_diagonal: K_i^h = 20, diagonal; integral_projected (Lemma 8.1): K_i^h = 20, K̄_p N_Λ M̄_j. All: K_ω = 9, the inertia-weighted projector, K_i = 50, K_p = 7",
+            );
             for (support, prefix) in [("two feet", ""), ("one foot", "one_foot_")] {
                 for (label, cfg) in &runs {
                     let title = format!("{name} {support} {label}");
-                    let (o, growth, worst) = if prefix.is_empty() {
-                        let o = run(ctx, &title, sinusoid(cfg.clone()), ctx.sim(true), 20.0, &[])?;
-                        let (g, w) = (o.metrics.posture_growth, o.metrics.posture_worst);
-                        (o, g, w)
+                    let (o, from) = if prefix.is_empty() {
+                        (run(ctx, &title, sinusoid(cfg.clone()), ctx.sim(true), 20.0, &[])?, 0.0)
                     } else {
                         // Onto the left foot under Lemma 8.1's gains (the one-foot scenario's
                         // shift and lift, arms still); at 7 s the gains under test take over
@@ -366,53 +378,68 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
                             ..cfg.clone()
                         };
                         let handover = Some((ONE_FOOT_HANDOVER, on_one));
-                        let o = run_full(ctx, &title, onto, handover, ctx.sim(true), 20.0, &[])?;
-                        // The growth under the gains under test only.
-                        let (t, p): (Vec<f64>, Vec<f64>) = o
-                            .log
-                            .samples
-                            .iter()
-                            .filter(|x| x.t >= ONE_FOOT_HANDOVER && x.t <= o.metrics.upright_time)
-                            .map(|x| (x.t, x.posture_error))
-                            .unzip();
-                        let g = slope(&t, &p);
-                        let w = p.iter().copied().fold(0.0, f64::max);
-                        (o, g, w)
+                        (run_full(ctx, &title, onto, handover, ctx.sim(true), 20.0, &[])?, ONE_FOOT_HANDOVER)
                     };
                     let m = &o.metrics;
+                    // The growth under the gains under test, over the last half of the time
+                    // they ran standing.
+                    let mid = from + (m.upright_time - from) / 2.0;
+                    let (t, p): (Vec<f64>, Vec<f64>) = o
+                        .log
+                        .samples
+                        .iter()
+                        .filter(|x| x.t >= mid && x.t <= m.upright_time)
+                        .map(|x| (x.t, x.posture_error))
+                        .unzip();
+                    let growth = slope(&t, &p);
+                    let worst =
+                        o.log.samples.iter().filter(|x| x.t >= from).map(|x| x.posture_error).fold(0.0, f64::max);
                     let key = |k: &str| format!("{prefix}{label}_{k}");
-                    r.num(&key("posture_growth"), growth);
+                    r.num(&key("posture_growth_last_half"), growth);
                     r.num(&key("posture_worst"), worst);
                     r.num(&key("momentum_error_final"), m.momentum_error_final);
                     r.num(&key("upright_time"), m.upright_time);
                     r.num(&key("upright"), m.upright as u8 as f64);
-                    let (thesis, holds) = if *label == "plain" {
-                        (
-                            "with K_i^h = 0 on the angular momentum the joint-error norm grows while the momentum error goes to zero (Figs. 8.1-8.3)",
-                            growth > 0.0,
-                        )
-                    } else if *label == "integral_projected" {
-                        (
-                            "with Lemma 8.1's gains the joint-error norm stays bounded (Figs. 8.4-8.5)",
-                            m.upright && growth.abs() < 0.02,
-                        )
-                    } else {
-                        // Not the thesis's: half the lemma, reported beside it.
-                        ("(not a claim of the thesis) the angular integral (8.2a) with diagonal postural gains", true)
-                    };
-                    r.claim(
-                        format!("{support}, {label}: {thesis}"),
-                        format!(
-                            "‖q − q_r‖ grows at {:.4} rad/s (worst {:.3} rad) from {:.0} to {:.1} s; momentum error RMS over that time's last second {:.3}; {}",
-                            growth,
-                            worst,
-                            if prefix.is_empty() { 0.0 } else { ONE_FOOT_HANDOVER },
-                            m.upright_time,
-                            m.momentum_error_final,
-                            if m.upright { "stood 20 s".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }
-                        ),
-                        holds,
+                    let ours = format!(
+                        "‖q − q_r‖ grows at {:.2e} rad/s over {:.1}-{:.1} s (worst {:.3} rad from {from:.0} s); momentum error RMS over the last standing second {:.3}; {}",
+                        growth,
+                        mid,
+                        m.upright_time,
+                        worst,
+                        m.momentum_error_final,
+                        if m.upright { "stood 20 s".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }
                     );
+                    // Two feet is Figs. 8.3 and 8.5 (Gazebo); on one foot the thesis's own
+                    // evidence is the bolted set-up (zero-dynamics-bolted).
+                    let figure = |two: &str| {
+                        if prefix.is_empty() {
+                            two.to_string()
+                        } else {
+                            "as Figs. 8.2/8.4 on the bolted foot".into()
+                        }
+                    };
+                    match *label {
+                        "plain" => r.claim(
+                            format!(
+                                "{support}, plain gains: the joint-error norm keeps growing ({})",
+                                figure("Fig. 8.3")
+                            ),
+                            format!("{ours} (growing: above {:.0e})", super::bolted::GROWTH),
+                            growth > super::bolted::GROWTH,
+                        ),
+                        "integral_projected" => r.claim(
+                            format!(
+                                "{support}, Lemma 8.1's gains: the joint-error norm stays bounded ({})",
+                                figure("Fig. 8.5")
+                            ),
+                            format!("{ours} (bounded: within ±{:.0e}, standing)", super::bolted::GROWTH),
+                            m.upright && growth.abs() <= super::bolted::GROWTH,
+                        ),
+                        _ => r.info(
+                            format!("{support}, {label} (ours: half the lemma, not a claim of the thesis)"),
+                            ours,
+                        ),
+                    }
                     write(&mut r, out, &o)?;
                 }
             }
@@ -570,7 +597,7 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
         r.num(&format!("{label}_fz_right_end"), *fr.last().unwrap_or(&f64::NAN));
         r.num(&format!("{label}_cop_margin_desired"), m.cop_margin_desired);
         r.num(&format!("{label}_upright"), m.upright as u8 as f64);
-        r.claim(
+        r.info(
             format!("{label}: per-foot vertical forces and CoPs"),
             format!(
                 "at the end f_z left {:.1} N, right {:.1} N; right CoP moves {:.3} m per m of CoM (on {} ticks off its bounds, {} on them); closest desired CoP {} from an edge; {}",
@@ -582,7 +609,6 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
                 if m.cop_margin_desired < -0.1 { "beyond the foot".to_string() } else { mm(m.cop_margin_desired) },
                 if m.upright { "stood".to_string() } else { format!("fell at {:.2} s", m.time) }
             ),
-            true,
         );
         sens.push((slope, m.cop_margin_desired));
         write(r, out, &o)?;

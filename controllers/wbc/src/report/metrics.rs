@@ -52,6 +52,10 @@ pub struct Metrics {
     pub momentum_error_worst: f64,
     /// RMS over the last second.
     pub momentum_error_final: f64,
+    /// The momentum error's RMS over the last quarter of the run against its RMS over the
+    /// second quarter (after the start's transient), falls included: about 1 while it
+    /// stays bounded ([`MOMENTUM_BOUNDED_RATIO`]).
+    pub momentum_error_growth: f64,
     /// The posture error: worst, and the slope of its linear fit over the run (rad/s).
     pub posture_worst: f64,
     /// Slope.
@@ -86,6 +90,23 @@ pub fn slope(x: &[f64], y: &[f64]) -> f64 {
     } else {
         0.0
     }
+}
+
+/// The momentum error is bounded when [`Metrics::momentum_error_growth`] is at most this. The
+/// two-feet sinusoid measures 0.92 over 10 s and 1.08 over 6 s (a periodic steady state); a
+/// run that falls, 3700 (a 300 N push)
+/// (`controllers/wbc/tests/claims.rs`).
+pub const MOMENTUM_BOUNDED_RATIO: f64 = 2.0;
+
+/// RMS of `v` over the last quarter of `t`'s span against its RMS over the second quarter.
+pub fn late_to_early_rms(t: &[f64], v: &[f64]) -> f64 {
+    let (Some(&t0), Some(&t1)) = (t.first(), t.last()) else { return f64::NAN };
+    let q = (t1 - t0) / 4.0;
+    let rms = |lo: f64, hi: f64| {
+        let w: Vec<f64> = t.iter().zip(v).filter(|(x, _)| **x >= lo && **x <= hi).map(|(_, y)| *y).collect();
+        (w.iter().map(|y| y * y).sum::<f64>() / w.len().max(1) as f64).sqrt()
+    };
+    rms(t1 - q, t1) / rms(t0 + q, t0 + 2.0 * q)
 }
 
 /// The metrics of a log; `patches` are the feet's real patches.
@@ -131,6 +152,8 @@ pub fn metrics(log: &Log, patches: &[ContactPatch], completed: bool) -> Metrics 
     m.foot_slip = slip;
     m.foot_lift = lift;
     m.momentum_error_worst = s.iter().map(|x| x.momentum_error).fold(0.0, f64::max);
+    let (ts, es): (Vec<f64>, Vec<f64>) = s.iter().map(|x| (x.t, x.momentum_error)).unzip();
+    m.momentum_error_growth = late_to_early_rms(&ts, &es);
     m.upright = completed && log.meta.get("fell_at").is_none();
     // The trends are over the time the robot stood: up to half a second before a fall (or
     // before the run stopped).

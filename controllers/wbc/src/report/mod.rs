@@ -8,6 +8,6 @@ pub mod log;
 pub mod metrics;
 pub mod plot;
 
-pub use claim::{Claim, Report, COMMIT};
+pub use claim::{CheckedAgainst, Claim, Info, Report, COMMIT};
 pub use log::{FootSample, Log, Sample};
 pub use metrics::{metrics, Metrics};

@@ -27,7 +27,7 @@ use nalgebra::{DMatrix, DVector};
 
 pub use plant::{arm_urdf, ArmParams, Pair, Plant, TABLE_4_1};
 
-use crate::report::Claim;
+use crate::report::{CheckedAgainst, Claim};
 
 const PI: f64 = std::f64::consts::PI;
 
@@ -559,7 +559,7 @@ fn reading(name: &str, spec: &RunSpec, plant: &Plant) -> String {
 }
 
 fn claim(thesis: &str, ours: String, holds: bool) -> Claim {
-    Claim { thesis: thesis.into(), ours, holds }
+    Claim::new(thesis, ours, holds, CheckedAgainst::ThesisResult)
 }
 
 fn claims_for(
