@@ -76,6 +76,9 @@ pub enum Cmd {
         /// The remote robot's port prefix.
         #[arg(long, default_value = "/icubSim")]
         robot: String,
+        /// push-recovery reduced as CI runs it: two feet, forward, to 20 N.
+        #[arg(long)]
+        quick: bool,
     },
     /// Thesis §4.3's simulations of collocated adaptive control (a run of
     /// `wbc::experiments::adaptive::RUNS`, or `all`).

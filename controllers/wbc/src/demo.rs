@@ -82,6 +82,7 @@ pub fn run_demo(exe: &Path, spec: &DemoSpec) -> Result<DemoReport> {
     let run_spec = |name: &str, progress: bool| RunSpec {
         name: name.into(),
         config: cfg.clone(),
+        controller: Default::default(),
         duration: spec.duration,
         ticks: 10,
         delay: 0,

@@ -40,7 +40,7 @@ fn run(cmd: Cmd) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Scenario { name, variant, json, out, config, seed, remote, robot } => {
+        Cmd::Scenario { name, variant, json, out, config, seed, remote, robot, quick } => {
             let base = config.as_deref().map(demo::load_balancing_config).transpose()?;
             let remote = if remote {
                 let net = Network::default_network().context("finding the name server (yarp.conf)")?;
@@ -48,7 +48,7 @@ fn run(cmd: Cmd) -> Result<()> {
             } else {
                 None
             };
-            let ctx = scenarios::Ctx { variant, out: &out, base: base.as_ref(), seed, remote: remote.as_ref() };
+            let ctx = scenarios::Ctx { variant, out: &out, base: base.as_ref(), seed, remote: remote.as_ref(), quick };
             scenarios::run_named(&name, &ctx, |r| scenarios::print_report(r, json), json)
         }
         Cmd::Adaptive { name, json, out, duration } => {

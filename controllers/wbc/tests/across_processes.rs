@@ -291,7 +291,14 @@ fn a_scenario_runs_against_a_served_robot_reset_before_each_run() {
     let out = TempDir::new("wbc-test-remote-scenario");
     let remote =
         Remote { net: server.net.clone(), robot: "/icubSim".into(), local: "/wbc".into(), runs: Default::default() };
-    let ctx = Ctx { variant: Variant::ModelError, out: out.path(), base: None, seed: None, remote: Some(&remote) };
+    let ctx = Ctx {
+        variant: Variant::ModelError,
+        out: out.path(),
+        base: None,
+        seed: None,
+        remote: Some(&remote),
+        quick: false,
+    };
     // Twice: the second run starts from the reset robot, not from where the first left it
     // (on one foot, the right leg up).
     let runs = [run_scenario("one-foot", &ctx).unwrap(), run_scenario("one-foot", &ctx).unwrap()];

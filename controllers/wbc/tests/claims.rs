@@ -12,7 +12,7 @@ use wbc::report::metrics::MOMENTUM_BOUNDED_RATIO;
 fn the_momentum_bound_holds_while_balancing_and_fails_on_a_fall() {
     test_support::refs::require_icub_model();
     let out = test_support::process::TempDir::new("wbc-claims");
-    let ctx = Ctx { variant: Variant::ModelError, out: out.path(), base: None, seed: None, remote: None };
+    let ctx = Ctx { variant: Variant::ModelError, out: out.path(), base: None, seed: None, remote: None, quick: false };
     let cfg = sinusoid(BalancingConfig::default());
     let growth = |pushes: &[Push]| {
         let o = run(&ctx, "momentum bound", cfg.clone(), sim_config(Variant::ModelError, false), 6.0, pushes).unwrap();

@@ -5,7 +5,8 @@ own numbers, not the thesis's). Usage, from the workspace root after a deliberat
     python3 controllers/wbc/tests/regenerate_metrics.py NAME/VARIANT...
 
 Each entry keeps the tolerances it had per number; a new number gets 2 % (absolute 1e-6),
-and 0/1 flags (`*upright`) must match exactly. Say why in the commit."""
+and 0/1 flags (`*upright`) must match exactly. The runs are CI's: `--quick` (push-recovery
+reduced to two feet, forward, 20 N steps). Say why in the commit."""
 
 import json
 import pathlib
@@ -23,7 +24,7 @@ def main(runs):
         with tempfile.TemporaryDirectory() as out:
             text = subprocess.run(
                 ["cargo", "run", "-q", "--release", "-p", "wbc", "--", "scenario", name,
-                 "--variant", variant, "--json", "--out", out],
+                 "--variant", variant, "--json", "--quick", "--out", out],
                 check=True, capture_output=True, text=True).stdout
         report = json.loads(text.strip().splitlines()[-1])
         old = stored.get(run, {}).get("metrics", {})

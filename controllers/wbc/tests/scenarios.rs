@@ -32,7 +32,7 @@ fn the_scenarios_reproduce_their_stored_metrics() {
     let mut reports = std::collections::BTreeMap::new();
     for (run, entry) in stored.as_object().expect("an object") {
         let (name, v) = run.split_once('/').expect("NAME/VARIANT");
-        let ctx = Ctx { variant: variant(v), out: out.path(), base: None, seed: None, remote: None };
+        let ctx = Ctx { variant: variant(v), out: out.path(), base: None, seed: None, remote: None, quick: true };
         let report = run_scenario(name, &ctx).unwrap_or_else(|e| panic!("{run}: {e:#}"));
         for (key, want) in entry["metrics"].as_object().expect("metrics") {
             let v = want["value"].as_f64().expect("value");
@@ -61,6 +61,14 @@ fn the_scenarios_reproduce_their_stored_metrics() {
         plain.is_some_and(|g| g > limit) && lemma.is_some_and(|g| g.abs() <= limit),
         "plain {plain:?}, lemma {lemma:?}"
     );
+    // The push claim (the ratio to a baseline above 1) decides both ways in the same run: the
+    // balancer survives more than gravity compensation, and no more than the plain gains.
+    let push = reports.get("push-recovery/model-error").expect("the push run");
+    let verdicts: Vec<bool> = push.claims.iter().map(|c| c.holds).collect();
+    assert_eq!(verdicts, [true, false], "{:?}", push.claims);
+    let n = |k: &str| push.number(k);
+    assert!(n("forward_balancer_largest_push_n") > n("forward_gravity_compensation_largest_push_n"));
+    assert_eq!(n("forward_balancer_largest_push_n"), n("forward_plain_gains_largest_push_n"));
     // The outputs of every run: a CSV, an SVG and a JSON, each with its commit and seed.
     let svgs = std::fs::read_dir(out.path())
         .unwrap()

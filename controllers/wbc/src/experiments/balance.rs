@@ -9,6 +9,7 @@ use std::rc::Rc;
 use anyhow::Result;
 use controllers::balancing::{BalancingConfig, MomentumBalancing};
 use controllers::contact::centre_of_pressure;
+use controllers::gravity_comp::{GravityCompConfig, GravityCompensation};
 use controllers::wrench_qp::ContactPose;
 use controllers::{run_with, ControlError, Controller, RunStats, Timing};
 use devices::nwc::RemoteWrench;
@@ -105,6 +106,53 @@ impl Controller for Logged {
     }
 }
 
+/// Gravity compensation alone (6.11), logging each step's time and torques (no CoM, momentum
+/// or posture figures: NaN): a baseline for the pushes.
+struct LoggedGravity {
+    inner: GravityCompensation,
+    log: Rc<RefCell<Log>>,
+    feet: usize,
+}
+
+impl Controller for LoggedGravity {
+    fn configure(&mut self, robot: &mut dyn WholeBodyRobot) -> Result<(), ControlError> {
+        self.inner.configure(robot)
+    }
+    fn start(&mut self, robot: &mut dyn WholeBodyRobot) -> Result<(), ControlError> {
+        self.inner.start(robot)
+    }
+    fn step(&mut self, t: Time, robot: &mut dyn WholeBodyRobot) -> Result<(), ControlError> {
+        self.inner.step(t, robot)?;
+        let tau = self.inner.torques();
+        self.log.borrow_mut().samples.push(Sample {
+            t: t.0,
+            com: [f64::NAN; 3],
+            com_ref: [f64::NAN; 3],
+            momentum_error: f64::NAN,
+            posture_error: f64::NAN,
+            torque_norm: tau.iter().map(|v| v * v).sum::<f64>().sqrt(),
+            torque_max: tau.iter().fold(0.0f64, |m, v| m.max(v.abs())),
+            relaxed: false,
+            feet: vec![FootSample::default(); self.feet],
+            base_z: None,
+        });
+        Ok(())
+    }
+    fn stop(&mut self, robot: &mut dyn WholeBodyRobot) -> Result<(), ControlError> {
+        self.inner.stop(robot)
+    }
+}
+
+/// What a run drives.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum RunController {
+    /// The balancer with the run's configuration.
+    #[default]
+    Balancer,
+    /// Gravity compensation alone (a baseline), on the run's configured feet.
+    GravityCompensation(GravityCompConfig),
+}
+
 /// A horizontal push through the simulator's external-wrench port.
 #[derive(Clone, Copy, Debug, serde::Serialize)]
 pub struct Push {
@@ -120,8 +168,10 @@ pub struct Push {
 pub struct RunSpec<'a> {
     /// Its name.
     pub name: String,
-    /// The controller's configuration.
+    /// The balancer's configuration (its feet are also the logged ones).
     pub config: BalancingConfig,
+    /// What runs: the balancer, or a baseline.
+    pub controller: RunController,
     /// Simulated seconds.
     pub duration: f64,
     /// Robot steps per control step (10: 100 Hz over the 1 kHz firmware).
@@ -183,14 +233,23 @@ pub fn run_balancing(wb: &mut WholeBody, spec: &RunSpec, truth: bool) -> Result<
         samples: Vec::with_capacity((spec.duration * 1000.0 / spec.ticks as f64) as usize + 2),
     }));
     let measured = Rc::new(RefCell::new(Vec::new()));
-    let mut c = Logged::new(MomentumBalancing::new(spec.config.clone()), log.clone(), measured.clone())
-        .with_handover(spec.handover.clone());
+    let mut c: Box<dyn Controller> = match &spec.controller {
+        RunController::Balancer => Box::new(
+            Logged::new(MomentumBalancing::new(spec.config.clone()), log.clone(), measured.clone())
+                .with_handover(spec.handover.clone()),
+        ),
+        RunController::GravityCompensation(g) => Box::new(LoggedGravity {
+            inner: GravityCompensation::new(GravityCompConfig { feet: feet.clone(), ..g.clone() }),
+            log: log.clone(),
+            feet: feet.len(),
+        }),
+    };
     let patches = real_patches(wb.model(), &feet)?;
     let mut start: Vec<Option<Se3>> = vec![None; feet.len()];
     let mut fallen = None;
     let mut pushed = vec![false; spec.pushes.len()];
     let stats = run_with(
-        &mut c,
+        c.as_mut(),
         wb,
         Timing::LockstepEvery { ticks: spec.ticks, delay: spec.delay },
         spec.duration,

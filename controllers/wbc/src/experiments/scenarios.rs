@@ -12,7 +12,7 @@ use devices::whole_body::{WholeBody, WholeBodyConfig};
 use sim_device::{SimConfig, SimRobot};
 use wbi::WholeBodyRobot;
 
-use super::balance::{self, Push, RunSpec};
+use super::balance::{self, Push, RunController, RunSpec};
 use crate::report::files::write_outputs;
 use crate::report::metrics::{edge_distance, real_patches, slope};
 use crate::report::{metrics, FootSample, Log, Metrics, Report};
@@ -58,6 +58,8 @@ pub struct Ctx<'a> {
     pub seed: Option<u64>,
     /// Run against this robot-interface instead of in-process.
     pub remote: Option<&'a Remote>,
+    /// The reduced push-recovery of CI: two feet, forward, to 20 N.
+    pub quick: bool,
 }
 
 /// A robot-interface already running (e.g. `robot-interface --config icub-sim.toml`), found
@@ -163,6 +165,19 @@ pub fn run_full(
     duration: f64,
     pushes: &[Push],
 ) -> Result<Outcome> {
+    run_driving(ctx, name, (cfg, RunController::Balancer), handover, sim, duration, pushes)
+}
+
+/// [`run_full`] driving `controller` (the balancer of `cfg`, or a baseline on `cfg`'s feet).
+pub fn run_driving(
+    ctx: &Ctx,
+    name: &str,
+    (cfg, controller): (BalancingConfig, RunController),
+    handover: Option<(f64, BalancingConfig)>,
+    sim: SimConfig,
+    duration: f64,
+    pushes: &[Push],
+) -> Result<Outcome> {
     let variant = ctx.variant;
     // The robot, how the run is named and recorded, where pushes go, and whether the
     // simulator's ground truth is at hand.
@@ -189,12 +204,16 @@ pub fn run_full(
             (wb, format!("{name} ({})", variant_name(variant)), meta, None, true)
         }
     };
+    let delay = if variant == Variant::Delay { 1 } else { 0 };
     let spec = RunSpec {
         name,
         config: cfg.clone(),
+        controller: controller.clone(),
         duration,
-        ticks: 10,
-        delay: if variant == Variant::Delay { 1 } else { 0 },
+        // 100 Hz; gravity compensation as fast as the delay allows (1 kHz, 500 Hz with it),
+        // where it stands: at 100 Hz its damping does not hold the robot 3 s even unpushed.
+        ticks: if controller == RunController::Balancer { 10 } else { 1 + delay },
+        delay,
         pushes,
         push_via: pusher.as_ref(),
         handover,
@@ -543,8 +562,9 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
     let out = ctx.out;
     // The WBI's world is the left sole's frame, the CoM starts 0.07 m to its right: shift the
     // CoM 0.05 m towards the left foot (+y), a quarter period of a 0.05 Hz sinusoid (5 s).
-    // The thesis's choices as printed: the least wrench norm with unit weights (6.16), no CoP
-    // weighting.
+    // The thesis's choices as printed: (i) the least wrench norm, γ = 0 in (7.16), with unit
+    // weights, no CoP weighting and no inequalities; (ii) and (iii) the least torque norm
+    // without and with them.
     let shift = |fc: ForceChoice, ineq: bool| BalancingConfig {
         force_choice: fc,
         inequalities: ineq,
@@ -556,8 +576,11 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
         ..Default::default()
     };
     let mut sens = Vec::new();
+    // Per choice, the right foot's measured CoP (F/T, y in its contact frame) against the CoM's
+    // y, by tick time, where that foot carries more than 20 N.
+    let mut measured: Vec<std::collections::BTreeMap<u64, (f64, f64)>> = Vec::new();
     for (label, cfg) in [
-        ("min-wrench", shift(ForceChoice::MinWrenchNorm, true)),
+        ("min-wrench", shift(ForceChoice::MinWrenchNorm, false)),
         ("min-torque-unconstrained", shift(ForceChoice::MinTorqueNorm, false)),
         ("min-torque-qp", shift(ForceChoice::MinTorqueNorm, true)),
     ] {
@@ -590,6 +613,18 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
             }
         }
         let slope = slope(&x, &y);
+        measured.push(
+            o.log
+                .samples
+                .iter()
+                .filter(|s| s.t <= o.metrics.upright_time)
+                .filter_map(|s| {
+                    let f = s.feet.get(1)?;
+                    let c = f.cop_measured.filter(|_| f.fz_measured > 20.0)?;
+                    Some(((s.t * 1e3).round() as u64, (s.com[1], c.1)))
+                })
+                .collect(),
+        );
         r.num(&format!("{label}_cop_saturated_ticks"), saturated as f64);
         let m = &o.metrics;
         r.num(&format!("{label}_cop_sensitivity"), slope);
@@ -607,16 +642,34 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
                 x.len(),
                 saturated,
                 if m.cop_margin_desired < -0.1 { "beyond the foot".to_string() } else { mm(m.cop_margin_desired) },
-                if m.upright { "stood".to_string() } else { format!("fell at {:.2} s", m.time) }
+                if m.upright { "stood".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }
             ),
         );
         sens.push((slope, m.cop_margin_desired));
         write(r, out, &o)?;
     }
+    // §7.4's regression: the measured CoP against the CoM, over the ticks both (i) and (iii)
+    // have it (the same ticks for both).
+    let common: Vec<u64> = measured[0].keys().filter(|k| measured[2].contains_key(k)).copied().collect();
+    let regress = |m: &std::collections::BTreeMap<u64, (f64, f64)>| {
+        let (x, y): (Vec<f64>, Vec<f64>) = common.iter().map(|k| m[k]).unzip();
+        slope(&x, &y)
+    };
+    let (meas_i, meas_iii) = (regress(&measured[0]), regress(&measured[2]));
+    r.num("min-wrench_measured_cop_sensitivity", meas_i);
+    r.num("min-torque-qp_measured_cop_sensitivity", meas_iii);
+    r.num("measured_cop_common_ticks", common.len() as f64);
     r.claim(
-        "(i) minimum wrench norm has the greater CoP sensitivity",
+        "§7.4, Fig. 7.11: (i) the least wrench norm has the greater CoP sensitivity than the least torque norm (the measured CoP regressed on the CoM)",
+        format!(
+            "the right foot's measured CoP moves {meas_i:.3} m per m of CoM under (i) and {meas_iii:.3} under (iii), over the same {} ticks (those where both measure it under more than 20 N)",
+            common.len()
+        ),
+        common.len() >= 50 && meas_i.abs() > meas_iii.abs(),
+    );
+    r.info(
+        "the planned CoP's sensitivity, off its bounds (each choice over its own ticks)",
         format!("|sensitivity| (i) {:.3} vs (iii) {:.3}", sens[0].0.abs(), sens[2].0.abs()),
-        sens[0].0.abs() > sens[2].0.abs(),
     );
     r.claim(
         "(ii) minimum torque norm without constraints reaches the foot's edge; (iii) does not",
@@ -832,75 +885,155 @@ fn hand_reach(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
 
 /// Pushes of 0.1 s at the chest, forward and sideways, of growing size, on two feet: the
 /// largest survived upright with the feet unmoved.
+/// What one push did: whether the robot stood with its feet in place, and the run.
+struct PushTrial {
+    survived: bool,
+    outcome: Outcome,
+}
+
+/// What a push search found: the largest push survived (0 when even the smallest tried is
+/// not) and the smallest not survived (None when the cap is survived), with their runs.
+struct PushSearch {
+    largest: (f64, Option<Outcome>),
+    smallest_failed: (Option<f64>, Option<Outcome>),
+}
+
+/// The largest push survived, by bisection: doubling from 20 N to the first push not
+/// survived (at most `cap`), then halving the bracket down to `resolution`.
+fn largest_push(resolution: f64, cap: f64, mut trial: impl FnMut(f64) -> Result<PushTrial>) -> Result<PushSearch> {
+    let first = trial(resolution)?;
+    if !first.survived {
+        return Ok(PushSearch { largest: (0.0, None), smallest_failed: (Some(resolution), Some(first.outcome)) });
+    }
+    let (mut lo, mut lo_run) = (resolution, Some(first.outcome));
+    let (mut hi, mut hi_run) = (None::<f64>, None);
+    let mut f = 20.0f64.max(2.0 * resolution);
+    while hi.is_none() && lo < cap {
+        let t = trial(f.min(cap))?;
+        if t.survived {
+            (lo, lo_run) = (f.min(cap), Some(t.outcome));
+            f *= 2.0;
+        } else {
+            (hi, hi_run) = (Some(f.min(cap)), Some(t.outcome));
+        }
+    }
+    while let Some(h) = hi {
+        if h - lo <= resolution {
+            break;
+        }
+        let mid = ((lo + h) / 2.0 / resolution).round() * resolution;
+        let mid = if mid <= lo || mid >= h { (lo + h) / 2.0 } else { mid };
+        let t = trial(mid)?;
+        if t.survived {
+            (lo, lo_run) = (mid, Some(t.outcome));
+        } else {
+            (hi, hi_run) = (Some(mid), Some(t.outcome));
+        }
+    }
+    Ok(PushSearch { largest: (lo, lo_run), smallest_failed: (hi, hi_run) })
+}
+
+/// Pushes of 0.1 s at the chest, forward and sideways, on two feet and on the left foot: the
+/// largest survived (upright, the feet in contact unmoved by 5 mm) by the balancer and, in
+/// the same run, by the baselines: on two feet gravity compensation alone (6.11) and the
+/// balancer with the plain gains (6.6), on one foot the plain gains (which get onto the foot
+/// as the balancer does). The claim is the ratio to each baseline. `ctx.quick`: two feet,
+/// forward, to 20 N.
 fn push_recovery(r: &mut Report, ctx: &Ctx, cfg: &BalancingConfig) -> Result<()> {
+    use controllers::gravity_comp::GravityCompConfig;
     let out = ctx.out;
+    let resolution = if ctx.quick { 20.0 } else { 5.0 };
     // On two feet, pushed at 1 s of 3; on the left foot (the one-foot scenario's shift and
     // lift, arms still), pushed at 8 s of 10, when the right foot has been up for 1.8 s.
-    let mut one_foot = one_foot_config(cfg.clone());
-    one_foot.posture_moves.retain(|m| !m.joint.contains("shoulder") && !m.joint.contains("elbow"));
-    let supports = [("two feet", "", cfg.clone(), 1.0, 3.0), ("one foot", "one_foot_", one_foot, 8.0, 10.0)];
-    for (support, prefix, cfg, at, duration) in supports {
-        for (dir, axis) in [("forward", 0usize), ("sideways", 1usize)] {
-            let mut survived = 0.0;
-            let mut last_ok = None;
-            let mut step = 20.0;
-            let mut f = 20.0;
-            // Grow by 20 N until a failure, then refine by 5 N.
-            loop {
-                let mut force = [0.0; 3];
-                // iCub's root frame has x backwards: forward is −x.
-                force[axis] = if axis == 0 { -f } else { f };
-                let push = [Push { at, force, duration: 0.1 }];
-                let o = run(
-                    ctx,
-                    &format!("push-recovery {support} {dir} {f:.0} N"),
-                    cfg.clone(),
-                    ctx.sim(false),
-                    duration,
-                    &push,
-                )?;
-                let m = &o.metrics;
-                // The feet in contact unmoved: both, or the stance (left) foot.
-                let unmoved = if ctx.remote.is_some() {
-                    // No ground truth over the network: upright is what is judged.
-                    true
-                } else if prefix.is_empty() {
-                    m.foot_slip.unwrap_or(1.0) < 0.005 && m.foot_lift.unwrap_or(1.0) < 0.005
-                } else {
-                    o.log.samples.iter().all(|x| {
-                        x.feet.first().is_some_and(|f| f.slip.unwrap_or(1.0) < 0.005 && f.lift.unwrap_or(1.0) < 0.005)
-                    })
+    let onto_one_foot = |c: BalancingConfig| {
+        let mut c = one_foot_config(c);
+        c.posture_moves.retain(|m| !m.joint.contains("shoulder") && !m.joint.contains("elbow"));
+        c
+    };
+    let plain = BalancingConfig { feet: cfg.feet.clone(), ..BalancingConfig::plain() };
+    let two_feet: Vec<(&str, BalancingConfig, RunController)> = vec![
+        ("balancer", cfg.clone(), RunController::Balancer),
+        ("gravity_compensation", cfg.clone(), RunController::GravityCompensation(GravityCompConfig::default())),
+        ("plain_gains", plain.clone(), RunController::Balancer),
+    ];
+    let one_foot: Vec<(&str, BalancingConfig, RunController)> = vec![
+        ("balancer", onto_one_foot(cfg.clone()), RunController::Balancer),
+        ("plain_gains", onto_one_foot(plain), RunController::Balancer),
+    ];
+    let mut supports = vec![("two feet", "", two_feet, 1.0, 3.0), ("one foot", "one_foot_", one_foot, 8.0, 10.0)];
+    let mut dirs = vec![("forward", 0usize), ("sideways", 1usize)];
+    if ctx.quick {
+        supports.truncate(1);
+        dirs.truncate(1);
+    }
+    r.info(
+        "how pushes are found",
+        format!(
+            "0.1 s at the chest; bisection to {resolution:.0} N from doubling steps of 20 N (cap 640 N); survived: upright 0.5 s after the run and the feet in contact slid and rose < 5 mm; the same simulator and seed for every controller"
+        ),
+    );
+    for (support, prefix, controllers, at, duration) in supports {
+        for &(dir, axis) in &dirs {
+            let mut found = Vec::new();
+            for (who, c, driver) in &controllers {
+                let trial = |f: f64| -> Result<PushTrial> {
+                    let mut force = [0.0; 3];
+                    // iCub's root frame has x backwards: forward is −x.
+                    force[axis] = if axis == 0 { -f } else { f };
+                    let push = [Push { at, force, duration: 0.1 }];
+                    let name = format!("push-recovery {support} {dir} {who} {f:.0} N");
+                    let o =
+                        run_driving(ctx, &name, (c.clone(), driver.clone()), None, ctx.sim(false), duration, &push)?;
+                    let unmoved = ctx.remote.is_some()
+                        || o.log.samples.iter().all(|x| {
+                            let judged = if prefix.is_empty() { &x.feet[..] } else { &x.feet[..1.min(x.feet.len())] };
+                            judged.iter().all(|f| f.slip.unwrap_or(1.0) < 0.005 && f.lift.unwrap_or(1.0) < 0.005)
+                        });
+                    Ok(PushTrial { survived: o.metrics.upright && unmoved, outcome: o })
                 };
-                if m.upright && unmoved {
-                    survived = f;
-                    last_ok = Some(o);
-                    f += step;
-                } else if step > 5.0 {
-                    f -= step - 5.0;
-                    step = 5.0;
-                } else {
-                    break;
-                }
-                if f > 400.0 {
-                    break;
-                }
-            }
-            r.num(&format!("{prefix}{dir}_largest_push_n"), survived);
-            r.claim(
-                format!("{dir} pushes of 0.1 s at the chest, {support}: the largest survived upright, feet unmoved"),
-                format!(
-                    "{survived:.0} N ({:.1} N s){}",
-                    survived * 0.1,
-                    if ctx.remote.is_some() {
-                        " (over the network: upright judged from the estimated CoM, the feet not measured)"
-                    } else {
-                        ""
+                let PushSearch { largest: (best, best_run), smallest_failed: (worst, worst_run) } =
+                    largest_push(resolution, 640.0, trial)?;
+                let key = format!("{prefix}{dir}_{who}_largest_push_n");
+                r.num(&key, best);
+                if *who == "balancer" {
+                    // The CoM and CoPs through the largest push survived and the smallest not.
+                    for o in [best_run, worst_run].into_iter().flatten() {
+                        write(r, out, &o)?;
                     }
-                ),
-                survived > 0.0,
+                }
+                found.push((*who, best, worst));
+            }
+            let (_, ours, ours_fail) = found[0];
+            let fail = |w: Option<f64>| w.map_or("none up to 640 N".to_string(), |w| format!("{w:.0} N"));
+            r.info(
+                format!("{dir} pushes, {support}: the largest survived by each controller"),
+                found
+                    .iter()
+                    .map(|(who, b, w)| format!("{who} {b:.0} N ({:.1} N s; first not survived {})", b * 0.1, fail(*w)))
+                    .collect::<Vec<_>>()
+                    .join("; "),
             );
-            if let Some(o) = last_ok {
-                write(r, out, &o)?;
+            for &(who, base, _) in &found[1..] {
+                let ours_text = format!(
+                    "the balancer {ours:.0} N ({:.1} N s; not {}), {who} {base:.0} N",
+                    ours * 0.1,
+                    fail(ours_fail)
+                );
+                let what = format!("{dir} pushes, {support}: the balancer survives larger pushes than {who}");
+                if base > 0.0 {
+                    r.claim_against(
+                        crate::report::CheckedAgainst::Baseline,
+                        format!("(ours: the thesis reports no pushes) {what}"),
+                        format!(
+                            "{ours_text}: ratio {:.2} (more: > 1, beyond the {resolution:.0} N resolution)",
+                            ours / base
+                        ),
+                        ours > base + resolution / 2.0,
+                    );
+                } else {
+                    // No ratio to a baseline that survives no push: the figures, no verdict.
+                    r.info(format!("{what} (no ratio)"), format!("{ours_text}: {who} survives no push"));
+                }
             }
         }
     }

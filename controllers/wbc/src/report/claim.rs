@@ -16,6 +16,8 @@ pub enum CheckedAgainst {
     ThesisResult,
     /// Our own earlier run: a regression check, nothing more.
     Regression,
+    /// A baseline controller run beside ours in the same run (our claim, not the thesis's).
+    Baseline,
 }
 
 impl CheckedAgainst {
@@ -26,6 +28,7 @@ impl CheckedAgainst {
             CheckedAgainst::Independent => "independent implementation",
             CheckedAgainst::ThesisResult => "the thesis's result",
             CheckedAgainst::Regression => "our earlier run",
+            CheckedAgainst::Baseline => "a baseline in the same run",
         }
     }
 }
