@@ -36,8 +36,11 @@ pub enum Objective<'a> {
     /// `½ fᵀ W f`, W the weights given at construction: the least weighted wrench norm.
     MinWrenchNorm,
     /// `½ fᵀ Q f + cᵀ f + ½ ε fᵀ W f`, `Q` symmetric positive semi-definite (6n × 6n) and
-    /// `ε > 0` keeping the problem strictly convex. For torques affine in the wrenches,
-    /// `τ = A f + b`, `Q = AᵀA` and `c = Aᵀb` give the least joint-torque norm (thesis ch. 7).
+    /// `ε ≥ 0`. For torques affine in the wrenches, `τ = A f + b`, `Q = AᵀA` and `c = Aᵀb`
+    /// give the least joint-torque norm (thesis ch. 7); `ε = 0` is that objective exactly
+    /// ((6.24)), and needs `Q` positive definite (the closed form reports it singular
+    /// otherwise); `ε > 0` keeps the problem strictly convex whatever `Q`, at the price of
+    /// moving the optimum.
     Quadratic {
         /// `Q`.
         hessian: &'a DMatrix<f64>,
@@ -371,8 +374,8 @@ impl WrenchQp {
                 if hessian.shape() != (nv, nv) || linear.len() != nv {
                     return Err(WrenchQpError::Setup(format!("the objective must be {nv} × {nv} and {nv}")));
                 }
-                if !(regularization.is_finite() && regularization > 0.0) {
-                    return Err(WrenchQpError::Setup(format!("regularization {regularization} must be > 0")));
+                if !(regularization.is_finite() && regularization >= 0.0) {
+                    return Err(WrenchQpError::Setup(format!("regularization {regularization} must be finite, ≥ 0")));
                 }
                 if hessian.iter().chain(linear.iter()).any(|v| !v.is_finite()) {
                     return Err(WrenchQpError::NotFinite("objective"));

@@ -173,13 +173,19 @@ fn lcg(s: &mut u64) -> f64 {
 
 #[test]
 fn a_quadratic_objective_is_optimal_in_closed_form_and_in_the_qp() {
+    // ε = 1e-3 (the controller's default) and ε = 0 (the exact least torque norm, (6.24)).
+    for eps in [1e-3, 0.0] {
+        quadratic_objective_is_optimal(eps);
+    }
+}
+
+fn quadratic_objective_is_optimal(eps: f64) {
     // τ = A f + b with a random A (23 × 12) and b, as the balancing controller's least
-    // torque norm: Q = AᵀA, c = Aᵀb, ε = 1e-3.
+    // torque norm: Q = AᵀA, c = Aᵀb.
     let mut seed = 7u64;
     let a = DMatrix::from_fn(23, 12, |_, _| 0.3 * lcg(&mut seed));
     let b = DVector::from_fn(23, |_, _| 5.0 * lcg(&mut seed));
     let (q, c) = (a.transpose() * &a, a.transpose() * &b);
-    let eps = 1e-3;
     let objective = Objective::Quadratic { hessian: &q, linear: &c, regularization: eps };
     let p = poses(Matrix3::identity());
     let com = Vector3::new(0.0, 0.0, 0.5);
@@ -192,14 +198,14 @@ fn a_quadratic_objective_is_optimal_in_closed_form_and_in_the_qp() {
     assert_eq!(qp.solve_with(&p, &com, &rate, &objective, false).unwrap(), WrenchStatus::Solved);
     let f = stacked(&qp);
     let (x, _) = check(&qp, &p, &com);
-    // Measured 1.4e-13 N (rate) and 2.0e-14 (KKT, of a gradient of 137).
+    // Measured 1.4e-13 N (rate) and 2.0e-14 (KKT, of a gradient of 137); with ε = 0, 4.7e-14.
     let rate_residual = (&x * &f - DVector::from_column_slice(rate.as_slice())).norm();
     assert!(rate_residual < 3e-13, "{rate_residual}");
     let w = DMatrix::from_diagonal(&DVector::from_fn(12, |i, _| eps * WEIGHTS[i % 6]));
     let grad = (&q + &w) * &f + &c;
     let lam = (&x * x.transpose()).cholesky().unwrap().solve(&(&x * &grad));
     let off = &grad - x.transpose() * lam;
-    assert!(off.norm() < 4e-14, "KKT residual {}", off.norm());
+    assert!(off.norm() < 1e-13, "ε = {eps}: KKT residual {}", off.norm());
     // Its cost is below that of the least wrench norm's wrenches, which meet the same rate.
     let cost = |f: &DVector<f64>| 0.5 * f.dot(&((&q + &w) * f)) + c.dot(f);
     let mut plain = WrenchQp::new(&feet(), &FRICTION, WEIGHTS, 1e4).unwrap();

@@ -75,8 +75,11 @@ pub struct BalancingConfig {
     /// one takes the moments. Without it the least weighted norm splits the torques evenly,
     /// driving the light foot's CoP to its edge (thesis ch. 7's sensitivity).
     pub cop_weighting: bool,
-    /// Minimum torque norm: the weighted wrench norm added with this factor, so that the
-    /// problem stays strictly convex.
+    /// Minimum torque norm: the weighted wrench norm (with the CoP weighting) added with this
+    /// factor, so that the problem stays strictly convex whatever the contacts. 0 is the
+    /// thesis's (6.24) exactly, the least joint torques alone; on the iCub's two feet its
+    /// Hessian is positive definite, so it is well posed (docs/controllers.md gives how far
+    /// the default moves the optimum).
     pub torque_norm_regularization: f64,
     /// CoM reference: a sinusoid about the initial CoM, amplitude (m) per world axis.
     pub com_amplitude: [f64; 3],

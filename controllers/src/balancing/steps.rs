@@ -32,6 +32,7 @@ pub(super) fn check_gains(c: &BalancingConfig) -> Result<(), ControlError> {
         ("cop_margin", c.cop_margin),
         ("com_ramp", c.com_ramp),
         ("com_start", c.com_start),
+        ("torque_norm_regularization", c.torque_norm_regularization),
     ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(ControlError::Config(format!("{what} = {v} must be finite and >= 0")));
@@ -41,7 +42,6 @@ pub(super) fn check_gains(c: &BalancingConfig) -> Result<(), ControlError> {
         ("force_weight", c.force_weight),
         ("normal_force_weight", c.normal_force_weight),
         ("torque_weight", c.torque_weight),
-        ("torque_norm_regularization", c.torque_norm_regularization),
     ] {
         if !(v.is_finite() && v > 0.0) {
             return Err(ControlError::Config(format!("{what} = {v} must be finite and > 0")));

@@ -179,6 +179,7 @@ pub fn hddp<D: Dynamics + ?Sized>(
         std::mem::swap(&mut us, &mut us_try);
         let old = g.clone();
         task_costs(tasks, &xs, &us, &mut scratch, &mut g)?;
+        report.history.push(g.clone());
         fresh_derivatives = true;
         // §5.2.4 per task: under the absolute tolerance; or improved by less than the
         // relative one (a task that did not step this iteration has not converged by that);

@@ -216,6 +216,7 @@ pub fn poc<D: Dynamics + ?Sized>(
         report.rollouts += 1;
         let old = g.clone();
         task_costs(tasks, &xs, &us, &mut scratch, &mut g)?;
+        report.history.push(g.clone());
         // §5.2.4, and: a task whose cost moved by no more than ε has converged too. The
         // levels below may raise it by up to ε each iteration, so one held in that band would
         // otherwise meet neither criterion.

@@ -194,6 +194,9 @@ pub struct SolveReport {
     pub costs: Vec<f64>,
     /// The initial guess's costs.
     pub initial_costs: Vec<f64>,
+    /// Each task's cost after each accepted iteration (a row per iteration): what shows
+    /// which level the iterations are spent on.
+    pub history: Vec<Vec<f64>>,
     /// Whether §5.2.4's criteria were met (else the iteration cap or a stall ended it).
     pub converged: bool,
     /// Whether the solver stopped because no step improved any task at the largest

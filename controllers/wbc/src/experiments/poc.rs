@@ -43,6 +43,9 @@ pub struct WeightedRow {
     pub task_errors_m: Vec<f64>,
     /// Iterations taken.
     pub iterations: usize,
+    /// The prioritized solve: iterations until every task but the effort met §5.2.4's
+    /// criteria (the weighted ones are a single task).
+    pub iterations_tasks_settled: Option<usize>,
     /// Wall time (s).
     pub seconds: f64,
     /// Whether the stop criteria were met.
@@ -60,6 +63,10 @@ pub struct SolverRow {
     pub mean_costs: Vec<f64>,
     /// Iterations, averaged.
     pub mean_iterations: f64,
+    /// Iterations until every task but the effort met the solver's own stop criteria (§5.2.4,
+    /// with POC's ε slack): where the solve would have stopped without the effort level;
+    /// averaged over the solves where they did, NaN if none did.
+    pub mean_iterations_tasks_settled: f64,
     /// Wall time (s), averaged.
     pub mean_seconds: f64,
     /// Solves that met the stop criteria.
@@ -231,6 +238,7 @@ pub fn table_5_2(prob: &UpperBodyProblem) -> Result<Section<WeightedRow>> {
             method: format!("weighted w = {w:e}"),
             task_errors_m: e.clone(),
             iterations: report.iterations,
+            iterations_tasks_settled: None,
             seconds: report.seconds,
             converged: report.converged,
         });
@@ -239,10 +247,12 @@ pub fn table_5_2(prob: &UpperBodyProblem) -> Result<Section<WeightedRow>> {
     let mut tasks = prob.tasks(UpperBodyTest::Test2, &[], EFFORT)?;
     let (report, q) = solve_final(prob, &mut tasks, true, &stop)?;
     let e = errors_of(prob, &q)?;
+    let effort: Vec<bool> = tasks.iter().map(|t| t.is_effort_only).collect();
     rows.push(WeightedRow {
         method: "prioritized (POC)".into(),
         task_errors_m: e.clone(),
         iterations: report.iterations,
+        iterations_tasks_settled: tasks_settled(&report, &effort, &stop, PocOptions::default().epsilon),
         seconds: report.seconds,
         converged: report.converged,
     });
@@ -296,6 +306,25 @@ pub fn table_5_2(prob: &UpperBodyProblem) -> Result<Section<WeightedRow>> {
     })
 }
 
+/// The first iteration at which every task but the effort met §5.2.4's criteria (under the
+/// absolute tolerance, or changed by less than the relative one, or by no more than `slack`:
+/// POC's own test adds its ε): where the solve would have stopped had the effort level not
+/// been there.
+pub fn tasks_settled(r: &SolveReport, effort: &[bool], stop: &StopCriteria, slack: f64) -> Option<usize> {
+    let mut prev = &r.initial_costs;
+    for (i, g) in r.history.iter().enumerate() {
+        let met = (0..g.len()).filter(|&k| !effort.get(k).copied().unwrap_or(false)).all(|k| {
+            let change = (prev[k] - g[k]).abs();
+            g[k] < stop.abs_tol || change <= stop.rel_tol * prev[k].abs() || change <= slack
+        });
+        if met {
+            return Some(i + 1);
+        }
+        prev = g;
+    }
+    None
+}
+
 fn solve_final(
     prob: &UpperBodyProblem,
     tasks: &mut [Task],
@@ -328,12 +357,18 @@ pub fn table_5_3(
     let mut summary = Vec::new();
     for test in [UpperBodyTest::Test1, UpperBodyTest::Test2, UpperBodyTest::Test3] {
         let mut acc: [(Vec<f64>, f64, f64, usize); 2] = Default::default();
+        let mut settled: [Vec<usize>; 2] = Default::default();
         for _ in 0..trials {
             let offsets: Vec<[f64; 3]> =
                 (0..3).map(|_| [0.05 * rng.uniform(), 0.05 * rng.uniform(), 0.05 * rng.uniform()]).collect();
             for (slot, use_poc) in [(0, true), (1, false)] {
                 let mut tasks = prob.tasks(test, &offsets, EFFORT)?;
                 let r = solve(prob, &mut tasks, use_poc, if use_poc { &poc_stop } else { &stop }, N)?;
+                let effort: Vec<bool> = tasks.iter().map(|t| t.is_effort_only).collect();
+                let slack = if use_poc { PocOptions::default().epsilon } else { 0.0 };
+                if let Some(k) = tasks_settled(&r, &effort, &stop, slack) {
+                    settled[slot].push(k);
+                }
                 let a = &mut acc[slot];
                 if a.0.is_empty() {
                     a.0 = vec![0.0; r.costs.len()];
@@ -353,6 +388,11 @@ pub fn table_5_3(
                 method: name.into(),
                 mean_costs: a.0.clone(),
                 mean_iterations: a.1,
+                mean_iterations_tasks_settled: if settled[slot].is_empty() {
+                    f64::NAN
+                } else {
+                    settled[slot].iter().sum::<usize>() as f64 / settled[slot].len() as f64
+                },
                 mean_seconds: a.2,
                 converged: a.3,
                 trials,

@@ -570,6 +570,8 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
         inequalities: ineq,
         cop_weighting: false,
         torque_weight: 1.0,
+        // (6.24) exactly: the least joint torques, no wrench-norm term.
+        torque_norm_regularization: 0.0,
         com_amplitude: [0.0, 0.05, 0.0],
         com_frequency: 0.05,
         com_ramp: 0.0,
