@@ -24,6 +24,7 @@ use sim_device::bolted::{BoltedFoot, BoltedFootConfig};
 use wbi::{Model, RobotModel, Time, WholeBodyModel, WholeBodyRobot};
 
 use crate::report::metrics::slope;
+use crate::report::Report;
 
 /// A growth rate of `‖q_j − q_j^d‖` over the last half above this (rad/s) is "keeps growing";
 /// below it in magnitude, bounded. At 1 kHz over 20 s the lemma with N_τ grows at 1.3e-2 and
@@ -319,4 +320,82 @@ pub fn linearize(setup: &Setup, set: &str, cfg: BalancingConfig) -> Result<Linea
         leading: fine.into_iter().take(6).collect(),
         residual: at_rest.amax(),
     })
+}
+
+/// §8.1.1.1's custom set-up, the left foot bolted: the three gain sets of
+/// this module run `duration` s of the CoM sinusoid at the controller's period and at
+/// twice it, and their closed loops are linearized at the equilibrium (8.2).
+pub fn report(r: &mut Report, duration: f64) -> Result<()> {
+    let setup = Setup::icub()?;
+    let coarse_setup = Setup { control_ticks: 2 * setup.control_ticks, ..Setup::icub()? };
+    let period = |s: &Setup| s.control_ticks as f64 * s.plant.tick * 1e3;
+    for set in GAIN_SETS {
+        let cfg = gains(&setup, set)?;
+        let fine = run(&setup, set, cfg.clone(), duration)?;
+        let coarse = run(&coarse_setup, set, cfg.clone(), duration)?;
+        let lin = linearize(&setup, set, cfg)?;
+        let key = |k: &str| format!("{set}_{k}");
+        r.num(&key("momentum_error_final"), fine.momentum_error_final);
+        r.num(&key("momentum_error_final_coarse"), coarse.momentum_error_final);
+        r.num(&key("posture_growth_last_half"), fine.posture_growth_last_half);
+        r.num(&key("posture_worst"), fine.posture_worst);
+        r.num(&key("max_real_eigenvalue"), lin.max_real);
+        let who = match set {
+            "plain" => "plain gains (8.1), K_i^h = 0, diagonal K_p = diag(K̄_p N_τ M̄_j)",
+            "lemma_least_norm" => "Lemma 8.1 with the least-norm N_τ",
+            _ => "(ours, not the thesis's) Lemma 8.1's gains with the inertia-weighted N_Λ",
+        };
+        let figure = if set == "plain" { "Fig. 8.1" } else { "§8.3" };
+        r.claim(
+            format!("bolted foot, {who}: the momentum error goes to zero ({figure})"),
+            format!(
+                "RMS over the last 2 s {:.2e} at {:.0} ms, {:.2e} at {:.0} ms (ratio {:.2}; zero in the continuous limit when ≤ {})",
+                fine.momentum_error_final,
+                period(&setup),
+                coarse.momentum_error_final,
+                period(&coarse_setup),
+                fine.momentum_error_final / coarse.momentum_error_final,
+                MOMENTUM_PERIOD_RATIO
+            ),
+            momentum_vanishes(&fine, &coarse),
+        );
+        let growth = format!(
+            "‖q_j − q_j^d‖ grows at {:.2e} rad/s over the last half ({:.2e} over the first), worst {:.3} rad, over {duration:.0} s",
+            fine.posture_growth_last_half, fine.posture_growth_first_half, fine.posture_worst
+        );
+        if set == "plain" {
+            r.claim(
+                format!("bolted foot, {who}: ‖q_j − q_j^d‖ keeps growing (Fig. 8.2)"),
+                format!("{growth} (growing: above {:.0e})", GROWTH),
+                keeps_growing(&fine),
+            );
+        } else {
+            r.claim(
+                format!("bolted foot, {who}: ‖q_j − q_j^d‖ stays bounded (Fig. 8.4)"),
+                format!("{growth} (bounded: within ±{:.0e})", GROWTH),
+                stays_bounded(&fine),
+            );
+        }
+        let eig = format!(
+            "largest real part {:.2e} ± {:.0e} (1/s); leading {}; ‖q̈‖ at the equilibrium {:.0e}",
+            lin.max_real,
+            lin.accuracy,
+            lin.leading.iter().take(4).map(|(re, im)| format!("{re:.3}{im:+.3}i")).collect::<Vec<_>>().join(", "),
+            lin.residual
+        );
+        if set == "plain" {
+            r.claim(
+                format!("bolted foot, {who}: the equilibrium (8.2) is not asymptotically stable (§8.1)"),
+                format!("{eig} (stable: all below −{:.0e})", STABILITY_MARGIN),
+                !asymptotically_stable(&lin),
+            );
+        } else {
+            r.claim(
+                format!("bolted foot, {who}: the equilibrium (8.2) is asymptotically stable (Lemma 8.1, App. A.5)"),
+                format!("{eig} (stable: all below −{:.0e})", STABILITY_MARGIN),
+                asymptotically_stable(&lin),
+            );
+        }
+    }
+    Ok(())
 }

@@ -7,15 +7,16 @@
 
 use anyhow::{bail, Result};
 use controllers::balancing::{BalancingConfig, ForceChoice};
-use devices::nwc::{Network, RemoteClock, RemoteWrench};
 use devices::whole_body::{WholeBody, WholeBodyConfig};
-use sim_device::{SimConfig, SimRobot};
+use sim_device::SimRobot;
 use wbi::WholeBodyRobot;
 
-use super::balance::{self, Push, RunController, RunSpec};
-use crate::report::files::write_outputs;
+pub use super::runs::{
+    one_foot_config, run, run_driving, run_full, sim_config, variant_name, with_friction, write, Ctx, Outcome, Remote,
+    Variant, ONE_FOOT_HANDOVER,
+};
 use crate::report::metrics::{edge_distance, real_patches, slope};
-use crate::report::{metrics, FootSample, Log, Metrics, Report};
+use crate::report::{FootSample, Report};
 
 /// The scenarios, by name.
 pub const NAMES: [&str; 9] = [
@@ -29,209 +30,6 @@ pub const NAMES: [&str; 9] = [
     "hand-reach",
     "four-bar",
 ];
-
-/// When the gains under test take over on one foot in the zero-dynamics probes (s).
-const ONE_FOOT_HANDOVER: f64 = 7.0;
-
-/// A scenario's variant.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Variant {
-    /// The simulated robot 5 % off the controller's model (seeded): the default.
-    ModelError,
-    /// `model-error` with ten times the sensors' noise.
-    Noise,
-    /// `model-error` with the torques arriving one robot tick (1 ms) late.
-    Delay,
-}
-
-/// What every scenario run shares: the variant, where outputs go, the controller
-/// configuration replacing the default, and the seeds.
-pub struct Ctx<'a> {
-    /// The variant.
-    pub variant: Variant,
-    /// The output directory.
-    pub out: &'a std::path::Path,
-    /// Replaces the default controller configuration (two-feet-sinusoid, push-recovery).
-    pub base: Option<&'a BalancingConfig>,
-    /// Replaces the model error's and the noise's seeds.
-    pub seed: Option<u64>,
-    /// Run against this robot-interface instead of in-process.
-    pub remote: Option<&'a Remote>,
-    /// The reduced push-recovery of CI: two feet, forward, to 20 N.
-    pub quick: bool,
-}
-
-/// A robot-interface already running (e.g. `robot-interface --config icub-sim.toml`), found
-/// through a name server: each run resets its simulation (`/clock/rpc resetSimulation`),
-/// connects with fresh port names, balances in lockstep over `/clock/rpc` and pushes through
-/// `ROBOT/applyExternalWrench/rpc:i`. The simulator is the server's as configured there: the
-/// variants' model error and noise, the idealized profile and `--seed` are not ours to set
-/// (the `delay` variant's late torques are), and there is no ground truth (slip, lift and the
-/// true CoPs are not measured).
-pub struct Remote {
-    /// The network (its name server).
-    pub net: Network,
-    /// The robot's port prefix (`/icubSim`).
-    pub robot: String,
-    /// Our ports' prefix (`/wbc`); each run adds `/runN`.
-    pub local: String,
-    /// Runs so far (for fresh port names).
-    pub runs: std::cell::Cell<usize>,
-}
-
-impl Remote {
-    /// Resets the served simulation and connects a whole-body client to it in lockstep.
-    pub fn connect(&self) -> Result<(WholeBody, String)> {
-        let k = self.runs.get();
-        self.runs.set(k + 1);
-        let local = format!("{}/run{k}", self.local);
-        RemoteClock::connect(&self.net, "/clock/rpc", &format!("{local}/reset"))?.reset()?;
-        let mut wb = crate::robots::remote_icub(&self.net, &self.robot, &local)?;
-        wb.use_remote_clock_with(
-            &self.net,
-            "/clock/rpc",
-            &format!("{local}/clock:o"),
-            devices::whole_body::Barrier::Exchange,
-        )?;
-        Ok((wb, local))
-    }
-}
-
-impl Ctx<'_> {
-    fn sim(&self, idealized: bool) -> SimConfig {
-        let mut c = sim_config(self.variant, idealized);
-        if let Some(s) = self.seed {
-            c.seed = s;
-            c.estimator.model_error.seed = s;
-        }
-        c
-    }
-}
-
-/// The simulator for a variant (`idealized`: the simulator's idealized profile, for the zero-dynamics
-/// probes, where friction would mask the effect).
-pub fn sim_config(variant: Variant, idealized: bool) -> SimConfig {
-    let mut c = SimConfig::default();
-    if idealized {
-        c.profile = sim_device::Profile::Idealized;
-    }
-    if variant == Variant::Noise {
-        c.ft.force_noise *= 10.0;
-        c.ft.torque_noise *= 10.0;
-        c.imu.gyro_noise *= 10.0;
-        c.imu.accel_noise *= 10.0;
-    }
-    c
-}
-
-/// The friction the simulator's floor and the QP share (one value: the controller's μ).
-pub fn with_friction(mut sim: SimConfig, cfg: &BalancingConfig) -> SimConfig {
-    sim.floor_friction = cfg.friction.mu;
-    sim
-}
-
-/// One in-process run: the robot, the controller, the log and its metrics.
-pub struct Outcome {
-    /// Its metrics.
-    pub metrics: Metrics,
-    /// Its log.
-    pub log: Log,
-    /// The model (for the outputs).
-    pub model: wbi::Model,
-    /// The robot as the run left it.
-    pub robot: WholeBody,
-}
-
-/// Runs `cfg` on a fresh robot: in-process on `sim`, or against `ctx.remote` after a reset.
-pub fn run(
-    ctx: &Ctx,
-    name: &str,
-    cfg: BalancingConfig,
-    sim: SimConfig,
-    duration: f64,
-    pushes: &[Push],
-) -> Result<Outcome> {
-    run_full(ctx, name, cfg, None, sim, duration, pushes)
-}
-
-/// [`run`] with a second controller taking over at a time ([`RunSpec::handover`]).
-pub fn run_full(
-    ctx: &Ctx,
-    name: &str,
-    cfg: BalancingConfig,
-    handover: Option<(f64, BalancingConfig)>,
-    sim: SimConfig,
-    duration: f64,
-    pushes: &[Push],
-) -> Result<Outcome> {
-    run_driving(ctx, name, (cfg, RunController::Balancer), handover, sim, duration, pushes)
-}
-
-/// [`run_full`] driving `controller` (the balancer of `cfg`, or a baseline on `cfg`'s feet).
-pub fn run_driving(
-    ctx: &Ctx,
-    name: &str,
-    (cfg, controller): (BalancingConfig, RunController),
-    handover: Option<(f64, BalancingConfig)>,
-    sim: SimConfig,
-    duration: f64,
-    pushes: &[Push],
-) -> Result<Outcome> {
-    let variant = ctx.variant;
-    // The robot, how the run is named and recorded, where pushes go, and whether the
-    // simulator's ground truth is at hand.
-    let (mut wb, name, meta, pusher, truth) = match ctx.remote {
-        Some(remote) => {
-            let (wb, local) = remote.connect()?;
-            let pusher = if pushes.is_empty() {
-                None
-            } else {
-                let client = RemoteWrench::connect(&remote.net, &remote.robot, &format!("{local}/push"))?;
-                Some(std::cell::RefCell::new(client))
-            };
-            let meta = serde_json::json!({ "remote": remote.robot, "variant": variant, "pushes": pushes, "handover": handover });
-            (wb, format!("{name} (remote {})", remote.robot), meta, pusher, false)
-        }
-        None => {
-            let sim = with_friction(sim, &cfg);
-            let seed = sim.estimator.model_error.seed;
-            let robot = SimRobot::new(sim.clone())?;
-            // The WBI's world is the left sole's frame at the start (x forward, y to the
-            // robot's left, z up), as for a remote client: the same run in-process and over TCP.
-            let wb = sim_device::whole_body::whole_body_with(robot, WholeBodyConfig::default())?;
-            let meta = serde_json::json!({ "seed": seed, "variant": variant, "sim": sim, "pushes": pushes, "handover": handover });
-            (wb, format!("{name} ({})", variant_name(variant)), meta, None, true)
-        }
-    };
-    let delay = if variant == Variant::Delay { 1 } else { 0 };
-    let spec = RunSpec {
-        name,
-        config: cfg.clone(),
-        controller: controller.clone(),
-        duration,
-        // 100 Hz; gravity compensation as fast as the delay allows (1 kHz, 500 Hz with it),
-        // where it stands: at 100 Hz its damping does not hold the robot 3 s even unpushed.
-        ticks: if controller == RunController::Balancer { 10 } else { 1 + delay },
-        delay,
-        pushes,
-        push_via: pusher.as_ref(),
-        handover,
-        meta,
-        progress: false,
-    };
-    let (stats, log, err) = balance::run_balancing(&mut wb, &spec, truth)?;
-    let model = wb.model().clone();
-    let patches = real_patches(&model, &cfg.feet)?;
-    // Over the network a run can also end early without an error of ours (the server's).
-    let completed = err.is_none() && (truth || stats.robot_time + 0.05 >= duration);
-    let mut m = metrics(&log, &patches, completed);
-    if let Some(e) = err {
-        m.upright = false;
-        eprintln!("wbc: {} stopped: {e}", spec.name);
-    }
-    Ok(Outcome { metrics: m, log, model, robot: wb })
-}
 
 /// Runs `name` (or every scenario, for `all`), handing each report to `each` as it
 /// comes; unless `quiet`, then says which scenarios did not reproduce the thesis's claims.
@@ -269,26 +67,9 @@ pub fn print_report(r: &Report, json: bool) {
     }
 }
 
-/// The variant's name.
-pub fn variant_name(v: Variant) -> &'static str {
-    match v {
-        Variant::ModelError => "model-error",
-        Variant::Noise => "noise",
-        Variant::Delay => "delay",
-    }
-}
-
 /// The two-feet CoM sinusoid of §8.1.2: y, 0.05 m, 0.3 Hz.
 pub fn sinusoid(cfg: BalancingConfig) -> BalancingConfig {
     BalancingConfig { com_amplitude: [0.0, 0.05, 0.0], com_frequency: 0.3, ..cfg }
-}
-
-/// Writes a run's outputs and lists them in the report.
-fn write(r: &mut Report, out: &std::path::Path, o: &Outcome) -> Result<()> {
-    for p in write_outputs(out, &o.log, &o.metrics, &o.model)? {
-        r.outputs.push(p.display().to_string());
-    }
-    Ok(())
 }
 
 fn mm(v: f64) -> String {
@@ -466,95 +247,16 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
         "zero-dynamics-bolted" => {
             // The thesis's exact set-up: no model error, noise or delay to vary.
             r.variant = "exact (the variants do not apply)".into();
-            zero_dynamics_bolted(&mut r, 20.0)?
+            super::bolted::report(&mut r, 20.0)?
         }
         "force-choice" => force_choice(&mut r, ctx)?,
-        "push-recovery" => push_recovery(&mut r, ctx, &default)?,
+        "push-recovery" => super::pushes::push_recovery(&mut r, ctx, &default)?,
         "four-bar" => super::four_bar::report(&mut r.numbers, &mut r.claims),
         "one-foot" => one_foot(&mut r, ctx, &default)?,
         "hand-reach" => hand_reach(&mut r, ctx, &default)?,
         other => bail!("no scenario {other}; the scenarios: {}", NAMES.join(", ")),
     }
     Ok(r)
-}
-
-/// §8.1.1.1's custom set-up, the left foot bolted: the three gain sets of
-/// [`super::bolted`] run `duration` s of the CoM sinusoid at the controller's period and at
-/// twice it, and their closed loops are linearized at the equilibrium (8.2).
-fn zero_dynamics_bolted(r: &mut Report, duration: f64) -> Result<()> {
-    use super::bolted::{self, Setup, GAIN_SETS};
-    let setup = Setup::icub()?;
-    let coarse_setup = Setup { control_ticks: 2 * setup.control_ticks, ..Setup::icub()? };
-    let period = |s: &Setup| s.control_ticks as f64 * s.plant.tick * 1e3;
-    for set in GAIN_SETS {
-        let cfg = bolted::gains(&setup, set)?;
-        let run = bolted::run(&setup, set, cfg.clone(), duration)?;
-        let coarse = bolted::run(&coarse_setup, set, cfg.clone(), duration)?;
-        let lin = bolted::linearize(&setup, set, cfg)?;
-        let key = |k: &str| format!("{set}_{k}");
-        r.num(&key("momentum_error_final"), run.momentum_error_final);
-        r.num(&key("momentum_error_final_coarse"), coarse.momentum_error_final);
-        r.num(&key("posture_growth_last_half"), run.posture_growth_last_half);
-        r.num(&key("posture_worst"), run.posture_worst);
-        r.num(&key("max_real_eigenvalue"), lin.max_real);
-        let who = match set {
-            "plain" => "plain gains (8.1), K_i^h = 0, diagonal K_p = diag(K̄_p N_τ M̄_j)",
-            "lemma_least_norm" => "Lemma 8.1 with the least-norm N_τ",
-            _ => "(ours, not the thesis's) Lemma 8.1's gains with the inertia-weighted N_Λ",
-        };
-        let figure = if set == "plain" { "Fig. 8.1" } else { "§8.3" };
-        r.claim(
-            format!("bolted foot, {who}: the momentum error goes to zero ({figure})"),
-            format!(
-                "RMS over the last 2 s {:.2e} at {:.0} ms, {:.2e} at {:.0} ms (ratio {:.2}; zero in the continuous limit when ≤ {})",
-                run.momentum_error_final,
-                period(&setup),
-                coarse.momentum_error_final,
-                period(&coarse_setup),
-                run.momentum_error_final / coarse.momentum_error_final,
-                bolted::MOMENTUM_PERIOD_RATIO
-            ),
-            bolted::momentum_vanishes(&run, &coarse),
-        );
-        let growth = format!(
-            "‖q_j − q_j^d‖ grows at {:.2e} rad/s over the last half ({:.2e} over the first), worst {:.3} rad, over {duration:.0} s",
-            run.posture_growth_last_half, run.posture_growth_first_half, run.posture_worst
-        );
-        if set == "plain" {
-            r.claim(
-                format!("bolted foot, {who}: ‖q_j − q_j^d‖ keeps growing (Fig. 8.2)"),
-                format!("{growth} (growing: above {:.0e})", bolted::GROWTH),
-                bolted::keeps_growing(&run),
-            );
-        } else {
-            r.claim(
-                format!("bolted foot, {who}: ‖q_j − q_j^d‖ stays bounded (Fig. 8.4)"),
-                format!("{growth} (bounded: within ±{:.0e})", bolted::GROWTH),
-                bolted::stays_bounded(&run),
-            );
-        }
-        let eig = format!(
-            "largest real part {:.2e} ± {:.0e} (1/s); leading {}; ‖q̈‖ at the equilibrium {:.0e}",
-            lin.max_real,
-            lin.accuracy,
-            lin.leading.iter().take(4).map(|(re, im)| format!("{re:.3}{im:+.3}i")).collect::<Vec<_>>().join(", "),
-            lin.residual
-        );
-        if set == "plain" {
-            r.claim(
-                format!("bolted foot, {who}: the equilibrium (8.2) is not asymptotically stable (§8.1)"),
-                format!("{eig} (stable: all below −{:.0e})", bolted::STABILITY_MARGIN),
-                !bolted::asymptotically_stable(&lin),
-            );
-        } else {
-            r.claim(
-                format!("bolted foot, {who}: the equilibrium (8.2) is asymptotically stable (Lemma 8.1, App. A.5)"),
-                format!("{eig} (stable: all below −{:.0e})", bolted::STABILITY_MARGIN),
-                bolted::asymptotically_stable(&lin),
-            );
-        }
-    }
-    Ok(())
 }
 
 /// §7.4: a quasi-static CoM shift to the left foot under the three force choices.
@@ -683,45 +385,6 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
         sens[1].1 <= 0.0 && sens[2].1 > 0.0,
     );
     Ok(())
-}
-
-/// Balancing on the left foot (ch. 9): the CoM shifts above the left sole (0.5-5 s); from
-/// 3.5 s, with the CoM most of the way, the right foot's remaining load goes to the left
-/// (its normal force's bounds fall to zero by 5 s) and the right foot leaves the contact
-/// set; the right leg bends to lift it (5.2-6.2 s), then the arms swing (from 7 s).
-pub fn one_foot_config(base: BalancingConfig) -> BalancingConfig {
-    use controllers::balancing::{ComShift, FootLift, JointMove};
-    let mv = |joint: &str, start: f64, offset: f64, amplitude: f64, frequency: f64| JointMove {
-        joint: joint.into(),
-        start,
-        duration: 1.0,
-        offset,
-        amplitude,
-        frequency,
-    };
-    BalancingConfig {
-        com_shift: Some(ComShift {
-            foot: "l_sole".into(),
-            start: 0.5,
-            duration: 4.5,
-            fraction: 1.0,
-            with_posture: true,
-        }),
-        foot_lift: Some(FootLift { foot: "r_sole".into(), start: 3.5, transfer: 1.5 }),
-        posture_moves: vec![
-            // Hip forward, knee bent, ankle keeping the sole level: the foot rises.
-            mv("r_hip_pitch", 5.2, 0.4, 0.0, 0.0),
-            mv("r_knee", 5.2, -0.8, 0.0, 0.0),
-            mv("r_ankle_pitch", 5.2, -0.4, 0.0, 0.0),
-            mv("l_shoulder_pitch", 7.0, 0.0, 0.35, 0.4),
-            mv("r_shoulder_pitch", 7.0, 0.0, -0.35, 0.4),
-            mv("l_elbow", 7.0, 0.0, 0.3, 0.4),
-            mv("r_elbow", 7.0, 0.0, 0.3, 0.4),
-        ],
-        com_amplitude: [0.0; 3],
-        com_frequency: 0.0,
-        ..base
-    }
 }
 
 fn one_foot(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
@@ -887,161 +550,6 @@ fn hand_reach(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
 
 /// Pushes of 0.1 s at the chest, forward and sideways, of growing size, on two feet: the
 /// largest survived upright with the feet unmoved.
-/// What one push did: whether the robot stood with its feet in place, and the run.
-struct PushTrial {
-    survived: bool,
-    outcome: Outcome,
-}
-
-/// What a push search found: the largest push survived (0 when even the smallest tried is
-/// not) and the smallest not survived (None when the cap is survived), with their runs.
-struct PushSearch {
-    largest: (f64, Option<Outcome>),
-    smallest_failed: (Option<f64>, Option<Outcome>),
-}
-
-/// The largest push survived, by bisection: doubling from 20 N to the first push not
-/// survived (at most `cap`), then halving the bracket down to `resolution`.
-fn largest_push(resolution: f64, cap: f64, mut trial: impl FnMut(f64) -> Result<PushTrial>) -> Result<PushSearch> {
-    let first = trial(resolution)?;
-    if !first.survived {
-        return Ok(PushSearch { largest: (0.0, None), smallest_failed: (Some(resolution), Some(first.outcome)) });
-    }
-    let (mut lo, mut lo_run) = (resolution, Some(first.outcome));
-    let (mut hi, mut hi_run) = (None::<f64>, None);
-    let mut f = 20.0f64.max(2.0 * resolution);
-    while hi.is_none() && lo < cap {
-        let t = trial(f.min(cap))?;
-        if t.survived {
-            (lo, lo_run) = (f.min(cap), Some(t.outcome));
-            f *= 2.0;
-        } else {
-            (hi, hi_run) = (Some(f.min(cap)), Some(t.outcome));
-        }
-    }
-    while let Some(h) = hi {
-        if h - lo <= resolution {
-            break;
-        }
-        let mid = ((lo + h) / 2.0 / resolution).round() * resolution;
-        let mid = if mid <= lo || mid >= h { (lo + h) / 2.0 } else { mid };
-        let t = trial(mid)?;
-        if t.survived {
-            (lo, lo_run) = (mid, Some(t.outcome));
-        } else {
-            (hi, hi_run) = (Some(mid), Some(t.outcome));
-        }
-    }
-    Ok(PushSearch { largest: (lo, lo_run), smallest_failed: (hi, hi_run) })
-}
-
-/// Pushes of 0.1 s at the chest, forward and sideways, on two feet and on the left foot: the
-/// largest survived (upright, the feet in contact unmoved by 5 mm) by the balancer and, in
-/// the same run, by the baselines: on two feet gravity compensation alone (6.11) and the
-/// balancer with the plain gains (6.6), on one foot the plain gains (which get onto the foot
-/// as the balancer does). The claim is the ratio to each baseline. `ctx.quick`: two feet,
-/// forward, to 20 N.
-fn push_recovery(r: &mut Report, ctx: &Ctx, cfg: &BalancingConfig) -> Result<()> {
-    use controllers::gravity_comp::GravityCompConfig;
-    let out = ctx.out;
-    let resolution = if ctx.quick { 20.0 } else { 5.0 };
-    // On two feet, pushed at 1 s of 3; on the left foot (the one-foot scenario's shift and
-    // lift, arms still), pushed at 8 s of 10, when the right foot has been up for 1.8 s.
-    let onto_one_foot = |c: BalancingConfig| {
-        let mut c = one_foot_config(c);
-        c.posture_moves.retain(|m| !m.joint.contains("shoulder") && !m.joint.contains("elbow"));
-        c
-    };
-    let plain = BalancingConfig { feet: cfg.feet.clone(), ..BalancingConfig::plain() };
-    let two_feet: Vec<(&str, BalancingConfig, RunController)> = vec![
-        ("balancer", cfg.clone(), RunController::Balancer),
-        ("gravity_compensation", cfg.clone(), RunController::GravityCompensation(GravityCompConfig::default())),
-        ("plain_gains", plain.clone(), RunController::Balancer),
-    ];
-    let one_foot: Vec<(&str, BalancingConfig, RunController)> = vec![
-        ("balancer", onto_one_foot(cfg.clone()), RunController::Balancer),
-        ("plain_gains", onto_one_foot(plain), RunController::Balancer),
-    ];
-    let mut supports = vec![("two feet", "", two_feet, 1.0, 3.0), ("one foot", "one_foot_", one_foot, 8.0, 10.0)];
-    let mut dirs = vec![("forward", 0usize), ("sideways", 1usize)];
-    if ctx.quick {
-        supports.truncate(1);
-        dirs.truncate(1);
-    }
-    r.info(
-        "how pushes are found",
-        format!(
-            "0.1 s at the chest; bisection to {resolution:.0} N from doubling steps of 20 N (cap 640 N); survived: upright 0.5 s after the run and the feet in contact slid and rose < 5 mm; the same simulator and seed for every controller"
-        ),
-    );
-    for (support, prefix, controllers, at, duration) in supports {
-        for &(dir, axis) in &dirs {
-            let mut found = Vec::new();
-            for (who, c, driver) in &controllers {
-                let trial = |f: f64| -> Result<PushTrial> {
-                    let mut force = [0.0; 3];
-                    // iCub's root frame has x backwards: forward is −x.
-                    force[axis] = if axis == 0 { -f } else { f };
-                    let push = [Push { at, force, duration: 0.1 }];
-                    let name = format!("push-recovery {support} {dir} {who} {f:.0} N");
-                    let o =
-                        run_driving(ctx, &name, (c.clone(), driver.clone()), None, ctx.sim(false), duration, &push)?;
-                    let unmoved = ctx.remote.is_some()
-                        || o.log.samples.iter().all(|x| {
-                            let judged = if prefix.is_empty() { &x.feet[..] } else { &x.feet[..1.min(x.feet.len())] };
-                            judged.iter().all(|f| f.slip.unwrap_or(1.0) < 0.005 && f.lift.unwrap_or(1.0) < 0.005)
-                        });
-                    Ok(PushTrial { survived: o.metrics.upright && unmoved, outcome: o })
-                };
-                let PushSearch { largest: (best, best_run), smallest_failed: (worst, worst_run) } =
-                    largest_push(resolution, 640.0, trial)?;
-                let key = format!("{prefix}{dir}_{who}_largest_push_n");
-                r.num(&key, best);
-                if *who == "balancer" {
-                    // The CoM and CoPs through the largest push survived and the smallest not.
-                    for o in [best_run, worst_run].into_iter().flatten() {
-                        write(r, out, &o)?;
-                    }
-                }
-                found.push((*who, best, worst));
-            }
-            let (_, ours, ours_fail) = found[0];
-            let fail = |w: Option<f64>| w.map_or("none up to 640 N".to_string(), |w| format!("{w:.0} N"));
-            r.info(
-                format!("{dir} pushes, {support}: the largest survived by each controller"),
-                found
-                    .iter()
-                    .map(|(who, b, w)| format!("{who} {b:.0} N ({:.1} N s; first not survived {})", b * 0.1, fail(*w)))
-                    .collect::<Vec<_>>()
-                    .join("; "),
-            );
-            for &(who, base, _) in &found[1..] {
-                let ours_text = format!(
-                    "the balancer {ours:.0} N ({:.1} N s; not {}), {who} {base:.0} N",
-                    ours * 0.1,
-                    fail(ours_fail)
-                );
-                let what = format!("{dir} pushes, {support}: the balancer survives larger pushes than {who}");
-                if base > 0.0 {
-                    r.claim_against(
-                        crate::report::CheckedAgainst::Baseline,
-                        format!("(ours: the thesis reports no pushes) {what}"),
-                        format!(
-                            "{ours_text}: ratio {:.2} (more: > 1, beyond the {resolution:.0} N resolution)",
-                            ours / base
-                        ),
-                        ours > base + resolution / 2.0,
-                    );
-                } else {
-                    // No ratio to a baseline that survives no push: the figures, no verdict.
-                    r.info(format!("{what} (no ratio)"), format!("{ours_text}: {who} survives no push"));
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
