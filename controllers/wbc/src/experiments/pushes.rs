@@ -61,8 +61,8 @@ fn largest_push(resolution: f64, cap: f64, mut trial: impl FnMut(f64) -> Result<
 /// largest survived (upright, the feet in contact unmoved by 5 mm) by the balancer and, in
 /// the same run, by the baselines: on two feet gravity compensation alone (6.11) and the
 /// balancer with the plain gains (6.6), on one foot the plain gains, taking over from the
-/// balancer once it has the robot on the foot. The claim is the ratio to each baseline. `ctx.quick`: two feet,
-/// forward, to 20 N.
+/// balancer once it has the robot on the foot. The claim is the ratio to each baseline.
+/// `ctx.quick`: two feet, forward, to 20 N.
 pub fn push_recovery(r: &mut Report, ctx: &Ctx, cfg: &BalancingConfig) -> Result<()> {
     use controllers::gravity_comp::GravityCompConfig;
     let out = ctx.out;
@@ -101,7 +101,7 @@ pub fn push_recovery(r: &mut Report, ctx: &Ctx, cfg: &BalancingConfig) -> Result
     r.info(
         "how pushes are found",
         format!(
-            "0.1 s at the chest; bisection to {resolution:.0} N from doubling steps of 20 N (cap 640 N); survived: upright 0.5 s after the run and the feet in contact slid and rose < 5 mm; the same simulator and seed for every controller"
+            "0.1 s at the chest; bisection to {resolution:.0} N from doubling steps of 20 N (cap 640 N); survived: upright to the run's end (the base above 0.45 m) and the feet in contact slid and rose < 5 mm; the same simulator and seed for every controller"
         ),
     );
     for (support, prefix, controllers, at, duration) in supports {
