@@ -16,7 +16,7 @@ pub use super::runs::{
     Variant, ONE_FOOT_HANDOVER,
 };
 use crate::report::metrics::{edge_distance, real_patches, slope};
-use crate::report::{FootSample, Report};
+use crate::report::{FootSample, Metrics, Report};
 
 /// The scenarios, by name.
 pub const NAMES: [&str; 9] = [
@@ -72,6 +72,31 @@ pub fn sinusoid(cfg: BalancingConfig) -> BalancingConfig {
     BalancingConfig { com_amplitude: [0.0, 0.05, 0.0], com_frequency: 0.3, ..cfg }
 }
 
+/// The two-feet sinusoid's verdicts from a run's metrics (`controllers/wbc/tests/claims.rs`
+/// decides each on a run where it holds and one where it does not).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TwoFeetVerdicts {
+    /// Standing, the CoM's RMS tracking error under 5 mm (measured 1.3 mm).
+    pub com_tracks: bool,
+    /// Every CoP (true in-process, measured over the network) inside its foot.
+    pub cops_inside: bool,
+    /// The momentum error's late RMS at most [`crate::report::metrics::MOMENTUM_BOUNDED_RATIO`]
+    /// times its early one.
+    pub momentum_bounded: bool,
+    /// The soles slid and rose less than 2 mm (measured 0.38 mm); `None` without ground truth.
+    pub feet_still: Option<bool>,
+}
+
+/// [`TwoFeetVerdicts`] of `m`.
+pub fn two_feet_verdicts(m: &Metrics) -> TwoFeetVerdicts {
+    TwoFeetVerdicts {
+        com_tracks: m.upright && m.com_rms < 0.005,
+        cops_inside: m.cop_margin_true.unwrap_or(m.cop_margin_measured) > 0.0,
+        momentum_bounded: m.momentum_error_growth <= crate::report::metrics::MOMENTUM_BOUNDED_RATIO,
+        feet_still: m.foot_slip.map(|slip| slip < 0.002 && m.foot_lift.unwrap_or(1.0) < 0.002),
+    }
+}
+
 fn mm(v: f64) -> String {
     format!("{:.2} mm", v * 1e3)
 }
@@ -98,7 +123,7 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
             r.claim(
                 "the CoM tracks the sinusoid (Fig. 8.5's run: no divergence)",
                 format!("CoM RMS error {}, worst {}", mm(m.com_rms), mm(m.com_worst)),
-                m.upright && m.com_rms < 0.005,
+                two_feet_verdicts(m).com_tracks,
             );
             r.claim(
                 "the CoPs stay inside the feet",
@@ -108,7 +133,7 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
                     mm(m.cop_margin_true.unwrap_or(m.cop_margin_measured)),
                     mm(m.cop_margin_desired)
                 ),
-                m.cop_margin_true.unwrap_or(m.cop_margin_measured) > 0.0,
+                two_feet_verdicts(m).cops_inside,
             );
             r.num("momentum_error_growth", m.momentum_error_growth);
             r.claim(
@@ -120,10 +145,10 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
                     m.momentum_error_growth,
                     crate::report::metrics::MOMENTUM_BOUNDED_RATIO
                 ),
-                m.momentum_error_growth <= crate::report::metrics::MOMENTUM_BOUNDED_RATIO,
+                two_feet_verdicts(m).momentum_bounded,
             );
             // Slip and lift need the simulator's ground truth: not over the network.
-            if m.foot_slip.is_some() {
+            if let Some(still) = two_feet_verdicts(m).feet_still {
                 r.claim(
                     "no foot slips or lifts",
                     format!(
@@ -131,7 +156,7 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
                         mm(m.foot_slip.unwrap_or(f64::NAN)),
                         mm(m.foot_lift.unwrap_or(f64::NAN))
                     ),
-                    m.foot_slip.unwrap_or(1.0) < 0.002 && m.foot_lift.unwrap_or(1.0) < 0.002,
+                    still,
                 );
             }
             write(&mut r, out, &o)?;
