@@ -198,8 +198,8 @@ impl BoltedFoot {
             if v.len() != n {
                 return Err(WbiError::Size { what, got: v.len(), expected: n });
             }
-            if v.iter().any(|x| !x.is_finite()) {
-                return Err(WbiError::OutOfBounds { what: what.into(), value: f64::NAN, min: f64::MIN, max: f64::MAX });
+            if let Some(&x) = v.iter().find(|x| !x.is_finite()) {
+                return Err(WbiError::OutOfBounds { what: what.into(), value: x, min: f64::MIN, max: f64::MAX });
             }
         }
         self.q.copy_from(q);

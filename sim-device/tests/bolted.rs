@@ -67,16 +67,21 @@ fn the_accelerations_are_the_constrained_floating_base_dynamics() {
         worst = worst.max(err);
         // The ground's wrench on the foot, from the plant's side.
         let w = robot.foot_wrench().unwrap();
-        assert!((w - &f).amax() < 1e-8 * f.amax(), "foot wrench {w} against {f}");
+        eprintln!("seed {seed}: q̈ {err:.1e}, wrench {:.1e}", (w - &f).amax() / f.amax());
+        // Measured up to 1.1e-14 relative.
+        assert!((w - &f).amax() < 3e-14 * f.amax(), "foot wrench {w} against {f}");
         // The foot does not move: J ν = 0 at the state the robot reports.
         let mut j = DMatrix::zeros(6, n + 6);
         rm.frame_jacobian(foot, &mut j).unwrap();
         let v = &j * &robot.floating_state().nu;
-        assert!(v.amax() < 1e-12, "the foot moves at {v}");
+        eprintln!("foot velocity {:.1e}, pose {:.1e}", v.amax(), rm.frame_pose(foot).unwrap().pos.norm());
+        // Measured up to 2.2e-16 m/s and 1.8e-16 m.
+        assert!(v.amax() < 5e-16, "the foot moves at {v}");
         let x = rm.frame_pose(foot).unwrap();
-        assert!(x.pos.norm() < 1e-12 && (x.rot - nalgebra::Matrix3::identity()).amax() < 1e-12);
+        assert!(x.pos.norm() < 5e-16 && (x.rot - nalgebra::Matrix3::identity()).amax() < 1e-15, "{x:?}");
     }
-    assert!(worst < 1e-9, "q̈ differs from the constrained dynamics by {worst:e} (relative)");
+    // Measured up to 7.7e-15.
+    assert!(worst < 2e-14, "q̈ differs from the constrained dynamics by {worst:e} (relative)");
 }
 
 #[test]
@@ -124,8 +129,14 @@ fn at_rest_the_ground_carries_the_weight_and_the_payload() {
         assert!(qdd < 1e-9, "not at rest: q̈ {qdd}");
         let w = robot.foot_wrench().unwrap();
         let weight = (model.total_mass() + payload) * 9.81;
-        assert!((w[2] - weight).abs() < 1e-8 * weight, "f_z {} against the weight {weight}", w[2]);
-        assert!(w[0].abs() + w[1].abs() < 1e-8 * weight, "horizontal force {w}");
+        eprintln!(
+            "payload {payload}: f_z error {:.1e}, horizontal {:.1e} of the weight",
+            (w[2] - weight).abs() / weight,
+            (w[0].abs() + w[1].abs()) / weight
+        );
+        // Measured 1.8e-16 and 6.2e-17 of the weight.
+        assert!((w[2] - weight).abs() < 5e-16 * weight, "f_z {} against the weight {weight}", w[2]);
+        assert!(w[0].abs() + w[1].abs() < 2e-16 * weight, "horizontal force {w}");
     }
 }
 
