@@ -149,10 +149,10 @@ fn yes() -> bool {
     true
 }
 
-/// A foot leaving contact: from `start`, over `transfer` seconds, its wrench's weights in the
-/// QP rise smoothly (by `1 / (1 − e)²`, `e` a quintic from 0 to 1) and its minimum normal
-/// force falls to zero, so the QP moves its load to the other feet; then the foot leaves the
-/// contact set, and the postural task may lift it.
+/// A foot leaving contact: from `start`, over `transfer` seconds, its minimum normal force
+/// falls to zero along `1 − e`, `e` a quintic from 0 to 1, and its load goes to the other
+/// feet as `load_transfer` says; then the foot leaves the contact set, and the postural task
+/// may lift it.
 #[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct FootLift {
@@ -162,6 +162,39 @@ pub struct FootLift {
     pub start: f64,
     /// Duration of the load transfer (s, > 0).
     pub transfer: f64,
+    /// How the load goes.
+    #[serde(default)]
+    pub load_transfer: LoadTransfer,
+}
+
+/// How a leaving foot's load goes to the other feet over a [`FootLift`]'s transfer, with
+/// `c = 1 − e` falling from 1 to 0.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoadTransfer {
+    /// Ours: the leaving foot's weights in the wrench QP rise as `1 / c²`, so the QP itself
+    /// moves the load. (Writing the foot's wrench as `c f̃` with `f̃` the QP's variable, the
+    /// contact Jacobian scaled by `c` in both the momentum and the torque maps, gives exactly
+    /// these weights on `f̃`'s regularization: this is the consistent reading of a smoothing
+    /// coefficient, and under the exact (6.24), with no regularization, it would do nothing.)
+    #[default]
+    Weighted,
+    /// The thesis's ch. 9, as we read it: "a smoothing coefficient in the contact Jacobians".
+    /// The thesis gives no formula; as in its group's balancing controllers, `c` multiplies
+    /// the leaving foot's rows of `J` and `J̇ν` in (6.17), and the wrenches are the blend
+    /// `c f_all + (1 − c) f_rest` of the solution with every foot and the one without the
+    /// leaving foot (the least wrench norm: with one foot left it is the only one). Scaling
+    /// rows of a full-row-rank `Λ` leaves its null space and `Λ† C` unchanged, so in the
+    /// torques the leaving foot's planned wrench counts as `c` times itself: it fades in
+    /// the plan as `c` and in the torques as `c²`. Under [`ForceChoice::MinTorqueNorm`] the
+    /// least-torque objective sees the scaled map too, so the leaving foot's wrench grows
+    /// cheap in torque as `c` falls (on the iCub the exact (6.24) then loads it, and the
+    /// torques miss the planned momentum: `wbc scenario one-foot`).
+    JacobianSmoothing,
+    /// [`LoadTransfer::JacobianSmoothing`] with the least-torque objective on the unscaled
+    /// map (the torques the wrenches would take without the coefficient); `c` scales the
+    /// leaving foot's wrench in the torques sent only. Ours: a variant of the reading.
+    JacobianSmoothingCommandOnly,
 }
 
 /// A joint's postural reference moved from its start value by `offset` (rad) along a

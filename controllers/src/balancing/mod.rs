@@ -29,7 +29,8 @@ mod steps;
 mod work;
 
 pub use config::{
-    AngularIntegral, BalancingConfig, ComShift, FootLift, ForceChoice, HandTask, JointMove, Postural, Projector,
+    AngularIntegral, BalancingConfig, ComShift, FootLift, ForceChoice, HandTask, JointMove, LoadTransfer, Postural,
+    Projector,
 };
 
 use nalgebra::{DVector, Vector6};
@@ -67,7 +68,7 @@ impl MomentumBalancing {
     /// The contact wrenches of the last step (each in its patch's contact frame, force
     /// first), for the feet in contact ([`MomentumBalancing::contact_feet`]).
     pub fn wrenches(&self) -> &[Vector6<f64>] {
-        self.work.as_ref().map(|w| w.sets[w.active].qp.wrenches()).unwrap_or(&[])
+        self.work.as_ref().map(|w| &w.wrenches[..w.sets[w.active].patches.len()]).unwrap_or(&[])
     }
 
     /// The contact patches (after the CoP margin), in the order of [`MomentumBalancing::wrenches`].
@@ -88,6 +89,51 @@ impl MomentumBalancing {
     /// The torques of the last step.
     pub fn torques(&self) -> &[f64] {
         self.work.as_ref().map(|w| w.tau_out.as_slice()).unwrap_or(&[])
+    }
+
+    /// The contact wrenches this controller's force choice gives the robot at rest at
+    /// `state` (its velocities taken as zero) with every task met, the CoM and posture
+    /// references where the robot is: the static wrenches `f^e` of (7.5) under this choice,
+    /// whose CoPs are (7.6)'s static CoPs. For every configured foot (the first contact set),
+    /// each in its patch's contact frame, force first. Uses the step's buffers: until the
+    /// next [`Controller::step`], [`MomentumBalancing::wrenches`] returns these; that step
+    /// carries on as before but for the CoP weighting's filter, which this moves as a step
+    /// would.
+    pub fn static_wrenches(&mut self, state: &wbi::dynamics::State) -> Result<&[Vector6<f64>], ControlError> {
+        let c = &self.cfg;
+        let Some(w) = self.work.as_deref_mut() else {
+            return Err(ControlError::Config("static_wrenches before configure".into()));
+        };
+        if state.joint_pos.len() != w.q.len() {
+            return Err(ControlError::Config(format!(
+                "static_wrenches: {} joint positions for {} joints",
+                state.joint_pos.len(),
+                w.q.len()
+            )));
+        }
+        let (active, smoothing) = (w.active, w.smoothing.take());
+        w.active = 0;
+        w.st.base = state.base;
+        w.st.joint_pos.copy_from(&state.joint_pos);
+        w.st.nu.fill(0.0);
+        w.q.copy_from(&state.joint_pos);
+        w.qd.fill(0.0);
+        w.q_ref.copy_from(&state.joint_pos);
+        w.qd_ref.fill(0.0);
+        let result = (|| {
+            w.rm.set_state(&w.st)?;
+            steps::model_quantities(w)?;
+            let com = w.rm.com()?;
+            // Ḣ^d = 0: the contacts carry the weight alone.
+            let g = w.rm.model().gravity * w.mass;
+            let rate = Vector6::new(-g.x, -g.y, -g.z, 0.0, 0.0, 0.0);
+            steps::torque_map(w, c)?;
+            steps::wrench_weights(w, c)?;
+            steps::contact_wrenches(w, c, &com, &rate)
+        })();
+        (w.active, w.smoothing) = (active, smoothing);
+        result?;
+        Ok(&w.wrenches[..w.sets[0].patches.len()])
     }
 
     /// The reference posture `q_r`.

@@ -4,7 +4,7 @@
 use nalgebra::{DMatrix, DVector, Vector3, Vector6};
 use wbi::{Model, Time, WholeBodyModel};
 
-use super::config::{AngularIntegral, BalancingConfig, ForceChoice, Postural, Projector};
+use super::config::{AngularIntegral, BalancingConfig, ForceChoice, LoadTransfer, Postural, Projector};
 use super::work::{
     comp, mbar_times, posture_for, project_nullspace, ramp, under_key, BalancingStatus, ContactSet, Move, Work,
 };
@@ -216,10 +216,16 @@ pub(super) fn contact_schedule(w: &mut Work, c: &BalancingConfig, s: f64) -> Res
                 w.switched_at = Some(s);
             }
             w.active = 1;
+            w.smoothing = None;
         } else if s >= fl.start {
             let (e, _, _) = ramp(s - fl.start, fl.transfer);
             *progress = e;
             w.sets[0].qp.set_min_normal(*k, c.friction.min_normal * (1.0 - e)).map_err(comp)?;
+            w.smoothing = match fl.load_transfer {
+                LoadTransfer::Weighted => None,
+                LoadTransfer::JacobianSmoothing => Some((1.0 - e, true)),
+                LoadTransfer::JacobianSmoothingCommandOnly => Some((1.0 - e, false)),
+            };
         }
     }
     Ok(())
@@ -460,6 +466,12 @@ pub(super) fn torque_map(w: &mut Work, c: &BalancingConfig) -> Result<(), Contro
             }
         }
     }
+    // The thesis's smoothing coefficient on the leaving foot's Jacobian rows: with Λ's rows
+    // scaled by C, Λ_C† C = Λ† and N_Λ is unchanged, so (6.17) is (6.17) with that foot's
+    // wrench times c.
+    if let (Some((cf, true)), Some((k, _)), 0) = (w.smoothing, w.lift, w.active) {
+        set.a_contact.columns_mut(6 * k, 6).scale_mut(cf);
+    }
     Ok(())
 }
 
@@ -468,7 +480,9 @@ pub(super) fn torque_map(w: &mut Work, c: &BalancingConfig) -> Result<(), Contro
 pub(super) fn wrench_weights(w: &mut Work, c: &BalancingConfig) -> Result<(), ControlError> {
     let set = &mut w.sets[w.active];
     let transfer = match w.lift {
-        Some((k, e)) if w.active == 0 && e > 0.0 => Some((k, 1.0 / (1.0 - e).max(1e-3).powi(2))),
+        Some((k, e)) if w.active == 0 && e > 0.0 && w.smoothing.is_none() => {
+            Some((k, 1.0 / (1.0 - e).max(1e-3).powi(2)))
+        }
         _ => None,
     };
     if !(c.cop_weighting || transfer.is_some()) {
@@ -523,7 +537,27 @@ pub(super) fn contact_wrenches(
             }
         }
     };
-    set.qp.solve_with(&set.poses, com, rate, &objective, c.inequalities).map_err(comp)
+    let mut status = set.qp.solve_with(&set.poses, com, rate, &objective, c.inequalities).map_err(comp)?;
+    let n_active = set.patches.len();
+    w.wrenches[..n_active].copy_from_slice(set.qp.wrenches());
+    // The transfer's blend c f_all + (1 − c) f_rest (LoadTransfer::JacobianSmoothing).
+    if let (Some((cf, _)), Some((leaving, _)), 0) = (w.smoothing, w.lift, w.active) {
+        let (all, rest) = w.sets.split_at_mut(1);
+        let rest = &mut rest[0];
+        for (j, &m) in rest.members.iter().enumerate() {
+            rest.poses[j] = all[0].poses[m];
+        }
+        let r = rest.qp.solve_with(&rest.poses, com, rate, &Objective::MinWrenchNorm, c.inequalities).map_err(comp)?;
+        if let WrenchStatus::Relaxed { residual } = r {
+            let before = if let WrenchStatus::Relaxed { residual } = status { residual } else { 0.0 };
+            status = WrenchStatus::Relaxed { residual: before.max(residual) };
+        }
+        w.wrenches[leaving] *= cf;
+        for (j, &m) in rest.members.iter().enumerate() {
+            w.wrenches[m] = w.wrenches[m] * cf + rest.qp.wrenches()[j] * (1.0 - cf);
+        }
+    }
+    Ok(status)
 }
 
 /// What the step computed, for the status.
@@ -551,7 +585,11 @@ pub(super) fn status(
 pub(super) fn torques(w: &mut Work) -> Result<(), ControlError> {
     let set = &mut w.sets[w.active];
     for k in 0..set.sole_frames.len() {
-        set.f.rows_mut(6 * k, 6).copy_from(&set.qp.wrenches()[k]);
+        set.f.rows_mut(6 * k, 6).copy_from(&w.wrenches[k]);
+    }
+    // The command-only reading: the objective saw the unscaled map, the torques sent see c.
+    if let (Some((cf, false)), Some((k, _)), 0) = (w.smoothing, w.lift, w.active) {
+        set.f.rows_mut(6 * k, 6).scale_mut(cf);
     }
     w.tau.copy_from(&w.b);
     w.tau.gemv(1.0, &set.a_contact, &set.f, 1.0);
@@ -599,6 +637,8 @@ pub(super) fn work(
         sets,
         active: 0,
         lift,
+        smoothing: None,
+        wrenches: vec![Vector6::zeros(); nc_max / 6],
         com_shift: Vector3::zeros(),
         shift_posture: DVector::zeros(n),
         moves,

@@ -145,6 +145,12 @@ pub(super) struct Work {
     pub(super) active: usize,
     /// The lifted foot's index in `sets[0]`, and the transfer's progress (0 to 1).
     pub(super) lift: Option<(usize, f64)>,
+    /// During a transfer by a smoothing coefficient, `c` (1 to 0) and whether it also scales
+    /// the map the least-torque objective sees ([`super::LoadTransfer`]); otherwise `None`.
+    pub(super) smoothing: Option<(f64, bool)>,
+    /// The wrenches the torques are made of (the active set's, or the transfer's blend), in
+    /// the active set's order (room for every foot).
+    pub(super) wrenches: Vec<Vector6<f64>>,
     /// The CoM shift's horizontal displacement (world) at full shift, and the postural
     /// reference's at full shift.
     pub(super) com_shift: Vector3<f64>,

@@ -305,7 +305,10 @@ fn a_scenario_runs_against_a_served_robot_reset_before_each_run() {
     assert_eq!(runs[0].numbers, runs[1].numbers, "lockstep from the same reset state: the same run");
     for r in runs {
         eprintln!("{:?}", r.numbers);
-        assert!(r.claims.iter().all(|c| c.holds), "{r:?}");
+        // Our switch holds its claims over the network too (the thesis's method, read
+        // literally, falls in the transfer here as in-process: scenarios.rs decides that).
+        let ours: Vec<bool> = r.claims.iter().filter(|c| c.thesis.ends_with("(ours)")).map(|c| c.holds).collect();
+        assert_eq!(ours, [true, true], "{r:?}");
         assert_eq!(r.number("upright"), 1.0, "{r:?}");
         let rms = r.number("com_rms");
         assert!(rms < 2.0 * REMOTE_ONE_FOOT_COM_RMS, "{rms}");

@@ -51,6 +51,47 @@ fn the_adaptive_runs_reproduce_their_stored_metrics() {
         assert_eq!(n, runs.len(), "{ext} files");
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+    opposite_cases_flip_the_verdicts(&reports);
+}
+
+/// Each claim's criterion decided on a run of the opposite outcome (its numbers put in
+/// place of the claim's own run's) fails where, on its own run, it holds.
+fn opposite_cases_flip_the_verdicts(reports: &[wbc::experiments::adaptive::AdaptiveReport]) {
+    use wbc::experiments::adaptive::claims_for;
+    let numbers = |run: &str| reports.iter().find(|r| r.run == run).unwrap_or_else(|| panic!("{run}")).numbers.clone();
+    let done: std::collections::HashMap<_, _> = reports.iter().map(|r| (r.run.clone(), r.numbers.clone())).collect();
+    let holds = |claim_of: &str, numbers_of: &str| -> Vec<bool> {
+        claims_for(claim_of, &numbers(numbers_of), &done, f64::NAN).iter().map(|c| c.holds).collect()
+    };
+    // (claim's run, an opposite run): the claims that hold on their own run fail on the other.
+    for (claim_of, opposite) in [
+        // Convergence and Proposition 4.1 against the diverging law (4.7) (its det(M̂_n) never
+        // stays above ε).
+        ("fig4.2-unsaturated", "fig4.3-law4.7-printed"),
+        // "Unstable" against the converging run.
+        ("fig4.3-law4.7-printed", "fig4.2-unsaturated"),
+        ("fig4.3-law4.7-cutoff", "fig4.2-unsaturated"),
+        // "Increasing the saturation solves it" against the saturated, diverging run.
+        ("fig4.3-law4.7-printed-unsaturated", "fig4.3-law4.7-printed"),
+        // The leg's four claims against the arm's diverging run: its convergence and det(M̂_n)
+        // on that run's numbers; the per-frequency and hip-speed ones fail there only for want
+        // of the numbers (the arm run has no such segments): a weak opposite, the leg has no
+        // other run.
+        ("sec4.3.2", "fig4.3-law4.7-printed"),
+    ] {
+        let own = holds(claim_of, claim_of);
+        let other = holds(claim_of, opposite);
+        assert!(own.iter().any(|&h| h), "{claim_of}: no claim holds on its own run ({own:?})");
+        for (k, (a, b)) in own.iter().zip(&other).enumerate() {
+            assert!(!(*a && *b), "{claim_of}'s claim {k} holds on {opposite}'s numbers too");
+        }
+    }
+    // Fig. 4.3's "worse without the feedforward, in steady state and transient" fails on the
+    // PID's own run (43.7° against 0.14° RMS, but a smaller peak: 179.5° against 211.1°) and
+    // holds for a run worse on both: the saturated Fig. 4.2 (170° RMS, 399° peak).
+    let worse = |numbers_of: &str| claims_for("fig4.3-pid-unsaturated", &numbers(numbers_of), &done, f64::NAN)[0].holds;
+    assert!(!worse("fig4.3-pid-unsaturated"));
+    assert!(worse("fig4.2"));
 }
 
 #[test]

@@ -69,6 +69,24 @@ fn the_scenarios_reproduce_their_stored_metrics() {
     let n = |k: &str| push.number(k);
     assert!(n("forward_balancer_largest_push_n") > n("forward_gravity_compensation_largest_push_n"));
     assert_eq!(n("forward_balancer_largest_push_n"), n("forward_plain_gains_largest_push_n"));
+    // The hand-reach criterion decides both ways in the same scenario: (8.5)'s integral
+    // reaches within 1 cm, the summed integral (the reach's own momentum held in ∫L_G) does not.
+    let hand = reports.get("hand-reach/model-error").expect("the hand-reach run");
+    let worst = |p: &str| hand.number(&format!("{p}_r_hand_error")).max(hand.number(&format!("{p}_l_hand_error")));
+    let reach = |p: &str| {
+        wbc::experiments::scenarios::hand_reach_verdict(
+            hand.number(&format!("{p}_upright")) == 1.0,
+            worst(p),
+            Some(hand.number(&format!("{p}_foot_slip"))),
+        )
+    };
+    assert!(reach("approximated") && !reach("integrated"), "{:?}", hand.numbers);
+    // The one-foot criteria decide both ways in the same scenario: ours stands and switches
+    // smoothly; the literal reading of the thesis's method falls during the transfer; the
+    // command-only reading stands, with a planned-load step over the smoothness bound.
+    let one = reports.get("one-foot/model-error").expect("the one-foot run");
+    let verdicts: Vec<bool> = one.claims.iter().map(|c| c.holds).collect();
+    assert_eq!(verdicts, [true, true, false, false, false, true], "{:?}", one.claims);
     // The outputs of every run: a CSV, an SVG and a JSON, each with its commit and seed.
     let svgs = std::fs::read_dir(out.path())
         .unwrap()

@@ -87,6 +87,10 @@ impl Controller for Logged {
             feet[k] =
                 FootSample { fz: f[2], cop: centre_of_pressure(f), fz_measured, cop_measured, ..Default::default() };
         }
+        let mut configuration = wbi::dynamics::State::zeros(robot.model());
+        robot.joint_positions(&mut configuration.joint_pos)?;
+        configuration.base = robot.base_pose()?.value;
+        self.log.borrow_mut().configurations.push((t.0, configuration));
         self.log.borrow_mut().samples.push(Sample {
             t: t.0,
             com: s.com.into(),
@@ -231,6 +235,7 @@ pub fn run_balancing(wb: &mut WholeBody, spec: &RunSpec, truth: bool) -> Result<
         }),
         feet: feet.clone(),
         samples: Vec::with_capacity((spec.duration * 1000.0 / spec.ticks as f64) as usize + 2),
+        configurations: Vec::new(),
     }));
     let measured = Rc::new(RefCell::new(Vec::new()));
     let mut c: Box<dyn Controller> = match &spec.controller {

@@ -18,10 +18,33 @@ use nalgebra::{DMatrix, DVector, Vector2};
 
 use crate::report::{CheckedAgainst, Claim};
 
+/// The thesis's closed forms' lengths (implied by its figures: `docs/thesis-results.md`).
 const L: f64 = 1.0;
 const D: f64 = 0.2;
-const M_LEG: f64 = 1.0;
 const G: f64 = 9.81;
+
+/// A four-bar linkage: leg length `l`, hip distance `d`, the legs' masses (left, right) and
+/// the rod's (kg).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Linkage {
+    /// Leg length (m).
+    pub l: f64,
+    /// The rod's length, the feet's distance (m).
+    pub d: f64,
+    /// The legs' masses, left and right (kg).
+    pub m_legs: [f64; 2],
+    /// The rod's mass (kg).
+    pub m_rod: f64,
+}
+
+impl Linkage {
+    /// The linkage the thesis's figures imply: l = 1, d = 0.2, legs of 1 kg, the rod half.
+    pub const THESIS: Linkage = Linkage { l: L, d: D, m_legs: [1.0, 1.0], m_rod: 0.5 };
+
+    fn weight(&self) -> f64 {
+        G * (self.m_legs[0] + self.m_legs[1] + self.m_rod)
+    }
+}
 
 /// q = (x_b, y_b, θ, hip_L, ankle_L, hip_R, ankle_R).
 fn rot(t: f64, v: Vector2<f64>) -> Vector2<f64> {
@@ -30,33 +53,33 @@ fn rot(t: f64, v: Vector2<f64>) -> Vector2<f64> {
 }
 
 /// The leg centres and the feet's poses (x, y, ψ).
-fn kinematics(q: &[f64; 7]) -> ([Vector2<f64>; 2], [[f64; 3]; 2]) {
+fn kinematics(k4: &Linkage, q: &[f64; 7]) -> ([Vector2<f64>; 2], [[f64; 3]; 2]) {
     let pb = Vector2::new(q[0], q[1]);
     let mut centres = [Vector2::zeros(); 2];
     let mut feet = [[0.0; 3]; 2];
     for (k, side) in [-1.0f64, 1.0].into_iter().enumerate() {
-        let hip = pb + rot(q[2], Vector2::new(side * D / 2.0, 0.0));
+        let hip = pb + rot(q[2], Vector2::new(side * k4.d / 2.0, 0.0));
         let phi = q[2] + q[3 + 2 * k];
         let dir = Vector2::new(phi.cos(), phi.sin());
-        centres[k] = hip - dir * (L / 2.0);
-        let foot = hip - dir * L;
+        centres[k] = hip - dir * (k4.l / 2.0);
+        let foot = hip - dir * k4.l;
         feet[k] = [foot.x, foot.y, phi + q[4 + 2 * k]];
     }
     (centres, feet)
 }
 
-fn potential(q: &[f64; 7]) -> f64 {
-    let (c, _) = kinematics(q);
-    G * (M_LEG * (c[0].y + c[1].y) + 0.5 * M_LEG * q[1])
+fn potential(k4: &Linkage, q: &[f64; 7]) -> f64 {
+    let (c, _) = kinematics(k4, q);
+    G * (k4.m_legs[0] * c[0].y + k4.m_legs[1] * c[1].y + k4.m_rod * q[1])
 }
 
 /// The configuration of (7.14) at ξ: θ = 0, legs at ξ to the ground, feet flat at x = 0, d.
-fn configuration(xi: f64) -> [f64; 7] {
-    [D / 2.0 + L * xi.cos(), L * xi.sin(), 0.0, xi, -xi, xi, -xi]
+fn configuration(k4: &Linkage, xi: f64) -> [f64; 7] {
+    [k4.d / 2.0 + k4.l * xi.cos(), k4.l * xi.sin(), 0.0, xi, -xi, xi, -xi]
 }
 
 /// `G = ∂V/∂q` and the feet's Jacobians `∂(x, y, ψ)/∂q` (3 × 7 each), by central differences.
-fn derivatives(q: &[f64; 7]) -> (DVector<f64>, [DMatrix<f64>; 2]) {
+fn derivatives(k4: &Linkage, q: &[f64; 7]) -> (DVector<f64>, [DMatrix<f64>; 2]) {
     let h = 1e-6;
     let mut g = DVector::zeros(7);
     let mut j = [DMatrix::zeros(3, 7), DMatrix::zeros(3, 7)];
@@ -64,9 +87,9 @@ fn derivatives(q: &[f64; 7]) -> (DVector<f64>, [DMatrix<f64>; 2]) {
         let (mut qp, mut qm) = (*q, *q);
         qp[i] += h;
         qm[i] -= h;
-        g[i] = (potential(&qp) - potential(&qm)) / (2.0 * h);
-        let (_, fp) = kinematics(&qp);
-        let (_, fm) = kinematics(&qm);
+        g[i] = (potential(k4, &qp) - potential(k4, &qm)) / (2.0 * h);
+        let (_, fp) = kinematics(k4, &qp);
+        let (_, fm) = kinematics(k4, &qm);
         for k in 0..2 {
             for r in 0..3 {
                 j[k][(r, i)] = (fp[k][r] - fm[k][r]) / (2.0 * h);
@@ -77,9 +100,9 @@ fn derivatives(q: &[f64; 7]) -> (DVector<f64>, [DMatrix<f64>; 2]) {
 }
 
 /// The feet's wrenches (f_x, f_y, τ_z each, stacked) and the joint torques at ξ.
-pub fn wrenches(xi: f64, min_torque: bool) -> (DVector<f64>, DVector<f64>) {
-    let q = configuration(xi);
-    let (g, j) = derivatives(&q);
+pub fn wrenches(k4: &Linkage, xi: f64, min_torque: bool) -> (DVector<f64>, DVector<f64>) {
+    let q = configuration(k4, xi);
+    let (g, j) = derivatives(k4, &q);
     // Jᵀ split into base rows (3 × 6) and joint rows (4 × 6).
     let mut jt = DMatrix::zeros(7, 6);
     for (k, jk) in j.iter().enumerate() {
@@ -103,8 +126,8 @@ pub fn wrenches(xi: f64, min_torque: bool) -> (DVector<f64>, DVector<f64>) {
 }
 
 /// The right foot's CoP (m, along the ground from the foot) at ξ.
-pub fn cop_right(xi: f64, min_torque: bool) -> f64 {
-    let (f, _) = wrenches(xi, min_torque);
+pub fn cop_right(k4: &Linkage, xi: f64, min_torque: bool) -> f64 {
+    let (f, _) = wrenches(k4, xi, min_torque);
     f[5] / f[4]
 }
 
@@ -125,9 +148,9 @@ pub fn thesis_cop_torque(xi: f64) -> f64 {
 
 /// The angle below π/2 at which a foot's normal force reaches zero under the least torque
 /// norm (bisection on the lighter foot's f_y), in degrees from the vertical.
-pub fn zero_force_angle() -> Option<f64> {
+pub fn zero_force_angle(k4: &Linkage) -> Option<f64> {
     let lighter = |xi: f64| {
-        let (f, _) = wrenches(xi, true);
+        let (f, _) = wrenches(k4, xi, true);
         f[1].min(f[4])
     };
     let (mut hi, mut lo) = (std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2 - 50f64.to_radians());
@@ -145,18 +168,24 @@ pub fn zero_force_angle() -> Option<f64> {
     Some((std::f64::consts::FRAC_PI_2 - 0.5 * (hi + lo)).to_degrees())
 }
 
-/// The four-bar report: numbers and claims.
+/// The four-bar report: numbers and claims, on the thesis's linkage.
 pub fn report(numbers: &mut serde_json::Map<String, serde_json::Value>, claims: &mut Vec<Claim>) {
+    report_for(&Linkage::THESIS, numbers, claims)
+}
+
+/// The four-bar report on the linkage `k4`, against the thesis's closed forms (which are
+/// for [`Linkage::THESIS`]: on another linkage the claims fail, as the tests show).
+pub fn report_for(k4: &Linkage, numbers: &mut serde_json::Map<String, serde_json::Value>, claims: &mut Vec<Claim>) {
     let xi = std::f64::consts::FRAC_PI_2;
     let h = 1e-4;
-    let eta = |mt: bool| (cop_right(xi + h, mt) - cop_right(xi - h, mt)) / (2.0 * h);
+    let eta = |mt: bool| (cop_right(k4, xi + h, mt) - cop_right(k4, xi - h, mt)) / (2.0 * h);
     let (ew, et) = (eta(false), eta(true));
     let (tw, tt) = (thesis_eta_wrench(xi), thesis_eta_torque(xi));
     numbers.insert("eta_min_wrench".into(), serde_json::json!(ew));
     numbers.insert("eta_min_torque".into(), serde_json::json!(et));
     numbers.insert("thesis_eta_min_wrench".into(), serde_json::json!(tw));
     numbers.insert("thesis_eta_min_torque".into(), serde_json::json!(tt));
-    let zero = zero_force_angle();
+    let zero = zero_force_angle(k4);
     numbers.insert("zero_force_angle_deg".into(), serde_json::json!(zero));
     // Where the thesis's CoP for the least torque norm diverges: 10 d = 6 l cos ξ.
     let thesis_pole = (std::f64::consts::FRAC_PI_2 - (10.0 * D / (6.0 * L)).acos()).to_degrees();
@@ -168,19 +197,19 @@ pub fn report(numbers: &mut serde_json::Map<String, serde_json::Value>, claims: 
     let worst_as_printed = (-15..=15)
         .map(|k| {
             let x = xi + (k as f64).to_radians();
-            (cop_right(x, true) - thesis_cop_torque(x)).abs()
+            (cop_right(k4, x, true) - thesis_cop_torque(x)).abs()
         })
         .fold(0.0, f64::max);
     let worst_cop_diff = (-15..=15)
         .map(|k| {
             let x = xi + (k as f64).to_radians();
-            (cop_right(x, true) + thesis_cop_torque(std::f64::consts::PI - x)).abs()
+            (cop_right(k4, x, true) + thesis_cop_torque(std::f64::consts::PI - x)).abs()
         })
         .fold(0.0, f64::max);
     numbers.insert("cop_min_torque_vs_thesis_as_printed_max_abs".into(), serde_json::json!(worst_as_printed));
     numbers.insert("cop_min_torque_vs_thesis_max_abs".into(), serde_json::json!(worst_cop_diff));
-    let f_eq = wrenches(xi, false).0;
-    let mg = G * 2.5 * M_LEG;
+    let f_eq = wrenches(k4, xi, false).0;
+    let mg = k4.weight();
     claims.push(Claim {
         thesis: format!("§7.3.3: η_R(π/2) = {:.4} m/rad under the least wrench norm", tw),
         ours: format!("{ew:.4} m/rad (our model, differenced)"),
@@ -209,7 +238,7 @@ pub fn report(numbers: &mut serde_json::Map<String, serde_json::Value>, claims: 
     claims.push(Claim {
         thesis: "§7.3.2.1: the least wrench norm keeps each vertical force near m g / 2".into(),
         ours: format!("at π/2: f_y = {:.4} and {:.4} of m g", f_eq[1] / mg, f_eq[4] / mg),
-        holds: (f_eq[1] / mg - 0.5).abs() < 1e-9,
+        holds: (f_eq[1] / mg - 0.5).abs() < 1e-9 && (f_eq[4] / mg - 0.5).abs() < 1e-9,
         against: CheckedAgainst::ClosedForm,
     });
     claims.push(Claim {
@@ -230,18 +259,41 @@ mod tests {
 
     #[test]
     fn the_wrenches_hold_the_linkage_in_equilibrium() {
+        let k4 = Linkage::THESIS;
         for xi in [1.2, std::f64::consts::FRAC_PI_2, 1.9] {
             for mt in [false, true] {
-                let (f, tau) = wrenches(xi, mt);
+                let (f, tau) = wrenches(&k4, xi, mt);
                 // Total vertical force m g, total horizontal force zero.
-                assert!((f[1] + f[4] - 2.5 * M_LEG * G).abs() < 1e-6, "{f}");
+                assert!((f[1] + f[4] - k4.weight()).abs() < 1e-6, "{f}");
                 assert!((f[0] + f[3]).abs() < 1e-6, "{f}");
                 assert!(tau.iter().all(|v| v.is_finite()));
             }
         }
         // Minimizing the torques does lower them.
-        let (_, tw) = wrenches(1.4, false);
-        let (_, tt) = wrenches(1.4, true);
+        let (_, tw) = wrenches(&k4, 1.4, false);
+        let (_, tt) = wrenches(&k4, 1.4, true);
         assert!(tt.norm() < tw.norm(), "{} {}", tt.norm(), tw.norm());
+    }
+
+    /// Every claim holds on the thesis's linkage and fails on one it does not describe: the
+    /// hips 0.25 m apart (the least wrench norm's sensitivity, the zero-force angle, the CoP
+    /// curve), the legs 1.2 m long (the least torque norm's sensitivity), or the right leg
+    /// 20 % heavier (the equal vertical forces).
+    #[test]
+    fn the_claims_hold_on_the_thesis_linkage_only() {
+        let verdicts = |k4: &Linkage| {
+            let (mut numbers, mut claims) = (serde_json::Map::new(), Vec::new());
+            report_for(k4, &mut numbers, &mut claims);
+            claims.iter().map(|c| c.holds).collect::<Vec<_>>()
+        };
+        assert_eq!(verdicts(&Linkage::THESIS), [true; 5]);
+        // At π/2 the least-torque sensitivity is −0.3 l whatever d: that claim holds on the
+        // wider linkage and fails on a longer one.
+        let wider = Linkage { d: 0.25, ..Linkage::THESIS };
+        assert_eq!(verdicts(&wider), [false, true, false, true, false]);
+        let longer = Linkage { l: 1.2, ..Linkage::THESIS };
+        assert!(!verdicts(&longer)[1], "{:?}", verdicts(&longer));
+        let heavier = Linkage { m_legs: [1.0, 1.2], ..Linkage::THESIS };
+        assert!(!verdicts(&heavier)[3], "{:?}", verdicts(&heavier));
     }
 }

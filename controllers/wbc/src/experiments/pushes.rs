@@ -85,7 +85,12 @@ pub fn push_recovery(r: &mut Report, ctx: &Ctx, cfg: &BalancingConfig) -> Result
     // unpushed): the balancer takes the robot onto the foot, and at 7 s, the right leg up,
     // the plain gains take over there, their references where the robot is.
     let plain_on_one = BalancingConfig {
-        foot_lift: Some(controllers::balancing::FootLift { foot: "r_sole".into(), start: 0.0, transfer: 0.0 }),
+        foot_lift: Some(controllers::balancing::FootLift {
+            foot: "r_sole".into(),
+            start: 0.0,
+            transfer: 0.0,
+            load_transfer: Default::default(),
+        }),
         ..plain
     };
     let one_foot: Vec<Entry> = vec![

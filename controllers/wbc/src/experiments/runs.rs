@@ -257,7 +257,12 @@ pub fn one_foot_config(base: BalancingConfig) -> BalancingConfig {
             fraction: 1.0,
             with_posture: true,
         }),
-        foot_lift: Some(FootLift { foot: "r_sole".into(), start: 3.5, transfer: 1.5 }),
+        foot_lift: Some(FootLift {
+            foot: "r_sole".into(),
+            start: 3.5,
+            transfer: 1.5,
+            load_transfer: Default::default(),
+        }),
         posture_moves: vec![
             // Hip forward, knee bent, ankle keeping the sole level: the foot rises.
             mv("r_hip_pitch", 5.2, 0.4, 0.0, 0.0),

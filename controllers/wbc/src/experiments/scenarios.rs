@@ -6,7 +6,7 @@
 //! `delay` (the same with the torques reaching the robot one robot tick, 1 ms, late).
 
 use anyhow::{bail, Result};
-use controllers::balancing::{BalancingConfig, ForceChoice};
+use controllers::balancing::{BalancingConfig, ForceChoice, LoadTransfer};
 use devices::whole_body::{WholeBody, WholeBodyConfig};
 use sim_device::SimRobot;
 use wbi::WholeBodyRobot;
@@ -197,6 +197,7 @@ pub fn run_scenario(name: &str, ctx: &Ctx) -> Result<Report> {
                                 foot: "r_sole".into(),
                                 start: 0.0,
                                 transfer: 0.0,
+                                load_transfer: Default::default(),
                             }),
                             com_amplitude: [0.0, 0.015, 0.0],
                             com_frequency: 0.3,
@@ -305,6 +306,10 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
         ..Default::default()
     };
     let mut sens = Vec::new();
+    // The weight shift's path under (iii) and a robot to configure controllers on, for the
+    // static sensitivity below.
+    let mut path: Option<(Vec<(f64, wbi::dynamics::State)>, WholeBody)> = None;
+    let mut choices = Vec::new();
     // Per choice, the right foot's measured CoP (F/T, y in its contact frame) against the CoM's
     // y, by tick time, where that foot carries more than 20 N.
     let mut measured: Vec<std::collections::BTreeMap<u64, (f64, f64)>> = Vec::new();
@@ -314,6 +319,7 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
         ("min-torque-qp", shift(ForceChoice::MinTorqueNorm, true)),
     ] {
         let cfg_margin = cfg.cop_margin;
+        choices.push(cfg.clone());
         let o = run(ctx, &format!("force-choice {label}"), cfg, ctx.sim(false), 5.0, &[])?;
         // The right foot's CoP (y, contact frame) against the CoM's y: the regression slope,
         // over the ticks where the CoP is off its bounds (on a bound the QP, not the choice,
@@ -376,6 +382,14 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
         );
         sens.push((slope, m.cop_margin_desired));
         write(r, out, &o)?;
+        if label == "min-torque-qp" {
+            let upright = o.metrics.upright_time;
+            let states = o.log.configurations.iter().filter(|(t, _)| *t <= upright).cloned().collect();
+            path = Some((states, o.robot));
+        }
+    }
+    if let Some((states, mut robot)) = path {
+        static_sensitivity(r, &mut robot, &states, [&choices[0], &choices[2]])?;
     }
     // §7.4's regression: the measured CoP against the CoM, over the ticks both (i) and (iii)
     // have it (the same ticks for both).
@@ -412,9 +426,135 @@ fn force_choice(r: &mut Report, ctx: &Ctx) -> Result<()> {
     Ok(())
 }
 
+/// Ch. 9's contact switch by the thesis's method, as we read it: the exact (6.24) (the least
+/// joint torques, no regularization, no CoP weighting) and a smoothing coefficient in the
+/// contact Jacobians (`transfer`: [`LoadTransfer::JacobianSmoothing`] or its command-only
+/// variant); the rest as `base`.
+pub fn one_foot_thesis(base: BalancingConfig, transfer: LoadTransfer) -> BalancingConfig {
+    let mut cfg = one_foot_config(base);
+    cfg.force_choice = ForceChoice::MinTorqueNorm;
+    cfg.torque_norm_regularization = 0.0;
+    cfg.cop_weighting = false;
+    if let Some(fl) = cfg.foot_lift.as_mut() {
+        fl.load_transfer = transfer;
+    }
+    cfg
+}
+
+/// What one contact-switch run measured.
+struct SwitchRun {
+    /// The right foot's planned normal force on the last tick before it left the set (N).
+    right_at_switch: f64,
+    /// The left foot's largest tick-to-tick change of planned normal force, 3.4-5.3 s (N).
+    jump: f64,
+    /// The closest planned CoP to an edge over the transfer (m).
+    transfer_cop_margin: f64,
+    /// RMS of ‖τ‖ over the transfer and on one foot (N m).
+    torque_rms: (f64, f64),
+    /// When it fell (s), if it did.
+    fell: Option<f64>,
+}
+
+/// Our addition to §7.4: the static CoP sensitivity of (7.5)-(7.7) on the model, along the
+/// constrained motion the weight shift took under (iii): at each configuration, at rest with
+/// every task met, the static wrenches each choice gives (`MomentumBalancing::static_wrenches`);
+/// the right foot's static CoP (7.6) regressed on the CoM's y (ξ of (7.7) taken along the path,
+/// measured by the CoM's y), over the configurations where both choices load it with more
+/// than 20 N.
+fn static_sensitivity(
+    r: &mut Report,
+    robot: &mut WholeBody,
+    states: &[(f64, wbi::dynamics::State)],
+    [wrench, torque]: [&BalancingConfig; 2],
+) -> Result<()> {
+    use controllers::balancing::MomentumBalancing;
+    use controllers::contact::centre_of_pressure;
+    use controllers::Controller;
+    use wbi::WholeBodyModel;
+    let mut rm = wbi::RobotModel::new(robot.model().clone());
+    let mut ctl = [MomentumBalancing::new(wrench.clone()), MomentumBalancing::new(torque.clone())];
+    for c in &mut ctl {
+        c.configure(robot)?;
+    }
+    let (mut com_y, mut cop) = (Vec::new(), [Vec::new(), Vec::new()]);
+    let mut newton = 0.0f64;
+    let weight = rm.model().total_mass() * rm.model().gravity.norm();
+    for (_, st) in states {
+        rm.set_state(st)?;
+        let mut y = [f64::NAN; 2];
+        for (k, c) in ctl.iter_mut().enumerate() {
+            let f = c.static_wrenches(st)?.to_vec();
+            // Newton: the static wrenches carry the weight (world z of the contact forces).
+            let fz: f64 = f.iter().zip(c.contact_poses()).map(|(w, p)| (p.rot * w.fixed_rows::<3>(0)).z).sum();
+            newton = newton.max((fz - weight).abs() / weight);
+            if f[1][2] > 20.0 {
+                y[k] = centre_of_pressure(&f[1]).map_or(f64::NAN, |c| c.1);
+            }
+        }
+        if y.iter().all(|v| v.is_finite()) {
+            com_y.push(rm.com()?.y);
+            cop[0].push(y[0]);
+            cop[1].push(y[1]);
+        }
+    }
+    let (eta_i, eta_iii) = (slope(&com_y, &cop[0]), slope(&com_y, &cop[1]));
+    r.num("min-wrench_static_cop_sensitivity", eta_i);
+    r.num("min-torque-qp_static_cop_sensitivity", eta_iii);
+    r.num("static_configurations", com_y.len() as f64);
+    r.num("static_weight_residual", newton);
+    r.claim(
+        "§7.3: (i) the least wrench norm has the greater static CoP sensitivity (7.7) than (iii) the least torque norm (ours: (7.5)-(7.7) on the iCub model along the weight shift; the thesis computes them on the four-bar)",
+        format!(
+            "the right foot's static CoP (7.6) moves {eta_i:.3} m per m of CoM under (i) and {eta_iii:.3} under (iii), at the {} configurations of (iii)'s run where both load it with more than 20 N (of {}); the static wrenches carry the weight to {newton:.1e} relative",
+            com_y.len(),
+            states.len()
+        ),
+        com_y.len() >= 50 && eta_i.abs() > eta_iii.abs(),
+    );
+    Ok(())
+}
+
 fn one_foot(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
-    let cfg = one_foot_config(base.clone());
-    let o = run(ctx, "one-foot", cfg, ctx.sim(false), 12.0, &[])?;
+    r.info(
+        "what the runs differ in",
+        "the switch's two strategies, as ch. 9 names them: the force choice and the load transfer. Ours: the CoP-weighted least wrench norm, the leaving foot's weights rising as 1/c² (LoadTransfer::Weighted). The thesis's, as we read it (it gives no formula): the exact (6.24) with a smoothing coefficient c on the leaving foot's contact-Jacobian rows and the blend c f_all + (1 − c) f_rest, the coefficient also in the map (6.24) minimizes (JacobianSmoothing) or in the torques sent only (JacobianSmoothingCommandOnly). All: c falls 1 → 0 along a quintic over 3.5-5 s; the same gains, CoM shift and moves",
+    );
+    let runs = [
+        ("", "ours", one_foot_config(base.clone())),
+        (
+            "thesis_",
+            "the thesis's (6.24) and smoothing",
+            one_foot_thesis(base.clone(), LoadTransfer::JacobianSmoothing),
+        ),
+        (
+            "thesis_command_only_",
+            "(6.24), smoothing in the torques sent only",
+            one_foot_thesis(base.clone(), LoadTransfer::JacobianSmoothingCommandOnly),
+        ),
+    ];
+    let mut rows = Vec::new();
+    for (prefix, method, cfg) in runs {
+        let x = one_foot_run(r, ctx, prefix, method, cfg)?;
+        rows.push(format!(
+            "{method}: right foot's planned load at the switch {:.2} N, left foot's largest planned-load step {:.1} N/tick, closest planned CoP to an edge {}, ‖τ‖ RMS {:.1} N m over the transfer and {:.1} on one foot, {}",
+            x.right_at_switch,
+            x.jump,
+            mm(x.transfer_cop_margin),
+            x.torque_rms.0,
+            x.torque_rms.1,
+            x.fell.map(|t| format!("fell at {t:.2} s")).unwrap_or_else(|| "stood".into())
+        ));
+    }
+    r.info("the switch compared, over the transfer (3.5-5 s) and after", rows.join("; "));
+    Ok(())
+}
+
+/// One run of the one-foot scenario with `cfg`: its numbers under `prefix`, its two claims
+/// labelled with `method`.
+fn one_foot_run(r: &mut Report, ctx: &Ctx, prefix: &str, method: &str, cfg: BalancingConfig) -> Result<SwitchRun> {
+    let title =
+        if prefix.is_empty() { "one-foot".to_string() } else { format!("one-foot {}", prefix.trim_end_matches('_')) };
+    let o = run(ctx, &title, cfg, ctx.sim(false), 12.0, &[])?;
     let m = &o.metrics;
     let s = &o.log.samples;
     // The stance (left) foot over the run; the right foot's rise at the end; the left
@@ -429,7 +569,7 @@ fn one_foot(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
     let rise = s.last().and_then(|x| x.feet.get(1)?.lift).unwrap_or(f64::NAN);
     let jump = s
         .windows(2)
-        .filter(|p| p[0].t > 3.4 && p[1].t < 5.3)
+        .filter(|p| p[0].t > 3.4 && p[1].t < 5.3f64.min(m.upright_time))
         .filter_map(|p| Some((p[1].feet.first()?.fz - p[0].feet.first()?.fz).abs()))
         .fold(0.0f64, f64::max);
     let right_at_switch = s.iter().rev().find(|x| x.t < 5.0).and_then(|x| Some(x.feet.get(1)?.fz)).unwrap_or(f64::NAN);
@@ -442,23 +582,44 @@ fn one_foot(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
             f.cop_true.filter(|_| f.fz_true.unwrap_or(0.0) > 20.0).map(|c| edge_distance(&patches[0], c))
         })
         .fold(f64::INFINITY, f64::min);
-    r.num("com_rms", m.com_rms);
-    r.num("stance_slip", slip);
-    r.num("stance_lift", lift);
-    r.num("swing_rise", rise);
-    r.num("switch_force_jump", jump);
-    r.num("right_fz_at_switch", right_at_switch);
-    r.num("stance_cop_margin_true", margin);
-    r.num("upright", m.upright as u8 as f64);
+    // The planned CoPs over the transfer, of feet carrying more than 1 N.
+    let transfer_cop_margin = s
+        .iter()
+        .filter(|x| x.t >= 3.5 && x.t < 5.0)
+        .flat_map(|x| {
+            x.feet.iter().zip(&patches).filter(|(f, _)| f.fz > 1.0).filter_map(|(f, p)| Some(edge_distance(p, f.cop?)))
+        })
+        .fold(f64::INFINITY, f64::min);
+    let rms = |from: f64, to: f64| {
+        let v: Vec<f64> =
+            s.iter().filter(|x| x.t >= from && x.t < to.min(m.upright_time)).map(|x| x.torque_norm).collect();
+        if v.is_empty() {
+            return f64::NAN;
+        }
+        (v.iter().map(|t| t * t).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    let torque_rms = (rms(3.5, 5.0), rms(5.0, 12.0));
+    let key = |k: &str| format!("{prefix}{k}");
+    r.num(&key("com_rms"), m.com_rms);
+    r.num(&key("stance_slip"), slip);
+    r.num(&key("stance_lift"), lift);
+    r.num(&key("swing_rise"), rise);
+    r.num(&key("switch_force_jump"), jump);
+    r.num(&key("right_fz_at_switch"), right_at_switch);
+    r.num(&key("stance_cop_margin_true"), margin);
+    r.num(&key("transfer_cop_margin_planned"), transfer_cop_margin);
+    r.num(&key("transfer_torque_rms"), torque_rms.0);
+    r.num(&key("one_foot_torque_rms"), torque_rms.1);
+    r.num(&key("upright"), m.upright as u8 as f64);
     r.claim(
-        "ch. 9: the weight shifts to one foot and the contact switches with a smooth load transfer",
+        format!("ch. 9: the weight shifts to one foot and the contact switches with a smooth load transfer ({method})"),
         format!(
-            "the right foot's planned load was {right_at_switch:.2} N when it left the contact set; the left foot's planned load jumped by at most {jump:.1} N per tick across the switch"
+            "the right foot's planned load was {right_at_switch:.2} N when it left the contact set; the left foot's planned load jumped by at most {jump:.1} N per tick across the switch (smooth: under 6 N and 20 N)"
         ),
         right_at_switch < 6.0 && jump < 20.0,
     );
     r.claim(
-        "ch. 9: the robot balances on one foot while the arms move",
+        format!("ch. 9: the robot balances on one foot while the arms move ({method})"),
         {
             let stood =
                 if m.upright { "stood 12 s".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) };
@@ -478,7 +639,13 @@ fn one_foot(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
         m.upright && (ctx.remote.is_some() || (rise > 0.01 && slip < 0.005 && lift < 0.005)),
     );
     write(r, ctx.out, &o)?;
-    Ok(())
+    Ok(SwitchRun {
+        right_at_switch,
+        jump,
+        transfer_cop_margin,
+        torque_rms,
+        fell: (!m.upright).then_some(m.upright_time + 0.5),
+    })
 }
 
 /// §6.1.2.3: hand tasks through inverse kinematics feeding the postural reference, on two
@@ -551,30 +718,37 @@ fn hand_reach(r: &mut Report, ctx: &Ctx, base: &BalancingConfig) -> Result<()> {
         r.num(&format!("{label}_com_rms"), m.com_rms);
         r.num(&format!("{label}_foot_slip"), m.foot_slip.unwrap_or(f64::NAN));
         r.num(&format!("{label}_upright"), m.upright as u8 as f64);
-        let thesis = if integral == AngularIntegral::Approximated {
-            "§6.1.2.3: hand tasks through inverse kinematics feeding the postural references, while balancing ((8.5)'s momentum integral)"
-        } else {
-            "(not a claim of the thesis) the same with the momentum integral summed"
-        };
-        r.claim(
-            thesis,
-            format!(
-                "at 6 s: {}; CoM RMS error {}; soles slid {}; {}",
-                text.join(", "),
-                mm(m.com_rms),
-                m.foot_slip.map(mm).unwrap_or_else(|| "(not measured over the network)".into()),
-                if m.upright { "stood".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }
-            ),
-            integral == AngularIntegral::Integrated
-                || (m.upright && worst < 0.01 && m.foot_slip.is_none_or(|v| v < 0.002)),
+        let holds = hand_reach_verdict(m.upright, worst, m.foot_slip);
+        let ours = format!(
+            "at 6 s: {}; CoM RMS error {}; soles slid {}; {}",
+            text.join(", "),
+            mm(m.com_rms),
+            m.foot_slip.map(mm).unwrap_or_else(|| "(not measured over the network)".into()),
+            if m.upright { "stood".to_string() } else { format!("fell at {:.2} s", m.upright_time + 0.5) }
         );
+        if integral == AngularIntegral::Approximated {
+            r.claim(
+                "§6.1.2.3: hand tasks through inverse kinematics feeding the postural references, while balancing ((8.5)'s momentum integral)",
+                format!("{ours} (reached: within 1 cm, standing, soles slid under 2 mm)"),
+                holds,
+            );
+        } else {
+            r.info(
+                "(ours) the same with the momentum integral summed",
+                format!("{ours}; the claim's criterion here: {}", if holds { "holds" } else { "fails" }),
+            );
+        }
         write(r, ctx.out, &o)?;
     }
     Ok(())
 }
 
-/// Pushes of 0.1 s at the chest, forward and sideways, of growing size, on two feet: the
-/// largest survived upright with the feet unmoved.
+/// Whether the hands reached their targets while balancing: standing, both within 1 cm
+/// (measured 0.5 and 0.6 cm), the soles slid under 2 mm (where measured).
+pub fn hand_reach_verdict(upright: bool, worst_hand_error: f64, foot_slip: Option<f64>) -> bool {
+    upright && worst_hand_error < 0.01 && foot_slip.is_none_or(|v| v < 0.002)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

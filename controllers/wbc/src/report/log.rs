@@ -58,4 +58,8 @@ pub struct Log {
     pub feet: Vec<String>,
     /// The ticks.
     pub samples: Vec<Sample>,
+    /// The balancer's estimated configuration at each sample (base pose and joints; the
+    /// velocities left zero), for static analyses of the path (not written out).
+    #[serde(skip)]
+    pub configurations: Vec<(f64, wbi::dynamics::State)>,
 }

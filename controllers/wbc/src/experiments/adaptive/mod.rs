@@ -516,7 +516,11 @@ pub fn run_all(
         } else {
             nums.insert("printed_pi_residual_nm".into(), printed_residual.into());
         }
-        let claims = claims_for(name, &nums, &results, &spec);
+        let filter = match spec.law {
+            Law::AccelerationFeedback(t) => t,
+            _ => f64::NAN,
+        };
+        let claims = claims_for(name, &nums, &results, filter);
         results.insert(name.to_string(), nums.clone());
         let outputs = write_outputs(out, &r, &spec, &nums)?;
         reports.push(AdaptiveReport {
@@ -562,11 +566,15 @@ fn claim(thesis: &str, ours: String, holds: bool) -> Claim {
     Claim::new(thesis, ours, holds, CheckedAgainst::ThesisResult)
 }
 
-fn claims_for(
+/// The claims of run `name` decided on the numbers `n` (its own; or, in the tests that show
+/// each criterion failing on the opposite case, another run's), against the runs `done`
+/// before it (the baselines some claims compare with), `filter` the law (4.7)'s filter time
+/// constant (s) for its claims' text.
+pub fn claims_for(
     name: &str,
     n: &serde_json::Map<String, serde_json::Value>,
     done: &std::collections::HashMap<String, serde_json::Map<String, serde_json::Value>>,
-    spec: &RunSpec,
+    filter: f64,
 ) -> Vec<Claim> {
     let stopped = n.get("stopped_at_s").and_then(|v| v.as_f64());
     let stop_text = stopped.map_or(String::new(), |t| format!(", stopped at {t:.2} s"));
@@ -625,10 +633,7 @@ fn claims_for(
                 "Fig. 4.3: the law (4.7) with the estimated q̈_n renders q_c unstable (saturation and the filter)",
                 format!(
                     "filter time constant {:.4} s: max |e| {:.1}°, e RMS over the last 5 s {conv:.2}°{stop_text}",
-                    match spec.law {
-                        Law::AccelerationFeedback(t) => t,
-                        _ => f64::NAN,
-                    },
+                    filter,
                     num(n, "e_max_deg")
                 ),
                 unstable,
