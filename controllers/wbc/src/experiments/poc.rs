@@ -229,7 +229,6 @@ fn errors_of(prob: &UpperBodyProblem, final_q: &[f64]) -> Result<Vec<f64>> {
 pub fn table_5_2(prob: &UpperBodyProblem) -> Result<Section<WeightedRow>> {
     let stop = StopCriteria::coarse();
     let mut rows = Vec::new();
-    let mut results = Vec::new();
     for w in [1e2, 1e3, 1e4] {
         let mut tasks = vec![prob.weighted_task(w, EFFORT)?];
         let (report, q) = solve_final(prob, &mut tasks, true, &stop)?;
@@ -242,15 +241,13 @@ pub fn table_5_2(prob: &UpperBodyProblem) -> Result<Section<WeightedRow>> {
             seconds: report.seconds,
             converged: report.converged,
         });
-        results.push((e, report.iterations));
     }
     let mut tasks = prob.tasks(UpperBodyTest::Test2, &[], EFFORT)?;
     let (report, q) = solve_final(prob, &mut tasks, true, &stop)?;
-    let e = errors_of(prob, &q)?;
     let effort: Vec<bool> = tasks.iter().map(|t| t.is_effort_only).collect();
     rows.push(WeightedRow {
         method: "prioritized (POC)".into(),
-        task_errors_m: e.clone(),
+        task_errors_m: errors_of(prob, &q)?,
         iterations: report.iterations,
         iterations_tasks_settled: tasks_settled(&report, &effort, &stop, PocOptions::default().epsilon),
         seconds: report.seconds,
@@ -262,37 +259,7 @@ pub fn table_5_2(prob: &UpperBodyProblem) -> Result<Section<WeightedRow>> {
         {"method": "weighted w = 1e4", "task_errors_m": [27e-6, 0.290, 0.425], "iterations": 75},
         {"method": "prioritized", "task_errors_m": [507e-6, 0.107, 0.305], "iterations": 18},
     ]);
-    let fmt = |e: &[f64]| format!("{:.3e} m, {:.1} mm, {:.1} mm", e[0], e[1] * 1e3, e[2] * 1e3);
-    let mut claims = Vec::new();
-    let t1: Vec<f64> = results.iter().map(|r| r.0[0]).collect();
-    claims.push(Claim {
-        thesis: "By increasing w, the error of the primary task got lower".into(),
-        ours: format!("task 1 errors {:.3e}, {:.3e}, {:.3e} m for w = 1e2, 1e3, 1e4", t1[0], t1[1], t1[2]),
-        holds: t1[0] > t1[1] && t1[1] > t1[2],
-        against: CheckedAgainst::ThesisResult,
-    });
-    let lower_rest = results.iter().all(|r| e[1] <= r.0[1] && e[2] <= r.0[2]);
-    claims.push(Claim {
-        thesis: "Prioritized: an acceptable error on task 1 (0.5 mm) with smaller errors on tasks 2 and 3 than every weighted choice".into(),
-        ours: format!(
-            "prioritized {}; weighted: {}",
-            fmt(&e),
-            results.iter().map(|r| fmt(&r.0)).collect::<Vec<_>>().join(" / ")
-        ),
-        holds: e[0] < 1e-3 && lower_rest,
-        against: CheckedAgainst::ThesisResult,
-    });
-    let fewer = results.iter().all(|r| report.iterations <= r.1);
-    claims.push(Claim {
-        thesis: "The prioritized solve needs fewer iterations than the weighted ones (18 against 22-75)".into(),
-        ours: format!(
-            "{} against {}",
-            report.iterations,
-            results.iter().map(|r| r.1.to_string()).collect::<Vec<_>>().join(", ")
-        ),
-        holds: fewer,
-        against: CheckedAgainst::ThesisResult,
-    });
+    let claims = table_5_2_claims(&rows);
     Ok(Section {
         table: "5.2".into(),
         rows,
@@ -304,6 +271,59 @@ pub fn table_5_2(prob: &UpperBodyProblem) -> Result<Section<WeightedRow>> {
             "errors are distances (m) at the horizon's end, as the thesis's table gives them".into(),
         ],
     })
+}
+
+/// Table 5.2's claims, decided from its rows: the weighted solves in increasing w, then the
+/// prioritized one. A pure function, so a test can hand it the opposite case (the weights in
+/// decreasing order, or a weighted row in the prioritized place) and see each verdict flip.
+pub fn table_5_2_claims(rows: &[WeightedRow]) -> Vec<Claim> {
+    let Some((prioritized, weighted)) = rows.split_last() else {
+        return Vec::new();
+    };
+    let fmt = |e: &[f64]| {
+        let at = |k: usize| e.get(k).copied().unwrap_or(f64::NAN);
+        format!("{:.3e} m, {:.1} mm, {:.1} mm", at(0), at(1) * 1e3, at(2) * 1e3)
+    };
+    let err = |r: &WeightedRow, k: usize| r.task_errors_m.get(k).copied().unwrap_or(f64::NAN);
+    let t1: Vec<f64> = weighted.iter().map(|r| err(r, 0)).collect();
+    let decreasing = t1.len() >= 2 && t1.windows(2).all(|w| w[0] > w[1]);
+    let e = &prioritized.task_errors_m;
+    let lower_rest = !weighted.is_empty()
+        && weighted.iter().all(|r| err(prioritized, 1) <= err(r, 1) && err(prioritized, 2) <= err(r, 2));
+    let fewer = !weighted.is_empty() && weighted.iter().all(|r| prioritized.iterations <= r.iterations);
+    vec![
+        Claim {
+            thesis: "By increasing w, the error of the primary task got lower".into(),
+            ours: format!(
+                "task 1 errors {} m for {}",
+                t1.iter().map(|v| format!("{v:.3e}")).collect::<Vec<_>>().join(", "),
+                weighted.iter().map(|r| r.method.as_str()).collect::<Vec<_>>().join(", ")
+            ),
+            holds: decreasing,
+            against: CheckedAgainst::ThesisResult,
+        },
+        Claim {
+            thesis: "Prioritized: an acceptable error on task 1 (0.5 mm) with smaller errors on tasks 2 and 3 than every weighted choice".into(),
+            ours: format!(
+                "{} {}; weighted: {}",
+                prioritized.method,
+                fmt(e),
+                weighted.iter().map(|r| fmt(&r.task_errors_m)).collect::<Vec<_>>().join(" / ")
+            ),
+            holds: err(prioritized, 0) < 1e-3 && lower_rest,
+            against: CheckedAgainst::ThesisResult,
+        },
+        Claim {
+            thesis: "The prioritized solve needs fewer iterations than the weighted ones (18 against 22-75)".into(),
+            ours: format!(
+                "{} against {}",
+                prioritized.iterations,
+                weighted.iter().map(|r| r.iterations.to_string()).collect::<Vec<_>>().join(", ")
+            ),
+            holds: fewer,
+            against: CheckedAgainst::ThesisResult,
+        },
+    ]
 }
 
 /// The first iteration at which every task but the effort met §5.2.4's criteria (under the
@@ -354,7 +374,6 @@ pub fn table_5_3(
     let poc_stop = StopCriteria { max_iterations: poc_iterations, ..StopCriteria::fine() };
     let mut rng = Rng(seed.max(1));
     let mut rows = Vec::new();
-    let mut summary = Vec::new();
     for test in [UpperBodyTest::Test1, UpperBodyTest::Test2, UpperBodyTest::Test3] {
         let mut acc: [(Vec<f64>, f64, f64, usize); 2] = Default::default();
         let mut settled: [Vec<usize>; 2] = Default::default();
@@ -398,7 +417,6 @@ pub fn table_5_3(
                 trials,
             });
         }
-        summary.push((test, acc));
     }
     let thesis = serde_json::json!([
         {"test": "Test1", "method": "POC", "mean_costs": [4.07e-7, 1.59e-2], "mean_iterations": 13, "mean_seconds": 139.0},
@@ -408,51 +426,7 @@ pub fn table_5_3(
         {"test": "Test3", "method": "POC", "mean_costs": [6.73e-7, 1.44e-5], "mean_iterations": 21, "mean_seconds": 206.0},
         {"test": "Test3", "method": "HDDP", "mean_costs": [4.75e-9, 3.98e-9], "mean_iterations": 281, "mean_seconds": 187.0},
     ]);
-    let mut claims = Vec::new();
-    let reach = |a: &(Vec<f64>, f64, f64, usize), k: usize| a.0.get(k).copied().unwrap_or(f64::NAN);
-    let better: Vec<String> = summary
-        .iter()
-        .map(|(t, a)| {
-            let n = if *t == UpperBodyTest::Test2 { 3 } else { 2 };
-            let poc: Vec<String> = (0..n).map(|k| format!("{:.2e}", reach(&a[0], k))).collect();
-            let hd: Vec<String> = (0..n).map(|k| format!("{:.2e}", reach(&a[1], k))).collect();
-            format!("{t:?}: POC [{}] HDDP [{}]", poc.join(", "), hd.join(", "))
-        })
-        .collect();
-    let hddp_better = summary.iter().all(|(t, a)| {
-        let n = if *t == UpperBodyTest::Test2 { 3 } else { 2 };
-        (0..n).all(|k| reach(&a[1], k) <= reach(&a[0], k) * 1.1)
-    });
-    claims.push(Claim {
-        thesis: "HDDP reaches slightly better final errors than POC in all three tests".into(),
-        ours: format!("mean final costs (m²): {}", better.join("; ")),
-        holds: hddp_better,
-        against: CheckedAgainst::ThesisResult,
-    });
-    let faster = summary.iter().all(|(_, a)| a[1].2 < a[0].2);
-    claims.push(Claim {
-        thesis: "HDDP is faster than POC in every test".into(),
-        ours: summary
-            .iter()
-            .map(|(t, a)| {
-                format!(
-                    "{t:?}: HDDP {:.3} s ({:.0} it.) against POC {:.2} s ({:.0} it.)",
-                    a[1].2, a[1].1, a[0].2, a[0].1
-                )
-            })
-            .collect::<Vec<_>>()
-            .join("; "),
-        holds: faster,
-        against: CheckedAgainst::ThesisResult,
-    });
-    let t3 = &summary[2].1;
-    claims.push(Claim {
-        thesis: "Test 3 (compatible tasks): POC leaves some error, especially on the secondary task; HDDP almost none"
-            .into(),
-        ours: format!("task 2: POC {:.2e} m², HDDP {:.2e} m²", reach(&t3[0], 1), reach(&t3[1], 1)),
-        holds: reach(&t3[0], 1) > 10.0 * reach(&t3[1], 1) && reach(&t3[1], 1) < 1e-6,
-        against: CheckedAgainst::ThesisResult,
-    });
+    let claims = table_5_3_claims(&rows);
     Ok(Section {
         table: "5.3".into(),
         rows,
@@ -467,11 +441,72 @@ pub fn table_5_3(
     })
 }
 
+/// Table 5.3's claims, decided from its rows (a POC and an HDDP row per test). A pure
+/// function, so a test can swap the solvers' rows and see each verdict flip.
+pub fn table_5_3_claims(rows: &[SolverRow]) -> Vec<Claim> {
+    let mut tests: Vec<&str> = Vec::new();
+    for r in rows {
+        if !tests.contains(&r.test.as_str()) {
+            tests.push(&r.test);
+        }
+    }
+    let find = |t: &str, m: &str| rows.iter().find(|r| r.test == t && r.method == m);
+    let pairs: Vec<(&str, &SolverRow, &SolverRow)> =
+        tests.iter().filter_map(|t| Some((*t, find(t, "POC")?, find(t, "HDDP")?))).collect();
+    let complete = !pairs.is_empty() && pairs.len() == tests.len();
+    let reach = |r: &SolverRow, k: usize| r.mean_costs.get(k).copied().unwrap_or(f64::NAN);
+    // The reaching tasks: every cost but the effort's, which is last.
+    let levels = |r: &SolverRow| r.mean_costs.len().saturating_sub(1);
+    let better: Vec<String> = pairs
+        .iter()
+        .map(|(t, p, h)| {
+            let list =
+                |r: &SolverRow| (0..levels(r)).map(|k| format!("{:.2e}", reach(r, k))).collect::<Vec<_>>().join(", ");
+            format!("{t}: POC [{}] HDDP [{}]", list(p), list(h))
+        })
+        .collect();
+    let hddp_better =
+        complete && pairs.iter().all(|(_, p, h)| (0..levels(h)).all(|k| reach(h, k) <= reach(p, k) * 1.1));
+    let faster = complete && pairs.iter().all(|(_, p, h)| h.mean_seconds < p.mean_seconds);
+    let test3 = pairs.iter().find(|(t, _, _)| *t == "Test3");
+    let (t3_poc, t3_hddp) = test3.map_or((f64::NAN, f64::NAN), |(_, p, h)| (reach(p, 1), reach(h, 1)));
+    vec![
+        Claim {
+            thesis: "HDDP reaches slightly better final errors than POC in all three tests".into(),
+            ours: format!("mean final costs (m²), within 10 %: {}", better.join("; ")),
+            holds: hddp_better,
+            against: CheckedAgainst::ThesisResult,
+        },
+        Claim {
+            thesis: "HDDP is faster than POC in every test".into(),
+            ours: pairs
+                .iter()
+                .map(|(t, p, h)| {
+                    format!(
+                        "{t}: HDDP {:.3} s ({:.0} it.) against POC {:.2} s ({:.0} it.)",
+                        h.mean_seconds, h.mean_iterations, p.mean_seconds, p.mean_iterations
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("; "),
+            holds: faster,
+            against: CheckedAgainst::ThesisResult,
+        },
+        Claim {
+            thesis:
+                "Test 3 (compatible tasks): POC leaves some error, especially on the secondary task; HDDP almost none"
+                    .into(),
+            ours: format!("task 2: POC {t3_poc:.2e} m², HDDP {t3_hddp:.2e} m²"),
+            holds: t3_poc > 10.0 * t3_hddp && t3_hddp < 1e-6,
+            against: CheckedAgainst::ThesisResult,
+        },
+    ]
+}
+
 /// The cost of one iteration against N: HDDP (whole solves, the time per iteration) and
 /// POC (one or two iterations: its full solves are kept to N ≤ 100).
 pub fn cost_vs_n(prob: &UpperBodyProblem, horizons: &[usize]) -> Result<Section<CostRow>> {
     let mut rows = Vec::new();
-    let mut pts = (Vec::new(), Vec::new());
     for &n in horizons {
         let capped = StopCriteria { max_iterations: 40, ..StopCriteria::fine() };
         let mut tasks = prob.tasks(UpperBodyTest::Test1, &[], EFFORT)?;
@@ -495,37 +530,8 @@ pub fn cost_vs_n(prob: &UpperBodyProblem, horizons: &[usize]) -> Result<Section<
             poc_iterations: p.iterations,
             poc_trials: trials,
         });
-        pts.0.push(((n as f64).ln(), h_ms.ln()));
-        // The per-trial figure needs trials to spread the iteration's fixed part (Γ, ΓᵀΓ) over.
-        if trials >= 10 {
-            pts.1.push(((n as f64).ln(), p_trial_ms.ln()));
-        }
     }
-    let slope = |p: &[(f64, f64)]| {
-        if p.len() < 2 {
-            return f64::NAN;
-        }
-        let n = p.len() as f64;
-        let (mx, my) = (p.iter().map(|v| v.0).sum::<f64>() / n, p.iter().map(|v| v.1).sum::<f64>() / n);
-        p.iter().map(|v| (v.0 - mx) * (v.1 - my)).sum::<f64>() / p.iter().map(|v| (v.0 - mx).powi(2)).sum::<f64>()
-    };
-    let (eh, ep) = (slope(&pts.0), slope(&pts.1));
-    let claims = vec![
-        Claim {
-            thesis: "§5.4: HDDP's iteration is linear in N".into(),
-            ours: format!("log-log slope {eh:.2} over N = {horizons:?}"),
-            holds: (0.7..=1.4).contains(&eh),
-            against: CheckedAgainst::ThesisResult,
-        },
-        Claim {
-            thesis: "§5.4: POC's iteration is cubic in N".into(),
-            ours: format!(
-                "log-log slope {ep:.2} of the time per penalty trial (a solve and a rollout; horizons with 10 trials or more) over N = {horizons:?}"
-            ),
-            holds: (2.2..=3.5).contains(&ep),
-            against: CheckedAgainst::ThesisResult,
-        },
-    ];
+    let claims = cost_claims(&rows);
     Ok(Section {
         table: "cost-vs-N".into(),
         rows,
@@ -536,4 +542,42 @@ pub fn cost_vs_n(prob: &UpperBodyProblem, horizons: &[usize]) -> Result<Section<
             "POC's iterations take different numbers of penalty trials, so its slope is fitted to the time per trial".into(),
         ],
     })
+}
+
+/// §5.4's claims on the cost table, decided from its rows: HDDP's time per iteration linear in
+/// N, POC's time per penalty trial cubic (log-log slopes). A pure function, so a test can hand
+/// it one solver's times in the other's place and see both verdicts flip.
+pub fn cost_claims(rows: &[CostRow]) -> Vec<Claim> {
+    let slope = |p: &[(f64, f64)]| {
+        if p.len() < 2 {
+            return f64::NAN;
+        }
+        let n = p.len() as f64;
+        let (mx, my) = (p.iter().map(|v| v.0).sum::<f64>() / n, p.iter().map(|v| v.1).sum::<f64>() / n);
+        p.iter().map(|v| (v.0 - mx) * (v.1 - my)).sum::<f64>() / p.iter().map(|v| (v.0 - mx).powi(2)).sum::<f64>()
+    };
+    let ln = |v: usize| (v as f64).ln();
+    let hddp: Vec<(f64, f64)> = rows.iter().map(|r| (ln(r.n), r.hddp_ms_per_iteration.ln())).collect();
+    // The per-trial figure needs trials to spread the iteration's fixed part (Γ, ΓᵀΓ) over.
+    let poc: Vec<(f64, f64)> =
+        rows.iter().filter(|r| r.poc_trials >= 10).map(|r| (ln(r.n), r.poc_ms_per_trial.ln())).collect();
+    let (eh, ep) = (slope(&hddp), slope(&poc));
+    let all: Vec<usize> = rows.iter().map(|r| r.n).collect();
+    let fitted: Vec<usize> = rows.iter().filter(|r| r.poc_trials >= 10).map(|r| r.n).collect();
+    vec![
+        Claim {
+            thesis: "§5.4: HDDP's iteration is linear in N".into(),
+            ours: format!("log-log slope {eh:.2} over N = {all:?} (linear: 0.7-1.4)"),
+            holds: (0.7..=1.4).contains(&eh),
+            against: CheckedAgainst::ThesisResult,
+        },
+        Claim {
+            thesis: "§5.4: POC's iteration is cubic in N".into(),
+            ours: format!(
+                "log-log slope {ep:.2} of the time per penalty trial (a solve and a rollout; horizons with 10 trials or more) over N = {fitted:?} (cubic: 2.2-3.5)"
+            ),
+            holds: (2.2..=3.5).contains(&ep),
+            against: CheckedAgainst::ThesisResult,
+        },
+    ]
 }
