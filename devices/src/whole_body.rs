@@ -956,6 +956,11 @@ pub fn remote_icub(
         let mut params = crate::nwc::RemoteParams::new(&format!("{robot}/{p}"), &format!("{local}/{p}"));
         params.state_carrier = Some("fast_tcp".into());
         let b = RemoteControlBoard::connect(net, params).map_err(comm(format!("connecting to {robot}/{p}")))?;
+        // A whole-body controller streams: watched from its first reference where the server
+        // offers it (ours); a YARP server refuses the request, and its own rules apply.
+        if let Err(e) = b.request_watchdog(true) {
+            tracing::debug!("{robot}/{p}: no watchdog on request ({e})");
+        }
         boards.push(Box::new(b));
     }
     let mut sensors: Vec<Box<dyn Device>> = Vec::new();

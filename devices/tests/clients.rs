@@ -97,16 +97,21 @@ fn a_client_that_stops_streaming_trips_the_watchdog_and_the_event_says_so() {
     let events = SafetyEvents::connect(&net, "/robot", "/observer/safety:i").unwrap();
     let mut arm = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/arm", "/ctrl/arm")).unwrap();
     arm.set_control_modes(&[ControlMode::Torque; 2]).unwrap();
-    arm.set_ref_torques(&[0.5, -0.5]).unwrap();
-    arm.flush(Duration::from_secs(2)).unwrap();
     let mut clock = RemoteClock::connect(&net, "/clock/rpc", "/observer/clock").unwrap();
-    // 20 ms of robot time without a reference, then one tick more.
+    // A stream: one reference a tick, for more ticks than make a client streaming (10).
+    for _ in 0..12 {
+        arm.set_ref_torques(&[0.5, -0.5]).unwrap();
+        arm.flush(Duration::from_secs(2)).unwrap();
+        clock.step_and_wait(1).unwrap();
+    }
+    // 20 ms of robot time without a reference, then a few ticks more.
     clock.step_and_wait(25).unwrap();
     let want = |e: &SafetyEvent| matches!(e, SafetyEvent::Watchdog { .. });
     let ev = events.wait_for(Duration::from_secs(5), want).unwrap().expect("a watchdog event");
     let SafetyEvent::Watchdog { part, client, time, axes, last } = ev else { unreachable!() };
     assert_eq!((part.as_str(), client.as_str(), axes), ("arm", "/ctrl/arm", vec![0, 1]));
     assert!(time - last > 0.02 && time - last < 0.0215, "{time} {last}");
+    assert!((last - 0.011).abs() < 1e-9, "the last reference was applied at the 12th tick: {last}");
     assert_eq!(h.status().parts[0].1.trips, 1);
     // Nothing more to say.
     assert!(events.next(Duration::from_millis(50)).unwrap().is_none());

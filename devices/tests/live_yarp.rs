@@ -81,8 +81,8 @@ fn host(net: &Network) -> Host {
         clock_port: "/clock".into(),
         period: 0.001,
         republish: 0.01,
-        // The relay's client streams nothing while the test thinks: no watchdog trips.
-        safety: SafetyConfig { watchdog_timeout: 1e6, ..Default::default() },
+        // The defaults: one-off references stay; the watchdog is for clients that stream.
+        safety: SafetyConfig::default(),
         sensors: vec![],
     };
     Host::start(net, Box::new(dev), cfg).unwrap()
@@ -155,6 +155,62 @@ fn real_yarp_rpc_gets_the_captured_replies_from_our_board() {
     for (i, r) in [(0, 0), (1, 1), (2, 2), (3, 3), (4, 4), (5, 5), (6, 6)] {
         assert_eq!(cap[i], want[r], "capture reply {i}");
     }
+}
+
+/// Real `yarp rpc`, one session: types `lines` and returns what it printed after `Response: `.
+fn yarp_rpc(e: &Env, port: &str, lines: &[&str]) -> Vec<String> {
+    let mut c = e
+        .tool("yarp", &["rpc", port])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    {
+        let stdin = c.stdin.as_mut().unwrap();
+        for l in lines {
+            writeln!(stdin, "{l}").unwrap();
+        }
+    }
+    drop(c.stdin.take());
+    let out = c.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    text.lines().filter_map(|l| l.strip_prefix("Response: ")).map(masked).collect()
+}
+
+#[test]
+#[ignore = "needs real YARP 3.5"]
+fn real_yarp_rpc_typed_as_icub_users_type_it_keeps_what_it_set() {
+    let e = env("rpc-words");
+    let h = host(&e.net);
+    // Bare words, as iCub's tutorials type them; YARP reads a string as a vocab.
+    let got = yarp_rpc(
+        &e,
+        "/robot/part/rpc:i",
+        &[
+            "get encs",
+            "set pos 0 10",
+            "set icmd cmod 3 torq",
+            "set torq ref 3 1.5",
+            "set icmd cmod 2 vel",
+            "set vmo 2 5.0",
+        ],
+    );
+    assert_eq!(got, ["[is] [encs] (0.0 0.0 0.0 0.0) [tsta] N T [ok]", "[ok]", "[ok]", "[ok]", "[ok]", "[ok]"]);
+    // Half a second of robot time: ten watchdog timeouts, five velocity timeouts.
+    h.step_and_wait(500);
+    let got = yarp_rpc(&e, "/robot/part/rpc:i", &["get icmd cmod 3", "get torq ref 3", "get icmd cmod 2", "get vmo 2"]);
+    assert_eq!(
+        got,
+        [
+            "[is] 3 [torq] [tsta] N T [ok]",
+            "[is] [torq] 1.5 [tsta] N T [ok]",
+            "[is] 2 [vel] [tsta] N T [ok]",
+            "[is] [vmo] 0.0 [tsta] N T [ok]",
+        ],
+        "the torque set once stays; the velocity sent once has stopped, in velocity mode"
+    );
+    assert_eq!(h.status().parts[0].1.trips, 0);
 }
 
 #[test]
@@ -259,6 +315,15 @@ fn relay_drives_our_board(carrier: &str) {
         assert!(t0.elapsed() < Duration::from_secs(10), "the streamed torque never arrived over {carrier}");
         std::thread::sleep(Duration::from_millis(10));
     }
+    // One command:i message (the relay's remote_controlboard sent the GUI-like single torque
+    // as one): it stays, in torque mode, for ten watchdog timeouts.
+    h.step_and_wait(500);
+    let (mode, t) = h.with_device(|d| {
+        let mut r = [0.0; 4];
+        d.torque_control().unwrap().ref_torques(&mut r).unwrap();
+        (d.control_modes().unwrap().control_mode(0).unwrap(), r[0])
+    });
+    assert_eq!((mode, t), (ControlMode::Torque, 1.5), "a single command:i reference trips nothing");
     // All-joint torques (`[dtqs]`) need every axis in torque mode.
     assert_eq!(call(&mut c, "[set] [icmd] [cmds] ([torq] [torq] [torq] [torq])").to_text(), "[ok]");
     assert_eq!(call(&mut c, "[set] [torq] [refs] (0.5 -0.5 1.0 -1.0)").to_text(), "[ok]");
@@ -276,6 +341,37 @@ fn relay_drives_our_board(carrier: &str) {
         assert!(t0.elapsed() < Duration::from_secs(10), "all-joint torques never arrived: {t:?}");
         std::thread::sleep(Duration::from_millis(10));
     }
+    // A stream through the relay: twelve references, each stepped until it has arrived (a
+    // few ticks apart at most: faster than 20 Hz), then silence.
+    for k in 0..12 {
+        let x = 0.1 * (k + 1) as f64;
+        assert_eq!(call(&mut c, &format!("[set] [torq] [ref] 1 {x}")).to_text(), "[ok]");
+        let t0 = Instant::now();
+        loop {
+            h.step_and_wait(1);
+            let t = h.with_device(|d| {
+                let mut r = [0.0; 4];
+                d.torque_control().unwrap().ref_torques(&mut r).unwrap();
+                r[1]
+            });
+            if t == x {
+                break;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(10), "streamed torque {k} never arrived over {carrier}");
+        }
+    }
+    assert_eq!(h.status().parts[0].1.trips, 0);
+    // Silent past the timeout (50 ms): the axes it streamed to go to position hold.
+    h.step_and_wait(60);
+    let modes = h.with_device(|d| {
+        let mut m = [ControlMode::Idle; 4];
+        for (a, m) in m.iter_mut().enumerate() {
+            *m = d.control_modes().unwrap().control_mode(a).unwrap();
+        }
+        m
+    });
+    assert_eq!(h.status().parts[0].1.trips, 1);
+    assert_eq!(modes[1], ControlMode::Position, "{modes:?}");
     assert_eq!(h.status().parts[0].1.refused, 0);
 }
 

@@ -296,6 +296,8 @@ fn damping_is_the_other_safe_mode() {
         SafetyConfig { watchdog_timeout: 0.002, safe_mode: SafeMode::Damping { damping: 2.0 }, ..Default::default() };
     let host = Host::start(&net, fake(&["a", "b", "c", "d"]), config(safety)).unwrap();
     let mut arm = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/arm", "/ctrl/arm")).unwrap();
+    // Watched from its first reference, as it asks.
+    arm.request_watchdog(true).unwrap();
     arm.set_control_modes(&[ControlMode::Velocity; 3]).unwrap();
     arm.velocity_moves(&[1.0, 0.0, 0.0]).unwrap();
     arm.flush(Duration::from_secs(1)).unwrap();
@@ -545,6 +547,7 @@ fn a_trip_through_one_part_is_cleared_by_a_mode_set_through_another() {
         SafetyConfig { watchdog_timeout: 0.002, safe_mode: SafeMode::Damping { damping: 2.0 }, ..Default::default() };
     let host = Host::start(&net, fake(&["a", "b", "c", "d"]), overlapping(safety)).unwrap();
     let mut whole = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/all", "/one/all")).unwrap();
+    whole.request_watchdog(true).unwrap();
     whole.set_control_modes(&[ControlMode::Torque; 4]).unwrap();
     whole.set_ref_torques(&[0.5; 4]).unwrap();
     whole.flush(Duration::from_secs(1)).unwrap();
@@ -578,6 +581,7 @@ fn a_controller_that_hands_over_no_longer_trips_the_axes_another_drives() {
     let host = Host::start(&net, fake(&["a", "b", "c", "d"]), overlapping(safety)).unwrap();
     // The first controller drives every axis through `all`, then goes silent.
     let mut one = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/all", "/one/all")).unwrap();
+    one.request_watchdog(true).unwrap();
     one.set_control_modes(&[ControlMode::Torque; 4]).unwrap();
     one.set_ref_torques(&[0.5; 4]).unwrap();
     one.flush(Duration::from_secs(1)).unwrap();
@@ -597,10 +601,17 @@ fn a_controller_that_hands_over_no_longer_trips_the_axes_another_drives() {
     assert_eq!(modes, [ControlMode::Torque, ControlMode::Torque, ControlMode::Torque, ControlMode::Position]);
     let st = host.status();
     assert_eq!((st.parts[0].1.trips, st.parts[2].1.trips), (0, 1), "{st:?}");
-    // A mode set alone makes its client answerable: silent, its axes trip too.
+    // A mode set and a single reference, as a GUI sends them, stay: the watchdog is for
+    // clients that stream.
     let mut head = RemoteControlBoard::connect(&net, RemoteParams::new("/robot/head", "/three/head")).unwrap();
     head.set_control_mode(0, ControlMode::Torque).unwrap();
-    host.step_and_wait(10);
-    head.wait_for_stamp(31, Duration::from_secs(2)).unwrap();
-    assert_eq!(head.control_mode(0).unwrap(), ControlMode::Position);
+    head.set_ref_torque(0, 0.25).unwrap();
+    head.flush(Duration::from_secs(1)).unwrap();
+    host.step_and_wait(100);
+    head.wait_for_stamp(121, Duration::from_secs(2)).unwrap();
+    assert_eq!(head.control_mode(0).unwrap(), ControlMode::Torque);
+    let mut t = [0.0; 1];
+    head.torques(&mut t).unwrap();
+    assert_eq!(t, [0.25]);
+    assert!(!head.watched_as_streaming().unwrap());
 }

@@ -3,6 +3,7 @@
 //! safety layer that protects the robot whatever the client.
 
 pub mod host;
+mod limits;
 pub mod part;
 pub mod rpc;
 pub mod safety;

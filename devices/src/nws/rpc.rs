@@ -10,8 +10,13 @@
 //!   only, and the reason helps humans at `yarp rpc`);
 //! - `[get] [prot]` answers `[prot] 1 9 0 [ok]`, without a stamp.
 //!
-//! Values are in wire units: degrees (deg/s, N m/deg...) for revolute joints. A pure
-//! function of the request and the device: no ports, no threads, testable alone.
+//! Values are in wire units: degrees (deg/s, N m/deg...) for revolute joints. References
+//! (torque, velocity, position, position-direct) are saturated to the device's limits, as the
+//! firmware saturates them, and what a request did that the safety layer acts on (the axes it
+//! gave references or modes, the saturations) is returned in [`RpcEffects`]. A string where a
+//! vocab is expected is read as that vocab, as YARP reads it, so `yarp rpc` users may type
+//! `get encs` as well as `[get] [encs]`. A pure function of the request and the device: no
+//! ports, no threads, testable alone.
 
 use yarp_lite::{Bottle, Stamp, Value, Vocab};
 
@@ -20,21 +25,43 @@ use crate::error::{DeviceError, Result};
 use crate::interfaces::*;
 use crate::proto::vocab as v;
 
+use super::limits::apply_values;
 use super::part::Part;
+use crate::proto::controlboard::CommandKind;
+
+/// What a request did that the server's safety layer acts on.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RpcEffects {
+    /// The part axes given a reference, with its kind.
+    pub references: Vec<(usize, CommandKind)>,
+    /// The part axes whose control mode was set.
+    pub modes_set: Vec<usize>,
+    /// References saturated to a limit.
+    pub saturated: u64,
+}
 
 /// YARP 3.5's control-board protocol version.
 pub const PROTOCOL_VERSION: (i32, i32, i32) = (1, 9, 0);
 
-/// The reply stamps' counter (their own, as YARP's; with wall time).
+/// The reply stamps' counter (their own, as YARP's), and the time they carry: the epoch by
+/// default, as YARP's on a real-time clock, or the time [`RpcStamps::set_time`] last gave
+/// (a simulation's, as gazebo's).
 #[derive(Debug, Default)]
 pub struct RpcStamps {
     stamp: Option<Stamp>,
+    time: Option<f64>,
 }
 
 impl RpcStamps {
+    /// The time the next replies' stamps carry (until set again).
+    pub fn set_time(&mut self, time: f64) {
+        self.time = Some(time);
+    }
+
     fn next(&mut self) -> Stamp {
-        let now =
-            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
+        let now = self.time.unwrap_or_else(|| {
+            std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+        });
         let s = match self.stamp {
             None => Stamp::new(0, now),
             Some(s) => s.next(now),
@@ -49,7 +76,7 @@ struct Req<'a>(&'a Bottle);
 
 impl<'a> Req<'a> {
     fn vocab(&self, i: usize) -> Vocab {
-        self.0.get(i).and_then(Value::as_vocab).unwrap_or_default()
+        vocab_of(self.0.get(i))
     }
     fn int(&self, i: usize) -> Result<i64> {
         self.0.get(i).and_then(Value::as_i64).ok_or_else(|| bad(format!("item {i} must be an integer")))
@@ -62,6 +89,16 @@ impl<'a> Req<'a> {
     }
     fn axis(&self, part: &Part, i: usize) -> Result<usize> {
         part.axis_from_wire(self.int(i)?)
+    }
+}
+
+/// An item read as a vocab as YARP's `asVocab32` reads it: a vocab, or a string's first four
+/// characters (a bare word typed at `yarp rpc`); anything else is no vocab (0).
+pub fn vocab_of(x: Option<&Value>) -> Vocab {
+    match x {
+        Some(Value::Vocab(v)) => *v,
+        Some(Value::String(s)) => Vocab::new(s),
+        _ => Vocab::default(),
     }
 }
 
@@ -111,6 +148,18 @@ enum Answer {
 
 /// Answers one request on `part` of `dev`.
 pub fn respond(part: &Part, dev: &mut dyn Device, req: &Bottle, stamps: &mut RpcStamps) -> Bottle {
+    respond_with(part, dev, req, stamps, &mut RpcEffects::default())
+}
+
+/// Answers one request on `part` of `dev`, and says in `fx` (cleared first) what it did.
+pub fn respond_with(
+    part: &Part,
+    dev: &mut dyn Device,
+    req: &Bottle,
+    stamps: &mut RpcStamps,
+    fx: &mut RpcEffects,
+) -> Bottle {
+    *fx = RpcEffects::default();
     let r = Req(req);
     if r.vocab(0) == v::GET && r.vocab(1) == v::PROTOCOL {
         let (a, b, c) = PROTOCOL_VERSION;
@@ -127,7 +176,7 @@ pub fn respond(part: &Part, dev: &mut dyn Device, req: &Bottle, stamps: &mut Rpc
     } else {
         match r.vocab(0) {
             v::GET => get(part, dev, &r),
-            v::SET => set(part, dev, &r),
+            v::SET => set(part, dev, &r, fx),
             x => Err(DeviceError::InvalidValue {
                 what: "request",
                 reason: format!("[{x}]: requests start with [get] or [set]"),
@@ -145,7 +194,11 @@ pub fn respond(part: &Part, dev: &mut dyn Device, req: &Bottle, stamps: &mut Rpc
             let mut out = Vec::with_capacity(items.len() + 6);
             if !bare {
                 out.push(Value::Vocab(v::IS));
-                out.push(req.get(1).cloned().unwrap_or(Value::Vocab(Vocab::default())));
+                out.push(match req.get(1) {
+                    // A bare word is echoed as the vocab it was read as.
+                    Some(Value::String(_)) | None => Value::Vocab(r.vocab(1)),
+                    Some(x) => x.clone(),
+                });
             }
             out.append(&mut items);
             let s = stamps.next();
@@ -402,7 +455,30 @@ fn pid_get(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
     }
 }
 
-fn set(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
+/// Applies references (wire units) to part axes `js`, saturated to the limits; notes them.
+fn reference(
+    part: &Part,
+    dev: &mut dyn Device,
+    fx: &mut RpcEffects,
+    kind: CommandKind,
+    js: &[usize],
+    wire: &[f64],
+) -> Result<()> {
+    check_finite("reference", wire)?;
+    fx.saturated += apply_values(dev, part, kind, js, wire)?;
+    fx.references.extend(js.iter().map(|&j| (j, kind)));
+    Ok(())
+}
+
+/// A setter's joints and wire values, in its single (`[x] j v`), all (`[xs] (v...)`) and
+/// group (`[xg] n (j...) (v...)`) forms.
+fn wire_targets(part: &Part, r: &Req, what: Vocab, one: Vocab, grp: Vocab) -> Result<(Vec<usize>, Vec<f64>)> {
+    let (js, si) = targets(part, r, what, one, grp)?;
+    let wire = js.iter().zip(si).map(|(&j, x)| x * part.scale[j]).collect();
+    Ok((js, wire))
+}
+
+fn set(part: &Part, dev: &mut dyn Device, r: &Req, fx: &mut RpcEffects) -> Result<Answer> {
     let n = part.len();
     let what = r.vocab(1);
     match what {
@@ -417,15 +493,17 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
                 v::CM_MODE => {
                     let j = r.axis(part, 3)?;
                     cm.set_control_mode(part.axes[j], mode(r.vocab(4))?)?;
+                    fx.modes_set.push(j);
                 }
                 v::CM_MODES => {
                     let l = r.list(3)?;
                     if l.len() != n {
                         return Err(bad(format!("{} modes for {n} axes", l.len())));
                     }
-                    let modes = l.iter().map(|x| mode(x.as_vocab().unwrap_or_default())).collect::<Result<Vec<_>>>()?;
+                    let modes = l.iter().map(|x| mode(vocab_of(Some(x)))).collect::<Result<Vec<_>>>()?;
                     for (j, m) in modes.into_iter().enumerate() {
                         cm.set_control_mode(part.axes[j], m)?;
+                        fx.modes_set.push(j);
                     }
                 }
                 v::CM_MODE_GROUP => {
@@ -434,9 +512,10 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
                     if l.len() != js.len() {
                         return Err(bad(format!("{} modes for {} joints", l.len(), js.len())));
                     }
-                    let modes = l.iter().map(|x| mode(x.as_vocab().unwrap_or_default())).collect::<Result<Vec<_>>>()?;
+                    let modes = l.iter().map(|x| mode(vocab_of(Some(x)))).collect::<Result<Vec<_>>>()?;
                     for (j, m) in js.into_iter().zip(modes) {
                         cm.set_control_mode(part.axes[j], m)?;
+                        fx.modes_set.push(j);
                     }
                 }
                 x => return Err(bad(format!("[set] [icmd] [{x}] is not known"))),
@@ -445,20 +524,24 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
         v::TORQUE => match r.vocab(2) {
             v::REF => {
                 let j = r.axis(part, 3)?;
-                need(dev.torque_control(), "torque control")?.set_ref_torque(part.axes[j], r.float(4)?)?;
+                reference(part, dev, fx, CommandKind::Torque, &[j], &[r.float(4)?])?;
             }
             v::REFS => {
                 let x = floats(r.list(3)?, n, "torques")?;
-                check_finite("torque reference", &x)?;
-                let tc = need(dev.torque_control(), "torque control")?;
-                for (j, t) in x.into_iter().enumerate() {
-                    tc.set_ref_torque(part.axes[j], t)?;
-                }
+                let js: Vec<usize> = (0..n).collect();
+                reference(part, dev, fx, CommandKind::Torque, &js, &x)?;
+            }
+            v::REFG => {
+                // `[set] [torq] [refg] n (joints) (torques)`.
+                let js = group(part, r, 3)?;
+                let x = floats(r.list(5)?, js.len(), "torques")?;
+                reference(part, dev, fx, CommandKind::Torque, &js, &x)?;
             }
             v::TORQUE_MODE => {
                 let cm = need(dev.control_modes(), "control modes")?;
-                for &a in &part.axes {
+                for (j, &a) in part.axes.iter().enumerate() {
                     cm.set_control_mode(a, ControlMode::Torque)?;
+                    fx.modes_set.push(j);
                 }
             }
             v::MOTOR_PARAMS => {
@@ -473,13 +556,22 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
             x => return Err(bad(format!("[set] [torq] [{x}] is not known"))),
         },
         v::POSITION_MOVE | v::POSITION_MOVES | v::POSITION_MOVE_GROUP | v::RELATIVE_MOVE => {
-            let (js, xs) = targets(part, r, what, v::POSITION_MOVE, v::POSITION_MOVE_GROUP)?;
-            let pc = need(dev.position_control(), "position control")?;
-            for (j, x) in js.into_iter().zip(xs) {
-                let a = part.axes[j];
-                let x = if what == v::RELATIVE_MOVE { pc.target_position(a)? + x } else { x };
-                pc.position_move(a, x)?;
+            let (js, mut xs) = wire_targets(part, r, what, v::POSITION_MOVE, v::POSITION_MOVE_GROUP)?;
+            if what == v::RELATIVE_MOVE {
+                let pc = need(dev.position_control(), "position control")?;
+                for (&j, x) in js.iter().zip(&mut xs) {
+                    *x += pc.target_position(part.axes[j])? * part.scale[j];
+                }
             }
+            reference(part, dev, fx, CommandKind::PositionMove, &js, &xs)?;
+        }
+        v::POSITION_DIRECT | v::POSITION_DIRECTS | v::POSITION_DIRECT_GROUP => {
+            let (js, xs) = wire_targets(part, r, what, v::POSITION_DIRECT, v::POSITION_DIRECT_GROUP)?;
+            reference(part, dev, fx, CommandKind::PositionDirect, &js, &xs)?;
+        }
+        v::VELOCITY_MOVE | v::VELOCITY_MOVES | v::VELOCITY_MOVE_GROUP => {
+            let (js, xs) = wire_targets(part, r, what, v::VELOCITY_MOVE, v::VELOCITY_MOVE_GROUP)?;
+            reference(part, dev, fx, CommandKind::Velocity, &js, &xs)?;
         }
         v::REF_SPEED | v::REF_SPEEDS | v::REF_SPEED_GROUP => {
             let (js, xs) = targets(part, r, what, v::REF_SPEED, v::REF_SPEED_GROUP)?;
@@ -497,13 +589,6 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
             let pc = need(dev.position_control(), "position control")?;
             for j in js {
                 pc.stop(part.axes[j])?;
-            }
-        }
-        v::VELOCITY_MOVES => {
-            let x = floats(r.list(2)?, n, "velocities")?;
-            let vc = need(dev.velocity_control(), "velocity control")?;
-            for (j, x) in x.into_iter().enumerate() {
-                vc.velocity_move(part.axes[j], x / part.scale[j])?;
             }
         }
         v::LIMITS => {
@@ -550,7 +635,7 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
                     if l.len() != n {
                         return Err(bad(format!("{} modes for {n} axes", l.len())));
                     }
-                    ((0..n).collect(), l.iter().map(|x| mode(x.as_vocab().unwrap_or_default())).collect::<Result<_>>()?)
+                    ((0..n).collect(), l.iter().map(|x| mode(vocab_of(Some(x)))).collect::<Result<_>>()?)
                 }
                 v::IM_MODE_GROUP => {
                     let js = group(part, r, 3)?;
@@ -558,7 +643,7 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
                     if l.len() != js.len() {
                         return Err(bad(format!("{} modes for {} joints", l.len(), js.len())));
                     }
-                    (js, l.iter().map(|x| mode(x.as_vocab().unwrap_or_default())).collect::<Result<_>>()?)
+                    (js, l.iter().map(|x| mode(vocab_of(Some(x)))).collect::<Result<_>>()?)
                 }
                 x => return Err(bad(format!("[set] [intm] [{x}] is not known"))),
             };

@@ -3,6 +3,7 @@
 //! ```text
 //! (refused  part client reason)                   a streamed command refused whole
 //! (watchdog part client time (axes...) last)      a client's axes put in the safe mode
+//! (saturated part client count)                   references saturated to a limit
 //! ```
 //!
 //! `time` is the robot time of the trip and `last` that of the client's last reference (s);
@@ -40,6 +41,16 @@ pub enum SafetyEvent {
         /// Robot time of the client's last reference (s).
         last: f64,
     },
+    /// References saturated to a limit: every RPC that saturates, and a stream's first
+    /// saturation and every 1000th (the part's counter has them all).
+    Saturated {
+        /// The part.
+        part: String,
+        /// The client.
+        client: String,
+        /// Values saturated: by this request, or by the stream so far.
+        count: u64,
+    },
 }
 
 impl SafetyEvent {
@@ -59,6 +70,12 @@ impl SafetyEvent {
                 Value::Float64(*time),
                 Value::List(axes.iter().map(|&j| Value::Int32(j as i32)).collect()),
                 Value::Float64(*last),
+            ]),
+            SafetyEvent::Saturated { part, client, count } => Bottle::from_values(vec![
+                Value::from("saturated"),
+                Value::String(part.clone()),
+                Value::String(client.clone()),
+                Value::Int64(i64::try_from(*count).unwrap_or(i64::MAX)),
             ]),
         }
     }
@@ -116,9 +133,20 @@ impl SafetyEvent {
                     last: number(5, "last")?,
                 })
             }
+            Some("saturated") if b.len() == 4 => Ok(SafetyEvent::Saturated {
+                part: text(1, "part")?,
+                client: text(2, "client")?,
+                count: b.get(3).and_then(Value::as_i64).and_then(|c| u64::try_from(c).ok()).ok_or_else(|| {
+                    ProtoError::Layout {
+                        what: "count",
+                        expected: "a non-negative integer",
+                        found: b.get(3).map_or("nothing".into(), Value::to_text),
+                    }
+                })?,
+            }),
             _ => Err(ProtoError::Layout {
                 what: "safety event",
-                expected: "(refused part client reason) or (watchdog part client time (axes) last)",
+                expected: "(refused part client reason), (watchdog part client time (axes) last) or (saturated part client count)",
                 found: b.to_text(),
             }),
         }
@@ -127,14 +155,18 @@ impl SafetyEvent {
     /// The part the event is about.
     pub fn part(&self) -> &str {
         match self {
-            SafetyEvent::Refused { part, .. } | SafetyEvent::Watchdog { part, .. } => part,
+            SafetyEvent::Refused { part, .. }
+            | SafetyEvent::Watchdog { part, .. }
+            | SafetyEvent::Saturated { part, .. } => part,
         }
     }
 
     /// The client the event is about.
     pub fn client(&self) -> &str {
         match self {
-            SafetyEvent::Refused { client, .. } | SafetyEvent::Watchdog { client, .. } => client,
+            SafetyEvent::Refused { client, .. }
+            | SafetyEvent::Watchdog { client, .. }
+            | SafetyEvent::Saturated { client, .. } => client,
         }
     }
 }
@@ -154,10 +186,19 @@ mod tests {
                 axes: vec![0, 3],
                 last: 1.2,
             },
+            SafetyEvent::Saturated { part: "torso".into(), client: "/gui".into(), count: 3 },
         ] {
             assert_eq!(SafetyEvent::parse(&e.to_bottle()).unwrap(), e);
         }
-        for bad in ["(refused a b)", "(watchdog p c 1.0 (0 -1) 0.5)", "(watchdog p c x (0) 0.5)", "(hello)", "()"] {
+        for bad in [
+            "(refused a b)",
+            "(watchdog p c 1.0 (0 -1) 0.5)",
+            "(watchdog p c x (0) 0.5)",
+            "(saturated p c -1)",
+            "(saturated p c)",
+            "(hello)",
+            "()",
+        ] {
             let b = Bottle::from_text(bad).unwrap();
             assert!(SafetyEvent::parse(&b).is_err(), "{bad}");
         }

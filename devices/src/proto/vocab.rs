@@ -194,4 +194,7 @@ vocabs! {
     MOTORS_NUMBER = "mtnm";
     /// The answer of a oneway thrift call asked for a reply.
     DONE = "done";
+    /// Ours, not YARP's: `[set] [wdog] 1|0` asks for the streaming watchdog, `[get] [wdog]`
+    /// says whether the client is watched as streaming.
+    WATCHDOG = "wdog";
 }

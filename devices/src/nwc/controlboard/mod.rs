@@ -495,6 +495,25 @@ impl RemoteControlBoard {
         }
     }
 
+    /// Asks the server to watch this client as streaming from its next reference (`on`), or
+    /// no longer (`[set] [wdog] 1|0`, our server's extension): a streaming client whose
+    /// references stop for the server's watchdog timeout has its axes put in the safe mode.
+    /// Without it, our server decides from the references' rate. A YARP server does not know
+    /// the request, and refuses it.
+    pub fn request_watchdog(&self, on: bool) -> Result<()> {
+        self.set(vec![Value::Vocab(v::WATCHDOG), Value::Int32(on as i32)])
+    }
+
+    /// Whether the server watches this client as streaming to the part (`[get] [wdog]`).
+    pub fn watched_as_streaming(&self) -> Result<bool> {
+        let r = self.rpc(&Bottle::from_values(vec![Value::Vocab(v::GET), Value::Vocab(v::WATCHDOG)]))?;
+        let ok = r.get(0).and_then(Value::as_vocab) == Some(v::IS) && r.get(3).and_then(Value::as_vocab) == Some(v::OK);
+        match (ok, r.get(2).and_then(Value::as_i64)) {
+            (true, Some(x)) => Ok(x != 0),
+            _ => Err(DeviceError::Refused(fail_reason(&r))),
+        }
+    }
+
     /// Closes the ports.
     pub fn close(&self) -> Result<()> {
         self.command.close_blocking().map_err(comm("close"))?;

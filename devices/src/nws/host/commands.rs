@@ -7,14 +7,14 @@ use crate::interfaces::*;
 use crate::proto::controlboard::CommandKind;
 use crate::proto::safety::SafetyEvent;
 
-use crate::nws::part::Part;
-use crate::nws::safety::SafeMode;
+use crate::nws::limits::apply_values;
+use crate::nws::safety::{SafeMode, Via};
 
 use super::shared::*;
 
-/// Applies one streamed command (its encoded Bottle `data`, from `client`) to part `i`,
-/// through the safety layer.
-pub(super) fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, data: &[u8], client: &str, now: f64) {
+/// Applies one streamed command (its encoded Bottle `data`, from `client`, `via` a part's
+/// `command:i` or the exchange) to part `i`, through the safety layer.
+pub(super) fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, data: &[u8], client: &str, now: f64, via: Via) {
     let cfg = &shared.cfg.safety;
     let rt = &mut slot.parts[i];
     let refuse = |rt: &mut PartRt, why: String| {
@@ -59,63 +59,19 @@ pub(super) fn apply_stream(shared: &Shared, slot: &mut Slot, i: usize, data: &[u
             let rt = &mut slot.parts[i];
             rt.safety.counters.commands += 1;
             rt.safety.counters.clamped += clamped;
-            slot.arm(i, client, cmd.joints.iter().copied(), now);
+            slot.arm(cfg, i, client, cmd.joints.iter().copied(), now, via);
+            let rt = &mut slot.parts[i];
+            if let Some(count) = rt.safety.note_saturated(client, clamped) {
+                let event = SafetyEvent::Saturated { part: rt.part.name.clone(), client: client.to_string(), count };
+                report(shared, event.to_bottle());
+            }
+            if kind == CommandKind::Velocity {
+                slot.velocity_referenced(i, &cmd.joints, now);
+            }
         }
         Err(e) => refuse(&mut slot.parts[i], e.to_string()),
     }
     slot.parts[i].cmd = cmd;
-}
-
-/// Applies wire-unit values to part axes, clamped to the device's limits; returns how many
-/// were clamped.
-pub(super) fn apply_values(
-    dev: &mut dyn Device,
-    part: &Part,
-    kind: CommandKind,
-    joints: &[usize],
-    values: &[f64],
-) -> Result<u64, DeviceError> {
-    let mut clamped = 0;
-    let mut clamp = |x: f64, (lo, hi): (f64, f64)| {
-        let y = x.clamp(lo, hi);
-        if y != x {
-            clamped += 1;
-        }
-        y
-    };
-    for (&j, &x) in joints.iter().zip(values) {
-        let a = part.axes[j];
-        match kind {
-            CommandKind::Torque => {
-                let tc = dev.torque_control().ok_or(DeviceError::NotImplemented("torque control"))?;
-                let range = tc.torque_range(a)?;
-                tc.set_ref_torque(a, clamp(x, range))?;
-            }
-            CommandKind::Velocity => {
-                let m = match dev.control_limits() {
-                    Some(l) => l.velocity_limit(a)?,
-                    None => f64::INFINITY,
-                };
-                let v = clamp(x / part.scale[j], (-m, m));
-                dev.velocity_control().ok_or(DeviceError::NotImplemented("velocity control"))?.velocity_move(a, v)?;
-            }
-            CommandKind::PositionDirect | CommandKind::PositionMove => {
-                let lim = match dev.control_limits() {
-                    Some(l) => l.limits(a)?,
-                    None => (f64::NEG_INFINITY, f64::INFINITY),
-                };
-                let q = clamp(x / part.scale[j], lim);
-                if kind == CommandKind::PositionDirect {
-                    dev.position_direct().ok_or(DeviceError::NotImplemented("position direct"))?.set_position(a, q)?;
-                } else {
-                    dev.position_control()
-                        .ok_or(DeviceError::NotImplemented("position control"))?
-                        .position_move(a, q)?;
-                }
-            }
-        }
-    }
-    Ok(clamped)
 }
 
 pub(super) fn streaming(m: ControlMode) -> bool {
@@ -182,6 +138,28 @@ pub(super) fn go_safe(dev: &mut dyn Device, mode: SafeMode, a: usize) -> Result<
         }
         SafeMode::Damping { .. } => {
             cm.set_control_mode(a, ControlMode::Torque)?;
+        }
+    }
+    Ok(())
+}
+
+/// Velocity references not renewed within `velocity_timeout` become zero velocity; the axis
+/// stays in velocity mode, as iCub's firmware stops a joint whose velocity stream ends.
+pub(super) fn velocity_expiry(shared: &Shared, slot: &mut Slot, now: f64) -> Result<(), DeviceError> {
+    let timeout = shared.cfg.safety.velocity_timeout;
+    for a in 0..slot.velocity_since.len() {
+        let t = slot.velocity_since[a];
+        // A nanosecond of slack: robot times are sums of float steps.
+        if t.is_nan() || now - t <= timeout + 1e-9 {
+            continue;
+        }
+        slot.velocity_since[a] = f64::NAN;
+        let in_velocity =
+            slot.dev.control_modes().is_some_and(|c| c.control_mode(a).ok() == Some(ControlMode::Velocity));
+        if in_velocity {
+            if let Some(vc) = slot.dev.velocity_control() {
+                vc.velocity_move(a, 0.0)?;
+            }
         }
     }
     Ok(())

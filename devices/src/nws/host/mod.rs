@@ -114,7 +114,7 @@ impl Host {
             let part = Part::resolve(spec, &*dev)?;
             let n = part.len();
             parts.push(PartRt {
-                safety: PartSafety::new(n),
+                safety: PartSafety::new(n, cfg.safety.timeout_of(&spec.name)),
                 jd: JointData::with_axes(n),
                 positions: vec![0.0; n],
                 cmd: StreamCommand::default(),
@@ -122,6 +122,9 @@ impl Host {
                 modes: vec![BoardMode::Unknown; axes],
                 part,
             });
+        }
+        if let Some(p) = cfg.safety.part_watchdog_timeouts.keys().find(|p| !parts.iter().any(|r| r.part.name == **p)) {
+            return Err(HostError::Config(format!("part_watchdog_timeouts names {p:?}, which is not a served part")));
         }
         let mut sensors = Vec::new();
         let mut sensor_ports = Vec::new();
@@ -132,7 +135,7 @@ impl Host {
         }
         let (simulated, step_size, time) = match dev.simulation() {
             Some(s) => (true, s.step_size(), s.time()),
-            None => (false, cfg.period, 0.0),
+            None => (false, cfg.period, epoch()),
         };
         let mut ports = Vec::new();
         for p in &parts {
@@ -179,13 +182,22 @@ impl Host {
             .map(|p| (0..parts.len()).filter(|&k| parts[k].part.axes.iter().any(|a| p.part.axes.contains(a))).collect())
             .collect();
         let shared = Arc::new(Shared {
-            slot: Mutex::new(Slot { dev, parts, sensors, tripped: vec![false; axes], overlaps, qd: vec![0.0; axes] }),
+            slot: Mutex::new(Slot {
+                dev,
+                parts,
+                sensors,
+                tripped: vec![false; axes],
+                overlaps,
+                qd: vec![0.0; axes],
+                velocity_since: vec![f64::NAN; axes],
+            }),
             out: Mutex::new(None),
             ctl: Mutex::new(Ctl { running, stamp: Stamp::new(0, time), time, ..Default::default() }),
             wake: Condvar::new(),
             ticked: Condvar::new(),
             stop: AtomicBool::new(false),
             step_size,
+            simulated,
             start: Instant::now(),
             status,
             events: Mutex::new(Vec::new()),

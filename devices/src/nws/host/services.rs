@@ -9,8 +9,10 @@ use yarp_lite::{Bottle, Message, Port, Value};
 use crate::proto::clock::{self as clockproto, ClockRequest};
 use crate::proto::lockstep;
 
-use crate::nws::rpc::{self, RpcStamps};
-use crate::nws::safety::client_of;
+use crate::nws::rpc::{self, RpcEffects, RpcStamps};
+use crate::nws::safety::{client_of, Via};
+use crate::proto::controlboard::CommandKind;
+use crate::proto::safety::SafetyEvent;
 
 use super::exchange::*;
 use super::shared::*;
@@ -43,61 +45,83 @@ pub(super) fn serve_messages(shared: &Shared, port: &Port, mut f: impl FnMut(Mes
 
 pub(super) fn serve_part_rpc(shared: &Shared, i: usize, port: &Port) {
     let mut stamps = RpcStamps::default();
-    serve_requests(shared, port, |req, from| answer_part(shared, i, req, client_of(from), &mut stamps));
+    let mut fx = RpcEffects::default();
+    serve_requests(shared, port, |req, from| answer_part(shared, i, req, client_of(from), &mut stamps, &mut fx));
 }
 
-/// Answers one RPC request on part `i`: setters pass the lease, references arm the
-/// watchdog, mode changes clear a trip.
-pub(super) fn answer_part(shared: &Shared, i: usize, req: &Bottle, client: &str, stamps: &mut RpcStamps) -> Bottle {
+/// Answers one RPC request on part `i`: setters pass the lease; references feed the
+/// watchdog (which arms only for a client that streams) and their velocity expiry; mode sets
+/// end a trip; saturations are counted. `[set] [wdog] 1|0` asks for (or declines) the
+/// watchdog, `[get] [wdog]` says whether the client streams to the part.
+pub(super) fn answer_part(
+    shared: &Shared,
+    i: usize,
+    req: &Bottle,
+    client: &str,
+    stamps: &mut RpcStamps,
+    fx: &mut RpcEffects,
+) -> Bottle {
     use crate::proto::vocab as v;
+    let cfg = &shared.cfg.safety;
+    // Before the device lock: the tick takes the clock's lock first.
+    stamps.set_time(stamp_time(shared));
     let mut guard = lock(&shared.slot);
     let slot = &mut *guard;
     let t = now(shared, slot);
-    let is_set = req.get(0).and_then(Value::as_vocab) == Some(v::SET);
+    let verb = rpc::vocab_of(req.get(0));
+    if rpc::vocab_of(req.get(1)) == v::WATCHDOG {
+        return watchdog_request(slot, i, verb, req, client);
+    }
+    let is_set = verb == v::SET;
     if is_set {
-        if let Err(why) = slot.lease_check(&shared.cfg.safety, i, client, t) {
+        if let Err(why) = slot.lease_check(cfg, i, client, t) {
             return fail(why);
         }
     }
-    let reply = rpc::respond(&slot.parts[i].part, &mut *slot.dev, req, stamps);
-    let ok = reply.get(0).and_then(Value::as_vocab) == Some(v::OK);
-    if is_set && ok {
-        let what = req.get(1).and_then(Value::as_vocab).unwrap_or_default();
-        let sub = req.get(2).and_then(Value::as_vocab).unwrap_or_default();
-        let n = slot.parts[i].part.len();
-        let axis =
-            |k: usize| req.get(k).and_then(Value::as_i64).and_then(|j| usize::try_from(j).ok()).filter(|&j| j < n);
-        if what == v::ICONTROLMODE {
-            // A mode set ends a trip on those axes, and makes the client answerable for them:
-            // its watchdog now covers them (a client that puts an axis in a streaming mode
-            // must stream to it), and no earlier client's silence trips them any more.
-            let axes: Vec<usize> = match sub {
-                v::CM_MODE => axis(3).into_iter().collect(),
-                v::CM_MODE_GROUP => match req.get(4).and_then(Value::as_list) {
-                    Some(l) => l
-                        .iter()
-                        .filter_map(Value::as_i64)
-                        .filter_map(|j| usize::try_from(j).ok())
-                        .filter(|&j| j < n)
-                        .collect(),
-                    None => Vec::new(),
-                },
-                _ => (0..n).collect(),
-            };
-            for &j in &axes {
-                let a = slot.parts[i].part.axes[j];
-                slot.tripped[a] = false;
-            }
-            slot.arm(i, client, axes.iter().copied(), t);
-        } else if what == v::TORQUE && sub == v::REF {
-            if let Some(j) = axis(3) {
-                slot.arm(i, client, [j], t);
-            }
-        } else if what == v::TORQUE && sub == v::REFS || what == v::VELOCITY_MOVES {
-            slot.arm(i, client, 0..n, t);
-        }
+    let reply = rpc::respond_with(&slot.parts[i].part, &mut *slot.dev, req, stamps, fx);
+    // A mode set ends a trip on its axes (whoever sets it, through whichever part).
+    for &j in &fx.modes_set {
+        let a = slot.parts[i].part.axes[j];
+        slot.tripped[a] = false;
+    }
+    if !fx.references.is_empty() {
+        let axes: Vec<usize> = fx.references.iter().map(|&(j, _)| j).collect();
+        slot.arm(cfg, i, client, axes.iter().copied(), t, Via::Reference);
+        let vel: Vec<usize> =
+            fx.references.iter().filter(|(_, k)| *k == CommandKind::Velocity).map(|&(j, _)| j).collect();
+        slot.velocity_referenced(i, &vel, t);
+    }
+    if fx.saturated > 0 {
+        let rt = &mut slot.parts[i];
+        rt.safety.counters.clamped += fx.saturated;
+        let event =
+            SafetyEvent::Saturated { part: rt.part.name.clone(), client: client.to_string(), count: fx.saturated };
+        report(shared, event.to_bottle());
     }
     reply
+}
+
+/// `[set] [wdog] 1|0` and `[get] [wdog]`: our extension, for a client that wants the watchdog
+/// from its first reference (or no longer).
+fn watchdog_request(slot: &mut Slot, i: usize, verb: yarp_lite::Vocab, req: &Bottle, client: &str) -> Bottle {
+    use crate::proto::vocab as v;
+    let safety = &mut slot.parts[i].safety;
+    match verb {
+        v::SET => match req.get(2).and_then(Value::as_i64) {
+            Some(x @ (0 | 1)) => {
+                safety.request(client, x == 1);
+                Bottle::from_values(vec![Value::Vocab(v::OK)])
+            }
+            _ => fail("[set] [wdog] takes 1 (watch this client as streaming) or 0 (as not)".into()),
+        },
+        v::GET => Bottle::from_values(vec![
+            Value::Vocab(v::IS),
+            Value::Vocab(v::WATCHDOG),
+            Value::Int32(safety.is_streaming(client) as i32),
+            Value::Vocab(v::OK),
+        ]),
+        _ => fail("[wdog] is [get] or [set]".into()),
+    }
 }
 
 pub(super) fn serve_clock(shared: &Shared, port: &Port) {

@@ -15,7 +15,7 @@ use crate::proto::sensors::SensorData;
 use crate::realtime::RealtimeSetup;
 
 use crate::nws::part::Part;
-use crate::nws::safety::{PartSafety, SafetyConfig};
+use crate::nws::safety::{PartSafety, SafetyConfig, Via};
 
 use super::config::*;
 
@@ -49,14 +49,25 @@ pub(super) struct Slot {
     pub(super) overlaps: Vec<Vec<usize>>,
     /// Scratch for the damping safe mode's velocities.
     pub(super) qd: Vec<f64>,
+    /// Per device axis, the robot time of its last velocity reference (NaN: none pending
+    /// expiry).
+    pub(super) velocity_since: Vec<f64>,
 }
 
 impl Slot {
-    /// Notes that `client` sent references to part `i`'s `axes` at `now`: arms its watchdog
-    /// there, and takes those device axes off other clients' watches, through every part
-    /// that serves them.
-    pub(super) fn arm(&mut self, i: usize, client: &str, axes: impl IntoIterator<Item = usize> + Clone, now: f64) {
-        self.parts[i].safety.arm(client, axes.clone(), now);
+    /// Notes that `client` sent references to part `i`'s `axes` at `now` (`via` a stream or
+    /// RPC, or the exchange): feeds its watchdog there, and takes those device axes off other
+    /// clients' watches, through every part that serves them.
+    pub(super) fn arm(
+        &mut self,
+        cfg: &SafetyConfig,
+        i: usize,
+        client: &str,
+        axes: impl IntoIterator<Item = usize> + Clone,
+        now: f64,
+        via: Via,
+    ) {
+        self.parts[i].safety.arm(cfg, client, axes.clone(), now, via);
         for j in axes {
             let Some(&a) = self.parts[i].part.axes.get(j) else { continue };
             for &k in &self.overlaps[i] {
@@ -64,6 +75,15 @@ impl Slot {
                 if let Some(jk) = rt.part.axes.iter().position(|&x| x == a) {
                     rt.safety.hand_over(client, jk);
                 }
+            }
+        }
+    }
+
+    /// Notes velocity references to part `i`'s `joints` at `now`, for their expiry.
+    pub(super) fn velocity_referenced(&mut self, i: usize, joints: &[usize], now: f64) {
+        for &j in joints {
+            if let Some(&a) = self.parts[i].part.axes.get(j) {
+                self.velocity_since[a] = now;
             }
         }
     }
@@ -122,6 +142,9 @@ pub(super) struct Shared {
     pub(super) stop: AtomicBool,
     pub(super) cfg: HostConfig,
     pub(super) step_size: f64,
+    /// Whether the device is a simulation: its stamps carry simulated time (as gazebo's);
+    /// a hardware device's carry the epoch (as YARP's on a real robot).
+    pub(super) simulated: bool,
     pub(super) start: Instant,
     pub(super) status: Option<Port>,
     /// Safety events waiting to be written to `status`.
@@ -158,6 +181,21 @@ pub(super) fn now(shared: &Shared, slot: &mut Slot) -> f64 {
     match slot.dev.simulation() {
         Some(s) => s.time(),
         None => shared.start.elapsed().as_secs_f64(),
+    }
+}
+
+/// Seconds since the Unix epoch: the time YARP stamps carry on a real-time clock.
+pub(super) fn epoch() -> f64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+}
+
+/// The time a stamp made now carries: the simulation's time of the last tick (after
+/// `resetTime`), or the epoch for hardware.
+pub(super) fn stamp_time(shared: &Shared) -> f64 {
+    if shared.simulated {
+        lock(&shared.ctl).time
+    } else {
+        epoch()
     }
 }
 

@@ -10,7 +10,7 @@ use crate::error::DeviceError;
 use crate::proto::lockstep;
 use wbi::time::{sleep_until, thread_cpu_time};
 
-use crate::nws::safety::{client_of, PartSafety};
+use crate::nws::safety::{client_of, PartSafety, Via};
 
 use super::commands::*;
 use super::shared::*;
@@ -101,9 +101,10 @@ pub(super) fn reset_simulation(shared: &Shared, out: &mut Outputs) {
             None => Ok(()),
         };
         for p in &mut slot.parts {
-            p.safety = PartSafety::new(p.part.len());
+            p.safety = PartSafety::new(p.part.len(), shared.cfg.safety.timeout_of(&p.part.name));
         }
         slot.tripped.fill(false);
+        slot.velocity_since.fill(f64::NAN);
         let r = r.and_then(|_| read_state(&mut slot));
         encode_all(&slot, out);
         r
@@ -145,7 +146,7 @@ pub(super) fn tick_and_publish(
     };
     let stamp = {
         let mut c = lock(&shared.ctl);
-        let t = time - c.time_origin;
+        let t = if shared.simulated { time - c.time_origin } else { epoch() };
         c.stamp = c.stamp.next(t);
         c.time = t;
         for (a, b) in c.lateness.iter_mut().zip(lateness) {
@@ -188,7 +189,7 @@ impl Extra<'_> {
         for (c, &i) in self.req.commands.iter().zip(self.parts) {
             lateness(Stamp::new(c.basis, 0.0));
             let client = client_of(lockstep::text(self.bytes, &c.sender));
-            apply_stream(shared, slot, i, &self.bytes[c.data.clone()], client, now);
+            apply_stream(shared, slot, i, &self.bytes[c.data.clone()], client, now, Via::Exchange);
         }
     }
 }
@@ -220,13 +221,14 @@ pub(super) fn do_tick(
     for (i, o) in out.parts.iter().enumerate() {
         while let Some(m) = o.command.try_read() {
             count(m.stamp());
-            apply_stream(shared, slot, i, m.data(), client_of(&m.from), t0);
+            apply_stream(shared, slot, i, m.data(), client_of(&m.from), t0, Via::Reference);
         }
     }
     if let Some(x) = extra {
         x.apply(shared, slot, t0, count);
     }
     watchdogs(shared, slot, t0)?;
+    velocity_expiry(shared, slot, t0)?;
     damping(shared, slot)?;
     let s0 = if measure { thread_cpu_time() } else { None };
     if let Some(s) = slot.dev.simulation() {
