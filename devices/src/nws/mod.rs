@@ -8,6 +8,8 @@ pub mod part;
 pub mod rpc;
 pub mod safety;
 
-pub use host::{ClockMode, Host, HostConfig, HostError, HostStatus, SensorServerKind, SensorServerSpec};
+pub use host::{
+    ClockMode, Host, HostConfig, HostError, HostStatus, SensorServerKind, SensorServerSpec, MAX_STEP_SECONDS,
+};
 pub use part::{Part, PartSpec};
 pub use safety::{SafeMode, SafetyConfig, SafetyCounters};

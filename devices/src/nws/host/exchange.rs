@@ -35,7 +35,7 @@ pub(super) fn step_with_commands(shared: &Shared, bytes: &[u8], s: &mut Combined
     if let Err(e) = lockstep::decode_request(bytes, &mut s.req) {
         return lockstep::encode_refusal(reply, &e.to_string());
     }
-    let mut guard = lock(&shared.out);
+    let mut guard = lock_out(shared);
     let Some(out) = guard.as_mut() else {
         return lockstep::encode_refusal(reply, "the host is stopping");
     };

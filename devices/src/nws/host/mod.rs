@@ -47,6 +47,7 @@ use yarp_lite::{InputPolicy, Network, Port, PortError, RpcServer, Stamp};
 use crate::device::Device;
 use crate::error::DeviceError;
 use crate::interfaces::*;
+use crate::proto::clock::ClockRequest;
 use crate::proto::controlboard::{JointData, StreamCommand};
 use crate::proto::lockstep;
 use crate::realtime::RealtimeScope;
@@ -63,6 +64,7 @@ mod state;
 mod tick;
 
 pub use config::{ClockMode, HostConfig, HostError, HostStatus, SensorServerKind, SensorServerSpec};
+pub use services::MAX_STEP_SECONDS;
 
 use exchange::*;
 use services::*;
@@ -165,6 +167,7 @@ impl Host {
             let opts = yarp_lite::PortOptions {
                 read_poll: Duration::from_millis(2),
                 input_threads: true,
+                max_message: CLOCK_MESSAGE_LIMIT,
                 ..Default::default()
             };
             let rpc = Port::builder(&name)
@@ -201,6 +204,7 @@ impl Host {
             start: Instant::now(),
             status,
             events: Mutex::new(Vec::new()),
+            out_waiters: Default::default(),
             cfg,
         });
         let mut host =
@@ -223,14 +227,26 @@ impl Host {
             let rpc = c.port().clone();
             // A `stepWithCommands` of a few ticks is answered on the connection's own input
             // thread: the hand-offs to this host's RPC thread and back would cost the lockstep
-            // tick two thread wake-ups. Longer ones, and every other request, go to the RPC
-            // thread (a connection served by the I/O runtime, e.g. a text one, is never held
-            // long).
+            // tick two thread wake-ups. So are the other ClockServer requests but long steps.
+            // Longer ones go to the RPC thread (a connection served by the I/O runtime, e.g. a
+            // text one, is never held long).
             let sh = shared.clone();
             let scratch = Mutex::new(CombinedScratch::default());
             rpc.set_request_filter(move |req, reply| {
                 if !lockstep::is_request(req) {
-                    return false;
+                    // Every ClockServer request but a long step, so that one client's long
+                    // step does not hold another's pause or step.
+                    let Ok(r) = yarp_lite::Bottle::decode(req)
+                        .map_err(|_| ())
+                        .and_then(|b| ClockRequest::parse(&b).map_err(|_| ()))
+                    else {
+                        return false;
+                    };
+                    if !answered_inline(r, INLINE_TICKS) {
+                        return false;
+                    }
+                    clock_reply(&sh, r).encode_into(reply);
+                    return true;
                 }
                 let mut s = lock(&scratch);
                 match lockstep::decode_request(req, &mut s.req) {

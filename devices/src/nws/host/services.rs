@@ -31,14 +31,22 @@ pub(super) fn serve_requests(shared: &Shared, port: &Port, mut answer: impl FnMu
 }
 
 /// Hands each message of an RPC port to `f` (which replies), until the host stops or the
-/// port closes.
+/// port closes. A connection's failure (a client killed mid-request) is that connection's:
+/// the port's other clients go on being answered.
 pub(super) fn serve_messages(shared: &Shared, port: &Port, mut f: impl FnMut(Message)) {
     loop {
         match port.read_blocking(Some(Duration::from_millis(200))) {
             Ok(Some(m)) => f(m),
             Ok(None) if shared.stop.load(Ordering::SeqCst) => return,
             Ok(None) => continue,
-            Err(_) => return,
+            Err(yarp_lite::PortError::Closed) => return,
+            Err(e) => {
+                if shared.stop.load(Ordering::SeqCst) {
+                    return;
+                }
+                tracing::warn!(port = %port.name(), "reading a request: {e}; serving on");
+                std::thread::sleep(Duration::from_millis(10));
+            }
         }
     }
 }
@@ -124,6 +132,28 @@ fn watchdog_request(slot: &mut Slot, i: usize, verb: yarp_lite::Vocab, req: &Bot
     }
 }
 
+/// The reply to a `ClockServer` request: its own, or `[done]` for a oneway call (a refusal
+/// goes back either way, for a caller that waits for a reply).
+pub(super) fn clock_reply(shared: &Shared, r: ClockRequest) -> Bottle {
+    let reply = clock_request(shared, r);
+    let refused = reply.get(0).and_then(Value::as_vocab) == Some(crate::proto::vocab::FAIL);
+    if refused {
+        tracing::warn!("/clock/rpc: {}", reply.to_text());
+    }
+    if r.is_oneway() && !refused {
+        clockproto::done_reply()
+    } else {
+        reply
+    }
+}
+
+/// Whether a `ClockServer` request is answered on its connection's own thread: all but the
+/// long steps (more than `inline_ticks`), which go to the clock's RPC thread. So a client's
+/// pause, time query or short step goes between another's long step's chunks.
+pub(super) fn answered_inline(r: ClockRequest, inline_ticks: u32) -> bool {
+    !matches!(r, ClockRequest::StepAndWait(n) if n > inline_ticks)
+}
+
 pub(super) fn serve_clock(shared: &Shared, port: &Port) {
     let mut scratch = CombinedScratch::default();
     let mut reply = Vec::with_capacity(16 << 10);
@@ -139,14 +169,7 @@ pub(super) fn serve_clock(shared: &Shared, port: &Port) {
             .map_err(|e| e.to_string())
             .and_then(|b| ClockRequest::parse(&b).map_err(|e| e.to_string()))
         {
-            Ok(r) => {
-                let reply = clock_request(shared, r);
-                if r.is_oneway() {
-                    clockproto::done_reply()
-                } else {
-                    reply
-                }
-            }
+            Ok(r) => clock_reply(shared, r),
             Err(e) => fail(e),
         };
         m.reply(&r);
@@ -172,11 +195,33 @@ pub(super) fn serve_wrench(shared: &Shared, port: &Port) {
     });
 }
 
+/// The most robot time one `stepSimulation` or `stepSimulationAndWait` may ask for (s):
+/// longer runs are asked for in several calls, so that no one call holds the simulation.
+pub const MAX_STEP_SECONDS: f64 = 60.0;
+
+/// Ticks a `stepSimulationAndWait` runs per hold of the output lock (0.1 s of robot time at
+/// 1 kHz).
+const STEP_CHUNK: u64 = 100;
+
+/// Refuses a step request past [`MAX_STEP_SECONDS`] of robot time, with the reason.
+fn check_step_request(shared: &Shared, n: u32, what: &str) -> Result<(), String> {
+    let seconds = n as f64 * shared.step_size;
+    if seconds > MAX_STEP_SECONDS + 1e-9 {
+        return Err(format!(
+            "{what}({n}): {seconds:.1} s of robot time at {} s a step, more than the {MAX_STEP_SECONDS} s one call \
+             may ask for; ask in several calls",
+            shared.step_size
+        ));
+    }
+    Ok(())
+}
+
 pub(super) fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
     match req {
         ClockRequest::Pause => {
             let mut c = lock(&shared.ctl);
             c.running = false;
+            c.cancels += 1;
             c.pending = 0;
             c.requested = c.done;
             shared.ticked.notify_all();
@@ -188,6 +233,9 @@ pub(super) fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
             Bottle::new()
         }
         ClockRequest::Step(n) => {
+            if let Err(why) = check_step_request(shared, n, "stepSimulation") {
+                return fail(why);
+            }
             let mut c = lock(&shared.ctl);
             c.pending += n as u64;
             c.requested += n as u64;
@@ -195,23 +243,41 @@ pub(super) fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
             Bottle::new()
         }
         ClockRequest::StepAndWait(n) => {
+            if let Err(why) = check_step_request(shared, n, "stepSimulationAndWait") {
+                return fail(why);
+            }
             // Paused and nothing queued: tick here, on this thread, rather than hand each
             // tick to the clock thread and back (two thread wake-ups per tick saved).
-            let inline = {
+            let (inline, cancels) = {
                 let c = lock(&shared.ctl);
-                !c.running && c.pending == 0
+                (!c.running && c.pending == 0, c.cancels)
             };
             if inline {
-                let mut guard = lock(&shared.out);
-                if let Some(out) = guard.as_mut() {
-                    for _ in 0..n {
+                let mut left = n as u64;
+                // In chunks that release the output lock, so that other clients' steps and
+                // the clock thread's republishing go between; a pause or a reset from any
+                // client ends the request at the next tick.
+                'chunks: while left > 0 {
+                    let mut guard = lock_out(shared);
+                    let Some(out) = guard.as_mut() else { break };
+                    for _ in 0..left.min(STEP_CHUNK) {
                         {
                             let mut c = lock(&shared.ctl);
+                            if c.cancels != cancels || c.running {
+                                break 'chunks;
+                            }
                             c.requested += 1;
                         }
+                        left -= 1;
                         if tick_and_publish(shared, out, None, false).is_err() || shared.stop.load(Ordering::SeqCst) {
-                            break;
+                            break 'chunks;
                         }
+                    }
+                    drop(guard);
+                    // Let those waiting in (the lock is not fair), for a few milliseconds at most.
+                    let t = std::time::Instant::now();
+                    while shared.out_waiters.load(Ordering::SeqCst) > 0 && t.elapsed() < Duration::from_millis(5) {
+                        std::thread::yield_now();
                     }
                 }
             } else {
@@ -231,9 +297,10 @@ pub(super) fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
             {
                 let mut c = lock(&shared.ctl);
                 c.pending = 0;
+                c.cancels += 1;
                 c.requested = c.done;
             }
-            let mut guard = lock(&shared.out);
+            let mut guard = lock_out(shared);
             if let Some(out) = guard.as_mut() {
                 reset_simulation(shared, out);
             }

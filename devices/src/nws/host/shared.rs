@@ -116,6 +116,9 @@ impl Slot {
 pub(super) struct Ctl {
     pub(super) running: bool,
     pub(super) pending: u64,
+    /// Pauses and resets so far: a `stepSimulationAndWait` running inline ends at the next
+    /// tick when this changes.
+    pub(super) cancels: u64,
     /// Ticks requested in all, and done in all.
     pub(super) requested: u64,
     pub(super) done: u64,
@@ -149,6 +152,18 @@ pub(super) struct Shared {
     pub(super) status: Option<Port>,
     /// Safety events waiting to be written to `status`.
     pub(super) events: Mutex<Vec<Bottle>>,
+    /// Requests waiting for `out` (a long `stepSimulationAndWait` lets them in between its
+    /// chunks).
+    pub(super) out_waiters: std::sync::atomic::AtomicUsize,
+}
+
+/// Takes `out` as a request does, counted among its waiters.
+pub(super) fn lock_out(shared: &Shared) -> std::sync::MutexGuard<'_, Option<Outputs>> {
+    use std::sync::atomic::Ordering::SeqCst;
+    shared.out_waiters.fetch_add(1, SeqCst);
+    let g = lock(&shared.out);
+    shared.out_waiters.fetch_sub(1, SeqCst);
+    g
 }
 
 /// The clock thread's ports and the encoded state it writes (the last one is written again
@@ -210,8 +225,17 @@ pub(super) fn report(shared: &Shared, event: Bottle) {
     }
 }
 
+/// The largest message a control port (a part's RPC and commands, the sensors', the
+/// wrench's, the status port's) accepts: its largest message, a PID list or a command for a
+/// whole body, is a few kilobytes; a bigger one is refused at the wire, whoever sends it.
+pub(super) const CONTROL_MESSAGE_LIMIT: usize = 64 << 10;
+
+/// The largest `/clock/rpc` message: a `stepWithCommands` carries every part's command and
+/// the names of every state it wants back.
+pub(super) const CLOCK_MESSAGE_LIMIT: usize = 1 << 20;
+
 pub(super) fn open(net: &Network, name: &str, input: Option<InputPolicy>) -> Result<Port, HostError> {
-    let mut b = Port::builder(name).network(net);
+    let mut b = Port::builder(name).network(net).max_message(CONTROL_MESSAGE_LIMIT);
     if let Some(p) = input {
         b = b.input(p);
     }
@@ -221,6 +245,7 @@ pub(super) fn open(net: &Network, name: &str, input: Option<InputPolicy>) -> Res
 pub(super) fn rpc_server(net: &Network, name: &str) -> Result<RpcServer, HostError> {
     Port::builder(name)
         .network(net)
+        .max_message(CONTROL_MESSAGE_LIMIT)
         .rpc_server_blocking()
         .map_err(|source| HostError::Port { name: name.into(), source })
 }
