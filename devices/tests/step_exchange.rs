@@ -219,10 +219,32 @@ fn what_an_exchange_cannot_do_is_refused_clearly() {
     lockstep::encode_request(
         &mut req,
         1,
-        [("/robot/leg/command:i", "/c/x", -1, &cmd[..])].into_iter(),
+        [("/robot/leg/command:i", "/ctrl/x", -1, &cmd[..])].into_iter(),
         std::iter::empty(),
     );
     assert_eq!(call(&mut clk, &req), Reply::Refused("no part here takes commands at /robot/leg/command:i".into()));
+    // A command in another client's name: the connection (/ctrl/clock:o) speaks for /ctrl
+    // only, so it cannot re-arm /other's watchdog or take its lease.
+    lockstep::encode_request(
+        &mut req,
+        1,
+        [("/robot/arm/command:i", "/other/arm/command:o", -1, &cmd[..])].into_iter(),
+        std::iter::empty(),
+    );
+    match call(&mut clk, &req) {
+        Reply::Refused(why) => {
+            assert!(why.contains("/other/arm/command:o") && why.contains("/ctrl/clock:o"), "{why}")
+        }
+        r => panic!("{r:?}"),
+    }
+    // A name that only starts like it is no member either.
+    lockstep::encode_request(
+        &mut req,
+        1,
+        [("/robot/arm/command:i", "/ctrlx/arm/command:o", -1, &cmd[..])].into_iter(),
+        std::iter::empty(),
+    );
+    assert!(matches!(call(&mut clk, &req), Reply::Refused(_)));
     assert_eq!(host.status().ticks, 0, "refused before any tick");
     // Damaged bytes: a clear refusal, not a hang.
     lockstep::encode_request(&mut req, 1, std::iter::empty(), ["/robot/arm/stateExt:o"].into_iter());

@@ -151,6 +151,17 @@ pub fn client_of(sender: &str) -> &str {
     }
 }
 
+/// Whether a command named as coming from `sender` may act over the connection of the port
+/// `connection` (a `stepWithCommands` request's): the two belong to one client when the
+/// sender's port is named under the connection's prefix, the connection's name without its
+/// last component (`/wbc/clock:o` carries the commands of `/wbc/all_joints/command:o`, not
+/// those of `/other/...`). So no client re-arms another's watchdog or takes its lease by
+/// naming it.
+pub fn same_client(connection: &str, sender: &str) -> bool {
+    let root = client_of(connection);
+    root != connection && sender.len() > root.len() && sender.starts_with(root) && sender.as_bytes()[root.len()] == b'/'
+}
+
 /// Counters of one part's safety layer.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct SafetyCounters {

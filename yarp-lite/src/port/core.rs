@@ -21,7 +21,7 @@ use crate::wire::Carrier;
 /// A callback that answers requests inline on the connection task (fastest RPC path): given
 /// the request's bytes, it writes the reply's and returns true, or returns false to have the
 /// message queued for the port's readers as if there were no handler.
-pub type RequestHandler = dyn Fn(&[u8], &mut Vec<u8>) -> bool + Send + Sync;
+pub type RequestHandler = dyn Fn(&str, &[u8], &mut Vec<u8>) -> bool + Send + Sync;
 
 /// Counters of a port; every dropped message is counted here.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]

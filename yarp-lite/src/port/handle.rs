@@ -280,7 +280,7 @@ impl Port {
     /// Answers reply-wanted messages inline with `f(request_bytes, reply_bytes)` instead of
     /// queueing them (the lowest-latency RPC server).
     pub fn set_request_handler(&self, f: impl Fn(&[u8], &mut Vec<u8>) + Send + Sync + 'static) {
-        *self.core.0.handler.locked() = Some(Arc::new(move |req: &[u8], out: &mut Vec<u8>| {
+        *self.core.0.handler.locked() = Some(Arc::new(move |_: &str, req: &[u8], out: &mut Vec<u8>| {
             f(req, out);
             true
         }));
@@ -292,6 +292,12 @@ impl Port {
     /// on a thread of the server's own. `f` runs on the I/O runtime, so it must not block
     /// for long.
     pub fn set_request_filter(&self, f: impl Fn(&[u8], &mut Vec<u8>) -> bool + Send + Sync + 'static) {
+        *self.core.0.handler.locked() = Some(Arc::new(move |_: &str, req: &[u8], out: &mut Vec<u8>| f(req, out)));
+    }
+
+    /// [`Port::set_request_filter`] with the name of the port the request came from (its
+    /// connection's, from the handshake): `f(sender, request_bytes, reply_bytes)`.
+    pub fn set_request_filter_from(&self, f: impl Fn(&str, &[u8], &mut Vec<u8>) -> bool + Send + Sync + 'static) {
         *self.core.0.handler.locked() = Some(Arc::new(f));
     }
 

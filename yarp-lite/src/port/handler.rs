@@ -48,7 +48,7 @@ impl Handler for Core {
         // runs, and a handler that panics would poison it for every later connection.
         let handler = self.handler.locked().clone();
         if let Some(h) = handler {
-            if h(data.bytes(), answer) {
+            if h(&conn.from, data.bytes(), answer) {
                 self.received.fetch_add(1, Ordering::Relaxed);
                 return if reply { Delivery::Replied } else { Delivery::Done };
             }

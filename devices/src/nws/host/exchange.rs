@@ -5,6 +5,7 @@ use std::sync::atomic::Ordering;
 
 use yarp_lite::Stamp;
 
+use crate::nws::safety::{client_of, same_client};
 use crate::proto::lockstep;
 
 use super::shared::*;
@@ -29,11 +30,32 @@ pub(super) struct CombinedScratch {
     pub(super) states: Vec<StateSource>,
 }
 
-/// `stepWithCommands` (see [`crate::proto::lockstep`]): the commands applied at the first
-/// tick, `n` ticks inline on this thread, and the reply with the last tick's state.
-pub(super) fn step_with_commands(shared: &Shared, bytes: &[u8], s: &mut CombinedScratch, reply: &mut Vec<u8>) {
+/// `stepWithCommands` (see [`crate::proto::lockstep`]) arriving over the connection of the
+/// port `from`: the commands applied at the first tick, `n` ticks inline on this thread, and
+/// the reply with the last tick's state. Each command must name a sender of the connection's
+/// own client ([`same_client`]).
+pub(super) fn step_with_commands(
+    shared: &Shared,
+    from: &str,
+    bytes: &[u8],
+    s: &mut CombinedScratch,
+    reply: &mut Vec<u8>,
+) {
     if let Err(e) = lockstep::decode_request(bytes, &mut s.req) {
         return lockstep::encode_refusal(reply, &e.to_string());
+    }
+    for c in &s.req.commands {
+        let sender = lockstep::text(bytes, &c.sender);
+        if !same_client(from, sender) {
+            return lockstep::encode_refusal(
+                reply,
+                &format!(
+                    "a command from {sender} cannot come over {from}'s connection: a client's command \
+                     ports are named under the prefix of the port it steps the clock with ({})",
+                    client_of(from)
+                ),
+            );
+        }
     }
     let mut guard = lock_out(shared);
     let Some(out) = guard.as_mut() else {

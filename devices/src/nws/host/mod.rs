@@ -232,7 +232,7 @@ impl Host {
             // text one, is never held long).
             let sh = shared.clone();
             let scratch = Mutex::new(CombinedScratch::default());
-            rpc.set_request_filter(move |req, reply| {
+            rpc.set_request_filter_from(move |from, req, reply| {
                 if !lockstep::is_request(req) {
                     // Every ClockServer request but a long step, so that one client's long
                     // step does not hold another's pause or step.
@@ -251,7 +251,7 @@ impl Host {
                 let mut s = lock(&scratch);
                 match lockstep::decode_request(req, &mut s.req) {
                     Ok(()) if s.req.ticks <= INLINE_TICKS => {
-                        step_with_commands(&sh, req, &mut s, reply);
+                        step_with_commands(&sh, from, req, &mut s, reply);
                         true
                     }
                     _ => false,

@@ -159,7 +159,7 @@ pub(super) fn serve_clock(shared: &Shared, port: &Port) {
     let mut reply = Vec::with_capacity(16 << 10);
     serve_messages(shared, port, |m| {
         if lockstep::is_request(m.data()) {
-            step_with_commands(shared, m.data(), &mut scratch, &mut reply);
+            step_with_commands(shared, &m.from, m.data(), &mut scratch, &mut reply);
             // The reply's buffer goes to the connection; this one keeps its capacity.
             m.reply_encoded(reply.clone());
             return;
