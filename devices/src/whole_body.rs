@@ -75,6 +75,13 @@ pub struct WholeBodyConfig {
     /// floor at the world origin).
     #[serde(default)]
     pub world_sole: Option<[f64; 7]>,
+    /// Read boards in this process as a network reader reads served ones: the stamp's time
+    /// to the 15 digits YARP's envelope carries, revolute positions and velocities through
+    /// degrees and back. With it a run in-process gives the same bits as the same run over
+    /// TCP (`wbc demo` compares the two so); without it (the default) they part at round-off
+    /// from the first tick.
+    #[serde(default)]
+    pub wire_rounding: bool,
 }
 
 impl Default for WholeBodyConfig {
@@ -83,6 +90,7 @@ impl Default for WholeBodyConfig {
             base: BaseSource::Estimated(BaseEstimatorConfig::default()),
             velocity: VelocityFilter::Device,
             world_sole: None,
+            wire_rounding: false,
         }
     }
 }
@@ -170,6 +178,9 @@ pub struct WholeBody {
     commanded: Vec<Option<ControlMode>>,
     scratch: Vec<Vec<f64>>,
     mode_scratch: Vec<Vec<BoardMode>>,
+    /// Per board axis, the wire units per SI unit (degrees for revolute joints), for
+    /// [`WholeBodyConfig::wire_rounding`].
+    wire_scale: Vec<Vec<f64>>,
     refs: Vec<Vec<f64>>,
     clock: Option<RemoteClock>,
     exchange: Option<Exchange>,
@@ -273,6 +284,16 @@ impl WholeBody {
         let refs = boards.iter().map(|b| vec![0.0; b.axis_info().map_or(0, |i| i.axes())]).collect();
         let mode_scratch =
             boards.iter().map(|b| vec![BoardMode::Unknown; b.axis_info().map_or(0, |i| i.axes())]).collect();
+        let mut wire_scale = Vec::with_capacity(boards.len());
+        for b in &boards {
+            let info = b.axis_info().ok_or(WbiError::NotImplemented("a board without axes"))?;
+            wire_scale.push(
+                (0..info.axes())
+                    .map(|a| info.joint_type(a).map(|t| t.wire_scale()))
+                    .collect::<Result<Vec<f64>, _>>()
+                    .map_err(dev_err)?,
+            );
+        }
         let cutoff = match cfg.velocity {
             VelocityFilter::LowPass { cutoff_hz } if cutoff_hz.is_finite() && cutoff_hz > 0.0 => cutoff_hz,
             VelocityFilter::LowPass { cutoff_hz } => {
@@ -301,6 +322,7 @@ impl WholeBody {
             commanded: vec![None; n],
             scratch,
             mode_scratch,
+            wire_scale,
             refs,
             clock: None,
             exchange: None,
@@ -552,8 +574,19 @@ impl WholeBody {
                 }
                 None => {
                     let enc = b.encoders().ok_or(WbiError::NotImplemented("encoders"))?;
-                    let s = enc.encoders(q).map_err(dev_err)?;
+                    let mut s = enc.encoders(q).map_err(dev_err)?;
                     enc.encoder_speeds(qd).map_err(dev_err)?;
+                    if self.cfg.wire_rounding {
+                        // The stamp and readings as a network reader would get them (the
+                        // rounding is one the round trip leaves where it is).
+                        s = s.as_carried();
+                        for ((x, v), &k) in q.iter_mut().zip(qd.iter_mut()).zip(&self.wire_scale[bi]) {
+                            if k != 1.0 {
+                                *x = (*x * k) / k;
+                                *v = (*v * k) / k;
+                            }
+                        }
+                    }
                     if let Some(tc) = b.torque_control() {
                         let _ = tc.torques(tau);
                     }

@@ -290,3 +290,26 @@ fn stamps_carry_the_epoch_on_hardware_and_simulated_time_in_a_simulation() {
     let mut c = RpcClient::connect(&net2, "/hw/arm/rpc:i").unwrap();
     assert!((reply_time(&mut c, "get encs") - epoch()).abs() < 5.0);
 }
+
+#[test]
+fn streamed_current_and_pwm_commands_are_refused_with_the_reason() {
+    // As YARP 3.5's remote_controlboard streams them: `([icur] [ref] j) (value)` and
+    // `([ipwm] [ref] j) (value)`. A part reports its first refusal (then every 1000th), so
+    // each runs on a host of its own.
+    for (command, head, why) in
+        [("([icur] [ref] 0) (0.5)", "[icur]", "no current loop"), ("([ipwm] [ref] 0) (10.0)", "[ipwm]", "no PWM stage")]
+    {
+        let (_ns, net) = name_server();
+        let h = host(&net, SafetyConfig::default());
+        let events = SafetyEvents::connect(&net, "/robot", "/observer/safety:i").unwrap();
+        let raw = yarp_lite::Port::builder("/gui/command:o").network(&net).open_blocking().unwrap();
+        raw.connect_to_blocking("/robot/arm/command:i", yarp_lite::Carrier::Tcp).unwrap();
+        raw.write(&Bottle::from_text(command).unwrap()).unwrap();
+        raw.flush_blocking(Duration::from_secs(1)).unwrap();
+        h.step_and_wait(1);
+        let e = events.wait_for(Duration::from_secs(5), |e| matches!(e, SafetyEvent::Refused { .. })).unwrap();
+        let Some(SafetyEvent::Refused { reason, .. }) = e else { panic!("no refusal reported for {command}") };
+        assert!(reason.contains(head) && reason.contains(why), "{reason}");
+        assert_eq!(h.status().parts[0].1.refused, 1);
+    }
+}

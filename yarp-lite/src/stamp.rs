@@ -50,6 +50,13 @@ impl Stamp {
         it.next().is_none().then_some(Stamp { count, time })
     }
 
+    /// The stamp as an envelope carries it: the time rounded to the 15 significant digits
+    /// YARP writes (`%.15g`), the count unchanged. A reader of a local source that applies
+    /// this reads the very stamps a reader over the network does. No allocation.
+    pub fn as_carried(&self) -> Stamp {
+        Stamp::from_envelope(self.to_envelope().as_str()).unwrap_or(*self)
+    }
+
     /// The envelope's text, formatted on the stack (no allocation): the count, a space, and
     /// the time as C's `%.15g`, byte for byte what YARP sends.
     pub fn to_envelope(&self) -> StampText {

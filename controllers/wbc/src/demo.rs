@@ -17,8 +17,9 @@ use crate::experiments::balance::{run_balancing, RunSpec};
 use crate::experiments::scenarios::with_friction;
 use crate::report::files::write_outputs;
 use crate::report::metrics::real_patches;
+use crate::report::Log;
 use crate::report::{metrics, Metrics, COMMIT};
-use crate::robots::{local_icub, remote_icub, ServedRobot};
+use crate::robots::{remote_icub, ServedRobot};
 
 /// What the demo runs.
 #[derive(Clone, Debug)]
@@ -59,10 +60,12 @@ pub struct DemoReport {
     pub over_tcp: DemoRun,
     /// In this process, with the simulator's ground truth.
     pub in_process: Option<DemoRun>,
-    /// Whether the two runs' logs are bit-identical. Each is deterministic, but they need not
-    /// agree with each other: over TCP the feet's F/T readings differ from the in-process ones
-    /// on some ticks, and the runs part after a fraction of a second.
+    /// Whether the two runs' logs are bit-identical in everything the controller read and
+    /// computed ([`same_controller_bits`]): every reading a tick's state gives over TCP comes
+    /// from that tick, as in-process.
     pub identical: Option<bool>,
+    /// Where they differ: the first control tick (sample) that does.
+    pub first_difference: Option<usize>,
     /// The commit.
     pub commit: &'static str,
 }
@@ -71,6 +74,44 @@ impl DemoReport {
     /// Whether the robot stood through every run.
     pub fn upright(&self) -> bool {
         self.over_tcp.metrics.upright && self.in_process.as_ref().is_none_or(|r| r.metrics.upright)
+    }
+}
+
+/// Whether two runs' logs agree to the bit, sample by sample, in everything the controller
+/// read and computed: time, CoM and its reference, momentum and posture errors, torques,
+/// QP relaxation, and per foot the planned and measured forces and CoPs. The simulator's
+/// ground truth (true forces, slip, lift, base height), which only an in-process run logs,
+/// is left out.
+pub fn same_controller_bits(a: &Log, b: &Log) -> bool {
+    first_difference(a, b).is_none()
+}
+
+/// The first sample at which two runs' logs differ in what [`same_controller_bits`]
+/// compares (a missing sample is a difference), or `None`.
+pub fn first_difference(a: &Log, b: &Log) -> Option<usize> {
+    let bits = |x: f64| x.to_bits();
+    let cop = |c: Option<(f64, f64)>| c.map(|(x, y)| (bits(x), bits(y)));
+    let same = |x: &crate::report::Sample, y: &crate::report::Sample| {
+        bits(x.t) == bits(y.t)
+            && x.com.map(bits) == y.com.map(bits)
+            && x.com_ref.map(bits) == y.com_ref.map(bits)
+            && bits(x.momentum_error) == bits(y.momentum_error)
+            && bits(x.posture_error) == bits(y.posture_error)
+            && bits(x.torque_norm) == bits(y.torque_norm)
+            && bits(x.torque_max) == bits(y.torque_max)
+            && x.relaxed == y.relaxed
+            && x.feet.len() == y.feet.len()
+            && x.feet.iter().zip(&y.feet).all(|(f, g)| {
+                bits(f.fz) == bits(g.fz)
+                    && cop(f.cop) == cop(g.cop)
+                    && bits(f.fz_measured) == bits(g.fz_measured)
+                    && cop(f.cop_measured) == cop(g.cop_measured)
+            })
+    };
+    match a.samples.iter().zip(&b.samples).position(|(x, y)| !same(x, y)) {
+        Some(k) => Some(k),
+        None if a.samples.len() != b.samples.len() => Some(a.samples.len().min(b.samples.len())),
+        None => None,
     }
 }
 
@@ -125,15 +166,14 @@ pub fn run_demo(exe: &Path, spec: &DemoSpec) -> Result<DemoReport> {
     let outputs = write_outputs(&spec.out, &log, &m, &model)?;
     let over_tcp = DemoRun { run: "over TCP, another process".into(), stats, metrics: m, outputs, error: err };
     let (in_process, identical) = if spec.baseline {
-        let mut local = local_icub(sim.clone())?;
+        // Read as the run over TCP reads (the wire's rounding of stamps and degrees), so that
+        // the two can agree to the bit.
+        let wire = devices::whole_body::WholeBodyConfig { wire_rounding: true, ..Default::default() };
+        let mut local = sim_device::whole_body::whole_body_with(sim_device::SimRobot::new(sim.clone())?, wire)?;
         let (bstats, blog, berr) = run_balancing(&mut local, &run_spec("demo-in-process", false), true)?;
         let bm = metrics(&blog, &patches, berr.is_none());
         let boutputs = write_outputs(&spec.out, &blog, &bm, &model)?;
-        let same =
-            log.samples.len() == blog.samples.len()
-                && log.samples.iter().zip(&blog.samples).all(|(a, b)| {
-                    a.com == b.com && a.posture_error == b.posture_error && a.torque_norm == b.torque_norm
-                });
+        let first = first_difference(&log, &blog);
         let run = DemoRun {
             run: "in-process baseline (with the simulator's ground truth)".into(),
             stats: bstats,
@@ -141,11 +181,17 @@ pub fn run_demo(exe: &Path, spec: &DemoSpec) -> Result<DemoReport> {
             outputs: boutputs,
             error: berr,
         };
-        (Some(run), Some(same))
+        (Some(run), Some(first))
     } else {
         (None, None)
     };
-    Ok(DemoReport { over_tcp, in_process, identical, commit: COMMIT })
+    Ok(DemoReport {
+        over_tcp,
+        in_process,
+        identical: identical.map(|f| f.is_none()),
+        first_difference: identical.flatten(),
+        commit: COMMIT,
+    })
 }
 
 /// A balancing configuration from TOML; an unknown or ill-typed key is an error naming it.
@@ -200,7 +246,11 @@ pub fn print_report(r: &DemoReport, json: bool) {
             println!(
                 "over TCP / in-process: {:.2} of the control ticks per second; the two runs' logs are {}",
                 r.over_tcp.stats.ticks_per_second / b.stats.ticks_per_second.max(1e-9),
-                if r.identical == Some(true) { "bit-identical" } else { "different" }
+                match (r.identical, r.first_difference) {
+                    (Some(true), _) => "bit-identical".to_string(),
+                    (_, Some(k)) => format!("different from control tick {k} on"),
+                    _ => "different".to_string(),
+                }
             );
         }
     }

@@ -82,11 +82,21 @@ fn the_scenarios_reproduce_their_stored_metrics() {
     };
     assert!(reach("approximated") && !reach("integrated"), "{:?}", hand.numbers);
     // The one-foot criteria decide both ways in the same scenario: ours stands and switches
-    // smoothly; the literal reading of the thesis's method falls during the transfer; the
-    // command-only reading stands, with a planned-load step over the smoothness bound.
+    // smoothly; the thesis's method (literal reading, and command-only) plans load steps over
+    // the smoothness bound; the command-only reading stands. The literal reading stands or
+    // falls with round-off (it stands on model-error, falls with delay and noise: a 1-ulp
+    // change in the in-process readings flipped model-error), so its standing is asserted
+    // only where it fails, to show that criterion failing.
     let one = reports.get("one-foot/model-error").expect("the one-foot run");
     let verdicts: Vec<bool> = one.claims.iter().map(|c| c.holds).collect();
-    assert_eq!(verdicts, [true, true, false, false, false, true], "{:?}", one.claims);
+    assert_eq!(
+        [verdicts[0], verdicts[1], verdicts[2], verdicts[4], verdicts[5]],
+        [true, true, false, false, true],
+        "{:?}",
+        one.claims
+    );
+    let delayed = reports.get("one-foot/delay").expect("the one-foot run with a delay");
+    assert!(delayed.claims[1].holds && !delayed.claims[3].holds, "{:?}", delayed.claims);
     // The outputs of every run: a CSV, an SVG and a JSON, each with its commit and seed.
     let svgs = std::fs::read_dir(out.path())
         .unwrap()
@@ -125,9 +135,16 @@ fn the_demo_balances_over_tcp_and_writes_its_outputs() {
         assert!(m.com_rms < 2.0 * DEMO_COM_RMS, "{run:?}");
         assert!(m.cop_margin_desired > 0.0, "{run:?}");
     }
-    // The two runs are not bit-identical: the feet's F/T readings over TCP differ from the
-    // in-process ones on some ticks (docs/controllers.md), so only each run's own claims hold.
-    assert!(r.identical.is_some(), "the comparison was made");
+    // One tick, one state: over TCP every reading of a tick comes from that tick, so the two
+    // runs agree to the bit in all the controller read and computed.
+    assert_eq!(r.identical, Some(true), "the runs over TCP and in-process differ");
+    // The comparison can fail: one sample off by an ulp is a difference.
+    let mut a = wbc::report::Log::default();
+    a.samples.push(wbc::report::Sample { t: 0.01, ..Default::default() });
+    let mut b = a.clone();
+    assert!(wbc::demo::same_controller_bits(&a, &b));
+    b.samples[0].t = f64::from_bits(0.01f64.to_bits() + 1);
+    assert!(!wbc::demo::same_controller_bits(&a, &b));
     // In-process, the simulator's truth: the soles stayed put (measured 0.27 mm over 5 s).
     assert!(baseline.metrics.foot_slip.unwrap() < 5.4e-4, "{baseline:?}");
     for f in ["demo-over-tcp.csv", "demo-over-tcp.svg", "demo-over-tcp.json", "demo-in-process.svg"] {

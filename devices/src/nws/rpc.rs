@@ -102,6 +102,45 @@ pub fn vocab_of(x: Option<&Value>) -> Vocab {
     }
 }
 
+pub use crate::proto::refusals::*;
+
+/// Why this board refuses a request YARP 3.5's `controlBoard_nws_yarp` parses, from its verb,
+/// its second item and its third (`[get] [pid] [err]`); `None` for one it answers (or does
+/// not know: that failure names the vocab).
+pub fn refusal(verb: Vocab, what: Vocab, sub: Vocab) -> Option<&'static str> {
+    let w = |t: &str| what == Vocab::new(t);
+    let set = verb == v::SET;
+    Some(match () {
+        _ if w("icur") => NO_CURRENT,
+        _ if w("ipwm") || (w("pwm") || w("pwml")) => NO_PWM,
+        _ if w("reca") => NO_CALIBRATION,
+        _ if w("ivar") && sub != Vocab::new("lvar") => {
+            "this board has no remote variables ([get] [ivar] [lvar] lists none)"
+        }
+        _ if what == v::PID
+            && ["off", "ref", "refs", "lim", "lims", "res", "dis", "ena", "err", "errs", "out", "outs"]
+                .iter()
+                .any(|t| sub == Vocab::new(t)) =>
+        {
+            PID_GAINS_ONLY
+        }
+        _ if set && ["ere", "eres", "enc", "encs", "mre", "mres", "mnc", "mncs", "mcpr"].iter().any(|t| w(t)) => {
+            FIXED_ENCODERS
+        }
+        _ if w("mcpr") => "the simulated motor encoders are the joint encoders, with no counts per revolution",
+        _ if ["aen", "adi", "maxc", "acpk", "acno", "acu", "acus", "asta", "asts", "avsu"].iter().any(|t| w(t)) => {
+            NO_AMPLIFIER
+        }
+        _ if ["tmpl", "tmp", "tmps"].iter().any(|t| w(t)) => NO_TEMPERATURE,
+        _ if set && w("gbxr") => "the simulated motors are rigidly geared to their joints: the ratio is 1, fixed",
+        _ if ["acc", "accs", "accg"].iter().any(|t| w(t)) => NO_REF_ACCELERATION,
+        _ if set && what == v::VEL_LIMITS => {
+            "the velocity limits come from the robot's model and stay fixed while it is served"
+        }
+        _ => return None,
+    })
+}
+
 fn bad(reason: String) -> DeviceError {
     DeviceError::InvalidValue { what: "request", reason }
 }
@@ -171,12 +210,18 @@ pub fn respond_with(
             Value::Vocab(v::OK),
         ]);
     }
-    let answer = if req.len() < 2 {
+    let calibration = ["calj", "cljp", "cal", "cald", "park"].iter().any(|t| r.vocab(0) == Vocab::new(t));
+    let answer = if calibration {
+        Err(DeviceError::Refused(NO_CALIBRATION.into()))
+    } else if req.len() < 2 {
         Err(bad("a request is [get] or [set] followed by what (e.g. [get] [axes])".into()))
     } else {
         match r.vocab(0) {
-            v::GET => get(part, dev, &r),
-            v::SET => set(part, dev, &r, fx),
+            x @ (v::GET | v::SET) => match refusal(x, r.vocab(1), r.vocab(2)) {
+                Some(why) => Err(DeviceError::Refused(why.into())),
+                None if x == v::GET => get(part, dev, &r),
+                None => set(part, dev, &r, fx),
+            },
             x => Err(DeviceError::InvalidValue {
                 what: "request",
                 reason: format!("[{x}]: requests start with [get] or [set]"),
@@ -217,7 +262,31 @@ fn get(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
     let what = r.vocab(1);
     Ok(match what {
         v::AXES => Answer::Get(vec![Value::Int32(n as i32)]),
-        v::MOTORS_NUMBER => Answer::Get(vec![Value::Int32(n as i32)]),
+        // The motor encoders are the joint encoders: the motors are rigidly geared, ratio 1.
+        v::MOTORS_NUMBER | v::MOTOR_ENCODERS_NUMBER => Answer::Get(vec![Value::Int32(n as i32)]),
+        v::GEARBOX_RATIO => {
+            r.axis(part, 2)?;
+            Answer::Get(vec![Value::Float64(1.0)])
+        }
+        v::REMOTE_VARIABLES => Answer::Get(vec![Value::List(Bottle::new())]),
+        v::MOTOR_ENCODER
+        | v::MOTOR_ENCODERS
+        | v::MOTOR_ENCODER_SPEED
+        | v::MOTOR_ENCODER_SPEEDS
+        | v::MOTOR_ENCODER_ACC
+        | v::MOTOR_ENCODER_ACCS => {
+            let joint = match what {
+                v::MOTOR_ENCODER => v::ENCODER,
+                v::MOTOR_ENCODERS => v::ENCODERS,
+                v::MOTOR_ENCODER_SPEED => v::ENCODER_SPEED,
+                v::MOTOR_ENCODER_SPEEDS => v::ENCODER_SPEEDS,
+                v::MOTOR_ENCODER_ACC => v::ENCODER_ACC,
+                _ => v::ENCODER_ACCS,
+            };
+            let mut items: Vec<Value> = r.0.iter().cloned().collect();
+            items[1] = Value::Vocab(joint);
+            return get(part, dev, &Req(&Bottle::from_values(items)));
+        }
         v::ENCODER | v::ENCODERS | v::ENCODER_SPEED | v::ENCODER_SPEEDS | v::ENCODER_ACC | v::ENCODER_ACCS => {
             let enc = dev.encoders().ok_or(DeviceError::NotImplemented("encoders"))?;
             let info = dev.axis_info().ok_or(DeviceError::NotImplemented("axis info"))?;
@@ -410,6 +479,7 @@ fn pid_kind(x: Vocab) -> Result<PidKind> {
         v::PIDTYPE_POSITION => PidKind::Position,
         v::PIDTYPE_VELOCITY => PidKind::Velocity,
         v::PIDTYPE_TORQUE => PidKind::Torque,
+        v::PIDTYPE_CURRENT => return Err(DeviceError::Refused(NO_CURRENT.into())),
         x => return Err(bad(format!("PID type [{x}]: this board has [pos], [vel] and [trq]"))),
     })
 }
@@ -485,6 +555,12 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req, fx: &mut RpcEffects) -> Resul
         v::ICONTROLMODE => {
             let cm = need(dev.control_modes(), "control modes")?;
             let mode = |x: Vocab| {
+                if x == v::CM_CURRENT {
+                    return Err(DeviceError::Refused(NO_CURRENT.into()));
+                }
+                if x == v::CM_PWM {
+                    return Err(DeviceError::Refused(NO_PWM.into()));
+                }
                 BoardMode::from_vocab(x)
                     .control_mode()
                     .ok_or_else(|| bad(format!("[{x}] is not a mode this board can be set to")))
@@ -518,7 +594,19 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req, fx: &mut RpcEffects) -> Resul
                         fx.modes_set.push(j);
                     }
                 }
-                x => return Err(bad(format!("[set] [icmd] [{x}] is not known"))),
+                _ => {
+                    // YARP's legacy form, `[set] [icmd] <anything> j <mode>`, taken as YARP 3.5
+                    // takes it: as [cmod].
+                    let j = r.axis(part, 3)?;
+                    let m = r.vocab(4);
+                    if m == Vocab::new("impo") || m == Vocab::new("imve") {
+                        return Err(DeviceError::Refused(
+                            "the legacy impedance modes are [pos] or [vel] with [set] [intm] [mode] j [comp]".into(),
+                        ));
+                    }
+                    cm.set_control_mode(part.axes[j], mode(m)?)?;
+                    fx.modes_set.push(j);
+                }
             }
         }
         v::TORQUE => match r.vocab(2) {
@@ -555,8 +643,17 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req, fx: &mut RpcEffects) -> Resul
             }
             x => return Err(bad(format!("[set] [torq] [{x}] is not known"))),
         },
+        v::RELATIVE_MOVES | v::RELATIVE_MOVE_GROUP => {
+            let (js, mut xs) = wire_targets(part, r, what, v::RELATIVE_MOVE, v::RELATIVE_MOVE_GROUP)?;
+            let pc = need(dev.position_control(), "position control")?;
+            for (&j, x) in js.iter().zip(&mut xs) {
+                *x += pc.target_position(part.axes[j])? * part.scale[j];
+            }
+            reference(part, dev, fx, CommandKind::PositionMove, &js, &xs)?;
+        }
         v::POSITION_MOVE | v::POSITION_MOVES | v::POSITION_MOVE_GROUP | v::RELATIVE_MOVE => {
-            let (js, mut xs) = wire_targets(part, r, what, v::POSITION_MOVE, v::POSITION_MOVE_GROUP)?;
+            let one = if what == v::RELATIVE_MOVE { v::RELATIVE_MOVE } else { v::POSITION_MOVE };
+            let (js, mut xs) = wire_targets(part, r, what, one, v::POSITION_MOVE_GROUP)?;
             if what == v::RELATIVE_MOVE {
                 let pc = need(dev.position_control(), "position control")?;
                 for (&j, x) in js.iter().zip(&mut xs) {
@@ -683,7 +780,7 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req, fx: &mut RpcEffects) -> Resul
 /// A setter's joints and SI values, in its single (`[x] j v`), all (`[xs] (v...)`) and
 /// group (`[xg] n (j...) (v...)`) forms.
 fn targets(part: &Part, r: &Req, what: Vocab, one: Vocab, grp: Vocab) -> Result<(Vec<usize>, Vec<f64>)> {
-    let (js, wire): (Vec<usize>, Vec<f64>) = if what == one || what == v::RELATIVE_MOVE {
+    let (js, wire): (Vec<usize>, Vec<f64>) = if what == one {
         (vec![r.axis(part, 2)?], vec![r.float(3)?])
     } else if what == grp {
         let js = group(part, r, 2)?;

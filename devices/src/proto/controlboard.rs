@@ -223,8 +223,9 @@ pub struct StreamCommand {
 }
 
 impl StreamCommand {
-    /// Decodes a `command:i` message into `self` (reused). A head YARP knows but we do not
-    /// stream (`pwm`, `current`, the legacy mode heads) is [`ProtoError::Unknown`].
+    /// Decodes a `command:i` message into `self` (reused). A head YARP streams that we refuse
+    /// (`ipwm`, `icur`, the legacy mode heads `posd`, `veld`) is [`ProtoError::Unsupported`]
+    /// with the reason; one YARP does not know is [`ProtoError::Unknown`].
     pub fn decode_from(&mut self, bytes: &[u8]) -> Result<(), ProtoError> {
         let mut r = Reader::new(bytes);
         let (spec, n) = r.list("command")?;
@@ -236,6 +237,16 @@ impl StreamCommand {
             return Err(layout("command head", "a vocab", "an empty list".into()));
         }
         let head = r.vocab(hspec, "command head")?;
+        let refused = |why| ProtoError::Unsupported { what: format!("the streamed [{head}] command"), why };
+        if head == Vocab::new("ipwm") {
+            return Err(refused(super::refusals::NO_PWM));
+        }
+        if head == Vocab::new("icur") {
+            return Err(refused(super::refusals::NO_CURRENT));
+        }
+        if head == Vocab::new("posd") || head == Vocab::new("veld") {
+            return Err(refused("YARP's legacy mode heads are not streamed here: set the mode with [set] [icmd]"));
+        }
         let (kind, shape) = CommandKind::from_head(head).ok_or_else(|| ProtoError::Unknown(format!("[{head}]")))?;
         self.kind = Some(kind);
         self.joints.clear();

@@ -8,6 +8,7 @@
 pub mod clock;
 pub mod controlboard;
 pub mod lockstep;
+pub mod refusals;
 pub mod safety;
 pub mod sensors;
 pub mod vocab;
@@ -43,6 +44,14 @@ pub enum ProtoError {
     /// A request the server does not know.
     #[error("unknown request {0}")]
     Unknown(String),
+    /// A request YARP knows that this server refuses, and why.
+    #[error("{what}: {why}")]
+    Unsupported {
+        /// The request.
+        what: String,
+        /// Why it is refused.
+        why: &'static str,
+    },
 }
 
 /// A joint's kind, as `IAxisInfo::getJointType` reports it (an int32 vocab on the wire).

@@ -194,6 +194,26 @@ vocabs! {
     MOTORS_NUMBER = "mtnm";
     /// The answer of a oneway thrift call asked for a reply.
     DONE = "done";
+    /// Relative moves, every joint.
+    RELATIVE_MOVE_GROUP = "relg";
+    /// Motor encoders: one, all, speeds and accelerations, and their number.
+    MOTOR_ENCODER = "mnc";
+    /// All motor encoders.
+    MOTOR_ENCODERS = "mncs";
+    /// One motor encoder's speed.
+    MOTOR_ENCODER_SPEED = "msp";
+    /// Every motor encoder's speed.
+    MOTOR_ENCODER_SPEEDS = "msps";
+    /// One motor encoder's acceleration.
+    MOTOR_ENCODER_ACC = "mac";
+    /// Every motor encoder's acceleration.
+    MOTOR_ENCODER_ACCS = "macs";
+    /// The number of motor encoders.
+    MOTOR_ENCODERS_NUMBER = "mnum";
+    /// A motor's gearbox ratio.
+    GEARBOX_RATIO = "gbxr";
+    /// IRemoteVariables.
+    REMOTE_VARIABLES = "ivar";
     /// Ours, not YARP's: `[set] [wdog] 1|0` asks for the streaming watchdog, `[get] [wdog]`
     /// says whether the client is watched as streaming.
     WATCHDOG = "wdog";

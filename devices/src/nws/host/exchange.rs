@@ -3,8 +3,6 @@
 
 use std::sync::atomic::Ordering;
 
-use yarp_lite::Stamp;
-
 use crate::nws::safety::{client_of, same_client};
 use crate::proto::lockstep;
 
@@ -115,7 +113,7 @@ pub(super) fn step_with_commands(
     let stamp = lock(&shared.ctl).stamp;
     // The stamp exactly as the ports' envelopes carry it (time to 15 significant digits, as
     // YARP writes it), so that what a client reads does not depend on the barrier.
-    let stamp = Stamp::from_envelope(stamp.to_envelope().as_str()).unwrap_or(stamp);
+    let stamp = stamp.as_carried();
     lockstep::begin_reply(reply, stamp.count, stamp.time, s.states.len());
     for src in &s.states {
         let b = match *src {
