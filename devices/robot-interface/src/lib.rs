@@ -30,6 +30,8 @@
 //! axes = ["torso_yaw", "torso_roll", "torso_pitch"]
 //! ```
 
+pub mod xml;
+
 use std::net::SocketAddr;
 use std::path::Path;
 
@@ -126,6 +128,14 @@ impl InterfaceConfig {
     /// Parses a configuration.
     pub fn parse(text: &str) -> Result<InterfaceConfig, InterfaceError> {
         let c: InterfaceConfig = toml::from_str(text).map_err(|e| InterfaceError::Config(e.to_string()))?;
+        c.check()?;
+        Ok(c)
+    }
+
+    /// Refuses a configuration with no device, two devices of one name, or a name server to
+    /// serve at no address.
+    pub fn check(&self) -> Result<(), InterfaceError> {
+        let c = self;
         if c.devices.is_empty() {
             return Err(InterfaceError::Config("no [[device]] to start".into()));
         }
@@ -137,15 +147,36 @@ impl InterfaceConfig {
         if c.network.serve_name_server && c.network.name_server.is_none() {
             return Err(InterfaceError::Config("serve_name_server needs name_server = \"ip:port\"".into()));
         }
-        Ok(c)
+        Ok(())
     }
 
-    /// Reads and parses a file.
+    /// Reads and parses a file: TOML, or yarprobotinterface's XML robot file (`.xml`, see
+    /// [`xml`]).
     pub fn load(path: &Path) -> Result<InterfaceConfig, InterfaceError> {
+        if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("xml")) {
+            return xml::load(path, &axis_names);
+        }
         let text = std::fs::read_to_string(path)
             .map_err(|source| InterfaceError::Read { path: path.display().to_string(), source })?;
         InterfaceConfig::parse(&text)
     }
+}
+
+/// A driver's axis names, from a device made for the asking (for XML wrappers that select
+/// axes by index).
+fn axis_names(driver: &str, params: &toml::Table) -> Result<Vec<String>, InterfaceError> {
+    let ours = DRIVER_ALIASES.iter().find(|(y, _)| *y == driver).map_or(driver, |(_, o)| *o);
+    let params = serde_json::to_value(params).map_err(|e| InterfaceError::Config(e.to_string()))?;
+    let dc = DeviceConfig { name: "axes".into(), driver: ours.to_string(), params };
+    let dev = registry().create(&dc).map_err(|source| InterfaceError::Device { name: driver.into(), source })?;
+    let info = dev.axis_info().ok_or_else(|| InterfaceError::Config(format!("{driver} has no axes to serve")))?;
+    (0..info.axes())
+        .map(|a| {
+            info.axis_name(a)
+                .map(str::to_string)
+                .map_err(|source| InterfaceError::Device { name: driver.into(), source })
+        })
+        .collect()
 }
 
 /// Every driver this binary ships, under our names and YARP's.

@@ -1,4 +1,5 @@
-//! `robot-interface --config FILE`: starts the devices a TOML file names and serves them.
+//! `robot-interface --config FILE`: starts the devices a TOML file (or a yarprobotinterface
+//! XML robot file) names and serves them.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -19,6 +20,7 @@ use robot_interface::{catch_signals, registry, serve, stop_requested, InterfaceC
   yarp-lite server &                                   # a name server (writes yarp.conf)
   robot-interface --print-config > icub-sim.toml       # the simulated iCub's file
   robot-interface --config icub-sim.toml               # serve /icubSim/... until Ctrl-C
+  robot-interface --config icub-sim.xml                # the same, from yarprobotinterface XML
   yarp rpc /icubSim/left_leg/rpc:i                     # then: [get] [encs]
   yarp rpc /clock/rpc                                  # then: stepSimulationAndWait 10
 
@@ -27,7 +29,9 @@ The simulation starts paused (clock = \"lockstep\"): it advances only when a cli
 SIGINT and SIGTERM stop it cleanly: every port is unregistered."
 )]
 struct Args {
-    /// The TOML file (see --print-config for a complete one).
+    /// The configuration: a TOML file (see --print-config for a complete one) or a
+    /// yarprobotinterface XML robot file (`.xml`; icub-sim.xml beside icub-sim.toml serves
+    /// the same robot).
     #[arg(long, required_unless_present_any = ["print_config", "list_drivers", "probe_stalls"])]
     config: Option<PathBuf>,
     /// Print the ready configuration of the simulated iCub (icub-sim.toml) and exit.
