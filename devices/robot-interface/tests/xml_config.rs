@@ -137,3 +137,49 @@ fn what_the_reader_does_not_know_is_an_error_naming_file_line_and_element() {
         }
     }
 }
+
+/// A small xorshift, for reproducible mutations.
+struct Rng(u64);
+
+impl Rng {
+    fn below(&mut self, n: usize) -> usize {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 % n as u64) as usize
+    }
+}
+
+#[test]
+fn mangled_robot_files_are_errors_never_panics() {
+    let text = robot(WRAP);
+    assert!(load(&[("robot.xml", &text)]).is_ok(), "the file before mangling reads");
+    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    let pieces: [&[u8]; 8] =
+        [b"<", b">", b"\"", b"${", b"</device>", b"&amp;", b"\xff", b"<xi:include href=\"robot.xml\"/>"];
+    let (mut ok, mut refused) = (0, 0);
+    for _ in 0..400 {
+        let mut b = text.as_bytes().to_vec();
+        for _ in 0..1 + rng.below(4) {
+            let at = rng.below(b.len());
+            match rng.below(3) {
+                0 => {
+                    b.remove(at);
+                }
+                1 => b.insert(at, b"<>/\"=x ${}()"[rng.below(12)]),
+                _ => {
+                    let p = pieces[rng.below(pieces.len())];
+                    b.splice(at..at, p.iter().copied());
+                }
+            }
+        }
+        let s = String::from_utf8_lossy(&b).into_owned();
+        match std::panic::catch_unwind(|| load(&[("robot.xml", &s)])) {
+            Ok(Ok(_)) => ok += 1,
+            Ok(Err(_)) => refused += 1,
+            Err(_) => panic!("the reader panicked on:\n{s}"),
+        }
+    }
+    eprintln!("{ok} mangled files still read, {refused} refused");
+    assert!(refused > 100, "most mangled files are refused: {refused}");
+}
