@@ -330,6 +330,12 @@ pub trait Simulation {
     /// gazebo-yarp-plugins' `externalwrench`): force then torque, world axes, N and N m,
     /// acting at the link frame's origin. Several wrenches add up.
     fn apply_external_wrench(&mut self, link: &str, wrench: [f64; 6], duration: f64) -> Result<()>;
+    /// Fault injection: keeps axis `axis`'s torque measurement from arriving (`stale`), or
+    /// lets it arrive again. A simulated firmware faults the joint when it goes missing.
+    fn set_torque_measurement_stale(&mut self, axis: usize, stale: bool) -> Result<()> {
+        let _ = (axis, stale);
+        Err(DeviceError::NotImplemented("fault injection"))
+    }
 }
 
 /// Joint limits.

@@ -67,6 +67,26 @@ pub struct SimConfig {
     /// thesis's simulations: no joint friction, the exact estimator, no sensor noise, the exact
     /// model (default `realistic`: the configuration as given).
     pub profile: Profile,
+    /// Injected faults: joints whose torque measurement stops arriving at a time (the
+    /// simulator's RPC injects them too). The firmware then faults the joint (`hwfa`).
+    pub faults: Vec<FaultSpec>,
+    /// How long a joint's firmware goes without its torque measurement before it faults the
+    /// joint, turning its motor off (s).
+    pub torque_timeout: f64,
+}
+
+/// One injected fault: `joint`'s torque measurement is stale from `from` (s of simulated
+/// time) until `until` (never, if absent).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultSpec {
+    /// The joint.
+    pub joint: String,
+    /// When its torque measurement stops arriving.
+    pub stale_torque_from: f64,
+    /// When it arrives again.
+    #[serde(default)]
+    pub until: Option<f64>,
 }
 
 /// The simulator's fidelity profile.
@@ -221,6 +241,8 @@ impl Default for SimConfig {
             start_mode: StartMode::Idle,
             estimator: EstimatorConfig::default(),
             profile: Profile::Realistic,
+            faults: Vec::new(),
+            torque_timeout: 0.01,
         }
     }
 }
@@ -457,6 +479,21 @@ impl SimConfig {
         }
         for (j, c) in &self.joint_params {
             c.validate(j)?;
+        }
+        if !(self.torque_timeout.is_finite() && self.torque_timeout > 0.0) {
+            return Err(SimError::Config(format!("torque_timeout = {} must be positive", self.torque_timeout)));
+        }
+        for f in &self.faults {
+            if !self.joints.contains(&f.joint) {
+                return Err(SimError::Config(format!("fault on {:?}: not a torque-controlled joint", f.joint)));
+            }
+            let until_ok = f.until.is_none_or(|u| u.is_finite() && u > f.stale_torque_from);
+            if !(f.stale_torque_from.is_finite() && f.stale_torque_from >= 0.0 && until_ok) {
+                return Err(SimError::Config(format!(
+                    "fault on {}: from {} until {:?} is not an interval of time",
+                    f.joint, f.stale_torque_from, f.until
+                )));
+            }
         }
         let ft = &self.ft;
         for v in [ft.force_noise, ft.torque_noise, self.imu.gyro_noise, self.imu.accel_noise] {

@@ -95,19 +95,45 @@ impl Encoders for SimRobot {
 }
 
 impl ControlModes for SimRobot {
+    // A joint its firmware has faulted reports `hwfa`, which our traits cannot set.
     fn control_mode(&self, axis: usize) -> DResult<ControlMode> {
         self.axis(axis)?;
+        if self.hw_fault[axis] {
+            return Err(DeviceError::ForeignMode { axis, mode: "hwfa".into() });
+        }
         Ok(self.firmware[axis].mode)
     }
     fn control_modes(&self, out: &mut [ControlMode]) -> DResult<()> {
         check_axes("control modes", out.len(), self.axes())?;
-        for (o, f) in out.iter_mut().zip(&self.firmware) {
-            *o = f.mode;
+        for (a, o) in out.iter_mut().enumerate() {
+            *o = self.control_mode(a)?;
+        }
+        Ok(())
+    }
+    fn board_modes(&self, out: &mut [BoardMode]) -> DResult<()> {
+        check_axes("board modes", out.len(), self.axes())?;
+        for ((o, f), &fault) in out.iter_mut().zip(&self.firmware).zip(&self.hw_fault) {
+            *o = if fault { BoardMode::HardwareFault } else { BoardMode::Control(f.mode) };
         }
         Ok(())
     }
     fn set_control_mode(&mut self, axis: usize, mode: ControlMode) -> DResult<()> {
         self.axis(axis)?;
+        if self.hw_fault[axis] {
+            // As iCub's boards: a fault is cleared by idle (or force idle), then a mode.
+            let name = &self.config.joints[axis];
+            if mode != ControlMode::Idle {
+                return Err(DeviceError::Refused(format!(
+                    "{name} is in hardware fault [hwfa] (its torque measurement stopped): set [idl] or [fidl] first"
+                )));
+            }
+            if self.stale_torque[axis] {
+                return Err(DeviceError::Refused(format!(
+                    "{name} stays in hardware fault [hwfa]: its torque measurement is still missing"
+                )));
+            }
+            self.clear_fault(axis);
+        }
         let q = self.st.joint_pos[axis];
         self.firmware[axis].set_mode(mode, q);
         Ok(())
@@ -319,6 +345,10 @@ impl Simulation for SimRobot {
         fresh.set_ft_offset_estimates(&offsets).map_err(|e| DeviceError::Config(e.to_string()))?;
         *self = fresh;
         Ok(())
+    }
+    fn set_torque_measurement_stale(&mut self, axis: usize, stale: bool) -> DResult<()> {
+        self.axis(axis)?;
+        self.set_torque_stale(axis, stale).map_err(|e| DeviceError::Config(e.to_string()))
     }
     fn apply_external_wrench(&mut self, link: &str, wrench: [f64; 6], duration: f64) -> DResult<()> {
         let frame = self.truth.frame(link).ok_or_else(|| DeviceError::InvalidValue {

@@ -41,7 +41,8 @@ pub mod robot;
 pub mod whole_body;
 
 pub use config::{
-    EstimatorConfig, EstimatorSource, FtConfig, ImuConfig, JointConfig, ModelErrorConfig, Profile, SimConfig, StartMode,
+    EstimatorConfig, EstimatorSource, FaultSpec, FtConfig, ImuConfig, JointConfig, ModelErrorConfig, Profile,
+    SimConfig, StartMode,
 };
 pub use device::register;
 pub use robot::{Foot, SimRobot};

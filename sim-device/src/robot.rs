@@ -83,6 +83,12 @@ pub struct SimRobot {
     pub(crate) ticks: u64,
     pub(crate) time: f64,
     count: i32,
+    /// Per joint: its torque measurement made stale by the simulator's RPC.
+    pub(crate) stale_torque: Vec<bool>,
+    /// Per joint: when its torque measurement last arrived (simulated time).
+    torque_seen: Vec<f64>,
+    /// Per joint: faulted by its firmware (`hwfa`, motor off) until set idle.
+    pub(crate) hw_fault: Vec<bool>,
 }
 
 impl SimRobot {
@@ -190,6 +196,9 @@ impl SimRobot {
             tau_true: DVector::zeros(n),
             end_stop: DVector::zeros(n),
             tau_est: DVector::zeros(n),
+            stale_torque: vec![false; n],
+            torque_seen: vec![0.0; n],
+            hw_fault: vec![false; n],
             tau_cmd: vec![0.0; n],
             damping: vec![0.0; n],
             ft_true: vec![Force::ZERO; ns],
@@ -313,6 +322,8 @@ impl SimRobot {
             self.ft_corrected[k] = m.sub(&self.ft_offset_estimate[k]);
         }
         self.update_imu()?;
+        // The torque measurements a fault keeps from arriving keep their last values.
+        let tau_before = self.tau_est.clone_owned();
         self.known.clear();
         let pushes = self.contacts.len() - self.external.len();
         self.known.extend_from_slice(&self.contacts[pushes..]);
@@ -347,12 +358,59 @@ impl SimRobot {
                 )?;
             }
         }
+        self.torque_faults(&tau_before);
         self.time += dt;
         self.ticks += 1;
         let t = self.time;
         // Half a step of slack: a wrench for 10 ms lasts 10 steps, whatever the rounding.
         self.external.retain(|(_, _, end)| *end > t + 0.5 * dt);
         self.count = Stamp::new(self.count, self.time).next(self.time).count;
+        Ok(())
+    }
+
+    /// Whether joint `k`'s torque measurement is kept from arriving now (by the RPC, or a
+    /// configured fault).
+    fn torque_stale(&self, k: usize) -> bool {
+        self.stale_torque[k]
+            || self.config.faults.iter().any(|f| {
+                self.config.joints.get(k) == Some(&f.joint)
+                    && self.time + 1e-9 >= f.stale_torque_from
+                    && f.until.is_none_or(|u| self.time + 1e-9 < u)
+            })
+    }
+
+    /// The firmware's watch on its torque measurements: a stale one keeps its last value;
+    /// one missing for longer than `torque_timeout` faults the joint (`hwfa`): its motor off
+    /// (idle) until a client sets it idle again, with the measurement back.
+    fn torque_faults(&mut self, before: &DVector<f64>) {
+        for k in 0..self.tau_est.len() {
+            if self.torque_stale(k) {
+                self.tau_est[k] = before[k];
+            } else {
+                self.torque_seen[k] = self.time;
+            }
+            if !self.hw_fault[k] && self.time - self.torque_seen[k] > self.config.torque_timeout + 1e-9 {
+                self.hw_fault[k] = true;
+                let q = self.st.joint_pos[k];
+                self.firmware[k].set_mode(ControlMode::Idle, q);
+            }
+        }
+    }
+
+    /// Ends joint `k`'s fault: its measurement counts as arrived now.
+    pub(crate) fn clear_fault(&mut self, k: usize) {
+        self.hw_fault[k] = false;
+        self.torque_seen[k] = self.time;
+    }
+
+    /// Makes joint `k`'s torque measurement stale (`on`) or lets it arrive again.
+    pub fn set_torque_stale(&mut self, k: usize, on: bool) -> Result<(), SimError> {
+        let n = self.stale_torque.len();
+        let s = self
+            .stale_torque
+            .get_mut(k)
+            .ok_or_else(|| SimError::Config(format!("joint {k} is out of range (the robot has {n})")))?;
+        *s = on;
         Ok(())
     }
 

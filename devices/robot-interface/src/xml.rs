@@ -25,11 +25,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use crate::config::{DeviceEntry, InterfaceConfig, InterfaceError, NetworkConfig};
 use quick_xml::events::Event;
 use quick_xml::Reader;
-use yarp_lite::{Bottle, Value};
-
-use crate::{DeviceEntry, InterfaceConfig, InterfaceError, NetworkConfig};
 
 /// One element of a file, with where it is.
 #[derive(Clone, Debug)]
@@ -150,37 +148,70 @@ fn substitute(el: &Element, s: &str, vars: &BTreeMap<&str, String>) -> Result<St
     Ok(out)
 }
 
-/// A YARP text value as TOML.
-fn to_toml(v: &Value) -> toml::Value {
-    match v {
-        Value::List(b) => toml::Value::Array(b.iter().map(to_toml).collect()),
-        // YARP's text reads `true` and `false` as these vocabs.
-        Value::Vocab(v) if *v == yarp_lite::Vocab::TRUE => toml::Value::Boolean(true),
-        Value::Vocab(v) if *v == yarp_lite::Vocab::FALSE => toml::Value::Boolean(false),
-        x => {
-            if let Some(i) = x.as_i64().filter(|_| !matches!(x, Value::Float64(_) | Value::Float32(_))) {
-                toml::Value::Integer(i)
-            } else if let Some(f) = x.as_f64() {
-                toml::Value::Float(f)
-            } else {
-                let s = x.as_word().unwrap_or_else(|| x.to_text());
-                match s.as_str() {
-                    "true" => toml::Value::Boolean(true),
-                    "false" => toml::Value::Boolean(false),
-                    _ => toml::Value::String(s),
-                }
+/// A YARP text value as TOML: integers, floats, `true`/`false`, strings (quoted or bare) and
+/// lists in parentheses, as YARP's `Bottle::fromString` reads them.
+fn parse_values(text: &str) -> Result<Vec<toml::Value>, String> {
+    fn atom(w: &str) -> toml::Value {
+        if let Ok(i) = w.parse::<i64>() {
+            toml::Value::Integer(i)
+        } else if let Ok(f) = w.parse::<f64>() {
+            toml::Value::Float(f)
+        } else {
+            match w {
+                "true" => toml::Value::Boolean(true),
+                "false" => toml::Value::Boolean(false),
+                _ => toml::Value::String(w.to_string()),
             }
         }
+    }
+    let mut stack: Vec<Vec<toml::Value>> = vec![Vec::new()];
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        match c {
+            c if c.is_whitespace() => {}
+            '(' => stack.push(Vec::new()),
+            ')' => {
+                let list = stack.pop().filter(|_| !stack.is_empty()).ok_or("a ')' closes no list")?;
+                stack.last_mut().expect("the outer list").push(toml::Value::Array(list));
+            }
+            '"' => {
+                let mut s = String::new();
+                loop {
+                    match chars.next() {
+                        Some('"') => break,
+                        Some('\\') => s.push(chars.next().ok_or("a string ends in a backslash")?),
+                        Some(c) => s.push(c),
+                        None => return Err("an unclosed string".into()),
+                    }
+                }
+                stack.last_mut().expect("a list").push(toml::Value::String(s));
+            }
+            c => {
+                let mut w = c.to_string();
+                while let Some(&n) = chars.peek() {
+                    if n.is_whitespace() || n == '(' || n == ')' {
+                        break;
+                    }
+                    w.push(n);
+                    chars.next();
+                }
+                stack.last_mut().expect("a list").push(atom(&w));
+            }
+        }
+    }
+    match stack.pop() {
+        Some(top) if stack.is_empty() => Ok(top),
+        _ => Err("an unclosed list".into()),
     }
 }
 
 /// A `<param>`'s text as one value (a single item, or a list of several).
 fn param_value(el: &Element, text: &str) -> Result<toml::Value, InterfaceError> {
-    let b = Bottle::from_text(text.trim()).map_err(|e| el.error(format!("value {text:?}: {e}")))?;
-    Ok(match b.len() {
+    let mut v = parse_values(text).map_err(|e| el.error(format!("value {text:?}: {e}")))?;
+    Ok(match v.len() {
         0 => toml::Value::String(String::new()),
-        1 => to_toml(b.get(0).expect("one item")),
-        _ => toml::Value::Array(b.iter().map(to_toml).collect()),
+        1 => v.remove(0),
+        _ => toml::Value::Array(v),
     })
 }
 

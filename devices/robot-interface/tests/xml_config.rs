@@ -55,7 +55,11 @@ fn the_xml_robot_file_serves_what_the_toml_serves() {
 
 /// Writes `files` (name, text) into a fresh directory and loads the first.
 fn load(files: &[(&str, &str)]) -> Result<InterfaceConfig, String> {
-    let dir = test_support::process::TempDir::new("robot-xml");
+    // A directory per call: the tests run in parallel, and a TempDir is named by its tag and
+    // the process.
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let k = CALLS.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let dir = test_support::process::TempDir::new(&format!("robot-xml-{k}"));
     for (name, text) in files {
         let p = dir.path().join(name);
         std::fs::create_dir_all(p.parent().unwrap()).unwrap();

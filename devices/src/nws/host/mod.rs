@@ -87,6 +87,7 @@ pub struct Host {
     clock: Option<Port>,
     clock_rpc: Option<RpcServer>,
     wrench: Option<RpcServer>,
+    faults: Option<RpcServer>,
     threads: Vec<JoinHandle<()>>,
 }
 
@@ -152,6 +153,8 @@ impl Host {
             });
         }
         let status = Some(open(net, &format!("{prefix}/safety:o"), None)?);
+        // Fault injection (ours): `stale_torque <axis> on|off`.
+        let faults = if simulated { Some(rpc_server(net, &format!("{prefix}/faults/rpc:i"))?) } else { None };
         // gazebo-yarp-plugins' externalwrench: `link fx fy fz tx ty tz duration`.
         let wrench =
             if simulated { Some(rpc_server(net, &format!("{prefix}/applyExternalWrench/rpc:i"))?) } else { None };
@@ -193,6 +196,7 @@ impl Host {
                 overlaps,
                 qd: vec![0.0; axes],
                 velocity_since: vec![f64::NAN; axes],
+                faulted: vec![false; axes],
             }),
             out: Mutex::new(None),
             ctl: Mutex::new(Ctl { running, stamp: Stamp::new(0, time), time, ..Default::default() }),
@@ -208,7 +212,7 @@ impl Host {
             cfg,
         });
         let mut host =
-            Host { shared: shared.clone(), ports, sensor_ports, clock, clock_rpc, wrench, threads: Vec::new() };
+            Host { shared: shared.clone(), ports, sensor_ports, clock, clock_rpc, wrench, faults, threads: Vec::new() };
         // Tick 0: the state before any step.
         let mut outputs = host.outputs();
         {
@@ -264,6 +268,11 @@ impl Host {
             let rpc = w.port().clone();
             let sh = shared.clone();
             host.threads.push(spawn("wrench rpc", move || serve_wrench(&sh, &rpc))?);
+        }
+        if let Some(f) = &host.faults {
+            let rpc = f.port().clone();
+            let sh = shared.clone();
+            host.threads.push(spawn("faults rpc", move || serve_faults(&sh, &rpc))?);
         }
         let sh = shared.clone();
         host.threads.push(spawn("clock", move || {
@@ -323,6 +332,9 @@ impl Host {
         }
         if let Some(w) = &self.wrench {
             v.push(w.port().name().to_string());
+        }
+        if let Some(f) = &self.faults {
+            v.push(f.port().name().to_string());
         }
         if let Some(s) = &self.shared.status {
             v.push(s.name().to_string());
@@ -395,6 +407,9 @@ impl Host {
         }
         if let Some(w) = &self.wrench {
             note(w.close_blocking());
+        }
+        if let Some(f) = &self.faults {
+            note(f.close_blocking());
         }
         if let Some(s) = &self.shared.status {
             note(s.close_blocking());

@@ -216,6 +216,34 @@ fn check_step_request(shared: &Shared, n: u32, what: &str) -> Result<(), String>
     Ok(())
 }
 
+/// `/<robot>/faults/rpc:i` (ours): `stale_torque <axis name> on|off` keeps that axis's torque
+/// measurement from arriving, or lets it arrive again; a simulated firmware then faults the
+/// joint (`hwfa`).
+pub(super) fn serve_faults(shared: &Shared, port: &Port) {
+    serve_requests(shared, port, |b, _| {
+        let word = |k: usize| b.get(k).and_then(Value::as_word);
+        let usage = || fail("the request is: stale_torque <axis name> on|off".into());
+        let (Some(what), Some(axis), Some(on)) = (word(0), word(1), word(2)) else { return usage() };
+        let on = match on.as_str() {
+            "on" | "1" | "true" => true,
+            "off" | "0" | "false" => false,
+            _ => return usage(),
+        };
+        if what != "stale_torque" || b.len() != 3 {
+            return usage();
+        }
+        let mut slot = lock(&shared.slot);
+        let Some(a) = slot.dev.axis_info().and_then(|i| i.axis_index(&axis).ok()) else {
+            return fail(format!("no axis named {axis:?} on this robot"));
+        };
+        match slot.dev.simulation().map(|s| s.set_torque_measurement_stale(a, on)) {
+            Some(Ok(())) => Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::OK)]),
+            Some(Err(e)) => fail(e.to_string()),
+            None => fail("not a simulation".into()),
+        }
+    });
+}
+
 pub(super) fn clock_request(shared: &Shared, req: ClockRequest) -> Bottle {
     match req {
         ClockRequest::Pause => {

@@ -52,6 +52,8 @@ pub(super) struct Slot {
     /// Per device axis, the robot time of its last velocity reference (NaN: none pending
     /// expiry).
     pub(super) velocity_since: Vec<f64>,
+    /// Per device axis, whether it reported a hardware fault at the last reading.
+    pub(super) faulted: Vec<bool>,
 }
 
 impl Slot {

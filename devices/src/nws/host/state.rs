@@ -80,6 +80,21 @@ pub(super) fn read_state(slot: &mut Slot) -> Result<(), DeviceError> {
         }
         rt.jd.interaction_modes.1 = im_ok;
     }
+    // A hardware fault (an axis reporting `hwfa`) is logged as it starts and ends, once per
+    // device axis, whichever parts serve it.
+    for rt in &slot.parts {
+        for (j, &a) in rt.part.axes.iter().enumerate() {
+            let fault = rt.modes[a] == BoardMode::HardwareFault;
+            if fault != slot.faulted[a] {
+                slot.faulted[a] = fault;
+                if fault {
+                    tracing::error!(part = %rt.part.name, axis = j, name = %rt.part.names[j], "hardware fault [hwfa]: motor off; set [idl] or [fidl], then a mode");
+                } else {
+                    tracing::info!(part = %rt.part.name, axis = j, name = %rt.part.names[j], "hardware fault cleared");
+                }
+            }
+        }
+    }
     Ok(())
 }
 

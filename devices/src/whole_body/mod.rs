@@ -39,76 +39,11 @@ use crate::interfaces::*;
 use crate::nwc::{Network, RemoteClock, RemoteControlBoard, RemoteSensors};
 use crate::proto::lockstep;
 
-/// Where the base state comes from.
-#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum BaseSource {
-    /// Leg kinematics with the contact foot (the only source on a real robot).
-    Estimated(BaseEstimatorConfig),
-    /// The simulator's ground truth, read from a local simulation through
-    /// [`WholeBody::set_ground_truth`]: for comparing estimators and controllers, never
-    /// available on a real robot.
-    GroundTruth,
-}
+mod config;
+mod remote;
 
-/// How joint velocities are obtained.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum VelocityFilter {
-    /// The boards' own velocity estimates.
-    Device,
-    /// Encoder differences over the stamps' times, low-passed at `cutoff_hz`.
-    LowPass {
-        /// Cutoff frequency (Hz).
-        cutoff_hz: f64,
-    },
-}
-
-/// What a [`WholeBody`] is built with.
-#[derive(Clone, Debug, PartialEq, serde::Deserialize, serde::Serialize)]
-pub struct WholeBodyConfig {
-    /// The base state's source.
-    pub base: BaseSource,
-    /// Joint velocities.
-    pub velocity: VelocityFilter,
-    /// World pose of the first foot's sole at start (default: the identity, the sole on the
-    /// floor at the world origin).
-    #[serde(default)]
-    pub world_sole: Option<[f64; 7]>,
-    /// Read boards in this process as a network reader reads served ones: the stamp's time
-    /// to the 15 digits YARP's envelope carries, revolute positions and velocities through
-    /// degrees and back. With it a run in-process gives the same bits as the same run over
-    /// TCP (`wbc demo` compares the two so); without it (the default) they part at round-off
-    /// from the first tick.
-    #[serde(default)]
-    pub wire_rounding: bool,
-}
-
-impl Default for WholeBodyConfig {
-    fn default() -> Self {
-        WholeBodyConfig {
-            base: BaseSource::Estimated(BaseEstimatorConfig::default()),
-            velocity: VelocityFilter::Device,
-            world_sole: None,
-            wire_rounding: false,
-        }
-    }
-}
-
-/// How a lockstep step over the network makes its barrier (see `crate::nws::host` and
-/// [`crate::proto::lockstep`]).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Barrier {
-    /// One `stepWithCommands` exchange per step, carrying the commands and returning the
-    /// state, when the server has it (ours does); else [`Barrier::Streams`].
-    #[default]
-    Exchange,
-    /// YARP's standard ports only: stream the commands, flush them, `stepSimulationAndWait`,
-    /// then wait for the stepped tick's state on the state streams. What any ClockServer
-    /// and control-board server (gazebo-yarp-plugins) supports.
-    Streams,
-}
+pub use config::{Barrier, BaseSource, VelocityFilter, WholeBodyConfig};
+pub use remote::{remote_icub, ICUB_FOOT_FT, ICUB_PARTS};
 
 /// A board or sensor server whose state a `stepWithCommands` reply carries.
 #[derive(Clone, Copy, Debug)]
@@ -955,56 +890,4 @@ impl WholeBodyRobot for WholeBody {
         self.expect = Some(last.count.wrapping_add(1));
         Ok(())
     }
-}
-
-/// The iCub's control-board parts, as its robot-interface serves them (`/ROBOT/PART/...`).
-pub const ICUB_PARTS: [&str; 5] = ["torso", "left_arm", "right_arm", "left_leg", "right_leg"];
-/// The F/T servers the base estimator needs: the feet's.
-pub const ICUB_FOOT_FT: [&str; 2] = ["left_foot", "right_foot"];
-
-/// The Whole-Body Interface over a remote iCub, as any remote controller builds it: the
-/// robot's control boards and its feet's F/T servers, under the robot's port prefix `robot`
-/// (e.g. `/icubSim`) with ours under `local` (e.g. `/wbc`), found through `net`'s name server.
-/// `parts` names the boards; by default (`None`) the `all_joints` board when the robot serves
-/// it (one state stream for the whole body), else [`ICUB_PARTS`]. The state streams use the
-/// `fast_tcp` carrier.
-pub fn remote_icub(
-    net: &Network,
-    model: Model,
-    robot: &str,
-    local: &str,
-    parts: Option<&[&str]>,
-    cfg: WholeBodyConfig,
-) -> Result<WholeBody, WbiError> {
-    let comm = |what: String| move |e: DeviceError| WbiError::Communication(format!("{what}: {e}"));
-    let parts: &[&str] = match parts {
-        Some(p) => p,
-        None if net.client().and_then(|c| c.query(&format!("{robot}/all_joints/rpc:i")).ok().flatten()).is_some() => {
-            &["all_joints"]
-        }
-        None => &ICUB_PARTS,
-    };
-    let mut boards: Vec<Box<dyn Device>> = Vec::new();
-    for &p in parts {
-        let mut params = crate::nwc::RemoteParams::new(&format!("{robot}/{p}"), &format!("{local}/{p}"));
-        params.state_carrier = Some("fast_tcp".into());
-        let b = RemoteControlBoard::connect(net, params).map_err(comm(format!("connecting to {robot}/{p}")))?;
-        // A whole-body controller streams: watched from its first reference where the server
-        // offers it (ours); a YARP server refuses the request, and its own rules apply.
-        if let Err(e) = b.request_watchdog(true) {
-            tracing::debug!("{robot}/{p}: no watchdog on request ({e})");
-        }
-        boards.push(Box::new(b));
-    }
-    let mut sensors: Vec<Box<dyn Device>> = Vec::new();
-    for s in ICUB_FOOT_FT {
-        // In lockstep the server republishes a paused state every 5 ms: allow 50 ms.
-        let p = crate::nwc::RemoteSensorParams {
-            remote: format!("{robot}/{s}"),
-            local: format!("{local}/{s}"),
-            timeout: 0.05,
-        };
-        sensors.push(Box::new(RemoteSensors::connect(net, p).map_err(comm(format!("connecting to {robot}/{s}")))?));
-    }
-    WholeBody::new(model, boards, sensors, cfg)
 }
