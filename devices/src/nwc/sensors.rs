@@ -223,6 +223,21 @@ impl RemoteSensors {
         }
     }
 
+    /// Waits until the newest message is stamped at simulated time `time` or later.
+    pub fn wait_for_time(&self, time: f64, timeout: Duration) -> Result<Stamp> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let now = Instant::now();
+            let c = self.refresh(Some(deadline.saturating_duration_since(now).min(Duration::from_millis(50))))?;
+            if c.stamp.is_valid() && c.stamp.time >= time {
+                return Ok(c.stamp);
+            }
+            if now >= deadline {
+                return Err(DeviceError::NotReady(format!("{} never reached time {time}", self.remote)));
+            }
+        }
+    }
+
     /// The newest measurements, in wire units.
     pub fn data(&self) -> Result<(SensorData, Stamp)> {
         let c = self.fresh()?;

@@ -123,6 +123,13 @@ pub struct WholeBody {
     local_step: Option<f64>,
     /// The stamp count the next update must reach (after a step of a remote clock).
     expect: Option<i32>,
+    /// The simulated time the next update must reach, where the server's stamps carry the
+    /// clock's time (waited on instead of [`Self::expect`]'s count).
+    expect_time: Option<f64>,
+    /// Whether the remote clock's server stamps its states with the clock's time (decided
+    /// when it is connected): then the standard barrier waits on time, which a server
+    /// publishing on a period of its own (not once a tick, as gazebo's) also satisfies.
+    time_stamps: bool,
     timeout: Duration,
 }
 
@@ -264,6 +271,8 @@ impl WholeBody {
             step_size: None,
             local_step,
             expect: None,
+            expect_time: None,
+            time_stamps: false,
             timeout: Duration::from_secs(5),
             estimator,
             truth: None,
@@ -293,10 +302,43 @@ impl WholeBody {
         local: &str,
         barrier: Barrier,
     ) -> Result<(), WbiError> {
-        let c = RemoteClock::connect(net, clock_rpc, local).map_err(dev_err)?;
-        self.step_size = Some(c.step_size());
+        let mut c = RemoteClock::connect(net, clock_rpc, local).map_err(dev_err)?;
+        let step = c.step_size();
+        self.step_size = Some(step);
+        // Do the boards' stamps carry the clock's time? Compared while nothing steps: the
+        // newest state of a paused simulation is stamped with the time the clock reports.
+        let t = c.time().map_err(dev_err)?;
+        self.time_stamps =
+            self.remote_stamps().is_some_and(|ts| !ts.is_empty() && ts.iter().all(|&x| (x - t).abs() <= 0.5 * step));
         self.clock = Some(c);
         self.set_barrier(barrier)
+    }
+
+    /// The newest stamp times of every remote board and sensor server (`None` if one has
+    /// no state yet).
+    fn remote_stamps(&mut self) -> Option<Vec<f64>> {
+        let mut out = Vec::new();
+        for b in self.boards.iter_mut().chain(self.sensors.iter_mut()) {
+            let any = b.as_any_mut();
+            if let Some(r) = any.downcast_mut::<RemoteControlBoard>() {
+                out.push(r.wait_for_time(f64::NEG_INFINITY, self.timeout).ok()?.time);
+            } else if let Some(r) = any.downcast_mut::<RemoteSensors>() {
+                out.push(r.wait_for_time(f64::NEG_INFINITY, self.timeout).ok()?.time);
+            }
+        }
+        Some(out)
+    }
+
+    /// Whether the standard barrier waits on the stamps' time (the server stamps its states
+    /// with its clock's time) rather than on their count.
+    pub fn waits_on_time(&self) -> bool {
+        self.time_stamps
+    }
+
+    /// Overrides what [`WholeBody::use_remote_clock`] decided: wait on the stamps' time
+    /// (`true`) or on their count (`false`, for servers whose stamps carry another clock).
+    pub fn set_waits_on_time(&mut self, on: bool) {
+        self.time_stamps = on;
     }
 
     /// Switches the barrier of the remote clock's steps. [`Barrier::Exchange`] asks the
@@ -424,6 +466,7 @@ impl WholeBody {
             }
         }
         self.expect = None;
+        self.expect_time = None;
         x.last = std::time::Instant::now();
         self.accept_exchange_states()
     }
@@ -472,6 +515,21 @@ impl WholeBody {
         Ok(())
     }
 
+    /// Waits until every remote board and sensor server has published a state stamped at
+    /// `time` or later (within half a step, for the time's rounding).
+    pub fn wait_for_time(&mut self, time: f64, timeout: Duration) -> Result<(), WbiError> {
+        let slack = 0.5 * self.step_size.unwrap_or(0.0);
+        for b in self.boards.iter_mut().chain(self.sensors.iter_mut()) {
+            let any = b.as_any_mut();
+            if let Some(r) = any.downcast_mut::<RemoteControlBoard>() {
+                r.wait_for_time(time - slack, timeout).map_err(dev_err)?;
+            } else if let Some(r) = any.downcast_mut::<RemoteSensors>() {
+                r.wait_for_time(time - slack, timeout).map_err(dev_err)?;
+            }
+        }
+        Ok(())
+    }
+
     /// Waits until every remote board's server has queued the references sent so far.
     pub fn flush(&mut self, timeout: Duration) -> Result<(), WbiError> {
         for b in &mut self.boards {
@@ -488,6 +546,10 @@ impl WholeBody {
     pub fn update(&mut self) -> Result<&Snapshot, WbiError> {
         if self.exchange.as_ref().is_some_and(|x| x.last.elapsed() > EXCHANGE_REFRESH) {
             self.exchange_step(0)?;
+        }
+        if let Some(t) = self.expect_time.take() {
+            self.wait_for_time(t, self.timeout)?;
+            self.expect = None;
         }
         if let Some(count) = self.expect.take() {
             self.wait_for_tick(count, self.timeout)?;
@@ -856,6 +918,9 @@ impl WholeBodyRobot for WholeBody {
             let last = self.snap.stamp;
             if last.is_valid() {
                 self.expect = Some(last.count.wrapping_add(ticks as i32));
+                if self.time_stamps {
+                    self.expect_time = Some(last.time + ticks as f64 * c.step_size());
+                }
             }
             return Ok(());
         }

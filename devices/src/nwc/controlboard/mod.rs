@@ -418,6 +418,28 @@ impl RemoteControlBoard {
         }
     }
 
+    /// Waits until the newest state is stamped at simulated time `time` or later: the
+    /// standard barrier's read side where the server stamps its states with its clock's
+    /// time, whatever its publication period.
+    pub fn wait_for_time(&self, time: f64, timeout: Duration) -> Result<Stamp> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let now = Instant::now();
+            let left = deadline.saturating_duration_since(now);
+            let c = self.refresh_wait(Some(left.min(Duration::from_millis(50))))?;
+            if c.stamp.is_valid() && c.stamp.time >= time {
+                return Ok(c.stamp);
+            }
+            if now >= deadline {
+                return Err(DeviceError::Stale {
+                    what: format!("{}/stateExt:o waiting for time {time}", self.params.remote),
+                    age_ms: timeout.as_secs_f64() * 1e3,
+                    limit_ms: timeout.as_secs_f64() * 1e3,
+                });
+            }
+        }
+    }
+
     /// Waits until every streamed command sent so far is queued at the server (on `tcp`);
     /// see the lockstep barrier in [`crate::nws::host`].
     pub fn flush(&self, timeout: Duration) -> Result<()> {
