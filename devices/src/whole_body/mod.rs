@@ -81,7 +81,8 @@ pub struct Snapshot {
     pub state: State,
     /// F/T measurements, one per model sensor (their frames and directions).
     pub ft: Vec<Force>,
-    /// The stamp of the first board; `consistent` tells whether every board had the same count.
+    /// The stamp of the first board; `consistent` tells whether every board and F/T sensor
+    /// had the same count (the readings are all of one tick).
     pub stamp: Stamp,
     /// Whether every board's stamp had the same count.
     pub consistent: bool,
@@ -130,6 +131,8 @@ pub struct WholeBody {
     /// when it is connected): then the standard barrier waits on time, which a server
     /// publishing on a period of its own (not once a tick, as gazebo's) also satisfies.
     time_stamps: bool,
+    /// Updates whose readings came from different ticks.
+    mixed_updates: u64,
     timeout: Duration,
 }
 
@@ -273,6 +276,7 @@ impl WholeBody {
             expect: None,
             expect_time: None,
             time_stamps: false,
+            mixed_updates: 0,
             timeout: Duration::from_secs(5),
             estimator,
             truth: None,
@@ -624,10 +628,26 @@ impl WholeBody {
                 None => self.prev = Some((self.snap.q.as_slice().to_vec(), stamp.time)),
             }
         }
+        // The tick of the first reading that is not the boards' (an F/T sensor's), if any.
+        let mut other_tick: Option<(i32, usize)> = None;
         for (s, &(di, i)) in self.ft_map.iter().enumerate().filter_map(|(s, m)| m.as_ref().map(|m| (s, m))) {
             let d = if di < self.boards.len() { &self.boards[di] } else { &self.sensors[di - self.boards.len()] };
             let mut w = [0.0; 6];
-            d.ft_sensors().ok_or(WbiError::NotImplemented("F/T sensors"))?.ft_measure(i, &mut w).map_err(dev_err)?;
+            let st = d
+                .ft_sensors()
+                .ok_or(WbiError::NotImplemented("F/T sensors"))?
+                .ft_measure(i, &mut w)
+                .map_err(dev_err)?;
+            // Another tick: over half a step away in time where the step is known (devices
+            // with stamps of their own count apart), else another count.
+            let apart = |f: &Stamp| match self.step_size.or(self.local_step) {
+                Some(dt) => (st.time - f.time).abs() > 0.5 * dt,
+                None => f.count != st.count,
+            };
+            if let Some(f) = first.filter(|f| f.is_valid() && st.is_valid() && apart(f)) {
+                consistent = false;
+                other_tick.get_or_insert((st.count.wrapping_sub(f.count), s));
+            }
             self.snap.ft[s] = Force::new(V3::new(w[0], w[1], w[2]), V3::new(w[3], w[4], w[5]));
         }
         self.snap.state.joint_pos.copy_from(&self.snap.q);
@@ -663,7 +683,32 @@ impl WholeBody {
         }
         self.snap.stamp = stamp;
         self.snap.consistent = consistent;
+        if !consistent {
+            // Readings of several ticks in one snapshot: counted and reported (the first,
+            // then every 1000th), never passed off as one tick's.
+            self.mixed_updates += 1;
+            if self.mixed_updates % 1000 == 1 {
+                let what = match other_tick {
+                    Some((d, s)) => {
+                        format!("F/T sensor {} is {d:+} ticks off the boards'", self.model.ft_sensors[s].name)
+                    }
+                    None => "the boards' stamps differ".to_string(),
+                };
+                tracing::warn!(
+                    "update at stamp {}: readings from different ticks ({what}); {} such updates so far",
+                    stamp.count,
+                    self.mixed_updates
+                );
+            }
+        }
         Ok(&self.snap)
+    }
+
+    /// Updates so far whose readings came from different ticks (their stamps' counts
+    /// differ): in lockstep none; in real time, readings that a tick's publication did not
+    /// bring together.
+    pub fn mixed_updates(&self) -> u64 {
+        self.mixed_updates
     }
 
     fn time(&self) -> Option<Time> {
