@@ -112,7 +112,7 @@ pub fn refusal(verb: Vocab, what: Vocab, sub: Vocab) -> Option<&'static str> {
     let set = verb == v::SET;
     Some(match () {
         _ if w("icur") => NO_CURRENT,
-        _ if w("ipwm") || (w("pwm") || w("pwml")) => NO_PWM,
+        _ if w("ipwm") || w("pwm") || w("pwml") => NO_PWM,
         _ if w("reca") => NO_CALIBRATION,
         _ if w("ivar") && sub != Vocab::new("lvar") => {
             "this board has no remote variables ([get] [ivar] [lvar] lists none)"

@@ -39,6 +39,7 @@ use crate::interfaces::*;
 use crate::nwc::{Network, RemoteClock, RemoteControlBoard, RemoteSensors};
 use crate::proto::lockstep;
 
+mod barrier;
 mod config;
 mod remote;
 
@@ -318,21 +319,6 @@ impl WholeBody {
         self.set_barrier(barrier)
     }
 
-    /// The newest stamp times of every remote board and sensor server (`None` if one has
-    /// no state yet).
-    fn remote_stamps(&mut self) -> Option<Vec<f64>> {
-        let mut out = Vec::new();
-        for b in self.boards.iter_mut().chain(self.sensors.iter_mut()) {
-            let any = b.as_any_mut();
-            if let Some(r) = any.downcast_mut::<RemoteControlBoard>() {
-                out.push(r.wait_for_time(f64::NEG_INFINITY, self.timeout).ok()?.time);
-            } else if let Some(r) = any.downcast_mut::<RemoteSensors>() {
-                out.push(r.wait_for_time(f64::NEG_INFINITY, self.timeout).ok()?.time);
-            }
-        }
-        Some(out)
-    }
-
     /// Whether the standard barrier waits on the stamps' time (the server stamps its states
     /// with its clock's time) rather than on their count.
     pub fn waits_on_time(&self) -> bool {
@@ -503,35 +489,6 @@ impl WholeBody {
     /// The base estimator (anchor foot, switches).
     pub fn estimator(&self) -> Option<&BaseEstimator> {
         self.estimator.as_ref()
-    }
-
-    /// Waits until every remote board has published a stamp count of at least `count` (the
-    /// lockstep barrier's read side); local boards are always current.
-    pub fn wait_for_tick(&mut self, count: i32, timeout: Duration) -> Result<(), WbiError> {
-        for b in self.boards.iter_mut().chain(self.sensors.iter_mut()) {
-            let any = b.as_any_mut();
-            if let Some(r) = any.downcast_mut::<RemoteControlBoard>() {
-                r.wait_for_stamp(count, timeout).map_err(dev_err)?;
-            } else if let Some(r) = any.downcast_mut::<RemoteSensors>() {
-                r.wait_for_stamp(count, timeout).map_err(dev_err)?;
-            }
-        }
-        Ok(())
-    }
-
-    /// Waits until every remote board and sensor server has published a state stamped at
-    /// `time` or later (within half a step, for the time's rounding).
-    pub fn wait_for_time(&mut self, time: f64, timeout: Duration) -> Result<(), WbiError> {
-        let slack = 0.5 * self.step_size.unwrap_or(0.0);
-        for b in self.boards.iter_mut().chain(self.sensors.iter_mut()) {
-            let any = b.as_any_mut();
-            if let Some(r) = any.downcast_mut::<RemoteControlBoard>() {
-                r.wait_for_time(time - slack, timeout).map_err(dev_err)?;
-            } else if let Some(r) = any.downcast_mut::<RemoteSensors>() {
-                r.wait_for_time(time - slack, timeout).map_err(dev_err)?;
-            }
-        }
-        Ok(())
     }
 
     /// Waits until every remote board's server has queued the references sent so far.
