@@ -496,7 +496,22 @@ pub fn load(path: &Path, axis_names: &AxisNames<'_>) -> Result<InterfaceConfig, 
                 }
                 serve.entry(t.name.clone()).or_default().1.push(toml::Value::Table(spec));
             }
-            "controlboardremapper" => {}
+            "controlboardremapper" => {
+                let nets: Vec<String> = match d.params.get("networks") {
+                    Some(toml::Value::Array(a)) => a.iter().filter_map(|x| x.as_str().map(str::to_string)).collect(),
+                    Some(toml::Value::Table(t)) => t.keys().cloned().collect(),
+                    _ => Vec::new(),
+                };
+                if let Some(k) = d
+                    .params
+                    .keys()
+                    .find(|k| !["axesNames", "networks", "joints"].contains(&k.as_str()) && !nets.contains(k))
+                {
+                    return Err(d.el.error(format!(
+                        "unknown parameter {k:?} of controlboardremapper (known: axesNames, networks, joints, and one range per network)"
+                    )));
+                }
+            }
             _ => {}
         }
         if WRAPPERS.contains(&d.kind.as_str()) {

@@ -113,6 +113,12 @@ fn what_the_reader_does_not_know_is_an_error_naming_file_line_and_element() {
             "unknown parameter \"bogus\"",
         ),
         (robot(&WRAP.replace("</device>", "<frobnicate/></device>")), "<frobnicate>"),
+        (
+            robot(
+                r#"<device name="m" type="controlboardremapper"><param name="axesNames"> (a) </param><param name="colour"> red </param></device>"#,
+            ),
+            "unknown parameter \"colour\" of controlboardremapper",
+        ),
         (robot(&WRAP.replace("${portprefix}", "${nope}")), "${nope}"),
         (robot(&WRAP.replace("type=\"attach\"", "type=\"calibrate\"")), "\"calibrate\""),
         (robot(&WRAP.replace("> board <", "> nothing <")), "\"nothing\""),
