@@ -4,6 +4,7 @@
 //! measurement is back, before a mode can be set again.
 
 use devices::nws::{ClockMode, Host, HostConfig, PartSpec, SafetyConfig};
+use devices::proto::safety::SafetyEvent;
 use sim_device::{FaultSpec, SimConfig, SimRobot};
 use yarp_lite::name::NameServer;
 use yarp_lite::{Bottle, Network, RpcClient, Value, Vocab};
@@ -49,6 +50,7 @@ fn a_missing_torque_measurement_faults_the_joint_until_idle_clears_it() {
     let (_ns, net, h) = served(SimConfig::default());
     let mut leg = RpcClient::connect(&net, "/icubSim/left_leg/rpc:i").unwrap();
     let mut faults = RpcClient::connect(&net, "/icubSim/faults/rpc:i").unwrap();
+    let events = devices::nwc::SafetyEvents::connect(&net, "/icubSim", "/observer/safety:i").unwrap();
     assert_eq!(call(&mut leg, "set icmd cmod 3 torq"), "[ok]");
     h.step_and_wait(20);
     assert_eq!(mode(&mut leg, 3), Vocab::new("torq"));
@@ -74,6 +76,17 @@ fn a_missing_torque_measurement_faults_the_joint_until_idle_clears_it() {
     assert_eq!(call(&mut leg, "set icmd cmod 3 pos"), "[ok]");
     h.step_and_wait(20);
     assert_eq!(mode(&mut leg, 3), Vocab::new("pos"), "no new fault with the measurement arriving");
+    // The status port said when the fault started and ended.
+    let mut seen = Vec::new();
+    while let Some(e) = events.next(std::time::Duration::from_millis(300)).unwrap() {
+        if let SafetyEvent::Fault { part, axis, on, time } = e {
+            seen.push((part, axis, on, time));
+        }
+    }
+    assert_eq!(seen.len(), 2, "{seen:?}");
+    assert_eq!((seen[0].0.as_str(), seen[0].1.as_str(), seen[0].2), ("left_leg", "l_knee", true));
+    assert!((seen[0].3 - 0.032).abs() < 1.5e-3, "11 ms after the measurement stopped at 0.02 s: {seen:?}");
+    assert_eq!((seen[1].1.as_str(), seen[1].2), ("l_knee", false));
     // Bad requests to the fault port say what they should be.
     assert!(call(&mut faults, "stale_torque nope on").contains("no axis named"));
     assert!(call(&mut faults, "frob l_knee on").contains("stale_torque <axis name> on|off"));

@@ -4,6 +4,7 @@
 //! (refused  part client reason)                   a streamed command refused whole
 //! (watchdog part client time (axes...) last)      a client's axes put in the safe mode
 //! (saturated part client count)                   references saturated to a limit
+//! (fault part axis on|off time)                   an axis's hardware fault ([hwfa]) starts or ends
 //! ```
 //!
 //! `time` is the robot time of the trip and `last` that of the client's last reference (s);
@@ -51,6 +52,17 @@ pub enum SafetyEvent {
         /// Values saturated: by this request, or by the stream so far.
         count: u64,
     },
+    /// An axis's hardware fault (`hwfa`: its motor off) starts (`on`) or ends.
+    Fault {
+        /// The part.
+        part: String,
+        /// The part's axis, by name.
+        axis: String,
+        /// Whether it starts.
+        on: bool,
+        /// Robot time (s).
+        time: f64,
+    },
 }
 
 impl SafetyEvent {
@@ -70,6 +82,13 @@ impl SafetyEvent {
                 Value::Float64(*time),
                 Value::List(axes.iter().map(|&j| Value::Int32(j as i32)).collect()),
                 Value::Float64(*last),
+            ]),
+            SafetyEvent::Fault { part, axis, on, time } => Bottle::from_values(vec![
+                Value::from("fault"),
+                Value::String(part.clone()),
+                Value::String(axis.clone()),
+                Value::from(if *on { "on" } else { "off" }),
+                Value::Float64(*time),
             ]),
             SafetyEvent::Saturated { part, client, count } => Bottle::from_values(vec![
                 Value::from("saturated"),
@@ -133,6 +152,22 @@ impl SafetyEvent {
                     last: number(5, "last")?,
                 })
             }
+            Some("fault") if b.len() == 5 => Ok(SafetyEvent::Fault {
+                part: text(1, "part")?,
+                axis: text(2, "axis")?,
+                on: match b.get(3).and_then(Value::as_str) {
+                    Some("on") => true,
+                    Some("off") => false,
+                    _ => {
+                        return Err(ProtoError::Layout {
+                            what: "fault",
+                            expected: "on or off",
+                            found: b.get(3).map_or("nothing".into(), Value::to_text),
+                        })
+                    }
+                },
+                time: number(4, "time")?,
+            }),
             Some("saturated") if b.len() == 4 => Ok(SafetyEvent::Saturated {
                 part: text(1, "part")?,
                 client: text(2, "client")?,
@@ -146,7 +181,7 @@ impl SafetyEvent {
             }),
             _ => Err(ProtoError::Layout {
                 what: "safety event",
-                expected: "(refused part client reason), (watchdog part client time (axes) last) or (saturated part client count)",
+                expected: "(refused part client reason), (watchdog part client time (axes) last), (saturated part client count) or (fault part axis on|off time)",
                 found: b.to_text(),
             }),
         }
@@ -157,7 +192,8 @@ impl SafetyEvent {
         match self {
             SafetyEvent::Refused { part, .. }
             | SafetyEvent::Watchdog { part, .. }
-            | SafetyEvent::Saturated { part, .. } => part,
+            | SafetyEvent::Saturated { part, .. }
+            | SafetyEvent::Fault { part, .. } => part,
         }
     }
 
@@ -167,6 +203,8 @@ impl SafetyEvent {
             SafetyEvent::Refused { client, .. }
             | SafetyEvent::Watchdog { client, .. }
             | SafetyEvent::Saturated { client, .. } => client,
+            // A fault is the robot's, not a client's.
+            SafetyEvent::Fault { .. } => "",
         }
     }
 }
@@ -187,6 +225,7 @@ mod tests {
                 last: 1.2,
             },
             SafetyEvent::Saturated { part: "torso".into(), client: "/gui".into(), count: 3 },
+            SafetyEvent::Fault { part: "left_leg".into(), axis: "l_knee".into(), on: true, time: 2.01 },
         ] {
             assert_eq!(SafetyEvent::parse(&e.to_bottle()).unwrap(), e);
         }

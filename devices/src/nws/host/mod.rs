@@ -197,6 +197,7 @@ impl Host {
                 qd: vec![0.0; axes],
                 velocity_since: vec![f64::NAN; axes],
                 faulted: vec![false; axes],
+                fault_events: Vec::new(),
             }),
             out: Mutex::new(None),
             ctl: Mutex::new(Ctl { running, stamp: Stamp::new(0, time), time, ..Default::default() }),

@@ -54,6 +54,8 @@ pub(super) struct Slot {
     pub(super) velocity_since: Vec<f64>,
     /// Per device axis, whether it reported a hardware fault at the last reading.
     pub(super) faulted: Vec<bool>,
+    /// Fault events read with the state, for the status port.
+    pub(super) fault_events: Vec<crate::proto::safety::SafetyEvent>,
 }
 
 impl Slot {

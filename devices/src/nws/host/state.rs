@@ -92,6 +92,16 @@ pub(super) fn read_state(slot: &mut Slot) -> Result<(), DeviceError> {
                 } else {
                     tracing::info!(part = %rt.part.name, axis = j, name = %rt.part.names[j], "hardware fault cleared");
                 }
+                let time = match slot.dev.simulation() {
+                    Some(s) => s.time(),
+                    None => f64::NAN,
+                };
+                slot.fault_events.push(crate::proto::safety::SafetyEvent::Fault {
+                    part: rt.part.name.clone(),
+                    axis: rt.part.names[j].clone(),
+                    on: fault,
+                    time,
+                });
             }
         }
     }

@@ -236,6 +236,9 @@ pub(super) fn do_tick(
     }
     let step_cpu = s0.zip(thread_cpu_time()).map(|(a, b)| b.saturating_sub(a));
     read_state(slot)?;
+    for e in slot.fault_events.drain(..) {
+        report(shared, e.to_bottle());
+    }
     encode_all(slot, out);
     Ok((now(shared, slot), lateness, step_cpu))
 }
