@@ -569,42 +569,9 @@ int main() {
 fn a_real_clock_server_client_steps_our_simulation() {
     test_support::refs::require_gxx();
     let e = env("clock");
-    let bin = e.tools.bin().to_path_buf();
-    let prefix = bin.join("..");
     let h = host(&e.net);
-    let dir = e.conf().join("cxx");
-    std::fs::create_dir_all(dir.join("out")).unwrap();
-    std::fs::write(dir.join("ClockServer.thrift"), CLOCK_THRIFT).unwrap();
-    std::fs::write(dir.join("main.cpp"), CLOCK_CLIENT).unwrap();
-    let st = Command::new(bin.join("yarpidl_thrift"))
-        .args(["--gen", "yarp", "--I"])
-        .arg(&dir)
-        .arg("--out")
-        .arg(dir.join("out"))
-        .arg(dir.join("ClockServer.thrift"))
-        .output()
-        .unwrap();
-    assert!(st.status.success(), "yarpidl_thrift: {}", String::from_utf8_lossy(&st.stderr));
-    let inc = prefix.join("include");
-    let lib = prefix.join("lib");
-    let st = Command::new("g++")
-        .args(["-std=c++14", "-O0", "-o"])
-        .arg(dir.join("clock"))
-        .arg(dir.join("main.cpp"))
-        .arg(dir.join("out/GazeboYarpPlugins/ClockServer.cpp"))
-        .arg(format!("-I{}", dir.join("out").display()))
-        .arg(format!("-I{}", inc.display()))
-        .arg(format!("-L{}", lib.display()))
-        .arg(format!("-Wl,-rpath,{}", lib.display()))
-        .args(["-lYARP_os", "-lYARP_init"])
-        .output()
-        .unwrap();
-    assert!(st.status.success(), "g++: {}", String::from_utf8_lossy(&st.stderr));
-    let run = Command::new(dir.join("clock"))
-        .env("YARP_CONFIG_HOME", e.conf())
-        .env_remove("YARP_NAMESPACE")
-        .output()
-        .unwrap();
+    let exe = build_clock_program(&e, &e.conf().join("cxx"), CLOCK_CLIENT);
+    let run = Command::new(&exe).env("YARP_CONFIG_HOME", e.conf()).env_remove("YARP_NAMESPACE").output().unwrap();
     let text = String::from_utf8_lossy(&run.stdout);
     assert!(run.status.success(), "client failed: {text} {}", String::from_utf8_lossy(&run.stderr));
     assert!(text.contains("step 0.001000"), "{text}");

@@ -89,6 +89,10 @@ pub struct SimRobot {
     torque_seen: Vec<f64>,
     /// Per joint: faulted by its firmware (`hwfa`, motor off) until set idle.
     pub(crate) hw_fault: Vec<bool>,
+    /// The configured faults' joints, as indices (parallel to `config.faults`).
+    fault_axes: Vec<usize>,
+    /// The torque estimates before a step's estimation: what a stale measurement keeps.
+    tau_held: DVector<f64>,
 }
 
 impl SimRobot {
@@ -199,6 +203,12 @@ impl SimRobot {
             stale_torque: vec![false; n],
             torque_seen: vec![0.0; n],
             hw_fault: vec![false; n],
+            fault_axes: config
+                .faults
+                .iter()
+                .map(|f| config.joints.iter().position(|j| *j == f.joint).expect("validated"))
+                .collect(),
+            tau_held: DVector::zeros(n),
             tau_cmd: vec![0.0; n],
             damping: vec![0.0; n],
             ft_true: vec![Force::ZERO; ns],
@@ -323,7 +333,7 @@ impl SimRobot {
         }
         self.update_imu()?;
         // The torque measurements a fault keeps from arriving keep their last values.
-        let tau_before = self.tau_est.clone_owned();
+        self.tau_held.copy_from(&self.tau_est);
         self.known.clear();
         let pushes = self.contacts.len() - self.external.len();
         self.known.extend_from_slice(&self.contacts[pushes..]);
@@ -358,7 +368,7 @@ impl SimRobot {
                 )?;
             }
         }
-        self.torque_faults(&tau_before);
+        self.torque_faults();
         self.time += dt;
         self.ticks += 1;
         let t = self.time;
@@ -372,20 +382,18 @@ impl SimRobot {
     /// configured fault).
     fn torque_stale(&self, k: usize) -> bool {
         self.stale_torque[k]
-            || self.config.faults.iter().any(|f| {
-                self.config.joints.get(k) == Some(&f.joint)
-                    && self.time + 1e-9 >= f.stale_torque_from
-                    && f.until.is_none_or(|u| self.time + 1e-9 < u)
+            || self.config.faults.iter().zip(&self.fault_axes).any(|(f, &a)| {
+                a == k && self.time + 1e-9 >= f.stale_torque_from && f.until.is_none_or(|u| self.time + 1e-9 < u)
             })
     }
 
     /// The firmware's watch on its torque measurements: a stale one keeps its last value;
     /// one missing for longer than `torque_timeout` faults the joint (`hwfa`): its motor off
     /// (idle) until a client sets it idle again, with the measurement back.
-    fn torque_faults(&mut self, before: &DVector<f64>) {
+    fn torque_faults(&mut self) {
         for k in 0..self.tau_est.len() {
             if self.torque_stale(k) {
-                self.tau_est[k] = before[k];
+                self.tau_est[k] = self.tau_held[k];
             } else {
                 self.torque_seen[k] = self.time;
             }

@@ -294,28 +294,39 @@ fn collect_devices(
     el: &Element,
     vars: &BTreeMap<&str, String>,
     out: &mut Vec<DeviceXml>,
-    depth: usize,
+    including: &mut Vec<PathBuf>,
 ) -> Result<(), InterfaceError> {
-    if depth > 16 {
-        return Err(el.error("includes nest more than 16 deep (a cycle?)"));
-    }
-    let include = |href: &str| -> Result<Element, InterfaceError> {
+    // An include reads its file and what it includes, refusing a file that is already being
+    // read (a cycle would otherwise be read again at every level, without bound).
+    let mut include = |href: &str, out: &mut Vec<DeviceXml>| -> Result<(), InterfaceError> {
         let base = el.file.parent().unwrap_or(Path::new("."));
-        parse_file(&base.join(substitute(el, href, vars)?))
+        let path = base.join(substitute(el, href, vars)?);
+        let key = std::fs::canonicalize(&path).unwrap_or_else(|_| path.clone());
+        if including.contains(&key) {
+            return Err(el.error(format!("{} includes itself (through {} files)", path.display(), including.len())));
+        }
+        if including.len() >= 16 {
+            return Err(el.error("includes nest more than 16 deep"));
+        }
+        let root = parse_file(&path)?;
+        including.push(key);
+        let r = collect_devices(&root, vars, out, including);
+        including.pop();
+        r
     };
     match el.name.as_str() {
         "devices" => {
             el.only_attrs(&["file", "xmlns:xi"])?;
             if let Some(f) = el.attr("file") {
-                collect_devices(&include(f)?, vars, out, depth + 1)?;
+                include(f, out)?;
             }
             for c in &el.children {
-                collect_devices(c, vars, out, depth)?;
+                collect_devices(c, vars, out, including)?;
             }
         }
         "xi:include" => {
             el.only_attrs(&["href", "xmlns:xi"])?;
-            collect_devices(&include(el.need("href")?)?, vars, out, depth + 1)?;
+            include(el.need("href")?, out)?;
         }
         "device" => {
             el.only_attrs(&["name", "type", "xmlns:xi"])?;
@@ -362,6 +373,7 @@ pub fn load(path: &Path, axis_names: &AxisNames<'_>) -> Result<InterfaceConfig, 
     };
     let axis_names = &names_of;
     let root = parse_file(path)?;
+    let mut including = vec![std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf())];
     if root.name != "robot" {
         return Err(root.error("a robot file's root is <robot name=\"...\">"));
     }
@@ -378,7 +390,7 @@ pub fn load(path: &Path, axis_names: &AxisNames<'_>) -> Result<InterfaceConfig, 
                 read_params(c, &vars, &mut t, None)?;
                 network = toml::Value::Table(t).try_into().map_err(|e| c.error(format!("robot params: {e}")))?;
             }
-            "devices" | "device" | "xi:include" => collect_devices(c, &vars, &mut found, 0)?,
+            "devices" | "device" | "xi:include" => collect_devices(c, &vars, &mut found, &mut including)?,
             other => return Err(c.error(format!("unknown element in <robot>: <{other}>"))),
         }
     }

@@ -123,6 +123,8 @@ fn what_the_reader_does_not_know_is_an_error_naming_file_line_and_element() {
         (robot(&WRAP.replace("type=\"attach\"", "type=\"calibrate\"")), "\"calibrate\""),
         (robot(&WRAP.replace("> board <", "> nothing <")), "\"nothing\""),
         (robot("<xi:include href=\"missing.xml\" />"), "missing.xml"),
+        // Twice over, a self-include would be read 2^16 times before a depth limit stopped it.
+        (robot("<xi:include href=\"robot.xml\" /><xi:include href=\"robot.xml\" />"), "includes itself"),
         ("<robot name=\"r\" colour=\"red\"></robot>".into(), "unknown attribute \"colour\""),
         ("<robot name=\"r\"><devices>".into(), "never closed"),
         ("<devices/>".into(), "root is <robot"),
