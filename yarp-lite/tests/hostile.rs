@@ -457,11 +457,23 @@ fn a_name_server_bounds_its_connections_its_table_and_its_properties() {
     assert!(too_many.contains("64 properties"), "{too_many}");
     // Two idle sockets hold both connection slots: the next command is refused, not queued.
     // The server counts a socket once it has accepted it, which on a loaded machine can take
-    // longer than any fixed sleep: ask until it refuses (a server that queued instead would
-    // time the query out, which is not this refusal).
-    let idle: Vec<TcpStream> = (0..2).map(|_| TcpStream::connect(ns.addr()).unwrap()).collect();
+    // longer than any fixed sleep, and frees the slot of the last command's connection only
+    // once that connection's task ends: an idle socket accepted before then is itself refused
+    // (the server writes the refusal and closes it). So replace any idle socket the server has
+    // answered, and ask until it refuses (a server that queued instead would time the query
+    // out, which is not this refusal).
+    let connect_idle = || TcpStream::connect(ns.addr()).unwrap();
+    let mut idle: Vec<TcpStream> = (0..2).map(|_| connect_idle()).collect();
     let t0 = Instant::now();
     loop {
+        for s in idle.iter_mut() {
+            s.set_nonblocking(true).unwrap();
+            let mut byte = [0u8; 1];
+            let answered = !matches!(s.peek(&mut byte), Err(e) if e.kind() == std::io::ErrorKind::WouldBlock);
+            if answered {
+                *s = connect_idle();
+            }
+        }
         match nc.query("/cap/n1") {
             Ok(_) => assert!(t0.elapsed() < Duration::from_secs(5), "never refused with both slots held"),
             Err(e) => {
