@@ -112,7 +112,16 @@ impl RemoteClock {
         spans: &mut ReplySpans,
     ) -> Result<bool> {
         lockstep::encode_request(request, 0, std::iter::empty(), states);
-        self.rpc.call_encoded(request, reply).map_err(comm("stepWithCommands"))?;
+        match self.rpc.call_encoded(request, reply) {
+            Ok(()) => {}
+            // A server that does not know the method may send only the ack, or end the
+            // connection (the client reconnects on its next call): both mean "not here".
+            Err(yarp_lite::PortError::NoReply(_)) => {
+                tracing::info!("{} has no stepWithCommands (it sent no reply)", self.name);
+                return Ok(false);
+            }
+            Err(e) => return Err(comm("stepWithCommands")(e)),
+        }
         match lockstep::decode_reply(reply, spans) {
             Ok(Reply::Done) => Ok(true),
             Ok(Reply::Refused(why)) => {
