@@ -47,6 +47,7 @@ pub struct FakeMotionControl {
     limits: Vec<(f64, f64)>,
     max_torque: f64,
     pids: Vec<[Pid; 3]>,
+    pid_enabled: Vec<[bool; 3]>,
     motors: Vec<MotorParams>,
     ft_names: Vec<String>,
     imu_name: Option<String>,
@@ -93,6 +94,7 @@ impl FakeMotionControl {
             limits,
             max_torque,
             pids: vec![[Pid::default(); 3]; n],
+            pid_enabled: vec![[true; 3]; n],
             motors: vec![MotorParams::default(); n],
             ft_names: p.ft_sensors,
             imu_name: p.imu,
@@ -484,6 +486,33 @@ impl PidControl for FakeMotionControl {
         let a = self.axis(axis)?;
         pid.validate("pid")?;
         self.pids[a][kind as usize] = pid;
+        Ok(())
+    }
+    /// Ideal tracking has no loop: the reference, its error to the state, and no output.
+    fn pid_state(&self, kind: PidKind, axis: usize) -> Result<PidState> {
+        let a = self.axis(axis)?;
+        let (reference, measured) = match kind {
+            PidKind::Position => (self.target[a], self.pos[a]),
+            PidKind::Velocity => (self.ref_vel[a], self.vel[a]),
+            PidKind::Torque => {
+                let tau = if self.modes[a] == ControlMode::Torque { self.ref_torque[a] } else { 0.0 };
+                (self.ref_torque[a], tau)
+            }
+        };
+        Ok(PidState {
+            reference,
+            error: reference - measured,
+            output: 0.0,
+            enabled: self.pid_enabled[a][kind as usize],
+        })
+    }
+    fn set_pid_enabled(&mut self, kind: PidKind, axis: usize, enabled: bool) -> Result<()> {
+        let a = self.axis(axis)?;
+        self.pid_enabled[a][kind as usize] = enabled;
+        Ok(())
+    }
+    fn reset_pid(&mut self, kind: PidKind, axis: usize) -> Result<()> {
+        let _ = (kind, self.axis(axis)?); // no integral to reset
         Ok(())
     }
 }

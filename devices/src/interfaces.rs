@@ -359,9 +359,12 @@ pub enum PidKind {
     Torque,
 }
 
-/// PID gains, as YARP's `Pid`: output = kp e + ki ∫e + kd ė, integral clamped to `max_int`,
-/// output clamped to `max_output`.
-#[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+/// A firmware loop's gains and limits, as YARP's `Pid`: the output is
+/// `kff r + kp e + ki ∫e + kd ė + offset` (plus, in a torque loop, the friction compensation
+/// `stiction_up`/`stiction_down` by the sign of the speed), with the error `e = r − y`
+/// clamped to `±error_limit` first, the integral to `±max_int` and the output to
+/// `±max_output`.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Pid {
     /// Proportional gain.
     pub kp: f64,
@@ -373,35 +376,117 @@ pub struct Pid {
     pub max_int: f64,
     /// Output clamp (absolute).
     pub max_output: f64,
+    /// Constant added to the output (YARP's `offset`, `[set] [pid] [off]`).
+    #[serde(default)]
+    pub offset: f64,
+    /// YARP's `scale`: the fixed-point shift of iCub's boards. Carried as given; loops in
+    /// floating point use the gains as they are.
+    #[serde(default)]
+    pub scale: f64,
+    /// Friction compensation added while moving positively (YARP's `stiction_up_val`).
+    #[serde(default)]
+    pub stiction_up: f64,
+    /// Friction compensation subtracted while moving negatively (`stiction_down_val`).
+    #[serde(default)]
+    pub stiction_down: f64,
+    /// Feed-forward gain on the reference.
+    #[serde(default)]
+    pub kff: f64,
+    /// The largest error the loop acts on (YARP's error limit, `[set] [pid] [lim]`):
+    /// larger errors are clamped to it. Default: none (infinite).
+    #[serde(default = "no_error_limit")]
+    pub error_limit: f64,
+}
+
+fn no_error_limit() -> f64 {
+    f64::INFINITY
+}
+
+impl Default for Pid {
+    fn default() -> Pid {
+        Pid {
+            kp: 0.0,
+            ki: 0.0,
+            kd: 0.0,
+            max_int: 0.0,
+            max_output: 0.0,
+            offset: 0.0,
+            scale: 0.0,
+            stiction_up: 0.0,
+            stiction_down: 0.0,
+            kff: 0.0,
+            error_limit: f64::INFINITY,
+        }
+    }
 }
 
 impl Pid {
-    /// Refuses negative or non-finite gains and clamps.
+    /// Gains and clamps only: offset, stiction and feed-forward 0, no error limit.
+    pub fn gains(kp: f64, ki: f64, kd: f64, max_int: f64, max_output: f64) -> Pid {
+        Pid { kp, ki, kd, max_int, max_output, ..Default::default() }
+    }
+
+    /// Refuses negative or non-finite gains and clamps, a non-finite offset, scale or
+    /// feed-forward, and an error limit that is not positive.
     pub fn validate(&self, what: &'static str) -> Result<()> {
+        let invalid = |reason: String| Err(DeviceError::InvalidValue { what, reason });
         for (name, v) in [
             ("kp", self.kp),
             ("ki", self.ki),
             ("kd", self.kd),
             ("max_int", self.max_int),
             ("max_output", self.max_output),
+            ("stiction_up", self.stiction_up),
+            ("stiction_down", self.stiction_down),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(DeviceError::InvalidValue {
-                    what,
-                    reason: format!("{name} = {v} must be finite and non-negative"),
-                });
+                return invalid(format!("{name} = {v} must be finite and non-negative"));
             }
+        }
+        for (name, v) in [("offset", self.offset), ("scale", self.scale), ("kff", self.kff)] {
+            if !v.is_finite() {
+                return invalid(format!("{name} = {v} must be finite"));
+            }
+        }
+        if self.error_limit.is_nan() || self.error_limit <= 0.0 {
+            return invalid(format!("error_limit = {} must be positive (inf: none)", self.error_limit));
         }
         Ok(())
     }
 }
 
-/// Firmware PID gains.
+/// What one loop of one axis is doing, as YARP's `IPidControl` getters report it.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct PidState {
+    /// The reference the loop tracks (its last tick's).
+    pub reference: f64,
+    /// Reference minus measurement, before the error limit (its last tick's).
+    pub error: f64,
+    /// The loop's output (its last tick's; 0 when the loop is not running).
+    pub output: f64,
+    /// Whether the loop is enabled (a disabled loop outputs nothing).
+    pub enabled: bool,
+}
+
+/// Firmware PID gains and the loops' state.
 pub trait PidControl: AxisInfo {
     /// The gains of one loop of one axis.
     fn pid(&self, kind: PidKind, axis: usize) -> Result<Pid>;
     /// Sets them (validated).
     fn set_pid(&mut self, kind: PidKind, axis: usize, pid: Pid) -> Result<()>;
+    /// What the loop is doing.
+    fn pid_state(&self, _kind: PidKind, _axis: usize) -> Result<PidState> {
+        Err(DeviceError::NotImplemented("PID state"))
+    }
+    /// Enables or disables the loop (disabled, it outputs nothing: the motor is off while
+    /// the joint is in a mode that runs it).
+    fn set_pid_enabled(&mut self, _kind: PidKind, _axis: usize, _enabled: bool) -> Result<()> {
+        Err(DeviceError::NotImplemented("PID enable"))
+    }
+    /// Resets the loop's integral (and derivative memory).
+    fn reset_pid(&mut self, _kind: PidKind, _axis: usize) -> Result<()> {
+        Err(DeviceError::NotImplemented("PID reset"))
+    }
 }
 
 /// Motor and friction parameters of one joint (thesis §3.2.2): the motor voltage is

@@ -199,8 +199,13 @@ fn the_vocab_rpc_answers_as_controlboard_nws_yarp() {
     for (a, b) in x[..5].iter().zip([1.0, 2.0, 3.0, 4.0, 5.0]) {
         assert!((a - b).abs() < 1e-12, "{x:?}");
     }
-    let f = rpc(&mut c, "[set] [pid] [pid] [pos] 1 (1.0 2.0 3.0 4.0 5.0 0.5 0.0 0.0 0.0 0.0)");
-    assert_eq!(f.get(0).and_then(Value::as_vocab), Some(Vocab::new("fail")), "an offset we cannot honour");
+    // The other five fields are carried (offset, scale, stiction, kff); a negative gain is not.
+    let f = rpc(&mut c, "[set] [pid] [pid] [pos] 1 (1.0 2.0 3.0 4.0 5.0 0.5 6.0 0.0 0.0 0.0)");
+    assert_eq!(f.to_text(), "[ok]");
+    let pid = rpc(&mut c, "[get] [pid] [pid] [pos] 1");
+    assert_eq!(pid.get(2).unwrap().to_text(), "(1.0 2.0 3.0 4.0 5.0 0.5 6.0 0.0 0.0 0.0)");
+    let f = rpc(&mut c, "[set] [pid] [pid] [pos] 1 (-1.0 2.0 3.0 4.0 5.0 0.5 0.0 0.0 0.0 0.0)");
+    assert_eq!(f.get(0).and_then(Value::as_vocab), Some(Vocab::new("fail")), "a negative gain");
     // Interaction modes and impedance.
     assert_eq!(rpc(&mut c, "[set] [intm] [mode] 2 [comp]").to_text(), "[ok]");
     let im = rpc(&mut c, "[get] [intm] [mods]");

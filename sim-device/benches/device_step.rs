@@ -46,14 +46,17 @@ fn standing(config: SimConfig) -> SimRobot {
     wbi::dynamics::contact_gravity_torques(&model, &mut data, &st, &feet, &mut jc, &mut tau).unwrap();
     let mut q0 = vec![0.0; n];
     Encoders::encoders(&robot, &mut q0).unwrap();
-    for (k, joint) in model.joints.iter().enumerate() {
+    // The neck and wrists, where simulated, stay as their firmware starts them: holding their
+    // position, stiffly (they are position-only joints).
+    let torque_controlled = |name: &str| !wbi::icub::NECK_AND_WRISTS.contains(&name);
+    for (k, joint) in model.joints.iter().enumerate().filter(|(_, j)| torque_controlled(&j.name)) {
         let k_p = stiffness(&joint.name);
         let z = ImpedanceParams { stiffness: k_p, damping: k_p / 40.0, offset: tau[k] };
         Impedance::set_impedance(&mut robot, k, z).unwrap();
         robot.set_interaction_mode(k, InteractionMode::Compliant).unwrap();
+        robot.set_control_mode(k, ControlMode::PositionDirect).unwrap();
+        robot.set_position(k, q0[k]).unwrap();
     }
-    robot.set_control_modes(&vec![ControlMode::PositionDirect; n]).unwrap();
-    robot.set_positions(&q0).unwrap();
     robot
 }
 
@@ -66,8 +69,19 @@ fn main() {
     // Rounds of a few thousand steps, the median kept (test_support::rates).
     let (rounds, steps) = (7, 1500);
     let mut rows = Vec::new();
-    for (name, mesh) in [("floor contacts of the soles only", false), ("sole boxes + link hulls (default)", true)] {
-        let mut robot = standing(SimConfig { mesh_collisions: mesh, ..Default::default() });
+    let all: Vec<String> =
+        wbi::icub::THESIS_JOINTS.iter().chain(wbi::icub::NECK_AND_WRISTS.iter()).map(|s| s.to_string()).collect();
+    let cases = [
+        ("floor contacts of the soles only", false, None),
+        ("sole boxes + link hulls (default)", true, None),
+        ("the same with the neck and wrists (32 joints)", true, Some(all)),
+    ];
+    for (name, mesh, joints) in cases {
+        let mut config = SimConfig { mesh_collisions: mesh, ..Default::default() };
+        if let Some(j) = joints {
+            config.joints = j;
+        }
+        let mut robot = standing(config);
         let z0 = robot.state().base.pos.z;
         for _ in 0..500 {
             Simulation::step(&mut robot).unwrap();
@@ -82,4 +96,7 @@ fn main() {
         rows.push(RateRow { case: name.into(), rate, baseline });
     }
     print_rates("the device alone", "plain rapier step", "device", &rows, json);
+    // What the neck and wrists cost, against the default in the same run.
+    let cost = 1.0 - rows[2].rate / rows[1].rate;
+    println!("the neck and wrists cost {:.1} % of the device's steps per second", 100.0 * cost);
 }

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use devices::interfaces::{ImpedanceParams, MotorParams, Pid};
+use devices::interfaces::{ImpedanceParams, MotorParams, Pid, PidKind};
 use serde::{Deserialize, Serialize};
 
 use crate::SimError;
@@ -73,6 +73,19 @@ pub struct SimConfig {
     /// How long a joint's firmware goes without its torque measurement before it faults the
     /// joint, turning its motor off (s).
     pub torque_timeout: f64,
+    /// Joints whose firmware has position control only, as iCub's neck and wrists (no joint
+    /// torque sensing): they start holding their initial position whatever `start_mode`
+    /// says, and refuse torque mode and compliant interaction. Default: the neck and wrists
+    /// ([`wbi::icub::NECK_AND_WRISTS`]); names not among `joints` have no effect (those
+    /// joints are locked).
+    pub position_only: Vec<String>,
+}
+
+/// The torque-controlled joints and the position-only ones together: `iCubGazeboV2_5`'s 32
+/// revolute joints, the thesis's 23 first, then the neck and wrists (a `joints` value that
+/// serves iCub's `head` part and arms to the wrist).
+pub fn all_icub_joints() -> Vec<String> {
+    wbi::icub::THESIS_JOINTS.iter().chain(wbi::icub::NECK_AND_WRISTS.iter()).map(|s| s.to_string()).collect()
 }
 
 /// One injected fault: `joint`'s torque measurement is stale from `from` (s of simulated
@@ -243,6 +256,7 @@ impl Default for SimConfig {
             profile: Profile::Realistic,
             faults: Vec::new(),
             torque_timeout: 0.01,
+            position_only: wbi::icub::NECK_AND_WRISTS.iter().map(|s| s.to_string()).collect(),
         }
     }
 }
@@ -253,8 +267,8 @@ impl Default for SimConfig {
 /// and then at `±max_torque`; the joint receives `τ = τ_m − k_c σ(θ̇) − k_v θ̇`, where
 /// `σ` is the sign function made linear inside `±friction_band` rad/s (an explicit 1 kHz
 /// step cannot integrate a discontinuous friction without chattering). In torque mode the
-/// firmware applies `V = [k_ff τ_d + PI(τ_d − τ̂)] / k̂_τ + (k̂_c σ(θ̇) + k̂_v θ̇) / k̂_τ`, where
-/// τ̂ is the torque estimated from the F/T sensors and the hatted constants are the
+/// firmware applies `V = [k_ff τ_d + PID(τ_d − τ̂) + offset] / k̂_τ + (k̂_c σ(θ̇) + k̂_v θ̇) / k̂_τ`,
+/// where τ̂ is the torque estimated from the F/T sensors and the hatted constants are the
 /// *identified* ones (`identified`, default equal to the true ones).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -269,13 +283,14 @@ pub struct JointConfig {
     /// Width of the linear zone of the Coulomb friction (rad/s); raised where needed so that
     /// the friction stays stable on the joint's inertia.
     pub friction_band: f64,
-    /// Torque PI (kd unused), in N m per N m of error; output clamp in N m.
+    /// Torque PID, in N m per N m of error; output clamp in N m. Its feed-forward `kff` is 1
+    /// by default, as iCub's firmware; 0 gives the thesis's law as printed in §3.2.2 (PI on
+    /// the torque error alone, the reference reached only as the integral winds up). Its
+    /// stiction fields are not used: the friction compensation is the identified `k_c`
+    /// (which the PID interface reports and sets as them).
     pub torque_pid: Pid,
-    /// Torque feedforward gain k_ff: 1 (the default) as iCub's firmware, 0 for the thesis's
-    /// law as printed in §3.2.2 (PI on the torque error alone, the reference reached only as
-    /// the integral winds up).
-    pub torque_feedforward: f64,
-    /// Position PID (N m/rad, N m s/rad), used in position, position-direct and velocity modes.
+    /// Position PID (N m/rad, N m s/rad), used in position, position-direct and velocity
+    /// modes. It has no feed-forward or friction compensation (they must be 0).
     pub position_pid: Pid,
     /// Reference speed of position moves (rad/s).
     pub ref_speed: f64,
@@ -317,6 +332,25 @@ fn default_impedance() -> ImpedanceParams {
 /// (N m s/rad). Above these the torque loop's 1 ms lag makes the joint chatter.
 pub const IMPEDANCE_LIMITS: ((f64, f64), (f64, f64)) = ((0.0, 500.0), (0.0, 20.0));
 
+/// Why a PID cannot be one of this firmware's (its loops' fields it does not have), if so.
+pub fn unsupported_pid_fields(kind: PidKind, pid: &Pid) -> Option<&'static str> {
+    match kind {
+        PidKind::Torque if pid.stiction_up != pid.stiction_down => Some(
+            "the torque loop's friction compensation is symmetric (the identified Coulomb friction k_c): \
+             stiction_up and stiction_down must be equal",
+        ),
+        PidKind::Position | PidKind::Velocity
+            if pid.kff != 0.0 || pid.stiction_up != 0.0 || pid.stiction_down != 0.0 =>
+        {
+            Some(
+                "the position loop (which the velocity mode runs too) has no feed-forward or friction \
+                 compensation: kff, stiction_up and stiction_down must be 0",
+            )
+        }
+        _ => None,
+    }
+}
+
 impl JointConfig {
     /// iCub-like defaults by joint name: legs and torso carry the body, so their motors are
     /// stronger and their friction larger than the arms'.
@@ -330,9 +364,8 @@ impl JointConfig {
             identified: None,
             max_torque,
             friction_band: 0.05,
-            torque_pid: Pid { kp: 0.2, ki: 300.0, kd: 0.0, max_int: max_torque, max_output: max_torque },
-            torque_feedforward: 1.0,
-            position_pid: Pid { kp, ki: 0.0, kd, max_int: max_torque, max_output: max_torque },
+            torque_pid: Pid { kff: 1.0, ..Pid::gains(0.2, 300.0, 0.0, max_torque, max_torque) },
+            position_pid: Pid::gains(kp, 0.0, kd, max_torque, max_torque),
             ref_speed: 0.5,
             armature: 0.0,
             stiction: None,
@@ -365,11 +398,9 @@ impl JointConfig {
                 return Err(bad(what, v));
             }
         }
-        for (what, v) in [
-            ("torque_feedforward", self.torque_feedforward),
-            ("ref_speed", self.ref_speed),
-            ("armature", self.armature),
-        ] {
+        for (what, v) in
+            [("torque_pid.kff", self.torque_pid.kff), ("ref_speed", self.ref_speed), ("armature", self.armature)]
+        {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(bad(what, v));
             }
@@ -386,6 +417,19 @@ impl JointConfig {
             .map_err(|e| SimError::Config(format!("joint {joint}: {e}")))?;
         self.torque_pid.validate("torque_pid").map_err(|e| SimError::Config(format!("joint {joint}: {e}")))?;
         self.position_pid.validate("position_pid").map_err(|e| SimError::Config(format!("joint {joint}: {e}")))?;
+        for (what, kind, pid) in
+            [("torque_pid", PidKind::Torque, &self.torque_pid), ("position_pid", PidKind::Position, &self.position_pid)]
+        {
+            if let Some(why) = unsupported_pid_fields(kind, pid) {
+                return Err(SimError::Config(format!("joint {joint}: {what}: {why}")));
+            }
+        }
+        if self.torque_pid.stiction_up != 0.0 {
+            return Err(SimError::Config(format!(
+                "joint {joint}: torque_pid: the friction compensation is identified.k_c, not the PID's stiction \
+                 (leave stiction_up and stiction_down 0)"
+            )));
+        }
         Ok(())
     }
 }

@@ -134,10 +134,21 @@ impl ControlModes for SimRobot {
             }
             self.clear_fault(axis);
         }
+        if mode == ControlMode::Torque && self.position_only[axis] {
+            return Err(DeviceError::Refused(position_only_reason(&self.config.joints[axis])));
+        }
         let q = self.st.joint_pos[axis];
         self.firmware[axis].set_mode(mode, q);
         Ok(())
     }
+}
+
+/// Why a position-only joint refuses torque mode and compliant interaction.
+fn position_only_reason(joint: &str) -> String {
+    format!(
+        "{joint} is position-controlled only, as iCub's neck and wrists (no joint torque sensing): \
+         [pos], [posd], [vel] or [idl], stiff"
+    )
 }
 
 /// One kind of joint reference: its name in errors, the mode it needs, whether it must lie
@@ -300,6 +311,9 @@ impl InteractionModes for SimRobot {
     }
     fn set_interaction_mode(&mut self, axis: usize, mode: InteractionMode) -> DResult<()> {
         self.axis(axis)?;
+        if mode == InteractionMode::Compliant && self.position_only[axis] {
+            return Err(DeviceError::Refused(position_only_reason(&self.config.joints[axis])));
+        }
         let q = self.st.joint_pos[axis];
         self.firmware[axis].set_interaction(mode, q);
         Ok(())
@@ -396,22 +410,48 @@ impl ControlLimits for SimRobot {
 }
 
 impl PidControl for SimRobot {
+    /// The torque loop's stiction fields report the friction compensation it applies: the
+    /// identified Coulomb friction `k_c`.
     fn pid(&self, kind: PidKind, axis: usize) -> DResult<Pid> {
         self.axis(axis)?;
         let c = &self.firmware[axis].config;
         Ok(match kind {
-            PidKind::Torque => c.torque_pid,
+            PidKind::Torque => {
+                let k_c = c.identified().k_c;
+                Pid { stiction_up: k_c, stiction_down: k_c, ..c.torque_pid }
+            }
             PidKind::Position | PidKind::Velocity => c.position_pid,
         })
     }
+    /// A torque PID's (equal) stiction fields set the identified `k_c` the loop compensates.
     fn set_pid(&mut self, kind: PidKind, axis: usize, pid: Pid) -> DResult<()> {
         self.axis(axis)?;
         pid.validate("pid")?;
+        if let Some(why) = crate::config::unsupported_pid_fields(kind, &pid) {
+            return Err(DeviceError::Refused(why.into()));
+        }
         let c = &mut self.firmware[axis].config;
         match kind {
-            PidKind::Torque => c.torque_pid = pid,
+            PidKind::Torque => {
+                c.identified = Some(MotorParams { k_c: pid.stiction_up, ..c.identified() });
+                c.torque_pid = Pid { stiction_up: 0.0, stiction_down: 0.0, ..pid };
+            }
             PidKind::Position | PidKind::Velocity => c.position_pid = pid,
         }
+        Ok(())
+    }
+    fn pid_state(&self, kind: PidKind, axis: usize) -> DResult<PidState> {
+        self.axis(axis)?;
+        Ok(self.firmware[axis].pid_state(kind))
+    }
+    fn set_pid_enabled(&mut self, kind: PidKind, axis: usize, enabled: bool) -> DResult<()> {
+        self.axis(axis)?;
+        self.firmware[axis].set_pid_enabled(kind, enabled);
+        Ok(())
+    }
+    fn reset_pid(&mut self, kind: PidKind, axis: usize) -> DResult<()> {
+        self.axis(axis)?;
+        self.firmware[axis].reset_pid(kind);
         Ok(())
     }
 }

@@ -2,7 +2,7 @@
 //! the torque PI with friction compensation, position / velocity PIDs, the motor model with
 //! its voltage and torque saturations, and the friction the motor fights.
 
-use devices::interfaces::{ImpedanceParams, InteractionMode};
+use devices::interfaces::{ImpedanceParams, InteractionMode, PidKind, PidState};
 use devices::ControlMode;
 
 use crate::config::JointConfig;
@@ -57,6 +57,23 @@ pub struct JointFirmware {
     /// The estimated torque and the speed of the last tick: where a loop switched on starts.
     last_tau_est: f64,
     last_qd: f64,
+    /// The torque loop's last error (for its derivative; NaN: none yet).
+    torque_error_prev: f64,
+    /// Whether the position loop (which the velocity mode runs too) and the torque loop are
+    /// enabled.
+    position_enabled: bool,
+    torque_enabled: bool,
+    /// The loops' last tick: reference, error and output.
+    position_state: LoopState,
+    torque_state: LoopState,
+}
+
+/// One loop's last tick, as the PID interface reports it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct LoopState {
+    reference: f64,
+    error: f64,
+    output: f64,
 }
 
 impl JointFirmware {
@@ -89,6 +106,63 @@ impl JointFirmware {
             friction_slope: 0.0,
             last_tau_est: 0.0,
             last_qd: 0.0,
+            torque_error_prev: f64::NAN,
+            position_enabled: true,
+            torque_enabled: true,
+            position_state: LoopState::default(),
+            torque_state: LoopState::default(),
+        }
+    }
+
+    /// What a loop is doing (`Velocity`: the position loop as the velocity mode runs it, its
+    /// reference and error in speed).
+    pub fn pid_state(&self, kind: PidKind) -> PidState {
+        let stiff = self.interaction == InteractionMode::Stiff;
+        match kind {
+            PidKind::Position => PidState {
+                reference: self.position_state.reference,
+                error: self.position_state.error,
+                output: self.position_state.output,
+                enabled: self.position_enabled,
+            },
+            PidKind::Velocity => {
+                let running = stiff && self.mode == ControlMode::Velocity;
+                PidState {
+                    reference: self.velocity_ref,
+                    error: self.velocity_ref - self.last_qd,
+                    output: if running { self.position_state.output } else { 0.0 },
+                    enabled: self.position_enabled,
+                }
+            }
+            PidKind::Torque => PidState {
+                reference: self.torque_state.reference,
+                error: self.torque_state.error,
+                output: self.torque_state.output,
+                enabled: self.torque_enabled,
+            },
+        }
+    }
+
+    /// Enables or disables a loop; a loop enabled again starts from a zero integral.
+    pub fn set_pid_enabled(&mut self, kind: PidKind, enabled: bool) {
+        let flag = match kind {
+            PidKind::Torque => &mut self.torque_enabled,
+            PidKind::Position | PidKind::Velocity => &mut self.position_enabled,
+        };
+        if *flag != enabled {
+            *flag = enabled;
+            self.reset_pid(kind);
+        }
+    }
+
+    /// Zeroes a loop's integral and derivative memory.
+    pub fn reset_pid(&mut self, kind: PidKind) {
+        match kind {
+            PidKind::Torque => {
+                self.torque_integral = 0.0;
+                self.torque_error_prev = f64::NAN;
+            }
+            PidKind::Position | PidKind::Velocity => self.position_integral = 0.0,
         }
     }
 
@@ -121,9 +195,10 @@ impl JointFirmware {
         let id = self.config.identified();
         let pid = &self.config.torque_pid;
         let friction = id.k_c * smooth_sign(self.last_qd, self.band) + id.k_v * self.last_qd;
-        let e = tau_d - self.last_tau_est;
-        let i0 = self.command * id.k_tau - self.config.torque_feedforward * tau_d - pid.kp * e - friction;
+        let e = (tau_d - self.last_tau_est).clamp(-pid.error_limit, pid.error_limit);
+        let i0 = self.command * id.k_tau - pid.kff * tau_d - pid.kp * e - pid.offset - friction;
         self.torque_integral = i0.clamp(-pid.max_int, pid.max_int);
+        self.torque_error_prev = f64::NAN;
     }
 
     /// The motor command of the last tick (V).
@@ -171,6 +246,9 @@ impl JointFirmware {
         self.last_tau_est = tau_est;
         self.last_qd = qd;
         let id = self.config.identified();
+        // The loops' references and errors are reported whether or not they run.
+        self.position_state = LoopState { reference: self.setpoint, error: self.setpoint - q, output: 0.0 };
+        self.torque_state = LoopState { reference: self.torque_ref, error: self.torque_ref - tau_est, output: 0.0 };
         let command = match self.mode {
             ControlMode::Idle => 0.0,
             ControlMode::Torque => self.torque_loop(self.torque_ref, tau_est, qd, dt),
@@ -187,10 +265,17 @@ impl JointFirmware {
             ControlMode::Position | ControlMode::PositionDirect | ControlMode::Velocity => {
                 self.advance_setpoint(dt);
                 let pid = &self.config.position_pid;
-                let e = self.setpoint - q;
-                self.position_integral = (self.position_integral + pid.ki * e * dt).clamp(-pid.max_int, pid.max_int);
-                let u = (pid.kp * e + pid.kd * (self.setpoint_rate - qd) + self.position_integral)
-                    .clamp(-pid.max_output, pid.max_output);
+                let e_measured = self.setpoint - q;
+                let u = if self.position_enabled {
+                    let e = e_measured.clamp(-pid.error_limit, pid.error_limit);
+                    self.position_integral =
+                        (self.position_integral + pid.ki * e * dt).clamp(-pid.max_int, pid.max_int);
+                    (pid.kp * e + pid.kd * (self.setpoint_rate - qd) + self.position_integral + pid.offset)
+                        .clamp(-pid.max_output, pid.max_output)
+                } else {
+                    0.0
+                };
+                self.position_state = LoopState { reference: self.setpoint, error: e_measured, output: u };
                 u / id.k_tau
             }
         };
@@ -209,15 +294,24 @@ impl JointFirmware {
         (self.motor_torque - self.friction_explicit, self.friction_slope)
     }
 
-    /// The torque loop of thesis §3.2.2 on the desired torque `tau_d`: PI on the error to the
-    /// estimated torque, plus the identified friction, over the identified `k_τ`.
+    /// The torque loop of thesis §3.2.2 on the desired torque `tau_d`: feed-forward and PID
+    /// on the error to the estimated torque, plus the identified friction, over the
+    /// identified `k_τ`. Disabled, it outputs nothing (the motor off).
     fn torque_loop(&mut self, tau_d: f64, tau_est: f64, qd: f64, dt: f64) -> f64 {
         let id = self.config.identified();
         let pid = &self.config.torque_pid;
-        let e = tau_d - tau_est;
+        let e_measured = tau_d - tau_est;
+        if !self.torque_enabled {
+            self.torque_state = LoopState { reference: tau_d, error: e_measured, output: 0.0 };
+            return 0.0;
+        }
+        let e = e_measured.clamp(-pid.error_limit, pid.error_limit);
         self.torque_integral = (self.torque_integral + pid.ki * e * dt).clamp(-pid.max_int, pid.max_int);
-        let u = (self.config.torque_feedforward * tau_d + pid.kp * e + self.torque_integral)
+        let derivative = if self.torque_error_prev.is_nan() { 0.0 } else { (e - self.torque_error_prev) / dt };
+        self.torque_error_prev = e;
+        let u = (pid.kff * tau_d + pid.kp * e + self.torque_integral + pid.kd * derivative + pid.offset)
             .clamp(-pid.max_output, pid.max_output);
+        self.torque_state = LoopState { reference: tau_d, error: e_measured, output: u };
         (u + id.k_c * smooth_sign(qd, self.band) + id.k_v * qd) / id.k_tau
     }
 
@@ -275,11 +369,13 @@ impl JointFirmware {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::unsupported_pid_fields;
+    use devices::interfaces::Pid;
 
     #[test]
     fn torque_mode_compensates_friction_and_saturates() {
         let mut c = JointConfig::default_for("l_elbow");
-        c.torque_feedforward = 1.0;
+        c.torque_pid.kff = 1.0;
         c.torque_pid.ki = 0.0;
         c.torque_pid.kp = 0.0;
         let mut f = JointFirmware::new(c, (-1.0, 1.0), 0.0, 1.0, 0.001);
@@ -295,6 +391,58 @@ mod tests {
         let tau = f.finish(0.0, 0.0, 1e-3);
         assert!((f.motor_torque - c.max_torque.min(c.motor.k_tau * c.motor.max_command)).abs() < 1e-12);
         assert!(tau <= c.max_torque);
+    }
+
+    #[test]
+    fn the_torque_loop_applies_its_offset_derivative_and_error_limit_as_its_formula_says() {
+        let mut c = JointConfig::default_for("l_elbow");
+        c.torque_pid = Pid { kp: 2.0, ki: 0.0, kd: 0.01, kff: 1.0, offset: 0.3, error_limit: 0.5, ..c.torque_pid };
+        let mut f = JointFirmware::new(c, (-1.0, 1.0), 0.0, 1.0, 0.001);
+        f.set_mode(ControlMode::Torque, 0.0);
+        // The switch started the integral bumplessly (cancelling the offset): zeroed here.
+        f.reset_pid(PidKind::Torque);
+        f.torque_ref = 1.0;
+        // At rest (no friction compensation): u = kff τ_d + kp clamp(e) + offset, no derivative
+        // on the first tick; the command is u / k_τ.
+        f.tick(0.0, 0.0, 0.8, 0.001);
+        let u = 1.0 + 2.0 * 0.2 + 0.3;
+        assert!((f.command * c.motor.k_tau - u).abs() < 1e-12, "{} vs {u}", f.command * c.motor.k_tau);
+        let st = f.pid_state(PidKind::Torque);
+        assert!((st.output - u).abs() < 1e-12 && (st.error - 0.2).abs() < 1e-12 && st.reference == 1.0);
+        // The error past its limit is clamped (and reported unclamped); the derivative acts on
+        // the clamped error's change: (0.5 − 0.2) / 1 ms.
+        f.tick(0.0, 0.0, -1.0, 0.001);
+        let u = 1.0 + 2.0 * 0.5 + 0.01 * (0.5 - 0.2) / 0.001 + 0.3;
+        assert!((f.command * c.motor.k_tau - u).abs() < 1e-9, "{} vs {u}", f.command * c.motor.k_tau);
+        assert!((f.pid_state(PidKind::Torque).error - 2.0).abs() < 1e-12);
+        // Disabled: no output, the motor off; the position loop is not running (output 0).
+        f.set_pid_enabled(PidKind::Torque, false);
+        f.tick(0.0, 0.0, 0.8, 0.001);
+        assert_eq!(f.command, 0.0);
+        assert!(!f.pid_state(PidKind::Torque).enabled && f.pid_state(PidKind::Torque).output == 0.0);
+        assert_eq!(f.pid_state(PidKind::Position).output, 0.0);
+    }
+
+    #[test]
+    fn the_position_loop_integral_resets_and_its_state_is_its_last_tick() {
+        let mut c = JointConfig::default_for("l_elbow");
+        c.position_pid = Pid::gains(10.0, 100.0, 0.0, 5.0, 20.0);
+        let mut f = JointFirmware::new(c, (-1.0, 1.0), 0.0, 1.0, 0.001);
+        f.set_mode(ControlMode::PositionDirect, 0.0);
+        f.position_direct_ref = 0.1;
+        for _ in 0..10 {
+            f.tick(0.0, 0.0, 0.0, 0.001);
+        }
+        // Ten ticks of ki e dt = 100 × 0.1 × 0.001 each.
+        let st = f.pid_state(PidKind::Position);
+        assert!((st.output - (10.0 * 0.1 + 10.0 * 0.01)).abs() < 1e-12, "{st:?}");
+        assert!((st.reference - 0.1).abs() < 1e-15 && (st.error - 0.1).abs() < 1e-15);
+        f.reset_pid(PidKind::Position);
+        f.tick(0.0, 0.0, 0.0, 0.001);
+        assert!((f.pid_state(PidKind::Position).output - (1.0 + 0.01)).abs() < 1e-12);
+        assert!(unsupported_pid_fields(PidKind::Position, &Pid { kff: 1.0, ..c.position_pid }).is_some());
+        assert!(unsupported_pid_fields(PidKind::Torque, &Pid { stiction_up: 0.2, ..c.torque_pid }).is_some());
+        assert!(unsupported_pid_fields(PidKind::Torque, &c.torque_pid).is_none());
     }
 
     #[test]

@@ -89,6 +89,8 @@ pub struct SimRobot {
     torque_seen: Vec<f64>,
     /// Per joint: faulted by its firmware (`hwfa`, motor off) until set idle.
     pub(crate) hw_fault: Vec<bool>,
+    /// Per axis: its firmware has position control only (`SimConfig::position_only`).
+    pub(crate) position_only: Vec<bool>,
     /// The configured faults' joints, as indices (parallel to `config.faults`).
     fault_axes: Vec<usize>,
     /// The torque estimates before a step's estimation: what a stale measurement keeps.
@@ -203,6 +205,7 @@ impl SimRobot {
             stale_torque: vec![false; n],
             torque_seen: vec![0.0; n],
             hw_fault: vec![false; n],
+            position_only: config.joints.iter().map(|j| config.position_only.contains(j)).collect(),
             fault_axes: config
                 .faults
                 .iter()
@@ -243,8 +246,9 @@ impl SimRobot {
         robot.world.read_state(&robot.truth, &mut st);
         robot.st = st;
         robot.prev = robot.st.clone();
-        if robot.config.start_mode == crate::config::StartMode::Position {
-            for k in 0..robot.firmware.len() {
+        let all = robot.config.start_mode == crate::config::StartMode::Position;
+        for k in 0..robot.firmware.len() {
+            if all || robot.position_only[k] {
                 let q = robot.st.joint_pos[k];
                 robot.firmware[k].set_mode(ControlMode::Position, q);
             }

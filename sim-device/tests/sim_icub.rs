@@ -110,7 +110,7 @@ fn a_torque_step_reaches_the_joint_through_the_pi_firmware() {
 /// The elbow's 90 % rise time (s) for a +0.5 N m step with torque feedforward `k_ff`.
 fn elbow_rise_time(k_ff: f64) -> f64 {
     let mut elbow = JointConfig::default_for("l_elbow");
-    elbow.torque_feedforward = k_ff;
+    elbow.torque_pid.kff = k_ff;
     let (mut robot, e) = elbow_in_torque_mode(elbow);
     let before = robot.true_joint_torques()[e];
     robot.set_ref_torque(e, before + 0.5).unwrap();
@@ -416,4 +416,35 @@ fn bad_estimator_configurations_are_clear_errors() {
     assert!(SimConfig::from_json(r#"{"estimator": {"sorce": "exact"}}"#).is_err());
     let c = SimConfig::from_json(r#"{"estimator": {"source": "exact"}, "profile": "idealized"}"#).unwrap();
     assert_eq!((c.estimator.source, c.profile), (EstimatorSource::Exact, sim_device::Profile::Idealized));
+}
+
+#[test]
+#[ignore = "needs icub-models"]
+fn the_neck_and_wrists_are_position_only_joints_that_start_holding() {
+    test_support::refs::require_icub_model();
+    use devices::interfaces::{AxisInfo, InteractionMode, InteractionModes};
+    let config = SimConfig { joints: sim_device::config::all_icub_joints(), fixed_base: true, ..Default::default() };
+    let mut robot = SimRobot::new(config.clone()).unwrap();
+    assert_eq!(AxisInfo::axes(&robot), 32);
+    let wrist = robot.model().joint("l_wrist_pitch").unwrap();
+    let knee = robot.model().joint("l_knee").unwrap();
+    // The default start mode is idle, but a position-only joint starts holding.
+    assert_eq!(robot.control_mode(wrist).unwrap(), ControlMode::Position);
+    assert_eq!(robot.control_mode(knee).unwrap(), ControlMode::Idle);
+    let e = robot.set_control_mode(wrist, ControlMode::Torque).unwrap_err();
+    assert!(matches!(&e, DeviceError::Refused(r) if r.contains("position-controlled only")), "{e}");
+    assert!(robot.set_interaction_mode(wrist, InteractionMode::Compliant).is_err());
+    robot.set_control_mode(wrist, ControlMode::Velocity).unwrap();
+    robot.set_control_mode(knee, ControlMode::Torque).unwrap();
+    // Held for a second on the pole, the wrist stays put (its PD against the hand's weight).
+    robot.set_control_mode(wrist, ControlMode::Position).unwrap();
+    let q0 = robot.state().joint_pos[wrist];
+    for _ in 0..1000 {
+        robot.step().unwrap();
+    }
+    assert!((robot.state().joint_pos[wrist] - q0).abs() < 0.02, "{} from {q0}", robot.state().joint_pos[wrist]);
+    // The opposite case: with no position-only joints the same wrist takes torque mode.
+    let mut free = SimRobot::new(SimConfig { position_only: vec![], ..config }).unwrap();
+    assert_eq!(free.control_mode(wrist).unwrap(), ControlMode::Idle);
+    free.set_control_mode(wrist, ControlMode::Torque).unwrap();
 }

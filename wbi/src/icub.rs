@@ -31,6 +31,20 @@ pub const THESIS_JOINTS: [&str; 23] = [
     "r_ankle_roll",
 ];
 
+/// The other revolute joints of `iCubGazeboV2_5`: the neck and the wrists, which iCub's
+/// firmware runs in position control (the `head` part and the arms' last three axes).
+pub const NECK_AND_WRISTS: [&str; 9] = [
+    "neck_pitch",
+    "neck_roll",
+    "neck_yaw",
+    "l_wrist_prosup",
+    "l_wrist_pitch",
+    "l_wrist_yaw",
+    "r_wrist_prosup",
+    "r_wrist_pitch",
+    "r_wrist_yaw",
+];
+
 /// Finds `<name>/model.urdf` of the official iCub models (e.g. `iCubGazeboV2_5`): an explicit
 /// path if given, else `$ICUB_URDF`, else the PyPI package `icub-models`.
 pub fn find_model(explicit: Option<&str>, name: &str) -> Result<PathBuf, ModelError> {
@@ -61,11 +75,25 @@ pub fn find_model(explicit: Option<&str>, name: &str) -> Result<PathBuf, ModelEr
 /// Loads the model the command-line tools work on: `urdf` (default: [`find_model`] for
 /// iCubGazeboV2_5) reduced to the comma-separated `joints` (default: [`THESIS_JOINTS`]).
 pub fn load_model(urdf: Option<&str>, joints: Option<&str>, fixed_base: bool) -> Result<crate::Model, ModelError> {
+    load_model_locked(urdf, joints, fixed_base, &[])
+}
+
+/// [`load_model`] with the joints it does not keep locked at the given positions (rad; the
+/// others at 0): e.g. the neck and wrists where a served robot holds them.
+pub fn load_model_locked(
+    urdf: Option<&str>,
+    joints: Option<&str>,
+    fixed_base: bool,
+    locked: &[(&str, f64)],
+) -> Result<crate::Model, ModelError> {
     let path = find_model(urdf, "iCubGazeboV2_5")?;
     let list: Vec<String> = match joints {
         Some(j) => j.split(',').map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect(),
         None => THESIS_JOINTS.iter().map(|s| s.to_string()).collect(),
     };
     let refs: Vec<&str> = list.iter().map(String::as_str).collect();
-    crate::Model::from_urdf_file(&path, &crate::ModelOptions { joints: Some(&refs), fixed_base, ..Default::default() })
+    crate::Model::from_urdf_file(
+        &path,
+        &crate::ModelOptions { joints: Some(&refs), fixed_base, locked, ..Default::default() },
+    )
 }

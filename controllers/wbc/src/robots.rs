@@ -34,8 +34,14 @@ pub fn ensure_model() -> Result<()> {
 /// The WBI over the simulated iCub's boards and F/T servers as a remote client sees them,
 /// under the robot's prefix `robot` (e.g. `/icubSim`), our ports under `local`. With
 /// `WBC_PARTS` set in the environment, the five parts even where `all_joints` is served.
+/// The model keeps the thesis's 23 joints; joints the robot serves beyond them (the neck and
+/// wrists of `icub-sim-full.toml`) are locked where they are measured now, as their firmware
+/// holds them.
 pub fn remote_icub(net: &Network, robot: &str, local: &str) -> Result<WholeBody> {
-    let model = wbi::icub::load_model(None, None, false).context("loading the iCub model")?;
+    let others = devices::whole_body::measured_other_joints(net, robot, local, &wbi::icub::THESIS_JOINTS)
+        .context("reading the positions of the joints the model locks")?;
+    let locked: Vec<(&str, f64)> = others.iter().map(|(n, q)| (n.as_str(), *q)).collect();
+    let model = wbi::icub::load_model_locked(None, None, false, &locked).context("loading the iCub model")?;
     let parts = std::env::var_os("WBC_PARTS").map(|_| &devices::whole_body::ICUB_PARTS[..]);
     Ok(devices::whole_body::remote_icub(net, model, robot, local, parts, WholeBodyConfig::default())?)
 }

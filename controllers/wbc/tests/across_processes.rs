@@ -379,3 +379,108 @@ fn a_lost_robot_stops_the_controller_with_an_error() {
         }
     }
 }
+
+/// Where the full robot's left wrist pitch starts (rad).
+const WRIST: f64 = 0.3;
+
+/// `wbc serve` with icub-sim-full.toml (the head part, arms to the wrist) on a private name
+/// server, its left wrist pitch at [`WRIST`].
+fn serve_full() -> ServedRobot {
+    let edit = |text: String| {
+        let ns = text.lines().find(|l| l.starts_with("name_server = ")).expect("the name server's line").to_string();
+        let text = robot_interface::ICUB_SIM_FULL_TOML.replacen("[network]", &format!("[network]\n{ns}"), 1);
+        // A wrist held away from 0, for the reduced model to lock where it is.
+        let start = "params = { start_mode = \"position\",";
+        assert!(text.contains(start));
+        text.replacen(start, &format!("{start} initial_positions = {{ l_wrist_pitch = {WRIST} }},"), 1)
+    };
+    ServedRobot::start(exe(), edit, Stdio::null()).unwrap()
+}
+
+#[test]
+#[ignore = "needs icub-models"]
+fn the_full_robot_serves_its_head_and_wrists_in_position_and_balances_on_the_thesis_s_joints() {
+    test_support::refs::require_icub_model();
+    let server = serve_full();
+    let net = &server.net;
+    let connect = |part: &str| {
+        RemoteControlBoard::connect(net, RemoteParams::new(&format!("/icubSim/{part}"), &format!("/check/{part}")))
+            .unwrap()
+    };
+    let mut head = connect("head");
+    let mut arm = connect("left_arm");
+    assert_eq!(head.axes(), 3);
+    assert_eq!(arm.axes(), 7);
+    assert_eq!(arm.axis_name(4).unwrap(), "l_wrist_prosup");
+    let mut modes = vec![ControlMode::Idle; 7];
+    arm.control_modes(&mut modes).unwrap();
+    assert_eq!(modes[4..], [ControlMode::Position; 3], "the wrists hold their position");
+    // Position-controlled only, as iCub's: torque mode is refused with the reason.
+    let e = head.set_control_mode(2, ControlMode::Torque).unwrap_err().to_string();
+    assert!(e.contains("position-controlled only"), "{e}");
+    let e = arm.set_control_mode(5, ControlMode::Torque).unwrap_err().to_string();
+    assert!(e.contains("position-controlled only"), "{e}");
+    // A controller's reduced model locks the neck and wrists where they are measured: its left
+    // hand is posed as the 32-joint model poses it with that wrist angle (and not as a model
+    // locked at 0 would).
+    let others =
+        devices::whole_body::measured_other_joints(net, "/icubSim", "/check/locks", &wbi::icub::THESIS_JOINTS).unwrap();
+    assert_eq!(others.len(), 9, "{others:?}");
+    let wrist = others.iter().find(|(n, _)| n == "l_wrist_pitch").unwrap().1;
+    assert!((wrist - WRIST).abs() <= std::f64::consts::PI / 4096.0, "{wrist} (the encoder's counts round it)");
+    let hand = |model: &wbi::Model, q: &[(&str, f64)]| {
+        let mut data = wbi::Data::new(model);
+        let mut st = wbi::dynamics::State::zeros(model);
+        for (name, x) in q {
+            st.joint_pos[model.joint(name).unwrap()] = *x;
+        }
+        wbi::dynamics::forward_kinematics(model, &mut data, &st).unwrap();
+        let pose = wbi::dynamics::frame_pose(model, &data, model.frame("l_hand").unwrap()).unwrap();
+        nalgebra::DVector::from_iterator(12, pose.pos.iter().chain(pose.rot.iter()).copied())
+    };
+    let all = sim_device::config::all_icub_joints().join(",");
+    let full = wbi::icub::load_model(None, Some(&all), false).unwrap();
+    let locked: Vec<(&str, f64)> = others.iter().map(|(n, q)| (n.as_str(), *q)).collect();
+    let reduced = wbi::icub::load_model_locked(None, None, false, &locked).unwrap();
+    let at_zero = wbi::icub::load_model(None, None, false).unwrap();
+    let truth = hand(&full, &locked);
+    assert!((hand(&reduced, &[]) - &truth).norm() < 1e-12, "{} vs {truth}", hand(&reduced, &[]));
+    assert!((hand(&at_zero, &[]) - &truth).norm() > 0.01, "the wrist's angle moves the hand");
+    // The neck moves where it is told (its encoder says so).
+    let mut clock = RemoteClock::connect(net, "/clock/rpc", "/check/clock").unwrap();
+    use devices::interfaces::{Encoders, PositionControl};
+    head.position_move(2, 0.35).unwrap();
+    clock.step_and_wait(2000).unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    let mut q = vec![0.0f64; 3];
+    Encoders::encoders(&head, &mut q).unwrap();
+    assert!((q[2] - 0.35).abs() < 0.01, "neck yaw at {} rad, sent to 0.35", q[2]);
+
+    // The thesis's balancing on the 23 joints (`all_joints`), the neck and wrists held by
+    // their firmware: its claims hold as on the default robot.
+    use wbc::experiments::scenarios::{run_scenario, Ctx, Remote, Variant};
+    let out = TempDir::new("wbc-test-full-robot");
+    let remote = Remote { net: net.clone(), robot: "/icubSim".into(), local: "/wbc".into(), runs: Default::default() };
+    let ctx = Ctx {
+        variant: Variant::ModelError,
+        out: out.path(),
+        base: None,
+        seed: None,
+        remote: Some(&remote),
+        quick: false,
+    };
+    let r = run_scenario("two-feet-sinusoid", &ctx).unwrap();
+    eprintln!("{:?}", r.numbers);
+    assert!(r.claims.iter().all(|c| c.holds), "{r:?}");
+    // Through the run the wrists stayed where they were held (within a degree).
+    std::thread::sleep(Duration::from_millis(100));
+    let mut qa = vec![0.0f64; 7];
+    Encoders::encoders(&arm, &mut qa).unwrap();
+    let held =
+        ["l_wrist_prosup", "l_wrist_pitch", "l_wrist_yaw"].map(|n| others.iter().find(|(m, _)| m == n).unwrap().1);
+    assert!(
+        qa[4..].iter().zip(held).all(|(x, h)| (x - h).abs() < 0.0175),
+        "wrists at {:?} rad, held at {held:?}",
+        &qa[4..]
+    );
+}

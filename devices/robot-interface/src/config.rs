@@ -9,6 +9,10 @@ use serde::Deserialize;
 /// The ready configuration of the simulated iCub.
 pub const ICUB_SIM_TOML: &str = include_str!("../icub-sim.toml");
 
+/// The ready configuration of the simulated iCub with its head and wrists (the `head` part,
+/// arms to the wrist; slower: see the file).
+pub const ICUB_SIM_FULL_TOML: &str = include_str!("../icub-sim-full.toml");
+
 /// YARP driver names that mean what one of ours does.
 pub const DRIVER_ALIASES: &[(&str, &str)] = &[
     ("fakeMotionControl", "fake_motion_control"),

@@ -33,7 +33,9 @@
 mod config;
 pub mod xml;
 
-pub use config::{DeviceEntry, InterfaceConfig, InterfaceError, NetworkConfig, DRIVER_ALIASES, ICUB_SIM_TOML};
+pub use config::{
+    DeviceEntry, InterfaceConfig, InterfaceError, NetworkConfig, DRIVER_ALIASES, ICUB_SIM_FULL_TOML, ICUB_SIM_TOML,
+};
 
 use std::path::Path;
 

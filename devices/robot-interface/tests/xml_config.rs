@@ -31,8 +31,32 @@ fn served(cfg: &InterfaceConfig) -> Served {
 #[ignore = "needs icub-models"]
 fn the_xml_robot_file_serves_what_the_toml_serves() {
     test_support::refs::require_icub_model();
-    let toml = InterfaceConfig::load(&here("icub-sim.toml")).unwrap();
-    let xml = InterfaceConfig::load(&here("icub-sim.xml")).unwrap();
+    let (_, parts) = same_service("icub-sim");
+    assert_eq!(
+        parts.iter().map(|(p, _)| p.as_str()).collect::<Vec<_>>(),
+        ["torso", "left_arm", "right_arm", "left_leg", "right_leg", "all_joints"]
+    );
+    assert_eq!(parts[1].1.len(), 4, "the default arms end at the elbow");
+}
+
+#[test]
+#[ignore = "needs icub-models"]
+fn the_full_robot_file_serves_what_its_toml_serves_the_head_and_arms_to_the_wrist() {
+    test_support::refs::require_icub_model();
+    let (ports, parts) = same_service("icub-sim-full");
+    let axes = |name: &str| parts.iter().find(|(p, _)| p == name).map(|(_, a)| a.clone()).unwrap();
+    assert_eq!(axes("head"), ["neck_pitch", "neck_roll", "neck_yaw"]);
+    assert_eq!(axes("left_arm").len(), 7);
+    assert_eq!(axes("right_arm")[4..], ["r_wrist_prosup", "r_wrist_pitch", "r_wrist_yaw"]);
+    assert_eq!(axes("all_joints").len(), 23, "the whole-body board stays the torque-controlled 23");
+    assert!(ports.iter().any(|p| p == "/icubSim/head/rpc:i"), "{ports:?}");
+}
+
+/// Loads `<stem>.toml` and `<stem>.xml`, checks they configure and serve the same, and
+/// returns the ports and parts served.
+fn same_service(stem: &str) -> (Vec<String>, Vec<(String, Vec<String>)>) {
+    let toml = InterfaceConfig::load(&here(&format!("{stem}.toml"))).unwrap();
+    let xml = InterfaceConfig::load(&here(&format!("{stem}.xml"))).unwrap();
     // The same devices, drivers, parameters and server settings...
     assert_eq!(xml.devices.len(), 1);
     let (t, x) = (&toml.devices[0], &xml.devices[0]);
@@ -51,6 +75,7 @@ fn the_xml_robot_file_serves_what_the_toml_serves() {
     assert_eq!(xsens, tsens);
     assert_eq!(xp, tp);
     assert!(xp.iter().any(|p| p == "/icubSim/left_leg/rpc:i") && xp.iter().any(|p| p == "/clock/rpc"), "{xp:?}");
+    (xp, xparts)
 }
 
 /// Writes `files` (name, text) into a fresh directory and loads the first.

@@ -8,6 +8,7 @@
 pub mod clock;
 pub mod controlboard;
 pub mod lockstep;
+pub mod pid;
 pub mod refusals;
 pub mod safety;
 pub mod sensors;

@@ -19,10 +19,6 @@ pub const FIXED_ENCODERS: &str =
     "the simulated encoders are absolute and fixed to their joints: they cannot be set, reset or rescaled";
 /// Why there is no temperature.
 pub const NO_TEMPERATURE: &str = "the simulated motors have no temperature sensing";
-/// Why the PIDs expose gains only.
-pub const PID_GAINS_ONLY: &str = "this firmware's PID loops take gains only (kp kd ki, integral and output limits, \
-                                  [set] or [get] [pid] [pid] or [pids]): their references, errors, outputs, offsets, \
-                                  enabling and resets are the firmware's own";
 /// Why there is no reference acceleration.
 pub const NO_REF_ACCELERATION: &str =
     "this firmware's position moves take a reference speed ([vel]), not a reference acceleration";

@@ -162,6 +162,26 @@ vocabs! {
     PIDTYPE_TORQUE = "trq";
     /// Current PID type.
     PIDTYPE_CURRENT = "cur";
+    /// A PID's offset.
+    OFFSET = "off";
+    /// A loop's error (one joint).
+    ERR = "err";
+    /// The loops' errors (all joints).
+    ERRS = "errs";
+    /// A loop's output (one joint).
+    OUTPUT = "out";
+    /// The loops' outputs (all joints).
+    OUTPUTS = "outs";
+    /// A loop's error limit (one joint).
+    LIM = "lim";
+    /// The loops' error limits (all joints).
+    LIMS = "lims";
+    /// Enable a loop / is it enabled.
+    ENABLE = "ena";
+    /// Disable a loop.
+    DISABLE = "dis";
+    /// Reset a loop.
+    RESET = "res";
     /// The interaction-mode interface.
     INTERACTION = "intm";
     /// One joint's interaction mode.

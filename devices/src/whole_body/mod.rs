@@ -44,7 +44,7 @@ mod config;
 mod remote;
 
 pub use config::{Barrier, BaseSource, VelocityFilter, WholeBodyConfig};
-pub use remote::{remote_icub, ICUB_FOOT_FT, ICUB_PARTS};
+pub use remote::{measured_other_joints, remote_icub, ICUB_FOOT_FT, ICUB_PARTS};
 
 /// A board or sensor server whose state a `stepWithCommands` reply carries.
 #[derive(Clone, Copy, Debug)]

@@ -59,3 +59,55 @@ pub fn remote_icub(
     }
     WholeBody::new(model, boards, sensors, cfg)
 }
+
+/// The measured positions (rad) of the joints a served iCub has beyond `kept` (the model's
+/// joints): e.g. the neck and wrists of a robot that serves its `head` and arms to the
+/// wrist, read once from the parts' RPC (`[get] [encs]`, `[get] [name] j`). A reduced model
+/// locks them there ([`wbi::icub::load_model_locked`]), where their firmware holds them,
+/// instead of at 0. Parts the robot does not serve are skipped; joints that are not revolute
+/// or prismatic are left out.
+pub fn measured_other_joints(
+    net: &Network,
+    robot: &str,
+    local: &str,
+    kept: &[&str],
+) -> Result<Vec<(String, f64)>, WbiError> {
+    use crate::proto::vocab as v;
+    use yarp_lite::{Bottle, RpcClient, Value};
+    let comm = |what: String| move |e: yarp_lite::PortError| WbiError::Communication(format!("{what}: {e}"));
+    let mut out: Vec<(String, f64)> = Vec::new();
+    for part in ["head", "torso", "left_arm", "right_arm", "left_leg", "right_leg"] {
+        let rpc = format!("{robot}/{part}/rpc:i");
+        if net.client().and_then(|c| c.query(&rpc).ok().flatten()).is_none() {
+            continue;
+        }
+        let mut c = RpcClient::connect_as(net, &rpc, &format!("{local}/probe/{part}")).map_err(comm(rpc.clone()))?;
+        let mut ask = |items: Vec<Value>| -> Result<Bottle, WbiError> {
+            let r = c.call(&Bottle::from_values(items)).map_err(comm(rpc.clone()))?;
+            match r.get(0).and_then(Value::as_vocab) {
+                Some(x) if x == v::IS => Ok(r),
+                _ => Err(WbiError::Communication(format!("{rpc}: {r}"))),
+            }
+        };
+        let encs = ask(vec![Value::Vocab(v::GET), Value::Vocab(v::ENCODERS)])?;
+        let encs: Vec<f64> = encs
+            .get(2)
+            .and_then(Value::as_list)
+            .map(|l| l.iter().filter_map(Value::as_f64).collect())
+            .unwrap_or_default();
+        for (j, &wire) in encs.iter().enumerate() {
+            let name = ask(vec![Value::Vocab(v::GET), Value::Vocab(v::INFO_NAME), Value::Int32(j as i32)])?;
+            let Some(name) = name.get(2).and_then(Value::as_str).map(str::to_string) else { continue };
+            if kept.contains(&name.as_str()) || out.iter().any(|(n, _)| *n == name) {
+                continue;
+            }
+            let ty = ask(vec![Value::Vocab(v::GET), Value::Vocab(v::INFO_TYPE), Value::Int32(j as i32)])?;
+            let ty = ty.get(2).and_then(Value::as_i64).map(|t| yarp_lite::Vocab(t as u32));
+            let types = [crate::proto::JointType::Revolute, crate::proto::JointType::Prismatic];
+            if let Some(t) = types.into_iter().find(|t| Some(t.vocab()) == ty) {
+                out.push((name, wire / t.wire_scale()));
+            }
+        }
+    }
+    Ok(out)
+}

@@ -8,6 +8,7 @@ use super::RemoteControlBoard;
 use crate::error::{DeviceError, Result};
 use crate::interfaces::*;
 use crate::proto::controlboard::{field, CommandKind};
+use crate::proto::pid as pid_wire;
 use crate::proto::vocab as v;
 use crate::proto::JointType;
 
@@ -212,6 +213,30 @@ fn pid_vocab(kind: PidKind) -> Vocab {
     }
 }
 
+impl RemoteControlBoard {
+    /// `[get] [pid] <what> <type> a`'s one value.
+    fn pid_value(&self, what: Vocab, kind: PidKind, a: usize) -> Result<f64> {
+        let r = self.get(vec![
+            Value::Vocab(v::PID),
+            Value::Vocab(what),
+            Value::Vocab(pid_vocab(kind)),
+            Value::Int32(a as i32),
+        ])?;
+        r.first()
+            .and_then(Value::as_f64)
+            .ok_or_else(|| DeviceError::Communication(format!("[get] [pid] [{what}]: expected a number, got {r:?}")))
+    }
+
+    /// Wire units per SI unit of a loop's error.
+    fn pid_scale(&self, kind: PidKind, a: usize) -> f64 {
+        if kind == PidKind::Torque {
+            1.0
+        } else {
+            self.scale[a]
+        }
+    }
+}
+
 impl PidControl for RemoteControlBoard {
     fn pid(&self, kind: PidKind, axis: usize) -> Result<Pid> {
         let a = self.axis(axis)?;
@@ -225,24 +250,48 @@ impl PidControl for RemoteControlBoard {
             .first()
             .and_then(Value::as_list)
             .ok_or_else(|| DeviceError::Communication("expected a PID list".into()))?;
-        let x: Vec<f64> = l.iter().filter_map(Value::as_f64).collect();
-        if x.len() < 5 {
-            return Err(DeviceError::Communication(format!("a PID has 10 fields, got {}", l.len())));
-        }
-        let s = if kind == PidKind::Torque { 1.0 } else { self.scale[a] };
-        Ok(Pid { kp: x[0] * s, kd: x[1] * s, ki: x[2] * s, max_int: x[3], max_output: x[4] })
+        let x = pid_wire::fields(l).map_err(DeviceError::Communication)?;
+        let s = self.pid_scale(kind, a);
+        // The error limit is not among the 10 fields: asked apart.
+        let limit = self.pid_value(v::LIM, kind, a)? / s;
+        Ok(pid_wire::from_wire(&x, s, limit))
     }
     fn set_pid(&mut self, kind: PidKind, axis: usize, pid: Pid) -> Result<()> {
         let a = self.axis(axis)?;
         pid.validate("pid")?;
-        let s = if kind == PidKind::Torque { 1.0 } else { self.scale[a] };
-        let fields = [pid.kp / s, pid.kd / s, pid.ki / s, pid.max_int, pid.max_output, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let s = self.pid_scale(kind, a);
+        let head = |what| {
+            vec![Value::Vocab(v::PID), Value::Vocab(what), Value::Vocab(pid_vocab(kind)), Value::Int32(a as i32)]
+        };
+        let mut req = head(v::PID);
+        req.push(pid_wire::to_value(&pid, s));
+        self.set(req)?;
+        let mut req = head(v::LIM);
+        req.push(Value::Float64(pid.error_limit * s));
+        self.set(req)
+    }
+    fn pid_state(&self, kind: PidKind, axis: usize) -> Result<PidState> {
+        let a = self.axis(axis)?;
+        let s = self.pid_scale(kind, a);
+        Ok(PidState {
+            reference: self.pid_value(v::REF, kind, a)? / s,
+            error: self.pid_value(v::ERR, kind, a)? / s,
+            output: self.pid_value(v::OUTPUT, kind, a)?,
+            enabled: self.pid_value(v::ENABLE, kind, a)? != 0.0,
+        })
+    }
+    fn set_pid_enabled(&mut self, kind: PidKind, axis: usize, enabled: bool) -> Result<()> {
+        let a = self.axis(axis)?;
+        let what = if enabled { v::ENABLE } else { v::DISABLE };
+        self.set(vec![Value::Vocab(v::PID), Value::Vocab(what), Value::Vocab(pid_vocab(kind)), Value::Int32(a as i32)])
+    }
+    fn reset_pid(&mut self, kind: PidKind, axis: usize) -> Result<()> {
+        let a = self.axis(axis)?;
         self.set(vec![
             Value::Vocab(v::PID),
-            Value::Vocab(v::PID),
+            Value::Vocab(v::RESET),
             Value::Vocab(pid_vocab(kind)),
             Value::Int32(a as i32),
-            Value::List(fields.iter().map(|&x| Value::Float64(x)).collect()),
         ])
     }
 }

@@ -25,20 +25,14 @@ use crate::error::{DeviceError, Result};
 use crate::interfaces::*;
 use crate::proto::vocab as v;
 
-use super::limits::apply_values;
+mod pid;
+mod request;
+
+use request::*;
+pub use request::{vocab_of, RpcEffects};
+
 use super::part::Part;
 use crate::proto::controlboard::CommandKind;
-
-/// What a request did that the server's safety layer acts on.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct RpcEffects {
-    /// The part axes given a reference, with its kind.
-    pub references: Vec<(usize, CommandKind)>,
-    /// The part axes whose control mode was set.
-    pub modes_set: Vec<usize>,
-    /// References saturated to a limit.
-    pub saturated: u64,
-}
 
 /// YARP 3.5's control-board protocol version.
 pub const PROTOCOL_VERSION: (i32, i32, i32) = (1, 9, 0);
@@ -71,37 +65,6 @@ impl RpcStamps {
     }
 }
 
-/// A request's items, read leniently as YARP's `asInt32`/`asFloat64` do, but with errors.
-struct Req<'a>(&'a Bottle);
-
-impl<'a> Req<'a> {
-    fn vocab(&self, i: usize) -> Vocab {
-        vocab_of(self.0.get(i))
-    }
-    fn int(&self, i: usize) -> Result<i64> {
-        self.0.get(i).and_then(Value::as_i64).ok_or_else(|| bad(format!("item {i} must be an integer")))
-    }
-    fn float(&self, i: usize) -> Result<f64> {
-        self.0.get(i).and_then(Value::as_f64).ok_or_else(|| bad(format!("item {i} must be a number")))
-    }
-    fn list(&self, i: usize) -> Result<&'a Bottle> {
-        self.0.get(i).and_then(Value::as_list).ok_or_else(|| bad(format!("item {i} must be a list")))
-    }
-    fn axis(&self, part: &Part, i: usize) -> Result<usize> {
-        part.axis_from_wire(self.int(i)?)
-    }
-}
-
-/// An item read as a vocab as YARP's `asVocab32` reads it: a vocab, or a string's first four
-/// characters (a bare word typed at `yarp rpc`); anything else is no vocab (0).
-pub fn vocab_of(x: Option<&Value>) -> Vocab {
-    match x {
-        Some(Value::Vocab(v)) => *v,
-        Some(Value::String(s)) => Vocab::new(s),
-        _ => Vocab::default(),
-    }
-}
-
 pub use crate::proto::refusals::*;
 
 /// Why this board refuses a request YARP 3.5's `controlBoard_nws_yarp` parses, from its verb,
@@ -116,13 +79,6 @@ pub fn refusal(verb: Vocab, what: Vocab, sub: Vocab) -> Option<&'static str> {
         _ if w("reca") => NO_CALIBRATION,
         _ if w("ivar") && sub != Vocab::new("lvar") => {
             "this board has no remote variables ([get] [ivar] [lvar] lists none)"
-        }
-        _ if what == v::PID
-            && ["off", "ref", "refs", "lim", "lims", "res", "dis", "ena", "err", "errs", "out", "outs"]
-                .iter()
-                .any(|t| sub == Vocab::new(t)) =>
-        {
-            PID_GAINS_ONLY
         }
         _ if set && ["ere", "eres", "enc", "encs", "mre", "mres", "mnc", "mncs", "mcpr"].iter().any(|t| w(t)) => {
             FIXED_ENCODERS
@@ -139,50 +95,6 @@ pub fn refusal(verb: Vocab, what: Vocab, sub: Vocab) -> Option<&'static str> {
         }
         _ => return None,
     })
-}
-
-fn bad(reason: String) -> DeviceError {
-    DeviceError::InvalidValue { what: "request", reason }
-}
-
-fn floats(b: &Bottle, n: usize, what: &str) -> Result<Vec<f64>> {
-    if b.len() != n {
-        return Err(bad(format!("{what} has {} entries, the part has {n} axes", b.len())));
-    }
-    b.iter().map(|x| x.as_f64().ok_or_else(|| bad(format!("{what} must hold numbers")))).collect()
-}
-
-fn group(part: &Part, req: &Req, count_at: usize) -> Result<Vec<usize>> {
-    let n = req.int(count_at)?;
-    let js = req.list(count_at + 1)?;
-    if n < 0 || js.len() != n as usize {
-        return Err(bad(format!("the group says {n} joints and lists {}", js.len())));
-    }
-    js.iter()
-        .map(|x| x.as_i64().ok_or_else(|| bad("joints must be integers".into())).and_then(|j| part.axis_from_wire(j)))
-        .collect()
-}
-
-fn float_list(xs: impl IntoIterator<Item = f64>) -> Value {
-    Value::List(xs.into_iter().map(Value::Float64).collect())
-}
-
-fn vocab_list(xs: impl IntoIterator<Item = Vocab>) -> Value {
-    Value::List(xs.into_iter().map(Value::Vocab).collect())
-}
-
-fn need<'a, T: ?Sized>(x: Option<&'a mut T>, what: &'static str) -> Result<&'a mut T> {
-    x.ok_or(DeviceError::NotImplemented(what))
-}
-
-/// What a handler produces: the values of a getter's reply, or a setter's success.
-enum Answer {
-    /// `[is] <echo> values... [tsta] c t [ok]`.
-    Get(Vec<Value>),
-    /// `values... [tsta] c t [ok]` (the interaction-mode getters).
-    GetBare(Vec<Value>),
-    /// `[ok]`.
-    Set,
 }
 
 /// Answers one request on `part` of `dev`.
@@ -415,7 +327,7 @@ fn get(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
             let max = need(dev.control_limits(), "limits")?.velocity_limit(part.axes[j])?;
             Answer::Get(vec![Value::Float64(0.0), Value::Float64(max * part.scale[j])])
         }
-        v::PID => pid_get(part, dev, r)?,
+        v::PID => pid::get(part, dev, r)?,
         v::INTERACTION => {
             let im = need(dev.interaction_modes(), "interaction modes")?;
             let js: Vec<usize> = match r.vocab(2) {
@@ -472,72 +384,6 @@ fn per_axis(
     let js: Vec<usize> = if what == grp { group(part, r, 2)? } else { (0..part.len()).collect() };
     let xs = js.iter().map(|&j| f(part.axes[j]).map(|x| x * scale(j))).collect::<Result<Vec<_>>>()?;
     Ok(Answer::Get(vec![float_list(xs)]))
-}
-
-fn pid_kind(x: Vocab) -> Result<PidKind> {
-    Ok(match x {
-        v::PIDTYPE_POSITION => PidKind::Position,
-        v::PIDTYPE_VELOCITY => PidKind::Velocity,
-        v::PIDTYPE_TORQUE => PidKind::Torque,
-        v::PIDTYPE_CURRENT => return Err(DeviceError::Refused(NO_CURRENT.into())),
-        x => return Err(bad(format!("PID type [{x}]: this board has [pos], [vel] and [trq]"))),
-    })
-}
-
-/// Gains per wire unit of error: position and velocity loops see degrees.
-fn pid_scale(kind: PidKind, part: &Part, j: usize) -> f64 {
-    match kind {
-        PidKind::Torque => 1.0,
-        PidKind::Position | PidKind::Velocity => part.scale[j],
-    }
-}
-
-/// YARP's 10 fields, in YARP's order: kp kd ki max_int max_output offset scale
-/// stiction_up stiction_down kff.
-fn pid_to_wire(p: &Pid, s: f64) -> Value {
-    float_list([p.kp / s, p.kd / s, p.ki / s, p.max_int, p.max_output, 0.0, 0.0, 0.0, 0.0, 0.0])
-}
-
-fn pid_from_wire(b: &Bottle, s: f64) -> Result<Pid> {
-    let x = floats(b, 10, "a PID")?;
-    if x[5] != 0.0 || x[7] != 0.0 || x[8] != 0.0 || x[9] != 0.0 {
-        return Err(bad("this firmware has no PID offset, stiction or feed-forward: they must be 0".into()));
-    }
-    Ok(Pid { kp: x[0] * s, kd: x[1] * s, ki: x[2] * s, max_int: x[3], max_output: x[4] })
-}
-
-fn pid_get(part: &Part, dev: &mut dyn Device, r: &Req) -> Result<Answer> {
-    let pc = need(dev.pid_control(), "PIDs")?;
-    let kind = pid_kind(r.vocab(3))?;
-    match r.vocab(2) {
-        v::PID => {
-            let j = r.axis(part, 4)?;
-            Ok(Answer::Get(vec![pid_to_wire(&pc.pid(kind, part.axes[j])?, pid_scale(kind, part, j))]))
-        }
-        v::PIDS => {
-            let mut all = Bottle::new();
-            for j in 0..part.len() {
-                all.push(pid_to_wire(&pc.pid(kind, part.axes[j])?, pid_scale(kind, part, j)));
-            }
-            Ok(Answer::Get(vec![Value::List(all)]))
-        }
-        x => Err(bad(format!("[get] [pid] [{x}] is not known"))),
-    }
-}
-
-/// Applies references (wire units) to part axes `js`, saturated to the limits; notes them.
-fn reference(
-    part: &Part,
-    dev: &mut dyn Device,
-    fx: &mut RpcEffects,
-    kind: CommandKind,
-    js: &[usize],
-    wire: &[f64],
-) -> Result<()> {
-    check_finite("reference", wire)?;
-    fx.saturated += apply_values(dev, part, kind, js, wire)?;
-    fx.references.extend(js.iter().map(|&j| (j, kind)));
-    Ok(())
 }
 
 /// A setter's joints and wire values, in its single (`[x] j v`), all (`[xs] (v...)`) and
@@ -693,34 +539,7 @@ fn set(part: &Part, dev: &mut dyn Device, r: &Req, fx: &mut RpcEffects) -> Resul
             let s = part.scale[j];
             need(dev.control_limits(), "limits")?.set_limits(part.axes[j], r.float(3)? / s, r.float(4)? / s)?;
         }
-        v::PID => {
-            let pc = need(dev.pid_control(), "PIDs")?;
-            let kind = pid_kind(r.vocab(3))?;
-            match r.vocab(2) {
-                v::PID => {
-                    let j = r.axis(part, 4)?;
-                    pc.set_pid(kind, part.axes[j], pid_from_wire(r.list(5)?, pid_scale(kind, part, j))?)?;
-                }
-                v::PIDS => {
-                    let l = r.list(4)?;
-                    if l.len() != n {
-                        return Err(bad(format!("{} PIDs for {n} axes", l.len())));
-                    }
-                    let pids = l
-                        .iter()
-                        .enumerate()
-                        .map(|(j, x)| {
-                            let b = x.as_list().ok_or_else(|| bad("each PID is a list".into()))?;
-                            pid_from_wire(b, pid_scale(kind, part, j))
-                        })
-                        .collect::<Result<Vec<_>>>()?;
-                    for (j, p) in pids.into_iter().enumerate() {
-                        pc.set_pid(kind, part.axes[j], p)?;
-                    }
-                }
-                x => return Err(bad(format!("[set] [pid] [{x}] is not known"))),
-            }
-        }
+        v::PID => return pid::set(part, dev, r, fx),
         v::INTERACTION => {
             let im = need(dev.interaction_modes(), "interaction modes")?;
             let mode =
