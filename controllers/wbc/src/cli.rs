@@ -182,6 +182,22 @@ pub enum Cmd {
         #[arg(long)]
         config: PathBuf,
     },
+    /// Shows a served robot in the browser (3D, from its ports) until SIGINT/SIGTERM; prints
+    /// the page's address. The robot is found through yarp.conf.
+    View {
+        /// The robot's port prefix.
+        #[arg(long, default_value = "/icubSim")]
+        robot: String,
+        /// Our ports' prefix.
+        #[arg(long, default_value = "/wbcview")]
+        local: String,
+        /// The web server's address (127.0.0.1 by default: `--bind 0.0.0.0:8080` exposes it).
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        bind: std::net::SocketAddr,
+        /// Frames a second sent to each page (at most 60).
+        #[arg(long, default_value_t = 60.0)]
+        rate: f64,
+    },
     /// Runs a YARP name server until SIGINT/SIGTERM.
     NameServer {
         /// Address to listen on and to register as /root.

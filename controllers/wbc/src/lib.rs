@@ -25,3 +25,4 @@ pub mod gravity;
 pub mod report;
 pub mod robots;
 pub mod sim;
+pub mod view;

@@ -124,6 +124,17 @@ fn run(cmd: Cmd) -> Result<()> {
             }
             Ok(())
         }
+        Cmd::View { robot, local, bind, rate } => {
+            let net = Network::default_network().context("finding the name server (yarp.conf)")?;
+            let cfg = wbc::view::ViewConfig { bind, robot, local, rate_hz: rate, urdf: None };
+            let view = wbc::view::start(&net, &cfg)?;
+            println!("wbc view: {}", view.url());
+            robot_interface::catch_signals();
+            while !robot_interface::stop_requested() {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+            Ok(())
+        }
         Cmd::NameServer { listen } => {
             let ns = yarp_lite::name::NameServer::start_blocking(listen, None)?;
             eprintln!("wbc: name server at {}", ns.addr());

@@ -109,3 +109,24 @@ fn python(args: &[&str]) -> Result<String, String> {
 fn missing(what: &str, why: &str) -> ! {
     panic!("this test needs {what}: {why}. Without it the test is ignored; it ran because of --include-ignored")
 }
+
+/// A Chromium to run pages in headless: `$CHROMIUM`, else `chromium` on the `PATH` (Debian's
+/// package, which `.ci/run` installs).
+pub fn chromium() -> Result<PathBuf, String> {
+    if let Some(p) = std::env::var_os("CHROMIUM") {
+        let p = PathBuf::from(p);
+        return if p.is_file() { Ok(p) } else { Err(format!("CHROMIUM={} is not a file", p.display())) };
+    }
+    let out = Command::new("sh").args(["-c", "command -v chromium"]).output().map_err(|e| e.to_string())?;
+    let p = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    if out.status.success() && !p.is_empty() {
+        Ok(PathBuf::from(p))
+    } else {
+        Err("chromium is not on the PATH".into())
+    }
+}
+
+/// [`chromium`], or a panic saying how to get it.
+pub fn require_chromium() -> PathBuf {
+    chromium().unwrap_or_else(|why| missing("Chromium (`apt-get install chromium`, or set CHROMIUM)", &why))
+}

@@ -1,0 +1,359 @@
+//! `wbc view`: a web page that shows a served robot in 3D, fed from its ports.
+//!
+//! The server joins the YARP network as a reader like any other: it subscribes to the
+//! robot's control boards' state streams (their `stateExt:o`), samples the newest state at
+//! most 60 times a second on a thread of its own, and pushes each sample to every connected
+//! page over a WebSocket as one compact binary frame ([`frame`]). A sample replaces the
+//! previous one (a `watch` channel): a slow page gets the newest frame, never a queue, and a
+//! page that stops reading for [`SEND_TIMEOUT`] is dropped. It sends the robot nothing and
+//! never asks it anything in its loop (only the boards' axis names, once, at connection).
+//!
+//! The HTTP and WebSocket server is axum (tokio's own project, HTTP/1 and WebSocket only):
+//! the page, its script and the pinned three.js and urdf-loader files are embedded in the
+//! binary ([`assets`]); the URDF and its meshes are read from the iCub model's directory (the
+//! `icub-models` package's `share/iCub`), so nothing is fetched from elsewhere.
+
+pub mod assets;
+pub mod frame;
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use axum::body::Bytes;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::extract::State;
+use axum::http::{header, StatusCode, Uri};
+use axum::response::{IntoResponse, Response};
+use axum::routing::get;
+use axum::Router;
+use devices::interfaces::{AxisInfo, Encoders};
+use devices::nwc::{Network, RemoteControlBoard, RemoteParams};
+use tokio::sync::watch;
+
+/// How long a page may leave a frame unread before it is dropped.
+pub const SEND_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// The most frames a second a page is sent.
+pub const MAX_RATE_HZ: f64 = 60.0;
+
+/// What `wbc view` shows and where it listens.
+#[derive(Clone, Debug)]
+pub struct ViewConfig {
+    /// Address of the web server (default 127.0.0.1:8080; `0.0.0.0:…` exposes it).
+    pub bind: SocketAddr,
+    /// The robot's port prefix (e.g. `/icubSim`).
+    pub robot: String,
+    /// Our ports' prefix.
+    pub local: String,
+    /// Frames a second sent to the pages (at most [`MAX_RATE_HZ`]).
+    pub rate_hz: f64,
+    /// The URDF drawn (default: the iCub model, as the controllers find it).
+    pub urdf: Option<PathBuf>,
+}
+
+impl Default for ViewConfig {
+    fn default() -> Self {
+        ViewConfig {
+            bind: "127.0.0.1:8080".parse().expect("an address"),
+            robot: "/icubSim".into(),
+            local: "/wbcview".into(),
+            rate_hz: MAX_RATE_HZ,
+            urdf: None,
+        }
+    }
+}
+
+/// The parts a view looks for under the robot's prefix, in iCub's names.
+pub const PARTS: [&str; 6] = ["torso", "head", "left_arm", "right_arm", "left_leg", "right_leg"];
+
+/// What the pages are told once, as they connect (JSON text).
+#[derive(Clone, Debug, serde::Serialize)]
+struct Hello {
+    kind: &'static str,
+    robot: String,
+    joints: Vec<String>,
+    base: &'static str,
+    parts: Vec<String>,
+}
+
+struct Shared {
+    hello: String,
+    frames: watch::Receiver<Bytes>,
+    urdf: PathBuf,
+    package_root: Option<PathBuf>,
+    pages: AtomicUsize,
+}
+
+/// A running view: dropping it stops the server and the sampler.
+pub struct View {
+    addr: SocketAddr,
+    stop: Arc<AtomicBool>,
+    runtime: Option<tokio::runtime::Runtime>,
+    sampler: Option<std::thread::JoinHandle<()>>,
+    shared: Arc<Shared>,
+}
+
+impl View {
+    /// Where the server listens.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// The page's address.
+    pub fn url(&self) -> String {
+        format!("http://{}/", self.addr)
+    }
+
+    /// Pages connected now.
+    pub fn pages(&self) -> usize {
+        self.shared.pages.load(Ordering::SeqCst)
+    }
+}
+
+impl Drop for View {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(s) = self.sampler.take() {
+            let _ = s.join();
+        }
+        if let Some(rt) = self.runtime.take() {
+            rt.shutdown_timeout(Duration::from_secs(1));
+        }
+    }
+}
+
+/// Connects to the robot's parts found under `cfg.robot` and starts serving the page.
+pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
+    if !(cfg.rate_hz.is_finite() && cfg.rate_hz > 0.0 && cfg.rate_hz <= MAX_RATE_HZ) {
+        anyhow::bail!("the frame rate {} Hz must be in (0, {MAX_RATE_HZ}]", cfg.rate_hz);
+    }
+    let urdf = match &cfg.urdf {
+        Some(p) => p.clone(),
+        None => wbi::icub::find_model(None, "iCubGazeboV2_5").context("finding the iCub model to draw")?,
+    };
+    std::fs::metadata(&urdf).with_context(|| format!("reading the URDF {}", urdf.display()))?;
+    let mut boards = Vec::new();
+    let mut parts = Vec::new();
+    for part in PARTS {
+        let remote = format!("{}/{part}", cfg.robot);
+        let served = net.client().and_then(|c| c.query(&format!("{remote}/rpc:i")).ok().flatten()).is_some();
+        if !served {
+            continue;
+        }
+        let b = RemoteControlBoard::connect(net, RemoteParams::new(&remote, &format!("{}/{part}", cfg.local)))
+            .with_context(|| format!("connecting to {remote}"))?;
+        boards.push(b);
+        parts.push(part.to_string());
+    }
+    if boards.is_empty() {
+        anyhow::bail!("{} serves none of the parts {PARTS:?}", cfg.robot);
+    }
+    let mut joints = Vec::new();
+    for b in &boards {
+        for a in 0..b.axes() {
+            joints.push(b.axis_name(a).context("an axis name")?.to_string());
+        }
+    }
+    let hello = serde_json::to_string(&Hello {
+        kind: "hello",
+        robot: cfg.robot.clone(),
+        joints: joints.clone(),
+        base: "not published by this robot: the root is drawn at a fixed height",
+        parts,
+    })?;
+    let (tx, rx) = watch::channel(Bytes::new());
+    let stop = Arc::new(AtomicBool::new(false));
+    let sampler = {
+        let stop = stop.clone();
+        let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
+        std::thread::Builder::new()
+            .name("wbc-view-sampler".into())
+            .spawn(move || sample(boards, joints.len(), period, &tx, &stop))?
+    };
+    let package_root = package_root(&urdf);
+    let shared = Arc::new(Shared { hello, frames: rx, urdf, package_root, pages: AtomicUsize::new(0) });
+    let runtime =
+        tokio::runtime::Builder::new_multi_thread().worker_threads(1).thread_name("wbc-view").enable_all().build()?;
+    let listener = runtime
+        .block_on(tokio::net::TcpListener::bind(cfg.bind))
+        .with_context(|| format!("listening on {}", cfg.bind))?;
+    let addr = listener.local_addr()?;
+    let app = Router::new()
+        .route("/ws", get(websocket))
+        .route("/robot.urdf", get(urdf_file))
+        .fallback(get(file))
+        .with_state(shared.clone());
+    let stop2 = stop.clone();
+    runtime.spawn(async move {
+        let until_stopped = async move {
+            while !stop2.load(Ordering::SeqCst) {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        };
+        if let Err(e) = axum::serve(listener, app).with_graceful_shutdown(until_stopped).await {
+            tracing::warn!("wbc view: the web server stopped: {e}");
+        }
+    });
+    Ok(View { addr, stop, runtime: Some(runtime), sampler: Some(sampler), shared })
+}
+
+/// The sampler: the newest state of every board, at most once a `period`, as one frame.
+fn sample(boards: Vec<RemoteControlBoard>, n: usize, period: Duration, tx: &watch::Sender<Bytes>, stop: &AtomicBool) {
+    let mut q = vec![0.0; n];
+    let mut scratch: Vec<Vec<f64>> = boards.iter().map(|b| vec![0.0; b.axes()]).collect();
+    let mut next = Instant::now();
+    while !stop.load(Ordering::SeqCst) {
+        let mut lost = false;
+        let mut time = f64::NAN;
+        let mut k = 0;
+        for (b, s) in boards.iter().zip(&mut scratch) {
+            match Encoders::encoders(b, s) {
+                Ok(st) if st.is_valid() => time = if time.is_nan() { st.time } else { time.max(st.time) },
+                Ok(_) => {}
+                Err(_) => lost = true,
+            }
+            q[k..k + s.len()].copy_from_slice(s);
+            k += s.len();
+        }
+        let sent_ms = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_secs_f64() * 1e3)
+            .unwrap_or(0.0);
+        let bytes = frame::encode_state(&frame::StateFrame { lost, time, sent_ms, joints: &q });
+        // Only the newest sample is kept: pages that lag skip to it. (Shared, not copied, by
+        // every page.)
+        tx.send_replace(Bytes::from(bytes));
+        next += period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else {
+            next = now;
+        }
+    }
+}
+
+/// `share/iCub` for a URDF under `share/iCub/robots/<name>/model.urdf` (its `package://iCub/`).
+fn package_root(urdf: &Path) -> Option<PathBuf> {
+    let robots = urdf.parent()?.parent()?;
+    (robots.file_name()? == "robots").then(|| robots.parent().map(Path::to_path_buf)).flatten()
+}
+
+async fn websocket(ws: WebSocketUpgrade, State(shared): State<Arc<Shared>>) -> Response {
+    ws.max_message_size(4096).on_upgrade(move |socket| page(socket, shared))
+}
+
+/// One page: the hello, then every new frame; any message from the page ends it (a page
+/// only listens), as does a frame left unsent for [`SEND_TIMEOUT`].
+async fn page(mut socket: WebSocket, shared: Arc<Shared>) {
+    shared.pages.fetch_add(1, Ordering::SeqCst);
+    let mut frames = shared.frames.clone();
+    let _ = page_loop(&mut socket, &shared.hello, &mut frames).await;
+    shared.pages.fetch_sub(1, Ordering::SeqCst);
+}
+
+async fn page_loop(
+    socket: &mut WebSocket,
+    hello: &str,
+    frames: &mut watch::Receiver<Bytes>,
+) -> Result<(), axum::Error> {
+    socket.send(Message::Text(hello.to_string().into())).await?;
+    loop {
+        tokio::select! {
+            changed = frames.changed() => {
+                if changed.is_err() {
+                    return Ok(()); // the view stopped
+                }
+                let bytes = frames.borrow_and_update().clone();
+                let send = socket.send(Message::Binary(bytes));
+                match tokio::time::timeout(SEND_TIMEOUT, send).await {
+                    Ok(r) => r?,
+                    Err(_) => return Ok(()), // a page that stopped reading
+                }
+            }
+            incoming = socket.recv() => match incoming {
+                Some(Ok(Message::Ping(_) | Message::Pong(_))) => {}
+                // The page sends nothing: anything else (or garbage) ends this page only.
+                _ => return Ok(()),
+            },
+        }
+    }
+}
+
+async fn urdf_file(State(shared): State<Arc<Shared>>) -> Response {
+    match read_file(shared.urdf.clone()).await {
+        Ok(b) => ([(header::CONTENT_TYPE, "application/xml")], b).into_response(),
+        Err(e) => (StatusCode::NOT_FOUND, format!("the URDF: {e}")).into_response(),
+    }
+}
+
+/// The embedded files, and the model's meshes under `/pkg/iCub/`.
+async fn file(State(shared): State<Arc<Shared>>, uri: Uri) -> Response {
+    let path = uri.path();
+    if let Some(a) = assets::find(path) {
+        return ([(header::CONTENT_TYPE, a.mime)], a.bytes).into_response();
+    }
+    if let Some(rel) = path.strip_prefix("/pkg/iCub/") {
+        let Some(root) = &shared.package_root else {
+            return (StatusCode::NOT_FOUND, "the URDF is not in an iCub package directory").into_response();
+        };
+        let Some(file) = mesh_path(root, rel) else {
+            return (StatusCode::FORBIDDEN, "only the model's meshes are served").into_response();
+        };
+        return match read_file(file).await {
+            Ok(b) => ([(header::CONTENT_TYPE, "application/octet-stream")], b).into_response(),
+            Err(_) => (StatusCode::NOT_FOUND, format!("{rel}: no such mesh")).into_response(),
+        };
+    }
+    (StatusCode::NOT_FOUND, format!("{path}: not here")).into_response()
+}
+
+/// A file's bytes, read off the server's I/O thread.
+async fn read_file(path: PathBuf) -> std::io::Result<Vec<u8>> {
+    tokio::task::spawn_blocking(move || std::fs::read(path)).await.map_err(std::io::Error::other)?
+}
+
+/// A mesh file under `root` for the URL path `rel`: plain components only (no `..`, no
+/// absolute parts), under `meshes/`, with a mesh's extension.
+fn mesh_path(root: &Path, rel: &str) -> Option<PathBuf> {
+    let parts: Vec<&str> = rel.split('/').collect();
+    let plain = |p: &&str| !p.is_empty() && *p != "." && *p != ".." && !p.contains('\\');
+    if parts.first() != Some(&"meshes") || !parts.iter().all(plain) {
+        return None;
+    }
+    let ext = rel.rsplit('.').next()?.to_ascii_lowercase();
+    if !["stl", "dae", "obj", "png", "jpg"].contains(&ext.as_str()) {
+        return None;
+    }
+    Some(parts.iter().fold(root.to_path_buf(), |p, c| p.join(c)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_model_s_meshes_are_served() {
+        let root = Path::new("/share/iCub");
+        assert_eq!(mesh_path(root, "meshes/simmechanics/a.stl"), Some(root.join("meshes/simmechanics/a.stl")));
+        for bad in [
+            "../etc/passwd",
+            "meshes/../../x.stl",
+            "meshes/a.txt",
+            "robots/x/model.urdf",
+            "meshes//a.stl",
+            "meshes/a\\..\\b.stl",
+        ] {
+            assert_eq!(mesh_path(root, bad), None, "{bad}");
+        }
+        assert_eq!(
+            package_root(Path::new("/s/share/iCub/robots/iCubGazeboV2_5/model.urdf")),
+            Some(PathBuf::from("/s/share/iCub"))
+        );
+        assert_eq!(package_root(Path::new("/tmp/model.urdf")), None);
+    }
+}

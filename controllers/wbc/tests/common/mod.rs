@@ -1,0 +1,3 @@
+//! What the view tests share.
+
+pub mod browser;
