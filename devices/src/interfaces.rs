@@ -336,6 +336,25 @@ pub trait Simulation {
         let _ = (axis, stale);
         Err(DeviceError::NotImplemented("fault injection"))
     }
+    /// The simulated floating base's true state, as gazebo-yarp-plugins' `gazebo_basestate`
+    /// gives it ([`BaseState`]); `None` for a fixed base or a simulation without one.
+    fn base_state(&self) -> Option<BaseState> {
+        None
+    }
+    /// The link [`Simulation::base_state`] describes (`root_link` for the iCub).
+    fn base_link(&self) -> Option<&str> {
+        None
+    }
+}
+
+/// A floating base's state in the world frame, in gazebo-yarp-plugins' `gazebo_basestate`
+/// layout: 18 values, position (m) and roll, pitch, yaw (rad, `R = Rz(yaw) Ry(pitch)
+/// Rx(roll)`), linear and angular velocity (m/s, rad/s), linear and angular acceleration
+/// (m/s², rad/s²).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct BaseState {
+    /// The 18 values, in that order.
+    pub values: [f64; 18],
 }
 
 /// Joint limits.

@@ -464,6 +464,7 @@ fn real_multiple_analog_sensors_client_reads_ours_and_we_read_a_real_server() {
             name: "/robot/sensors".into(),
             ft: vec!["l_foot_ft".into()],
             imu: vec!["head_imu".into()],
+            base_link: None,
         }],
     };
     let h = Host::start(&e.net, Box::new(dev), cfg).unwrap();

@@ -32,6 +32,7 @@ fn host(net: &Network, robot: &str, axes: &[&str], ft: Option<&str>, clock: &str
                 name: format!("/{robot}/ft"),
                 ft: vec![f.to_string()],
                 imu: vec![],
+                base_link: None,
             })
             .collect(),
     };

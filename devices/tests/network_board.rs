@@ -380,24 +380,28 @@ fn sensor_servers_publish_every_tick_with_the_parts_stamp() {
             name: "/robot/feet".into(),
             ft: vec!["r_foot_ft".into(), "l_foot_ft".into()],
             imu: vec![],
+            base_link: None,
         },
         SensorServerSpec {
             kind: SensorServerKind::MultipleAnalog,
             name: "/robot/head/inertials".into(),
             ft: vec![],
             imu: vec!["head_imu".into()],
+            base_link: None,
         },
         SensorServerSpec {
             kind: SensorServerKind::Analog,
             name: "/robot/left_foot/analog:o".into(),
             ft: vec!["l_foot_ft".into()],
             imu: vec![],
+            base_link: None,
         },
         SensorServerSpec {
             kind: SensorServerKind::Inertial,
             name: "/robot/inertial".into(),
             ft: vec![],
             imu: vec!["head_imu".into()],
+            base_link: None,
         },
     ];
     let host = Host::start(&net, Box::new(dev), cfg).unwrap();

@@ -364,6 +364,23 @@ impl Simulation for SimRobot {
         self.axis(axis)?;
         self.set_torque_stale(axis, stale).map_err(|e| DeviceError::Config(e.to_string()))
     }
+    /// The truth after the last step; the accelerations are those of that step. A fixed
+    /// base (on its pole) is at rest where it hangs.
+    fn base_state(&self) -> Option<BaseState> {
+        let st = &self.st;
+        let (roll, pitch, yaw) = nalgebra::Rotation3::from_matrix_unchecked(st.base.rot).euler_angles();
+        let mut v = [0.0; 18];
+        v[..3].copy_from_slice(st.base.pos.as_slice());
+        v[3..6].copy_from_slice(&[roll, pitch, yaw]);
+        if !self.config.fixed_base {
+            v[6..12].copy_from_slice(&st.nu.as_slice()[..6]);
+            v[12..].copy_from_slice(&self.nu_dot.as_slice()[..6]);
+        }
+        Some(BaseState { values: v })
+    }
+    fn base_link(&self) -> Option<&str> {
+        Some(self.truth.bodies[0].name.as_str())
+    }
     fn apply_external_wrench(&mut self, link: &str, wrench: [f64; 6], duration: f64) -> DResult<()> {
         let frame = self.truth.frame(link).ok_or_else(|| DeviceError::InvalidValue {
             what: "link",

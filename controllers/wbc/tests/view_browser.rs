@@ -77,6 +77,11 @@ fn the_page_draws_the_served_robot_and_follows_a_moved_joint() {
     let mut b = Browser::open(&view.url(), w, h, "view");
     b.wait_for("window.wbcView && wbcView.meshesLoaded && wbcView.frames > 3", Duration::from_secs(90));
     assert_eq!(view.pages(), 1);
+    // The base is posed from the simulator's ground truth (on the pole: where it hangs).
+    let base = b.eval("wbcView.base");
+    assert!(base.as_str().unwrap().contains("ground truth"), "{base}");
+    let pose = b.eval("wbcView.basePose");
+    assert!(pose[2].as_f64().unwrap() > 0.5, "the root hangs above the floor: {pose}");
     frames(&mut b, 5);
     let before = b.screenshot();
     assert_eq!((before.width, before.height), (w as usize, h as usize));

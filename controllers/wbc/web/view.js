@@ -14,6 +14,7 @@ const view = (window.wbcView = {
   time: NaN,        // robot time of the last frame (s)
   joints: {},       // the last frame's joint positions (rad), by name
   base: 'none',     // where the base pose comes from
+  basePose: null,   // the last frame's base pose (position, quaternion x y z w), if any
   latencies: [],    // wall-clock send → draw (ms), the last 1000
 });
 
@@ -92,6 +93,14 @@ resize();
 
 let pending = null; // the newest frame not drawn yet
 function apply() {
+  const p = view.basePose;
+  if (p) {
+    base.position.set(p[0], p[1], p[2]);
+    base.quaternion.set(p[3], p[4], p[5], p[6]);
+  } else {
+    base.position.set(0, 0, defaultRootHeight);
+    base.quaternion.identity();
+  }
   if (!robot) return;
   for (const [name, q] of Object.entries(view.joints)) {
     const j = robot.joints[name];
@@ -115,18 +124,23 @@ function connect() {
 }
 connect();
 
-// A frame (little-endian): u32 magic "WBV1", u8 kind (1 state), u8 flags (bit 0: robot lost),
-// u16 joint count n, f64 robot time, f64 wall-clock send time (ms since the epoch), then n f32
-// joint positions (rad) in the hello's order.
+// A frame (little-endian; controllers/wbc/src/view/frame.rs): u32 magic "WBV1", u8 kind
+// (1 state), u8 flags (bit 0: robot lost; bit 1: base pose valid), u16 joint count n, f64 robot
+// time, f64 wall-clock send time (ms since the epoch), 7 f32 base pose (position, quaternion
+// x y z w), then n f32 joint positions (rad) in the hello's order.
+const HEADER = 52;
 function decode(buf) {
   const d = new DataView(buf);
-  if (buf.byteLength < 24 || d.getUint32(0, true) !== 0x31564257 || d.getUint8(4) !== 1) return false;
+  if (buf.byteLength < HEADER || d.getUint32(0, true) !== 0x31564257 || d.getUint8(4) !== 1) return false;
   const n = d.getUint16(6, true);
-  if (buf.byteLength !== 24 + 4 * n || n !== names.length) return false;
-  view.lost = (d.getUint8(5) & 1) !== 0;
+  if (buf.byteLength !== HEADER + 4 * n || n !== names.length) return false;
+  const flags = d.getUint8(5);
+  view.lost = (flags & 1) !== 0;
   view.time = d.getFloat64(8, true);
   view.sent = d.getFloat64(16, true);
-  for (let k = 0; k < n; k++) view.joints[names[k]] = d.getFloat32(24 + 4 * k, true);
+  const f = (k) => d.getFloat32(24 + 4 * k, true);
+  view.basePose = (flags & 2) !== 0 ? [f(0), f(1), f(2), f(3), f(4), f(5), f(6)] : null;
+  for (let k = 0; k < n; k++) view.joints[names[k]] = d.getFloat32(HEADER + 4 * k, true);
   view.frames++;
   return true;
 }

@@ -62,6 +62,17 @@
       </paramlist>
     </action>
   </device>
+  <!-- The simulator's true floating-base state (gazebo_basestate behind an analogServer). -->
+  <device name="floating_base_analogServer" type="analogServer">
+    <param name="name"> /${portprefix}/floating_base/state:o </param>
+    <param name="period"> 1 </param>
+    <param name="baseLink"> root_link </param>
+    <action phase="startup" level="5" type="attach">
+      <paramlist name="networks">
+        <elem name="sensors"> icub </elem>
+      </paramlist>
+    </action>
+  </device>
   <device name="left_leg_analog_o_analogServer" type="analogServer">
     <param name="name"> /${portprefix}/left_leg/analog:o </param>
     <param name="period"> 1 </param>

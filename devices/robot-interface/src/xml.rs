@@ -482,14 +482,23 @@ pub fn load(path: &Path, axis_names: &AxisNames<'_>) -> Result<InterfaceConfig, 
                     .get(target.as_str())
                     .filter(|t| motion(t))
                     .ok_or_else(|| d.el.error(format!("attaches to {target:?}, which is no sensor device here")))?;
-                let kind = match d.kind.as_str() {
-                    "multipleanalogsensorsserver" => "multiple_analog",
-                    "analogServer" => "analog",
-                    _ => "inertial",
+                // An analogServer with a `baseLink` (ours, after gazebo's `gazebo_basestate`
+                // driver parameter) publishes the simulation's floating-base state.
+                let base_link = d.params.get("baseLink").map(|v| v.as_str().map(str::to_string));
+                let kind = match (d.kind.as_str(), &base_link) {
+                    ("multipleanalogsensorsserver", None) => "multiple_analog",
+                    ("analogServer", None) => "analog",
+                    ("analogServer", Some(_)) => "base_state",
+                    ("inertial", None) => "inertial",
+                    (k, _) => return Err(d.el.error(format!("baseLink is a parameter of analogServer, not of {k}"))),
                 };
                 let mut spec = toml::Table::new();
                 spec.insert("kind".into(), toml::Value::String(kind.into()));
                 spec.insert("name".into(), toml::Value::String(port));
+                if let Some(link) = base_link {
+                    let link = link.ok_or_else(|| d.el.error("baseLink names a link"))?;
+                    spec.insert("base_link".into(), toml::Value::String(link));
+                }
                 for k in ["ft", "imu"] {
                     if let Some(v) = d.params.get(k) {
                         let list = match v {
@@ -500,10 +509,11 @@ pub fn load(path: &Path, axis_names: &AxisNames<'_>) -> Result<InterfaceConfig, 
                     }
                 }
                 for k in d.params.keys() {
-                    if !["name", "period", "ft", "imu", "deviceId"].contains(&k.as_str()) {
-                        return Err(d
-                            .el
-                            .error(format!("unknown parameter {k:?} of {} (known: name, period, ft, imu)", d.kind)));
+                    if !["name", "period", "ft", "imu", "deviceId", "baseLink"].contains(&k.as_str()) {
+                        return Err(d.el.error(format!(
+                            "unknown parameter {k:?} of {} (known: name, period, ft, imu, baseLink)",
+                            d.kind
+                        )));
                     }
                 }
                 serve.entry(t.name.clone()).or_default().1.push(toml::Value::Table(spec));
@@ -530,7 +540,7 @@ pub fn load(path: &Path, axis_names: &AxisNames<'_>) -> Result<InterfaceConfig, 
             let known: &[&str] = match d.kind.as_str() {
                 "controlBoard_nws_yarp" => &["name", "period"],
                 "controlboardwrapper2" => &["name", "period", "networks", "joints"],
-                _ => &["name", "period", "ft", "imu", "deviceId"],
+                _ => &["name", "period", "ft", "imu", "deviceId", "baseLink"],
             };
             if let Some(k) = d.params.keys().find(|k| {
                 !known.contains(&k.as_str())

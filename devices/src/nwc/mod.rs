@@ -10,12 +10,14 @@
 //! A client finds the robot through a [`Network`] (`Network::default_network()` reads
 //! `yarp.conf` as YARP's tools do).
 
+pub mod base_state;
 pub mod clock;
 pub mod controlboard;
 pub mod safety;
 pub mod sensors;
 pub mod wrench;
 
+pub use base_state::RemoteBaseState;
 pub use clock::RemoteClock;
 pub use controlboard::{RemoteControlBoard, RemoteCounters, RemoteParams};
 pub use safety::SafetyEvents;

@@ -31,7 +31,7 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
 use devices::interfaces::{AxisInfo, Encoders};
-use devices::nwc::{Network, RemoteControlBoard, RemoteParams};
+use devices::nwc::{Network, RemoteBaseState, RemoteControlBoard, RemoteParams};
 use tokio::sync::watch;
 
 /// How long a page may leave a frame unread before it is dropped.
@@ -76,7 +76,7 @@ struct Hello {
     kind: &'static str,
     robot: String,
     joints: Vec<String>,
-    base: &'static str,
+    base: String,
     parts: Vec<String>,
 }
 
@@ -158,11 +158,26 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
             joints.push(b.axis_name(a).context("an axis name")?.to_string());
         }
     }
+    // The base pose: the simulator's ground truth where the robot publishes it.
+    let base_port = format!("{}/floating_base/state:o", cfg.robot);
+    let published = net.client().and_then(|c| c.query(&base_port).ok().flatten()).is_some();
+    let base = if published {
+        Some(
+            RemoteBaseState::connect(net, &base_port, &format!("{}/floating_base/state:i", cfg.local))
+                .with_context(|| format!("subscribing to {base_port}"))?,
+        )
+    } else {
+        None
+    };
     let hello = serde_json::to_string(&Hello {
         kind: "hello",
         robot: cfg.robot.clone(),
         joints: joints.clone(),
-        base: "not published by this robot: the root is drawn at a fixed height",
+        base: if base.is_some() {
+            format!("the simulator's ground truth ({base_port})")
+        } else {
+            format!("not published by this robot ({base_port}): the root is drawn at a fixed height")
+        },
         parts,
     })?;
     let (tx, rx) = watch::channel(Bytes::new());
@@ -172,7 +187,7 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
         let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
         std::thread::Builder::new()
             .name("wbc-view-sampler".into())
-            .spawn(move || sample(boards, joints.len(), period, &tx, &stop))?
+            .spawn(move || sample(boards, base, joints.len(), period, &tx, &stop))?
     };
     let package_root = package_root(&urdf);
     let shared = Arc::new(Shared { hello, frames: rx, urdf, package_root, pages: AtomicUsize::new(0) });
@@ -202,7 +217,14 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
 }
 
 /// The sampler: the newest state of every board, at most once a `period`, as one frame.
-fn sample(boards: Vec<RemoteControlBoard>, n: usize, period: Duration, tx: &watch::Sender<Bytes>, stop: &AtomicBool) {
+fn sample(
+    boards: Vec<RemoteControlBoard>,
+    base: Option<RemoteBaseState>,
+    n: usize,
+    period: Duration,
+    tx: &watch::Sender<Bytes>,
+    stop: &AtomicBool,
+) {
     let mut q = vec![0.0; n];
     let mut scratch: Vec<Vec<f64>> = boards.iter().map(|b| vec![0.0; b.axes()]).collect();
     let mut next = Instant::now();
@@ -223,7 +245,16 @@ fn sample(boards: Vec<RemoteControlBoard>, n: usize, period: Duration, tx: &watc
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_secs_f64() * 1e3)
             .unwrap_or(0.0);
-        let bytes = frame::encode_state(&frame::StateFrame { lost, time, sent_ms, joints: &q });
+        let pose = base.as_ref().and_then(|b| match b.latest() {
+            // Older than a second of wall time: the robot (or its publisher) went away.
+            Ok(Some((s, _, age))) if age < Duration::from_secs(1) => Some(pose_of(&s)),
+            Ok(_) => None,
+            Err(_) => None,
+        });
+        if base.is_some() && pose.is_none() {
+            lost = true;
+        }
+        let bytes = frame::encode_state(&frame::StateFrame { lost, time, sent_ms, base: pose, joints: &q });
         // Only the newest sample is kept: pages that lag skip to it. (Shared, not copied, by
         // every page.)
         tx.send_replace(Bytes::from(bytes));
@@ -235,6 +266,13 @@ fn sample(boards: Vec<RemoteControlBoard>, n: usize, period: Duration, tx: &watc
             next = now;
         }
     }
+}
+
+/// Position and quaternion (x y z w) of a base state's pose (roll, pitch, yaw: `R = Rz Ry Rx`).
+fn pose_of(s: &devices::interfaces::BaseState) -> [f64; 7] {
+    let v = &s.values;
+    let q = nalgebra::UnitQuaternion::from_euler_angles(v[3], v[4], v[5]);
+    [v[0], v[1], v[2], q.i, q.j, q.k, q.w]
 }
 
 /// `share/iCub` for a URDF under `share/iCub/robots/<name>/model.urdf` (its `package://iCub/`).

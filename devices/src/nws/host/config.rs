@@ -66,6 +66,10 @@ pub enum SensorServerKind {
     Analog,
     /// `inertial` (`ServerInertial`): `<name>` streams one IMU's 12 values.
     Inertial,
+    /// `analogServer` over gazebo-yarp-plugins' `gazebo_basestate`: `<name>` (by convention
+    /// `/<robot>/floating_base/state:o`) streams a simulation's true floating-base state, the
+    /// 18 values of [`crate::interfaces::BaseState`].
+    BaseState,
 }
 
 /// One sensor server: the device's F/T sensors and IMUs it publishes, by name.
@@ -82,6 +86,10 @@ pub struct SensorServerSpec {
     /// IMUs, by the device's names.
     #[serde(default)]
     pub imu: Vec<String>,
+    /// `base_state`: the link it publishes, which must be the simulation's floating base
+    /// (gazebo's `baseLink`; e.g. `root_link`).
+    #[serde(default)]
+    pub base_link: Option<String>,
 }
 
 pub(super) fn default_clock_port() -> String {

@@ -132,7 +132,7 @@ impl Host {
         let mut sensors = Vec::new();
         let mut sensor_ports = Vec::new();
         for spec in &cfg.sensors {
-            let (rt, meta) = resolve_sensors(spec, &*dev)?;
+            let (rt, meta) = resolve_sensors(spec, &mut *dev)?;
             sensor_ports.push(open_sensor_ports(net, spec, meta)?);
             sensors.push(rt);
         }

@@ -35,6 +35,8 @@ pub(super) struct SensorRt {
     pub(super) ft: Vec<usize>,
     pub(super) imu: Vec<usize>,
     pub(super) data: SensorData,
+    /// `base_state`: the last values read.
+    pub(super) base: [f64; 18],
 }
 
 pub(super) struct Slot {

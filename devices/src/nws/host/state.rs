@@ -129,6 +129,7 @@ pub(super) fn encode_all(slot: &Slot, out: &mut Outputs) {
                 v[6..9].copy_from_slice(&c[Category::Gyroscopes as usize][0].values);
                 crate::proto::controlboard::encode_state_vector(&v, &mut o.buf);
             }
+            SensorServerKind::BaseState => crate::proto::controlboard::encode_state_vector(&rt.base, &mut o.buf),
         }
     }
 }
@@ -160,7 +161,7 @@ pub(super) fn write_all(shared: &Shared, out: &Outputs, stamp: Stamp) {
 /// Finds a sensor server's sensors on the device, and its metadata.
 pub(super) fn resolve_sensors(
     spec: &SensorServerSpec,
-    dev: &dyn Device,
+    dev: &mut dyn Device,
 ) -> Result<(SensorRt, [Vec<Metadata>; CATEGORIES]), HostError> {
     let bad = |m: String| HostError::Config(format!("sensor server {}: {m}", spec.name));
     let mut meta: [Vec<Metadata>; CATEGORIES] = Default::default();
@@ -200,6 +201,19 @@ pub(super) fn resolve_sensors(
         SensorServerKind::MultipleAnalog if ft.is_empty() && imu.is_empty() => {
             return Err(bad("it publishes no sensor".into()))
         }
+        SensorServerKind::BaseState if !(ft.is_empty() && imu.is_empty()) => {
+            return Err(bad("a base-state server publishes the base, no F/T sensor or IMU".into()))
+        }
+        SensorServerKind::BaseState => {
+            let link = spec.base_link.as_deref().ok_or_else(|| bad("base_link names the link it publishes".into()))?;
+            let root = dev.simulation().and_then(|s| s.base_link().map(str::to_string));
+            if root.as_deref() != Some(link) {
+                return Err(bad(format!(
+                    "the device's floating base is {}, not {link:?}: only it is published",
+                    root.map_or("none (a fixed base or not a simulation)".to_string(), |r| format!("{r:?}"))
+                )));
+            }
+        }
         _ => {}
     }
     let mut data = SensorData::default();
@@ -207,7 +221,7 @@ pub(super) fn resolve_sensors(
         let width = |_: &Metadata| Measurement { values: Vec::with_capacity(6), time: 0.0 };
         *c = m.iter().map(width).collect();
     }
-    Ok((SensorRt { spec: spec.clone(), ft, imu, data }, meta))
+    Ok((SensorRt { spec: spec.clone(), ft, imu, data, base: [f64::NAN; 18] }, meta))
 }
 
 pub(super) fn open_sensor_ports(
@@ -235,7 +249,7 @@ pub(super) fn open_sensor_ports(
             });
             Ok(SensorPorts { stream, rpc: Some(rpc) })
         }
-        SensorServerKind::Analog | SensorServerKind::Inertial => {
+        SensorServerKind::Analog | SensorServerKind::Inertial | SensorServerKind::BaseState => {
             Ok(SensorPorts { stream: open(net, &spec.name, None)?, rpc: None })
         }
     }
@@ -243,8 +257,12 @@ pub(super) fn open_sensor_ports(
 
 /// Reads every sensor server's measurements (wire units: degrees for angles and rates).
 pub(super) fn read_sensors(slot: &mut Slot) -> Result<(), DeviceError> {
-    let dev = &*slot.dev;
+    let dev = &mut *slot.dev;
     for rt in &mut slot.sensors {
+        if rt.spec.kind == SensorServerKind::BaseState {
+            rt.base = dev.simulation().and_then(|s| s.base_state()).map_or([f64::NAN; 18], |b| b.values);
+            continue;
+        }
         if !rt.ft.is_empty() {
             let s = dev.ft_sensors().ok_or(DeviceError::NotImplemented("F/T sensors"))?;
             for (k, &i) in rt.ft.iter().enumerate() {
