@@ -49,6 +49,11 @@ pub enum Cmd {
         /// Where the logs (CSV), plots (SVG) and metrics (JSON) go.
         #[arg(long, default_value = "wbc-out/demo")]
         out: PathBuf,
+        /// Show the run over TCP in the browser (`wbc view` at this address, e.g.
+        /// 127.0.0.1:8080): it waits for a page (a minute at most), runs at the wall clock's
+        /// pace, and keeps the robot shown until Ctrl-C.
+        #[arg(long)]
+        view: Option<std::net::SocketAddr>,
     },
     /// A thesis scenario (or `all`), the thesis's claims beside our numbers.
     Scenario {

@@ -36,6 +36,10 @@ pub struct DemoSpec {
     pub out: PathBuf,
     /// Print a line of metrics each simulated second, and what starts.
     pub progress: bool,
+    /// Show the run over TCP in `wbc view` at this address: the run waits (a minute at most)
+    /// for a page, goes at the wall clock's pace, and the robot stays served (and shown) after
+    /// it until SIGINT/SIGTERM.
+    pub view: Option<std::net::SocketAddr>,
 }
 
 /// One of the demo's runs.
@@ -51,6 +55,13 @@ pub struct DemoRun {
     pub outputs: Vec<PathBuf>,
     /// What stopped the run early, if anything.
     pub error: Option<String>,
+}
+
+/// What `--view` keeps after the runs: the view and the served robot it shows, until dropped.
+pub struct Watched {
+    /// The view.
+    pub view: crate::view::View,
+    _served: ServedRobot,
 }
 
 /// Both runs.
@@ -116,11 +127,12 @@ pub fn first_difference(a: &Log, b: &Log) -> Option<usize> {
 }
 
 /// Runs the demo; `exe` is the `wbc` executable (it serves the robot with `wbc serve`).
-pub fn run_demo(exe: &Path, spec: &DemoSpec) -> Result<DemoReport> {
+pub fn run_demo(exe: &Path, spec: &DemoSpec) -> Result<(DemoReport, Option<Watched>)> {
     crate::robots::ensure_model()?;
     let cfg = &spec.config;
     let sim = with_friction(sim_device::SimConfig::default(), cfg);
     let run_spec = |name: &str, progress: bool| RunSpec {
+        pace: false,
         name: name.into(),
         config: cfg.clone(),
         controller: Default::default(),
@@ -142,6 +154,18 @@ pub fn run_demo(exe: &Path, spec: &DemoSpec) -> Result<DemoReport> {
             t0.elapsed().as_secs_f64()
         );
     }
+    let view = match spec.view {
+        Some(bind) => {
+            let v = crate::view::start(&served.net, &crate::view::ViewConfig { bind, ..Default::default() })?;
+            println!("wbc view: {} (the run starts when a page connects, in a minute at most)", v.url());
+            let t = Instant::now();
+            while v.pages() == 0 && t.elapsed() < std::time::Duration::from_secs(60) {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+            Some(v)
+        }
+        None => None,
+    };
     let mut wb = remote_icub(&served.net, "/icubSim", "/wbc")?;
     wb.use_remote_clock_with(&served.net, "/clock/rpc", "/wbc/clock:o", spec.barrier)?;
     if spec.progress {
@@ -157,10 +181,12 @@ pub fn run_demo(exe: &Path, spec: &DemoSpec) -> Result<DemoReport> {
         };
         println!("balancing at 100 Hz over the 1 kHz firmware, {what}, {} s in lockstep:", spec.duration);
     }
-    let (stats, log, err) = run_balancing(&mut wb, &run_spec("demo-over-tcp", spec.progress), false)?;
+    let tcp = RunSpec { pace: view.is_some(), ..run_spec("demo-over-tcp", spec.progress) };
+    let (stats, log, err) = run_balancing(&mut wb, &tcp, false)?;
     let model = wb.model().clone();
     drop(wb);
-    drop(served);
+    // Watched: the robot stays served where the run left it.
+    let kept = view.map(|v| (v, served));
     let patches = real_patches(&model, &cfg.feet)?;
     let m = metrics(&log, &patches, err.is_none() && stats.robot_time + 0.05 >= spec.duration);
     let outputs = write_outputs(&spec.out, &log, &m, &model)?;
@@ -185,13 +211,14 @@ pub fn run_demo(exe: &Path, spec: &DemoSpec) -> Result<DemoReport> {
     } else {
         (None, None)
     };
-    Ok(DemoReport {
+    let report = DemoReport {
         over_tcp,
         in_process,
         identical: identical.map(|f| f.is_none()),
         first_difference: identical.flatten(),
         commit: COMMIT,
-    })
+    };
+    Ok((report, kept.map(|(view, served)| Watched { view, _served: served })))
 }
 
 /// A balancing configuration from TOML; an unknown or ill-typed key is an error naming it.

@@ -23,7 +23,7 @@ fn main() {
 fn run(cmd: Cmd) -> Result<()> {
     let exe = || std::env::current_exe().context("finding this executable");
     match cmd {
-        Cmd::Demo { duration, json, no_baseline, barrier, gains, config, out } => {
+        Cmd::Demo { duration, json, no_baseline, barrier, gains, config, out, view } => {
             let config = match config {
                 Some(path) => demo::load_balancing_config(&path)?,
                 None => scenarios::sinusoid(match gains {
@@ -32,9 +32,16 @@ fn run(cmd: Cmd) -> Result<()> {
                     Gains::Plain => BalancingConfig::plain(),
                 }),
             };
-            let spec = demo::DemoSpec { config, duration, barrier, baseline: !no_baseline, out, progress: !json };
-            let r = demo::run_demo(&exe()?, &spec)?;
+            let spec = demo::DemoSpec { config, duration, barrier, baseline: !no_baseline, out, progress: !json, view };
+            let (r, watched) = demo::run_demo(&exe()?, &spec)?;
             demo::print_report(&r, json);
+            if let Some(w) = watched {
+                println!("wbc view: {} goes on showing the robot; Ctrl-C ends it", w.view.url());
+                robot_interface::catch_signals();
+                while !robot_interface::stop_requested() {
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                }
+            }
             if !r.upright() {
                 bail!("the robot did not stand through the run");
             }

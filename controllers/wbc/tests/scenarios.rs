@@ -124,8 +124,9 @@ fn the_demo_balances_over_tcp_and_writes_its_outputs() {
         baseline: true,
         out: out.path().to_path_buf(),
         progress: false,
+        view: None,
     };
-    let r = run_demo(Path::new(env!("CARGO_BIN_EXE_wbc")), &spec).unwrap();
+    let (r, _) = run_demo(Path::new(env!("CARGO_BIN_EXE_wbc")), &spec).unwrap();
     let baseline = r.in_process.as_ref().expect("the baseline ran");
     for run in [&r.over_tcp, baseline] {
         let m = &run.metrics;

@@ -100,3 +100,77 @@ fn pages_get_the_newest_state_at_most_60_times_a_second_and_garbage_closes_only_
     assert!(get("/robot.urdf").contains("200"));
     assert!(get("/pkg/iCub/../../etc/passwd").contains("40"), "{}", get("/pkg/iCub/../../etc/passwd"));
 }
+
+#[test]
+#[ignore = "needs icub-models"]
+fn the_demo_with_view_waits_for_a_page_runs_at_the_wall_clock_s_pace_and_stays_shown() {
+    use std::io::BufRead;
+    test_support::refs::require_icub_model();
+    let out = test_support::process::TempDir::new("wbc-demo-view");
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_wbc"))
+        .args(["demo", "--view", "127.0.0.1:0", "--duration", "2", "--no-baseline", "--out"])
+        .arg(out.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut child = test_support::process::ChildGuard(child);
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stdout = child.0.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for l in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+            let _ = tx.send(l);
+        }
+    });
+    let line = |what: &str| loop {
+        let l = rx.recv_timeout(Duration::from_secs(120)).unwrap_or_else(|_| panic!("the demo never printed {what}"));
+        if l.contains(what) {
+            return l;
+        }
+    };
+    let url = line("wbc view: http://");
+    let addr = url.split("http://").nth(1).unwrap().split('/').next().unwrap().to_string();
+    // The run waits for a page: none has connected, so the robot's time stays at 0.
+    std::thread::sleep(Duration::from_millis(500));
+    let mut p = page(&format!("ws://{addr}/ws"));
+    let Message::Text(hello) = p.read().unwrap() else { panic!("the hello first") };
+    assert!(hello.contains("ground truth"), "{hello}");
+    let next = |p: &mut tungstenite::WebSocket<_>| loop {
+        if let Message::Binary(f) = p.read().unwrap() {
+            return decode_state(&f).unwrap();
+        }
+    };
+    let first = next(&mut p);
+    assert!(first.time < 0.3, "the run started with the page: t = {}", first.time);
+    let z = first.base.expect("the base pose")[2];
+    assert!(z > 0.5 && z < 0.7, "standing: root at {z} m");
+    // At the wall clock's pace: a second of wall time is about a second of robot time.
+    let t0 = Instant::now();
+    let a = next(&mut p).time;
+    while t0.elapsed() < Duration::from_secs(1) {
+        next(&mut p);
+    }
+    let b = next(&mut p).time;
+    assert!((b - a - t0.elapsed().as_secs_f64()).abs() < 0.25, "{} s of robot time in {:?}", b - a, t0.elapsed());
+    // After the run the robot stays shown, its time stopped at the end (frames already in
+    // our socket's buffer are read through first).
+    line("goes on showing the robot");
+    let mut newest = |p: &mut tungstenite::WebSocket<_>| {
+        let t0 = Instant::now();
+        let mut last = next(p);
+        while t0.elapsed() < Duration::from_millis(300) {
+            last = next(p);
+        }
+        last.time
+    };
+    let end = newest(&mut p);
+    assert!((end - 2.0).abs() < 0.05, "the run's end: {end}");
+    assert_eq!(newest(&mut p), end);
+    // Ctrl-C (SIGTERM) ends it.
+    // SAFETY: signals our own child, which has not been reaped.
+    unsafe {
+        libc::kill(child.0.id() as i32, libc::SIGTERM);
+    }
+    let st = child.0.wait().unwrap();
+    assert!(st.success(), "{st}");
+}

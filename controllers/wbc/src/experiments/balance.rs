@@ -194,6 +194,9 @@ pub struct RunSpec<'a> {
     pub meta: serde_json::Value,
     /// Print a line of metrics each simulated second.
     pub progress: bool,
+    /// Pace the lockstep run to the wall clock (robot time never ahead of the wall time since
+    /// the start): to watch it, e.g. in `wbc view`. Off, it runs as fast as it can.
+    pub pace: bool,
 }
 
 /// One progress line.
@@ -253,12 +256,19 @@ pub fn run_balancing(wb: &mut WholeBody, spec: &RunSpec, truth: bool) -> Result<
     let mut start: Vec<Option<Se3>> = vec![None; feet.len()];
     let mut fallen = None;
     let mut pushed = vec![false; spec.pushes.len()];
+    let wall0 = std::time::Instant::now();
     let stats = run_with(
         c.as_mut(),
         wb,
         Timing::LockstepEvery { ticks: spec.ticks, delay: spec.delay },
         spec.duration,
         |_, t, robot| {
+            if spec.pace {
+                let ahead = t.0 - wall0.elapsed().as_secs_f64();
+                if ahead > 0.0 {
+                    std::thread::sleep(std::time::Duration::from_secs_f64(ahead));
+                }
+            }
             if spec.progress {
                 let l = log.borrow();
                 if let Some(x) = l.samples.last() {
