@@ -155,7 +155,7 @@ fn the_demo_with_view_waits_for_a_page_runs_at_the_wall_clock_s_pace_and_stays_s
     // After the run the robot stays shown, its time stopped at the end (frames already in
     // our socket's buffer are read through first).
     line("goes on showing the robot");
-    let mut newest = |p: &mut tungstenite::WebSocket<_>| {
+    let newest = |p: &mut tungstenite::WebSocket<_>| {
         let t0 = Instant::now();
         let mut last = next(p);
         while t0.elapsed() < Duration::from_millis(300) {
