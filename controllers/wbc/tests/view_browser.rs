@@ -77,6 +77,8 @@ fn the_page_draws_the_served_robot_and_follows_a_moved_joint() {
     let mut b = Browser::open(&view.url(), w, h, "view");
     b.wait_for("window.wbcView && wbcView.meshesLoaded && wbcView.frames > 3", Duration::from_secs(90));
     assert_eq!(view.pages(), 1);
+    let bytes = b.eval("performance.getEntriesByType('resource').reduce((s, e) => s + e.encodedBodySize, 0)");
+    eprintln!("view: the page and its meshes loaded in {} ms, {} bytes fetched", b.eval("wbcView.loadedMs"), bytes);
     // The base is posed from the simulator's ground truth (on the pole: where it hangs).
     let base = b.eval("wbcView.base");
     assert!(base.as_str().unwrap().contains("ground truth"), "{base}");

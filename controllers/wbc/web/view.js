@@ -60,7 +60,7 @@ base.position.set(0, 0, defaultRootHeight);
 
 // The meshes load after the URDF: `meshesLoaded` once the last of them has.
 const manager = new THREE.LoadingManager();
-manager.onLoad = () => { view.meshesLoaded = true; };
+manager.onLoad = () => { view.meshesLoaded = true; view.loadedMs = performance.now(); };
 view.meshesLoaded = false;
 const loader = new URDFLoader(manager);
 loader.packages = { iCub: '/pkg/iCub' };
