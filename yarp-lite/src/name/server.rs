@@ -467,9 +467,13 @@ impl Handler for Inner {
             match cmd.get(0).and_then(Value::as_word).as_deref() {
                 Some("ver") => Bottle::new().with(crate::vocab("ver")).with(1).with(2).with(3),
                 // Its input connections, as any YARP port lists them (`yarpserver` is one).
-                Some("list") if cmd.get(1).and_then(Value::as_word).as_deref() == Some("in") => {
-                    self.inputs.locked().iter().map(|c| Value::String(c.info.from.clone())).collect()
-                }
+                Some("list") if cmd.get(1).and_then(Value::as_word).as_deref() == Some("in") => self
+                    .inputs
+                    .locked()
+                    .iter()
+                    .filter(|c| c.is_alive())
+                    .map(|c| Value::String(c.info.from.clone()))
+                    .collect(),
                 Some("list") => Bottle::new(),
                 Some("help") => crate::wire::admin_help(),
                 _ => Bottle::new().with(crate::vocab("fail")).with("send [help] for list of valid commands"),

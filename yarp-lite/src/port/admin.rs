@@ -57,7 +57,13 @@ pub(crate) async fn handle(core: &Arc<Core>, cmd: Bottle) -> Bottle {
             let which = cmd.get(2).and_then(Value::as_word);
             match (dir.as_str(), which) {
                 ("out", None) => core.outputs.locked().iter().map(|o| Value::String(o.target.clone())).collect(),
-                ("in", None) => core.inputs.locked().iter().map(|c| Value::String(c.info.from.clone())).collect(),
+                ("in", None) => core
+                    .inputs
+                    .locked()
+                    .iter()
+                    .filter(|c| c.is_alive())
+                    .map(|c| Value::String(c.info.from.clone()))
+                    .collect(),
                 ("out", Some(t)) => {
                     let (_, t) = parse_target(&t, None);
                     let outs = core.outputs.locked();

@@ -142,7 +142,7 @@ impl Port {
 
     /// Names of the ports connected to this one (inputs).
     pub fn inputs(&self) -> Vec<String> {
-        self.core.0.inputs.locked().iter().map(|c| c.info.from.clone()).collect()
+        self.core.0.inputs.locked().iter().filter(|c| c.is_alive()).map(|c| c.info.from.clone()).collect()
     }
 
     /// Names of the ports this one sends to (outputs).

@@ -108,6 +108,9 @@ async fn binary_loop<H: Handler>(
                     h.clone().on_admin(b).await.encode_into(&mut out);
                 }
                 Command::Close => {
+                    // Ended before the ack goes out: a sender that has read it finds the
+                    // connection off the port's input list ([list] [in]).
+                    conn.kill();
                     if acks {
                         out.extend_from_slice(&wire::ACK);
                     }

@@ -82,6 +82,8 @@ fn run<H: Handler>(
                     }
                 }
                 Command::Close => {
+                    // Ended before the ack goes out (see the tcp carrier's loop).
+                    conn.kill();
                     if acks {
                         out.extend_from_slice(&wire::ACK);
                     }
