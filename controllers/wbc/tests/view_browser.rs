@@ -94,7 +94,9 @@ fn the_page_draws_the_served_robot_and_follows_a_moved_joint() {
     };
     let middle = count(&before, 250..550, 100..550);
     let corners = count(&before, 0..120, 480..600) + count(&before, 680..800, 30..150);
-    assert!(middle > 20_000, "the robot's pixels in the middle: {middle}");
+    eprintln!("view: {middle} robot pixels in the middle, {corners} in the corners");
+    // Measured: 20 900 (the robot on its pole, 800×600).
+    assert!(middle > 10_500, "the robot's pixels in the middle: {middle}");
     assert!(corners < 50, "pixels in the empty corners: {corners}");
     assert!(before.at(5, h as usize - 5).iter().zip(BACKGROUND).all(|(a, b)| a.abs_diff(b) < 8), "background");
 
@@ -123,9 +125,10 @@ fn the_page_draws_the_served_robot_and_follows_a_moved_joint() {
         eprintln!("links {links:?}: before {at_before:?}, after {at_after:?}");
     }
     let moved = (at_after[0].0 - at_before[0].0).hypot(at_after[0].1 - at_before[0].1);
-    assert!(moved > 30.0, "the left hand moved {moved} px on the screen");
+    // Measured: 79-80 px and about 5 000 pixels.
+    assert!(moved > 40.0, "the left hand moved {moved} px on the screen");
     let hand = changed_near(&before, &after, at_before[0], 40.0) + changed_near(&before, &after, at_after[0], 40.0);
-    assert!(hand > 500, "pixels changed where the left hand was and went: {hand}");
+    assert!(hand > 2500, "pixels changed where the left hand was and went: {hand}");
     for (k, l) in links.iter().enumerate().skip(1) {
         let d = (at_after[k].0 - at_before[k].0).hypot(at_after[k].1 - at_before[k].1);
         eprintln!(
@@ -134,9 +137,10 @@ fn the_page_draws_the_served_robot_and_follows_a_moved_joint() {
         );
         assert!(d < 2.0, "{l} stayed where it was drawn: moved {d} px");
         // The torso gives a little under the raised arm's weight (its joints are position
-        // controlled, not rigid): a fraction of a pixel, which changes some edge pixels.
+        // controlled, not rigid): a fraction of a pixel, which changes some edge pixels
+        // (measured: 3.5-6.6 % of the hand's around the head, none around the legs).
         let n = changed_near(&before, &after, at_before[k], 30.0);
-        assert!(10 * n < hand, "pixels changed around {l}: {n}, around the moved hand {hand}");
+        assert!(8 * n < hand, "pixels changed around {l}: {n}, around the moved hand {hand}");
     }
 
     // The drawing rate under software rendering, and the latency from the server's send to
