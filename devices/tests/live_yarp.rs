@@ -341,8 +341,9 @@ fn relay_drives_our_board(carrier: &str) {
         assert!(t0.elapsed() < Duration::from_secs(10), "all-joint torques never arrived: {t:?}");
         std::thread::sleep(Duration::from_millis(10));
     }
-    // A stream through the relay: twelve references, each stepped until it has arrived (a
-    // few ticks apart at most: faster than 20 Hz), then silence.
+    // A stream through the relay: twelve references, each stepped until it has arrived (a few
+    // ticks apart at most, a tick taking 5 ms of wall time or more: faster than 20 Hz), then
+    // silence.
     for k in 0..12 {
         let x = 0.1 * (k + 1) as f64;
         assert_eq!(call(&mut c, &format!("[set] [torq] [ref] 1 {x}")).to_text(), "[ok]");
@@ -357,7 +358,15 @@ fn relay_drives_our_board(carrier: &str) {
             if t == x {
                 break;
             }
-            assert!(t0.elapsed() < Duration::from_secs(10), "streamed torque {k} never arrived over {carrier}");
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "streamed torque {k} never arrived over {carrier} (watchdog trips: {})",
+                h.status().parts[0].1.trips
+            );
+            // Simulated time runs only as fast as the wall clock lets the relay keep up: stepping
+            // flat out, a loaded machine let 50 ticks pass before the relay forwarded, and the
+            // watchdog (rightly) tripped.
+            std::thread::sleep(Duration::from_millis(5));
         }
     }
     assert_eq!(h.status().parts[0].1.trips, 0);
