@@ -1,7 +1,9 @@
 //! `wbc view` in a real browser: headless Chromium (software WebGL) loads the page against
 //! the simulated iCub served by `wbc serve` in lockstep, and a screenshot shows the robot; a
 //! joint moved by a command moves the drawing where that limb is and not elsewhere; the page
-//! draws at a measured minimum rate and reports its latency. Release build:
+//! draws at a measured minimum rate and reports its latency; on a standing robot the
+//! overlays are drawn where the contacts are, a push is drawn while it acts, and the plots
+//! and status fill from the stream. Release build:
 //! `cargo test --release -p wbc --test view_browser -- --include-ignored`.
 
 mod common;
@@ -21,6 +23,14 @@ fn exe() -> &'static Path {
 }
 
 const BACKGROUND: [u8; 3] = [0x20, 0x24, 0x2b];
+
+/// One browser at a time: two software-rendering browsers on two cores starve each other
+/// (and the frame rate this file measures).
+static ONE_BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_browser() -> std::sync::MutexGuard<'static, ()> {
+    ONE_BROWSER.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 /// Pixels of the robot: brighter than the background and the grid (whose lines have no
 /// channel above 0x70), below the status line.
@@ -59,6 +69,7 @@ fn frames(b: &mut Browser, n: u64) {
 #[test]
 #[ignore = "needs icub-models and chromium"]
 fn the_page_draws_the_served_robot_and_follows_a_moved_joint() {
+    let _one = one_browser();
     test_support::refs::require_icub_model();
     test_support::refs::require_chromium();
     // On its pole: a raised arm does not make the body lean (the drawing has no base pose).
@@ -74,7 +85,8 @@ fn the_page_draws_the_served_robot_and_follows_a_moved_joint() {
     clock.step_and_wait(2000).unwrap();
     let view = start(&server.net, &cfg).unwrap();
     let (w, h) = (800, 600);
-    let mut b = Browser::open(&view.url(), w, h, "view");
+    // The 3D scene alone, filling the page: what this test measured its regions on.
+    let mut b = Browser::open(&format!("{}?plots=0&overlays=0", view.url()), w, h, "view");
     b.wait_for("window.wbcView && wbcView.meshesLoaded && wbcView.frames > 3", Duration::from_secs(90));
     assert_eq!(view.pages(), 1);
     let bytes = b.eval("performance.getEntriesByType('resource').reduce((s, e) => s + e.encodedBodySize, 0)");
@@ -165,4 +177,170 @@ fn the_page_draws_the_served_robot_and_follows_a_moved_joint() {
     if let Some(dir) = std::env::var_os("VIEW_SHOTS") {
         after.save(&Path::new(&dir).join("view.png"));
     }
+}
+
+/// Pixels within `tol` of `color` (per channel) in the disc of radius `r` around `(x, y)`,
+/// and in all the shot outside every disc of `discs`.
+fn colour_near(s: &Shot, color: u32, (x, y): (f64, f64), r: f64) -> usize {
+    let c = [(color >> 16) as u8, (color >> 8) as u8, color as u8];
+    let mut n = 0;
+    for yy in ((y - r).max(0.0) as usize)..=((y + r) as usize).min(s.height - 1) {
+        for xx in ((x - r).max(0.0) as usize)..=((x + r) as usize).min(s.width - 1) {
+            let d = (xx as f64 - x).hypot(yy as f64 - y);
+            if d <= r && s.at(xx, yy).iter().zip(c).all(|(a, b)| a.abs_diff(b) <= 6) {
+                n += 1;
+            }
+        }
+    }
+    n
+}
+
+fn colour_total(s: &Shot, color: u32) -> usize {
+    colour_near(s, color, (s.width as f64 / 2.0, s.height as f64 / 2.0), (s.width + s.height) as f64)
+}
+
+fn world_to_screen(b: &mut Browser, p: &serde_json::Value) -> (f64, f64) {
+    let v = b.eval(&format!("wbcView.screenOfWorld({p})"));
+    (v[0].as_f64().unwrap_or_else(|| panic!("{p}: {v}")), v[1].as_f64().unwrap())
+}
+
+fn f(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+#[test]
+#[ignore = "needs icub-models and chromium"]
+fn overlays_show_the_contacts_a_push_while_it_acts_and_the_plots_and_status_fill() {
+    let _one = one_browser();
+    test_support::refs::require_icub_model();
+    test_support::refs::require_chromium();
+    let server = ServedRobot::start(exe(), |t| t, Stdio::null()).unwrap();
+    let mut clock = RemoteClock::connect(&server.net, "/clock/rpc", "/test/clock").unwrap();
+    clock.step_and_wait(1500).unwrap();
+    let cfg = ViewConfig { bind: "127.0.0.1:0".parse().unwrap(), ..Default::default() };
+    let view = start(&server.net, &cfg).unwrap();
+    let (w, h) = (800, 600);
+    let mut b = Browser::open(&view.url(), w, h, "overlays");
+    b.wait_for(
+        "window.wbcView && wbcView.meshesLoaded && wbcView.frames > 3 && wbcView.feet.length == 2",
+        Duration::from_secs(90),
+    );
+    frames(&mut b, 3);
+
+    // Standing on both feet: each foot in contact, and the normal forces carry the robot's
+    // weight (the model's mass times g: a static balance the F/T sensors must satisfy).
+    let feet = b.eval("wbcView.feet");
+    let model = wbi::Model::from_urdf_file(wbi::icub::find_model(None, "iCubGazeboV2_5").unwrap(), &Default::default())
+        .unwrap();
+    let weight = model.total_mass() * 9.81;
+    let fz: f64 = (0..2).map(|k| f(&feet[k]["force"][2])).sum();
+    eprintln!("overlays: feet {feet}; Σ fz = {fz:.1} N against m g = {weight:.1} N");
+    for k in 0..2 {
+        assert_eq!(feet[k]["contact"], serde_json::Value::Bool(true), "foot {k} in contact: {feet}");
+    }
+    assert!((fz - weight).abs() < 0.03 * weight, "the feet carry the weight: {fz} N against {weight} N");
+    // The CoM's ground projection and both CoPs are inside the support polygon.
+    let support: Vec<(f64, f64)> =
+        b.eval("wbcView.support").as_array().unwrap().iter().map(|p| (f(&p[0]), f(&p[1]))).collect();
+    assert!(support.len() >= 4, "{support:?}");
+    let inside = |(x, y): (f64, f64)| {
+        (0..support.len()).all(|i| {
+            let (a, c) = (support[i], support[(i + 1) % support.len()]);
+            (c.0 - a.0) * (y - a.1) - (c.1 - a.1) * (x - a.0) >= 0.0
+        })
+    };
+    let com = b.eval("wbcView.com");
+    assert!(inside((f(&com[0]), f(&com[1]))), "the CoM over the support polygon: {com}, {support:?}");
+    for k in 0..2 {
+        let c = &feet[k]["cop"];
+        assert!(inside((f(&c[0]), f(&c[1]))), "CoP {k} in the support polygon: {c}");
+    }
+    assert!(!inside((f(&com[0]) + 0.5, f(&com[1]))), "a point half a metre ahead is outside");
+
+    // Drawn where they are: the CoP markers' colour around each projected CoP, the CoM's
+    // around the projected CoM, and the force arrows' colour along the arrows.
+    let colors = b.eval("wbcView.colors");
+    let colour = |k: &str| colors[k].as_u64().unwrap() as u32;
+    let shot = b.screenshot();
+    let cops: Vec<(f64, f64)> = (0..2).map(|k| world_to_screen(&mut b, &feet[k]["cop"])).collect();
+    let com_at = world_to_screen(&mut b, &com);
+    let near_cops: Vec<usize> = cops.iter().map(|&c| colour_near(&shot, colour("cop"), c, 12.0)).collect();
+    let com_near = colour_near(&shot, colour("com"), com_at, 14.0);
+    let cop_all = colour_total(&shot, colour("cop"));
+    let tips: Vec<(f64, f64)> = (0..2)
+        .map(|k| {
+            let c = &feet[k]["cop"];
+            let tip = serde_json::json!([
+                f(&c[0]) + 0.5 * 0.002 * f(&feet[k]["force"][0]),
+                f(&c[1]) + 0.5 * 0.002 * f(&feet[k]["force"][1]),
+                f(&c[2]) + 0.5 * 0.002 * f(&feet[k]["force"][2])
+            ]);
+            world_to_screen(&mut b, &tip)
+        })
+        .collect();
+    let arrows: Vec<usize> = tips.iter().map(|&t| colour_near(&shot, colour("force"), t, 10.0)).collect();
+    eprintln!(
+        "overlays: CoP pixels {near_cops:?} (of {cop_all} in all), CoM pixels {com_near}, arrow pixels mid-way {arrows:?}; \
+         CoPs at {cops:?}, CoM at {com_at:?}"
+    );
+    if let Some(dir) = std::env::var_os("VIEW_SHOTS") {
+        shot.save(&Path::new(&dir).join("overlays.png"));
+    }
+    // Measured (800×600, SwiftShader): 52-56 CoP pixels each, all of that colour there; 20
+    // arrow pixels mid-way up each arrow; 79 CoM pixels.
+    for k in 0..2 {
+        assert!(near_cops[k] > 28, "CoP {k} drawn where it is: {near_cops:?}");
+        assert!(arrows[k] > 10, "force arrow {k} drawn along its force: {arrows:?}");
+    }
+    assert!(near_cops.iter().sum::<usize>() * 10 > cop_all * 9, "the CoP colour is only at the CoPs: {cop_all}");
+    assert!(com_near > 40, "the CoM drawn where it is: {com_near}");
+    // Switched off: none of it is drawn.
+    b.eval("wbcView.setOverlays(false)");
+    frames(&mut b, 3);
+    let off = b.screenshot();
+    let off_counts =
+        (colour_total(&off, colour("cop")), colour_total(&off, colour("com")), colour_total(&off, colour("force")));
+    assert_eq!(off_counts, (0, 0, 0), "overlays off");
+    b.eval("wbcView.setOverlays(true)");
+
+    // A push on the chest: drawn while it acts, at the chest, and gone once it has ended.
+    let mut pusher = devices::nwc::RemoteWrench::connect(&server.net, "/icubSim", "/test/push").unwrap();
+    // Gentle enough that the position-controlled robot stays up.
+    pusher.apply("chest", [20.0, 0.0, 0.0, 0.0, 0.0, 0.0], 0.3).unwrap();
+    clock.step_and_wait(100).unwrap();
+    b.wait_for("wbcView.push !== null", Duration::from_secs(10));
+    frames(&mut b, 3);
+    let push = b.eval("wbcView.push");
+    let chest = screen_of(&mut b, "chest");
+    let at = world_to_screen(&mut b, &push["at"]);
+    assert!((at.0 - chest.0).hypot(at.1 - chest.1) < 3.0, "the push acts at the chest: {at:?} {chest:?}");
+    let shot = b.screenshot();
+    // Mid-way along the arrow, which ends at the chest (drawn at twice the feet's scale).
+    let tail = serde_json::json!([f(&push["at"][0]) - 0.5 * 0.004 * 20.0, f(&push["at"][1]), f(&push["at"][2])]);
+    let push_px = colour_near(&shot, colour("push"), world_to_screen(&mut b, &tail), 10.0);
+    eprintln!("overlays: push {push}, {push_px} pixels mid-arrow");
+    // Measured: 18 (the arrow's shaft, a line; the cone is at the chest).
+    assert!(push_px > 9, "the push arrow drawn: {push_px}");
+    // Half a second more, in steps the page sees: the plots get a point per step.
+    for _ in 0..20 {
+        clock.step_and_wait(25).unwrap();
+        std::thread::sleep(Duration::from_millis(40));
+    }
+    b.wait_for("wbcView.push === null", Duration::from_secs(10));
+
+    // The plots: the legs' torques and the feet's forces have points; the status says the
+    // robot's time and its clients (this test's clock, and the view itself).
+    frames(&mut b, 3);
+    let plotted = b.eval("wbcView.plotted");
+    eprintln!("plots: {plotted}");
+    // Measured: 54-60 and 18-20 (6 joints and 2 feet, 9-10 distinct robot times seen).
+    assert!(plotted[0]["points"].as_u64().unwrap() > 27 && plotted[1]["points"].as_u64().unwrap() > 9, "{plotted}");
+    if let Some(dir) = std::env::var_os("VIEW_SHOTS") {
+        b.screenshot().save(&Path::new(&dir).join("plots.png"));
+    }
+    let status = b.eval("wbcView.status");
+    let clients: Vec<&str> = status["clients"].as_array().unwrap().iter().filter_map(|c| c.as_str()).collect();
+    assert!(clients.contains(&"/test") && clients.contains(&"/wbcview"), "{status}");
+    assert!((f(&status["time"]) - 2.1).abs() < 1e-6 && status["running"] == false, "{status}");
+    assert_eq!(b.eval("wbcView.missing"), serde_json::json!([]), "the simulated iCub publishes everything");
 }

@@ -5,7 +5,9 @@
 //! - [`RemoteClock`]: a simulation's clock (gazebo-yarp-plugins' `ClockServer`, and our
 //!   `stepWithCommands` exchange);
 //! - [`RemoteWrench`]: a simulation's external wrenches (`externalwrench`);
-//! - [`SafetyEvents`]: the safety layer's events.
+//! - [`SafetyEvents`]: the safety layer's events;
+//! - [`RobotMonitor`]: a host's status, the external wrenches applied and the safety events,
+//!   for viewers.
 //!
 //! A client finds the robot through a [`Network`] (`Network::default_network()` reads
 //! `yarp.conf` as YARP's tools do).
@@ -13,6 +15,7 @@
 pub mod base_state;
 pub mod clock;
 pub mod controlboard;
+pub mod monitor;
 pub mod safety;
 pub mod sensors;
 pub mod wrench;
@@ -20,6 +23,7 @@ pub mod wrench;
 pub use base_state::RemoteBaseState;
 pub use clock::RemoteClock;
 pub use controlboard::{RemoteControlBoard, RemoteCounters, RemoteParams};
+pub use monitor::{Monitored, RobotMonitor};
 pub use safety::SafetyEvents;
 pub use sensors::{RemoteSensorParams, RemoteSensors};
 pub use wrench::RemoteWrench;

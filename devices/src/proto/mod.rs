@@ -12,6 +12,7 @@ pub mod pid;
 pub mod refusals;
 pub mod safety;
 pub mod sensors;
+pub mod status;
 pub mod vocab;
 
 use yarp_lite::Vocab;

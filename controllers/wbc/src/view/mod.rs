@@ -15,6 +15,7 @@
 
 pub mod assets;
 pub mod frame;
+pub mod overlay;
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -30,8 +31,11 @@ use axum::http::{header, StatusCode, Uri};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::Router;
-use devices::interfaces::{AxisInfo, Encoders};
-use devices::nwc::{Network, RemoteBaseState, RemoteControlBoard, RemoteParams};
+use devices::interfaces::{AxisInfo, Encoders, TorqueControl};
+use devices::nwc::{
+    Network, RemoteBaseState, RemoteControlBoard, RemoteParams, RemoteSensorParams, RemoteSensors, RobotMonitor,
+};
+use devices::Device;
 use tokio::sync::watch;
 
 /// How long a page may leave a frame unread before it is dropped.
@@ -78,6 +82,23 @@ struct Hello {
     joints: Vec<String>,
     base: String,
     parts: Vec<String>,
+    /// How many of the joints each part has, in order.
+    part_sizes: Vec<usize>,
+    /// What this robot does not publish, and what the page therefore lacks.
+    missing: Vec<String>,
+    /// The feet the overlays have (sole frames).
+    feet: Vec<String>,
+}
+
+/// What the sampler reads: the boards, and the other streams where the robot has them.
+struct Sources {
+    boards: Vec<RemoteControlBoard>,
+    base: Option<RemoteBaseState>,
+    /// Per foot of [`overlay::FEET`]: its F/T server and the sensor's index there.
+    feet: Vec<Option<(RemoteSensors, usize)>>,
+    monitor: RobotMonitor,
+    overlay: Option<overlay::OverlayModel>,
+    joints: usize,
 }
 
 struct Shared {
@@ -169,25 +190,74 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
     } else {
         None
     };
+    let mut missing = Vec::new();
+    let overlay = match wbi::Model::from_urdf_file(&urdf, &wbi::ModelOptions::default()) {
+        Ok(m) => Some(overlay::OverlayModel::new(m, &joints)),
+        Err(e) => {
+            missing.push(format!("overlays: {} does not load as a model ({e})", urdf.display()));
+            None
+        }
+    };
+    let mut feet = Vec::new();
+    for (server, (_, sensor)) in ["left_foot", "right_foot"].into_iter().zip(overlay::FEET) {
+        let remote = format!("{}/{server}", cfg.robot);
+        let listed = net.client().and_then(|c| c.query(&format!("{remote}/measures:o")).ok().flatten()).is_some();
+        let found = listed
+            .then(|| {
+                let p = RemoteSensorParams {
+                    remote: remote.clone(),
+                    local: format!("{}/{server}", cfg.local),
+                    timeout: 1.0,
+                };
+                RemoteSensors::connect(net, p).ok()
+            })
+            .flatten()
+            .and_then(|s| {
+                let f = s.ft_sensors()?;
+                let i = (0..f.ft_sensor_count()).find(|&i| f.ft_sensor_name(i).ok() == Some(sensor))?;
+                Some((s, i))
+            });
+        if found.is_none() {
+            missing.push(format!(
+                "{remote}/measures:o with {sensor}: not served, so no contact force, CoP or support polygon for that foot"
+            ));
+        }
+        feet.push(found);
+    }
+    let monitor = RobotMonitor::connect(net, &cfg.robot, &format!("{}/monitor", cfg.local))
+        .with_context(|| format!("subscribing to {}'s status streams", cfg.robot))?;
+    for m in monitor.missing() {
+        missing.push(format!("{m}: not published by this robot"));
+    }
+    let estimated = base.is_none() && overlay.as_ref().is_some_and(|o| o.can_estimate_base());
     let hello = serde_json::to_string(&Hello {
         kind: "hello",
         robot: cfg.robot.clone(),
         joints: joints.clone(),
         base: if base.is_some() {
             format!("the simulator's ground truth ({base_port})")
+        } else if estimated {
+            format!(
+                "the WBI's estimate from leg kinematics and the feet's F/T sensors ({base_port} is not published): \
+                 estimated"
+            )
         } else {
-            format!("not published by this robot ({base_port}): the root is drawn at a fixed height")
+            format!("not published by this robot ({base_port}) and not estimable: the root is drawn at a fixed height")
         },
+        part_sizes: boards.iter().map(|b| b.axes()).collect(),
         parts,
+        missing,
+        feet: overlay.as_ref().map(|o| o.feet().iter().map(|f| f.to_string()).collect()).unwrap_or_default(),
     })?;
     let (tx, rx) = watch::channel(Bytes::new());
     let stop = Arc::new(AtomicBool::new(false));
     let sampler = {
         let stop = stop.clone();
         let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
+        let sources = Sources { boards, base, feet, monitor, overlay, joints: joints.len() };
         std::thread::Builder::new()
             .name("wbc-view-sampler".into())
-            .spawn(move || sample(boards, base, joints.len(), period, &tx, &stop))?
+            .spawn(move || sample(sources, period, &tx, &stop))?
     };
     let package_root = package_root(&urdf);
     let shared = Arc::new(Shared { hello, frames: rx, urdf, package_root, pages: AtomicUsize::new(0) });
@@ -216,45 +286,69 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
     Ok(View { addr, stop, runtime: Some(runtime), sampler: Some(sampler), shared })
 }
 
-/// The sampler: the newest state of every board, at most once a `period`, as one frame.
-fn sample(
-    boards: Vec<RemoteControlBoard>,
-    base: Option<RemoteBaseState>,
-    n: usize,
-    period: Duration,
-    tx: &watch::Sender<Bytes>,
-    stop: &AtomicBool,
-) {
-    let mut q = vec![0.0; n];
-    let mut scratch: Vec<Vec<f64>> = boards.iter().map(|b| vec![0.0; b.axes()]).collect();
+/// The sampler: the newest state of every board and stream, at most once a `period`, as one
+/// frame.
+fn sample(mut src: Sources, period: Duration, tx: &watch::Sender<Bytes>, stop: &AtomicBool) {
+    let n = src.joints;
+    let (mut q, mut tau) = (vec![0.0; n], vec![f64::NAN; n]);
+    let mut scratch: Vec<Vec<f64>> = src.boards.iter().map(|b| vec![0.0; b.axes()]).collect();
+    let mut ft: Vec<Option<[f64; 6]>> = vec![None; src.feet.len()];
     let mut next = Instant::now();
     while !stop.load(Ordering::SeqCst) {
         let mut lost = false;
         let mut time = f64::NAN;
         let mut k = 0;
-        for (b, s) in boards.iter().zip(&mut scratch) {
+        for (b, s) in src.boards.iter_mut().zip(&mut scratch) {
             match Encoders::encoders(b, s) {
                 Ok(st) if st.is_valid() => time = if time.is_nan() { st.time } else { time.max(st.time) },
                 Ok(_) => {}
                 Err(_) => lost = true,
             }
             q[k..k + s.len()].copy_from_slice(s);
+            match TorqueControl::torques(b, s) {
+                Ok(_) => tau[k..k + s.len()].copy_from_slice(s),
+                Err(_) => tau[k..k + s.len()].fill(f64::NAN),
+            }
             k += s.len();
+        }
+        for (m, f) in ft.iter_mut().zip(&src.feet) {
+            *m = f.as_ref().and_then(|(s, i)| {
+                let mut w = [0.0; 6];
+                s.ft_sensors()?.ft_measure(*i, &mut w).ok().map(|_| w)
+            });
         }
         let sent_ms = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_secs_f64() * 1e3)
             .unwrap_or(0.0);
-        let pose = base.as_ref().and_then(|b| match b.latest() {
+        let truth = src.base.as_ref().and_then(|b| match b.latest() {
             // Older than a second of wall time: the robot (or its publisher) went away.
             Ok(Some((s, _, age))) if age < Duration::from_secs(1) => Some(pose_of(&s)),
             Ok(_) => None,
             Err(_) => None,
         });
-        if base.is_some() && pose.is_none() {
+        if src.base.is_some() && truth.is_none() {
             lost = true;
         }
-        let bytes = frame::encode_state(&frame::StateFrame { lost, time, sent_ms, base: pose, joints: &q });
+        let seen = src.monitor.poll().clone();
+        let overlays =
+            src.overlay.as_mut().map(|o| o.update(&q, truth.as_ref(), &ft, seen.push.as_ref(), time).clone());
+        let (pose, estimated) = match (truth, overlays.as_ref().and_then(|o| o.base)) {
+            (Some(p), _) => (Some(p), false),
+            (None, Some((p, est))) => (Some(p), est),
+            (None, None) => (None, false),
+        };
+        let status = src.monitor.fresh_status(Duration::from_secs(1)).cloned();
+        let extras = frame::Extras {
+            torques: Some(&tau),
+            overlays: overlays.as_ref(),
+            status: status.as_ref(),
+            events: seen.last_event.as_deref().map(|t| (seen.events, t)),
+            telemetry: None,
+            base_estimated: estimated,
+        };
+        let bytes =
+            frame::encode_state_with(&frame::StateFrame { lost, time, sent_ms, base: pose, joints: &q }, &extras);
         // Only the newest sample is kept: pages that lag skip to it. (Shared, not copied, by
         // every page.)
         tx.send_replace(Bytes::from(bytes));

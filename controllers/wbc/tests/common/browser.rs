@@ -155,7 +155,19 @@ impl Browser {
 }
 
 impl Drop for Browser {
+    /// Closes the browser through DevTools, so that its renderer and GPU processes end with
+    /// it (killing the main process alone leaves them drawing on for a while, on the CPU the
+    /// next test measures), and kills it if it has not ended within 10 s.
     fn drop(&mut self) {
+        let msg = json!({ "id": self.next_id, "method": "Browser.close", "params": {} });
+        let _ = self.ws.send(Message::Text(msg.to_string().into()));
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
         let _ = self.child.kill();
         let _ = self.child.wait();
     }

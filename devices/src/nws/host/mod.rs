@@ -61,10 +61,12 @@ mod exchange;
 mod services;
 mod shared;
 mod state;
+mod status;
 mod tick;
 
 pub use config::{ClockMode, HostConfig, HostError, HostStatus, SensorServerKind, SensorServerSpec};
 pub use services::MAX_STEP_SECONDS;
+pub use status::STATUS_PERIOD;
 
 use exchange::*;
 use services::*;
@@ -87,6 +89,10 @@ pub struct Host {
     clock: Option<Port>,
     clock_rpc: Option<RpcServer>,
     wrench: Option<RpcServer>,
+    /// What the wrench server applies (ours).
+    applied: Option<Port>,
+    /// The host's status (ours, [`crate::proto::status`]).
+    host_status: Port,
     faults: Option<RpcServer>,
     threads: Vec<JoinHandle<()>>,
 }
@@ -158,6 +164,9 @@ impl Host {
         // gazebo-yarp-plugins' externalwrench: `link fx fy fz tx ty tz duration`.
         let wrench =
             if simulated { Some(rpc_server(net, &format!("{prefix}/applyExternalWrench/rpc:i"))?) } else { None };
+        let applied =
+            if simulated { Some(open(net, &format!("{prefix}/applyExternalWrench/applied:o"), None)?) } else { None };
+        let host_status = open(net, &format!("{prefix}/status:o"), None)?;
         // The clock's RPC last: a client that finds it registered finds every other port.
         let (clock, clock_rpc) = if simulated {
             let stream = open(net, &cfg.clock_port, None)?;
@@ -212,8 +221,18 @@ impl Host {
             out_waiters: Default::default(),
             cfg,
         });
-        let mut host =
-            Host { shared: shared.clone(), ports, sensor_ports, clock, clock_rpc, wrench, faults, threads: Vec::new() };
+        let mut host = Host {
+            shared: shared.clone(),
+            ports,
+            sensor_ports,
+            clock,
+            clock_rpc,
+            wrench,
+            applied,
+            host_status,
+            faults,
+            threads: Vec::new(),
+        };
         // Tick 0: the state before any step.
         let mut outputs = host.outputs();
         {
@@ -268,7 +287,18 @@ impl Host {
         if let Some(w) = &host.wrench {
             let rpc = w.port().clone();
             let sh = shared.clone();
-            host.threads.push(spawn("wrench rpc", move || serve_wrench(&sh, &rpc))?);
+            let applied = host.applied.clone();
+            host.threads.push(spawn("wrench rpc", move || serve_wrench(&sh, &rpc, applied.as_ref()))?);
+        }
+        {
+            let control: Vec<Port> = host
+                .ports
+                .iter()
+                .flat_map(|p| [p.rpc.port().clone(), p.command.clone()])
+                .chain(host.clock_rpc.iter().map(|c| c.port().clone()))
+                .collect();
+            let (sh, port) = (shared.clone(), host.host_status.clone());
+            host.threads.push(spawn("status", move || status::publish_status(&sh, &port, &control))?);
         }
         if let Some(f) = &host.faults {
             let rpc = f.port().clone();
@@ -334,6 +364,10 @@ impl Host {
         if let Some(w) = &self.wrench {
             v.push(w.port().name().to_string());
         }
+        if let Some(a) = &self.applied {
+            v.push(a.name().to_string());
+        }
+        v.push(self.host_status.name().to_string());
         if let Some(f) = &self.faults {
             v.push(f.port().name().to_string());
         }
@@ -409,6 +443,10 @@ impl Host {
         if let Some(w) = &self.wrench {
             note(w.close_blocking());
         }
+        if let Some(a) = &self.applied {
+            note(a.close_blocking());
+        }
+        note(self.host_status.close_blocking());
         if let Some(f) = &self.faults {
             note(f.close_blocking());
         }

@@ -176,7 +176,9 @@ pub(super) fn serve_clock(shared: &Shared, port: &Port) {
     });
 }
 
-pub(super) fn serve_wrench(shared: &Shared, port: &Port) {
+/// gazebo-yarp-plugins' `externalwrench` requests; each accepted one is published on
+/// `applied` (ours, [`crate::proto::status::AppliedWrench`]) with the robot time it starts at.
+pub(super) fn serve_wrench(shared: &Shared, port: &Port, applied: Option<&Port>) {
     serve_requests(shared, port, |b, _| {
         let link = b.get(0).and_then(Value::as_word);
         let nums: Vec<f64> = b.iter().skip(1).filter_map(Value::as_f64).collect();
@@ -184,8 +186,16 @@ pub(super) fn serve_wrench(shared: &Shared, port: &Port) {
             (Some(link), 7, 8) => {
                 let w = [nums[0], nums[1], nums[2], nums[3], nums[4], nums[5]];
                 let mut slot = lock(&shared.slot);
+                let start = slot.dev.simulation().map(|s| s.time());
                 match slot.dev.simulation().map(|s| s.apply_external_wrench(&link, w, nums[6])) {
-                    Some(Ok(())) => Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::OK)]),
+                    Some(Ok(())) => {
+                        drop(slot);
+                        if let (Some(out), Some(start)) = (applied, start) {
+                            let a = crate::proto::status::AppliedWrench { link, wrench: w, duration: nums[6], start };
+                            let _ = out.write(&a.to_bottle());
+                        }
+                        Bottle::from_values(vec![Value::Vocab(crate::proto::vocab::OK)])
+                    }
                     Some(Err(e)) => fail(e.to_string()),
                     None => fail("not a simulation".into()),
                 }
