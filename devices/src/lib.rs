@@ -20,6 +20,7 @@ pub mod nws;
 pub mod proto;
 pub mod realtime;
 pub mod registry;
+pub mod telemetry;
 pub mod whole_body;
 
 pub use device::{Device, DeviceConfig};

@@ -187,8 +187,9 @@ pub enum Cmd {
         #[arg(long)]
         config: PathBuf,
     },
-    /// Shows a served robot in the browser (3D, from its ports) until SIGINT/SIGTERM; prints
-    /// the page's address. The robot is found through yarp.conf.
+    /// Shows a served robot in the browser (3D, overlays, plots, from its ports) until
+    /// SIGINT/SIGTERM, or replays a stored run's log; prints the page's address. The robot is
+    /// found through yarp.conf.
     View {
         /// The robot's port prefix.
         #[arg(long, default_value = "/icubSim")]
@@ -202,6 +203,16 @@ pub enum Cmd {
         /// Frames a second sent to each page (at most 60).
         #[arg(long, default_value_t = 60.0)]
         rate: f64,
+        /// A run's telemetry port, plotted when a run publishes it.
+        #[arg(long, default_value = devices::telemetry::DEFAULT_PORT)]
+        telemetry: String,
+        /// The URDF drawn (default: the iCub model of `icub-models`).
+        #[arg(long)]
+        urdf: Option<PathBuf>,
+        /// Replay a stored run's CSV log (a `wbc demo` or `wbc scenario` output) instead of
+        /// showing a served robot: play, pause, speed and a time slider on the page.
+        #[arg(long)]
+        replay: Option<PathBuf>,
     },
     /// Runs a YARP name server until SIGINT/SIGTERM.
     NameServer {

@@ -133,6 +133,7 @@ pub fn run_demo(exe: &Path, spec: &DemoSpec) -> Result<(DemoReport, Option<Watch
     let sim = with_friction(sim_device::SimConfig::default(), cfg);
     let run_spec = |name: &str, progress: bool| RunSpec {
         pace: false,
+        telemetry: None,
         name: name.into(),
         config: cfg.clone(),
         controller: Default::default(),
@@ -154,6 +155,8 @@ pub fn run_demo(exe: &Path, spec: &DemoSpec) -> Result<(DemoReport, Option<Watch
             t0.elapsed().as_secs_f64()
         );
     }
+    // The run's CoM, reference and errors, live, for the view (and `yarp read`).
+    let telemetry = devices::telemetry::TelemetryWriter::open(&served.net, devices::telemetry::DEFAULT_PORT)?;
     let view = match spec.view {
         Some(bind) => {
             let v = crate::view::start(&served.net, &crate::view::ViewConfig { bind, ..Default::default() })?;
@@ -181,7 +184,7 @@ pub fn run_demo(exe: &Path, spec: &DemoSpec) -> Result<(DemoReport, Option<Watch
         };
         println!("balancing at 100 Hz over the 1 kHz firmware, {what}, {} s in lockstep:", spec.duration);
     }
-    let tcp = RunSpec { pace: view.is_some(), ..run_spec("demo-over-tcp", spec.progress) };
+    let tcp = RunSpec { pace: view.is_some(), telemetry: Some(&telemetry), ..run_spec("demo-over-tcp", spec.progress) };
     let (stats, log, err) = run_balancing(&mut wb, &tcp, false)?;
     let model = wb.model().clone();
     drop(wb);

@@ -131,10 +131,15 @@ fn run(cmd: Cmd) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::View { robot, local, bind, rate } => {
-            let net = Network::default_network().context("finding the name server (yarp.conf)")?;
-            let cfg = wbc::view::ViewConfig { bind, robot, local, rate_hz: rate, urdf: None };
-            let view = wbc::view::start(&net, &cfg)?;
+        Cmd::View { robot, local, bind, rate, telemetry, urdf, replay } => {
+            let cfg = wbc::view::ViewConfig { bind, robot, local, rate_hz: rate, urdf, telemetry };
+            let view = match replay {
+                Some(file) => wbc::view::start_replay(&file, &cfg)?,
+                None => {
+                    let net = Network::default_network().context("finding the name server (yarp.conf)")?;
+                    wbc::view::start(&net, &cfg)?
+                }
+            };
             println!("wbc view: {}", view.url());
             robot_interface::catch_signals();
             while !robot_interface::stop_requested() {

@@ -344,3 +344,76 @@ fn overlays_show_the_contacts_a_push_while_it_acts_and_the_plots_and_status_fill
     assert!((f(&status["time"]) - 2.1).abs() < 1e-6 && status["running"] == false, "{status}");
     assert_eq!(b.eval("wbcView.missing"), serde_json::json!([]), "the simulated iCub publishes everything");
 }
+
+#[test]
+#[ignore = "needs icub-models and chromium"]
+fn a_stored_run_replays_to_its_last_frame_scrubs_and_shows_its_rows() {
+    let _one = one_browser();
+    test_support::refs::require_icub_model();
+    test_support::refs::require_chromium();
+    // A short demo's log, written as every run writes it.
+    let out = test_support::process::TempDir::new("wbc-replay-run");
+    let status = std::process::Command::new(exe())
+        .args(["demo", "--duration", "2", "--no-baseline", "--out"])
+        .arg(out.path())
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let csv = out.path().join("demo-over-tcp.csv");
+    // The rows, read here from the file: time and the left knee's column.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines().filter(|l| !l.starts_with('#'));
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let knee = header.iter().position(|h| *h == "q_l_knee").expect("the knee's column");
+    let rows: Vec<(f64, f64)> = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].parse().unwrap(), f[knee].parse().unwrap())
+        })
+        .collect();
+    let cfg = ViewConfig { bind: "127.0.0.1:0".parse().unwrap(), ..Default::default() };
+    let view = wbc::view::start_replay(&csv, &cfg).unwrap();
+    let mut b = Browser::open(&view.url(), 800, 600, "replay");
+    b.wait_for(
+        "window.wbcView && wbcView.meshesLoaded && wbcView.replay && wbcView.frames > 0",
+        Duration::from_secs(90),
+    );
+    let frames = b.eval("wbcView.replay.frames").as_u64().unwrap();
+    eprintln!("replay: {} rows, {frames} frames", rows.len());
+    let duration = rows.last().unwrap().0 - rows[0].0;
+    assert!(
+        frames as f64 <= 60.0 * duration + 2.0 && 2 * frames >= rows.len() as u64,
+        "decimated to at most 60 a second of robot time: {frames} of {} rows over {duration} s",
+        rows.len()
+    );
+    // Played faster, it reaches the last frame: the log's last row.
+    b.eval("wbcView.setSpeed(4)");
+    b.wait_for("wbcView.replay.reachedEnd && !wbcView.replay.playing", Duration::from_secs(30));
+    frames_drawn(&mut b);
+    let (t_end, knee_end) = *rows.last().unwrap();
+    assert!((f(&b.eval("wbcView.time")) - t_end).abs() < 1e-9, "the last frame is the last row");
+    assert!((f(&b.eval("wbcView.joints.l_knee")) - knee_end).abs() < 1e-6);
+    // Scrubbed back to the middle: the frame shows the row of its time.
+    b.eval(&format!("wbcView.seek({})", frames / 2));
+    frames_drawn(&mut b);
+    let t = f(&b.eval("wbcView.time"));
+    let row = rows.iter().find(|r| (r.0 - t).abs() < 1e-9).unwrap_or_else(|| panic!("no row at t = {t}"));
+    let shown = f(&b.eval("wbcView.joints.l_knee"));
+    assert!((shown - row.1).abs() < 1e-6, "at t = {t}: the knee at {shown}, the row says {}", row.1);
+    assert!(t > 0.5 && t < t_end - 0.5, "the middle: {t}");
+    assert!(!b.eval("wbcView.replay.playing").as_bool().unwrap(), "a seek does not start playing");
+    // The run's own plots: the feet's forces, its CoM against the reference and its errors
+    // (a log keeps no joint torques).
+    let plotted = b.eval("wbcView.plotted");
+    assert_eq!(plotted.as_array().unwrap().len(), 3, "{plotted}");
+    // The whole run, 4 series of the CoM panel a frame each.
+    assert_eq!(plotted[1]["points"].as_u64().unwrap(), 4 * frames, "{plotted}");
+    if let Some(dir) = std::env::var_os("VIEW_SHOTS") {
+        b.screenshot().save(&Path::new(&dir).join("replay.png"));
+    }
+}
+
+fn frames_drawn(b: &mut Browser) {
+    frames(b, 3);
+}

@@ -201,14 +201,16 @@ function resize() {
 const plotCanvas = document.getElementById('plot-canvas');
 const partSelect = document.getElementById('part');
 const HISTORY = 600; // samples kept: 10 s at 60 frames a second
-const history = { t: [], torques: [], fz: [], com: [], err: [] };
+// Live: the last HISTORY samples. A replay: the whole run, drawn once it is loaded, with a
+// cursor at the frame shown.
+const history = { t: [], torques: [], fz: [], com: [], err: [], cap: HISTORY, frozen: false };
 view.history = history;
 const PALETTE = ['#5ab0ff', '#ff9f1c', '#3dff7a', '#ff3df2', '#ffe14d', '#ff6b6b', '#9d8cff', '#4de1d2'];
 // A sample per robot time reached: a paused (lockstep) robot's plots hold still.
 function record() {
   const t = history.t;
-  if (t.length && !(view.time > t[t.length - 1])) return;
-  const push = (a, x) => { a.push(x); if (a.length > HISTORY) a.shift(); };
+  if (history.frozen || (t.length && !(view.time > t[t.length - 1]))) return;
+  const push = (a, x) => { a.push(x); if (a.length > history.cap) a.shift(); };
   push(history.t, view.time);
   push(history.torques, names.map((n) => view.torques[n]));
   push(history.fz, view.feet.map((f) => (f.measured ? f.force[2] : NaN)));
@@ -245,6 +247,13 @@ function plotPanel(ctx, x, y, w, h, title, series, values) {
     }
     ctx.stroke();
     ctx.fillStyle = ctx.strokeStyle;
+    if (view.replay && Number.isFinite(view.time)) {
+      ctx.strokeStyle = '#d8dde6';
+      ctx.beginPath();
+      const cx = x + 40 + (w - 50) * (view.time - t0) / span;
+      ctx.moveTo(cx, y + 20); ctx.lineTo(cx, y + h - 16);
+      ctx.stroke();
+    }
     const perRow = Math.max(1, Math.floor((w - 50) / 80));
     ctx.fillText(s.label, x + 46 + 80 * (i % perRow), y + 34 + 12 * Math.floor(i / perRow));
   });
@@ -264,7 +273,10 @@ function drawPlots() {
   for (let p = 0; p < part; p++) first += partSizes[p] || 0;
   const tq = [];
   for (let k = first; k < first + (partSizes[part] || 0); k++) tq.push({ label: names[k], index: k });
-  panels.push(['joint torques (N m)', tq, history.torques]);
+  // A log keeps no joint torques: a replay shows none.
+  const anyTorque = history.torques.some((row) => row.some(Number.isFinite));
+  if (!view.replay || anyTorque) panels.push(['joint torques (N m)', tq, history.torques]);
+  partSelect.style.display = !view.replay || anyTorque ? '' : 'none';
   panels.push(['feet normal force (N)', view.feet.map((f, i) => ({ label: f.name, index: i })), history.fz]);
   if (view.telemetry) {
     panels.push(['CoM and its reference (m)', ['x', 'x ref', 'y', 'y ref'].map((l, i) => ({ label: l, index: i })), history.com]);
@@ -426,6 +438,10 @@ async function startReplay(info) {
     at += 4 + len;
   }
   const times = frames.map((f) => new DataView(f).getFloat64(8, true));
+  // The whole run's plots, once.
+  history.cap = Infinity;
+  for (const f of frames) decode(f); // each records its sample
+  history.frozen = true;
   document.body.classList.add('replay');
   const r = (view.replay = { frames: frames.length, times, index: 0, playing: true, speed: 1, reachedEnd: false,
     duration: times.length ? times[times.length - 1] - times[0] : 0, source: info.source });
@@ -443,7 +459,7 @@ async function startReplay(info) {
   const restart = () => { wall0 = performance.now(); t0 = times[r.index]; };
   view.seek = (k) => { show(k); restart(); };
   view.setPlaying = (on) => { r.playing = !!on; play.textContent = r.playing ? 'pause' : 'play'; restart(); };
-  view.setSpeed = (x) => { r.speed = Number(x); restart(); };
+  view.setSpeed = (x) => { r.speed = Number(x); speed.value = String(x); restart(); };
   play.onclick = () => view.setPlaying(!r.playing);
   speed.onchange = () => view.setSpeed(speed.value);
   scrub.oninput = () => view.seek(Number(scrub.value));

@@ -197,6 +197,9 @@ pub struct RunSpec<'a> {
     /// Pace the lockstep run to the wall clock (robot time never ahead of the wall time since
     /// the start): to watch it, e.g. in `wbc view`. Off, it runs as fast as it can.
     pub pace: bool,
+    /// Where each control step's CoM, reference and errors are published
+    /// ([`devices::telemetry`]), for `wbc view`.
+    pub telemetry: Option<&'a devices::telemetry::TelemetryWriter>,
 }
 
 /// One progress line.
@@ -257,6 +260,7 @@ pub fn run_balancing(wb: &mut WholeBody, spec: &RunSpec, truth: bool) -> Result<
     let mut fallen = None;
     let mut pushed = vec![false; spec.pushes.len()];
     let wall0 = std::time::Instant::now();
+    let mut published = f64::NEG_INFINITY;
     let stats = run_with(
         c.as_mut(),
         wb,
@@ -275,6 +279,18 @@ pub fn run_balancing(wb: &mut WholeBody, spec: &RunSpec, truth: bool) -> Result<
                     let n = l.samples.len();
                     if n == 1 || (x.t + 1e-9).floor() > (l.samples[n - 2].t + 1e-9).floor() {
                         print_progress(x);
+                    }
+                }
+            }
+            if let Some(w) = spec.telemetry {
+                let l = log.borrow();
+                if let Some(x) = l.samples.last().filter(|x| x.t > published) {
+                    published = x.t;
+                    let [a, b, c] = x.com_ref;
+                    let [d, e, f] = x.com;
+                    // A viewer's copy of what the log keeps: a closed port does not stop the run.
+                    if let Err(err) = w.write(x.t, &[a, b, c, d, e, f, x.momentum_error, x.posture_error]) {
+                        tracing::debug!("telemetry: {err}");
                     }
                 }
             }

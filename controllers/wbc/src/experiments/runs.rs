@@ -192,6 +192,7 @@ pub fn run_driving(
     let delay = if variant == Variant::Delay { 1 } else { 0 };
     let spec = RunSpec {
         pace: false,
+        telemetry: None,
         name,
         config: cfg.clone(),
         controller: controller.clone(),

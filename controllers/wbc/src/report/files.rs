@@ -11,8 +11,18 @@ use super::log::Log;
 use super::metrics::{real_patches, Metrics};
 use super::plot::plot_svg;
 
-/// The log as CSV, with the run's metadata as `#` comment lines first.
-pub fn write_csv(path: &Path, log: &Log) -> Result<()> {
+/// The columns of the configuration a CSV row ends with (when the run recorded it): the
+/// base pose in the WBI's world (position, then quaternion x y z w), then each joint's
+/// position as `q_<joint>` (rad), the model's joints in order. `wbc view --replay` draws them.
+pub const BASE_POSE_COLUMNS: [&str; 7] = ["base_px", "base_py", "base_pz", "base_qx", "base_qy", "base_qz", "base_qw"];
+
+/// The log as CSV, with the run's metadata as `#` comment lines first; `joints` names the
+/// model's joints, for the configuration columns ([`BASE_POSE_COLUMNS`]).
+pub fn write_csv(path: &Path, log: &Log, joints: &[&str]) -> Result<()> {
+    // Every sample's configuration, or none (a baseline records none).
+    let configurations = (log.configurations.len() == log.samples.len()
+        && log.configurations.iter().all(|(_, c)| c.joint_pos.len() == joints.len()))
+    .then_some(&log.configurations);
     let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("{}", path.display()))?);
     writeln!(f, "# {}", log.name)?;
     writeln!(f, "# {}", serde_json::to_string(&log.meta)?)?;
@@ -34,9 +44,17 @@ pub fn write_csv(path: &Path, log: &Log) -> Result<()> {
             write!(f, ",{name}_{col}")?;
         }
     }
+    if configurations.is_some() {
+        for c in BASE_POSE_COLUMNS {
+            write!(f, ",{c}")?;
+        }
+        for j in joints {
+            write!(f, ",q_{j}")?;
+        }
+    }
     writeln!(f)?;
     let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.6e}"));
-    for x in &log.samples {
+    for (k, x) in log.samples.iter().enumerate() {
         write!(
             f,
             "{:.4},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{},{}",
@@ -71,6 +89,15 @@ pub fn write_csv(path: &Path, log: &Log) -> Result<()> {
                 opt(fs.lift)
             )?;
         }
+        if let Some((_, c)) = configurations.map(|c| &c[k]) {
+            let q = nalgebra::UnitQuaternion::from_matrix(&c.base.rot);
+            for v in [c.base.pos.x, c.base.pos.y, c.base.pos.z, q.i, q.j, q.k, q.w] {
+                write!(f, ",{v:.9e}")?;
+            }
+            for v in c.joint_pos.iter() {
+                write!(f, ",{v:.9e}")?;
+            }
+        }
         writeln!(f)?;
     }
     Ok(())
@@ -84,7 +111,8 @@ pub fn write_outputs(dir: &Path, log: &Log, m: &Metrics, model: &wbi::Model) -> 
     let patches = real_patches(model, &log.feet)?;
     let (csv, svg, json) =
         (dir.join(format!("{stem}.csv")), dir.join(format!("{stem}.svg")), dir.join(format!("{stem}.json")));
-    write_csv(&csv, log)?;
+    let joints: Vec<&str> = model.joints.iter().map(|j| j.name.as_str()).collect();
+    write_csv(&csv, log, &joints)?;
     let seed = log.meta.pointer("/run/seed").map(|v| v.to_string()).unwrap_or_else(|| "-".into());
     let caption = format!("{} · commit {} · seed {}", log.name, COMMIT, seed);
     plot_svg(&svg, log, &patches, &caption)?;

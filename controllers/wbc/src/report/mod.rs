@@ -9,5 +9,6 @@ pub mod metrics;
 pub mod plot;
 
 pub use claim::{CheckedAgainst, Claim, Info, Report, COMMIT};
+pub use files::{write_csv, write_outputs, BASE_POSE_COLUMNS};
 pub use log::{FootSample, Log, Sample};
 pub use metrics::{metrics, Metrics};

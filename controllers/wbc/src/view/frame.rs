@@ -40,6 +40,9 @@ pub const KIND_STATE: u8 = 1;
 /// Bytes before the joints.
 pub const HEADER: usize = 52;
 
+/// The most frames a second a page is sent (live), or a replay keeps of a run.
+pub const MAX_RATE_HZ: f64 = 60.0;
+
 /// Section tags (see the module).
 pub mod tag {
     /// Joint torques.

@@ -26,6 +26,10 @@ pub const CONTACT_ON: f64 = 30.0;
 /// ...and leaves it below this one (N).
 pub const CONTACT_OFF: f64 = 15.0;
 
+/// What a log records of one foot's measured contact: its normal force (N) and its CoP in
+/// the foot's contact frame (m; `None`: none).
+pub type LoggedFoot = (f64, Option<(f64, f64)>);
+
 /// One foot's overlay, world frame (m, N).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct FootOverlay {
@@ -214,6 +218,55 @@ impl OverlayModel {
             Some((at.pos.into(), [p.wrench[0], p.wrench[1], p.wrench[2]]))
         });
         &self.out
+    }
+}
+
+impl OverlayModel {
+    /// The overlays of a logged instant ([`super::replay`]): joint positions `q` (the view's
+    /// order), the base pose (position, quaternion x y z w), and per foot of [`FEET`] what the
+    /// log recorded of its measured contact wrench: the normal force and the CoP in the
+    /// foot's contact frame (`None`: not logged). The force is drawn along the contact
+    /// normal (the log keeps no tangential force).
+    pub fn update_logged(&mut self, q: &[f64], base: &[f64; 7], feet: &[Option<LoggedFoot>]) -> &Overlays {
+        for (k, v) in self.from_view.iter().enumerate() {
+            self.st.joint_pos[k] = v.and_then(|i| q.get(i).copied()).filter(|x| x.is_finite()).unwrap_or(0.0);
+        }
+        self.st.base = pose_of(base);
+        self.out.base = Some((*base, false));
+        self.out.push = None;
+        if dynamics::com_and_jacobian(&self.model, &mut self.data, &self.st).is_err()
+            || dynamics::forward_kinematics(&self.model, &mut self.data, &self.st).is_err()
+        {
+            return &self.out;
+        }
+        self.out.com = self.data.com.into();
+        self.corners.clear();
+        for (k, f) in self.feet.iter().enumerate() {
+            let o = &mut self.out.feet[k];
+            let Ok(sole) = dynamics::frame_pose(&self.model, &self.data, f.sole) else { continue };
+            o.sole = sole.pos.into();
+            let logged = feet.get(f.k).copied().flatten();
+            o.measured = logged.is_some();
+            let (fz, cop) = logged.unwrap_or((0.0, None));
+            self.contact[k] = if self.contact[k] { fz > CONTACT_OFF } else { fz > CONTACT_ON };
+            o.contact = self.contact[k];
+            let c = sole.compose(&f.patch.placement);
+            o.force = (c.rot.column(2) * fz).into();
+            o.cop = cop.filter(|_| o.contact).map(|(x, y)| c.apply(&V3::new(x, y, 0.0)).into());
+            if o.contact {
+                let p = &f.patch;
+                for (x, y) in [(-p.x.0, -p.y.0), (p.x.1, -p.y.0), (p.x.1, p.y.1), (-p.x.0, p.y.1)] {
+                    self.corners.push(c.apply(&V3::new(x, y, 0.0)).into());
+                }
+            }
+        }
+        convex_hull_xy(&mut self.corners, &mut self.out.support);
+        &self.out
+    }
+
+    /// The model's frames of the feet ([`FEET`]'s sole names) it has, by their index there.
+    pub fn foot_names(&self) -> Vec<(usize, &str)> {
+        self.feet.iter().map(|f| (f.k, self.model.frames[f.sole].name.as_str())).collect()
     }
 }
 
