@@ -10,6 +10,14 @@ use tungstenite::Message;
 use wbc::view::frame::decode_state;
 use wbc::view::{start, ViewConfig};
 
+/// One test at a time: each runs a simulated robot, and one measures the demo's pace against
+/// the wall clock, which two robots on two cores would not keep.
+static ONE_ROBOT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_robot() -> std::sync::MutexGuard<'static, ()> {
+    ONE_ROBOT.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 fn page(url: &str) -> tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<std::net::TcpStream>> {
     let (mut ws, _) = tungstenite::connect(url).expect("a WebSocket");
     if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_mut() {
@@ -20,6 +28,7 @@ fn page(url: &str) -> tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream
 
 #[test]
 fn pages_get_the_newest_state_at_most_60_times_a_second_and_garbage_closes_only_its_page() {
+    let _one = one_robot();
     let ns = yarp_lite::name::NameServer::start_blocking("127.0.0.1:0".parse().unwrap(), None).unwrap();
     let net = devices::nwc::Network::with_name_server(ns.addr());
     let axes: Vec<String> = ["l_shoulder_pitch", "l_shoulder_roll", "l_elbow"].iter().map(|s| s.to_string()).collect();
@@ -104,6 +113,7 @@ fn pages_get_the_newest_state_at_most_60_times_a_second_and_garbage_closes_only_
 #[test]
 #[ignore = "needs icub-models"]
 fn the_demo_with_view_waits_for_a_page_runs_at_the_wall_clock_s_pace_and_stays_shown() {
+    let _one = one_robot();
     use std::io::BufRead;
     test_support::refs::require_icub_model();
     let out = test_support::process::TempDir::new("wbc-demo-view");
@@ -173,4 +183,121 @@ fn the_demo_with_view_waits_for_a_page_runs_at_the_wall_clock_s_pace_and_stays_s
     }
     let st = child.0.wait().unwrap();
     assert!(st.success(), "{st}");
+}
+
+/// The next state frame a page reads (within the socket's 5 s timeout).
+fn next_state(
+    p: &mut tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<std::net::TcpStream>>,
+) -> wbc::view::frame::DecodedState {
+    loop {
+        if let Message::Binary(f) = p.read().expect("a frame") {
+            return decode_state(&f).expect("a state frame");
+        }
+    }
+}
+
+/// Reads frames until one satisfies `want`, or fails after `within` saying `what`.
+fn until(
+    p: &mut tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<std::net::TcpStream>>,
+    within: Duration,
+    what: &str,
+    want: impl Fn(&wbc::view::frame::DecodedState) -> bool,
+) -> (wbc::view::frame::DecodedState, Duration) {
+    let t0 = Instant::now();
+    loop {
+        let f = next_state(p);
+        if want(&f) {
+            return (f, t0.elapsed());
+        }
+        assert!(t0.elapsed() < within, "{what} within {within:?}: last frame lost={} t={}", f.lost, f.time);
+    }
+}
+
+#[test]
+#[ignore = "needs icub-models"]
+fn a_robot_that_goes_away_shows_as_lost_and_comes_back_when_it_returns() {
+    let _one = one_robot();
+    test_support::refs::require_icub_model();
+    let ns = yarp_lite::name::NameServer::start_blocking("127.0.0.1:0".parse().unwrap(), None).unwrap();
+    let net = devices::nwc::Network::with_name_server(ns.addr());
+    let text =
+        robot_interface::ICUB_SIM_TOML.replacen("[network]", &format!("[network]\nname_server = \"{}\"", ns.addr()), 1);
+    let cfg = robot_interface::InterfaceConfig::parse(&text).unwrap();
+    let robot = robot_interface::start(&cfg).unwrap();
+    let mut clock = devices::nwc::RemoteClock::connect(&net, "/clock/rpc", "/test/clock").unwrap();
+    clock.step_and_wait(300).unwrap();
+    let view = start(&net, &ViewConfig { bind: "127.0.0.1:0".parse().unwrap(), ..Default::default() }).unwrap();
+    let mut p = page(&format!("ws://{}/ws", view.addr()));
+    let Message::Text(_) = p.read().unwrap() else { panic!("the hello first") };
+    let has = |f: &wbc::view::frame::DecodedState, tag: u8| f.section(tag).is_some();
+    let (live, _) = until(&mut p, Duration::from_secs(5), "a live frame", |f| {
+        !f.lost && f.base.is_some() && has(f, wbc::view::frame::tag::STATUS)
+    });
+    assert!((live.time - 0.3).abs() < 1e-9, "{}", live.time);
+    // The robot goes away: its frames say lost, its status and base pose are gone.
+    drop(clock);
+    robot.stop().unwrap();
+    let (gone, after) = until(&mut p, Duration::from_secs(5), "lost", |f| f.lost);
+    eprintln!("view: the robot shown lost {after:?} after it stopped");
+    let (gone, _) = if has(&gone, wbc::view::frame::tag::STATUS) {
+        until(&mut p, Duration::from_secs(5), "the status gone", |f| !has(f, wbc::view::frame::tag::STATUS))
+    } else {
+        (gone, Duration::ZERO)
+    };
+    assert!(gone.lost && gone.base.is_none(), "lost, and no base pose");
+    // It returns (a new process would serve the same ports): shown again, from its new start.
+    let robot = robot_interface::start(&cfg).unwrap();
+    let mut clock = devices::nwc::RemoteClock::connect(&net, "/clock/rpc", "/test/clock2").unwrap();
+    clock.step_and_wait(100).unwrap();
+    let (back, after) = until(&mut p, Duration::from_secs(10), "back", |f| {
+        !f.lost && f.base.is_some() && has(f, wbc::view::frame::tag::STATUS)
+    });
+    eprintln!("view: the robot shown again {after:?} after it returned");
+    assert!((back.time - 0.1).abs() < 1e-9, "the returned robot's own time: {}", back.time);
+    let feet = back.section(wbc::view::frame::tag::FEET).unwrap();
+    assert_eq!(feet[0] & 1, 1, "its feet's F/T read again");
+    drop(clock);
+    robot.stop().unwrap();
+}
+
+#[test]
+#[ignore = "needs icub-models"]
+fn a_robot_without_ground_truth_is_drawn_at_the_wbi_s_estimate_labelled_as_such() {
+    let _one = one_robot();
+    test_support::refs::require_icub_model();
+    let ns = yarp_lite::name::NameServer::start_blocking("127.0.0.1:0".parse().unwrap(), None).unwrap();
+    let net = devices::nwc::Network::with_name_server(ns.addr());
+    // The simulated iCub without its base-state port: as a real robot, no ground truth.
+    let truth_port = "[[device.serve.sensors]]\nkind = \"base_state\"\nname = \"/icubSim/floating_base/state:o\"\nbase_link = \"root_link\"\n";
+    assert!(robot_interface::ICUB_SIM_TOML.contains(truth_port));
+    let text = robot_interface::ICUB_SIM_TOML.replacen(truth_port, "", 1).replacen(
+        "[network]",
+        &format!("[network]\nname_server = \"{}\"", ns.addr()),
+        1,
+    );
+    let robot = robot_interface::start(&robot_interface::InterfaceConfig::parse(&text).unwrap()).unwrap();
+    let mut clock = devices::nwc::RemoteClock::connect(&net, "/clock/rpc", "/test/clock").unwrap();
+    clock.step_and_wait(1000).unwrap();
+    let view = start(&net, &ViewConfig { bind: "127.0.0.1:0".parse().unwrap(), ..Default::default() }).unwrap();
+    let mut p = page(&format!("ws://{}/ws", view.addr()));
+    let Message::Text(hello) = p.read().unwrap() else { panic!("the hello first") };
+    assert!(hello.contains("estimate") && !hello.contains("ground truth"), "{hello}");
+    let (f, _) = until(&mut p, Duration::from_secs(5), "an estimated base", |f| f.base.is_some());
+    assert!(f.base_estimated && !f.lost, "flagged as estimated");
+    // Against the simulator's truth, read in-process: the estimate's world is the left sole at
+    // the start, so the root must be where the truth has it seen from the left sole.
+    let (root, sole) = robot.hosts().next().unwrap().1.with_device(|d| {
+        let sim = d.as_any_mut().downcast_mut::<sim_device::SimRobot>().unwrap();
+        (sim.state().base, sim.frame_pose("l_sole").unwrap())
+    });
+    let want = sole.inverse().compose(&root);
+    let b = f.base.unwrap().map(f64::from);
+    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(b[6], b[3], b[4], b[5]));
+    let dp = (nalgebra::Vector3::new(b[0], b[1], b[2]) - want.pos).norm();
+    let dr = q.angle_to(&nalgebra::UnitQuaternion::from_matrix(&want.rot));
+    eprintln!("view: the estimated root is {:.2} mm and {:.4} rad from the truth", dp * 1e3, dr);
+    // Measured: 0.41 mm and 0.0009 rad (the leg kinematics through the encoders).
+    assert!(dp < 0.9e-3 && dr < 2e-3, "estimate {b:?} against {want:?}");
+    drop(clock);
+    robot.stop().unwrap();
 }

@@ -1,7 +1,9 @@
 //! [`RemoteBaseState`]: a simulation's true floating-base state, streamed as
 //! gazebo-yarp-plugins' `gazebo_basestate` behind an `analogServer` streams it (ours and
 //! gazebo's: `/<robot>/floating_base/state:o`, a vector of 18 values, see
-//! [`crate::interfaces::BaseState`]). Read-only: a subscription, the newest message kept.
+//! [`crate::interfaces::BaseState`]). Read-only: a subscription, the newest message kept;
+//! when none has come for [`RESUBSCRIBE_AFTER`] (a robot restarted has new ports), it
+//! subscribes again, at most that often.
 
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -13,9 +15,15 @@ use crate::interfaces::BaseState;
 
 use super::comm;
 
+/// Silence after which a subscription is made again.
+pub const RESUBSCRIBE_AFTER: Duration = Duration::from_millis(500);
+
 /// A subscription to a base-state port.
 pub struct RemoteBaseState {
     port: Port,
+    net: Network,
+    remote: String,
+    last_try: Mutex<Instant>,
     last: Mutex<Option<(BaseState, Stamp, Instant)>>,
     scratch: Mutex<Vec<f64>>,
 }
@@ -26,7 +34,14 @@ impl RemoteBaseState {
     pub fn connect(net: &Network, remote: &str, local: &str) -> Result<RemoteBaseState> {
         let port = Port::builder(local).network(net).input(InputPolicy::Latest).open_blocking().map_err(comm(local))?;
         super::subscribe(net, remote, port.name(), Carrier::Tcp)?;
-        Ok(RemoteBaseState { port, last: Mutex::new(None), scratch: Mutex::new(Vec::with_capacity(18)) })
+        Ok(RemoteBaseState {
+            port,
+            net: net.clone(),
+            remote: remote.to_string(),
+            last_try: Mutex::new(Instant::now()),
+            last: Mutex::new(None),
+            scratch: Mutex::new(Vec::with_capacity(18)),
+        })
     }
 
     /// The newest state, its stamp, and how long ago it arrived (`None`: none yet). A
@@ -42,6 +57,13 @@ impl RemoteBaseState {
                 .try_into()
                 .map_err(|_| DeviceError::Communication(format!("a base state has 18 values, this one {}", v.len())))?;
             *last = Some((BaseState { values }, m.stamp(), m.arrived));
+        }
+        let silent = last.is_none_or(|(_, _, at)| at.elapsed() > RESUBSCRIBE_AFTER);
+        let mut tried = self.last_try.lock().unwrap_or_else(|p| p.into_inner());
+        if silent && tried.elapsed() > RESUBSCRIBE_AFTER {
+            *tried = Instant::now();
+            // Best effort: a robot still away is tried again later.
+            let _ = super::subscribe(&self.net, &self.remote, self.port.name(), Carrier::Tcp);
         }
         Ok(last.map(|(b, s, at)| (b, s, at.elapsed())))
     }

@@ -35,6 +35,11 @@ pub struct Monitored {
 
 /// Subscriptions to a robot's monitor streams (see the module).
 pub struct RobotMonitor {
+    net: Network,
+    /// The robot's streams found at connection, and our input for each (status, applied,
+    /// safety), for subscribing again after the robot restarts.
+    found: Vec<(String, String)>,
+    last_try: Instant,
     status: Option<Port>,
     applied: Option<Port>,
     safety: Option<Port>,
@@ -47,7 +52,7 @@ impl RobotMonitor {
     /// lists.
     pub fn connect(net: &Network, robot: &str, local: &str) -> Result<RobotMonitor> {
         let robot = robot.trim_end_matches('/');
-        let mut missing = Vec::new();
+        let (mut missing, mut found) = (Vec::new(), Vec::new());
         let mut open = |remote: String, name: &str, policy: InputPolicy| -> Result<Option<Port>> {
             let listed = net.client().and_then(|c| c.query(&remote).ok().flatten()).is_some();
             if !listed {
@@ -57,12 +62,22 @@ impl RobotMonitor {
             let l = format!("{local}/{name}");
             let port = Port::builder(&l).network(net).input(policy).open_blocking().map_err(comm(&l))?;
             subscribe(net, &remote, port.name(), Carrier::Tcp)?;
+            found.push((remote, port.name().to_string()));
             Ok(Some(port))
         };
         let status = open(format!("{robot}/status:o"), "status:i", InputPolicy::Latest)?;
         let applied = open(format!("{robot}/applyExternalWrench/applied:o"), "applied:i", InputPolicy::Fifo(16))?;
         let safety = open(format!("{robot}/safety:o"), "safety:i", InputPolicy::Fifo(64))?;
-        Ok(RobotMonitor { status, applied, safety, missing, seen: Monitored::default() })
+        Ok(RobotMonitor {
+            net: net.clone(),
+            found,
+            last_try: Instant::now(),
+            status,
+            applied,
+            safety,
+            missing,
+            seen: Monitored::default(),
+        })
     }
 
     /// The streams this robot does not publish.
@@ -107,6 +122,15 @@ impl RobotMonitor {
         });
         if let Some(s) = status {
             self.seen.status = Some((s, Instant::now()));
+        }
+        // The status comes ten times a second: silent for half a second, the robot went away
+        // (or restarted, with new ports): subscribe again, at most that often.
+        let silent = self.seen.status.as_ref().is_none_or(|(_, at)| at.elapsed() > Duration::from_millis(500));
+        if self.status.is_some() && silent && self.last_try.elapsed() > Duration::from_millis(500) {
+            self.last_try = Instant::now();
+            for (remote, local) in &self.found {
+                let _ = subscribe(&self.net, remote, local, Carrier::Tcp);
+            }
         }
         if push.is_some() {
             self.seen.push = push;
