@@ -98,7 +98,8 @@ pub struct ServedRobot {
 
 impl ServedRobot {
     /// Starts `exe serve` (`exe`: the `wbc` executable) on `icub-sim.toml` with `edit`
-    /// applied to its text; returns once its clock is registered (at most 60 s).
+    /// applied to its text; returns once its clock is registered (at most 60 s). The served
+    /// process is stopped when this is dropped, or when the thread that called this exits.
     pub fn start(exe: &Path, edit: impl Fn(String) -> String, stdout: Stdio) -> Result<ServedRobot> {
         let ns = NameServer::start_blocking("127.0.0.1:0".parse()?, None).context("starting a name server")?;
         let net = Network::with_name_server(ns.addr());
@@ -111,15 +112,28 @@ impl ServedRobot {
             1,
         );
         std::fs::write(&cfg, edit(text))?;
-        let mut process = ChildProcess(
-            Command::new(exe)
-                .args(["serve", "--config"])
-                .arg(&cfg)
-                .stdout(stdout)
-                .stderr(Stdio::inherit())
-                .spawn()
-                .with_context(|| format!("starting {} serve", exe.display()))?,
-        );
+        let mut cmd = Command::new(exe);
+        cmd.args(["serve", "--config"]).arg(&cfg).stdout(stdout).stderr(Stdio::inherit());
+        // The served robot ends with us, however we end (a kill included): it gets SIGTERM
+        // (and unregisters its ports) when the thread that started it exits. A robot left
+        // running republishes its state every 5 ms for nobody, on the CPU of what runs next.
+        let parent = std::process::id();
+        // SAFETY: between fork and exec the child calls only async-signal-safe functions
+        // (prctl, getppid, _exit) and allocates nothing.
+        unsafe {
+            use std::os::unix::process::CommandExt;
+            cmd.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // The parent died before the prctl: nothing would signal us.
+                if libc::getppid() as u32 != parent {
+                    libc::_exit(1);
+                }
+                Ok(())
+            });
+        }
+        let mut process = ChildProcess(cmd.spawn().with_context(|| format!("starting {} serve", exe.display()))?);
         let t0 = Instant::now();
         while net.client().and_then(|c| c.query("/clock/rpc").ok().flatten()).is_none() {
             if let Ok(Some(st)) = process.0.try_wait() {

@@ -154,14 +154,22 @@ fn the_demo_with_view_waits_for_a_page_runs_at_the_wall_clock_s_pace_and_stays_s
     assert!(first.time < 0.3, "the run started with the page: t = {}", first.time);
     let z = first.base.expect("the base pose")[2];
     assert!(z > 0.5 && z < 0.7, "standing: root at {z} m");
-    // At the wall clock's pace: a second of wall time is about a second of robot time.
+    // At the wall clock's pace once it runs (the run connects its controller after the page
+    // came, a quarter of a second here): a second of wall time is about a second of robot
+    // time.
+    let mut a = next(&mut p).time;
+    while a == first.time {
+        a = next(&mut p).time;
+    }
     let t0 = Instant::now();
-    let a = next(&mut p).time;
     while t0.elapsed() < Duration::from_secs(1) {
         next(&mut p);
     }
     let b = next(&mut p).time;
-    assert!((b - a - t0.elapsed().as_secs_f64()).abs() < 0.25, "{} s of robot time in {:?}", b - a, t0.elapsed());
+    let lag = b - a - t0.elapsed().as_secs_f64();
+    eprintln!("demo --view: {:.3} s of robot time in {:?} of wall time", b - a, t0.elapsed());
+    // Measured: −2 to +12 ms; each end's frame may be up to a frame period (17 ms) old.
+    assert!(lag.abs() < 0.05, "{} s of robot time in {:?}", b - a, t0.elapsed());
     // After the run the robot stays shown, its time stopped at the end (frames already in
     // our socket's buffer are read through first).
     line("goes on showing the robot");
@@ -281,7 +289,10 @@ fn a_robot_without_ground_truth_is_drawn_at_the_wbi_s_estimate_labelled_as_such(
     let view = start(&net, &ViewConfig { bind: "127.0.0.1:0".parse().unwrap(), ..Default::default() }).unwrap();
     let mut p = page(&format!("ws://{}/ws", view.addr()));
     let Message::Text(hello) = p.read().unwrap() else { panic!("the hello first") };
-    assert!(hello.contains("estimate") && !hello.contains("ground truth"), "{hello}");
+    let hello: serde_json::Value = serde_json::from_str(&hello).unwrap();
+    let base = hello["base"].as_str().unwrap();
+    assert!(base.contains("estimate") && !base.contains("ground truth"), "{hello}");
+    assert!(hello["missing"][0].as_str().unwrap().starts_with("/icubSim/floating_base/state:o"), "{hello}");
     let (f, _) = until(&mut p, Duration::from_secs(5), "an estimated base", |f| f.base.is_some());
     assert!(f.base_estimated && !f.lost, "flagged as estimated");
     // Against the simulator's truth, read in-process: the estimate's world is the left sole at
@@ -300,4 +311,70 @@ fn a_robot_without_ground_truth_is_drawn_at_the_wbi_s_estimate_labelled_as_such(
     assert!(dp < 0.9e-3 && dr < 2e-3, "estimate {b:?} against {want:?}");
     drop(clock);
     robot.stop().unwrap();
+}
+
+#[test]
+#[ignore = "needs icub-models and real YARP 3.5"]
+fn a_robot_served_by_real_yarp_shows_what_its_standard_ports_carry_and_says_what_is_missing() {
+    let _one = one_robot();
+    test_support::refs::require_icub_model();
+    let bin = test_support::refs::require_real_yarp(&["yarpdev"]);
+    let ns = yarp_lite::name::NameServer::start_blocking("127.0.0.1:0".parse().unwrap(), None).unwrap();
+    let net = devices::nwc::Network::with_name_server(ns.addr());
+    let yarp = test_support::yarp_tools::YarpTools::new(bin, ns.addr(), "view-fake");
+    // A left arm of YARP's own fake board, under a robot prefix of its own.
+    let ini = yarp.config_home().join("fakebot.ini");
+    std::fs::write(
+        &ini,
+        "device controlBoard_nws_yarp\nsubdevice fakeMotionControl\nname /fakebot/left_arm\nperiod 0.01\n\
+         [GENERAL]\nJoints 4\nAxisName \"l_shoulder_pitch\" \"l_shoulder_roll\" \"l_shoulder_yaw\" \"l_elbow\"\n",
+    )
+    .unwrap();
+    let dev = yarp.command("yarpdev", &["--from", ini.to_str().unwrap()]);
+    let mut dev = dev;
+    let _dev = test_support::process::ChildGuard(
+        dev.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap(),
+    );
+    yarp.wait_registered("/fakebot/left_arm/rpc:i", Duration::from_secs(30));
+    yarp.wait_registered("/fakebot/left_arm/stateExt:o", Duration::from_secs(30));
+    let cfg = ViewConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        robot: "/fakebot".into(),
+        local: "/fv".into(),
+        ..Default::default()
+    };
+    let view = start(&net, &cfg).unwrap();
+    let mut p = page(&format!("ws://{}/ws", view.addr()));
+    let Message::Text(hello) = p.read().unwrap() else { panic!("the hello first") };
+    let hello: serde_json::Value = serde_json::from_str(&hello).unwrap();
+    assert_eq!(hello["parts"], serde_json::json!(["left_arm"]));
+    assert_eq!(
+        hello["joints"],
+        serde_json::json!(["l_shoulder_pitch", "l_shoulder_roll", "l_shoulder_yaw", "l_elbow"])
+    );
+    // What it does not publish, each named.
+    let missing: Vec<String> =
+        hello["missing"].as_array().unwrap().iter().map(|m| m.as_str().unwrap().to_string()).collect();
+    eprintln!("view of real YARP's fake board: missing {missing:#?}; base: {}", hello["base"]);
+    for want in [
+        "/fakebot/left_foot/measures:o",
+        "/fakebot/right_foot/measures:o",
+        "/fakebot/status:o",
+        "/fakebot/applyExternalWrench/applied:o",
+        "/fakebot/safety:o",
+        "/fakebot/floating_base/state:o",
+    ] {
+        assert!(missing.iter().any(|m| m.starts_with(want)), "{want} listed as missing: {missing:?}");
+    }
+    assert!(hello["base"].as_str().unwrap().contains("not estimable"), "{}", hello["base"]);
+    // Its joints, as its stateExt:o carries them: a move of the elbow arrives.
+    let (f, _) = until(&mut p, Duration::from_secs(5), "a live frame", |f| !f.lost);
+    assert!(f.base.is_none() && f.section(wbc::view::frame::tag::STATUS).is_none());
+    let mut arm = devices::nwc::RemoteControlBoard::connect(
+        &net,
+        devices::nwc::RemoteParams::new("/fakebot/left_arm", "/test/left_arm"),
+    )
+    .unwrap();
+    devices::interfaces::PositionControl::position_move(&mut arm, 3, 0.5).unwrap();
+    until(&mut p, Duration::from_secs(5), "the elbow moved", |f| (f.joints[3] - 0.5).abs() < 1e-6);
 }

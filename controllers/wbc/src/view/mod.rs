@@ -244,7 +244,15 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
     for m in monitor.missing() {
         missing.push(format!("{m}: not published by this robot"));
     }
-    let estimated = base.is_none() && overlay.as_ref().is_some_and(|o| o.can_estimate_base());
+    // Estimated only from both feet's F/T sensors (they decide the anchor foot).
+    let estimated =
+        base.is_none() && overlay.as_ref().is_some_and(|o| o.can_estimate_base()) && feet.iter().all(Option::is_some);
+    if base.is_none() {
+        missing.push(format!(
+            "{base_port}: not published by this robot, so no ground truth: the base is {}",
+            if estimated { "the WBI's estimate" } else { "drawn at a fixed height" }
+        ));
+    }
     let hello = serde_json::to_string(&Hello {
         kind: "hello",
         robot: cfg.robot.clone(),
