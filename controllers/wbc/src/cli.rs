@@ -84,6 +84,12 @@ pub enum Cmd {
         /// push-recovery reduced as CI runs it: two feet, forward, to 20 N.
         #[arg(long)]
         quick: bool,
+        /// Show the runs in the browser (`wbc view` at this address, e.g. 127.0.0.1:8080):
+        /// they go over TCP (to the `--remote` robot, or else to a simulated iCub served for
+        /// them), wait for a page (a minute at most), run at the wall clock's pace, and the
+        /// robot stays shown until Ctrl-C.
+        #[arg(long)]
+        view: Option<std::net::SocketAddr>,
     },
     /// Thesis §4.3's simulations of collocated adaptive control (a run of
     /// `wbc::experiments::adaptive::RUNS`, or `all`).

@@ -47,16 +47,64 @@ fn run(cmd: Cmd) -> Result<()> {
             }
             Ok(())
         }
-        Cmd::Scenario { name, variant, json, out, config, seed, remote, robot, quick } => {
+        Cmd::Scenario { name, variant, json, out, config, seed, remote, robot, quick, view } => {
             let base = config.as_deref().map(demo::load_balancing_config).transpose()?;
-            let remote = if remote {
-                let net = Network::default_network().context("finding the name server (yarp.conf)")?;
-                Some(scenarios::Remote { net, robot, local: "/wbc".into(), runs: Default::default() })
+            // Watched runs go over TCP: to the given robot, or to one served for them.
+            let served = match (remote, view) {
+                (false, Some(_)) => {
+                    eprintln!(
+                        "wbc: --view: the runs go over TCP to a simulated iCub served for them (the server's \
+                         simulator: the variants' model error, noise and --seed are not ours to set)"
+                    );
+                    Some(wbc::robots::ServedRobot::start(&exe()?, |t| t, std::process::Stdio::null())?)
+                }
+                _ => None,
+            };
+            let remote = if remote || served.is_some() {
+                let net = match &served {
+                    Some(s) => s.net.clone(),
+                    None => Network::default_network().context("finding the name server (yarp.conf)")?,
+                };
+                let telemetry = match view {
+                    Some(_) => Some(devices::telemetry::TelemetryWriter::open(&net, devices::telemetry::DEFAULT_PORT)?),
+                    None => None,
+                };
+                Some(scenarios::Remote {
+                    net,
+                    robot,
+                    local: "/wbc".into(),
+                    runs: Default::default(),
+                    telemetry,
+                    pace: view.is_some(),
+                })
             } else {
                 None
             };
+            let shown = match (&remote, view) {
+                (Some(r), Some(bind)) => {
+                    let cfg = wbc::view::ViewConfig { bind, robot: r.robot.clone(), ..Default::default() };
+                    let v = wbc::view::start(&r.net, &cfg)?;
+                    println!("wbc view: {} (the runs start when a page connects, in a minute at most)", v.url());
+                    let t = std::time::Instant::now();
+                    while v.pages() == 0 && t.elapsed() < std::time::Duration::from_secs(60) {
+                        std::thread::sleep(std::time::Duration::from_millis(50));
+                    }
+                    Some(v)
+                }
+                _ => None,
+            };
             let ctx = scenarios::Ctx { variant, out: &out, base: base.as_ref(), seed, remote: remote.as_ref(), quick };
-            scenarios::run_named(&name, &ctx, |r| scenarios::print_report(r, json), json)
+            let result = scenarios::run_named(&name, &ctx, |r| scenarios::print_report(r, json), json);
+            if let Some(v) = &shown {
+                println!("wbc view: {} goes on showing the robot; Ctrl-C ends it", v.url());
+                robot_interface::catch_signals();
+                while !robot_interface::stop_requested() {
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                }
+            }
+            drop(shown);
+            drop(served);
+            result
         }
         Cmd::Adaptive { name, json, out, duration } => {
             for r in adaptive::run_named(&name, &out, duration)? {

@@ -289,8 +289,14 @@ fn a_scenario_runs_against_a_served_robot_reset_before_each_run() {
     use wbc::experiments::scenarios::{run_scenario, Ctx, Remote, Variant};
     let server = serve(&[]);
     let out = TempDir::new("wbc-test-remote-scenario");
-    let remote =
-        Remote { net: server.net.clone(), robot: "/icubSim".into(), local: "/wbc".into(), runs: Default::default() };
+    let remote = Remote {
+        net: server.net.clone(),
+        robot: "/icubSim".into(),
+        local: "/wbc".into(),
+        runs: Default::default(),
+        telemetry: None,
+        pace: false,
+    };
     let ctx = Ctx {
         variant: Variant::ModelError,
         out: out.path(),
@@ -460,7 +466,14 @@ fn the_full_robot_serves_its_head_and_wrists_in_position_and_balances_on_the_the
     // their firmware: its claims hold as on the default robot.
     use wbc::experiments::scenarios::{run_scenario, Ctx, Remote, Variant};
     let out = TempDir::new("wbc-test-full-robot");
-    let remote = Remote { net: net.clone(), robot: "/icubSim".into(), local: "/wbc".into(), runs: Default::default() };
+    let remote = Remote {
+        net: net.clone(),
+        robot: "/icubSim".into(),
+        local: "/wbc".into(),
+        runs: Default::default(),
+        telemetry: None,
+        pace: false,
+    };
     let ctx = Ctx {
         variant: Variant::ModelError,
         out: out.path(),

@@ -378,3 +378,42 @@ fn a_robot_served_by_real_yarp_shows_what_its_standard_ports_carry_and_says_what
     devices::interfaces::PositionControl::position_move(&mut arm, 3, 0.5).unwrap();
     until(&mut p, Duration::from_secs(5), "the elbow moved", |f| (f.joints[3] - 0.5).abs() < 1e-6);
 }
+
+#[test]
+#[ignore = "needs icub-models"]
+fn a_scenario_with_view_shows_its_runs_their_telemetry_and_their_pushes() {
+    use std::io::BufRead;
+    let _one = one_robot();
+    test_support::refs::require_icub_model();
+    let out = test_support::process::TempDir::new("wbc-scenario-view");
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_wbc"))
+        .args(["scenario", "push-recovery", "--quick", "--view", "127.0.0.1:0", "--out"])
+        .arg(out.path())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut child = test_support::process::ChildGuard(child);
+    let stdout = std::io::BufReader::new(child.0.stdout.take().unwrap());
+    let url = stdout
+        .lines()
+        .map_while(Result::ok)
+        .find(|l| l.contains("wbc view: http://"))
+        .expect("the scenario prints the view's address");
+    let addr = url.split("http://").nth(1).unwrap().split('/').next().unwrap().to_string();
+    let mut p = page(&format!("ws://{addr}/ws"));
+    let Message::Text(_) = p.read().unwrap() else { panic!("the hello first") };
+    use wbc::view::frame::tag;
+    // The first run's telemetry, then its push (20 N forward at 1 s, for 0.1 s), drawn while
+    // it acts.
+    let (f, _) = until(&mut p, Duration::from_secs(30), "telemetry", |f| f.section(tag::TELEMETRY).is_some());
+    let tm = f.section_f32s(tag::TELEMETRY).unwrap();
+    assert!(tm.iter().all(|x| x.is_finite()) && (tm[3] - tm[0]).abs() < 0.02, "the CoM near its reference: {tm:?}");
+    let (f, _) = until(&mut p, Duration::from_secs(30), "the push", |f| f.section(tag::PUSH).is_some());
+    let push = f.section_f32s(tag::PUSH).unwrap();
+    eprintln!("scenario --view: push at t = {:.3} s: {push:?}", f.time);
+    assert!(f.time >= 1.0 - 1e-6 && f.time < 1.1 + 0.02, "while it acts: t = {}", f.time);
+    assert_eq!(&push[3..], &[-20.0, 0.0, 0.0], "forward (iCub's x points backwards)");
+    let (f, _) = until(&mut p, Duration::from_secs(5), "the push over", |f| f.time > 1.12);
+    assert!(f.section(tag::PUSH).is_none(), "not drawn once it has ended");
+}

@@ -62,6 +62,10 @@ pub struct Remote {
     pub local: String,
     /// Runs so far (for fresh port names).
     pub runs: std::cell::Cell<usize>,
+    /// Where each run publishes its telemetry (for `wbc view`).
+    pub telemetry: Option<devices::telemetry::TelemetryWriter>,
+    /// Pace each run to the wall clock (to be watched).
+    pub pace: bool,
 }
 
 impl Remote {
@@ -191,8 +195,8 @@ pub fn run_driving(
     };
     let delay = if variant == Variant::Delay { 1 } else { 0 };
     let spec = RunSpec {
-        pace: false,
-        telemetry: None,
+        pace: ctx.remote.is_some_and(|r| r.pace),
+        telemetry: ctx.remote.and_then(|r| r.telemetry.as_ref()),
         name,
         config: cfg.clone(),
         controller: controller.clone(),
