@@ -155,25 +155,39 @@ fn the_page_draws_the_served_robot_and_follows_a_moved_joint() {
         assert!(8 * n < hand, "pixels changed around {l}: {n}, around the moved hand {hand}");
     }
 
-    // The drawing rate under software rendering, and the latency from the server's send to
-    // the drawing.
-    let (d0, t0) = (b.eval("wbcView.drawn").as_f64().unwrap(), Instant::now());
+    // The drawing rate under software rendering while the robot moves (the page draws only
+    // what changed: the arm going back down, stepped at about the wall clock's pace), and the
+    // latency from the server's send to the drawing.
+    b.eval("wbcView.latencies.length = 0");
+    arm.position_move(0, 0.0).unwrap();
+    arm.flush(Duration::from_secs(2)).unwrap();
+    let stepping = std::thread::spawn(move || {
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_millis(3500) {
+            clock.step_and_wait(10).unwrap();
+            std::thread::sleep(Duration::from_millis(9));
+        }
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    let (d0, t0) = (b.eval("wbcView.rendered").as_f64().unwrap(), Instant::now());
     std::thread::sleep(Duration::from_secs(3));
-    let fps = (b.eval("wbcView.drawn").as_f64().unwrap() - d0) / t0.elapsed().as_secs_f64();
+    let fps = (b.eval("wbcView.rendered").as_f64().unwrap() - d0) / t0.elapsed().as_secs_f64();
+    stepping.join().unwrap();
     let mut lat: Vec<f64> =
         b.eval("wbcView.latencies").as_array().unwrap().iter().filter_map(serde_json::Value::as_f64).collect();
     lat.sort_by(f64::total_cmp);
     let pct = |p: f64| lat[((lat.len() - 1) as f64 * p).round() as usize];
     eprintln!(
-        "view: {fps:.1} frames/s drawn; latency send → draw p50 {} ms, p99 {} ms ({} frames)",
+        "view: {fps:.1} drawings/s while the arm moves; latency send → draw p50 {} ms, p99 {} ms ({} frames)",
         pct(0.5),
         pct(0.99),
         lat.len()
     );
-    // Measured here (2 cores, SwiftShader, the model's 273 000 triangles at 800×600): 8.3-11.3
-    // frames/s, p50 8-13 ms (to the end of the draw call; WebGL rasterizes after it).
-    assert!(fps > 4.5, "frames drawn per second: {fps}");
-    assert!(lat.len() > 20 && pct(0.5) < 26.0, "latency p50 {} ms", pct(0.5));
+    // Measured here (2 cores, SwiftShader, the model's 273 000 triangles at 800×600, the
+    // robot stepped beside it): 7.7-8.0 drawings/s, p50 11-15 ms (to the end of the draw call;
+    // WebGL rasterizes after it), 29 drawn frames of the 3.3 s.
+    assert!(fps > 4.5, "drawings per second: {fps}");
+    assert!(lat.len() > 14 && pct(0.5) < 30.0, "latency p50 {} ms of {} frames", pct(0.5), lat.len());
     if let Some(dir) = std::env::var_os("VIEW_SHOTS") {
         after.save(&Path::new(&dir).join("view.png"));
     }

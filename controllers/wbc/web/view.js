@@ -9,7 +9,8 @@ import URDFLoader from '/vendor/urdf-loader/src/URDFLoader.js';
 const params = new URLSearchParams(location.search);
 const view = (window.wbcView = {
   frames: 0,        // state frames received
-  drawn: 0,         // animation frames drawn
+  drawn: 0,         // animation frames run
+  rendered: 0,      // 3D drawings made (only when what they show changed)
   robotLoaded: false,
   connected: false,
   lost: false,
@@ -58,6 +59,11 @@ camera.position.set(1.6, 0.9, 1.6);
 const controls = new OrbitControls(camera, renderer.domElement);
 controls.target.set(0, 0.55, 0);
 controls.update();
+// The scene is drawn again only when what it shows changed (a still robot costs the browser
+// nothing, which matters on a machine that also runs the robot).
+let dirty = true;
+const markDirty = () => { dirty = true; };
+controls.addEventListener('change', markDirty);
 scene.add(new THREE.HemisphereLight(0xffffff, 0x444444, 2.0));
 const sun = new THREE.DirectionalLight(0xffffff, 1.5);
 sun.position.set(2, 4, 3);
@@ -72,14 +78,15 @@ const base = new THREE.Group();
 world.add(base);
 let robot = null;
 let names = [];
-let partSizes = [];
+let partJoints = []; // each part's joints, as indices into the frames' joints
 // Without a base pose the root is drawn at the height the iCub stands at.
 const defaultRootHeight = 0.6;
 base.position.set(0, 0, defaultRootHeight);
 
 // The meshes load after the URDF: `meshesLoaded` once the last of them has.
 const manager = new THREE.LoadingManager();
-manager.onLoad = () => { view.meshesLoaded = true; view.loadedMs = performance.now(); };
+manager.onLoad = () => { view.meshesLoaded = true; view.loadedMs = performance.now(); dirty = true; };
+manager.onProgress = markDirty;
 view.meshesLoaded = false;
 const loader = new URDFLoader(manager);
 loader.packages = { iCub: '/pkg/iCub' };
@@ -169,7 +176,7 @@ function drawOverlays() {
     pushArrow.visible = false;
   }
 }
-view.setOverlays = (on) => { view.overlays = !!on; drawOverlays(); };
+view.setOverlays = (on) => { view.overlays = !!on; drawOverlays(); dirty = true; };
 
 // Where a link's origin, or a world point (z up, m), is drawn, in CSS pixels from the
 // page's top left (null: unknown).
@@ -188,6 +195,7 @@ view.screenOf = (link) => {
 view.screenOfWorld = (x) => { world.updateMatrixWorld(); return toScreen(v3(x).applyMatrix4(world.matrixWorld)); };
 
 function resize() {
+  dirty = true;
   const w = container.clientWidth, h = container.clientHeight;
   renderer.setSize(w, h, false);
   camera.aspect = w / Math.max(h, 1);
@@ -268,11 +276,8 @@ function drawPlots() {
   ctx.font = '11px sans-serif';
   const panels = [];
   // The selected part's joint torques.
-  let first = 0;
   const part = Number(partSelect.value || 0);
-  for (let p = 0; p < part; p++) first += partSizes[p] || 0;
-  const tq = [];
-  for (let k = first; k < first + (partSizes[part] || 0); k++) tq.push({ label: names[k], index: k });
+  const tq = (partJoints[part] || []).map((k) => ({ label: names[k], index: k }));
   // A log keeps no joint torques: a replay shows none.
   const anyTorque = history.torques.some((row) => row.some(Number.isFinite));
   if (!view.replay || anyTorque) panels.push(['joint torques (N m)', tq, history.torques]);
@@ -311,7 +316,7 @@ function apply() {
 
 function onHello(hello) {
   names = hello.joints;
-  partSizes = hello.part_sizes || [names.length];
+  partJoints = hello.part_joints || [names.map((_, k) => k)];
   view.base = hello.base;
   view.missing = hello.missing || [];
   view.feetNames = hello.feet || [];
@@ -475,6 +480,31 @@ async function startReplay(info) {
   show(0);
 }
 
+// What the last drawing showed, and whether a frame changes it visibly: joints by more than
+// 0.2 mrad (0.1 mm at the end of a 0.5 m limb), the base by 0.1 mm or 0.2 mrad, an overlay by
+// a millimetre or half a newton.
+const shown = { joints: {}, base: '', overlays: '' };
+const round = (x, q) => (x === null || x === undefined ? 'x' : Math.round(x / q));
+function overlaySignature() {
+  const mm = (p) => (p ? p.map((x) => round(x, 1e-3)).join(',') : 'x');
+  return [view.overlays, mm(view.com), view.support.map(mm).join(';'), view.push ? mm(view.push.at) + mm(view.push.force) : '',
+    view.feet.map((f) => `${f.contact}${mm(f.cop)}${f.force.map((x) => round(x, 0.5)).join(',')}`).join(';')].join('|');
+}
+function visiblyChanged() {
+  for (const [n, q] of Object.entries(view.joints)) {
+    const d = shown.joints[n];
+    if (d === undefined || Math.abs(d - q) > 2e-4) return true;
+  }
+  const b = view.basePose ? view.basePose.map((x, i) => round(x, i < 3 ? 1e-4 : 1e-4)).join(',') : 'none';
+  return b !== shown.base || overlaySignature() !== shown.overlays;
+}
+function remember() {
+  Object.assign(shown.joints, view.joints);
+  shown.base = view.basePose ? view.basePose.map((x, i) => round(x, i < 3 ? 1e-4 : 1e-4)).join(',') : 'none';
+  shown.overlays = overlaySignature();
+}
+
+let plotsAt = 0;
 function tick() {
   requestAnimationFrame(tick);
   if (view.replay && view.replay.advance) view.replay.advance();
@@ -483,16 +513,29 @@ function tick() {
     const f = pending;
     pending = null;
     fresh = decode(f);
-    if (fresh) apply();
+    if (fresh) {
+      apply();
+      if (visiblyChanged()) dirty = true;
+    }
   }
-  renderer.render(scene, camera);
   view.drawn++;
-  // The latency: from the server's send to the end of the drawing that shows the frame.
-  if (fresh && !view.replay) {
-    if (view.latencies.length >= 1000) view.latencies.shift();
-    view.latencies.push(Date.now() - view.sent);
+  if (dirty) {
+    dirty = false;
+    renderer.render(scene, camera);
+    view.rendered++;
+    remember();
+    // The latency: from the server's send to the end of the drawing that shows the frame.
+    if (fresh && !view.replay) {
+      if (view.latencies.length >= 1000) view.latencies.shift();
+      view.latencies.push(Date.now() - view.sent);
+    }
   }
-  if (fresh) drawPlots();
+  // The plots: at most 20 times a second (a replay's whole run, on each frame shown).
+  const now = performance.now();
+  if (fresh && (view.replay || now - plotsAt > 50)) {
+    plotsAt = now;
+    drawPlots();
+  }
   statusEl.textContent = statusText();
   statusEl.style.color = view.lost ? '#ff6b6b' : '';
   eventsEl.textContent = view.events.count ? `safety events: ${view.events.count}\n${view.events.log.join('\n')}` : '';

@@ -27,9 +27,9 @@ pub use monitor::{Monitored, RobotMonitor};
 pub use safety::SafetyEvents;
 pub use sensors::{RemoteSensorParams, RemoteSensors};
 pub use wrench::RemoteWrench;
-pub use yarp_lite::Network;
+pub use yarp_lite::{Carrier, Network};
 
-use yarp_lite::{Carrier, PortError};
+use yarp_lite::PortError;
 
 use crate::error::{DeviceError, Result};
 

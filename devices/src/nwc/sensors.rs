@@ -52,11 +52,19 @@ pub struct RemoteSensors {
     /// `<remote>/measures:o`.
     source: String,
     detached: bool,
+    /// The stream's carrier.
+    carrier: Carrier,
 }
 
 impl RemoteSensors {
     /// Connects, reads the metadata, and waits up to 2 s for the first measurement.
     pub fn connect(net: &Network, p: RemoteSensorParams) -> Result<RemoteSensors> {
+        Self::connect_with(net, p, Carrier::Tcp)
+    }
+
+    /// [`RemoteSensors::connect`] with the stream sent over `carrier` (`fast_tcp`: no acks,
+    /// for readers that only want the newest measurement).
+    pub fn connect_with(net: &Network, p: RemoteSensorParams, carrier: Carrier) -> Result<RemoteSensors> {
         if !(p.timeout.is_finite() && p.timeout > 0.0) {
             return Err(DeviceError::Config(format!("timeout = {} must be positive", p.timeout)));
         }
@@ -73,7 +81,7 @@ impl RemoteSensors {
             .input(InputPolicy::Latest)
             .open_blocking()
             .map_err(comm("measures:i"))?;
-        super::subscribe(net, &format!("{remote}/measures:o"), port.name(), Carrier::Tcp)?;
+        super::subscribe(net, &format!("{remote}/measures:o"), port.name(), carrier)?;
         let me = RemoteSensors {
             source: format!("{remote}/measures:o"),
             net: net.clone(),
@@ -84,6 +92,7 @@ impl RemoteSensors {
             cache: Mutex::new(Cache { data: SensorData::default(), stamp: Stamp::NONE, arrived: None }),
             timeout: Duration::from_secs_f64(p.timeout),
             detached: false,
+            carrier,
         };
         let t0 = Instant::now();
         while me.refresh(Some(Duration::from_millis(20)))?.arrived.is_none() {
@@ -158,7 +167,7 @@ impl RemoteSensors {
             return Ok(());
         }
         self.detached = false;
-        super::subscribe(&self.net, &self.source, self.port.name(), Carrier::Tcp)
+        super::subscribe(&self.net, &self.source, self.port.name(), self.carrier)
     }
 
     /// After an outage, asks the server's stream again (a restarted server has new ports), at
@@ -173,7 +182,7 @@ impl RemoteSensors {
         }
         *last = Some(Instant::now());
         // Best effort: what fails is tried again at the next stale read.
-        let _ = super::subscribe(&self.net, &format!("{}/measures:o", self.remote), self.port.name(), Carrier::Tcp);
+        let _ = super::subscribe(&self.net, &format!("{}/measures:o", self.remote), self.port.name(), self.carrier);
     }
 
     fn fresh(&self) -> Result<std::sync::MutexGuard<'_, Cache>> {

@@ -80,8 +80,8 @@ struct Hello {
     joints: Vec<String>,
     base: String,
     parts: Vec<String>,
-    /// How many of the joints each part has, in order.
-    part_sizes: Vec<usize>,
+    /// Each part's joints: indices into `joints`.
+    part_joints: Vec<Vec<usize>>,
     /// What this robot does not publish, and what the page therefore lacks.
     missing: Vec<String>,
     /// The feet the overlays have (sole frames).
@@ -151,7 +151,7 @@ pub fn start_replay(file: &std::path::Path, cfg: &ViewConfig) -> Result<View> {
         "joints": run.joints,
         "base": "the run's own base pose (its controller's, in the WBI's world: the left sole at the start)",
         "parts": ["all"],
-        "part_sizes": [run.joints.len()],
+        "part_joints": [(0..run.joints.len()).collect::<Vec<_>>()],
         "missing": missing,
         "feet": overlay::FEET.iter().map(|f| f.0).collect::<Vec<_>>(),
         "replay": { "source": file.display().to_string(), "frames": run.frames, "rows": run.rows, "duration": run.duration },
@@ -172,21 +172,42 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
         None => wbi::icub::find_model(None, "iCubGazeboV2_5").context("finding the iCub model to draw")?,
     };
     std::fs::metadata(&urdf).with_context(|| format!("reading the URDF {}", urdf.display()))?;
+    // The view's streams only need the newest message: `fast_tcp` (no acks for the robot to
+    // read back).
+    let params = |remote: &str, local: &str| {
+        let mut p = RemoteParams::new(remote, local);
+        p.state_carrier = Some("fast_tcp".into());
+        p
+    };
+    let listed = |port: &str| net.client().and_then(|c| c.query(port).ok().flatten()).is_some();
     let mut boards = Vec::new();
     let mut parts = Vec::new();
+    let mut part_joints: Vec<Vec<String>> = Vec::new();
     for part in PARTS {
         let remote = format!("{}/{part}", cfg.robot);
-        let served = net.client().and_then(|c| c.query(&format!("{remote}/rpc:i")).ok().flatten()).is_some();
-        if !served {
+        if !listed(&format!("{remote}/rpc:i")) {
             continue;
         }
-        let b = RemoteControlBoard::connect(net, RemoteParams::new(&remote, &format!("{}/{part}", cfg.local)))
+        let b = RemoteControlBoard::connect(net, params(&remote, &format!("{}/{part}", cfg.local)))
             .with_context(|| format!("connecting to {remote}"))?;
+        part_joints.push((0..b.axes()).map(|a| b.axis_name(a).map(str::to_string)).collect::<Result<_, _>>()?);
         boards.push(b);
         parts.push(part.to_string());
     }
     if boards.is_empty() {
         anyhow::bail!("{} serves none of the parts {PARTS:?}", cfg.robot);
+    }
+    // One stream for the whole body where the robot serves it (ours: `all_joints`), instead of
+    // one a part: the robot writes one message a tick for us, not five. It must carry every
+    // part's joints.
+    let all = format!("{}/all_joints", cfg.robot);
+    if listed(&format!("{all}/rpc:i")) {
+        let b = RemoteControlBoard::connect(net, params(&all, &format!("{}/all_joints", cfg.local)))
+            .with_context(|| format!("connecting to {all}"))?;
+        let names: Vec<String> = (0..b.axes()).map(|a| b.axis_name(a).map(str::to_string)).collect::<Result<_, _>>()?;
+        if part_joints.iter().flatten().all(|j| names.contains(j)) {
+            boards = vec![b];
+        }
     }
     let mut joints = Vec::new();
     for b in &boards {
@@ -194,13 +215,23 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
             joints.push(b.axis_name(a).context("an axis name")?.to_string());
         }
     }
+    // Each part's joints, as indices into the frames' joints.
+    let part_indices: Vec<Vec<usize>> = part_joints
+        .iter()
+        .map(|names| names.iter().filter_map(|n| joints.iter().position(|j| j == n)).collect())
+        .collect();
     // The base pose: the simulator's ground truth where the robot publishes it.
     let base_port = format!("{}/floating_base/state:o", cfg.robot);
     let published = net.client().and_then(|c| c.query(&base_port).ok().flatten()).is_some();
     let base = if published {
         Some(
-            RemoteBaseState::connect(net, &base_port, &format!("{}/floating_base/state:i", cfg.local))
-                .with_context(|| format!("subscribing to {base_port}"))?,
+            RemoteBaseState::connect_with(
+                net,
+                &base_port,
+                &format!("{}/floating_base/state:i", cfg.local),
+                devices::nwc::Carrier::FastTcp,
+            )
+            .with_context(|| format!("subscribing to {base_port}"))?,
         )
     } else {
         None
@@ -224,7 +255,7 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
                     local: format!("{}/{server}", cfg.local),
                     timeout: 1.0,
                 };
-                RemoteSensors::connect(net, p).ok()
+                RemoteSensors::connect_with(net, p, devices::nwc::Carrier::FastTcp).ok()
             })
             .flatten()
             .and_then(|s| {
@@ -267,7 +298,7 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
         } else {
             format!("not published by this robot ({base_port}) and not estimable: the root is drawn at a fixed height")
         },
-        part_sizes: boards.iter().map(|b| b.axes()).collect(),
+        part_joints: part_indices,
         parts,
         missing,
         feet: overlay.as_ref().map(|o| o.feet().iter().map(|f| f.to_string()).collect()).unwrap_or_default(),

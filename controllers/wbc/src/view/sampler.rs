@@ -1,6 +1,7 @@
 //! The sampler: a thread that reads the newest state of the robot's boards and streams at
 //! most [`super::frame::MAX_RATE_HZ`] times a second and makes each sample one frame
-//! ([`super::frame`]), with the overlays computed from it ([`super::overlay`]).
+//! ([`super::frame`]), with the overlays computed from it ([`super::overlay`]). With no page
+//! connected it samples nothing.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -38,6 +39,29 @@ pub struct Sources {
 }
 
 impl Sources {
+    /// Subscribes to the state streams, or unsubscribes from them. Best effort: a stream
+    /// that cannot be attached shows as lost.
+    fn watch(&mut self, on: bool) {
+        for b in &mut self.boards {
+            let r = if on { b.attach_state_stream() } else { b.detach_state_stream() };
+            if let Err(e) = r {
+                tracing::debug!("wbc view: a board's stream ({on}): {e}");
+            }
+        }
+        for (s, _) in self.feet.iter_mut().flatten() {
+            let r = if on { s.attach_stream() } else { s.detach_stream() };
+            if let Err(e) = r {
+                tracing::debug!("wbc view: an F/T stream ({on}): {e}");
+            }
+        }
+        if let Some(b) = &mut self.base {
+            let r = if on { b.attach() } else { b.detach() };
+            if let Err(e) = r {
+                tracing::debug!("wbc view: the base state ({on}): {e}");
+            }
+        }
+    }
+
     /// The newest telemetry, under a second old; looks for the port once a second until a
     /// run publishes it.
     fn telemetry(&mut self) -> Option<devices::telemetry::Telemetry> {
@@ -64,7 +88,28 @@ pub fn sample(mut src: Sources, period: Duration, tx: &watch::Sender<Bytes>, sto
     let mut scratch: Vec<Vec<f64>> = src.boards.iter().map(|b| vec![0.0; b.axes()]).collect();
     let mut ft: Vec<Option<[f64; 6]>> = vec![None; src.feet.len()];
     let mut next = Instant::now();
+    // Whether the state streams are subscribed, and since when.
+    let mut watching: Option<Instant> = Some(Instant::now());
     while !stop.load(Ordering::SeqCst) {
+        // No page connected (the server's own receiver only): the state streams are
+        // unsubscribed (the robot writes nothing for us) and nothing is sampled, but the
+        // events are taken as they come, so that none is lost from the count.
+        if tx.receiver_count() <= 1 {
+            if watching.take().is_some() {
+                src.watch(false);
+            }
+            src.monitor.poll();
+            std::thread::sleep(period);
+            next = Instant::now();
+            continue;
+        }
+        if watching.is_none() {
+            src.watch(true);
+            watching = Some(Instant::now());
+        }
+        // The streams' first messages take a few milliseconds to come after a subscription:
+        // no state is called lost before.
+        let settling = watching.is_some_and(|t| t.elapsed() < Duration::from_millis(300));
         let mut lost = false;
         let mut time = f64::NAN;
         let mut k = 0;
@@ -118,6 +163,10 @@ pub fn sample(mut src: Sources, period: Duration, tx: &watch::Sender<Bytes>, sto
             telemetry: telemetry.as_ref(),
             base_estimated: estimated,
         };
+        if settling && lost {
+            std::thread::sleep(period);
+            continue;
+        }
         let bytes =
             frame::encode_state_with(&frame::StateFrame { lost, time, sent_ms, base: pose, joints: &q }, &extras);
         // Only the newest sample is kept: pages that lag skip to it. (Shared, not copied, by
