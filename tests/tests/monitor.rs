@@ -80,3 +80,66 @@ fn status_applied_wrenches_and_safety_events_reach_a_monitor() {
     assert!(e.contains("watchdog"), "{e}");
     assert_eq!(m.poll().bad_messages, 0);
 }
+
+#[test]
+#[ignore = "needs icub-models"]
+fn a_stream_s_monitor_twin_carries_its_messages_at_most_every_10_ms() {
+    test_support::refs::require_icub_model();
+    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
+    let net = Network::with_name_server(ns.addr());
+    let cfg = HostConfig {
+        realtime: devices::realtime::RealtimeOptions::none(),
+        robot: "icubSim".into(),
+        parts: vec![devices::nws::PartSpec { name: "torso".into(), axes: vec!["torso_pitch".into()] }],
+        clock: ClockMode::Lockstep,
+        clock_port: "/clock".into(),
+        period: 0.001,
+        republish: 0.005,
+        safety: SafetyConfig::default(),
+        sensors: vec![],
+    };
+    let h = Host::start(&net, Box::new(SimRobot::new(SimConfig::default()).unwrap()), cfg).unwrap();
+    let twin = devices::proto::status::monitor_port("/icubSim", "/icubSim/torso/stateExt:o");
+    assert_eq!(twin, "/icubSim/monitor/torso/stateExt:o");
+    assert!(h.port_names().contains(&twin));
+    let open = |name: &str, from: &str| {
+        let p = yarp_lite::Port::builder(name)
+            .network(&net)
+            .input(yarp_lite::InputPolicy::Fifo(100_000))
+            .open_blocking()
+            .unwrap();
+        yarp_lite::runtime::block_on(yarp_lite::port::connect(&net, from, name, Some(yarp_lite::Carrier::FastTcp)))
+            .unwrap()
+            .unwrap();
+        p
+    };
+    let every = open("/test/every:i", "/icubSim/torso/stateExt:o");
+    let few = open("/test/few:i", &twin);
+    std::thread::sleep(Duration::from_millis(100));
+    let drain = |p: &yarp_lite::Port| {
+        let mut last = None;
+        let mut n = 0;
+        while let Some(m) = p.try_read() {
+            n += 1;
+            last = Some(m);
+        }
+        (n, last)
+    };
+    drain(&every);
+    drain(&few);
+    // 2000 ticks as fast as the host steps them, then the paused republications settle.
+    let t0 = Instant::now();
+    h.step_and_wait(2000);
+    let wall = t0.elapsed();
+    std::thread::sleep(Duration::from_millis(50));
+    let (n_every, last_every) = drain(&every);
+    let (n_few, last_few) = drain(&few);
+    let bound = (wall + Duration::from_millis(50)).as_secs_f64() / 0.010 + 2.0;
+    eprintln!("2000 ticks in {wall:?}: the stream carried {n_every} messages, its twin {n_few} (bound {bound:.0})");
+    assert!(n_every >= 2000, "every tick on the stream: {n_every}");
+    assert!(n_few >= 1 && (n_few as f64) <= bound, "the twin at most every 10 ms: {n_few}");
+    // The newest message is the same on both: the paused state, tick 2000.
+    let (a, b) = (last_every.unwrap(), last_few.unwrap());
+    assert_eq!((a.stamp().count, a.data()), (b.stamp().count, b.data()));
+    assert_eq!(a.stamp().count, 2000);
+}

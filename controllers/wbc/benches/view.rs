@@ -8,7 +8,7 @@
 //!   its `status:o`) with and without the pages;
 //! - the view process's CPU time (utime + stime from `/proc`), per page, at 60 frames a second.
 //!
-//! `cargo bench -p wbc --bench view -- [--rounds 4] [--ticks 3000] [--seconds 5] [--no-browser] [--json]`
+//! `cargo bench -p wbc --bench view -- [--rounds 4] [--ticks 3000] [--seconds 5] [--pages 10] [--no-browser] [--json]`
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -24,8 +24,6 @@ use devices::whole_body::Barrier;
 use test_support::process::{ChildGuard, TempDir};
 use wbc::robots::{remote_icub, ServedRobot};
 use wbi::WholeBodyRobot;
-
-const PAGES: usize = 10;
 
 fn arg(name: &str, default: f64) -> f64 {
     let a: Vec<String> = std::env::args().collect();
@@ -83,10 +81,10 @@ struct Watchers {
 }
 
 impl Watchers {
-    fn start(addr: &str, browser: Option<&Path>) -> Watchers {
+    fn start(addr: &str, pages: usize, browser: Option<&Path>) -> Watchers {
         let stop = Arc::new(AtomicBool::new(false));
         let frames = Arc::new(AtomicU64::new(0));
-        let threads = (0..PAGES)
+        let threads = (0..pages)
             .map(|_| {
                 let (stop, frames, url) = (stop.clone(), frames.clone(), format!("ws://{addr}/ws"));
                 std::thread::spawn(move || {
@@ -139,6 +137,22 @@ impl Watchers {
     }
 }
 
+/// Waits until the browser has loaded the page and its meshes (16 MB of STL parsed, a few
+/// seconds of CPU): until its processes use under a fifth of a core over half a second, at
+/// most 30 s. Measuring while it loads would count the loading, which happens once a page.
+fn wait_browser_settled() {
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_millis(500));
+    while t0.elapsed() < Duration::from_secs(30) {
+        let c0 = browser_cpu_seconds();
+        std::thread::sleep(Duration::from_millis(500));
+        if browser_cpu_seconds() - c0 < 0.1 {
+            return;
+        }
+    }
+    eprintln!("the browser did not settle in 30 s");
+}
+
 /// Waits until the view reports `n` pages (its receivers), by reading frames.
 fn wait_pages(frames: &AtomicU64, want: u64) {
     let t0 = Instant::now();
@@ -182,13 +196,15 @@ fn main() {
         return;
     }
     let rounds = arg("--rounds", 4.0) as usize;
+    // The WebSocket pages beside the browser (10 by default).
+    let pages = arg("--pages", 10.0) as usize;
     let ticks = arg("--ticks", 3000.0) as u64;
     let seconds = arg("--seconds", 5.0);
     let json = std::env::args().any(|a| a == "--json");
     let browser: Option<PathBuf> =
         if std::env::args().any(|a| a == "--no-browser") { None } else { test_support::refs::chromium().ok() };
     if browser.is_none() {
-        eprintln!("no headless browser (chromium): the pages are the {PAGES} WebSocket readers only");
+        eprintln!("no headless browser (chromium): the pages are the {pages} WebSocket readers only");
     }
     let exe = Path::new(env!("CARGO_BIN_EXE_wbc"));
     let mut out: Vec<Round> = (0..rounds).map(|_| Round::default()).collect();
@@ -207,8 +223,11 @@ fn main() {
             // falls on both.
             for case in if r % 2 == 0 { [false, true] } else { [true, false] } {
                 let watchers = case.then(|| {
-                    let w = Watchers::start(&addr, browser.as_deref());
-                    wait_pages(&w.frames, 5 * PAGES as u64);
+                    let w = Watchers::start(&addr, pages, browser.as_deref());
+                    wait_pages(&w.frames, 5 * pages as u64);
+                    if browser.is_some() {
+                        wait_browser_settled();
+                    }
                     w
                 });
                 let f0 = watchers.as_ref().map(|w| w.frames.load(Ordering::Relaxed)).unwrap_or(0);
@@ -219,7 +238,7 @@ fn main() {
                 if case {
                     let w = watchers.unwrap();
                     row.frames_per_page_per_s =
-                        (w.frames.load(Ordering::Relaxed) - f0) as f64 / s.wall_time / PAGES as f64;
+                        (w.frames.load(Ordering::Relaxed) - f0) as f64 / s.wall_time / pages.max(1) as f64;
                     (row.lockstep_tps_pages, row.view_cpu_pages, row.browser_cpu) = (s.ticks_per_second, cpu, bcpu);
                     w.stop();
                 } else {
@@ -242,8 +261,11 @@ fn main() {
         for (r, row) in out.iter_mut().enumerate() {
             for case in if r % 2 == 0 { [false, true] } else { [true, false] } {
                 let watchers = case.then(|| {
-                    let w = Watchers::start(&addr, browser.as_deref());
-                    wait_pages(&w.frames, 5 * PAGES as u64);
+                    let w = Watchers::start(&addr, pages, browser.as_deref());
+                    wait_pages(&w.frames, 5 * pages as u64);
+                    if browser.is_some() {
+                        wait_browser_settled();
+                    }
                     w
                 });
                 let (late0, ticks0) = late_ticks(&mut monitor);
@@ -260,7 +282,7 @@ fn main() {
             }
         }
     }
-    let pages = PAGES + browser.is_some() as usize;
+    let pages = pages + browser.is_some() as usize;
     if json {
         println!("{}", serde_json::json!({ "pages": pages, "rounds": out }));
         return;

@@ -161,6 +161,19 @@ impl RemoteSensors {
         Ok(())
     }
 
+    /// Takes the measurements from `port` instead of the server's `measures:o`: its monitor
+    /// twin (`proto::status::monitor_port`), for a reader that shows the newest measurement.
+    /// Subscribed at once unless the stream is detached.
+    pub fn set_stream_source(&mut self, port: &str) -> Result<()> {
+        let attached = !self.detached;
+        self.detach_stream()?;
+        self.source = port.to_string();
+        if attached {
+            self.attach_stream()?;
+        }
+        Ok(())
+    }
+
     /// Subscribes to the stream again after [`RemoteSensors::detach_stream`].
     pub fn attach_stream(&mut self) -> Result<()> {
         if !self.detached {
@@ -182,7 +195,7 @@ impl RemoteSensors {
         }
         *last = Some(Instant::now());
         // Best effort: what fails is tried again at the next stale read.
-        let _ = super::subscribe(&self.net, &format!("{}/measures:o", self.remote), self.port.name(), self.carrier);
+        let _ = super::subscribe(&self.net, &self.source, self.port.name(), self.carrier);
     }
 
     fn fresh(&self) -> Result<std::sync::MutexGuard<'_, Cache>> {

@@ -11,12 +11,30 @@
 //!   request of the wrench server: `link fx fy fz tx ty tz duration start`, world axes at the
 //!   link frame's origin (N, N m), the duration (s) and the robot time it starts at.
 //!
+//! Each state stream also has a monitor twin ([`monitor_port`]): the same messages at most
+//! every [`MONITOR_PERIOD`], for viewers.
+//!
 //! A property list, not positions, so that a reader of an older or newer host finds what it
 //! knows and ignores the rest.
 
 use yarp_lite::{Bottle, Value};
 
 use super::ProtoError;
+
+/// How often a host writes its monitor twins (wall time): the newest state for a display.
+pub const MONITOR_PERIOD: std::time::Duration = std::time::Duration::from_millis(10);
+
+/// The monitor twin of a host's stream `port` (e.g. `/icubSim/all_joints/stateExt:o` →
+/// `/icubSim/monitor/all_joints/stateExt:o`): the same messages, at most one every
+/// [`MONITOR_PERIOD`] of wall time, for readers that show the newest state and need no more
+/// (`wbc view`). A reader of every tick (a controller) reads the stream itself.
+pub fn monitor_port(robot: &str, port: &str) -> String {
+    let robot = robot.trim_end_matches('/');
+    match port.strip_prefix(robot).filter(|r| r.starts_with('/')) {
+        Some(rest) => format!("{robot}/monitor{rest}"),
+        None => format!("/monitor{port}"),
+    }
+}
 
 /// The most client names a status message carries (the rest are counted only).
 pub const MAX_CLIENTS: usize = 32;
@@ -213,5 +231,11 @@ mod tests {
         assert_eq!(client_prefix("/wbc/left_leg/rpc"), "/wbc");
         assert_eq!(client_prefix("/yarprpc"), "/yarprpc");
         assert_eq!(client_prefix("noslash/x"), "noslash");
+        assert_eq!(
+            monitor_port("/icubSim", "/icubSim/all_joints/stateExt:o"),
+            "/icubSim/monitor/all_joints/stateExt:o"
+        );
+        assert_eq!(monitor_port("/icubSim/", "/icubSim/left_foot/measures:o"), "/icubSim/monitor/left_foot/measures:o");
+        assert_eq!(monitor_port("/icubSim", "/icubSimX/a:o"), "/monitor/icubSimX/a:o");
     }
 }

@@ -32,6 +32,7 @@ use devices::interfaces::AxisInfo;
 use devices::nwc::{
     Network, RemoteBaseState, RemoteControlBoard, RemoteParams, RemoteSensorParams, RemoteSensors, RobotMonitor,
 };
+use devices::proto::status::monitor_port;
 use devices::Device;
 use tokio::sync::watch;
 
@@ -209,6 +210,15 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
             boards = vec![b];
         }
     }
+    // Where the robot has them (ours), the streams' monitor twins: the same messages at most
+    // every 10 ms, not every tick, so that watching costs the robot (and us) a hundred
+    // messages a second a stream, not a thousand or more.
+    let monitor = |port: &str| Some(monitor_port(&cfg.robot, port)).filter(|m| listed(m));
+    for b in &mut boards {
+        if let Some(m) = monitor(b.state_source()) {
+            b.set_state_source(&m).with_context(|| format!("subscribing to {m}"))?;
+        }
+    }
     let mut joints = Vec::new();
     for b in &boards {
         for a in 0..b.axes() {
@@ -227,7 +237,7 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
         Some(
             RemoteBaseState::connect_with(
                 net,
-                &base_port,
+                &monitor(&base_port).unwrap_or_else(|| base_port.clone()),
                 &format!("{}/floating_base/state:i", cfg.local),
                 devices::nwc::Carrier::FastTcp,
             )
@@ -258,7 +268,10 @@ pub fn start(net: &Network, cfg: &ViewConfig) -> Result<View> {
                 RemoteSensors::connect_with(net, p, devices::nwc::Carrier::FastTcp).ok()
             })
             .flatten()
-            .and_then(|s| {
+            .and_then(|mut s| {
+                if let Some(m) = monitor(s.state_source()) {
+                    s.set_stream_source(&m).ok()?;
+                }
                 let f = s.ft_sensors()?;
                 let i = (0..f.ft_sensor_count()).find(|&i| f.ft_sensor_name(i).ok() == Some(sensor))?;
                 Some((s, i))

@@ -270,8 +270,7 @@ impl RemoteControlBoard {
 
     /// Asks the server's `stateExt:o` to send to our `stateExt:i`.
     fn subscribe(&self, carrier: Carrier) -> Result<()> {
-        let from = format!("{}/stateExt:o", self.params.remote.trim_end_matches('/'));
-        super::subscribe(&self.net, &from, self.state.name(), carrier)
+        super::subscribe(&self.net, &self.remote_ports.1, self.state.name(), carrier)
     }
 
     /// After an outage: connects again whatever was lost, at most every 250 ms (a restarted
@@ -711,6 +710,19 @@ impl RemoteControlBoard {
             .map_err(comm("disconnect stateExt:o"))?;
         // What the stream brought before the disconnect is older than what comes next.
         while self.state.try_read().is_some() {}
+        Ok(())
+    }
+
+    /// Takes the state from `port` instead of the server's `stateExt:o`: its monitor twin
+    /// (`proto::status::monitor_port`, the same messages at a display's rate), for a reader
+    /// that shows the newest state. Subscribed at once unless the stream is detached.
+    pub fn set_state_source(&mut self, port: &str) -> Result<()> {
+        let attached = !self.detached;
+        self.detach_state_stream()?;
+        self.remote_ports.1 = port.to_string();
+        if attached {
+            self.attach_state_stream()?;
+        }
         Ok(())
     }
 

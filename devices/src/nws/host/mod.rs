@@ -79,6 +79,8 @@ struct PartPorts {
     command: Port,
     state_ext: Port,
     state: Port,
+    /// `stateExt:o`'s monitor twin (`proto::status::monitor_port`).
+    monitor: Port,
 }
 
 /// A running host. Dropping it stops the threads and closes every port.
@@ -139,7 +141,10 @@ impl Host {
         let mut sensor_ports = Vec::new();
         for spec in &cfg.sensors {
             let (rt, meta) = resolve_sensors(spec, &mut *dev)?;
-            sensor_ports.push(open_sensor_ports(net, spec, meta)?);
+            let mut ports = open_sensor_ports(net, spec, meta)?;
+            let monitor = crate::proto::status::monitor_port(&prefix, ports.stream.name());
+            ports.monitor = Some(open(net, &monitor, None)?);
+            sensor_ports.push(ports);
             sensors.push(rt);
         }
         let (simulated, step_size, time) = match dev.simulation() {
@@ -156,6 +161,7 @@ impl Host {
                 command: open(net, &format!("{base}/command:i"), Some(InputPolicy::Fifo(64)))?,
                 state_ext: open(net, &format!("{base}/stateExt:o"), None)?,
                 state: open(net, &format!("{base}/state:o"), None)?,
+                monitor: open(net, &crate::proto::status::monitor_port(&prefix, &format!("{base}/stateExt:o")), None)?,
             });
         }
         let status = Some(open(net, &format!("{prefix}/safety:o"), None)?);
@@ -328,6 +334,7 @@ impl Host {
                 .iter()
                 .map(|p| PartOut {
                     state_ext: p.state_ext.clone(),
+                    monitor: p.monitor.clone(),
                     state: p.state.clone(),
                     command: p.command.clone(),
                     ext_buf: Vec::with_capacity(4096),
@@ -337,9 +344,14 @@ impl Host {
             sensors: self
                 .sensor_ports
                 .iter()
-                .map(|p| SensorOut { port: p.stream.clone(), buf: Vec::with_capacity(1024) })
+                .map(|p| SensorOut {
+                    port: p.stream.clone(),
+                    monitor: p.monitor.clone(),
+                    buf: Vec::with_capacity(1024),
+                })
                 .collect(),
             clock: self.clock.clone(),
+            monitor_at: std::cell::Cell::new(None),
         }
     }
 
@@ -347,12 +359,15 @@ impl Host {
     pub fn port_names(&self) -> Vec<String> {
         let mut v = Vec::new();
         for p in &self.ports {
-            for port in [p.rpc.port(), &p.command, &p.state_ext, &p.state] {
+            for port in [p.rpc.port(), &p.command, &p.state_ext, &p.state, &p.monitor] {
                 v.push(port.name().to_string());
             }
         }
         for p in &self.sensor_ports {
             v.push(p.stream.name().to_string());
+            if let Some(m) = &p.monitor {
+                v.push(m.name().to_string());
+            }
             if let Some(r) = &p.rpc {
                 v.push(r.port().name().to_string());
             }
@@ -427,9 +442,13 @@ impl Host {
             note(p.command.close_blocking());
             note(p.state_ext.close_blocking());
             note(p.state.close_blocking());
+            note(p.monitor.close_blocking());
         }
         for p in &self.sensor_ports {
             note(p.stream.close_blocking());
+            if let Some(m) = &p.monitor {
+                note(m.close_blocking());
+            }
             if let Some(r) = &p.rpc {
                 note(r.close_blocking());
             }

@@ -178,15 +178,21 @@ pub(super) struct Outputs {
     pub(super) parts: Vec<PartOut>,
     pub(super) sensors: Vec<SensorOut>,
     pub(super) clock: Option<Port>,
+    /// When the monitor twins were last written.
+    pub(super) monitor_at: std::cell::Cell<Option<Instant>>,
 }
 
 pub(super) struct SensorOut {
     pub(super) port: Port,
+    /// Its monitor twin (`proto::status::monitor_port`).
+    pub(super) monitor: Option<Port>,
     pub(super) buf: Vec<u8>,
 }
 
 pub(super) struct PartOut {
     pub(super) state_ext: Port,
+    /// `stateExt:o`'s monitor twin.
+    pub(super) monitor: Port,
     pub(super) state: Port,
     pub(super) command: Port,
     pub(super) ext_buf: Vec<u8>,

@@ -146,12 +146,24 @@ pub(super) fn write_all(shared: &Shared, out: &Outputs, stamp: Stamp) {
     // One envelope for the tick (formatting it per port costs more than the writes).
     let env = stamp.to_envelope();
     let env = Some(env.as_str());
+    // The monitor twins: the same messages, at most every MONITOR_PERIOD of wall time.
+    let now = std::time::Instant::now();
+    let monitor = out.monitor_at.get().is_none_or(|t| now.duration_since(t) >= crate::proto::status::MONITOR_PERIOD);
+    if monitor {
+        out.monitor_at.set(Some(now));
+    }
     for o in &out.parts {
         let _ = o.state_ext.write_encoded(&o.ext_buf, env);
         let _ = o.state.write_encoded(&o.state_buf, env);
+        if monitor {
+            let _ = o.monitor.write_encoded(&o.ext_buf, env);
+        }
     }
     for o in &out.sensors {
         let _ = o.port.write_encoded(&o.buf, env);
+        if let Some(m) = o.monitor.as_ref().filter(|_| monitor) {
+            let _ = m.write_encoded(&o.buf, env);
+        }
     }
     if let Some(c) = &out.clock {
         let _ = c.write(&clockproto::time_message(stamp.time));
@@ -247,10 +259,10 @@ pub(super) fn open_sensor_ports(
                     fail(format!("{}: this server answers getMetadata", req.to_text()))
                 }
             });
-            Ok(SensorPorts { stream, rpc: Some(rpc) })
+            Ok(SensorPorts { stream, rpc: Some(rpc), monitor: None })
         }
         SensorServerKind::Analog | SensorServerKind::Inertial | SensorServerKind::BaseState => {
-            Ok(SensorPorts { stream: open(net, &spec.name, None)?, rpc: None })
+            Ok(SensorPorts { stream: open(net, &spec.name, None)?, rpc: None, monitor: None })
         }
     }
 }
@@ -297,4 +309,6 @@ pub(super) fn read_sensors(slot: &mut Slot) -> Result<(), DeviceError> {
 pub(super) struct SensorPorts {
     pub(super) stream: Port,
     pub(super) rpc: Option<RpcServer>,
+    /// The stream's monitor twin (opened by the host).
+    pub(super) monitor: Option<Port>,
 }
