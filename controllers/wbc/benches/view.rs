@@ -8,7 +8,7 @@
 //!   its `status:o`) with and without the pages;
 //! - the view process's CPU time (utime + stime from `/proc`), per page, at 60 frames a second.
 //!
-//! `cargo bench -p wbc --bench view -- [--rounds 4] [--ticks 3000] [--seconds 5] [--pages 10] [--no-browser] [--json]`
+//! `cargo bench -p wbc --bench view -- [--rounds 4] [--ticks 3000] [--seconds 5] [--pages 10] [--no-browser] [--browser-nice N] [--json]`
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -81,7 +81,7 @@ struct Watchers {
 }
 
 impl Watchers {
-    fn start(addr: &str, pages: usize, browser: Option<&Path>) -> Watchers {
+    fn start(addr: &str, pages: usize, browser: Option<&Path>, nice: i32) -> Watchers {
         let stop = Arc::new(AtomicBool::new(false));
         let frames = Arc::new(AtomicU64::new(0));
         let threads = (0..pages)
@@ -103,7 +103,10 @@ impl Watchers {
             .collect();
         let browser = browser.map(|exe| {
             let profile = TempDir::new("bench-view-chromium");
-            let child = Command::new(exe)
+            // Under `nice`, when asked: a viewer on the robot's machine yields the CPUs to it.
+            let mut cmd = Command::new("nice");
+            cmd.args(["-n", &nice.to_string()]).arg(exe);
+            let child = cmd
                 .args([
                     "--headless",
                     "--no-sandbox",
@@ -198,6 +201,8 @@ fn main() {
     let rounds = arg("--rounds", 4.0) as usize;
     // The WebSocket pages beside the browser (10 by default).
     let pages = arg("--pages", 10.0) as usize;
+    // The browser's niceness (0: as it comes).
+    let nice = arg("--browser-nice", 0.0) as i32;
     let ticks = arg("--ticks", 3000.0) as u64;
     let seconds = arg("--seconds", 5.0);
     let json = std::env::args().any(|a| a == "--json");
@@ -223,7 +228,7 @@ fn main() {
             // falls on both.
             for case in if r % 2 == 0 { [false, true] } else { [true, false] } {
                 let watchers = case.then(|| {
-                    let w = Watchers::start(&addr, pages, browser.as_deref());
+                    let w = Watchers::start(&addr, pages, browser.as_deref(), nice);
                     wait_pages(&w.frames, 5 * pages as u64);
                     if browser.is_some() {
                         wait_browser_settled();
@@ -261,7 +266,7 @@ fn main() {
         for (r, row) in out.iter_mut().enumerate() {
             for case in if r % 2 == 0 { [false, true] } else { [true, false] } {
                 let watchers = case.then(|| {
-                    let w = Watchers::start(&addr, pages, browser.as_deref());
+                    let w = Watchers::start(&addr, pages, browser.as_deref(), nice);
                     wait_pages(&w.frames, 5 * pages as u64);
                     if browser.is_some() {
                         wait_browser_settled();
