@@ -25,13 +25,11 @@ fn wait_for(m: &mut RobotMonitor, what: &str, mut done: impl FnMut(&devices::nwc
     }
 }
 
-#[test]
-#[ignore = "needs icub-models"]
-fn status_applied_wrenches_and_safety_events_reach_a_monitor() {
-    test_support::refs::require_icub_model();
+/// A private name server and the simulated iCub's torso pitch served in lockstep as
+/// `/icubSim/torso`.
+fn torso_host() -> (NameServer, Network, Host) {
     let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
     let net = Network::with_name_server(ns.addr());
-    let sim = SimRobot::new(SimConfig::default()).unwrap();
     let cfg = HostConfig {
         realtime: devices::realtime::RealtimeOptions::none(),
         robot: "icubSim".into(),
@@ -43,7 +41,15 @@ fn status_applied_wrenches_and_safety_events_reach_a_monitor() {
         safety: SafetyConfig::default(),
         sensors: vec![],
     };
-    let h = Host::start(&net, Box::new(sim), cfg).unwrap();
+    let h = Host::start(&net, Box::new(SimRobot::new(SimConfig::default()).unwrap()), cfg).unwrap();
+    (ns, net, h)
+}
+
+#[test]
+#[ignore = "needs icub-models"]
+fn status_applied_wrenches_and_safety_events_reach_a_monitor() {
+    test_support::refs::require_icub_model();
+    let (_ns, net, h) = torso_host();
     let mut m = RobotMonitor::connect(&net, "/icubSim", "/mon").unwrap();
     assert!(m.missing().is_empty(), "{:?}", m.missing());
     h.step_and_wait(250);
@@ -85,20 +91,7 @@ fn status_applied_wrenches_and_safety_events_reach_a_monitor() {
 #[ignore = "needs icub-models"]
 fn a_stream_s_monitor_twin_carries_its_messages_at_most_every_10_ms() {
     test_support::refs::require_icub_model();
-    let ns = yarp_lite::runtime::handle().block_on(NameServer::start("127.0.0.1:0".parse().unwrap(), None)).unwrap();
-    let net = Network::with_name_server(ns.addr());
-    let cfg = HostConfig {
-        realtime: devices::realtime::RealtimeOptions::none(),
-        robot: "icubSim".into(),
-        parts: vec![devices::nws::PartSpec { name: "torso".into(), axes: vec!["torso_pitch".into()] }],
-        clock: ClockMode::Lockstep,
-        clock_port: "/clock".into(),
-        period: 0.001,
-        republish: 0.005,
-        safety: SafetyConfig::default(),
-        sensors: vec![],
-    };
-    let h = Host::start(&net, Box::new(SimRobot::new(SimConfig::default()).unwrap()), cfg).unwrap();
+    let (_ns, net, h) = torso_host();
     let twin = devices::proto::status::monitor_port("/icubSim", "/icubSim/torso/stateExt:o");
     assert_eq!(twin, "/icubSim/monitor/torso/stateExt:o");
     assert!(h.port_names().contains(&twin));

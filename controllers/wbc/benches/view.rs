@@ -107,13 +107,8 @@ impl Watchers {
             let mut cmd = Command::new("nice");
             cmd.args(["-n", &nice.to_string()]).arg(exe);
             let child = cmd
+                .args(test_support::refs::CHROMIUM_HEADLESS_FLAGS)
                 .args([
-                    "--headless",
-                    "--no-sandbox",
-                    "--use-angle=swiftshader",
-                    "--enable-unsafe-swiftshader",
-                    "--no-first-run",
-                    "--disable-background-networking",
                     "--window-size=800,600",
                     &format!("--user-data-dir={}", profile.path().display()),
                     &format!("http://{addr}/"),
@@ -213,6 +208,15 @@ fn main() {
     }
     let exe = Path::new(env!("CARGO_BIN_EXE_wbc"));
     let mut out: Vec<Round> = (0..rounds).map(|_| Round::default()).collect();
+    // The pages (and the browser, settled once it has loaded) on the view at `addr`.
+    let watch = |addr: &str| {
+        let w = Watchers::start(addr, pages, browser.as_deref(), nice);
+        wait_pages(&w.frames, 5 * pages as u64);
+        if browser.is_some() {
+            wait_browser_settled();
+        }
+        w
+    };
     // Lockstep: the robot, its view, the controller over TCP; nothing else runs.
     {
         let lock = ServedRobot::start(exe, |t| t, Stdio::null()).unwrap();
@@ -227,14 +231,7 @@ fn main() {
             // Alternate which case goes first, so that a drift of the machine within a round
             // falls on both.
             for case in if r % 2 == 0 { [false, true] } else { [true, false] } {
-                let watchers = case.then(|| {
-                    let w = Watchers::start(&addr, pages, browser.as_deref(), nice);
-                    wait_pages(&w.frames, 5 * pages as u64);
-                    if browser.is_some() {
-                        wait_browser_settled();
-                    }
-                    w
-                });
+                let watchers = case.then(|| watch(&addr));
                 let f0 = watchers.as_ref().map(|w| w.frames.load(Ordering::Relaxed)).unwrap_or(0);
                 let (cpu0, b0) = (cpu_seconds(view.0.id()), browser_cpu_seconds());
                 let s = run(&mut ctrl, &mut wb, Timing::Lockstep, ticks as f64 * dt).unwrap();
@@ -265,14 +262,7 @@ fn main() {
         run(&mut ctrl, &mut wb, Timing::Follow { period: 0.001 }, 1.0).unwrap();
         for (r, row) in out.iter_mut().enumerate() {
             for case in if r % 2 == 0 { [false, true] } else { [true, false] } {
-                let watchers = case.then(|| {
-                    let w = Watchers::start(&addr, pages, browser.as_deref(), nice);
-                    wait_pages(&w.frames, 5 * pages as u64);
-                    if browser.is_some() {
-                        wait_browser_settled();
-                    }
-                    w
-                });
+                let watchers = case.then(|| watch(&addr));
                 let (late0, ticks0) = late_ticks(&mut monitor);
                 run(&mut ctrl, &mut wb, Timing::Follow { period: 0.001 }, seconds).unwrap();
                 let (late1, ticks1) = late_ticks(&mut monitor);

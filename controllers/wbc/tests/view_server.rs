@@ -193,6 +193,20 @@ fn the_demo_with_view_waits_for_a_page_runs_at_the_wall_clock_s_pace_and_stays_s
     assert!(st.success(), "{st}");
 }
 
+/// A private name server, and `icub-sim.toml` (with `edit` applied) configured to use it.
+fn icub_sim_config(
+    edit: impl Fn(&str) -> String,
+) -> (yarp_lite::name::NameServer, devices::nwc::Network, robot_interface::InterfaceConfig) {
+    let ns = yarp_lite::name::NameServer::start_blocking("127.0.0.1:0".parse().unwrap(), None).unwrap();
+    let net = devices::nwc::Network::with_name_server(ns.addr());
+    let text = edit(robot_interface::ICUB_SIM_TOML).replacen(
+        "[network]",
+        &format!("[network]\nname_server = \"{}\"", ns.addr()),
+        1,
+    );
+    (ns, net, robot_interface::InterfaceConfig::parse(&text).unwrap())
+}
+
 /// The next state frame a page reads (within the socket's 5 s timeout).
 fn next_state(
     p: &mut tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<std::net::TcpStream>>,
@@ -226,11 +240,7 @@ fn until(
 fn a_robot_that_goes_away_shows_as_lost_and_comes_back_when_it_returns() {
     let _one = one_robot();
     test_support::refs::require_icub_model();
-    let ns = yarp_lite::name::NameServer::start_blocking("127.0.0.1:0".parse().unwrap(), None).unwrap();
-    let net = devices::nwc::Network::with_name_server(ns.addr());
-    let text =
-        robot_interface::ICUB_SIM_TOML.replacen("[network]", &format!("[network]\nname_server = \"{}\"", ns.addr()), 1);
-    let cfg = robot_interface::InterfaceConfig::parse(&text).unwrap();
+    let (_ns, net, cfg) = icub_sim_config(str::to_string);
     let robot = robot_interface::start(&cfg).unwrap();
     let mut clock = devices::nwc::RemoteClock::connect(&net, "/clock/rpc", "/test/clock").unwrap();
     clock.step_and_wait(300).unwrap();
@@ -273,17 +283,11 @@ fn a_robot_that_goes_away_shows_as_lost_and_comes_back_when_it_returns() {
 fn a_robot_without_ground_truth_is_drawn_at_the_wbi_s_estimate_labelled_as_such() {
     let _one = one_robot();
     test_support::refs::require_icub_model();
-    let ns = yarp_lite::name::NameServer::start_blocking("127.0.0.1:0".parse().unwrap(), None).unwrap();
-    let net = devices::nwc::Network::with_name_server(ns.addr());
     // The simulated iCub without its base-state port: as a real robot, no ground truth.
     let truth_port = "[[device.serve.sensors]]\nkind = \"base_state\"\nname = \"/icubSim/floating_base/state:o\"\nbase_link = \"root_link\"\n";
     assert!(robot_interface::ICUB_SIM_TOML.contains(truth_port));
-    let text = robot_interface::ICUB_SIM_TOML.replacen(truth_port, "", 1).replacen(
-        "[network]",
-        &format!("[network]\nname_server = \"{}\"", ns.addr()),
-        1,
-    );
-    let robot = robot_interface::start(&robot_interface::InterfaceConfig::parse(&text).unwrap()).unwrap();
+    let (_ns, net, cfg) = icub_sim_config(|t| t.replacen(truth_port, "", 1));
+    let robot = robot_interface::start(&cfg).unwrap();
     let mut clock = devices::nwc::RemoteClock::connect(&net, "/clock/rpc", "/test/clock").unwrap();
     clock.step_and_wait(1000).unwrap();
     let view = start(&net, &ViewConfig { bind: "127.0.0.1:0".parse().unwrap(), ..Default::default() }).unwrap();

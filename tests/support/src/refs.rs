@@ -126,6 +126,21 @@ pub fn chromium() -> Result<PathBuf, String> {
     }
 }
 
+/// The flags every headless Chromium of ours runs with: software WebGL (SwiftShader, what
+/// Debian's Chromium draws with on a machine without a GPU) and nothing fetched from the
+/// network by the browser itself.
+pub const CHROMIUM_HEADLESS_FLAGS: [&str; 9] = [
+    "--headless",
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--disable-quic",
+];
+
 /// [`chromium`], or a panic saying how to get it.
 pub fn require_chromium() -> PathBuf {
     chromium().unwrap_or_else(|why| missing("Chromium (`apt-get install chromium`, or set CHROMIUM)", &why))

@@ -51,16 +51,8 @@ impl Browser {
         let exe = test_support::refs::require_chromium();
         let profile = test_support::process::TempDir::new(&format!("chromium-{tag}"));
         let mut child = Command::new(exe)
+            .args(test_support::refs::CHROMIUM_HEADLESS_FLAGS)
             .args([
-                "--headless",
-                "--no-sandbox",
-                "--use-angle=swiftshader",
-                "--enable-unsafe-swiftshader",
-                "--no-first-run",
-                "--disable-background-networking",
-                "--disable-component-update",
-                "--disable-sync",
-                "--disable-quic",
                 "--remote-debugging-port=0",
                 &format!("--window-size={width},{height}"),
                 &format!("--user-data-dir={}", profile.path().display()),
